@@ -25,7 +25,7 @@ def bench_mjx_sls_step_throughput():
 
     batch, K = _sizes()
     dt = 0.002
-    pl = P.MJXSLSPlant(P.SLSBodyParams.gazebo(), P.RotorParams.iris_sitl_wind(), actuation="px4",
+    pl = P.MJXSLSPlant(P.SLSBodyParams.gazebo(), P.RotorParams.iris(), actuation="px4",
                        wind=jnp.array([0.0, 5.0, 0.0], jnp.float32), dt=dt)
     p = sls.SLSParams.table_3_1().astype(jnp.float32)
     key = jax.random.PRNGKey(0)

@@ -27,10 +27,26 @@ Inconsistencies found in the thesis text, and the forms used:
   reaction torque is a positive NED yaw). We use ``sigma = [+1, +1, -1, -1]``; ``(-1)^i`` would only be
   right for a numbering that alternates around the frame.
 * (2.27) adds the body-frame ``omega x l_i`` inside ``R^T(...)``; we use ``R^T (v_Q - v_W) + omega x r_i``.
-* (2.26c) prints ``+Omega C_R (I - b3 b3^T) v_A`` with no spin dependence. The rolling moment comes from
-  the advancing blade's extra lift and flips with the spin direction; RotorS
-  (``gazebo_motor_model.cpp``: ``rolling_moment = -|omega| turning_direction C_R v_perp``) and the
-  physics agree on ``-sigma_i``, which we use. (It is a 1e-6-scale effect for the Iris.)
+* (2.26c) prints ``+Omega C_R (I - b3 b3^T) v_A`` with no spin dependence. We use
+  ``M_Ri = -sigma_i Omega_i C_R (I - b3 b3^T) v_Ai``, from the physics and the thesis' own SITL:
+
+  - Physics (advancing-blade lift asymmetry). Take a rotor turning counter-clockwise seen from above
+    (sigma = +1) and a hub moving forward through the air, ``v_A = +v b1``. The blade on the right
+    (+b2) moves at ``omega_rotor x r = (-Omega b3) x (+b2) = +Omega b1``, i.e. it advances into the
+    air, sees more dynamic pressure and lifts more; more lift on the right rolls the body left, a moment
+    along ``-b1`` = along ``-v_A``. Likewise ``v_A = +v b2`` makes the rear blade (-b1) advance, lifting the
+    tail (nose down), a moment along ``-b2``. So ``M_R = -C_R Omega v_A_perp`` for sigma = +1, and the moment flips
+    with the spin: ``-sigma_i``. (The result is frame independent: the sign of sigma is defined physically,
+    counter-clockwise from above, and ``v_A`` is a true vector, so ENU/FLU and NED/FRD give the same law.)
+  - The thesis' SITL motor plugin (ANCL/SLS_PX4_SITL ``src/gazebo_motor_model.cpp``, as in PX4's
+    sitl_gazebo) applies ``rolling_moment = -|omega| turning_direction C_R v_perp`` in the world frame with
+    ``turning_direction = +1`` for ``ccw`` rotors (RotorS ``turning_direction::CCW = 1``), and the Iris
+    SDF's rotors 0, 1 (our 1, 2) are ``ccw``: the same ``-sigma_i``. (The original ethz-asl RotorS omits
+    ``turning_direction``, which gives every rotor the ``ccw`` sign.)
+
+  Size: ``C_R Omega |v_A| = 1e-6 * 660 * 5 = 3.3e-3 N m`` per rotor in a 5 m/s wind; for the Iris
+  (two rotors of each spin) the four cancel at equal speeds, so the net moment is ``C_R`` times the
+  speed differences. The plant in :mod:`jaxaero.models.mjx.plant` uses these functions.
 * RotorS applies the drag force at the rotor link, so it also has a moment ``r_i x F_Di`` about the CoM;
   included. Hub height (0.023 m on the Iris) is neglected as in (2.28).
 

@@ -7,33 +7,46 @@ PX4 attitude loop at 250 Hz) with zero-order hold. Here the same chain runs in M
 (Table 3.1) and see the MJX state through the state map, so the plant/model mismatch (rod and load
 inertia, per-rotor against lumped drag, mixer rounding, motor lag, sampling) is what they must tolerate.
 
-Scenarios (:data:`SCENARIOS`; NED, so ``p_3 = -10`` is 10 m up)
+Scenarios (:data:`SCENARIOS`; NED, so ``p_3 = -10`` is 10 m up). Set-point studies start at rest at
+``P0_FEASIBLE = [1, -1, -9.8]`` (load hanging, level, rotors at hover speed), the figure-8 on the
+reference with its velocity; reference ``y_d = [0, 0, -10, 0]`` or the figure-8 (3.52).
 
-=======================  ====================================  ==========================  ===========
-name                     initial state (analytic, at rest)     reference / controller      figure
-=======================  ====================================  ==========================  ===========
-``stab_qsf0``            p_L = [1, -1, -9], hanging, hover      y_d = [0,0,-10,0], QSF_0    3.13-3.14
-``wind_qsf0``            same, wind 5 m/s along n2, C_D set     same, QSF_0                 3.15
-``wind_qsf1``            same                                   same, QSF_1                 3.15
-``fig8_qsf0``            on y_d(0)                              figure-8 (3.52), QSF_0      3.16-3.18
-``fig8_qsf2``            on y_d(0)                              figure-8 (3.52), QSF_2      3.19
-``outer_stab``           p_L = [1, -1, -9]                      y_d = [0,0,-10], outer QSF  4.1-4.2
-                                                                 + PX4 attitude loop
-=======================  ====================================  ==========================  ===========
+=========================  ==================================================  ===========
+name                       controller                                          figure
+=========================  ==================================================  ===========
+``stab_qsf0``              QSF_0, K_sigma = [2, 2, 0.5, 0.5] (``_lqr``: augmented LQR)  3.13-3.14
+``stab_qsf1``              QSF_1                                               3.13-3.14
+``stab_qsf0_far``          QSF_0 from [1, -1, -9] (saturates)                  3.13-3.14
+``wind_qsf0/_lqr, qsf1``   as above, 5 m/s wind along n2                       3.15
+``fig8_qsf0/_lqr``         QSF_0 on the figure-8                               3.16-3.18
+``fig8_qsf2``              QSF_2 (no drag compensation, no integral)           3.19
+``*_table31``              QSF_0 designed on Table 3.1's lumped D, A, B        (diverges)
+``outer_stab``             outer-loop QSF at 50 Hz + PX4 attitude loop 250 Hz  4.1-4.2
+=========================  ==================================================  ===========
 
-Choices the thesis leaves open (documented): it starts the QSF at t = 55 s / 138 s from "a position
-away from the set point" reached by PX4's position controller; we start at rest 1 m away in every axis.
-Rotor drag C_D = 0.000175 (Sec. 3.3.1) and RotorS C_R = 1e-6 are on in every scenario (Gazebo's
-rotors always have drag); wind only in ``wind_*``. Controller rates: full QSF at 50 Hz (it ran
-offboard, in ROS); outer-loop QSF at 50 Hz with the PX4-style attitude loop at 250 Hz.
+Choices the thesis leaves open, and why:
 
-Measured so far (2-core CPU, 2026-12-14; each run takes 10-20 min there, mostly the QSF compile):
-from ``p0 = [1, -1, -9]`` (1 m below the set point) both ``stab_qsf0`` and ``outer_stab`` diverge in
-MJX. The first QSF_0 output asks ``u_bar = 23.5 N`` (the z chain's LQR gain asks 3.2 m/s^2 up), but
-the Iris with ``C_Omega = 1000 rad/s`` gives at most ``4 C_T C_Omega^2 = 20 N`` against 17.4 N of weight
-(13 % margin): the mixer saturates, the QSF's exact-input assumption breaks and the state runs away
-within 1-2 s. The thesis' Fig. 3.14 shows unsaturated inputs, so its start must have been closer;
-the set-point offset (``p0``) is a parameter of every scenario for that reason.
+* Start. The thesis starts the QSF at t = 55 s / 138 s from "a position away from the set point" that
+  PX4's position controller reached, and says the inputs stay unsaturated (Fig. 3.14). The Gazebo Iris
+  has ``4 C_T C_Omega^2 = 20 N`` of thrust for 17.4 N of weight; 1 m below the set point the first
+  QSF_0 output asks 23.5 N (the z chain's LQR gain asks 3.2 m/s^2 up), so the rotors saturate and the
+  exact-linearising QSF loses its premise (``stab_qsf0_far``). 0.2 m below asks 18.9 N (972 rad/s of
+  1000) and the horizontal 1 m offsets add almost nothing at t = 0, so we start there.
+* Figure-8: ``y_d''(0) = 0``, so a level hover moving at ``y_d'(0)`` is on the reference up to its
+  jerk (a start at rest would be 1.7 m/s off).
+* Drag design. Table 3.1's lumped model has ``B = diag(0.9, 0.9, 0.01)`` N m s of roll/pitch damping;
+  per-rotor RotorS drag of rotors in the CoM plane has none, so a QSF that cancels ``-B omega`` adds
+  ``+B omega`` (``B_11 / J_1 = 30 1/s``) and the runs designed on Table 3.1 diverge within a second
+  (``*_table31``). The default design (``drag_design="rotor_fit"``) is the lumped model fitted to the
+  plant's per-rotor drag at hover (:func:`rotor_fit_design_params`).
+* Design masses: Table 3.1 with the rod mass lumped into the drone (:func:`_design_params`, 1.81 kg in
+  all) against the Gazebo bodies (1.77 kg): a 0.39 N thrust surplus that only integral action removes.
+* Rates: full QSF at 50 Hz (offboard); outer-loop QSF at 50 Hz with the PX4 attitude loop
+  (:func:`jaxaero.control.px4.px4_attitude_controller`) at 250 Hz; MJX RK4 at 2 ms; drag C_D =
+  0.000175 and C_R = 1e-6 on in every scenario (Gazebo's rotors always have drag).
+
+Results: ``python -m jaxaero.scenarios.sitl`` (:func:`run_all`, :func:`markdown_table`); the table and
+its discussion are in ``docs/results/sitl.md``.
 """
 
 from __future__ import annotations
@@ -49,8 +62,9 @@ from jaxaero import sim
 from jaxaero._pytree import pytree_dataclass
 
 __all__ = ["SITLScenario", "SCENARIOS", "scenario", "make_plant", "PX4AttitudeGains", "px4_attitude_loop",
-           "two_rate", "full_qsf_controller", "outer_qsf_controller", "run", "settling_time",
-           "lumped_vs_per_rotor_drag", "drag_along_trajectory", "figure8_reference", "setpoint_reference"]
+           "two_rate", "full_qsf_controller", "outer_qsf_controller", "run", "run_full_batch", "metrics",
+           "hexarotor_push", "settling_time", "initial_state", "lumped_vs_per_rotor_drag",
+           "drag_along_trajectory", "figure8_reference", "setpoint_reference", "P0_FEASIBLE", "P0_FAR"]
 
 
 def setpoint_reference(y):
@@ -80,6 +94,12 @@ class SITLScenario:
         period [s] (outer controller only).
       noise_std: optional std of additive noise on the MJX state the controller sees; delay_steps:
         input delay in control periods.
+      drag_design: the lumped drag the QSF compensates (QSF_0/QSF_1; QSF_2 designs without drag):
+        ``"table_3_1"`` (the thesis' D, A, B) or ``"rotor_fit"`` (:func:`rotor_fit_design_params`: the
+        lumped model that equals the per-rotor drag of the plant at hover; the default, see there).
+      integral: QSF_0's integral design: ``"thesis"`` (the Section 3.2 LQR ``K`` with ``K_sigma = [2, 2,
+        0.5, 0.5]``) or ``"lqr"`` (``K, K_sigma`` from one LQR on the chains augmented with the
+        integrators, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`).
     """
 
     name: str
@@ -97,18 +117,36 @@ class SITLScenario:
     inner_dt: float = 0.004
     noise_std: Optional[float] = None
     delay_steps: int = 0
+    drag_design: str = "rotor_fit"
+    integral: str = "thesis"
 
     def ref(self) -> Callable:
         return figure8_reference() if self.reference == "figure8" else setpoint_reference(self.y_d)
 
 
+#: feasible start of the set-point studies: 1 m off in n1 and n2, 0.2 m below the set point (see the
+#: module docstring: from 1 m below, the first QSF_0 output asks 23.5 N of the 20 N the rotors give)
+P0_FEASIBLE = (1.0, -1.0, -9.8)
+#: the start of the previous session's runs (1 m off in every axis), kept to show the saturation
+P0_FAR = (1.0, -1.0, -9.0)
+
 SCENARIOS = {s.name: s for s in [
-    SITLScenario("stab_qsf0", "3.13-3.14", "qsf0"),
-    SITLScenario("wind_qsf0", "3.15", "qsf0", wind=(0.0, 5.0, 0.0), t_final=15.0),
-    SITLScenario("wind_qsf1", "3.15", "qsf1", wind=(0.0, 5.0, 0.0), t_final=15.0),
+    SITLScenario("stab_qsf0", "3.13-3.14", "qsf0", p0=P0_FEASIBLE),
+    SITLScenario("stab_qsf0_lqr", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, integral="lqr"),
+    SITLScenario("stab_qsf1", "3.13-3.14", "qsf1", p0=P0_FEASIBLE),
+    SITLScenario("stab_qsf0_far", "3.13-3.14", "qsf0", p0=P0_FAR),
+    SITLScenario("stab_qsf0_table31", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, drag_design="table_3_1"),
+    SITLScenario("wind_qsf0", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
+    SITLScenario("wind_qsf0_lqr", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
+                 integral="lqr"),
+    SITLScenario("wind_qsf1", "3.15", "qsf1", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
     SITLScenario("fig8_qsf0", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0),
+    SITLScenario("fig8_qsf0_lqr", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+                 integral="lqr"),
+    SITLScenario("fig8_qsf0_table31", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+                 drag_design="table_3_1"),
     SITLScenario("fig8_qsf2", "3.19", "qsf2", p0=None, reference="figure8", t_final=32.0),
-    SITLScenario("outer_stab", "4.1-4.2", "outer", y_d=(0.0, 0.0, -10.0, 0.0)),
+    SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
 ]}
 
 
@@ -123,7 +161,9 @@ def make_plant(scn: SITLScenario):
     """The MJX plant of a scenario: Gazebo bodies, Iris rotors with ``C_D``/``C_R``, PX4 actuation, wind."""
     from jaxaero.models.mjx import plant as P  # noqa: PLC0415
 
-    return P.MJXSLSPlant(P.SLSBodyParams.gazebo(), P.RotorParams.iris(C_D=scn.C_D, C_R=scn.C_R),
+    from jaxaero.models import rotors  # noqa: PLC0415
+
+    return P.MJXSLSPlant(P.SLSBodyParams.gazebo(), rotors.RotorParams.iris(C_D=scn.C_D, C_R=scn.C_R),
                          actuation="px4", wind=jnp.asarray(scn.wind, float), dt=scn.plant_dt)
 
 
@@ -232,6 +272,30 @@ def _design_params():
     return dataclasses.replace(t, m_Q=float(t.m_Q) + float(t.m_C), m_C=0.0)
 
 
+def rotor_fit_design_params(rotors=None, params=None):
+    """The design model of :func:`_design_params` with the lumped drag (2.3b), (2.3d) replaced by the one
+    that equals RotorS per-rotor drag at hover (all rotors at Omega_h, rotor plane through the CoM):
+    ``D = 4 Omega_h C_D [1, 1, 0]`` kg/s, ``A = 0`` (no drag moment from translation),
+    ``B = diag(0, 0, Omega_h C_D sum |l_i|^2)`` (no roll/pitch damping; yaw-rate drag only).
+
+    Table 3.1's ``B = diag(0.9, 0.9, 0.01)`` N m s has no counterpart in the per-rotor model, and a QSF
+    that cancels it adds ``+B omega`` to a plant without that damping (``B_11 / J_1 = 30 1/s``): the
+    SITL runs designed on Table 3.1 diverge within 1 s (docs/results/sitl.md).
+    """
+    import dataclasses  # noqa: PLC0415
+
+    from jaxaero.models import rotors as RM  # noqa: PLC0415
+
+    p = _design_params() if params is None else params
+    rp = RM.RotorParams.iris() if rotors is None else rotors
+    M = float(p.m_Q + p.m_L + p.m_C)
+    Om = np.sqrt(M * float(p.g) / (4 * float(rp.C_T)))
+    arm = np.asarray(RM.arm_positions(rp))
+    d = 4 * Om * float(rp.C_D)
+    b3 = Om * float(rp.C_D) * float(np.sum(arm[:, 0] ** 2 + arm[:, 1] ** 2))
+    return dataclasses.replace(p, D=np.array([d, d, 0.0]), A=np.zeros((3, 3)), B=np.diag([0.0, 0.0, b3]))
+
+
 def _full_gain(ctrl):
     """The Section 3.2 LQR gain on the QSF's chains (Q = 100 on the first three, 1 on the rest, R = 0.1)."""
     from jaxaero.control import qsf  # noqa: PLC0415
@@ -276,25 +340,28 @@ def full_qsf_controller(variant: str, reference: Callable, control_dt: float, pa
 
 
 def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: float, params=None,
-                         gains: Optional[PX4AttitudeGains] = None):
-    """Outer-loop QSF (4.24)-(4.29) at ``outer_dt`` + PX4-style attitude loop at ``inner_dt``, on the MJX state.
+                         gains=None, attitude: str = "px4"):
+    """Outer-loop QSF (4.24)-(4.29) at ``outer_dt`` + PX4 attitude loop at ``inner_dt``, on the MJX state.
 
     The outer QSF sees the 10-state ``full_to_outer(to_analytic(y))`` and returns the force ``F``;
     :func:`jaxaero.models.sls.attitude_thrust_from_force` turns it into ``(phi_d, theta_d, u_bar)`` with
-    ``psi_d = 0``; the attitude loop tracks ``eta_d``. Design model: Table 3.1 masses without rod
-    inertia effects beyond the model's own (``params`` overrides).
+    ``psi_d = 0`` (held between outer updates); the attitude loop tracks ``eta_d``. ``attitude``:
+    ``"px4"`` (default: :func:`jaxaero.control.px4.px4_attitude_controller`, PX4 v1.13 mc_att_control +
+    mc_rate_control with its allocator, ``gains`` a :class:`jaxaero.control.px4.PX4Gains`) or
+    ``"simple"`` (:func:`px4_attitude_loop`, ``gains`` a :class:`PX4AttitudeGains`). Design model:
+    :func:`_design_params` (``params`` overrides).
     """
-    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.control import px4, qsf  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
     from jaxaero.models.mjx.plant import px4_scaling  # noqa: PLC0415
 
+    if attitude not in ("px4", "simple"):
+        raise ValueError(f"attitude = {attitude!r} is invalid: must be 'px4' or 'simple'")
     p = _design_params() if params is None else params
     K = qsf.sls_outer_lqr_gain()
     oq = qsf.outer_loop_qsf(p, K)
     ref3 = lambda t: reference(t)[:3]  # noqa: E731
     oc = oq.controller(ref3, outer_dt, state_map=lambda xa: sls.full_to_outer(xa, p))
-    S = px4_scaling(plant.rotors)[1:]
-    a_init, a_step = px4_attitude_loop(PX4AttitudeGains() if gains is None else gains, S, inner_dt)
     n_inner = int(round(outer_dt / inner_dt))
 
     def outer_update(t, y, ocs):
@@ -304,15 +371,37 @@ def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: 
         phi, theta, ub = sls.attitude_thrust_from_force(F, 0.0, vQ, p)
         return jnp.stack([ub, phi, theta, jnp.zeros_like(phi)]), ocs, aux
 
-    def inner_update(t, y, sp, ics):
-        xa, _ = plant.to_analytic(y)
-        tau, ics = a_step(xa[5:8], xa[13:16], sp[1:4], ics)
-        return jnp.concatenate([sp[:1], tau]), ics
-
     def outer_init(x0):
         return oc.init(plant.to_analytic(x0)[0])
 
-    return oq, two_rate(outer_update, outer_init, inner_update, lambda x0: a_init(x0.dtype), n_inner)
+    if attitude == "simple":
+        S = px4_scaling(plant.rotors)[1:]
+        a_init, a_step = px4_attitude_loop(PX4AttitudeGains() if gains is None else gains, S, inner_dt)
+
+        def inner_update(t, y, sp, ics):
+            xa, _ = plant.to_analytic(y)
+            tau, ics = a_step(xa[5:8], xa[13:16], sp[1:4], ics)
+            return jnp.concatenate([sp[:1], tau]), ics
+
+        return oq, two_rate(outer_update, outer_init, inner_update, lambda x0: a_init(x0.dtype), n_inner)
+
+    chain = px4.QuadRotorChain.from_rotor_params(plant.rotors)
+    pg = px4.PX4Gains() if gains is None else gains
+
+    def cascade(sp):
+        spo = px4.euler_setpoint(sp[1:4], sp[0] / chain.scaling()[0])
+        return px4.px4_attitude_controller(lambda tt, yy: spo, gains=pg, chain=chain, dt=inner_dt,
+                                           eta_slice=slice(5, 8), omega_slice=slice(13, 16))
+
+    def inner_update(t, y, sp, ics):
+        xa, _ = plant.to_analytic(y)
+        u, ics, _ = cascade(sp).update(t, xa, ics)
+        return u, ics
+
+    def inner_init(x0):
+        return cascade(jnp.zeros(4, x0.dtype)).init(plant.to_analytic(x0)[0])
+
+    return oq, two_rate(outer_update, outer_init, inner_update, inner_init, n_inner)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -320,9 +409,19 @@ def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: 
 
 
 def initial_state(scn: SITLScenario, plant):
-    """The MJX initial state of a scenario (at rest, hanging load, level, rotors at hover speed)."""
-    p0 = np.asarray(scn.ref()(0.0))[:3] if scn.p0 is None else np.asarray(scn.p0, float)
-    xa0 = jnp.zeros(16).at[0:3].set(jnp.asarray(p0))
+    """The MJX initial state of a scenario: level, load hanging at rest relative to the drone, rotors at
+    hover speed; at ``p0`` at rest, or (``p0 = None``) on the reference with its velocity ``y_d'(0)``
+    (for the figure-8 ``y_d''(0) = 0``, so a level hover moving at ``y_d'(0)`` is on the reference up to
+    its jerk of 0.18 m/s^3, and the QSF starts without the 1.7 m/s velocity error a start at rest would give).
+    """
+    from jaxaero.trajectories import derivatives  # noqa: PLC0415
+
+    xa0 = jnp.zeros(16)
+    if scn.p0 is None:
+        yd = derivatives(scn.ref(), 0.0, 1)
+        xa0 = xa0.at[0:3].set(yd[:3, 0]).at[7].set(yd[3, 0]).at[8:11].set(yd[:3, 1])
+    else:
+        xa0 = xa0.at[0:3].set(jnp.asarray(scn.p0, float))
     return plant.from_analytic(xa0)
 
 
@@ -347,6 +446,156 @@ def run(scn: SITLScenario, key=None):
     traj = fn(x0)
     xa = jax.vmap(lambda x: plant.to_analytic(x)[0])(traj.x)
     return traj, xa, dict(plant=plant, reference=ref, controller=ctrl_obj)
+
+
+K_SIGMA_QSF0 = (2.0, 2.0, 0.5, 0.5)
+
+
+def run_full_batch(scns, key=None):
+    """Run full-QSF scenarios that share a design model in one compiled, vmapped program.
+
+    QSF_0 and QSF_1 share the design model with drag (QSF_1 = QSF_0 with ``K_sigma = 0``, exactly: the
+    integral states are integrated but multiplied by 0), and differ from each other, and across
+    scenarios, only in data: initial state, ``K_sigma``, wind and reference (``ref(t) = s figure8(t) +
+    (1 - s) y_d`` with ``s`` in {0, 1}). QSF_2 (drag-free design) needs a batch of its own. All scenarios
+    of a batch must share ``t_final``, the rates and the rotor constants.
+
+    Returns a list of ``(traj, xa, info)`` as :func:`run`.
+    """
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.trajectories import figure8_sls  # noqa: PLC0415
+
+    s0 = scns[0]
+    design = s0.controller != "qsf2"
+    for s in scns:
+        if s.controller not in ("qsf0", "qsf1", "qsf2") or (s.controller != "qsf2") != design:
+            raise ValueError(f"scenario {s.name!r}: a batch needs one design model (QSF_0/QSF_1 or QSF_2)")
+        if (s.t_final, s.plant_dt, s.outer_dt, s.C_D, s.C_R, s.drag_design) != \
+                (s0.t_final, s0.plant_dt, s0.outer_dt, s0.C_D, s0.C_R, s0.drag_design):
+            raise ValueError(f"scenario {s.name!r}: t_final, rates, rotor constants and drag design must match "
+                             f"the batch's")
+    p = _design_params() if s0.drag_design == "table_3_1" else rotor_fit_design_params(make_plant(s0).rotors)
+    K = jnp.asarray(qsf.sls_full_lqr_gain())
+    K_lqr, Ks_lqr = (jnp.asarray(a) for a in qsf.sls_full_lqr_integral_gain())
+    qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)   # concrete QSFA run (cached) before tracing
+    plant = make_plant(s0)
+    X0 = jnp.stack([initial_state(s, plant) for s in scns])
+
+    def gains(s):
+        if s.controller == "qsf0" and s.integral == "lqr":
+            return K_lqr, Ks_lqr
+        return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "qsf0" else (0.0,) * 4, float)
+
+    KK = jnp.stack([gains(s)[0] for s in scns])
+    KS = jnp.stack([gains(s)[1] for s in scns])
+    W = jnp.stack([jnp.asarray(s.wind, float) for s in scns])
+    S8 = jnp.asarray([1.0 if s.reference == "figure8" else 0.0 for s in scns])
+    YD = jnp.stack([jnp.asarray(s.y_d, float) for s in scns])
+    u0 = jnp.zeros(4).at[0].set(plant.total_mass() * 9.81)
+    key = jax.random.PRNGKey(0) if key is None else key
+
+    def one(x0, Kv, ks, w, s8, yd):
+        ctrl = qsf.full_system_qsf(p, Kv, ks, drag=design)
+        ref = lambda t: s8 * figure8_sls(t) + (1.0 - s8) * yd  # noqa: E731
+        pl = plant.with_wind(w)
+        c = pl.analytic_controller(ctrl.controller(ref, s0.outer_dt))
+        return sim.simulate(pl.discrete, c, x0, s0.t_final, s0.plant_dt, control_dt=s0.outer_dt,
+                            noise_std=s0.noise_std, key=key, delay_steps=s0.delay_steps, u0=u0)
+
+    trajs = jax.jit(jax.vmap(one))(X0, KK, KS, W, S8, YD)
+    out = []
+    for i, s in enumerate(scns):
+        tr = jax.tree_util.tree_map(lambda a: a[i], trajs)
+        xa = jax.vmap(lambda x: plant.to_analytic(x)[0])(tr.x)
+        out.append((tr, xa, dict(plant=plant.with_wind(jnp.asarray(s.wind, float)), reference=s.ref(),
+                                 scenario=s)))
+    return out
+
+
+def metrics(scn: SITLScenario, traj, xa, plant, t_steady: float = 5.0, tol: float = 0.05,
+            lost: float = 50.0) -> dict:
+    """Metrics of one SITL run (load position ``p_L`` against the reference).
+
+    ``steady`` (3,): mean error over the last ``t_steady`` s [m]; ``steady_max``: max norm there;
+    ``settle``: first time after which ``|e| < tol`` [s]; ``overshoot``: largest excursion past the set
+    point against the initial error's sign, over the axes that start more than 0.1 m away [m];
+    ``peak_rotor``: largest rotor speed [rad/s] (control-rate samples); ``sat_frac``: fraction of control
+    periods in which the PX4 output clip [0, 1] was active on some rotor; ``u_max``: largest ``u_bar``;
+    ``diverged`` (the rollout's flag, or ``|e| > lost`` m at some sample: the vehicle is lost),
+    ``singular`` (the QSF's or the state map's flag at any sample).
+    """
+    from jaxaero.models.mjx import plant as P  # noqa: PLC0415
+
+    t = np.asarray(traj.t)
+    yd = np.asarray(jax.vmap(scn.ref())(traj.t))
+    e = np.asarray(xa[:, :3]) - yd[:, :3]
+    en = np.linalg.norm(e, axis=1)
+    last = t >= t[-1] - t_steady
+    sat = np.asarray(jax.vmap(lambda u: P.px4_mix(u, plant.rotors)[1])(traj.u))
+    over = 0.0
+    if scn.reference == "setpoint":
+        for i in range(3):
+            if abs(e[0, i]) > 0.1:
+                over = max(over, float(np.max(-np.sign(e[0, i]) * e[:, i])))
+    aux = traj.aux
+    sing = False
+    if isinstance(aux, dict):
+        if "map_singular" in aux:
+            sing |= bool(np.any(np.asarray(aux["map_singular"])))
+        inner = aux.get("inner")
+        if inner is not None and hasattr(inner, "singular"):
+            sing |= bool(np.any(np.asarray(inner.singular)))
+    return dict(name=scn.name, figure=scn.figure, controller=scn.controller,
+                steady=e[last].mean(axis=0), steady_max=float(en[last].max()),
+                psi_steady=float(np.mean(np.asarray(xa[last, 7]) - yd[last, 3])),
+                settle=settling_time(t, en, tol), overshoot=over,
+                peak_rotor=float(np.max(np.asarray(traj.x[:, 17:21]))), sat_frac=float(np.mean(sat)),
+                u_max=float(np.max(np.asarray(traj.u[:, 0]))),
+                diverged=bool(traj.diverged) or bool(np.max(en) > lost), singular=sing)
+
+
+def hexarotor_push(lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, actuation: str = "wrench",
+                   solref=(0.005, 1.0)):
+    """The I&I hybrid force-motion controller (:func:`jaxaero.control.iandi.plane_controller`, Section 5.4)
+    on the MJX hexarotor pushing on the plane (5.126) with MuJoCo contact.
+
+    The controller's state estimate is the MJX pose; its force sensor reads MuJoCo's constraint force on
+    the robot (``MJXHexarotorPlant``: ``f_c`` in N), as a body-frame 3-DoF reading ``R^T f_c`` and the
+    normal reading ``-f_c . n/|n|``. Tarot 680 with the rigid end effector, set point ``(p_E2, p_E3) =
+    (1, 2)`` m with ``eta_d = (0.1, 0.2, 0.3)`` (Fig. 5.12-5.13), start on the plane at the origin.
+    ``actuation``: ``"wrench"`` (the thesis's idealised actuation of Section 5.4) or ``"rotors"``
+    (allocation to rotor speeds with the rotor limits and MJX motor lag).
+
+    Returns ``(traj, info)``; ``info``: ``lam`` (N,) measured multiplier ``-f_c[0]`` [N] (the contact force
+    is ``lam n``), ``f_c`` (N, 3), ``e`` (N, 2) tangential position error [m], ``plane``, ``params``.
+    """
+    from jaxaero.models.mjx import plant as P  # noqa: PLC0415
+    from jaxaero.models.mjx.statemap import quat_to_R  # noqa: PLC0415
+    from jaxaero.scenarios import ch5  # noqa: PLC0415
+
+    scn = ch5.hexarotor_stabilisation(ee_model="rigid", lam_d=lam_d, actuation="wrench" if actuation == "wrench"
+                                      else "rotors", dt=dt)
+    prm, plane = scn.info["params"], scn.info["plane"]
+    hp = P.MJXHexarotorPlant(prm, plane, actuation="wrench" if actuation == "wrench" else "rotors", dt=dt,
+                             solref=solref)
+    n = jnp.array([1.0, float(plane.A1), float(plane.A2)])
+    nn = n / jnp.linalg.norm(n)
+    inner = sim._as_controller(scn.controller)
+
+    def measure(y):
+        R = quat_to_R(y[3:7])
+        f_c = y[19:22]
+        return jnp.concatenate([hp.to_analytic(y), R.T @ f_c, (-(f_c @ nn))[None]])
+
+    ctrl = sim.Controller(lambda x0: inner.init(measure(x0)),
+                          lambda t, y, cs: inner.update(t, measure(y), cs))
+    x0 = hp.from_analytic(scn.x0[:12])
+    traj = jax.jit(lambda x0: sim.simulate(hp.discrete, ctrl, x0, t_final, dt, control_dt=dt))(x0)
+    f_c = np.asarray(traj.x[:, 19:22])
+    pE = np.asarray(traj.aux["pE"])
+    ref = np.asarray(jax.vmap(scn.info["ref"])(traj.t))
+    return traj, dict(lam=-f_c[:, 0], f_c=f_c, e=ref[:, :2] - pE[:, 1:], plane=plane, params=prm,
+                      mode=np.asarray(traj.aux["mode"]), saturated=np.asarray(traj.aux["saturated"]))
 
 
 def settling_time(t, err, tol: float):
@@ -377,29 +626,27 @@ def lumped_vs_per_rotor_drag(speeds=(1.0, 2.0, 5.0), params=None, rotors=None, m
     translation (lumped: ``-A R^T v``); roll/pitch rates give no drag (lumped ``B`` = 0.9 N m s), a yaw
     rate gives ``-Omega_h C_D sum |l_i|^2 r`` (lumped ``B_33`` = 0.01).
     """
+    from jaxaero.models import rotors as RM  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
-    from jaxaero.models.mjx import plant as P  # noqa: PLC0415
 
     p = sls.SLSParams.table_3_1() if params is None else params
-    rp = P.RotorParams.iris(C_D=0.000175, C_R=1e-6) if rotors is None else rotors
+    rp = RM.RotorParams.iris(C_D=0.000175, C_R=1e-6) if rotors is None else rotors
     M = float(p.m_Q + p.m_L + p.m_C) if m_total is None else m_total
     Om = jnp.full(4, np.sqrt(M * float(p.g) / (4 * float(rp.C_T))))
     D, A, B = jnp.asarray(p.D), jnp.asarray(p.A), jnp.asarray(p.B)
     out = {"Omega_hover": float(Om[0]), "D_eq": 4 * float(Om[0]) * float(rp.C_D), "D_lumped": np.asarray(D)}
-    R = jnp.eye(3)
+    R, z3 = jnp.eye(3), jnp.zeros(3)
+    F0, tau0 = RM.rotor_wrench(Om, z3, z3, R, z3, rp)          # thrust and rotor torques only
     for s in speeds:
         for ax, name in ((0, "b1"), (1, "b2")):
             v = jnp.zeros(3).at[ax].set(s)
-            F, tau, _ = P.rotor_wrench(Om, P.rotor_air_velocity(R, v, jnp.zeros(3), jnp.zeros(3), rp.arm), rp)
-            F = F - P.rotor_wrench(Om, jnp.zeros((4, 3)), rp)[0]       # drag only (remove thrust)
-            tau = tau - P.rotor_wrench(Om, jnp.zeros((4, 3)), rp)[1]
-            out[f"force_v{name}={s}"] = (np.asarray(-D * v), np.asarray(F))
-            out[f"torque_v{name}={s}"] = (np.asarray(-A @ v), np.asarray(tau))
+            F, tau = RM.rotor_wrench(Om, v, z3, R, z3, rp)
+            out[f"force_v{name}={s}"] = (np.asarray(-D * v), np.asarray(F - F0))
+            out[f"torque_v{name}={s}"] = (np.asarray(-A @ v), np.asarray(tau - tau0))
     for ax, name in ((0, "p"), (1, "q"), (2, "r")):
         w = jnp.zeros(3).at[ax].set(1.0)
-        _, tau, _ = P.rotor_wrench(Om, P.rotor_air_velocity(R, jnp.zeros(3), w, jnp.zeros(3), rp.arm), rp)
-        tau = tau - P.rotor_wrench(Om, jnp.zeros((4, 3)), rp)[1]
-        out[f"torque_{name}=1"] = (np.asarray(-B @ w), np.asarray(tau))
+        _, tau = RM.rotor_wrench(Om, z3, w, R, z3, rp)
+        out[f"torque_{name}=1"] = (np.asarray(-B @ w), np.asarray(tau - tau0))
     return out
 
 
@@ -414,24 +661,163 @@ def drag_along_trajectory(plant, xs, params=None):
     Returns a dict of ``(N, 3)`` arrays: ``F_rotor``, ``F_lumped`` (N frame, [N]), ``tau_rotor``,
     ``tau_lumped`` (B frame, [N m]).
     """
+    from jaxaero.models import rotors as RM  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
-    from jaxaero.models.mjx import plant as P  # noqa: PLC0415
     from jaxaero.models.mjx.statemap import quat_to_R  # noqa: PLC0415
 
     p = sls.SLSParams.table_3_1() if params is None else params
     rp = plant.rotors
     D, A, B = jnp.asarray(p.D), jnp.asarray(p.A), jnp.asarray(p.B)
     vW = jnp.asarray(plant.wind(0.0))
+    arm = RM.arm_positions(rp)
 
     def one(x):
         qpos, qvel, Om = plant.split(x)
         R = quat_to_R(qpos[3:7])
         vQ, w = qvel[0:3], qvel[3:6]
-        vA = P.rotor_air_velocity(R, vQ, w, vW.astype(x.dtype), rp.arm)
-        _, _, parts = P.rotor_wrench(Om, vA, rp)
+        parts = RM.rotor_forces(Om, RM.rotor_air_velocity(R, vQ, w, vW.astype(x.dtype), rp), rp)
         F_rot = R @ jnp.sum(parts["drag"], axis=0)
-        tau_rot = jnp.sum(jnp.cross(rp.arm, parts["drag"]) + parts["rolling"], axis=0)
+        tau_rot = jnp.sum(jnp.cross(arm, parts["drag"]) + parts["rolling"], axis=0)
         vb = R.T @ (vQ - vW)
         return dict(F_rotor=F_rot, F_lumped=-R @ (D * vb), tau_rotor=tau_rot, tau_lumped=-A @ vb - B @ w)
 
     return jax.vmap(one)(jnp.asarray(xs))
+
+
+# ----------------------------------------------------------------------------------------------
+# all studies -> the table of docs/results/sitl.md
+
+
+def _fmt(v, nd=3):
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(f"{float(a):+.{nd}f}" for a in np.asarray(v).ravel()) + "]"
+    if isinstance(v, bool):
+        return str(v)
+    return f"{float(v):.{nd}g}"
+
+
+def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_table31: float = 6.0,
+            save: Optional[str] = None, progress=print) -> dict:
+    """Every SITL study of issue 7 on MJX (CPU-sized: batch of 5 + 3 single programs), as table rows.
+
+    Groups (one compiled program each): the QSF_0/QSF_1 design with the rotor-fit drag (stabilisation,
+    wind and figure-8 with both integral designs, and the far start; ``t_full`` s), the QSF_2 design
+    (fig8_qsf2), the QSF_0 design on Table 3.1's drag (stab and figure-8, ``t_table31`` s: they
+    diverge), the outer-loop QSF with the PX4 attitude loop (outer_stab, ``t_outer`` s), and the I&I
+    hexarotor push (``t_push`` s; wrench and rotor actuation). Also the lumped-vs-per-rotor drag along the QSF_0 figure-8. ``save``: an ``.npz`` path
+    for the trajectories (for plotting).
+    """
+    import time  # noqa: PLC0415
+
+    rows, arrays = [], {}
+    # I&I hexarotor on the plane
+    push = []
+    for act, lam_d in (("wrench", 5.0), ("rotors", 2.0)):
+        t0 = time.time()
+        progress(f"hexarotor push ({act}, lambda_d = {lam_d} N, {t_push:g} s) ...")
+        tr, inf = hexarotor_push(lam_d=lam_d, t_final=t_push, actuation=act)
+        t = np.asarray(tr.t)
+        last = t >= t[-1] - 1.0
+        lam = inf["lam"]
+        r = dict(actuation=act, lam_d=lam_d, lam_mean=float(lam[last].mean()),
+                 lam_err=float(lam[last].mean() - lam_d), lam_ripple=float(lam[last].std()),
+                 f_norm=float(np.linalg.norm(inf["f_c"][last], axis=1).mean()),
+                 f_norm_d=lam_d * float(np.linalg.norm([1.0, float(inf["plane"].A1), float(inf["plane"].A2)])),
+                 e_final=np.abs(inf["e"][last]).mean(axis=0), contact_frac=float(np.mean(inf["mode"][last] == 1)),
+                 sat_frac=float(np.mean(inf["saturated"])), diverged=bool(tr.diverged))
+        push.append(r)
+        progress(f"  done in {time.time() - t0:.0f} s: " + " ".join(
+            f"{k}={_fmt(v) if not isinstance(v, str) else v}" for k, v in r.items()))
+        arrays[f"push_{act}/t"], arrays[f"push_{act}/lam"], arrays[f"push_{act}/e"] = t, lam, inf["e"]
+    groups = [[scenario(n, t_final=t_full) for n in ("stab_qsf0", "stab_qsf0_lqr", "stab_qsf1", "stab_qsf0_far",
+                                                    "wind_qsf0", "wind_qsf0_lqr", "wind_qsf1", "fig8_qsf0",
+                                                    "fig8_qsf0_lqr")],
+              [scenario("fig8_qsf2", t_final=t_full)],
+              [scenario(n, t_final=t_table31) for n in ("stab_qsf0_table31", "fig8_qsf0_table31")]]
+    results = {}
+    for g in groups:
+        t0 = time.time()
+        progress(f"batch {[s.name for s in g]} ({g[0].t_final:g} s) ...")
+        for s, (tr, xa, info) in zip(g, run_full_batch(g)):
+            results[s.name] = (tr, xa, info)
+        progress(f"  done in {time.time() - t0:.0f} s")
+    t0 = time.time()
+    s = scenario("outer_stab", t_final=t_outer)
+    progress(f"outer_stab ({t_outer:g} s) ...")
+    tr, xa, info = run(s)
+    info["scenario"] = s
+    results[s.name] = (tr, xa, info)
+    progress(f"  done in {time.time() - t0:.0f} s")
+    for name, (tr, xa, info) in results.items():
+        m = metrics(info["scenario"], tr, xa, info["plant"])
+        rows.append(m)
+        progress("  " + " ".join(f"{k}={_fmt(v) if not isinstance(v, str) else v}" for k, v in m.items()))
+        arrays[f"{name}/t"], arrays[f"{name}/xa"], arrays[f"{name}/u"] = (np.asarray(tr.t), np.asarray(xa),
+                                                                          np.asarray(tr.u))
+        arrays[f"{name}/Omega"] = np.asarray(tr.x[:, 17:21])
+        arrays[f"{name}/yd"] = np.asarray(jax.vmap(info["reference"])(tr.t))
+    # lumped vs per-rotor drag along the QSF_0 figure-8 (what the plant applied vs what the QSF compensated)
+    tr, xa, info = results["fig8_qsf0"]
+    d = drag_along_trajectory(info["plant"], tr.x)
+    dF = np.asarray(d["F_rotor"] - d["F_lumped"])
+    drag = dict(F_rotor_rms=np.sqrt(np.mean(np.asarray(d["F_rotor"]) ** 2, axis=0)),
+                F_lumped_rms=np.sqrt(np.mean(np.asarray(d["F_lumped"]) ** 2, axis=0)),
+                dF_rms=np.sqrt(np.mean(dF ** 2, axis=0)), dF_max=np.max(np.abs(dF), axis=0),
+                tau_rotor_rms=np.sqrt(np.mean(np.asarray(d["tau_rotor"]) ** 2, axis=0)),
+                tau_lumped_rms=np.sqrt(np.mean(np.asarray(d["tau_lumped"]) ** 2, axis=0)))
+    progress("drag along fig8_qsf0: " + " ".join(f"{k}={_fmt(v)}" for k, v in drag.items()))
+    for k, v in d.items():
+        arrays[f"drag/{k}"] = np.asarray(v)
+    if save:
+        np.savez(save, **arrays)
+    return dict(rows=rows, drag=drag, push=push, static_drag=lumped_vs_per_rotor_drag(), arrays=arrays)
+
+
+def markdown_table(res: dict) -> str:
+    """The results of :func:`run_all` as markdown tables."""
+    out = ["| study | fig. | ctrl | steady-state error p_L [m] (mean, last 5 s) | max |e| last 5 s [m] | "
+           "settling (5 cm) [s] | overshoot [m] | peak rotor [rad/s] | saturated [%] | max u_bar [N] | diverged |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in res["rows"]:
+        out.append(f"| {m['name']} | {m['figure']} | {m['controller']} | {_fmt(m['steady'])} | "
+                   f"{m['steady_max']:.3f} | {m['settle']:.2f} | {m['overshoot']:.3f} | {m['peak_rotor']:.0f} | "
+                   f"{100 * m['sat_frac']:.1f} | {m['u_max']:.2f} | {m['diverged']} |")
+    out += ["", "| hexarotor push | lambda_d [N] | measured lambda [N] (mean, last 1 s) | error [N] | ripple (std) [N] | "
+            "|f_c| [N] (wanted) | tangential error [m] | in contact [%] | rotor saturated [%] |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for r in res["push"]:
+        out.append(f"| {r['actuation']} | {r['lam_d']:g} | {r['lam_mean']:.3f} | {r['lam_err']:+.3f} | "
+                   f"{r['lam_ripple']:.3f} | {r['f_norm']:.2f} ({r['f_norm_d']:.2f}) | {_fmt(r['e_final'])} | "
+                   f"{100 * r['contact_frac']:.0f} | {100 * r['sat_frac']:.1f} |")
+    d = res["drag"]
+    out += ["", "| drag along fig8_qsf0 (N frame) | n1 | n2 | n3 |", "|---|---|---|---|"]
+    for k in ("F_rotor_rms", "F_lumped_rms", "dF_rms", "dF_max"):
+        out.append(f"| {k} [N] | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
+    for k in ("tau_rotor_rms", "tau_lumped_rms"):
+        out.append(f"| {k} [N m] (B) | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
+    return "\n".join(out)
+
+
+def compact_runs(src: str, dst: str, hz: float = 10.0):
+    """Copy the ``.npz`` of :func:`run_all` to ``dst`` at ``hz`` samples per second in float32 (for the
+    notebook's plots)."""
+    d = dict(np.load(src))
+    out = {}
+    for k, v in d.items():
+        group = k.split("/")[0]
+        t = d.get("fig8_qsf0/t") if group == "drag" else d.get(group + "/t")
+        if t is not None and v.shape[:1] == t.shape and t.size > 1:
+            step = max(1, int(round(1.0 / (hz * float(t[1] - t[0])))))
+            v = v[::step]
+        out[k] = v.astype(np.float32) if v.dtype.kind == "f" else v
+    np.savez_compressed(dst, **out)
+
+
+if __name__ == "__main__":  # python -m jaxaero.scenarios.sitl [save.npz [compact.npz]]
+    import sys
+
+    jax.config.update("jax_enable_x64", True)
+    res = run_all(save=sys.argv[1] if len(sys.argv) > 1 else None)
+    print(markdown_table(res))
+    if len(sys.argv) > 2:
+        compact_runs(sys.argv[1], sys.argv[2])

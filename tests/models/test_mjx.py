@@ -15,6 +15,7 @@ import mujoco  # noqa: E402
 
 from jaxaero import sim  # noqa: E402
 from jaxaero.models import rotations as rot  # noqa: E402
+from jaxaero.models import rotors as RM  # noqa: E402
 from jaxaero.models.mjx import plant as P  # noqa: E402
 from jaxaero.models.mjx import statemap as S  # noqa: E402
 
@@ -25,33 +26,68 @@ sls = pytest.importorskip("jaxaero.models.sls")
 # rotor aerodynamics against hand computations
 
 
-def test_rotor_wrench_hover_in_side_wind_by_hand():
-    # level, at rest, 5 m/s wind along n2, all rotors at 1000 rad/s: v_Ai = [0, -5, 0] for every rotor
+def _level_state(pl, v_Q=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0), Omega=(0.0, 0.0, 0.0, 0.0), eta=(0.0, 0.0, 0.0)):
+    """Plant state with the drone at the origin (hanging load at rest relative to it) and given rates."""
+    x = pl.from_analytic(jnp.zeros(16).at[5:8].set(jnp.asarray(eta)), Omega=jnp.asarray(Omega))
+    return x.at[9:12].set(jnp.asarray(v_Q)).at[12:15].set(jnp.asarray(omega))
+
+
+def test_plant_rotor_wrench_hover_in_side_wind_by_hand():
+    # level, at rest, 5 m/s wind along n2, all rotors at 1000 rad/s: every hub sees v_A = [0, -5, 0] in B
     rp = P.RotorParams.iris(C_D=0.000175, C_R=1e-6)
-    Om = jnp.full(4, 1000.0)
-    vA = P.rotor_air_velocity(jnp.eye(3), jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 5.0, 0.0]), rp.arm)
-    np.testing.assert_allclose(vA, np.tile([0.0, -5.0, 0.0], (4, 1)))
-    F, tau, parts = P.rotor_wrench(Om, vA, rp)
-    # thrust 4 * 5e-6 * 1000^2 = 20 N up (-b3); drag 4 * 1000 * 1.75e-4 * 5 = 3.5 N downwind (+n2)
+    pl = P.MJXSLSPlant(rotors=rp, actuation="px4", wind=jnp.array([0.0, 5.0, 0.0]))
+    F, tau, _ = pl.body_wrench(0.0, _level_state(pl, Omega=(1000.0,) * 4), jnp.zeros(4), 0.002)
+    # thrust 4 * 5e-6 * 1000^2 = 20 N up (-b3); drag 4 * 1000 * 1.75e-4 * 5 = 3.5 N downwind (+b2)
     np.testing.assert_allclose(F, [0.0, 3.5, -20.0], atol=1e-12)
-    # drag torque l_i x F_Di has only a z part x_i F_y, and sum x_i = 0; rolling moments and rotor
-    # torques cancel pairwise (two rotors of each spin direction at equal speed)
+    # drag moments x_i F_y cancel (sum x_i = 0); rolling moments and rotor torques cancel pairwise
     np.testing.assert_allclose(tau, 0.0, atol=1e-12)
-    np.testing.assert_allclose(parts["rolling"][0], [0.0, -5e-3, 0.0], atol=1e-15)   # +1 spin: (2.26c)
-    np.testing.assert_allclose(parts["rolling"][2], [0.0, 5e-3, 0.0], atol=1e-15)
-    np.testing.assert_allclose(parts["yaw"][:, 2], [0.25, 0.25, -0.25, -0.25])       # C_M C_T Omega^2
+    # per rotor (2.26c) with the physical sign -sigma_i: rotor 1 (ccw, sigma = +1) gets
+    # -1e-6 * 1000 * [0, -5, 0] = [0, +5e-3, 0], rotor 3 (cw) the opposite
+    parts = RM.rotor_forces(jnp.full(4, 1000.0), jnp.tile(jnp.array([0.0, -5.0, 0.0]), (4, 1)), rp)
+    np.testing.assert_allclose(parts["rolling"][0], [0.0, 5e-3, 0.0], atol=1e-15)
+    np.testing.assert_allclose(parts["rolling"][2], [0.0, -5e-3, 0.0], atol=1e-15)
+    np.testing.assert_allclose(parts["torque"][:, 2], [0.25, 0.25, -0.25, -0.25])       # C_M C_T Omega^2
 
 
-def test_rotor_wrench_general_case_by_hand():
+def test_plant_rolling_moment_sign_is_physical():
+    """Only rotor 1 (front right, counter-clockwise seen from above) spins and the drone flies forward:
+    its right blade advances, lifts more and rolls the drone left, a moment along -b1 of size
+    C_R Omega v (RotorS ``-|omega| turning_direction C_R v_perp`` with ccw = +1)."""
+    rp = P.RotorParams.iris(C_D=0.0, C_R=1e-6)
+    pl = P.MJXSLSPlant(rotors=rp, actuation="px4")
+    Om, v = 800.0, 4.0
+    x = _level_state(pl, v_Q=(v, 0.0, 0.0), Omega=(Om, 0.0, 0.0, 0.0))
+    F, tau, _ = pl.body_wrench(0.0, x, jnp.zeros(4), 0.002)
+    T = 5e-6 * Om ** 2
+    r1 = np.array([0.13, 0.22, 0.0])
+    tau_thrust = np.cross(r1, [0.0, 0.0, -T])                 # (-l1 T, l2 T, 0) of (2.28)
+    tau_yaw = np.array([0.0, 0.0, 0.05 * T])                  # reaction torque of a ccw rotor: +NED yaw
+    np.testing.assert_allclose(F, [0.0, 0.0, -T], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(tau) - tau_thrust - tau_yaw, [-1e-6 * Om * v, 0.0, 0.0], atol=1e-14)
+    # sideways flight (+b2): the rear blade advances, the tail lifts (nose down), a moment along -b2
+    x = _level_state(pl, v_Q=(0.0, v, 0.0), Omega=(Om, 0.0, 0.0, 0.0))
+    _, tau, _ = pl.body_wrench(0.0, x, jnp.zeros(4), 0.002)
+    np.testing.assert_allclose(np.asarray(tau) - tau_thrust - tau_yaw, [0.0, -1e-6 * Om * v, 0.0], atol=1e-14)
+    # the clockwise rotor 3 gets the opposite moment
+    x = _level_state(pl, v_Q=(v, 0.0, 0.0), Omega=(0.0, 0.0, Om, 0.0))
+    _, tau, _ = pl.body_wrench(0.0, x, jnp.zeros(4), 0.002)
+    r3 = np.array([0.13, -0.22, 0.0])
+    np.testing.assert_allclose(np.asarray(tau) - np.cross(r3, [0.0, 0.0, -T]) + np.array([0, 0, 0.05 * T]),
+                               [1e-6 * Om * v, 0.0, 0.0], atol=1e-14)
+
+
+def test_plant_rotor_wrench_general_case_by_hand():
+    """The plant's rotor wrench (through jaxaero.models.rotors) against a numpy loop written from
+    (2.26)-(2.27), with the rolling-moment sign -sigma_i, for a random attitude, velocity, rate and wind."""
     rp = P.RotorParams.iris(C_D=2e-4, C_R=3e-6)
-    key = jax.random.PRNGKey(1)
-    k1, k2, k3, k4, k5 = jax.random.split(key, 5)
+    k1, k2, k3, k4, k5 = jax.random.split(jax.random.PRNGKey(1), 5)
     Om = 800.0 + 200.0 * jax.random.uniform(k1, (4,))
-    R = rot.euler_to_R(0.3 * jax.random.normal(k2, (3,)))
+    eta = 0.3 * jax.random.normal(k2, (3,))
     vQ, w, vW = (jax.random.normal(k, (3,)) for k in (k3, k4, k5))
-    F, tau, _ = P.rotor_wrench(Om, P.rotor_air_velocity(R, vQ, w, vW, rp.arm), rp)
-    # independent loop in numpy, written from (2.26)-(2.27)
-    Rn, arm = np.asarray(R), np.asarray(rp.arm)
+    pl = P.MJXSLSPlant(rotors=rp, actuation="px4", wind=vW)
+    F, tau, _ = pl.body_wrench(0.0, _level_state(pl, vQ, w, Om, eta), jnp.zeros(4), 0.002)
+    Rn = np.asarray(rot.euler_to_R(eta))
+    arm = np.array([[0.13, 0.22, 0], [-0.13, -0.2, 0], [0.13, -0.22, 0], [-0.13, 0.2, 0]])
     Fh, th = np.zeros(3), np.zeros(3)
     for i in range(4):
         vA = Rn.T @ (np.asarray(vQ) - np.asarray(vW)) + np.cross(np.asarray(w), arm[i])
@@ -60,16 +96,16 @@ def test_rotor_wrench_general_case_by_hand():
         f_i = np.array([0, 0, -5e-6 * o ** 2]) - 2e-4 * o * vperp
         sig = [1, 1, -1, -1][i]
         Fh += f_i
-        th += np.cross(arm[i], f_i) + sig * 3e-6 * o * vperp + np.array([0, 0, sig * 0.05 * 5e-6 * o ** 2])
+        th += np.cross(arm[i], f_i) - sig * 3e-6 * o * vperp + np.array([0, 0, sig * 0.05 * 5e-6 * o ** 2])
     np.testing.assert_allclose(F, Fh, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(tau, th, rtol=1e-12, atol=1e-12)
 
 
 def test_yaw_rate_drag_torque_by_hand():
     # pure yaw rate r: v_Ai = omega x l_i, drag yaw torque = -Omega C_D r sum |l_i|^2 (equal speeds)
-    rp = P.RotorParams.iris(C_D=1e-4)
-    vA = P.rotor_air_velocity(jnp.eye(3), jnp.zeros(3), jnp.array([0.0, 0.0, 2.0]), jnp.zeros(3), rp.arm)
-    _, tau, _ = P.rotor_wrench(jnp.full(4, 900.0), vA, rp)
+    rp = P.RotorParams.iris(C_D=1e-4, C_R=0.0)
+    pl = P.MJXSLSPlant(rotors=rp, actuation="px4")
+    _, tau, _ = pl.body_wrench(0.0, _level_state(pl, omega=(0.0, 0.0, 2.0), Omega=(900.0,) * 4), jnp.zeros(4), 0.002)
     l2 = 2 * (0.13 ** 2 + 0.22 ** 2) + 2 * (0.13 ** 2 + 0.2 ** 2)
     np.testing.assert_allclose(tau[2], -900.0 * 1e-4 * 2.0 * l2, rtol=1e-12)
     np.testing.assert_allclose(tau[:2], 0.0, atol=1e-12)
@@ -86,7 +122,7 @@ def test_px4_scaling_and_mixer():
     # an unsaturated command is reproduced by the rotors to the rounding of the printed K_P (1e-4)
     u = jnp.array([15.0, 0.05, -0.08, 0.02])
     Om, sat = P.px4_mix(u, rp)
-    np.testing.assert_allclose(rp.C_T * rp.allocation() @ Om ** 2, u, atol=2e-4 * 15.0)
+    np.testing.assert_allclose(RM.allocation_matrix(rp) @ Om ** 2, u, atol=2e-4 * 15.0)
     # saturation: more than 20 N cannot be produced, and is flagged
     Om, sat = P.px4_mix(jnp.array([30.0, 0.0, 0.0, 0.0]), rp)
     assert bool(sat) and float(jnp.max(Om)) <= 1000.0 + 1e-9
@@ -94,20 +130,26 @@ def test_px4_scaling_and_mixer():
 
 def test_motor_lag_exact_first_order():
     rp = P.RotorParams.iris()
-    up = P.motor_lag(jnp.zeros(4), jnp.full(4, 800.0), 0.0125, rp)
+    up = P.motor_lag(jnp.zeros(4), jnp.full(4, 800.0), 0.0125, rp, 0.0125, 0.025)
     np.testing.assert_allclose(up, 800.0 * (1 - np.exp(-1.0)))
-    down = P.motor_lag(jnp.full(4, 800.0), jnp.zeros(4), 0.025, rp)
+    down = P.motor_lag(jnp.full(4, 800.0), jnp.zeros(4), 0.025, rp, 0.0125, 0.025)
     np.testing.assert_allclose(down, 800.0 * np.exp(-1.0))
-    np.testing.assert_allclose(P.motor_lag(jnp.full(4, 990.0), jnp.full(4, 1500.0), 1.0, rp), 1000.0)
+    np.testing.assert_allclose(P.motor_lag(jnp.full(4, 990.0), jnp.full(4, 1500.0), 1.0, rp), float(rp.Omega_max))
+    # symmetric time constants: the same as rotors.motor_step
+    Om, cmd = jnp.array([500.0, 700.0, 300.0, 900.0]), jnp.array([800.0, 500.0, 0.0, 1000.0])
+    np.testing.assert_allclose(P.motor_lag(Om, cmd, 0.004, rp, 0.02, 0.02),
+                               RM.motor_step(Om, cmd, 0.004, P.RotorParams.iris(tau_m=0.02)), rtol=1e-12)
 
 
 def test_params_validation():
     with pytest.raises(ValueError, match="C_T"):
-        P.RotorParams(C_T=-1.0)
+        P.RotorParams.iris(C_T=-1.0)
     with pytest.raises(ValueError, match="m_C"):
         P.SLSBodyParams(m_C=0.0)
     with pytest.raises(ValueError, match="actuation"):
         P.MJXSLSPlant(actuation="magic")
+    with pytest.raises(ValueError, match="tau_up"):
+        P.MJXSLSPlant(tau_up=0.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -197,7 +239,7 @@ def test_px4_chain_in_side_wind_momentum_balance():
     4 Omega_h C_D |v_W| along n2 (none along n1, n3)."""
     p = sls.SLSParams.table_3_1().without_drag()
     body = P.SLSBodyParams.from_sls(p)
-    rp = P.RotorParams.iris(C_D=0.000175)
+    rp = P.RotorParams.iris(C_D=0.000175, C_R=1e-6)
     pl = P.MJXSLSPlant(body, rp, actuation="px4", wind=jnp.array([0.0, 5.0, 0.0]), dt=0.002)
     u_h = sls.hover_input(p)
     Om_h = pl.hover_speed()
@@ -274,3 +316,79 @@ def test_two_rate_holds_outer_output():
     # the outer output is refreshed every 5th inner call (50 Hz vs 250 Hz) and held in between
     np.testing.assert_allclose(held, t - np.mod(np.round(t / 0.004), 5) * 0.004, atol=1e-12)
     np.testing.assert_allclose(tr.u[:, 1], t, atol=1e-12)
+
+
+def test_sitl_figure8_start_is_on_the_reference():
+    """The figure-8 runs start on y_d(0) with the reference velocity y_d'(0) (level, load hanging)."""
+    from jaxaero.scenarios import sitl
+    from jaxaero.trajectories import derivatives
+
+    scn = sitl.scenario("fig8_qsf0")
+    pl = sitl.make_plant(scn)
+    xa, sing = pl.to_analytic(sitl.initial_state(scn, pl))
+    yd = np.asarray(derivatives(scn.ref(), 0.0, 2))
+    assert not bool(sing)
+    np.testing.assert_allclose(xa[0:3], yd[:3, 0], atol=1e-12)
+    np.testing.assert_allclose(xa[8:11], yd[:3, 1], atol=1e-12)
+    np.testing.assert_allclose(yd[:3, 2], 0.0, atol=1e-12)        # no acceleration needed at t = 0
+    assert float(np.linalg.norm(yd[:3, 1])) > 1.0                  # a start at rest would be 1.7 m/s off
+    # the set-point runs start at rest at p0, 0.2 m below and 1 m beside the set point
+    s = sitl.scenario("stab_qsf0")
+    xa, _ = pl.to_analytic(sitl.initial_state(s, pl))
+    np.testing.assert_allclose(xa[0:3], s.p0, atol=1e-12)
+    np.testing.assert_allclose(xa[8:16], 0.0, atol=1e-12)
+
+
+def test_sitl_batch_needs_one_design_model():
+    from jaxaero.scenarios import sitl
+
+    with pytest.raises(ValueError, match="design model"):
+        sitl.run_full_batch([sitl.scenario("fig8_qsf0"), sitl.scenario("fig8_qsf2")])
+    with pytest.raises(ValueError, match="t_final"):
+        sitl.run_full_batch([sitl.scenario("stab_qsf0"), sitl.scenario("wind_qsf0")])
+
+
+def test_sitl_metrics_on_a_known_trajectory():
+    """metrics() on a hand-made trajectory: exponential approach with a 10 % overshoot in n1, a
+    saturated first second (u_bar = 25 N > 20 N), a known steady offset in n2."""
+    from jaxaero.scenarios import sitl
+
+    scn = sitl.scenario("stab_qsf0")
+    pl = sitl.make_plant(scn)
+    t = jnp.arange(0.0, 10.0, 0.02)
+    e1 = jnp.exp(-t) * jnp.cos(1.2 * t) * 1.0                     # starts at +1 m, overshoots
+    e2 = -1.0 * jnp.exp(-2 * t) + 0.03                             # starts at -0.97 m, 3 cm steady error
+    yd = jnp.asarray(scn.y_d)
+    xa = jnp.zeros((t.size, 16)).at[:, 0].set(yd[0] + e1).at[:, 1].set(yd[1] + e2).at[:, 2].set(yd[2])
+    x = jax.vmap(lambda a: pl.from_analytic(a, Omega=jnp.full(4, 900.0)))(xa)
+    u = jnp.zeros((t.size, 4)).at[:, 0].set(jnp.where(t < 1.0, 25.0, 17.0))
+    tr = sim.Trajectory(t=t, x=x, u=u, aux={}, valid=jnp.ones(t.size, bool), x_final=x[-1])
+    m = sitl.metrics(scn, tr, xa, pl)
+    last = np.asarray(t) >= float(t[-1]) - 5.0
+    np.testing.assert_allclose(m["steady"][1], np.mean(np.asarray(e2)[last]), rtol=1e-9)
+    np.testing.assert_allclose(m["steady"][1], 0.03, atol=1e-4)
+    np.testing.assert_allclose(m["sat_frac"], 0.1, atol=1e-9)
+    np.testing.assert_allclose(m["peak_rotor"], 900.0)
+    # overshoot of e1 past zero: max of -e1 (first minimum at 1.2 t = pi)
+    np.testing.assert_allclose(m["overshoot"], float(jnp.max(-e1)), rtol=1e-9)
+    # settling to 5 cm: the last time |e| >= 5 cm is where e2 ~ 0.03 - exp(-2 t) and e1 decay below it
+    en = np.linalg.norm(np.stack([np.asarray(e1), np.asarray(e2)], 1), axis=1)
+    assert m["settle"] == pytest.approx(float(np.asarray(t)[np.nonzero(en > 0.05)[0][-1] + 1]))
+    assert not m["diverged"] and m["u_max"] == 25.0
+
+
+def test_iandi_hexarotor_push_on_mjx_contact():
+    """The I&I hybrid force-motion controller on the MJX hexarotor against the plane (5.126): the
+    contact multiplier measured from MuJoCo's constraint force tracks lambda_d within 2 %."""
+    from jaxaero.scenarios import sitl
+
+    tr, inf = sitl.hexarotor_push(lam_d=5.0, t_final=1.0, actuation="wrench")
+    assert not bool(tr.diverged)
+    t = np.asarray(tr.t)
+    last = t >= 0.75
+    assert np.all(inf["mode"][last] == 1)                      # in contact mode
+    np.testing.assert_allclose(inf["lam"][last].mean(), 5.0, rtol=0.02)
+    # the force is along the plane normal [1, 1, 3] (no friction drag along the plane in steady pushing)
+    f = inf["f_c"][last].mean(axis=0)
+    n = np.array([1.0, 1.0, 3.0]) / np.sqrt(11.0)
+    assert float(np.linalg.norm(f - (f @ n) * n)) < 0.05 * float(np.linalg.norm(f))

@@ -22,18 +22,15 @@ the PX4 attitude loop output. Two actuation modes (static):
     motor lag (RotorS time constants up/down) -> per-rotor thrust, rotor torque, RotorS drag and
     rolling moment (2.26) from each rotor's air velocity with wind (2.27).
 
-Forms implemented where the thesis text has slips (documented once here):
-
-* (2.26d) prints ``tau_i = (-1)^i C_M u_i``; that contradicts (2.28) and the K_P of (2.29) (rotors 1, 2
-  give +C_M, rotors 3, 4 give -C_M in the yaw row). We use the spin signs ``sigma = [+1, +1, -1, -1]``
-  of (2.28), i.e. ``tau_i = sigma_i C_M C_T Omega_i^2 b3``.
-* (2.27) prints ``v_Ai = R^T (v_Q + omega x l_i - v_W)``, adding a body-frame vector ``omega x l_i``
-  to navigation-frame vectors. We use the frame-consistent ``v_Ai = R^T (v_Q - v_W) + omega x l_i``
-  (all in B), which is what RotorS computes (velocity of the rotor hub relative to the air).
-* (2.26c) has no spin direction; in RotorS the rolling moment is multiplied by the rotor's turning
-  direction, so we use ``M_Ri = sigma_i Omega_i C_R (I - b3 b3^T) v_Ai`` (equal to (2.26c) for the
-  sigma = +1 rotors).
-* Rotors are massless (no gyroscopic or blade-flapping terms), as in the analytic model.
+Rotor model. The per-rotor terms are :func:`jaxaero.models.rotors.rotor_wrench` (thrust (2.26a),
+RotorS drag (2.26b), rolling moment (2.26c), rotor torque (2.26d) from each hub's air velocity (2.27)
+with wind) and the PX4 chain is :func:`jaxaero.models.rotors.px4_mix`; the forms used where the thesis
+text has slips (spin signs of (2.26d), the frames of (2.27), the spin sign of the rolling moment) are
+derived and documented there once. Only the motor filter lives here, because RotorS uses different
+time constants for spinning up and down (:func:`motor_lag`). Rotors are massless (no gyroscopic or
+blade-flapping terms), as in the analytic model. Not modelled from the thesis' SITL motor plugin
+(ANCL/SLS_PX4_SITL ``gazebo_motor_model.cpp``): its linear thrust reduction with axial air speed,
+``1 - |v_axial| / (25 m/s)`` (a 1 % thrust loss per 0.25 m/s of climb or sink rate).
 """
 
 from __future__ import annotations
@@ -52,73 +49,14 @@ from jaxaero import sim
 from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass, static_field
 from jaxaero.models.mjx import statemap
 
-__all__ = ["ASSETS", "RotorParams", "SLSBodyParams", "MJXSLSPlant", "rotor_air_velocity", "rotor_wrench",
-           "px4_scaling", "px4_mix", "motor_lag", "load_sls_model"]
+__all__ = ["ASSETS", "RotorParams", "SLSBodyParams", "MJXSLSPlant", "MJXHexarotorPlant", "px4_scaling", "px4_mix",
+           "motor_lag", "load_sls_model", "load_hexarotor_model"]
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
-# PX4 mixer of the 3DR Iris (2.29): one definition, in jaxaero.models.rotors
-from jaxaero.models.rotors import K_P as K_P_IRIS  # noqa: E402
-
-
-@pytree_dataclass
-class RotorParams:
-    """Per-rotor aerodynamics (2.26)-(2.27), PX4 normalisation (2.29)-(2.31) and motor lag (RotorS).
-
-    Attributes:
-      C_T: thrust constant [N s^2], ``|u_i| = C_T Omega_i^2`` (2.26a).
-      C_M: rotor torque constant [m], ``|tau_i| = C_M |u_i|`` (2.26d).
-      C_D: RotorS rotor drag constant [N s / (m rad)] (thesis: "kg"), (2.26b); 0.000175 in Sec. 3.3.1.
-      C_R: RotorS rolling-moment constant [N s / rad] (2.26c); RotorS Iris default 1e-6.
-      C_Omega: rotor-speed scale (2.30) and maximum rotor speed [rad/s].
-      tau_up, tau_down: first-order motor time constants [s] for spin-up/down (RotorS Iris: 0.0125, 0.025).
-      arm: (4, 3) rotor hub positions l_i in B [m] (3DR Iris, ``l = [0.22, 0.13, 0.2, 0.13]`` of (2.28)).
-      spin: (4,) turning signs sigma_i of the yaw row of (2.28).
-      K_P: (4, 4) PX4 mixer (2.29).
-    """
-
-    C_T: Any = 5e-6
-    C_M: Any = 0.05
-    C_D: Any = 0.0
-    C_R: Any = 0.0
-    C_Omega: Any = 1000.0
-    tau_up: Any = 0.0125
-    tau_down: Any = 0.025
-    arm: Any = None
-    spin: Any = None
-    K_P: Any = None
-
-    def __post_init__(self):
-        if self.arm is None:
-            object.__setattr__(self, "arm", jnp.array([[0.13, 0.22, 0.0], [-0.13, -0.2, 0.0],
-                                                       [0.13, -0.22, 0.0], [-0.13, 0.2, 0.0]]))
-        if self.spin is None:
-            object.__setattr__(self, "spin", jnp.array([1.0, 1.0, -1.0, -1.0]))
-        if self.K_P is None:
-            object.__setattr__(self, "K_P", jnp.asarray(K_P_IRIS))
-        for f in ("C_T", "C_M", "C_Omega", "tau_up", "tau_down"):
-            check_positive("RotorParams", f, getattr(self, f))
-        for f in ("C_D", "C_R"):
-            check_nonnegative("RotorParams", f, getattr(self, f))
-        check_shape("RotorParams", "arm", self.arm, (4, 3))
-        check_shape("RotorParams", "spin", self.spin, (4,))
-        check_shape("RotorParams", "K_P", self.K_P, (4, 4))
-
-    @classmethod
-    def iris(cls, C_D: float = 0.0, C_R: float = 0.0, **kw) -> "RotorParams":
-        """3DR Iris of Section 2.3.3 (C_T = 5e-6, C_M = 0.05, C_Omega = 1000); drag off by default."""
-        return cls(C_D=C_D, C_R=C_R, **kw)
-
-    @classmethod
-    def iris_sitl_wind(cls, **kw) -> "RotorParams":
-        """Iris with the rotor drag of the wind study (Sec. 3.3.1: C_D = 0.000175) and RotorS C_R = 1e-6."""
-        return cls(C_D=0.000175, C_R=1e-6, **kw)
-
-    def allocation(self):
-        """The matrix of (2.28) divided by C_T: ``[u_bar, tau] = C_T A Omega^2``, A (4, 4), from arm and spin."""
-        x, y = self.arm[:, 0], self.arm[:, 1]
-        # thrust -u_i b3 at (x_i, y_i, z_i): torque l_i x (-u_i e3) = (-y_i u_i, x_i u_i, 0)
-        return jnp.stack([jnp.ones(4), -y, x, self.C_M * self.spin])
+# the rotor model (2.26)-(2.31) has one definition, in jaxaero.models.rotors; re-exported for convenience
+from jaxaero.models import rotors as rotor_model  # noqa: E402
+from jaxaero.models.rotors import RotorParams, px4_scaling  # noqa: E402
 
 
 @pytree_dataclass
@@ -200,67 +138,29 @@ def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, i
 
 
 # ----------------------------------------------------------------------------------------------
-# rotor aerodynamics (pure functions, tested against hand computations)
-
-
-def rotor_air_velocity(R, v_Q, omega, v_W, arm):
-    """Air velocity of each rotor hub in B, (2.27) in its frame-consistent form.
-
-    ``v_Ai = R^T (v_Q - v_W) + omega x l_i``. Shapes: R (3, 3), v_Q/v_W (3,) in N, omega (3,) in B,
-    arm (4, 3) in B -> (4, 3) [m/s].
-    """
-    return (R.T @ (v_Q - v_W))[None, :] + jnp.cross(omega[None, :], arm)
-
-
-def rotor_wrench(Omega, v_A, rp: RotorParams):
-    """Total body-frame force and torque of the four rotors (2.26a)-(2.26d).
-
-    Args:
-      Omega: (4,) rotor speeds [rad/s] (>= 0).
-      v_A: (4, 3) rotor air velocities in B [m/s] (:func:`rotor_air_velocity`).
-      rp: :class:`RotorParams`.
-
-    Returns:
-      ``(F_B (3,), tau_B (3,), parts)``: force [N] and torque about the drone CoM [N m] in B, and a dict
-      of the per-rotor ``thrust (4, 3)``, ``drag (4, 3)``, ``rolling (4, 3)``, ``yaw (4, 3)``.
-    """
-    e3 = jnp.array([0.0, 0.0, 1.0], dtype=v_A.dtype)
-    P = jnp.eye(3, dtype=v_A.dtype) - jnp.outer(e3, e3)
-    thrust = -(rp.C_T * Omega ** 2)[:, None] * e3[None, :]                      # (2.26a)
-    drag = -(rp.C_D * Omega)[:, None] * (v_A @ P.T)                              # (2.26b)
-    rolling = (rp.spin * rp.C_R * Omega)[:, None] * (v_A @ P.T)                  # (2.26c), RotorS spin sign
-    yaw = (rp.spin * rp.C_M * rp.C_T * Omega ** 2)[:, None] * e3[None, :]       # (2.26d) with (2.28) signs
-    F = jnp.sum(thrust + drag, axis=0)
-    tau = jnp.sum(jnp.cross(rp.arm, thrust + drag) + rolling + yaw, axis=0)
-    return F, tau, dict(thrust=thrust, drag=drag, rolling=rolling, yaw=yaw)
-
-
-def px4_scaling(rp: RotorParams):
-    """Scaling S (4,) of (2.31): the diagonal of ``C_T C_Omega^2 A K_P`` (S = [20, 1.8383, 1.8383, 0.9546] for the Iris)."""
-    return jnp.diag(rp.C_T * rp.C_Omega ** 2 * rp.allocation() @ rp.K_P)
+# rotors: the aerodynamics are jaxaero.models.rotors' (one source of truth); only the motor lag is here
 
 
 def px4_mix(u, rp: RotorParams):
-    """Physical ``u = [u_bar, tau]`` -> rotor speed commands (4,) [rad/s] through (2.31), (2.29), (2.30).
+    """Physical ``u = [u_bar, tau] (4,)`` -> rotor speed commands (4,) [rad/s] and a saturation flag.
 
-    ``u_tilde = u / S``, ``Omega_tilde^2 = clip(K_P u_tilde, 0, 1)`` (PX4 output saturation),
-    ``Omega_cmd = C_Omega sqrt(Omega_tilde^2)``. Returns ``(Omega_cmd, saturated)``.
+    :func:`jaxaero.models.rotors.px4_mix` ((2.31) -> (2.29) -> clip [0, 1] -> (2.30)) with ``u`` as one
+    vector; returns ``(Omega_cmd (4,), saturated ())``, True if any rotor hit the PX4 output clip.
     """
-    ut = u / px4_scaling(rp)
-    w2 = rp.K_P @ ut
-    sat = jnp.any((w2 < 0.0) | (w2 > 1.0))
-    w2 = jnp.clip(w2, 0.0, 1.0)
-    # sqrt has an infinite slope at 0: evaluate it on a safe argument
-    w = jnp.where(w2 > 0, jnp.sqrt(jnp.where(w2 > 0, w2, 1.0)), 0.0)
-    return rp.C_Omega * w, sat
+    Om, sat = rotor_model.px4_mix(u[0], u[1:4], rp, True)
+    return Om, jnp.any(sat)
 
 
-def motor_lag(Omega, Omega_cmd, dt, rp: RotorParams):
-    """Exact first-order motor step over ``dt``: ``Omega -> Omega_cmd + (Omega - Omega_cmd) exp(-dt/tau)``,
-    with ``tau_up`` when spinning up and ``tau_down`` when spinning down, then clipped to [0, C_Omega]."""
-    tau = jnp.where(Omega_cmd > Omega, rp.tau_up, rp.tau_down)
+def motor_lag(Omega, Omega_cmd, dt, rp: RotorParams, tau_up: float = 0.0125, tau_down: float = 0.025):
+    """RotorS's first-order motor filter over ``dt``, exact for a held command, then clipped to [0, Omega_max].
+
+    ``Omega -> Omega_cmd + (Omega - Omega_cmd) exp(-dt / tau)`` with ``tau = tau_up`` when spinning up and
+    ``tau_down`` when spinning down (RotorS ``timeConstantUp/Down``, Iris 0.0125 / 0.025 s). With
+    ``tau_up = tau_down = rp.tau_m`` this is :func:`jaxaero.models.rotors.motor_step`.
+    """
+    tau = jnp.where(Omega_cmd > Omega, tau_up, tau_down)
     On = Omega_cmd + (Omega - Omega_cmd) * jnp.exp(-dt / tau)
-    return jnp.clip(On, 0.0, rp.C_Omega)
+    return jnp.clip(On, 0.0, rp.Omega_max)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -276,18 +176,24 @@ class MJXSLSPlant:
 
     Args:
       body: :class:`SLSBodyParams` (default Gazebo model of Section 2.3.3).
-      rotors: :class:`RotorParams` (default Iris, drag off).
+      rotors: :class:`jaxaero.models.rotors.RotorParams` (default ``RotorParams.iris()``: the Gazebo Iris,
+        with RotorS drag C_D = 0.000175 and C_R = 1e-6; pass ``C_D=0, C_R=0`` to switch drag off).
       actuation: ``"wrench"`` (ideal u = [u_bar, tau]) or ``"px4"`` (mixer, motor lag, per-rotor aero).
       wind: constant wind velocity v_W (3,) in N [m/s], or a function ``t -> (3,)``.
       dt: MuJoCo timestep [s] (the plant step); integrator: MuJoCo integrator (default RK4).
+      tau_up, tau_down: motor time constants [s] (RotorS Iris 0.0125, 0.025; see :func:`motor_lag`).
     """
 
     def __init__(self, body: Optional[SLSBodyParams] = None, rotors: Optional[RotorParams] = None, *,
-                 actuation: str = "px4", wind: Any = None, dt: float = 0.002, integrator: str = "RK4"):
+                 actuation: str = "px4", wind: Any = None, dt: float = 0.002, integrator: str = "RK4",
+                 tau_up: float = 0.0125, tau_down: float = 0.025):
         if actuation not in ("wrench", "px4"):
             raise ValueError(f"actuation = {actuation!r} is invalid: must be 'wrench' or 'px4'")
         self.body = SLSBodyParams.gazebo() if body is None else body
         self.rotors = RotorParams.iris() if rotors is None else rotors
+        check_positive("MJXSLSPlant", "tau_up", tau_up)
+        check_positive("MJXSLSPlant", "tau_down", tau_down)
+        self.tau_up, self.tau_down = float(tau_up), float(tau_down)
         self.actuation = actuation
         self.dt = float(dt)
         self.integrator = integrator
@@ -300,6 +206,15 @@ class MJXSLSPlant:
         self.wind: Callable = wind if callable(wind) else (lambda t, w=jnp.asarray(wind, float): w)
         self.L = float(self.body.L)
         self.nq, self.nv, self.nx = self.model.nq, self.model.nv, self.model.nq + self.model.nv + 4
+
+    def with_wind(self, wind) -> "MJXSLSPlant":
+        """The same plant (same compiled MuJoCo model) with another wind ``(3,)`` or ``t -> (3,)``; ``wind``
+        may be a traced array, so a batch of winds can be vmapped through one program."""
+        import copy  # noqa: PLC0415
+
+        new = copy.copy(self)
+        new.wind = wind if callable(wind) else (lambda t, w=jnp.asarray(wind): w)
+        return new
 
     # -- state helpers -------------------------------------------------------------------------
     def split(self, x):
@@ -336,9 +251,8 @@ class MJXSLSPlant:
         R = statemap.quat_to_R(qpos[3:7])
         rp = self.rotors
         Om_cmd, _ = px4_mix(u, rp)
-        v_A = rotor_air_velocity(R, qvel[0:3], qvel[3:6], jnp.asarray(self.wind(t), x.dtype), rp.arm)
-        F_B, tau_B, _ = rotor_wrench(Om, v_A, rp)
-        return F_B, tau_B, motor_lag(Om, Om_cmd, dt, rp)
+        F_B, tau_B = rotor_model.rotor_wrench(Om, qvel[0:3], qvel[3:6], R, jnp.asarray(self.wind(t), x.dtype), rp)
+        return F_B, tau_B, motor_lag(Om, Om_cmd, dt, rp, self.tau_up, self.tau_down)
 
     def step(self, t, x, u, dt):
         """One plant step ``x (21,) -> x_next (21,)`` over ``dt`` [s] with input held (``DiscretePlant.step``).
