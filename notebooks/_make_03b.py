@@ -30,8 +30,8 @@ Here the match is made by gradient descent through the rollout (`ch3_gc.tune_gc`
 LTI error response; `ch3_gc.GC_TUNED` holds the result. A hand design with wide time-scale separation
 (`ch3_gc.GC_BANDWIDTH`) is shown alongside, because the thesis's conclusion depends on the tuning.
 
-`JAXAERO_QUICK=1` (the test suite) shortens every horizon and skips the QSF (whose QSFA build is
-slow on a small CPU): its numbers are a smoke test only."""),
+`JAXAERO_QUICK=1` (the test suite) shortens every horizon and skips the QSF rows (whose QSFA build is
+slow on a small CPU; `03_sls_qsf` shows them): its numbers are a smoke test only."""),
     code("""import os, time
 import numpy as np
 import jax
@@ -60,29 +60,34 @@ for label, bw in [("GC (fitted to QSF)", S.GC_TUNED), ("GC_sep (hand design)", S
     print(label, dict(zip(names, np.round(bw, 3))))
     for k in ("k_x", "k_v", "k_q", "k_w", "k_R", "k_W"):
         print(f"   {k} = {np.round(np.asarray(getattr(g, k)), 4)}")"""),
+    md("""## GC vs QSF on the Section 3.2 studies (same plant, same references)
+
+`ch3_gc.gc_vs_qsf` rolls out every study with the GC (fitted), GC_sep (hand design) and, outside quick
+mode, QSF_0 / QSF_0_th / QSF_1 / QSF_2 (`jaxaero.scenarios.ch3.section_3_2_runs`): Table 3.1 plant,
+same initial states, references and disturbance, RK4 at 2 ms and every controller at 4 ms (zero-order
+hold). Quick mode: GC rows only, 3 s horizons (a smoke test; the QSF figures are in `03_sls_qsf`)."""),
+    code("""rows = S.gc_vs_qsf(t_stab=T_STAB, t_track=T_TRACK, qsf_variants=() if QUICK else None,
+                  gc_labels=(("GC", None), ("GC_sep", S.GC_BANDWIDTH)))
+from IPython.display import Markdown, display
+display(Markdown(S.markdown_tables(rows)))"""),
     md("""## Stabilisation from two initial conditions (Fig. 3.1, 3.3)
 
 The QSF's error dynamics are LTI, so its closed-loop `p_L(t)` from rest is the response of the
-Section 3.2.1 LQR-closed Brunovsky chains (`ch3_gc.qsf_target_response`), whatever the initial
+Section 3.2.1 LQR-closed Brunovsky chains (`ch3_gc.qsf_target_response`, dotted), whatever the initial
 condition. The GC's transient depends on it."""),
-    code("""def gc_run(name, bw, T):
-    st = S.STUDIES[name]
-    g = S.gc_gains(bw, p)
-    tj = jax.jit(lambda: S.run_gc(st, g, params=p, t_final=T))()
-    return st, tj
+    code("""def traj_of(name, label):
+    return next(r["traj"] for r in rows if r["study"] == name and r["variant"] == label)
 
+labels = [l for l in dict.fromkeys(r["variant"] for r in rows)]
 fig, axes = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
 for row, name in enumerate(["stab_222", "stab_m05"]):
     st = S.STUDIES[name]
-    for bw, lab, ls in [(S.GC_TUNED, "GC", "-"), (S.GC_BANDWIDTH, "GC_sep", "--")]:
-        _, tj = gc_run(name, bw, T_STAB)
+    for lab in labels:
+        tj = traj_of(name, lab)
         t = np.asarray(tj.t); x = np.asarray(tj.x)
         for i in range(3):
-            axes[row, i].plot(t, x[:, i], ls, label=lab)
-        axes[row, 3].plot(t, x[:, 7], ls, label=lab)
-        m = S.metrics(tj, st)
-        print(name, lab, "peak |e3| =", round(float(m["peak_dev"][2]), 3), "m, final |e| =",
-              round(float(np.linalg.norm(m["final_err"])), 3), "m, settle(5 cm) =", m["settle"], "s")
+            axes[row, i].plot(t, x[:, i], label=lab)
+        axes[row, 3].plot(t, x[:, 7], label=lab)
     yq = S.qsf_target_response(st.p_L0, t)
     for i in range(3):
         axes[row, i].plot(t, yq[:, i], "k:", label="QSF (LTI)")
@@ -93,46 +98,18 @@ plt.tight_layout(); plt.show()"""),
     md("""The GC does not reach the setpoint exactly without disturbance: the unmodelled rod weight
 (0.05 kg * 9.81 = 0.49 N) leaves a vertical offset `0.49 / k_x3` (the GC of [3] has no integral
 action). The thesis reports a 0.8 m peak deviation of `p_L3` from `[-0.5, 1.5, 0]`; with either gain
-set here the vertical deviation stays below 0.1 m (see the report in the module docstring)."""),
+set here the vertical deviation stays below 0.1 m (see `docs/results/ch3.md` for the investigation)."""),
     md("""## Constant disturbance and the figure-8 (Fig. 3.4, 3.6, 3.9)"""),
     code("""fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-for ax, name, T in zip(axes, ["stab_222_dist", "fig8", "fig8_dist"], [T_STAB, T_TRACK, T_TRACK]):
-    for bw, lab, ls in [(S.GC_TUNED, "GC", "-"), (S.GC_BANDWIDTH, "GC_sep", "--")]:
-        st, tj = gc_run(name, bw, T)
+for ax, name in zip(axes, ["stab_222_dist", "fig8", "fig8_dist"]):
+    st = S.STUDIES[name]
+    for lab in labels:
+        tj = traj_of(name, lab)
         yd = np.asarray(jax.vmap(st.reference)(tj.t))
         e = np.linalg.norm(np.asarray(tj.x[:, 0:3]) - yd[:, 0:3], axis=1)
-        ax.semilogy(np.asarray(tj.t), e + 1e-6, ls, label=lab)
+        ax.semilogy(np.asarray(tj.t), e + 1e-6, label=lab)
     ax.set_title(name); ax.set_xlabel("t [s]"); ax.set_ylabel("|p_L - y_d| [m]"); ax.legend()
 plt.tight_layout(); plt.show()"""),
-    md("""## GC vs QSF table (same plant, same references)
-
-`comparison_table` rolls out every study with the GC and, if `jaxaero.control.qsf` can build the
-controllers, QSF_0/1/2. In quick mode only the GC rows over a short horizon are computed."""),
-    code("""if QUICK:
-    rows = []
-    for name in ["stab_222", "fig8"]:
-        st, tj = gc_run(name, S.GC_TUNED, T_STAB)
-        rows.append(dict(study=name, controller="GC", **S.metrics(tj, st)))
-else:
-    # Table 3.1 (rod mass): GC and GC_sep; the QSF needs p_L flat, i.e. m_C = 0 -> Table 4.1 below
-    rows = S.comparison_table(with_qsf=False)
-    rows += [dict(r, controller="GC_sep") for r in S.comparison_table(gains=S.gc_gains(S.GC_BANDWIDTH, p),
-                                                                        with_qsf=False)]
-print("Table 3.1 plant (m_C = 0.05 kg):")
-print(S.format_table(rows))"""),
-    md("""Same plant for both: Table 4.1 (m_C = 0, with the Table 3.1 drag, as Section 3.2's text says), all
-studies of one controller in one `vmap` (`ch3_gc.run_batch`). The QSF rows need `jaxaero.control.qsf`
-(skipped in quick mode: the QSF compiles slowly on a small CPU)."""),
-    code("""from jaxaero.models import sls
-p41 = sls.SLSParams.table_4_1()
-rows41 = []
-for ctrl, v, lab in ([("GC", 0, "GC")] + ([] if QUICK else [("QSF", 0, "QSF_0"), ("QSF", 1, "QSF_1"), ("QSF", 2, "QSF_2")])):
-    studies = ("stab_222",) if QUICK else tuple(S.STUDIES)
-    res = S.run_batch(ctrl, v, params=p41, studies=studies) if not QUICK else {
-        "stab_222": jax.jit(lambda: S.run_gc("stab_222", S.gc_gains(params=p41), params=p41, t_final=T_STAB))()}
-    rows41 += [dict(study=n, controller=lab, **S.metrics(tj, S.STUDIES[n])) for n, tj in res.items()]
-print("Table 4.1 plant (m_C = 0):")
-print(S.format_table(rows41))"""),
     md("""## Lee SE(3) control of the Chapter 6 quadrotor
 
 Hover from `p(0) = [1, 1, 0]` on the discretisation (6.24), and a yawing figure-8 with the flatness

@@ -6,9 +6,14 @@ gains, horizon, rates). :func:`run` builds the requested QSF variant from the QS
 
 Variants (Section 3.2): ``QSF0`` integral action + drag compensation, ``QSF1`` drag compensation only,
 ``QSF2`` neither (designed on the drag-free model). Gains: LQR with ``Q = blockdiag(Q1..Q4)``,
-``Q1 = Q2 = diag(100,100,100,1,1,1)``, ``Q3 = Q4 = I2``, ``R = 0.1 I4``; ``K_sigma = [2, 2, 0.5, 0.5]``
-(stabilisation) and ``[500, 500, 30, 30]`` (tracking). With our sign convention
-``v = y_d^(r) - K z~ - K_sigma sigma`` these positive integral gains are stabilising.
+``Q1 = Q2 = diag(100,100,100,1,1,1)``, ``Q3 = Q4 = I2``, ``R = 0.1 I4``. Integral action (QSF0): by
+default ``K`` and ``K_sigma`` come from one LQR on the chains augmented with the integrators
+(``integral_design="lqr"``, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`, ``q_sigma =
+(100, 100, 10, 10)``), because the thesis's ``K_sigma`` on the Section 3.2 ``K`` (``integral_design=
+"thesis"``, kept as the ``QSF0_th`` row of the table) is either very slow or unstable with the sign
+convention ``v = y_d^(r) - K z~ - K_sigma sigma``: ``[2, 2, 0.5, 0.5]`` (stabilisation) puts the slowest
+closed-loop pole of the 6-chains at -0.08 rad/s (12.5 s), ``[500, 500, 30, 30]`` (tracking) gives
+eigenvalues with real part +0.83 (x, y chains) and +0.34 (z, psi chains).
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import numpy as np
 from jaxaero import sim, trajectories
 
 __all__ = ["SLSScenario", "stabilization", "disturbed_stabilization", "tracking", "run", "metrics",
-           "VARIANTS", "quick", "lti_check"]
+           "VARIANTS", "TABLE_VARIANTS", "quick", "lti_check", "section_3_2_studies", "section_3_2_runs",
+           "section_3_2_table", "markdown_table", "integral_weight_sweep"]
 
 VARIANTS = ("QSF0", "QSF1", "QSF2")
 
@@ -48,7 +54,7 @@ class SLSScenario:
     dt: float = 1e-3
     control_dt: float = 1e-3
     params: Any = None  # SLSParams of the plant (default Table 3.1)
-    integral_design: str = "thesis"  # "thesis": K_sigma as given; "lqr": K and K_sigma from one augmented LQR
+    integral_design: str = "lqr"  # "lqr": K and K_sigma from one augmented LQR; "thesis": K_sigma as given
     q_sigma: tuple = (100.0, 100.0, 10.0, 10.0)
 
     def plant_params(self):
@@ -136,13 +142,22 @@ def output_error(scn: SLSScenario, traj: sim.Trajectory):
 
 def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict:
     """Peak |error|, steady-state |error| (mean over the last ``settle_fraction`` of the run) and RMSE,
-    per output ``[p_L1, p_L2, p_L3, psi]``; plus peak thrust and whether anything went singular/diverged."""
+    per output ``[p_L1, p_L2, p_L3, psi]``; plus the peak and minimum thrust (up to a divergence) and
+    whether (and first when) the controller flagged a singular point or the state diverged. Works for
+    any controller whose ``aux`` carries ``singular`` (the QSF's :class:`QSFInfo`, the GC's dict)."""
     e = np.asarray(output_error(scn, traj))
     n = e.shape[0]
     tail = e[int((1 - settle_fraction) * n):]
+    valid = np.asarray(traj.valid)
+    t = np.asarray(traj.t)
+    u = np.asarray(traj.u)[valid]  # inputs up to the divergence (the state is frozen after it)
+    aux = traj.aux
+    sing = aux.get("singular") if isinstance(aux, dict) else getattr(aux, "singular", None)
+    sing = np.zeros(len(t), bool) if sing is None else np.asarray(sing)
     return dict(peak=np.abs(e).max(0), steady=np.abs(tail).mean(0), rmse=np.sqrt((e ** 2).mean(0)),
-                peak_thrust=float(np.asarray(traj.u)[:, 0].max()),
-                singular=bool(np.any(np.asarray(traj.aux.singular))), diverged=bool(traj.diverged))
+                peak_thrust=float(u[:, 0].max()), min_thrust=float(u[:, 0].min()),
+                singular=bool(np.any(sing)), t_singular=float(t[np.argmax(sing)]) if sing.any() else None,
+                diverged=bool(traj.diverged), t_diverged=float(t[np.argmin(valid)]) if not valid.all() else None)
 
 
 def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50):
@@ -184,64 +199,180 @@ def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: 
     return ts, z, z_lti, float(np.abs(z - z_lti).max())
 
 
-def section_3_2_table(control_dt: float = 0.01, t_stab: Optional[float] = None,
-                      t_track: Optional[float] = None, progress=print) -> list:
-    """All Section 3.2 studies for QSF_0, QSF_1, QSF_2 with four compiles in all.
+#: Controllers of the Section 3.2 table. ``QSF0``: integral action (``K`` and ``K_sigma`` from one augmented
+#: LQR, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`) + drag compensation; ``QSF0_th``: the
+#: thesis's ``K_sigma`` (the study's ``SLSScenario.K_sigma``) on the Section 3.2 LQR gain + drag
+#: compensation; ``QSF1``: drag compensation only; ``QSF2``: neither (drag-free design model).
+TABLE_VARIANTS = ("QSF0", "QSF0_th", "QSF1", "QSF2")
 
-    Studies of one kind (stabilisation: from [2,2,2], from [-0.5,1.5,0], from [2,2,2] with the constant
-    disturbance; tracking: figure-8 without/with disturbance) differ only in data (initial state,
-    disturbance) and are vmapped; QSF_0 and QSF_1 share the design model and differ only in data
-    ``(K, K_sigma)`` (QSF_1 has ``K_sigma = 0``), so they are vmapped too; QSF_2 (drag-free design) is
-    a second program. Returns one dict of :func:`metrics` per (study, variant).
+
+def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float] = None) -> dict:
+    """The five Section 3.2 studies, grouped by reference: ``{"stab": [...], "track": [...]}``."""
+    return {"stab": [stabilization((2.0, 2.0, 2.0), t_stab), stabilization((-0.5, 1.5, 0.0), t_stab),
+                     disturbed_stabilization(t_stab)],
+            "track": [tracking(False, t_track), tracking(True, t_track)]}
+
+
+def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
+                     t_track: Optional[float] = None, params=None, groups=("stab", "track"),
+                     variants=TABLE_VARIANTS, progress=print) -> list:
+    """Roll out every (study, controller) pair of Section 3.2 with one compiled program per design
+    model: two compiles in all (one if ``variants`` excludes ``QSF2``).
+
+    The studies differ only in data: initial state, disturbance, and the reference, ``w * y_d8(t)`` with
+    ``w = 1`` for the figure-8 (3.52) and ``w = 0`` for the set point ``x = 0``; the QSF variants designed
+    on the same model (``QSF0``, ``QSF0_th``, ``QSF1``) differ only in ``(K, K_sigma)`` (``QSF1`` has
+    ``K_sigma = 0``). So every (variant, study) pair of a design model is one lane of a ``vmap``; all lanes
+    run the longest horizon and are cut to their own. ``params``: plant and design model (default
+    Table 3.1). Returns a list of ``dict(study=SLSScenario, variant=str, traj=Trajectory)``.
     """
     from jaxaero.control import qsf  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
 
-    p = sls.SLSParams.table_3_1()
-    groups = [("stab", [stabilization((2.0, 2.0, 2.0), t_stab), stabilization((-0.5, 1.5, 0.0), t_stab),
-                        disturbed_stabilization(t_stab)]),
-              ("track", [tracking(False, t_track), tracking(True, t_track)])]
+    for v in variants:
+        if v not in TABLE_VARIANTS:
+            raise ValueError(f"variant {v!r} is invalid: must be one of {TABLE_VARIANTS}")
+    p = sls.SLSParams.table_3_1() if params is None else params
+    allg = section_3_2_studies(t_stab, t_track)
+    scns = [s for g in groups for s in allg[g]]
+    T = max(s.t_final for s in scns)
+    K = np.asarray(qsf.sls_full_lqr_gain())
+    K0, ks0 = qsf.sls_full_lqr_integral_gain(scns[0].q_sigma)
+
+    def gains(v, s):
+        return {"QSF0": (K0, ks0), "QSF0_th": (K, np.asarray(s.K_sigma, float)),
+                "QSF1": (K, np.zeros(4)), "QSF2": (K, np.zeros(4))}[v]
+
+    def weight(s):
+        if s.reference is trajectories.figure8_sls:
+            return 1.0
+        ts = jnp.array([0.0, 1.3, 7.1])
+        if np.abs(np.asarray(jax.vmap(s.reference)(ts))).max() == 0.0:
+            return 0.0
+        raise ValueError(f"{s.name}: reference must be the figure-8 (3.52) or the origin set point")
+
+    out = []
+    for design in (True, False):
+        vs = [v for v in variants if (v != "QSF2") == design]
+        if not vs:
+            continue
+        qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)  # concrete QSFA run (cached) before tracing
+        lanes = [(v, s) for v in vs for s in scns]
+        Ks = jnp.stack([jnp.asarray(gains(v, s)[0]) for v, s in lanes])
+        KSs = jnp.stack([jnp.asarray(gains(v, s)[1]) for v, s in lanes])
+        W = jnp.asarray([weight(s) for _, s in lanes])
+        X0 = jnp.stack([jnp.asarray(s.x0) for _, s in lanes])
+        FE = jnp.stack([jnp.zeros(3) if s.f_e is None else jnp.asarray(s.f_e) for _, s in lanes])
+        TE = jnp.stack([jnp.zeros(3) if s.tau_e is None else jnp.asarray(s.tau_e) for _, s in lanes])
+
+        def one(Kv, ksv, w, x0, fe, te, design=design):
+            ctrl = qsf.full_system_qsf(p, Kv, ksv, drag=design)
+            ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
+            plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
+            return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
+
+        progress(f"{vs} x {len(scns)} studies ({len(lanes)} lanes in one vmap), {T:g} s, "
+                 f"QSF every {control_dt * 1e3:g} ms, RK4 {dt * 1e3:g} ms ...")
+        trajs = jax.jit(jax.vmap(one))(Ks, KSs, W, X0, FE, TE)
+        for li, (v, s) in enumerate(lanes):
+            n = int(round(s.t_final / control_dt))
+            tj = jax.tree_util.tree_map(lambda a, li=li: a[li], trajs)
+            tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n],
+                                aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux), valid=tj.valid[:n],
+                                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final)
+            out.append(dict(study=s, variant=v, traj=tj))
+    return out
+
+
+def section_3_2_table(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
+                      t_track: Optional[float] = None, params=None, progress=print) -> list:
+    """:func:`metrics` of every (study, controller) of :func:`section_3_2_runs`, printed as they come."""
     rows = []
-    for gname, scns in groups:
-        s0 = scns[0]
-        X0 = jnp.stack([jnp.asarray(s.x0) for s in scns])
-        FE = jnp.stack([jnp.zeros(3) if s.f_e is None else jnp.asarray(s.f_e) for s in scns])
-        TE = jnp.stack([jnp.zeros(3) if s.tau_e is None else jnp.asarray(s.tau_e) for s in scns])
-        K = jnp.asarray(qsf.sls_full_lqr_gain())
-        if s0.integral_design == "lqr":
-            K0, ks0 = qsf.sls_full_lqr_integral_gain(s0.q_sigma)
-            K0, ks0 = jnp.asarray(K0), jnp.asarray(ks0)
-        else:
-            K0, ks0 = K, jnp.asarray(s0.K_sigma, float)
-        for design, variants in [(True, [("QSF0", K0, ks0), ("QSF1", K, jnp.zeros(4))]),
-                                 (False, [("QSF2", K, jnp.zeros(4))])]:
-            qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)  # concrete QSFA run (cached) before tracing
-
-            def one(Kv, ksv, x0, fe, te, design=design):
-                ctrl = qsf.full_system_qsf(p, Kv, ksv, drag=design)
-                plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)
-                return sim.simulate(plant_fn, ctrl.controller(s0.reference, control_dt), x0, s0.t_final, s0.dt,
-                                    control_dt=control_dt)
-
-            Ks = jnp.stack([v[1] for v in variants])
-            KSs = jnp.stack([v[2] for v in variants])
-            progress(f"{gname}: {[v[0] for v in variants]} x {len(scns)} studies, {s0.t_final:g} s ...")
-            run = jax.jit(jax.vmap(lambda Kv, ksv: jax.vmap(lambda a, b, c: one(Kv, ksv, a, b, c))(X0, FE, TE)))
-            trajs = run(Ks, KSs)
-            for vi, (vname, _, _) in enumerate(variants):
-                for si, s in enumerate(scns):
-                    tr = jax.tree_util.tree_map(lambda a: a[vi, si], trajs)
-                    m = metrics(s, tr)
-                    m.update(study=s.name, variant=vname)
-                    rows.append(m)
-                    progress(f"  {vname:5s} {s.name:45s} peak {np.round(m['peak'], 3)} steady "
-                             f"{np.round(m['steady'], 4)} rmse {np.round(m['rmse'], 3)} "
-                             f"singular={m['singular']} diverged={m['diverged']}")
+    for r in section_3_2_runs(control_dt, dt, t_stab, t_track, params, progress=progress):
+        m = metrics(r["study"], r["traj"])
+        m.update(study=r["study"].name, variant=r["variant"])
+        rows.append(m)
+        progress(f"  {m['variant']:7s} {m['study']:42s} peak {np.round(m['peak'], 3)} steady "
+                 f"{np.round(m['steady'], 4)} rmse {np.round(m['rmse'], 3)} min thrust {m['min_thrust']:.2f} "
+                 f"singular={m['singular']} diverged={m['diverged']} (t={m['t_diverged']})")
     return rows
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt]
+def integral_weight_sweep(q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0.1, 0.1), (0.1, 0.1, 0.01, 0.01)),
+                          control_dt: float = 0.01, dt: float = 2e-3, t_final: float = 20.0, params=None) -> list:
+    """QSF_0 with the augmented-LQR integral design for several integrator weights ``q_sigma`` on the two
+    disturbed studies (stabilisation from [2,2,2], figure-8), all lanes in one ``vmap``.
+
+    Returns one :func:`metrics` dict per (q_sigma, study) with ``q_sigma``, ``K_sigma``, ``K1`` (the
+    p_L1 row of ``K`` on its chain) and ``max_tilt_deg`` (max over the run, up to a divergence, of the
+    angle between the thrust axis and the vertical).
+    """
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_3_1() if params is None else params
+    g = section_3_2_studies(t_final, t_final)
+    scns = [g["stab"][2], g["track"][1]]
+    lanes = [(q, s) for q in q_sigmas for s in scns]
+    gains = [qsf.sls_full_lqr_integral_gain(q) for q, _ in lanes]
+    qsf.full_system_qsf(p, gains[0][0], jnp.zeros(4))  # concrete QSFA run (cached)
+    W = jnp.asarray([1.0 if s.reference is trajectories.figure8_sls else 0.0 for _, s in lanes])
+
+    def one(K, ks, w, x0, fe, te):
+        c = qsf.full_system_qsf(p, K, ks)
+        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
+        f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
+        return sim.simulate(f, c.controller(ref, control_dt), x0, t_final, dt, control_dt=control_dt)
+
+    trs = jax.jit(jax.vmap(one))(jnp.stack([jnp.asarray(k) for k, _ in gains]),
+                                 jnp.stack([jnp.asarray(ks) for _, ks in gains]), W,
+                                 jnp.stack([jnp.asarray(s.x0) for _, s in lanes]),
+                                 jnp.stack([jnp.asarray(s.f_e) for _, s in lanes]),
+                                 jnp.stack([jnp.asarray(s.tau_e) for _, s in lanes]))
+    rows = []
+    for i, ((q, s), (K, ks)) in enumerate(zip(lanes, gains)):
+        tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
+        m = metrics(s, tj)
+        x = np.asarray(tj.x)
+        v = np.asarray(tj.valid)
+        k = int(np.argmin(v)) if not v.all() else len(v)
+        m.update(study=s.name, q_sigma=q, K_sigma=np.asarray(ks), K1=np.asarray(K)[0, :6],
+                 max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()))
+        rows.append(m)
+    return rows
+
+
+def markdown_table(rows: list, study: str) -> str:
+    """One markdown table (peak, steady-state, RMS error of ``p_L1, p_L2, p_L3, psi`` per controller) of
+    the :func:`metrics` rows (with ``study`` and ``variant`` keys) of one study."""
+    f = lambda a: " / ".join(f"{v:.3g}" for v in a)  # noqa: E731
+    out = [f"| controller | peak abs error p_L1 / p_L2 / p_L3 [m] / psi [rad] | steady-state (last 25 %) | RMSE | "
+           f"thrust min..max [N] | notes |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["study"] != study:
+            continue
+        notes = []
+        if r["diverged"]:
+            notes.append(f"diverged at {r['t_diverged']:.2f} s (errors after it frozen)")
+        if r["singular"]:
+            notes.append(f"singular flag from {r['t_singular']:.2f} s")
+        out.append(f"| {r['variant']} | {f(r['peak'])} | {f(r['steady'])} | {f(r['rmse'])} | "
+                   f"{r['min_thrust']:.1f}..{r['peak_thrust']:.1f} | {'; '.join(notes)} |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma
     import sys
 
     jax.config.update("jax_enable_x64", True)
-    section_3_2_table(float(sys.argv[1]) if len(sys.argv) > 1 else 0.01)
+    if len(sys.argv) > 1 and sys.argv[1] == "qsigma":
+        for r in integral_weight_sweep():
+            print(f"q_sigma {str(r['q_sigma']):26s} K_sigma {np.round(r['K_sigma'], 3)} K1 {np.round(r['K1'], 1)} "
+                  f"{r['study'][:40]:40s} peak {np.round(r['peak'][:3], 2)} steady {np.round(r['steady'][:3], 3)} "
+                  f"max tilt {r['max_tilt_deg']:.0f} deg thrust {r['min_thrust']:.1f}..{r['peak_thrust']:.1f} "
+                  f"diverged={r['diverged']} (t={r['t_diverged']})")
+        sys.exit(0)
+    rows = section_3_2_table(float(sys.argv[1]) if len(sys.argv) > 1 else 0.01,
+                             float(sys.argv[2]) if len(sys.argv) > 2 else 1e-3)
+    for name in dict.fromkeys(r["study"] for r in rows):
+        print(f"\n### {name}\n\n" + markdown_table(rows, name))

@@ -15,8 +15,10 @@ name                   initial state                reference               dist
 with ``f_e = [5, 5, 10] N``, ``tau_e = [1, 0, 0] N m`` applied as in (2.16) (``-f_e`` on the quadrotor CoM,
 ``-tau_e`` on its body). The thesis does not print the initial state of the tracking runs; here the
 SLS starts at rest at the reference's initial point (``p_L = y_d(0)``, hanging load, level, yaw 0).
-If the lead's ``jaxaero.scenarios.ch3`` defines the Section 3.2 data, :func:`qsf_controller` takes
-the LQR weights and ``K_sigma`` from it.
+These are the studies of :func:`jaxaero.scenarios.ch3.section_3_2_studies` (same data, checked in
+``tests/scenarios/test_ch3_scenarios.py``); :func:`gc_vs_qsf` puts the GC and QSF_0/QSF_0_th/QSF_1/QSF_2
+rows side by side (QSF rows from :func:`jaxaero.scenarios.ch3.section_3_2_runs`), and
+``docs/results/ch3.md`` has the tables, one per study, with the analysis.
 
 GC gains. The thesis tuned its GC "by trial and error in an effort to match the transient performance
 of the QSF" and does not print the gains. Here the match is made explicit: :func:`tune_gc` fits the
@@ -70,7 +72,8 @@ from jaxaero.control import geometric as G
 
 __all__ = ["Study", "STUDIES", "F_E", "TAU_E", "K_SIGMA_STAB", "K_SIGMA_TRACK", "initial_state", "sls_params", "gc_model", "GC_TUNED", "GC_BANDWIDTH",
            "gc_gains", "plant", "run_gc", "qsf_target_response", "tune_gc", "metrics", "qsf_controller",
-           "run_qsf", "run_batch", "comparison_table", "format_table", "gain_sensitivity"]
+           "run_qsf", "run_batch", "comparison_table", "format_table", "gain_sensitivity", "gc_vs_qsf",
+           "markdown_tables", "CH3_ORDER", "bandwidth_sweep"]
 
 F_E = (5.0, 5.0, 10.0)       # N, (2.16a), Section 3.2.1
 TAU_E = (1.0, 0.0, 0.0)      # N m, (2.16b)
@@ -295,6 +298,39 @@ def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_fina
     return res
 
 
+def bandwidth_sweep(w_x=(0.6, 1.0, 1.5, 2.0, 3.0), w_q=(2.0, 4.0, 8.0), *, base=None, t_final: float = 20.0,
+                    dt: float = 4e-3, params=None):
+    """Peak ``p_L3`` deviation from ``[-0.5, 1.5, 0]`` (``stab_m05``) over a grid of the GC's horizontal
+    position bandwidth ``w_x`` and cable bandwidth ``w_q`` (the other loop parameters from ``base``,
+    default :data:`GC_TUNED`), all in one ``vmap``; also whether ``stab_222`` settles.
+
+    Returns a dict of numpy arrays of shape ``(len(w_x), len(w_q))``: ``peak_e3_m05`` [m],
+    ``peak_e3_222`` [m] (beyond the initial 2 m), ``osc_222`` (peak-to-peak of ``|p_L|`` over the last
+    quarter, m), ``diverged`` (either study).
+    """
+    p = sls_params() if params is None else params
+    b = np.asarray(GC_TUNED if base is None else base, float)
+    grid = np.array([[wx, b[1], b[2], b[3], wq, b[5], b[6], b[7]] for wx in w_x for wq in w_q])
+    s222, sm05 = STUDIES["stab_222"], STUDIES["stab_m05"]
+    pl = plant(p, False)
+    x222, xm05 = initial_state(s222), initial_state(sm05)
+
+    def one(bw):
+        g = gc_gains(tuple(bw[i] for i in range(8)), p)
+        ctrl = G.sls_geometric_controller(gc_model(p), g, s222.reference)
+        a = sim.simulate(pl, ctrl, x222, t_final, dt, control_dt=dt)
+        c = sim.simulate(pl, ctrl, xm05, t_final, dt, control_dt=dt)
+        q = a.x.shape[0] // 4
+        en = jnp.linalg.norm(a.x[-q:, 0:3], axis=1)
+        return dict(peak_e3_m05=jnp.max(jnp.abs(c.x[:, 2])),
+                    peak_e3_222=jnp.maximum(jnp.max(jnp.abs(a.x[:, 2])) - 2.0, 0.0),
+                    osc_222=jnp.max(en) - jnp.min(en), diverged=a.diverged | c.diverged)
+
+    out = jax.jit(jax.vmap(one))(jnp.asarray(grid))
+    shp = (len(w_x), len(w_q))
+    return {k: np.asarray(v).reshape(shp) for k, v in out.items()}
+
+
 # ----------------------------------------------------------------------------------------------
 # metrics and the comparison table
 
@@ -332,50 +368,40 @@ K_SIGMA_STAB = (2.0, 2.0, 0.5, 0.5)          # Section 3.2.1
 K_SIGMA_TRACK = (500.0, 500.0, 30.0, 30.0)   # Section 3.2.2
 
 
+def _qsf_gains(variant: int):
+    """``(K, K_sigma or None)`` of QSF_variant, as in :mod:`jaxaero.scenarios.ch3`: QSF_0 takes ``K`` and
+    ``K_sigma`` from the augmented LQR (:func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`, the
+    thesis's ``K_sigma`` being too slow or unstable, see ch3's docstring), QSF_1/QSF_2 the Section 3.2 LQR
+    gain without integral action."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.scenarios import ch3  # noqa: PLC0415
+
+    if variant == 0:
+        K, ks = qsf.sls_full_lqr_integral_gain(ch3.SLSScenario.q_sigma)
+        return K, ks
+    return qsf.sls_full_lqr_gain(), None
+
+
 def qsf_controller(study: Study, variant: int = 0, params=None, control_dt: float = 4e-3):
-    """QSF_0/1/2 of Section 3.2 for a study (a :class:`jaxaero.sim.Controller`), or None.
+    """QSF_0/1/2 of Section 3.2 for a study (a :class:`jaxaero.sim.Controller`).
 
     QSF_0: integral action + drag compensation; QSF_1: drag compensation only; QSF_2: neither
-    (Section 3.2.1). Gains: the Section 3.2 LQR gain (``jaxaero.control.qsf.sls_full_lqr_gain``) and
-    ``K_sigma = [2, 2, 0.5, 0.5]`` (stabilisation) or ``[500, 500, 30, 30]`` (tracking). If the lead's
-    ``jaxaero.scenarios.ch3`` provides ``qsf_controller(study_name, variant, ...)`` it is used instead.
-    Returns None when ``jaxaero.control.qsf`` is not importable.
+    (Section 3.2.1); gains :func:`_qsf_gains`.
     """
-    try:
-        from jaxaero.scenarios import ch3  # noqa: PLC0415
+    from jaxaero.control import qsf  # noqa: PLC0415
 
-        fn = getattr(ch3, "qsf_controller", None)
-    except Exception:  # noqa: BLE001 - the module may not exist yet
-        fn = None
-    if callable(fn):
-        return fn(study.name, variant)
-    try:
-        from jaxaero.control import qsf  # noqa: PLC0415
-    except Exception:  # noqa: BLE001
-        return None
     p = sls_params() if params is None else params
-    K = qsf.sls_full_lqr_gain()
-    ks = K_SIGMA_TRACK if study.p_L0 is None else K_SIGMA_STAB
-    try:
-        ctrl = qsf.full_system_qsf(p, K, ks if variant == 0 else None, drag=variant in (0, 1))
-    except ValueError as e:
-        # e.g. Table 3.1 (m_C > 0): p_L is not a flat output, the QSFA finds other chains than (6,6,2,2)
-        import warnings  # noqa: PLC0415
-
-        warnings.warn(f"QSF_{variant} not available for these parameters: {e}", stacklevel=2)
-        return None
-    return ctrl.controller(study.reference, control_dt)
+    K, ks = _qsf_gains(variant)
+    return qsf.full_system_qsf(p, K, ks, drag=variant in (0, 1)).controller(study.reference, control_dt)
 
 
 def run_qsf(study: Study | str, variant: int = 0, *, params=None, dt: float = 2e-3,
             control_dt: float = 4e-3) -> Optional[sim.Trajectory]:
     """Roll out QSF_variant on the same plant as :func:`run_gc` (jitted here: the QSF is built from
-    concrete parameters, outside jit); None if no QSF is available."""
+    concrete parameters, outside jit)."""
     study = STUDIES[study] if isinstance(study, str) else study
     p = sls_params() if params is None else params
     ctrl = qsf_controller(study, variant, p, control_dt)
-    if ctrl is None:
-        return None
     x0 = initial_state(study)
     return jax.jit(lambda: sim.simulate(plant(p, study.disturbed), ctrl, x0, study.t_final, dt,
                                         control_dt=control_dt))()
@@ -387,27 +413,27 @@ def run_batch(controller: str = "GC", variant: int = 0, *, params=None, studies=
 
     The studies differ only in data (initial state, reference weight ``w`` in ``w * figure8(t)``,
     disturbance on/off, ``K_sigma``), so they batch; each runs ``max(t_final)`` and is cut to its own
-    horizon. ``controller``: ``"GC"`` (``gains``, default :func:`gc_gains`) or ``"QSF"`` (QSF_variant,
-    built inside the batch from the QSFA structure cached on the first, concrete build). Returns {} if
-    the QSF is unavailable.
+    horizon. ``controller``: ``"GC"`` (``gains``, default :func:`gc_gains`) or ``"QSF"`` (QSF_variant with
+    the gains of :func:`_qsf_gains`, built inside the batch from the QSFA structure cached on the first,
+    concrete build). ``studies``: names of :data:`STUDIES` or :class:`Study` objects. Returns {} if the
+    QSF is unavailable.
     """
     from jaxaero.models import sls  # noqa: PLC0415
 
     p = sls_params() if params is None else params
-    sts = [STUDIES[n] for n in studies]
+    sts = [STUDIES[n] if isinstance(n, str) else n for n in studies]
     T = max(st.t_final for st in sts)
     x0 = jnp.stack([initial_state(st) for st in sts])
     w = jnp.asarray([0.0 if st.p_L0 is not None else 1.0 for st in sts])
     dist = jnp.asarray([1.0 if st.disturbed else 0.0 for st in sts])
-    ks = jnp.asarray([K_SIGMA_TRACK if st.p_L0 is None else K_SIGMA_STAB for st in sts])
     if any(st.reference not in (_ORIGIN, tr.figure8_sls) for st in sts):
         raise ValueError("run_batch: studies must use the origin set point or figure8_sls")
     if controller == "QSF":
         try:
             from jaxaero.control import qsf  # noqa: PLC0415
 
-            K = qsf.sls_full_lqr_gain()
-            qsf.full_system_qsf(p, K, K_SIGMA_STAB if variant == 0 else None, drag=variant in (0, 1))  # cache
+            K, ks0 = _qsf_gains(variant)
+            qsf.full_system_qsf(p, K, ks0, drag=variant in (0, 1))  # cache
         except Exception:  # noqa: BLE001 - not importable, or no (6,6,2,2) structure for these params
             return {}
     elif controller != "GC":
@@ -415,17 +441,16 @@ def run_batch(controller: str = "GC", variant: int = 0, *, params=None, studies=
     g0 = gc_gains(params=p) if gains is None else gains
     fe0, te0 = jnp.asarray(F_E), jnp.asarray(TAU_E)
 
-    def one(x0_, w_, d_, ks_):
+    def one(x0_, w_, d_):
         ref = lambda t: w_ * tr.figure8_sls(t)  # noqa: E731
         pl = lambda t, x, u: sls.full_dynamics(x, u, p, d_ * fe0, d_ * te0)  # noqa: E731
         if controller == "GC":
             ctrl = G.sls_geometric_controller(gc_model(p), g0, ref)
         else:
-            ctrl = qsf.full_system_qsf(p, K, ks_ if variant == 0 else None,
-                                       drag=variant in (0, 1)).controller(ref, control_dt)
+            ctrl = qsf.full_system_qsf(p, K, ks0, drag=variant in (0, 1)).controller(ref, control_dt)
         return sim.simulate(pl, ctrl, x0_, T, dt, control_dt=control_dt)
 
-    trajs = jax.jit(jax.vmap(one))(x0, w, dist, ks)
+    trajs = jax.jit(jax.vmap(one))(x0, w, dist)
     out = {}
     for i, st in enumerate(sts):
         n = int(round(st.t_final / control_dt))
@@ -457,6 +482,67 @@ def comparison_table(studies=tuple(STUDIES), gains=None, with_qsf: bool = True, 
                 if tq is not None:
                     rows.append(dict(study=name, controller=f"QSF_{v}", **metrics(tq, st)))
     return rows
+
+
+#: ch3's Section 3.2 studies (:func:`jaxaero.scenarios.ch3.section_3_2_studies`) in their order, by name here
+CH3_ORDER = {"stab": ("stab_222", "stab_m05", "stab_222_dist"), "track": ("fig8", "fig8_dist")}
+
+
+def gc_vs_qsf(*, dt: float = 2e-3, control_dt: float = 4e-3, params=None, gains=None,
+              t_stab: Optional[float] = None, t_track: Optional[float] = None,
+              qsf_variants=None, gc_labels=(("GC", None),), groups=("stab", "track"),
+              progress=print) -> list[dict]:
+    """GC against QSF_0/QSF_0_th/QSF_1/QSF_2 on every Section 3.2 study: same plant (``params``, default
+    Table 3.1), same references, initial states and disturbances, same RK4 step ``dt`` and controller
+    period ``control_dt`` (zero-order hold) for every controller.
+
+    The QSF rows come from :func:`jaxaero.scenarios.ch3.section_3_2_runs` (one source for both tables);
+    the GC rows from :func:`run_batch`. ``groups``: ``"stab"`` and/or ``"track"`` studies. ``gc_labels``: ``(label, bandwidths or None)`` pairs (None:
+    :data:`GC_TUNED`). Returns one row per (study, controller): ``study`` (name in :data:`STUDIES`),
+    ``variant`` (controller label), the :func:`jaxaero.scenarios.ch3.metrics` keys (peak, steady, rmse per
+    output, thrust range, singular/diverged with times), ``gc`` (this module's :func:`metrics`) and
+    ``traj`` (the :class:`jaxaero.sim.Trajectory`).
+    """
+    from jaxaero.scenarios import ch3  # noqa: PLC0415
+
+    p = sls_params() if params is None else params
+    qsf_variants = ch3.TABLE_VARIANTS if qsf_variants is None else qsf_variants
+    scns = ch3.section_3_2_studies(t_stab, t_track)
+    by_name = {n: s for g in CH3_ORDER for n, s in zip(CH3_ORDER[g], scns[g])}
+    rows = []
+    for label, bw in gc_labels:
+        g = gc_gains(bw, p) if gains is None or bw is not None else gains
+        for gname in groups:
+            sts = [dataclasses.replace(STUDIES[n], t_final=by_name[n].t_final) for n in CH3_ORDER[gname]]
+            progress(f"{label}: {gname} studies ({sts[0].t_final:g} s) ...")
+            res = run_batch("GC", params=p, studies=sts, gains=g, dt=dt, control_dt=control_dt)
+            for st in sts:
+                tj = res[st.name]
+                rows.append(dict(study=st.name, variant=label, gc=metrics(tj, st), traj=tj,
+                                 **ch3.metrics(by_name[st.name], tj)))
+    if qsf_variants:
+        name_of = {s.name: n for n, s in by_name.items()}
+        for r in ch3.section_3_2_runs(control_dt, dt, t_stab, t_track, p, groups=groups, variants=qsf_variants,
+                                      progress=progress):
+            n = name_of[r["study"].name]
+            rows.append(dict(study=n, variant=r["variant"], gc=metrics(r["traj"], STUDIES[n]), traj=r["traj"],
+                             **ch3.metrics(r["study"], r["traj"])))
+    order = {n: i for i, n in enumerate(STUDIES)}
+    rows.sort(key=lambda r: order[r["study"]])
+    return rows
+
+
+def markdown_tables(rows: list[dict]) -> str:
+    """One markdown table per study of :func:`gc_vs_qsf` rows (peak, steady-state, RMSE per controller)."""
+    from jaxaero.scenarios import ch3  # noqa: PLC0415
+
+    out = []
+    for n in dict.fromkeys(r["study"] for r in rows):
+        st = STUDIES[n]
+        out.append(f"### {n} ({st.figure})\n\n" + ch3.markdown_table(rows, n))
+        out.append("\npeak p_L3 deviation beyond its initial value [m]: " + ", ".join(
+            f"{r['variant']} {r['gc']['peak_dev3_beyond_start']:.3f}" for r in rows if r["study"] == n))
+    return "\n\n".join(out)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -494,5 +580,26 @@ if __name__ == "__main__":  # pragma: no cover - manual tuning / table entry poi
     elif len(sys.argv) > 1 and sys.argv[1] == "tune":
         bw, hist = tune_gc()
         print("GC_TUNED =", tuple(np.round(bw, 4)), "loss", hist[0], "->", hist[-1])
+    elif len(sys.argv) > 1 and sys.argv[1] == "sweep":
+        wx, wq = (0.6, 1.0, 1.5, 2.0, 3.0), (2.0, 4.0, 8.0)
+        r = bandwidth_sweep(wx, wq)
+        print("peak |p_L3| from [-0.5, 1.5, 0] [m] (rows w_x, columns w_q; other loops of GC_TUNED)")
+        print("w_x \\ w_q", wq)
+        for i, w in enumerate(wx):
+            print(f"{w:5.2f}", " ".join(f"{v:7.3f}{'*' if r['diverged'][i, j] else ('~' if r['osc_222'][i, j] > 0.05 else ' ')}"
+                                        for j, v in enumerate(r["peak_e3_m05"][i])))
+        print("(* diverged, ~ stab_222 still oscillates over the last quarter by > 5 cm)")
+    elif len(sys.argv) > 1 and sys.argv[1] == "table41":
+        # Table 4.1 plant (m_C = 0, lighter: 14.6 N weight against the 10 N upward disturbance)
+        from jaxaero.models import sls  # noqa: E402
+
+        rows = gc_vs_qsf(params=sls.SLSParams.table_4_1(), groups=("stab",))
+        print(markdown_tables(rows))
     else:
-        print(format_table(comparison_table()))
+        # python -m jaxaero.scenarios.ch3_gc [control_dt [dt]]: GC, GC_sep and the QSFs, Table 3.1 plant
+        cdt = float(sys.argv[1]) if len(sys.argv) > 1 else 4e-3
+        dt_ = float(sys.argv[2]) if len(sys.argv) > 2 else 2e-3
+        rows = gc_vs_qsf(dt=dt_, control_dt=cdt, gc_labels=(("GC", None), ("GC_sep", GC_BANDWIDTH)))
+        print(markdown_tables(rows))
+        print()
+        print(format_table([dict(r, controller=r["variant"], **r["gc"]) for r in rows]))
