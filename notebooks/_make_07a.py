@@ -101,18 +101,19 @@ ax[1].semilogy(tra.t, err + 1e-16); ax[1].set_title("|p_L error| [m]"); ax[0].se
 
 md("""
 The same inputs on the **Gazebo** bodies (rod 0.01 kg, load with inertia) show the model error that the
-controllers designed on Table 3.1 face in the SITL runs:
+controllers designed on Table 3.1 face in the SITL runs (skipped in quick mode: one more MJX compile):
 """)
 
 code("""
-plg = P.MJXSLSPlant(P.SLSBodyParams.gazebo(), actuation="wrench", dt=dt)
-# same total weight: scale the thrust to the Gazebo mass so both hover
-scale = plg.total_mass() / float(p.m_Q + p.m_L + p.m_C)
-ctrl_g = lambda t, y: ctrl(t, y) * jnp.array([scale, 1.0, 1.0, 1.0])
-trg = jax.jit(lambda: sim.simulate(plg.discrete, ctrl_g, plg.from_analytic(xa0), T, dt, control_dt=cdt))()
-xg = jax.vmap(lambda x: plg.to_analytic(x)[0])(trg.x)
-print(f"max |p_L(Gazebo bodies) - p_L(2.14)| = {np.max(np.linalg.norm(np.asarray(xg[:, :3] - tra.x[:, :3]), axis=1)):.3e} m, "
-      f"max |alpha, beta| difference = {np.max(np.abs(np.asarray(xg[:, 3:5] - tra.x[:, 3:5]))):.3e} rad")
+if not QUICK:
+    plg = P.MJXSLSPlant(P.SLSBodyParams.gazebo(), actuation="wrench", dt=dt)
+    # same total weight: scale the thrust to the Gazebo mass so both hover
+    scale = plg.total_mass() / float(p.m_Q + p.m_L + p.m_C)
+    ctrl_g = lambda t, y: ctrl(t, y) * jnp.array([scale, 1.0, 1.0, 1.0])
+    trg = jax.jit(lambda: sim.simulate(plg.discrete, ctrl_g, plg.from_analytic(xa0), T, dt, control_dt=cdt))()
+    xg = jax.vmap(lambda x: plg.to_analytic(x)[0])(trg.x)
+    print(f"max |p_L(Gazebo bodies) - p_L(2.14)| = {np.max(np.linalg.norm(np.asarray(xg[:, :3] - tra.x[:, :3]), axis=1)):.3e} m, "
+          f"max |alpha, beta| difference = {np.max(np.abs(np.asarray(xg[:, 3:5] - tra.x[:, 3:5]))):.3e} rad")
 """)
 
 md("""
@@ -122,7 +123,9 @@ At hover all rotors spin at Omega_h; the per-rotor drag then acts like a lumped 
 horizontal axes (C_D = 0.000175 of Section 3.3.1), while the analytic model uses D = diag(0.49, 0.24, 0)
 kg/s, a drag moment A R^T v and rotational damping B = diag(0.9, 0.9, 0.01) N m s. The Iris rotors lie in
 the CoM plane, so per-rotor drag gives no roll/pitch moment and no roll/pitch damping. This mismatch is
-the cause the thesis gives for the small steady-state errors in Fig. 3.16.
+the cause the thesis gives for the small steady-state errors in Fig. 3.16. The per-rotor model is
+`jaxaero.models.rotors.rotor_wrench`, the same function the MJX plant applies (rolling moment
+`-sigma_i Omega_i C_R v_perp`: physical sign, derived in `jaxaero.models.rotors`).
 """)
 
 code("""
@@ -137,51 +140,125 @@ for k, v in out.items():
 md("""
 ## 4. SITL studies in MJX
 
-Scenario data live in `jaxaero.scenarios.sitl.SCENARIOS` (QSF_0 stabilisation, wind, figure-8, QSF_0 vs
-QSF_2, the outer-loop QSF with the PX4-style attitude loop). Building the full-system QSF by the QSFA and
-compiling it with the MJX plant takes minutes on a CPU, so this section runs only outside quick mode.
+Scenario data live in `jaxaero.scenarios.sitl.SCENARIOS`; `sitl.run_all()` runs them all (QSF_0/QSF_1
+studies vmapped in one program, QSF_2 in a second, the outer-loop QSF with the PX4-style attitude loop at
+50/250 Hz in a third) and `sitl.markdown_table` gives the table of `docs/results/sitl.md`. Building the
+full-system QSF and compiling it with the MJX plant takes minutes on a CPU, so in quick mode this
+notebook plots the trajectories saved by `python -m jaxaero.scenarios.sitl docs/results/sitl_runs.npz`
+if that file exists, and otherwise skips the plots; outside quick mode it runs the studies itself.
+
+Choices (see `jaxaero.scenarios.sitl`): set-point runs start at rest 1 m off in n1, n2 and 0.2 m below
+the set point (from 1 m below, the QSF asks 23.5 N of the 20 N the rotors give: `stab_qsf0_far`); the
+figure-8 starts on the reference with its velocity; drag C_D = 0.000175, C_R = 1e-6 on in every run.
+""")
+
+code("""
+import pathlib
+import jaxaero
+saved = pathlib.Path(jaxaero.__file__).resolve().parents[1] / "docs" / "results" / "sitl_runs.npz"
+R = None
+if not QUICK:
+    res = sitl.run_all(save=None, progress=lambda s: None)
+    print(sitl.markdown_table(res))
+    R = res["arrays"]
+if R is None and saved.exists():
+    R = dict(np.load(saved))
+    print("plotting", saved)
+if R is None:
+    print("quick mode: no saved SITL runs; run `python -m jaxaero.scenarios.sitl docs/results/sitl_runs.npz`")
+""")
+
+code("""
+def err(name):
+    return R[f"{name}/xa"][:, :3] - R[f"{name}/yd"][:, :3]
+
+if R is not None:
+    lab = ["n1", "n2", "n3"]
+    fig, ax = plt.subplots(2, 3, figsize=(14, 6))
+    t = R["stab_qsf0/t"]
+    ax[0, 0].plot(t, err("stab_qsf0"), label=lab); ax[0, 0].plot(t, err("stab_qsf0_lqr"), ":")
+    ax[0, 0].set_title("Fig. 3.13: QSF_0 p_L - y_d [m] (dotted: augmented-LQR integral)"); ax[0, 0].legend()
+    ax[0, 1].plot(t, np.rad2deg(R["stab_qsf0/xa"][:, 3:8])); ax[0, 1].set_title("alpha, beta, eta [deg]")
+    ax[0, 2].plot(t, R["stab_qsf0/u"][:, 0]); ax[0, 2].axhline(20.0, color="k", ls=":"); ax[0, 2].set_title("Fig. 3.14: u_bar [N] (max 20 N)")
+    ax[1, 0].plot(t, R["stab_qsf0/u"][:, 1:]); ax[1, 0].set_title("tau [N m]")
+    ax[1, 1].plot(t, R["stab_qsf0_far/u"][:, 0]); ax[1, 1].axhline(20.0, color="k", ls=":"); ax[1, 1].set_title("stab_qsf0_far (1 m below): u_bar [N]")
+    ax[1, 2].plot(t, R["stab_qsf0/Omega"]); ax[1, 2].set_title("rotor speeds [rad/s]")
+    for a in ax.ravel(): a.set_xlabel("t [s]")
+    fig.tight_layout()
+""")
+
+code("""
+if R is not None:
+    fig, ax = plt.subplots(1, 3, figsize=(14, 3.5))
+    for name, ls in (("wind_qsf0", "-"), ("wind_qsf0_lqr", "-."), ("wind_qsf1", "--")):
+        e = err(name)
+        for i in range(3):
+            ax[i].plot(R[f"{name}/t"], e[:, i], ls, label=name)
+    for i in range(3):
+        ax[i].set_title(f"Fig. 3.15: 5 m/s wind along n2, p_L{i + 1} - y_d{i + 1} [m]"); ax[i].set_xlabel("t [s]")
+    ax[1].legend(); fig.tight_layout()
+""")
+
+code("""
+if R is not None:
+    fig, ax = plt.subplots(1, 4, figsize=(16, 3.5))
+    t = R["fig8_qsf0/t"]
+    ax[0].plot(R["fig8_qsf0/yd"][:, 0], R["fig8_qsf0/yd"][:, 1], "k:", label="y_d")
+    ax[0].plot(R["fig8_qsf0/xa"][:, 0], R["fig8_qsf0/xa"][:, 1], label="QSF_0"); ax[0].legend(); ax[0].set_title("figure-8 (n1, n2) [m]")
+    ax[1].plot(t, err("fig8_qsf0")); ax[1].set_title("Fig. 3.16: QSF_0 p_L - y_d [m]")
+    ax[2].plot(t, R["fig8_qsf0/u"][:, 0]); ax[2].axhline(20.0, color="k", ls=":"); ax[2].set_title("Fig. 3.18: u_bar [N]")
+    ax[3].plot(t, np.linalg.norm(err("fig8_qsf0"), axis=1), label="QSF_0 (drag comp.)")
+    ax[3].plot(t, np.linalg.norm(err("fig8_qsf2"), axis=1), label="QSF_2 (no drag comp.)")
+    ax[3].legend(); ax[3].set_title("Fig. 3.19: |p_L - y_d| [m]")
+    for a in ax[1:]: a.set_xlabel("t [s]")
+    fig.tight_layout()
+""")
+
+code("""
+if R is not None:
+    fig, ax = plt.subplots(1, 3, figsize=(14, 3.5))
+    t = R["outer_stab/t"]
+    ax[0].plot(t, err("outer_stab")); ax[0].set_title("Fig. 4.1: outer-loop QSF + attitude loop, p_L - y_d [m]")
+    ax[1].plot(t, np.rad2deg(R["outer_stab/xa"][:, 3:8])); ax[1].set_title("alpha, beta, eta [deg]")
+    ax[2].plot(t, R["outer_stab/u"][:, 0]); ax[2].set_title("Fig. 4.2: u_bar [N]")
+    for a in ax: a.set_xlabel("t [s]")
+    fig.tight_layout()
+    # lumped drag (what QSF_0 compensates) against the per-rotor drag MJX applied, along the figure-8
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3))
+    for i, a in enumerate(ax):
+        a.plot(R["fig8_qsf0/t"], R["drag/F_rotor"][:, i], label="per-rotor (MJX)")
+        a.plot(R["fig8_qsf0/t"], R["drag/F_lumped"][:, i], "--", label="lumped, Table 3.1")
+        a.plot(R["fig8_qsf0/t"], R["drag/F_lumped_fit"][:, i], ":", label="lumped, rotor fit")
+        a.set_title(f"drag force along n{i + 1} [N]"); a.set_xlabel("t [s]")
+    ax[0].legend(); fig.tight_layout()
+""")
+
+md("""
+## 5. The I&I hexarotor pushing on a plane (MJX contact)
+
+The hybrid force-motion controller of Section 5.4 (`jaxaero.control.iandi.plane_controller`) runs on the
+MJX hexarotor (Tarot 680, rigid end effector) against the plane (5.126) `x + y + 3z = 0`; its force sensor
+reads MuJoCo's constraint force on the robot. The measured contact multiplier `lambda = -f_c,1` (the force
+is `lambda n`) is compared with `lambda_d` (idealised wrench actuation, as Section 5.4 assumes). In quick
+mode the saved run is plotted (the controller compile takes about a minute on a CPU).
 """)
 
 code("""
 if not QUICK:
-    res = {}
-    for name in ["stab_qsf0"]:
-        traj, xa, info = sitl.run(sitl.scenario(name))
-        yd = np.asarray(jax.vmap(info["reference"])(traj.t))
-        res[name] = (traj, xa, yd)
-        e = np.asarray(xa[:, :3]) - yd[:, :3]
-        print(name, "diverged:", bool(traj.diverged), "final error [m]:", e[-1],
-              "settling (5 cm):", sitl.settling_time(traj.t, np.linalg.norm(e, axis=1), 0.05), "s")
-    traj, xa, yd = res["stab_qsf0"]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3))
-    ax[0].plot(traj.t, xa[:, :3]); ax[0].set_title("stab_qsf0: p_L [m]")
-    ax[1].plot(traj.t, traj.u); ax[1].set_title("u = [u_bar, tau]")
+    trh, inf = sitl.hexarotor_push(lam_d=5.0, t_final=4.0, actuation="wrench")
+    tp, lam, ep = np.asarray(trh.t), inf["lam"], inf["e"]
+elif R is not None:
+    tp, lam, ep = R["push_wrench/t"], R["push_wrench/lam"], R["push_wrench/e"]
 else:
-    print("quick mode: SITL runs skipped here (see jaxaero.scenarios.sitl.run)")
-""")
-
-md("""
-## 5. Hexarotor pushing on a plane (MJX contact)
-
-The Tarot 680 hexarotor (Table 5.1) hovers with its end-effector tip on a wall `x = 0.6` and adds the push
-`m lambda_d n` (lambda_d = 5 m/s^2, the thesis' lambda of (5.97)); the contact force read from MuJoCo's
-constraint solver is compared with `m lambda_d |n|`.
-""")
-
-code("""
-from jaxaero.models import hexarotor as H
-prm = H.HexarotorParams.tarot680()
-wall = H.Plane(A1=jnp.asarray(0.0), A2=jnp.asarray(0.0), b=jnp.asarray(-0.6))
-hp = P.MJXHexarotorPlant(prm, wall, integrator="implicitfast")
-lam_d = 5.0
-w = H.hover_wrench(prm).at[0].add(-prm.m * lam_d)      # T_sum: the body force is -R T_sum
-trh = jax.jit(lambda: sim.simulate(hp.discrete, lambda t, y: w, hp.from_analytic(jnp.zeros(12)),
-                                   0.5 if QUICK else 2.0, 0.002, control_dt=0.02))()
-fc = np.asarray(trh.x[:, 19:22])
-print(f"measured normal force {-fc[-1, 0]:.3f} N vs m lambda_d |n| = {float(prm.m) * lam_d:.3f} N; "
-      f"penetration {1e3 * float(trh.x[-1, 0]):.2f} mm")
-plt.figure(figsize=(5, 3)); plt.plot(trh.t, -fc[:, 0]); plt.axhline(float(prm.m) * lam_d, color="k", ls=":")
-plt.xlabel("t [s]"); plt.ylabel("contact force [N]")
+    tp = None
+if tp is not None:
+    last = tp >= tp[-1] - 1.0
+    print(f"lambda_d = 5 N: measured lambda over the last 1 s = {lam[last].mean():.3f} N (std {lam[last].std():.3f}); "
+          f"tangential error {np.abs(ep[last]).mean(axis=0)} m")
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3))
+    ax[0].plot(tp, lam); ax[0].axhline(5.0, color="k", ls=":"); ax[0].set_title("lambda (MJX contact) [N]")
+    ax[1].plot(tp, ep); ax[1].set_title("tangential error p_E2,3 [m]")
+    for a in ax: a.set_xlabel("t [s]")
 """)
 
 nb = nbf.v4.new_notebook()

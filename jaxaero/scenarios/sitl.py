@@ -758,16 +758,18 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
         arrays[f"{name}/yd"] = np.asarray(jax.vmap(info["reference"])(tr.t))
     # lumped vs per-rotor drag along the QSF_0 figure-8 (what the plant applied vs what the QSF compensated)
     tr, xa, info = results["fig8_qsf0"]
-    d = drag_along_trajectory(info["plant"], tr.x)
-    dF = np.asarray(d["F_rotor"] - d["F_lumped"])
-    drag = dict(F_rotor_rms=np.sqrt(np.mean(np.asarray(d["F_rotor"]) ** 2, axis=0)),
-                F_lumped_rms=np.sqrt(np.mean(np.asarray(d["F_lumped"]) ** 2, axis=0)),
-                dF_rms=np.sqrt(np.mean(dF ** 2, axis=0)), dF_max=np.max(np.abs(dF), axis=0),
-                tau_rotor_rms=np.sqrt(np.mean(np.asarray(d["tau_rotor"]) ** 2, axis=0)),
-                tau_lumped_rms=np.sqrt(np.mean(np.asarray(d["tau_lumped"]) ** 2, axis=0)))
-    progress("drag along fig8_qsf0: " + " ".join(f"{k}={_fmt(v)}" for k, v in drag.items()))
-    for k, v in d.items():
-        arrays[f"drag/{k}"] = np.asarray(v)
+    drag = {}
+    for dname, dp in (("table_3_1", None), ("rotor_fit", rotor_fit_design_params(info["plant"].rotors))):
+        d = drag_along_trajectory(info["plant"], tr.x, dp)
+        dF = np.asarray(d["F_rotor"] - d["F_lumped"])
+        drag[dname] = dict(F_rotor_rms=np.sqrt(np.mean(np.asarray(d["F_rotor"]) ** 2, axis=0)),
+                           F_lumped_rms=np.sqrt(np.mean(np.asarray(d["F_lumped"]) ** 2, axis=0)),
+                           dF_rms=np.sqrt(np.mean(dF ** 2, axis=0)), dF_max=np.max(np.abs(dF), axis=0),
+                           tau_rotor_rms=np.sqrt(np.mean(np.asarray(d["tau_rotor"]) ** 2, axis=0)),
+                           tau_lumped_rms=np.sqrt(np.mean(np.asarray(d["tau_lumped"]) ** 2, axis=0)))
+        progress(f"drag along fig8_qsf0, lumped = {dname}: " + " ".join(f"{k}={_fmt(v)}" for k, v in drag[dname].items()))
+        for k, v in d.items():
+            arrays[f"drag/{k}" if dname == "table_3_1" else f"drag/{k}_fit"] = np.asarray(v)
     if save:
         np.savez(save, **arrays)
     return dict(rows=rows, drag=drag, push=push, static_drag=lumped_vs_per_rotor_drag(), arrays=arrays)
@@ -789,12 +791,19 @@ def markdown_table(res: dict) -> str:
         out.append(f"| {r['actuation']} | {r['lam_d']:g} | {r['lam_mean']:.3f} | {r['lam_err']:+.3f} | "
                    f"{r['lam_ripple']:.3f} | {r['f_norm']:.2f} ({r['f_norm_d']:.2f}) | {_fmt(r['e_final'])} | "
                    f"{100 * r['contact_frac']:.0f} | {100 * r['sat_frac']:.1f} |")
-    d = res["drag"]
-    out += ["", "| drag along fig8_qsf0 (N frame) | n1 | n2 | n3 |", "|---|---|---|---|"]
-    for k in ("F_rotor_rms", "F_lumped_rms", "dF_rms", "dF_max"):
-        out.append(f"| {k} [N] | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
-    for k in ("tau_rotor_rms", "tau_lumped_rms"):
-        out.append(f"| {k} [N m] (B) | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
+    out += ["", "| drag along fig8_qsf0 | lumped model | n1 / b1 | n2 / b2 | n3 / b3 |", "|---|---|---|---|---|"]
+    for dname, d in res["drag"].items():
+        for k in ("F_rotor_rms", "F_lumped_rms", "dF_rms", "dF_max"):
+            out.append(f"| {k} [N] (N frame) | {dname} | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
+        for k in ("tau_rotor_rms", "tau_lumped_rms"):
+            out.append(f"| {k} [N m] (B frame) | {dname} | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
+    s = res["static_drag"]
+    out += ["", f"Hover (Omega_h = {s['Omega_hover']:.1f} rad/s, Table 3.1 masses): per-rotor drag acts as "
+            f"D_eq = 4 Omega_h C_D = {s['D_eq']:.4f} kg/s on b1 and b2; Table 3.1 has D = {np.asarray(s['D_lumped'])}.",
+            "", "| steady case | lumped (Table 3.1) | per-rotor (RotorS) |", "|---|---|---|"]
+    for k, v in s.items():
+        if isinstance(v, tuple):
+            out.append(f"| {k} | {_fmt(v[0], 4)} | {_fmt(v[1], 4)} |")
     return "\n".join(out)
 
 
