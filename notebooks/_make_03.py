@@ -138,6 +138,18 @@ for k in range(3):
 ax[0].set_xlabel("t [s]"); ax[0].set_ylabel("load position [m]"); ax[0].legend()
 ax[1].plot(t, np.degrees(x[:, 5:8])); ax[1].set_xlabel("t [s]"); ax[1].set_ylabel("attitude [deg]")
 plt.tight_layout()"""),
+    md("""## The figure-8 (4.30) (skipped in quick mode: a second compiled program)"""),
+    code("""if not QUICK:
+    scn8 = ch4.tracking()
+    tr8 = ch4.run(scn8)
+    m8 = ch4.metrics(scn8, tr8)
+    print({k: (np.round(v, 4) if isinstance(v, np.ndarray) else v) for k, v in m8.items()})
+    t8 = np.asarray(tr8.t)
+    e8 = np.asarray(tr8.x[:, 0:3]) - np.asarray(jax.vmap(scn8.reference)(tr8.t))
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
+    ax[0].plot(t8, e8); ax[0].set_xlabel("t [s]"); ax[0].set_ylabel("p_L - y_d [m]"); ax[0].legend(["1", "2", "3"])
+    ax[1].plot(np.asarray(tr8.x[:, 0]), np.asarray(tr8.x[:, 1])); ax[1].set_xlabel("p_L1 [m]"); ax[1].set_ylabel("p_L2 [m]")
+    plt.tight_layout()"""),
 ]
 
 for name, cells in [("03_sls_qsf.ipynb", nb3), ("04_outer_qsf.ipynb", nb4)]:

@@ -79,7 +79,10 @@ def disturbed_stabilization(t_final: Optional[float] = None) -> SLSScenario:
     base = stabilization((2.0, 2.0, 2.0), t_final)
     # with the thesis's K_sigma = [2, 2, 0.5, 0.5] the slowest integral pole is -0.08 rad/s (12.5 s): the
     # disturbance is not rejected within the 20 s of Fig. 3.4 (measured: 37 m offset at 20 s); the integral
-    # action here is designed with K by the augmented LQR (qsf.sls_full_lqr_integral_gain)
+    # action here is designed with K by the augmented LQR (qsf.sls_full_lqr_integral_gain). Measured
+    # (docs/results/ch3.md): that QSF_0 overturns (roll past 90 deg, divergence at ~0.3 s) because the 1 N m
+    # roll torque acts on y^(6) like ~3600 m/s^6 against K_1 = 113; softer integrator weights survive but
+    # leave tens of metres within 20 s (integral_weight_sweep)
     return dataclasses.replace(base, name="stabilization with constant disturbance",
                                f_e=jnp.array([5.0, 5.0, 10.0]), tau_e=jnp.array([1.0, 0.0, 0.0]),
                                integral_design="lqr")
