@@ -3,9 +3,11 @@
 * ``ppo_env_steps_per_s``: physics steps of (6.24) per second during training (``fast`` preset, after
   compilation; agent steps are this / action_repeat).
 * ``ppo_time_to_hover``: wall seconds from the start of ``jaxaero train --preset fast --reward rc
-  --hover-check --stop-on-hover`` (a fresh process, so compilation is included) until a checkpoint
-  passes the hover test (>= 95 % of the 100 initial states); nan if it never passes within the
-  preset's iterations (``ppo_time_to_hover_best_rate`` then says how close it got).
+  --hover-check --stop-on-hover`` (a fresh process with an empty XLA cache, so compilation is
+  included) until a checkpoint passes the hover test (>= 95 % of the 100 initial states): the median
+  over seeds 0..4 (``JAXAERO_TTH_SEEDS``), with each seed's wall and process-CPU time, the success
+  rate over seeds (a seed that never passes within the preset's 600 iterations is nan, and
+  ``..._best_rate_seedN`` says how close it got) and seed 0 again with the warm cache.
 * ``ppo_grid_wall``: wall seconds of the Section 6.3.3 grid (27 combinations x 6 seeds = 162 runs of
   the ``fast`` preset, one program, including compilation and the hover-test classification). In
   quick mode (or on CPU) a reduced grid runs: 3 combinations x 2 seeds x 20 iterations.
@@ -21,6 +23,9 @@ import tempfile
 import time
 
 import jax
+
+if __name__ == "__main__" and __package__ is None:  # `python benchmarks/bench_ppo.py`
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks._util import QUICK, block, on_gpu
 from jaxaero.rl import ppo
@@ -42,21 +47,45 @@ def bench_ppo_env_steps_per_s():
             ("ppo_agent_steps_per_s", n * cfg.num_envs * cfg.num_steps / dt, "steps/s")]
 
 
+def _train_once(seed: int, cache_dir: str, out_dir: str):
+    """One ``jaxaero train --preset fast --reward rc --hover-check --stop-on-hover`` in a fresh process."""
+    cmd = [sys.executable, "-m", "jaxaero", "train", "--preset", "fast", "--reward", "rc", "--seed", str(seed),
+           "--out", out_dir, "--hover-check", "--stop-on-hover", "--no-progress"]
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir}
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, capture_output=True)
+    wall = time.perf_counter() - t0
+    with open(os.path.join(out_dir, "train_log.json")) as f:
+        log = json.load(f)
+    return log, wall
+
+
 def bench_ppo_time_to_hover():
+    """Seeds 0..4, each from a cold XLA cache (a fresh empty cache dir), then seed 0 again warm."""
     if QUICK:
         return []
+    seeds = range(int(os.environ.get("JAXAERO_TTH_SEEDS", "5")))
+    out, tths, cpus = [], [], []
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "jaxaero", "train", "--preset", "fast", "--reward", "rc", "--seed", "0",
-               "--out", d, "--hover-check", "--stop-on-hover", "--checkpoint-every", "25", "--no-progress"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, env={**os.environ}, capture_output=True)
-        wall = time.perf_counter() - t0
-        log = json.load(open(os.path.join(d, "train_log.json")))
-    best = max([c["success_rate"] for c in log["hover_checks"]] or [0.0])
-    tth = log["time_to_hover_s"]
-    return [("ppo_time_to_hover", float("nan") if tth is None else tth, "s"),
-            ("ppo_time_to_hover_best_rate", best, "fraction"),
-            ("ppo_time_to_hover_process_wall", wall, "s")]
+        for s in seeds:
+            log, wall = _train_once(s, os.path.join(d, f"cache{s}"), os.path.join(d, f"run{s}"))
+            tth = log["time_to_hover_s"]
+            best = max([c["success_rate"] for c in log["hover_checks"]] or [0.0])
+            out += [(f"ppo_time_to_hover_seed{s}", float("nan") if tth is None else tth, "s"),
+                    (f"ppo_time_to_hover_cpu_seed{s}", log.get("time_to_hover_cpu_s", float("nan")), "s"),
+                    (f"ppo_time_to_hover_best_rate_seed{s}", best, "fraction")]
+            if tth is not None:
+                tths.append(tth)
+                cpus.append(log["time_to_hover_cpu_s"])
+        warm, _ = _train_once(0, os.path.join(d, "cache0"), os.path.join(d, "warm0"))
+    n = len(list(seeds))
+    med = lambda v: sorted(v)[len(v) // 2] if v else float("nan")  # noqa: E731
+    out += [("ppo_time_to_hover", med(tths), "s"), ("ppo_time_to_hover_cpu", med(cpus), "s"),
+            ("ppo_time_to_hover_max", max(tths) if len(tths) == n else float("nan"), "s"),
+            ("ppo_time_to_hover_success_over_seeds", len(tths) / n, "fraction"),
+            ("ppo_time_to_hover_warm_cache_seed0", float("nan") if warm["time_to_hover_s"] is None
+             else warm["time_to_hover_s"], "s")]
+    return out
 
 
 def bench_ppo_grid_wall():
@@ -75,3 +104,87 @@ def bench_ppo_grid_wall():
     return [("ppo_grid_wall" if full else "ppo_grid_wall_reduced", wall, "s"),
             ("ppo_grid_runs", runs, "runs"),
             ("ppo_grid_successful_combos", int(res["combo_success"].sum()), "combos")]
+
+
+def bench_ppo_rewards():
+    """Figs. 6.7-6.11 in numbers: r_a, r_b, r_c (fast preset, seeds 0..4), medians over seeds of the
+    hover-test steady-state position error and input-oscillation amplitudes; figure-8 RMSE of the
+    r_c policies and of the PD (6.29). ``JAXAERO_REWARDS_JSON=PATH`` also writes the per-seed rows."""
+    if QUICK:
+        return []
+    from jaxaero.rl.evaluate import reward_study
+
+    res = reward_study("fast", tuple(range(int(os.environ.get("JAXAERO_TTH_SEEDS", "5")))))
+    path = os.environ.get("JAXAERO_REWARDS_JSON")
+    if path:
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(res, f, indent=1)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
+    out, osc = [], {}
+    for rew, rows in res["rewards"].items():
+        osc[rew] = med([r["osc_tau_Nm"] for r in rows])
+        out += [(f"ppo_hover_success_{rew}", med([r["success_rate"] for r in rows]), "fraction"),
+                (f"ppo_hover_ss_pos_err_{rew}", med([r["ss_pos_err_m"] for r in rows]), "m"),
+                (f"ppo_hover_osc_u_{rew}", med([r["osc_u_N"] for r in rows]), "N"),
+                (f"ppo_hover_osc_tau_{rew}", osc[rew], "N m")]
+    out += [("pd_hover_ss_pos_err", res["pd"]["ss_pos_err_m"], "m"),
+            ("pd_hover_osc_tau", res["pd"]["osc_tau_Nm"], "N m"),
+            ("ppo_rc_smallest_torque_oscillation", float(osc["rc"] < min(osc["ra"], osc["rb"])), "flag"),
+            ("ppo_figure8_rmse_rc", med([r["figure8_rmse_m"] for r in res["rewards"]["rc"]]), "m"),
+            ("ppo_figure8_rmse_rc_best", min(r["figure8_rmse_m"] for r in res["rewards"]["rc"]), "m"),
+            ("pd_figure8_rmse", res["pd"]["figure8_rmse_m"], "m")]
+    return out
+
+
+def main(argv=None) -> int:
+    """Run the PPO benchmarks, print ``name value unit`` lines and (``--out PATH``) write them atomically.
+
+    The file is rewritten (temporary file + ``os.replace``) after every benchmark, so a run cut off
+    midway leaves the lines finished so far, never a torn file. ``--only grid hover`` etc. (keys
+    ``steps``, ``hover``, ``grid``, ``rewards``) run a subset.
+    """
+    import argparse
+
+    from benchmarks.run import device_header
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--only", nargs="*", default=None)
+    args = ap.parse_args(argv)
+    lines = [device_header()]
+    print(lines[0], flush=True)
+
+    def flush():
+        if args.out:
+            d = os.path.dirname(os.path.abspath(args.out))
+            fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+            with os.fdopen(fd, "w") as f:
+                f.write("\n".join(lines) + "\n")
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, args.out)
+
+    benches = {"steps": bench_ppo_env_steps_per_s, "hover": bench_ppo_time_to_hover, "grid": bench_ppo_grid_wall,
+               "rewards": bench_ppo_rewards}
+    failed = 0
+    for key, fn in benches.items():
+        if args.only and key not in args.only:
+            continue
+        try:
+            for name, value, unit in fn():
+                lines.append(f"{name} {value:.6g} {unit}")
+                print(lines[-1], flush=True)
+        except Exception:  # noqa: BLE001
+            import traceback
+
+            traceback.print_exc()
+            lines.append(f"{fn.__name__} nan error")
+            failed += 1
+        flush()
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -48,16 +48,46 @@ def register(subparsers) -> None:
     e.set_defaults(func=eval_main)
 
 
-def _hover_rate(config, params) -> float:
+def _hover_checker(config, params_like):
+    """``rate(params) -> float``: the hover test (fast form, :func:`jaxaero.rl.evaluate.make_hover_rate`).
+
+    Compilation starts at once in a background thread (XLA releases the GIL while compiling), so
+    on a multi-core machine it overlaps the compilation of the first training chunk.
+    """
     from jaxaero.rl import evaluate  # noqa: PLC0415
 
-    pol = evaluate.make_policy(params, config.env)
-    res = evaluate.hover_test(lambda t, y: pol(y), config.env)
-    return float(res["success"].mean())
+    fn = evaluate.make_hover_rate(config.env)
+    exe = _background(lambda: fn.lower(params_like).compile())
+    return lambda params: float(exe()(params))
+
+
+def _background(make):
+    """Run ``make()`` (a compilation) in a thread; the returned ``get()`` waits for and returns it."""
+    import threading  # noqa: PLC0415
+
+    box = {}
+
+    def work():
+        try:
+            box["v"] = make()
+        except BaseException as e:  # noqa: BLE001  (re-raised in the caller)
+            box["e"] = e
+
+    th = threading.Thread(target=work, daemon=True)
+    th.start()
+
+    def get():
+        th.join()
+        if "e" in box:
+            raise box["e"]
+        return box["v"]
+
+    return get
 
 
 def train_main(args) -> int:
     t_start = time.perf_counter()
+    c_start = time.process_time()
     import jax  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
@@ -77,7 +107,7 @@ def train_main(args) -> int:
         over = {} if args.iterations is None else {"num_iterations": args.iterations}
         config = ppo.preset(args.preset, args.reward, **over)
         seed = args.seed
-        every = args.checkpoint_every or max(1, min(50, config.num_iterations // 10 or 1))
+        every = args.checkpoint_every or max(1, min(20, config.num_iterations // 10 or 1))
         run_dir = pathlib.Path(args.out or f"runs/{args.preset}_{args.reward}_{seed}")
         run_dir.mkdir(parents=True, exist_ok=True)
         ck.write_json_atomic(run_dir / ck.CONFIG, {"config": ck.config_to_dict(config), "seed": seed,
@@ -89,11 +119,24 @@ def train_main(args) -> int:
         config = dataclasses.replace(config, num_iterations=args.iterations)
 
     train = ppo.make_train(config)
+    # compile init, the first chunk and the hover check concurrently (ahead of time, from shapes):
+    # XLA releases the GIL while compiling, so on two cores the compiles overlap
+    key = jax.random.PRNGKey(seed)
+    rs_shape = jax.eval_shape(train.init, key)
+    done_it = int(rs.iteration) if rs is not None else 0
+    first_n = min(every - done_it % every, config.num_iterations - done_it) if done_it < config.num_iterations else 1
+    run_jit = jax.jit(train.run, static_argnums=1)
+    exes = {first_n: _background(lambda: run_jit.lower(rs_shape, first_n).compile())}
+    hover_rate = _hover_checker(config, rs_shape.params) if args.hover_check else None
     if rs is None:
-        rs = jax.jit(train.init)(jax.random.PRNGKey(seed))
-    run = jax.jit(train.run, static_argnums=1)
+        rs = jax.jit(train.init)(key)
+
+    def run(rs, n):
+        if n not in exes:
+            exes[n] = _background(lambda: run_jit.lower(rs_shape, n).compile())
+        return exes[n]()(rs)
+
     total = config.num_iterations
-    done_it = int(rs.iteration)
     stop_at = total if args.stop_after is None else min(total, args.stop_after)
 
     from tqdm.auto import tqdm  # noqa: PLC0415
@@ -115,16 +158,20 @@ def train_main(args) -> int:
         bar.update(n)
         bar.set_postfix(V_avg=f"{float(m['v_avg'][-1]):.1f}", steps_s=f"{n * steps_per_it / dt:.3g}")
         if args.hover_check:
-            rate = _hover_rate(config, rs.params)
+            rate = hover_rate(rs.params)
             elapsed = time.perf_counter() - t_start
-            log["hover_checks"].append({"iteration": done_it, "success_rate": rate, "wall_s": elapsed})
+            cpu = time.process_time() - c_start
+            log["hover_checks"].append({"iteration": done_it, "success_rate": rate, "wall_s": elapsed,
+                                        "cpu_s": cpu})
             if rate >= args.hover_threshold and log["time_to_hover_s"] is None:
                 log["time_to_hover_s"] = elapsed
+                log["time_to_hover_cpu_s"] = cpu
                 log["hover_iteration"] = done_it
                 if args.stop_on_hover:
                     break
     bar.close()
     log["wall_s"] = time.perf_counter() - t_start
+    log["cpu_s"] = time.process_time() - c_start
     log["iterations"] = done_it
     log["env_steps"] = done_it * steps_per_it
     ck.write_json_atomic(run_dir / "train_log.json", log)

@@ -29,7 +29,8 @@ from jaxaero.rl import networks as nets
 from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input
 from jaxaero.scenarios import ch6
 
-__all__ = ["make_policy", "closed_loop", "hover_test", "tracking", "summarize_hover", "SS_WINDOW"]
+__all__ = ["make_policy", "closed_loop", "hover_test", "hover_success_fast", "make_hover_rate", "tracking",
+           "summarize_hover", "SS_WINDOW"]
 
 SS_WINDOW = 2.0  # s, the steady-state window at the end of the hover test
 
@@ -88,6 +89,51 @@ def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = 
         "osc_amp": 0.5 * (jnp.max(u_ss, axis=1) - jnp.min(u_ss, axis=1)),
         "t": tr.t[0], "x": tr.x, "u": tr.u,
     }
+
+
+def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = ch6.HOVER_T,
+                       quad_params: quad.QuadParams | None = None):
+    """The hover test's success flags without trajectories: ``(success (n,), left (n,), s_final (n, 12))``.
+
+    Same closed loop and criteria as :func:`hover_test` for a stateless ``policy(s) -> u`` held
+    for ``action_repeat`` physics steps (the flight volume is checked at every 1 ms step), but it
+    keeps no trajectory, so it compiles in about a second and runs 100 x 10 s in ~0.1 s on CPU:
+    the trainer's hover check (``jaxaero train --hover-check``) and the grid classification use it.
+    Pure and vmappable (e.g. over the parameters inside ``policy``).
+    """
+    env = QuadrotorEnv(env_config, quad_params)
+    n_ctrl = int(round(t_final / env.dt))
+
+    def one(s0):
+        def body(c, _):
+            s, left = c
+            u = policy(s)
+
+            def sub(c2, _):
+                x, lft = c2
+                x = quad.step(x, u, env.params, env_config.dt)
+                return (x, lft | env.out_of_volume(x)), None
+
+            (s, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat)
+            s = jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s))
+            return (s, left), None
+
+        (sf, left), _ = jax.lax.scan(body, (s0, env.out_of_volume(s0)), None, length=n_ctrl)
+        return sf, left
+
+    sf, left = jax.vmap(one)(jnp.asarray(s0s))
+    return ch6.hover_success(sf, left), left, sf
+
+
+def make_hover_rate(env_config: EnvConfig, s0s=None):
+    """A jitted ``rate(params) -> success rate`` of the network policy on the hover test (fast form)."""
+    s0s = ch6.hover_initial_states() if s0s is None else s0s
+
+    def rate(params):
+        ok, _, _ = hover_success_fast(make_policy(params, env_config), env_config, s0s)
+        return jnp.mean(ok.astype(jnp.float32))
+
+    return jax.jit(rate)
 
 
 def summarize_hover(res) -> dict:
@@ -213,3 +259,43 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
         ax.set_xlabel("iteration"); ax.set_ylabel("V_avg"); ax.grid(True)
         ax.set_title("Training progress (Fig. 6.5)")
         fig.tight_layout(); fig.savefig(run_dir / "training.png", dpi=110); plt.close(fig)
+
+
+def reward_study(preset: str = "fast", seeds=(0, 1, 2, 3, 4), *, hover_n: int | None = None,
+                 figure8: bool = True, **overrides) -> dict:
+    """Figs. 6.7-6.11 in numbers: train each reward r_a, r_b, r_c (all ``seeds`` in one vmapped
+    program per reward), then run the hover test (:func:`hover_test`) of every seed's final policy.
+
+    Per reward and seed: success rate, median steady-state position error (mean |p| over the last
+    2 s), median input-oscillation amplitude (half the peak-to-peak over the last 2 s) of u [N] and
+    of the largest torque channel [N m]; with ``figure8`` also the figure-8 RMSE of each r_c policy
+    (:func:`tracking`) and of the PD (6.29). Returns plain floats (JSON-able).
+    """
+    from jaxaero.rl import ppo  # noqa: PLC0415
+
+    s0s = ch6.hover_initial_states(ch6.HOVER_N if hover_n is None else hover_n)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    out = {"preset": preset, "seeds": list(seeds), "hover_n": int(s0s.shape[0]), "rewards": {}}
+    for rew in ("ra", "rb", "rc"):
+        cfg = ppo.preset(preset, rew, **overrides)
+        res = jax.block_until_ready(jax.jit(jax.vmap(ppo.make_train(cfg)))(keys))
+        rows = []
+        for i, s in enumerate(seeds):
+            params = jax.tree_util.tree_map(lambda x: x[i], res["runner_state"].params)
+            pol = make_policy(params, cfg.env)
+            h = summarize_hover(hover_test(lambda t, y, pol=pol: pol(y), cfg.env, s0s))
+            row = {"seed": int(s), "success_rate": h["success_rate"], "ss_pos_err_m": h["ss_pos_err_median"],
+                   "osc_u_N": h["osc_amp_u_N"], "osc_tau_Nm": max(h["osc_amp_tau_Nm"]),
+                   "v_avg_last": float(res["metrics"]["v_avg"][i, -1])}
+            if figure8 and rew == "rc":
+                tr = tracking("policy", pol, cfg.env)
+                row["figure8_rmse_m"], row["figure8_diverged"] = tr["rmse"], tr["diverged"]
+            rows.append(row)
+        out["rewards"][rew] = rows
+    pd_hover, pd_fig8 = pd_baseline(cfg.env)
+    h = summarize_hover(hover_test(pd_hover, cfg.env, s0s, control_dt=cfg.env.dt))
+    out["pd"] = {"success_rate": h["success_rate"], "ss_pos_err_m": h["ss_pos_err_median"],
+                 "osc_u_N": h["osc_amp_u_N"], "osc_tau_Nm": max(h["osc_amp_tau_Nm"])}
+    if figure8:
+        out["pd"]["figure8_rmse_m"] = tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)["rmse"]
+    return out

@@ -35,29 +35,10 @@ def grid_hparams(config: ppo.PPOConfig, combos, dtype=jnp.float32) -> ppo.HParam
 
 def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
     """Hover-test success rate of one policy (pure, vmappable over params)."""
-    from jaxaero.models import quadrotor as quad  # noqa: PLC0415
-    from jaxaero.rl.envs import QuadrotorEnv  # noqa: PLC0415
-    from jaxaero.rl.evaluate import make_policy  # noqa: PLC0415
+    from jaxaero.rl.evaluate import hover_success_fast, make_policy  # noqa: PLC0415
 
-    env = QuadrotorEnv(config.env)
-    pol = make_policy(params, config.env)
-    n_ctrl = int(round(ch6.HOVER_T / env.dt))
-
-    def one(s0):
-        def body(c, _):
-            s, left = c
-            u = pol(s)
-            s = jax.lax.scan(lambda x, _: (quad.step(x, u, env.params, config.env.dt), None), s, None,
-                             length=config.env.action_repeat)[0]
-            left = left | env.out_of_volume(s)
-            s = jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s))
-            return (s, left), None
-
-        (sf, left), _ = jax.lax.scan(body, (s0, jnp.array(False)), None, length=n_ctrl)
-        return sf, left
-
-    sf, left = jax.vmap(one)(s0s)
-    return jnp.mean(ch6.hover_success(sf, left))
+    ok, _, _ = hover_success_fast(make_policy(params, config.env), config.env, s0s)
+    return jnp.mean(ok.astype(jnp.float32))
 
 
 def run_grid(config: ppo.PPOConfig, combos=None, seeds=6, *, hover_n: int = ch6.HOVER_N,

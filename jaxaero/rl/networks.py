@@ -29,13 +29,25 @@ def _orth(key, shape, gain, dtype):
     return jax.nn.initializers.orthogonal(gain)(key, shape, dtype)
 
 
-def init_mlp(key, sizes, out_gain, dtype=jnp.float32):
-    """Parameters of a tanh MLP with layer sizes ``sizes`` (e.g. [12, 64, 64, 4])."""
+def _lecun(key, shape, gain, dtype):
+    # brax's default kernel init (lecun_uniform: variance 1/fan_in), times the same gains as above
+    lim = gain * math.sqrt(3.0 / shape[0])
+    return jax.random.uniform(key, shape, dtype, -lim, lim)
+
+
+def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind="orthogonal"):
+    """Parameters of a tanh MLP with layer sizes ``sizes`` (e.g. [12, 64, 64, 4]).
+
+    ``kind``: ``"orthogonal"`` (gain sqrt(2) in the trunk, ``out_gain`` on the last layer) or
+    ``"lecun"`` (uniform with variance ``gain^2 / fan_in``, same gains; no QR decomposition, which
+    dominates the compile time of the orthogonal init on CPU).
+    """
     keys = jax.random.split(key, len(sizes) - 1)
+    draw = {"orthogonal": _orth, "lecun": _lecun}[kind]
     layers = []
     for i, (k, a, b) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
-        gain = out_gain if i == len(sizes) - 2 else math.sqrt(2.0)
-        layers.append({"W": _orth(k, (a, b), gain, dtype), "b": jnp.zeros((b,), dtype)})
+        gain = out_gain if i == len(sizes) - 2 else (math.sqrt(2.0) if kind == "orthogonal" else 1.0)
+        layers.append({"W": draw(k, (a, b), gain, dtype), "b": jnp.zeros((b,), dtype)})
     return layers
 
 
@@ -47,7 +59,7 @@ def mlp(layers, x):
 
 
 def init_actor_critic(key, obs_size=12, action_size=4, hidden=64, log_std_init=-0.5, dtype=jnp.float32,
-                      obs_scale=None):
+                      obs_scale=None, kind="orthogonal"):
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 
     ``obs_scale`` is stored with the parameters so a checkpoint is self-contained; it is excluded from
@@ -56,9 +68,9 @@ def init_actor_critic(key, obs_size=12, action_size=4, hidden=64, log_std_init=-
     ka, kc = jax.random.split(key)
     scale = jnp.ones((obs_size,), dtype) if obs_scale is None else jnp.asarray(obs_scale, dtype)
     return {
-        "actor": init_mlp(ka, [obs_size, hidden, hidden, action_size], 0.01, dtype),
+        "actor": init_mlp(ka, [obs_size, hidden, hidden, action_size], 0.01, dtype, kind),
         "log_std": jnp.full((action_size,), log_std_init, dtype),
-        "critic": init_mlp(kc, [obs_size, hidden, hidden, 1], 1.0, dtype),
+        "critic": init_mlp(kc, [obs_size, hidden, hidden, 1], 1.0, dtype, kind),
         "obs_scale": scale,
     }
 

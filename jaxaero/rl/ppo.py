@@ -67,6 +67,12 @@ class PPOConfig:
       reward_scale: the learner sees ``reward_scale * r`` (logged returns are unscaled).
       desync_episodes: start env i ``U{0..T-1}`` actions into its first episode (the first
         episodes are shorter; afterwards the envs' episode phases stay spread out).
+      joint_epochs: run the actor and critic updates in one scan (one forward/backward pass per
+        minibatch over both networks, each still with its own Adam and step size; needs
+        ``actor_epochs == critic_epochs``). Same algorithm as two scans when the critic loss does
+        not depend on the actor (it does not), but half the compiled code and kernel launches.
+      init: ``"orthogonal"`` (PureJaxRL/CleanRL) or ``"lecun"`` (brax's lecun-uniform; no QR, so
+        it compiles in a fraction of the time on CPU).
     """
 
     env: EnvConfig = EnvConfig()
@@ -91,6 +97,8 @@ class PPOConfig:
     obs_scale: tuple | None = None
     reward_scale: float = 1.0
     desync_episodes: bool = True
+    joint_epochs: bool = False
+    init: str = "orthogonal"
 
     def __post_init__(self):
         for name in ("num_envs", "num_steps", "num_iterations", "actor_epochs", "critic_epochs",
@@ -101,6 +109,11 @@ class PPOConfig:
         if (self.num_envs * self.num_steps) % self.num_minibatches:
             raise ValueError(f"PPOConfig.num_minibatches = {self.num_minibatches} is invalid: must divide "
                              f"num_envs * num_steps = {self.num_envs * self.num_steps}")
+        if self.joint_epochs and self.actor_epochs != self.critic_epochs:
+            raise ValueError(f"PPOConfig.joint_epochs needs actor_epochs == critic_epochs, got "
+                             f"{self.actor_epochs} and {self.critic_epochs}")
+        if self.init not in ("orthogonal", "lecun"):
+            raise ValueError(f"PPOConfig.init = {self.init!r} is invalid: must be 'orthogonal' or 'lecun'")
         if self.critic_target not in ("td0", "gae"):
             raise ValueError(f"PPOConfig.critic_target = {self.critic_target!r} is invalid: "
                              "must be 'td0' or 'gae'")
@@ -137,13 +150,16 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
       M = B = 80 full-batch Adam steps, gamma = 0.99, lambda = 0.95, eps = 0.2, alpha = 3e-4,
       beta = 1e-3, N = 64, T = 1000, fixed sigma = exp(-1), critic (6.21); 4000 iterations (16 M
       steps, the thesis's 15.5 M).
-    fast: the policy acts every 10 ms (action_repeat = 10, so one episode T = 1000 physics steps is
-      100 decisions and gamma = 0.99 spans ~1 s instead of 0.1 s), 256 envs x 16 steps with
-      desynchronised episode phases, actor 4 epochs / critic 16 epochs of 4 minibatches
-      (alpha = 1e-4, beta = 3e-3: the critic must fit the large state dependence of r_b, r_c before
-      the actor follows its advantages), lambda-return critic, normalised advantages, learned sigma,
-      gradient clip 0.5, rewards scaled by 0.1 for the learner, network input divided by
-      FAST_OBS_SCALE (angles x5, rates and velocities x2, positions /2: unit-size features).
+    fast: tuned for wall time on a 2-core CPU (time-to-hover; see docs/results/rl.md): the policy
+      acts every 40 ms (action_repeat = 40: one T = 1000-step episode is 25 decisions; gamma = 0.98
+      spans ~2 s, the time to fly from [1, 1, 0] to the origin), 64 envs x 16 steps with
+      desynchronised episode phases, actor 4 epochs / critic 8 epochs of 4 minibatches of 256
+      (alpha = 5e-4, beta = 3e-3: the critic must fit the large state dependence of r_b, r_c before
+      the actor follows its advantages), lambda-return critic, normalised advantages, learned sigma
+      from exp(-1.5), gradient clip 0.5, lecun init (the orthogonal init's QR costs seconds of
+      compile), rewards scaled by 0.1 for the learner, network input divided by FAST_OBS_SCALE
+      (angles x5, rates and velocities x2, positions /2: unit-size features). Small batches and
+      many iterations: the update, not the simulation, is the CPU cost (about 15 ms/iteration).
     tiny: a few-second smoke configuration for tests (4 envs, N = 16).
     """
     env_over = {k[4:]: overrides.pop(k) for k in list(overrides) if k.startswith("env_")}
@@ -151,12 +167,13 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
         env = EnvConfig(**{"reward": reward, "action_repeat": 1, "episode_length": 1000, **env_over})
         cfg = PPOConfig(env=env)
     elif name == "fast":
-        env = EnvConfig(**{"reward": reward, "action_repeat": 10, "episode_length": 1000, "fast_trig": True,
+        env = EnvConfig(**{"reward": reward, "action_repeat": 40, "episode_length": 1000, "fast_trig": True,
                            **env_over})
-        cfg = PPOConfig(env=env, num_envs=256, num_steps=16, num_iterations=600, actor_epochs=4,
-                        critic_epochs=16, num_minibatches=4, normalize_adv=True, critic_target="gae",
-                        learn_sigma=True, log_std_init=-1.0, max_grad_norm=0.5, lr_actor=1e-4,
-                        lr_critic=3e-3, reward_scale=0.1, obs_scale=FAST_OBS_SCALE)
+        cfg = PPOConfig(env=env, num_envs=64, num_steps=16, num_iterations=600, actor_epochs=4,
+                        critic_epochs=8, num_minibatches=4, normalize_adv=True, critic_target="gae",
+                        learn_sigma=True, log_std_init=-1.5, max_grad_norm=0.5, lr_actor=5e-4,
+                        lr_critic=3e-3, gamma=0.98, reward_scale=0.1, obs_scale=FAST_OBS_SCALE,
+                        init="lecun")
     elif name == "tiny":
         env = EnvConfig(**{"reward": reward, "action_repeat": 10, "episode_length": 100, "fast_trig": True,
                            **env_over})
@@ -265,7 +282,7 @@ def make_train(config: PPOConfig, env=None):
         hp = config.hparams(dtype) if hparams is None else HParams(*(jnp.asarray(h, dtype) for h in hparams))
         key, k_net, k_env = jax.random.split(key, 3)
         params = nets.init_actor_critic(k_net, env.observation_size, env.action_size, config.hidden,
-                                        config.log_std_init, dtype, config.obs_scale)
+                                        config.log_std_init, dtype, config.obs_scale, kind=config.init)
         oa, oc = optimisers(hp)
         pa, pc = _split_params(params)
         k_env, k_steps = jax.random.split(k_env)
@@ -362,8 +379,27 @@ def make_train(config: PPOConfig, env=None):
 
         key, ka, kc = jax.random.split(rs.key, 3)
         pa, pc = _split_params(rs.params)
-        pa, opt_a, la = epochs(actor_loss, oa, pa, rs.opt_actor, config.actor_epochs, ka)
-        pc, opt_c, lc = epochs(critic_loss, oc, pc, rs.opt_critic, config.critic_epochs, kc)
+        if config.joint_epochs:
+            # one pass per minibatch: the two losses touch disjoint parameters, so the gradient of
+            # their sum is the pair of separate gradients; each half keeps its own Adam (alpha, beta)
+            class _Pair:
+                @staticmethod
+                def init(p):
+                    return (oa.init(p[0]), oc.init(p[1]))
+
+                @staticmethod
+                def update(g, st, p):
+                    ua, sa = oa.update(g[0], st[0], p[0])
+                    uc, sc = oc.update(g[1], st[1], p[1])
+                    return (ua, uc), (sa, sc)
+
+            both = lambda p, d: actor_loss(p[0], d) + critic_loss(p[1], d)  # noqa: E731
+            (pa, pc), (opt_a, opt_c), l_sum = epochs(both, _Pair, (pa, pc), (rs.opt_actor, rs.opt_critic),
+                                                     config.actor_epochs, ka)
+            la, lc = l_sum, jnp.zeros_like(l_sum)
+        else:
+            pa, opt_a, la = epochs(actor_loss, oa, pa, rs.opt_actor, config.actor_epochs, ka)
+            pc, opt_c, lc = epochs(critic_loss, oc, pc, rs.opt_critic, config.critic_epochs, kc)
         params = {**rs.params, **pa, **pc}
         v_avg = jnp.where(fin_cnt > 0, fin_sum / jnp.maximum(fin_cnt, 1), rs.v_avg)
         it = rs.iteration + 1

@@ -72,3 +72,28 @@ def test_invalid_config_raises():
         envs.EnvConfig(action_repeat=0)
     with pytest.raises(ValueError, match="tilt_limit"):
         envs.EnvConfig(tilt_limit=1.6)
+
+
+def test_fast_hover_check_agrees_with_the_full_hover_test():
+    # a stateless PD law (6.29) at the origin: the trainer's fast check and the trajectory-keeping
+    # hover test (jaxaero.sim) must give the same flags, and the law must actually hover some states
+    from jaxaero.control.pd import PDGains, pd_law
+    from jaxaero.rl import evaluate
+    from jaxaero.scenarios import ch6
+
+    qp = quad.QuadParams.section_6_3_1()
+    z = jnp.zeros(3, jnp.float32)
+    g = PDGains(k1p_o=0.1, k1d_o=0.15, k2p_o=0.1, k2d_o=0.15, k1p_i=0.3, k1d_i=0.1, k2p_i=0.3, k2d_i=0.1)
+    law = lambda s: pd_law(g, qp, s, z, z)[0]  # noqa: E731  (stiffer than the thesis gains)
+    cfg = envs.EnvConfig(reward="rc", action_repeat=10)
+    s0s = ch6.hover_initial_states(12)
+    ok_fast, left_fast, sf = jax.jit(lambda s: evaluate.hover_success_fast(law, cfg, s))(s0s)
+    full = evaluate.hover_test(lambda t, y: law(y), cfg, s0s)
+    np.testing.assert_array_equal(np.asarray(ok_fast), np.asarray(full["success"]))
+    np.testing.assert_array_equal(np.asarray(left_fast), np.asarray(full["left_volume"]))
+    np.testing.assert_allclose(jnp.linalg.norm(sf[:, 0:3], axis=-1), full["final_pos_err"], rtol=1e-4, atol=1e-5)
+    assert np.asarray(ok_fast).mean() > 0.5
+    # a law that flies off fails it
+    ok_bad, left_bad, _ = jax.jit(lambda s: evaluate.hover_success_fast(
+        lambda x: law(x).at[1].set(0.05), cfg, s))(s0s)  # constant roll torque: tips over
+    assert not np.any(np.asarray(ok_bad)) and np.all(np.asarray(left_bad))

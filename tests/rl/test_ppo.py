@@ -101,3 +101,28 @@ def test_vmap_over_seeds_and_hparams_equals_separate_runs():
     # the two seeds really differ
     assert not np.allclose(batched["runner_state"].params["actor"][0]["W"][0],
                            batched["runner_state"].params["actor"][0]["W"][1])
+
+
+def test_joint_epochs_update_the_actor_exactly_as_separate_epochs():
+    # the actor loss does not depend on the critic, and both modes shuffle the actor's minibatches
+    # with the same key: after one iteration the actors agree; the critics see other minibatch orders
+    base = ppo.preset("tiny", "rc", num_iterations=1, actor_epochs=2, critic_epochs=2, init="lecun")
+    import dataclasses
+
+    outs = [jax.jit(ppo.make_train(dataclasses.replace(base, joint_epochs=j)))(jax.random.PRNGKey(5))
+            for j in (False, True)]
+    pa, pb = (o["runner_state"].params for o in outs)
+    for a, b in zip(jax.tree_util.tree_leaves(pa["actor"]), jax.tree_util.tree_leaves(pb["actor"])):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(pa["log_std"], pb["log_std"], rtol=1e-5, atol=1e-6)
+    assert not np.allclose(pa["critic"][0]["W"], pb["critic"][0]["W"])
+    with pytest.raises(ValueError, match="joint_epochs"):
+        ppo.preset("tiny", joint_epochs=True, actor_epochs=2, critic_epochs=3)
+    with pytest.raises(ValueError, match="init"):
+        ppo.preset("tiny", init="xavier")
+
+
+def test_lecun_init_has_the_documented_scale():
+    p = nets.init_actor_critic(jax.random.PRNGKey(0), 12, 4, 256, kind="lecun")
+    w = np.asarray(p["critic"][1]["W"])  # (256, 256), gain 1: variance 1/fan_in
+    assert abs(w.var() * 256 - 1.0) < 0.05 and np.abs(w).max() <= np.sqrt(3.0 / 256) + 1e-7
