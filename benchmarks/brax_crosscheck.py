@@ -2,7 +2,9 @@
 
 The env (:class:`jaxaero.rl.envs.QuadrotorEnv`) goes into brax unchanged: brax wraps it with its own
 ``EpisodeWrapper`` / ``VmapWrapper`` / ``AutoResetWrapper`` (truncation at 25 actions = the 1 s episode
-of the ``fast`` preset, bootstrapped on timeout) and trains its own networks, losses and optimiser.
+of the ``fast`` preset, handled by brax's own ``truncation`` mask in its GAE; its
+``bootstrap_on_timeout`` option expects an env-set ``info['time_out']``, which the Brax Env API does not
+require) and trains its own networks, losses and optimiser.
 Only the *settings* are matched to our ``fast`` preset (64 envs x 16 steps per update, 4 minibatches,
 4 epochs, gamma 0.98, lambda 0.95, eps 0.2, reward x 0.1, tanh MLP 64-64 actor and critic, action
 every 40 ms). brax has one Adam for both networks (alpha = 5e-4) and a tanh-squashed Gaussian.
@@ -108,7 +110,7 @@ def run_one(seed: int, max_steps: int, check_every: int, threshold: float):
             num_envs=batch_size * n_mb, learning_rate=5e-4, entropy_cost=0.0, discounting=fast.gamma,
             unroll_length=unroll, batch_size=batch_size, num_minibatches=n_mb,
             num_updates_per_batch=fast.actor_epochs, reward_scaling=fast.reward_scale, clipping_epsilon=0.2,
-            gae_lambda=0.95, max_grad_norm=0.5, normalize_advantage=True, bootstrap_on_timeout=True,
+            gae_lambda=0.95, max_grad_norm=0.5, normalize_advantage=True, bootstrap_on_timeout=False,
             normalize_observations=False, network_factory=net_factory, seed=seed, num_evals=num_evals,
             run_evals=False, use_pmap_on_reset=False, policy_params_fn=policy_params_fn)
     except _Hovered:
