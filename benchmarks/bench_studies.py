@@ -10,7 +10,9 @@ H100, <= 30 min on the 2-core CPU.
 (``XLA_FLAGS=--xla_force_host_platform_device_count=k``, one subprocess per ``k``, ``shard_map`` over the
 batch), rollouts/s. Skipped on GPU.
 
-Sizes: ``JAXAERO_BENCH_QUICK=1`` runs 2 s horizons and small batches (smoke test).
+Sizes: ``JAXAERO_BENCH_QUICK=1`` runs 2 s horizons and small batches (smoke test);
+``JAXAERO_BENCH_MC_BATCH`` overrides the batch (default 4096 on GPU, 32 on CPU),
+``JAXAERO_BENCH_SCALING_BATCH`` / ``JAXAERO_BENCH_SCALING_T`` the scaling study's batch and horizon.
 ``JAXAERO_BENCH_MC_KIND=GC`` measures the geometric controller instead (names get a ``_gc`` tag).
 """
 
@@ -30,40 +32,33 @@ from benchmarks._util import QUICK, on_gpu  # noqa: E402
 
 
 def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str = "QSF_0") -> dict:
-    """Run ``chunks + 1`` chunks of ``batch`` rollouts; the first includes compilation."""
-    import jax
+    """``jaxaero.studies.sls.measure_rate``: ``chunks + 1`` chunks of ``batch`` rollouts, float32; the
+    first compiles, the rest are timed (wall and process CPU time)."""
     import jax.numpy as jnp
 
-    from jaxaero.studies import montecarlo as mc
     from jaxaero.studies import sls as S
 
-    sc = S.sls_scenario(kind, t_final=t_final, dt=1e-3)
-    samp = S.sls_sampler()
-    devices = n_dev if n_dev > 1 else None
-    times = []
-
-    def hook(k, m):
-        times.append(time.perf_counter())
-
-    t0 = time.perf_counter()
-    r = mc.montecarlo(sc, samp, batch * (chunks + 1), jax.random.PRNGKey(0), chunk=batch, devices=devices,
-                      progress=False, on_chunk=hook, dtype=jnp.float32)
-    first = times[0] - t0
-    steady = (times[-1] - times[0]) / chunks
-    return {"rollouts_per_s": batch / steady, "compile_s": max(first - steady, 0.0), "steady_chunk_s": steady,
-            "diverged": float(r.metrics["diverged"].mean()), "singular": float(r.metrics["singular"].mean())}
+    m = S.measure_rate(kind, batch, t_final, 1e-3, None, jnp.float32, chunks=chunks,
+                       devices=n_dev if n_dev > 1 else None)
+    # per-horizon rate (the 20 s scaling is applied by the callers)
+    m["rollouts_per_s"] = m["rollouts_per_s_20s"] * 20.0 / t_final
+    m["compile_s"] = m["compile_wall_s"]
+    m["diverged"] = m["diverged_frac"]
+    return m
 
 
 KIND = os.environ.get("JAXAERO_BENCH_MC_KIND", "QSF_0")   # QSF_0 (the issue's benchmark) or GC
 
 
 def bench_mc_sls():
-    batch = 8 if QUICK else (4096 if on_gpu() else 32)
+    batch = 8 if QUICK else int(os.environ.get("JAXAERO_BENCH_MC_BATCH", "4096" if on_gpu() else "32"))
     t_final = 2.0 if QUICK else 20.0
     m = _measure(1, batch, t_final, kind=KIND)
     rate = m["rollouts_per_s"] * t_final / 20.0     # express in 20 s rollouts
     tag = "" if KIND == "QSF_0" else f"_{KIND.lower()}"
+    cpu_rate = m["rollouts_per_cpu_s_20s"]        # already in 20 s rollouts
     return [(f"mc_sls{tag}_rollouts_per_s", rate, "rollouts/s"),
+            (f"mc_sls{tag}_rollouts_per_cpu_s", cpu_rate, "rollouts per process-CPU s"),
             (f"mc_sls{tag}_compile", m["compile_s"], "s"),
             (f"mc_sls{tag}_10k_projected", 1e4 / rate, "s"),
             (f"mc_sls{tag}_diverged_frac", m["diverged"], "fraction")]
@@ -72,8 +67,8 @@ def bench_mc_sls():
 def bench_mc_sls_cpu_scaling():
     if on_gpu():
         return []
-    batch = 8 if QUICK else 16
-    t_final = 1.0 if QUICK else 5.0
+    batch = 8 if QUICK else int(os.environ.get("JAXAERO_BENCH_SCALING_BATCH", "16"))
+    t_final = 1.0 if QUICK else float(os.environ.get("JAXAERO_BENCH_SCALING_T", "5.0"))
     out = []
     for k in (1, 2, 4):
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={k}", JAX_PLATFORMS="cpu",
@@ -87,6 +82,7 @@ def bench_mc_sls_cpu_scaling():
         tag = "" if KIND == "QSF_0" else f"_{KIND.lower()}"
         out.append((f"mc_sls{tag}_cpu_scaling_{k}dev", m["rollouts_per_s"] * t_final / 20.0,
                     "rollouts/s (20 s equiv.)"))
+        out.append((f"mc_sls{tag}_cpu_scaling_{k}dev_chunk_wall", m["steady_chunk_wall_s"], "s"))
     return out
 
 

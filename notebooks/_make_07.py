@@ -108,28 +108,64 @@ thi, h = tuning.identify(f, {"log_m": jnp.array(0.0), "log_d": jnp.array(np.log(
 print(f"mass {float(np.exp(thi['log_m'])):.4f} kg (true 1.3), drag {float(np.exp(thi['log_d'])):.4f} N s/m (true 0.7)")"""),
     nbf.v4.new_markdown_cell("""## 5. The slung-load system: QSF_0, QSF_1, QSF_2 and GC as distributions
 
-Plant: Table 3.1 (rod mass included); the QSFs are designed on Table 3.1 with the rod mass lumped into
-the quadrotor (the point-load model on which p_L is a flat output), the GC on its own model. Plant masses +-20 %, `L` +-10 %, drag x0.5-1.5, disturbances up to
-`f_e = [5, 5, 10] N`, `tau_e` up to 1 N m, initial load offsets in a +-2 m box
-(`jaxaero.studies.sls`). 1 ms RK4, 1 kHz control. Building the QSF (the QSFA runs once per design
-model) and compiling its closed loop take minutes on a small CPU, so quick mode runs only a few short GC
-rollouts; the full run compares all four."""),
+`jaxaero.studies.sls.run_study` (command line: `python -m jaxaero.studies.sls mc --n 10000 --out DIR`)
+runs every controller on the *same* scenarios: Table 3.1 plant with masses +-20 %, `L` +-10 %, drag
+x0.5-1.5, constant disturbances up to `f_e = [5, 5, 10] N`, `tau_e` up to `[1, 0.2, 0.2] N m`, initial load
+offsets in a +-2 m box; controllers designed on nominal Table 3.1 (QSF_0's integral action from the
+augmented LQR, see `qsf_gains`). Chunks are saved under `DIR/<controller>/`, so an interrupted study
+resumes; `DIR/summary.md` holds the table, `DIR/cdf.png` the CDFs. Success: neither diverged nor
+singular and a steady-state error <= 0.1 m. Building a QSF (QSFA) and compiling its closed loop takes
+minutes on a small CPU, so quick mode runs a few short GC rollouts only; the 10,000-scenario numbers are
+in `docs/results/studies.md`."""),
     nbf.v4.new_code_cell("""from jaxaero.studies import sls as S
-N_SLS, T_SLS = (2, 0.5) if QUICK else (256, 20.0)
-sls_results = {}
-for kind in (("GC",) if QUICK else S.CONTROLLERS):
-    try:
-        scS = S.sls_scenario(kind, t_final=T_SLS, dt=1e-3)
-    except Exception as err:   # a controller not available in this checkout
-        print(kind, "unavailable:", type(err).__name__, err)
-        continue
-    t0 = time.perf_counter()
-    sls_results[kind] = mc.montecarlo(scS, S.sls_sampler(), N_SLS, jax.random.PRNGKey(8), chunk=N_SLS,
-                                      progress=False)
-    print(f"{kind}: {N_SLS} x {T_SLS} s rollouts in {time.perf_counter() - t0:.1f} s (incl. compile)")
-print(mc.summary_table(sls_results))
-if sls_results:
-    mc.plot_cdfs(sls_results, metrics=("rmse", "ss_error"));"""),
+N_SLS, T_SLS = (8, 0.5) if QUICK else (256, 20.0)
+study = S.run_study(tempfile.mkdtemp(), N_SLS, kinds=("GC",) if QUICK else S.CONTROLLERS, chunk=N_SLS // 2,
+                    t_final=T_SLS, dt=2e-3 if QUICK else 1e-3, progress=False)
+if not QUICK:
+    S.plot_study(study["results"]);"""),
+    nbf.v4.new_markdown_cell("""## 6. Gradient tuning of the outer-loop QSF against the thesis weights
+
+The 10-state outer-loop model (4.11) with the outer QSF at 50 Hz (Section 4.3.2): log LQR weights (10 + 1)
+tuned by Adam through the rollouts and the CARE on the cost `mean |p_L - p_d|^2 + 1e-3 mean |F - F_hover|^2`
+over training scenarios (masses +-20 %, `L` +-10 %, force disturbance, initial offsets in +-1 m), then
+thesis and tuned gains on held-out scenarios. The reverse-mode compile takes minutes on a CPU: quick
+mode only checks that the thesis weights reproduce the Section 4.3.3 gain."""),
+    nbf.v4.new_code_cell("""from jaxaero.control import qsf
+K_th = S.outer_gain_from_log_weights(S.outer_thesis_log_weights())
+print("thesis weights -> Section 4.3.3 gain:", np.allclose(K_th, qsf.sls_outer_lqr_gain(), rtol=1e-8, atol=1e-10))
+if not QUICK:
+    res = S.tune_outer_lqr_weights(n_train=16, n_test=256, t_final=4.0, steps=30)
+    print(S.compare_heldout(res))
+    plt.figure(figsize=(4, 3)); plt.plot(res["history"]); plt.xlabel("Adam step"); plt.ylabel("training cost")"""),
+    nbf.v4.new_markdown_cell("""## 7. Masses and drag of the slung-load system from one trajectory
+
+A GC figure-8 closed loop of a plant with `m_Q = 1.75 kg`, `m_L = 0.2 kg` and drag x1.4 (Table 3.1:
+1.6 kg, 0.16 kg, x1) is recorded; `identify_params` fits log `m_Q`, `m_L` and the
+drag scale to the one-step RK4 prediction error by L-BFGS, starting from Table 3.1."""),
+    nbf.v4.new_code_cell("""idr = S.identify_demo(t_final=1.0 if QUICK else 4.0, steps=20 if QUICK else 40)
+for k in idr["truth"]:
+    print(f"{k:5s} true {idr['truth'][k]:.4f}  prior {idr['prior'][k]:.4f}  estimate {idr['estimate'][k]:.4f}  "
+          f"rel. error {100 * idr['rel_error'][k]:+.3f} %")"""),
+    nbf.v4.new_markdown_cell("""## 8. I&I over random planes and the PD / RL hover over initial states
+
+`jaxaero.studies.compare`: the I&I plane-contact law over random planes, estimates and force-noise levels
+(`ch5.robustness_batch`), and the hover test of Section 6.3.3 from initial states with the thesis's
+spread scaled by 1, 2, 4. A trained policy is compared when `JAXAERO_RL_RUN` names a `jaxaero train` run
+(`python -m jaxaero.studies.compare rl --run DIR`); otherwise the PD alone."""),
+    nbf.v4.new_code_cell("""from jaxaero.studies import compare
+ii = compare.iandi_planes(16 if QUICK else 1000, t_final=0.5 if QUICK else 6.0)
+print(f"I&I: {ii['n']} planes, converged {100 * ii['converged_rate']:.1f} %, diverged {ii['diverged']}, "
+      f"{ii['wall_s']:.1f} s"); print(ii["summary"])
+pol, env = None, None
+if os.environ.get("JAXAERO_RL_RUN"):
+    from jaxaero.rl import load_policy
+    pol = load_policy(os.environ["JAXAERO_RL_RUN"]); env = pol.config.env
+hv = compare.rl_vs_pd(pol, env, n=16 if QUICK else 1000, scales=(1.0, 4.0) if QUICK else (1.0, 2.0, 4.0))
+fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+compare.plot_cdfs({"I&I": ii["raw"]}, "e_final", ax=ax[0])
+compare.plot_cdfs({f"{c} x{s:g}": hv[s][c] for s in hv for c in ("PD", "RL") if c in hv[s]}, "ss_pos_err", ax=ax[1])
+for s in hv:
+    print(f"spread x{s:g}:", {c: round(v['success_rate'], 3) for c, v in hv[s]["summary"].items()})"""),
 ]
 
 nb = nbf.v4.new_notebook()

@@ -7,10 +7,10 @@ all drag coefficients ``D, A, B`` scaled by one uniform factor -- a constant dis
 start (rest, hanging load, level). The controllers are designed once on the *nominal* Table 3.1 model
 (so every sample is a model mismatch) and see the true state (optionally with sensor noise):
 
-* ``QSF_0``, ``QSF_1``, ``QSF_2``: :func:`jaxaero.control.qsf.full_system_qsf` with the Section 3.2.1
-  LQR gain (``Q = blockdiag(diag(100,100,100,1,1,1) x2, I2, I2)``, ``R = 0.1 I4``) and
-  ``K_sigma = [2, 2, 0.5, 0.5]`` (stabilisation) or ``[500, 500, 30, 30]`` (figure-8 tracking, Section
-  3.2.2), integral + drag / drag / neither;
+* ``QSF_0``, ``QSF_1``, ``QSF_2``: :func:`jaxaero.control.qsf.full_system_qsf` designed on Table 3.1
+  (rod included), integral + drag / drag / neither, with the Section 3.2.1 LQR gain
+  (``Q = blockdiag(diag(100,100,100,1,1,1) x2, I2, I2)``, ``R = 0.1 I4``); QSF_0's integral action from
+  the augmented LQR by default (:func:`qsf_gains`; the thesis's ``K_sigma`` with ``integral="thesis"``);
 * ``GC``: the geometric controller of [3] with the gains of ``jaxaero.scenarios.ch3_gc``.
 
 The output is the load position ``p_L``; metrics are those of :mod:`jaxaero.studies.montecarlo`
@@ -29,7 +29,7 @@ import numpy as np
 from jaxaero import trajectories as tr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 
-__all__ = ["CONTROLLERS", "K_SIGMA_STAB", "K_SIGMA_TRACK", "nominal_params", "design_params", "make_controller",
+__all__ = ["CONTROLLERS", "K_SIGMA_STAB", "K_SIGMA_TRACK", "nominal_params", "design_params", "qsf_gains", "make_controller",
            "sls_scenario", "sls_sampler", "perturbed_params", "identify_params", "thesis_log_weights",
            "lqr_gain_from_log_weights", "tune_lqr_weights"]
 
@@ -46,12 +46,12 @@ def nominal_params():
 
 
 def design_params(p=None):
-    """The QSF design model: ``p`` (default Table 3.1) with the rod mass lumped into the quadrotor
-    (``m_Q + m_C``, ``m_C = 0``). With ``m_C > 0`` the load position is not a flat output (the centre of
-    oscillation is, see ``jaxaero.models.sls``) and the QSFA finds another structure; the thesis designs
-    on the point-load model. The plant keeps its rod, a model error the controllers must tolerate."""
-    p = nominal_params() if p is None else p
-    return dataclasses.replace(p, m_Q=float(p.m_Q) + float(p.m_C), m_C=0.0)
+    """The QSF design model: ``p`` itself (default Table 3.1), rod mass included.
+
+    :func:`jaxaero.control.qsf.full_system_qsf` handles ``m_C > 0`` (it tracks the centre of
+    oscillation shifted onto ``p_L`` at hover, the flat output of the rod model), so the study designs on
+    the same nominal model as ``jaxaero.scenarios.ch3``; every sample's perturbed plant is a mismatch."""
+    return nominal_params() if p is None else p
 
 
 def perturbed_params(p, s):
@@ -60,12 +60,37 @@ def perturbed_params(p, s):
                                A=s["drag"] * jnp.asarray(p.A), B=s["drag"] * jnp.asarray(p.B))
 
 
-def make_controller(kind: str, reference, control_dt: float, tracking: bool = False, params=None, K=None):
+INTEGRAL_DESIGNS = ("lqr", "thesis")
+
+
+def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
+    """``(K (4, 16), K_sigma (4,) or None)`` of ``kind`` in ``QSF_0/1/2``.
+
+    QSF_1 and QSF_2: the Section 3.2.1 LQR gain, no integral action. QSF_0: ``integral="lqr"`` (default)
+    designs ``K`` and ``K_sigma`` by one augmented LQR (``qsf.sls_full_lqr_integral_gain``, as
+    ``jaxaero.scenarios.ch3`` does for the disturbed and tracking studies: the thesis's ``K_sigma`` either
+    rejects a constant disturbance with a 12.5 s time constant, [2, 2, 0.5, 0.5], or destabilises the loop,
+    [500, 500, 30, 30]); ``integral="thesis"`` uses the Section 3.2.1 LQR gain with the thesis's
+    ``K_sigma`` (:data:`K_SIGMA_STAB` / :data:`K_SIGMA_TRACK`)."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+
+    if integral not in INTEGRAL_DESIGNS:
+        raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
+    if kind != "QSF_0":
+        return qsf.sls_full_lqr_gain(), None
+    if integral == "lqr":
+        K, ks = qsf.sls_full_lqr_integral_gain()
+        return K, ks
+    return qsf.sls_full_lqr_gain(), np.asarray(K_SIGMA_TRACK if tracking else K_SIGMA_STAB)
+
+
+def make_controller(kind: str, reference, control_dt: float, tracking: bool = False, params=None, K=None,
+                    integral: str = "lqr"):
     """The ``sim.Controller`` of ``kind`` in :data:`CONTROLLERS`, designed on ``params`` (Table 3.1).
 
-    The QSFs are built on :func:`design_params` of ``params`` (rod mass lumped); the GC's model uses
-    ``m_Q, m_L, L, J`` only (``jaxaero.scenarios.ch3_gc.gc_model``). ``K`` (4, 16) overrides the
-    Section 3.2.1 LQR gain (e.g. a tuned one).
+    The QSFs are built on :func:`design_params` of ``params`` with the gains of :func:`qsf_gains`; the
+    GC's model uses ``m_Q, m_L, L, J`` only (``jaxaero.scenarios.ch3_gc.gc_model``). ``K`` (4, 16)
+    overrides the LQR gain (e.g. a tuned one; QSF_0 keeps its ``K_sigma``).
     """
     p = nominal_params() if params is None else params
     if kind not in CONTROLLERS:
@@ -77,16 +102,16 @@ def make_controller(kind: str, reference, control_dt: float, tracking: bool = Fa
         return G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), reference)
     from jaxaero.control import qsf  # noqa: PLC0415
 
-    K = qsf.sls_full_lqr_gain() if K is None else K
+    K0, ks = qsf_gains(kind, tracking, integral)
+    K = K0 if K is None else K
     variant = int(kind[-1])
-    ks = (K_SIGMA_TRACK if tracking else K_SIGMA_STAB) if variant == 0 else None
     ctrl = qsf.full_system_qsf(design_params(p), K, ks, drag=variant in (0, 1))
     return ctrl.controller(reference, control_dt)
 
 
 def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt: float = 1e-3,
                  control_dt: Optional[float] = None, noise: bool = False, settle_tol: float = 0.05,
-                 params=None, K=None) -> Scenario:
+                 params=None, K=None, integral: str = "lqr") -> Scenario:
     """The Monte-Carlo scenario for controller ``kind``: set point ``x = 0`` (``tracking=False``, the
     stabilisation of Section 3.2.1 from random initial load positions) or the figure-8 (3.52).
 
@@ -100,10 +125,10 @@ def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt
     if isinstance(K, str) and K == "sample":
         # gains from the sample (tuning): the QSF is rebuilt around a traced K; building it once here
         # with a concrete gain runs the QSFA (which needs concrete values) and fills its cache
-        make_controller(kind, reference, cdt, tracking, p, None)
-        controller = lambda s: make_controller(kind, reference, cdt, tracking, p, s["K"])
+        make_controller(kind, reference, cdt, tracking, p, None, integral)
+        controller = lambda s: make_controller(kind, reference, cdt, tracking, p, s["K"], integral)
     else:
-        ctrl = make_controller(kind, reference, cdt, tracking, p, K)
+        ctrl = make_controller(kind, reference, cdt, tracking, p, K, integral)
         controller = lambda s: ctrl
     L = sls.FULL
 
@@ -212,3 +237,477 @@ def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64
     return {"theta": th, "history": hist,
             "thesis": tuning.evaluate(sc, gains_fn(th0), S_te, n_te, cost),
             "tuned": tuning.evaluate(sc, gains_fn(th), S_te, n_te, cost)}
+
+
+# ----------------------------------------------------------------------------------------------
+# the >= 10,000-scenario study: one command, chunked and resumable
+
+
+PERCENTILES = (50, 90, 99)
+
+
+def _pct(v, q):
+    v = np.asarray(v, float)
+    return float(np.percentile(v, q, method="inverted_cdf")) if v.size else float("nan")
+
+
+def study_summary(results, success_tol: float = 0.1) -> dict:
+    """Per-controller rates and percentiles of a study (dict of :class:`MCResult` by controller).
+
+    ``stable``: neither diverged nor singular. ``success``: stable and ``ss_error <= success_tol`` (m).
+    Percentiles are order statistics over *all* rollouts (a diverged rollout counts as ``+inf``), so a
+    controller that fails 5 % of the time has an infinite p99, not a flattering one."""
+    out = {}
+    for kind, r in results.items():
+        m = r.metrics
+        stable = ~m["diverged"] & ~m["singular"]
+        succ = stable & (m["ss_error"] <= success_tol)
+        row = {"n": r.n, "success_rate": float(np.mean(succ)), "stable_rate": float(np.mean(stable)),
+               "diverged": int(np.sum(m["diverged"])), "singular": int(np.sum(m["singular"])),
+               "singular_not_diverged": int(np.sum(m["singular"] & ~m["diverged"]))}
+        for name in ("rmse", "peak_error", "ss_error", "settling_time"):
+            for q in PERCENTILES:
+                row[f"{name}_p{q}"] = _pct(m[name], q)
+        row["peak_input_thrust_p99"] = _pct(m["peak_input"][:, 0], 99)
+        out[kind] = row
+    return out
+
+
+def summary_markdown(summary: dict, success_tol: float) -> str:
+    """The study table (markdown) from :func:`study_summary`."""
+    head = ["controller", "n", f"success % (ss err <= {success_tol:g} m)", "stable %", "diverged", "singular",
+            "RMSE p50 / p90 / p99 [m]", "peak p50 / p90 / p99 [m]", "ss err p50 / p90 [m]", "settle p50 [s]"]
+    f = lambda v: f"{v:.3g}"  # noqa: E731
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for kind, s in summary.items():
+        lines.append("| " + " | ".join([
+            kind, str(s["n"]), f"{100 * s['success_rate']:.2f}", f"{100 * s['stable_rate']:.2f}",
+            str(s["diverged"]), str(s["singular"]),
+            " / ".join(f(s[f"rmse_p{q}"]) for q in PERCENTILES),
+            " / ".join(f(s[f"peak_error_p{q}"]) for q in PERCENTILES),
+            f"{f(s['ss_error_p50'])} / {f(s['ss_error_p90'])}", f(s["settling_time_p50"])]) + " |")
+    return "\n".join(lines)
+
+
+def plot_study(results, path=None, success_tol: float = 0.1):
+    """CDFs of RMSE, peak and steady-state error (log x; diverged rollouts never reach the top)."""
+    import matplotlib  # noqa: PLC0415
+
+    if path is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import plot_cdfs  # noqa: PLC0415
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    plot_cdfs(results, metrics=("rmse", "peak_error", "ss_error"), axes=axes)
+    for ax in axes:
+        ax.set_xscale("log")
+    axes[2].axvline(success_tol, color="k", ls=":", lw=1)
+    n = max(r.n for r in results.values())
+    fig.suptitle(f"SLS Monte-Carlo, {n} scenarios per controller (same scenarios for all)")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: float = 20.0, dt: float = 1e-3,
+              control_dt: Optional[float] = None, seed: int = 0, tracking: bool = False, dtype=None,
+              devices=None, success_tol: float = 0.1, integral: str = "lqr", progress: bool = True,
+              sampler_kw: Optional[dict] = None, log=print) -> dict:
+    """The SLS robustness study of issue 8: ``n`` scenarios of :func:`sls_sampler` for every controller.
+
+    All controllers see the *same* ``n`` scenarios (same key; rollout ``i`` is drawn from
+    ``fold_in(key, i)``). Each controller's rollouts go to ``out/<kind>/chunk_*.npz`` through
+    :func:`jaxaero.studies.montecarlo.montecarlo`, so an interrupted study resumes where it stopped
+    (rerun the same command). Writes ``out/settings.json`` (a rerun with other settings is refused),
+    ``out/summary.md``, ``out/summary.json`` (table + timings) and ``out/cdf.png``.
+
+    ``sampler_kw``: keyword arguments of :func:`sls_sampler` (default: its defaults).
+
+    Returns ``dict(results={kind: MCResult}, summary=..., timing=...)``.
+    """
+    import json  # noqa: PLC0415
+    import os  # noqa: PLC0415
+    import pathlib  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import montecarlo  # noqa: PLC0415
+
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"n": int(n), "chunk": int(chunk), "t_final": float(t_final), "dt": float(dt),
+                "control_dt": None if control_dt is None else float(control_dt), "seed": int(seed),
+                "tracking": bool(tracking), "dtype": None if dtype is None else str(np.dtype(dtype)),
+                "integral": integral, "x64": bool(jax.config.jax_enable_x64),
+                "sampler": {k: np.asarray(v).tolist() for k, v in sorted((sampler_kw or {}).items())}}
+    sp = out / "settings.json"
+    if sp.exists():
+        old = json.loads(sp.read_text())
+        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
+        if diff:
+            raise ValueError(f"{sp} was written with other settings {diff} (old, new): use another --out "
+                             "or the same settings to resume")
+    else:
+        sp.write_text(json.dumps(settings, indent=1))
+    key = jax.random.PRNGKey(seed)
+    sampler = sls_sampler(**(sampler_kw or {}))
+    results, timing = {}, {}
+    for kind in kinds:
+        w0, c0 = time.perf_counter(), time.process_time()
+        sc = sls_scenario(kind, tracking=tracking, t_final=t_final, dt=dt, control_dt=control_dt,
+                          integral=integral)
+        build = (time.perf_counter() - w0, time.process_time() - c0)
+        marks = []
+        w1, c1 = time.perf_counter(), time.process_time()
+        r = montecarlo(sc, sampler, n, key, chunk=chunk, out=out / kind, devices=devices, progress=progress,
+                       dtype=dtype, on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())))
+        t = {"build_wall_s": build[0], "build_cpu_s": build[1], "run_wall_s": time.perf_counter() - w1,
+             "computed_chunks": r.computed_chunks, "chunk": chunk, "first_chunk_wall_s": float("nan"),
+             "steady_rollouts_per_s": float("nan"), "steady_rollouts_per_cpu_s": float("nan"),
+             "loadavg": list(os.getloadavg())}
+        if marks:
+            t["first_chunk_wall_s"] = marks[0][0] - w1
+        if len(marks) >= 2:   # chunks after the first run the compiled program only
+            dw = marks[-1][0] - marks[0][0]
+            dc = marks[-1][1] - marks[0][1]
+            t["steady_rollouts_per_s"] = chunk * (len(marks) - 1) / dw
+            t["steady_rollouts_per_cpu_s"] = chunk * (len(marks) - 1) / dc
+        timing[kind] = t
+        results[kind] = r
+        log(f"{kind}: {r.n} rollouts, {r.computed_chunks} chunks computed, build {build[0]:.0f} s, "
+            f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)")
+    summ = study_summary(results, success_tol)
+    table = summary_markdown(summ, success_tol)
+    (out / "summary.md").write_text(
+        f"SLS Monte-Carlo study, settings {json.dumps(settings)}, device {jax.devices()[0].device_kind}\n\n"
+        + table + "\n")
+    (out / "summary.json").write_text(json.dumps({"settings": settings, "summary": summ, "timing": timing,
+                                                  "device": jax.devices()[0].device_kind}, indent=1))
+    plot_study(results, out / "cdf.png", success_tol)
+    log(table)
+    return {"results": results, "summary": summ, "timing": timing}
+
+
+def measure_rate(kind: str = "QSF_0", n: int = 64, t_final: float = 20.0, dt: float = 1e-3,
+                 control_dt: Optional[float] = None, dtype=None, chunks: int = 1, devices=None) -> dict:
+    """Rollouts per second of ``kind`` (``mc_sls_rollouts_per_s``): ``chunks + 1`` batches of ``n``; the
+    first compiles, the others are timed (wall and process CPU time). ``per_20s`` rates scale to 20 s
+    horizons (cost is linear in the horizon)."""
+    import os  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import montecarlo  # noqa: PLC0415
+
+    load0 = os.getloadavg()
+    w0, c0 = time.perf_counter(), time.process_time()
+    sc = sls_scenario(kind, t_final=t_final, dt=dt, control_dt=control_dt)
+    build_w = time.perf_counter() - w0
+    marks = []
+    w1, c1 = time.perf_counter(), time.process_time()
+    r = montecarlo(sc, sls_sampler(), n * (chunks + 1), jax.random.PRNGKey(0), chunk=n, devices=devices,
+                   progress=False, dtype=dtype,
+                   on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())))
+    steady_w = (marks[-1][0] - marks[0][0]) / chunks
+    steady_c = (marks[-1][1] - marks[0][1]) / chunks
+    scale = t_final / 20.0
+    rate = n / steady_w * scale
+    return {"kind": kind, "n": n, "t_final": t_final, "dt": dt, "control_dt": control_dt or dt,
+            "dtype": str(np.dtype(dtype)) if dtype is not None else str(jnp.result_type(float)),
+            "build_wall_s": build_w, "compile_wall_s": (marks[0][0] - w1) - steady_w,
+            "steady_chunk_wall_s": steady_w, "steady_chunk_cpu_s": steady_c,
+            "rollouts_per_s_20s": rate, "rollouts_per_cpu_s_20s": n / steady_c * scale,
+            "projected_10k_wall_s": 1e4 / rate, "projected_10k_cpu_s": 1e4 / (n / steady_c * scale),
+            "diverged_frac": float(np.mean(r.metrics["diverged"])),
+            "singular_frac": float(np.mean(r.metrics["singular"])),
+            "loadavg_start": list(load0), "loadavg_end": list(os.getloadavg()),
+            "device": jax.devices()[0].device_kind, "n_devices": len(jax.devices())}
+
+
+# ----------------------------------------------------------------------------------------------
+# gradient tuning on the outer-loop QSF (10-state model, Section 4.3): cheap enough to finish on a CPU
+
+OUTER_ORDERS = (4, 4, 2)
+
+
+def outer_thesis_log_weights():
+    """``log`` of the Section 4.3.3 weights ``Q = blockdiag(10 I4, 10 I4, I2)``, ``R = 0.1 I3``."""
+    return {"log_q": jnp.log(jnp.asarray([10.0] * 8 + [1.0] * 2)), "log_r": jnp.log(jnp.asarray(0.1))}
+
+
+def outer_gain_from_log_weights(theta):
+    """Outer-loop QSF gain ``K (3, 10)`` on the chains (4, 4, 2) for ``Q = diag(exp(log_q))``,
+    ``R = exp(log_r) I3``, by the differentiable CARE; exactly block diagonal (the LQR of decoupled
+    chains with diagonal weights is; the mask removes solver rounding and keeps the QSF's step-0 rows
+    on their own chains)."""
+    from jaxaero.control import lqr as L  # noqa: PLC0415
+
+    A, B = L.brunovsky(list(OUTER_ORDERS))
+    K, _, _ = L.lqr(A, B, jnp.diag(jnp.exp(theta["log_q"])), jnp.exp(theta["log_r"]) * jnp.eye(3), eigvals=False)
+    mask = np.zeros((3, 10))
+    o = 0
+    for i, r in enumerate(OUTER_ORDERS):
+        mask[i, o:o + r] = 1.0
+        o += r
+    return K * jnp.asarray(mask, K.dtype)
+
+
+def outer_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, f_e_max=(1.0, 1.0, 2.0), p0_box=(1.0, 1.0, 1.0)):
+    """Table 4.1 masses +-``rel_mass``, ``L`` +-``rel_L``, a constant force disturbance in ``+-f_e_max`` N
+    and the initial load offset (rest, hanging load) in ``+-p0_box`` m."""
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_4_1()
+    fe, pb = np.asarray(f_e_max, float), np.asarray(p0_box, float)
+    return independent(m_Q=scaled(p.m_Q, rel_mass), m_L=scaled(p.m_L, rel_mass), L=scaled(p.L, rel_L),
+                       f_e=uniform(-fe, fe), p_L0=uniform(-pb, pb))
+
+
+def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float = 0.02, K=None) -> Scenario:
+    """Set-point regulation of the 10-state outer-loop model (4.11) by the outer-loop QSF (4.24)-(4.29)
+    at 50 Hz (Section 4.3.2), designed on nominal Table 4.1; the plant has the sampled masses, length and
+    disturbance. Output: the true load position ``p_Q + L q``. ``K``: None (Section 4.3.3 gain), a
+    (3, 10) gain, or ``"sample"`` (read from ``sample["K"]``, for tuning)."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import rotations as rot  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_4_1()
+    O = sls.OUTER
+    ref = tr.setpoint([0.0, 0.0, 0.0])
+    K0 = qsf.sls_outer_lqr_gain()
+    base = qsf.outer_loop_qsf(p, K0)        # concrete build: runs (and caches) the QSFA
+    if isinstance(K, str) and K == "sample":
+        controller = lambda s: qsf.outer_loop_qsf(p, s["K"]).controller(ref, control_dt)
+    else:
+        ctrl = base if K is None else qsf.outer_loop_qsf(p, K)
+        controller = lambda s: ctrl.controller(ref, control_dt)
+
+    def plant(s):
+        pp = dataclasses.replace(p, m_Q=s["m_Q"], m_L=s["m_L"], L=s["L"])
+        return lambda t, x, F: sls.outer_dynamics(x, F, pp, s["f_e"])
+
+    def x0(s):
+        return jnp.zeros(10, s["p_L0"].dtype).at[O.p_Q].set(s["p_L0"] - s["L"] * jnp.array([0.0, 0.0, 1.0]))
+
+    def output(x):
+        return x[O.p_Q] + x[10] * rot.pendulum_q(x[O.alpha], x[O.beta])
+
+    # the true L is carried as an 11th, constant state so the output map sees the sample's length
+    def plant_aug(s):
+        f = plant(s)
+        return lambda t, x, F: jnp.concatenate([f(t, x[:10], F), jnp.zeros(1, x.dtype)])
+
+    def ctrl_aug(s):
+        c = controller(s)
+        import jaxaero.sim as _sim  # noqa: PLC0415
+
+        return _sim.Controller(init=lambda x: c.init(x[:10]), update=lambda t, y, st: c.update(t, y[:10], st))
+
+    return Scenario(name="outer_stab", plant=plant_aug, controller=ctrl_aug,
+                    x0=lambda s: jnp.concatenate([x0(s), s["L"][None]]), reference=lambda t: ref(t),
+                    output=output, t_final=t_final, dt=dt, control_dt=control_dt, settle_tol=0.05)
+
+
+def hover_force_nominal():
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_4_1()
+    return np.array([0.0, 0.0, (p.m_Q + p.m_L + p.m_C) * p.g])
+
+
+def tune_outer_lqr_weights(*, n_train: int = 32, n_test: int = 512, t_final: float = 5.0, dt: float = 2e-3,
+                           steps: int = 40, lr: float = 0.1, input_weight: float = 1e-3, seed: int = 0,
+                           log=None) -> dict:
+    """Tune the outer-loop QSF's LQR log-weights (10 + 1) by Adam on the closed-loop cost
+    ``mean_t |p_L - p_d|^2 + input_weight mean_t |F - F_hover|^2`` through the rollouts and the CARE,
+    over ``n_train`` sampled scenarios; evaluate thesis and tuned gains on ``n_test`` held-out ones.
+
+    Returns ``dict(theta, theta0, history, thesis=metrics, tuned=metrics, K_thesis, K_tuned, times)``."""
+    import time  # noqa: PLC0415
+
+    import optax  # noqa: PLC0415
+
+    from jaxaero.studies import tuning  # noqa: PLC0415
+
+    key = jax.random.PRNGKey(seed)
+    sampler = outer_sampler()
+    sc = outer_scenario(t_final=t_final, dt=dt, K="sample")
+    gains_fn = lambda th: {"K": outer_gain_from_log_weights(th)}
+    F0 = hover_force_nominal()
+    cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=input_weight, u_ref=F0)
+    J = tuning.closed_loop_cost(sc, gains_fn, cost)
+    k_tr, k_te = jax.random.split(key)
+    S_tr, n_tr = tuning.draw_samples(sampler, n_train, k_tr)
+    S_te, n_te = tuning.draw_samples(sampler, n_test, k_te)
+    th0 = outer_thesis_log_weights()
+    t0 = time.perf_counter()
+    cb = None if log is None else (lambda k, th, v: log(f"step {k}: train cost {v:.5f}"))
+    th, hist = tuning.optimize(J, th0, optimizer=optax.adam(lr), steps=steps, args=(S_tr, n_tr), callback=cb)
+    t_opt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    e0 = tuning.evaluate(sc, gains_fn(th0), S_te, n_te, cost)
+    e1 = tuning.evaluate(sc, gains_fn(th), S_te, n_te, cost)
+    return {"theta": jax.tree_util.tree_map(np.asarray, th), "theta0": jax.tree_util.tree_map(np.asarray, th0),
+            "history": hist, "thesis": e0, "tuned": e1, "K_thesis": np.asarray(gains_fn(th0)["K"]),
+            "K_tuned": np.asarray(gains_fn(th)["K"]),
+            "times": {"optimize_wall_s": t_opt, "evaluate_wall_s": time.perf_counter() - t0}}
+
+
+def compare_heldout(res: dict) -> dict:
+    """Held-out comparison of :func:`tune_outer_lqr_weights` / :func:`tune_lqr_weights` results."""
+    a, b = res["thesis"], res["tuned"]
+    ok = ~a["diverged"] & ~b["diverged"]
+    return {"n_test": int(len(a["cost"])), "cost_thesis_mean": float(np.mean(a["cost"])),
+            "cost_tuned_mean": float(np.mean(b["cost"])),
+            "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
+            "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
+            "rmse_thesis_median": float(np.median(a["rmse"][ok])), "rmse_tuned_median": float(np.median(b["rmse"][ok])),
+            "peak_input_thesis_median": [float(v) for v in np.median(a["peak_input"], axis=0)],
+            "peak_input_tuned_median": [float(v) for v in np.median(b["peak_input"], axis=0)],
+            "diverged_thesis": int(np.sum(a["diverged"])), "diverged_tuned": int(np.sum(b["diverged"]))}
+
+
+# ----------------------------------------------------------------------------------------------
+# command line: python -m jaxaero.studies.sls {mc, rate, tune-outer, tune-full, identify}
+
+
+def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0,
+                  steps: int = 40) -> dict:
+    """Record a GC figure-8 closed loop of a plant whose ``m_Q, m_L`` and drag scale are off Table 3.1
+    (default truth ``m_Q = 1.75 kg, m_L = 0.2 kg, drag x1.4``), optionally add Gaussian noise of
+    ``noise_std`` (relative to each state's std) to the recorded states, and identify them by gradient
+    (:func:`identify_params`). Returns ``dict(truth, prior, estimate, rel_error, loss)``."""
+    from jaxaero import sim  # noqa: PLC0415
+    from jaxaero.control import geometric as G  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+    from jaxaero.scenarios import ch3_gc  # noqa: PLC0415
+
+    p = nominal_params()
+    truth = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4} if truth is None else dict(truth)
+    pt = perturbed_params(p, {"m_Q": jnp.asarray(truth["m_Q"]), "m_L": jnp.asarray(truth["m_L"]),
+                              "L": jnp.asarray(p.L), "drag": jnp.asarray(truth["drag"])})
+    ctrl = G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), tr.figure8_sls)
+    x0 = jnp.zeros(16).at[0:3].set(tr.figure8_sls(0.0)[:3] + jnp.array([0.5, -0.5, 0.3]))
+    tj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, t_final, dt))()
+    xs = tj.x
+    if noise_std > 0:
+        xs = xs + noise_std * jnp.std(xs, axis=0) * jax.random.normal(jax.random.PRNGKey(seed), xs.shape)
+    est, hist = identify_params(tj.t, xs, tj.u, params=p, steps=steps)
+    prior = {"m_Q": float(p.m_Q), "m_L": float(p.m_L), "drag": 1.0}
+    return {"truth": truth, "prior": prior, "estimate": est, "noise_std": noise_std, "diverged": bool(tj.diverged),
+            "rel_error": {k: est[k] / truth[k] - 1 for k in truth}, "loss_first": float(hist[0]),
+            "loss_last": float(hist[-1])}
+
+
+def main(argv=None) -> int:
+    import argparse  # noqa: PLC0415
+    import json  # noqa: PLC0415
+
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.studies.sls", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    mc = sub.add_parser("mc", help="the Monte-Carlo study (chunked, resumable: rerun the same command)")
+    mc.add_argument("--n", type=int, default=10000)
+    mc.add_argument("--out", required=True)
+    mc.add_argument("--kinds", default=",".join(CONTROLLERS))
+    mc.add_argument("--chunk", type=int, default=256)
+    mc.add_argument("--t-final", type=float, default=20.0)
+    mc.add_argument("--dt", type=float, default=1e-3)
+    mc.add_argument("--control-dt", type=float, default=None, help="controller period (default: --dt, 1 kHz)")
+    mc.add_argument("--seed", type=int, default=0)
+    mc.add_argument("--tracking", action="store_true", help="figure-8 (3.52) instead of set-point stabilisation")
+    mc.add_argument("--integral", default="lqr", choices=INTEGRAL_DESIGNS)
+    mc.add_argument("--f32", action="store_true", help="float32 (default float64)")
+    mc.add_argument("--devices", default=None, help="'all' or a count: shard each chunk over devices")
+    mc.add_argument("--tol", type=float, default=0.1, help="success: steady-state error <= tol [m]")
+    mc.add_argument("--no-progress", action="store_true")
+    mc.add_argument("--rel-mass", type=float, default=None, help="masses +- this fraction (default 0.2)")
+    mc.add_argument("--rel-L", type=float, default=None, help="L +- this fraction (default 0.1)")
+    mc.add_argument("--f-e-max", default=None, help="force disturbance box, 'x,y,z' N (default 5,5,10)")
+    mc.add_argument("--tau-e-max", default=None, help="torque disturbance box, 'x,y,z' N m (default 1,0.2,0.2)")
+    mc.add_argument("--p0-box", default=None, help="initial load offset box, 'x,y,z' m (default 2,2,2)")
+    rt = sub.add_parser("rate", help="mc_sls_rollouts_per_s: 2 batches, the second timed")
+    rt.add_argument("--kind", default="QSF_0", choices=CONTROLLERS)
+    rt.add_argument("--n", type=int, default=64)
+    rt.add_argument("--t-final", type=float, default=20.0)
+    rt.add_argument("--dt", type=float, default=1e-3)
+    rt.add_argument("--control-dt", type=float, default=None)
+    rt.add_argument("--f32", action="store_true")
+    rt.add_argument("--devices", default=None)
+    to = sub.add_parser("tune-outer", help="LQR log-weights of the outer-loop QSF by gradient; held-out test")
+    to.add_argument("--n-train", type=int, default=32)
+    to.add_argument("--n-test", type=int, default=512)
+    to.add_argument("--t-final", type=float, default=5.0)
+    to.add_argument("--steps", type=int, default=40)
+    to.add_argument("--lr", type=float, default=0.1)
+    to.add_argument("--input-weight", type=float, default=1e-3)
+    to.add_argument("--seed", type=int, default=0)
+    to.add_argument("--out", default=None, help="write the result as JSON here")
+    tf = sub.add_parser("tune-full", help="LQR log-weights of a full-SLS QSF by gradient (short horizons)")
+    tf.add_argument("--kind", default="QSF_1", choices=CONTROLLERS[:3])
+    tf.add_argument("--n-train", type=int, default=16)
+    tf.add_argument("--n-test", type=int, default=256)
+    tf.add_argument("--t-final", type=float, default=3.0)
+    tf.add_argument("--dt", type=float, default=2e-3)
+    tf.add_argument("--steps", type=int, default=30)
+    tf.add_argument("--lr", type=float, default=0.05)
+    tf.add_argument("--input-weight", type=float, default=0.0)
+    tf.add_argument("--out", default=None)
+    idp = sub.add_parser("identify", help="m_Q, m_L and drag from a GC closed-loop record, by gradient")
+    idp.add_argument("--noise", type=float, default=0.0, help="state noise, fraction of each state's std")
+    idp.add_argument("--steps", type=int, default=40)
+    idp.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    if not getattr(a, "f32", False):
+        jax.config.update("jax_enable_x64", True)
+    dev = None
+    if getattr(a, "devices", None) is not None:
+        dev = "all" if a.devices == "all" else int(a.devices)
+
+    def dump(obj, path):
+        txt = json.dumps(obj, indent=1, default=lambda o: np.asarray(o).tolist())
+        print(txt)
+        if path:
+            import pathlib  # noqa: PLC0415
+
+            pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
+            pathlib.Path(path).write_text(txt)
+
+    if a.cmd == "mc":
+        kinds = tuple(k.strip() for k in a.kinds.split(",") if k.strip())
+        bad = [k for k in kinds if k not in CONTROLLERS]
+        if bad:
+            ap.error(f"--kinds {bad} invalid: choose from {CONTROLLERS}")
+        vec = lambda t: tuple(float(v) for v in t.split(","))  # noqa: E731
+        skw = {k: f(getattr(a, k)) for k, f in (("rel_mass", float), ("rel_L", float), ("f_e_max", vec),
+                                                 ("tau_e_max", vec), ("p0_box", vec))
+               if getattr(a, k) is not None}
+        run_study(a.out, a.n, kinds=kinds, chunk=a.chunk, t_final=a.t_final, dt=a.dt, control_dt=a.control_dt,
+                  seed=a.seed, tracking=a.tracking, dtype=jnp.float32 if a.f32 else None, devices=dev,
+                  success_tol=a.tol, integral=a.integral, progress=not a.no_progress, sampler_kw=skw)
+    elif a.cmd == "rate":
+        dump(measure_rate(a.kind, a.n, a.t_final, a.dt, a.control_dt, jnp.float32 if a.f32 else None,
+                          devices=dev), None)
+    elif a.cmd == "tune-outer":
+        res = tune_outer_lqr_weights(n_train=a.n_train, n_test=a.n_test, t_final=a.t_final, steps=a.steps,
+                                     lr=a.lr, input_weight=a.input_weight, seed=a.seed, log=print)
+        dump({"heldout": compare_heldout(res), "history": res["history"], "theta": res["theta"],
+              "theta0": res["theta0"], "K_thesis": res["K_thesis"], "K_tuned": res["K_tuned"],
+              "times": res["times"], "args": vars(a)}, a.out)
+    elif a.cmd == "tune-full":
+        import time  # noqa: PLC0415
+
+        t0 = time.perf_counter()
+        res = tune_lqr_weights(a.kind, n_train=a.n_train, n_test=a.n_test, t_final=a.t_final, dt=a.dt,
+                               steps=a.steps, lr=a.lr, input_weight=a.input_weight)
+        dump({"heldout": compare_heldout(res), "history": res["history"], "theta": res["theta"],
+              "wall_s": time.perf_counter() - t0, "args": vars(a)}, a.out)
+    elif a.cmd == "identify":
+        dump(identify_demo(noise_std=a.noise, steps=a.steps), a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

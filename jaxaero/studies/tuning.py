@@ -90,6 +90,9 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
         raise ValueError(f"steps = {steps} is invalid: steps must be >= 0")
     opt = optax.adam(0.05) if optimizer is None else optimizer
     opt = optax.apply_if_finite(opt, max_consecutive_errors=5)
+    # strong dtypes: a weakly typed leaf (jnp.asarray(0.1)) comes back strong from the update, and the
+    # changed signature would recompile the step (minutes for closed-loop QSF rollouts)
+    theta0 = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), theta0)
     state = opt.init(theta0)
 
     @jax.jit
@@ -110,7 +113,8 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
         hist.append(float(val))
         if callback is not None:
             callback(k, theta, float(val))
-    hist.append(float(jax.jit(loss)(theta, *args)))
+    # the final loss from the same compiled step (its update is discarded): no second compile
+    hist.append(float(step(theta, state, *args)[2]))
     return theta, np.asarray(hist)
 
 
@@ -118,8 +122,9 @@ def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Call
     """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict)."""
     cost = (lambda sc, tj, s: tracking_cost(sc, tj)) if cost is None else cost
 
+    # gains are an argument, not a constant: the thesis and the tuned gains share one program
     @jax.jit
-    def run(samples, keys):
+    def run(gains, samples, keys):
         def one(s, k):
             s = {**s, **gains}
             tj = rollout(scenario, s, k)
@@ -129,7 +134,7 @@ def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Call
 
         return jax.vmap(one)(samples, keys)
 
-    return {k: np.asarray(v) for k, v in run(samples, keys).items()}
+    return {k: np.asarray(v) for k, v in run(gains, samples, keys).items()}
 
 
 def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps: int = 300,

@@ -62,3 +62,50 @@ def test_gc_montecarlo_on_sls_scenarios():
     x0 = jnp.zeros(16).at[0].set(0.5)
     tj2 = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, x0, 0.3, 2e-3))()
     np.testing.assert_allclose(tj.x, tj2.x, rtol=1e-12, atol=1e-12)
+
+
+def _fake_result(rmse, ss, diverged, singular):
+    n = len(rmse)
+    m = {"rmse": np.asarray(rmse, float), "peak_error": 2 * np.asarray(rmse, float), "ss_error": np.asarray(ss, float),
+         "settling_time": np.ones(n), "peak_input": np.ones((n, 4)), "diverged": np.asarray(diverged),
+         "singular": np.asarray(singular)}
+    return mc.MCResult(scenario="x", metrics=m, samples={})
+
+
+def test_study_summary_counts_and_order_statistics():
+    r = _fake_result([0.1, 0.2, 0.3, np.inf], [0.01, 0.5, 0.02, np.inf], [False, False, False, True],
+                     [False, False, True, True])
+    s = S.study_summary({"A": r}, success_tol=0.1)["A"]
+    # success: rollout 0 only (1 has ss 0.5 > tol, 2 singular, 3 diverged)
+    assert s["success_rate"] == 0.25 and s["stable_rate"] == 0.5
+    assert s["diverged"] == 1 and s["singular"] == 2 and s["singular_not_diverged"] == 1
+    assert s["rmse_p50"] == 0.2 and np.isinf(s["rmse_p99"])      # a diverged rollout is an inf, not dropped
+    table = S.summary_markdown({"A": s}, 0.1)
+    assert "| A | 4 | 25.00 | 50.00 | 1 | 2 |" in table
+
+
+def test_run_study_gc_resumes_and_refuses_other_settings(tmp_path):
+    """The one-command study end to end with the GC (cheap to build): files, resume, settings check."""
+    import json
+
+    kw = dict(kinds=("GC",), chunk=4, t_final=0.2, dt=2e-3, progress=False, log=lambda *a: None)
+    r1 = S.run_study(tmp_path, 6, **kw)
+    for f in ("summary.md", "summary.json", "cdf.png", "settings.json", "GC/chunk_00001.npz"):
+        assert (tmp_path / f).exists(), f
+    js = json.loads((tmp_path / "summary.json").read_text())
+    assert js["summary"]["GC"]["n"] == 6 and js["timing"]["GC"]["computed_chunks"] == 2
+    r2 = S.run_study(tmp_path, 6, **kw)                    # resumed: nothing recomputed, same numbers
+    assert r2["timing"]["GC"]["computed_chunks"] == 0
+    np.testing.assert_array_equal(r1["results"]["GC"].metrics["rmse"], r2["results"]["GC"].metrics["rmse"])
+    with pytest.raises(ValueError, match="t_final"):
+        S.run_study(tmp_path, 6, **dict(kw, t_final=0.4))
+
+
+def test_outer_gain_from_thesis_log_weights_is_the_section_4_3_3_gain():
+    from jaxaero.control import qsf
+
+    K = np.asarray(S.outer_gain_from_log_weights(S.outer_thesis_log_weights()))
+    np.testing.assert_allclose(K, qsf.sls_outer_lqr_gain(), rtol=1e-8, atol=1e-10)
+    # differentiable through the CARE: a larger position weight raises the position gain
+    g = jax.grad(lambda th: S.outer_gain_from_log_weights(th)[0, 0])(S.outer_thesis_log_weights())
+    assert float(g["log_q"][0]) > 0 and float(g["log_r"]) < 0
