@@ -42,7 +42,7 @@ from typing import Callable
 import jax
 import numpy as np
 
-__all__ = ["compact", "count_eqns", "eqn_histogram"]
+__all__ = ["compact", "count_eqns", "eqn_histogram", "eval_jaxpr_numpy", "numpy_version"]
 
 #: largest constant (number of elements) that constant folding materialises
 _FOLD_LIMIT = 1 << 16
@@ -527,7 +527,8 @@ def compact(fun: Callable, *example_args, fold: bool = True, unfuse_dots: bool =
     Returns:
       a function with the same call signature and output pytree (float64-rounding identical results;
       see the module docstring for the one ``0 * inf`` difference), or ``fun`` itself if JAX's internal
-      jaxpr API is not as expected.
+      jaxpr API is not as expected. The returned function has ``.numpy(*args)``, the same computation
+      evaluated by NumPy (:func:`eval_jaxpr_numpy`; fast for a few concrete points), and ``.jaxpr``.
     """
     try:
         from jax._src import core  # noqa: PLC0415
@@ -545,6 +546,13 @@ def compact(fun: Callable, *example_args, fold: bool = True, unfuse_dots: bool =
             out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
             return jax.tree_util.tree_unflatten(out_tree, out)
 
+        def numpy_fun(*args):
+            """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
+            flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
+            return jax.tree_util.tree_unflatten(out_tree, eval_jaxpr_numpy(jaxpr3, consts, *flat))
+
+        fun2.numpy = numpy_fun
+        fun2.jaxpr = jaxpr3
         return fun2
     except Exception:  # internal API changed: fall back to the original (correct, just slower)
         return fun
@@ -560,3 +568,167 @@ def _inline_cse_only(closed, core):
     outvars = [s.read(v) for v in jaxpr.outvars]
     eqns = _dce(s.eqns, outvars, core)
     return jaxpr.replace(eqns=eqns, outvars=outvars), list(closed.consts)
+
+
+# ----------------------------------------------------------------------------------------------
+# a NumPy interpreter for (compacted) jaxprs
+#
+# The QSFA decides its structure from a handful of evaluations at probe points. Evaluating a
+# 10^4-equation jaxpr eagerly through JAX dispatches (and compiles) every primitive separately
+# (about 0.2 ms each); NumPy on the same tiny arrays takes about 1-3 us per equation. The same IEEE
+# operations are performed (transcendental functions may differ in the last ulp between NumPy's and
+# XLA's libm), so decisions taken with a tolerance are unaffected. Primitives without a NumPy rule are
+# bound through JAX (correct, only slower).
+
+
+def _np_dot_general(a, b, dimension_numbers, **_):
+    (lc, rc), (lb, rb) = dimension_numbers
+    letters = iter("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ")
+    la = [None] * a.ndim
+    lbb = [None] * b.ndim
+    batch = []
+    for i, j in zip(lb, rb):
+        c = next(letters)
+        la[i] = lbb[j] = c
+        batch.append(c)
+    for i, j in zip(lc, rc):
+        c = next(letters)
+        la[i] = lbb[j] = c
+    fa = []
+    for i in range(a.ndim):
+        if la[i] is None:
+            la[i] = next(letters)
+            fa.append(la[i])
+    fb = []
+    for j in range(b.ndim):
+        if lbb[j] is None:
+            lbb[j] = next(letters)
+            fb.append(lbb[j])
+    spec = f"{''.join(la)},{''.join(lbb)}->{''.join(batch + fa + fb)}"
+    return np.einsum(spec, a, b)
+
+
+def _np_broadcast_in_dim(x, shape, broadcast_dimensions, **_):
+    ns = [1] * len(shape)
+    for i, d in enumerate(broadcast_dimensions):
+        ns[d] = x.shape[i]
+    return np.broadcast_to(np.reshape(x, ns), shape)
+
+
+def _np_slice(x, start_indices, limit_indices, strides=None, **_):
+    st = strides or (1,) * x.ndim
+    return x[tuple(slice(a, b, s) for a, b, s in zip(start_indices, limit_indices, st))]
+
+
+def _np_iota(dtype, shape, dimension, **_):
+    r = np.arange(shape[dimension], dtype=dtype)
+    ns = [1] * len(shape)
+    ns[dimension] = shape[dimension]
+    return np.broadcast_to(r.reshape(ns), shape)
+
+
+def _np_select_n(pred, *cases):
+    if pred.dtype == np.bool_:
+        return np.where(pred, cases[1], cases[0]) if len(cases) == 2 else np.where(pred, cases[-1], cases[0])
+    return np.choose(pred, cases)
+
+
+def _np_div(a, b):
+    if np.result_type(a, b).kind in "iu":
+        return (np.trunc(np.true_divide(a, b))).astype(np.result_type(a, b))
+    return np.true_divide(a, b)
+
+
+_NP_RULES = {
+    "add": np.add, "add_any": np.add, "sub": np.subtract, "mul": np.multiply, "div": _np_div,
+    "max": np.maximum, "min": np.minimum, "pow": np.power, "atan2": np.arctan2, "rem": np.fmod,
+    "and": np.logical_and, "or": np.logical_or, "eq": np.equal, "ne": np.not_equal, "lt": np.less,
+    "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
+    "neg": np.negative, "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin,
+    "acos": np.arccos, "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh,
+    "exp": np.exp, "log": np.log, "log1p": np.log1p, "expm1": np.expm1, "sqrt": np.sqrt,
+    "rsqrt": lambda x: 1.0 / np.sqrt(x), "abs": np.abs, "sign": np.sign, "floor": np.floor,
+    "ceil": np.ceil, "not": np.logical_not, "is_finite": np.isfinite, "square": np.square,
+    "logistic": lambda x: 1.0 / (1.0 + np.exp(-x)), "exp2": np.exp2, "stop_gradient": lambda x: x,
+    "copy": lambda x: x, "copy_p": lambda x: x,
+    "integer_pow": lambda x, y: np.power(x, y),
+    "convert_element_type": lambda x, new_dtype, **_: np.asarray(x).astype(new_dtype),
+    "broadcast_in_dim": _np_broadcast_in_dim,
+    "reshape": lambda x, new_sizes, dimensions=None, **_: np.reshape(x, new_sizes),
+    "squeeze": lambda x, dimensions: np.squeeze(x, axis=tuple(dimensions)),
+    "expand_dims": lambda x, dimensions: np.expand_dims(x, tuple(dimensions)),
+    "transpose": lambda x, permutation: np.transpose(x, permutation),
+    "slice": _np_slice,
+    "concatenate": lambda *xs, dimension: np.concatenate(xs, axis=dimension),
+    "stack": lambda *xs, axis, **_: np.stack(xs, axis=axis),
+    "dot_general": _np_dot_general,
+    "reduce_sum": lambda x, axes, **_: np.sum(x, axis=tuple(axes)),
+    "reduce_max": lambda x, axes, **_: np.max(x, axis=tuple(axes)),
+    "reduce_min": lambda x, axes, **_: np.min(x, axis=tuple(axes)),
+    "reduce_prod": lambda x, axes, **_: np.prod(x, axis=tuple(axes)),
+    "select_n": _np_select_n,
+    "iota": _np_iota,
+    "clamp": lambda lo, x, hi: np.clip(x, lo, hi),
+}
+
+# rules whose keyword parameters are passed through (the others take positional operands only)
+_NP_PARAMS = {"integer_pow", "convert_element_type", "broadcast_in_dim", "reshape", "squeeze", "expand_dims",
+              "transpose", "slice", "concatenate", "stack", "dot_general", "reduce_sum", "reduce_max",
+              "reduce_min", "reduce_prod", "iota"}
+
+
+def eval_jaxpr_numpy(jaxpr, consts, *args):
+    """Evaluate ``jaxpr`` (a ``core.Jaxpr``) on NumPy arrays; returns a list of NumPy arrays."""
+    from jax._src import core  # noqa: PLC0415
+
+    env: dict = {}
+
+    def read(a):
+        if isinstance(a, core.Literal):
+            return np.asarray(a.val, dtype=a.aval.dtype)
+        return env[a]
+
+    for v, c in zip(jaxpr.constvars, consts):
+        env[v] = np.asarray(c)
+    for v, a in zip(jaxpr.invars, args):
+        env[v] = np.asarray(a, dtype=v.aval.dtype)
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        vals = [read(a) for a in eqn.invars]
+        sub = eqn.params.get("jaxpr", None) if name in ("pjit", "jit", "closed_call", "core_call") else None
+        if sub is None and name == "custom_jvp_call":
+            sub = eqn.params.get("call_jaxpr")
+        if sub is not None:
+            inner = sub.jaxpr if isinstance(sub, core.ClosedJaxpr) else sub
+            cs = sub.consts if isinstance(sub, core.ClosedJaxpr) else ()
+            outs = eval_jaxpr_numpy(inner, cs, *vals)
+        elif name in _NP_RULES:
+            rule = _NP_RULES[name]
+            if name in _NP_PARAMS:
+                outs = rule(*vals, **eqn.params)
+            elif name == "integer_pow":
+                outs = rule(*vals, eqn.params["y"])
+            else:
+                outs = rule(*vals)
+            outs = [np.asarray(outs, dtype=eqn.outvars[0].aval.dtype)]
+        else:
+            import jax.numpy as jnp  # noqa: PLC0415
+
+            res = eqn.primitive.bind(*[jnp.asarray(v) for v in vals], **eqn.params)
+            outs = [np.asarray(r) for r in res] if eqn.primitive.multiple_results else [np.asarray(res)]
+        for v, o in zip(eqn.outvars, outs):
+            if not isinstance(v, core.DropVar):
+                env[v] = o
+    return [read(a) for a in jaxpr.outvars]
+
+
+def numpy_version(fun: Callable, *example_args) -> Callable:
+    """``fun`` for concrete arguments shaped like ``example_args``, evaluated by NumPy.
+
+    The compacted trace's ``.numpy`` if available; otherwise (compaction fell back) ``fun`` itself with
+    its outputs converted to NumPy.
+    """
+    c = fun if hasattr(fun, "numpy") else compact(fun, *example_args)
+    if hasattr(c, "numpy"):
+        return c.numpy
+    return lambda *a: jax.tree_util.tree_map(np.asarray, fun(*a))

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero.control import lie
-from jaxaero.control._compact import compact
+from jaxaero.control._compact import compact, numpy_version
 
 __all__ = ["qsfa", "QSFAError", "QSFAStructure", "QSFAStep", "QuasiStaticFeedback", "small_inv"]
 
@@ -180,12 +180,17 @@ class QuasiStaticFeedback:
     For a static system ``V`` is ``(m, 1)`` and ``v2`` is empty.
     """
 
-    def __init__(self, f, g, h, structure: QSFAStructure, I0, J0, r0, k1, I1):
+    def __init__(self, f, g, h, structure: QSFAStructure, I0, J0, r0, k1, I1, E=None, affine_exact: bool = True):
         self.f, self.g, self.h = f, g, h
         self.structure = structure
         self._I0, self._J0, self._r0, self._k1, self._I1 = list(I0), list(J0), list(r0), list(k1), list(I1)
         self.m = len(r0)
         self._cache: dict = {}
+        #: (m, m - s0) orthonormal basis of the null space of D~<0>(x0); N(x) = P(x) E spans null D~(x)
+        self._E = None if E is None else np.asarray(E)
+        #: True: the dependent outputs' lower derivatives do not depend on the null-space input near x0
+        #: (checked by the QSFA), so the final rows are read off exactly from w-perturbed series
+        self.affine_exact = affine_exact
         # highest output derivative that does not involve u: y_i^(r_i - 1) for step-0 rows and
         # y_j^(r_j + k_j - 1) for the dependent rows (their next derivative is the u-dependent one)
         self.order = max([r0[i] - 1 for i in range(len(r0))] +
@@ -209,6 +214,46 @@ class QuasiStaticFeedback:
     def extended_field(self, x, v1):
         """``F(x, v1) = f(x) + g(x) u*(x, v1)``: the field along which dependent outputs are differentiated."""
         return self.f(x) + self.g(x) @ self.particular_input(x, v1)
+
+    def null_basis(self, x):
+        """``N(x) = (I - D~^+ D~)(x) E`` (m, m - s0): a smooth basis of the null space of ``D~<0>(x)`` near x0."""
+        _, D = self.step0_terms(x)
+        E = jnp.asarray(self._E, D.dtype)
+        PE = E - D.T @ (small_inv(D @ D.T) @ (D @ E))
+        return PE
+
+    def field_w(self, x, vw):
+        """``F_w(x, v1, w) = f(x) + g(x) (u*(x, v1) + N(x) w)`` with ``vw = [v1, w]``.
+
+        Every admissible input (one satisfying the step-0 rows ``D~ u = v1 - a~``) is ``u* + N w``.
+        """
+        s0 = len(self._I0)
+        v1, w = vw[:s0], vw[s0:]
+        a, D = self.step0_terms(x)
+        Gi = small_inv(D @ D.T)
+        ustar = D.T @ (Gi @ (v1 - a))
+        E = jnp.asarray(self._E, D.dtype)
+        Nw = E @ w - D.T @ (Gi @ (D @ (E @ w)))
+        return self.f(x) + self.g(x) @ (ustar + Nw)
+
+    def series_w(self, x, V, w, order: int):
+        """``Y (m, order + 1)``: output derivatives along ``x' = F_w(x, v1(t), w)`` with constant ``w``."""
+        return self.series_w_fn(x, V, w, order)(x, V, w)
+
+    def series_w_fn(self, x, V, w, order: int):
+        """The compacted function behind :meth:`series_w` for arguments shaped like ``(x, V, w)``."""
+        Fw = self._compacted("Fw", self.field_w, x, jnp.concatenate([V[:, 0], w]))
+        hc = self._compacted("h", lambda z: jnp.atleast_1d(self.h(z)), x)
+
+        def series(xx, VV, ww):
+            zw = jnp.zeros_like(ww)
+            Vs = [jnp.concatenate([VV[:, k], ww if k == 0 else zw]) for k in range(VV.shape[1])]
+            if len(Vs) < order:  # the chain's missing higher derivatives are zero, w is constant
+                Vs += [jnp.zeros_like(Vs[0])] * (order - len(Vs))
+            xs = lie.flow_taylor(Fw, xx, order, Vs)
+            return jnp.stack(lie.jet_along(hc, xs), axis=-1)
+
+        return self._compacted(f"series_w{order}", series, x, V, w)
 
     def _compacted(self, name, fun, *args):
         """``fun`` traced once per (name, shapes, dtypes), with CSE and DCE (:func:`compact`)."""
@@ -259,6 +304,41 @@ class QuasiStaticFeedback:
         return self._compacted(f"lin{order}", fun, x, V)(x, V)
 
     def _evaluate(self, x, V):
+        if not self.structure.static and self.affine_exact and self._E is not None:
+            return self._evaluate_affine(x, V)
+        return self._evaluate_lin(x, V)
+
+    def _evaluate_affine(self, x, V):
+        """Exact affine read-off (the default when the QSFA verified its premise).
+
+        With ``u = u*(x, v1) + N(x) w`` the step-0 rows hold for every ``w``; the dependent outputs'
+        derivatives below their order ``rho_j = r_j + k_j`` do not depend on ``w`` (that is what the QSFA
+        found: ``L_{gN} L_F^k y_j = 0`` for ``k < rho_j - 1`` near x0), so along the flow of ``F_w`` with
+        constant ``w``, ``y_j^(rho_j) = c_j + (D N)_j w`` *exactly* (affine in ``w``). Evaluating the series at
+        ``w = 0, e_1, ..., e_{m-s0}`` (one vmapped primal Taylor series) gives ``c`` and ``D N`` without
+        any forward-mode tangent. With ``D_null = (D N) N^+`` (the final rows modulo the row space of ``D~``,
+        same determinant as ``D°``) the result is again ``v = a + D u`` with ``a = [a~; c]``,
+        ``D = [D~; D_null]``. Measured cost on the SLS: about a third of the linearised series.
+        """
+        a0, D0 = self.step0_terms(x)
+        nw = self.m - len(self._I0)
+        o = max(self._r0[j] + self._k1[n] for n, j in enumerate(self._J0))
+        W = jnp.concatenate([jnp.zeros((1, nw), x.dtype), jnp.eye(nw, dtype=x.dtype)])
+        Yw = jax.vmap(lambda w: self.series_w(x, V, w, o))(W)          # (1 + nw, m, o + 1)
+        N = self.null_basis(x)
+        Npinv = small_inv(N.T @ N) @ N.T
+        rows_a, rows_D = [], []
+        for n, j in enumerate(self._J0):
+            if n in self._I1:
+                oj = self._r0[j] + self._k1[n]
+                c = Yw[0, j, oj]
+                rows_a.append(c)
+                rows_D.append((Yw[1:, j, oj] - c) @ Npinv)
+        a = jnp.concatenate([a0, jnp.stack(rows_a)])
+        D = jnp.concatenate([D0, jnp.stack(rows_D)], axis=0)
+        return Yw[0, :, : self.order + 1], a, D
+
+    def _evaluate_lin(self, x, V):
         a0, D0 = self.step0_terms(x)
         if self.structure.static:
             Y = jnp.stack([lie.lie_derivatives_jvp(lambda z, i=i: self.h(z)[i], self.f, x, self.order)[:, 0]
@@ -328,8 +408,8 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     for k in range(max_order):
         if all(r is not None for r in r0):
             break
-        Lk = compact(lie.LgLf(hv, f, g, k), x0)
-        vals = np.stack([np.asarray(Lk(pt)) for pt in probes])
+        Lk = numpy_version(compact(lie.LgLf(hv, f, g, k), x0), x0)
+        vals = np.stack([np.asarray(Lk(np.asarray(pt))) for pt in probes])
         LgLf_at[k] = vals
         for i in range(m):
             if r0[i] is None:
@@ -358,51 +438,92 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
         raise QSFAError("QSFA step 0: rank D<0> = 0 at x0; no auxiliary input can be assigned")
 
     # ---- step 1: differentiate the dependent outputs along F(x, v1) ------------------------
-    prelim = QuasiStaticFeedback(f, g, h, QSFAStructure((step0,), (), 0, D0, tol, ()), I0, J0, r0,
-                                 [0] * len(J0), [])
     Bt = D0[I0]
     P_N = np.eye(m) - np.linalg.pinv(Bt) @ Bt
+    E = np.linalg.svd(Bt)[2][s0:].T          # (m, m - s0) orthonormal basis of null D~<0>(x0)
+    prelim = QuasiStaticFeedback(f, g, h, QSFAStructure((step0,), (), 0, D0, tol, ()), I0, J0, r0,
+                                 [0] * len(J0), [], E=E)
     r_dep = max(r0[j] for j in J0)
+    nw = m - s0
     Vprobe = [jnp.zeros((s0, max_order + 2), dtype) if v0 is None else
               jnp.zeros((s0, max_order + 2), dtype).at[:, 0].set(jnp.asarray(v0, dtype))]
     Vprobe += list(Vprobe[0] + probe_radius * jax.random.normal(kv, (n_probe, s0, max_order + 2), dtype))
+    Wprobe = [np.zeros(nw, dtype)] + [np.eye(nw, dtype=dtype)[i] for i in range(nw)]
 
-    def coeff_rows(order):
-        """u-coefficients of y^(k+1) for k = 0..order along F, at every probe: (probes, m, order+1, m)."""
-        # evaluated eagerly on the compacted trace (shared with the feedback when the orders agree):
-        # a handful of points does not repay an XLA compile
-        nv = order - r_dep + 2  # v1 .. v1^(order - r_dep + 1): the chain length the feedback will use
+    def w_series(order):
+        """``(probes, 1 + nw, m, order + 1)``: output series along F_w for w = 0, e_1, ..., e_nw.
+
+        The difference to w = 0 is, at the first order where it is non-zero, exactly the coefficient of
+        the null-space input w (D N); below it, zero up to rounding. Evaluated by NumPy on the compacted
+        trace that the feedback reuses (no XLA compile for a handful of points)."""
+        nv = order - r_dep + 1    # v1 .. v1^(order - r_dep): the chain length the feedback will use
+        fn = prelim.series_w_fn(probes[0], Vprobe[0][:, :nv], jnp.asarray(Wprobe[0]), order)
+        ev = getattr(fn, "numpy", None) or (lambda *a: np.asarray(fn(*a)))
+        return np.stack([np.stack([np.asarray(ev(np.asarray(pt), np.asarray(Vp[:, :nv]), w)) for w in Wprobe])
+                         for pt, Vp in zip(probes, Vprobe)])
+
+    def coeff_rows_lin(order):
+        """u-coefficients of y^(k+1) for k = 0..order along F, at every probe (linearised series; used
+        only when the affine premise fails near x0): (probes, m, order+1, m)."""
+        nv = order - r_dep + 2
         out = np.stack([np.asarray(prelim.lin_series(pt, Vp[:, :nv], order)[1][1:])
                         for pt, Vp in zip(probes, Vprobe)])
-        return np.transpose(out, (0, 2, 3, 1))  # (probes, m_out, order+1, m_in)
+        return np.transpose(out, (0, 2, 3, 1))
 
     k1 = [None] * len(J0)
     notes = []
-    order = r_dep + 3
+    affine_exact = True
+    order = min(max_order, r_dep + 4)
+    D1rows = {}
     while any(k is None for k in k1):
         if order > max_order:
             bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
             raise QSFAError(f"QSFA step 1: outputs {bad} never gain an input coefficient independent of "
                             f"D~<0> (rank s<0> = {s0}) up to derivative order {max_order}; the system may "
                             f"not be flat with this output, or needs more steps")
-        C = coeff_rows(order)  # (probes, m, order+1, m): C[p, i, k] = coefficient of u in y_i^(k+1)
+        Yw = w_series(order)
+        dif = Yw[:, 1:] - Yw[:, :1]                     # (probes, nw, m, order + 1)
         for n, j in enumerate(J0):
             if k1[n] is not None:
                 continue
-            for kk in range(r0[j], order + 1):  # derivative y_j^(kk+1), kk+1 > r_j
-                scale = max(1.0, max(np.abs(C[p, j, kk]).max() for p in range(len(probes))))
-                nz = [np.abs(C[p, j, kk] @ P_N).max() > tol * scale for p in range(len(probes))]
+            for kk in range(r0[j] + 1, order + 1):      # derivative y_j^(kk)
+                scale = max(1.0, float(np.abs(Yw[:, :, j, kk]).max()))
+                nz = [float(np.abs(dif[p, :, j, kk]).max()) > tol * scale for p in range(len(probes))]
                 independent = nz[0] if step1_test == "nominal" else any(nz)
-                if step1_test == "nominal" and not nz[0] and any(nz[1:]):
-                    notes.append(f"y{j + 1}^({kk + 1}): the input enters independently of D~<0> with a "
-                                 f"coefficient that vanishes at x0 but not near it (non-constant rank, e.g. "
-                                 f"rotor drag times velocity); as the thesis does, the decision is made at "
-                                 f"x0 and this term is neglected by the feedback")
+                if not nz[0] and any(nz[1:]):
+                    affine_exact = False
+                    if step1_test == "nominal":
+                        notes.append(f"y{j + 1}^({kk}): the input enters independently of D~<0> with a "
+                                     f"coefficient that vanishes at x0 but not near it (non-constant rank, "
+                                     f"e.g. rotor drag times velocity); as the thesis does, the decision is "
+                                     f"made at x0 and this term is neglected by the feedback")
                 if independent:
-                    k1[n] = kk + 1 - r0[j]
+                    k1[n] = kk - r0[j]
+                    D1rows[n] = dif[0, :, j, kk] @ E.T   # D N (N = E at x0, N^+ = E^T)
                     break
         order += 2
-    D1 = np.stack([C[0, j, r0[j] + k1[n] - 1] for n, j in enumerate(J0)])
+    if not affine_exact and step1_test == "nominal":
+        # the premise of the exact affine read-off fails near x0: take the x0 decisions and D<1> from
+        # the linearised series, whose lower derivatives neglect the null input by construction
+        k1 = [None] * len(J0)
+        order = r_dep + 3
+        while any(k is None for k in k1):
+            if order > max_order:
+                bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
+                raise QSFAError(f"QSFA step 1: outputs {bad} never gain an input coefficient independent "
+                                f"of D~<0> (rank s<0> = {s0}) at x0 up to derivative order {max_order}")
+            C = coeff_rows_lin(order)   # C[p, i, k] = coefficient of u in y_i^(k+1)
+            for n, j in enumerate(J0):
+                if k1[n] is not None:
+                    continue
+                for kk in range(r0[j], order + 1):
+                    scale = max(1.0, float(np.abs(C[0, j, kk]).max()))
+                    if np.abs(C[0, j, kk] @ P_N).max() > tol * scale:
+                        k1[n] = kk + 1 - r0[j]
+                        D1rows[n] = C[0, j, kk] @ P_N
+                        break
+            order += 2
+    D1 = np.stack([D1rows[n] for n in range(len(J0))])
     sel = _greedy_rows(D1, Bt, tol)
     s1 = len(sel)
     step1 = QSFAStep(1, tuple(J0), tuple(k1), s1, tuple(J0[i] for i in sel),
@@ -414,6 +535,6 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     Dfinal = np.vstack([Bt, D1[sel]])
     v = tuple((i, r0[i]) for i in I0) + tuple((J0[n], r0[J0[n]] + k1[n]) for n in sel)
     st = QSFAStructure((step0, step1), v, K, Dfinal, tol, tuple(notes))
-    out = QuasiStaticFeedback(f, g, h, st, I0, J0, r0, k1, sel)
+    out = QuasiStaticFeedback(f, g, h, st, I0, J0, r0, k1, sel, E=E, affine_exact=affine_exact)
     out._cache = prelim._cache  # the compacted traces do not depend on the structure fields
     return out

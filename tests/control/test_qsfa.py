@@ -170,3 +170,57 @@ def test_compact_is_exact_and_smaller(pvtol):
     fc = compact(fun, 0.3)
     np.testing.assert_allclose(fc(0.7), fun(0.7), rtol=1e-15)
     assert count_eqns(fc, 0.3) < count_eqns(fun, 0.3)
+
+
+def test_affine_readoff_equals_linearised_series(pvtol):
+    """The default feedback (exact affine read-off from w-perturbed primal series) equals the
+    linearised-series feedback (forward-mode u-coefficients), at random states and chains."""
+    assert pvtol.affine_exact
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        x = jnp.asarray(rng.normal(size=6) * 0.4)
+        V = jnp.asarray(rng.normal(size=(1, 3)))
+        v2 = jnp.asarray(rng.normal(size=1))
+        Y1, a1, D1 = pvtol._evaluate_affine(x, V)
+        Y2, a2, D2 = pvtol._evaluate_lin(x, V)
+        np.testing.assert_allclose(Y1, Y2, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.det(D1), np.linalg.det(D2), rtol=1e-10)
+        v = jnp.concatenate([V[:, 0], v2])
+        np.testing.assert_allclose(np.linalg.solve(D1, v - a1), np.linalg.solve(D2, v - a2), rtol=1e-10,
+                                   atol=1e-12)
+
+
+def _pvtol_coupled_f(x):
+    # x'' gains zd * thd: the torque then enters x''' with the coefficient zd, zero at x0 only
+    return pvtol_f(x).at[3].add(x[4] * x[5])
+
+
+def test_qsfa_notes_a_coefficient_vanishing_only_at_x0_and_falls_back():
+    qs = qsfa(_pvtol_coupled_f, pvtol_g, pvtol_h, jnp.zeros(6))
+    assert not qs.affine_exact
+    assert any("vanishes at x0" in n for n in qs.structure.notes)
+    assert qs.structure.r == ((2, 2), (2,))          # decided at x0, as the thesis does
+    x = jnp.array([0.1, -0.2, 0.15, 0.3, -0.1, 0.2])
+    V = jnp.array([[0.3, -0.2, 0.1]])
+    u = qs.feedback(x, V, jnp.array([0.4]))
+    # the step-0 row z'' = v1 holds exactly on the true system
+    np.testing.assert_allclose((_pvtol_coupled_f(x) + pvtol_g(x) @ u)[4], V[0, 0], rtol=1e-12)
+
+
+def test_numpy_evaluator_equals_xla():
+    """The NumPy interpreter the QSFA uses for its probe points gives XLA's numbers."""
+    from jaxaero.control._compact import eval_jaxpr_numpy  # noqa: F401
+
+    def fun(x, M):
+        y = jnp.sin(x) * jnp.cos(x[::-1]) + jnp.tan(0.1 * x) ** 2
+        z = M @ y + jnp.einsum("ij,jk->ik", M, M).sum(0)
+        w = jnp.where(z > 0, jnp.sqrt(jnp.abs(z)), -z) / (1.0 + x @ x)
+        return jnp.concatenate([w, jnp.stack([jnp.arctan2(x[0], x[1]), jnp.max(z)])]), jnp.linalg.solve(M, y)
+
+    x = jnp.array([0.3, -0.7, 1.1])
+    M = jnp.array([[2.0, 0.1, 0.0], [0.3, 1.5, -0.2], [0.0, 0.4, 3.0]])
+    c = compact(fun, x, M)
+    ref = jax.jit(fun)(x, M)
+    got = c.numpy(np.asarray(x), np.asarray(M))
+    for a, b in zip(got, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
