@@ -141,11 +141,12 @@ if not QUICK:
 
 A GC figure-8 closed loop of a plant with `m_Q = 1.75 kg`, `m_L = 0.2 kg` and drag x1.4 (Table 3.1:
 1.6 kg, 0.16 kg, x1) is recorded; `identify_params` fits log `m_Q`, `m_L` and the
-drag scale to the one-step RK4 prediction error by L-BFGS, starting from Table 3.1."""),
-    nbf.v4.new_code_cell("""idr = S.identify_demo(t_final=1.0 if QUICK else 4.0, steps=20 if QUICK else 40)
-for k in idr["truth"]:
-    print(f"{k:5s} true {idr['truth'][k]:.4f}  prior {idr['prior'][k]:.4f}  estimate {idr['estimate'][k]:.4f}  "
-          f"rel. error {100 * idr['rel_error'][k]:+.3f} %")"""),
+drag scale to the one-step RK4 prediction error by L-BFGS, starting from Table 3.1 (full mode only)."""),
+    nbf.v4.new_code_cell("""if not QUICK:   # a GC closed loop and an L-BFGS fit: about a minute of CPU, skipped in quick mode
+    idr = S.identify_demo(t_final=4.0, steps=40)
+    for k in idr["truth"]:
+        print(f"{k:5s} true {idr['truth'][k]:.4f}  prior {idr['prior'][k]:.4f}  estimate {idr['estimate'][k]:.4f}  "
+              f"rel. error {100 * idr['rel_error'][k]:+.3f} %")"""),
     nbf.v4.new_markdown_cell("""## 8. I&I over random planes and the PD / RL hover over initial states
 
 `jaxaero.studies.compare`: the I&I plane-contact law over random planes, estimates and force-noise levels
