@@ -217,10 +217,12 @@ if R is not None:
 code("""
 if R is not None:
     fig, ax = plt.subplots(1, 3, figsize=(14, 3.5))
-    t = R["outer_stab/t"]
-    ax[0].plot(t, err("outer_stab")); ax[0].set_title("Fig. 4.1: outer-loop QSF + attitude loop, p_L - y_d [m]")
-    ax[1].plot(t, np.rad2deg(R["outer_stab/xa"][:, 3:8])); ax[1].set_title("alpha, beta, eta [deg]")
-    ax[2].plot(t, R["outer_stab/u"][:, 0]); ax[2].set_title("Fig. 4.2: u_bar [N]")
+    t = R["outer_stab_q1/t"]
+    ax[0].plot(t, err("outer_stab_q1")); ax[0].plot(R["outer_stab/t"], err("outer_stab")[:, 2], "k:", label="q12 = 10: n3")
+    ax[0].set_title("Fig. 4.1: outer QSF (q12 = 1) + PX4 loop, p_L - y_d [m]"); ax[0].legend()
+    ax[1].plot(t, np.rad2deg(R["outer_stab_q1/xa"][:, 3:8])); ax[1].set_title("alpha, beta, eta [deg]")
+    ax[2].plot(t, R["outer_stab_q1/u"][:, 0]); ax[2].plot(R["outer_stab/t"], R["outer_stab/u"][:, 0], "k:", lw=0.8)
+    ax[2].set_title("Fig. 4.2: u_bar [N] (dotted: q12 = 10)")
     for a in ax: a.set_xlabel("t [s]")
     fig.tight_layout()
     # lumped drag (what QSF_0 compensates) against the per-rotor drag MJX applied, along the figure-8

@@ -21,7 +21,8 @@ name                       controller                                          f
 ``fig8_qsf0/_lqr``         QSF_0 on the figure-8                               3.16-3.18
 ``fig8_qsf2``              QSF_2 (no drag compensation, no integral)           3.19
 ``*_table31``              QSF_0 designed on Table 3.1's lumped D, A, B        (diverges)
-``outer_stab``             outer-loop QSF at 50 Hz + PX4 attitude loop 250 Hz  4.1-4.2
+``outer_stab(_q1)``        outer-loop QSF at 50 Hz + PX4 attitude loop 250 Hz  4.1-4.2
+                           (``_q1``: outer LQR weight q12 = 1 instead of 10)
 =========================  ==================================================  ===========
 
 Choices the thesis leaves open, and why:
@@ -100,6 +101,8 @@ class SITLScenario:
       integral: QSF_0's integral design: ``"thesis"`` (the Section 3.2 LQR ``K`` with ``K_sigma = [2, 2,
         0.5, 0.5]``) or ``"lqr"`` (``K, K_sigma`` from one LQR on the chains augmented with the
         integrators, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`).
+      outer_q12: outer-loop LQR weight on the p_L1, p_L2 chains (:func:`jaxaero.control.qsf.sls_outer_lqr_gain`;
+        10 = Section 4.3.3, fastest closed-loop pole 9.95 rad/s; 1 gives 3.0 rad/s).
     """
 
     name: str
@@ -119,6 +122,7 @@ class SITLScenario:
     delay_steps: int = 0
     drag_design: str = "rotor_fit"
     integral: str = "thesis"
+    outer_q12: float = 10.0
 
     def ref(self) -> Callable:
         return figure8_reference() if self.reference == "figure8" else setpoint_reference(self.y_d)
@@ -147,6 +151,7 @@ SCENARIOS = {s.name: s for s in [
                  drag_design="table_3_1"),
     SITLScenario("fig8_qsf2", "3.19", "qsf2", p0=None, reference="figure8", t_final=32.0),
     SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
+    SITLScenario("outer_stab_q1", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0), outer_q12=1.0),
 ]}
 
 
@@ -340,7 +345,7 @@ def full_qsf_controller(variant: str, reference: Callable, control_dt: float, pa
 
 
 def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: float, params=None,
-                         gains=None, attitude: str = "px4"):
+                         gains=None, attitude: str = "px4", K=None):
     """Outer-loop QSF (4.24)-(4.29) at ``outer_dt`` + PX4 attitude loop at ``inner_dt``, on the MJX state.
 
     The outer QSF sees the 10-state ``full_to_outer(to_analytic(y))`` and returns the force ``F``;
@@ -349,7 +354,8 @@ def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: 
     ``"px4"`` (default: :func:`jaxaero.control.px4.px4_attitude_controller`, PX4 v1.13 mc_att_control +
     mc_rate_control with its allocator, ``gains`` a :class:`jaxaero.control.px4.PX4Gains`) or
     ``"simple"`` (:func:`px4_attitude_loop`, ``gains`` a :class:`PX4AttitudeGains`). Design model:
-    :func:`_design_params` (``params`` overrides).
+    :func:`_design_params` (``params`` overrides). ``K``: the outer LQR gain (default
+    :func:`jaxaero.control.qsf.sls_outer_lqr_gain`, Section 4.3.3).
     """
     from jaxaero.control import px4, qsf  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
@@ -358,7 +364,7 @@ def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: 
     if attitude not in ("px4", "simple"):
         raise ValueError(f"attitude = {attitude!r} is invalid: must be 'px4' or 'simple'")
     p = _design_params() if params is None else params
-    K = qsf.sls_outer_lqr_gain()
+    K = qsf.sls_outer_lqr_gain() if K is None else K
     oq = qsf.outer_loop_qsf(p, K)
     ref3 = lambda t: reference(t)[:3]  # noqa: E731
     oc = oq.controller(ref3, outer_dt, state_map=lambda xa: sls.full_to_outer(xa, p))
@@ -432,7 +438,10 @@ def run(scn: SITLScenario, key=None):
     x0 = initial_state(scn, plant)
     ref = scn.ref()
     if scn.controller == "outer":
-        ctrl_obj, c = outer_qsf_controller(ref, plant, scn.outer_dt, scn.inner_dt)
+        from jaxaero.control import qsf  # noqa: PLC0415
+
+        ctrl_obj, c = outer_qsf_controller(ref, plant, scn.outer_dt, scn.inner_dt,
+                                           K=qsf.sls_outer_lqr_gain(q12=scn.outer_q12))
         cdt = scn.inner_dt
     else:
         ctrl_obj, c0 = full_qsf_controller(scn.controller, ref, scn.outer_dt)
@@ -741,13 +750,14 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
         for s, (tr, xa, info) in zip(g, run_full_batch(g)):
             results[s.name] = (tr, xa, info)
         progress(f"  done in {time.time() - t0:.0f} s")
-    t0 = time.time()
-    s = scenario("outer_stab", t_final=t_outer)
-    progress(f"outer_stab ({t_outer:g} s) ...")
-    tr, xa, info = run(s)
-    info["scenario"] = s
-    results[s.name] = (tr, xa, info)
-    progress(f"  done in {time.time() - t0:.0f} s")
+    for name in ("outer_stab", "outer_stab_q1"):
+        t0 = time.time()
+        s = scenario(name, t_final=t_outer)
+        progress(f"{name} ({t_outer:g} s) ...")
+        tr, xa, info = run(s)
+        info["scenario"] = s
+        results[s.name] = (tr, xa, info)
+        progress(f"  done in {time.time() - t0:.0f} s")
     for name, (tr, xa, info) in results.items():
         m = metrics(info["scenario"], tr, xa, info["plant"])
         rows.append(m)
