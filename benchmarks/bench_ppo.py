@@ -135,6 +135,9 @@ def bench_ppo_rewards():
             ("ppo_rc_smallest_torque_oscillation", float(osc["rc"] < min(osc["ra"], osc["rb"])), "flag"),
             ("ppo_figure8_rmse_rc", med([r["figure8_rmse_m"] for r in res["rewards"]["rc"]]), "m"),
             ("ppo_figure8_rmse_rc_best", min(r["figure8_rmse_m"] for r in res["rewards"]["rc"]), "m"),
+            ("ppo_figure8_rmse_rc_unclipped", med([r["figure8_rmse_unclipped_m"] for r in res["rewards"]["rc"]]), "m"),
+            ("ppo_figure8_rc_seeds_beating_pd", sum(r["figure8_rmse_m"] < res["pd"]["figure8_rmse_m"]
+                                                   for r in res["rewards"]["rc"]), "seeds"),
             ("pd_figure8_rmse", res["pd"]["figure8_rmse_m"], "m")]
     return out
 

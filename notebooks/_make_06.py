@@ -75,12 +75,17 @@ for j, (k, r) in enumerate(hover.items()):
     ax[1, j].plot(t, u[:, 1:4]); ax[1, j].set_title(f"{k}: torque [N m]")
     ax[1, j].set_xlabel("t [s]")
 fig.tight_layout()"""),
-    nbf.v4.new_markdown_cell("## Figure-8 of Section 6.3.3: r_c policy against the PD (Fig. 6.11)"),
+    nbf.v4.new_markdown_cell("""## Figure-8 of Section 6.3.3: r_c policy against the PD (Fig. 6.11)
+
+The policy sees the state relative to the reference (the thesis feeds the networks the state only),
+with the velocity error clipped to +-1 m/s per axis (`evaluate.TRACK_VEL_ERR_CLIP`: the hover policy
+was trained at low speeds, the figure-8 moves at up to 4 m/s); the unclipped RMSE is printed too."""),
     nbf.v4.new_code_cell("""cfg, out = results["rc"]
 params = jax.tree_util.tree_map(lambda x: x[0], out["runner_state"].params)
 pol = evaluate.make_policy(params, cfg.env)
 tr_rl = evaluate.tracking("policy", pol, cfg.env)
 tr_pd = evaluate.tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)
+print("unclipped relative state: RMSE", evaluate.tracking("policy", pol, cfg.env, vel_err_clip=None)["rmse"], "m")
 fig, ax = plt.subplots(figsize=(8, 4))
 ax.plot(np.asarray(tr_pd["t"]), np.asarray(tr_pd["err"]), label=f"PD (6.29): RMSE {tr_pd['rmse']:.3f} m")
 ax.plot(np.asarray(tr_rl["t"]), np.asarray(tr_rl["err"]), label=f"PPO r_c: RMSE {tr_rl['rmse']:.3f} m")

@@ -7,7 +7,9 @@ A *policy* here is a deterministic ``policy(s) -> u`` with ``s = [p, eta, v, ome
 
 Tracking (figure-8): the policy was trained to regulate the origin, so it is fed the state relative to
 the reference, ``s - [p_r(t), 0, v_r(t), 0]`` (``v_r`` by ``jax.jvp``); at a constant reference
-this is exactly the hover task shifted.
+this is exactly the hover task shifted. The thesis feeds the networks the state ``s`` only (6.7),
+so the reference can enter only through this shift; the velocity error is clipped to the range
+the policy was trained on (:data:`TRACK_VEL_ERR_CLIP`, see :func:`tracking`).
 
 Metrics (Figs. 6.7-6.11):
 * steady-state position error: mean of ``|p|`` over the last 2 s of the 10 s hover test;
@@ -149,10 +151,21 @@ def summarize_hover(res) -> dict:
             "osc_amp_u_N": float(amp[0]), "osc_amp_tau_Nm": [float(a) for a in amp[1:]]}
 
 
+TRACK_VEL_ERR_CLIP = 1.0  # m/s, per axis: the velocity error a policy is fed on the figure-8
+
+
 def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final: float = ch6.FIG8_T,
-             ref=ch6.figure8, control_dt: float | None = None):
+             ref=ch6.figure8, control_dt: float | None = None, vel_err_clip: float | None = TRACK_VEL_ERR_CLIP):
     """Figure-8 of Section 6.3.3 with a policy (``"policy"``, fed the relative state) or a
     ``sim.Controller`` (``"controller"``, e.g. the PD (6.29) which takes the reference itself).
+
+    ``vel_err_clip`` (policies only): the velocity error ``v - v_r`` fed to the policy is clipped
+    per axis to this bound (None: unclipped). The hover policies were trained from starts with
+    ``|v_i| <= 0.2`` m/s and fly at most about 1 m/s, while the figure-8 reference moves at up to
+    4 m/s; fed raw, the tanh networks extrapolate far outside their training states and the
+    vehicle flies off (RMSE 11-54 m over seeds 0..4 of the fast preset, against 1.9-2.5 m clipped;
+    the bound 1 m/s was chosen among {none, 1} x position clips {none, 1, 0.5} m on those seeds,
+    docs/results/rl.md). The PD takes the raw reference.
 
     Returns ``{"t", "x", "u", "p_r", "err (N,)", "rmse", "diverged"}``.
     """
@@ -163,6 +176,8 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
             t = jnp.asarray(t, y.dtype)
             p_r, v_r = jax.jvp(ref, (t,), (jnp.ones_like(t),))
             rel = y.at[0:3].add(-p_r).at[6:9].add(-v_r)
+            if vel_err_clip is not None:
+                rel = rel.at[6:9].set(jnp.clip(rel[6:9], -vel_err_clip, vel_err_clip))
             return controller(rel)
         ctrl = c
     elif controller_kind == "controller":
@@ -290,6 +305,7 @@ def reward_study(preset: str = "fast", seeds=(0, 1, 2, 3, 4), *, hover_n: int | 
             if figure8 and rew == "rc":
                 tr = tracking("policy", pol, cfg.env)
                 row["figure8_rmse_m"], row["figure8_diverged"] = tr["rmse"], tr["diverged"]
+                row["figure8_rmse_unclipped_m"] = tracking("policy", pol, cfg.env, vel_err_clip=None)["rmse"]
             rows.append(row)
         out["rewards"][rew] = rows
     pd_hover, pd_fig8 = pd_baseline(cfg.env)
