@@ -15,7 +15,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from benchmarks._util import QUICK, block, timeit
+from benchmarks._util import QUICK, block, on_gpu, timeit
 
 
 def _x64():
@@ -29,20 +29,27 @@ def bench_qsf_full():
 
     p = sls.SLSParams.table_3_1()
     K = qsf.sls_full_lqr_gain()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     ctrl = qsf.full_system_qsf(p, K)
     t_qsfa = time.perf_counter() - t0
+    c_qsfa = time.process_time() - c0
     x = jnp.zeros(16) + 0.01
     yd = jnp.zeros((4, 7))
     fn = jax.jit(lambda x, yd: ctrl(x, yd))
     t1 = time.perf_counter()
+    c1 = time.process_time()
     block(fn(x, yd))
     t_compile = time.perf_counter() - t1
+    c_compile = time.process_time() - c1
     lat = timeit(fn, x, yd, repeat=5, number=20)
     out = [("qsf_full_qsfa", t_qsfa, "s"), ("qsf_full_compile", t_qsfa + t_compile, "s"),
-           ("qsf_full_eval_latency", lat, "s")]
+           ("qsf_full_compile_cpu_time", c_qsfa + c_compile, "s"), ("qsf_full_eval_latency", lat, "s")]
+    # the batch that gives the best throughput: small on CPU (intermediates stay in cache), large on a
+    # GPU (a thousand fusion kernels per call, so launch overhead needs a large batch to amortise)
+    sizes = [256] if QUICK else ([1 << 14, 1 << 17, 1 << 20] if on_gpu() else [256, 1024, 4096])
     best = 0.0
-    for B in ([256] if QUICK else [256, 4096, 32768]):
+    for B in sizes:
         X = jnp.zeros((B, 16), jnp.float32) + 0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16), jnp.float32)
         Yd = jnp.zeros((B, 4, 7), jnp.float32)
         fb = jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd)))
