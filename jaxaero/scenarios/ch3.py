@@ -30,7 +30,7 @@ from jaxaero import sim, trajectories
 
 __all__ = ["SLSScenario", "stabilization", "disturbed_stabilization", "tracking", "run", "metrics",
            "VARIANTS", "TABLE_VARIANTS", "quick", "lti_check", "section_3_2_studies", "section_3_2_runs",
-           "section_3_2_table", "markdown_table", "integral_weight_sweep"]
+           "section_3_2_table", "markdown_table", "integral_weight_sweep", "lti_report"]
 
 VARIANTS = ("QSF0", "QSF1", "QSF2")
 
@@ -166,7 +166,13 @@ def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.2
 def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50):
     """Exactness of the linearisation: integrate the *continuous-time* closed loop (the QSF evaluated in
     every RK4 stage, no zero-order hold) and compare ``z~(t)`` with the LTI prediction
-    ``expm(A_cl t) z~(0)``; returns ``(t, z, z_lti, max_abs_error)``."""
+    ``expm(A_cl t) z~(0)``.
+
+    One compiled program: the RK4 stages are a ``lax.scan`` (one trace of the QSF), and ``z~(t_k)`` is the
+    QSF's own error read-off at the first stage of step ``k`` (the state ``x(t_k)``), so no second QSF
+    compile is needed. ``max_abs_error`` is the max over *every* step ``t_k = k dt``, ``k = 0 .. n-1``;
+    the returned ``(t, z, z_lti)`` are ``n_save`` of them (from ``t = 0``). Returns
+    ``(t, z, z_lti, max_abs_error)``."""
     import scipy.linalg  # noqa: PLC0415
 
     from jaxaero.models import sls  # noqa: PLC0415
@@ -175,31 +181,42 @@ def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: 
     order = ctrl.ref_order
     if ctrl.K_sigma is not None:
         raise ValueError("lti_check compares the QSF without integral action (K_sigma = None)")
-
-    def u_of(t, x):
-        yd = trajectories.derivatives(scn.reference, t, order)
-        return ctrl(x, yd)
-
-    f_cl = lambda t, x, _: sls.full_dynamics(x, u_of(t, x), p, scn.f_e, scn.tau_e)
     n = int(round(t_final / dt))
-    every = max(1, n // n_save)
+    if n < 1:
+        raise ValueError(f"t_final = {t_final} is invalid: must be >= dt = {dt}")
+
+    def f_cl(t, x):
+        inf = ctrl.info(x, trajectories.derivatives(scn.reference, t, order))
+        return sls.full_dynamics(x, inf.u, p, scn.f_e, scn.tau_e), inf.z
 
     @jax.jit
     def roll(x0):
-        def body(x, k):
-            x = sim.rk4_step_scan(f_cl, k * dt, x, None, dt)  # one trace of the QSF, not four
-            return x, x
-        _, xs = jax.lax.scan(body, x0, jnp.arange(n))
-        return xs[every - 1::every]
+        cs = jnp.array([0.0, 0.5, 0.5, 1.0], dtype=x0.dtype)
+        ws = jnp.array([1.0, 2.0, 2.0, 1.0], dtype=x0.dtype) / 6.0
 
-    xs = roll(jnp.asarray(scn.x0))
-    ts = dt * every * (np.arange(xs.shape[0]) + 1)
-    zf = jax.jit(lambda t, x: ctrl.info(x, trajectories.derivatives(scn.reference, t, order)).z)
-    z = np.stack([np.asarray(zf(jnp.asarray(t), x)) for t, x in zip(ts, xs)])   # one small compile, no vmap
-    z0 = np.asarray(ctrl.info(jnp.asarray(scn.x0), trajectories.derivatives(scn.reference, 0.0, order)).z)
+        def body(x, k):
+            t = k * dt
+
+            def stage(carry, cw):  # the RK4 stages of sim.rk4_step_scan, also returning z~ of each stage
+                k_prev, acc = carry
+                c, w = cw
+                kk, z = f_cl(t + c * dt, x + (c * dt) * k_prev)
+                return (kk, acc + w * kk), z
+
+            zero = jnp.zeros_like(x)
+            (_, acc), zs = jax.lax.scan(stage, (zero, zero), (cs, ws))
+            return x + dt * acc, zs[0]
+
+        _, z = jax.lax.scan(body, x0, jnp.arange(n))
+        return z
+
+    z_all = np.asarray(roll(jnp.asarray(scn.x0)))
     A = ctrl.closed_loop_matrix()
-    z_lti = np.stack([scipy.linalg.expm(A * t) @ z0 for t in ts])
-    return ts, z, z_lti, float(np.abs(z - z_lti).max())
+    t_all = dt * np.arange(n)
+    z_lti_all = np.stack([scipy.linalg.expm(A * t) @ z_all[0] for t in t_all])
+    err = float(np.abs(z_all - z_lti_all).max())
+    every = max(1, n // n_save)
+    return t_all[::every], z_all[::every], z_lti_all[::every], err
 
 
 #: Controllers of the Section 3.2 table. ``QSF0``: integral action (``K`` and ``K_sigma`` from one augmented
@@ -364,10 +381,37 @@ def markdown_table(rows: list, study: str) -> str:
     return "\n".join(out)
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma
+def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
+    """Issue 3's exactness check: :func:`lti_check` of QSF_1 (drag-compensating design on the Table 3.1
+    plant with drag, no integral, no disturbance) for the stabilisation from ``p_L(0) = [2, 2, 2]`` and
+    the figure-8 (3.52), RK4 at ``dt`` over ``t_final``. Returns one dict per case with ``max_err``
+    (max over the saved samples of ``|z~ - expm(A_cl t) z~(0)|``), ``z0_max``, the error at the saved
+    times (``t``, ``err_t``) and the CPU / wall seconds of the case (compile included)."""
+    import time  # noqa: PLC0415
+
+    ctrl = make_qsf(stabilization((2.0, 2.0, 2.0), t_final), "QSF1")
+    rows = []
+    for scn in (stabilization((2.0, 2.0, 2.0), t_final), tracking(False, t_final)):
+        c0, w0 = time.process_time(), time.perf_counter()
+        ts, z, z_lti, err = lti_check(ctrl, scn, t_final, dt, n_save=100)
+        e_t = np.abs(z - z_lti).max(1)
+        rows.append(dict(name=scn.name, max_err=err, z0_max=float(np.abs(z_lti[0]).max()), t=ts, err_t=e_t,
+                         cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0))
+        k = [int(np.searchsorted(ts, f * t_final)) - 1 for f in (0.1, 0.5, 1.0)]
+        progress(f"{scn.name}: max |z~ - LTI| = {err:.3g} over {t_final:g} s (RK4 {dt * 1e3:g} ms); "
+                 f"at t = {', '.join(f'{ts[i]:g} s: {e_t[i]:.2g}' for i in k)}; "
+                 f"{rows[-1]['cpu_s']:.0f} s CPU, {rows[-1]['wall_s']:.0f} s wall")
+    return rows
+
+
+if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]]
     import sys
 
     jax.config.update("jax_enable_x64", True)
+    if len(sys.argv) > 1 and sys.argv[1] == "lti":
+        rows = lti_report(float(sys.argv[2]) if len(sys.argv) > 2 else 10.0,
+                          float(sys.argv[3]) if len(sys.argv) > 3 else 1e-3)
+        sys.exit(0 if all(r["max_err"] <= 1e-6 for r in rows) else 1)
     if len(sys.argv) > 1 and sys.argv[1] == "qsigma":
         for r in integral_weight_sweep():
             print(f"q_sigma {str(r['q_sigma']):26s} K_sigma {np.round(r['K_sigma'], 3)} K1 {np.round(r['K1'], 1)} "

@@ -1,12 +1,24 @@
 """``jaxaero demo``: the flagship scenario — the SLS quasi-static feedback found by the QSFA.
 
-Stabilisation of the full 16-state slung-load system (Table 3.1: rotor drag, rod mass) from
-``p_L(0) = [2, 2, 2]`` under the constant disturbance of Fig. 3.4 (``f_e = [5, 5, 10] N``,
-``tau_e = [1, 0, 0] N m``): QSF_0 (integral action + drag compensation) against QSF_1 (drag compensation,
-no integral). Both come from one QSFA run and one compiled rollout, vmapped over the integral gain
-(QSF_1 is the same law with ``K_sigma = 0``; QSF_0's ``K, K_sigma`` come from one augmented LQR, since
-the thesis's integral gains are too slow or unstable, see ``qsf.sls_full_lqr_integral_gain``). Writes ``demo.png`` (outputs and inputs over time) and
-``summary.md`` (structure found, peak/steady-state/RMS errors per controller) into ``--out``.
+Figure-8 tracking (3.52) by the full 16-state slung-load system with rotor drag (Table 3.1: rod mass,
+drag ``D, A, B``), from rest at ``y_d(0)``, no disturbance (Fig. 3.6-3.8): QSF_0 (integral action + drag
+compensation), QSF_1 (drag compensation) and QSF_2 (designed on the drag-free model). QSF_0 and QSF_1
+converge to the reference; QSF_2 keeps an error of the order of a metre in ``p_L1, p_L2``.
+
+Every controller is what the QSFA computes from the model's vector fields: one QSFA run per design model
+(with drag for QSF_0/QSF_1, without for QSF_2). QSF_0 and QSF_1 are one compiled rollout, vmapped over
+the gains (QSF_1 is the same law with ``K_sigma = 0``; QSF_0's ``K, K_sigma`` come from one augmented
+LQR, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`). QSF_2 is a second compiled program: its
+design model differs, and the QSFA structure is found once per concrete model, so it cannot be a lane of
+the same ``vmap``.
+
+Exactness: the continuous closed loop of QSF_1 (the law evaluated in every RK4 stage, no zero-order
+hold) is compared with the LTI prediction ``expm((A_c - B_c K) t) z~(0)`` on the first ``--lti-t`` seconds
+of the same figure-8 (:func:`jaxaero.scenarios.ch3.lti_check`; a third compile, skipped with
+``JAXAERO_QUICK=1`` or ``--lti-t 0``).
+
+Writes ``demo.png`` (load path, errors and inputs) and ``summary.md`` (structure found, peak /
+steady-state / RMS errors per controller, the exactness line, timings) into ``--out``, both atomically.
 """
 
 from __future__ import annotations
@@ -16,12 +28,20 @@ import os
 import pathlib
 import time
 
+#: controller name -> (design with drag, integral action)
+CONTROLLERS = {"QSF_0": (True, True), "QSF_1": (True, False), "QSF_2": (False, False)}
+_LABELS = {"QSF_0": "QSF_0 (integral + drag)", "QSF_1": "QSF_1 (drag)", "QSF_2": "QSF_2 (drag-free design)"}
+_PLANT_DT = 1e-3
+
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="flagship: SLS QSF from the QSFA, QSF_0 vs QSF_1 under disturbance")
+    p = sub.add_parser("demo", help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2")
     p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
-    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 15, 3 with JAXAERO_QUICK=1)")
-    p.add_argument("--control-dt", type=float, default=0.01, help="QSF period [s] (default 0.01)")
+    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 40, 4 with JAXAERO_QUICK=1)")
+    p.add_argument("--control-dt", type=float, default=0.01,
+                   help="QSF period [s], a multiple of the 1 ms RK4 step (default 0.01)")
+    p.add_argument("--lti-t", type=float, default=None,
+                   help="horizon [s] of the exactness check (default 2, 0 = skip; skipped with JAXAERO_QUICK=1)")
     p.set_defaults(func=main)
 
 
@@ -31,61 +51,118 @@ def _table(rows, header):
     return "\n".join(out)
 
 
-def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.01, progress=print) -> dict:
+def _validate(T, control_dt, lti_t):
+    if not control_dt > 0:
+        raise ValueError(f"--control-dt = {control_dt} is invalid: must be > 0")
+    n = round(control_dt / _PLANT_DT)
+    if n < 1 or abs(n * _PLANT_DT - control_dt) > 1e-9:
+        raise ValueError(f"--control-dt = {control_dt} is invalid: must be a multiple of the RK4 step {_PLANT_DT} s")
+    if not T > 0:
+        raise ValueError(f"--t-final = {T} is invalid: must be > 0")
+    if T < control_dt:
+        raise ValueError(f"--t-final = {T} is invalid: must be >= --control-dt = {control_dt}")
+    if not lti_t >= 0:
+        raise ValueError(f"--lti-t = {lti_t} is invalid: must be >= 0")
+    if 0 < lti_t < _PLANT_DT:
+        raise ValueError(f"--lti-t = {lti_t} is invalid: must be 0 (skip) or >= {_PLANT_DT} s")
+
+
+def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.01, progress=print,
+             lti_t: float | None = None) -> dict:
+    """Run the demo, write ``summary.md`` and ``demo.png`` into ``out_dir``.
+
+    Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
+    """
+    from jaxaero.scenarios import ch3  # noqa: PLC0415  (no jax import at module level)
+
+    quick = ch3.quick()
+    T = (4.0 if quick else 40.0) if t_final is None else t_final
+    lti_t = (0.0 if quick else 2.0) if lti_t is None else lti_t
+    _validate(T, control_dt, lti_t)
+
     import jax  # noqa: PLC0415
 
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from jaxaero import sim  # noqa: PLC0415
+    from jaxaero import sim, trajectories  # noqa: PLC0415
     from jaxaero.control import qsf  # noqa: PLC0415
-    from jaxaero.scenarios import ch3  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
 
-    if control_dt <= 0:
-        raise ValueError(f"--control-dt = {control_dt} is invalid: must be > 0")
-    T = (3.0 if ch3.quick() else 15.0) if t_final is None else t_final
-    if T <= 0:
-        raise ValueError(f"--t-final = {T} is invalid: must be > 0")
-    scn = ch3.disturbed_stabilization(T)
+    scn = ch3.tracking(False, T)
     p = scn.plant_params()
-    K = qsf.sls_full_lqr_gain()
-    t0 = time.perf_counter()
-    progress("running the QSFA on the 16-state SLS (Table 3.1) ...")
-    base = qsf.full_system_qsf(p, K, jnp.zeros(4))
-    progress(str(base.structure))
-    t1 = time.perf_counter()
-
-    # QSF_0: K and K_sigma from the augmented LQR (scn.integral_design); QSF_1: the Section 3.2 K, no integral
+    K = np.asarray(qsf.sls_full_lqr_gain())
     K0, ks0 = qsf.sls_full_lqr_integral_gain(scn.q_sigma)
-    plant_fn = ch3.plant(scn)
+    gains = {"QSF_0": (K0, ks0), "QSF_1": (K, np.zeros(4)), "QSF_2": (K, np.zeros(4))}
+    plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p)  # noqa: E731  (Table 3.1 with drag, no disturbance)
+    timings = {}
 
-    def rollout(Kv, ks):
-        ctrl = qsf.full_system_qsf(p, Kv, ks)
+    t0 = time.perf_counter()
+    progress("running the QSFA on the 16-state SLS (Table 3.1, with rotor drag) ...")
+    base = qsf.full_system_qsf(p, K, jnp.zeros(4), drag=True)
+    progress(str(base.structure))
+    progress("running the QSFA on the drag-free design model (QSF_2) ...")
+    base2 = qsf.full_system_qsf(p, K, jnp.zeros(4), drag=False)
+    timings["QSFA (both design models)"] = time.perf_counter() - t0
+    same = str(base2.structure) == str(base.structure)
+
+    def rollout(Kv, ks, drag):
+        ctrl = qsf.full_system_qsf(p, Kv, ks, drag=drag)
         return sim.simulate(plant_fn, ctrl.controller(scn.reference, control_dt), jnp.asarray(scn.x0),
-                            T, scn.dt, control_dt=control_dt)
+                            T, _PLANT_DT, control_dt=control_dt)
 
-    Ks = jnp.stack([jnp.asarray(K0), jnp.asarray(K)])
-    ks = jnp.stack([jnp.asarray(ks0), jnp.zeros(4)])
-    progress(f"compiling and running QSF_0 and QSF_1 ({T:g} s, QSF at {1 / control_dt:g} Hz, RK4 at 1 kHz) ...")
-    trajs = jax.jit(jax.vmap(rollout))(Ks, ks)
-    jax.block_until_ready(trajs.x)
-    t2 = time.perf_counter()
+    trajs = {}
+    for drag in (True, False):
+        names = [n for n, (d, _) in CONTROLLERS.items() if d == drag]
+        progress(f"compiling and running {' and '.join(names)} ({T:g} s figure-8, QSF at {1 / control_dt:g} Hz "
+                 f"with zero-order hold, RK4 at {1 / _PLANT_DT:g} Hz) ...")
+        t1 = time.perf_counter()
+        Ks = jnp.stack([jnp.asarray(gains[n][0]) for n in names])
+        KSs = jnp.stack([jnp.asarray(gains[n][1]) for n in names])
+        out = jax.jit(jax.vmap(lambda a, b, drag=drag: rollout(a, b, drag)))(Ks, KSs)
+        jax.block_until_ready(out.x)
+        timings[f"compile + rollout {' + '.join(names)}"] = time.perf_counter() - t1
+        for i, n in enumerate(names):
+            trajs[n] = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
 
-    names = ["QSF_0 (integral + drag)", "QSF_1 (drag)"]
+    lti_err = None
+    if lti_t > 0:
+        progress(f"exactness: continuous closed loop of QSF_1 vs its LTI prediction over {lti_t:g} s ...")
+        t1 = time.perf_counter()
+        ctrl1 = qsf.full_system_qsf(p, K, drag=True)  # no integral action
+        _, _, _, lti_err = ch3.lti_check(ctrl1, ch3.tracking(False, lti_t), lti_t, _PLANT_DT, n_save=20)
+        timings["exactness check (compile + run)"] = time.perf_counter() - t1
+
     rows, results = [], {}
-    for i, name in enumerate(names):
-        tr = jax.tree_util.tree_map(lambda a: a[i], trajs)
-        m = ch3.metrics(scn, tr)
-        results[name] = m
-        rows.append([name] + [f"{v:.3g}" for v in m["peak"][:3]] + [f"{v:.3g}" for v in m["steady"][:3]]
-                    + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", str(m["singular"] or m["diverged"])])
+    for n in CONTROLLERS:
+        m = ch3.metrics(scn, trajs[n])
+        results[n] = m
+        flags = "diverged" if m["diverged"] else ("singular" if m["singular"] else "no")
+        rows.append([_LABELS[n]] + [f"{v:.3g}" for v in m["peak"]] + [f"{v:.3g}" for v in m["steady"]]
+                    + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags])
+    if lti_err is None:
+        exact = ("Exactness check skipped (JAXAERO_QUICK=1 or --lti-t 0); `python -m jaxaero.scenarios.ch3 lti 10` "
+                 "runs it over 10 s.")
+    else:
+        exact = (f"Exactness: continuous closed loop of QSF_1 (law evaluated in every RK4 stage, 1 ms) on the "
+                 f"figure-8, max |z~(t) - expm((A_c - B_c K) t) z~(0)| over 0..{lti_t:g} s = **{lti_err:.2g}** "
+                 f"(issue 3 asks <= 1e-6).")
+    s = scn.t_final
+    md = [f"# jaxaero demo: {scn.name} (3.52), full 16-state SLS with rotor drag (Table 3.1)", "",
+          "Structure found by the QSFA (design model with drag"
+          + ("; the drag-free model of QSF_2 gives the same" if same else "") + "):", "",
+          "```", str(base.structure), "```", "",
+          *([] if same else ["Drag-free design model (QSF_2):", "", "```", str(base2.structure), "```", ""]),
+          f"{s:g} s from rest at y_d(0), QSF every {control_dt * 1e3:g} ms (zero-order hold), RK4 at 1 ms. "
+          f"Errors y - y_d of p_L1, p_L2, p_L3 [m] and psi [rad]; steady state = mean |error| over the last 25 % "
+          f"({0.75 * s:g}-{s:g} s).", "",
+          _table(rows, ["controller", "peak e1", "peak e2", "peak e3", "peak e_psi", "ss e1", "ss e2", "ss e3",
+                        "ss e_psi", "RMSE |e_pL|", "singular/diverged"]),
+          "", exact, "",
+          "Timings (wall, this machine): " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    md = [f"# jaxaero demo: {scn.name}", "", "```", str(base.structure), "```", "",
-          _table(rows, ["controller", "peak e1", "peak e2", "peak e3", "ss e1", "ss e2", "ss e3", "RMSE |e|",
-                        "singular/diverged"]),
-          "", f"QSFA {t1 - t0:.1f} s; compile + both rollouts {t2 - t1:.1f} s (wall, this machine)."]
     tmp = out / "summary.md.tmp"
     tmp.write_text("\n".join(md) + "\n")
     os.replace(tmp, out / "summary.md")
@@ -95,27 +172,32 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    labels = ["p_L1 [m]", "p_L2 [m]", "p_L3 [m]", "psi [rad]"]
-    for i, name in enumerate(names):
-        tr = jax.tree_util.tree_map(lambda a: a[i], trajs)
-        t = np.asarray(tr.t)
-        y = np.asarray(tr.x)[:, [0, 1, 2, 7]]
-        for k in range(3):
-            axes[0, 0].plot(t, y[:, k], ["-", "--"][i], color=f"C{k}", label=f"{labels[k]} {name.split()[0]}")
-        axes[0, 1].plot(t, y[:, 3], ["-", "--"][i], label=name.split()[0])
-        axes[1, 0].plot(t, np.asarray(tr.u)[:, 0], ["-", "--"][i], label=name.split()[0])
-        for k in range(3):
-            axes[1, 1].plot(t, np.asarray(tr.u)[:, 1 + k], ["-", "--"][i], color=f"C{k}")
-    axes[0, 0].set_ylabel("load position [m]")
-    axes[0, 1].set_ylabel("yaw [rad]")
-    axes[1, 0].set_ylabel("thrust ubar [N]")
-    axes[1, 1].set_ylabel("torque tau [N m]")
-    for a in axes[1]:
+    t = np.asarray(trajs["QSF_1"].t)
+    yd = np.asarray(jax.vmap(trajectories.figure8_sls)(jnp.asarray(t)))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    axes[0, 0].plot(yd[:, 1], yd[:, 0], "k:", lw=1.5, label="reference")
+    for i, n in enumerate(CONTROLLERS):
+        tr = trajs[n]
+        x = np.asarray(tr.x)
+        e = np.asarray(ch3.output_error(scn, tr))
+        c = f"C{i}"
+        axes[0, 0].plot(x[:, 1], x[:, 0], color=c, lw=1, label=n)
+        axes[0, 1].plot(t, e[:, 0], "-", color=c, lw=1, label=f"{n} e1")
+        axes[0, 1].plot(t, e[:, 1], "--", color=c, lw=1, label=f"{n} e2")
+        axes[1, 0].plot(t, e[:, 2], "-", color=c, lw=1, label=f"{n} e3")
+        axes[1, 1].plot(t, np.asarray(tr.u)[:, 0], color=c, lw=1, label=n)
+    axes[0, 0].set_xlabel("p_L2 (east) [m]")
+    axes[0, 0].set_ylabel("p_L1 (north) [m]")
+    axes[0, 0].set_aspect("equal", adjustable="datalim")
+    axes[0, 1].set_ylabel("horizontal error e1 (solid), e2 (dashed) [m]")
+    axes[1, 0].set_ylabel("vertical error e3 [m]")
+    axes[1, 1].set_ylabel("thrust ubar [N]")
+    for a in (axes[0, 1], axes[1, 0], axes[1, 1]):
         a.set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=7, ncol=2)
-    axes[1, 0].legend(fontsize=8)
-    fig.suptitle("Full SLS, constant disturbance f_e=[5,5,10] N, tau_e=[1,0,0] N m: QSF_0 (solid) vs QSF_1 (dashed)")
+    for a in axes.flat:
+        a.legend(fontsize=7, ncol=2)
+        a.grid(alpha=0.3)
+    fig.suptitle("Full SLS with rotor drag, figure-8 (3.52): QSF_0 and QSF_1 converge, QSF_2 (drag-free design) does not")
     fig.tight_layout()
     tmpf = out / "demo.tmp.png"
     fig.savefig(tmpf, dpi=110)
@@ -123,9 +205,9 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
     plt.close(fig)
     progress((out / "summary.md").read_text())
     progress(f"wrote {out / 'demo.png'} and {out / 'summary.md'}")
-    return results
+    return dict(metrics=results, lti_max_error=lti_err, timings=timings)
 
 
 def main(args: argparse.Namespace) -> int:
-    run_demo(args.out, args.t_final, args.control_dt)
+    run_demo(args.out, args.t_final, args.control_dt, lti_t=args.lti_t)
     return 0
