@@ -10,5 +10,8 @@ Submodules (import them explicitly; nothing heavy is imported here):
   identification with optax;
 * :mod:`jaxaero.studies.sharding` -- the batch axis over a device mesh (shard_map);
 * :mod:`jaxaero.studies.examples` -- a small point-mass system to exercise the machinery;
-* :mod:`jaxaero.studies.sls` -- the issue-8 SLS studies (QSF_0/1/2, GC) once those controllers exist.
+* :mod:`jaxaero.studies.sls` -- the issue-8 SLS studies: QSF_0/1/2 and GC Monte-Carlo
+  (``python -m jaxaero.studies.sls mc --n 10000 --out DIR``), throughput (``rate``), LQR-weight tuning of
+  the outer-loop and full QSF (``tune-outer``, ``tune-full``), mass/drag identification (``identify``);
+* :mod:`jaxaero.studies.compare` -- I&I over random planes and the PD / RL hover over initial states.
 """

@@ -15,6 +15,17 @@ start (rest, hanging load, level). The controllers are designed once on the *nom
 
 The output is the load position ``p_L``; metrics are those of :mod:`jaxaero.studies.montecarlo`
 (errors in m, settling to ``settle_tol`` m), ``singular`` from the controllers' own flags.
+
+Command line (``python -m jaxaero.studies.sls -h``)::
+
+    python -m jaxaero.studies.sls mc --n 10000 --out DIR [--control-dt 0.01] [--kinds QSF_0,GC] ...
+    python -m jaxaero.studies.sls rate --kind QSF_0 --n 64 --t-final 20     # mc_sls_rollouts_per_s
+    python -m jaxaero.studies.sls tune-outer --n-train 16 --n-test 256 --steps 30
+    python -m jaxaero.studies.sls tune-full --kind QSF_1 --n-train 16 --t-final 3
+    python -m jaxaero.studies.sls identify [--noise 0.01]
+
+``mc`` is chunked and resumable (:func:`run_study`): rerun the same command after an interruption.
+Results of these commands: ``docs/results/studies.md``.
 """
 
 from __future__ import annotations
@@ -85,12 +96,14 @@ def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
 
 
 def make_controller(kind: str, reference, control_dt: float, tracking: bool = False, params=None, K=None,
-                    integral: str = "lqr"):
+                    integral: str = "lqr", gains=None):
     """The ``sim.Controller`` of ``kind`` in :data:`CONTROLLERS`, designed on ``params`` (Table 3.1).
 
     The QSFs are built on :func:`design_params` of ``params`` with the gains of :func:`qsf_gains`; the
     GC's model uses ``m_Q, m_L, L, J`` only (``jaxaero.scenarios.ch3_gc.gc_model``). ``K`` (4, 16)
-    overrides the LQR gain (e.g. a tuned one; QSF_0 keeps its ``K_sigma``).
+    overrides the LQR gain (e.g. a tuned one; QSF_0 keeps its ``K_sigma``). ``gains``: precomputed
+    :func:`qsf_gains` (they are solved with numpy, so a controller built under a trace -- a traced ``K``
+    for tuning -- needs them computed outside it).
     """
     p = nominal_params() if params is None else params
     if kind not in CONTROLLERS:
@@ -102,7 +115,7 @@ def make_controller(kind: str, reference, control_dt: float, tracking: bool = Fa
         return G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), reference)
     from jaxaero.control import qsf  # noqa: PLC0415
 
-    K0, ks = qsf_gains(kind, tracking, integral)
+    K0, ks = qsf_gains(kind, tracking, integral) if gains is None else gains
     K = K0 if K is None else K
     variant = int(kind[-1])
     ctrl = qsf.full_system_qsf(design_params(p), K, ks, drag=variant in (0, 1))
@@ -126,7 +139,8 @@ def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt
         # gains from the sample (tuning): the QSF is rebuilt around a traced K; building it once here
         # with a concrete gain runs the QSFA (which needs concrete values) and fills its cache
         make_controller(kind, reference, cdt, tracking, p, None, integral)
-        controller = lambda s: make_controller(kind, reference, cdt, tracking, p, s["K"], integral)
+        g0 = qsf_gains(kind, tracking, integral)
+        controller = lambda s: make_controller(kind, reference, cdt, tracking, p, s["K"], integral, g0)
     else:
         ctrl = make_controller(kind, reference, cdt, tracking, p, K, integral)
         controller = lambda s: ctrl

@@ -109,3 +109,20 @@ def test_outer_gain_from_thesis_log_weights_is_the_section_4_3_3_gain():
     # differentiable through the CARE: a larger position weight raises the position gain
     g = jax.grad(lambda th: S.outer_gain_from_log_weights(th)[0, 0])(S.outer_thesis_log_weights())
     assert float(g["log_q"][0]) > 0 and float(g["log_r"]) < 0
+
+
+def test_full_qsf_cost_traces_with_a_traced_gain():
+    """The tuning path of the full-SLS QSF (``K="sample"``): the closed-loop cost of a traced gain from
+    the CARE traces (eval_shape: no XLA compile), and the gain at the thesis weights is the Section 3.2.1
+    gain (up to the solver's rounding off the chain blocks)."""
+    from jaxaero.control import qsf
+    from jaxaero.studies import tuning
+
+    th0 = S.thesis_log_weights()
+    np.testing.assert_allclose(np.asarray(S.lqr_gain_from_log_weights(th0)), qsf.sls_full_lqr_gain(),
+                               rtol=1e-8, atol=1e-8)
+    sc = S.sls_scenario("QSF_0", t_final=0.02, dt=1e-2, K="sample")
+    J = tuning.closed_loop_cost(sc, lambda th: {"K": S.lqr_gain_from_log_weights(th)})
+    samples, keys = tuning.draw_samples(S.sls_sampler(), 2, jax.random.PRNGKey(0))
+    out = jax.eval_shape(J, th0, samples, keys)
+    assert out.shape == () and out.dtype == jnp.float64
