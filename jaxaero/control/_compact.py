@@ -207,10 +207,30 @@ class _Simplifier:
             return False
         if any(int(np.prod(av.shape)) > _FOLD_LIMIT for av in avals):
             return False
-        with jax.ensure_compile_time_eval():
-            params = eqn.primitive.get_bind_params(eqn.params)
-            out = eqn.primitive.bind(*[a.val for a in invars], **params)
-        outs = out if eqn.primitive.multiple_results else [out]
+        name = eqn.primitive.name
+        outs = None
+        if name in _NP_RULES and not eqn.primitive.multiple_results:
+            # NumPy evaluates the constant (an eager JAX bind compiles one XLA program per primitive and
+            # shape: about 40 ms each, over a hundred of them per QSF build)
+            try:
+                vals = [np.asarray(a.val, dtype=a.aval.dtype) for a in invars]
+                rule = _NP_RULES[name]
+                if name == "integer_pow":
+                    o = rule(*vals, eqn.params["y"])
+                elif name in _NP_PARAMS:
+                    o = rule(*vals, **eqn.params)
+                else:
+                    o = rule(*vals)
+                o = np.asarray(o, dtype=avals[0].dtype)
+                if o.shape == tuple(avals[0].shape):
+                    outs = [o]
+            except Exception:
+                outs = None
+        if outs is None:
+            with jax.ensure_compile_time_eval():
+                params = eqn.primitive.get_bind_params(eqn.params)
+                out = eqn.primitive.bind(*[a.val for a in invars], **params)
+            outs = out if eqn.primitive.multiple_results else [out]
         lits = [self.consts.literal(np.asarray(o), av) for o, av in zip(outs, avals)]
         for ov, lit in zip(eqn.outvars, lits):
             self.bind_out(ov, lit)
