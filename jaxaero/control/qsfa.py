@@ -146,6 +146,11 @@ def small_inv(M: jax.Array) -> jax.Array:
     return jnp.stack(Inv)
 
 
+def _project_null(D, Gi, z):
+    """``(I - D^T (D D^T)^-1 D) z`` with ``Gi = (D D^T)^-1``: the component of ``z`` in the null space of ``D``."""
+    return z - D.T @ (Gi @ (D @ z))
+
+
 def _rank(M: np.ndarray, tol: float) -> int:
     if M.size == 0:
         return 0
@@ -218,9 +223,7 @@ class QuasiStaticFeedback:
     def null_basis(self, x):
         """``N(x) = (I - D~^+ D~)(x) E`` (m, m - s0): a smooth basis of the null space of ``D~<0>(x)`` near x0."""
         _, D = self.step0_terms(x)
-        E = jnp.asarray(self._E, D.dtype)
-        PE = E - D.T @ (small_inv(D @ D.T) @ (D @ E))
-        return PE
+        return _project_null(D, small_inv(D @ D.T), jnp.asarray(self._E, D.dtype))
 
     def field_w(self, x, vw):
         """``F_w(x, v1, w) = f(x) + g(x) (u*(x, v1) + N(x) w)`` with ``vw = [v1, w]``.
@@ -232,8 +235,8 @@ class QuasiStaticFeedback:
         a, D = self.step0_terms(x)
         Gi = small_inv(D @ D.T)
         ustar = D.T @ (Gi @ (v1 - a))
-        E = jnp.asarray(self._E, D.dtype)
-        Nw = E @ w - D.T @ (Gi @ (D @ (E @ w)))
+        # project E w (a vector), not E: this field is differentiated six times by Taylor mode
+        Nw = _project_null(D, Gi, jnp.asarray(self._E, D.dtype) @ w)
         return self.f(x) + self.g(x) @ (ustar + Nw)
 
     def series_w(self, x, V, w, order: int):
