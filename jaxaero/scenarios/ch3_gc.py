@@ -259,6 +259,19 @@ def tune_gc(bw0=GC_BANDWIDTH, *, steps: int = 60, lr: float = 0.03, t_final: flo
     return np.exp(np.asarray(theta)), hist
 
 
+def _gc_rollouts(bw, p, pl, x0s, t_final: float, dt: float):
+    """The GC with loop bandwidths ``bw`` (8,) on the stab_222 reference, one rollout per initial state."""
+    ctrl = G.sls_geometric_controller(gc_model(p), gc_gains(tuple(bw[i] for i in range(8)), p),
+                                      STUDIES["stab_222"].reference)
+    return [sim.simulate(pl, ctrl, x0, t_final, dt, control_dt=dt) for x0 in x0s]
+
+
+def _tail_oscillation(traj):
+    """Peak-to-peak of ``|p_L|`` over the last quarter of ``traj``."""
+    en = jnp.linalg.norm(traj.x[-(traj.x.shape[0] // 4):, 0:3], axis=1)
+    return jnp.max(en) - jnp.min(en)
+
+
 def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_final: float = 20.0,
                      dt: float = 4e-3, center=None):
     """How much the GC's transient depends on its gains: ``n`` gain sets, all in one ``vmap``.
@@ -281,15 +294,10 @@ def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_fina
     x222, xm05 = initial_state(s222), initial_state(sm05)
 
     def one(b):
-        g = gc_gains(tuple(b[i] for i in range(8)), p)
-        ctrl = G.sls_geometric_controller(gc_model(p), g, s222.reference)
-        a = sim.simulate(pl, ctrl, x222, t_final, dt, control_dt=dt)
-        b_ = sim.simulate(pl, ctrl, xm05, t_final, dt, control_dt=dt)
+        a, b_ = _gc_rollouts(b, p, pl, (x222, xm05), t_final, dt)
         e = a.x[:, 0:3] - target
-        q = a.x.shape[0] // 4
-        en = jnp.linalg.norm(a.x[-q:, 0:3], axis=1)
         return dict(fit=jnp.mean(jnp.sum(e * e, axis=1)), peak_e3_m05=jnp.max(jnp.abs(b_.x[:, 2])),
-                    final_err_222=jnp.linalg.norm(a.x_final[0:3]), osc_222=jnp.max(en) - jnp.min(en),
+                    final_err_222=jnp.linalg.norm(a.x_final[0:3]), osc_222=_tail_oscillation(a),
                     diverged=jnp.stack([a.diverged, b_.diverged]))
 
     out = jax.jit(jax.vmap(one))(jnp.asarray(bw))
@@ -316,15 +324,10 @@ def bandwidth_sweep(w_x=(0.6, 1.0, 1.5, 2.0, 3.0), w_q=(2.0, 4.0, 8.0), *, base=
     x222, xm05 = initial_state(s222), initial_state(sm05)
 
     def one(bw):
-        g = gc_gains(tuple(bw[i] for i in range(8)), p)
-        ctrl = G.sls_geometric_controller(gc_model(p), g, s222.reference)
-        a = sim.simulate(pl, ctrl, x222, t_final, dt, control_dt=dt)
-        c = sim.simulate(pl, ctrl, xm05, t_final, dt, control_dt=dt)
-        q = a.x.shape[0] // 4
-        en = jnp.linalg.norm(a.x[-q:, 0:3], axis=1)
+        a, c = _gc_rollouts(bw, p, pl, (x222, xm05), t_final, dt)
         return dict(peak_e3_m05=jnp.max(jnp.abs(c.x[:, 2])),
                     peak_e3_222=jnp.maximum(jnp.max(jnp.abs(a.x[:, 2])) - 2.0, 0.0),
-                    osc_222=jnp.max(en) - jnp.min(en), diverged=a.diverged | c.diverged)
+                    osc_222=_tail_oscillation(a), diverged=a.diverged | c.diverged)
 
     out = jax.jit(jax.vmap(one))(jnp.asarray(grid))
     shp = (len(w_x), len(w_q))
