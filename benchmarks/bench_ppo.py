@@ -51,9 +51,12 @@ def _train_once(seed: int, cache_dir: str, out_dir: str):
     """One ``jaxaero train --preset fast --reward rc --hover-check --stop-on-hover`` in a fresh process."""
     cmd = [sys.executable, "-m", "jaxaero", "train", "--preset", "fast", "--reward", "rc", "--seed", str(seed),
            "--out", out_dir, "--hover-check", "--stop-on-hover", "--no-progress"]
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir}
+    # the child must not expect the GPU memory that this process (steps benchmark) already preallocated
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, capture_output=True)
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if r.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
     wall = time.perf_counter() - t0
     with open(os.path.join(out_dir, "train_log.json")) as f:
         log = json.load(f)
