@@ -315,3 +315,140 @@ def reward_study(preset: str = "fast", seeds=(0, 1, 2, 3, 4), *, hover_n: int | 
     if figure8:
         out["pd"]["figure8_rmse_m"] = tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)["rmse"]
     return out
+
+
+# ----------------------------------------------------------------------------------------------
+# batched evaluation (pure in the network parameters, so one program covers all seeds)
+
+
+def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None):
+    """Physical input ``[u N, tau N m]`` of the network policy at state ``s``.
+
+    ``key=None``: the deterministic policy (mean of the Gaussian (6.10)); otherwise one draw of the
+    stochastic policy ``a ~ N(mu(s), diag(sigma^2))`` as during training (clipped to [-1, 1] by the
+    action map, as in the env).
+    """
+    qp = quad_params or quad.QuadParams.section_6_3_1()
+    mu = nets.actor_mean(params, s)
+    a = mu if key is None else nets.sample(key, mu, params["log_std"])
+    return action_to_input(a, qp, env_config)
+
+
+def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T,
+                  quad_params: quad.QuadParams | None = None):
+    """The hover test's closed loop of the network policy, recording every control period.
+
+    Same plant, hold and flight-volume check as :func:`hover_success_fast` (the policy acts every
+    ``action_repeat`` physics steps and its input is held in between); with ``key`` the stochastic
+    policy (a fresh draw every control period, independent over the initial states).
+    Returns ``u (n, K, 4)`` (the input applied in control period k), ``s (n, K + 1, 12)`` (the state
+    at the start of each period and the final state) and ``left (n,)``; ``K = t_final / control_dt``.
+    Pure in ``params``: vmap it over seeds.
+    """
+    env = QuadrotorEnv(env_config, quad_params)
+    n_ctrl = int(round(t_final / env.dt))
+    s0s = jnp.asarray(s0s)
+    keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, s0s.shape[0])
+
+    def one(s0, k0):
+        def body(c, k):
+            s, left = c
+            u = network_input(params, env_config, s, None if key is None else jax.random.fold_in(k0, k),
+                              env.params)
+
+            def sub(c2, _):
+                x, lft = c2
+                x = quad.step(x, u, env.params, env_config.dt)
+                return (x, lft | env.out_of_volume(x)), None
+
+            (sn, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat)
+            sn = jnp.where(jnp.all(jnp.isfinite(sn)), sn, jnp.zeros_like(sn))
+            return (sn, left), (s, u)
+
+        (sf, left), (ss, us) = jax.lax.scan(body, (s0, env.out_of_volume(s0)), jnp.arange(n_ctrl))
+        return us, jnp.concatenate([ss, sf[None]], axis=0), left
+
+    return jax.vmap(one)(s0s, keys)
+
+
+def input_oscillation(u, s, control_dt: float, ss_window: float = SS_WINDOW):
+    """Input-oscillation and steady-state metrics of :func:`hover_rollout` output (per run).
+
+    With ``tau = u[..., 1:4]`` and k the control periods of the whole test (10 s, transient included):
+
+    * ``incr_rms_tau`` [N m]: ``sqrt(mean_k |tau_{k+1} - tau_k|^2)``, the RMS change of the torque
+      vector from one control period to the next (zero for a constant input; chatter and
+      oscillation at the control rate make it large). ``incr_rms_u`` [N]: the same for the thrust.
+    * ``std_tau`` [N m]: ``sqrt(sum_i var_k tau_i)``, the spread of the torque over the whole test;
+      ``std_u`` [N] likewise.
+    * ``ss_p2p_tau`` [N m]: the largest channel's half peak-to-peak over the last ``ss_window`` s
+      (the metric of :func:`hover_test`); ``ss_p2p_u`` [N].
+    * ``ss_tilt_std`` [rad]: ``sqrt(var(phi) + var(theta))`` over the last ``ss_window`` s
+      (the roll/pitch oscillation of Fig. 6.10).
+    * ``ss_pos_err`` [m]: mean ``|p|`` over the last ``ss_window`` s (control-period samples).
+
+    ``u (n, K, 4)``, ``s (n, K + 1, 12)``; returns a dict of ``(n,)`` arrays.
+    """
+    n_ss = max(1, int(round(ss_window / control_dt)))
+    tau, thr = u[..., 1:4], u[..., 0]
+    d_tau, d_u = jnp.diff(tau, axis=1), jnp.diff(thr, axis=1)
+    tau_ss, u_ss, s_ss = tau[:, -n_ss:], thr[:, -n_ss:], s[:, -n_ss:]
+    return {
+        "incr_rms_tau": jnp.sqrt(jnp.mean(jnp.sum(d_tau ** 2, axis=-1), axis=1)),
+        "incr_rms_u": jnp.sqrt(jnp.mean(d_u ** 2, axis=1)),
+        "std_tau": jnp.sqrt(jnp.sum(jnp.var(tau, axis=1), axis=-1)),
+        "std_u": jnp.std(thr, axis=1),
+        "ss_p2p_tau": jnp.max(0.5 * (jnp.max(tau_ss, axis=1) - jnp.min(tau_ss, axis=1)), axis=-1),
+        "ss_p2p_u": 0.5 * (jnp.max(u_ss, axis=1) - jnp.min(u_ss, axis=1)),
+        "ss_tilt_std": jnp.sqrt(jnp.sum(jnp.var(s_ss[..., 3:5], axis=1), axis=-1)),
+        "ss_pos_err": jnp.mean(jnp.linalg.norm(s_ss[..., 0:3], axis=-1), axis=1),
+    }
+
+
+OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "ss_p2p_u", "ss_tilt_std",
+               "ss_pos_err")
+
+
+def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T):
+    """Success rate and the medians over the initial states of :func:`input_oscillation` for one
+    policy (``key``: the stochastic policy). Pure in ``params``: ``jax.vmap`` it over seeds."""
+    u, s, left = hover_rollout(params, env_config, s0s, key=key, t_final=t_final)
+    m = input_oscillation(u, s, env_config.dt * env_config.action_repeat)
+    out = {k: jnp.median(v) for k, v in m.items()}
+    out["success_rate"] = jnp.mean(ch6.hover_success(s[:, -1], left).astype(jnp.float32))
+    return out
+
+
+def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final: float = ch6.FIG8_T,
+                  ref=ch6.figure8, quad_params: quad.QuadParams | None = None):
+    """Figure-8 RMSE of the network policy fed the relative state, pure in all arguments.
+
+    Same closed loop as :func:`tracking` (``"policy"``): the policy sees ``s - [p_r, 0, v_r, 0]``
+    with the position error clipped per axis to ``+-pos_clip`` m and the velocity error to
+    ``+-vel_clip`` m/s (``jnp.inf``: unclipped), the error is sampled at the control periods.
+    Returns ``(rmse, err (K,), diverged)``; vmap it over seeds and clip candidates.
+    """
+    env = QuadrotorEnv(env_config, quad_params)
+    cdt = env.dt
+    n_ctrl = int(round(t_final / cdt))
+    s0 = ch6.figure8_initial_state()
+    dtype = s0.dtype
+
+    def body(c, k):
+        x, ok = c
+        t = (k * cdt).astype(dtype)
+        p_r, v_r = jax.jvp(ref, (t,), (jnp.ones_like(t),))
+        e_p = jnp.clip(x[0:3] - p_r, -pos_clip, pos_clip)
+        e_v = jnp.clip(x[6:9] - v_r, -vel_clip, vel_clip)
+        u = network_input(params, env_config, x.at[0:3].set(e_p).at[6:9].set(e_v), None, env.params)
+
+        def sub(xc, _):
+            return quad.step(xc, u, env.params, env_config.dt), None
+
+        xn, _ = jax.lax.scan(sub, x, None, length=env_config.action_repeat)
+        ok_n = ok & jnp.all(jnp.isfinite(xn)) & jnp.all(jnp.abs(xn) < 1e6)
+        xn = jnp.where(ok_n, xn, x)
+        return (xn, ok_n), jnp.linalg.norm(x[0:3] - p_r)
+
+    (_, ok), err = jax.lax.scan(body, (s0, jnp.array(True)), jnp.arange(n_ctrl))
+    return jnp.sqrt(jnp.mean(err ** 2)), err, ~ok
