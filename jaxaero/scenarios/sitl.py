@@ -23,6 +23,9 @@ name                       controller                                          f
 ``*_table31``              QSF_0 designed on Table 3.1's lumped D, A, B        (diverges)
 ``outer_stab(_q1)``        outer-loop QSF at 50 Hz + PX4 attitude loop 250 Hz  4.1-4.2
                            (``_q1``: outer LQR weight q12 = 1 instead of 10)
+``*_preset``               QSF_0 with the integrator preset (thesis gains)     3.13-3.15
+``*_noise``                QSF_0 with state noise :data:`NOISE_STD`            3.13-3.18
+``*_delay1/2``             QSF_0 with 1 / 2 control periods of input delay     3.13-3.18
 =========================  ==================================================  ===========
 
 Choices the thesis leaves open, and why:
@@ -46,8 +49,9 @@ Choices the thesis leaves open, and why:
   (:func:`jaxaero.control.px4.px4_attitude_controller`) at 250 Hz; MJX RK4 at 2 ms; drag C_D =
   0.000175 and C_R = 1e-6 on in every scenario (Gazebo's rotors always have drag).
 
-Results: ``python -m jaxaero.scenarios.sitl`` (:func:`run_all`, :func:`markdown_table`); the table and
-its discussion are in ``docs/results/sitl.md``.
+Results: ``python -m jaxaero.scenarios.sitl`` (:func:`run_all`, :func:`markdown_table`) and
+``python -m jaxaero.scenarios.sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
+tables and their discussion are in ``docs/results/sitl.md``.
 """
 
 from __future__ import annotations
@@ -93,14 +97,17 @@ class SITLScenario:
       wind: (3,) wind velocity in N [m/s]; C_D, C_R: rotor drag / rolling-moment constants.
       t_final: horizon [s]; plant_dt: MJX step [s]; outer_dt: QSF period [s]; inner_dt: attitude-loop
         period [s] (outer controller only).
-      noise_std: optional std of additive noise on the MJX state the controller sees; delay_steps:
-        input delay in control periods.
+      noise_std: optional std of additive white Gaussian noise on the MJX state the controller sees, a
+        scalar or (21,) (:data:`NOISE_STD`), resampled every control period; delay_steps: input delay in
+        control periods (the input computed at period k is applied at period k + delay_steps).
       drag_design: the lumped drag the QSF compensates (QSF_0/QSF_1; QSF_2 designs without drag):
         ``"table_3_1"`` (the thesis' D, A, B) or ``"rotor_fit"`` (:func:`rotor_fit_design_params`: the
         lumped model that equals the per-rotor drag of the plant at hover; the default, see there).
       integral: QSF_0's integral design: ``"thesis"`` (the Section 3.2 LQR ``K`` with ``K_sigma = [2, 2,
         0.5, 0.5]``) or ``"lqr"`` (``K, K_sigma`` from one LQR on the chains augmented with the
-        integrators, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`).
+        integrators, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`) or ``"preset"`` (the thesis
+        gains with the integrator state started at ``sigma(0) = P e(0)`` instead of 0, so the slow integral
+        mode is not excited by the set-point step: :func:`integral_preset_ratios`).
       outer_q12: outer-loop LQR weight on the p_L1, p_L2 chains (:func:`jaxaero.control.qsf.sls_outer_lqr_gain`;
         10 = Section 4.3.3, fastest closed-loop pole 9.95 rad/s; 1 gives 3.0 rad/s).
     """
@@ -118,7 +125,7 @@ class SITLScenario:
     plant_dt: float = 0.002
     outer_dt: float = 0.02
     inner_dt: float = 0.004
-    noise_std: Optional[float] = None
+    noise_std: Any = None
     delay_steps: int = 0
     drag_design: str = "rotor_fit"
     integral: str = "thesis"
@@ -133,6 +140,12 @@ class SITLScenario:
 P0_FEASIBLE = (1.0, -1.0, -9.8)
 #: the start of the previous session's runs (1 m off in every axis), kept to show the saturation
 P0_FAR = (1.0, -1.0, -9.0)
+
+#: state-noise std on the 21-state MJX plant state (the controller's measurement): p_Q 1 cm, quaternion
+#: components 2.5e-3 (about 5 mrad of attitude), rod joint angles 5 mrad, v_Q 2 cm/s, body rates 0.01 rad/s,
+#: joint rates 0.02 rad/s, rotor speeds 0 (not measured by the QSF). White at the 50 Hz control rate;
+#: roughly a motion-capture/EKF grade estimate (the thesis' SITL fed Gazebo's ground truth, no noise).
+NOISE_STD = (0.01,) * 3 + (2.5e-3,) * 4 + (5e-3,) * 2 + (0.02,) * 3 + (0.01,) * 3 + (0.02,) * 2 + (0.0,) * 4
 
 SCENARIOS = {s.name: s for s in [
     SITLScenario("stab_qsf0", "3.13-3.14", "qsf0", p0=P0_FEASIBLE),
@@ -150,6 +163,18 @@ SCENARIOS = {s.name: s for s in [
     SITLScenario("fig8_qsf0_table31", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
                  drag_design="table_3_1"),
     SITLScenario("fig8_qsf2", "3.19", "qsf2", p0=None, reference="figure8", t_final=32.0),
+    # robustness (issue 7): the integrator preset, state noise and input delay, all with the thesis gains
+    SITLScenario("stab_qsf0_preset", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, integral="preset"),
+    SITLScenario("wind_qsf0_preset", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
+                 integral="preset"),
+    SITLScenario("stab_qsf0_noise", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, noise_std=NOISE_STD),
+    SITLScenario("fig8_qsf0_noise", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+                 noise_std=NOISE_STD),
+    SITLScenario("stab_qsf0_delay1", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, delay_steps=1),
+    SITLScenario("fig8_qsf0_delay1", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+                 delay_steps=1),
+    SITLScenario("fig8_qsf0_delay2", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+                 delay_steps=2),
     SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
     SITLScenario("outer_stab_q1", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0), outer_q12=1.0),
 ]}
@@ -460,14 +485,77 @@ def run(scn: SITLScenario, key=None):
 K_SIGMA_QSF0 = (2.0, 2.0, 0.5, 0.5)
 
 
+def _chain_closed_loop(k, ks):
+    """Closed loop of one error chain ``y^(r) = -k z~ - ks sigma``, ``sigma' = z~_1``: the (r+1, r+1)
+    matrix on ``[z~ (r), sigma]`` (the block of :meth:`jaxaero.control.qsf.TrackingQSF.closed_loop_matrix`)."""
+    k = np.asarray(k, float)
+    r = k.size
+    A = np.zeros((r + 1, r + 1))
+    A[: r - 1, 1:r] = np.eye(r - 1)
+    A[r - 1, :r] = -k
+    A[r - 1, r] = -float(ks)
+    A[r, 0] = 1.0
+    return A
+
+
+def integral_preset_ratios(K=None, K_sigma=K_SIGMA_QSF0, orders=(6, 6, 2, 2)):
+    """``P (4,)``: the integrator preset ``sigma_i(0) = P_i e_i(0)`` that leaves the slowest mode of each
+    integral-augmented error chain unexcited by a start at rest with position error ``e(0)``.
+
+    With ``sigma(0) = 0`` and no disturbance, ``sigma`` returns to 0, so ``int_0^inf e dt = 0``: the error
+    must change sign and undo the area it built on the way in (about ``e(0) K_2 / K_1 = 2.9 s`` times
+    ``e(0)`` for the Section 3.2 gain), and with ``K_sigma = [2, 2, 0.5, 0.5]`` it does so through the
+    slowest closed-loop pole (-0.080 rad/s on the p_L1/p_L2 chains). The preset sets ``sigma(0)`` so that
+    the left eigenvector ``w`` of that pole is orthogonal to the initial state (``w . [z~(0), sigma(0)] =
+    0`` with ``z~(0) = [e(0), 0, ..., 0]`` at rest): the response is then made of the fast modes only.
+    A disturbance still drives ``sigma`` at the integral's own rate. ``K`` default: Section 3.2 LQR gain.
+    """
+    import scipy.linalg  # noqa: PLC0415
+
+    from jaxaero.control import qsf  # noqa: PLC0415
+
+    K = np.asarray(qsf.sls_full_lqr_gain() if K is None else K, float)
+    offs = np.concatenate([[0], np.cumsum(orders)]).astype(int)
+    P = np.zeros(len(orders))
+    for i, r in enumerate(orders):
+        if float(K_sigma[i]) == 0.0:
+            continue
+        A = _chain_closed_loop(K[i, offs[i]:offs[i] + r], K_sigma[i])
+        ev, W = scipy.linalg.eig(A, left=True, right=False)
+        j = int(np.argmin(np.abs(ev.real)))
+        if abs(ev[j].imag) > 1e-9:
+            raise ValueError(f"chain {i}: the slowest mode is oscillatory ({ev[j]}); no real preset")
+        w = W[:, j].real
+        P[i] = -w[0] / w[-1]
+    return P
+
+
+def _delayed(ctrl: sim.Controller, delay, n_max: int, u0) -> sim.Controller:
+    """``ctrl`` with its output delayed by ``delay`` control periods (traced, ``0 <= delay <= n_max``;
+    the same as :func:`jaxaero.sim.simulate`'s ``delay_steps``, but as data so delays can be vmapped)."""
+
+    def init(x0):
+        return ctrl.init(x0), jnp.broadcast_to(jnp.asarray(u0, jnp.asarray(x0).dtype), (n_max, jnp.size(u0)))
+
+    def update(t, y, cs):
+        ics, buf = cs
+        u, ics, aux = ctrl.update(t, y, ics)
+        full = jnp.concatenate([u[None], buf], axis=0)             # full[d] = output of d periods ago
+        return full[delay], (ics, full[:-1]), aux
+
+    return sim.Controller(init, update)
+
+
 def run_full_batch(scns, key=None):
     """Run full-QSF scenarios that share a design model in one compiled, vmapped program.
 
     QSF_0 and QSF_1 share the design model with drag (QSF_1 = QSF_0 with ``K_sigma = 0``, exactly: the
     integral states are integrated but multiplied by 0), and differ from each other, and across
-    scenarios, only in data: initial state, ``K_sigma``, wind and reference (``ref(t) = s figure8(t) +
-    (1 - s) y_d`` with ``s`` in {0, 1}). QSF_2 (drag-free design) needs a batch of its own. All scenarios
-    of a batch must share ``t_final``, the rates and the rotor constants.
+    scenarios, only in data: initial state, ``K_sigma``, the integrator's initial value (``"preset"``),
+    wind, reference (``ref(t) = s figure8(t) + (1 - s) y_d`` with ``s`` in {0, 1}), state-noise std and
+    input delay (a delay buffer as long as the batch's largest delay). QSF_2 (drag-free design) needs a
+    batch of its own. All scenarios of a batch must share ``t_final``, the rates and the rotor constants.
+    All share the noise key, so noisy scenarios see the same noise sequence.
 
     Returns a list of ``(traj, xa, info)`` as :func:`run`.
     """
@@ -483,9 +571,13 @@ def run_full_batch(scns, key=None):
                 (s0.t_final, s0.plant_dt, s0.outer_dt, s0.C_D, s0.C_R, s0.drag_design):
             raise ValueError(f"scenario {s.name!r}: t_final, rates, rotor constants and drag design must match "
                              f"the batch's")
+        if s.integral not in ("thesis", "lqr", "preset"):
+            raise ValueError(f"scenario {s.name!r}: integral = {s.integral!r} is invalid: must be 'thesis', "
+                             f"'lqr' or 'preset'")
     p = _design_params() if s0.drag_design == "table_3_1" else rotor_fit_design_params(make_plant(s0).rotors)
     K = jnp.asarray(qsf.sls_full_lqr_gain())
     K_lqr, Ks_lqr = (jnp.asarray(a) for a in qsf.sls_full_lqr_integral_gain())
+    P_preset = integral_preset_ratios(np.asarray(K), K_SIGMA_QSF0)
     qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)   # concrete QSFA run (cached) before tracing
     plant = make_plant(s0)
     X0 = jnp.stack([initial_state(s, plant) for s in scns])
@@ -495,23 +587,39 @@ def run_full_batch(scns, key=None):
             return K_lqr, Ks_lqr
         return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "qsf0" else (0.0,) * 4, float)
 
+    def sigma0(s):
+        # preset from the initial position error at rest (z~(0) = [e(0), 0, ...]; see integral_preset_ratios)
+        if s.controller != "qsf0" or s.integral != "preset" or s.p0 is None:
+            return np.zeros(4)
+        e0 = np.concatenate([np.asarray(s.p0, float) - np.asarray(s.y_d[:3], float), [0.0]])
+        return P_preset * e0
+
     KK = jnp.stack([gains(s)[0] for s in scns])
     KS = jnp.stack([gains(s)[1] for s in scns])
+    SG0 = jnp.asarray(np.stack([sigma0(s) for s in scns]))
     W = jnp.stack([jnp.asarray(s.wind, float) for s in scns])
     S8 = jnp.asarray([1.0 if s.reference == "figure8" else 0.0 for s in scns])
     YD = jnp.stack([jnp.asarray(s.y_d, float) for s in scns])
+    any_noise = any(s.noise_std is not None for s in scns)
+    NS = jnp.stack([jnp.broadcast_to(jnp.asarray(0.0 if s.noise_std is None else s.noise_std, float), (plant.nx,))
+                    for s in scns])
+    n_delay = max(int(s.delay_steps) for s in scns)
+    DL = jnp.asarray([int(s.delay_steps) for s in scns])
     u0 = jnp.zeros(4).at[0].set(plant.total_mass() * 9.81)
     key = jax.random.PRNGKey(0) if key is None else key
 
-    def one(x0, Kv, ks, w, s8, yd):
+    def one(x0, Kv, ks, sg0, w, s8, yd, ns, dl):
         ctrl = qsf.full_system_qsf(p, Kv, ks, drag=design)
         ref = lambda t: s8 * figure8_sls(t) + (1.0 - s8) * yd  # noqa: E731
         pl = plant.with_wind(w)
-        c = pl.analytic_controller(ctrl.controller(ref, s0.outer_dt))
+        c_qsf = pl.analytic_controller(ctrl.controller(ref, s0.outer_dt))
+        c = sim.Controller(lambda x0_: jnp.asarray(sg0, jnp.asarray(x0_).dtype) + c_qsf.init(x0_), c_qsf.update)
+        if n_delay > 0:
+            c = _delayed(c, dl, n_delay, u0)
         return sim.simulate(pl.discrete, c, x0, s0.t_final, s0.plant_dt, control_dt=s0.outer_dt,
-                            noise_std=s0.noise_std, key=key, delay_steps=s0.delay_steps, u0=u0)
+                            noise_std=ns if any_noise else None, key=key, u0=u0)
 
-    trajs = jax.jit(jax.vmap(one))(X0, KK, KS, W, S8, YD)
+    trajs = jax.jit(jax.vmap(one))(X0, KK, KS, SG0, W, S8, YD, NS, DL)
     out = []
     for i, s in enumerate(scns):
         tr = jax.tree_util.tree_map(lambda a: a[i], trajs)
@@ -785,6 +893,153 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
     return dict(rows=rows, drag=drag, push=push, static_drag=lumped_vs_per_rotor_drag(), arrays=arrays)
 
 
+def lti_checks(progress=print) -> dict:
+    """The LTI numbers behind docs/results/sitl.md's diagnosis of issue 7 (numpy, a few seconds).
+
+    * set-point transient of the integral-augmented p_L1 and p_L3 chains (Section 3.2 K) from rest,
+      against ``K_sigma`` (thesis 2 / 0.5, a sweep, the augmented LQR of
+      :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain` over ``q_sigma``) and with the preset;
+    * the p_L2 chain with Table 3.1's roll damping ``B_11 / J_1`` added as positive rate feedback;
+    * the QSF_1 steady offset per newton of constant horizontal force on the drone (hover linearisation).
+    """
+    import scipy.linalg  # noqa: PLC0415
+
+    from jaxaero.control import qsf  # noqa: PLC0415
+
+    K = qsf.sls_full_lqr_gain()
+    kx, kz = K[0, :6], K[2, 12:14]
+    dt, T = 0.01, 60.0
+    ts = np.arange(0.0, T, dt)
+
+    def resp(k, ks, e0, s0=0.0):
+        A = _chain_closed_loop(k, ks)
+        Phi = scipy.linalg.expm(A * dt)
+        x = np.zeros(len(k) + 1)
+        x[0], x[-1] = e0, s0
+        out = np.empty(ts.size)
+        for i in range(ts.size):
+            out[i] = x[0]
+            x = Phi @ x
+        return out
+
+    def settle(en, tol=0.05):
+        bad = np.nonzero(np.abs(en) > tol)[0]
+        return float(ts[min(bad[-1] + 1, ts.size - 1)]) if bad.size else 0.0
+
+    at = lambda e: [float(e[int(round(t / dt))]) for t in (5.0, 10.0, 20.0)]  # noqa: E731
+    out = {}
+    P = integral_preset_ratios(K)
+    out["preset_P"] = P
+    for name, ks, s0 in (("thesis", 2.0, 0.0), ("none", 0.0, 0.0), ("preset", 2.0, P[0])):
+        e = resp(kx, ks, 1.0, s0)
+        out[f"x_{name}"] = dict(e_at=at(e), settle=settle(e), overshoot=float(-e.min()))
+    out["x_ks_sweep"] = {}
+    for ks in (0.5, 1.0, 2.0, 5.0, 10.0):
+        e = resp(kx, ks, 1.0)
+        out["x_ks_sweep"][ks] = dict(settle=settle(e), overshoot=float(-e.min()),
+                                     slowest=float(np.max(np.linalg.eigvals(_chain_closed_loop(kx, ks)).real)))
+    out["x_lqr_sweep"] = {}
+    for q in (0.1, 1.0, 10.0, 100.0):
+        Ka, Ksa = qsf.sls_full_lqr_integral_gain(q_sigma=(q, q, 10.0, 10.0))
+        e = resp(Ka[0, :6], Ksa[0], 1.0)
+        out["x_lqr_sweep"][q] = dict(K_sigma=float(Ksa[0]), settle=settle(e), overshoot=float(-e.min()))
+    for name, ksx, ksz, px, pz in (("thesis", 2.0, 0.5, 0.0, 0.0), ("preset", 2.0, 0.5, P[0], P[2])):
+        ex, ez = resp(kx, ksx, 1.0, px * 1.0), resp(kz, ksz, -0.2, pz * -0.2)
+        en = np.sqrt(2 * ex ** 2 + ez ** 2)
+        out[f"start_{name}"] = dict(e_at=at(en), settle=settle(en))
+    # Table 3.1's B on the p_L2 chain: y^(6) = v + b (y^(5) + a y^(3)), b = B_11 / J_1, a = g M / (L m_Q)
+    dp = _design_params()
+    M, mQ, g, L = float(dp.m_Q + dp.m_L), float(dp.m_Q), float(dp.g), float(dp.L)
+    a, b = g * M / (L * mQ), 0.9 / 0.03
+    c = np.r_[1.0, kx[::-1]]
+    c[1] -= b
+    c[3] -= b * a
+    out["table31_B_poles"] = np.sort_complex(np.roots(c))
+    out["m_per_N"] = (kx[4] - a) * g / (L * mQ * kx[0])
+    for k, v in out.items():
+        progress(f"{k}: {v}")
+    return out
+
+
+#: the robustness batch (one compiled program): references, integrator preset, state noise, input delay
+ROBUSTNESS = ("stab_qsf0", "stab_qsf0_preset", "stab_qsf0_noise", "stab_qsf0_delay1", "wind_qsf0_preset",
+              "fig8_qsf0", "fig8_qsf0_noise", "fig8_qsf0_delay1", "fig8_qsf0_delay2")
+
+
+def run_robustness(t_full: float = 32.0, save: Optional[str] = None, progress=print) -> dict:
+    """The QSF_0 robustness batch of issue 7 (:data:`ROBUSTNESS`, ``t_full`` s, one vmapped program):
+    the thesis-gain QSF_0 with the integrator preset, with state noise :data:`NOISE_STD` and with 1-2
+    control periods (20-40 ms) of input delay, next to the nominal ``stab_qsf0`` / ``fig8_qsf0``.
+    Returns ``dict(rows=[metrics...], arrays=...)`` (``save``: an ``.npz`` of the trajectories)."""
+    import time  # noqa: PLC0415
+
+    g = [scenario(n, t_final=t_full) for n in ROBUSTNESS]
+    t0 = time.time()
+    progress(f"batch {[s.name for s in g]} ({t_full:g} s) ...")
+    res = run_full_batch(g)
+    progress(f"  done in {time.time() - t0:.0f} s")
+    rows, arrays = [], {}
+    for s, (tr, xa, info) in zip(g, res):
+        m = metrics(s, tr, xa, info["plant"])
+        t = np.asarray(tr.t)
+        en = np.linalg.norm(np.asarray(xa[:, :3]) - np.asarray(jax.vmap(s.ref())(tr.t))[:, :3], axis=1)
+        m["e_at"] = {tt: float(en[np.searchsorted(t, tt)]) for tt in (5.0, 10.0, 20.0) if tt < t[-1]}
+        m["rms_last"] = float(np.sqrt(np.mean(en[t >= t[-1] - 5.0] ** 2)))
+        rows.append(m)
+        progress("  " + " ".join(f"{k}={_fmt(v) if not isinstance(v, (str, dict)) else v}" for k, v in m.items()))
+        arrays[f"{s.name}/t"], arrays[f"{s.name}/xa"], arrays[f"{s.name}/u"] = t, np.asarray(xa), np.asarray(tr.u)
+        arrays[f"{s.name}/yd"] = np.asarray(jax.vmap(s.ref())(tr.t))
+    if save:
+        np.savez(save, **arrays)
+    return dict(rows=rows, arrays=arrays)
+
+
+#: state-vector slices of the 21-state MJX plant state, per noise channel (:func:`noise_delay_diagnostic`)
+NOISE_CHANNELS = {"pos": [0, 1, 2], "att": [3, 4, 5, 6], "joint": [7, 8], "vel": [9, 10, 11], "rate": [12, 13, 14],
+                  "jrate": [15, 16]}
+
+
+def noise_delay_diagnostic(t_full: float = 32.0, delays=(5, 10), progress=print) -> list:
+    """Which noise channel of :data:`NOISE_STD` drives the ``stab_qsf0`` error (one channel at a time),
+    and longer input delays (``delays`` control periods on ``stab_qsf0`` and ``fig8_qsf0``); one batch.
+    Returns the metrics rows (with ``rms_last`` and ``u_std_last``: std of ``u`` over the last 5 s)."""
+    N = np.asarray(NOISE_STD)
+    g = []
+    for k, idx in NOISE_CHANNELS.items():
+        m = np.zeros(N.size)
+        m[idx] = N[idx]
+        g.append(dataclasses.replace(scenario("stab_qsf0", t_final=t_full), name=f"stab_noise_{k}", noise_std=tuple(m)))
+    for base in ("stab_qsf0", "fig8_qsf0"):
+        g += [dataclasses.replace(scenario(base, t_final=t_full), name=f"{base}_delay{d}", delay_steps=d) for d in delays]
+    rows = []
+    for s, (tr, xa, info) in zip(g, run_full_batch(g)):
+        m = metrics(s, tr, xa, info["plant"])
+        t = np.asarray(tr.t)
+        last = t >= t[-1] - 5.0
+        en = np.linalg.norm(np.asarray(xa[:, :3]) - np.asarray(jax.vmap(s.ref())(tr.t))[:, :3], axis=1)
+        m["rms_last"] = float(np.sqrt(np.mean(en[last] ** 2)))
+        m["u_std_last"] = np.asarray(tr.u)[last].std(axis=0)
+        rows.append(m)
+        progress(f"{s.name}: steady {_fmt(m['steady'])} max/rms last 5 s {m['steady_max']:.3f}/{m['rms_last']:.3f} "
+                 f"settle {m['settle']:.2f} sat {100 * m['sat_frac']:.1f}% std u last 5 s {_fmt(m['u_std_last'], 4)} "
+                 f"diverged {m['diverged']}")
+    return rows
+
+
+def robustness_table(res: dict) -> str:
+    """:func:`run_robustness` as a markdown table."""
+    out = ["| study | noise | delay [periods] | integral | steady-state error p_L [m] (mean, last 5 s) | "
+           "max / RMS |e| last 5 s [m] | |e| at 5 / 10 / 20 s [m] | settling (5 cm) [s] | overshoot [m] | "
+           "peak rotor [rad/s] | saturated [%] | diverged |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in res["rows"]:
+        s = SCENARIOS[m["name"]]
+        ea = " / ".join(f"{v:.3f}" for v in m["e_at"].values())
+        out.append(f"| {m['name']} | {'yes' if s.noise_std is not None else '-'} | {s.delay_steps} | {s.integral} | "
+                   f"{_fmt(m['steady'])} | {m['steady_max']:.3f} / {m['rms_last']:.3f} | {ea} | {m['settle']:.2f} | "
+                   f"{m['overshoot']:.3f} | {m['peak_rotor']:.0f} | {100 * m['sat_frac']:.1f} | {m['diverged']} |")
+    return "\n".join(out)
+
+
 def markdown_table(res: dict) -> str:
     """The results of :func:`run_all` as markdown tables."""
     out = ["| study | fig. | ctrl | steady-state error p_L [m] (mean, last 5 s) | max |e| last 5 s [m] | "
@@ -832,10 +1087,23 @@ def compact_runs(src: str, dst: str, hz: float = 10.0):
     np.savez_compressed(dst, **out)
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.sitl [save.npz [compact.npz]]
+if __name__ == "__main__":  # python -m jaxaero.scenarios.sitl [--robustness] [save.npz [compact.npz]]
     import sys
 
     jax.config.update("jax_enable_x64", True)
+    if "--diagnostic" in sys.argv:
+        noise_delay_diagnostic()
+        sys.exit(0)
+    if "--lti" in sys.argv:
+        lti_checks()
+        sys.exit(0)
+    if "--robustness" in sys.argv:
+        args = [a for a in sys.argv[1:] if a != "--robustness"]
+        res = run_robustness(save=args[0] if args else None)
+        print(robustness_table(res))
+        if len(args) > 1:
+            compact_runs(args[0], args[1])
+        sys.exit(0)
     res = run_all(save=sys.argv[1] if len(sys.argv) > 1 else None)
     print(markdown_table(res))
     if len(sys.argv) > 2:
