@@ -245,7 +245,8 @@ class QuasiStaticFeedback:
 
     def series_w_fn(self, x, V, w, order: int):
         """The compacted function behind :meth:`series_w` for arguments shaped like ``(x, V, w)``."""
-        Fw = self._compacted("Fw", self.field_w, x, jnp.concatenate([V[:, 0], w]))
+        vw = jax.ShapeDtypeStruct((V.shape[0] + w.shape[0],), jnp.result_type(V, w))  # shape only
+        Fw = self._compacted("Fw", self.field_w, x, vw)
         hc = self._compacted("h", lambda z: jnp.atleast_1d(self.h(z)), x)
 
         def series(xx, VV, ww):
@@ -260,10 +261,10 @@ class QuasiStaticFeedback:
 
     def _compacted(self, name, fun, *args):
         """``fun`` traced once per (name, shapes, dtypes), with CSE and DCE (:func:`compact`)."""
-        key = (name,) + tuple((jnp.shape(a), jnp.result_type(a)) for a in args)
+        specs = [jax.ShapeDtypeStruct(tuple(a.shape), jnp.dtype(a.dtype)) for a in args]
+        key = (name,) + tuple((s.shape, s.dtype) for s in specs)
         if key not in self._cache:
-            self._cache[key] = compact(fun, *[jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
-                                               for a in args])
+            self._cache[key] = compact(fun, *specs)
         return self._cache[key]
 
     # -- the feedback -------------------------------------------------------------------------
@@ -390,22 +391,25 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     """
     if step1_test not in ("nominal", "neighborhood"):
         raise ValueError(f"step1_test = {step1_test!r} is invalid: must be 'nominal' or 'neighborhood'")
-    x0 = jnp.asarray(x0)
+    # Everything the algorithm decides is computed on concrete NumPy arrays: the traced functions are
+    # compacted once and evaluated by NumPy (eager JAX would compile one XLA program per primitive:
+    # about 100 of them, 3-10 s on a 2-core machine, for the SLS).
+    x0 = np.asarray(x0)
+    if x0.dtype.kind != "f":
+        x0 = x0.astype(jnp.result_type(float))
     dtype = x0.dtype
     if tol is None:
-        tol = 1e-9 if dtype == jnp.float64 else 1e-4
-    G0 = np.asarray(g(x0))
-    y0 = np.atleast_1d(np.asarray(h(x0)))
+        tol = 1e-9 if dtype == np.float64 else 1e-4
+    G0 = np.asarray(numpy_version(g, x0)(x0))
+    hv = lambda z: jnp.atleast_1d(h(z))
+    y0 = np.asarray(numpy_version(hv, x0)(x0))
     n, m = G0.shape
     if y0.shape[0] != m:
         raise QSFAError(f"QSFA needs as many outputs as inputs: h has {y0.shape[0]} outputs, g has {m} inputs")
-    key = jax.random.PRNGKey(seed)
-    kx, kv = jax.random.split(key)
-    probes = [x0] + list(x0 + probe_radius * jax.random.normal(kx, (n_probe, n), dtype))
+    rng = np.random.default_rng(seed)
+    probes = [x0] + list(x0 + probe_radius * rng.standard_normal((n_probe, n)).astype(dtype))
 
     # ---- step 0: relative orders r<0> and D<0> ---------------------------------------------
-    P = jnp.stack(probes)
-    hv = lambda z: jnp.atleast_1d(h(z))
     r0 = [None] * m
     LgLf_at = {}                      # k -> (probes, m, m) values of L_g L_f^k h
     for k in range(max_order):
@@ -448,9 +452,10 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
                                  [0] * len(J0), [], E=E)
     r_dep = max(r0[j] for j in J0)
     nw = m - s0
-    Vprobe = [jnp.zeros((s0, max_order + 2), dtype) if v0 is None else
-              jnp.zeros((s0, max_order + 2), dtype).at[:, 0].set(jnp.asarray(v0, dtype))]
-    Vprobe += list(Vprobe[0] + probe_radius * jax.random.normal(kv, (n_probe, s0, max_order + 2), dtype))
+    V0 = np.zeros((s0, max_order + 2), dtype)
+    if v0 is not None:
+        V0[:, 0] = np.asarray(v0, dtype)
+    Vprobe = [V0] + list(V0 + probe_radius * rng.standard_normal((n_probe, s0, max_order + 2)).astype(dtype))
     Wprobe = [np.zeros(nw, dtype)] + [np.eye(nw, dtype=dtype)[i] for i in range(nw)]
 
     def w_series(order):
@@ -460,7 +465,7 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
         the null-space input w (D N); below it, zero up to rounding. Evaluated by NumPy on the compacted
         trace that the feedback reuses (no XLA compile for a handful of points)."""
         nv = order - r_dep + 1    # v1 .. v1^(order - r_dep): the chain length the feedback will use
-        fn = prelim.series_w_fn(probes[0], Vprobe[0][:, :nv], jnp.asarray(Wprobe[0]), order)
+        fn = prelim.series_w_fn(probes[0], Vprobe[0][:, :nv], Wprobe[0], order)
         ev = getattr(fn, "numpy", None) or (lambda *a: np.asarray(fn(*a)))
         return np.stack([np.stack([np.asarray(ev(np.asarray(pt), np.asarray(Vp[:, :nv]), w)) for w in Wprobe])
                          for pt, Vp in zip(probes, Vprobe)])
