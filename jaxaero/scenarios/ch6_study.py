@@ -1,0 +1,312 @@
+"""The Chapter 6 reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11) as one reproducible command.
+
+    python -m jaxaero.scenarios.ch6_study --out docs/results/rl_study [--parts rewards fig8 table61 figures]
+
+Every part trains with the ``fast`` preset (600 iterations; all seeds of one setting in one vmapped
+program) and evaluates the final policies, pure in the parameters, with one vmapped program per
+setting. Each part writes ``OUT/<part>.json`` (atomic); ``figures`` draws the PNGs from those files.
+
+* ``rewards`` (Figs. 6.5, 6.7-6.10): r_a, r_b, r_c, seeds 0..5 each. Per seed: the V_avg curve, and
+  on the 100-state hover test (:mod:`jaxaero.scenarios.ch6`) the success rate and the medians over
+  the 100 states of :func:`jaxaero.rl.evaluate.input_oscillation`, for the deterministic policy
+  (mean of the Gaussian, how the thesis tests a trained controller) and for the stochastic policy
+  (the learned Gaussian, fresh draw every control period). The primary oscillation metric was fixed
+  before the run: ``incr_rms_tau`` of the deterministic policy over the whole 10 s (transient
+  included). The PD (6.29) is run at 1 ms and its input sampled every 40 ms for the same metrics.
+* ``fig8`` (Fig. 6.11): the r_c policy fed the relative state with per-axis clips of the position
+  and velocity error it sees, candidates ``CLIP_CANDIDATES``. The clip is *chosen* on selection seeds
+  10..15 (lowest median RMSE) and *reported* on test seeds 20..25, trained separately; the unclipped
+  RMSE on the test seeds and the PD's RMSE are reported alongside.
+* ``table61`` (Fig. 6.6): the five hyperparameter sets of Table 6.1 (lambda, eps, alpha, beta) for
+  r_c, 6 seeds each (30 runs, one program): V_avg curves and the hover success of each run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import pathlib
+import platform
+import sys
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxaero.rl import evaluate as ev
+from jaxaero.rl import ppo
+from jaxaero.scenarios import ch6
+
+__all__ = ["train_seeds", "reward_part", "fig8_part", "table61_part", "figures_part", "main",
+           "CLIP_CANDIDATES", "REWARD_SEEDS", "FIG8_SELECT_SEEDS", "FIG8_TEST_SEEDS"]
+
+PRESET = "fast"
+REWARD_SEEDS = tuple(range(0, 6))
+FIG8_SELECT_SEEDS = tuple(range(10, 16))
+FIG8_TEST_SEEDS = tuple(range(20, 26))
+INF = float("inf")
+# (velocity-error clip m/s, position-error clip m), per axis; inf = unclipped
+CLIP_CANDIDATES = tuple((v, p) for v in (INF, 2.0, 1.0, 0.5) for p in (INF, 1.0, 0.5))
+STOCH_KEY = 12345  # PRNG seed of the stochastic-policy hover rollouts
+OVERRIDES: dict = {}  # PPOConfig overrides for every part (``--iterations`` sets num_iterations; smoke runs)
+
+
+def _log(msg):
+    print(f"[ch6_study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def _write_json(path: pathlib.Path, obj) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1, allow_nan=True)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def _header() -> dict:
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = None
+    return {"date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+            "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.scenarios.ch6_study"] + sys.argv[1:]),
+            "jax": jax.__version__, "backend": jax.default_backend(), "machine": platform.machine(),
+            "load_1min_start": load, "preset": PRESET}
+
+
+def train_seeds(reward: str, seeds, hparams: ppo.HParams | None = None, **overrides):
+    """Train ``seeds`` (one vmapped program; ``hparams`` batched like the seeds or None).
+
+    Returns ``(config, params (batched over seeds), v_avg (S, iterations) numpy, wall_s)``.
+    """
+    cfg = ppo.preset(PRESET, reward, **{**OVERRIDES, **overrides})
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    train = ppo.make_train(cfg)
+    t0 = time.perf_counter()
+    if hparams is None:
+        out = jax.block_until_ready(jax.jit(jax.vmap(train))(keys))
+    else:
+        out = jax.block_until_ready(jax.jit(jax.vmap(train))(keys, hparams))
+    wall = time.perf_counter() - t0
+    return cfg, out["runner_state"].params, np.asarray(out["metrics"]["v_avg"]), wall
+
+
+def _floats(d):
+    return {k: float(v) for k, v in d.items()}
+
+
+def _pd_hover(env_config, s0s):
+    """The PD (6.29) on the hover test at 1 ms, input and state sampled every control period."""
+    pd_hover, _ = ev.pd_baseline(env_config)
+    h = ev.hover_test(pd_hover, env_config, s0s, control_dt=env_config.dt)
+    r = env_config.action_repeat
+    u = h["u"][:, ::r]
+    s = jnp.concatenate([h["x"][:, ::r], h["x"][:, -1:]], axis=1)
+    m = ev.input_oscillation(u, s, env_config.dt * r)
+    out = _floats({k: jnp.median(v) for k, v in m.items()})
+    out["success_rate"] = float(jnp.mean(h["success"]))
+    return out, np.asarray(u[0])
+
+
+def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
+    s0s = ch6.hover_initial_states(hover_n)
+    res = {"seeds": list(seeds), "hover_n": int(s0s.shape[0]), "rewards": {}, "v_avg": {}, "u_example": {}}
+    for rew in ("ra", "rb", "rc"):
+        _log(f"rewards: training {rew}, seeds {list(seeds)}")
+        cfg, params, v_avg, wall = train_seeds(rew, seeds)
+        _log(f"rewards: {rew} trained in {wall:.1f} s; evaluating")
+        det = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)))(params)
+        stoch_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(STOCH_KEY), s))(jnp.asarray(seeds))
+        sto = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k)))(params, stoch_keys)
+        sigma = np.exp(np.asarray(params["log_std"]))  # (S, 4) learned sigma of the actions
+        rows = []
+        for i, s in enumerate(seeds):
+            rows.append({"seed": int(s), "det": {k: float(v[i]) for k, v in det.items()},
+                         "stoch": {k: float(v[i]) for k, v in sto.items()},
+                         "sigma_action": sigma[i].tolist(), "v_avg_last": float(v_avg[i, -1])})
+        res["rewards"][rew] = rows
+        res["v_avg"][rew] = v_avg.tolist()
+        res["train_wall_s_" + rew] = wall
+        # inputs of seed 0 from the first hover state (for the Fig. 6.7/6.8 plot)
+        p0 = jax.tree_util.tree_map(lambda x: x[0], params)
+        u0, _, _ = jax.jit(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1]))(p0)
+        u0s, _, _ = jax.jit(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY)))(p0)
+        res["u_example"][rew] = {"det": np.asarray(u0[0]).tolist(), "stoch": np.asarray(u0s[0]).tolist()}
+    res["pd"], u_pd = _pd_hover(cfg.env, s0s)
+    res["u_example"]["pd"] = {"det": u_pd.tolist()}
+    res["control_dt"] = cfg.env.dt * cfg.env.action_repeat
+    return res
+
+
+def _rmse_table(cfg, params, cands):
+    """RMSE (S, C) and divergence flags of every seed's policy under every clip candidate."""
+    vc = jnp.asarray([c[0] for c in cands], jnp.float32)
+    pc = jnp.asarray([c[1] for c in cands], jnp.float32)
+
+    def per_seed(p):
+        return jax.vmap(lambda v, q: ev.tracking_rmse(p, cfg.env, v, q))(vc, pc)
+
+    rmse, err, div = jax.jit(jax.vmap(per_seed))(params)
+    return np.asarray(rmse), np.asarray(err), np.asarray(div)
+
+
+def _hover_rates(cfg, params, hover_n: int = ch6.HOVER_N):
+    """Hover-test success rate of every seed's deterministic policy (one vmapped program)."""
+    s0s = ch6.hover_initial_states(hover_n)
+    return jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)["success_rate"]))(params)
+
+
+def _pd_figure8(cfg):
+    _, pd_fig8 = ev.pd_baseline(cfg.env)
+    return ev.tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)
+
+
+def fig8_part(select_seeds=FIG8_SELECT_SEEDS, test_seeds=FIG8_TEST_SEEDS, cands=CLIP_CANDIDATES) -> dict:
+    res = {"select_seeds": list(select_seeds), "test_seeds": list(test_seeds),
+           "candidates": [list(c) for c in cands]}
+    _log(f"fig8: training r_c selection seeds {list(select_seeds)}")
+    cfg, p_sel, _, w1 = train_seeds("rc", select_seeds)
+    rm_sel, _, dv_sel = _rmse_table(cfg, p_sel, cands)
+    med_sel = np.median(rm_sel, axis=0)
+    best = int(np.argmin(med_sel))
+    res.update({"select_rmse": rm_sel.tolist(), "select_diverged": dv_sel.tolist(),
+                "select_median_rmse": med_sel.tolist(), "chosen": list(cands[best]), "train_wall_s_select": w1})
+    _log(f"fig8: chosen clip (vel, pos) = {cands[best]} (selection median RMSE {med_sel[best]:.3f} m); "
+         f"training test seeds {list(test_seeds)}")
+    cfg, p_test, _, w2 = train_seeds("rc", test_seeds)
+    rm_te, err_te, dv_te = _rmse_table(cfg, p_test, cands)
+    unclipped = cands.index((INF, INF))
+    rates = _hover_rates(cfg, p_test)
+    tr_pd = _pd_figure8(cfg)
+    res.update({"test_rmse_all_candidates": rm_te.tolist(), "test_diverged": dv_te.tolist(),
+                "test_rmse_chosen": rm_te[:, best].tolist(), "test_rmse_unclipped": rm_te[:, unclipped].tolist(),
+                "test_hover_success": np.asarray(rates).tolist(),
+                "test_err_chosen": err_te[:, best].tolist(), "pd_rmse": tr_pd["rmse"],
+                "pd_err": np.asarray(tr_pd["err"])[::cfg.env.action_repeat].tolist(),
+                "pd_diverged": tr_pd["diverged"], "train_wall_s_test": w2,
+                "control_dt": cfg.env.dt * cfg.env.action_repeat})
+    return res
+
+
+def table61_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
+    from jaxaero.rl.grid import grid_hparams  # noqa: PLC0415
+
+    sets = ch6.TABLE_6_1
+    cfg = ppo.preset(PRESET, "rc")
+    hp = jax.tree_util.tree_map(lambda x: jnp.repeat(x, len(seeds)), grid_hparams(cfg, sets))
+    all_seeds = list(seeds) * len(sets)
+    _log(f"table61: training {len(sets)} sets x {len(seeds)} seeds = {len(all_seeds)} runs")
+    cfg, params, v_avg, wall = train_seeds("rc", all_seeds, hp)
+    _log(f"table61: trained in {wall:.1f} s; hover test")
+    rate = np.asarray(_hover_rates(cfg, params, hover_n))
+    n = len(seeds)
+    return {"sets": [list(s) for s in sets], "seeds": list(seeds), "train_wall_s": wall,
+            "v_avg": v_avg.reshape(len(sets), n, -1).tolist(), "hover_success": rate.reshape(len(sets), n).tolist()}
+
+
+def figures_part(out: pathlib.Path) -> list:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    written = []
+    if (out / "rewards.json").exists():
+        r = json.loads((out / "rewards.json").read_text())
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for rew, v in r["v_avg"].items():
+            v = np.asarray(v)
+            it = np.arange(1, v.shape[1] + 1)
+            ax.plot(it, v.mean(0), label=f"{rew} (mean of {v.shape[0]} seeds)")
+            ax.fill_between(it, v.min(0), v.max(0), alpha=0.2)
+        ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True); ax.legend()
+        ax.set_title("Fig. 6.5: V_avg per reward, fast preset, seeds 0..5 (band: min-max)")
+        fig.tight_layout(); fig.savefig(out / "fig6_5_vavg_rewards.png", dpi=100); plt.close(fig)
+        written.append("fig6_5_vavg_rewards.png")
+
+        dt = r["control_dt"]
+        fig, ax = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
+        for j, k in enumerate(("ra", "rb", "rc", "pd")):
+            for row, mode in enumerate(("det", "stoch")):
+                if mode not in r["u_example"][k]:
+                    ax[row, j].set_axis_off()
+                    continue
+                u = np.asarray(r["u_example"][k][mode])
+                t = np.arange(u.shape[0]) * dt
+                for i in range(3):
+                    ax[row, j].step(t, u[:, 1 + i], where="post", label=f"tau{i + 1}")
+                name = "PD (6.29), sampled every 40 ms" if k == "pd" else f"{k}, seed 0"
+                ax[row, j].set_title(f"{name}: {'deterministic' if mode == 'det' else 'stochastic'}", fontsize=9)
+                ax[row, j].grid(True)
+            ax[1, j].set_xlabel("t [s]")
+        ax[0, 0].set_ylabel("tau [N m]"); ax[1, 0].set_ylabel("tau [N m]"); ax[0, 0].legend(fontsize=7)
+        fig.suptitle("Figs. 6.7/6.8: torque inputs on the hover test (first of the 100 initial states)")
+        fig.tight_layout(); fig.savefig(out / "fig6_7_torques.png", dpi=100); plt.close(fig)
+        written.append("fig6_7_torques.png")
+    if (out / "table61.json").exists():
+        r = json.loads((out / "table61.json").read_text())
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for i, (s, v) in enumerate(zip(r["sets"], r["v_avg"])):
+            v = np.asarray(v)
+            it = np.arange(1, v.shape[1] + 1)
+            ax.plot(it, v.mean(0), label=f"set {i + 1}: lambda={s[0]}, eps={s[1]}, alpha={s[2]:g}, beta={s[3]:g}")
+            ax.fill_between(it, v.min(0), v.max(0), alpha=0.12)
+        ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True)
+        ax.legend(fontsize=7)
+        ax.set_title("Fig. 6.6: r_c, Table 6.1 sets, fast preset, seeds 0..5 (band: min-max)")
+        fig.tight_layout(); fig.savefig(out / "fig6_6_vavg_table61.png", dpi=100); plt.close(fig)
+        written.append("fig6_6_vavg_table61.png")
+    if (out / "fig8.json").exists():
+        r = json.loads((out / "fig8.json").read_text())
+        dt = r["control_dt"]
+        err = np.asarray(r["test_err_chosen"])
+        t = np.arange(err.shape[1]) * dt
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(np.arange(len(r["pd_err"])) * dt, r["pd_err"], "C0", lw=2, label=f"PD (6.29): RMSE {r['pd_rmse']:.2f} m")
+        for i, s in enumerate(r["test_seeds"]):
+            ax.plot(t, err[i], "C1", alpha=0.6, lw=1,
+                    label=(f"PPO r_c, test seeds {r['test_seeds'][0]}..{r['test_seeds'][-1]}, clip {r['chosen']} "
+                           f"(median RMSE {np.median(r['test_rmse_chosen']):.2f} m)") if i == 0 else None)
+        ax.set_xlabel("t [s]"); ax.set_ylabel("|p - p_r| [m]"); ax.grid(True); ax.legend(fontsize=7)
+        ax.set_title("Fig. 6.11: figure-8 tracking error (clip chosen on seeds 10..15)")
+        fig.tight_layout(); fig.savefig(out / "fig6_11_figure8.png", dpi=100); plt.close(fig)
+        written.append("fig6_11_figure8.png")
+    return written
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.scenarios.ch6_study", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="PPO iterations (default: the fast preset's 600; fewer only for smoke runs)")
+    ap.add_argument("--parts", nargs="*", default=["rewards", "fig8", "table61", "figures"],
+                    choices=["rewards", "fig8", "table61", "figures"])
+    args = ap.parse_args(argv)
+    if args.iterations is not None:
+        OVERRIDES["num_iterations"] = args.iterations
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for part in args.parts:
+        if part == "figures":
+            _log(f"figures: {figures_part(out)}")
+            continue
+        head = _header()
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = {"rewards": reward_part, "fig8": fig8_part, "table61": table61_part}[part]()
+        try:
+            load_end = os.getloadavg()[0]
+        except OSError:
+            load_end = None
+        res = {**head, "part": part, "iterations": ppo.preset(PRESET, "rc", **OVERRIDES).num_iterations, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+               "load_1min_end": load_end, **res}
+        _write_json(out / f"{part}.json", res)
+        _log(f"{part}: done in {res['wall_s']:.1f} s -> {out / (part + '.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
