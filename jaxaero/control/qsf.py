@@ -45,7 +45,7 @@ from jaxaero import sim
 from jaxaero.control.qsfa import QuasiStaticFeedback, qsfa
 
 __all__ = ["TrackingQSF", "full_system_qsf", "outer_loop_qsf", "brunovsky", "sls_full_lqr_gain",
-           "sls_full_lqr_integral_gain",
+           "sls_full_lqr_integral_gain", "sls_full_time_scaled_gain",
            "sls_outer_lqr_gain", "QSFInfo"]
 
 
@@ -445,6 +445,43 @@ def sls_full_lqr_integral_gain(q_sigma=(100.0, 100.0, 10.0, 10.0), q_pos=(100.0,
     if np.abs(Ks - np.diag(np.diag(Ks))).max() > 1e-8 * max(1.0, np.abs(Ks).max()):
         raise ValueError("augmented LQR gave a non-diagonal K_sigma; use diagonal weights")
     return Ka[:, :16], np.diag(Ks).copy()
+
+
+def sls_full_time_scaled_gain(scale: float = 2.0, K_sigma=None, q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+                              q34=(1.0, 1.0), r: float = 0.1, chains=(0, 1)):
+    """The Section 3.2 LQR design with the closed-loop poles of the ``chains`` (default the p_L1, p_L2
+    6-chains) multiplied by ``scale``: ``K_ij -> scale^(rho_i - j) K_ij`` (``j = 0..rho_i - 1`` the
+    derivative order of the column) and ``K_sigma_i -> scale^(rho_i + 1) K_sigma_i``.
+
+    This is the same error dynamics run ``scale`` times faster (time scaling), so the pole pattern, the
+    damping and the integral pole's place relative to the others are those of the printed design. It is
+    itself an LQR gain: for a chain ``y^(n) = v`` the weights ``(q_j, r)`` on ``y^(j)`` and ``v`` give the
+    scaled gain with ``q_j scale^(2 (n - j))`` and the same ``r`` (checked in
+    ``tests/scenarios/test_ch3_disturbance.py``); for ``scale = 2`` and the printed ``Q_1``:
+    ``diag(409600, 102400, 25600, 64, 16, 4)``, ``R = 0.1``.
+
+    Args:
+      scale: > 0, the factor on the poles of ``chains``.
+      K_sigma: optional (4,) integral gains of the *unscaled* design (e.g. the printed ``[2, 2, 0.5, 0.5]``);
+        the entries of ``chains`` are scaled with the chain.
+      q_pos, q34, r: the unscaled LQR weights (:func:`sls_full_lqr_gain`).
+      chains: indices (0 p_L1, 1 p_L2, 2 p_L3, 3 psi) of the chains to scale.
+
+    Returns:
+      ``K`` (4, 16), or ``(K, K_sigma)`` (4,) when ``K_sigma`` is given.
+    """
+    if not scale > 0:
+        raise ValueError(f"scale = {scale!r} is invalid: must be > 0")
+    orders = [6, 6, 2, 2]
+    offs = np.concatenate([[0], np.cumsum(orders)]).astype(int)
+    K = np.array(sls_full_lqr_gain(q_pos, q34, r), dtype=float)
+    Ks = None if K_sigma is None else np.array(np.broadcast_to(np.asarray(K_sigma, float), (4,)))
+    for i in chains:
+        n = orders[i]
+        K[i, offs[i]:offs[i + 1]] *= scale ** (n - np.arange(n))
+        if Ks is not None:
+            Ks[i] *= scale ** (n + 1)
+    return K if Ks is None else (K, Ks)
 
 
 def sls_outer_lqr_gain(q12: float = 10.0, q3: float = 1.0, r: float = 0.1):
