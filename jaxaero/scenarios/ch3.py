@@ -30,7 +30,8 @@ from jaxaero import sim, trajectories
 
 __all__ = ["SLSScenario", "stabilization", "disturbed_stabilization", "tracking", "run", "metrics",
            "VARIANTS", "TABLE_VARIANTS", "quick", "lti_check", "section_3_2_studies", "section_3_2_runs",
-           "section_3_2_table", "markdown_table", "integral_weight_sweep", "lti_report"]
+           "section_3_2_table", "markdown_table", "integral_weight_sweep", "lti_report", "scaled_gains",
+           "disturbed_equilibrium", "scale_sweep", "SCALED_GAIN_SET"]
 
 VARIANTS = ("QSF0", "QSF1", "QSF2")
 
@@ -235,7 +236,7 @@ def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float]
 
 def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
                      t_track: Optional[float] = None, params=None, groups=("stab", "track"),
-                     variants=TABLE_VARIANTS, progress=print) -> list:
+                     variants=TABLE_VARIANTS, progress=print, gains: Optional[Callable] = None) -> list:
     """Roll out every (study, controller) pair of Section 3.2 with one compiled program per design
     model: two compiles in all (one if ``variants`` excludes ``QSF2``).
 
@@ -244,7 +245,9 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
     on the same model (``QSF0``, ``QSF0_th``, ``QSF1``) differ only in ``(K, K_sigma)`` (``QSF1`` has
     ``K_sigma = 0``). So every (variant, study) pair of a design model is one lane of a ``vmap``; all lanes
     run the longest horizon and are cut to their own. ``params``: plant and design model (default
-    Table 3.1). Returns a list of ``dict(study=SLSScenario, variant=str, traj=Trajectory)``.
+    Table 3.1). ``gains(variant, study) -> (K, K_sigma)`` replaces the default gains (e.g.
+    :func:`scaled_gains`; ``K_sigma = 0`` for no integral action). Returns a list of
+    ``dict(study=SLSScenario, variant=str, traj=Trajectory)``.
     """
     from jaxaero.control import qsf  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
@@ -259,9 +262,11 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
     K = np.asarray(qsf.sls_full_lqr_gain())
     K0, ks0 = qsf.sls_full_lqr_integral_gain(scns[0].q_sigma)
 
-    def gains(v, s):
+    def default_gains(v, s):
         return {"QSF0": (K0, ks0), "QSF0_th": (K, np.asarray(s.K_sigma, float)),
                 "QSF1": (K, np.zeros(4)), "QSF2": (K, np.zeros(4))}[v]
+
+    gains = default_gains if gains is None else gains
 
     def weight(s):
         if s.reference is trajectories.figure8_sls:
@@ -305,10 +310,12 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
 
 
 def section_3_2_table(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
-                      t_track: Optional[float] = None, params=None, progress=print) -> list:
+                      t_track: Optional[float] = None, params=None, progress=print, gains: Optional[Callable] = None,
+                      variants=TABLE_VARIANTS) -> list:
     """:func:`metrics` of every (study, controller) of :func:`section_3_2_runs`, printed as they come."""
     rows = []
-    for r in section_3_2_runs(control_dt, dt, t_stab, t_track, params, progress=progress):
+    for r in section_3_2_runs(control_dt, dt, t_stab, t_track, params, progress=progress, gains=gains,
+                              variants=variants):
         m = metrics(r["study"], r["traj"])
         m.update(study=r["study"].name, variant=r["variant"])
         rows.append(m)
@@ -362,6 +369,134 @@ def integral_weight_sweep(q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0
     return rows
 
 
+# ------------------------------------------------------------------------------------------------
+# The Section 3.2 disturbance with faster x/y chains (docs/results/ch3.md, "What it takes")
+
+#: The gain set found for the disturbed studies: the printed Section 3.2 LQR design with the poles of
+#: the p_L1 / p_L2 6-chains doubled (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`), integral
+#: gains twice the printed stabilisation ``K_sigma`` (``[4, 4, 1, 1]`` before scaling: slowest pole of
+#: the x/y loops -0.61 rad/s, of p_L3 / psi -0.45 rad/s, against -0.16 and -0.21 with the printed
+#: ``[2, 2, 0.5, 0.5]`` scaled the same way).
+SCALED_GAIN_SET = dict(scale=2.0, K_sigma=(4.0, 4.0, 1.0, 1.0))
+
+
+def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SET["K_sigma"]) -> Callable:
+    """``gains(variant, study) -> (K, K_sigma)`` for :func:`section_3_2_runs` with the time-scaled
+    Section 3.2 design (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`): ``QSF0`` the scaled ``K``
+    with ``K_sigma`` (scaled with the chains); ``QSF0_th`` the scaled ``K`` with the study's printed
+    ``K_sigma`` scaled the same way (``[2, 2, 0.5, 0.5]`` / ``[500, 500, 30, 30]``); ``QSF1``, ``QSF2``
+    the scaled ``K`` without integral action."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+
+    K, ks = qsf.sls_full_time_scaled_gain(scale, K_sigma)
+
+    def gains(v, s):
+        if v == "QSF0":
+            return K, ks
+        if v == "QSF0_th":
+            return qsf.sls_full_time_scaled_gain(scale, s.K_sigma)
+        return K, np.zeros(4)
+
+    return gains
+
+
+def disturbed_equilibrium(K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params=None, drag: bool = True,
+                          iterations: int = 8) -> dict:
+    """Steady state of the QSF without integral action (QSF_1, or QSF_2 with ``drag=False``) under a
+    constant disturbance, for the set point ``y_d = 0``: the prediction of the error chains.
+
+    At an equilibrium the SLS is at rest with the cable vertical, the thrust axis balancing
+    ``M g n3 - f_e`` (``f_e`` acts on the quadrotor as ``-f_e``, (2.16a)) and the body torque equal to
+    ``tau_e`` (no drag at rest), so the state is fixed by the physics up to the position offset ``e``
+    and the yaw ``psi``. The QSF's error chains satisfy ``(A_c - B_c K) z~ + w = 0`` there, ``w`` the
+    disturbance's entry into the chains at that state (it enters ``y3''`` as ``-f_e3 / M``, ``y1^(4)``,
+    ``y2^(4)`` through the tilt and ``y1^(6)``, ``y2^(6)`` through the torque); equivalently the QSF's
+    input at that state equals the equilibrium input. This solves the latter for ``(e, psi)`` by Newton's
+    method with a finite-difference Jacobian (the offsets enter almost linearly), one compile of the
+    QSF. Returns ``dict(e=(3,), psi, u_eq=(4,), x_eq=(16,), tilt_deg, residual)``.
+    """
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import rotations, sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_3_1() if params is None else params
+    ctrl = qsf.full_system_qsf(p, K, None, drag=drag)
+    f_e, tau_e = np.asarray(f_e, float), np.asarray(tau_e, float)
+    M = float(p.m_Q + p.m_L + p.m_C)
+    b = np.array([0.0, 0.0, M * float(p.g)]) - f_e
+    ubar = float(np.linalg.norm(b))
+    r3 = b / ubar  # R n3 at the equilibrium
+    u_eq = np.concatenate([[ubar], tau_e])
+    yd = jnp.zeros((4, ctrl.ref_order + 1))
+
+    def state(w):  # w = (e1, e2, e3, psi)
+        c, s_ = np.cos(w[3]), np.sin(w[3])
+        r = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) @ r3  # Rz(psi)^T R n3 = [c_phi s_th, -s_phi, c_phi c_th]
+        x = np.zeros(16)
+        x[0:3] = w[0:3]
+        x[5], x[6], x[7] = np.arcsin(-r[1]), np.arctan2(r[0], r[2]), w[3]
+        return x
+
+    u_of = jax.jit(lambda x: ctrl.info(x, yd).u)
+    res = lambda w: np.asarray(u_of(jnp.asarray(state(w)))) - u_eq  # noqa: E731
+    w = np.zeros(4)
+    for _ in range(iterations):
+        r0 = res(w)
+        J = np.stack([(res(w + h * np.eye(4)[k]) - r0) / h for k, h in enumerate((1e-3, 1e-3, 1e-4, 1e-6))], 1)
+        w = w - np.linalg.solve(J, r0)
+    x_eq = state(w)
+    R = np.asarray(rotations.euler_to_R(jnp.asarray(x_eq[5:8])))
+    return dict(e=w[0:3], psi=float(w[3]), u_eq=u_eq, x_eq=x_eq, residual=float(np.abs(res(w)).max()),
+                tilt_deg=float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))))
+
+
+def scale_sweep(scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5), K_sigma=SCALED_GAIN_SET["K_sigma"], control_dt: float = 0.01,
+                dt: float = 5e-3, t_stab: float = 20.0, t_track: float = 40.0, params=None, progress=print) -> list:
+    """QSF_0 (scaled ``K`` and ``K_sigma``) and QSF_1 (scaled ``K``) of :func:`scaled_gains` for several
+    ``scale`` on the two disturbed studies (stabilisation from [2, 2, 2], figure-8), every lane of one
+    ``vmap`` (one compile). Returns one :func:`metrics` dict per (scale, variant, study) with ``scale``,
+    ``variant``, ``study`` and ``max_tilt_deg`` (up to a divergence)."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    p = sls.SLSParams.table_3_1() if params is None else params
+    scns = [disturbed_stabilization(t_stab), tracking(True, t_track)]
+    lanes = []
+    for sc in scales:
+        K, ks = qsf.sls_full_time_scaled_gain(sc, K_sigma)
+        lanes += [(sc, "QSF0", K, ks, s) for s in scns] + [(sc, "QSF1", K, np.zeros(4), s) for s in scns]
+    T = max(s.t_final for s in scns)
+    qsf.full_system_qsf(p, lanes[0][2], jnp.zeros(4))  # concrete QSFA run (cached)
+
+    def one(K, ks, w, x0, fe, te):
+        c = qsf.full_system_qsf(p, K, ks)
+        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
+        f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
+        return sim.simulate(f, c.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
+
+    progress(f"{len(lanes)} lanes (scales {list(scales)}), {T:g} s, QSF every {control_dt * 1e3:g} ms, "
+             f"RK4 {dt * 1e3:g} ms ...")
+    st = lambda k: jnp.stack([jnp.asarray(l[k], float) for l in lanes])  # noqa: E731
+    trs = jax.jit(jax.vmap(one))(st(2), st(3), jnp.asarray([float(l[4].reference is trajectories.figure8_sls)
+                                                           for l in lanes]),
+                                 jnp.stack([jnp.asarray(l[4].x0) for l in lanes]),
+                                 jnp.stack([jnp.asarray(l[4].f_e) for l in lanes]),
+                                 jnp.stack([jnp.asarray(l[4].tau_e) for l in lanes]))
+    rows = []
+    for i, (sc, v, _, _, s) in enumerate(lanes):
+        n = int(round(s.t_final / control_dt))
+        tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
+        tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n], aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+                            valid=tj.valid[:n], x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final)
+        m = metrics(s, tj)
+        x = np.asarray(tj.x)
+        ok = np.asarray(tj.valid)
+        k = int(np.argmin(ok)) if not ok.all() else len(ok)
+        m.update(scale=sc, variant=v, study=s.name,
+                 max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()))
+        rows.append(m)
+    return rows
+
+
 def markdown_table(rows: list, study: str) -> str:
     """One markdown table (peak, steady-state, RMS error of ``p_L1, p_L2, p_L3, psi`` per controller) of
     the :func:`metrics` rows (with ``study`` and ``variant`` keys) of one study."""
@@ -404,10 +539,35 @@ def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
     return rows
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]]
+if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]] | scaled [scale [control_dt [dt]]] | scalesweep | equilibrium [scale]
     import sys
 
     jax.config.update("jax_enable_x64", True)
+    if len(sys.argv) > 1 and sys.argv[1] == "equilibrium":
+        from jaxaero.control import qsf as _qsf
+
+        for sc in [float(a) for a in sys.argv[2:]] or [1.0, 2.0]:
+            for drag in (True, False):
+                r = disturbed_equilibrium(_qsf.sls_full_time_scaled_gain(sc), drag=drag)
+                print(f"scale {sc:g} {'QSF1' if drag else 'QSF2'}: steady offset e = {np.round(r['e'], 3)} m, "
+                      f"psi = {r['psi']:.3g} rad, tilt {r['tilt_deg']:.1f} deg, u_eq = {np.round(r['u_eq'], 3)} "
+                      f"(residual {r['residual']:.1e})")
+        sys.exit(0)
+    if len(sys.argv) > 1 and sys.argv[1] == "scalesweep":
+        for r in scale_sweep():
+            print(f"scale {r['scale']:<5g} {r['variant']} {r['study'][:40]:40s} peak {np.round(r['peak'][:3], 3)} "
+                  f"steady {np.round(r['steady'][:3], 4)} rmse {np.round(r['rmse'][:3], 3)} max tilt "
+                  f"{r['max_tilt_deg']:.0f} deg thrust {r['min_thrust']:.1f}..{r['peak_thrust']:.1f} "
+                  f"diverged={r['diverged']} (t={r['t_diverged']})")
+        sys.exit(0)
+    if len(sys.argv) > 1 and sys.argv[1] == "scaled":
+        sc = float(sys.argv[2]) if len(sys.argv) > 2 else SCALED_GAIN_SET["scale"]
+        rows = section_3_2_table(float(sys.argv[3]) if len(sys.argv) > 3 else 0.01,
+                                 float(sys.argv[4]) if len(sys.argv) > 4 else 1e-3,
+                                 gains=scaled_gains(sc), variants=TABLE_VARIANTS)
+        for name in dict.fromkeys(r["study"] for r in rows):
+            print(f"\n### {name}\n\n" + markdown_table(rows, name))
+        sys.exit(0)
     if len(sys.argv) > 1 and sys.argv[1] == "lti":
         rows = lti_report(float(sys.argv[2]) if len(sys.argv) > 2 else 10.0,
                           float(sys.argv[3]) if len(sys.argv) > 3 else 1e-3)
