@@ -110,14 +110,19 @@ def bench_ppo_grid_wall():
 
 
 def bench_ppo_rewards():
-    """Figs. 6.7-6.11 in numbers: r_a, r_b, r_c (fast preset, seeds 0..4), medians over seeds of the
-    hover-test steady-state position error and input-oscillation amplitudes; figure-8 RMSE of the
-    r_c policies and of the PD (6.29). ``JAXAERO_REWARDS_JSON=PATH`` also writes the per-seed rows."""
+    """Figs. 6.7-6.11 in numbers (:mod:`jaxaero.scenarios.ch6_study`, parts ``rewards`` and ``fig8``):
+    r_a, r_b, r_c (fast preset, seeds 0..5), medians over seeds of the hover-test success, the
+    steady-state position error and the input oscillation ``incr_rms_tau`` (RMS torque change per
+    control period over the whole 10 s) of the deterministic and the stochastic policy; the
+    figure-8 RMSE of r_c policies with the clip chosen on seeds 10..15 and reported on seeds 20..25,
+    and of the PD (6.29). ``JAXAERO_REWARDS_JSON=PATH`` also writes the per-seed results."""
     if QUICK:
         return []
-    from jaxaero.rl.evaluate import reward_study
+    import numpy as np
 
-    res = reward_study("fast", tuple(range(int(os.environ.get("JAXAERO_TTH_SEEDS", "5")))))
+    from jaxaero.scenarios import ch6_study
+
+    res = {"rewards": ch6_study.reward_part(), "fig8": ch6_study.fig8_part()}
     path = os.environ.get("JAXAERO_REWARDS_JSON")
     if path:
         fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
@@ -125,23 +130,24 @@ def bench_ppo_rewards():
             json.dump(res, f, indent=1)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
-    med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
+    med = lambda v: float(np.median(v))  # noqa: E731
     out, osc = [], {}
-    for rew, rows in res["rewards"].items():
-        osc[rew] = med([r["osc_tau_Nm"] for r in rows])
-        out += [(f"ppo_hover_success_{rew}", med([r["success_rate"] for r in rows]), "fraction"),
-                (f"ppo_hover_ss_pos_err_{rew}", med([r["ss_pos_err_m"] for r in rows]), "m"),
-                (f"ppo_hover_osc_u_{rew}", med([r["osc_u_N"] for r in rows]), "N"),
-                (f"ppo_hover_osc_tau_{rew}", osc[rew], "N m")]
-    out += [("pd_hover_ss_pos_err", res["pd"]["ss_pos_err_m"], "m"),
-            ("pd_hover_osc_tau", res["pd"]["osc_tau_Nm"], "N m"),
-            ("ppo_rc_smallest_torque_oscillation", float(osc["rc"] < min(osc["ra"], osc["rb"])), "flag"),
-            ("ppo_figure8_rmse_rc", med([r["figure8_rmse_m"] for r in res["rewards"]["rc"]]), "m"),
-            ("ppo_figure8_rmse_rc_best", min(r["figure8_rmse_m"] for r in res["rewards"]["rc"]), "m"),
-            ("ppo_figure8_rmse_rc_unclipped", med([r["figure8_rmse_unclipped_m"] for r in res["rewards"]["rc"]]), "m"),
-            ("ppo_figure8_rc_seeds_beating_pd", sum(r["figure8_rmse_m"] < res["pd"]["figure8_rmse_m"]
-                                                   for r in res["rewards"]["rc"]), "seeds"),
-            ("pd_figure8_rmse", res["pd"]["figure8_rmse_m"], "m")]
+    for rew, rows in res["rewards"]["rewards"].items():
+        osc[rew] = {m: med([r[m]["incr_rms_tau"] for r in rows]) for m in ("det", "stoch")}
+        out += [(f"ppo_hover_success_{rew}", med([r["det"]["success_rate"] for r in rows]), "fraction"),
+                (f"ppo_hover_ss_pos_err_{rew}", med([r["det"]["ss_pos_err"] for r in rows]), "m"),
+                (f"ppo_hover_osc_tau_det_{rew}", osc[rew]["det"], "N m"),
+                (f"ppo_hover_osc_tau_stoch_{rew}", osc[rew]["stoch"], "N m")]
+    pd = res["rewards"]["pd"]
+    f8 = res["fig8"]
+    out += [("pd_hover_ss_pos_err", pd["ss_pos_err"], "m"), ("pd_hover_osc_tau", pd["incr_rms_tau"], "N m")]
+    out += [(f"ppo_rc_smallest_torque_oscillation_{m}", float(osc["rc"][m] < min(osc["ra"][m], osc["rb"][m])), "flag")
+            for m in ("det", "stoch")]
+    out += [("ppo_figure8_clip_vel_chosen", f8["chosen"][0], "m/s"),
+            ("ppo_figure8_rmse_rc", med(f8["test_rmse_chosen"]), "m"),
+            ("ppo_figure8_rmse_rc_unclipped", med(f8["test_rmse_unclipped"]), "m"),
+            ("ppo_figure8_rc_seeds_beating_pd", sum(r < f8["pd_rmse"] for r in f8["test_rmse_chosen"]), "seeds"),
+            ("pd_figure8_rmse", f8["pd_rmse"], "m")]
     return out
 
 

@@ -13,9 +13,15 @@ the policy was trained on (:data:`TRACK_VEL_ERR_CLIP`, see :func:`tracking`).
 
 Metrics (Figs. 6.7-6.11):
 * steady-state position error: mean of ``|p|`` over the last 2 s of the 10 s hover test;
-* input oscillation amplitude: per input channel, half the peak-to-peak over the last 2 s
-  (``u`` in N, ``tau`` in N m); reported per run and as the median over the 100 runs;
+* input oscillation (:func:`input_oscillation`): the RMS change of the torque (and thrust) from one
+  control period to the next over the whole 10 s (transient included), the spread of the inputs
+  over the test, and half the peak-to-peak over the last 2 s; for the deterministic or the
+  stochastic policy (:func:`hover_rollout`); medians over the 100 runs (:func:`hover_metrics`);
 * tracking RMSE: ``sqrt(mean_t |p(t) - p_r(t)|^2)`` over the figure-8.
+
+The batched functions (:func:`hover_rollout`, :func:`hover_metrics`, :func:`tracking_rmse`) are pure
+in the network parameters, so all seeds of a study evaluate in one vmapped program
+(:mod:`jaxaero.scenarios.ch6_study`).
 """
 
 from __future__ import annotations
@@ -32,7 +38,8 @@ from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input
 from jaxaero.scenarios import ch6
 
 __all__ = ["make_policy", "closed_loop", "hover_test", "hover_success_fast", "make_hover_rate", "tracking",
-           "summarize_hover", "SS_WINDOW"]
+           "summarize_hover", "SS_WINDOW", "network_input", "hover_rollout", "input_oscillation",
+           "hover_metrics", "tracking_rmse", "OSC_METRICS", "TRACK_VEL_ERR_CLIP"]
 
 SS_WINDOW = 2.0  # s, the steady-state window at the end of the hover test
 
@@ -151,7 +158,11 @@ def summarize_hover(res) -> dict:
             "osc_amp_u_N": float(amp[0]), "osc_amp_tau_Nm": [float(a) for a in amp[1:]]}
 
 
-TRACK_VEL_ERR_CLIP = 1.0  # m/s, per axis: the velocity error a policy is fed on the figure-8
+# m/s, per axis: the velocity error a policy is fed on the figure-8. Chosen by
+# ``python -m jaxaero.scenarios.ch6_study --parts fig8`` among CLIP_CANDIDATES on the selection
+# seeds 10..15 only (lowest median RMSE; no position clip), and reported on seeds 20..25
+# (docs/results/rl.md). (Was 1.0, chosen on the seeds it was reported on.)
+TRACK_VEL_ERR_CLIP = 0.5
 
 
 def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final: float = ch6.FIG8_T,
@@ -163,9 +174,8 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
     per axis to this bound (None: unclipped). The hover policies were trained from starts with
     ``|v_i| <= 0.2`` m/s and fly at most about 1 m/s, while the figure-8 reference moves at up to
     4 m/s; fed raw, the tanh networks extrapolate far outside their training states and the
-    vehicle flies off (RMSE 11-54 m over seeds 0..4 of the fast preset, against 1.9-2.5 m clipped;
-    the bound 1 m/s was chosen among {none, 1} x position clips {none, 1, 0.5} m on those seeds,
-    docs/results/rl.md). The PD takes the raw reference.
+    vehicle flies off. The default bound (:data:`TRACK_VEL_ERR_CLIP`) was chosen on training seeds
+    that are not the ones reported (docs/results/rl.md, Section 3). The PD takes the raw reference.
 
     Returns ``{"t", "x", "u", "p_r", "err (N,)", "rmse", "diverged"}``.
     """
@@ -274,47 +284,6 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
         ax.set_xlabel("iteration"); ax.set_ylabel("V_avg"); ax.grid(True)
         ax.set_title("Training progress (Fig. 6.5)")
         fig.tight_layout(); fig.savefig(run_dir / "training.png", dpi=110); plt.close(fig)
-
-
-def reward_study(preset: str = "fast", seeds=(0, 1, 2, 3, 4), *, hover_n: int | None = None,
-                 figure8: bool = True, **overrides) -> dict:
-    """Figs. 6.7-6.11 in numbers: train each reward r_a, r_b, r_c (all ``seeds`` in one vmapped
-    program per reward), then run the hover test (:func:`hover_test`) of every seed's final policy.
-
-    Per reward and seed: success rate, median steady-state position error (mean |p| over the last
-    2 s), median input-oscillation amplitude (half the peak-to-peak over the last 2 s) of u [N] and
-    of the largest torque channel [N m]; with ``figure8`` also the figure-8 RMSE of each r_c policy
-    (:func:`tracking`) and of the PD (6.29). Returns plain floats (JSON-able).
-    """
-    from jaxaero.rl import ppo  # noqa: PLC0415
-
-    s0s = ch6.hover_initial_states(ch6.HOVER_N if hover_n is None else hover_n)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    out = {"preset": preset, "seeds": list(seeds), "hover_n": int(s0s.shape[0]), "rewards": {}}
-    for rew in ("ra", "rb", "rc"):
-        cfg = ppo.preset(preset, rew, **overrides)
-        res = jax.block_until_ready(jax.jit(jax.vmap(ppo.make_train(cfg)))(keys))
-        rows = []
-        for i, s in enumerate(seeds):
-            params = jax.tree_util.tree_map(lambda x: x[i], res["runner_state"].params)
-            pol = make_policy(params, cfg.env)
-            h = summarize_hover(hover_test(lambda t, y, pol=pol: pol(y), cfg.env, s0s))
-            row = {"seed": int(s), "success_rate": h["success_rate"], "ss_pos_err_m": h["ss_pos_err_median"],
-                   "osc_u_N": h["osc_amp_u_N"], "osc_tau_Nm": max(h["osc_amp_tau_Nm"]),
-                   "v_avg_last": float(res["metrics"]["v_avg"][i, -1])}
-            if figure8 and rew == "rc":
-                tr = tracking("policy", pol, cfg.env)
-                row["figure8_rmse_m"], row["figure8_diverged"] = tr["rmse"], tr["diverged"]
-                row["figure8_rmse_unclipped_m"] = tracking("policy", pol, cfg.env, vel_err_clip=None)["rmse"]
-            rows.append(row)
-        out["rewards"][rew] = rows
-    pd_hover, pd_fig8 = pd_baseline(cfg.env)
-    h = summarize_hover(hover_test(pd_hover, cfg.env, s0s, control_dt=cfg.env.dt))
-    out["pd"] = {"success_rate": h["success_rate"], "ss_pos_err_m": h["ss_pos_err_median"],
-                 "osc_u_N": h["osc_amp_u_N"], "osc_tau_Nm": max(h["osc_amp_tau_Nm"])}
-    if figure8:
-        out["pd"]["figure8_rmse_m"] = tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)["rmse"]
-    return out
 
 
 # ----------------------------------------------------------------------------------------------
