@@ -30,6 +30,44 @@ PRESET = "tiny" if QUICK else "fast"
 SEEDS = 2 if QUICK else 6
 OVER = {"num_iterations": 2} if QUICK else {}
 HOVER_N = 10 if QUICK else ch6.HOVER_N"""),
+    nbf.v4.new_markdown_cell("""## The committed study run (Figs. 6.5-6.11 from a real run)
+
+`python -m jaxaero.scenarios.ch6_study --out docs/results/rl_study` (CPU, fast preset, 600
+iterations, 6 seeds per setting; the JSON files carry the date, command, load and timings). The
+cells below only read and draw those files, so they show the real run also in quick mode; the
+sections after them retrain live (in quick mode as a smoke test). Input oscillation: the RMS
+change of the torque between control periods over the whole 10 s hover test (`incr_rms_tau`,
+`jaxaero.rl.evaluate.input_oscillation`), for the deterministic and the stochastic policy; the
+figure-8 clip is chosen on seeds 10..15 and reported on seeds 20..25."""),
+    nbf.v4.new_code_cell("""import json, pathlib
+import jaxaero
+STUDY = pathlib.Path(jaxaero.__file__).resolve().parents[1] / "docs" / "results" / "rl_study"
+study = {p.stem: json.loads(p.read_text()) for p in sorted(STUDY.glob("*.json"))} if STUDY.exists() else {}
+print("study parts:", {k: (v["date_utc"], round(v["wall_s"]), v["iterations"]) for k, v in study.items()})
+if "rewards" in study:
+    r = study["rewards"]
+    print(f"{'':>4s} {'hover success':>22s} {'ss |p| m':>9s} {'incr_rms_tau det':>22s} {'incr_rms_tau stoch':>22s}")
+    for rew, rows in r["rewards"].items():
+        col = lambda mode, k: np.array([x[mode][k] for x in rows])
+        rng = lambda a: f"{np.median(a):.2e} [{a.min():.1e},{a.max():.1e}]"
+        print(f"{rew:>4s} {np.median(col('det', 'success_rate')):22.2f} {np.median(col('det', 'ss_pos_err')):9.3f} "
+              f"{rng(col('det', 'incr_rms_tau')):>22s} {rng(col('stoch', 'incr_rms_tau')):>22s}")
+    print(" PD", r["pd"]["success_rate"], round(r["pd"]["ss_pos_err"], 3), f"{r['pd']['incr_rms_tau']:.2e}")
+    fig, ax = plt.subplots(1, 2, figsize=(13, 4))
+    for rew, v in r["v_avg"].items():
+        v = np.asarray(v); it = np.arange(1, v.shape[1] + 1)
+        ax[0].plot(it, v.mean(0), label=rew); ax[0].fill_between(it, v.min(0), v.max(0), alpha=0.2)
+    ax[0].set_title("Fig. 6.5 (committed run): V_avg, mean and range over 6 seeds"); ax[0].legend()
+    if "table61" in study:
+        for i, v in enumerate(study["table61"]["v_avg"]):
+            v = np.asarray(v); ax[1].plot(np.arange(1, v.shape[1] + 1), v.mean(0), label=f"set {i + 1}")
+        ax[1].set_title("Fig. 6.6 (committed run): r_c, Table 6.1 sets, mean over 6 seeds"); ax[1].legend()
+    for a in ax: a.set_xlabel("iteration"); a.set_ylabel("V_avg"); a.grid(True)
+if "fig8" in study:
+    f8 = study["fig8"]
+    print("figure-8: clip (vel, pos) chosen on seeds", f8["select_seeds"], "=", f8["chosen"],
+          "| test seeds", f8["test_seeds"], "RMSE chosen", np.round(f8["test_rmse_chosen"], 2),
+          "unclipped", np.round(f8["test_rmse_unclipped"], 2), "| PD", round(f8["pd_rmse"], 3))"""),
     nbf.v4.new_markdown_cell("## Training: 6 seeds per reward in one program (Fig. 6.5)"),
     nbf.v4.new_code_cell("""results = {}
 for rew in ("ra", "rb", "rc"):
@@ -67,7 +105,11 @@ print(f"{'':>4s} {'success':>8s} {'ss |p| m':>9s} {'osc u N':>8s} {'osc tau N m'
 for k, r in hover.items():
     s = evaluate.summarize_hover(r)
     print(f"{k:>4s} {s['success_rate']:8.2f} {s['ss_pos_err_median']:9.3f} {s['osc_amp_u_N']:8.4f} "
-          f"{np.array2string(np.array(s['osc_amp_tau_Nm']), precision=5):>30s}")"""),
+          f"{np.array2string(np.array(s['osc_amp_tau_Nm']), precision=5):>30s}")
+# the oscillation metric of docs/results/rl.md, every seed in one program (deterministic policy)
+for rew, (cfg, out) in (list(results.items())[-1:] if QUICK else results.items()):  # quick: r_c only
+    m = jax.jit(jax.vmap(lambda p: evaluate.hover_metrics(p, cfg.env, s0s)))(out["runner_state"].params)
+    print(rew, "incr_rms_tau per seed [N m]:", np.array2string(np.asarray(m["incr_rms_tau"]), precision=6))"""),
     nbf.v4.new_code_cell("""fig, ax = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
 for j, (k, r) in enumerate(hover.items()):
     t, x, u = np.asarray(r["t"]), np.asarray(r["x"][0]), np.asarray(r["u"][0])
@@ -78,15 +120,18 @@ fig.tight_layout()"""),
     nbf.v4.new_markdown_cell("""## Figure-8 of Section 6.3.3: r_c policy against the PD (Fig. 6.11)
 
 The policy sees the state relative to the reference (the thesis feeds the networks the state only),
-with the velocity error clipped to +-1 m/s per axis (`evaluate.TRACK_VEL_ERR_CLIP`: the hover policy
-was trained at low speeds, the figure-8 moves at up to 4 m/s); the unclipped RMSE is printed too."""),
+with the position/velocity error clipped per axis as chosen on the selection seeds 10..15 of the
+committed study (`fig8.json`; the hover policy was trained at low speeds, the figure-8 moves at up to
+4 m/s); the unclipped RMSE is printed too."""),
     nbf.v4.new_code_cell("""cfg, out = results["rc"]
 params = jax.tree_util.tree_map(lambda x: x[0], out["runner_state"].params)
-pol = evaluate.make_policy(params, cfg.env)
-tr_rl = evaluate.tracking("policy", pol, cfg.env)
+vel_clip, pos_clip = study["fig8"]["chosen"] if "fig8" in study else (evaluate.TRACK_VEL_ERR_CLIP, float("inf"))
+track = jax.jit(lambda p, v, q: evaluate.tracking_rmse(p, cfg.env, v, q))
+rmse, err, _ = track(params, vel_clip, pos_clip)
+tr_rl = {"t": np.arange(err.shape[0]) * cfg.env.dt * cfg.env.action_repeat, "err": err, "rmse": float(rmse)}
 tr_pd = evaluate.tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)
-if not QUICK:  # one more compile of the closed loop; skipped in the smoke run
-    print("unclipped relative state: RMSE", evaluate.tracking("policy", pol, cfg.env, vel_err_clip=None)["rmse"], "m")
+print("clip (vel, pos) =", (vel_clip, pos_clip), "; unclipped relative state: RMSE",
+      float(track(params, np.inf, np.inf)[0]), "m")
 fig, ax = plt.subplots(figsize=(8, 4))
 ax.plot(np.asarray(tr_pd["t"]), np.asarray(tr_pd["err"]), label=f"PD (6.29): RMSE {tr_pd['rmse']:.3f} m")
 ax.plot(np.asarray(tr_rl["t"]), np.asarray(tr_rl["err"]), label=f"PPO r_c: RMSE {tr_rl['rmse']:.3f} m")
