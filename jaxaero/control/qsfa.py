@@ -31,6 +31,12 @@ derivative is one forward-mode linearisation of that map along ``f``, the column
 shifted chain. This keeps the traced graph polynomial in the order (a nested-jvp of the same quantities
 grows exponentially; see ``benchmarks/bench_qsf.py``).
 
+The feedback itself does not differentiate ``F`` (whose ``u*`` carries ``a~``, ``D~`` and a matrix inverse
+through every order): :meth:`QuasiStaticFeedback.series_u` solves the admissible input's Taylor
+coefficients order by order from the step-0 rows and propagates only ``f``, ``g`` and ``L_f^(r-1) h`` (the
+same derivatives where the feedback reads them; 2.2x fewer flops on the SLS). ``F`` and :meth:`series_w`
+remain the definition, used by the linearised fallback and the tests.
+
 Numerical rank: singular values above ``tol * max(1, sigma_max)`` count (``tol`` defaults to ``1e-9`` in
 float64 and ``1e-4`` in float32). "Identically zero near x0" is decided at ``x0`` and at ``n_probe``
 random points within ``probe_radius`` of it (and random auxiliary inputs), so a coefficient that
@@ -40,11 +46,13 @@ vanishes only at ``x0`` (as ``D<0>`` rows 1-2 of the SLS do at hover) is not mis
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import jet
 
 from jaxaero.control import lie
 from jaxaero.control._compact import compact, numpy_version
@@ -259,6 +267,74 @@ class QuasiStaticFeedback:
 
         return self._compacted(f"series_w{order}", series, x, V, w)
 
+    def phi_terms(self, x):
+        """``phi (s0,)``: ``phi_i = L_f^(r_i - 1) h_i`` for the independent step-0 rows, i.e. ``y_i^(r_i - 1)``
+        (no input appears in it), so that ``y_i^(r_i) = d/dt phi_i(x(t))``."""
+        return jnp.stack([lie.lie_derivative(lambda z, i=i: self.h(z)[i], self.f, self._r0[i] - 1)(x)
+                          for i in self._I0])
+
+    def series_u(self, x, V, w, order: int):
+        """``Y (m, order + 1)``: output derivatives along an admissible input solved order by order.
+
+        Same role as :meth:`series_w` and the same values for every derivative that the feedback reads
+        (see :meth:`series_u_fn`), at less than half the cost."""
+        return self.series_u_fn(x, V, w, order)(x, V, w)
+
+    def series_u_fn(self, x, V, w, order: int):
+        """The compacted function behind :meth:`series_u` for arguments shaped like ``(x, V, w)``.
+
+        Instead of differentiating the closed-loop field ``F_w = f + g (u* + N w)`` -- whose ``u*`` holds
+        the step-0 terms ``a~ = L_f^r h``, ``D~ = L_g L_f^(r-1) h`` and a matrix inverse, all carried through
+        Taylor mode -- the input's Taylor coefficients are solved for one order at a time. With
+        ``x(t) = sum X_k t^k / k!`` and ``u(t) = sum U_k t^k / k!`` on ``x' = f(x) + g(x) u``:
+
+        * ``X_(k+1) = f^(k) + sum_(j=0..k) C(k, j) g^(j) U_(k-j)`` (derivatives of ``f(x(t))``, ``g(x(t))``
+          by one jet each of the plain model functions),
+        * the step-0 rows ``y_i^(r_i) = v1_i(t)`` read ``phi^(k+1) = v1^(k)`` with ``phi = L_f^(r-1) h_I``;
+          ``phi^(k+1)`` is affine in ``U_k`` with the matrix ``D~(x)`` (``U_k`` enters ``X_(k+1)`` through
+          ``g(x)``), so with ``q`` its value for ``U_k = 0``: ``U_k = D~^+ (v1^(k) - q) + [k = 0] N(x) w``.
+
+        Every input series solved this way is admissible (the step-0 rows hold along it) and has null
+        component ``w`` at ``t = 0``. The dependent outputs' derivatives up to their order ``rho_j`` depend
+        only on ``x``, the chain and that ``w`` (below ``rho_j`` not on ``w`` at all: the premise the QSFA
+        checks), so they equal :meth:`series_w` 's; higher derivatives of other rows depend on the input
+        path and may differ. Measured on the SLS at order 6: 24.8k XLA flops against 55.4k for
+        :meth:`series_w`, ``y_1^(6), y_2^(6)`` equal to 3e-15 relative.
+        """
+        fc = self._compacted("f", self.f, x)
+        gc = self._compacted("g", self.g, x)
+        hc = self._compacted("h", lambda z: jnp.atleast_1d(self.h(z)), x)
+        phic = self._compacted("phi", self.phi_terms, x)
+
+        def jet_k(F, X, k):
+            """``F^(k)``: k-th derivative of ``F(x(t))`` given ``X = [x, x', ..., x^(>=k)]``."""
+            if k == 0:
+                return F(X[0])
+            return jet.jet(F, (X[0],), (list(X[1:k + 1]),))[1][k - 1]
+
+        def series(xx, VV, ww):
+            _, D = self.step0_terms(xx)
+            Gi = small_inv(D @ D.T)
+            Nw = _project_null(D, Gi, jnp.asarray(self._E, D.dtype) @ ww)
+            Gs = [gc(xx)]
+            X, U = [xx], []
+            for k in range(order):
+                if k >= 1:
+                    Gs.append(jet_k(gc, X, k))
+                xt = jet_k(fc, X, k)
+                for j in range(1, k + 1):
+                    xt = xt + math.comb(k, j) * (Gs[j] @ U[k - j])
+                q = jet_k(phic, X + [xt], k + 1)
+                vk = VV[:, k] if k < VV.shape[1] else jnp.zeros_like(VV[:, 0])
+                uk = D.T @ (Gi @ (vk - q))
+                if k == 0:
+                    uk = uk + Nw
+                U.append(uk)
+                X.append(xt + Gs[0] @ uk)
+            return jnp.stack(lie.jet_along(hc, X), axis=-1)
+
+        return self._compacted(f"series_u{order}", series, x, V, w)
+
     def _compacted(self, name, fun, *args):
         """``fun`` traced once per (name, shapes, dtypes), with CSE and DCE (:func:`compact`)."""
         specs = [jax.ShapeDtypeStruct(tuple(a.shape), jnp.dtype(a.dtype)) for a in args]
@@ -328,7 +404,7 @@ class QuasiStaticFeedback:
         nw = self.m - len(self._I0)
         o = max(self._r0[j] + self._k1[n] for n, j in enumerate(self._J0))
         W = jnp.concatenate([jnp.zeros((1, nw), x.dtype), jnp.eye(nw, dtype=x.dtype)])
-        Yw = jax.vmap(lambda w: self.series_w(x, V, w, o))(W)          # (1 + nw, m, o + 1)
+        Yw = jax.vmap(lambda w: self.series_u(x, V, w, o))(W)          # (1 + nw, m, o + 1)
         N = self.null_basis(x)
         Npinv = small_inv(N.T @ N) @ N.T
         rows_a, rows_D = [], []
@@ -459,13 +535,14 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     Wprobe = [np.zeros(nw, dtype)] + [np.eye(nw, dtype=dtype)[i] for i in range(nw)]
 
     def w_series(order):
-        """``(probes, 1 + nw, m, order + 1)``: output series along F_w for w = 0, e_1, ..., e_nw.
+        """``(probes, 1 + nw, m, order + 1)``: output series along admissible inputs with null component
+        w = 0, e_1, ..., e_nw (:meth:`QuasiStaticFeedback.series_u`).
 
         The difference to w = 0 is, at the first order where it is non-zero, exactly the coefficient of
         the null-space input w (D N); below it, zero up to rounding. Evaluated by NumPy on the compacted
         trace that the feedback reuses (no XLA compile for a handful of points)."""
         nv = order - r_dep + 1    # v1 .. v1^(order - r_dep): the chain length the feedback will use
-        fn = prelim.series_w_fn(probes[0], Vprobe[0][:, :nv], Wprobe[0], order)
+        fn = prelim.series_u_fn(probes[0], Vprobe[0][:, :nv], Wprobe[0], order)
         ev = getattr(fn, "numpy", None) or (lambda *a: np.asarray(fn(*a)))
         return np.stack([np.stack([np.asarray(ev(np.asarray(pt), np.asarray(Vp[:, :nv]), w)) for w in Wprobe])
                          for pt, Vp in zip(probes, Vprobe)])
