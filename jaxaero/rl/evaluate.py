@@ -290,26 +290,30 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
 # batched evaluation (pure in the network parameters, so one program covers all seeds)
 
 
-def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None):
+def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None,
+                  sigma=None):
     """Physical input ``[u N, tau N m]`` of the network policy at state ``s``.
 
     ``key=None``: the deterministic policy (mean of the Gaussian (6.10)); otherwise one draw of the
     stochastic policy ``a ~ N(mu(s), diag(sigma^2))`` as during training (clipped to [-1, 1] by the
-    action map, as in the env).
+    action map, as in the env), with the learned sigma or, if given, ``sigma`` (scalar or (4,),
+    in action units) instead: the same noise for every policy, to compare their closed loops.
     """
     qp = quad_params or quad.QuadParams.section_6_3_1()
     mu = nets.actor_mean(params, s)
-    a = mu if key is None else nets.sample(key, mu, params["log_std"])
+    log_std = params["log_std"] if sigma is None else jnp.log(jnp.broadcast_to(jnp.asarray(sigma, mu.dtype), mu.shape))
+    a = mu if key is None else nets.sample(key, mu, log_std)
     return action_to_input(a, qp, env_config)
 
 
 def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T,
-                  quad_params: quad.QuadParams | None = None):
+                  quad_params: quad.QuadParams | None = None, sigma=None):
     """The hover test's closed loop of the network policy, recording every control period.
 
     Same plant, hold and flight-volume check as :func:`hover_success_fast` (the policy acts every
     ``action_repeat`` physics steps and its input is held in between); with ``key`` the stochastic
-    policy (a fresh draw every control period, independent over the initial states).
+    policy (a fresh draw every control period, independent over the initial states; ``sigma``: a
+    given standard deviation instead of the learned one, see :func:`network_input`).
     Returns ``u (n, K, 4)`` (the input applied in control period k), ``s (n, K + 1, 12)`` (the state
     at the start of each period and the final state) and ``left (n,)``; ``K = t_final / control_dt``.
     Pure in ``params``: vmap it over seeds.
@@ -323,7 +327,7 @@ def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: floa
         def body(c, k):
             s, left = c
             u = network_input(params, env_config, s, None if key is None else jax.random.fold_in(k0, k),
-                              env.params)
+                              env.params, sigma)
 
             def sub(c2, _):
                 x, lft = c2
@@ -378,10 +382,11 @@ OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "
                "ss_pos_err")
 
 
-def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T):
+def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T, sigma=None):
     """Success rate and the medians over the initial states of :func:`input_oscillation` for one
-    policy (``key``: the stochastic policy). Pure in ``params``: ``jax.vmap`` it over seeds."""
-    u, s, left = hover_rollout(params, env_config, s0s, key=key, t_final=t_final)
+    policy (``key``: the stochastic policy, ``sigma`` as in :func:`network_input`). Pure in
+    ``params``: ``jax.vmap`` it over seeds."""
+    u, s, left = hover_rollout(params, env_config, s0s, key=key, t_final=t_final, sigma=sigma)
     m = input_oscillation(u, s, env_config.dt * env_config.action_repeat)
     out = {k: jnp.median(v) for k, v in m.items()}
     out["success_rate"] = jnp.mean(ch6.hover_success(s[:, -1], left).astype(jnp.float32))

@@ -10,7 +10,9 @@ setting. Each part writes ``OUT/<part>.json`` (atomic); ``figures`` draws the PN
   on the 100-state hover test (:mod:`jaxaero.scenarios.ch6`) the success rate and the medians over
   the 100 states of :func:`jaxaero.rl.evaluate.input_oscillation`, for the deterministic policy
   (mean of the Gaussian, how the thesis tests a trained controller) and for the stochastic policy
-  (the learned Gaussian, fresh draw every control period). The primary oscillation metric was fixed
+  (the learned Gaussian, fresh draw every control period), and with one action noise common to
+  all policies (``COMMON_SIGMA``, the same draws for every reward: ``stoch_common``, the closed
+  loop's sensitivity to input noise). The primary oscillation metric was fixed
   before the run: ``incr_rms_tau`` of the deterministic policy over the whole 10 s (transient
   included). The PD (6.29) is run at 1 ms and its input sampled every 40 ms for the same metrics.
 * ``fig8`` (Fig. 6.11): the r_c policy fed the relative state with per-axis clips of the position
@@ -52,6 +54,9 @@ INF = float("inf")
 # (velocity-error clip m/s, position-error clip m), per axis; inf = unclipped
 CLIP_CANDIDATES = tuple((v, p) for v in (INF, 2.0, 1.0, 0.5) for p in (INF, 1.0, 0.5))
 STOCH_KEY = 12345  # PRNG seed of the stochastic-policy hover rollouts
+# action-noise standard deviation common to every policy (the "stoch_common" mode: same noise draws
+# for all rewards, so differences come from the policies' feedback, not from their learned sigma)
+COMMON_SIGMA = 0.1
 OVERRIDES: dict = {}  # PPOConfig overrides for every part (``--iterations`` sets num_iterations; smoke runs)
 
 
@@ -114,7 +119,8 @@ def _pd_hover(env_config, s0s):
 
 def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
     s0s = ch6.hover_initial_states(hover_n)
-    res = {"seeds": list(seeds), "hover_n": int(s0s.shape[0]), "rewards": {}, "v_avg": {}, "u_example": {}}
+    res = {"seeds": list(seeds), "hover_n": int(s0s.shape[0]), "common_sigma": COMMON_SIGMA, "rewards": {},
+           "v_avg": {}, "u_example": {}}
     for rew in ("ra", "rb", "rc"):
         _log(f"rewards: training {rew}, seeds {list(seeds)}")
         cfg, params, v_avg, wall = train_seeds(rew, seeds)
@@ -122,11 +128,14 @@ def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
         det = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)))(params)
         stoch_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(STOCH_KEY), s))(jnp.asarray(seeds))
         sto = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k)))(params, stoch_keys)
+        com = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k, sigma=COMMON_SIGMA)))(
+            params, stoch_keys)
         sigma = np.exp(np.asarray(params["log_std"]))  # (S, 4) learned sigma of the actions
         rows = []
         for i, s in enumerate(seeds):
             rows.append({"seed": int(s), "det": {k: float(v[i]) for k, v in det.items()},
                          "stoch": {k: float(v[i]) for k, v in sto.items()},
+                         "stoch_common": {k: float(v[i]) for k, v in com.items()},
                          "sigma_action": sigma[i].tolist(), "v_avg_last": float(v_avg[i, -1])})
         res["rewards"][rew] = rows
         res["v_avg"][rew] = v_avg.tolist()

@@ -77,6 +77,10 @@ def test_stochastic_rollout_draws_the_learned_gaussian_every_period():
     a = np.asarray(input_to_action(u, QuadParams.section_6_3_1(), cfg.env))  # (8, 50, 4)
     # sigma per channel (|a| < 1 with overwhelming probability at these sigmas: no clipping)
     np.testing.assert_allclose(a.reshape(-1, 4).std(axis=0), [0.05, 0.1, 0.2, 0.3], rtol=0.12)
+    # a given sigma replaces the learned one, with the same underlying draws
+    u2, _, _ = ev.hover_rollout(p, cfg.env, s0s, t_final=2.0, key=jax.random.PRNGKey(3), sigma=0.02)
+    a2 = np.asarray(input_to_action(u2, QuadParams.section_6_3_1(), cfg.env))
+    np.testing.assert_allclose(a2 / 0.02, a / np.array([0.05, 0.1, 0.2, 0.3]), rtol=1e-3, atol=1e-3)
     # independent over initial states and over time (no repeated draws)
     assert not np.allclose(a[0], a[1]) and not np.allclose(a[:, 0], a[:, 1])
     np.testing.assert_allclose(np.corrcoef(a[:, :-1, 2].ravel(), a[:, 1:, 2].ravel())[0, 1], 0.0, atol=0.15)
