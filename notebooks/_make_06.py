@@ -46,12 +46,14 @@ study = {p.stem: json.loads(p.read_text()) for p in sorted(STUDY.glob("*.json"))
 print("study parts:", {k: (v["date_utc"], round(v["wall_s"]), v["iterations"]) for k, v in study.items()})
 if "rewards" in study:
     r = study["rewards"]
-    print(f"{'':>4s} {'hover success':>22s} {'ss |p| m':>9s} {'incr_rms_tau det':>22s} {'incr_rms_tau stoch':>22s}")
+    print(f"{'':>4s} {'hover success':>22s} {'ss |p| m':>9s} {'incr_rms_tau det':>22s} {'incr_rms_tau stoch':>22s} "
+          f"{'... common noise':>22s}")
     for rew, rows in r["rewards"].items():
         col = lambda mode, k: np.array([x[mode][k] for x in rows])
         rng = lambda a: f"{np.median(a):.2e} [{a.min():.1e},{a.max():.1e}]"
         print(f"{rew:>4s} {np.median(col('det', 'success_rate')):22.2f} {np.median(col('det', 'ss_pos_err')):9.3f} "
-              f"{rng(col('det', 'incr_rms_tau')):>22s} {rng(col('stoch', 'incr_rms_tau')):>22s}")
+              f"{rng(col('det', 'incr_rms_tau')):>22s} {rng(col('stoch', 'incr_rms_tau')):>22s} "
+              f"{rng(col('stoch_common', 'incr_rms_tau')) if 'stoch_common' in rows[0] else '':>22s}")
     print(" PD", r["pd"]["success_rate"], round(r["pd"]["ss_pos_err"], 3), f"{r['pd']['incr_rms_tau']:.2e}")
     fig, ax = plt.subplots(1, 2, figsize=(13, 4))
     for rew, v in r["v_avg"].items():
