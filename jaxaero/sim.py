@@ -157,6 +157,7 @@ def simulate(
     cstate0: Any = None,
     t0: float = 0.0,
     max_abs_state: float = 1e6,
+    remat: bool = False,
 ) -> Trajectory:
     """Roll out a closed loop.
 
@@ -178,6 +179,9 @@ def simulate(
       cstate0: initial controller state (default ``controller.init(x0)``).
       t0: initial time.
       max_abs_state: a state component beyond this magnitude counts as divergence.
+      remat: wrap each control period in ``jax.checkpoint``: reverse mode then stores only the scan
+        carry per period and recomputes the period's controller and plant steps on the way back
+        (bounded memory for gradients through long rollouts); no effect on values or forward mode.
 
     Returns:
       :class:`Trajectory` with ``N = round(t_final / control_dt)`` samples.
@@ -231,7 +235,8 @@ def simulate(
         return (x_next, cs_new, buf, ok_next, key), (t, x, u_apply, aux, ok)
 
     carry0 = (x0, cstate, buf0, jnp.array(True), key)
-    (xf, _, _, _, _), (ts, xs, us, auxs, oks) = jax.lax.scan(control_period, carry0, jnp.arange(n_ctrl))
+    body = jax.checkpoint(control_period) if remat else control_period
+    (xf, _, _, _, _), (ts, xs, us, auxs, oks) = jax.lax.scan(body, carry0, jnp.arange(n_ctrl))
     return Trajectory(t=ts, x=xs, u=us, aux=auxs, valid=oks, x_final=xf)
 
 

@@ -120,13 +120,15 @@ class Scenario:
             raise ValueError(f"Scenario.metrics names {sorted(clash)} are reserved for the built-in metrics")
 
 
-def rollout(scenario: Scenario, sample: Sample, key: Array) -> sim.Trajectory:
-    """One closed loop of ``scenario`` for ``sample`` (``key`` drives the sensor noise)."""
+def rollout(scenario: Scenario, sample: Sample, key: Array, *, remat: bool = False) -> sim.Trajectory:
+    """One closed loop of ``scenario`` for ``sample`` (``key`` drives the sensor noise); ``remat``:
+    checkpoint every control period (``sim.simulate(remat=True)``, for reverse-mode gradients)."""
     noise = None if scenario.noise_std is None else scenario.noise_std(sample)
     return sim.simulate(scenario.plant(sample), scenario.controller(sample), scenario.x0(sample),
                         scenario.t_final, scenario.dt, control_dt=scenario.control_dt,
                         integrator=scenario.integrator, noise_std=noise,
-                        key=key if noise is not None else None, max_abs_state=scenario.max_abs_state)
+                        key=key if noise is not None else None, max_abs_state=scenario.max_abs_state,
+                        remat=remat)
 
 
 def trajectory_metrics(scenario: Scenario, traj: sim.Trajectory, sample: Sample = None) -> dict:

@@ -26,19 +26,24 @@ import numpy as np
 from jaxaero import sim
 from jaxaero.studies.montecarlo import Scenario, rollout, trajectory_metrics
 
-__all__ = ["tracking_cost", "closed_loop_cost", "optimize", "evaluate", "identify", "draw_samples"]
+__all__ = ["tracking_cost", "closed_loop_cost", "value_and_grad", "optimize", "evaluate", "identify", "draw_samples"]
 
 
 def tracking_cost(scenario: Scenario, traj: sim.Trajectory, input_weight: float = 0.0,
-                  u_ref=None, divergence_penalty: float = 1e3):
+                  u_ref=None, divergence_penalty: float = 1e3, max_error: Optional[float] = None):
     """``mean_t |y(x) - y_d|^2 + input_weight mean_t |u - u_ref|^2`` (+ a penalty if it diverged).
 
     Differentiable; a diverged rollout (frozen state) adds ``divergence_penalty`` so the optimiser is
-    pushed away from it instead of seeing a flat cost.
+    pushed away from it instead of seeing a flat cost. ``max_error``: clip ``|e(t)|`` at this value,
+    so that one rollout that ran away (frozen near ``max_abs_state``) does not dominate the batch
+    mean by orders of magnitude (its clipped samples carry no gradient).
     """
     yd = jax.vmap(scenario.reference)(traj.t)
     e = jax.vmap(scenario.output)(traj.x) - yd
-    J = jnp.mean(jnp.sum(e ** 2, axis=-1))
+    e2 = jnp.sum(e ** 2, axis=-1)
+    if max_error is not None:
+        e2 = jnp.minimum(e2, jnp.asarray(max_error, e2.dtype) ** 2)
+    J = jnp.mean(e2)
     if input_weight:
         du = traj.u if u_ref is None else traj.u - jnp.asarray(u_ref, traj.u.dtype)
         J = J + input_weight * jnp.mean(jnp.sum(du ** 2, axis=-1))
@@ -55,12 +60,14 @@ def draw_samples(sampler: Callable, n: int, key) -> tuple[Any, jax.Array]:
     return jax.vmap(one)(jnp.arange(n))
 
 
-def closed_loop_cost(scenario: Scenario, gains_fn: Callable, cost: Optional[Callable] = None) -> Callable:
+def closed_loop_cost(scenario: Scenario, gains_fn: Callable, cost: Optional[Callable] = None, *,
+                     remat: bool = False) -> Callable:
     """``J(theta, samples, keys)``: mean closed-loop cost over a batch of samples.
 
     ``gains_fn(theta) -> dict`` is evaluated once per call (outside the vmap, so an LQR solve is not
     repeated per rollout) and merged into each sample. ``cost(scenario, traj, sample)`` defaults to
-    :func:`tracking_cost`.
+    :func:`tracking_cost`. ``remat``: checkpoint each control period of the rollouts (reverse mode
+    stores only the scan carry; see :func:`optimize`'s ``grad``).
     """
     cost = (lambda sc, tj, s: tracking_cost(sc, tj)) if cost is None else cost
 
@@ -69,25 +76,59 @@ def closed_loop_cost(scenario: Scenario, gains_fn: Callable, cost: Optional[Call
 
         def one(s, k):
             s = {**s, **gains}
-            return cost(scenario, rollout(scenario, s, k), s)
+            return cost(scenario, rollout(scenario, s, k, remat=remat), s)
 
         return jnp.mean(jax.vmap(one)(samples, keys))
 
     return J
 
 
+GRAD_MODES = ("reverse", "forward")
+
+
+def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
+    """``(value, gradient)`` of ``loss(theta, *args)`` w.r.t. ``theta`` by ``mode``:
+
+    * ``"reverse"``: ``jax.value_and_grad`` (one backward pass; stores the rollouts' residuals unless
+      the rollouts are checkpointed, ``closed_loop_cost(remat=True)``);
+    * ``"forward"``: ``jax.jacfwd`` (one forward pass carrying ``dim(theta)`` tangents, vmapped; no
+      stored trajectory, memory independent of the horizon). For a handful of parameters and long
+      closed loops of a large control law this compiles in a fraction of the reverse-mode time and
+      memory (measured for the full-SLS QSF: ``docs/results/studies.md`` section 3).
+    """
+    if mode not in GRAD_MODES:
+        raise ValueError(f"mode = {mode!r} is invalid: must be one of {GRAD_MODES}")
+    if mode == "reverse":
+        return jax.value_and_grad(loss)
+
+    def vg(theta, *a):
+        def f(th):
+            v = loss(th, *a)
+            return v, v                      # the primal rides along as aux (computed once, unbatched)
+
+        g, v = jax.jacfwd(f, has_aux=True)(theta)
+        return v, g
+
+    return vg
+
+
 def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: tuple = (),
-             callback: Optional[Callable] = None, progress: bool = False):
+             callback: Optional[Callable] = None, progress: bool = False, grad: str = "reverse",
+             keep_best: bool = False):
     """Minimise ``loss(theta, *args)`` with optax (default Adam, lr 0.05); the step is jitted.
 
-    Returns ``(theta, history)`` with ``history`` the loss before each step and after the last
-    (``steps + 1`` values). Non-finite gradients are skipped (``optax.apply_if_finite``), so a
-    singular rollout cannot poison the parameters.
+    ``grad``: ``"reverse"`` or ``"forward"`` mode (:func:`value_and_grad`). Returns ``(theta, history)``
+    with ``history`` the loss before each step and after the last (``steps + 1`` values);
+    ``keep_best``: return the iterate with the lowest loss in ``history`` instead of the last (for
+    losses that jump when a training rollout starts to diverge). Non-finite
+    gradients are skipped (``optax.apply_if_finite``), so a singular rollout cannot poison the
+    parameters.
     """
     import optax  # noqa: PLC0415
 
     if steps < 0:
         raise ValueError(f"steps = {steps} is invalid: steps must be >= 0")
+    vg_fn = value_and_grad(loss, grad)
     opt = optax.adam(0.05) if optimizer is None else optimizer
     opt = optax.apply_if_finite(opt, max_consecutive_errors=5)
     # strong dtypes: a weakly typed leaf (jnp.asarray(0.1)) comes back strong from the update, and the
@@ -97,7 +138,7 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
 
     @jax.jit
     def step(theta, state, *a):
-        val, g = jax.value_and_grad(loss)(theta, *a)
+        val, g = vg_fn(theta, *a)
         upd, state = opt.update(g, state, theta)
         return optax.apply_updates(theta, upd), state, val
 
@@ -108,13 +149,19 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
         from tqdm.auto import tqdm  # noqa: PLC0415
 
         it = tqdm(it, desc="optimize")
+    best = (np.inf, theta0)
     for k in it:
+        prev = theta
         theta, state, val = step(theta, state, *args)
         hist.append(float(val))
+        if hist[-1] < best[0]:
+            best = (hist[-1], prev)          # val is the loss of the iterate before the update
         if callback is not None:
             callback(k, theta, float(val))
     # the final loss from the same compiled step (its update is discarded): no second compile
     hist.append(float(step(theta, state, *args)[2]))
+    if keep_best and not hist[-1] <= best[0]:
+        return best[1], np.asarray(hist)
     return theta, np.asarray(hist)
 
 

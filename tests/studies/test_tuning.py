@@ -35,6 +35,31 @@ def test_gradient_through_rollout_and_care_matches_fd():
     np.testing.assert_allclose(lin, fd, rtol=1e-5)
 
 
+def test_forward_mode_and_checkpointed_reverse_mode_give_the_same_gradient():
+    """``grad="forward"`` (jacfwd over the weights) and reverse mode with every control period
+    checkpointed (``remat=True``) give the plain reverse-mode value and gradient; the forward-mode
+    gradient matches central finite differences."""
+    sc, gains_fn, cost, J, samp = _setup()
+    S, keys = tuning.draw_samples(samp, 4, jax.random.PRNGKey(0))
+    th = {"log_q": jnp.array([0.0, 0.0, -1.0, -1.0]), "log_r": jnp.array(0.5)}
+    v_rev, g_rev = jax.jit(tuning.value_and_grad(J, "reverse"))(th, S, keys)
+    v_fwd, g_fwd = jax.jit(tuning.value_and_grad(J, "forward"))(th, S, keys)
+    J_remat = tuning.closed_loop_cost(sc, gains_fn, cost, remat=True)
+    v_rm, g_rm = jax.jit(tuning.value_and_grad(J_remat, "reverse"))(th, S, keys)
+    for v, g in ((v_fwd, g_fwd), (v_rm, g_rm)):
+        np.testing.assert_allclose(v, v_rev, rtol=1e-12)
+        for a, b in zip(jax.tree_util.tree_leaves(g), jax.tree_util.tree_leaves(g_rev)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    Jj = jax.jit(J)
+    h = 1e-5
+    for i in range(4):
+        e = jnp.zeros(4).at[i].set(h)
+        fd = (Jj({**th, "log_q": th["log_q"] + e}, S, keys) - Jj({**th, "log_q": th["log_q"] - e}, S, keys)) / (2 * h)
+        np.testing.assert_allclose(g_fwd["log_q"][i], fd, rtol=1e-5, atol=1e-9)
+    with pytest.raises(ValueError, match="mode"):
+        tuning.value_and_grad(J, "adjoint")
+
+
 def test_tuned_weights_beat_initial_on_held_out():
     sc, gains_fn, cost, J, samp = _setup()
     S_tr, k_tr = tuning.draw_samples(samp, 16, jax.random.PRNGKey(1))
