@@ -21,7 +21,7 @@ Command line (``python -m jaxaero.studies.sls -h``)::
     python -m jaxaero.studies.sls mc --n 10000 --out DIR [--control-dt 0.01] [--kinds QSF_0,GC] ...
     python -m jaxaero.studies.sls rate --kind QSF_0 --n 64 --t-final 20     # mc_sls_rollouts_per_s
     python -m jaxaero.studies.sls tune-outer --n-train 16 --n-test 256 --steps 30
-    python -m jaxaero.studies.sls tune-full --kind QSF_1 --n-train 16 --t-final 3
+    python -m jaxaero.studies.sls tune-full --kind QSF_1 --n-train 8 --t-final 3 --control-dt 0.01
     python -m jaxaero.studies.sls identify [--noise 0.01]
 
 ``mc`` is chunked and resumable (:func:`run_study`): rerun the same command after an interruption.
@@ -42,7 +42,7 @@ from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 
 __all__ = ["CONTROLLERS", "K_SIGMA_STAB", "K_SIGMA_TRACK", "nominal_params", "design_params", "qsf_gains", "make_controller",
            "sls_scenario", "sls_sampler", "perturbed_params", "identify_params", "thesis_log_weights",
-           "lqr_gain_from_log_weights", "tune_lqr_weights"]
+           "lqr_weights_from_log", "lqr_gain_from_log_weights", "hover_input_nominal", "tune_lqr_weights"]
 
 CONTROLLERS = ("QSF_0", "QSF_1", "QSF_2", "GC")
 K_SIGMA_STAB = (2.0, 2.0, 0.5, 0.5)          # Section 3.2.1
@@ -205,52 +205,115 @@ def identify_params(ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int
             "drag": float(jnp.exp(th["log_drag"]))}, hist
 
 
-def thesis_log_weights():
-    """``log`` of the Section 3.2.1 LQR weights: ``{"log_q": (16,), "log_r": ()}``."""
-    q = np.array([100.0, 100, 100, 1, 1, 1] * 2 + [1.0] * 4)
+WEIGHT_PARAMS = ("tied", "diag")
+
+
+def thesis_log_weights(weights: str = "diag"):
+    """``log`` of the Section 3.2.1 LQR weights ``Q = blockdiag(diag(100,100,100,1,1,1) x2, I2, I2)``,
+    ``R = 0.1 I4``.
+
+    ``weights="diag"``: ``{"log_q": (16,), "log_r": ()}`` (17 numbers; one of them redundant, since
+    ``K`` depends on ``Q / r`` only). ``weights="tied"``: the 10 numbers a symmetric design has --
+    ``{"log_q_xy": (6,), "log_q_z": (2,), "log_q_psi": (2,)}``, the ``p_L1`` and ``p_L2`` chains share
+    their weights and ``R = 0.1 I4`` stays fixed (the scale is then the ``Q`` level)."""
+    if weights not in WEIGHT_PARAMS:
+        raise ValueError(f"weights = {weights!r} is invalid: must be one of {WEIGHT_PARAMS}")
+    qxy = np.array([100.0, 100, 100, 1, 1, 1])
+    if weights == "tied":
+        return {"log_q_xy": jnp.log(jnp.asarray(qxy)), "log_q_z": jnp.zeros(2), "log_q_psi": jnp.zeros(2)}
+    q = np.concatenate([qxy, qxy, np.ones(4)])
     return {"log_q": jnp.log(jnp.asarray(q)), "log_r": jnp.log(jnp.asarray(0.1))}
 
 
+def lqr_weights_from_log(theta):
+    """``(diag Q (16,), r)`` of a :func:`thesis_log_weights`-shaped ``theta`` (either parametrisation)."""
+    if "log_q" in theta:
+        return jnp.exp(theta["log_q"]), jnp.exp(theta["log_r"])
+    qxy = jnp.exp(theta["log_q_xy"])
+    q = jnp.concatenate([qxy, qxy, jnp.exp(theta["log_q_z"]), jnp.exp(theta["log_q_psi"])])
+    return q, jnp.asarray(0.1, q.dtype)
+
+
 def lqr_gain_from_log_weights(theta):
-    """QSF gain ``K (4, 16)`` on the Brunovsky chains (6, 6, 2, 2) for ``Q = diag(exp(log_q))``,
-    ``R = exp(log_r) I4``, by the differentiable CARE (:mod:`jaxaero.control.lqr`)."""
+    """QSF gain ``K (4, 16)`` on the Brunovsky chains (6, 6, 2, 2) for ``Q = diag(q)``, ``R = r I4``
+    (:func:`lqr_weights_from_log`), by the differentiable CARE (:mod:`jaxaero.control.lqr`)."""
     from jaxaero.control import lqr as L  # noqa: PLC0415
 
     A, B = L.brunovsky([6, 6, 2, 2])
-    K, _, _ = L.lqr(A, B, jnp.diag(jnp.exp(theta["log_q"])), jnp.exp(theta["log_r"]) * jnp.eye(4), eigvals=False)
+    q, r = lqr_weights_from_log(theta)
+    K, _, _ = L.lqr(A, B, jnp.diag(q), r * jnp.eye(4), eigvals=False)
     return K
 
 
-def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64, t_final: float = 5.0,
-                     dt: float = 2e-3, steps: int = 30, lr: float = 0.05, tracking: bool = False,
-                     sampler=None, key=None, input_weight: float = 0.0):
-    """Tune the QSF's LQR weights by gradient through closed-loop rollouts and the CARE.
+def hover_input_nominal(params=None):
+    """``[ (m_Q + m_L + m_C) g, 0, 0, 0 ]``: the full SLS input ``[ubar, tau]`` at hover (Table 3.1)."""
+    p = nominal_params() if params is None else params
+    return np.array([(p.m_Q + p.m_L + p.m_C) * p.g, 0.0, 0.0, 0.0])
 
-    Starts from the thesis weights (:func:`thesis_log_weights`), minimises the mean squared load
-    position error (:func:`jaxaero.studies.tuning.tracking_cost`) over ``n_train`` sampled SLS scenarios
-    with Adam, and evaluates tuned and thesis gains on ``n_test`` held-out scenarios.
 
-    Returns ``dict(theta, history, thesis=metrics, tuned=metrics)`` (per-rollout numpy metrics incl.
-    ``cost``).
+def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64, t_final: float = 3.0,
+                     dt: float = 2e-3, control_dt: Optional[float] = 1e-2, steps: int = 30, lr: float = 0.05,
+                     tracking: bool = False, sampler=None, sampler_kw=None, key=None, seed: int = 0,
+                     input_weight: float = 0.0, weights: str = "tied", grad: str = "forward",
+                     remat: bool = False, max_error: Optional[float] = 10.0, log=None) -> dict:
+    """Tune the full-SLS QSF's LQR weights by gradient through closed-loop rollouts and the CARE.
+
+    Starts from the thesis weights (:func:`thesis_log_weights` with ``weights``), minimises
+    ``mean_t |p_L - p_d|^2 + input_weight mean_t |u - u_hover|^2`` (+1000 if diverged;
+    :func:`jaxaero.studies.tuning.tracking_cost`, ``|e(t)|`` clipped at ``max_error`` m) over ``n_train`` sampled SLS scenarios with Adam, and
+    evaluates tuned and thesis gains on ``n_test`` held-out scenarios (independent draws).
+
+    ``grad``: ``"forward"`` (default; ``jax.jacfwd`` over the ``dim(theta)`` weights: no stored
+    trajectory, compiles in minutes on a 2-core CPU) or ``"reverse"`` (``jax.grad``; ``remat=True``
+    checkpoints every control period). ``sampler`` defaults to ``sls_sampler(**sampler_kw)``.
+
+    Returns ``dict(theta, theta0, history, thesis=metrics, tuned=metrics, K_thesis, K_tuned, times)``
+    (per-rollout numpy metrics incl. ``cost``; ``times``: wall and CPU seconds of the first optimiser
+    step (compile + step), the remaining steps, and the evaluation).
     """
+    import time  # noqa: PLC0415
+
     import optax  # noqa: PLC0415
 
     from jaxaero.studies import tuning  # noqa: PLC0415
 
-    key = jax.random.PRNGKey(0) if key is None else key
-    sampler = sls_sampler() if sampler is None else sampler
-    sc = sls_scenario(kind, tracking=tracking, t_final=t_final, dt=dt, K="sample")
+    key = jax.random.PRNGKey(seed) if key is None else key
+    sampler = sls_sampler(**(sampler_kw or {})) if sampler is None else sampler
+    sc = sls_scenario(kind, tracking=tracking, t_final=t_final, dt=dt, control_dt=control_dt, K="sample")
     gains_fn = lambda th: {"K": lqr_gain_from_log_weights(th)}
-    cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=input_weight)
-    J = tuning.closed_loop_cost(sc, gains_fn, cost)
+    u0 = hover_input_nominal()
+    cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=input_weight, u_ref=u0,
+                                                   max_error=max_error)
+    J = tuning.closed_loop_cost(sc, gains_fn, cost, remat=remat)
     k_tr, k_te = jax.random.split(key)
     S_tr, n_tr = tuning.draw_samples(sampler, n_train, k_tr)
     S_te, n_te = tuning.draw_samples(sampler, n_test, k_te)
-    th0 = thesis_log_weights()
-    th, hist = tuning.optimize(J, th0, optimizer=optax.adam(lr), steps=steps, args=(S_tr, n_tr))
-    return {"theta": th, "history": hist,
-            "thesis": tuning.evaluate(sc, gains_fn(th0), S_te, n_te, cost),
-            "tuned": tuning.evaluate(sc, gains_fn(th), S_te, n_te, cost)}
+    th0 = thesis_log_weights(weights)
+    clock = {"t": time.perf_counter(), "c": time.process_time()}
+    times = {}
+
+    def cb(k, th, v):
+        if k == 0:
+            times["first_step_wall_s"] = time.perf_counter() - clock["t"]
+            times["first_step_cpu_s"] = time.process_time() - clock["c"]
+        if log is not None:
+            log(f"step {k}: train cost {v:.5f}")
+
+    th, hist = tuning.optimize(J, th0, optimizer=optax.adam(lr), steps=steps, args=(S_tr, n_tr), callback=cb,
+                               grad=grad, keep_best=True)
+    times["optimize_wall_s"] = time.perf_counter() - clock["t"]
+    times["optimize_cpu_s"] = time.process_time() - clock["c"]
+    t0, c0 = time.perf_counter(), time.process_time()
+    e0 = tuning.evaluate(sc, gains_fn(th0), S_te, n_te, cost)
+    e1 = tuning.evaluate(sc, gains_fn(th), S_te, n_te, cost)
+    times["evaluate_wall_s"] = time.perf_counter() - t0
+    times["evaluate_cpu_s"] = time.process_time() - c0
+    q0, r0 = lqr_weights_from_log(th0)
+    q1, r1 = lqr_weights_from_log(th)
+    return {"theta": jax.tree_util.tree_map(np.asarray, th), "theta0": jax.tree_util.tree_map(np.asarray, th0),
+            "q_tuned": np.asarray(q1), "r_tuned": float(r1), "q_thesis": np.asarray(q0), "r_thesis": float(r0),
+            "history": hist, "thesis": e0, "tuned": e1, "K_thesis": np.asarray(gains_fn(th0)["K"]),
+            "K_tuned": np.asarray(gains_fn(th)["K"]), "times": times}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -579,8 +642,14 @@ def compare_heldout(res: dict) -> dict:
             "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
             "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
             "rmse_thesis_median": float(np.median(a["rmse"][ok])), "rmse_tuned_median": float(np.median(b["rmse"][ok])),
+            "peak_error_thesis_median": float(np.median(a["peak_error"][ok])),
+            "peak_error_tuned_median": float(np.median(b["peak_error"][ok])),
+            "cost_change_pct_median": float(100 * np.median(b["cost"] / a["cost"] - 1)),
             "peak_input_thesis_median": [float(v) for v in np.median(a["peak_input"], axis=0)],
             "peak_input_tuned_median": [float(v) for v in np.median(b["peak_input"], axis=0)],
+            "peak_input_thesis_max": [float(v) for v in np.max(a["peak_input"][ok], axis=0)] if ok.any() else None,
+            "peak_input_tuned_max": [float(v) for v in np.max(b["peak_input"][ok], axis=0)] if ok.any() else None,
+            "singular_thesis": int(np.sum(a["singular"])), "singular_tuned": int(np.sum(b["singular"])),
             "diverged_thesis": int(np.sum(a["diverged"])), "diverged_tuned": int(np.sum(b["diverged"]))}
 
 
@@ -664,10 +733,23 @@ def main(argv=None) -> int:
     tf.add_argument("--n-train", type=int, default=16)
     tf.add_argument("--n-test", type=int, default=256)
     tf.add_argument("--t-final", type=float, default=3.0)
-    tf.add_argument("--dt", type=float, default=2e-3)
+    tf.add_argument("--dt", type=float, default=2e-3, help="RK4 step [s]")
+    tf.add_argument("--control-dt", type=float, default=1e-2, help="controller period [s] (Section 3.2: 0.01)")
     tf.add_argument("--steps", type=int, default=30)
     tf.add_argument("--lr", type=float, default=0.05)
-    tf.add_argument("--input-weight", type=float, default=0.0)
+    tf.add_argument("--input-weight", type=float, default=0.0, help="weight of mean |u - u_hover|^2")
+    tf.add_argument("--weights", default="tied", choices=WEIGHT_PARAMS,
+                    help="tied: 10 log-weights (x/y chains shared, R fixed); diag: all 16 + log r")
+    tf.add_argument("--grad", default="forward", choices=("forward", "reverse"))
+    tf.add_argument("--remat", action="store_true", help="reverse mode: checkpoint every control period")
+    tf.add_argument("--seed", type=int, default=0)
+    tf.add_argument("--max-error", type=float, default=10.0, help="clip |e(t)| in the cost at this [m]")
+    for name, hlp in (("--f-e-max", "force disturbance box 'x,y,z' N (default 5,5,10)"),
+                      ("--tau-e-max", "torque disturbance box 'x,y,z' N m (default 1,0.2,0.2)"),
+                      ("--p0-box", "initial load offset box 'x,y,z' m (default 2,2,2)")):
+        tf.add_argument(name, default=None, help=hlp)
+    tf.add_argument("--rel-mass", type=float, default=None)
+    tf.add_argument("--rel-L", type=float, default=None)
     tf.add_argument("--out", default=None)
     idp = sub.add_parser("identify", help="m_Q, m_L and drag from a GC closed-loop record, by gradient")
     idp.add_argument("--noise", type=float, default=0.0, help="state noise, fraction of each state's std")
@@ -713,11 +795,21 @@ def main(argv=None) -> int:
     elif a.cmd == "tune-full":
         import time  # noqa: PLC0415
 
+        vec = lambda t: tuple(float(v) for v in t.split(","))  # noqa: E731
+        skw = {k: f(getattr(a, k)) for k, f in (("rel_mass", float), ("rel_L", float), ("f_e_max", vec),
+                                                 ("tau_e_max", vec), ("p0_box", vec))
+               if getattr(a, k) is not None}
         t0 = time.perf_counter()
         res = tune_lqr_weights(a.kind, n_train=a.n_train, n_test=a.n_test, t_final=a.t_final, dt=a.dt,
-                               steps=a.steps, lr=a.lr, input_weight=a.input_weight)
+                               control_dt=a.control_dt, steps=a.steps, lr=a.lr, input_weight=a.input_weight,
+                               weights=a.weights, grad=a.grad, remat=a.remat, seed=a.seed, sampler_kw=skw,
+                               max_error=a.max_error,
+                               log=print)
         dump({"heldout": compare_heldout(res), "history": res["history"], "theta": res["theta"],
-              "wall_s": time.perf_counter() - t0, "args": vars(a)}, a.out)
+              "theta0": res["theta0"], "q_thesis": res["q_thesis"], "r_thesis": res["r_thesis"],
+              "q_tuned": res["q_tuned"], "r_tuned": res["r_tuned"], "K_thesis": res["K_thesis"],
+              "K_tuned": res["K_tuned"], "times": res["times"], "wall_s": time.perf_counter() - t0,
+              "args": vars(a)}, a.out)
     elif a.cmd == "identify":
         dump(identify_demo(noise_std=a.noise, steps=a.steps), a.out)
     return 0

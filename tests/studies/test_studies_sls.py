@@ -111,6 +111,45 @@ def test_outer_gain_from_thesis_log_weights_is_the_section_4_3_3_gain():
     assert float(g["log_q"][0]) > 0 and float(g["log_r"]) < 0
 
 
+def test_tied_thesis_weights_are_the_section_3_2_1_gain():
+    from jaxaero.control import qsf
+
+    q, r = S.lqr_weights_from_log(S.thesis_log_weights("tied"))
+    np.testing.assert_allclose(np.asarray(q), [100, 100, 100, 1, 1, 1] * 2 + [1] * 4)
+    assert float(r) == pytest.approx(0.1)
+    np.testing.assert_allclose(np.asarray(S.lqr_gain_from_log_weights(S.thesis_log_weights("tied"))),
+                               qsf.sls_full_lqr_gain(), rtol=1e-8, atol=1e-8)
+    with pytest.raises(ValueError, match="weights"):
+        S.thesis_log_weights("block")
+
+
+def test_full_qsf_forward_mode_gradient_matches_finite_differences():
+    """The gradient ``tune-full`` uses: forward mode through the differentiable CARE and a full-SLS
+    QSF_1 closed loop (16 states, the QSFA control law, RK4), float64. A directional derivative along a
+    random direction of the 10 tied log-weights against a central difference; 2 scenarios of a mild
+    box, 0.3 s at 100 Hz control (the compile of the tangent program dominates: ~45 CPU-s)."""
+    from jaxaero.studies import tuning
+
+    sc = S.sls_scenario("QSF_1", t_final=0.3, dt=5e-3, control_dt=1e-2, K="sample")
+    J = tuning.closed_loop_cost(sc, lambda th: {"K": S.lqr_gain_from_log_weights(th)})
+    samp = S.sls_sampler(f_e_max=(1.0, 1.0, 2.0), tau_e_max=(0.0, 0.0, 0.0), p0_box=(1.0, 1.0, 1.0))
+    samples, keys = tuning.draw_samples(samp, 2, jax.random.PRNGKey(0))
+    th = S.thesis_log_weights("tied")
+    leaves, tdef = jax.tree_util.tree_flatten(th)
+    d = jax.tree_util.tree_unflatten(tdef, [jax.random.normal(jax.random.PRNGKey(i + 1), a.shape)
+                                            for i, a in enumerate(leaves)])
+    # one compiled program (LLVM optimisation off: 38 instead of 62 CPU-s of compile, same values); the
+    # finite differences use its primal output at the shifted weights
+    f = jax.jit(lambda th: jax.jvp(lambda t: J(t, samples, keys), (th,), (d,))).lower(th).compile(
+        compiler_options={"xla_backend_optimization_level": 0})
+    v, dv = f(th)
+    h = 1e-5
+    shift = lambda c: jax.tree_util.tree_map(lambda a, b: a + c * b, th, d)
+    fd = (f(shift(h))[0] - f(shift(-h))[0]) / (2 * h)
+    assert np.isfinite(float(v)) and abs(float(dv)) > 1e-6
+    np.testing.assert_allclose(float(dv), float(fd), rtol=1e-5)
+
+
 def test_full_qsf_cost_traces_with_a_traced_gain():
     """The tuning path of the full-SLS QSF (``K="sample"``): the closed-loop cost of a traced gain from
     the CARE traces (eval_shape: no XLA compile), and the gain at the thesis weights is the Section 3.2.1
