@@ -190,6 +190,34 @@ def test_affine_readoff_equals_linearised_series(pvtol):
                                    atol=1e-12)
 
 
+def test_order_by_order_series_equals_field_series_where_the_feedback_reads_it(pvtol):
+    """series_u (input solved order by order) against series_w (Taylor mode through F_w = f + g (u* + N w)):
+    the dependent outputs agree up to their order rho_j (w-affine at rho_j), and along series_u the
+    step-0 outputs follow the auxiliary chain exactly: y_i^(r_i + k) = v1^(k)."""
+    st = pvtol.structure
+    I0 = list(st.steps[0].independent)
+    J0 = list(st.steps[0].dependent)
+    r0, k1 = st.steps[0].orders, st.steps[1].orders
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        x = jnp.asarray(rng.normal(size=6) * 0.4)
+        V = jnp.asarray(rng.normal(size=(len(I0), st.chain_order + 1)))
+        w = jnp.asarray(rng.normal(size=len(J0)))
+        order = max(r0[j] + k1[n] for n, j in enumerate(J0))
+        Yu = np.asarray(pvtol.series_u(x, V, w, order))
+        Yw = np.asarray(pvtol.series_w(x, V, w, order))
+        for n, j in enumerate(J0):
+            rho = r0[j] + k1[n]
+            np.testing.assert_allclose(Yu[j, : rho + 1], Yw[j, : rho + 1], rtol=1e-11, atol=1e-11)
+        for n, i in enumerate(I0):
+            for k in range(order - r0[i] + 1):
+                want = V[n, k] if k < V.shape[1] else 0.0
+                np.testing.assert_allclose(Yu[i, r0[i] + k], want, rtol=1e-11, atol=1e-11)
+        # and w enters the dependent rows' top derivative, so the check above is not vacuous
+        Yu0 = np.asarray(pvtol.series_u(x, V, jnp.zeros_like(w), order))
+        assert all(abs(Yu[j, r0[j] + k1[n]] - Yu0[j, r0[j] + k1[n]]) > 1e-6 for n, j in enumerate(J0))
+
+
 def _pvtol_coupled_f(x):
     # x'' gains zd * thd: the torque then enters x''' with the coefficient zd, zero at x0 only
     return pvtol_f(x).at[3].add(x[4] * x[5])
