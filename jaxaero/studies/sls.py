@@ -71,7 +71,7 @@ def perturbed_params(p, s):
                                A=s["drag"] * jnp.asarray(p.A), B=s["drag"] * jnp.asarray(p.B))
 
 
-INTEGRAL_DESIGNS = ("lqr", "thesis")
+INTEGRAL_DESIGNS = ("lqr", "thesis", "scaled")
 
 
 def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
@@ -82,11 +82,19 @@ def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
     ``jaxaero.scenarios.ch3`` does for the disturbed and tracking studies: the thesis's ``K_sigma`` either
     rejects a constant disturbance with a 12.5 s time constant, [2, 2, 0.5, 0.5], or destabilises the loop,
     [500, 500, 30, 30]); ``integral="thesis"`` uses the Section 3.2.1 LQR gain with the thesis's
-    ``K_sigma`` (:data:`K_SIGMA_STAB` / :data:`K_SIGMA_TRACK`)."""
+    ``K_sigma`` (:data:`K_SIGMA_STAB` / :data:`K_SIGMA_TRACK`). ``integral="scaled"``: every QSF uses the
+    time-scaled Section 3.2 design of ``jaxaero.scenarios.ch3.SCALED_GAIN_SET`` (x/y poles x 2,
+    ``qsf.sls_full_time_scaled_gain``; QSF_0 with the scaled ``K_sigma = [4, 4, 1, 1]``), the weakest change
+    found under which QSF_0 rejects the Section 3.2 disturbance (docs/results/ch3.md)."""
     from jaxaero.control import qsf  # noqa: PLC0415
 
     if integral not in INTEGRAL_DESIGNS:
         raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
+    if integral == "scaled":
+        from jaxaero.scenarios.ch3 import SCALED_GAIN_SET  # noqa: PLC0415
+
+        K, ks = qsf.sls_full_time_scaled_gain(SCALED_GAIN_SET["scale"], SCALED_GAIN_SET["K_sigma"])
+        return (K, np.asarray(ks)) if kind == "QSF_0" else (K, None)
     if kind != "QSF_0":
         return qsf.sls_full_lqr_gain(), None
     if integral == "lqr":

@@ -165,3 +165,21 @@ def test_full_qsf_cost_traces_with_a_traced_gain():
     samples, keys = tuning.draw_samples(S.sls_sampler(), 2, jax.random.PRNGKey(0))
     out = jax.eval_shape(J, th0, samples, keys)
     assert out.shape == () and out.dtype == jnp.float64
+
+
+def test_scaled_gain_design_is_the_time_scaled_section_3_2_gain():
+    """``integral="scaled"``: every QSF gets the x/y-chain poles of the printed design times 2 (checked on
+    the closed-loop eigenvalues), QSF_0 with an integral gain, QSF_1/QSF_2 without."""
+    from jaxaero.control import qsf
+
+    K0, ks0 = S.qsf_gains("QSF_0", integral="scaled")
+    K1, ks1 = S.qsf_gains("QSF_1", integral="scaled")
+    assert ks1 is None and ks0 is not None and np.all(np.asarray(ks0) > 0)
+    np.testing.assert_allclose(K0, K1)
+    A, B = qsf.brunovsky([6, 6, 2, 2])
+    Kp = np.asarray(qsf.sls_full_lqr_gain())
+    ev_p = np.sort_complex(np.linalg.eigvals((A - B @ Kp)[:6, :6]))
+    ev_s = np.sort_complex(np.linalg.eigvals((A - B @ np.asarray(K1))[:6, :6]))
+    np.testing.assert_allclose(ev_s, 2.0 * ev_p, rtol=1e-8)
+    with pytest.raises(ValueError, match="integral"):
+        S.qsf_gains("QSF_0", integral="bogus")
