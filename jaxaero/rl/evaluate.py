@@ -44,6 +44,18 @@ __all__ = ["make_policy", "closed_loop", "hover_test", "hover_success_fast", "ma
 SS_WINDOW = 2.0  # s, the steady-state window at the end of the hover test
 
 
+
+def _hold_action(env, env_config, s, left, u):
+    """Hold ``u`` for one control period (``action_repeat`` physics steps of (6.24)); ``left`` accumulates
+    leaving the flight volume; a non-finite state is replaced by zeros so that no NaN reaches the batch."""
+    def sub(c2, _):
+        x, lft = c2
+        x = quad.step(x, u, env.params, env_config.dt)
+        return (x, lft | env.out_of_volume(x)), None
+
+    (s, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat)
+    return jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s)), left
+
 def make_policy(params, env_config: EnvConfig, quad_params: quad.QuadParams | None = None) -> Callable:
     """Deterministic policy ``s -> u`` (mean of the Gaussian (6.10), mapped to N and N m)."""
     qp = quad_params or quad.QuadParams.section_6_3_1()
@@ -118,13 +130,7 @@ def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = c
             s, left = c
             u = policy(s)
 
-            def sub(c2, _):
-                x, lft = c2
-                x = quad.step(x, u, env.params, env_config.dt)
-                return (x, lft | env.out_of_volume(x)), None
-
-            (s, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat)
-            s = jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s))
+            s, left = _hold_action(env, env_config, s, left, u)
             return (s, left), None
 
         (sf, left), _ = jax.lax.scan(body, (s0, env.out_of_volume(s0)), None, length=n_ctrl)
@@ -329,13 +335,7 @@ def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: floa
             u = network_input(params, env_config, s, None if key is None else jax.random.fold_in(k0, k),
                               env.params, sigma)
 
-            def sub(c2, _):
-                x, lft = c2
-                x = quad.step(x, u, env.params, env_config.dt)
-                return (x, lft | env.out_of_volume(x)), None
-
-            (sn, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat)
-            sn = jnp.where(jnp.all(jnp.isfinite(sn)), sn, jnp.zeros_like(sn))
+            sn, left = _hold_action(env, env_config, s, left, u)
             return (sn, left), (s, u)
 
         (sf, left), (ss, us) = jax.lax.scan(body, (s0, env.out_of_volume(s0)), jnp.arange(n_ctrl))
