@@ -11,22 +11,28 @@
 set -u
 part=${1:-A}
 OUT=${OUT:-/tmp/gpu_out}
-mkdir -p "$OUT"
+# The device tool returns at most 8 files from $OUT, at most two folders down: everything is written under
+# $W and packed into $OUT/results_$part.tgz after every part (a part cut off loses only itself).
+W=${GPU_WORK:-/tmp/gpu_work_$part}
+mkdir -p "$OUT" "$W"
 export PYTHONPATH=$PWD XLA_PYTHON_CLIENT_PREALLOCATE=false
-nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/gpu_$part.txt" 2>&1
-python -c "import jax; print(jax.__version__, jax.devices())" >> "$OUT/gpu_$part.txt" 2>&1
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$W/gpu_$part.txt" 2>&1
+python -c "import jax; print(jax.__version__, jax.devices())" >> "$W/gpu_$part.txt" 2>&1
+pack() { tar czf "/tmp/results_$part.tgz" -C "$W" . && mv "/tmp/results_$part.tgz" "$OUT/results_$part.tgz"; cp "$W/log_$part.txt" "$OUT/" 2>/dev/null; }
 run() {  # name, timeout seconds, command...
   local name=$1 lim=$2; shift 2
-  echo "== $name ($(date -u +%H:%M:%S))" | tee -a "$OUT/log_$part.txt"
-  timeout "$lim" "$@" > "$OUT/$name.out" 2>&1
-  echo "   rc=$? ($(date -u +%H:%M:%S))" | tee -a "$OUT/log_$part.txt"
+  echo "== $name ($(date -u +%H:%M:%S))" | tee -a "$W/log_$part.txt"
+  timeout "$lim" "$@" > "$W/$name.out" 2>&1
+  echo "   rc=$? ($(date -u +%H:%M:%S))" | tee -a "$W/log_$part.txt"
+  tail -n 25 "$W/$name.out"
+  pack
 }
 if [ "$part" = A ]; then
   # issue 6: ppo_time_to_hover <= 5 s on one H100 (5 seeds cold + warm), gpu and fast presets
   run tth_gpu 300 env JAXAERO_STEPS_PRESETS="fast gpu" JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=all \
-      JAXAERO_TTH_LOGDIR="$OUT/tth_logs" python benchmarks/bench_ppo.py --only steps hover --out "$OUT/tth_gpu.txt"
+      JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only steps hover --out "$W/tth_gpu.txt"
   # issue 6: the thesis preset's reward study (r_a, r_b, r_c x 6 seeds, resumable from $OUT/thesis)
-  run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$OUT/thesis" --parts thesis_rewards figures \
+  run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
 else
   # issue 3: qsf_full_eval_throughput on the GPU (goal >= 1e8 evals/s; batches up to 2^20)
@@ -35,4 +41,4 @@ else
   run mc_rate_f64 150 python -m jaxaero.studies.sls rate --kind QSF_0 --n 2048 --t-final 20 --integral scaled
   run mc_rate_f32 150 python -m jaxaero.studies.sls rate --kind QSF_0 --n 4096 --t-final 20 --integral scaled --f32
 fi
-ls -la "$OUT" >> "$OUT/log_$part.txt"
+ls -la "$W" >> "$W/log_$part.txt"; pack
