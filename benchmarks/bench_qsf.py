@@ -12,6 +12,11 @@
 ``sls_track40_c_wall``        s: the 40 s closed loop with the C controller (RK4 plant in XLA)
 ``sls_track40_c_period_wall`` s: the same with ``sim.simulate(backend="c")`` (the whole control period in C)
 ``qsf_full_c_eval_time_1core_f64``  s per evaluation on one core (float64, host batch of 8192)
+``qsf_full_gpu_*``            (GPU only) the same scalar program as one Pallas/Triton kernel, a lane per evaluation
+                              (jaxaero._dag_kernel): ``_build`` (s, trace + scalarise + C, cold cache),
+                              ``_first_call`` (s, Triton compile + run), ``_eval_throughput`` (evals/s, float32,
+                              best batch), ``_eval_throughput_f64``, ``_xla_rows_throughput`` (the same rows as
+                              an XLA graph), ``_max_rel_err`` (against the XLA controller, float64)
 ``lie_taylor_vs_jvp_order6``  ratio: trace size of nested jvp / Taylor mode for L_f^6 of the SLS (the measurement
                               behind using Taylor mode)
 """
@@ -164,6 +169,92 @@ def bench_qsf_full_c():
         out.append(("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall",
                     timeit(run2, x0, repeat=2), "s"))
     return out
+
+
+def bench_qsf_full_gpu():
+    """The generated scalar program as a GPU kernel (issue 3's H100 goal, >= 1e8 evals/s)."""
+    _x64()
+    import os  # noqa: PLC0415
+    import tempfile  # noqa: PLC0415
+
+    from jaxaero.control import qsf
+    from jaxaero.models import sls
+
+    if not on_gpu():
+        return []
+    p = sls.SLSParams.table_3_1()
+    ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
+    out = []
+    old = os.environ.get("JAXAERO_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["JAXAERO_CACHE_DIR"] = tmp
+        try:
+            t0 = time.perf_counter()
+            c32 = ctrl.compiled(jnp.float32)
+            out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
+            c64 = ctrl.compiled(jnp.float64)
+        finally:
+            if old is None:
+                os.environ.pop("JAXAERO_CACHE_DIR", None)
+            else:
+                os.environ["JAXAERO_CACHE_DIR"] = old
+    print(f"# kernel: {c32._cfun.n_ops} scalar ops, max block {c32._cfun.gpu_block}", flush=True)
+
+    def batch(B, dt, seed=0):
+        k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+        X = (0.05 * jax.random.normal(k1, (B, 16))).astype(dt)
+        Yd = (0.1 * jax.random.normal(k2, (B, 4, 7))).astype(dt)
+        return X, Yd
+
+    # agreement with the XLA controller on fresh random inputs (float64 and float32)
+    X, Yd = batch(4096, jnp.float64, seed=7)
+    ref = jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd)))(X, Yd)
+    t1 = time.perf_counter()
+    got = block(jax.jit(jax.vmap(lambda x, yd: c64(x, yd)))(X, Yd))
+    out.append(("qsf_full_gpu_first_call_f64", time.perf_counter() - t1, "s"))
+    err = float(jnp.max(jnp.abs(got - ref)) / jnp.max(jnp.abs(ref)))
+    out.append(("qsf_full_gpu_max_rel_err", err, "rel"))
+    X32, Y32 = X.astype(jnp.float32), Yd.astype(jnp.float32)
+    t1 = time.perf_counter()
+    g32 = block(jax.jit(jax.vmap(lambda x, yd: c32(x, yd)))(X32, Y32))
+    out.append(("qsf_full_gpu_first_call", time.perf_counter() - t1, "s"))
+    out.append(("qsf_full_gpu_max_rel_err_f32", float(jnp.max(jnp.abs(g32 - ref)) / jnp.max(jnp.abs(ref))), "rel"))
+    for label, cc, dt, sizes in (("qsf_full_gpu_eval_throughput", c32, jnp.float32, [1 << 16, 1 << 18, 1 << 20, 1 << 22]),
+                                 ("qsf_full_gpu_eval_throughput_f64", c64, jnp.float64, [1 << 18, 1 << 20, 1 << 22])):
+        best = 0.0
+        fb = jax.jit(jax.vmap(lambda x, yd, cc=cc: cc(x, yd)))
+        for B in ([4096] if QUICK else sizes):
+            Xb, Yb = batch(B, dt)
+            t1 = time.perf_counter()
+            block(fb(Xb, Yb))
+            first = time.perf_counter() - t1
+            r = B / timeit(fb, Xb, Yb, repeat=3)
+            print(f"# {label} B={B}: {r:.3g} evals/s (first call {first:.1f} s)", flush=True)
+            best = max(best, r)
+        out.append((label, best, "evals/s"))
+    return out
+
+
+def bench_qsf_full_gpu_xla():
+    """The same scalar rows as an ordinary XLA graph on the GPU (what XLA's fusion makes of them)."""
+    _x64()
+    from jaxaero.control import qsf
+    from jaxaero.models import sls
+
+    if not on_gpu():
+        return []
+    ctrl = qsf.full_system_qsf(sls.SLSParams.table_3_1(), qsf.sls_full_lqr_gain())
+    x32 = ctrl.compiled(jnp.float32, gpu="xla")
+    fb = jax.jit(jax.vmap(lambda x, yd: x32(x, yd)))
+    best = 0.0
+    for B in ([4096] if QUICK else [1 << 18, 1 << 20]):
+        X = 0.05 * jax.random.normal(jax.random.PRNGKey(0), (B, 16), jnp.float32)
+        Yd = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (B, 4, 7), jnp.float32)
+        t1 = time.perf_counter()
+        block(fb(X, Yd))
+        print(f"# xla rows B={B}: first call {time.perf_counter() - t1:.1f} s", flush=True)
+        best = max(best, B / timeit(fb, X, Yd, repeat=3))
+    return [("qsf_full_gpu_xla_rows_throughput", best, "evals/s")]
 
 
 def bench_lie_modes():

@@ -750,7 +750,7 @@ class CFunction:
     """
 
     def __init__(self, flat_fun, in_tree, in_specs, out_tree, out_specs, source, n_ops, path, ffi, openmp, name,
-                 threads, lifted=()):
+                 threads, lifted=(), graph=None, gpu="pallas", gpu_block=128):
         self._flat_fun = flat_fun              # flat inputs (explicit, then lifted) -> flat outputs, in JAX
         self._lifted = tuple(lifted)           # closed-over traced values passed as trailing inputs
         self._in_tree, self._in_specs = in_tree, in_specs
@@ -758,6 +758,10 @@ class CFunction:
         self.source, self.n_ops, self.path, self.ffi, self.openmp, self.name = (source, n_ops, path, ffi,
                                                                                  openmp, name)
         self.threads = int(threads)
+        self._graph = graph                    # (scalar DAG, output nodes): the GPU kernel's program
+        self.gpu = gpu
+        self.gpu_block = int(gpu_block)
+        self._gpu_fn = None
         self._lib = ctypes.CDLL(path)
         self._c = getattr(self._lib, name)
         self._c.restype = None
@@ -818,9 +822,16 @@ class CFunction:
             def by_ffi(*flat):
                 return tuple(jax.ffi.ffi_call(target, out_sds, vmap_method="broadcast_all")(*flat))
 
+        else:
+            by_ffi = None
+        branches = {}
+        if by_ffi is not None:
+            branches["cpu"] = by_ffi                # the FFI target exists on the CPU only
+        if self.gpu != "callback" and self._graph is not None and _have_gpu():
+            branches["cuda"] = self.gpu_call    # the same program as a GPU kernel
+        if branches:
             def impl(*flat):
-                # the FFI target exists on the CPU only; elsewhere the host callback
-                return jax.lax.platform_dependent(*flat, cpu=by_ffi, default=by_callback)
+                return jax.lax.platform_dependent(*flat, default=by_callback, **branches)
         else:
             impl = by_callback
 
@@ -835,6 +846,23 @@ class CFunction:
 
         return call
 
+    def gpu_call(self, *flat):
+        """The flat function as a GPU kernel (``self.gpu``: "pallas" or "xla", see :mod:`jaxaero._dag_kernel`);
+        unbatched arguments, and ``vmap`` of it is one kernel over the whole batch. Any platform where
+        JAX can lower it (``interpret`` Pallas on the CPU is what the tests use)."""
+        if self._gpu_fn is None:
+            from jaxaero import _dag_kernel  # noqa: PLC0415
+
+            if self._graph is None:
+                raise CodegenError(f"{self.name}: no graph kept for a GPU kernel")
+            g, outs = self._graph
+            mode = self.gpu if self.gpu in ("pallas", "xla") else "pallas"
+            interpret = self.gpu == "interpret"
+            batched = _dag_kernel.batched_kernel(g, outs, self._in_specs, self._out_specs, mode=mode,
+                                                 block=self.gpu_block, interpret=interpret)
+            self._gpu_fn = _dag_kernel.vmappable(batched, self._in_specs)
+        return self._gpu_fn(*flat)
+
     def __call__(self, *args):
         leaves = list(jax.tree_util.tree_leaves(args)) + list(self._lifted)
         if len(leaves) != len(self._in_specs):
@@ -843,6 +871,20 @@ class CFunction:
         flat = [jnp.asarray(a, dtype=dt) for a, (_, dt) in zip(leaves, self._in_specs)]
         out = self._jax(*flat)
         return jax.tree_util.tree_unflatten(self._out_tree, list(out))
+
+
+_GPU_PRESENT = None
+
+
+def _have_gpu() -> bool:
+    """Whether JAX has a CUDA backend here (the GPU kernel branch is traced only then)."""
+    global _GPU_PRESENT
+    if _GPU_PRESENT is None:
+        try:
+            _GPU_PRESENT = len(jax.devices("cuda")) > 0
+        except RuntimeError:
+            _GPU_PRESENT = False
+    return _GPU_PRESENT
 
 
 def _trace_graph(fun, example_args, lift: bool = False):
@@ -904,7 +946,8 @@ def _trace_graph(fun, example_args, lift: bool = False):
 
 
 def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str = "-O2", openmp: bool = True,
-               threads: Optional[int] = None, ffi: bool = True, lift_tracers: bool = False) -> CFunction:
+               threads: Optional[int] = None, ffi: bool = True, lift_tracers: bool = False,
+               gpu: Optional[str] = None, gpu_block: Optional[int] = None) -> CFunction:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C; see the module docstring.
 
     Args:
@@ -923,6 +966,12 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
         :class:`TracedClosureError`.
       ffi: build the XLA FFI handler (needs a C++ compiler and jaxlib's headers); ``False``, or when
         that build fails, jitted calls go through ``jax.pure_callback`` (slower per call, same values).
+      gpu: how jitted calls run on a CUDA GPU: ``"pallas"`` (default; the scalar program as one Pallas/Triton
+        kernel, a lane per batch element, :mod:`jaxaero._dag_kernel`), ``"xla"`` (the same program as
+        XLA row operations), ``"callback"`` (the C code on the host, through ``pure_callback``). Default
+        ``$JAXAERO_GPU_KERNEL`` or ``"pallas"``.
+      gpu_block: the most lanes (batch elements) per Pallas program, a power of 2 >= 32; smaller batches
+        use fewer (:func:`jaxaero._dag_kernel.pick_block`). Default ``$JAXAERO_GPU_BLOCK`` or 128.
 
     Raises:
       CodegenError: unsupported primitive, no C compiler, or compilation failure.
@@ -937,10 +986,17 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
     for (_, dt) in in_specs + out_specs:
         if dt not in _CT_NP:
             raise CodegenError(f"dtype {dt} is not supported (float64, float32, bool, int32, int64)")
+    gpu = gpu or os.environ.get("JAXAERO_GPU_KERNEL", "pallas")
+    gpu_block = int(gpu_block or os.environ.get("JAXAERO_GPU_BLOCK", 128))
+    if gpu_block < 32 or gpu_block & (gpu_block - 1):
+        raise ValueError(f"gpu_block must be a power of 2 >= 32, got {gpu_block}")
+    if gpu not in ("pallas", "xla", "callback", "interpret"):
+        raise ValueError(f"gpu must be 'pallas', 'xla' or 'callback', got {gpu!r}")
     src, n_ops = _emit(g, in_specs, outs, out_specs, name)
+    g.memo = None                              # construction only; the GPU kernel keeps the node list
     path, ffi, used_omp, cc_s = _build(src, opt, openmp, ffi)
     cf = CFunction(flat_fun, in_tree, in_specs, out_tree, out_specs, src, n_ops, path, ffi, used_omp, name,
-                   int(threads or os.cpu_count() or 1), lifted)
+                   int(threads or os.cpu_count() or 1), lifted, graph=(g, outs), gpu=gpu, gpu_block=gpu_block)
     cf.compile_s = time.perf_counter() - t0
     cf.cc_s = cc_s
     return cf

@@ -1,0 +1,111 @@
+"""The scalar program of jaxaero.codegen as a GPU kernel (jaxaero._dag_kernel), checked on the CPU.
+
+The Pallas kernel runs here in interpret mode and the same rows as an XLA graph ("xla" mode); both must
+equal the traced function. The Triton lowering for CUDA is also checked (it needs no GPU): the kernel
+that runs on a GPU is exactly what is lowered here.
+"""
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from jaxaero import codegen
+
+pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
+
+
+def _f(x, A):
+    y = A @ jnp.sin(x) + jnp.maximum(x, 0.1) ** 3 - jnp.clip(x, -0.2, 0.2) / (1.0 + x * x)
+    z = jnp.where(x > 0, jnp.exp(-x), jnp.cos(x) ** -2) + jnp.arctan2(x, 1.0 + x[::-1]) + jnp.sign(x)
+    return {"y": y, "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z), "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
+            "i": (x > 0).astype(jnp.int32), "c": jnp.full((2,), 3.5)}      # a constant output too
+
+
+X0 = jnp.array([0.3, -0.2, 0.5])
+A0 = jnp.arange(9.0).reshape(3, 3) / 7
+
+
+@pytest.fixture(scope="module", params=["interpret", "xla"])
+def cf(request):
+    return codegen.c_function(_f, X0, A0, gpu=request.param)
+
+
+def _flat_ref(xs, A):
+    ref = jax.vmap(_f, (0, None))(xs, A)
+    return jax.tree_util.tree_leaves(ref)
+
+
+def _check(got, ref):
+    assert len(got) == len(ref)
+    for a, b in zip(got, ref):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-14, atol=1e-14)
+
+
+def test_kernel_equals_traced_function_under_vmap(cf):
+    rng = np.random.default_rng(0)
+    xs = jnp.asarray(rng.normal(size=(37, 3)) * 1.5)       # 37: a partial last block
+    As = jnp.broadcast_to(A0, (37, 3, 3))
+    _check(jax.jit(jax.vmap(cf.gpu_call))(xs, As), _flat_ref(xs, A0))
+    # an unbatched argument (in_axes None) is broadcast, and the unbatched call works too
+    _check(jax.vmap(cf.gpu_call, (0, None))(xs, A0), _flat_ref(xs, A0))
+    one = cf.gpu_call(xs[3], A0)
+    _check([o[None] for o in one], _flat_ref(xs[3:4], A0))
+
+
+def test_nested_vmap_is_one_kernel_over_the_product(cf):
+    rng = np.random.default_rng(1)
+    xs = jnp.asarray(rng.normal(size=(4, 6, 3)))
+    fn = jax.vmap(jax.vmap(cf.gpu_call, (0, None)), (0, None))
+    got = jax.jit(fn)(xs, A0)
+    ref = _flat_ref(xs.reshape(24, 3), A0)
+    _check([g.reshape((24,) + g.shape[2:]) for g in got], ref)
+    jaxpr = str(jax.make_jaxpr(fn)(xs, A0))
+    if cf.gpu == "interpret":
+        assert jaxpr.count("pallas_call") == 1
+
+
+def test_float32_kernel():
+    c = codegen.c_function(_f, X0.astype(jnp.float32), A0.astype(jnp.float32), gpu="interpret")
+    xs = jnp.asarray(np.random.default_rng(2).normal(size=(20, 3)), jnp.float32)
+    got = jax.vmap(c.gpu_call, (0, None))(xs, A0.astype(jnp.float32))
+    ref = _flat_ref(xs, A0.astype(jnp.float32))
+    for a, b in zip(got, ref):
+        assert a.dtype == b.dtype
+        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=2e-6, atol=2e-6)
+
+
+def test_triton_lowering_for_cuda_without_a_gpu():
+    pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
+    c = codegen.c_function(_f, X0, A0, gpu="pallas")
+    specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
+    exp = jax.export.export(jax.jit(jax.vmap(c.gpu_call)), platforms=["cuda"],
+                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(
+        *specs)
+    txt = exp.mlir_module()
+    assert txt.count("__gpu$xla.gpu.triton") == 1
+    assert [tuple(o.shape) for o in exp.out_avals] == [(1000, 2), (1000, 3), (1000,), (1000,), (1000, 3)]  # c, i, n, ok, y
+
+
+def test_cpu_calls_keep_the_ffi_path():
+    c = codegen.c_function(_f, X0, A0)
+    assert c.gpu == "pallas"
+    jaxpr = str(jax.make_jaxpr(jax.vmap(c, (0, None)))(jnp.ones((5, 3)), A0))
+    assert "pallas_call" not in jaxpr            # no GPU here: the kernel branch is not even traced
+
+
+def test_bad_gpu_option_is_named():
+    with pytest.raises(ValueError, match="gpu must be"):
+        codegen.c_function(_f, X0, A0, gpu="cuda")
+
+
+def test_block_choice_spreads_small_batches():
+    from jaxaero._dag_kernel import MIN_PROGRAMS, pick_block
+
+    assert pick_block(1 << 20) == 128                          # large batches: full blocks
+    assert pick_block(10_000) == 32 and -(-10_000 // 32) >= MIN_PROGRAMS // 2
+    assert pick_block(5) == 16 and pick_block(40) == 32
+    with pytest.raises(ValueError, match="gpu_block"):
+        codegen.c_function(_f, X0, A0, gpu_block=48)
