@@ -41,7 +41,7 @@ elif [ "$part" = C ]; then
   run qsf_gpu 170 python benchmarks/run.py bench_qsf_full_gpu
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
-  run mc10k_gpu 190 python -m jaxaero.studies.sls mc --n 10000 --chunk 5000 --integral scaled --kinds QSF_0 \
+  run mc10k_gpu 190 python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
   run rate_c 90 python -m jaxaero.studies.sls rate --kind QSF_0 --n 5000 --t-final 20 --integral scaled --backend c
   # the XLA evaluation of the same controller on the same card (side-by-side baseline)

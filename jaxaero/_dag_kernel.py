@@ -3,7 +3,8 @@
 :func:`jaxaero.codegen.c_function` turns a traced function into a straight-line scalar program (the
 full-SLS QSF: 8,284 operations). On the CPU it runs as C; on a GPU the same program is the body of a
 Pallas kernel (Triton lowering): every scalar node becomes one vector operation over a block of batch
-elements, so each GPU thread evaluates the whole controller for its elements from registers, with one
+elements, so each GPU thread evaluates the whole controller for its element with the intermediates in
+registers (spilled to thread-local memory where they do not fit), with one
 read of the inputs and one write of the outputs. XLA's own graph for the same function is ~750 small
 array kernels whose intermediates go through device memory (BENCHMARKS.md: 1.25e7 evaluations/s on an
 H100); the straight-line kernel moves only the inputs and outputs.

@@ -22,6 +22,11 @@ what JAX traced, so the controller is still the one the QSFA computed; nothing i
    (``vmap_method="broadcast_all"``: a vmapped call is one batched C call), so it works under ``jit``,
    ``vmap``, ``lax.scan``; its derivatives (``jvp``, ``grad``) are those of the original JAX function
    (``jax.custom_jvp``), so gradient-based tuning still differentiates the traced graph.
+5. on a CUDA GPU the same scalar program runs as one Pallas (Triton) kernel with a lane per batch
+   element (:mod:`jaxaero._dag_kernel`; ``gpu=`` option): every thread evaluates the whole function with its
+   intermediates in registers (or thread-local spills), reading the inputs once and writing the outputs once, and a ``vmap`` of the call (nested
+   ones too) is a single kernel over the batch. (The C library is built too: `.numpy`, `.host` and other
+   platforms use it.)
 
 Semantics: IEEE arithmetic in the traced dtype (``double`` for float64, ``float`` for float32), with
 ``-ffp-contract=off`` (no fused multiply-add) so results do not depend on the machine's FMA units;
