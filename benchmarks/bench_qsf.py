@@ -206,32 +206,40 @@ def bench_qsf_full_gpu():
         Yd = (0.1 * jax.random.normal(k2, (B, 4, 7))).astype(dt)
         return X, Yd
 
-    # agreement with the XLA controller on fresh random inputs (float64 and float32)
-    X, Yd = batch(4096, jnp.float64, seed=7)
-    ref = jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd)))(X, Yd)
-    t1 = time.perf_counter()
-    got = block(jax.jit(jax.vmap(lambda x, yd: c64(x, yd)))(X, Yd))
-    out.append(("qsf_full_gpu_first_call_f64", time.perf_counter() - t1, "s"))
-    err = float(jnp.max(jnp.abs(got - ref)) / jnp.max(jnp.abs(ref)))
-    out.append(("qsf_full_gpu_max_rel_err", err, "rel"))
-    X32, Y32 = X.astype(jnp.float32), Yd.astype(jnp.float32)
-    t1 = time.perf_counter()
-    g32 = block(jax.jit(jax.vmap(lambda x, yd: c32(x, yd)))(X32, Y32))
-    out.append(("qsf_full_gpu_first_call", time.perf_counter() - t1, "s"))
-    out.append(("qsf_full_gpu_max_rel_err_f32", float(jnp.max(jnp.abs(g32 - ref)) / jnp.max(jnp.abs(ref))), "rel"))
-    for label, cc, dt, sizes in (("qsf_full_gpu_eval_throughput", c32, jnp.float32, [1 << 16, 1 << 18, 1 << 20, 1 << 22]),
-                                 ("qsf_full_gpu_eval_throughput_f64", c64, jnp.float64, [1 << 18, 1 << 20, 1 << 22])):
-        best = 0.0
-        fb = jax.jit(jax.vmap(lambda x, yd, cc=cc: cc(x, yd)))
-        for B in ([4096] if QUICK else sizes):
-            Xb, Yb = batch(B, dt)
-            t1 = time.perf_counter()
-            block(fb(Xb, Yb))
-            first = time.perf_counter() - t1
-            r = B / timeit(fb, Xb, Yb, repeat=3)
-            print(f"# {label} B={B}: {r:.3g} evals/s (first call {first:.1f} s)", flush=True)
-            best = max(best, r)
-        out.append((label, best, "evals/s"))
+    def rate(label, fn, X, Y):
+        t1 = time.perf_counter()
+        res = block(fn(X, Y))
+        first = time.perf_counter() - t1
+        r = X.shape[0] / timeit(fn, X, Y, repeat=3)
+        print(f"# {label} B={X.shape[0]}: {r:.3g} evals/s (first call {first:.1f} s)", flush=True)
+        return r, first, res
+
+    # every distinct batch size is a new Triton compile, so few sizes; the batch of 2^20 is also the
+    # agreement check against the XLA controller (float64 reference on the same inputs)
+    big = 1 << 12 if QUICK else 1 << 20
+    X32, Y32 = batch(big, jnp.float32)
+    X64, Y64 = X32.astype(jnp.float64), Y32.astype(jnp.float64)
+    k32 = jax.jit(jax.vmap(lambda x, yd: c32(x, yd)))
+    k64 = jax.jit(jax.vmap(lambda x, yd: c64(x, yd)))
+    r32, first32, u32 = rate("kernel f32", k32, X32, Y32)
+    out += [("qsf_full_gpu_first_call", first32, "s")]
+    best32 = r32
+    if not QUICK:
+        Xh, Yh = batch(1 << 22, jnp.float32, seed=1)
+        best32 = max(best32, rate("kernel f32", k32, Xh, Yh)[0])
+    out.append(("qsf_full_gpu_eval_throughput", best32, "evals/s"))
+    r64, first64, u64 = rate("kernel f64", k64, X64, Y64)
+    out += [("qsf_full_gpu_eval_throughput_f64", r64, "evals/s"), ("qsf_full_gpu_first_call_f64", first64, "s")]
+    ref = block(jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd)))(X64, Y64))
+    scale = jnp.max(jnp.abs(ref))
+    out += [("qsf_full_gpu_max_rel_err", float(jnp.max(jnp.abs(u64 - ref)) / scale), "rel"),
+            ("qsf_full_gpu_max_rel_err_f32", float(jnp.max(jnp.abs(u32 - ref)) / scale), "rel"),
+            ("qsf_full_gpu_nonfinite", int(jnp.sum(~jnp.isfinite(u64)) + jnp.sum(~jnp.isfinite(u32))), "count")]
+    print(f"# errors: {out[-3:]}", flush=True)
+    # the XLA evaluation of the same controller, same process and card (side-by-side baseline)
+    r_xla = rate("XLA vmapped controller f32", jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd))), X32, Y32)[0]
+    out += [("qsf_full_gpu_xla_baseline_throughput", r_xla, "evals/s"),
+            ("qsf_full_gpu_kernel_over_xla", best32 / r_xla, "ratio")]
     return out
 
 

@@ -7,7 +7,8 @@
 #     bash benchmarks/gpu_session.sh A     # issue 6: time-to-hover (gpu preset), then the thesis study (~9 min)
 #     bash benchmarks/gpu_session.sh B     # issues 3, 8: QSF throughput, Monte-Carlo rate (~6 min)
 #     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernel (jaxaero._dag_kernel):
-#                                          # QSF kernel throughput, the 10k QSF_0 study, XLA baseline (~9.5 min)
+#                                          # QSF kernel throughput, the 10k QSF_0 study; issue 6 time-to-hover (~9.5 min)
+#     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline (~8 min)
 #
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
@@ -37,14 +38,21 @@ if [ "$part" = A ]; then
   run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
 elif [ "$part" = C ]; then
-  # issue 3: the scalar program of the full QSF as one Pallas/Triton kernel (goal >= 1e8 evals/s)
-  run qsf_gpu 170 python benchmarks/run.py bench_qsf_full_gpu
+  # issue 3: the scalar program of the full QSF as one Pallas/Triton kernel (goal >= 1e8 evals/s), with the
+  # XLA evaluation of the same controller timed in the same process (side-by-side ratio)
+  run qsf_gpu 140 python benchmarks/run.py bench_qsf_full_gpu
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
-  run mc10k_gpu 190 python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
+  run mc10k_gpu 170 python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
+  # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset; 5 seeds cold, seed 0 warm; logs kept)
+  run tth_gpu 245 env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_LOGDIR="$W/tth_logs" \
+      python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
+elif [ "$part" = E ]; then
+  # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
+  run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
+      --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
   run rate_c 90 python -m jaxaero.studies.sls rate --kind QSF_0 --n 5000 --t-final 20 --integral scaled --backend c
-  # the XLA evaluation of the same controller on the same card (side-by-side baseline)
   run qsf_xla 110 python benchmarks/run.py bench_qsf_full
 else
   # issue 3: qsf_full_eval_throughput on the GPU (goal >= 1e8 evals/s; batches up to 2^20)
