@@ -60,6 +60,25 @@ def test_full_qsf_in_c_equals_xla(full_c):
     np.testing.assert_allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(a.v, b.v, rtol=1e-11, atol=1e-11 * np.abs(np.asarray(b.v)).max())
     np.testing.assert_array_equal(a.singular, b.singular)
+    # the program the GPU kernel runs (jaxaero._dag_kernel), evaluated here op by op on (N,) rows (XLA:CPU
+    # would take minutes to fuse 8k rows), equals the same reference; and it lowers to one Triton kernel
+    # for CUDA (no GPU needed for the lowering)
+    from jaxaero import _dag_kernel
+
+    cf = cc._cfun
+    rows = _dag_kernel.batched_kernel(*cf._graph, cf._in_specs, cf._out_specs, mode="xla")
+    with jax.disable_jit():
+        got = rows(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(S))
+    for g_, r_ in zip(got, jax.tree_util.tree_leaves(b)):
+        r_ = np.asarray(r_)
+        assert g_.dtype == r_.dtype and g_.shape == r_.shape
+        sc = max(1.0, float(np.abs(r_).max())) if r_.dtype != bool else 1.0
+        np.testing.assert_allclose(np.asarray(g_, float), r_.astype(float), rtol=1e-10, atol=1e-11 * sc)
+    specs = [jax.ShapeDtypeStruct((4096,) + s, np.dtype(d)) for s, d in cf._in_specs]
+    exp = jax.export.export(jax.jit(jax.vmap(cf.gpu_call)), platforms=["cuda"],
+                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(
+        *specs)
+    assert exp.mlir_module().count("__gpu$xla.gpu.triton") == 1
     # host evaluation (no JAX dispatch) and the eager single call agree with the jitted batch
     h = cc._cfun.numpy(X, Y, S)
     np.testing.assert_array_equal(h.u, np.asarray(a.u))
@@ -141,31 +160,3 @@ def test_qsf_closed_loop_in_c_equals_xla():
         np.testing.assert_allclose(other.u, a.u, rtol=1e-11, atol=1e-10)
         np.testing.assert_array_equal(other.aux.singular, a.aux.singular)
 
-
-@needs_cc
-def test_full_qsf_gpu_kernel_rows_equal_xla(full_c):
-    """The program the GPU kernel runs (jaxaero._dag_kernel), evaluated here op by op on (N,) rows,
-    equals the XLA controller; and it lowers to one Triton kernel for CUDA (no GPU needed for that)."""
-    from jaxaero import _dag_kernel
-
-    ctrl, cc = full_c
-    cf = cc._cfun
-    g, outs = cf._graph
-    rows = _dag_kernel.batched_kernel(g, outs, cf._in_specs, cf._out_specs, mode="xla")
-    rng = np.random.default_rng(4)
-    X, Y, S = rng.normal(size=(24, 16)) * 0.3, rng.normal(size=(24, 4, 7)), rng.normal(size=(24, 4)) * 0.1
-    with jax.disable_jit():                     # op by op: XLA:CPU would take minutes on 8k fused rows
-        got = rows(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(S))
-    ref = jax.tree_util.tree_leaves(jax.jit(jax.vmap(ctrl.info))(X, Y, S))
-    for a, b in zip(got, ref):
-        b = np.asarray(b)
-        assert a.dtype == b.dtype and a.shape == b.shape
-        scale = max(1.0, float(np.abs(b).max())) if b.dtype != bool else 1.0
-        np.testing.assert_allclose(np.asarray(a, float), b.astype(float), rtol=1e-10, atol=1e-11 * scale)
-    pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
-    cf_gpu = cc._cfun
-    specs = [jax.ShapeDtypeStruct((4096,) + s, np.dtype(d)) for s, d in cf_gpu._in_specs]
-    exp = jax.export.export(jax.jit(jax.vmap(cf_gpu.gpu_call)), platforms=["cuda"],
-                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(
-        *specs)
-    assert exp.mlir_module().count("__gpu$xla.gpu.triton") == 1
