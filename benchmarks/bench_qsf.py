@@ -190,9 +190,9 @@ def bench_qsf_full_gpu():
         os.environ["JAXAERO_CACHE_DIR"] = tmp
         try:
             t0 = time.perf_counter()
-            c32 = ctrl.compiled(jnp.float32)
+            c32 = ctrl.compiled(jnp.float32, gpu="pallas")    # (gpu="auto" would use the host C code)
             out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
-            c64 = ctrl.compiled(jnp.float64)
+            c64 = ctrl.compiled(jnp.float64, gpu="pallas")
         finally:
             if old is None:
                 os.environ.pop("JAXAERO_CACHE_DIR", None)

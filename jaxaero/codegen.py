@@ -880,6 +880,9 @@ class CFunction:
 
 _GPU_PRESENT = None
 
+#: the largest scalar program that ``gpu="auto"`` runs as a Pallas kernel (see :func:`c_function`)
+PALLAS_MAX_OPS = 3000
+
 
 def _have_gpu() -> bool:
     """Whether JAX has a CUDA backend here (the GPU kernel branch is traced only then)."""
@@ -971,10 +974,14 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
         :class:`TracedClosureError`.
       ffi: build the XLA FFI handler (needs a C++ compiler and jaxlib's headers); ``False``, or when
         that build fails, jitted calls go through ``jax.pure_callback`` (slower per call, same values).
-      gpu: how jitted calls run on a CUDA GPU: ``"pallas"`` (default; the scalar program as one Pallas/Triton
+      gpu: how jitted calls run on a CUDA GPU: ``"pallas"`` (the scalar program as one Pallas/Triton
         kernel, a lane per batch element, :mod:`jaxaero._dag_kernel`), ``"xla"`` (the same program as
-        XLA row operations), ``"callback"`` (the C code on the host, through ``pure_callback``). Default
-        ``$JAXAERO_GPU_KERNEL`` or ``"pallas"``.
+        XLA row operations), ``"callback"`` (the C code on the host, through ``pure_callback``), or
+        ``"auto"`` (default, or ``$JAXAERO_GPU_KERNEL``): ``"pallas"`` for programs of at most
+        :data:`PALLAS_MAX_OPS` scalar operations, else ``"callback"``. Why the limit: Triton's compile
+        time grows faster than linearly with the length of straight-line code (H200, jax 0.11.2: 2,000
+        operations compiled and ran in 23 s, at 2.6e8 evaluations/s; 8,000 did not finish compiling in
+        ~100 s), so the 8,284-operation full-SLS QSF is not a Pallas kernel by default.
       gpu_block: the most lanes (batch elements) per Pallas program, a power of 2 >= 32; smaller batches
         use fewer (:func:`jaxaero._dag_kernel.pick_block`). Default ``$JAXAERO_GPU_BLOCK`` or 128.
 
@@ -991,13 +998,15 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
     for (_, dt) in in_specs + out_specs:
         if dt not in _CT_NP:
             raise CodegenError(f"dtype {dt} is not supported (float64, float32, bool, int32, int64)")
-    gpu = gpu or os.environ.get("JAXAERO_GPU_KERNEL", "pallas")
+    gpu = gpu or os.environ.get("JAXAERO_GPU_KERNEL", "auto")
     gpu_block = int(gpu_block or os.environ.get("JAXAERO_GPU_BLOCK", 128))
     if gpu_block < 32 or gpu_block & (gpu_block - 1):
         raise ValueError(f"gpu_block must be a power of 2 >= 32, got {gpu_block}")
-    if gpu not in ("pallas", "xla", "callback", "interpret"):
-        raise ValueError(f"gpu must be 'pallas', 'xla' or 'callback', got {gpu!r}")
+    if gpu not in ("auto", "pallas", "xla", "callback", "interpret"):
+        raise ValueError(f"gpu must be 'auto', 'pallas', 'xla' or 'callback', got {gpu!r}")
     src, n_ops = _emit(g, in_specs, outs, out_specs, name)
+    if gpu == "auto":
+        gpu = "pallas" if n_ops <= PALLAS_MAX_OPS else "callback"
     g.memo = None                              # construction only; the GPU kernel keeps the node list
     path, ffi, used_omp, cc_s = _build(src, opt, openmp, ffi)
     cf = CFunction(flat_fun, in_tree, in_specs, out_tree, out_specs, src, n_ops, path, ffi, used_omp, name,

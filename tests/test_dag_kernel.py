@@ -91,7 +91,7 @@ def test_triton_lowering_for_cuda_without_a_gpu():
 
 def test_cpu_calls_keep_the_ffi_path():
     c = codegen.c_function(_f, X0, A0)
-    assert c.gpu == "pallas"
+    assert c.gpu == "pallas" and c.n_ops <= codegen.PALLAS_MAX_OPS    # "auto" picks the kernel
     jaxpr = str(jax.make_jaxpr(jax.vmap(c, (0, None)))(jnp.ones((5, 3)), A0))
     assert "pallas_call" not in jaxpr            # no GPU here: the kernel branch is not even traced
 

@@ -66,6 +66,8 @@ def test_full_qsf_in_c_equals_xla(full_c):
     from jaxaero import _dag_kernel
 
     cf = cc._cfun
+    # 8k operations: too long for Triton to compile in reasonable time, so GPUs default to the host C code
+    assert cf.n_ops > codegen.PALLAS_MAX_OPS and cf.gpu == "callback"
     rows = _dag_kernel.batched_kernel(*cf._graph, cf._in_specs, cf._out_specs, mode="xla")
     with jax.disable_jit():
         got = rows(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(S))
