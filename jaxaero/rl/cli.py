@@ -50,6 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--hover-device", choices=["auto", "default", "cpu"], default="auto",
                    help="where the hover check runs: the training device (default), the host CPU (cpu), "
                         "or cpu when training on an accelerator (auto)")
+    p.add_argument("--async-host", choices=["auto", "on", "off"], default="auto",
+                   help="write checkpoints and run hover checks in background threads while the device trains "
+                        "(auto: on an accelerator whose hover check runs on the host CPU)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=train_main)
 
@@ -115,6 +118,47 @@ def _background(make, done=None):
         return box["v"]
 
     return get
+
+
+class _HostWork:
+    """Checkpoint writes and hover checks, run inline or (``background``) each kind in its own worker
+    thread, in submission order. ``submit`` returns ``wait()`` for that job's result; ``finished(kind)``
+    yields the results of the jobs of that kind done so far, in order (all of them with ``wait``)."""
+
+    def __init__(self, background: bool):
+        import collections  # noqa: PLC0415
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+
+        self.background = background
+        self.pools = {}
+        self.queues = collections.defaultdict(collections.deque)
+        self._pool = lambda kind: self.pools.setdefault(kind, ThreadPoolExecutor(1, thread_name_prefix=kind))
+        self.save_s = 0.0
+
+    def submit(self, kind, fn, *args):
+        if self.background:
+            fut = self._pool(kind).submit(fn, *args)
+        else:
+            from concurrent.futures import Future  # noqa: PLC0415
+
+            fut = Future()
+            fut.set_result(fn(*args))
+        self.queues[kind].append(fut)
+        return fut.result
+
+    def finished(self, kind, wait=False):
+        q = self.queues[kind]
+        while q and (wait or q[0].done()):
+            yield q.popleft().result()
+
+    def close(self) -> float:
+        """Wait for every checkpoint write (checks still queued are dropped); total write time [s]."""
+        for f in self.queues["check"]:
+            f.cancel()
+        total = sum(f.result() for f in self.queues["save"])
+        for p in self.pools.values():
+            p.shutdown(wait=True)
+        return total
 
 
 def train_main(args) -> int:
@@ -192,17 +236,51 @@ def train_main(args) -> int:
     # dispatch: the device trains while the host writes the checkpoint and the CPU runs the check;
     # not when the check shares the device, where it would queue behind the next chunk)
     pipeline = backend != "cpu" and (hover_dev is not None or not args.hover_check)
+    # with the host free of the device's work, checkpoint writes and hover checks need not hold up the
+    # loop either: on an H200 they were 3.8 of the 5.9 s of a warm time-to-hover (BENCHMARKS.md, session 6)
+    async_host = getattr(args, "async_host", "auto")
+    async_host = pipeline if async_host == "auto" else async_host == "on"
+    pipeline = pipeline or async_host
 
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     bar = tqdm(total=total, initial=done_it, unit="it", disable=args.no_progress, dynamic_ncols=True)
     log = {"time_to_hover_s": None, "hover_checks": [], "backend": backend,
-           "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every}
+           "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every,
+           "async_host": bool(async_host)}
     steps_per_it = config.steps_per_iteration
     t_check = t_save = 0.0
+    host = _HostWork(async_host)
+
+    def save_job(rs, hist, it):
+        t = time.perf_counter()
+        ck.save(run_dir, rs, hist, {"iteration": it, "seed": seed, "checkpoint_every": every})
+        return time.perf_counter() - t
+
+    def check_job(params, it, saved):
+        saved()                                    # "a checkpoint passes": its file is written first
+        t = time.perf_counter()
+        rate = hover_rate(params)
+        done = time.perf_counter()
+        return {"iteration": it, "success_rate": rate, "wall_s": done - t_start,
+                "cpu_s": time.process_time() - c_start, "check_s": done - t}
+
+    def take(res):
+        """Record a finished check; True when training should stop."""
+        nonlocal t_check
+        t_check += res.pop("check_s")
+        log["hover_checks"].append(res)
+        if res["success_rate"] >= args.hover_threshold and log["time_to_hover_s"] is None:
+            log["time_to_hover_s"] = res["wall_s"]
+            log["time_to_hover_cpu_s"] = res["cpu_s"]
+            log["hover_iteration"] = res["iteration"]
+            return bool(args.stop_on_hover)
+        return False
+
+    stop = False
     pending = run(rs, chunk(done_it)) if done_it < stop_at else None
     t0 = time.perf_counter()
-    while pending is not None:
+    while pending is not None and not stop:
         n = chunk(done_it)
         rs, m = pending
         m = jax.device_get(m)
@@ -215,27 +293,23 @@ def train_main(args) -> int:
             pending = run(rs, chunk(done_it))
         for k, v in m.items():
             history.setdefault(k, []).extend(np.asarray(v).tolist())
-        ck.save(run_dir, rs, {k: np.asarray(v) for k, v in history.items()},
-                {"iteration": done_it, "seed": seed, "checkpoint_every": every})
-        t_save += time.perf_counter() - t1
+        saved = host.submit("save", save_job, rs, {k: np.asarray(v) for k, v in history.items()}, done_it)
+        if not async_host:
+            t_save += time.perf_counter() - t1
         bar.update(n)
         bar.set_postfix(V_avg=f"{float(m['v_avg'][-1]):.1f}", steps_s=f"{n * steps_per_it / dt:.3g}")
         if args.hover_check:
-            t2 = time.perf_counter()
-            rate = hover_rate(rs.params)
-            t_check += time.perf_counter() - t2
-            elapsed = time.perf_counter() - t_start
-            cpu = time.process_time() - c_start
-            log["hover_checks"].append({"iteration": done_it, "success_rate": rate, "wall_s": elapsed,
-                                        "cpu_s": cpu})
-            if rate >= args.hover_threshold and log["time_to_hover_s"] is None:
-                log["time_to_hover_s"] = elapsed
-                log["time_to_hover_cpu_s"] = cpu
-                log["hover_iteration"] = done_it
-                if args.stop_on_hover:
-                    break
-        if not pipeline and done_it < stop_at:
+            host.submit("check", check_job, rs.params, done_it, saved)
+            for res in host.finished("check"):
+                stop = take(res) or stop
+        if not pipeline and done_it < stop_at and not stop:
             pending = run(rs, chunk(done_it))
+        if pending is None and not stop:          # training is over: the last checks decide
+            for res in host.finished("check", wait=True):
+                stop = take(res) or stop
+    t_bg_save = host.close()
+    if async_host:
+        t_save = t_bg_save
     bar.close()
     log["wall_s"] = time.perf_counter() - t_start
     log["cpu_s"] = time.process_time() - c_start

@@ -76,3 +76,16 @@ def test_train_cli_presets_and_hover_check_log(tmp_path):
               "hover_checks_s"):
         assert log["timing"][k] >= 0.0, k
     assert log["agent_steps"] == 2 * 4 * 8
+    # the same run with checkpoint writes and checks in background threads (what accelerators do by
+    # default): the same checkpoint bit for bit and the same checks, in order
+    out2 = tmp_path / "h_async"
+    assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
+                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--out", str(out2)]) == 0
+    log2 = json.loads((out2 / "train_log.json").read_text())
+    assert log2["async_host"] and not log["async_host"]
+    assert [(c["iteration"], c["success_rate"]) for c in log2["hover_checks"]] == \
+        [(c["iteration"], c["success_rate"]) for c in log["hover_checks"]]
+    with np.load(out / "ckpt.npz") as a, np.load(out2 / "ckpt.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
