@@ -7,10 +7,12 @@
 #     bash benchmarks/gpu_session.sh A     # issue 6: time-to-hover (gpu preset), then the thesis study (~9 min)
 #     bash benchmarks/gpu_session.sh B     # issues 3, 8: QSF throughput, Monte-Carlo rate (~6 min)
 #     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernel (jaxaero._dag_kernel):
-#                                          # QSF kernel throughput, the 10k QSF_0 study; issue 6 time-to-hover (~9.5 min)
+#                                          # kernel compile scaling, QSF kernel throughput, the 10k QSF_0 study;
+#                                          # issue 6 time-to-hover (~9.5 min)
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline (~8 min)
 #
-# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH (s), TTH_SEEDS.
+# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH (s), TTH_SEEDS; STAGE_OPS: operations
+# per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period).
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
 part=${1:-A}
@@ -39,15 +41,19 @@ if [ "$part" = A ]; then
   run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
 elif [ "$part" = C ]; then
-  # issue 3: the scalar program of the full QSF as one Pallas/Triton kernel (goal >= 1e8 evals/s), with the
+  # issue 3: the scalar program of the full QSF as Pallas/Triton kernels (goal >= 1e8 evals/s), with the
   # XLA evaluation of the same controller timed in the same process (side-by-side ratio)
-  run qsf_gpu ${T_QSF:-140} python benchmarks/run.py bench_qsf_full_gpu
+  # compile time against kernel length first (session 6: one 2,000-op kernel compiled in 23 s, 8,000 did not
+  # finish in ~100 s), then the full QSF as kernels of STAGE_OPS operations
+  run scaling 90 python benchmarks/gpu_kernel_scaling.py 12 25 50
+  run qsf_gpu ${T_QSF:-140} env JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} python benchmarks/run.py bench_qsf_full_gpu
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
-  run mc10k_gpu ${T_MC:-170} python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
+  run mc10k_gpu ${T_MC:-170} env JAXAERO_GPU_KERNEL=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
+      python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
-  # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset; 5 seeds cold, seed 0 warm; logs kept)
-  run tth_gpu ${T_TTH:-245} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-5} JAXAERO_TTH_LOGDIR="$W/tth_logs" \
+  # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset; 3 seeds cold, seed 0 warm; logs kept; now with --async-host)
+  run tth_gpu ${T_TTH:-170} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} JAXAERO_TTH_LOGDIR="$W/tth_logs" \
       python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline

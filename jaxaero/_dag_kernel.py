@@ -146,11 +146,41 @@ def pick_block(n: int, block: int = 128) -> int:
     return min(blk, max(16, _next_pow2(n)))
 
 
+def stages(g, outs, stage_ops: int):
+    """Split the live computed nodes, in program order, into consecutive stages of at most ``stage_ops``;
+    returns ``(stages, exports)``: each stage's node ids, and the nodes of each stage that a later stage
+    or an output reads (they cross a kernel boundary through device memory)."""
+    from jaxaero.codegen import _is_sym  # noqa: PLC0415
+
+    live = live_nodes(g, outs)
+    comp = [i for i in range(len(g.ops)) if live[i] and g.ops[i][0] != "in"]
+    st = [comp[a:a + stage_ops] for a in range(0, len(comp), stage_ops)]
+    stage_of = {i: k for k, nodes in enumerate(st) for i in nodes}
+    exports = [set() for _ in st]
+    for k, nodes in enumerate(st):
+        for i in nodes:
+            for a in g.ops[i][1]:
+                if _is_sym(a) and a.i in stage_of and stage_of[a.i] < k:
+                    exports[stage_of[a.i]].add(a.i)
+    for o in outs:
+        for a in np.asarray(o, dtype=object).reshape(-1):
+            if _is_sym(a) and a.i in stage_of:
+                exports[stage_of[a.i]].add(a.i)
+    return st, [sorted(e) for e in exports]
+
+
 def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: int = 128,
-                   interpret: bool = False) -> Callable:
+                   interpret: bool = False, stage_ops: int | None = None) -> Callable:
     """``f(*flat)`` for inputs with one common leading batch axis ``N`` (shapes ``(N, *s_k)``): the DAG
     evaluated per lane, returning ``(N, *s_o)`` outputs. ``mode`` "pallas" or "xla" (module docstring);
-    ``block``: the largest number of lanes per program (:func:`pick_block`)."""
+    ``block``: the largest number of lanes per program (:func:`pick_block`). ``stage_ops``: with
+    "pallas", programs longer than this become a sequence of kernels of at most ``stage_ops``
+    operations each (:func:`stages`), because compile time grows faster than linearly with the length
+    of one kernel; the values crossing a boundary go through device memory."""
+    if stage_ops is not None and mode == "pallas":
+        n_comp = sum(1 for i, l in enumerate(live_nodes(g, outs)) if l and g.ops[i][0] != "in")
+        if n_comp > stage_ops:
+            return _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops)
     if mode not in ("pallas", "xla"):
         raise ValueError(f"mode must be 'pallas' or 'xla', got {mode!r}")
     if block < 1 or block & (block - 1):
@@ -218,6 +248,106 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
         for k, (s, dt) in enumerate(out_specs):
             out.append(from_rows(next(it), n, s, dt) if out_sz[k] > 0 else jnp.zeros((n,) + tuple(s), dt))
         return tuple(out)
+
+    return f
+
+
+def _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops) -> Callable:
+    from jaxaero.codegen import _is_sym  # noqa: PLC0415
+
+    st, exports = stages(g, outs, stage_ops)
+    in_sz = [int(math.prod(sh)) for sh, _ in in_specs]
+    flat_outs = [list(np.asarray(o, dtype=object).reshape(-1)) for o in outs]
+    # each stage's exports grouped by memory dtype: (stage, dtype) -> node ids, one array each
+    groups = []
+    for k, ex in enumerate(exports):
+        by = {}
+        for i in ex:
+            by.setdefault(_mem_dtype(g.ops[i][2]).name, []).append(i)
+        groups.append(sorted(by.items()))
+    where = {}                                     # node -> (index among carried arrays, row)
+    carried = []                                   # (stage, dtype, nodes)
+    for k, gr in enumerate(groups):
+        for dt, nodes in gr:
+            for r, i in enumerate(nodes):
+                where[i] = (len(carried), r)
+            carried.append((k, dt, nodes))
+
+    def f(*flat):
+        from jax.experimental import pallas as pl  # noqa: PLC0415
+
+        n = int(flat[0].shape[0])
+        blk = pick_block(n, block)
+        npad = -(-n // blk) * blk
+        keep = [k for k, sz in enumerate(in_sz) if sz > 0]
+        ins = []
+        for k in keep:
+            a = flat[k].reshape(n, in_sz[k]).astype(_mem_dtype(in_specs[k][1])).T
+            ins.append(jnp.pad(a, ((0, 0), (0, npad - n))) if npad > n else a)
+        arrays = []                                # carried arrays computed so far, in `carried` order
+        kw = {}
+        if not interpret:
+            from jax.experimental.pallas import triton as pltriton  # noqa: PLC0415
+
+            kw["compiler_params"] = pltriton.CompilerParams(num_warps=max(1, blk // 32), num_stages=1)
+        for k, nodes in enumerate(st):
+            mine = [(c, dt, nd) for c, (kk, dt, nd) in enumerate(carried) if kk == k]
+            n_in, n_prev = len(ins), len(arrays)
+
+            def kernel(*refs, nodes=nodes, mine=mine, n_in=n_in, n_prev=n_prev):
+                in_refs, prev_refs, out_refs = refs[:n_in], refs[n_in:n_in + n_prev], refs[n_in + n_prev:]
+                v: dict = {}
+
+                def get(a):
+                    if not _is_sym(a):
+                        return a
+                    if a.i not in v:
+                        op, args, dt = g.ops[a.i]
+                        if op == "in":
+                            kk, j = args
+                            x = in_refs[keep.index(kk)][j, :]
+                        else:                      # computed by an earlier stage
+                            c, r = where[a.i]
+                            x = prev_refs[c][r, :]
+                        v[a.i] = (x != 0) if dt == "bool" else x
+                    return v[a.i]
+
+                for i in nodes:
+                    op, args, dt = g.ops[i]
+                    v[i] = _apply(op, [get(a) for a in args], np.dtype(dt), (blk,))
+                for ref, (_, dt, nd) in zip(out_refs, mine):
+                    for r, i in enumerate(nd):
+                        val = v[i]
+                        ref[r, :] = val.astype(dt) if val.dtype != np.dtype(dt) else val
+
+            spec = lambda rows: pl.BlockSpec((rows, blk), lambda i: (0, i))  # noqa: E731
+            call = pl.pallas_call(
+                kernel,
+                out_shape=[jax.ShapeDtypeStruct((len(nd), npad), np.dtype(dt)) for _, dt, nd in mine],
+                grid=(npad // blk,),
+                in_specs=[spec(a.shape[0]) for a in ins] + [spec(a.shape[0]) for a in arrays],
+                out_specs=[spec(len(nd)) for _, _, nd in mine],
+                interpret=interpret, name=f"jaxaero_dag_stage{k}", **kw)
+            arrays += list(call(*ins, *arrays)) if mine else []
+        # the outputs, assembled from the carried rows, the input rows and constants
+        res = []
+        for o, (sh, dt) in zip(flat_outs, out_specs):
+            rows = []
+            for a in o:
+                if not _is_sym(a):
+                    rows.append(jnp.full((n,), np.asarray(a), dtype=dt))
+                    continue
+                op, args, ndt = g.ops[a.i]
+                if op == "in":
+                    kk, j = args
+                    x = ins[keep.index(kk)][j, :n]
+                else:
+                    c, r = where[a.i]
+                    x = arrays[c][r, :n]
+                x = (x != 0) if ndt == "bool" else x
+                rows.append(x.astype(dt) if x.dtype != np.dtype(dt) else x)
+            res.append(jnp.stack(rows, axis=1).reshape((n,) + tuple(sh)) if rows else jnp.zeros((n,) + tuple(sh), dt))
+        return tuple(res)
 
     return f
 

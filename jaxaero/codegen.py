@@ -755,7 +755,7 @@ class CFunction:
     """
 
     def __init__(self, flat_fun, in_tree, in_specs, out_tree, out_specs, source, n_ops, path, ffi, openmp, name,
-                 threads, lifted=(), graph=None, gpu="pallas", gpu_block=128):
+                 threads, lifted=(), graph=None, gpu="pallas", gpu_block=128, gpu_stage_ops=None):
         self._flat_fun = flat_fun              # flat inputs (explicit, then lifted) -> flat outputs, in JAX
         self._lifted = tuple(lifted)           # closed-over traced values passed as trailing inputs
         self._in_tree, self._in_specs = in_tree, in_specs
@@ -766,6 +766,7 @@ class CFunction:
         self._graph = graph                    # (scalar DAG, output nodes): the GPU kernel's program
         self.gpu = gpu
         self.gpu_block = int(gpu_block)
+        self.gpu_stage_ops = gpu_stage_ops
         self._gpu_fn = None
         self._lib = ctypes.CDLL(path)
         self._c = getattr(self._lib, name)
@@ -864,7 +865,8 @@ class CFunction:
             mode = self.gpu if self.gpu in ("pallas", "xla") else "pallas"
             interpret = self.gpu == "interpret"
             batched = _dag_kernel.batched_kernel(g, outs, self._in_specs, self._out_specs, mode=mode,
-                                                 block=self.gpu_block, interpret=interpret)
+                                                 block=self.gpu_block, interpret=interpret,
+                                                 stage_ops=self.gpu_stage_ops)
             self._gpu_fn = _dag_kernel.vmappable(batched, self._in_specs)
         return self._gpu_fn(*flat)
 
@@ -955,7 +957,8 @@ def _trace_graph(fun, example_args, lift: bool = False):
 
 def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str = "-O2", openmp: bool = True,
                threads: Optional[int] = None, ffi: bool = True, lift_tracers: bool = False,
-               gpu: Optional[str] = None, gpu_block: Optional[int] = None) -> CFunction:
+               gpu: Optional[str] = None, gpu_block: Optional[int] = None,
+               gpu_stage_ops: Optional[int] = None) -> CFunction:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C; see the module docstring.
 
     Args:
@@ -984,6 +987,10 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
         ~100 s), so the 8,284-operation full-SLS QSF is not a Pallas kernel by default.
       gpu_block: the most lanes (batch elements) per Pallas program, a power of 2 >= 32; smaller batches
         use fewer (:func:`jaxaero._dag_kernel.pick_block`). Default ``$JAXAERO_GPU_BLOCK`` or 128.
+      gpu_stage_ops: split a Pallas program longer than this into a sequence of kernels of at most this
+        many operations (:func:`jaxaero._dag_kernel.stages`; values crossing a boundary go through
+        device memory), to bound Triton's compile time. Default ``$JAXAERO_GPU_STAGE_OPS`` or None (one
+        kernel). Not yet measured on a GPU, so ``"auto"`` does not use it.
 
     Raises:
       CodegenError: unsupported primitive, no C compiler, or compilation failure.
@@ -1000,6 +1007,10 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
             raise CodegenError(f"dtype {dt} is not supported (float64, float32, bool, int32, int64)")
     gpu = gpu or os.environ.get("JAXAERO_GPU_KERNEL", "auto")
     gpu_block = int(gpu_block or os.environ.get("JAXAERO_GPU_BLOCK", 128))
+    gpu_stage_ops = gpu_stage_ops or (int(os.environ["JAXAERO_GPU_STAGE_OPS"])
+                                      if os.environ.get("JAXAERO_GPU_STAGE_OPS") else None)
+    if gpu_stage_ops is not None and gpu_stage_ops < 1:
+        raise ValueError(f"gpu_stage_ops must be >= 1, got {gpu_stage_ops}")
     if gpu_block < 32 or gpu_block & (gpu_block - 1):
         raise ValueError(f"gpu_block must be a power of 2 >= 32, got {gpu_block}")
     if gpu not in ("auto", "pallas", "xla", "callback", "interpret"):
@@ -1010,7 +1021,8 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
     g.memo = None                              # construction only; the GPU kernel keeps the node list
     path, ffi, used_omp, cc_s = _build(src, opt, openmp, ffi)
     cf = CFunction(flat_fun, in_tree, in_specs, out_tree, out_specs, src, n_ops, path, ffi, used_omp, name,
-                   int(threads or os.cpu_count() or 1), lifted, graph=(g, outs), gpu=gpu, gpu_block=gpu_block)
+                   int(threads or os.cpu_count() or 1), lifted, graph=(g, outs), gpu=gpu, gpu_block=gpu_block,
+                   gpu_stage_ops=gpu_stage_ops)
     cf.compile_s = time.perf_counter() - t0
     cf.cc_s = cc_s
     return cf

@@ -109,3 +109,23 @@ def test_block_choice_spreads_small_batches():
     assert pick_block(5) == 16 and pick_block(40) == 32
     with pytest.raises(ValueError, match="gpu_block"):
         codegen.c_function(_f, X0, A0, gpu_block=48)
+
+
+@pytest.mark.parametrize("stage_ops", [1, 7, 40])
+def test_staged_kernel_equals_one_kernel(stage_ops):
+    """Split into kernels of at most ``stage_ops`` operations (values crossing a boundary through
+    memory, booleans among them): the same results; and one Triton kernel per stage for CUDA."""
+    from jaxaero import _dag_kernel
+
+    c = codegen.c_function(_f, X0, A0, gpu="interpret", gpu_stage_ops=stage_ops)
+    xs = jnp.asarray(np.random.default_rng(5).normal(size=(19, 3)) * 1.5)
+    _check(jax.jit(jax.vmap(c.gpu_call, (0, None)))(xs, A0), _flat_ref(xs, A0))
+    st, ex = _dag_kernel.stages(*c._graph, stage_ops)
+    assert len(st) == -(-sum(map(len, st)) // stage_ops) and all(len(s) <= stage_ops for s in st)
+    if stage_ops == 40:
+        pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
+        c2 = codegen.c_function(_f, X0, A0, gpu="pallas", gpu_stage_ops=stage_ops)
+        specs = [jax.ShapeDtypeStruct((500,) + s, np.dtype(d)) for s, d in c2._in_specs]
+        exp = jax.export.export(jax.jit(jax.vmap(c2.gpu_call)), platforms=["cuda"], disabled_checks=[
+            jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(*specs)
+        assert exp.mlir_module().count("__gpu$xla.gpu.triton") == len(st) > 1
