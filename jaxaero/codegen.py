@@ -892,7 +892,7 @@ def _have_gpu() -> bool:
     if _GPU_PRESENT is None:
         try:
             _GPU_PRESENT = len(jax.devices("cuda")) > 0
-        except RuntimeError:
+        except Exception:  # noqa: BLE001  (no CUDA platform: RuntimeError in current jax)
             _GPU_PRESENT = False
     return _GPU_PRESENT
 

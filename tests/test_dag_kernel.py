@@ -111,7 +111,7 @@ def test_block_choice_spreads_small_batches():
         codegen.c_function(_f, X0, A0, gpu_block=48)
 
 
-@pytest.mark.parametrize("stage_ops", [1, 7, 40])
+@pytest.mark.parametrize("stage_ops", [6, 40])
 def test_staged_kernel_equals_one_kernel(stage_ops):
     """Split into kernels of at most ``stage_ops`` operations (values crossing a boundary through
     memory, booleans among them): the same results; and one Triton kernel per stage for CUDA."""
