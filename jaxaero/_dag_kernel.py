@@ -37,20 +37,10 @@ __all__ = ["live_nodes", "row_evaluator", "batched_kernel", "vmappable"]
 
 
 def live_nodes(g, outs) -> np.ndarray:
-    """Boolean mask of the graph nodes reachable from the outputs."""
-    from jaxaero.codegen import _is_sym  # noqa: PLC0415
+    """Boolean mask of the graph nodes reachable from the outputs (:func:`jaxaero.codegen.live_nodes`)."""
+    from jaxaero.codegen import live_nodes as live  # noqa: PLC0415
 
-    live = np.zeros(len(g.ops), dtype=bool)
-    stack = [a.i for arr in outs for a in np.asarray(arr, dtype=object).reshape(-1) if _is_sym(a)]
-    while stack:
-        i = stack.pop()
-        if live[i]:
-            continue
-        live[i] = True
-        op, args, _ = g.ops[i]
-        if op != "in":
-            stack.extend(a.i for a in args if _is_sym(a))
-    return live
+    return live(g, outs)
 
 
 _UNARY = {"neg": lax.neg, "sin": lax.sin, "cos": lax.cos, "tan": lax.tan, "asin": lax.asin, "acos": lax.acos,

@@ -490,10 +490,10 @@ def _lit(v, dtype: str) -> str:
     return "((%s)%d)" % (_CTYPE.get(dtype, "int64_t"), int(v))
 
 
-def _emit(g: _Graph, in_specs, out_arrays, out_specs, name: str) -> tuple[str, int]:
-    # liveness from the outputs
+def live_nodes(g: _Graph, outs) -> np.ndarray:
+    """Boolean mask of the graph nodes reachable from the output node arrays ``outs``."""
     live = np.zeros(len(g.ops), dtype=bool)
-    stack = [a.i for arr in out_arrays for a in arr.reshape(-1) if _is_sym(a)]
+    stack = [a.i for arr in outs for a in np.asarray(arr, dtype=object).reshape(-1) if _is_sym(a)]
     while stack:
         i = stack.pop()
         if live[i]:
@@ -502,6 +502,11 @@ def _emit(g: _Graph, in_specs, out_arrays, out_specs, name: str) -> tuple[str, i
         op, args, _ = g.ops[i]
         if op != "in":
             stack.extend(a.i for a in args if _is_sym(a))
+    return live
+
+
+def _emit(g: _Graph, in_specs, out_arrays, out_specs, name: str) -> tuple[str, int]:
+    live = live_nodes(g, out_arrays)
 
     def ref(a, dtype=None):
         if _is_sym(a):
