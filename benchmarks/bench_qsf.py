@@ -190,19 +190,21 @@ def bench_qsf_full_gpu():
         os.environ["JAXAERO_CACHE_DIR"] = tmp
         try:
             t0 = time.perf_counter()
-            # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6);
-            # stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000 here; 0 = one kernel)
+            # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6).
+            # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI) or "pallas" in stages of
+            # $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
+            mode = os.environ.get("JAXAERO_BENCH_GPU_MODE", "cuda")
             so = int(os.environ.get("JAXAERO_GPU_STAGE_OPS", "1000")) or None
-            c32 = ctrl.compiled(jnp.float32, gpu="pallas", gpu_stage_ops=so)
+            c32 = ctrl.compiled(jnp.float32, gpu=mode, gpu_stage_ops=so)
             out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
-            c64 = ctrl.compiled(jnp.float64, gpu="pallas", gpu_stage_ops=so)
+            c64 = ctrl.compiled(jnp.float64, gpu=mode, gpu_stage_ops=so)
         finally:
             if old is None:
                 os.environ.pop("JAXAERO_CACHE_DIR", None)
             else:
                 os.environ["JAXAERO_CACHE_DIR"] = old
-    print(f"# kernel: {c32._cfun.n_ops} scalar ops, max block {c32._cfun.gpu_block}, stages of {so} ops",
-          flush=True)
+    print(f"# kernel: {c32._cfun.n_ops} scalar ops, mode {mode}, nvcc {c32._cfun.nvcc_s:.1f} s, "
+          f"max block {c32._cfun.gpu_block}, stages of {so} ops", flush=True)
 
     def batch(B, dt, seed=0):
         k1, k2 = jax.random.split(jax.random.PRNGKey(seed))

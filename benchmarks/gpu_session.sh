@@ -11,8 +11,8 @@
 #                                          # issue 6 time-to-hover (~9.5 min)
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline (~8 min)
 #
-# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH (s), TTH_SEEDS; STAGE_OPS: operations
-# per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period).
+# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_QSF2 (s), TTH_SEEDS; STAGE_OPS: operations
+# per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period); MC_KERNEL: cuda or pallas.
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
 part=${1:-A}
@@ -41,20 +41,23 @@ if [ "$part" = A ]; then
   run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
 elif [ "$part" = C ]; then
-  # issue 3: the scalar program of the full QSF as Pallas/Triton kernels (goal >= 1e8 evals/s), with the
-  # XLA evaluation of the same controller timed in the same process (side-by-side ratio)
-  # compile time against kernel length first (session 6: one 2,000-op kernel compiled in 23 s, 8,000 did not
-  # finish in ~100 s), then the full QSF as kernels of STAGE_OPS operations
-  run scaling 90 python benchmarks/gpu_kernel_scaling.py 12 25 50
-  run qsf_gpu ${T_QSF:-140} env JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} python benchmarks/run.py bench_qsf_full_gpu
+  # issue 3: the full QSF's scalar program as a GPU kernel (goal >= 1e8 evals/s), with the XLA evaluation of
+  # the same controller timed in the same process (side-by-side ratio). First the nvcc-built CUDA kernel
+  # (XLA FFI; 3.2 s of nvcc for sm_90 on the development machine, where Triton took > 60 s on an H200)
+  run qsf_cuda ${T_QSF:-120} env JAXAERO_BENCH_GPU_MODE=cuda python benchmarks/run.py bench_qsf_full_gpu
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
-  run mc10k_gpu ${T_MC:-170} env JAXAERO_GPU_KERNEL=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
+  run mc10k_gpu ${T_MC:-150} env JAXAERO_GPU_KERNEL=${MC_KERNEL:-cuda} JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
       python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
-  # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset; 3 seeds cold, seed 0 warm; logs kept; now with --async-host)
-  run tth_gpu ${T_TTH:-170} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} JAXAERO_TTH_LOGDIR="$W/tth_logs" \
-      python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
+  # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
+  run tth_gpu ${T_TTH:-150} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
+      JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
+  # the Pallas route: compile time against kernel length (session 6: 2,000 ops in 23 s, 8,000 not in ~100 s),
+  # then the QSF as Pallas kernels of STAGE_OPS operations
+  run scaling 60 python benchmarks/gpu_kernel_scaling.py 12 25
+  run qsf_gpu ${T_QSF2:-90} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
+      python benchmarks/run.py bench_qsf_full_gpu
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
   run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \

@@ -25,8 +25,9 @@ what JAX traced, so the controller is still the one the QSFA computed; nothing i
 5. on a CUDA GPU the same scalar program runs as one Pallas (Triton) kernel with a lane per batch
    element (:mod:`jaxaero._dag_kernel`; ``gpu=`` option): every thread evaluates the whole function with its
    intermediates in registers (or thread-local spills), reading the inputs once and writing the outputs once, and a ``vmap`` of the call (nested
-   ones too) is a single kernel over the batch. (The C library is built too: `.numpy`, `.host` and other
-   platforms use it.)
+   ones too) is a single kernel over the batch. Or (``gpu="cuda"``, :mod:`jaxaero._cuda_kernel`) the C
+   program itself becomes a CUDA kernel built by nvcc and called as an XLA FFI custom call. (The C
+   library is built too: `.numpy`, `.host` and other platforms use it.)
 
 Semantics: IEEE arithmetic in the traced dtype (``double`` for float64, ``float`` for float32), with
 ``-ffp-contract=off`` (no fused multiply-add) so results do not depend on the machine's FMA units;
@@ -788,7 +789,34 @@ class CFunction:
                 jax.ffi.register_ffi_target(self._target, jax.ffi.pycapsule(getattr(self._lib, f"{name}_ffi")),
                                             platform="cpu")
                 _REGISTERED[self._target] = self._lib      # keep the library loaded
+        self._cuda_target = None
+        self.cuda_path, self.nvcc_s = None, float("nan")
+        if self.gpu == "cuda" and _have_gpu():
+            self.build_cuda()
         self._jax = self._make_jax()
+
+    def build_cuda(self, arch: Optional[str] = None) -> str:
+        """Compile the CUDA version (:mod:`jaxaero._cuda_kernel`) with nvcc for ``arch`` (default: the GPU
+        JAX sees) and register it as this function's XLA FFI target on CUDA; returns the library path."""
+        from jaxaero import _cuda_kernel  # noqa: PLC0415
+
+        arch = arch or _cuda_kernel.gpu_arch() or "sm_90"
+        inc = _ffi_include()
+        if inc is None:
+            raise CodegenError("jaxlib's XLA FFI headers were not found (jax.ffi.include_dir())")
+        src = _cuda_kernel.cuda_source(self.source, self.name, self._in_specs, self._out_specs, _PTYPE)
+        try:
+            path, self.nvcc_s = _cuda_kernel.build(src, arch, _cache_dir(), inc)
+        except RuntimeError as e:
+            raise CodegenError(str(e)) from None
+        target = "jaxaero_cu_" + os.path.basename(path)[5:-3]
+        if target not in _REGISTERED:
+            lib = ctypes.CDLL(path)
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, f"{self.name}_cuda_ffi")),
+                                        platform="CUDA")
+            _REGISTERED[target] = lib
+        self.cuda_path, self._cuda_target = path, target
+        return path
 
     # -- host evaluation -------------------------------------------------------------------------
     def _batch_shape(self, flat):
@@ -838,8 +866,12 @@ class CFunction:
         branches = {}
         if by_ffi is not None:
             branches["cpu"] = by_ffi                # the FFI target exists on the CPU only
-        if self.gpu != "callback" and self._graph is not None and _have_gpu():
-            branches["cuda"] = self.gpu_call    # the same program as a GPU kernel
+        if self._cuda_target is not None:         # nvcc-built kernel, XLA FFI on the GPU's stream
+            cu_target = self._cuda_target
+            branches["cuda"] = lambda *flat: tuple(
+                jax.ffi.ffi_call(cu_target, out_sds, vmap_method="broadcast_all")(*flat))
+        elif self.gpu not in ("callback", "cuda") and self._graph is not None and _have_gpu():
+            branches["cuda"] = self.gpu_call    # the same program as a Pallas kernel
         if branches:
             def impl(*flat):
                 return jax.lax.platform_dependent(*flat, default=by_callback, **branches)
@@ -984,7 +1016,10 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
         that build fails, jitted calls go through ``jax.pure_callback`` (slower per call, same values).
       gpu: how jitted calls run on a CUDA GPU: ``"pallas"`` (the scalar program as one Pallas/Triton
         kernel, a lane per batch element, :mod:`jaxaero._dag_kernel`), ``"xla"`` (the same program as
-        XLA row operations), ``"callback"`` (the C code on the host, through ``pure_callback``), or
+        XLA row operations), ``"cuda"`` (the C program as a CUDA kernel built by nvcc, an XLA FFI call on
+        the GPU's stream, :mod:`jaxaero._cuda_kernel`: 3 s of nvcc for the full QSF where Triton took
+        over a minute; built, not yet run on a GPU), ``"callback"`` (the C code on the host, through
+        ``pure_callback``), or
         ``"auto"`` (default, or ``$JAXAERO_GPU_KERNEL``): ``"pallas"`` for programs of at most
         :data:`PALLAS_MAX_OPS` scalar operations, else ``"callback"``. Why the limit: Triton's compile
         time grows faster than linearly with the length of straight-line code (H200, jax 0.11.2: 2,000
@@ -1018,8 +1053,8 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
         raise ValueError(f"gpu_stage_ops must be >= 1, got {gpu_stage_ops}")
     if gpu_block < 32 or gpu_block & (gpu_block - 1):
         raise ValueError(f"gpu_block must be a power of 2 >= 32, got {gpu_block}")
-    if gpu not in ("auto", "pallas", "xla", "callback", "interpret"):
-        raise ValueError(f"gpu must be 'auto', 'pallas', 'xla' or 'callback', got {gpu!r}")
+    if gpu not in ("auto", "pallas", "cuda", "xla", "callback", "interpret"):
+        raise ValueError(f"gpu must be 'auto', 'pallas', 'cuda', 'xla' or 'callback', got {gpu!r}")
     src, n_ops = _emit(g, in_specs, outs, out_specs, name)
     if gpu == "auto":
         gpu = "pallas" if n_ops <= PALLAS_MAX_OPS else "callback"

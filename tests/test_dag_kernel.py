@@ -129,3 +129,23 @@ def test_staged_kernel_equals_one_kernel(stage_ops):
         exp = jax.export.export(jax.jit(jax.vmap(c2.gpu_call)), platforms=["cuda"], disabled_checks=[
             jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(*specs)
         assert exp.mlir_module().count("__gpu$xla.gpu.triton") == len(st) > 1
+
+
+def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
+    """gpu="cuda": nvcc compiles the C program as a kernel with its XLA FFI handler, and a vmapped call on
+    CUDA lowers to one custom call of that target (no GPU needed for either; nvcc is)."""
+    from jaxaero import _cuda_kernel
+
+    if _cuda_kernel.nvcc() is None:
+        pytest.skip("no nvcc on this machine")
+    monkeypatch.setattr(codegen, "_GPU_PRESENT", True)        # as on a GPU machine: build at construction
+    c = codegen.c_function(_f, X0, A0, gpu="cuda")
+    assert c.cuda_path and c._cuda_target and c.nvcc_s >= 0.0
+    specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
+    exp = jax.export.export(jax.jit(jax.vmap(c)), platforms=["cuda"],
+                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(c._cuda_target)])(*specs)
+    txt = exp.mlir_module()
+    assert txt.count(c._cuda_target) == 1 and "pallas" not in txt and "callback" not in txt
+    # the CPU path of the same function is unchanged
+    got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)
+    _check(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))
