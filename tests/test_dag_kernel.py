@@ -98,7 +98,7 @@ def test_cpu_calls_keep_the_ffi_path():
 
 def test_bad_gpu_option_is_named():
     with pytest.raises(ValueError, match="gpu must be"):
-        codegen.c_function(_f, X0, A0, gpu="cuda")
+        codegen.c_function(_f, X0, A0, gpu="rocm")
 
 
 def test_block_choice_spreads_small_batches():
