@@ -37,7 +37,7 @@ def _flat_ref(xs, A):
     return jax.tree_util.tree_leaves(ref)
 
 
-def _check(got, ref):
+def _assert_same(got, ref):
     assert len(got) == len(ref)
     for a, b in zip(got, ref):
         assert a.dtype == b.dtype and a.shape == b.shape
@@ -48,11 +48,11 @@ def test_kernel_equals_traced_function_under_vmap(cf):
     rng = np.random.default_rng(0)
     xs = jnp.asarray(rng.normal(size=(37, 3)) * 1.5)       # 37: a partial last block
     As = jnp.broadcast_to(A0, (37, 3, 3))
-    _check(jax.jit(jax.vmap(cf.gpu_call))(xs, As), _flat_ref(xs, A0))
+    _assert_same(jax.jit(jax.vmap(cf.gpu_call))(xs, As), _flat_ref(xs, A0))
     # an unbatched argument (in_axes None) is broadcast, and the unbatched call works too
-    _check(jax.vmap(cf.gpu_call, (0, None))(xs, A0), _flat_ref(xs, A0))
+    _assert_same(jax.vmap(cf.gpu_call, (0, None))(xs, A0), _flat_ref(xs, A0))
     one = cf.gpu_call(xs[3], A0)
-    _check([o[None] for o in one], _flat_ref(xs[3:4], A0))
+    _assert_same([o[None] for o in one], _flat_ref(xs[3:4], A0))
 
 
 def test_nested_vmap_is_one_kernel_over_the_product(cf):
@@ -61,7 +61,7 @@ def test_nested_vmap_is_one_kernel_over_the_product(cf):
     fn = jax.vmap(jax.vmap(cf.gpu_call, (0, None)), (0, None))
     got = jax.jit(fn)(xs, A0)
     ref = _flat_ref(xs.reshape(24, 3), A0)
-    _check([g.reshape((24,) + g.shape[2:]) for g in got], ref)
+    _assert_same([g.reshape((24,) + g.shape[2:]) for g in got], ref)
     jaxpr = str(jax.make_jaxpr(fn)(xs, A0))
     if cf.gpu == "interpret":
         assert jaxpr.count("pallas_call") == 1
@@ -119,7 +119,7 @@ def test_staged_kernel_equals_one_kernel(stage_ops):
 
     c = codegen.c_function(_f, X0, A0, gpu="interpret", gpu_stage_ops=stage_ops)
     xs = jnp.asarray(np.random.default_rng(5).normal(size=(19, 3)) * 1.5)
-    _check(jax.jit(jax.vmap(c.gpu_call, (0, None)))(xs, A0), _flat_ref(xs, A0))
+    _assert_same(jax.jit(jax.vmap(c.gpu_call, (0, None)))(xs, A0), _flat_ref(xs, A0))
     st, ex = _dag_kernel.stages(*c._graph, stage_ops)
     assert len(st) == -(-sum(map(len, st)) // stage_ops) and all(len(s) <= stage_ops for s in st)
     if stage_ops == 40:
@@ -148,4 +148,4 @@ def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
     assert txt.count(c._cuda_target) == 1 and "pallas" not in txt and "callback" not in txt
     # the CPU path of the same function is unchanged
     got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)
-    _check(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))
+    _assert_same(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))

@@ -133,7 +133,6 @@ class _HostWork:
         self.pools = {}
         self.queues = collections.defaultdict(collections.deque)
         self._pool = lambda kind: self.pools.setdefault(kind, ThreadPoolExecutor(1, thread_name_prefix=kind))
-        self.save_s = 0.0
 
     def submit(self, kind, fn, *args):
         if self.background:
