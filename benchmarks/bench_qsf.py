@@ -12,17 +12,20 @@
 ``sls_track40_c_wall``        s: the 40 s closed loop with the C controller (RK4 plant in XLA)
 ``sls_track40_c_period_wall`` s: the same with ``sim.simulate(backend="c")`` (the whole control period in C)
 ``qsf_full_c_eval_time_1core_f64``  s per evaluation on one core (float64, host batch of 8192)
-``qsf_full_gpu_*``            (GPU only) the same scalar program as one Pallas/Triton kernel, a lane per evaluation
-                              (jaxaero._dag_kernel): ``_build`` (s, trace + scalarise + C, cold cache),
-                              ``_first_call`` (s, Triton compile + run), ``_eval_throughput`` (evals/s, float32,
-                              best batch), ``_eval_throughput_f64``, ``_xla_rows_throughput`` (the same rows as
-                              an XLA graph), ``_max_rel_err`` (against the XLA controller, float64)
+``qsf_full_gpu_*``            (GPU only) the same scalar program as a GPU kernel (nvcc CUDA, Pallas/Triton or XLA rows)
+                              a lane per evaluation: ``_build`` (s, trace + scalarise + C (+ nvcc), cold cache),
+                              ``_first_call`` (s, kernel compile + run), ``_eval_throughput`` (evals/s, float32,
+                              best batch), ``_eval_throughput_f64``, ``_max_rel_err`` (against the XLA
+                              controller, float64); ``$JAXAERO_BENCH_GPU_MODE`` cuda / pallas / xla
 ``lie_taylor_vs_jvp_order6``  ratio: trace size of nested jvp / Taylor mode for L_f^6 of the SLS (the measurement
                               behind using Taylor mode)
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 import time
 
 import jax
@@ -33,6 +36,21 @@ from benchmarks._util import QUICK, block, on_gpu, timeit
 
 def _x64():
     jax.config.update("jax_enable_x64", True)
+
+
+@contextlib.contextmanager
+def _cold_codegen_cache():
+    """An empty ``$JAXAERO_CACHE_DIR`` for the block, so generated-code compile times are measured."""
+    old = os.environ.get("JAXAERO_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["JAXAERO_CACHE_DIR"] = tmp
+        try:
+            yield
+        finally:
+            if old is None:
+                os.environ.pop("JAXAERO_CACHE_DIR", None)
+            else:
+                os.environ["JAXAERO_CACHE_DIR"] = old
 
 
 def bench_qsf_full():
@@ -91,8 +109,6 @@ def bench_sls_track40():
 
 def bench_qsf_full_c():
     _x64()
-    import os  # noqa: PLC0415
-    import tempfile  # noqa: PLC0415
 
     from jaxaero import codegen
     from jaxaero.control import qsf
@@ -103,79 +119,69 @@ def bench_qsf_full_c():
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
     out = []
-    old = os.environ.get("JAXAERO_CACHE_DIR")
-    with tempfile.TemporaryDirectory() as tmp:           # cold cache: the compile time is measured
-        os.environ["JAXAERO_CACHE_DIR"] = tmp
-        try:
-            t0 = time.perf_counter()
-            c64 = ctrl.compiled(jnp.float64)
-            out.append(("qsf_full_c_compile", time.perf_counter() - t0, "s"))
-            out.append(("qsf_full_c_ops", c64._cfun.n_ops, "scalar ops"))
-            c32 = ctrl.compiled(jnp.float32)
-        finally:
-            if old is None:
-                os.environ.pop("JAXAERO_CACHE_DIR", None)
+    with _cold_codegen_cache():                          # the compile time is measured
+        t0 = time.perf_counter()
+        c64 = ctrl.compiled(jnp.float64)
+        out.append(("qsf_full_c_compile", time.perf_counter() - t0, "s"))
+        out.append(("qsf_full_c_ops", c64._cfun.n_ops, "scalar ops"))
+        c32 = ctrl.compiled(jnp.float32)
+    x = jnp.zeros(16) + 0.01
+    yd = jnp.zeros((4, 7))
+    fn = jax.jit(lambda x, yd: c64(x, yd))
+    block(fn(x, yd))
+    out.append(("qsf_full_c_eval_latency", timeit(fn, x, yd, repeat=5, number=50), "s"))
+    xs, ys, ss = np.asarray(x), np.asarray(yd), np.zeros(4)
+    host = c64._cfun.host
+    out.append(("qsf_full_c_host_latency", timeit(lambda: host(xs, ys, ss), repeat=5, number=200), "s"))
+    best32 = best64 = 0.0
+    for B in ([256] if QUICK else [1024, 8192, 65536]):
+        for dt, cc in ((jnp.float32, c32), (jnp.float64, c64)):
+            X = (0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16))).astype(dt)
+            Yd = jnp.zeros((B, 4, 7), dt)
+            fb = jax.jit(jax.vmap(lambda x, yd, cc=cc: cc(x, yd)))
+            r = B / timeit(fb, X, Yd, repeat=3)
+            if dt == jnp.float32:
+                best32 = max(best32, r)
             else:
-                os.environ["JAXAERO_CACHE_DIR"] = old
-        x = jnp.zeros(16) + 0.01
-        yd = jnp.zeros((4, 7))
-        fn = jax.jit(lambda x, yd: c64(x, yd))
-        block(fn(x, yd))
-        out.append(("qsf_full_c_eval_latency", timeit(fn, x, yd, repeat=5, number=50), "s"))
-        xs, ys, ss = np.asarray(x), np.asarray(yd), np.zeros(4)
-        host = c64._cfun.host
-        out.append(("qsf_full_c_host_latency", timeit(lambda: host(xs, ys, ss), repeat=5, number=200), "s"))
-        best32 = best64 = 0.0
-        for B in ([256] if QUICK else [1024, 8192, 65536]):
-            for dt, cc in ((jnp.float32, c32), (jnp.float64, c64)):
-                X = (0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16))).astype(dt)
-                Yd = jnp.zeros((B, 4, 7), dt)
-                fb = jax.jit(jax.vmap(lambda x, yd, cc=cc: cc(x, yd)))
-                r = B / timeit(fb, X, Yd, repeat=3)
-                if dt == jnp.float32:
-                    best32 = max(best32, r)
-                else:
-                    best64 = max(best64, r)
-        out += [("qsf_full_c_eval_throughput", best32, "evals/s"),
-                ("qsf_full_c_eval_throughput_f64", best64, "evals/s")]
-        # one core, float64, host batch: the per-evaluation cost to compare with the thesis's C++ (3.7 us)
-        B1 = 256 if QUICK else 8192
-        X1 = np.asarray(0.01 * jax.random.normal(jax.random.PRNGKey(1), (B1, 16)))
-        Y1, S1 = np.zeros((B1, 4, 7)), np.zeros((B1, 4))
-        n_thr = c64._cfun.threads
-        c64._cfun.threads = 1
-        try:
-            t1 = timeit(lambda: host(X1, Y1, S1), repeat=5)
-        finally:
-            c64._cfun.threads = n_thr
-        out.append(("qsf_full_c_eval_time_1core_f64", t1 / B1, "s"))
-        # the 40 s figure-8 closed loop with the C controller
-        from jaxaero import sim
-        from jaxaero.scenarios import ch3
+                best64 = max(best64, r)
+    out += [("qsf_full_c_eval_throughput", best32, "evals/s"),
+            ("qsf_full_c_eval_throughput_f64", best64, "evals/s")]
+    # one core, float64, host batch: the per-evaluation cost to compare with the thesis's C++ (3.7 us)
+    B1 = 256 if QUICK else 8192
+    X1 = np.asarray(0.01 * jax.random.normal(jax.random.PRNGKey(1), (B1, 16)))
+    Y1, S1 = np.zeros((B1, 4, 7)), np.zeros((B1, 4))
+    n_thr = c64._cfun.threads
+    c64._cfun.threads = 1
+    try:
+        t1 = timeit(lambda: host(X1, Y1, S1), repeat=5)
+    finally:
+        c64._cfun.threads = n_thr
+    out.append(("qsf_full_c_eval_time_1core_f64", t1 / B1, "s"))
+    # the 40 s figure-8 closed loop with the C controller
+    from jaxaero import sim
+    from jaxaero.scenarios import ch3
 
-        T = 4.0 if QUICK else 40.0
-        scn = ch3.tracking(False, t_final=T)
-        cq = ch3.make_qsf(scn, "QSF1").compiled()
-        c = cq.controller(scn.reference, scn.control_dt)
-        f = ch3.plant(scn)
-        run = jax.jit(lambda x0: sim.simulate(f, c, x0, T, scn.dt, control_dt=scn.control_dt).x_final)
-        x0 = jnp.asarray(scn.x0)
-        block(run(x0))
-        out.append(("sls_track40_c_wall" if not QUICK else "sls_track4_c_wall", timeit(run, x0, repeat=2), "s"))
-        # the whole control period (reference derivatives, QSF, integral state, RK4 step) as one C call
-        c2 = ch3.make_qsf(scn, "QSF1").controller(scn.reference, scn.control_dt)
-        run2 = jax.jit(lambda x0: sim.simulate(f, c2, x0, T, scn.dt, control_dt=scn.control_dt, backend="c").x_final)
-        block(run2(x0))
-        out.append(("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall",
-                    timeit(run2, x0, repeat=2), "s"))
+    T = 4.0 if QUICK else 40.0
+    scn = ch3.tracking(False, t_final=T)
+    cq = ch3.make_qsf(scn, "QSF1").compiled()
+    c = cq.controller(scn.reference, scn.control_dt)
+    f = ch3.plant(scn)
+    run = jax.jit(lambda x0: sim.simulate(f, c, x0, T, scn.dt, control_dt=scn.control_dt).x_final)
+    x0 = jnp.asarray(scn.x0)
+    block(run(x0))
+    out.append(("sls_track40_c_wall" if not QUICK else "sls_track4_c_wall", timeit(run, x0, repeat=2), "s"))
+    # the whole control period (reference derivatives, QSF, integral state, RK4 step) as one C call
+    c2 = ch3.make_qsf(scn, "QSF1").controller(scn.reference, scn.control_dt)
+    run2 = jax.jit(lambda x0: sim.simulate(f, c2, x0, T, scn.dt, control_dt=scn.control_dt, backend="c").x_final)
+    block(run2(x0))
+    out.append(("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall",
+                timeit(run2, x0, repeat=2), "s"))
     return out
 
 
 def bench_qsf_full_gpu():
     """The generated scalar program as a GPU kernel (issue 3's H100 goal, >= 1e8 evals/s)."""
     _x64()
-    import os  # noqa: PLC0415
-    import tempfile  # noqa: PLC0415
 
     from jaxaero.control import qsf
     from jaxaero.models import sls
@@ -185,24 +191,16 @@ def bench_qsf_full_gpu():
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
     out = []
-    old = os.environ.get("JAXAERO_CACHE_DIR")
-    with tempfile.TemporaryDirectory() as tmp:
-        os.environ["JAXAERO_CACHE_DIR"] = tmp
-        try:
-            t0 = time.perf_counter()
-            # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6).
-            # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI) or "pallas" in stages of
-            # $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
-            mode = os.environ.get("JAXAERO_BENCH_GPU_MODE", "cuda")
-            so = int(os.environ.get("JAXAERO_GPU_STAGE_OPS", "1000")) or None
-            c32 = ctrl.compiled(jnp.float32, gpu=mode, gpu_stage_ops=so)
-            out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
-            c64 = ctrl.compiled(jnp.float64, gpu=mode, gpu_stage_ops=so)
-        finally:
-            if old is None:
-                os.environ.pop("JAXAERO_CACHE_DIR", None)
-            else:
-                os.environ["JAXAERO_CACHE_DIR"] = old
+    # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6).
+    # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI), "xla" (the same rows as an XLA
+    # graph) or "pallas" in stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
+    mode = os.environ.get("JAXAERO_BENCH_GPU_MODE", "cuda")
+    so = int(os.environ.get("JAXAERO_GPU_STAGE_OPS", "1000")) or None
+    with _cold_codegen_cache():
+        t0 = time.perf_counter()
+        c32 = ctrl.compiled(jnp.float32, gpu=mode, gpu_stage_ops=so)
+        out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
+        c64 = ctrl.compiled(jnp.float64, gpu=mode, gpu_stage_ops=so)
     print(f"# kernel: {c32._cfun.n_ops} scalar ops, mode {mode}, nvcc {c32._cfun.nvcc_s:.1f} s, "
           f"max block {c32._cfun.gpu_block}, stages of {so} ops", flush=True)
 
@@ -247,28 +245,6 @@ def bench_qsf_full_gpu():
     out += [("qsf_full_gpu_xla_baseline_throughput", r_xla, "evals/s"),
             ("qsf_full_gpu_kernel_over_xla", best32 / r_xla, "ratio")]
     return out
-
-
-def bench_qsf_full_gpu_xla():
-    """The same scalar rows as an ordinary XLA graph on the GPU (what XLA's fusion makes of them)."""
-    _x64()
-    from jaxaero.control import qsf
-    from jaxaero.models import sls
-
-    if not on_gpu():
-        return []
-    ctrl = qsf.full_system_qsf(sls.SLSParams.table_3_1(), qsf.sls_full_lqr_gain())
-    x32 = ctrl.compiled(jnp.float32, gpu="xla")
-    fb = jax.jit(jax.vmap(lambda x, yd: x32(x, yd)))
-    best = 0.0
-    for B in ([4096] if QUICK else [1 << 18, 1 << 20]):
-        X = 0.05 * jax.random.normal(jax.random.PRNGKey(0), (B, 16), jnp.float32)
-        Yd = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (B, 4, 7), jnp.float32)
-        t1 = time.perf_counter()
-        block(fb(X, Yd))
-        print(f"# xla rows B={B}: first call {time.perf_counter() - t1:.1f} s", flush=True)
-        best = max(best, B / timeit(fb, X, Yd, repeat=3))
-    return [("qsf_full_gpu_xla_rows_throughput", best, "evals/s")]
 
 
 def bench_lie_modes():

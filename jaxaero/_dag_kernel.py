@@ -81,7 +81,7 @@ def _apply(op: str, vals: list, dt, shape):
     raise NotImplementedError(f"no GPU kernel operation for DAG node '{op}'")
 
 
-def row_evaluator(g, outs, in_specs, out_specs) -> Callable:
+def row_evaluator(g, outs, out_specs) -> Callable:
     """``evaluate(rows, shape) -> out_rows``: the DAG on vectors of ``shape``. ``rows[k][j]`` is element
     ``j`` (C order) of input ``k``; the result lists, per output, its elements in C order."""
     from jaxaero.codegen import _is_sym  # noqa: PLC0415
@@ -119,6 +119,29 @@ def _mem_dtype(dt: str):
 
 def _next_pow2(n: int) -> int:
     return 1 << max(0, (int(n) - 1).bit_length())
+
+
+def _input_rows(flat, in_specs, n: int, npad: int):
+    """``(keep, rows)``: the non-empty inputs, each as a state-major ``(size_k, npad)`` array in its memory
+    dtype (booleans as int32), zero-padded to ``npad`` lanes."""
+    keep, rows = [], []
+    for k, (sh, dt) in enumerate(in_specs):
+        sz = int(math.prod(sh))
+        if sz == 0:
+            continue
+        a = flat[k].reshape(n, sz).astype(_mem_dtype(dt)).T
+        keep.append(k)
+        rows.append(jnp.pad(a, ((0, 0), (0, npad - n))) if npad > n else a)
+    return keep, rows
+
+
+def _triton_params(blk: int, interpret: bool) -> dict:
+    """``pallas_call`` keyword arguments selecting the Triton lowering: one lane per thread."""
+    if interpret:
+        return {}
+    from jax.experimental.pallas import triton as pltriton  # noqa: PLC0415
+
+    return {"compiler_params": pltriton.CompilerParams(num_warps=max(1, blk // 32), num_stages=1)}
 
 
 #: programs a batch should at least be split into before the block shrinks (2 per SM of an H100)
@@ -167,22 +190,17 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
     "pallas", programs longer than this become a sequence of kernels of at most ``stage_ops``
     operations each (:func:`stages`), because compile time grows faster than linearly with the length
     of one kernel; the values crossing a boundary go through device memory."""
-    if stage_ops is not None and mode == "pallas":
-        n_comp = sum(1 for i, l in enumerate(live_nodes(g, outs)) if l and g.ops[i][0] != "in")
-        if n_comp > stage_ops:
-            return _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops)
     if mode not in ("pallas", "xla"):
         raise ValueError(f"mode must be 'pallas' or 'xla', got {mode!r}")
     if block < 1 or block & (block - 1):
         raise ValueError(f"block must be a power of 2, got {block}")
-    evaluate = row_evaluator(g, outs, in_specs, out_specs)
+    if stage_ops is not None and mode == "pallas":
+        n_comp = sum(1 for i, l in enumerate(live_nodes(g, outs)) if l and g.ops[i][0] != "in")
+        if n_comp > stage_ops:
+            return _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops)
+    evaluate = row_evaluator(g, outs, out_specs)
     in_sz = [int(math.prod(s)) for s, _ in in_specs]
     out_sz = [int(math.prod(s)) for s, _ in out_specs]
-
-    def to_rows(a, sz, dt, npad):
-        n = a.shape[0]
-        a = a.reshape(n, sz).astype(_mem_dtype(dt)).T
-        return jnp.pad(a, ((0, 0), (0, npad - n))) if npad > n else a
 
     def from_rows(r, n, s, dt):
         r = r[:, :n].T.reshape((n,) + tuple(s))
@@ -202,8 +220,7 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
 
         blk = pick_block(n, block)
         npad = -(-n // blk) * blk
-        keep = [k for k, sz in enumerate(in_sz) if sz > 0]
-        ins = [to_rows(flat[k], in_sz[k], in_specs[k][1], npad) for k in keep]
+        keep, ins = _input_rows(flat, in_specs, n, npad)
         okeep = [k for k, sz in enumerate(out_sz) if sz > 0]
         n_in = len(ins)
 
@@ -221,18 +238,13 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
                 for j, val in enumerate(res[k]):
                     r[j, :] = val.astype(mdt) if val.dtype != mdt else val
 
-        kw = {}
-        if not interpret:
-            from jax.experimental.pallas import triton as pltriton  # noqa: PLC0415
-
-            kw["compiler_params"] = pltriton.CompilerParams(num_warps=max(1, blk // 32), num_stages=1)
         call = pl.pallas_call(
             kernel,
             out_shape=[jax.ShapeDtypeStruct((out_sz[k], npad), _mem_dtype(out_specs[k][1])) for k in okeep],
             grid=(npad // blk,),
             in_specs=[pl.BlockSpec((in_sz[k], blk), lambda i: (0, i)) for k in keep],
             out_specs=[pl.BlockSpec((out_sz[k], blk), lambda i: (0, i)) for k in okeep],
-            interpret=interpret, name="jaxaero_dag", **kw)
+            interpret=interpret, name="jaxaero_dag", **_triton_params(blk, interpret))
         res = call(*ins)
         out, it = [], iter(res)
         for k, (s, dt) in enumerate(out_specs):
@@ -246,7 +258,6 @@ def _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops) ->
     from jaxaero.codegen import _is_sym  # noqa: PLC0415
 
     st, exports = stages(g, outs, stage_ops)
-    in_sz = [int(math.prod(sh)) for sh, _ in in_specs]
     flat_outs = [list(np.asarray(o, dtype=object).reshape(-1)) for o in outs]
     # each stage's exports grouped by memory dtype: (stage, dtype) -> node ids, one array each
     groups = []
@@ -269,17 +280,9 @@ def _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops) ->
         n = int(flat[0].shape[0])
         blk = pick_block(n, block)
         npad = -(-n // blk) * blk
-        keep = [k for k, sz in enumerate(in_sz) if sz > 0]
-        ins = []
-        for k in keep:
-            a = flat[k].reshape(n, in_sz[k]).astype(_mem_dtype(in_specs[k][1])).T
-            ins.append(jnp.pad(a, ((0, 0), (0, npad - n))) if npad > n else a)
+        keep, ins = _input_rows(flat, in_specs, n, npad)
         arrays = []                                # carried arrays computed so far, in `carried` order
-        kw = {}
-        if not interpret:
-            from jax.experimental.pallas import triton as pltriton  # noqa: PLC0415
-
-            kw["compiler_params"] = pltriton.CompilerParams(num_warps=max(1, blk // 32), num_stages=1)
+        kw = _triton_params(blk, interpret)
         for k, nodes in enumerate(st):
             mine = [(c, dt, nd) for c, (kk, dt, nd) in enumerate(carried) if kk == k]
             n_in, n_prev = len(ins), len(arrays)
@@ -342,7 +345,7 @@ def _staged_kernel(g, outs, in_specs, out_specs, block, interpret, stage_ops) ->
     return f
 
 
-def vmappable(batched: Callable, in_specs, nb: int = 0) -> Callable:
+def vmappable(batched: Callable, nb: int = 0) -> Callable:
     """``batched`` (one leading batch axis) as a function of unbatched arguments whose ``vmap`` is one
     batched call: a ``custom_vmap`` whose rule moves to ``nb + 1`` leading axes, so nested ``vmap`` s
     also end in a single kernel over the product of the batch sizes."""
@@ -358,7 +361,7 @@ def vmappable(batched: Callable, in_specs, nb: int = 0) -> Callable:
     @f.def_vmap
     def rule(axis_size, in_batched, *flat):
         flat = [a if b else jnp.broadcast_to(a, (axis_size,) + a.shape) for a, b in zip(flat, in_batched)]
-        outs = vmappable(batched, in_specs, nb + 1)(*flat)
+        outs = vmappable(batched, nb + 1)(*flat)
         return outs, tuple(True for _ in outs)
 
     return f

@@ -904,7 +904,7 @@ class CFunction:
             batched = _dag_kernel.batched_kernel(g, outs, self._in_specs, self._out_specs, mode=mode,
                                                  block=self.gpu_block, interpret=interpret,
                                                  stage_ops=self.gpu_stage_ops)
-            self._gpu_fn = _dag_kernel.vmappable(batched, self._in_specs)
+            self._gpu_fn = _dag_kernel.vmappable(batched)
         return self._gpu_fn(*flat)
 
     def __call__(self, *args):
