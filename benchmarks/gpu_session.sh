@@ -6,12 +6,12 @@
 #
 #     bash benchmarks/gpu_session.sh A     # issue 6: time-to-hover (gpu preset), then the thesis study (~9 min)
 #     bash benchmarks/gpu_session.sh B     # issues 3, 8: QSF throughput, Monte-Carlo rate (~6 min)
-#     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernel (jaxaero._dag_kernel):
-#                                          # kernel compile scaling, QSF kernel throughput, the 10k QSF_0 study;
-#                                          # issue 6 time-to-hover (~9.5 min)
-#     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline (~8 min)
+#     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernels (nvcc, then Pallas):
+#                                          # QSF kernel throughput, the 10k QSF_0 study; issue 6 time-to-hover (~9 min)
+#     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline,
+#                                          # Pallas compile time against kernel length (~9 min)
 #
-# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_QSF2 (s), TTH_SEEDS; STAGE_OPS: operations
+# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_TTH2, T_QSF2 (s), TTH_SEEDS; STAGE_OPS: operations
 # per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period); MC_KERNEL: cuda or pallas.
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
@@ -51,12 +51,15 @@ elif [ "$part" = C ]; then
       python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
   # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
-  run tth_gpu ${T_TTH:-150} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
+  run tth_gpu ${T_TTH:-110} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
       JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
-  # the Pallas route: compile time against kernel length (session 6: 2,000 ops in 23 s, 8,000 not in ~100 s),
-  # then the QSF as Pallas kernels of STAGE_OPS operations
-  run scaling 60 python benchmarks/gpu_kernel_scaling.py 12 25
-  run qsf_gpu ${T_QSF2:-90} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
+  # the same without XLA's GEMM autotuning (64-wide MLPs: autotuning is compile time spent on nothing)
+  run tth_gpu_noat ${T_TTH2:-80} env XLA_FLAGS=--xla_gpu_autotune_level=0 JAXAERO_TTH_PRESET=gpu \
+      JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=2 JAXAERO_TTH_LOGDIR="$W/tth_logs_noat" \
+      python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu_noat.txt"
+  # the Pallas route, the QSF as Pallas kernels of STAGE_OPS operations (session 6: one 2,000-op kernel
+  # compiled in 23 s, 8,000 ops not in ~100 s; gpu_kernel_scaling.py in part E measures the curve)
+  run qsf_gpu ${T_QSF2:-60} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
       python benchmarks/run.py bench_qsf_full_gpu
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
@@ -64,6 +67,7 @@ elif [ "$part" = E ]; then
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
   run rate_c 90 python -m jaxaero.studies.sls rate --kind QSF_0 --n 5000 --t-final 20 --integral scaled --backend c
   run qsf_xla 110 python benchmarks/run.py bench_qsf_full
+  run scaling 60 python benchmarks/gpu_kernel_scaling.py 12 25
 else
   # issue 3: qsf_full_eval_throughput on the GPU (goal >= 1e8 evals/s; batches up to 2^20)
   run qsf 240 python benchmarks/run.py bench_qsf_full
