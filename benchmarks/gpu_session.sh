@@ -53,8 +53,8 @@ elif [ "$part" = C ]; then
   # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
   run tth_gpu ${T_TTH:-110} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
       JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
-  # the same without XLA's GEMM autotuning (64-wide MLPs: autotuning is compile time spent on nothing)
-  run tth_gpu_noat ${T_TTH2:-80} env XLA_FLAGS=--xla_gpu_autotune_level=0 JAXAERO_TTH_PRESET=gpu \
+  # the same without XLA's GEMM autotuning and Triton GEMM fusions (64-wide MLPs: compile time spent on nothing)
+  run tth_gpu_noat ${T_TTH2:-80} env XLA_FLAGS="--xla_gpu_autotune_level=0 --xla_gpu_enable_triton_gemm=false" JAXAERO_TTH_PRESET=gpu \
       JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=2 JAXAERO_TTH_LOGDIR="$W/tth_logs_noat" \
       python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu_noat.txt"
   # the Pallas route, the QSF as Pallas kernels of STAGE_OPS operations (session 6: one 2,000-op kernel
