@@ -11,7 +11,7 @@
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline,
 #                                          # Pallas compile time against kernel length (~9 min)
 #
-# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_TTH2, T_QSF2 (s), TTH_SEEDS; STAGE_OPS: operations
+# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_TTH2, T_QSF2 (s), TTH_SEEDS; MC_CHUNK; STAGE_OPS: operations
 # per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period); MC_KERNEL: cuda or pallas.
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
@@ -48,7 +48,7 @@ elif [ "$part" = C ]; then
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
   run mc10k_gpu ${T_MC:-150} env JAXAERO_GPU_KERNEL=${MC_KERNEL:-cuda} JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
-      python -m jaxaero.studies.sls mc --n 10000 --chunk 2500 --integral scaled --kinds QSF_0 \
+      python -m jaxaero.studies.sls mc --n 10000 --chunk ${MC_CHUNK:-5000} --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
   # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
   run tth_gpu ${T_TTH:-110} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
