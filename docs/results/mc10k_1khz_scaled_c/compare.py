@@ -2,6 +2,7 @@
 (this directory, ``--backend c``) and in XLA (``../mc10k_1khz_scaled``, the chunks it has).
 
     python docs/results/mc10k_1khz_scaled_c/compare.py > docs/results/mc10k_1khz_scaled_c/c_vs_xla.json
+    python docs/results/mc10k_1khz_scaled_c/compare.py A B    # any two such study directories (A as "c")
 
 Both studies draw rollout ``i`` from ``fold_in(PRNGKey(0), i)``, so the samples must be identical
 (checked); the controllers are the same to rounding, so the classifications should agree except where a
@@ -27,8 +28,9 @@ def load(d):
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-c = load(HERE)
-x = load(os.path.join(HERE, "..", "mc10k_1khz_scaled"))
+a, b = (sys.argv[1:3] if len(sys.argv) >= 3 else (HERE, os.path.join(HERE, "..", "mc10k_1khz_scaled")))
+c = load(a)
+x = load(b)
 n = min(len(c["m:diverged"]), len(x["m:diverged"]))
 if n == 0:
     sys.exit("no overlapping chunks")
@@ -48,6 +50,7 @@ sx, ox = cls(x)
 both = sc & sx
 rel = np.abs(c["m:rmse"][:n][both] - x["m:rmse"][:n][both]) / np.maximum(np.abs(x["m:rmse"][:n][both]), 1e-300)
 res = {
+    "a": os.path.relpath(a, HERE), "b": os.path.relpath(b, HERE),
     "n_paired": int(n),
     "samples_identical": True,
     "stable_c": int(sc.sum()), "stable_xla": int(sx.sum()),
