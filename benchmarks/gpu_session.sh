@@ -11,7 +11,7 @@
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline,
 #                                          # Pallas compile time against kernel length (~9 min)
 #
-# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_TTH2, T_QSF2 (s), TTH_SEEDS; MC_CHUNK; STAGE_OPS: operations
+# Part C's time limits can be cut for a short lease: T_QSF, T_MC, T_TTH, T_OPTS, T_TTH2, T_QSF2 (s), TTH_SEEDS; MC_CHUNK; STAGE_OPS: operations
 # per Pallas kernel for the long programs (the QSF, the Monte-Carlo control period); MC_KERNEL: cuda or pallas.
 # Needs only jax (preinstalled there) and this checkout (PYTHONPATH); no mujoco.
 set -u
@@ -51,15 +51,17 @@ elif [ "$part" = C ]; then
       python -m jaxaero.studies.sls mc --n 10000 --chunk ${MC_CHUNK:-5000} --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
   # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
-  run tth_gpu ${T_TTH:-110} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
+  run tth_gpu ${T_TTH:-100} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
       JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu.txt"
-  # the same without XLA's GEMM autotuning and Triton GEMM fusions (64-wide MLPs: compile time spent on nothing)
-  run tth_gpu_noat ${T_TTH2:-80} env XLA_FLAGS="--xla_gpu_autotune_level=0 --xla_gpu_enable_triton_gemm=false" JAXAERO_TTH_PRESET=gpu \
+  # the training chunk's compile time under XLA:GPU options (GEMM autotuning, Triton GEMM fusions, LLVM level)
+  run ppo_opts ${T_OPTS:-50} python benchmarks/ppo_compile_options.py
+  # time-to-hover without XLA's GEMM autotuning and Triton GEMM fusions (64-wide MLPs: compile time spent on nothing)
+  run tth_gpu_noat ${T_TTH2:-70} env XLA_FLAGS="--xla_gpu_autotune_level=0 --xla_gpu_enable_triton_gemm=false" JAXAERO_TTH_PRESET=gpu \
       JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=2 JAXAERO_TTH_LOGDIR="$W/tth_logs_noat" \
       python benchmarks/bench_ppo.py --only hover --out "$W/tth_gpu_noat.txt"
   # the Pallas route, the QSF as Pallas kernels of STAGE_OPS operations (session 6: one 2,000-op kernel
   # compiled in 23 s, 8,000 ops not in ~100 s; gpu_kernel_scaling.py in part E measures the curve)
-  run qsf_gpu ${T_QSF2:-60} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
+  run qsf_gpu ${T_QSF2:-40} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
       python benchmarks/run.py bench_qsf_full_gpu
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
