@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
+
+if __name__ == "__main__" and __package__ is None:  # `python benchmarks/ppo_compile_options.py`
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 CPU_SETS = [{}, {"xla_backend_optimization_level": 0}, {"xla_llvm_disable_expensive_passes": True}]
 GPU_SETS = [{}, {"xla_gpu_autotune_level": 0},
@@ -32,11 +37,11 @@ def main(argv=None) -> int:
 
     import jax  # noqa: PLC0415
 
+    from benchmarks.run import device_header  # noqa: PLC0415
     from jaxaero.rl import ppo  # noqa: PLC0415
 
     backend = jax.default_backend()
-    d = jax.devices()[0]
-    print(f"# device: {backend} x{jax.device_count()} ({getattr(d, 'device_kind', d.platform)}); jax {jax.__version__}")
+    print(device_header(), flush=True)
     preset = args.preset or ("fast" if backend == "cpu" else "gpu")
     sets = [json.loads(o) for o in args.options] if args.options else (CPU_SETS if backend == "cpu" else GPU_SETS)
     train = ppo.make_train(ppo.preset(preset, "rc"))
