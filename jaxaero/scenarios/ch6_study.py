@@ -401,10 +401,11 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
     for rew, v in r["v_avg"].items():
         v = np.asarray(v)
         it = np.arange(1, v.shape[1] + 1)
-        ax.plot(it, v.mean(0), label=f"{rew} (mean of {v.shape[0]} seeds)")
+        ax.plot(it, v.mean(0), label=rew if v.shape[0] == 1 else f"{rew} (mean of {v.shape[0]} seeds)")
         ax.fill_between(it, v.min(0), v.max(0), alpha=0.2)
     ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True); ax.legend()
-    ax.set_title(f"Fig. 6.5: V_avg per reward, {preset} preset, seeds 0..{n_seeds - 1} (band: min-max)")
+    ax.set_title(f"Fig. 6.5: V_avg per reward, {preset} preset, "
+                 + ("seed 0" if n_seeds == 1 else f"seeds 0..{n_seeds - 1} (band: min-max)"))
     fig.tight_layout(); fig.savefig(out / f"fig6_5_vavg_rewards{suffix}.png", dpi=100); plt.close(fig)
     written.append(f"fig6_5_vavg_rewards{suffix}.png")
 
