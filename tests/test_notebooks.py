@@ -18,8 +18,7 @@ def test_notebook_runs(path, tmp_path):
     os.environ["JAXAERO_QUICK"] = "1"
     os.environ["MPLBACKEND"] = "Agg"
     # the kernel is a new process: it finds this checkout's jaxaero even where it is not pip-installed
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        [str(NB_DIR.parent)] + ([env_before["PYTHONPATH"]] if env_before.get("PYTHONPATH") else []))
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(NB_DIR.parent), env_before.get("PYTHONPATH")]))
     try:
         client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                          resources={"metadata": {"path": str(tmp_path)}})

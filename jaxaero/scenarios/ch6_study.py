@@ -397,7 +397,6 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
     written = []
     preset = r.get("preset", PRESET)
     seeds = list(r.get("seeds", REWARD_SEEDS))
-    n_seeds = len(seeds)
     fig, ax = plt.subplots(figsize=(7, 4))
     for rew, v in r["v_avg"].items():
         v = np.asarray(v)
@@ -406,7 +405,7 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
         ax.fill_between(it, v.min(0), v.max(0), alpha=0.2)
     ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True); ax.legend()
     ax.set_title(f"Fig. 6.5: V_avg per reward, {preset} preset, "
-                 + (f"seed {seeds[0]}" if n_seeds == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)"))
+                 + (f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)"))
     fig.tight_layout(); fig.savefig(out / f"fig6_5_vavg_rewards{suffix}.png", dpi=100); plt.close(fig)
     written.append(f"fig6_5_vavg_rewards{suffix}.png")
 
