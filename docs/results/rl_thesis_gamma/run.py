@@ -1,0 +1,69 @@
+"""Does the thesis preset's discount explain its drift?  (docs/results/rl.md, section 6.2b)
+
+The thesis preset acts every 1 ms with gamma = 0.99: the discounted return looks 1 / (1 - gamma) =
+100 steps = 0.1 s ahead. A tilt held for 0.1 s moves the vehicle by about g * theta * t^2 / 2 =
+0.9 mm per degree, so the critic, and through it the policy, barely sees the position terms of the
+reward. This trains r_c with the thesis preset unchanged except gamma (one vmapped program over
+gamma in {0.99, 0.995, 0.999}: horizons 0.1, 0.2, 1 s), seed 0, and runs the hover test after every
+chunk. Resumable: the runner state is saved atomically after every chunk.
+
+    python docs/results/rl_thesis_gamma/run.py OUT_DIR [ITERATIONS] [CHUNK] [GAMMAS] [CRITIC_TARGET]
+
+GAMMAS is comma-separated (default 0.99,0.995,0.999); CRITIC_TARGET is the thesis's ``td0`` ((6.21),
+the default) or ``gae`` (lambda-returns, which carry the reward back lambda * gamma per step
+instead of one step per critic fit). A sixth argument ``spinup`` also turns on what OpenAI Spinning
+Up's PPO does beyond the printed algorithm (Table 6.2's K, M, B, T, alpha, beta, gamma and epsilon are
+Spinning Up's defaults): advantages normalised per batch and a learned, state-independent sigma
+from exp(-0.5).
+"""
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxaero.rl import checkpoint, evaluate as ev, ppo
+from jaxaero.scenarios import ch6
+
+out = pathlib.Path(sys.argv[1])
+iters = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
+chunk = int(sys.argv[3]) if len(sys.argv) > 3 else 100
+out.mkdir(parents=True, exist_ok=True)
+GAMMAS = tuple(float(g) for g in sys.argv[4].split(",")) if len(sys.argv) > 4 else (0.99, 0.995, 0.999)
+SPINUP = dict(normalize_adv=True, learn_sigma=True, log_std_init=-0.5)
+cfg = ppo.preset("thesis", "rc", critic_target=sys.argv[5] if len(sys.argv) > 5 else "td0",
+                 **(SPINUP if len(sys.argv) > 6 and sys.argv[6] == "spinup" else {}))
+hp = ppo.HParams(*(jnp.full((len(GAMMAS),), getattr(cfg, f), jnp.float32) for f in ppo.HParams._fields))
+hp = hp._replace(gamma=jnp.asarray(GAMMAS, jnp.float32))
+keys = jnp.stack([jax.random.PRNGKey(0)] * len(GAMMAS))
+train = ppo.make_train(cfg)
+s0s = ch6.hover_initial_states(100)
+run = jax.jit(jax.vmap(lambda rs: train.run(rs, chunk)))
+metrics = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)))
+
+log_f = out / "log.json"
+rs = jax.jit(jax.vmap(train.init))(keys, hp)
+log = {"gammas": GAMMAS, "config": checkpoint.config_to_dict(cfg), "chunks": []}
+if (out / checkpoint.CKPT).exists():  # resume: the runner state and log of the last completed chunk
+    with np.load(out / checkpoint.CKPT) as z:
+        leaves = [z[f"leaf_{i:05d}"] for i in range(len(jax.tree_util.tree_leaves(rs)))]
+        log = json.loads(z["meta"].tobytes())  # saved with the state, in one atomic write
+    rs = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(rs), [jnp.asarray(x) for x in leaves])
+done = len(log["chunks"]) * chunk
+while done < iters:
+    t0 = time.perf_counter()
+    rs, m = run(rs)
+    jax.block_until_ready(rs)
+    wall = time.perf_counter() - t0
+    done += chunk
+    hm = {k: np.asarray(v).tolist() for k, v in metrics(rs.params).items()}
+    v = np.asarray(m["v_avg"])
+    log["chunks"].append({"iteration": done, "wall_s": wall, "v_avg_mean": v.mean(axis=1).tolist(),
+                          "hover": hm})
+    checkpoint.save(out, rs, meta=log)
+    checkpoint.write_json_atomic(log_f, log)  # a readable copy
+    print(f"it {done:5d} {wall:6.1f}s  v_avg {np.round(v.mean(axis=1), 1)}  success {hm['success_rate']}  "
+          f"ss_pos_err {np.round(hm['ss_pos_err'], 3)}  std_tau {np.round(hm['std_tau'], 4)}", flush=True)
