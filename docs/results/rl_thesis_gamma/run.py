@@ -7,18 +7,18 @@ reward. This trains r_c with the thesis preset unchanged except gamma (one vmapp
 gamma in {0.99, 0.995, 0.999}: horizons 0.1, 0.2, 1 s), seed 0, and runs the hover test after every
 chunk. Resumable: the runner state is saved atomically after every chunk.
 
-    python docs/results/rl_thesis_gamma/run.py OUT_DIR [ITERATIONS] [CHUNK] [GAMMAS] [CRITIC_TARGET]
+    python docs/results/rl_thesis_gamma/run.py OUT_DIR [--iterations 1000] [--chunk 50]
+        [--gammas 0.99,0.995,0.999] [--critic-target {td0,gae}] [--spinup] [--episode-length 1000]
 
-GAMMAS is comma-separated (default 0.99,0.995,0.999); CRITIC_TARGET is the thesis's ``td0`` ((6.21),
-the default) or ``gae`` (lambda-returns, which carry the reward back lambda * gamma per step
-instead of one step per critic fit). A sixth argument ``spinup`` also turns on what OpenAI Spinning
-Up's PPO does beyond the printed algorithm (Table 6.2's K, M, B, T, alpha, beta, gamma and epsilon are
-Spinning Up's defaults): advantages normalised per batch and a learned, state-independent sigma
-from exp(-0.5).
+``--critic-target``: the thesis's ``td0`` ((6.21), the default) or ``gae`` (lambda-returns, which carry
+the reward back lambda * gamma per step instead of one step per critic fit). ``--spinup`` also turns on
+what OpenAI Spinning Up's PPO does beyond the printed algorithm (Table 6.2's K, M, B, T, alpha, beta,
+gamma and epsilon are Spinning Up's defaults): advantages normalised per batch and a learned,
+state-independent sigma from exp(-0.5). ``--episode-length``: T in 1 ms steps (Table 6.2: 1000).
 """
+import argparse
 import json
 import pathlib
-import sys
 import time
 
 import jax
@@ -28,14 +28,21 @@ import numpy as np
 from jaxaero.rl import checkpoint, evaluate as ev, ppo
 from jaxaero.scenarios import ch6
 
-out = pathlib.Path(sys.argv[1])
-iters = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
-chunk = int(sys.argv[3]) if len(sys.argv) > 3 else 100
+ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+ap.add_argument("out")
+ap.add_argument("--iterations", type=int, default=1000)
+ap.add_argument("--chunk", type=int, default=50)
+ap.add_argument("--gammas", default="0.99,0.995,0.999")
+ap.add_argument("--critic-target", choices=["td0", "gae"], default="td0")
+ap.add_argument("--spinup", action="store_true")
+ap.add_argument("--episode-length", type=int, default=1000)
+args = ap.parse_args()
+out, iters, chunk = pathlib.Path(args.out), args.iterations, args.chunk
 out.mkdir(parents=True, exist_ok=True)
-GAMMAS = tuple(float(g) for g in sys.argv[4].split(",")) if len(sys.argv) > 4 else (0.99, 0.995, 0.999)
+GAMMAS = tuple(float(g) for g in args.gammas.split(","))
 SPINUP = dict(normalize_adv=True, learn_sigma=True, log_std_init=-0.5)
-cfg = ppo.preset("thesis", "rc", critic_target=sys.argv[5] if len(sys.argv) > 5 else "td0",
-                 **(SPINUP if len(sys.argv) > 6 and sys.argv[6] == "spinup" else {}))
+cfg = ppo.preset("thesis", "rc", critic_target=args.critic_target, env_episode_length=args.episode_length,
+                 **(SPINUP if args.spinup else {}))
 hp = ppo.HParams(*(jnp.full((len(GAMMAS),), getattr(cfg, f), jnp.float32) for f in ppo.HParams._fields))
 hp = hp._replace(gamma=jnp.asarray(GAMMAS, jnp.float32))
 keys = jnp.stack([jax.random.PRNGKey(0)] * len(GAMMAS))
