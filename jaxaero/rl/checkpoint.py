@@ -79,6 +79,32 @@ def save(run_dir, runner_state, metrics_history: dict | None = None, meta: dict 
     _atomic_write(run_dir / CKPT, lambda f: np.savez(f, **arrays))
 
 
+def read_arrays(path):
+    """``(leaves, metrics_history, meta)`` stored in a checkpoint file by :func:`save`: the runner-state
+    arrays in order (numpy), the metric histories and the meta dict."""
+    with np.load(path) as z:
+        n = sum(k.startswith("leaf_") for k in z.files)
+        leaves = [z[f"leaf_{i:05d}"] for i in range(n)]
+        metrics = {k[7:]: z[k] for k in z.files if k.startswith("metric_")}
+        meta = json.loads(bytes(z["meta"]).decode()) if "meta" in z.files else {}
+    return leaves, metrics, meta
+
+
+def restore(template, leaves, path=CKPT):
+    """``leaves`` (from :func:`read_arrays`) as a pytree of ``template``'s structure (e.g. from
+    ``jax.eval_shape`` of the runner state's init, vmapped or not), each leaf checked against the
+    template's shape and dtype; ``path`` names the checkpoint in the errors."""
+    tl = jax.tree_util.tree_leaves(template)
+    if len(leaves) != len(tl):
+        raise ValueError(f"checkpoint {path} holds {len(leaves)} runner-state arrays; this jaxaero's runner state "
+                         f"for its config has {len(tl)}: it was written by another version of jaxaero")
+    for t, x in zip(tl, leaves):
+        if t.shape != x.shape or t.dtype != x.dtype:
+            raise ValueError(f"checkpoint {path} does not match its config: leaf {t.shape} {t.dtype} "
+                             f"vs stored {x.shape} {x.dtype}")
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), [jnp.asarray(x) for x in leaves])
+
+
 def load(run_dir):
     """``(config, runner_state, metrics_history, meta)`` from a run directory."""
     run_dir = pathlib.Path(run_dir)
@@ -89,19 +115,6 @@ def load(run_dir):
     config = config_from_dict(info["config"])
     train = make_train(config)
     template = jax.eval_shape(train.init, jax.random.PRNGKey(0))
-    treedef = jax.tree_util.tree_structure(template)
-    with np.load(ck_path) as z:
-        n = len(jax.tree_util.tree_leaves(template))
-        stored = sum(k.startswith("leaf_") for k in z.files)
-        if stored != n:
-            raise ValueError(f"checkpoint {ck_path} holds {stored} runner-state arrays; this jaxaero's runner state "
-                             f"for its config has {n}: it was written by another version of jaxaero")
-        leaves = [z[f"leaf_{i:05d}"] for i in range(n)]
-        metrics = {k[7:]: z[k] for k in z.files if k.startswith("metric_")}
-        meta = json.loads(bytes(z["meta"]).decode()) if "meta" in z.files else {}
-    for t, x in zip(jax.tree_util.tree_leaves(template), leaves):
-        if t.shape != x.shape or t.dtype != x.dtype:
-            raise ValueError(f"checkpoint {ck_path} does not match its config: leaf {t.shape} {t.dtype} "
-                             f"vs stored {x.shape} {x.dtype}")
-    runner_state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
+    leaves, metrics, meta = read_arrays(ck_path)
+    runner_state = restore(template, leaves, ck_path)
     return config, runner_state, metrics, {**info, **meta}

@@ -268,21 +268,14 @@ def train_rewards_vmapped(cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int
     ident = {"config": {k: v for k, v in ck.config_to_dict(cfg).items() if k != "num_iterations"}, "runs": runs}
     ident = json.loads(json.dumps(ident))  # tuples -> lists, as stored
     template = jax.eval_shape(init, keys, w)
-    treedef, shapes = jax.tree_util.tree_structure(template), jax.tree_util.tree_leaves(template)
     ck_path = run_dir / ck.CKPT
     rs, v_hist, walls = None, np.zeros((len(runs), 0), np.float32), []
     if ck_path.exists():
-        with np.load(ck_path) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            if {k: meta.get(k) for k in ident} != ident:
-                raise ValueError(f"{ck_path} is a checkpoint of another configuration or set of runs; "
-                                 "use another --out or delete it")
-            leaves = [z[f"leaf_{i:05d}"] for i in range(len(shapes))]
-            v_hist = z["metric_v_avg"]
-        for s_, x in zip(shapes, leaves):
-            if s_.shape != x.shape or s_.dtype != x.dtype:
-                raise ValueError(f"{ck_path} does not match: leaf {s_.shape} {s_.dtype} vs {x.shape} {x.dtype}")
-        rs = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
+        leaves, metrics, meta = ck.read_arrays(ck_path)
+        if {k: meta.get(k) for k in ident} != ident:
+            raise ValueError(f"{ck_path} is a checkpoint of another configuration or set of runs; "
+                             "use another --out or delete it")
+        rs, v_hist = ck.restore(template, leaves, ck_path), metrics["v_avg"]
         walls = meta.get("chunk_walls_s", [])
         _log(f"resuming {len(runs)} runs at iteration {int(rs.iteration[0])} from {ck_path}")
     else:

@@ -23,7 +23,8 @@ s0s = jax.vmap(env.sample_initial_state)(jax.random.split(jax.random.PRNGKey(1),
 pd, _ = ev.pd_baseline(cfg.env)
 h = ev.hover_test(pd, cfg.env, s0s)
 x, u = h["x"], h["u"]  # the state at the start of every 1 ms step and the input held over it
-r = np.asarray(jax.vmap(jax.vmap(lambda s, a: envs.reward("rc", s, a[1:4])))(x[:, 1:], u[:, :x.shape[1] - 1]))
+r_c = jax.jit(jax.vmap(jax.vmap(lambda s, a: envs.reward("rc", s, a[1:4]))))  # (n, K, 12), (n, K, 4)
+r = np.asarray(r_c(x[:, 1:], u[:, :x.shape[1] - 1]))
 print(f"PD hover-test success on these states: {np.mean(h['success']):.2f}")
 for n in (1000, 2000, 5000, r.shape[1]):
     print(f"PD r_c return over the first {n} steps ({n / 1000:g} s): mean {r[:, :n].sum(1).mean():.0f}")
@@ -35,11 +36,10 @@ print(f"PD gamma = 0.99 discounted return from s(0): mean {(r * 0.99 ** np.arang
 for d in sys.argv[1:]:
     gammas = json.loads((pathlib.Path(d) / "log.json").read_text())["gammas"]
     tmpl = jax.eval_shape(jax.vmap(ppo.make_train(cfg).init), jnp.stack([jax.random.PRNGKey(0)] * len(gammas)))
-    with np.load(pathlib.Path(d) / checkpoint.CKPT) as z:
-        leaves = [jnp.asarray(z[f"leaf_{i:05d}"]) for i in range(len(jax.tree_util.tree_leaves(tmpl)))]
-    rs = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(tmpl), leaves)
+    path = pathlib.Path(d) / checkpoint.CKPT
+    rs = checkpoint.restore(tmpl, checkpoint.read_arrays(path)[0], path)
     uu, ss, left = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s)))(rs.params)
     for j, g in enumerate(gammas):
-        rr = np.asarray(jax.vmap(jax.vmap(lambda s, a: envs.reward("rc", s, a[1:4])))(ss[j, :, 1:], uu[j]))
+        rr = np.asarray(r_c(ss[j, :, 1:], uu[j]))
         print(f"{d} gamma {g}: deterministic policy, r_c return over the first 1 s {rr[:, :1000].sum(1).mean():.0f}, "
               f"left the volume within 10 s {np.mean(np.asarray(left[j])):.2f}")

@@ -17,7 +17,6 @@ gamma and epsilon are Spinning Up's defaults): advantages normalised per batch a
 state-independent sigma from exp(-0.5). ``--episode-length``: T in 1 ms steps (Table 6.2: 1000).
 """
 import argparse
-import json
 import pathlib
 import time
 
@@ -52,13 +51,13 @@ run = jax.jit(jax.vmap(lambda rs: train.run(rs, chunk)))
 metrics = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)))
 
 log_f = out / "log.json"
-rs = jax.jit(jax.vmap(train.init))(keys, hp)
-log = {"gammas": GAMMAS, "config": checkpoint.config_to_dict(cfg), "chunks": []}
+init = jax.jit(jax.vmap(train.init))
 if (out / checkpoint.CKPT).exists():  # resume: the runner state and log of the last completed chunk
-    with np.load(out / checkpoint.CKPT) as z:
-        leaves = [z[f"leaf_{i:05d}"] for i in range(len(jax.tree_util.tree_leaves(rs)))]
-        log = json.loads(z["meta"].tobytes())  # saved with the state, in one atomic write
-    rs = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(rs), [jnp.asarray(x) for x in leaves])
+    leaves, _, log = checkpoint.read_arrays(out / checkpoint.CKPT)  # saved together, in one atomic write
+    rs = checkpoint.restore(jax.eval_shape(init, keys, hp), leaves, out / checkpoint.CKPT)
+else:
+    rs = init(keys, hp)
+    log = {"gammas": GAMMAS, "config": checkpoint.config_to_dict(cfg), "chunks": []}
 done = len(log["chunks"]) * chunk
 while done < iters:
     t0 = time.perf_counter()
