@@ -42,8 +42,7 @@ GAMMAS = tuple(float(g) for g in args.gammas.split(","))
 SPINUP = dict(normalize_adv=True, learn_sigma=True, log_std_init=-0.5)
 cfg = ppo.preset("thesis", "rc", critic_target=args.critic_target, env_episode_length=args.episode_length,
                  **(SPINUP if args.spinup else {}))
-hp = ppo.HParams(*(jnp.full((len(GAMMAS),), getattr(cfg, f), jnp.float32) for f in ppo.HParams._fields))
-hp = hp._replace(gamma=jnp.asarray(GAMMAS, jnp.float32))
+hp = ppo.HParams(*(jnp.full((len(GAMMAS),), h) for h in cfg.hparams()))._replace(gamma=jnp.asarray(GAMMAS, jnp.float32))
 keys = jnp.stack([jax.random.PRNGKey(0)] * len(GAMMAS))
 train = ppo.make_train(cfg)
 s0s = ch6.hover_initial_states(100)
@@ -58,7 +57,7 @@ if (out / checkpoint.CKPT).exists():  # resume: the runner state and log of the 
 else:
     rs = init(keys, hp)
     log = {"gammas": GAMMAS, "config": checkpoint.config_to_dict(cfg), "chunks": []}
-done = len(log["chunks"]) * chunk
+done = log["chunks"][-1]["iteration"] if log["chunks"] else 0  # right even if --chunk changed on resume
 while done < iters:
     t0 = time.perf_counter()
     rs, m = run(rs)
