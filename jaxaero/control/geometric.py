@@ -123,6 +123,17 @@ def _all_numeric(obj, names) -> bool:
     return all(_numeric(getattr(obj, n)) for n in names)
 
 
+def _positive_vec3_fields(obj, names):
+    """``__post_init__`` of a gains dataclass: each field in ``names`` as a float (3,) (a scalar broadcast),
+    checked positive with the class's name in the error; placeholders (pytree unflattening) pass through."""
+    for name in names:
+        object.__setattr__(obj, name, _as_vec3(getattr(obj, name)))
+    if _all_numeric(obj, names):
+        for name in names:
+            check_shape(type(obj).__name__, name, getattr(obj, name), (3,))
+            check_positive(type(obj).__name__, name, getattr(obj, name))
+
+
 def _get(obj, names, owner):
     for n in names:
         if hasattr(obj, n):
@@ -191,13 +202,7 @@ class SLSGCGains:
     k_W: jax.Array = (1.35, 1.35, 2.25)
 
     def __post_init__(self):
-        names = ("k_x", "k_v", "k_q", "k_w", "k_R", "k_W")
-        for name in names:
-            object.__setattr__(self, name, _as_vec3(getattr(self, name)))
-        if _all_numeric(self, names):
-            for name in names:
-                check_shape("SLSGCGains", name, getattr(self, name), (3,))
-                check_positive("SLSGCGains", name, getattr(self, name))
+        _positive_vec3_fields(self, ("k_x", "k_v", "k_q", "k_w", "k_R", "k_W"))
 
     @classmethod
     def from_bandwidths(cls, model: SLSGCModel, w_x=1.2, w_q=5.0, w_R=25.0, zeta=0.9) -> "SLSGCGains":
@@ -461,13 +466,7 @@ class SE3Gains:
     k_W: jax.Array = (0.486, 0.486, 0.864)
 
     def __post_init__(self):
-        names = ("k_x", "k_v", "k_R", "k_W")
-        for name in names:
-            object.__setattr__(self, name, _as_vec3(getattr(self, name)))
-        if _all_numeric(self, names):
-            for name in names:
-                check_shape("SE3Gains", name, getattr(self, name), (3,))
-                check_positive("SE3Gains", name, getattr(self, name))
+        _positive_vec3_fields(self, ("k_x", "k_v", "k_R", "k_W"))
 
     @classmethod
     def from_bandwidths(cls, model: QuadSE3Model, w_x=2.0, w_R=20.0, zeta=0.9) -> "SE3Gains":
