@@ -46,8 +46,12 @@ elif [ "$part" = C ]; then
   # the same controller timed in the same process (side-by-side ratio). First the nvcc-built CUDA kernel
   # (XLA FFI; 3.2 s of nvcc for sm_90 on the development machine, where Triton took > 60 s on an H200)
   run qsf_cuda ${T_QSF:-120} env JAXAERO_BENCH_GPU_MODE=cuda python benchmarks/run.py bench_qsf_full_gpu
-  # the cuda route has never run on a GPU before this script: if it failed, the study takes the Pallas route
-  if [ "$last_rc" != 0 ] && [ -z "${MC_KERNEL:-}" ]; then MC_KERNEL=pallas; echo "   (qsf_cuda failed: mc10k_gpu uses pallas)" | tee -a "$W/log_$part.txt"; fi
+  # the cuda route has never run on a GPU before this script: if it failed (an error, not the time limit,
+  # rc 124, which a slow batch sweep can reach), the study takes the Pallas route
+  if [ "$last_rc" != 0 ] && [ "$last_rc" != 124 ] && [ -z "${MC_KERNEL:-}" ]; then
+    MC_KERNEL=pallas
+    echo "   (qsf_cuda failed: mc10k_gpu uses pallas)" | tee -a "$W/log_$part.txt"
+  fi
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
   run mc10k_gpu ${T_MC:-150} env JAXAERO_GPU_KERNEL=${MC_KERNEL:-cuda} JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
