@@ -17,6 +17,7 @@ gamma and epsilon are Spinning Up's defaults): advantages normalised per batch a
 state-independent sigma from exp(-0.5). ``--episode-length``: T in 1 ms steps (Table 6.2: 1000).
 """
 import argparse
+import json
 import pathlib
 import time
 
@@ -53,6 +54,17 @@ log_f = out / "log.json"
 init = jax.jit(jax.vmap(train.init))
 if (out / checkpoint.CKPT).exists():  # resume: the runner state and log of the last completed chunk
     leaves, _, log = checkpoint.read_arrays(out / checkpoint.CKPT)  # saved together, in one atomic write
+    # the stored run must be the one these arguments describe (the iteration count may grow); the
+    # first version of this script stored the critic target instead of the whole config
+    ident = lambda c: {k: v for k, v in c.items() if k != "num_iterations"}  # noqa: E731
+    want = json.loads(json.dumps({"gammas": GAMMAS, "config": ident(checkpoint.config_to_dict(cfg)),
+                                  "critic_target": cfg.critic_target}))
+    have = {"gammas": log["gammas"], "config": ident(log["config"]) if "config" in log else want["config"],
+            "critic_target": log.get("critic_target", want["critic_target"])}
+    differ = [k for k in want if have[k] != want[k]]
+    if differ:
+        raise SystemExit(f"{out} holds a run made with other arguments (stored {' and '.join(differ)} not as given; "
+                         f"stored gammas {log['gammas']}): pass the same ones, or another OUT_DIR")
     rs = checkpoint.restore(jax.eval_shape(init, keys, hp), leaves, out / checkpoint.CKPT)
 else:
     rs = init(keys, hp)
