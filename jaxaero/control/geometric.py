@@ -91,6 +91,12 @@ def _safe_norm(v, eps=_EPS):
     return n, unit, small
 
 
+
+def _model_arrays(model, dtype, *names):
+    """``model``'s fields ``names`` as arrays of ``dtype``, then the NED down axis ``n3 = e_3``."""
+    return (*(jnp.asarray(getattr(model, k), dtype) for k in names), jnp.array([0.0, 0.0, 1.0], dtype))
+
+
 def _vee_skew(M):
     """vee of the skew-symmetric part of a 3x3 matrix."""
     return rot.vee(0.5 * (M - M.T))
@@ -295,12 +301,7 @@ def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
     """
     Y = jnp.asarray(Y)
     dt_ = Y.dtype
-    g = jnp.asarray(model.g, dt_)
-    mL = jnp.asarray(model.m_L, dt_)
-    mQ = jnp.asarray(model.m_Q, dt_)
-    L = jnp.asarray(model.L, dt_)
-    J = jnp.asarray(model.J, dt_)
-    n3 = jnp.array([0.0, 0.0, 1.0], dt_)
+    g, mL, mQ, L, J, n3 = _model_arrays(model, dt_, "g", "m_L", "m_Q", "L", "J")
     P = Y[:3]
     psi = Y[3]
 
@@ -361,12 +362,7 @@ def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
     check_arg("geometric.sls_gc_law", "x", x, 16)
     x = jnp.asarray(x)
     dt_ = x.dtype
-    g = jnp.asarray(model.g, dt_)
-    mL = jnp.asarray(model.m_L, dt_)
-    mQ = jnp.asarray(model.m_Q, dt_)
-    L = jnp.asarray(model.L, dt_)
-    J = jnp.asarray(model.J, dt_)
-    n3 = jnp.array([0.0, 0.0, 1.0], dt_)
+    g, mL, mQ, L, J, n3 = _model_arrays(model, dt_, "g", "m_L", "m_Q", "L", "J")
     p_L, v_L, q, dq, R, Omega, sing_x = sls_state_to_geometric(x)
 
     # load position loop
@@ -498,10 +494,7 @@ def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
     """
     Y = jnp.asarray(Y)
     dt_ = Y.dtype
-    g = jnp.asarray(model.g, dt_)
-    m = jnp.asarray(model.m, dt_)
-    J = jnp.asarray(model.J, dt_)
-    n3 = jnp.array([0.0, 0.0, 1.0], dt_)
+    g, m, J, n3 = _model_arrays(model, dt_, "g", "m", "J")
     P, psi = Y[:3], Y[3]
 
     def R_of(a, ps):
@@ -530,10 +523,7 @@ def se3_law(s, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains):
     check_arg("geometric.se3_law", "s", s, 12)
     s = jnp.asarray(s)
     dt_ = s.dtype
-    g = jnp.asarray(model.g, dt_)
-    m = jnp.asarray(model.m, dt_)
-    J = jnp.asarray(model.J, dt_)
-    n3 = jnp.array([0.0, 0.0, 1.0], dt_)
+    g, m, J, n3 = _model_arrays(model, dt_, "g", "m", "J")
     p, eta, v, Omega = s[0:3], s[3:6], s[6:9], s[9:12]
     R = rot.euler_to_R(eta)
     e_x, e_v = p - ref.p, v - ref.v
