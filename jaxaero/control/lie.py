@@ -11,7 +11,8 @@ For a vector field ``f`` and an output map ``h`` (vector valued), the Lie deriva
 
 :func:`flow_taylor` exposes the flow coefficients for time-varying fields ``f(x, t)`` (the auxiliary
 input chain of the QSFA is such a time dependence). Both paths are checked against each other and against
-closed forms in ``tests/control/test_lie.py``; ``benchmarks/bench_qsf.py`` measures them.
+closed forms in ``tests/control/test_qsfa.py`` (the ``test_lie_*`` and jet-rule tests);
+``benchmarks/bench_qsf.py`` measures them.
 
 Taylor mode has no rules for a few primitives (``tan``, ``asin``, ``acos``, ``atan``, custom-jvp
 calls); :func:`_register_extra_jet_rules` adds them, exactly, from their derivatives.

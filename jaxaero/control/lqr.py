@@ -115,6 +115,10 @@ def lyap(A: Array, Q: Array) -> Array:
 
     Returns:
       X: (n, n). Differentiable (it is one linear solve); ``O(n^6)`` -- intended for n <= ~40.
+
+    Raises:
+      ValueError: on concrete inputs, when the solve is singular (``lambda_i + lambda_j = 0`` for some
+        eigenvalues of A, e.g. A singular or with an imaginary pair) and X comes out non-finite.
     """
     A = jnp.asarray(A)
     Q = jnp.asarray(Q)
@@ -122,7 +126,11 @@ def lyap(A: Array, Q: Array) -> Array:
         raise ValueError(f"A {A.shape} and Q {Q.shape} must be square of equal shape (n, n)")
     dtype = jnp.result_type(A, Q, float)
     # A X + X A^T + Q = 0 is the transposed-A form of _lyap_kron's A'^T X + X A' + Q = 0 with A' = A^T
-    return _lyap_kron(A.T.astype(dtype), Q.astype(dtype))
+    X = _lyap_kron(A.T.astype(dtype), Q.astype(dtype))
+    if is_concrete(X) and not bool(np.all(np.isfinite(np.asarray(X)))):
+        raise ValueError("lyap: the solution is not finite: A must have no eigenvalues with lambda_i + "
+                         "lambda_j = 0 (no zero or imaginary-axis eigenvalue pair) and A, Q must be finite")
+    return X
 
 
 # ----------------------------------------------------------------------------------------------

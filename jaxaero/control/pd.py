@@ -34,8 +34,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxaero._pytree import check_nonnegative, pytree_dataclass
-from jaxaero.models.quadrotor import QuadParams
+from jaxaero._pytree import check_nonnegative, check_positive, pytree_dataclass
+from jaxaero.models.quadrotor import QuadParams, is_singular
 from jaxaero.models.rotations import euler_rate_matrix
 from jaxaero.sim import Controller
 
@@ -107,8 +107,11 @@ def pd_controller(gains: PDGains, params: QuadParams, ref, control_dt: float) ->
       control_dt: the period [s] the controller is called with (for the set-point differences).
 
     The controller state is ``(phi_r, theta_r, started)`` of the previous call. ``aux`` records the
-    set points.
+    set points and ``singular``: the Euler kinematics W(eta) of (2.4), which the law uses for
+    ``d phi/dt``, is singular (``|cos theta| < 1e-3``, :func:`jaxaero.models.quadrotor.is_singular`) or the
+    state is not finite; the torque is meaningless there.
     """
+    check_positive("pd_controller", "control_dt", control_dt)  # the set-point rate divides by it
 
     def init(x0):
         z = jnp.zeros((), x0.dtype)
@@ -120,6 +123,7 @@ def pd_controller(gains: PDGains, params: QuadParams, ref, control_dt: float) ->
         phi_r, theta_r, _, _ = _setpoints(gains, y, p_r, v_r)
         rate = jnp.where(cs[2], jnp.stack([phi_r - cs[0], theta_r - cs[1]]) / control_dt, 0.0)
         u, _ = pd_law(gains, params, y, p_r, v_r, (rate[0], rate[1]))
-        return u, (phi_r, theta_r, jnp.array(True)), {"phi_r": phi_r, "theta_r": theta_r}
+        aux = {"phi_r": phi_r, "theta_r": theta_r, "singular": is_singular(y)}
+        return u, (phi_r, theta_r, jnp.array(True)), aux
 
     return Controller(init=init, update=update)

@@ -14,8 +14,10 @@ Loops (as in PX4's ``AttitudeControl.cpp`` / ``RateControl.cpp``, v1.13)
    ``e = 2 sign(qe_w) qe_xyz``, ``rate_sp = P (.) e`` (with the yaw gain divided by the yaw weight, as
    PX4's ``setProportionalGain`` does), plus the yaw-rate feed-forward ``R^T n3 yawspeed_sp``, each
    axis clamped to ``MC_*RATE_MAX``.
-2. Rates (PID): ``tau_tilde = K (P (.) e_w + I_int - D (.) dw/dt + FF (.) rate_sp)`` with
-   ``e_w = rate_sp - omega``. The integrator uses PX4's ``i_factor = max(0, 1 - (e_w / 400 deg/s)^2)``,
+2. Rates (PID): ``tau_tilde = K (.) (P (.) e_w - D (.) dw/dt) + I_int + FF (.) rate_sp`` with
+   ``e_w = rate_sp - omega`` and ``I_int = sum(i_factor K (.) I (.) e_w dt)``: as PX4's
+   ``MulticopterRateControl`` folds ``MC_*RATE_K`` into P, I and D (not FF), the integrator state already
+   carries K and enters the torque once. The integrator uses PX4's ``i_factor = max(0, 1 - (e_w / 400 deg/s)^2)``,
    is clamped to ``MC_*R_INT_LIM`` and frozen in a direction the allocator reported as saturated
    (anti-windup, one cycle late as in PX4). The D term differentiates the measured rate (backward
    difference, first-order low-pass at ``d_cutoff_hz``; PX4 filters the gyro derivative the same way).
@@ -277,12 +279,16 @@ def setpoint_from_force(F, psi, chain: QuadRotorChain, yawspeed=0.0) -> Attitude
     """Thrust vector -> attitude + thrust set point (how the thesis's Chapter 4 outer loop feeds PX4).
 
     ``F`` (3,) [N] is the force the rotors should produce in N (``-u_bar R n3``); the set point has
-    thrust axis ``b3 = -F/|F|``, ZYX yaw ``psi`` and normalised thrust ``|F| / S_1`` (2.31).
+    thrust axis ``b3 = -F/|F|``, ZYX yaw ``psi`` and normalised thrust ``|F| / S_1`` (2.31). For
+    ``|F| <= 1e-9`` N there is no thrust direction: ``b3 = n3`` (level at yaw psi, zero thrust), as PX4's
+    ``ControlMath::bodyzToAttitude`` does for a zero thrust vector.
     """
     from jaxaero.control.geometric import frame_from_axis_yaw  # noqa: PLC0415
 
     n = jnp.linalg.norm(F)
-    R, _ = frame_from_axis_yaw(-F / jnp.where(n > 1e-9, n, 1.0), psi)
+    has_dir = n > 1e-9
+    b3 = jnp.where(has_dir, -F / jnp.where(has_dir, n, 1.0), rot.E3.astype(jnp.result_type(F, float)))
+    R, _ = frame_from_axis_yaw(b3, psi)
     return AttitudeSetpoint(R, n / chain.scaling()[0], yawspeed)
 
 
@@ -325,7 +331,8 @@ def rate_control(rate_sp, omega, rs: RateState, gains: PX4Gains, dt):
     rate_dot = jnp.where(rs.started, rs.rate_dot + a * (raw - rs.rate_dot), jnp.zeros_like(omega))
     e = rate_sp - omega
     K = gains.rate_k
-    torque = K * (gains.rate_p * e + rs.integral - gains.rate_d * rate_dot) + gains.rate_ff * rate_sp
+    # PX4: torque = (K P) e + rate_int - (K D) dw/dt + FF rate_sp, rate_int += i_factor (K I) e dt (K once)
+    torque = K * (gains.rate_p * e - gains.rate_d * rate_dot) + rs.integral + gains.rate_ff * rate_sp
     # integrator: freeze in a saturated direction, PX4's i_factor, clamp
     e_i = jnp.where(rs.sat_pos, jnp.minimum(e, 0.0), e)
     e_i = jnp.where(rs.sat_neg, jnp.maximum(e_i, 0.0), e_i)
@@ -405,6 +412,7 @@ def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoin
       ``command (4,)`` (requested normalised ``[u_tilde, tau_tilde]``), ``w2 (4,)`` (``Omega_tilde^2``),
       ``saturated`` (bool), ``singular`` (cos theta ~ 0, Euler measurement singular).
     """
+    check_positive("px4_attitude_controller", "dt", dt)  # dt = 0 makes the rate derivative inf/NaN
     gains = PX4Gains() if gains is None else gains
     chain = QuadRotorChain() if chain is None else chain
 

@@ -276,13 +276,14 @@ def allocate(wrench: jax.Array, params: HexarotorParams, mode: str = "clip"):
     Returns:
       ``(Omega (6,) [rad/s], saturated (6,) bool, scales (2,) = [s_tau, s_xy])``. ``saturated[i]`` is
       True where rotor i's raw command ``(A6^-1 w)_i`` lies outside ``[0, Omega_max^2]`` (so some
-      scaling or clipping was needed); ``scales`` are 1 for "clip".
+      scaling or clipping was needed) or is not finite (A6 singular, e.g. an untilted ``alpha = 0``
+      layout: the rotor speeds returned then do not realise ``w``); ``scales`` are 1 for "clip".
     """
     # explicit inverse (once per params, shared by a vmapped batch) instead of per-env solves
     A6inv = jnp.linalg.inv(allocation_matrix(params))
     w2max = params.Omega_max ** 2
     raw = A6inv @ wrench
-    saturated = (raw < 0) | (raw > w2max)
+    saturated = ~((raw >= 0) & (raw <= w2max))  # NaN (singular A6) counts as not realisable
     one = jnp.ones((), raw.dtype)
     if mode == "clip":
         w2 = raw

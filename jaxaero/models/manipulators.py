@@ -52,6 +52,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxaero._pytree import check, check_positive, pytree_dataclass
 
@@ -182,7 +183,7 @@ class ArmParams:
     def __post_init__(self):
         for name in ("m1", "m2", "L1", "L2"):
             check_positive("ArmParams", name, getattr(self, name))
-        check("ArmParams", "g", self.g, lambda v: bool(v >= 0), ">= 0 (finite)")
+        check("ArmParams", "g", self.g, lambda v: bool(np.all(v >= 0)), ">= 0 (finite)")
         _check_finite("ArmParams", "a", self.a)
         _check_finite("ArmParams", "b", self.b)
 

@@ -184,3 +184,15 @@ def test_float32():
     S_ref = sl.solve_continuous_are(np.asarray(A, float), np.asarray(B, float), Q, R)
     np.testing.assert_allclose(S, S_ref, rtol=2e-3, atol=2e-3 * np.abs(S_ref).max())
     assert np.max(np.asarray(E).real) < 0
+
+
+def test_lyap_singular_equation_raises():
+    """lambda_i + lambda_j = 0 (a zero eigenvalue, an imaginary pair, or +-1) makes the Kronecker solve
+    singular: a clear error on concrete inputs instead of a NaN solution."""
+    for A in (np.zeros((2, 2)), np.array([[0.0, 1.0], [-1.0, 0.0]]), np.diag([1.0, -1.0])):
+        with pytest.raises(ValueError, match="lyap: the solution is not finite"):
+            L.lyap(A, np.eye(2))
+    # a Hurwitz A still solves (and under jit no check runs: the value is returned as computed)
+    A = np.array([[-1.0, 2.0], [0.0, -3.0]])
+    np.testing.assert_allclose(L.lyap(A, np.eye(2)), sl.solve_continuous_lyapunov(A, -np.eye(2)), rtol=1e-12)
+    assert bool(jnp.all(jnp.isfinite(jax.jit(L.lyap)(A, np.eye(2)))))

@@ -59,3 +59,17 @@ def test_hover_from_1_1_0_converges():
     # ... and settles
     assert np.linalg.norm(tr.x_final[0:3]) < 0.05
     assert np.max(np.abs(np.asarray(tr.x[:, 3:5]))) < 0.3
+
+
+def test_singular_euler_state_is_flagged_and_period_validated():
+    """At |cos theta| ~ 0 the d(phi)/dt of the law goes through W(eta) (2.4) and the torque is ~1e14 N m:
+    the controller's aux says so instead of passing it on silently."""
+    ctrl = pd_controller(G, P, lambda t: jnp.zeros(3) + 0.0 * t, 1e-3)
+    s_sing = jnp.zeros(12).at[4].set(jnp.pi / 2).at[9:12].set(0.1)
+    s_ok = jnp.zeros(12).at[4].set(0.3).at[9:12].set(0.1)
+    for s, singular in ((s_sing, True), (s_ok, False)):
+        u, _, aux = ctrl.update(0.0, s, ctrl.init(s))
+        assert bool(aux["singular"]) is singular
+        assert bool(jnp.all(jnp.abs(u) < 1e3)) is not singular
+    with pytest.raises(ValueError, match="pd_controller.control_dt"):
+        pd_controller(G, P, lambda t: jnp.zeros(3) + 0.0 * t, 0.0)

@@ -229,3 +229,54 @@ def test_yaw_weighting_equals_px4_formula_and_is_differentiable_at_zero_yaw_erro
         assert not np.all(np.isfinite(old))                    # what the atan2 form removes
     finally:
         jax.config.update("jax_enable_x64", was_x64)
+
+
+def test_rate_k_enters_p_i_d_once_and_not_ff():
+    """PX4 folds MC_*RATE_K into P, I and D (not FF): torque = K P e + I_int - K D dw/dt + FF rate_sp with
+    I_int += i_factor K I e dt, so the integrator state (which already carries K) enters the torque once."""
+    g = px4.PX4Gains(rate_k=(2.0, 0.5, 3.0), rate_ff=(0.1, 0.2, 0.3))
+    K, P, I, D, FF = (np.asarray(a) for a in (g.rate_k, g.rate_p, g.rate_i, g.rate_d, g.rate_ff))
+    I0 = np.array([0.1, -0.05, 0.02])
+    last = np.array([0.05, -0.1, 0.2])
+    rs = px4.RateState(jnp.asarray(I0), jnp.asarray(last), jnp.zeros(3), jnp.zeros(3, bool), jnp.zeros(3, bool),
+                       jnp.array(True))
+    rate_sp, omega = np.array([0.4, -0.3, 0.2]), np.array([0.1, 0.2, -0.1])
+    torque, rs1 = px4.rate_control(jnp.asarray(rate_sp), jnp.asarray(omega), rs, g, DT)
+    e = rate_sp - omega
+    a = 1.0 - np.exp(-2 * np.pi * float(g.d_cutoff_hz) * DT)
+    rate_dot = a * (omega - last) / DT
+    np.testing.assert_allclose(torque, K * P * e + I0 - K * D * rate_dot + FF * rate_sp, rtol=1e-12, atol=1e-15)
+    i_factor = 1.0 - (e / np.radians(400.0)) ** 2
+    np.testing.assert_allclose(rs1.integral, I0 + i_factor * K * I * e * DT, rtol=1e-12)
+    # with no rate error and no rate change the torque is the integrator state itself, whatever K is
+    rs0 = rs._replace(last_rate=jnp.zeros(3))
+    torque0, _ = px4.rate_control(jnp.zeros(3), jnp.zeros(3), rs0, g, DT)
+    np.testing.assert_allclose(torque0, I0, rtol=1e-12)
+
+
+def test_zero_force_setpoint_is_level_and_keeps_the_cascade_finite():
+    """|F| = 0 has no thrust direction: the set point is level at yaw psi with zero thrust (PX4's
+    bodyzToAttitude), not a zero 'rotation' whose NaN rate set point poisons the integrator for good."""
+    sp = px4.setpoint_from_force(jnp.zeros(3), 0.7, CHAIN)
+    np.testing.assert_allclose(sp.R, rot.euler_to_R(jnp.array([0.0, 0.0, 0.7])), atol=1e-12)
+    assert float(sp.thrust) == 0.0
+    # non-zero forces are unchanged: hover force gives the level attitude and u_tilde = m g / S_1
+    sp_h = px4.setpoint_from_force(jnp.array([0.0, 0.0, -QP.m * QP.g]), 0.7, CHAIN)
+    np.testing.assert_allclose(sp_h.R, sp.R, atol=1e-12)
+    np.testing.assert_allclose(sp_h.thrust, QP.m * QP.g / CHAIN.scaling()[0], rtol=1e-12)
+    # one zero-force call (t = 0), then hover: the cascade recovers and delivers the hover thrust
+    F = lambda t: jnp.where(t < 0.5 * DT, 0.0, 1.0) * jnp.array([0.0, 0.0, -QP.m * QP.g])
+    ctrl = px4.px4_attitude_controller(lambda t, y: px4.setpoint_from_force(F(t), 0.0, CHAIN), dt=DT)
+    s = jnp.zeros(12)
+    cs = ctrl.init(s)
+    upd = jax.jit(ctrl.update)
+    u0, cs, _ = upd(0.0, s, cs)
+    u1, cs, _ = upd(DT, s, cs)
+    assert bool(jnp.all(jnp.isfinite(cs.integral)))
+    np.testing.assert_allclose(u0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(u1, quad.hover_input(QP), atol=1e-10)
+
+
+def test_controller_period_must_be_positive():
+    with pytest.raises(ValueError, match="px4_attitude_controller.dt"):
+        px4.px4_attitude_controller(_setpoint([0, 0, 0], QP.m * QP.g), dt=0.0)

@@ -374,3 +374,18 @@ def test_float32_stays_float32():
     assert JAL(w, p32, "prioritized")[0].dtype == jnp.float32
     xd, lam, _ = JC(x, w, p32, hx.Plane.thesis_5_126())
     assert xd.dtype == jnp.float32 and lam.dtype == jnp.float32
+
+
+def test_singular_allocation_is_flagged_as_saturated():
+    """An untilted layout (alpha = 0, a valid parameter set) has a rank-4 A6: the inverse is not finite and
+    the returned rotor speeds do not realise the wrench, which ``saturated`` must report."""
+    flat = hx.HexarotorParams.tarot680(alpha0=0.0)
+    w = hx.hover_wrench(flat)
+    for mode in ("clip", "prioritized"):
+        Om, sat, _ = JAL(w, flat, mode)
+        assert bool(jnp.all(jnp.isfinite(Om)))
+        realised = np.asarray(JW(Om, flat))
+        # never silently wrong: either the wrench is realised or the result is flagged
+        assert np.allclose(realised, np.asarray(w), rtol=1e-6, atol=1e-6) or bool(jnp.any(sat)), (mode, Om)
+    # the tilted preset is unaffected: hover is feasible and unsaturated
+    assert not bool(jnp.any(JAL(hx.hover_wrench(P0), P0, "prioritized")[1]))

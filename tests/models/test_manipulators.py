@@ -148,3 +148,11 @@ def test_arm_dynamics_gradients_match_finite_differences():
     g = lambda u: man.cartesian_step(0.0, jnp.array([-1.0, 0.0, 0.1, -0.1, 0.0, 0.0]), u, 1e-2,
                                      man.CartesianLineParams.section_5_2())
     check_grads(g, (jnp.array([0.3, -0.7]),), order=2, atol=1e-6, rtol=1e-6)
+
+
+def test_batched_arm_params_validate_elementwise():
+    """A batch of parameters (for vmap) is checked element by element, and a bad entry names the field."""
+    p = man.ArmParams(g=jnp.array([9.81, 0.0, 1.62]))
+    assert p.g.shape == (3,)
+    with pytest.raises(ValueError, match="ArmParams.g"):
+        man.ArmParams(g=jnp.array([9.81, -1.0]))
