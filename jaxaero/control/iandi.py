@@ -170,7 +170,12 @@ def thm512_update(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
 
 
 def thm512_z(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
-    """Manifold error for Theorem 5.1.2: ``z = theta_hat - [theta1, 1/theta2] + beta`` (see module notes)."""
+    """Manifold error for Theorem 5.1.2: ``z = theta_hat - [theta1, 1/theta2] + beta`` (see module notes).
+
+    ``theta`` is the true (user-given) parameter; a concrete ``theta2 = 0`` raises ``ValueError``.
+    """
+    check("thm512_z", "theta", theta, lambda a: bool(np.all(a[..., 1] != 0)),
+          "[theta1, theta2] with theta2 != 0 (finite): z uses 1/theta2")
     beta = thm512_beta(x, theta_hat, sys, gains)
     return manifold_error(theta_hat, jnp.stack([theta[0], 1.0 / theta[1]]), beta)
 
@@ -338,6 +343,7 @@ def cartesian_controller(law: str, ref: Callable, fd, gains: HybridGains, *, con
         raise ValueError(f"law = {law!r} is invalid: must be 'exact', 'lyapunov' or 'iandi'")
     if law == "exact" and A_true is None:
         raise ValueError("law = 'exact' needs A_true (the known slope)")
+    check_positive("cartesian_controller", "control_dt", control_dt)
 
     def init(x0):
         return jnp.asarray(A_hat0, dtype=x0.dtype)
@@ -402,6 +408,7 @@ def arm_iandi_law(x, A_hat, ref_d, fd, gains: HybridGains, arm: man.ArmParams, f
 def arm_controller(arm: man.ArmParams, ref: Callable, fd, gains: HybridGains, *, control_dt: float,
                    A_hat0=0.1, force_compensation: bool = True) -> Controller:
     """A :class:`~jaxaero.sim.Controller` running :func:`arm_iandi_law` (state ``A_hat``, Euler-integrated)."""
+    check_positive("arm_controller", "control_dt", control_dt)
 
     def init(x0):
         return jnp.asarray(A_hat0, dtype=x0.dtype)
@@ -621,6 +628,7 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
         raise ValueError(f"output = {output!r} is invalid: must be 'rotors' or 'wrench'")
     if mode0 not in (MODE_APPROACH, MODE_CONTACT, MODE_RETREAT):
         raise ValueError(f"mode0 = {mode0!r} is invalid: must be 0 (approach), 1 (contact) or 2 (retreat)")
+    check_positive("plane_controller", "control_dt", control_dt)
     se3c = se3mod.fully_actuated_se3(params, se3_gains)
     m = params.m
 

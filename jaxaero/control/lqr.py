@@ -34,8 +34,8 @@ Algorithms (no LAPACK Schur/QZ, which JAX lacks on accelerators):
 
 Failure is reported, never a silent NaN: on concrete inputs :func:`care` raises ``ValueError`` when
 ``(A, B)`` is not stabilisable / ``(Q, A)`` not detectable (Hamiltonian eigenvalues on the imaginary
-axis) or the result does not stabilise; under ``jit`` use ``care(..., return_info=True)`` whose
-``info["ok"]`` flag says whether the solution is valid.
+axis) or the result does not stabilise; under ``jit`` use ``care(..., return_info=True)`` (or
+``lqr(..., return_info=True)``) whose ``info["ok"]`` flag says whether the solution is valid.
 """
 
 from __future__ import annotations
@@ -268,7 +268,7 @@ def care(A, B, Q, R, *, return_info: bool = False):
     return (S, info) if return_info else S
 
 
-def lqr(A, B, Q, R, *, eigvals: bool = True):
+def lqr(A, B, Q, R, *, eigvals: bool = True, return_info: bool = False):
     """Continuous-time LQR gain, python-control convention: ``K, S, E = lqr(A, B, Q, R)``.
 
     Minimises ``int x^T Q x + u^T R u dt`` for ``x' = A x + B u`` with ``u = -K x``.
@@ -278,19 +278,26 @@ def lqr(A, B, Q, R, *, eigvals: bool = True):
       eigvals: compute ``E``. ``jnp.linalg.eigvals`` has no device kernel (on GPU JAX runs LAPACK on
         the host) and is not differentiable in general; pass ``False`` inside hot jitted/graded code to
         get ``E = None``.
+      return_info: also return :func:`care`'s info dict (``K, S, E, info = lqr(..., return_info=True)``).
 
     Returns:
       K: (m, n) gain ``R^{-1} B^T S`` (``A - B K`` Hurwitz).
       S: (n, n) stabilising CARE solution (:func:`care`).
       E: (n,) complex closed-loop eigenvalues of ``A - B K`` (or None).
+      info: only with ``return_info``: ``ok`` (bool), ``iterations``, ``residual`` (see :func:`care`).
+
+    Failure: on concrete inputs a CARE without a stabilising solution raises ``ValueError`` (as
+    :func:`care`). Under ``jit``/``vmap``/``grad`` nothing can be raised and the default 3-tuple carries
+    no flag (``K`` may then be a non-stabilising gain): pass ``return_info=True`` and check
+    ``info["ok"]``, exactly as with ``care(..., return_info=True)``.
 
     ``K`` and ``S`` are differentiable w.r.t. ``A, B, Q, R`` (implicit differentiation of the CARE).
     """
     A, B, Q, R = _check_inputs(A, B, Q, R)
-    S = care(A, B, Q, R)
+    S, info = care(A, B, Q, R, return_info=True)
     K = jnp.linalg.solve(R, B.T @ S)
     E = jnp.linalg.eigvals(A - B @ K) if eigvals else None
-    return K, S, E
+    return (K, S, E, info) if return_info else (K, S, E)
 
 
 def brunovsky(orders: Sequence[int], dtype=None) -> tuple[Array, Array]:

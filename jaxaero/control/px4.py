@@ -324,7 +324,10 @@ def attitude_rate_setpoint(R, sp: AttitudeSetpoint, gains: PX4Gains):
 
 
 def rate_control(rate_sp, omega, rs: RateState, gains: PX4Gains, dt):
-    """mc_rate_control (PX4 ``RateControl::update``): normalised torque (3,) and the new :class:`RateState`."""
+    """mc_rate_control (PX4 ``RateControl::update``): normalised torque (3,) and the new :class:`RateState`.
+
+    As in PX4, an integrator update that is not finite (a NaN/inf rate sample) is dropped per axis: the
+    integrator keeps its previous value (the torque of that step is still non-finite)."""
     dt = jnp.asarray(dt, omega.dtype)
     raw = jnp.where(rs.started, (omega - rs.last_rate) / dt, jnp.zeros_like(omega))
     a = 1.0 - jnp.exp(-2 * jnp.pi * gains.d_cutoff_hz * dt)
@@ -337,7 +340,10 @@ def rate_control(rate_sp, omega, rs: RateState, gains: PX4Gains, dt):
     e_i = jnp.where(rs.sat_pos, jnp.minimum(e, 0.0), e)
     e_i = jnp.where(rs.sat_neg, jnp.maximum(e_i, 0.0), e_i)
     i_factor = jnp.maximum(0.0, 1.0 - (e_i / np.radians(400.0)) ** 2)
-    integ = jnp.clip(rs.integral + i_factor * K * gains.rate_i * e_i * dt, -gains.int_lim, gains.int_lim)
+    integ = rs.integral + i_factor * K * gains.rate_i * e_i * dt
+    # PX4 stores the new value only where it is finite (``if (PX4_ISFINITE(rate_i))``): one NaN/inf rate
+    # sample leaves the integrator as it was instead of poisoning it for good
+    integ = jnp.where(jnp.isfinite(integ), jnp.clip(integ, -gains.int_lim, gains.int_lim), rs.integral)
     return torque, rs._replace(integral=integ, last_rate=omega, rate_dot=rate_dot, started=jnp.array(True))
 
 

@@ -341,8 +341,11 @@ def make_state(p=(0.0, 0.0, 0.0), eta=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), omega=
 
 
 def is_singular(x: jax.Array, tol: float = 1e-6) -> jax.Array:
-    """True where the ZYX Euler kinematics (2.4) is singular (``|cos theta| < tol``)."""
-    return jnp.abs(jnp.cos(x[ETA][1])) < tol
+    """True where the ZYX Euler kinematics (2.4) is singular (``|cos theta| < tol``) or the state is
+    non-finite (as :func:`jaxaero.models.quadrotor.is_singular`: a diverged state is flagged, not hidden
+    by ``NaN < tol`` being False)."""
+    x = jnp.asarray(x)
+    return (jnp.abs(jnp.cos(x[ETA][1])) < tol) | ~jnp.all(jnp.isfinite(x), axis=0)
 
 
 def _euler_rate(eta, omega, tol=1e-6):

@@ -33,6 +33,8 @@ environment terminates long before, at its tilt limit).
 
 from __future__ import annotations
 
+import operator
+
 import jax
 import jax.numpy as jnp
 
@@ -167,9 +169,12 @@ def step(s, u, params: QuadParams, dt=1e-3, *, fast_trig: bool = False):
 
     Returns:
       (12, ...) state at t_k + dt.
+
+    A concrete ``dt`` must be > 0 (``ValueError`` otherwise); a traced one is not checked.
     """
     check_arg("quadrotor.step", "s", s, 12, batch_last=True)
     check_arg("quadrotor.step", "u", u, 4, batch_last=True)
+    check_positive("quadrotor.step", "dt", dt)   # trace-time only under jit (skips tracers)
     s = jnp.asarray(s)
     u = jnp.asarray(u, s.dtype)
     dt = jnp.asarray(dt, s.dtype)
@@ -192,6 +197,18 @@ def rollout(s0, u, params: QuadParams, n_steps: int, dt=1e-3):
     return jnp.concatenate([jnp.asarray(s0)[None], xs], axis=0)
 
 
+def _static_int(name: str, value, lo: int) -> int:
+    """A static (Python/NumPy/concrete) integer argument of :func:`rollout_state_major`, >= ``lo``."""
+    try:
+        iv = operator.index(value)
+    except TypeError:
+        iv = None
+    if iv is None or isinstance(value, bool) or iv < lo:
+        raise ValueError(f"quadrotor.rollout_state_major: {name} = {value!r} is invalid: "
+                         f"{name} must be an int >= {lo}")
+    return iv
+
+
 def rollout_state_major(S, U, params: QuadParams, n_steps: int, dt=1e-3, *, fuse: int = 10,
                         fast_trig: bool | None = None):
     """Throughput path: advance a state-major batch ``S (12, B)`` by ``n_steps`` steps of (6.24).
@@ -201,10 +218,15 @@ def rollout_state_major(S, U, params: QuadParams, n_steps: int, dt=1e-3, *, fuse
     ``n_steps / fuse`` times. ``fast_trig`` (default: True in float32, False otherwise) shares one
     polynomial range reduction between sin and cos (:func:`sincos_poly`). Returns the final state
     ``(12, B)`` only (no trajectory in memory).
+
+    ``fuse`` must be an int >= 1 and ``n_steps`` an int >= 0, a multiple of ``fuse`` (``ValueError``).
     """
     S = jnp.asarray(S)
     if fast_trig is None:
         fast_trig = S.dtype == jnp.float32
+    fuse = _static_int("fuse", fuse, 1)
+    n_steps = _static_int("n_steps", n_steps, 0)
+    check_positive("quadrotor.rollout_state_major", "dt", dt)
     if n_steps % fuse:
         raise ValueError(f"n_steps = {n_steps} is invalid: must be a multiple of fuse = {fuse}")
 

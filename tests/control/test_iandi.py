@@ -336,3 +336,35 @@ def test_hexarotor_approach_contact_liftoff_switches_without_chattering():
     pE = np.asarray(tr.aux["pE"][-1])
     assert pE @ np.array([1.0, 1.0, 3.0]) < -0.3
     assert float(tr.x[-1, 15]) == 0.0
+
+
+def test_controller_period_must_be_positive():
+    """control_dt is the Euler step of the estimate: 0 silently freezes the adaptation, < 0 runs it backwards."""
+    from jaxaero.control import se3
+    from jaxaero.models import hexarotor as hx
+
+    g = iandi.HybridGains()
+    for dt in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ValueError, match="cartesian_controller.control_dt"):
+            iandi.cartesian_controller("iandi", setpoint([0.0]), 1.0, g, control_dt=dt)
+        with pytest.raises(ValueError, match="arm_controller.control_dt"):
+            iandi.arm_controller(man.ArmParams.section_5_2_3(), setpoint([0.0, 0.0]), 1.0, g, control_dt=dt)
+        with pytest.raises(ValueError, match="plane_controller.control_dt"):
+            iandi.plane_controller(hx.HexarotorParams.tarot680(), se3.SE3Gains.table_5_2(),
+                                   lambda t: jnp.zeros(5), iandi.PlaneContactGains(), control_dt=dt)
+    iandi.cartesian_controller("iandi", setpoint([0.0]), 1.0, g, control_dt=1e-3)   # valid period accepted
+
+
+def test_thm512_z_rejects_zero_input_gain():
+    """theta is the true plant parameter (user input) and z uses 1/theta2: theta2 = 0 is a clear error,
+    not an inf/NaN manifold error."""
+    x, th = jnp.array([0.3, -0.2]), jnp.array([0.1, 0.5])
+    with pytest.raises(ValueError, match="thm512_z.theta.*theta2 != 0"):
+        iandi.thm512_z(x, th, jnp.array([0.8, 0.0]), SYS, GAINS)
+    with pytest.raises(ValueError, match="thm512_z.theta"):
+        iandi.thm512_z_dot(x, th, jnp.array([0.8, 0.0]), SYS, GAINS)
+    # a constant theta is still checked under jit (at trace time); valid theta unchanged
+    bad = jnp.array([0.8, 0.0])
+    with pytest.raises(ValueError, match="thm512_z.theta"):
+        jax.jit(lambda s: iandi.thm512_z(s, th, bad, SYS, GAINS))(x)
+    assert bool(jnp.all(jnp.isfinite(iandi.thm512_z(x, th, THETA, SYS, GAINS))))

@@ -99,6 +99,23 @@ def test_not_stabilisable_raises():
     assert not bool(info["ok"])
 
 
+def test_lqr_flags_invalid_gain_under_jit():
+    """Under jit lqr cannot raise: lqr(..., return_info=True) returns care's ok flag with the gain
+    (the default 3-tuple is unchanged for existing callers)."""
+    A = np.array([[1.0, 0.0], [0.0, -1.0]])
+    B = np.array([[0.0], [1.0]])
+    with pytest.raises(ValueError, match="stabilis"):
+        L.lqr(A, B, np.eye(2), np.eye(1), return_info=True)
+    K, S, E, info = jax.jit(lambda a: L.lqr(a, B, np.eye(2), np.eye(1), eigvals=False, return_info=True))(A)
+    assert E is None and not bool(info["ok"])
+    # a stabilisable system: ok, and the gain is the default call's
+    A2, B2 = L.brunovsky([2])
+    K2, S2, _, info2 = jax.jit(lambda a: L.lqr(a, B2, np.eye(2), np.eye(1), eigvals=False, return_info=True))(A2)
+    assert bool(info2["ok"])
+    np.testing.assert_allclose(K2, L.lqr(A2, B2, np.eye(2), np.eye(1))[0], rtol=1e-10)
+    assert len(L.lqr(A2, B2, np.eye(2), np.eye(1))) == 3
+
+
 def test_bad_weights_raise():
     A, B = L.brunovsky([2])
     with pytest.raises(ValueError, match="R"):

@@ -280,3 +280,19 @@ def test_zero_force_setpoint_is_level_and_keeps_the_cascade_finite():
 def test_controller_period_must_be_positive():
     with pytest.raises(ValueError, match="px4_attitude_controller.dt"):
         px4.px4_attitude_controller(_setpoint([0, 0, 0], QP.m * QP.g), dt=0.0)
+
+
+def test_non_finite_rate_sample_does_not_poison_the_integrator():
+    """PX4 RateControl stores the integrator only when finite (``if (PX4_ISFINITE(rate_i))``): a single NaN
+    gyro sample must not leave a NaN integrator (and so NaN torque) for the rest of the flight."""
+    I0 = jnp.array([0.1, -0.05, 0.02])
+    rs = px4.RateState(I0, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3, bool), jnp.zeros(3, bool), jnp.array(True))
+    rc = jax.jit(px4.rate_control)
+    _, rs1 = rc(jnp.array([0.3, 0.3, 0.0]), jnp.array([jnp.nan, 0.0, jnp.inf]), rs, GAINS, DT)
+    assert bool(jnp.all(jnp.isfinite(rs1.integral)))
+    np.testing.assert_allclose(np.asarray(rs1.integral)[[0, 2]], np.asarray(I0)[[0, 2]])   # non-finite axes keep their value
+    assert float(rs1.integral[1]) != float(I0[1])                   # the finite axis still integrates
+    # with finite samples again the integrator (and the torque) stay finite
+    rs1 = rs1._replace(last_rate=jnp.zeros(3), rate_dot=jnp.zeros(3))
+    torque, rs2 = rc(jnp.array([0.3, 0.0, 0.0]), jnp.zeros(3), rs1, GAINS, DT)
+    assert bool(jnp.all(jnp.isfinite(torque))) and bool(jnp.all(jnp.isfinite(rs2.integral)))

@@ -389,3 +389,15 @@ def test_singular_allocation_is_flagged_as_saturated():
         assert np.allclose(realised, np.asarray(w), rtol=1e-6, atol=1e-6) or bool(jnp.any(sat)), (mode, Om)
     # the tilted preset is unaffected: hover is feasible and unsaturated
     assert not bool(jnp.any(JAL(hx.hover_wrench(P0), P0, "prioritized")[1]))
+
+
+def test_singular_flag_catches_non_finite_states_like_quadrotor():
+    """is_singular is the controllers' ``singular`` aux flag: a NaN/inf state (diverged) must raise it,
+    as quadrotor.is_singular does, instead of NaN < tol silently reading False."""
+    from jaxaero.models import quadrotor as quad
+
+    for i, bad in ((4, jnp.nan), (0, jnp.inf), (10, jnp.nan)):
+        x = hx.make_state(eta=[0.1, 0.5, 0.2]).at[i].set(bad)
+        assert bool(hx.is_singular(x)) and bool(quad.is_singular(x))
+        assert bool(jax.jit(hx.is_singular)(x))
+    assert not bool(hx.is_singular(hx.make_state(eta=[0.1, 0.5, 0.2], omega=[0.1, 0.2, 0.3])))

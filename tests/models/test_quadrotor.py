@@ -129,3 +129,25 @@ def test_sincos_poly_float32_accuracy():
     xs = np.asarray(jnp.asarray(x64, jnp.float32), np.float64)
     assert np.max(np.abs(np.asarray(s, np.float64) - np.sin(xs))) < 5e-7
     assert np.max(np.abs(np.asarray(c, np.float64) - np.cos(xs))) < 5e-7
+
+
+def test_step_and_rollout_argument_checks():
+    """dt <= 0 and fuse < 1 are clear ValueErrors naming the argument (fuse = 0 was a bare
+    ZeroDivisionError); concrete checks run at trace time, so jitted calls with a traced dt still work."""
+    s, u = jnp.zeros(12), quad.hover_input(P)
+    for dt in (0.0, -1e-3, float("nan")):
+        with pytest.raises(ValueError, match="quadrotor.step.dt"):
+            quad.step(s, u, P, dt)
+        with pytest.raises(ValueError, match="quadrotor.step.dt"):
+            jax.jit(lambda x: quad.step(x, u, P, dt))(s)
+    with pytest.raises(ValueError, match="rollout_state_major: fuse = 0 is invalid"):
+        quad.rollout_state_major(s[:, None], u[:, None], P, 10, fuse=0)
+    with pytest.raises(ValueError, match="rollout_state_major: fuse = -2"):
+        quad.rollout_state_major(s[:, None], u[:, None], P, 10, fuse=-2)
+    with pytest.raises(ValueError, match="rollout_state_major: n_steps = 2.5"):
+        quad.rollout_state_major(s[:, None], u[:, None], P, 2.5, fuse=1)
+    with pytest.raises(ValueError, match="dt"):
+        quad.rollout_state_major(s[:, None], u[:, None], P, 10, 0.0, fuse=1)
+    # valid arguments unchanged; a traced dt is not checked (no runtime cost) and steps as before
+    np.testing.assert_allclose(jax.jit(lambda h: quad.step(s, u, P, h))(1e-3), quad.step(s, u, P, 1e-3))
+    np.testing.assert_allclose(quad.rollout_state_major(s[:, None], u[:, None], P, 4, fuse=2)[:, 0], s, atol=1e-12)
