@@ -46,7 +46,7 @@ elif [ "$part" = C ]; then
   # the same controller timed in the same process (side-by-side ratio). First the nvcc-built CUDA kernel
   # (XLA FFI; 3.2 s of nvcc for sm_90 on the development machine, where Triton took > 60 s on an H200)
   run qsf_cuda ${T_QSF:-120} env JAXAERO_BENCH_GPU_MODE=cuda python benchmarks/run.py bench_qsf_full_gpu
-  # the cuda route has never run on a GPU before this script: if it failed (an error, not the time limit,
+  # the cuda route first ran on a GPU in session 12 (H100: it worked); should it fail (an error, not the time limit,
   # rc 124, which a slow batch sweep can reach), the study takes the Pallas route
   if [ "$last_rc" != 0 ] && [ "$last_rc" != 124 ] && [ -z "${MC_KERNEL:-}" ]; then
     MC_KERNEL=pallas

@@ -16,7 +16,11 @@ elements, so a Monte-Carlo chunk of a few thousand rollouts still spreads over e
 ``--fmad=false`` keeps the C code's no-contraction semantics (same values as the CPU build to libm
 rounding).
 
-Status: builds with nvcc (tested here); not yet run on a GPU, so ``gpu="auto"`` does not pick it.
+Status: measured on one H100 (session 12, jax 0.11.2, BENCHMARKS.md): the full-SLS QSF built in 8.9 s of
+nvcc and ran at 2.7e8 evaluations/s in float32 (1.1e8 in float64, equal to XLA's float64 evaluation to
+3e-16 relative), 14x XLA's own evaluation of the controller on the same card; the 10,000-scenario
+Monte-Carlo study with every 1 ms control period one such kernel ran in 28 s. ``gpu="auto"`` uses it for
+programs longer than ``codegen.PALLAS_MAX_OPS`` (falling back to the host C code if nvcc fails).
 """
 
 from __future__ import annotations

@@ -52,6 +52,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import warnings
 from typing import Callable, Optional
 
 import jax
@@ -761,7 +762,8 @@ class CFunction:
     """
 
     def __init__(self, flat_fun, in_tree, in_specs, out_tree, out_specs, source, n_ops, path, ffi, openmp, name,
-                 threads, lifted=(), graph=None, gpu="pallas", gpu_block=128, gpu_stage_ops=None):
+                 threads, lifted=(), graph=None, gpu="pallas", gpu_block=128, gpu_stage_ops=None,
+                 gpu_fallback=False):
         self._flat_fun = flat_fun              # flat inputs (explicit, then lifted) -> flat outputs, in JAX
         self._lifted = tuple(lifted)           # closed-over traced values passed as trailing inputs
         self._in_tree, self._in_specs = in_tree, in_specs
@@ -792,7 +794,15 @@ class CFunction:
         self._cuda_target = None
         self.cuda_path, self.nvcc_s = None, float("nan")
         if self.gpu == "cuda" and _have_gpu():
-            self.build_cuda()
+            try:
+                self.build_cuda()
+            except CodegenError as e:
+                if not gpu_fallback:       # asked for by name: fail loudly
+                    raise
+                # chosen by gpu="auto": run the host C code instead, and say why
+                warnings.warn(f"{name}: the CUDA kernel could not be built, so jitted GPU calls run the C code "
+                              f"on the host (gpu='callback'): {str(e).splitlines()[0][:300]}", stacklevel=3)
+                self.gpu = "callback"
         self._jax = self._make_jax()
 
     def build_cuda(self, arch: Optional[str] = None) -> str:
@@ -923,6 +933,13 @@ _GPU_PRESENT = None
 PALLAS_MAX_OPS = 3000
 
 
+def _cuda_available() -> bool:
+    """Whether ``gpu="cuda"`` can be built here: nvcc found and jaxlib's XLA FFI headers present."""
+    from jaxaero import _cuda_kernel  # noqa: PLC0415
+
+    return _cuda_kernel.nvcc() is not None and _ffi_include() is not None
+
+
 def _have_gpu() -> bool:
     """Whether JAX has a CUDA backend here (the GPU kernel branch is traced only then)."""
     global _GPU_PRESENT
@@ -1017,14 +1034,16 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
       gpu: how jitted calls run on a CUDA GPU: ``"pallas"`` (the scalar program as one Pallas/Triton
         kernel, a lane per batch element, :mod:`jaxaero._dag_kernel`), ``"xla"`` (the same program as
         XLA row operations), ``"cuda"`` (the C program as a CUDA kernel built by nvcc, an XLA FFI call on
-        the GPU's stream, :mod:`jaxaero._cuda_kernel`: 3 s of nvcc for the full QSF where Triton took
-        over a minute; built, not yet run on a GPU), ``"callback"`` (the C code on the host, through
-        ``pure_callback``), or
+        the GPU's stream, :mod:`jaxaero._cuda_kernel`: on an H100, 8.9 s of nvcc for the full QSF, where
+        Triton took over a minute, then 2.7e8 evaluations/s in float32 and 1.1e8 in float64, 14x XLA's
+        evaluation of the same controller; BENCHMARKS.md, session 12), ``"callback"`` (the C code on the
+        host, through ``pure_callback``), or
         ``"auto"`` (default, or ``$JAXAERO_GPU_KERNEL``): ``"pallas"`` for programs of at most
-        :data:`PALLAS_MAX_OPS` scalar operations, else ``"callback"``. Why the limit: Triton's compile
-        time grows faster than linearly with the length of straight-line code (H200, jax 0.11.2: 2,000
-        operations compiled and ran in 23 s, at 2.6e8 evaluations/s; 8,000 did not finish compiling in
-        ~100 s), so the 8,284-operation full-SLS QSF is not a Pallas kernel by default.
+        :data:`PALLAS_MAX_OPS` scalar operations; longer ones ``"cuda"`` where nvcc and jaxlib's FFI
+        headers are found (if that build fails, a warning and ``"callback"``), else ``"callback"``. Why
+        the limit: Triton's compile time grows faster than linearly with the length of straight-line code
+        (H200, jax 0.11.2: 2,000 operations compiled and ran in 23 s, at 2.6e8 evaluations/s; 8,000 did
+        not finish compiling in ~100 s), so the 8,284-operation full-SLS QSF is not a Pallas kernel.
       gpu_block: the most lanes (batch elements) per Pallas program, a power of 2 >= 32; smaller batches
         use fewer (:func:`jaxaero._dag_kernel.pick_block`). Default ``$JAXAERO_GPU_BLOCK`` or 128.
       gpu_stage_ops: split a Pallas program longer than this into a sequence of kernels of at most this
@@ -1056,13 +1075,19 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
     if gpu not in ("auto", "pallas", "cuda", "xla", "callback", "interpret"):
         raise ValueError(f"gpu must be 'auto', 'pallas', 'cuda', 'xla' or 'callback', got {gpu!r}")
     src, n_ops = _emit(g, in_specs, outs, out_specs, name)
+    gpu_fallback = False
     if gpu == "auto":
-        gpu = "pallas" if n_ops <= PALLAS_MAX_OPS else "callback"
+        if n_ops <= PALLAS_MAX_OPS:
+            gpu = "pallas"
+        elif _have_gpu() and _cuda_available():
+            gpu, gpu_fallback = "cuda", True        # falls back to "callback" if the nvcc build fails
+        else:
+            gpu = "callback"
     g.memo = None                              # construction only; the GPU kernel keeps the node list
     path, ffi, used_omp, cc_s = _build(src, opt, openmp, ffi)
     cf = CFunction(flat_fun, in_tree, in_specs, out_tree, out_specs, src, n_ops, path, ffi, used_omp, name,
                    int(threads or os.cpu_count() or 1), lifted, graph=(g, outs), gpu=gpu, gpu_block=gpu_block,
-                   gpu_stage_ops=gpu_stage_ops)
+                   gpu_stage_ops=gpu_stage_ops, gpu_fallback=gpu_fallback)
     cf.compile_s = time.perf_counter() - t0
     cf.cc_s = cc_s
     return cf

@@ -149,3 +149,35 @@ def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
     # the CPU path of the same function is unchanged
     got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)
     _assert_same(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))
+
+
+def test_auto_picks_cuda_for_long_programs_and_falls_back_to_the_host_if_nvcc_fails(monkeypatch):
+    """gpu="auto" on a GPU machine: programs over PALLAS_MAX_OPS go to the nvcc kernel (session 12: 2.7e8
+    evaluations/s for the full QSF on an H100); if that build fails, a warning and the host C code, never an
+    error. A program within the limit stays a Pallas kernel, and without a GPU nothing changes."""
+    from jaxaero import _cuda_kernel
+
+    c0 = codegen.c_function(_f, X0, A0)                 # no GPU here: the host path, as before
+    assert c0.gpu in ("pallas", "callback") and c0._cuda_target is None
+    monkeypatch.setattr(codegen, "_GPU_PRESENT", True)
+    assert codegen.c_function(_f, X0, A0).gpu == "pallas"          # short: Pallas, as before
+    monkeypatch.setattr(codegen, "PALLAS_MAX_OPS", 1)              # make _f a "long" program
+    monkeypatch.setattr(codegen, "_cuda_available", lambda: True)
+
+    def broken(*a, **k):
+        raise RuntimeError("nvcc failed:\nsimulated")
+
+    monkeypatch.setattr(_cuda_kernel, "build", broken)
+    with pytest.warns(UserWarning, match="CUDA kernel could not be built"):
+        c = codegen.c_function(_f, X0, A0)
+    assert c.gpu == "callback" and c._cuda_target is None
+    got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)
+    _assert_same(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))
+    with pytest.raises(codegen.CodegenError, match="simulated"):   # asked for by name: the error stands
+        codegen.c_function(_f, X0, A0, gpu="cuda")
+    monkeypatch.undo()
+    if _cuda_kernel.nvcc() is not None and codegen._ffi_include() is not None:
+        monkeypatch.setattr(codegen, "_GPU_PRESENT", True)
+        monkeypatch.setattr(codegen, "PALLAS_MAX_OPS", 1)
+        c = codegen.c_function(_f, X0, A0)                         # nvcc works here: the kernel is built
+        assert c.gpu == "cuda" and c._cuda_target
