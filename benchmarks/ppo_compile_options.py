@@ -52,7 +52,11 @@ def main(argv=None) -> int:
     low = jax.jit(train.run, static_argnums=1).lower(rs0, args.iterations)
     for k, opts in enumerate(sets):
         t0 = time.perf_counter()
-        exe = low.compile(opts) if opts else low.compile()
+        try:
+            exe = low.compile(opts) if opts else low.compile()
+        except Exception as e:  # noqa: BLE001  an option this jaxlib does not know: report, go on
+            print(f"set {k} {json.dumps(opts)}: compile failed: {str(e).splitlines()[0][:200]}", flush=True)
+            continue
         t_c = time.perf_counter() - t0
         rs, m = exe(rs0)
         jax.block_until_ready(rs)

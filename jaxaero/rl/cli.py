@@ -171,8 +171,9 @@ class _HostWork:
 # module, never the program (same HLO; GEMM algorithms can differ in rounding). Measured by
 # benchmarks/ppo_compile_options.py and gpu_session.sh C (BENCHMARKS.md).
 FAST_COMPILE_GPU = {"xla_gpu_autotune_level": 0, "xla_gpu_enable_triton_gemm": False,
-                    "xla_gpu_force_compilation_parallelism": os.cpu_count() or 1,
-                    "xla_gpu_enable_llvm_module_compilation_parallelism": True}
+                    "xla_gpu_force_compilation_parallelism": os.cpu_count() or 1}
+# (``xla_gpu_enable_llvm_module_compilation_parallelism`` was in this set until jaxlib 0.11.2 refused it on an
+# H100, session 12: "No such compile option")
 
 
 def compile_options(choice: str, backend: str) -> dict:

@@ -5,7 +5,7 @@
     python docs/results/mc10k_1khz_scaled_c/compare.py A B    # any two such study directories (A as "c")
 
 Both studies draw rollout ``i`` from ``fold_in(PRNGKey(0), i)``, so the samples must be identical
-(checked); the controllers are the same to rounding, so the classifications should agree except where a
+(checked: bit for bit on one platform, to a few ulps across platforms); the controllers are the same to rounding, so the classifications should agree except where a
 trajectory is chaotic near the divergence boundary.
 """
 import glob
@@ -34,9 +34,14 @@ x = load(b)
 n = min(len(c["m:diverged"]), len(x["m:diverged"]))
 if n == 0:
     sys.exit("no overlapping chunks")
+# same bits on one platform; across platforms (a GPU study against a CPU one) the samples' affine maps
+# round differently where the GPU fuses a multiply-add: allow a few ulps, and report the largest difference
+samples_max = 0.0
 for k in c:
     if k.startswith("s:"):
-        assert np.array_equal(c[k][:n], x[k][:n]), f"samples differ: {k}"
+        d = np.abs(c[k][:n] - x[k][:n])
+        assert np.all(d <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x[k][:n]))), f"samples differ: {k}"
+        samples_max = max(samples_max, float(d.max()))
 
 
 def cls(m, tol=0.1):
@@ -52,7 +57,7 @@ rel = np.abs(c["m:rmse"][:n][both] - x["m:rmse"][:n][both]) / np.maximum(np.abs(
 res = {
     "a": os.path.relpath(a, HERE), "b": os.path.relpath(b, HERE),
     "n_paired": int(n),
-    "samples_identical": True,
+    "samples_identical": samples_max == 0.0, "samples_max_abs_diff": samples_max,
     "stable_c": int(sc.sum()), "stable_xla": int(sx.sum()),
     "success_c": int(oc.sum()), "success_xla": int(ox.sum()),
     "stable_disagree": int((sc != sx).sum()), "success_disagree": int((oc != ox).sum()),
