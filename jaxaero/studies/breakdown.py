@@ -158,6 +158,9 @@ def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: in
     |x|, most informative first), ``logistic`` {intercept, coef {name: log-odds per std}, mean, std,
     pseudo_r2, auc}, ``tree`` (:func:`fit_tree`) and ``rules`` (:func:`tree_rules`).
     """
+    for name, v, lo in (("bins", bins, 1), ("depth", depth, 0), ("min_leaf", 1 if min_leaf is None else min_leaf, 1)):
+        if not int(v) >= lo:
+            raise ValueError(f"{name} = {v} is invalid: {name} must be >= {lo}")
     y = np.asarray(failed, bool).reshape(-1)
     names = list(features)
     X = np.stack([np.asarray(features[k], float).reshape(-1) for k in names], axis=1)

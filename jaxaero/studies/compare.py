@@ -148,8 +148,10 @@ def main(argv=None) -> int:
         txt = json.dumps(obj, indent=1)
         print(txt)
         if a.out:
+            from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
+
             pathlib.Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-            pathlib.Path(a.out).write_text(txt)
+            write_text_atomic(a.out, txt)      # an interrupted write never leaves a truncated result
 
     if a.cmd == "iandi":
         r = iandi_planes(a.n, a.seed, t_final=a.t_final)

@@ -113,6 +113,9 @@ def unpack(theta, p=None):
 
 def excitations(names: Sequence[str] = JOINT) -> dict:
     """The references of ``names`` stacked: ``dict(c, a, w, phi (K, 4), dp0 (K, 3))`` (vmappable)."""
+    bad = [n for n in names if n not in EXCITATIONS]
+    if bad or not len(names):
+        raise ValueError(f"records {list(bad) or list(names)} is invalid: choose one or more of {sorted(EXCITATIONS)}")
     out = {k: [] for k in ("c", "a", "w", "phi", "dp0")}
     for n in names:
         e = EXCITATIONS[n]
@@ -318,6 +321,10 @@ def sweep(*, seeds: int = 8, state_levels=(0.0, 0.01), input_levels=(0.0, 0.01, 
     seeds, the mean predicted (sandwich and naive) std and the largest Gauss-Newton step / predicted std."""
     import time  # noqa: PLC0415
 
+    if not int(seeds) >= 2:
+        raise ValueError(f"seeds = {seeds} is invalid: seeds must be >= 2 (the spread over seeds is reported)")
+    if not int(steps) >= 0:
+        raise ValueError(f"steps = {steps} is invalid: steps must be >= 0")
     names_p = param_names(fit_tau_e)
     exc = excitations(names)
     th_true = truth_vector(None, fit_tau_e)
@@ -431,8 +438,10 @@ def main(argv=None) -> int:
         res = observability(t_final=a.t_final, dt=a.dt)
     txt = json.dumps(res, indent=1, default=lambda o: np.asarray(o).tolist())
     if a.out:
+        from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
+
         pathlib.Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        pathlib.Path(a.out).write_text(txt)
+        write_text_atomic(a.out, txt)          # an interrupted write never leaves a truncated result
     else:
         print(txt)
     return 0

@@ -158,7 +158,9 @@ def trajectory_metrics(scenario: Scenario, traj: sim.Trajectory, sample: Sample 
         "peak_error": jnp.where(diverged, inf, peak),
         "ss_error": jnp.where(diverged, inf, ss),
         "settling_time": jnp.where(diverged, inf, settle).astype(en.dtype),
-        "peak_input": jnp.max(jnp.abs(jnp.atleast_2d(traj.u.reshape(N, -1))), axis=0),
+        # a NaN input (e.g. a controller that failed at the step that diverged) counts as +inf: an
+        # explicit value, never a NaN in the metrics or the summary statistics
+        "peak_input": jnp.max(jnp.where(jnp.isnan(traj.u), jnp.inf, jnp.abs(traj.u)).reshape(N, -1), axis=0),
         "diverged": diverged,
     }
     sing = jnp.asarray(False)
@@ -193,6 +195,8 @@ def uniform(lo, hi) -> Callable[[Array], Array]:
     """Uniform on ``[lo, hi]`` (element-wise; shape from broadcasting ``lo``, ``hi``)."""
     lo = jnp.asarray(lo, dtype=jnp.result_type(float))
     hi = jnp.asarray(hi, dtype=jnp.result_type(float))
+    if not (np.all(np.isfinite(np.asarray(lo))) and np.all(np.isfinite(np.asarray(hi)))):
+        raise ValueError(f"uniform: lo = {lo}, hi = {hi} is invalid: the bounds must be finite")
     if np.any(np.asarray(hi) < np.asarray(lo)):
         raise ValueError(f"uniform: hi = {hi} is invalid: hi must be >= lo = {lo}")
     shape = jnp.broadcast_shapes(lo.shape, hi.shape)
@@ -203,8 +207,9 @@ def normal(mean, std) -> Callable[[Array], Array]:
     """Gaussian with element-wise ``mean`` and ``std >= 0``."""
     mean = jnp.asarray(mean, dtype=jnp.result_type(float))
     std = jnp.asarray(std, dtype=jnp.result_type(float))
-    if np.any(np.asarray(std) < 0):
-        raise ValueError(f"normal: std = {std} is invalid: std must be >= 0")
+    if not (np.all(np.asarray(std) >= 0) and np.all(np.isfinite(np.asarray(std)))
+            and np.all(np.isfinite(np.asarray(mean)))):
+        raise ValueError(f"normal: mean = {mean}, std = {std} is invalid: mean must be finite, std finite and >= 0")
     shape = jnp.broadcast_shapes(mean.shape, std.shape)
     return lambda key: mean + std * jax.random.normal(key, shape, mean.dtype)
 
@@ -348,6 +353,18 @@ def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ER
 # the study loop
 
 
+def write_text_atomic(path: os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temp file and ``os.replace``: an interrupted write leaves the
+    previous file (or none), never a truncated one that a later run would trust or fail to parse."""
+    path = pathlib.Path(path)
+    tmp = path.with_name("." + path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
 def _save_atomic(path: pathlib.Path, arrays: dict) -> None:
     tmp = path.with_name("." + path.name + ".tmp")
     with open(tmp, "wb") as f:
@@ -355,6 +372,41 @@ def _save_atomic(path: pathlib.Path, arrays: dict) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)          # atomic on POSIX: a chunk file is either absent or complete
+
+
+_META_V1 = ("scenario", "n", "chunk", "key")
+
+
+def _scenario_settings(scenario: Scenario) -> dict:
+    """The scenario's data fields that change results (its callables cannot be compared)."""
+    return {"t_final": float(scenario.t_final), "dt": float(scenario.dt),
+            "control_dt": None if scenario.control_dt is None else float(scenario.control_dt),
+            "settle_tol": float(scenario.settle_tol), "ss_window": float(scenario.ss_window),
+            "integrator": scenario.integrator, "max_abs_state": float(scenario.max_abs_state),
+            "backend": scenario.backend}
+
+
+def _check_saved_samples(path: pathlib.Path, data: dict, fresh: dict, m: int) -> None:
+    """Refuse a saved chunk whose samples are not the ones this call draws (another sampler, grid,
+    base sample or dtype under the same ``out``): resuming would silently mix two studies."""
+    saved = {k[2:]: v for k, v in data.items() if k.startswith("s:")}
+    bad = sorted(set(saved) ^ set(fresh))
+    for k in sorted(set(saved) & set(fresh)):
+        a, b = saved[k], np.asarray(fresh[k])[:m]
+        if a.shape != b.shape or a.dtype != b.dtype:
+            bad.append(k)
+        elif np.issubdtype(a.dtype, np.floating):
+            # the same draw in another compiled program may differ by rounding (FMA contraction)
+            tol = 1e3 * np.finfo(a.dtype).eps
+            scale = float(np.max(np.abs(a), initial=0.0))
+            if not np.allclose(b, a, rtol=tol, atol=tol * max(scale, 1e-300), equal_nan=True):
+                bad.append(k)
+        elif not np.array_equal(a, b):
+            bad.append(k)
+    if bad:
+        raise ValueError(f"montecarlo: {str(path)!r} holds other samples {bad} than this call draws (another "
+                         "sampler, grid, base sample or dtype): use another out directory or the same "
+                         "arguments to resume")
 
 
 def _key_data(key) -> list:
@@ -387,8 +439,11 @@ def montecarlo(
         The last chunk is padded to this size, so every chunk runs the same compiled program.
       out: directory for partial results. Each finished chunk ``k`` is written atomically to
         ``out/chunk_<k>.npz`` (temp file + ``os.replace``); a later call with the same ``out``,
-        ``scenario.name``, ``n``, ``chunk`` and ``key`` loads the finished chunks and computes only the
-        missing ones (resume after an interruption). Mismatched settings raise ``ValueError``.
+        ``scenario.name``, ``n``, ``chunk``, ``key``, scenario data fields (``t_final``, ``dt``,
+        ``control_dt``, ``settle_tol``, ``ss_window``, ``integrator``, ``max_abs_state``, ``backend``) and
+        ``dtype`` loads the finished chunks and computes only the missing ones (resume after an
+        interruption). Mismatched settings raise ``ValueError``, and so does a saved chunk whose samples
+        differ from the ones this call's ``sampler`` draws (the samples alone are redrawn to check).
       devices: None (default device), ``"all"`` (every device of ``jax.devices()``), an int (the first
         that many devices) or a sequence of devices: the chunk's batch is split over them with
         ``shard_map`` (:mod:`jaxaero.studies.sharding`); ``chunk`` is rounded up to a multiple of the
@@ -417,27 +472,36 @@ def montecarlo(
         chunk = -(-chunk // nd) * nd
     n_chunks = -(-n // chunk)
 
-    def one(i):
+    def draw(i):
         k = jax.random.fold_in(key, i)
         k_sample, k_noise = jax.random.split(k)
         s = sampler(i, k_sample) if indexed else sampler(k_sample)
         if dtype is not None:
             s = jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, s)
+        return s, k_noise
+
+    def one(i):
+        s, k_noise = draw(i)
         return rollout_metrics(scenario, s, k_noise), s
 
     batched = jax.vmap(one)
     run = sharding.shard_batch(batched, mesh) if mesh is not None else _xla.jit(batched)
+    redraw = None          # the samples alone (cheap): checks that a saved chunk was drawn the same way
 
     outdir = None
     if out is not None:
         outdir = pathlib.Path(out)
         outdir.mkdir(parents=True, exist_ok=True)
-        meta = {"scenario": scenario.name, "n": n, "chunk": chunk, "key": _key_data(key)}
+        meta = {"scenario": scenario.name, "n": n, "chunk": chunk, "key": _key_data(key),
+                **_scenario_settings(scenario), "dtype": None if dtype is None else str(np.dtype(dtype)),
+                "x64": bool(jax.config.jax_enable_x64)}
         mpath = outdir / "meta.json"
         if mpath.exists():
             old = json.loads(mpath.read_text())
             for field in meta:
-                if old.get(field) != meta[field]:
+                # fields after the first four were added later: a meta.json written before them is not
+                # checked on them (the saved chunks are still checked against their samples below)
+                if (field in old or field in _META_V1) and old.get(field) != meta[field]:
                     raise ValueError(f"montecarlo: out = {str(outdir)!r} holds a study with {field} = "
                                      f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
                                      "or the same settings to resume")
@@ -461,6 +525,9 @@ def montecarlo(
         if path is not None and path.exists():
             with np.load(path) as z:
                 data = {k: z[k] for k in z.files}
+            if redraw is None:
+                redraw = jax.jit(jax.vmap(lambda i: draw(i)[0]))
+            _check_saved_samples(path, data, _flat(jax.device_get(redraw(jnp.arange(lo, lo + chunk)))), hi - lo)
         else:
             idx = jnp.arange(lo, lo + chunk)       # padded to the full chunk: one program for all
             m, s = run(idx)

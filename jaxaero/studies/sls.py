@@ -200,6 +200,17 @@ def sls_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, drag_range=(0.5, 1
     x; initial load offset in ``+-p0_box`` m)."""
     p = nominal_params()
     fe, te, pb = (np.asarray(v, float) for v in (f_e_max, tau_e_max, p0_box))
+    for name, v in (("f_e_max", fe), ("tau_e_max", te), ("p0_box", pb)):
+        if v.shape != (3,) or not np.all(np.isfinite(v) & (v >= 0)):
+            raise ValueError(f"sls_sampler: {name} = {v.tolist()} is invalid: must be 3 finite values >= 0")
+    d = np.asarray(drag_range, float)
+    if d.shape != (2,) or not (np.all(np.isfinite(d)) and 0 <= d[0] <= d[1]):
+        raise ValueError(f"sls_sampler: drag_range = {d.tolist()} is invalid: must be (lo, hi) with 0 <= lo <= hi")
+    for name, v in (("rel_mass", rel_mass), ("rel_L", rel_L)):
+        if not 0 <= v < 1:
+            raise ValueError(f"sls_sampler: {name} = {v} is invalid: must be in [0, 1)")
+    if not (np.isfinite(noise_std) and noise_std >= 0):
+        raise ValueError(f"sls_sampler: noise_std = {noise_std} is invalid: must be >= 0")
     return independent(m_Q=scaled(p.m_Q, rel_mass), m_L=scaled(p.m_L, rel_mass), L=scaled(p.L, rel_L),
                        drag=uniform(*drag_range), f_e=uniform(-fe, fe), tau_e=uniform(-te, te),
                        p_L0=uniform(-pb, pb), noise=jnp.full(16, noise_std))
@@ -430,8 +441,25 @@ def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: floa
     import pathlib  # noqa: PLC0415
     import time  # noqa: PLC0415
 
-    from jaxaero.studies.montecarlo import montecarlo  # noqa: PLC0415
+    from jaxaero.studies.montecarlo import montecarlo, write_text_atomic  # noqa: PLC0415
 
+    # validated before settings.json is written: a bad value must not leave a settings file that then
+    # refuses the corrected command
+    kinds = tuple(kinds)
+    bad = [k for k in kinds if k not in CONTROLLERS]
+    if not kinds or bad:
+        raise ValueError(f"kinds = {kinds} is invalid: must be a non-empty subset of {CONTROLLERS}")
+    for name, v in (("n", n), ("chunk", chunk)):
+        if not int(v) >= 1:
+            raise ValueError(f"{name} = {v} is invalid: {name} must be >= 1")
+    for name, v in (("t_final", t_final), ("dt", dt), ("control_dt", control_dt), ("success_tol", success_tol)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v} is invalid: {name} must be > 0 (finite)")
+    if integral not in INTEGRAL_DESIGNS:
+        raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
+    sampler = sls_sampler(**(sampler_kw or {}))          # validates the sampler's arguments
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     settings = {"n": int(n), "chunk": int(chunk), "t_final": float(t_final), "dt": float(dt),
@@ -449,9 +477,8 @@ def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: floa
             raise ValueError(f"{sp} was written with other settings {diff} (old, new): use another --out "
                              "or the same settings to resume")
     else:
-        sp.write_text(json.dumps(settings, indent=1))
+        write_text_atomic(sp, json.dumps(settings, indent=1))
     key = jax.random.PRNGKey(seed)
-    sampler = sls_sampler(**(sampler_kw or {}))
     results, timing = {}, {}
     for kind in kinds:
         w0, c0 = time.perf_counter(), time.process_time()
@@ -479,11 +506,11 @@ def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: floa
             f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)")
     summ = study_summary(results, success_tol)
     table = summary_markdown(summ, success_tol)
-    (out / "summary.md").write_text(
+    write_text_atomic(out / "summary.md",
         f"SLS Monte-Carlo study, settings {json.dumps(settings)}, device {jax.devices()[0].device_kind}\n\n"
         + table + "\n")
-    (out / "summary.json").write_text(json.dumps({"settings": settings, "summary": summ, "timing": timing,
-                                                  "device": jax.devices()[0].device_kind}, indent=1))
+    write_text_atomic(out / "summary.json", json.dumps({"settings": settings, "summary": summ, "timing": timing,
+                                                        "device": jax.devices()[0].device_kind}, indent=1))
     plot_study(results, out / "cdf.png", success_tol)
     log(table)
     return {"results": results, "summary": summ, "timing": timing}
@@ -500,6 +527,10 @@ def measure_rate(kind: str = "QSF_0", n: int = 64, t_final: float = 20.0, dt: fl
 
     from jaxaero.studies.montecarlo import montecarlo  # noqa: PLC0415
 
+    for name, v in (("n", n), ("chunks", chunks)):
+        if not int(v) >= 1:
+            raise ValueError(f"{name} = {v} is invalid: {name} must be >= 1 (one compiling batch, then "
+                             "chunks timed ones)")
     load0 = os.getloadavg()
     w0, c0 = time.perf_counter(), time.process_time()
     sc = sls_scenario(kind, t_final=t_final, dt=dt, control_dt=control_dt, backend=backend, dtype=dtype,
@@ -568,7 +599,10 @@ def sls_roa(kind: str, plane: str = "angles", *, num: int = 41, box=None, t_fina
     lo, hi = box0 if box is None else box
     pts, axes = roa.grid(lo, hi, [num, num])
     sc = sls_scenario(kind, t_final=t_final, dt=dt, control_dt=control_dt, integral=integral, backend=backend)
-    sc = dataclasses.replace(sc, name=f"{sc.name}_roa_{plane}", x0=lambda s: s["x0"])
+    # the QSF gain design changes the map but no field montecarlo checks on resume: a non-default one is
+    # part of the name (the default keeps the names of maps saved before)
+    tag = "" if integral == "lqr" or kind == "GC" else f"_{integral}"
+    sc = dataclasses.replace(sc, name=f"{sc.name}_roa_{plane}{tag}", x0=lambda s: s["x0"])
     i, j = idx
 
     def x0_of_point(pt):
@@ -1185,6 +1219,8 @@ def main(argv=None) -> int:
         jax.config.update("jax_enable_x64", True)
     dev = None
     if getattr(a, "devices", None) is not None:
+        if a.devices != "all" and not a.devices.isdigit():
+            ap.error(f"--devices {a.devices!r} is invalid: 'all' or a device count >= 1")
         dev = "all" if a.devices == "all" else int(a.devices)
 
     def dump(obj, path):

@@ -52,6 +52,9 @@ def tracking_cost(scenario: Scenario, traj: sim.Trajectory, input_weight: float 
 
 def draw_samples(sampler: Callable, n: int, key) -> tuple[Any, jax.Array]:
     """``n`` samples (batched pytree) and noise keys, the same way :func:`montecarlo` draws them."""
+    if not int(n) >= 1:
+        raise ValueError(f"n = {n} is invalid: n must be >= 1 (an empty batch has a NaN mean cost)")
+
     def one(i):
         k = jax.random.fold_in(key, i)
         ks, kn = jax.random.split(k)
@@ -211,6 +214,15 @@ def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps
     if xs.shape[0] != us.shape[0] or xs.shape[0] != ts.shape[0] or xs.shape[0] < 2:
         raise ValueError(f"ts {ts.shape}, xs {xs.shape}, us {us.shape} must share a leading length N >= 2")
     dt = float(ts[1] - ts[0])
+    tn = np.asarray(ts)
+    ulp = 8 * np.finfo(tn.dtype if np.issubdtype(tn.dtype, np.floating) else float).eps * np.max(np.abs(tn))
+    if not (np.isfinite(dt) and dt > 0) or not np.allclose(np.diff(tn), dt, rtol=1e-6, atol=ulp):
+        raise ValueError(f"ts is invalid: sample times must be increasing and uniformly spaced "
+                         f"(ts[1] - ts[0] = {dt})")
+    if integrator not in ("rk4", "euler"):
+        raise ValueError(f"integrator = {integrator!r} is invalid: must be 'rk4' or 'euler'")
+    if steps < 0:
+        raise ValueError(f"steps = {steps} is invalid: steps must be >= 0")
     stepper = {"rk4": sim.rk4_step, "euler": sim.euler_step}[integrator]
     if scale is None:
         scale = jnp.maximum(jnp.std(xs, axis=0), 1e-3 * (jnp.max(jnp.abs(xs)) + 1e-12))

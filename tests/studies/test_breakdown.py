@@ -113,3 +113,12 @@ def test_sls_features_load_study_and_cli(tmp_path):
     assert len(rates) == 2 and rates[0] < 0.05 and rates[1] > 0.95
     assert (tmp_path / "o" / "breakdown.png").stat().st_size > 1000
     assert "QSF_0" in (tmp_path / "o" / "breakdown.md").read_text()
+
+
+def test_bad_bins_depth_and_leaf_size_are_refused_with_their_name():
+    X = _uniform(200, 2, 7)
+    feats = {"a": X[:, 0], "b": X[:, 1]}
+    y = X[:, 0] > 0
+    for kw, match in ((dict(bins=0), "bins = 0"), (dict(depth=-1), "depth = -1"), (dict(min_leaf=0), "min_leaf = 0")):
+        with pytest.raises(ValueError, match=match):
+            B.divergence_breakdown(y, feats, **kw)

@@ -20,3 +20,18 @@ def test_summarize_order_statistics_keep_inf():
     s = compare.summarize({"t": v, "flag": np.array([True, False, True, True])})
     assert set(s) == {"t"}
     assert s["t"]["p50"] == 2.0 and np.isinf(s["t"]["p99"]) and s["t"]["finite_rate"] == 0.75
+
+
+def test_cli_result_is_never_left_truncated(tmp_path, monkeypatch, die_mid_write):
+    import json
+
+    import pytest
+
+    monkeypatch.setattr(compare, "iandi_planes", lambda n, seed, **kw: {"n": n, "raw": None,
+                                                                       "values": list(range(200))})
+    out = tmp_path / "iandi.json"
+    Interrupted = die_mid_write("iandi.json")
+    with pytest.raises(Interrupted):
+        compare.main(["iandi", "--n", "3", "--out", str(out)])
+    monkeypatch.undo()
+    assert not out.exists() or json.loads(out.read_text())["values"] == list(range(200))

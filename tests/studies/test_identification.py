@@ -74,3 +74,22 @@ def test_input_noise_enters_the_plant_not_the_log(records):
     th = jnp.asarray(I.truth_vector())
     assert float(I.loss(th, rec.x, rec.u_applied, sc, DT)) < 1e-20
     assert float(I.loss(th, rec.x, rec.u, sc, DT)) > 1e-8
+
+
+def test_bad_record_names_and_seed_counts_are_refused():
+    with pytest.raises(ValueError, match="bogus"):
+        I.excitations(("figure8", "bogus"))
+    with pytest.raises(ValueError, match="seeds = 1"):
+        I.sweep(seeds=1)                       # one seed: err_std (ddof=1) would be NaN
+
+
+def test_cli_result_is_never_left_truncated(tmp_path, monkeypatch, die_mid_write):
+    import json
+
+    monkeypatch.setattr(I, "observability", lambda **kw: {"sets": list(range(200))})
+    out = tmp_path / "ident_obs.json"
+    Interrupted = die_mid_write("ident_obs.json")
+    with pytest.raises(Interrupted):
+        I.main(["observability", "--out", str(out)])
+    monkeypatch.undo()
+    assert not out.exists() or json.loads(out.read_text())["sets"] == list(range(200))

@@ -161,3 +161,49 @@ def test_invalid_arguments():
         mc.Scenario(**{**sc.__dict__, "metrics": {"rmse": lambda t, e, s: 0.0}})
     with pytest.raises(ValueError, match="rel"):
         mc.scaled(1.0, 1.5)
+
+
+def test_nan_input_is_flagged_inf_not_nan():
+    """A controller that returns NaN (here: once |p_x| > 1) makes the rollout diverge; its peak input is
+    +inf like the error metrics, never a NaN that would reach the summary statistics."""
+    sc = _scenario()
+    bad_ctrl = lambda s: (lambda t, y: -jnp.asarray(K0) @ y * jnp.where(jnp.abs(y[0]) > 1.0, jnp.nan, 1.0))
+    sc = mc.Scenario(**{**sc.__dict__, "controller": bad_ctrl})
+    r = mc.montecarlo(sc, ex.point_mass_sampler(x0_box=2.0), 16, jax.random.PRNGKey(4), chunk=16, progress=False)
+    starts_out = np.abs(r.samples["['x0']"][:, 0]) > 1.0
+    assert starts_out.any() and (~starts_out).any()
+    assert np.all(r.metrics["diverged"][starts_out])
+    for k, v in r.metrics.items():
+        assert not np.isnan(np.asarray(v, float)).any(), k
+    assert np.all(np.isposinf(r.metrics["peak_input"][starts_out]))
+    ok = ~r.metrics["diverged"]
+    assert ok.any() and np.all(np.isfinite(r.metrics["peak_input"][ok]))
+
+
+def test_resume_refuses_other_scenario_fields_sampler_or_dtype(tmp_path):
+    """Same out, name, n, chunk and key but another horizon, sampler or dtype: refused, not mixed."""
+    sc = _scenario()
+    samp = ex.point_mass_sampler()
+    key = jax.random.PRNGKey(8)
+    kw = dict(chunk=4, out=tmp_path, progress=False)
+    first = mc.montecarlo(sc, samp, 8, key, **kw)
+    again = mc.montecarlo(sc, ex.point_mass_sampler(), 8, key, **kw)   # same arguments: resumes
+    assert again.computed_chunks == 0
+    np.testing.assert_array_equal(again.metrics["rmse"], first.metrics["rmse"])
+    with pytest.raises(ValueError, match="t_final"):
+        mc.montecarlo(mc.Scenario(**{**sc.__dict__, "t_final": 1.0}), samp, 8, key, **kw)
+    with pytest.raises(ValueError, match="samples"):
+        mc.montecarlo(sc, ex.point_mass_sampler(x0_box=1.0), 8, key, **kw)
+    with pytest.raises(ValueError, match="dtype"):
+        mc.montecarlo(sc, samp, 8, key, dtype=jnp.float32, **kw)
+
+
+def test_samplers_refuse_non_finite_parameters():
+    with pytest.raises(ValueError, match="finite"):
+        mc.uniform(0.0, np.inf)
+    with pytest.raises(ValueError, match="finite"):
+        mc.uniform([0.0, np.nan], [1.0, 1.0])
+    with pytest.raises(ValueError, match="std"):
+        mc.normal(0.0, np.nan)
+    with pytest.raises(ValueError, match="chunk = 0"):
+        mc.montecarlo(_scenario(), ex.point_mass_sampler(), 4, jax.random.PRNGKey(0), chunk=0)

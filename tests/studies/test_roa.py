@@ -67,3 +67,17 @@ def test_plot_and_domain_margin():
     # pendulum perpendicular to the thrust (3.51b): alpha = 90 deg with a level quadrotor
     x4 = np.zeros(16); x4[3] = np.pi / 2
     assert float(roa.sls_qsf_domain_margin(x4)) < 0
+
+
+def test_success_map_resume_refuses_another_grid_of_the_same_size(tmp_path):
+    """A rerun with the same out but other initial conditions (same count, same scenario) is refused
+    instead of reading the first grid's chunks as the second's."""
+    sc = ex.pendulum_scenario(t_final=1.0)
+    pts, axes = roa.grid([-1, -1], [1, 1], [3, 3])
+    r = roa.success_map(sc, {}, lambda p: p, pts, axes=axes, chunk=9, out=tmp_path, progress=False)
+    r2 = roa.success_map(sc, {}, lambda p: p, pts, axes=axes, chunk=9, out=tmp_path, progress=False)
+    assert r2.result.computed_chunks == 0
+    np.testing.assert_array_equal(r.success, r2.success)
+    pts_b, axes_b = roa.grid([-0.5, -0.5], [0.5, 0.5], [3, 3])
+    with pytest.raises(ValueError, match="samples"):
+        roa.success_map(sc, {}, lambda p: p, pts_b, axes=axes_b, chunk=9, out=tmp_path, progress=False)

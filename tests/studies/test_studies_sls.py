@@ -251,3 +251,50 @@ def _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs):
     fd = (f(shift(h))[0] - f(shift(-h))[0]) / (2 * h)
     assert np.isfinite(float(v)) and abs(float(dv)) > min_abs
     np.testing.assert_allclose(float(dv), float(fd), rtol=1e-5)
+
+
+def test_run_study_refuses_bad_arguments_before_writing_settings(tmp_path):
+    """An invalid argument is reported with its name before settings.json exists: it must not leave a
+    settings file that then refuses the corrected command."""
+    kw = dict(kinds=("GC",), chunk=2, t_final=0.02, dt=1e-2, progress=False, log=lambda *a: None)
+    for bad, match in ((dict(n=0), "n = 0"), (dict(n=2, chunk=0), "chunk = 0"),
+                       (dict(n=2, integral="bogus"), "integral"), (dict(n=2, kinds=()), "kinds"),
+                       (dict(n=2, t_final=-1.0), "t_final"),
+                       (dict(n=2, sampler_kw={"f_e_max": (5.0, 5.0)}), "f_e_max")):
+        with pytest.raises(ValueError, match=match):
+            S.run_study(tmp_path, **{**kw, **bad})
+        assert not (tmp_path / "settings.json").exists(), bad
+
+
+def test_run_study_settings_are_never_left_truncated(tmp_path, monkeypatch, die_mid_write):
+    """An interruption while settings.json is written leaves no settings file (or a complete one), never a
+    truncated one that the resume then fails to parse."""
+    import json
+
+    Interrupted = die_mid_write("settings.json")
+    with pytest.raises(Interrupted):
+        S.run_study(tmp_path, 2, kinds=("GC",), chunk=2, t_final=0.02, dt=1e-2, progress=False, log=lambda *a: None)
+    monkeypatch.undo()
+    sp = tmp_path / "settings.json"
+    assert not sp.exists() or json.loads(sp.read_text())["n"] == 2
+
+
+def test_sls_sampler_and_measure_rate_refuse_bad_arguments():
+    for kw, match in ((dict(f_e_max=(1.0, 2.0)), "f_e_max"), (dict(tau_e_max=(-1.0, 0.0, 0.0)), "tau_e_max"),
+                      (dict(p0_box=(1.0, np.nan, 1.0)), "p0_box"), (dict(drag_range=(-0.5, 1.0)), "drag_range"),
+                      (dict(rel_mass=1.2), "rel_mass"), (dict(noise_std=-0.1), "noise_std")):
+        with pytest.raises(ValueError, match=match):
+            S.sls_sampler(**kw)
+    with pytest.raises(ValueError, match="chunks"):
+        S.measure_rate("GC", n=2, t_final=0.02, dt=1e-2, chunks=0)
+
+
+def test_sls_roa_name_carries_a_non_default_gain_design(monkeypatch):
+    """A map saved with one QSF gain design is not resumed as another's: the design is in the scenario
+    name montecarlo checks (the default keeps the names of the maps saved before)."""
+    from jaxaero.studies import roa
+
+    monkeypatch.setattr(roa, "success_map", lambda sc, *a, **k: sc)
+    names = {i: S.sls_roa("QSF_1", "angles", num=2, t_final=0.1, integral=i).name for i in ("lqr", "scaled")}
+    assert names["lqr"] == "sls_stab_QSF_1_roa_angles"
+    assert names["scaled"] != names["lqr"]

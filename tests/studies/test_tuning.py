@@ -95,3 +95,20 @@ def test_identify_mass_and_drag(method):
     np.testing.assert_allclose(np.exp(th["log_d"]), true["drag"], rtol=5e-2)
     with pytest.raises(ValueError, match="method"):
         tuning.identify(f, th0, ts, xs[:200], us, method="bogus")
+
+
+def test_bad_arguments_are_refused_with_their_name():
+    """Non-uniform or non-increasing record times (dt <= 0 would divide the one-step loss by zero), an
+    unknown integrator, negative steps and an empty training batch are refused, not run into NaN."""
+    f = lambda th, x, u: ex.point_mass_dynamics(x, u, jnp.exp(th["log_m"]), 0.5)
+    th0 = {"log_m": jnp.array(0.0)}
+    xs, us = np.zeros((5, 4)), np.zeros((5, 2))
+    for ts in (np.zeros(5), np.array([0.0, 0.1, 0.2, 0.4, 0.5]), -0.1 * np.arange(5)):
+        with pytest.raises(ValueError, match="ts"):
+            tuning.identify(f, th0, ts, xs, us, steps=1)
+    with pytest.raises(ValueError, match="integrator"):
+        tuning.identify(f, th0, 0.1 * np.arange(5), xs, us, integrator="rk45")
+    with pytest.raises(ValueError, match="steps"):
+        tuning.identify(f, th0, 0.1 * np.arange(5), xs, us, steps=-1, optimizer="lbfgs")
+    with pytest.raises(ValueError, match="n = 0"):
+        tuning.draw_samples(ex.point_mass_sampler(), 0, jax.random.PRNGKey(0))
