@@ -17,7 +17,8 @@ controller
     diagnostics (e.g. a ``singular`` flag) and is recorded in the :class:`Trajectory`.
 
 A diverging or non-finite state never propagates NaNs: from the first bad step on, the state is frozen
-at its last finite value and ``Trajectory.valid`` turns False (``Trajectory.diverged`` summarises).
+at its last finite value and ``Trajectory.valid`` turns False; a blow-up in the last control period (no
+sample after it) shows in ``Trajectory.valid_final`` (``Trajectory.diverged`` summarises both).
 """
 
 from __future__ import annotations
@@ -120,8 +121,13 @@ class Trajectory:
       x: (N, n) plant state at ``t`` (before the control update at ``t``).
       u: (N, m) input applied on ``[t, t + control_dt)``.
       aux: controller diagnostics, each leaf with leading dimension N.
-      valid: (N,) True while the state has stayed finite and bounded.
-      x_final: (n,) state at ``t_final``.
+      valid: (N,) ``valid[k]``: the state has stayed finite and bounded up to ``t[k]``. A blow-up in
+        the period ``[t[k], t[k] + control_dt)`` makes ``valid[k + 1:]`` False (``x[k + 1:]`` is then
+        the frozen ``x[k]``), so the first False sample is the end of the diverging period.
+      x_final: (n,) state at ``t_final``; after a divergence, the frozen last good state.
+      valid_final: () the state has stayed finite and bounded up to ``t_final`` (the flag of the
+        sample after the last one: a blow-up in the last period turns only this False). ``None`` for
+        a hand-built trajectory (then :attr:`diverged` reads ``valid`` alone).
     """
 
     t: Array
@@ -130,11 +136,13 @@ class Trajectory:
     aux: Any
     valid: Array
     x_final: Array
+    valid_final: Any = None
 
     @property
     def diverged(self) -> Array:
-        """True if the state became non-finite or exceeded the bound at any time."""
-        return ~jnp.all(self.valid)
+        """True if the state became non-finite or exceeded the bound at any time up to ``t_final``."""
+        bad = ~jnp.all(self.valid)
+        return bad if self.valid_final is None else bad | ~jnp.all(self.valid_final)
 
 
 def _bad(x, bound):
@@ -270,8 +278,8 @@ def simulate(
 
     carry0 = (x0, cstate, buf0, jnp.array(True), key)
     body = jax.checkpoint(control_period) if remat else control_period
-    (xf, _, _, _, _), (ts, xs, us, auxs, oks) = jax.lax.scan(body, carry0, jnp.arange(n_ctrl))
-    return Trajectory(t=ts, x=xs, u=us, aux=auxs, valid=oks, x_final=xf)
+    (xf, _, _, ok_f, _), (ts, xs, us, auxs, oks) = jax.lax.scan(body, carry0, jnp.arange(n_ctrl))
+    return Trajectory(t=ts, x=xs, u=us, aux=auxs, valid=oks, x_final=xf, valid_final=ok_f)
 
 
 def integrate(f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float, *,

@@ -53,6 +53,35 @@ def test_divergence_is_flagged_and_state_frozen_not_nan():
     assert not bool(traj.valid[-1]) and bool(traj.valid[0])
 
 
+
+@pytest.mark.parametrize("backend", ["xla", "c"])
+def test_blow_up_in_last_control_period_is_flagged(backend):
+    """A state that turns NaN (or leaves max_abs_state) inside the last control period has no sample
+    after it: valid stays all True (every recorded x is genuine), valid_final and diverged say so, and
+    x_final is the frozen last good state, exactly as the same blow-up in a rollout one period longer."""
+    from jaxaero import codegen
+    if backend == "c" and not codegen.compiler_available():
+        pytest.skip("no C compiler on this machine")
+    zero = sim.stateless(lambda t, y: jnp.zeros(1))
+    dt, cdt = 0.01, 0.05                  # 5 plant steps per period
+    nan_from = lambda k0: sim.DiscretePlant(step=lambda t, x, u, dt: jnp.where(t >= (k0 - 0.5) * dt, jnp.nan, x + 1.0))
+    run = lambda n, k0: sim.simulate(nan_from(k0), zero, jnp.array([0.0]), n * cdt, dt, control_dt=cdt,
+                                     backend=backend)
+    last, longer, ok = run(3, 12), run(4, 12), run(3, 15)   # NaN at plant step 12 (in period 2 of 0..2)
+    assert bool(last.diverged) and not bool(last.valid_final) and bool(jnp.all(last.valid))
+    assert bool(longer.diverged) and not bool(longer.valid[-1])     # the first bad sample: t = 3 cdt
+    np.testing.assert_array_equal(last.x, longer.x[:3])
+    np.testing.assert_array_equal(last.x_final, longer.x_final)     # frozen at x(2 cdt), not NaN
+    np.testing.assert_array_equal(last.x_final, last.x[-1])
+    assert not bool(ok.diverged) and bool(ok.valid_final) and float(ok.x_final[0]) == 15.0
+    # bound exceeded in the only (first = last) period; and a blow-up in the first of several
+    f = lambda t, x, u: 900.0 * x                                   # Euler: x -> 10 x per step
+    one = sim.simulate(f, zero, jnp.array([1.0]), dt, dt, integrator="euler", max_abs_state=5.0, backend=backend)
+    assert bool(one.diverged) and bool(one.valid[0]) and float(one.x_final[0]) == 1.0
+    first = sim.simulate(f, zero, jnp.array([1.0]), 3 * dt, dt, integrator="euler", max_abs_state=5.0,
+                         backend=backend)
+    assert bool(first.diverged) and np.array_equal(first.valid, [True, False, False]) and float(first.x_final[0]) == 1.0
+
 def test_noise_is_reproducible_and_seed_dependent():
     x0 = jnp.array([1.0, 0.0])
     run = lambda k: sim.simulate(f_lin, ctrl, x0, 0.5, 1e-3, control_dt=0.01, noise_std=0.1, key=k).x

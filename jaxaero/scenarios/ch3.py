@@ -161,7 +161,10 @@ def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.2
     return dict(peak=np.abs(e).max(0), steady=np.abs(tail).mean(0), rmse=np.sqrt((e ** 2).mean(0)),
                 peak_thrust=float(u[:, 0].max()), min_thrust=float(u[:, 0].min()),
                 singular=bool(np.any(sing)), t_singular=float(t[np.argmax(sing)]) if sing.any() else None,
-                diverged=bool(traj.diverged), t_diverged=float(t[np.argmin(valid)]) if not valid.all() else None)
+                diverged=bool(traj.diverged),
+                # the first invalid sample ends the diverging period; a blow-up in the last period has none
+                t_diverged=(float(t[np.argmin(valid)]) if not valid.all() else
+                            float(2 * t[-1] - t[-2]) if bool(traj.diverged) and len(t) > 1 else None))
 
 
 def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50):
@@ -304,7 +307,8 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
             tj = jax.tree_util.tree_map(lambda a, li=li: a[li], trajs)
             tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n],
                                 aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux), valid=tj.valid[:n],
-                                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final)
+                                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
             out.append(dict(study=s, variant=v, traj=tj))
     return out
 
@@ -486,7 +490,8 @@ def scale_sweep(scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5), K_sigma=SCALED_GAIN_SET
         n = int(round(s.t_final / control_dt))
         tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
         tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n], aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-                            valid=tj.valid[:n], x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final)
+                            valid=tj.valid[:n], x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
         m = metrics(s, tj)
         x = np.asarray(tj.x)
         ok = np.asarray(tj.valid)

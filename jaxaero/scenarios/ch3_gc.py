@@ -460,7 +460,8 @@ def run_batch(controller: str = "GC", variant: int = 0, *, params=None, studies=
         tj = jax.tree_util.tree_map(lambda a: a[i], trajs)
         tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n],
                             aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux), valid=tj.valid[:n],
-                            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final)
+                            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
         out[st.name] = tj
     return out
 

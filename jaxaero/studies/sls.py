@@ -923,7 +923,8 @@ def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = Non
     F0 = hover_force_nominal()
 
     def cost(sc, tj, s):
-        tF = _sim.Trajectory(t=tj.t, x=tj.x, u=tj.aux["F"], aux=tj.aux, valid=tj.valid, x_final=tj.x_final)
+        tF = _sim.Trajectory(t=tj.t, x=tj.x, u=tj.aux["F"], aux=tj.aux, valid=tj.valid, x_final=tj.x_final,
+                              valid_final=tj.valid_final)
         return tuning.tracking_cost(sc, tF, input_weight=input_weight, u_ref=F0, max_error=max_error)
 
     return cost
