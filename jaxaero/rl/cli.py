@@ -55,9 +55,14 @@ def register(subparsers) -> None:
     p.add_argument("--async-host", choices=["auto", "on", "off"], default="auto",
                    help="write checkpoints and run hover checks in background threads while the device trains "
                         "(auto: on an accelerator whose hover check runs on the host CPU)")
+    p.add_argument("--hover-checks", choices=["auto", "all", "latest"], default="auto",
+                   help="with --hover-check in background threads: all = every checkpoint, in order; latest = "
+                        "whenever the checker is free it takes the newest checkpoint and skips older ones still "
+                        "waiting (a check takes longer than a chunk on a GPU: the queue would lag); auto = latest "
+                        "with --async-host, else all (the same thing when checks run inline)")
     p.add_argument("--compile-options", choices=["auto", "default", "fast"], default="auto",
                    help="XLA options for the training programs: fast = on a GPU no GEMM autotuning, no Triton "
-                        "GEMM fusions and the LLVM module split over the host's cores (the MLPs are 64 wide: "
+                        "GEMM fusions and XLA's compilation spread over the host's cores (the MLPs are 64 wide: "
                         "tuning their GEMMs costs compile time and buys nothing measurable); on the CPU the "
                         "same as default. auto = default (see FAST_COMPILE_GPU)")
     p.add_argument("--no-progress", action="store_true")
@@ -125,6 +130,66 @@ def _background(make, done=None):
         return box["v"]
 
     return get
+
+
+class _LatestCheck:
+    """Hover checks in one background thread that, whenever it is free, takes the newest checkpoint submitted
+    and skips older ones still waiting (``--hover-checks latest``). On a GPU a chunk of the gpu preset takes
+    ~10 ms and a check ~0.1 s on the host CPU, so checking every checkpoint in order lags further behind
+    training with every chunk (session 12, H100: the passing check finished ~1.5 s after its checkpoint).
+    Checks are never reordered; ``skipped`` counts the checkpoints not checked."""
+
+    def __init__(self, fn):
+        import collections  # noqa: PLC0415
+        import threading  # noqa: PLC0415
+
+        self.fn, self.cv = fn, threading.Condition()
+        self.slot, self.busy, self.closed, self.skipped = None, False, False, 0
+        self.results = collections.deque()
+        self.thread = threading.Thread(target=self._work, daemon=True, name="check")
+        self.thread.start()
+
+    def submit(self, *args):
+        with self.cv:
+            self.skipped += self.slot is not None
+            self.slot = args
+            self.cv.notify_all()
+
+    def _work(self):
+        while True:
+            with self.cv:
+                while self.slot is None and not self.closed:
+                    self.cv.wait()
+                if self.slot is None:
+                    return
+                args, self.slot, self.busy = self.slot, None, True
+            try:
+                res = self.fn(*args)
+            except BaseException as e:  # noqa: BLE001  (re-raised in the training loop)
+                res = e
+            with self.cv:
+                self.results.append(res)
+                self.busy = False
+                self.cv.notify_all()
+
+    def finished(self, wait=False):
+        """The results of the checks done so far, in order (``wait``: also the one running and the newest
+        waiting)."""
+        with self.cv:
+            while wait and (self.slot is not None or self.busy):
+                self.cv.wait()
+            out = list(self.results)
+            self.results.clear()
+        for res in out:
+            if isinstance(res, BaseException):
+                raise res
+            yield res
+
+    def close(self):
+        with self.cv:
+            self.closed, self.slot = True, None
+            self.cv.notify_all()
+        self.thread.join()
 
 
 class _HostWork:
@@ -268,9 +333,11 @@ def train_main(args) -> int:
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     bar = tqdm(total=total, initial=done_it, unit="it", disable=args.no_progress, dynamic_ncols=True)
+    policy = getattr(args, "hover_checks", "auto")
+    policy = ("latest" if async_host else "all") if policy == "auto" else policy
     log = {"time_to_hover_s": None, "hover_checks": [], "backend": backend,
            "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every,
-           "async_host": bool(async_host), "compile_options": copts}
+           "async_host": bool(async_host), "compile_options": copts, "hover_check_policy": policy}
     steps_per_it = config.steps_per_iteration
     t_check = t_save = 0.0
     host = _HostWork(async_host)
@@ -300,6 +367,17 @@ def train_main(args) -> int:
             return bool(args.stop_on_hover)
         return False
 
+    checker = _LatestCheck(check_job) if args.hover_check and async_host and policy == "latest" else None
+
+    def check(params, it, saved, wait=False):
+        """Submit the check of checkpoint ``it`` (None: nothing new), then the results finished so far."""
+        if params is not None:
+            if checker is not None:
+                checker.submit(params, it, saved)
+            else:
+                host.submit("check", check_job, params, it, saved)
+        return checker.finished(wait) if checker is not None else host.finished("check", wait=wait)
+
     stop = False
     pending = run(rs, chunk(done_it)) if done_it < stop_at else None
     t0 = time.perf_counter()
@@ -322,14 +400,16 @@ def train_main(args) -> int:
         bar.update(n)
         bar.set_postfix(V_avg=f"{float(m['v_avg'][-1]):.1f}", steps_s=f"{n * steps_per_it / dt:.3g}")
         if args.hover_check:
-            host.submit("check", check_job, rs.params, done_it, saved)
-            for res in host.finished("check"):
+            for res in check(rs.params, done_it, saved):
                 stop = take(res) or stop
         if not pipeline and done_it < stop_at and not stop:
             pending = run(rs, chunk(done_it))
-        if pending is None and not stop:          # training is over: the last checks decide
-            for res in host.finished("check", wait=True):
+        if pending is None and not stop and args.hover_check:   # training is over: the last checks decide
+            for res in check(None, done_it, saved, wait=True):
                 stop = take(res) or stop
+    if checker is not None:
+        checker.close()
+        log["hover_checks_skipped"] = checker.skipped
     t_bg_save = host.close()
     if async_host:
         t_save = t_bg_save

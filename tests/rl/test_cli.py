@@ -5,6 +5,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxaero.cli import main
 
@@ -80,13 +81,57 @@ def test_train_cli_presets_and_hover_check_log(tmp_path):
     # default): the same checkpoint bit for bit and the same checks, in order
     out2 = tmp_path / "h_async"
     assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
-                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--out", str(out2)]) == 0
+                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--hover-checks", "all",
+                 "--out", str(out2)]) == 0
     log2 = json.loads((out2 / "train_log.json").read_text())
     assert log2["async_host"] and not log["async_host"]
+    assert log["hover_check_policy"] == "all" == log2["hover_check_policy"]
     assert [(c["iteration"], c["success_rate"]) for c in log2["hover_checks"]] == \
         [(c["iteration"], c["success_rate"]) for c in log["hover_checks"]]
     with np.load(out / "ckpt.npz") as a, np.load(out2 / "ckpt.npz") as b:
         assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_latest_hover_checks_are_an_ordered_subset_ending_with_the_last_checkpoint(tmp_path):
+    """``--hover-checks latest`` (the default with --async-host): a check that is slower than a chunk makes the
+    checker skip to the newest checkpoint. What it checks is a subset of what ``all`` checks, in order, with
+    the same results, always including the last checkpoint; training and the checkpoint are unchanged."""
+    import time
+
+    from jaxaero.rl import cli
+
+    # a slow check (0.2 s against chunks of ~ms): most checkpoints are submitted while one is running
+    seen = []
+    chk = cli._LatestCheck(lambda it: (time.sleep(0.2), seen.append(it), {"iteration": it})[-1])
+    for it in range(1, 9):
+        chk.submit(it)
+        time.sleep(0.01)
+    res = [r["iteration"] for r in chk.finished(wait=True)]
+    chk.close()
+    assert res == seen and res == sorted(res) and res[0] == 1 and res[-1] == 8 and len(res) < 8
+    assert chk.skipped == 8 - len(res)
+    # an error in a check reaches the training loop
+    bad = cli._LatestCheck(lambda it: 1 / 0)
+    bad.submit(1)
+    with pytest.raises(ZeroDivisionError):
+        list(bad.finished(wait=True))
+    bad.close()
+    # the CLI with it: the checks are a subset of the in-order run's, the last checkpoint is checked
+    outs = {}
+    for pol in ("all", "latest"):
+        outs[pol] = tmp_path / pol
+        assert main(["train", "--preset", "tiny", "--iterations", "4", "--checkpoint-every", "1", "--hover-check",
+                     "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--hover-checks", pol,
+                     "--out", str(outs[pol])]) == 0
+    la, ll = (json.loads((outs[p] / "train_log.json").read_text()) for p in ("all", "latest"))
+    ref = {c["iteration"]: c["success_rate"] for c in la["hover_checks"]}
+    got = [(c["iteration"], c["success_rate"]) for c in ll["hover_checks"]]
+    assert list(ref) == [1, 2, 3, 4] and got and got[-1][0] == 4
+    assert [i for i, _ in got] == sorted(i for i, _ in got) and all(ref[i] == r for i, r in got)
+    assert ll["hover_check_policy"] == "latest" and ll["hover_checks_skipped"] == 4 - len(got)
+    with np.load(outs["all"] / "ckpt.npz") as a, np.load(outs["latest"] / "ckpt.npz") as b:
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
