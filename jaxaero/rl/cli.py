@@ -58,7 +58,7 @@ def register(subparsers) -> None:
     p.add_argument("--hover-checks", choices=["auto", "all", "latest"], default="auto",
                    help="with --hover-check in background threads: all = every checkpoint, in order; latest = "
                         "whenever the checker is free it takes the newest checkpoint and skips older ones still "
-                        "waiting (a check takes longer than a chunk on a GPU: the queue would lag); auto = latest "
+                        "waiting (a check takes longer than a chunk on a GPU, so in-order checks lag); auto = latest "
                         "with --async-host, else all (the same thing when checks run inline)")
     p.add_argument("--compile-options", choices=["auto", "default", "fast"], default="auto",
                    help="XLA options for the training programs: fast = on a GPU no GEMM autotuning, no Triton "
@@ -134,10 +134,11 @@ def _background(make, done=None):
 
 class _LatestCheck:
     """Hover checks in one background thread that, whenever it is free, takes the newest checkpoint submitted
-    and skips older ones still waiting (``--hover-checks latest``). On a GPU a chunk of the gpu preset takes
-    ~10 ms and a check ~0.1 s on the host CPU, so checking every checkpoint in order lags further behind
-    training with every chunk (session 12, H100: the passing check finished ~1.5 s after its checkpoint).
-    Checks are never reordered; ``skipped`` counts the checkpoints not checked."""
+    and skips older ones still waiting (``--hover-checks latest``). On an H100 a 10-iteration chunk of the gpu
+    preset takes ~55 ms and a check ~90 ms on the host CPU, so checks taken in order fall behind training
+    (the passing one ran ~50 iterations, ~0.4 s, after its checkpoint). Side by side on one H100 (session
+    12, 5 seeds, ``--compile-options fast``) this policy cut the time to hover by 0.3-0.7 s per seed
+    (median 6.65 -> 6.32 s). Checks are never reordered; ``skipped`` counts the checkpoints not checked."""
 
     def __init__(self, fn):
         import collections  # noqa: PLC0415
