@@ -92,12 +92,27 @@ def test_train_cli_presets_and_hover_check_log(tmp_path):
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # --hover-checks latest (the default with --async-host): an ordered subset of those checks with the same
+    # results, always including the last checkpoint; the checkpoint is unchanged
+    out3 = tmp_path / "h_latest"
+    assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
+                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--out", str(out3)]) == 0
+    log3 = json.loads((out3 / "train_log.json").read_text())
+    ref = {c["iteration"]: c["success_rate"] for c in log["hover_checks"]}
+    got = [(c["iteration"], c["success_rate"]) for c in log3["hover_checks"]]
+    assert log3["hover_check_policy"] == "latest" and got and got[-1][0] == 2
+    assert [i for i, _ in got] == sorted(i for i, _ in got) and all(ref[i] == r for i, r in got)
+    assert log3["hover_checks_skipped"] == 2 - len(got)
+    with np.load(out / "ckpt.npz") as a, np.load(out3 / "ckpt.npz") as b:
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 def test_latest_hover_checks_are_an_ordered_subset_ending_with_the_last_checkpoint(tmp_path):
     """``--hover-checks latest`` (the default with --async-host): a check that is slower than a chunk makes the
     checker skip to the newest checkpoint. What it checks is a subset of what ``all`` checks, in order, with
-    the same results, always including the last checkpoint; training and the checkpoint are unchanged."""
+    the same results, always including the last checkpoint (the CLI run: in
+    ``test_train_cli_presets_and_hover_check_log``)."""
     import time
 
     from jaxaero.rl import cli
@@ -118,22 +133,6 @@ def test_latest_hover_checks_are_an_ordered_subset_ending_with_the_last_checkpoi
     with pytest.raises(ZeroDivisionError):
         list(bad.finished(wait=True))
     bad.close()
-    # the CLI with it: the checks are a subset of the in-order run's, the last checkpoint is checked
-    outs = {}
-    for pol in ("all", "latest"):
-        outs[pol] = tmp_path / pol
-        assert main(["train", "--preset", "tiny", "--iterations", "4", "--checkpoint-every", "1", "--hover-check",
-                     "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--hover-checks", pol,
-                     "--out", str(outs[pol])]) == 0
-    la, ll = (json.loads((outs[p] / "train_log.json").read_text()) for p in ("all", "latest"))
-    ref = {c["iteration"]: c["success_rate"] for c in la["hover_checks"]}
-    got = [(c["iteration"], c["success_rate"]) for c in ll["hover_checks"]]
-    assert list(ref) == [1, 2, 3, 4] and got and got[-1][0] == 4
-    assert [i for i, _ in got] == sorted(i for i, _ in got) and all(ref[i] == r for i, r in got)
-    assert ll["hover_check_policy"] == "latest" and ll["hover_checks_skipped"] == 4 - len(got)
-    with np.load(outs["all"] / "ckpt.npz") as a, np.load(outs["latest"] / "ckpt.npz") as b:
-        for k in a.files:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 def test_compile_options_are_real_xla_options():
