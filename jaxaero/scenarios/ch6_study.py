@@ -45,6 +45,7 @@ import json
 import os
 import pathlib
 import platform
+import re
 import sys
 import tempfile
 import time
@@ -79,10 +80,20 @@ def _log(msg):
     print(f"[ch6_study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+def _f32(a) -> list:
+    """A float32 array as nested lists of the shortest decimals that read back as the same float32 values
+    (``tolist()`` writes each as its float64 expansion, 17 digits: the thesis study's JSON was 3.3 MB)."""
+    a = np.asarray(a, np.float32)
+    return np.array([float(str(v)) for v in a.ravel()], dtype=object).reshape(a.shape).tolist()
+
+
 def _write_json(path: pathlib.Path, obj) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    # indented, but every innermost list of numbers on one line (a number per line made the files 2-3 MB)
+    txt = re.sub(r"\[[-+0-9.eEaNIfinty,\s]*\]", lambda m: re.sub(r"\s+", "", m.group(0)).replace(",", ", "),
+                 json.dumps(obj, indent=1, allow_nan=True))
     with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1, allow_nan=True)
+        f.write(txt)
     os.chmod(tmp, 0o644)
     os.replace(tmp, path)
 
@@ -144,11 +155,11 @@ def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
         for i, row in enumerate(rows[rew]):
             row["v_avg_last"] = float(v_avg[i, -1])
         res["rewards"][rew] = rows[rew]
-        res["v_avg"][rew] = v_avg.tolist()
+        res["v_avg"][rew] = _f32(v_avg)
         res["train_wall_s_" + rew] = wall
         res["u_example"][rew] = u_example[rew]   # seed 0 from the first hover state (Figs. 6.7/6.8)
     res["pd"], u_pd = _pd_hover(cfg.env, s0s)
-    res["u_example"]["pd"] = {"det": u_pd.tolist()}
+    res["u_example"]["pd"] = {"det": _f32(u_pd)}
     res["control_dt"] = cfg.env.dt * cfg.env.action_repeat
     return res
 
@@ -216,7 +227,7 @@ def table61_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
     rate = np.asarray(_hover_rates(cfg, params, hover_n))
     n = len(seeds)
     return {"sets": [list(s) for s in sets], "seeds": list(seeds), "train_wall_s": wall,
-            "v_avg": v_avg.reshape(len(sets), n, -1).tolist(), "hover_success": rate.reshape(len(sets), n).tolist()}
+            "v_avg": _f32(v_avg.reshape(len(sets), n, -1)), "hover_success": rate.reshape(len(sets), n).tolist()}
 
 
 THESIS_ITERATIONS = 4000  # Table 6.2's budget (4000 x 4000 transitions = 16 M steps)
@@ -345,7 +356,7 @@ def _eval_rewards(cfg, runs, params, seeds, s0s, u_stride: int = 1):
     p0 = jax.tree_util.tree_map(lambda x: x[idx], params)
     u0 = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1])[0][0]))(p0)
     u0s = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY))[0][0]))(p0)
-    u_example = {r: {"det": np.asarray(u0[j])[::u_stride].tolist(), "stoch": np.asarray(u0s[j])[::u_stride].tolist()}
+    u_example = {r: {"det": _f32(np.asarray(u0[j])[::u_stride]), "stoch": _f32(np.asarray(u0s[j])[::u_stride])}
                  for j, r in enumerate(rews)}
     return rows, u_example
 
@@ -373,11 +384,11 @@ def thesis_rewards_part(out: pathlib.Path, seeds=REWARD_SEEDS, rewards=("ra", "r
             row["v_avg_last"] = float(v_avg[runs.index((rew, row["seed"])), -1])
     pd, u_pd = _pd_hover(cfg.env, s0s)
     stride = U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1
-    u_example["pd"] = {"det": u_pd[::stride].tolist()}
+    u_example["pd"] = {"det": _f32(u_pd[::stride])}
     res = {"preset": preset, "config": json.loads(json.dumps(dataclasses.asdict(cfg))), "seeds": list(seeds),
            "hover_n": int(s0s.shape[0]), "common_sigma": COMMON_SIGMA, "rewards": rows,
            "summary": _reward_summary(rows),
-           "v_avg": {rew: v_avg[[runs.index((rew, int(s))) for s in seeds]].tolist() for rew in rewards},
+           "v_avg": {rew: _f32(v_avg[[runs.index((rew, int(s))) for s in seeds]]) for rew in rewards},
            "u_example": u_example, "u_example_stride": stride, "pd": pd,
            "control_dt": cfg.env.dt * cfg.env.action_repeat, "iterations_planned": cfg.num_iterations,
            "thesis_budget_fraction": info["iterations_done"] / THESIS_ITERATIONS,
