@@ -353,25 +353,25 @@ def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ER
 # the study loop
 
 
-def write_text_atomic(path: os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temp file and ``os.replace``: an interrupted write leaves the
-    previous file (or none), never a truncated one that a later run would trust or fail to parse."""
+def _write_atomic(path: os.PathLike, mode: str, write) -> None:
+    """``write(f)`` into a temp file beside ``path``, then ``os.replace``: atomic on POSIX, so an interrupted
+    write leaves the previous file (or none), never a truncated one that a later run would trust."""
     path = pathlib.Path(path)
     tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
+    with open(tmp, mode) as f:
+        write(f)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
+def write_text_atomic(path: os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temp file + ``os.replace``)."""
+    _write_atomic(path, "w", lambda f: f.write(text))
+
+
 def _save_atomic(path: pathlib.Path, arrays: dict) -> None:
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)          # atomic on POSIX: a chunk file is either absent or complete
+    _write_atomic(path, "wb", lambda f: np.savez(f, **arrays))   # a chunk file is either absent or complete
 
 
 _META_V1 = ("scenario", "n", "chunk", "key")
@@ -506,9 +506,7 @@ def montecarlo(
                                      f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
                                      "or the same settings to resume")
         else:
-            tmp = outdir / ".meta.json.tmp"
-            tmp.write_text(json.dumps(meta))
-            os.replace(tmp, mpath)
+            write_text_atomic(mpath, json.dumps(meta))
 
     bar = None
     if progress:
