@@ -6,8 +6,10 @@
   --hover-check --stop-on-hover`` (a fresh process with an empty XLA cache, so compilation is
   included) until a checkpoint passes the hover test (>= 95 % of the 100 initial states): the median
   over seeds 0..4 (``JAXAERO_TTH_SEEDS``), with each seed's wall and process-CPU time, the success
-  rate over seeds (a seed that never passes within the preset's 600 iterations is nan, and
-  ``..._best_rate_seedN`` says how close it got) and seed 0 again with the warm cache.
+  rate over seeds (a seed that never passes within the preset's 600 iterations is nan, counts as
+  infinitely slow in the median, and ``..._best_rate_seedN`` says how close it got) and seed 0 again
+  with the warm cache. ``..._from_launch`` is the same median timed from the launch of the process
+  (interpreter start and imports, before ``jaxaero train``'s own clock starts) on the same clock.
   ``JAXAERO_TTH_PRESET=gpu`` times another preset (names then read ``ppo_time_to_hover_gpu...``),
   ``JAXAERO_TTH_ARGS`` adds ``jaxaero train`` arguments (e.g. ``--checkpoint-every 5``),
   ``JAXAERO_TTH_WARM_SEEDS=all`` reruns every seed warm (default ``0``), ``JAXAERO_TTH_LOGDIR=DIR``
@@ -69,13 +71,16 @@ def _train_once(seed: int, cache_dir: str, out_dir: str, preset: str = "fast", e
            "--out", out_dir, "--hover-check", "--stop-on-hover", "--no-progress", *extra]
     # the child must not expect the GPU memory that this process (steps benchmark) already preallocated
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
-    t0 = time.perf_counter()
+    t0, u0 = time.perf_counter(), time.time()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode:
         raise RuntimeError(f"{' '.join(cmd)} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
     wall = time.perf_counter() - t0
     with open(os.path.join(out_dir, "train_log.json")) as f:
         log = json.load(f)
+    # from the launch of the process (interpreter start, imports) to the passing check, on one clock
+    log["time_to_hover_from_launch_s"] = log["hover_unix_s"] - u0 if log.get("hover_unix_s") else None
+    log["launch_to_start_s"] = log["start_unix_s"] - u0 if log.get("start_unix_s") else None
     logdir = os.environ.get("JAXAERO_TTH_LOGDIR")
     if logdir:
         os.makedirs(logdir, exist_ok=True)
@@ -97,7 +102,7 @@ def bench_ppo_time_to_hover():
     seeds = list(range(int(os.environ.get("JAXAERO_TTH_SEEDS", "5"))))
     warm_env = os.environ.get("JAXAERO_TTH_WARM_SEEDS", "0")
     warm_seeds = seeds if warm_env == "all" else [int(s) for s in warm_env.split()]
-    out, tths, cpus, warms = [], [], [], []
+    out, tths, cpus, warms, launches = [], [], [], [], []
     nan = float("nan")
     with tempfile.TemporaryDirectory() as d:
         for s in seeds:
@@ -113,20 +118,26 @@ def bench_ppo_time_to_hover():
                     (f"{name}_first_check_seed{s}", checks[0]["wall_s"] if checks else nan, "s"),
                     (f"{name}_compile_chunk_seed{s}", tim.get("compile_first_chunk_s", nan), "s"),
                     (f"{name}_hover_checks_total_seed{s}", tim.get("hover_checks_s", nan), "s"),
-                    (f"{name}_process_wall_seed{s}", wall, "s")]
-            if tth is not None:
-                tths.append(tth)
-                cpus.append(log["time_to_hover_cpu_s"])
+                    (f"{name}_process_wall_seed{s}", wall, "s"),
+                    (f"{name}_from_launch_seed{s}", log.get("time_to_hover_from_launch_s") or nan, "s"),
+                    (f"{name}_launch_to_start_seed{s}", log.get("launch_to_start_s") or nan, "s")]
+            # a seed that never passes counts as infinitely slow in the medians (not dropped)
+            tths.append(float("inf") if tth is None else tth)
+            cpus.append(float("inf") if tth is None else log["time_to_hover_cpu_s"])
+            launches.append(log.get("time_to_hover_from_launch_s") or float("inf"))
         for s in warm_seeds:
             warm, _ = _train_once(s, os.path.join(d, f"cache{s}"), os.path.join(d, f"warm{s}"), preset, extra)
             w = nan if warm["time_to_hover_s"] is None else warm["time_to_hover_s"]
             warms.append(w)
             out.append((f"{name}_warm_cache_seed{s}", w, "s"))
     n = len(seeds)
-    med = lambda v: sorted(v)[len(v) // 2] if v else nan  # noqa: E731
+    # median over all seeds (a seed that did not pass counts as inf: reported as nan if it is the median)
+    med = lambda v: (lambda m: nan if m == float("inf") else m)(sorted(v)[len(v) // 2]) if v else nan  # noqa: E731
+    passed = [t for t in tths if t != float("inf")]
     out += [(name, med(tths), "s"), (f"{name}_cpu", med(cpus), "s"),
-            (f"{name}_max", max(tths) if len(tths) == n else nan, "s"),
-            (f"{name}_success_over_seeds", len(tths) / n, "fraction")]
+            (f"{name}_from_launch", med(launches), "s"),
+            (f"{name}_max", max(tths) if len(passed) == n else nan, "s"),
+            (f"{name}_success_over_seeds", len(passed) / n, "fraction")]
     if len(warms) > 1:
         out.append((f"{name}_warm_cache", med(warms), "s"))
     return out

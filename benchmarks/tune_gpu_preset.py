@@ -49,6 +49,20 @@ CANDIDATES = {
     "S_128x8_joint8_mb2": dict(num_envs=128, num_steps=8, num_minibatches=2, **JOINT8),
     "T_256x8_joint8": dict(num_envs=256, num_steps=8, **JOINT8),
 }
+# session 13: variations of Q (the gpu preset) for fewer iterations to the hover test, run on a GPU (where a
+# vmapped 6-seed candidate costs about what one seed does)
+_Q = CANDIDATES["Q_128x8_joint8"]
+CANDIDATES.update({
+    "Q_lr7e-4": dict(_Q, lr_actor=7e-4, lr_critic=4e-3),
+    "Q_lr1e-3": dict(_Q, **LR_HI),
+    "Q_clip0.3": dict(_Q, clip_eps=0.3),
+    "Q_sigma-2": dict(_Q, log_std_init=-2.0),
+    "Q_gamma0.97": dict(_Q, gamma=0.97),
+    "Q_epochs12": dict(_Q, actor_epochs=12, critic_epochs=12),
+    "Q_mb2_lr1e-3": dict(_Q, num_minibatches=2, **LR_HI),
+    "Q_256x8_lr1e-3": dict(_Q, num_envs=256, **LR_HI),
+    "Q_256x8_mb8": dict(_Q, num_envs=256, num_minibatches=8),
+})
 
 
 def run(name, over, seeds=(0, 1, 2), every=10, max_it=500):
@@ -94,8 +108,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="append one JSON line per candidate")
     args = ap.parse_args(argv)
     seeds = tuple(int(s) for s in os.environ.get("SEEDS", "0 1 2").split())
+    from benchmarks.run import device_header
+
+    print(device_header(), flush=True)
     for n in args.names:
+        t0 = time.perf_counter()
         res = run(n, CANDIDATES[n], seeds, int(os.environ.get("EVERY", "10")), int(os.environ.get("MAXIT", "500")))
+        res["wall_s"] = time.perf_counter() - t0
         print(json.dumps(res), flush=True)
         if args.out:
             with open(args.out, "a") as f:

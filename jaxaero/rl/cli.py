@@ -252,6 +252,7 @@ def compile_options(choice: str, backend: str) -> dict:
 def train_main(args) -> int:
     t_start = time.perf_counter()
     c_start = time.process_time()
+    u_start = time.time()
     timing = {}
     mark = lambda name: timing.setdefault(name, round(time.perf_counter() - t_start, 4))  # noqa: E731
     import jax  # noqa: PLC0415
@@ -338,7 +339,8 @@ def train_main(args) -> int:
     policy = ("latest" if async_host else "all") if policy == "auto" else policy
     log = {"time_to_hover_s": None, "hover_checks": [], "backend": backend,
            "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every,
-           "async_host": bool(async_host), "compile_options": copts, "hover_check_policy": policy}
+           "async_host": bool(async_host), "compile_options": copts, "hover_check_policy": policy,
+           "start_unix_s": u_start}
     steps_per_it = config.steps_per_iteration
     t_check = t_save = 0.0
     host = _HostWork(async_host)
@@ -354,7 +356,7 @@ def train_main(args) -> int:
         rate = hover_rate(params)
         done = time.perf_counter()
         return {"iteration": it, "success_rate": rate, "wall_s": done - t_start,
-                "cpu_s": time.process_time() - c_start, "check_s": done - t}
+                "cpu_s": time.process_time() - c_start, "check_s": done - t, "unix_s": time.time()}
 
     def take(res):
         """Record a finished check; True when training should stop."""
@@ -363,6 +365,7 @@ def train_main(args) -> int:
         log["hover_checks"].append(res)
         if res["success_rate"] >= args.hover_threshold and log["time_to_hover_s"] is None:
             log["time_to_hover_s"] = res["wall_s"]
+            log["hover_unix_s"] = res["unix_s"]      # the launcher's clock: time from the process launch
             log["time_to_hover_cpu_s"] = res["cpu_s"]
             log["hover_iteration"] = res["iteration"]
             return bool(args.stop_on_hover)

@@ -278,6 +278,8 @@ def make_train(config: PPOConfig, env=None):
     ``train.init(key, hparams) -> RunnerState`` and ``train.update(runner_state) -> (runner_state,
     metrics)`` (one iteration) are exposed for chunked runs (the CLI checkpoints between chunks);
     ``train.run(runner_state, n) -> (runner_state, metrics)`` scans ``n`` iterations.
+    ``train.rollout(runner_state) -> (runner_state, traj, fin_sum, fin_cnt)`` and ``train.learn(*that)``
+    are the two halves of ``update``.
     ``metrics`` has leading dimension ``num_iterations``: ``v_avg``, ``episodes``, ``crash_rate``,
     ``reward_mean``, ``actor_loss``, ``critic_loss``, ``sigma``, ``env_steps`` (physics steps so far).
     """
@@ -342,9 +344,12 @@ def make_train(config: PPOConfig, env=None):
         return rs._replace(env_state=env_state, steps=steps, ep_return=ep_ret, key=key), traj, fin_sum, fin_cnt
 
     def update(rs: RunnerState):
+        return learn(*rollout(rs))
+
+    def learn(rs: RunnerState, traj, fin_sum, fin_cnt):
+        """The second half of an iteration: GAE on the rollout ``traj``, the actor and critic epochs, metrics."""
         hp = rs.hparams
         oa, oc = optimisers(hp)
-        rs, traj, fin_sum, fin_cnt = rollout(rs)
         next_v = nets.critic(rs.params, traj.next_obs)
         adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma,
                                hp.gae_lambda)
@@ -435,4 +440,7 @@ def make_train(config: PPOConfig, env=None):
         return {"runner_state": rs, "metrics": metrics}
 
     train.init, train.update, train.run, train.config, train.env = init, update, run, config, env
+    # the two halves of ``update`` (``update(rs) == learn(*rollout(rs))``): timed separately by
+    # benchmarks/ppo_gpu_probe.py
+    train.rollout, train.learn = rollout, learn
     return train
