@@ -8,6 +8,7 @@
 #     bash benchmarks/gpu_session.sh B     # issues 3, 8: QSF throughput, Monte-Carlo rate (~6 min)
 #     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernels (nvcc, then Pallas):
 #                                          # QSF kernel throughput, the 10k QSF_0 study; issue 6 time-to-hover (~9 min)
+#     bash benchmarks/gpu_session.sh F     # session 13, issue 6: PPO probe, time-to-hover CLI variants, Q variants (~8 min)
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline,
 #                                          # Pallas compile time against kernel length (~9 min)
 #
@@ -71,6 +72,23 @@ elif [ "$part" = C ]; then
   # compiled in 23 s, 8,000 ops not in ~100 s; gpu_kernel_scaling.py in part E measures the curve)
   run qsf_gpu ${T_QSF2:-40} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
       python benchmarks/run.py bench_qsf_full_gpu
+elif [ "$part" = F ]; then
+  # session 13, issue 6 (cold time-to-hover <= 5 s): where the compile and the iteration time go, then the CLI
+  # variants side by side on one machine (base = the committed d8c6011 CLI in _base/, carried), then the Q variants
+  run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py --timeout 45 --out "$W/probe.txt"
+  for v in ${TTH_VARIANTS:-base order split}; do
+    case $v in
+      base) dir=_base; args="--compile-options fast" ;;
+      order) dir=.; args="--compile-options fast" ;;
+      *) dir=.; args="--compile-options fast --program $v" ;;
+    esac
+    run tth_$v ${T_TTH:-60} env -C "$dir" PYTHONPATH="$PWD/$dir" JAXAERO_TTH_ARGS="$args ${TTH_EXTRA:-}" \
+        JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS= JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
+        JAXAERO_TTH_LOGDIR="$W/tth_logs_$v" python "$PWD/benchmarks/bench_ppo.py" --only hover --out "$W/tth_$v.txt"
+  done
+  run tune ${T_TUNE:-200} env SEEDS="0 1 2 3 4 5" MAXIT=500 EVERY=10 python -u benchmarks/tune_gpu_preset.py \
+      ${TUNE:-Q_128x8_joint8 Q_lr1e-3 Q_lr7e-4 Q_clip0.3 Q_sigma-2 Q_mb2_lr1e-3 Q_256x8_lr1e-3 Q_gamma0.97} \
+      --out "$W/tune.jsonl"
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
   run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \

@@ -65,6 +65,12 @@ def register(subparsers) -> None:
                         "GEMM fusions and XLA's compilation spread over the host's cores (the MLPs are 64 wide: "
                         "tuning their GEMMs costs compile time and buys nothing measurable); on the CPU the "
                         "same as default. auto = default (see FAST_COMPILE_GPU)")
+    p.add_argument("--program", choices=["auto", "fused", "split"], default="auto",
+                   help="fused = each chunk one compiled scan over its iterations; split = every iteration two "
+                        "compiled programs (the rollout, then GAE and the updates), dispatched from Python, compiled "
+                        "side by side in two threads (XLA compiles a program on one thread, so two half-size "
+                        "programs are ready sooner). Same algorithm; the fusion differs, so the rounding can. "
+                        "auto = fused")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=train_main)
 
@@ -302,8 +308,23 @@ def train_main(args) -> int:
     first_n = min(every - done_it % every, config.num_iterations - done_it) if done_it < config.num_iterations else 1
     copts = compile_options(getattr(args, "compile_options", "auto"), backend)
     run_jit = jax.jit(train.run, static_argnums=1)
-    exes = {first_n: _background(lambda: run_jit.lower(rs_shape, first_n).compile(copts or None),
-                                 lambda: mark("compile_first_chunk_s"))}
+    program = getattr(args, "program", "auto")
+    program = "fused" if program == "auto" else program
+    # the chunk's compile is the longest and the first chunk waits for it: trace and lower it here, before the
+    # hover check and train.init are traced in other threads (tracing holds the GIL: traced side by side, the
+    # three took turns and the chunk's compile started late), then compile it in the background
+    if program == "split":
+        roll_low = jax.jit(train.rollout).lower(rs_shape)
+        learn_low = jax.jit(train.learn).lower(*jax.eval_shape(train.rollout, rs_shape))
+        mark("lower_first_chunk_s")
+        split_exes = (_background(lambda: roll_low.compile(copts or None), lambda: mark("compile_rollout_s")),
+                      _background(lambda: learn_low.compile(copts or None), lambda: mark("compile_learn_s")))
+        exes = {}
+    else:
+        first_low = run_jit.lower(rs_shape, first_n)
+        mark("lower_first_chunk_s")
+        exes = {first_n: _background(lambda: first_low.compile(copts or None),
+                                     lambda: mark("compile_first_chunk_s"))}
     hover_dev = None
     if args.hover_device == "cpu" or (args.hover_device == "auto" and backend != "cpu"):
         hover_dev = jax.devices("cpu")[0]
@@ -315,6 +336,14 @@ def train_main(args) -> int:
     mark("init_s")
 
     def run(rs, n):
+        if program == "split":   # n iterations of two dispatches; metrics as one list per chunk (stacked on the host)
+            roll, learn = (get() for get in split_exes)
+            mark("compile_first_chunk_s")
+            ms = []
+            for _ in range(n):
+                rs, m = learn(*roll(rs))
+                ms.append(m)
+            return rs, ms
         if n not in exes:
             exes[n] = _background(lambda: run_jit.lower(rs_shape, n).compile(copts or None))
         return exes[n]()(rs)
@@ -340,7 +369,7 @@ def train_main(args) -> int:
     log = {"time_to_hover_s": None, "hover_checks": [], "backend": backend,
            "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every,
            "async_host": bool(async_host), "compile_options": copts, "hover_check_policy": policy,
-           "start_unix_s": u_start}
+           "start_unix_s": u_start, "program": program}
     steps_per_it = config.steps_per_iteration
     t_check = t_save = 0.0
     host = _HostWork(async_host)
@@ -389,6 +418,8 @@ def train_main(args) -> int:
         n = chunk(done_it)
         rs, m = pending
         m = jax.device_get(m)
+        if isinstance(m, list):  # split program: one dict per iteration
+            m = {k: np.stack([mi[k] for mi in m]) for k in m[0]}
         t1 = time.perf_counter()
         dt, t0 = t1 - t0, t1
         done_it = int(rs.iteration)

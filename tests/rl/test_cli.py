@@ -31,6 +31,15 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     with np.load(a / "ckpt.npz") as za, np.load(b / "ckpt.npz") as zb:
         np.testing.assert_array_equal(za["metric_v_avg"], zb["metric_v_avg"])
         assert za["metric_v_avg"].shape == (4,)
+    # --program split (rollout and learn as two programs per iteration), interrupted and resumed: on XLA:CPU the
+    # same bits as the fused chunks (same operations; only the program boundaries differ)
+    d = tmp_path / "d"
+    assert main(common + ["--out", str(d), "--program", "split", "--stop-after", "2"]) == 0
+    assert main(["train", "--resume", str(d), "--no-progress", "--program", "split"]) == 0
+    ld = _leaves(d)
+    for k in la:
+        assert np.array_equal(la[k], ld[k]), k
+    assert json.loads((d / "train_log.json").read_text())["program"] == "split"
     # a different seed gives a different run (the comparison above can fail)
     c = tmp_path / "c"
     assert main(common[:5] + ["--seed", "4"] + common[7:] + ["--out", str(c)]) == 0
