@@ -328,10 +328,10 @@ def train_main(args) -> int:
     hover_dev = None
     if args.hover_device == "cpu" or (args.hover_device == "auto" and backend != "cpu"):
         hover_dev = jax.devices("cpu")[0]
+    if rs is None:  # before the hover check is traced: the first chunk needs rs, the first check comes later
+        rs = jax.jit(train.init, compiler_options=copts or None)(key)
     hover_rate = _hover_checker(config, rs_shape.params, hover_dev, lambda: mark("compile_hover_check_s")) \
         if args.hover_check else None
-    if rs is None:
-        rs = jax.jit(train.init, compiler_options=copts or None)(key)
     jax.block_until_ready(rs)
     mark("init_s")
 
