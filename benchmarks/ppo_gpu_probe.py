@@ -35,8 +35,8 @@ if __name__ == "__main__" and __package__ is None:
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 CMDBUF_DEFAULT = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN"
-VARIANTS = ["startup", "chunk", "rollout", "learn", "split", "cmdbuf_while", "cmdbuf_off", "unroll4", "unroll8",
-            "unroll2", "chunk_default", "vmodule"]
+VARIANTS = ["startup", "chunk", "split", "cmdbuf_while", "rollout", "learn", "vmodule", "unroll4", "cmdbuf_off",
+            "unroll8", "chunk_default", "unroll2"]
 
 
 def _timed_runs(exe, rs, n=5):
