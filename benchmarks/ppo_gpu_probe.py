@@ -137,7 +137,11 @@ def startup() -> list[str]:
     lines = []
     for name, code in (("import_jaxaero_cli", "import jaxaero.cli, jaxaero.rl.cli"),
                        ("import_jax_and_devices", "import jax; jax.devices()"),
-                       ("import_jax", "import jax")):
+                       ("import_jax", "import jax"),
+                       ("import_jax_devices_then_ppo", "import jax; jax.devices(); import jaxaero.rl.ppo, jaxaero.rl.cli"),
+                       # the backend started in a thread while the main thread imports: does the start release the GIL?
+                       ("import_jax_devices_threaded_ppo", "import threading, jax; t = threading.Thread(target=jax.devices);"
+                        " t.start(); import jaxaero.rl.ppo, jaxaero.rl.cli; t.join()")):
         walls = []
         for _ in range(3):
             t0 = time.perf_counter()
