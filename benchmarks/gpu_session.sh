@@ -76,10 +76,12 @@ elif [ "$part" = F ]; then
   # session 13, issue 6 (cold time-to-hover <= 5 s): where the compile and the iteration time go, then the CLI
   # variants side by side on one machine (base = the committed d8c6011 CLI in _base/, carried), then the Q variants
   run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py --timeout 45 --out "$W/probe.txt"
-  for v in ${TTH_VARIANTS:-base order split}; do
+  for v in ${TTH_VARIANTS:-base order split graphs split_graphs}; do
     case $v in
       base) dir=_base; args="--compile-options fast" ;;
       order) dir=.; args="--compile-options fast" ;;
+      graphs) dir=.; args="--compile-options graphs" ;;
+      split_graphs) dir=.; args="--compile-options graphs --program split" ;;
       *) dir=.; args="--compile-options fast --program $v" ;;
     esac
     run tth_$v ${T_TTH:-60} env -C "$dir" PYTHONPATH="$PWD/$dir" JAXAERO_TTH_ARGS="$args ${TTH_EXTRA:-}" \

@@ -186,7 +186,8 @@ def main(argv=None) -> int:
         if v == "cmdbuf_off":
             env["XLA_FLAGS"] = flags + " --xla_gpu_enable_command_buffer="
         elif v == "cmdbuf_while":
-            env["XLA_FLAGS"] = flags + f" --xla_gpu_enable_command_buffer={CMDBUF_DEFAULT},WHILE,CONDITIONAL"
+            env["XLA_FLAGS"] = flags + (f" --xla_gpu_enable_command_buffer={CMDBUF_DEFAULT},WHILE,CONDITIONAL"
+                                        " --xla_gpu_graph_min_graph_size=1")
         child_v = v
         if v == "vmodule":
             env["TF_CPP_MIN_LOG_LEVEL"] = "0"

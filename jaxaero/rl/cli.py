@@ -60,11 +60,14 @@ def register(subparsers) -> None:
                         "whenever the checker is free it takes the newest checkpoint and skips older ones still "
                         "waiting (a check takes longer than a chunk on a GPU, so in-order checks lag); auto = latest "
                         "with --async-host, else all (the same thing when checks run inline)")
-    p.add_argument("--compile-options", choices=["auto", "default", "fast"], default="auto",
+    p.add_argument("--compile-options", choices=["auto", "default", "fast", "graphs"], default="auto",
                    help="XLA options for the training programs: fast = on a GPU no GEMM autotuning, no Triton "
                         "GEMM fusions and XLA's compilation spread over the host's cores (the MLPs are 64 wide: "
                         "tuning their GEMMs costs compile time and buys nothing measurable); on the CPU the "
-                        "same as default. auto = default (see FAST_COMPILE_GPU)")
+                        "same as default. graphs = fast, and XLA's command buffers (CUDA graphs) extended to while "
+                        "loops and conditionals, down to one-kernel graphs: the loops of an iteration (rollout steps, "
+                        "physics steps, minibatches) run without a return to the host per trip. auto = default (see "
+                        "FAST_COMPILE_GPU, GRAPHS_GPU)")
     p.add_argument("--program", choices=["auto", "fused", "split"], default="auto",
                    help="fused = each chunk one compiled scan over its iterations; split = every iteration two "
                         "compiled programs (the rollout, then GAE and the updates), dispatched from Python, compiled "
@@ -248,11 +251,21 @@ FAST_COMPILE_GPU = {"xla_gpu_autotune_level": 0, "xla_gpu_enable_triton_gemm": F
 # H100, session 12: "No such compile option")
 
 
+# ``--compile-options graphs``: the fast set, plus while loops and conditionals in XLA's command buffers (CUDA graphs
+# with conditional nodes: a loop trip no longer returns to the host) and graphs of any size (XLA's default leaves
+# sequences under 5 kernels, e.g. a physics step's one fusion, outside). Same HLO; only how the thunks are launched.
+GRAPHS_GPU = {**FAST_COMPILE_GPU,
+              "xla_gpu_enable_command_buffer": "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL",
+              "xla_gpu_graph_min_graph_size": 1}
+
+
 def compile_options(choice: str, backend: str) -> dict:
     """The ``compiler_options`` for ``--compile-options`` ``choice`` on ``backend`` (empty: XLA's defaults)."""
-    if choice not in ("auto", "default", "fast"):
-        raise ValueError(f"compile_options must be one of auto, default, fast; got {choice!r}")
-    return dict(FAST_COMPILE_GPU) if choice == "fast" and backend == "gpu" else {}
+    if choice not in ("auto", "default", "fast", "graphs"):
+        raise ValueError(f"compile_options must be one of auto, default, fast, graphs; got {choice!r}")
+    if backend != "gpu":
+        return {}
+    return dict(FAST_COMPILE_GPU) if choice == "fast" else dict(GRAPHS_GPU) if choice == "graphs" else {}
 
 
 def train_main(args) -> int:

@@ -153,6 +153,7 @@ def test_compile_options_are_real_xla_options():
 
     assert cli.compile_options("fast", "cpu") == {} and cli.compile_options("auto", "gpu") == {}
     assert cli.compile_options("fast", "gpu") == cli.FAST_COMPILE_GPU
+    assert cli.compile_options("graphs", "gpu") == cli.GRAPHS_GPU and cli.compile_options("graphs", "cpu") == {}
     with pytest.raises(ValueError, match="compile_options"):
         cli.compile_options("fastest", "gpu")
     with pytest.raises(Exception, match="No such compile option"):
@@ -163,6 +164,10 @@ def test_compile_options_are_real_xla_options():
     low = f.lower(w, x)
     np.testing.assert_array_equal(np.asarray(low.compile()(w, x)),
                                   np.asarray(low.compile(dict(cli.FAST_COMPILE_GPU))(w, x)))
+    # the command-buffer set's enum names are XLA's (an unknown one is "not a valid enum value")
+    np.testing.assert_array_equal(np.asarray(low.compile()(w, x)), np.asarray(low.compile(dict(cli.GRAPHS_GPU))(w, x)))
+    with pytest.raises(Exception, match="not a valid enum value"):
+        low.compile({**cli.GRAPHS_GPU, "xla_gpu_enable_command_buffer": "FUSION,LOOPS"})
 
 
 def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
