@@ -264,7 +264,12 @@ def _lbfgs(loss: Callable, theta0, steps: int):
         upd, state = opt.update(g, state, theta, value=val, grad=g, value_fn=loss)
         return optax.apply_updates(theta, upd), state, val
 
-    theta, state, hist = theta0, opt.init(theta0), []
+    # strong dtypes, as in :func:`optimize`: a weakly typed leaf of theta0 (jnp.asarray(0.0)) or of optax's
+    # initial state (its line-search info, the stored params) comes back strong from the step, and each
+    # changed signature recompiled the step (three compiles of the whole loss and its gradient)
+    strong = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), tree)  # noqa: E731
+    theta0 = strong(theta0)
+    theta, state, hist = theta0, strong(opt.init(theta0)), []
     for _ in range(steps):
         theta, state, val = step(theta, state)
         hist.append(float(val))
