@@ -75,7 +75,7 @@ elif [ "$part" = C ]; then
 elif [ "$part" = F ]; then
   # session 13, issue 6 (cold time-to-hover <= 5 s): where the compile and the iteration time go, then the CLI
   # variants side by side on one machine (base = the committed d8c6011 CLI in _base/, carried), then the Q variants
-  run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py --timeout 45 --out "$W/probe.txt"
+  run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py ${PROBE:-} --timeout 45 --out "$W/probe.txt"
   for v in ${TTH_VARIANTS:-base order split graphs split_graphs}; do
     case $v in
       base) dir=_base; args="--compile-options fast" ;;
