@@ -202,14 +202,21 @@ def main(argv=None) -> int:
             continue
         emit(f"# {v}: rc {r.returncode}, {time.perf_counter() - t0:.1f} s")
         if v == "vmodule":
-            timers = []
+            timers, passes = [], {}
+            scale = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
             for line in r.stderr.splitlines():
+                m = re.search(r"HLO pass: (\S+) time: (\d+(?:\.\d+)?) (s|ms|us)", line)
+                if m:  # one line per pass run: summed per pass name
+                    passes[m.group(1)] = passes.get(m.group(1), 0.0) + float(m.group(2)) * scale[m.group(3)]
+                    continue
                 m = re.search(r"(\d+(?:\.\d+)?)\s*(s|ms|us)\b", line)
                 if m and ("Timer" in line or "took" in line or "time" in line.lower()):
-                    scale = {"s": 1.0, "ms": 1e-3, "us": 1e-6}[m.group(2)]
-                    timers.append((float(m.group(1)) * scale, line.strip()[-200:]))
-            for sec, line in sorted(timers, reverse=True)[:30]:
+                    timers.append((float(m.group(1)) * scale[m.group(2)], line.strip()[-200:]))
+            for sec, line in sorted(timers, reverse=True)[:20]:
                 emit(f"#   {sec:8.3f} s  {line}")
+            emit(f"#   HLO passes: {sum(passes.values()):.3f} s in all; the longest:")
+            for name, sec in sorted(passes.items(), key=lambda kv: -kv[1])[:15]:
+                emit(f"#   {sec:8.3f} s  pass {name}")
             if not timers:
                 emit("#   (no timer lines) " + " | ".join(r.stderr.splitlines()[-5:])[-600:])
             continue
