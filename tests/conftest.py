@@ -12,6 +12,22 @@ jax.config.update("jax_enable_x64", True)
 
 import pytest  # noqa: E402
 
+#: XLA:CPU compile options for a test that compiles a large program only to check its values (not its speed):
+#: LLVM optimisation off and the legacy fusion emitters (as jaxaero._xla does for the studies). Code generation
+#: only: the same values to rounding, in a fraction of the compile time (the full-SLS QSF vmapped: 13 -> 4.5 s)
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+
+
+@pytest.fixture(scope="session")
+def fast_jit():
+    """``fast_jit(fun, **jit_kwargs)``: ``jax.jit`` with :data:`FAST_COMPILE` on the CPU backend (plain
+    ``jax.jit`` elsewhere)."""
+    opts = FAST_COMPILE if jax.default_backend() == "cpu" else {}
+
+    def jit(fun, **kw):
+        return jax.jit(fun, compiler_options=dict(opts), **kw)
+    return jit
+
 
 @pytest.fixture(autouse=True)
 def _x64_stays_on():

@@ -46,7 +46,7 @@ def full_c():
 
 
 @needs_cc
-def test_full_qsf_in_c_equals_xla(full_c):
+def test_full_qsf_in_c_equals_xla(full_c, fast_jit):
     ctrl, cc = full_c
     assert cc._cfun.n_ops < 20000 and cc._cfun.ffi in (True, False)
     rng = np.random.default_rng(1)
@@ -54,7 +54,7 @@ def test_full_qsf_in_c_equals_xla(full_c):
     Y = rng.normal(size=(32, 4, 7))
     S = rng.normal(size=(32, 4)) * 0.1
     a = jax.jit(jax.vmap(cc.info))(X, Y, S)
-    b = jax.jit(jax.vmap(ctrl.info))(X, Y, S)
+    b = fast_jit(jax.vmap(ctrl.info))(X, Y, S)             # the XLA reference (13 -> 4.5 s of compile)
     scale = np.abs(np.asarray(b.u)).max()
     np.testing.assert_allclose(a.u, b.u, rtol=1e-11, atol=1e-11 * scale)
     np.testing.assert_allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
@@ -88,7 +88,7 @@ def test_full_qsf_in_c_equals_xla(full_c):
     # derivatives come from the JAX graph (custom_jvp): a forward-mode directional derivative of the
     # compiled controller against central differences of its C values
     dx = jnp.asarray(rng.normal(size=16))
-    _, t = jax.jvp(lambda x: cc(x, Y[0], S[0]), (jnp.asarray(X[0]),), (dx,))
+    t = fast_jit(lambda x: jax.jvp(lambda x: cc(x, Y[0], S[0]), (x,), (dx,))[1])(jnp.asarray(X[0]))
     h = 1e-6
     fd = (cc._cfun.numpy(X[0] + h * np.asarray(dx), Y[0], S[0]).u
           - cc._cfun.numpy(X[0] - h * np.asarray(dx), Y[0], S[0]).u) / (2 * h)
@@ -96,7 +96,7 @@ def test_full_qsf_in_c_equals_xla(full_c):
 
 
 @needs_cc
-def test_singular_points_flagged_in_c(full_c):
+def test_singular_points_flagged_in_c(full_c, fast_jit):
     ctrl, cc = full_c
     x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)          # c_beta = 0: outside the QSF domain
     out = cc.info(x, jnp.zeros((4, 7)))
@@ -104,19 +104,19 @@ def test_singular_points_flagged_in_c(full_c):
     np.testing.assert_allclose(out.u, ctrl.u_nominal)
     x = jnp.zeros(16).at[sls.FULL.v_L].set(jnp.array([0.0, 0.0, 0.0]))
     yd = jnp.zeros((4, 7)).at[2, 2].set(-9.81)                   # reference: load in free fall (3.51d)
-    a, b = cc.info(x, yd), ctrl.info(x, yd)
+    a, b = cc.info(x, yd), fast_jit(ctrl.info)(x, yd)             # (eager: ~300 op-by-op compiles)
     assert bool(a.singular) == bool(b.singular)
 
 
 @needs_cc
-def test_outer_loop_qsf_in_c_equals_xla():
+def test_outer_loop_qsf_in_c_equals_xla(fast_jit):
     p = sls.SLSParams.table_4_1()
     ctrl = qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())
     cc = ctrl.compiled()
     rng = np.random.default_rng(2)
     X = rng.normal(size=(16, 10)) * 0.2
     Y = rng.normal(size=(16, 3, 5)) * 0.5
-    a, b = jax.vmap(cc)(X, Y), jax.vmap(ctrl)(X, Y)
+    a, b = jax.vmap(cc)(X, Y), fast_jit(jax.vmap(ctrl))(X, Y)   # (eager, b took 300 op-by-op compiles)
     np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * np.abs(np.asarray(b)).max())
 
 
@@ -142,7 +142,7 @@ def test_compiled_needs_concrete_gain():
 
 
 @needs_cc
-def test_qsf_closed_loop_in_c_equals_xla():
+def test_qsf_closed_loop_in_c_equals_xla(fast_jit):
     """The figure-8 (3.52) loop three ways: XLA, the C QSF inside the XLA loop, the whole period in C."""
     from jaxaero import sim
 
@@ -153,8 +153,8 @@ def test_qsf_closed_loop_in_c_equals_xla():
 
     def run(ctrl, backend):
         c = ctrl.controller(scn.reference, scn.control_dt)
-        return jax.jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
-                                               backend=backend))(x0)
+        return fast_jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
+                                                backend=backend))(x0)
     a, b, c = run(q, "xla"), run(q.compiled(), "xla"), run(q, "c")
     assert float(jnp.abs(a.x[-1] - a.x[0]).max()) > 1e-2
     for other in (b, c):
