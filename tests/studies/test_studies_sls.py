@@ -11,7 +11,7 @@ from jaxaero.studies import montecarlo as mc
 from jaxaero.studies import sls as S
 
 
-def test_identify_masses_and_drag_from_gc_trajectory():
+def test_identify_masses_and_drag_from_gc_trajectory(fast_jit):
     """Record a GC closed loop of a plant with m_Q, m_L and drag off their nominal values; recover them."""
     from jaxaero.control import geometric as G
     from jaxaero.scenarios import ch3_gc
@@ -22,7 +22,7 @@ def test_identify_masses_and_drag_from_gc_trajectory():
     ctrl = G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), tr.figure8_sls)
     x0 = jnp.zeros(16).at[0:3].set(tr.figure8_sls(0.0)[:3] + jnp.array([0.5, -0.5, 0.3]))
     dt = 4e-3
-    tj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, 4.0, dt))()
+    tj = fast_jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, 4.0, dt))()
     assert not bool(tj.diverged)
     est, hist = S.identify_params(tj.t, tj.x, tj.u, params=p, steps=40)
     assert hist[-1] < 1e-6 * hist[0]
@@ -184,7 +184,7 @@ def _nominal_outer_sample(p_L0=(0.8, -0.5, 0.4)):
             "p_L0": jnp.asarray(p_L0)}
 
 
-def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
+def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant(fast_jit):
     """On the nominal Table 4.1 plant without disturbance the study's full-plant scenario (outer QSF ->
     (4.13) -> PX4 loop, QSF evaluated only at its 50 Hz updates) is ``jaxaero.scenarios.ch4``'s closed
     loop: same states and inputs (1 s, RK4 2 ms, PX4 at 4 ms)."""
@@ -195,7 +195,7 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
                             dt=2e-3)
     tj = ch4.run(scn)
     sc = S.outer_full_scenario(t_final=1.0, dt=2e-3)
-    tj2 = jax.jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(s)
+    tj2 = fast_jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(s)
     assert tj2.x.shape == tj.x.shape and not bool(tj2.diverged)
     np.testing.assert_allclose(np.asarray(tj2.x), np.asarray(tj.x), atol=1e-10)
     np.testing.assert_allclose(np.asarray(tj2.u), np.asarray(tj.u), atol=1e-9)
