@@ -259,7 +259,8 @@ def test_gc_vmap_over_gains_matches_loop_and_pytree_roundtrip():
     batched = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *gains)
     x = jnp.zeros(16).at[0:3].set(jnp.array([0.5, -0.3, 0.2])).at[13].set(0.1)
     f = lambda g: G.sls_geometric_controller(MODEL, g, tr.figure8_sls).update(0.7, x, ())[0]
-    np.testing.assert_allclose(jax.vmap(f)(batched), jnp.stack([f(g) for g in gains]), rtol=1e-12)
+    # vmap (jitted: eager it was ~100 more op-by-op compiles) == the eager loop, and jit == eager
+    np.testing.assert_allclose(jax.jit(jax.vmap(f))(batched), jnp.stack([f(g) for g in gains]), rtol=1e-12)
     np.testing.assert_allclose(jax.jit(f)(gains[0]), f(gains[0]), rtol=1e-12)
     # placeholders survive unflattening (no validation of non-numbers)
     assert jax.tree_util.tree_map(lambda a: None, gains[0]).k_x is None

@@ -204,12 +204,13 @@ def test_yaw_weighting_equals_px4_formula_and_is_differentiable_at_zero_yaw_erro
     was_x64 = bool(jax.config.jax_enable_x64)      # restore what conftest set (float64), not False
     jax.config.update("jax_enable_x64", True)
     try:
+        # every evaluation jitted (eager dispatch of these small graphs was ~240 op-by-op compiles)
         rng = np.random.default_rng(0)
+        law, formula = jax.jit(px4.attitude_rate_setpoint), jax.jit(_attitude_rate_setpoint_px4_formula)
         for _ in range(20):
             R = rot.euler_to_R(jnp.asarray(rng.uniform(-0.6, 0.6, 3)))
             sp = px4.AttitudeSetpoint(rot.euler_to_R(jnp.asarray(rng.uniform(-0.6, 0.6, 3))), 0.3)
-            np.testing.assert_allclose(px4.attitude_rate_setpoint(R, sp, GAINS),
-                                       _attitude_rate_setpoint_px4_formula(R, sp, GAINS), atol=1e-12)
+            np.testing.assert_allclose(law(R, sp, GAINS), formula(R, sp, GAINS), atol=1e-12)
 
         # gradients through the loop, at the set point itself (q_mix exactly the identity: the acos form's
         # derivative is inf * 0 = NaN there) and next to it
@@ -219,13 +220,14 @@ def test_yaw_weighting_equals_px4_formula_and_is_differentiable_at_zero_yaw_erro
             return law(rot.euler_to_R(jnp.stack([th[0], th[1], 0.0])), sp, GAINS)
 
         h = 1e-6
+        fj, jf, jr = jax.jit(f), jax.jit(jax.jacfwd(f)), jax.jit(jax.jacrev(f))
         for th in (jnp.zeros(2), jnp.asarray([0.02, -0.01])):
-            J, Jr = jax.jacfwd(f)(th), jax.jacrev(f)(th)
+            J, Jr = jf(th), jr(th)
             assert np.all(np.isfinite(J)) and np.all(np.isfinite(Jr))
-            Jfd = np.stack([(f(th + h * e) - f(th - h * e)) / (2 * h) for e in np.eye(2)], axis=1)
+            Jfd = np.stack([(fj(th + h * e) - fj(th - h * e)) / (2 * h) for e in np.eye(2)], axis=1)
             np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-7)
             np.testing.assert_allclose(Jr, J, rtol=1e-10, atol=1e-12)
-        old = jax.jacfwd(lambda t: f(t, _attitude_rate_setpoint_px4_formula))(jnp.zeros(2))
+        old = jax.jit(jax.jacfwd(lambda t: f(t, _attitude_rate_setpoint_px4_formula)))(jnp.zeros(2))
         assert not np.all(np.isfinite(old))                    # what the atan2 form removes
     finally:
         jax.config.update("jax_enable_x64", was_x64)

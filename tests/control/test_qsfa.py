@@ -136,7 +136,8 @@ def test_pvtol_closed_loop_equals_lti_prediction(pvtol):
     x0 = jnp.array([0.3, 0.2, 0.0, 0.0, 0.0, 0.0])
     dt, n = 2e-3, 1000
     ts, xs = jax.jit(lambda x0: sim.integrate(fcl, x0, lambda t: None, n * dt, dt))(x0)
-    zs = jax.vmap(lambda t, x: ctrl.info(x, derivatives(ref, t, order)).z)(ts[::100], xs[::100])
+    # (jitted: eager dispatch of the vmapped law was ~190 op-by-op compiles)
+    zs = jax.jit(jax.vmap(lambda t, x: ctrl.info(x, derivatives(ref, t, order)).z))(ts[::100], xs[::100])
     Acl = ctrl.closed_loop_matrix()
     pred = np.stack([scipy.linalg.expm(Acl * float(t)) @ np.asarray(zs[0]) for t in ts[::100]])
     assert np.abs(np.asarray(zs[0])).max() > 0.1

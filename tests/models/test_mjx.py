@@ -167,18 +167,19 @@ def _random_analytic_states(key, n):
 
 
 def test_statemap_round_trips():
-    xs = _random_analytic_states(jax.random.PRNGKey(0), 64)
-    qp, qv, sing = jax.vmap(lambda x: S.analytic_to_mjx(x, 1.3))(xs)
-    xb, sing2 = jax.vmap(lambda a, b: S.mjx_to_analytic(a, b, 1.3))(qp, qv)
+    # every map jitted (eager dispatch of these vmaps was ~100 op-by-op compiles)
+    xs = jax.jit(_random_analytic_states, static_argnums=1)(jax.random.PRNGKey(0), 64)
+    qp, qv, sing = jax.jit(jax.vmap(lambda x: S.analytic_to_mjx(x, 1.3)))(xs)
+    xb, sing2 = jax.jit(jax.vmap(lambda a, b: S.mjx_to_analytic(a, b, 1.3)))(qp, qv)
     np.testing.assert_allclose(xb, xs, atol=1e-10)
     assert not bool(jnp.any(sing)) and not bool(jnp.any(sing2))
     # the other direction, from MJX states with arbitrary (unit) quaternions and joint angles
-    qp2, qv2, _ = jax.vmap(lambda a, b: S.analytic_to_mjx(S.mjx_to_analytic(a, b, 1.3)[0], 1.3))(qp, qv)
+    qp2, qv2, _ = jax.jit(jax.vmap(lambda a, b: S.analytic_to_mjx(S.mjx_to_analytic(a, b, 1.3)[0], 1.3)))(qp, qv)
     np.testing.assert_allclose(qp2, qp, atol=1e-10)
     np.testing.assert_allclose(qv2, qv, atol=1e-10)
     # quaternion <-> rotation
-    R = jax.vmap(rot.euler_to_R)(xs[:, 5:8])
-    np.testing.assert_allclose(jax.vmap(S.quat_to_R)(jax.vmap(S.R_to_quat)(R)), R, atol=1e-12)
+    R = jax.jit(jax.vmap(rot.euler_to_R))(xs[:, 5:8])
+    np.testing.assert_allclose(jax.jit(jax.vmap(lambda R: S.quat_to_R(S.R_to_quat(R))))(R), R, atol=1e-12)
 
 
 def test_statemap_flags_singular_pendulum():
@@ -360,7 +361,7 @@ def test_sitl_metrics_on_a_known_trajectory():
     e2 = -1.0 * jnp.exp(-2 * t) + 0.03                             # starts at -0.97 m, 3 cm steady error
     yd = jnp.asarray(scn.y_d)
     xa = jnp.zeros((t.size, 16)).at[:, 0].set(yd[0] + e1).at[:, 1].set(yd[1] + e2).at[:, 2].set(yd[2])
-    x = jax.vmap(lambda a: pl.from_analytic(a, Omega=jnp.full(4, 900.0)))(xa)
+    x = jax.jit(jax.vmap(lambda a: pl.from_analytic(a, Omega=jnp.full(4, 900.0))))(xa)
     u = jnp.zeros((t.size, 4)).at[:, 0].set(jnp.where(t < 1.0, 25.0, 17.0))
     tr = sim.Trajectory(t=t, x=x, u=u, aux={}, valid=jnp.ones(t.size, bool), x_final=x[-1])
     m = sitl.metrics(scn, tr, xa, pl)
