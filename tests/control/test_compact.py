@@ -127,7 +127,7 @@ def sls_qsf():
     return Q, make
 
 
-def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch):
+def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch, fast_jit):
     """Order-2 SLS linearised series: folded compaction == CSE/DCE-only compaction (1e-12), far fewer eqns."""
     Q, make = sls_qsf
     rng = np.random.default_rng(0)
@@ -135,17 +135,21 @@ def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch):
     V0 = jnp.zeros((2, 1)) + 0.1
     pts = [(x0, V0)] + [(x0 + 0.3 * jnp.asarray(rng.normal(size=16)), jnp.asarray(rng.normal(size=(2, 1))))
                         for _ in range(1)]
+
+    def compiled_and_count(fun):
+        """One trace of ``fun`` (the compaction runs at trace time) for both the equation count (that of
+        ``count_eqns``: the top-level jaxpr) and the compiled program (fast options: large graphs)."""
+        traced = fast_jit(fun).trace(x0, V0)
+        return traced.lower().compile(), len(traced.jaxpr.jaxpr.eqns)
+
     qs = make()
-    lin = lambda a, b: qs.lin_series(a, b, 2)
-    f_jit = jax.jit(lin)
+    f_jit, n_folded = compiled_and_count(lambda a, b: qs.lin_series(a, b, 2))
     folded = [f_jit(a, b) for a, b in pts]
-    n_folded = count_eqns(lin, x0, V0)
 
     monkeypatch.setattr(Q, "compact", lambda fun, *a, **k: compact(fun, *a, fold=False))
     qs0 = make()
-    lin0 = lambda a, b: qs0.lin_series(a, b, 2)
-    plain = [jax.jit(lin0)(a, b) for a, b in pts]
-    n_plain = count_eqns(lin0, x0, V0)
+    f0, n_plain = compiled_and_count(lambda a, b: qs0.lin_series(a, b, 2))
+    plain = [f0(a, b) for a, b in pts]
     for (Y, dY), (Y0, dY0) in zip(folded, plain):
         _close(Y, Y0)
         _close(dY, dY0)
