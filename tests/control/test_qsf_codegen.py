@@ -88,7 +88,7 @@ def test_full_qsf_in_c_equals_xla(full_c, fast_jit):
     # derivatives come from the JAX graph (custom_jvp): a forward-mode directional derivative of the
     # compiled controller against central differences of its C values
     dx = jnp.asarray(rng.normal(size=16))
-    t = fast_jit(lambda x: jax.jvp(lambda x: cc(x, Y[0], S[0]), (x,), (dx,))[1])(jnp.asarray(X[0]))
+    _, t = jax.jvp(lambda x: cc(x, Y[0], S[0]), (jnp.asarray(X[0]),), (dx,))
     h = 1e-6
     fd = (cc._cfun.numpy(X[0] + h * np.asarray(dx), Y[0], S[0]).u
           - cc._cfun.numpy(X[0] - h * np.asarray(dx), Y[0], S[0]).u) / (2 * h)
@@ -96,7 +96,7 @@ def test_full_qsf_in_c_equals_xla(full_c, fast_jit):
 
 
 @needs_cc
-def test_singular_points_flagged_in_c(full_c, fast_jit):
+def test_singular_points_flagged_in_c(full_c):
     ctrl, cc = full_c
     x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)          # c_beta = 0: outside the QSF domain
     out = cc.info(x, jnp.zeros((4, 7)))
@@ -104,7 +104,7 @@ def test_singular_points_flagged_in_c(full_c, fast_jit):
     np.testing.assert_allclose(out.u, ctrl.u_nominal)
     x = jnp.zeros(16).at[sls.FULL.v_L].set(jnp.array([0.0, 0.0, 0.0]))
     yd = jnp.zeros((4, 7)).at[2, 2].set(-9.81)                   # reference: load in free fall (3.51d)
-    a, b = cc.info(x, yd), fast_jit(ctrl.info)(x, yd)             # (eager: ~300 op-by-op compiles)
+    a, b = cc.info(x, yd), ctrl.info(x, yd)
     assert bool(a.singular) == bool(b.singular)
 
 
