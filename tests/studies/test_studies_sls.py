@@ -123,7 +123,7 @@ def test_tied_thesis_weights_are_the_section_3_2_1_gain():
         S.thesis_log_weights("block")
 
 
-def test_full_qsf_forward_mode_gradient_matches_finite_differences():
+def test_full_qsf_forward_mode_gradient_matches_finite_differences(fast_jit):
     """The gradient ``tune-full`` uses: forward mode through the differentiable CARE and a full-SLS
     QSF_1 closed loop (16 states, the QSFA control law, RK4), float64. A directional derivative along a
     random direction of the 10 tied log-weights against a central difference; 2 scenarios of a mild
@@ -138,9 +138,9 @@ def test_full_qsf_forward_mode_gradient_matches_finite_differences():
     leaves, tdef = jax.tree_util.tree_flatten(th)
     d = jax.tree_util.tree_unflatten(tdef, [jax.random.normal(jax.random.PRNGKey(i + 1), a.shape)
                                             for i, a in enumerate(leaves)])
-    # one compiled program (_FAST_COMPILE: 23 instead of 48 s of compile, same values); the finite
+    # one compiled program (fast_jit: 23 instead of 48 s of compile, same values); the finite
     # differences use its primal output at the shifted weights
-    _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs=1e-6)
+    _assert_directional_derivative_matches_fd(fast_jit, J, th, d, samples, keys, min_abs=1e-6)
 
 
 def test_full_qsf_cost_traces_with_a_traced_gain():
@@ -207,10 +207,10 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant(fast_jit):
     np.testing.assert_allclose(float(c), e2 + 1e-3 * np.sum(dF ** 2, axis=1).mean(), rtol=1e-12)
 
 
-def test_outer_through_inner_forward_gradient_matches_finite_differences():
+def test_outer_through_inner_forward_gradient_matches_finite_differences(fast_jit):
     """The gradient ``tune-outer-full`` uses: forward mode through the CARE, the outer QSF and the PX4
     cascade on the full plant (float64), along a random direction of the 11 log-weights, against a
-    central difference (2 scenarios, 0.2 s; _FAST_COMPILE for the compile)."""
+    central difference (2 scenarios, 0.2 s; fast_jit for the compile)."""
     from jaxaero.studies import tuning
 
     sc = S.outer_full_scenario(t_final=0.2, dt=4e-3, K="sample")
@@ -218,7 +218,7 @@ def test_outer_through_inner_forward_gradient_matches_finite_differences():
     samples, keys = tuning.draw_samples(S.outer_sampler(), 2, jax.random.PRNGKey(0))
     th = S.outer_thesis_log_weights()
     d = {"log_q": jax.random.normal(jax.random.PRNGKey(1), (10,)), "log_r": jnp.asarray(0.7)}
-    _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs=1e-8)
+    _assert_directional_derivative_matches_fd(fast_jit, J, th, d, samples, keys, min_abs=1e-8)
 
 
 def test_outer_pole_helpers_and_paired_comparison():
@@ -239,17 +239,12 @@ def test_outer_pole_helpers_and_paired_comparison():
     assert r["cost_change_pct_p10_p50_p90"][1] == pytest.approx(-50.0)
 
 
-#: LLVM optimisation off and XLA:CPU's legacy fusion emitters (jaxaero._xla): codegen options only, same
-#: values; the full-SLS tangent program compiles in 23 instead of 48 s, the outer one in 9 instead of 14 s
-_FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-
-
-def _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs):
+def _assert_directional_derivative_matches_fd(jit, J, th, d, samples, keys, min_abs):
     """Forward-mode ``dJ/dth . d`` against a central difference of the same compiled program's primal
-    (:data:`_FAST_COMPILE`: much less compile, same values); ``|dJ| > min_abs`` so it cannot pass by
+    (``jit`` = conftest's ``fast_jit``: codegen options only, same values; the full-SLS tangent program
+    compiles in 23 instead of 48 s, the outer one in 9 instead of 14 s); ``|dJ| > min_abs`` so it cannot pass by
     being zero."""
-    f = jax.jit(lambda th: jax.jvp(lambda t: J(t, samples, keys), (th,), (d,))).lower(th).compile(
-        compiler_options=_FAST_COMPILE)
+    f = jit(lambda th: jax.jvp(lambda t: J(t, samples, keys), (th,), (d,))).lower(th).compile()
     v, dv = f(th)
     h = 1e-5
     shift = lambda c: jax.tree_util.tree_map(lambda a, b: a + c * b, th, d)  # noqa: E731
