@@ -5,17 +5,53 @@ import os
 os.environ.setdefault("JAXAERO_QUICK", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import warnings  # noqa: E402
+
+#: XLA:CPU compile options for a test that compiles a large program only to check its values (not its speed):
+#: LLVM optimisation off and the legacy fusion emitters (as jaxaero._xla does for the studies). Code generation
+#: only: the same values to rounding, in a fraction of the compile time (the full-SLS QSF vmapped: 13 -> 4.5 s)
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+#: the same two options as XLA_FLAGS, which the whole suite (and the notebook kernels, which inherit the
+#: environment) runs with
+FAST_XLA_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in FAST_COMPILE.items())
+#: XLA's own defaults for the two options, for the tests that compare jaxaero's options with jax.jit's defaults
+XLA_DEFAULT_CODEGEN = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": True}
+
+
+def _suite_xla_flags() -> None:
+    """The suite is compile-bound (hundreds of programs, most run for milliseconds), so every process of it
+    compiles with :data:`FAST_XLA_FLAGS`: the full suite on the 2-core machine 1195 -> 763 s, same 0 failures,
+    the training and rollout tests no slower (2026-12-21, BENCHMARKS.md session 14). Code generation only;
+    ``JAXAERO_TEST_XLA_DEFAULTS=1`` runs the suite with XLA's default code generation instead, and a user's
+    XLA_FLAGS come last (they win). XLA aborts the process on an unknown flag, so the flags are first tried in
+    a child process once (the result travels to the xdist workers in the environment); a jaxlib without
+    them runs the suite with its defaults and a warning."""
+    if os.environ.get("JAXAERO_TEST_XLA_DEFAULTS") == "1":
+        return
+    ok = os.environ.get("_JAXAERO_TEST_FAST_XLA_FLAGS_OK")
+    if ok is None:
+        probe = "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"
+        env = dict(os.environ, XLA_FLAGS=FAST_XLA_FLAGS, JAX_PLATFORMS="cpu")
+        ok = "1" if subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0 else "0"
+        os.environ["_JAXAERO_TEST_FAST_XLA_FLAGS_OK"] = ok
+    if ok == "1":
+        if FAST_XLA_FLAGS in os.environ.get("XLA_FLAGS", ""):   # an xdist worker: inherited from the controller
+            return
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [FAST_XLA_FLAGS, os.environ.get("XLA_FLAGS")]))
+    else:
+        warnings.warn(f"this jaxlib rejects XLA_FLAGS={FAST_XLA_FLAGS!r}: the suite compiles with XLA's defaults")
+
+
+_suite_xla_flags()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
 
 import pytest  # noqa: E402
-
-#: XLA:CPU compile options for a test that compiles a large program only to check its values (not its speed):
-#: LLVM optimisation off and the legacy fusion emitters (as jaxaero._xla does for the studies). Code generation
-#: only: the same values to rounding, in a fraction of the compile time (the full-SLS QSF vmapped: 13 -> 4.5 s)
-FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 
 
 @pytest.fixture(scope="session")
@@ -26,6 +62,16 @@ def fast_jit():
 
     def jit(fun, **kw):
         return jax.jit(fun, compiler_options=dict(opts), **kw)
+    return jit
+
+
+@pytest.fixture(scope="session")
+def default_codegen_jit():
+    """``default_codegen_jit(fun, **jit_kwargs)``: ``jax.jit`` with XLA's default code generation
+    (:data:`XLA_DEFAULT_CODEGEN`, overriding the suite's XLA_FLAGS for this program), for a test whose
+    reference must be what a user's plain ``jax.jit`` compiles."""
+    def jit(fun, **kw):
+        return jax.jit(fun, compiler_options=dict(XLA_DEFAULT_CODEGEN), **kw)
     return jit
 
 

@@ -8,11 +8,10 @@ import pytest
 NB_DIR = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NB_DIR.glob("*.ipynb"))
 
-#: XLA flags of the notebook kernels: conftest's FAST_COMPILE (LLVM optimisation off, XLA:CPU's legacy fusion
-#: emitters) for every program a notebook compiles. Code generation only, same values to rounding; the quick
-#: runs are compile-bound (measured alone on the 2-core machine, 2026-12-21: 275 -> 183 s for the seven
-#: notebooks besides 06_ppo, 54 -> 23 s for 06_ppo). A user's XLA_FLAGS are kept (and win: they come last).
-KERNEL_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+#: The kernels inherit this process's environment, so they compile with the suite's XLA_FLAGS (conftest:
+#: LLVM optimisation off, XLA:CPU's legacy fusion emitters; code generation only). The quick runs are
+#: compile-bound (measured alone on the 2-core machine, 2026-12-21: 275 -> 183 s for the seven notebooks
+#: besides 06_ppo, 54 -> 23 s for 06_ppo).
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
@@ -25,7 +24,6 @@ def test_notebook_runs(path, tmp_path):
     os.environ["MPLBACKEND"] = "Agg"
     # the kernel is a new process: it finds this checkout's jaxaero even where it is not pip-installed
     os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(NB_DIR.parent), env_before.get("PYTHONPATH")]))
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [KERNEL_XLA_FLAGS, env_before.get("XLA_FLAGS")]))
     try:
         client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                          resources={"metadata": {"path": str(tmp_path)}})

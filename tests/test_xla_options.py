@@ -19,10 +19,10 @@ def _rollout(x0):
     return xf, jnp.max(jnp.abs(traj))
 
 
-def test_agrees_with_jax_jit_to_rounding_and_is_deterministic():
+def test_agrees_with_jax_jit_to_rounding_and_is_deterministic(default_codegen_jit):
     f = jax.vmap(_rollout)
     x0 = jax.random.normal(jax.random.PRNGKey(0), (64, 2))
-    ref = jax.jit(f)(x0)
+    ref = default_codegen_jit(f)(x0)   # what a user's jax.jit compiles (the suite's XLA_FLAGS overridden)
     got = _xla.jit(f)(x0)
     again = _xla.jit(f)(x0)
     for a, b, c in zip(jax.tree.leaves(ref), jax.tree.leaves(got), jax.tree.leaves(again)):
