@@ -73,9 +73,8 @@ elif [ "$part" = C ]; then
   run qsf_gpu ${T_QSF2:-40} env JAXAERO_BENCH_GPU_MODE=pallas JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
       python benchmarks/run.py bench_qsf_full_gpu
 elif [ "$part" = F ]; then
-  # session 13, issue 6 (cold time-to-hover <= 5 s): where the compile and the iteration time go, then the CLI
-  # variants side by side on one machine (base = the committed d8c6011 CLI in _base/, carried), then the Q variants
-  run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py ${PROBE:-} --timeout 45 --out "$W/probe.txt"
+  # session 13, issue 6 (cold time-to-hover <= 5 s): the CLI variants side by side on one machine (base = the
+  # committed d8c6011 CLI in _base/, carried), then where the compile and the iteration time go, then the Q variants
   for v in ${TTH_VARIANTS:-base order split graphs split_graphs}; do
     case $v in
       base) dir=_base; args="--compile-options fast" ;;
@@ -88,6 +87,8 @@ elif [ "$part" = F ]; then
         JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS= JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
         JAXAERO_TTH_LOGDIR="$W/tth_logs_$v" python "$PWD/benchmarks/bench_ppo.py" --only hover --out "$W/tth_$v.txt"
   done
+  # (after the time-to-hover runs, which are what the issue needs: a short lease loses only the diagnostics)
+  run probe ${T_PROBE:-170} python benchmarks/ppo_gpu_probe.py ${PROBE:-} --timeout 45 --out "$W/probe.txt"
   run tune ${T_TUNE:-200} env SEEDS="0 1 2 3 4 5" MAXIT=500 EVERY=10 python -u benchmarks/tune_gpu_preset.py \
       ${TUNE:-Q_128x8_joint8 Q_lr1e-3 Q_lr7e-4 Q_clip0.3 Q_sigma-2 Q_mb2_lr1e-3 Q_256x8_lr1e-3 Q_gamma0.97} \
       --out "$W/tune.jsonl"
