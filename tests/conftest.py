@@ -57,7 +57,8 @@ import pytest  # noqa: E402
 @pytest.fixture(scope="session")
 def fast_jit():
     """``fast_jit(fun, **jit_kwargs)``: ``jax.jit`` with :data:`FAST_COMPILE` on the CPU backend (plain
-    ``jax.jit`` elsewhere)."""
+    ``jax.jit`` elsewhere). Under the suite's XLA_FLAGS it compiles what a plain ``jax.jit`` would; it keeps
+    the large references fast when ``JAXAERO_TEST_XLA_DEFAULTS=1`` turns the flags off."""
     opts = FAST_COMPILE if jax.default_backend() == "cpu" else {}
 
     def jit(fun, **kw):
