@@ -9,12 +9,12 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
 
-#: XLA:CPU compile options for a test that compiles a large program only to check its values (not its speed):
-#: LLVM optimisation off and the legacy fusion emitters (as jaxaero._xla does for the studies). Code generation
-#: only: the same values to rounding, in a fraction of the compile time (the full-SLS QSF vmapped: 13 -> 4.5 s)
+#: XLA:CPU compile options of the whole suite (tests compile large programs only to check their values, not
+#: their speed): LLVM optimisation off and the legacy fusion emitters (as jaxaero._xla does for the studies). Code
+#: generation only: the same values to rounding, in a fraction of the compile time (the full-SLS QSF vmapped:
+#: 13 -> 4.5 s)
 FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-#: the same two options as XLA_FLAGS, which the whole suite (and the notebook kernels, which inherit the
-#: environment) runs with
+#: the same two options as XLA_FLAGS, set for every process of the suite (the notebook kernels inherit them)
 FAST_XLA_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in FAST_COMPILE.items())
 #: XLA's own defaults for the two options, for the tests that compare jaxaero's options with jax.jit's defaults
 XLA_DEFAULT_CODEGEN = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": True}
@@ -52,18 +52,6 @@ jax.config.update("jax_enable_x64", True)
 
 
 import pytest  # noqa: E402
-
-
-@pytest.fixture(scope="session")
-def fast_jit():
-    """``fast_jit(fun, **jit_kwargs)``: ``jax.jit`` with :data:`FAST_COMPILE` on the CPU backend (plain
-    ``jax.jit`` elsewhere). Under the suite's XLA_FLAGS it compiles what a plain ``jax.jit`` would; it keeps
-    the large references fast when ``JAXAERO_TEST_XLA_DEFAULTS=1`` turns the flags off."""
-    opts = FAST_COMPILE if jax.default_backend() == "cpu" else {}
-
-    def jit(fun, **kw):
-        return jax.jit(fun, compiler_options=dict(opts), **kw)
-    return jit
 
 
 @pytest.fixture(scope="session")

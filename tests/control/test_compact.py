@@ -127,7 +127,7 @@ def sls_qsf():
     return Q, make
 
 
-def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch, fast_jit):
+def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch):
     """Order-2 SLS linearised series: folded compaction == CSE/DCE-only compaction (1e-12), far fewer eqns."""
     Q, make = sls_qsf
     rng = np.random.default_rng(0)
@@ -139,7 +139,7 @@ def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch, fast_jit):
     def compiled_and_count(fun):
         """One trace of ``fun`` (the compaction runs at trace time) for both the equation count (that of
         ``count_eqns``: the top-level jaxpr) and the compiled program (fast options: large graphs)."""
-        traced = fast_jit(fun).trace(x0, V0)
+        traced = jax.jit(fun).trace(x0, V0)
         return traced.lower().compile(), len(traced.jaxpr.jaxpr.eqns)
 
     qs = make()

@@ -102,9 +102,9 @@ def test_gc_hover_input_at_equilibrium():
     assert float(jnp.linalg.norm(aux["e_x"])) < 1e-14
 
 
-def test_gc_zero_error_stays_zero_on_figure8(fast_jit):
+def test_gc_zero_error_stays_zero_on_figure8():
     r0 = G.sls_flat_reference(MODEL, tr.derivatives(tr.figure8_sls, 0.0, 6))
-    traj = fast_jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.figure8_sls), from_nominal(r0), 6.0,
+    traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.figure8_sls), from_nominal(r0), 6.0,
                                          2e-3, control_dt=2e-3))()
     ref = jax.vmap(tr.figure8_sls)(traj.t)
     err = np.abs(np.asarray(traj.x[:, 0:3] - ref[:, 0:3])).max()
@@ -136,8 +136,8 @@ def test_gc_shift_and_yaw_rotation_equivariance():
 
 
 @pytest.mark.parametrize("p0", [(2.0, 2.0, 2.0), (-0.5, 1.5, 0.0)])
-def test_gc_stabilises_its_own_model(p0, fast_jit):
-    traj = fast_jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.setpoint([0.0, 0, 0, 0])), rest_state(p0),
+def test_gc_stabilises_its_own_model(p0):
+    traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.setpoint([0.0, 0, 0, 0])), rest_state(p0),
                                          15.0, 2e-3, control_dt=2e-3))()
     assert not bool(traj.diverged)
     pf = np.asarray(traj.x_final[0:3])
@@ -182,7 +182,7 @@ def _fig8_quad(t):
     return jnp.stack([1.5 * jnp.sin(w * t), 0.75 * jnp.sin(2 * w * t), 0.5 * jnp.sin(w * t) - 1.0, 0.05 * t])
 
 
-def test_se3_hover_and_zero_error(fast_jit):
+def test_se3_hover_and_zero_error():
     quad, p = _quad()
     m = G.QuadSE3Model.from_quad(p)
     gains = G.SE3Gains.from_bandwidths(m)
@@ -194,13 +194,13 @@ def test_se3_hover_and_zero_error(fast_jit):
     r0 = G.quad_flat_reference(m, tr.derivatives(_fig8_quad, 0.0, 4))
     s0 = jnp.concatenate([r0.p, rot.R_to_euler(r0.R), r0.v, r0.Omega])
     plant = lambda t, x, u: quad.dynamics(x, u, p)
-    traj = fast_jit(lambda: sim.simulate(plant, G.se3_controller(m, gains, _fig8_quad), s0, 8.0, 1e-3))()
+    traj = jax.jit(lambda: sim.simulate(plant, G.se3_controller(m, gains, _fig8_quad), s0, 8.0, 1e-3))()
     ref = jax.vmap(_fig8_quad)(traj.t)
     assert np.abs(np.asarray(traj.x[:, 0:3] - ref[:, 0:3])).max() < 1e-5
     assert np.abs(np.asarray(traj.x[:, 5] - ref[:, 3])).max() < 1e-5
 
 
-def test_se3_equivariance_and_convergence(fast_jit):
+def test_se3_equivariance_and_convergence():
     quad, p = _quad()
     m = G.QuadSE3Model.from_quad(p)
     gains = G.SE3Gains.from_bandwidths(m)
@@ -217,7 +217,7 @@ def test_se3_equivariance_and_convergence(fast_jit):
     # from p(0) = [1, 1, 0] to hover at the origin on the (6.24) discretisation
     step = sim.DiscretePlant(lambda tt, x, u, dt: quad.step(x, u, p, dt))
     s0 = jnp.zeros(12).at[0:3].set(jnp.array([1.0, 1.0, 0.0]))
-    traj = fast_jit(lambda: sim.simulate(step, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0,
+    traj = jax.jit(lambda: sim.simulate(step, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0,
                                          10.0, 1e-3))()
     assert np.abs(np.asarray(traj.x_final[0:6])).max() < 1e-3
 
@@ -226,7 +226,7 @@ def test_se3_equivariance_and_convergence(fast_jit):
 # on the thesis's full 16-state model (jaxaero.models.sls)
 
 
-def test_gc_zero_error_on_full_sls_model_without_rod_and_drag(fast_jit):
+def test_gc_zero_error_on_full_sls_model_without_rod_and_drag():
     """With m_C = 0 and no drag the full model is [3]'s model: the GC's nominal motion is exact there."""
     from jaxaero.models import sls
     p = sls.SLSParams(m_Q=MODEL.m_Q, m_L=MODEL.m_L, m_C=0.0, L=MODEL.L, g=MODEL.g, J=np.asarray(MODEL.J))
@@ -234,7 +234,7 @@ def test_gc_zero_error_on_full_sls_model_without_rod_and_drag(fast_jit):
     r0 = G.sls_flat_reference(m, tr.derivatives(tr.figure8_sls, 0.0, 6))
     x0 = to_sls16(from_nominal(r0))
     ctrl = G.sls_geometric_controller(m, GAINS, tr.figure8_sls)
-    traj = fast_jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, x0, 4.0, 2e-3))()
+    traj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, x0, 4.0, 2e-3))()
     ref = jax.vmap(tr.figure8_sls)(traj.t)
     assert np.abs(np.asarray(traj.x[:, 0:3] - ref[:, 0:3])).max() < 1e-4
     # and the hover input of the GC equals the model's hover input when the rod is massless

@@ -88,11 +88,11 @@ def test_cascade_at_equilibrium_returns_hover_input():
         np.testing.assert_allclose(aux["rate_sp"], 0.0, atol=1e-12)
 
 
-def test_zero_error_stays_zero_in_closed_loop(fast_jit):
+def test_zero_error_stays_zero_in_closed_loop():
     ctrl = px4.px4_attitude_controller(_setpoint([0, 0, 0.4], QP.m * QP.g), dt=DT)
     s0 = jnp.zeros(12).at[5].set(0.4)
     plant = sim.DiscretePlant(lambda t, x, u, dt: quad.step(x, u, QP, dt))
-    traj = fast_jit(lambda: sim.simulate(plant, ctrl, s0, 3.0, 1e-3, control_dt=DT))()
+    traj = jax.jit(lambda: sim.simulate(plant, ctrl, s0, 3.0, 1e-3, control_dt=DT))()
     assert np.abs(np.asarray(traj.x - s0)).max() < 1e-9
 
 
@@ -147,11 +147,11 @@ def test_rate_integrator_freezes_in_saturated_direction():
     np.testing.assert_allclose(rs2.integral[0], 0.3)
 
 
-def test_closed_loop_attitude_step_converges(fast_jit):
+def test_closed_loop_attitude_step_converges():
     eta_d = jnp.array([0.2, -0.15, 0.6])
     ctrl = px4.px4_attitude_controller(_setpoint(eta_d, QP.m * QP.g), dt=DT)
     plant = sim.DiscretePlant(lambda t, x, u, dt: quad.step(x, u, QP, dt))
-    traj = fast_jit(lambda: sim.simulate(plant, ctrl, jnp.zeros(12), 6.0, 1e-3, control_dt=DT))()
+    traj = jax.jit(lambda: sim.simulate(plant, ctrl, jnp.zeros(12), 6.0, 1e-3, control_dt=DT))()
     eta_f = np.asarray(traj.x_final[3:6])
     np.testing.assert_allclose(eta_f, eta_d, atol=3e-3)
     # the step saturates the torque (hover needs only u_tilde = 0.25 of the Iris chain) at first;

@@ -15,17 +15,17 @@ from jaxaero.scenarios import ch3
 
 
 @pytest.fixture(scope="module")
-def full(fast_jit):
+def full():
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
-    return p, ctrl, fast_jit(ctrl.info)          # the compile, not the run, is the cost here
+    return p, ctrl, jax.jit(ctrl.info)          # the compile, not the run, is the cost here
 
 
 @pytest.fixture(scope="module")
-def outer(fast_jit):
+def outer():
     p = sls.SLSParams.table_4_1()
     ctrl = qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())
-    return p, ctrl, fast_jit(ctrl.info)
+    return p, ctrl, jax.jit(ctrl.info)
 
 
 def test_full_structure_found_by_qsfa(full):
@@ -85,14 +85,14 @@ def test_singular_points_are_flagged_not_nan(full):
     np.testing.assert_allclose(out.u, ctrl.u_nominal)   # the safe (hover) input is returned there
 
 
-def test_vmap_equals_loop(outer, fast_jit):
+def test_vmap_equals_loop(outer):
     """(On the outer loop: a vmapped compile of the full-system law costs minutes of CPU in CI; the
     planar-VTOL QSF of test_qsfa.py and the Monte-Carlo studies batch the same code path.)"""
     _, ctrl, info = outer
     rng = np.random.default_rng(0)
     X = jnp.asarray(rng.normal(size=(3, 10)) * 0.05)
     Yd = jnp.asarray(rng.normal(size=(3, 3, 5)) * 0.05).at[:, 2, 0].add(1.0)
-    batched = fast_jit(jax.vmap(ctrl.info))(X, Yd).u
+    batched = jax.jit(jax.vmap(ctrl.info))(X, Yd).u
     looped = jnp.stack([info(X[i], Yd[i]).u for i in range(3)])
     np.testing.assert_allclose(batched, looped, rtol=1e-12, atol=1e-12)
 

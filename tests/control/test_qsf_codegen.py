@@ -46,7 +46,7 @@ def full_c():
 
 
 @needs_cc
-def test_full_qsf_in_c_equals_xla(full_c, fast_jit):
+def test_full_qsf_in_c_equals_xla(full_c):
     ctrl, cc = full_c
     assert cc._cfun.n_ops < 20000 and cc._cfun.ffi in (True, False)
     rng = np.random.default_rng(1)
@@ -54,7 +54,7 @@ def test_full_qsf_in_c_equals_xla(full_c, fast_jit):
     Y = rng.normal(size=(32, 4, 7))
     S = rng.normal(size=(32, 4)) * 0.1
     a = jax.jit(jax.vmap(cc.info))(X, Y, S)
-    b = fast_jit(jax.vmap(ctrl.info))(X, Y, S)             # the XLA reference (13 -> 4.5 s of compile)
+    b = jax.jit(jax.vmap(ctrl.info))(X, Y, S)             # the XLA reference (13 -> 4.5 s of compile)
     scale = np.abs(np.asarray(b.u)).max()
     np.testing.assert_allclose(a.u, b.u, rtol=1e-11, atol=1e-11 * scale)
     np.testing.assert_allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
@@ -109,14 +109,14 @@ def test_singular_points_flagged_in_c(full_c):
 
 
 @needs_cc
-def test_outer_loop_qsf_in_c_equals_xla(fast_jit):
+def test_outer_loop_qsf_in_c_equals_xla():
     p = sls.SLSParams.table_4_1()
     ctrl = qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())
     cc = ctrl.compiled()
     rng = np.random.default_rng(2)
     X = rng.normal(size=(16, 10)) * 0.2
     Y = rng.normal(size=(16, 3, 5)) * 0.5
-    a, b = jax.vmap(cc)(X, Y), fast_jit(jax.vmap(ctrl))(X, Y)   # (eager, b took 300 op-by-op compiles)
+    a, b = jax.vmap(cc)(X, Y), jax.jit(jax.vmap(ctrl))(X, Y)   # (eager, b took 300 op-by-op compiles)
     np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * np.abs(np.asarray(b)).max())
 
 
@@ -142,7 +142,7 @@ def test_compiled_needs_concrete_gain():
 
 
 @needs_cc
-def test_qsf_closed_loop_in_c_equals_xla(fast_jit):
+def test_qsf_closed_loop_in_c_equals_xla():
     """The figure-8 (3.52) loop three ways: XLA, the C QSF inside the XLA loop, the whole period in C."""
     from jaxaero import sim
 
@@ -153,7 +153,7 @@ def test_qsf_closed_loop_in_c_equals_xla(fast_jit):
 
     def run(ctrl, backend):
         c = ctrl.controller(scn.reference, scn.control_dt)
-        return fast_jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
+        return jax.jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
                                                 backend=backend))(x0)
     a, b, c = run(q, "xla"), run(q.compiled(), "xla"), run(q, "c")
     assert float(jnp.abs(a.x[-1] - a.x[0]).max()) > 1e-2

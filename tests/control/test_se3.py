@@ -86,7 +86,7 @@ def test_pose_reference_kinematics():
     np.testing.assert_allclose(wd_d, wd_fd, rtol=1e-6, atol=1e-8)
 
 
-def test_zero_error_stays_zero_on_moving_reference(fast_jit):
+def test_zero_error_stays_zero_on_moving_reference():
     c = se3.tracking_controller(P, G, _ref)
 
     def plant(t, x, u):  # controller evaluated inside the vector field: no zero-order-hold error
@@ -94,7 +94,7 @@ def test_zero_error_stays_zero_on_moving_reference(fast_jit):
 
     p_d, v_d, _, _, w_d, _ = se3.pose_reference(_ref, 0.0)
     x0 = jnp.concatenate([p_d, _ref(0.0)[3:], v_d, w_d])
-    ts, xs = fast_jit(lambda x0: sim.integrate(plant, x0, lambda t: jnp.zeros(1), 2.0, 1e-3))(x0)
+    ts, xs = jax.jit(lambda x0: sim.integrate(plant, x0, lambda t: jnp.zeros(1), 2.0, 1e-3))(x0)
 
     def err(t, x):
         p_d, v_d, _, R_d, w_d, _ = se3.pose_reference(_ref, t)
@@ -158,12 +158,12 @@ def test_invalid_gains_raise():
         se3.SE3Gains(K_p=jnp.eye(2), K_v=jnp.eye(3), K_R=jnp.eye(3), K_omega=jnp.eye(3))
 
 
-def test_shifted_set_point_shifts_the_rollout(fast_jit):
+def test_shifted_set_point_shifts_the_rollout():
     """Closed loop with saturation: moving start and set point by d moves the whole trajectory by d."""
     d = jnp.array([3.0, -2.0, -5.0])
     sc = hf.fig_5_10(t_final=2.0)
     sc_s = hf.fig_5_10(t_final=2.0, x0=sc.x0.at[:3].add(d), p_d=sc.p_d + d)
-    run = fast_jit(lambda x0, p_d: hf.run(hf.fig_5_10(t_final=2.0, x0=x0, p_d=p_d)).x)
+    run = jax.jit(lambda x0, p_d: hf.run(hf.fig_5_10(t_final=2.0, x0=x0, p_d=p_d)).x)
     xa, xb = run(sc.x0, sc.p_d), run(sc_s.x0, sc_s.p_d)
     np.testing.assert_allclose(xb[:, :3] - d, xa[:, :3], atol=1e-9)
     np.testing.assert_allclose(xb[:, 3:], xa[:, 3:], atol=1e-9)

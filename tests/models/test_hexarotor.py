@@ -333,7 +333,7 @@ def test_lift_off_and_free_flight():
 
 
 @pytest.mark.parametrize("model", ["rigid", "thesis"])
-def test_contact_rollout_stays_on_plane_then_lifts_off(model, fast_jit):
+def test_contact_rollout_stays_on_plane_then_lifts_off(model):
     """Push for 0.5 s (stays on the plane, lambda = lam_d for the thesis model), then pull (lifts off)."""
     from jaxaero import sim
 
@@ -352,7 +352,7 @@ def test_contact_rollout_stays_on_plane_then_lifts_off(model, fast_jit):
         tau = -2.0 * x[9:12] - 5.0 * x[3:6]  # keep the attitude near level
         return jnp.concatenate([T, tau])
 
-    tr = fast_jit(lambda x0: sim.simulate(plant, ctrl, x0, 0.8, 1e-3))(x0)
+    tr = jax.jit(lambda x0: sim.simulate(plant, ctrl, x0, 0.8, 1e-3))(x0)
     q1, lam = jax.jit(jax.vmap(lambda x, u: (JCON(x, p, plane)[1],
                                              JC(x, u, p, plane)[1])))(tr.x, tr.u)
     before = tr.t < 0.5

@@ -211,7 +211,7 @@ def test_statemap_matches_mujoco_kinematics():
 # MJX rollouts
 
 
-def test_mjx_agrees_with_analytic_full_model(fast_jit):
+def test_mjx_agrees_with_analytic_full_model():
     """Drag and wind off, ideal wrench input: MJX (RK4, dt = 2 ms) vs (2.14) (RK4, 2 ms), 5 s of random
     inputs held at 50 Hz: load positions agree to <= 1e-3 m (measured: ~2e-8 m)."""
     p = sls.SLSParams.table_3_1().without_drag()
@@ -222,10 +222,10 @@ def test_mjx_agrees_with_analytic_full_model(fast_jit):
         * jnp.array([1.0, 0.01, 0.01, 0.005])
     ctrl = lambda t, y: U[jnp.clip(jnp.round(t / cdt).astype(int), 0, n - 1)]  # noqa: E731
     xa0 = jnp.zeros(16).at[3].set(0.2).at[4].set(-0.1).at[11].set(0.3)
-    # (fast_jit: MJX compiles slowly on the CPU; the runs take < 1 s)
-    tra = fast_jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt,
+    # (jitted, under the suite's fast XLA flags: MJX compiles slowly on the CPU; the runs take < 1 s)
+    tra = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt,
                                         control_dt=cdt))()
-    trm = fast_jit(lambda: sim.simulate(pl.discrete, ctrl, pl.from_analytic(xa0), T, dt, control_dt=cdt))()
+    trm = jax.jit(lambda: sim.simulate(pl.discrete, ctrl, pl.from_analytic(xa0), T, dt, control_dt=cdt))()
     assert not bool(tra.diverged) and not bool(trm.diverged)
     xm = jax.vmap(lambda x: pl.to_analytic(x)[0])(trm.x)
     # the motion is far from trivial: the load travels metres and the pendulum swings
@@ -235,7 +235,7 @@ def test_mjx_agrees_with_analytic_full_model(fast_jit):
     assert float(jnp.max(jnp.abs(xm[:, 3:5] - tra.x[:, 3:5]))) <= 1e-4
 
 
-def test_px4_chain_in_side_wind_momentum_balance(fast_jit):
+def test_px4_chain_in_side_wind_momentum_balance():
     """PX4 mixer + motor lag + per-rotor drag in 5 m/s wind along n2, hover command from level rest:
     rotors stay at the hover speed, and the total momentum gains the hand-computed drag
     4 Omega_h C_D |v_W| along n2 (none along n1, n3)."""
@@ -247,7 +247,7 @@ def test_px4_chain_in_side_wind_momentum_balance(fast_jit):
     Om_h = pl.hover_speed()
     np.testing.assert_allclose(Om_h, np.sqrt(float(u_h[0]) / 4 / 5e-6))
     x0 = pl.from_analytic(jnp.zeros(16))
-    tr = fast_jit(lambda: sim.simulate(pl.discrete, lambda t, y: u_h, x0, 0.1, 0.002, control_dt=0.02))()
+    tr = jax.jit(lambda: sim.simulate(pl.discrete, lambda t, y: u_h, x0, 0.1, 0.002, control_dt=0.02))()
     np.testing.assert_allclose(pl.split(tr.x_final)[2], Om_h, rtol=1e-9)
     xa = pl.to_analytic(tr.x_final)[0]
     M = float(p.m_Q + p.m_L + p.m_C)
@@ -260,7 +260,7 @@ def test_px4_chain_in_side_wind_momentum_balance(fast_jit):
     assert abs(float(momentum[0])) < 1e-6 and abs(float(momentum[2])) < 1e-3 * F_drag * 0.1
 
 
-def test_hexarotor_contact_force_matches_commanded_push(fast_jit):
+def test_hexarotor_contact_force_matches_commanded_push():
     """Tarot 680 on a wall x = 0.6 m (tip on the wall), level-attitude PD plus the push m lambda_d n:
     the contact force MJX reports (constraint force on the free body) equals -m lambda_d n."""
     H = pytest.importorskip("jaxaero.models.hexarotor")
@@ -275,7 +275,7 @@ def test_hexarotor_contact_force_matches_commanded_push(fast_jit):
         eta = rot.R_to_euler(R)
         return jnp.concatenate([-(R.T @ F_N), -20.0 * eta - 3.0 * y[10:13]])   # u = [T_sum, tau_sum]
 
-    tr = fast_jit(lambda: sim.simulate(hp.discrete, ctrl, hp.from_analytic(jnp.zeros(12)), 1.0, 0.002,
+    tr = jax.jit(lambda: sim.simulate(hp.discrete, ctrl, hp.from_analytic(jnp.zeros(12)), 1.0, 0.002,
                                        control_dt=0.004))()
     f_c = hp.split(tr.x_final)[3]
     np.testing.assert_allclose(f_c, [-float(prm.m) * lam_d, 0.0, 0.0], atol=0.02 * float(prm.m) * lam_d)

@@ -44,7 +44,7 @@ def test_time_scaled_gain_is_the_lqr_gain_with_scaled_weights(scale):
         qsf.sls_full_time_scaled_gain(0.0)
 
 
-def test_scaled_qsf0_rejects_the_disturbance_and_qsf1_keeps_the_predicted_offset(fast_jit):
+def test_scaled_qsf0_rejects_the_disturbance_and_qsf1_keeps_the_predicted_offset():
     # one vmapped program: QSF_0 (scaled K, K_sigma) and QSF_1 (scaled K) from p_L(0) = [2, 2, 2] under the
     # Section 3.2 disturbance, 15 s, QSF every 10 ms, RK4 5 ms (docs: 20 s at 4 ms / 2 ms, the same picture)
     p = sls.SLSParams.table_3_1()
@@ -61,7 +61,7 @@ def test_scaled_qsf0_rejects_the_disturbance_and_qsf1_keeps_the_predicted_offset
         return sim.simulate(f, c.controller(scn.reference, scn.control_dt), scn.x0, scn.t_final, scn.dt,
                             control_dt=scn.control_dt)
 
-    trs = fast_jit(jax.vmap(one))(jnp.stack([jnp.asarray(ks), jnp.zeros(4)]))
+    trs = jax.jit(jax.vmap(one))(jnp.stack([jnp.asarray(ks), jnp.zeros(4)]))
     m0, m1 = (ch3.metrics(scn, jax.tree_util.tree_map(lambda a, i=i: a[i], trs)) for i in range(2))
     assert not m0["diverged"] and not m1["diverged"] and not m0["singular"] and not m1["singular"]
     # QSF_0 converges: mean |error| over the last quarter (11.25-15 s) below 5 cm in p_L (measured ~2 cm)

@@ -55,13 +55,13 @@ def test_metrics_and_markdown_table_report_divergence_and_thrust():
     assert md.count("| X |") == 1 and "diverged at 0.70 s" in md and "singular flag from 0.50 s" in md
 
 
-def test_gc_rows_of_the_comparison_are_the_gc_rollouts(fast_jit):
+def test_gc_rows_of_the_comparison_are_the_gc_rollouts():
     # gc_vs_qsf batches the studies; its GC trajectories equal single run_gc rollouts
     rows = S.gc_vs_qsf(t_stab=0.2, t_track=0.2, qsf_variants=(), progress=lambda *_: None)
     assert [r["study"] for r in rows] == list(S.STUDIES) and {r["variant"] for r in rows} == {"GC"}
     for name in ("stab_m05", "fig8_dist"):
         st = dataclasses.replace(S.STUDIES[name], t_final=0.2)
-        ref = fast_jit(lambda st=st: S.run_gc(st))()
+        ref = jax.jit(lambda st=st: S.run_gc(st))()
         got = next(r for r in rows if r["study"] == name)
         np.testing.assert_allclose(got["traj"].x, ref.x, rtol=1e-10, atol=1e-12)
         e = np.asarray(ref.x[:, 0:3] - jax.vmap(st.reference)(ref.t)[:, 0:3])

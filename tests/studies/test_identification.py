@@ -11,18 +11,18 @@ DT = 4e-3
 
 
 @pytest.fixture(scope="module")
-def records(fast_jit):
+def records():
     exc = I.excitations(I.JOINT)
-    return exc, fast_jit(lambda e: I.simulate_records(e, t_final=2.0, dt=DT))(exc)
+    return exc, jax.jit(lambda e: I.simulate_records(e, t_final=2.0, dt=DT))(exc)
 
 
-def test_noise_free_joint_fit_recovers_masses_drag_and_disturbance(records, fast_jit):
+def test_noise_free_joint_fit_recovers_masses_drag_and_disturbance(records):
     """4 records (figure-8, vertical, lateral, step) of the plant with f_e and tau_e; from the Table 3.1
     prior and a zero disturbance the preconditioned L-BFGS recovers all 9 parameters to rounding."""
     _, rec = records
     assert bool(jnp.all(rec.ok))
-    # (I.fit inside fast_jit: the same program, compiled with the fast options)
-    th, hist = fast_jit(lambda *a: I.fit(*a, DT, 60))(jnp.asarray(I.prior_vector()), rec.x, rec.u,
+    # (I.fit inside jax.jit: the same program, compiled with the suite's fast XLA flags)
+    th, hist = jax.jit(lambda *a: I.fit(*a, DT, 60))(jnp.asarray(I.prior_vector()), rec.x, rec.u,
                                                       I.data_scale(rec.x))
     hist = np.asarray(hist)
     last = hist[np.isfinite(hist)][-1]                            # NaN past the stop
@@ -36,48 +36,48 @@ def test_noise_free_joint_fit_recovers_masses_drag_and_disturbance(records, fast
     np.testing.assert_allclose(np.asarray(te), I.TRUTH["tau_e"], atol=1e-8)
 
 
-def test_identification_loss_gradient_matches_finite_differences(records, fast_jit):
+def test_identification_loss_gradient_matches_finite_differences(records):
     _, rec = records
     xs, us = rec.x[:2, :150], rec.u[:2, :150]
     sc = I.data_scale(xs)
     th = jnp.asarray(I.prior_vector()) + 0.05 * jax.random.normal(jax.random.PRNGKey(3), (9,))
-    L = fast_jit(lambda th: I.loss(th, xs, us, sc, DT))       # jitted: eager dispatch was ~240 small compiles
-    g = np.asarray(fast_jit(jax.grad(lambda th: I.loss(th, xs, us, sc, DT)))(th))
+    L = jax.jit(lambda th: I.loss(th, xs, us, sc, DT))       # jitted: eager dispatch was ~240 small compiles
+    g = np.asarray(jax.jit(jax.grad(lambda th: I.loss(th, xs, us, sc, DT)))(th))
     h = 1e-6
     fd = np.array([(float(L(th.at[i].add(h))) - float(L(th.at[i].add(-h)))) / (2 * h) for i in range(9)])
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd)))
 
 
-def test_vmap_over_records_equals_loop(records, fast_jit):
+def test_vmap_over_records_equals_loop(records):
     exc, rec = records
     xs, us = rec.x[:, :200], rec.u[:, :200]
     sc = I.data_scale(xs)
     th = jnp.asarray(I.prior_vector())
     # (each jitted: eager dispatch was ~150 small compiles)
-    vm = np.asarray(fast_jit(lambda th, xs, us: I.record_losses(th, xs, us, sc, DT))(th, xs, us))
-    res = fast_jit(lambda th, x, u: I.residuals(th, x, u, sc, DT))
+    vm = np.asarray(jax.jit(lambda th, xs, us: I.record_losses(th, xs, us, sc, DT))(th, xs, us))
+    res = jax.jit(lambda th, x, u: I.residuals(th, x, u, sc, DT))
     loop = np.array([float(jnp.mean(res(th, xs[k], us[k]) ** 2)) for k in range(xs.shape[0])])
     np.testing.assert_allclose(vm, loop, rtol=1e-12)
-    assert float(fast_jit(lambda th, xs, us: I.loss(th, xs, us, sc, DT))(th, xs, us)) == pytest.approx(
+    assert float(jax.jit(lambda th, xs, us: I.loss(th, xs, us, sc, DT))(th, xs, us)) == pytest.approx(
         loop.mean(), rel=1e-12)
     # the records themselves: the vmapped closed loops equal one-at-a-time runs
-    one = fast_jit(lambda e: I.simulate_records(e, t_final=0.4, dt=DT))
+    one = jax.jit(lambda e: I.simulate_records(e, t_final=0.4, dt=DT))
     both = one(exc)
     for k in (0, 2):
         ek = jax.tree_util.tree_map(lambda a: a[k:k + 1], exc)
         np.testing.assert_allclose(np.asarray(one(ek).x[0]), np.asarray(both.x[k]), rtol=1e-12, atol=1e-12)
 
 
-def test_input_noise_enters_the_plant_not_the_log(records, fast_jit):
+def test_input_noise_enters_the_plant_not_the_log(records):
     exc, _ = records
     n = 100
     w = 0.05 * jax.random.normal(jax.random.PRNGKey(0), (exc["a"].shape[0], n, 4))
-    rec = fast_jit(lambda w: I.simulate_records(exc, w, t_final=n * DT, dt=DT))(w)
+    rec = jax.jit(lambda w: I.simulate_records(exc, w, t_final=n * DT, dt=DT))(w)
     np.testing.assert_allclose(np.asarray(rec.u_applied - rec.u), np.asarray(w), atol=1e-12)
     # at the truth the logged input leaves a residual, the applied one none
     sc = I.data_scale(rec.x)
     th = jnp.asarray(I.truth_vector())
-    L = fast_jit(lambda u: I.loss(th, rec.x, u, sc, DT))      # jitted: eager dispatch was ~100 small compiles
+    L = jax.jit(lambda u: I.loss(th, rec.x, u, sc, DT))      # jitted: eager dispatch was ~100 small compiles
     assert float(L(rec.u_applied)) < 1e-20
     assert float(L(rec.u)) > 1e-8
 

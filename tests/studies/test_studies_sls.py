@@ -11,7 +11,7 @@ from jaxaero.studies import montecarlo as mc
 from jaxaero.studies import sls as S
 
 
-def test_identify_masses_and_drag_from_gc_trajectory(fast_jit):
+def test_identify_masses_and_drag_from_gc_trajectory():
     """Record a GC closed loop of a plant with m_Q, m_L and drag off their nominal values; recover them."""
     from jaxaero.control import geometric as G
     from jaxaero.scenarios import ch3_gc
@@ -22,7 +22,7 @@ def test_identify_masses_and_drag_from_gc_trajectory(fast_jit):
     ctrl = G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), tr.figure8_sls)
     x0 = jnp.zeros(16).at[0:3].set(tr.figure8_sls(0.0)[:3] + jnp.array([0.5, -0.5, 0.3]))
     dt = 4e-3
-    tj = fast_jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, 4.0, dt))()
+    tj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, 4.0, dt))()
     assert not bool(tj.diverged)
     est, hist = S.identify_params(tj.t, tj.x, tj.u, params=p, steps=40)
     assert hist[-1] < 1e-6 * hist[0]
@@ -123,7 +123,7 @@ def test_tied_thesis_weights_are_the_section_3_2_1_gain():
         S.thesis_log_weights("block")
 
 
-def test_full_qsf_forward_mode_gradient_matches_finite_differences(fast_jit):
+def test_full_qsf_forward_mode_gradient_matches_finite_differences():
     """The gradient ``tune-full`` uses: forward mode through the differentiable CARE and a full-SLS
     QSF_1 closed loop (16 states, the QSFA control law, RK4), float64. A directional derivative along a
     random direction of the 10 tied log-weights against a central difference; 2 scenarios of a mild
@@ -138,9 +138,9 @@ def test_full_qsf_forward_mode_gradient_matches_finite_differences(fast_jit):
     leaves, tdef = jax.tree_util.tree_flatten(th)
     d = jax.tree_util.tree_unflatten(tdef, [jax.random.normal(jax.random.PRNGKey(i + 1), a.shape)
                                             for i, a in enumerate(leaves)])
-    # one compiled program (fast_jit: 23 instead of 48 s of compile, same values); the finite
+    # one compiled program (under the suite's XLA flags: 23 instead of 48 s of compile, same values); the finite
     # differences use its primal output at the shifted weights
-    _assert_directional_derivative_matches_fd(fast_jit, J, th, d, samples, keys, min_abs=1e-6)
+    _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs=1e-6)
 
 
 def test_full_qsf_cost_traces_with_a_traced_gain():
@@ -184,7 +184,7 @@ def _nominal_outer_sample(p_L0=(0.8, -0.5, 0.4)):
             "p_L0": jnp.asarray(p_L0)}
 
 
-def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant(fast_jit):
+def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
     """On the nominal Table 4.1 plant without disturbance the study's full-plant scenario (outer QSF ->
     (4.13) -> PX4 loop, QSF evaluated only at its 50 Hz updates) is ``jaxaero.scenarios.ch4``'s closed
     loop: same states and inputs (1 s, RK4 2 ms, PX4 at 4 ms)."""
@@ -195,7 +195,7 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant(fast_jit):
                             dt=2e-3)
     tj = ch4.run(scn)
     sc = S.outer_full_scenario(t_final=1.0, dt=2e-3)
-    tj2 = fast_jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(s)
+    tj2 = jax.jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(s)
     assert tj2.x.shape == tj.x.shape and not bool(tj2.diverged)
     np.testing.assert_allclose(np.asarray(tj2.x), np.asarray(tj.x), atol=1e-10)
     np.testing.assert_allclose(np.asarray(tj2.u), np.asarray(tj.u), atol=1e-9)
@@ -207,10 +207,10 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant(fast_jit):
     np.testing.assert_allclose(float(c), e2 + 1e-3 * np.sum(dF ** 2, axis=1).mean(), rtol=1e-12)
 
 
-def test_outer_through_inner_forward_gradient_matches_finite_differences(fast_jit):
+def test_outer_through_inner_forward_gradient_matches_finite_differences():
     """The gradient ``tune-outer-full`` uses: forward mode through the CARE, the outer QSF and the PX4
     cascade on the full plant (float64), along a random direction of the 11 log-weights, against a
-    central difference (2 scenarios, 0.2 s; fast_jit for the compile)."""
+    central difference (2 scenarios, 0.2 s; the suite's XLA flags for the compile)."""
     from jaxaero.studies import tuning
 
     sc = S.outer_full_scenario(t_final=0.2, dt=4e-3, K="sample")
@@ -218,7 +218,7 @@ def test_outer_through_inner_forward_gradient_matches_finite_differences(fast_ji
     samples, keys = tuning.draw_samples(S.outer_sampler(), 2, jax.random.PRNGKey(0))
     th = S.outer_thesis_log_weights()
     d = {"log_q": jax.random.normal(jax.random.PRNGKey(1), (10,)), "log_r": jnp.asarray(0.7)}
-    _assert_directional_derivative_matches_fd(fast_jit, J, th, d, samples, keys, min_abs=1e-8)
+    _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs=1e-8)
 
 
 def test_outer_pole_helpers_and_paired_comparison():
@@ -239,12 +239,12 @@ def test_outer_pole_helpers_and_paired_comparison():
     assert r["cost_change_pct_p10_p50_p90"][1] == pytest.approx(-50.0)
 
 
-def _assert_directional_derivative_matches_fd(jit, J, th, d, samples, keys, min_abs):
+def _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs):
     """Forward-mode ``dJ/dth . d`` against a central difference of the same compiled program's primal
-    (``jit`` = conftest's ``fast_jit``: codegen options only, same values; the full-SLS tangent program
+    (under the suite's XLA flags, conftest: codegen options only, same values; the full-SLS tangent program
     compiles in 23 instead of 48 s, the outer one in 9 instead of 14 s); ``|dJ| > min_abs`` so it cannot pass by
     being zero."""
-    f = jit(lambda th: jax.jvp(lambda t: J(t, samples, keys), (th,), (d,))).lower(th).compile()
+    f = jax.jit(lambda th: jax.jvp(lambda t: J(t, samples, keys), (th,), (d,))).lower(th).compile()
     v, dv = f(th)
     h = 1e-5
     shift = lambda c: jax.tree_util.tree_map(lambda a, b: a + c * b, th, d)  # noqa: E731
