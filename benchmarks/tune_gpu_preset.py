@@ -63,6 +63,17 @@ CANDIDATES.update({
     "Q_256x8_lr1e-3": dict(_Q, num_envs=256, **LR_HI),
     "Q_256x8_mb8": dict(_Q, num_envs=256, num_minibatches=8),
 })
+# session 15 (no GPU came): variations not tried in session 13, each with a reason to hope for fewer iterations
+# (a looser gradient clip or clip range, a shorter GAE horizon, a larger reward scale, a step size between 5e-4 and
+# 7e-4) or for a cheaper iteration at the same count (6 joint epochs: 24 instead of 32 sequential gradient steps)
+CANDIDATES.update({
+    "Q_gn1.0": dict(_Q, max_grad_norm=1.0),
+    "Q_lambda0.9": dict(_Q, gae_lambda=0.9),
+    "Q_epochs6": dict(_Q, actor_epochs=6, critic_epochs=6),
+    "Q_clip0.25": dict(_Q, clip_eps=0.25),
+    "Q_rs0.2": dict(_Q, reward_scale=0.2),
+    "Q_lr6e-4": dict(_Q, lr_actor=6e-4, lr_critic=3.5e-3),
+})
 
 
 def run(name, over, seeds=(0, 1, 2), every=10, max_it=500):
