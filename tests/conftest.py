@@ -75,16 +75,15 @@ def _x64_stays_on():
         pytest.fail("this test left jax_enable_x64 off; restore the previous value instead")
 
 
-@pytest.hookimpl(tryfirst=True)
 def pytest_sessionfinish(session, exitstatus):
     """Free XLA's compiled programs and collect garbage before an xdist worker reports that it is done.
 
-    A worker that has compiled hundreds of programs spent more than 5 s in its last garbage collections
-    (jax's gc callback frees XLA's buffers and executables) after it had reported. execnet gives a worker 5 s to
-    finish once the controller shuts it down, then sends it a SIGINT, so the full suite ended with a
-    ``KeyboardInterrupt`` traceback from ``_xla_gc_callback`` (rc 0, every test passed; seen twice in session 15).
-    Done here, ``tryfirst``, before xdist's own hook sends the report, the same work happens while the
-    controller still waits for it."""
+    execnet sends a SIGINT to a worker still running 5 s after the controller shuts it down. In session 15 two
+    full runs ended with the ``KeyboardInterrupt`` landing in jax's gc callback (``_xla_gc_callback``, which
+    frees XLA's buffers and programs) after the last test (rc 0, every test passed): the worker's final garbage
+    collections, after it had reported, outlasted those 5 s. xdist's worker hook wraps this one and sends its
+    report after it, so here the same work happens while the controller still waits; the next full run ended
+    clean."""
     import gc  # noqa: PLC0415
 
     jax.clear_caches()
