@@ -105,7 +105,7 @@ def test_gc_hover_input_at_equilibrium():
 def test_gc_zero_error_stays_zero_on_figure8():
     r0 = G.sls_flat_reference(MODEL, tr.derivatives(tr.figure8_sls, 0.0, 6))
     traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.figure8_sls), from_nominal(r0), 6.0,
-                                         2e-3, control_dt=2e-3))()
+                                        2e-3, control_dt=2e-3))()
     ref = jax.vmap(tr.figure8_sls)(traj.t)
     err = np.abs(np.asarray(traj.x[:, 0:3] - ref[:, 0:3])).max()
     assert err < 1e-4, err
@@ -138,7 +138,7 @@ def test_gc_shift_and_yaw_rotation_equivariance():
 @pytest.mark.parametrize("p0", [(2.0, 2.0, 2.0), (-0.5, 1.5, 0.0)])
 def test_gc_stabilises_its_own_model(p0):
     traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.setpoint([0.0, 0, 0, 0])), rest_state(p0),
-                                         15.0, 2e-3, control_dt=2e-3))()
+                                        15.0, 2e-3, control_dt=2e-3))()
     assert not bool(traj.diverged)
     pf = np.asarray(traj.x_final[0:3])
     assert np.abs(pf).max() < 2e-2, pf
@@ -218,7 +218,7 @@ def test_se3_equivariance_and_convergence():
     step = sim.DiscretePlant(lambda tt, x, u, dt: quad.step(x, u, p, dt))
     s0 = jnp.zeros(12).at[0:3].set(jnp.array([1.0, 1.0, 0.0]))
     traj = jax.jit(lambda: sim.simulate(step, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0,
-                                         10.0, 1e-3))()
+                                        10.0, 1e-3))()
     assert np.abs(np.asarray(traj.x_final[0:6])).max() < 1e-3
 
 

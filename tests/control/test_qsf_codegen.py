@@ -154,7 +154,7 @@ def test_qsf_closed_loop_in_c_equals_xla():
     def run(ctrl, backend):
         c = ctrl.controller(scn.reference, scn.control_dt)
         return jax.jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
-                                                backend=backend))(x0)
+                                               backend=backend))(x0)
     a, b, c = run(q, "xla"), run(q.compiled(), "xla"), run(q, "c")
     assert float(jnp.abs(a.x[-1] - a.x[0]).max()) > 1e-2
     for other in (b, c):

@@ -224,7 +224,7 @@ def test_mjx_agrees_with_analytic_full_model():
     xa0 = jnp.zeros(16).at[3].set(0.2).at[4].set(-0.1).at[11].set(0.3)
     # (jitted, under the suite's fast XLA flags: MJX compiles slowly on the CPU; the runs take < 1 s)
     tra = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt,
-                                        control_dt=cdt))()
+                                       control_dt=cdt))()
     trm = jax.jit(lambda: sim.simulate(pl.discrete, ctrl, pl.from_analytic(xa0), T, dt, control_dt=cdt))()
     assert not bool(tra.diverged) and not bool(trm.diverged)
     xm = jax.vmap(lambda x: pl.to_analytic(x)[0])(trm.x)
@@ -276,7 +276,7 @@ def test_hexarotor_contact_force_matches_commanded_push():
         return jnp.concatenate([-(R.T @ F_N), -20.0 * eta - 3.0 * y[10:13]])   # u = [T_sum, tau_sum]
 
     tr = jax.jit(lambda: sim.simulate(hp.discrete, ctrl, hp.from_analytic(jnp.zeros(12)), 1.0, 0.002,
-                                       control_dt=0.004))()
+                                      control_dt=0.004))()
     f_c = hp.split(tr.x_final)[3]
     np.testing.assert_allclose(f_c, [-float(prm.m) * lam_d, 0.0, 0.0], atol=0.02 * float(prm.m) * lam_d)
     # the robot stays at the wall (penetration below 1 mm, no drift along the wall)

@@ -23,7 +23,7 @@ def test_noise_free_joint_fit_recovers_masses_drag_and_disturbance(records):
     assert bool(jnp.all(rec.ok))
     # (I.fit inside jax.jit: the same program, compiled with the suite's fast XLA flags)
     th, hist = jax.jit(lambda *a: I.fit(*a, DT, 60))(jnp.asarray(I.prior_vector()), rec.x, rec.u,
-                                                      I.data_scale(rec.x))
+                                                     I.data_scale(rec.x))
     hist = np.asarray(hist)
     last = hist[np.isfinite(hist)][-1]                            # NaN past the stop
     assert last < 1e-18 * hist[0]
