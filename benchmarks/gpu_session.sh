@@ -8,7 +8,7 @@
 #     bash benchmarks/gpu_session.sh B     # issues 3, 8: QSF throughput, Monte-Carlo rate (~6 min)
 #     bash benchmarks/gpu_session.sh C     # issues 3, 8 with the generated GPU kernels (nvcc, then Pallas):
 #                                          # QSF kernel throughput, the 10k QSF_0 study; issue 6 time-to-hover (~9 min)
-#     bash benchmarks/gpu_session.sh F     # session 13, issue 6: PPO probe, time-to-hover CLI variants, Q variants (~8 min)
+#     bash benchmarks/gpu_session.sh F     # session 13, issue 6: time-to-hover CLI variants, PPO probe, Q variants (~8 min)
 #     bash benchmarks/gpu_session.sh E     # the rest: thesis-preset study, C-QSF MC rate, XLA QSF baseline,
 #                                          # Pallas compile time against kernel length (~9 min)
 #
