@@ -81,6 +81,9 @@ elif [ "$part" = F ]; then
       order) dir=.; args="--compile-options fast" ;;
       graphs) dir=.; args="--compile-options graphs" ;;
       split_graphs) dir=.; args="--compile-options graphs --program split" ;;
+      flat) dir=.; args="--compile-options fast --optimizer flat" ;;
+      graphs_flat) dir=.; args="--compile-options graphs --optimizer flat" ;;
+      split_graphs_flat) dir=.; args="--compile-options graphs --program split --optimizer flat" ;;
       *) dir=.; args="--compile-options fast --program $v" ;;
     esac
     run tth_$v ${T_TTH:-60} env -C "$dir" PYTHONPATH="$PWD/$dir" JAXAERO_TTH_ARGS="$args ${TTH_EXTRA:-}" \

@@ -16,7 +16,8 @@ no XLA in-process caches) and prints ``name value unit`` lines:
 * ``cmdbuf_off`` / ``cmdbuf_while``: the chunk with XLA's command buffers (CUDA graphs) off, or extended to
   while loops and conditionals (``--xla_gpu_enable_command_buffer``): the per-trip cost of the loops;
 * ``unrollK``: the physics loop of an action unrolled K times (``EnvConfig.physics_unroll``);
-* ``vmodule``: the ``chunk`` compile with XLA's scoped timers logged (``TF_CPP_VMODULE``), the 30 longest.
+* ``vmodule``: the ``chunk`` compile with XLA's scoped timers logged (``TF_CPP_VMODULE``), the 30 longest;
+* ``NAME_flat``: variant NAME with ``PPOConfig.flat_optimizer`` (each network's clip and Adam on one flat vector).
 
 Options may change rounding (GEMM choice, fusion), never the algorithm; ``v_avg`` after 60 iterations is printed
 as a sanity value.
@@ -64,15 +65,18 @@ def child(variant: str) -> None:
     from jaxaero.rl.cli import FAST_COMPILE_GPU  # noqa: PLC0415
 
     jax.devices()
-    copts = {} if variant == "chunk_default" else dict(FAST_COMPILE_GPU) if jax.default_backend() == "gpu" else {}
     over = {}
+    tag = f"probe_{variant}"
+    if variant.endswith("_flat"):  # the same variant with PPOConfig.flat_optimizer (Adam on one flat vector)
+        over["flat_optimizer"] = True
+        variant = variant[:-len("_flat")]
     if variant.startswith("unroll"):
         over["env_physics_unroll"] = int(variant[6:])
+    copts = {} if variant == "chunk_default" else dict(FAST_COMPILE_GPU) if jax.default_backend() == "gpu" else {}
     cfg = ppo.preset("gpu", "rc", **over)
     train = ppo.make_train(cfg)
     rs0 = jax.jit(train.init)(jax.random.PRNGKey(0))
     jax.block_until_ready(rs0)
-    tag = f"probe_{variant}"
     res = {}
 
     def compile_(fn, *args, static=()):
@@ -175,17 +179,18 @@ def main(argv=None) -> int:
     env0 = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     env0.pop("JAX_COMPILATION_CACHE_DIR", None)
     for v in args.variants:
-        if v not in VARIANTS:
-            raise SystemExit(f"variant = {v!r} is invalid: must be one of {VARIANTS}")
+        if v.removesuffix("_flat") not in VARIANTS or v in ("startup_flat", "vmodule_flat"):
+            raise SystemExit(f"variant = {v!r} is invalid: must be one of {VARIANTS}, or one of them but startup "
+                             "and vmodule with _flat appended")
         if v == "startup":
             for line in startup():
                 emit(line)
             continue
         env = dict(env0)
         flags = env.get("XLA_FLAGS", "")
-        if v == "cmdbuf_off":
+        if v.removesuffix("_flat") == "cmdbuf_off":
             env["XLA_FLAGS"] = flags + " --xla_gpu_enable_command_buffer="
-        elif v == "cmdbuf_while":
+        elif v.removesuffix("_flat") == "cmdbuf_while":
             env["XLA_FLAGS"] = flags + (f" --xla_gpu_enable_command_buffer={CMDBUF_DEFAULT},WHILE,CONDITIONAL"
                                         " --xla_gpu_graph_min_graph_size=1")
         child_v = v

@@ -74,6 +74,11 @@ def register(subparsers) -> None:
                         "side by side in two threads (XLA compiles a program on one thread, so two half-size "
                         "programs are ready sooner). Same algorithm; the fusion differs, so the rounding can. "
                         "auto = fused")
+    p.add_argument("--optimizer", choices=["auto", "leaves", "flat"], default="auto",
+                   help="leaves = each network's gradient clip and Adam applied leaf by leaf; flat = on one flat "
+                        "vector per network (optax.flatten: the same algorithm, rounded differently, fewer kernels "
+                        "to compile and launch); auto = the preset's (PPOConfig.flat_optimizer). New runs only: a "
+                        "resumed run keeps its own")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=train_main)
 
@@ -298,6 +303,8 @@ def train_main(args) -> int:
         history = {k: list(v) for k, v in history.items()}
     else:
         over = {} if args.iterations is None else {"num_iterations": args.iterations}
+        if getattr(args, "optimizer", "auto") != "auto":
+            over["flat_optimizer"] = args.optimizer == "flat"
         config = ppo.preset(args.preset, args.reward, **over)
         seed = args.seed
         every = args.checkpoint_every or DEFAULT_CHECKPOINT_EVERY.get(

@@ -73,6 +73,11 @@ class PPOConfig:
         not depend on the actor (it does not), but half the compiled code and kernel launches.
       init: ``"orthogonal"`` (PureJaxRL/CleanRL) or ``"lecun"`` (brax's lecun-uniform; no QR, so
         it compiles in a fraction of the time on CPU).
+      flat_optimizer: run each network's gradient clip and Adam on one flat vector of its parameters
+        (``optax.flatten``) instead of leaf by leaf. The same algorithm (Adam is elementwise, the
+        global norm is the same sum), rounded differently (the norm's sum is taken in another
+        order), and one update kernel per network instead of one per leaf: fewer fusions to
+        compile and to launch per gradient step.
     """
 
     env: EnvConfig = EnvConfig()
@@ -99,6 +104,7 @@ class PPOConfig:
     desync_episodes: bool = True
     joint_epochs: bool = False
     init: str = "orthogonal"
+    flat_optimizer: bool = False
 
     def __post_init__(self):
         for name in ("num_envs", "num_steps", "num_iterations", "actor_epochs", "critic_epochs",
@@ -293,7 +299,8 @@ def make_train(config: PPOConfig, env=None):
     def optimisers(hp: HParams):
         def opt(lr):
             parts = [] if config.max_grad_norm is None else [optax.clip_by_global_norm(config.max_grad_norm)]
-            return optax.chain(*parts, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
+            chain = optax.chain(*parts, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
+            return optax.flatten(chain) if config.flat_optimizer else chain
         return opt(hp.lr_actor), opt(hp.lr_critic)
 
     def init(key, hparams: HParams | None = None) -> RunnerState:

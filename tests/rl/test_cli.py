@@ -40,6 +40,19 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     for k in la:
         assert np.array_equal(la[k], ld[k]), k
     assert json.loads((d / "train_log.json").read_text())["program"] == "split"
+    # --optimizer flat (Adam on one vector per network): stored in the run's config, kept on resume (the flag is not
+    # given again), the same parameters to rounding; Adam's state is laid out differently, so other leaves
+    from jaxaero.rl import checkpoint as ck
+
+    e = tmp_path / "e"
+    assert main(common + ["--out", str(e), "--optimizer", "flat", "--stop-after", "2"]) == 0
+    assert json.loads((e / "config.json").read_text())["config"]["flat_optimizer"] is True
+    assert main(["train", "--resume", str(e), "--no-progress"]) == 0
+    (cfg_a, rs_a, _, _), (cfg_e, rs_e, _, _) = ck.load(a), ck.load(e)
+    assert (cfg_a.flat_optimizer, cfg_e.flat_optimizer) == (False, True) and int(rs_e.iteration) == 4
+    for x, y in zip(jax.tree_util.tree_leaves(rs_a.params), jax.tree_util.tree_leaves(rs_e.params)):
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-6)
+    assert _leaves(e).keys() != la.keys()
     # a different seed gives a different run (the comparison above can fail)
     c = tmp_path / "c"
     assert main(common[:5] + ["--seed", "4"] + common[7:] + ["--out", str(c)]) == 0

@@ -122,6 +122,26 @@ def test_joint_epochs_update_the_actor_exactly_as_separate_epochs():
         ppo.preset("tiny", init="xavier")
 
 
+def test_flat_optimizer_is_the_same_adam_on_one_vector():
+    # Adam is elementwise and the clip's global norm is one sum over all leaves: on one flat vector per
+    # network (optax.flatten) the parameters after an iteration agree to rounding, with clipping active
+    import dataclasses
+
+    base = ppo.preset("tiny", "rc", num_iterations=1, max_grad_norm=0.05)
+    outs = [jax.jit(ppo.make_train(dataclasses.replace(base, flat_optimizer=f)))(jax.random.PRNGKey(3))
+            for f in (False, True)]
+    pl, pf = (o["runner_state"].params for o in outs)
+    p0 = jax.jit(ppo.make_train(base).init)(jax.random.PRNGKey(3)).params
+    for a, b, c in zip(jax.tree_util.tree_leaves(pl), jax.tree_util.tree_leaves(pf), jax.tree_util.tree_leaves(p0)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(pl["actor"][0]["W"], p0["actor"][0]["W"])  # the iteration did move them
+    # the flat state holds Adam's moments as one vector per network, not one array per leaf
+    st_l, st_f = (o["runner_state"].opt_actor for o in outs)
+    n_actor = sum(x.size for x in jax.tree_util.tree_leaves(ppo._split_params(p0)[0]))
+    assert max(x.size for x in jax.tree_util.tree_leaves(st_f)) == n_actor
+    assert max(x.size for x in jax.tree_util.tree_leaves(st_l)) < n_actor
+
+
 def test_lecun_init_has_the_documented_scale():
     p = nets.init_actor_critic(jax.random.PRNGKey(0), 12, 4, 256, kind="lecun")
     w = np.asarray(p["critic"][1]["W"])  # (256, 256), gain 1: variance 1/fan_in
