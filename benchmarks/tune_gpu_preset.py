@@ -74,6 +74,9 @@ CANDIDATES.update({
     "Q_rs0.2": dict(_Q, reward_scale=0.2),
     "Q_lr6e-4": dict(_Q, lr_actor=6e-4, lr_critic=3.5e-3),
 })
+# session 16: the same algorithm with each network's clip and Adam on one flat vector (fewer fusions to compile and
+# launch; rounded differently): does the iteration count stay that of Q?
+CANDIDATES["Q_flat"] = dict(_Q, flat_optimizer=True)
 
 
 def run(name, over, seeds=(0, 1, 2), every=10, max_it=500):
