@@ -75,7 +75,7 @@ elif [ "$part" = C ]; then
 elif [ "$part" = F ]; then
   # session 13, issue 6 (cold time-to-hover <= 5 s): the CLI variants side by side on one machine (base = the
   # committed d8c6011 CLI in _base/, carried), then where the compile and the iteration time go, then the Q variants
-  for v in ${TTH_VARIANTS:-base order split graphs split_graphs}; do
+  for v in ${TTH_VARIANTS:-base order split graphs split_graphs flat split_graphs_flat}; do
     case $v in
       base) dir=_base; args="--compile-options fast" ;;
       order) dir=.; args="--compile-options fast" ;;

@@ -389,7 +389,8 @@ def train_main(args) -> int:
     log = {"time_to_hover_s": None, "hover_checks": [], "backend": backend,
            "hover_device": "cpu" if hover_dev is not None else backend, "checkpoint_every": every,
            "async_host": bool(async_host), "compile_options": copts, "hover_check_policy": policy,
-           "start_unix_s": u_start, "program": program}
+           "start_unix_s": u_start, "program": program,
+           "optimizer": "flat" if config.flat_optimizer else "leaves"}
     steps_per_it = config.steps_per_iteration
     t_check = t_save = 0.0
     host = _HostWork(async_host)

@@ -48,6 +48,8 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     assert main(common + ["--out", str(e), "--optimizer", "flat", "--stop-after", "2"]) == 0
     assert json.loads((e / "config.json").read_text())["config"]["flat_optimizer"] is True
     assert main(["train", "--resume", str(e), "--no-progress"]) == 0
+    assert json.loads((e / "train_log.json").read_text())["optimizer"] == "flat"
+    assert json.loads((a / "train_log.json").read_text())["optimizer"] == "leaves"
     (cfg_a, rs_a, _, _), (cfg_e, rs_e, _, _) = ck.load(a), ck.load(e)
     assert (cfg_a.flat_optimizer, cfg_e.flat_optimizer) == (False, True) and int(rs_e.iteration) == 4
     for x, y in zip(jax.tree_util.tree_leaves(rs_a.params), jax.tree_util.tree_leaves(rs_e.params)):
