@@ -132,9 +132,12 @@ def test_flat_optimizer_is_the_same_adam_on_one_vector():
             for f in (False, True)]
     pl, pf = (o["runner_state"].params for o in outs)
     p0 = jax.jit(ppo.make_train(base).init)(jax.random.PRNGKey(3)).params
-    for a, b, c in zip(jax.tree_util.tree_leaves(pl), jax.tree_util.tree_leaves(pf), jax.tree_util.tree_leaves(p0)):
+    for a, b in zip(jax.tree_util.tree_leaves(pl), jax.tree_util.tree_leaves(pf)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     assert not np.allclose(pl["actor"][0]["W"], p0["actor"][0]["W"])  # the iteration did move them
+    # and the clip was active (without it the run differs), so the flat global norm was exercised
+    pn = jax.jit(ppo.make_train(dataclasses.replace(base, max_grad_norm=None)))(jax.random.PRNGKey(3))
+    assert not np.allclose(pn["runner_state"].params["actor"][0]["W"], pl["actor"][0]["W"], rtol=1e-3, atol=1e-5)
     # the flat state holds Adam's moments as one vector per network, not one array per leaf
     st_l, st_f = (o["runner_state"].opt_actor for o in outs)
     n_actor = sum(x.size for x in jax.tree_util.tree_leaves(ppo._split_params(p0)[0]))
