@@ -179,7 +179,8 @@ def main(argv=None) -> int:
     env0 = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     env0.pop("JAX_COMPILATION_CACHE_DIR", None)
     for v in args.variants:
-        if v.removesuffix("_flat") not in VARIANTS or v in ("startup_flat", "vmodule_flat"):
+        base_v = v.removesuffix("_flat")
+        if base_v not in VARIANTS or (base_v != v and base_v in ("startup", "vmodule")):
             raise SystemExit(f"variant = {v!r} is invalid: must be one of {VARIANTS}, or one of them but startup "
                              "and vmodule with _flat appended")
         if v == "startup":
@@ -188,9 +189,9 @@ def main(argv=None) -> int:
             continue
         env = dict(env0)
         flags = env.get("XLA_FLAGS", "")
-        if v.removesuffix("_flat") == "cmdbuf_off":
+        if base_v == "cmdbuf_off":
             env["XLA_FLAGS"] = flags + " --xla_gpu_enable_command_buffer="
-        elif v.removesuffix("_flat") == "cmdbuf_while":
+        elif base_v == "cmdbuf_while":
             env["XLA_FLAGS"] = flags + (f" --xla_gpu_enable_command_buffer={CMDBUF_DEFAULT},WHILE,CONDITIONAL"
                                         " --xla_gpu_graph_min_graph_size=1")
         child_v = v
