@@ -29,7 +29,7 @@ F32 = jnp.float32
 def _sls_setup():
     p = sls.SLSParams.table_3_1().astype(F32)
     m = G.SLSGCModel.from_sls(sls.SLSParams.table_3_1())
-    from jaxaero.scenarios import ch3_gc  # noqa: PLC0415
+    from jaxaero.thesis import ch3_gc  # noqa: PLC0415
 
     gains = ch3_gc.gc_gains(ch3_gc.GC_TUNED)
     m = jax.tree_util.tree_map(lambda v: jnp.asarray(v, F32), m)

@@ -12,7 +12,7 @@ from benchmarks._util import QUICK, block
 def bench_iandi_plane_batch():
     """``iandi_plane_batch_wall``: wall time [s] of the >= 1000-plane batch (6 s horizon at 1 ms, 3-DoF
     sensor, float32 unless x64 is enabled), after compilation; compile time reported separately."""
-    from jaxaero.scenarios import ch5
+    from jaxaero.thesis import ch5
 
     n, t_final = (64, 1.0) if QUICK else (1000, 6.0)
     f = jax.jit(lambda k: ch5.robustness_batch(k, n, t_final=t_final, chunk=min(250, n)))

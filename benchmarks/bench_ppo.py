@@ -145,7 +145,7 @@ def bench_ppo_time_to_hover():
 
 def bench_ppo_grid_wall():
     from jaxaero.rl.grid import run_grid
-    from jaxaero.scenarios import ch6
+    from jaxaero.thesis import ch6
 
     full = on_gpu() and not QUICK
     if full:
@@ -162,7 +162,7 @@ def bench_ppo_grid_wall():
 
 
 def bench_ppo_rewards():
-    """Figs. 6.7-6.11 in numbers (:mod:`jaxaero.scenarios.ch6_study`, parts ``rewards`` and ``fig8``):
+    """Figs. 6.7-6.11 in numbers (:mod:`jaxaero.thesis.ch6_study`, parts ``rewards`` and ``fig8``):
     r_a, r_b, r_c (fast preset, seeds 0..5), medians over seeds of the hover-test success, the
     steady-state position error and the input oscillation ``incr_rms_tau`` (RMS torque change per
     control period over the whole 10 s) of the deterministic and the stochastic policy; the
@@ -172,7 +172,7 @@ def bench_ppo_rewards():
         return []
     import numpy as np
 
-    from jaxaero.scenarios import ch6_study
+    from jaxaero.thesis import ch6_study
 
     res = {"rewards": ch6_study.reward_part(), "fig8": ch6_study.fig8_part()}
     path = os.environ.get("JAXAERO_REWARDS_JSON")

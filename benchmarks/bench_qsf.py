@@ -93,7 +93,7 @@ def bench_qsf_full():
 def bench_sls_track40():
     _x64()
     from jaxaero import sim
-    from jaxaero.scenarios import ch3
+    from jaxaero.thesis import ch3
 
     T = 4.0 if QUICK else 40.0
     scn = ch3.tracking(False, t_final=T)
@@ -159,7 +159,7 @@ def bench_qsf_full_c():
     out.append(("qsf_full_c_eval_time_1core_f64", t1 / B1, "s"))
     # the 40 s figure-8 closed loop with the C controller
     from jaxaero import sim
-    from jaxaero.scenarios import ch3
+    from jaxaero.thesis import ch3
 
     T = 4.0 if QUICK else 40.0
     scn = ch3.tracking(False, t_final=T)

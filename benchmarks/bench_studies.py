@@ -35,11 +35,11 @@ from benchmarks._util import QUICK, on_gpu  # noqa: E402
 
 def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str = "QSF_0",
              backend: str = "xla") -> dict:
-    """``jaxaero.studies.sls.measure_rate``: ``chunks + 1`` chunks of ``batch`` rollouts, float32; the
+    """``jaxaero.thesis.sls_studies.measure_rate``: ``chunks + 1`` chunks of ``batch`` rollouts, float32; the
     first compiles, the rest are timed (wall and process CPU time)."""
     import jax.numpy as jnp
 
-    from jaxaero.studies import sls as S
+    from jaxaero.thesis import sls_studies as S
 
     m = S.measure_rate(kind, batch, t_final, 1e-3, None, jnp.float32, chunks=chunks,
                        devices=n_dev if n_dev > 1 else None, backend=backend)

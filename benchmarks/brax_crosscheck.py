@@ -66,7 +66,7 @@ def run_one(seed: int, max_steps: int, check_every: int, threshold: float, num_e
     from jaxaero.models import quadrotor as quad
     from jaxaero.rl import evaluate, ppo
     from jaxaero.rl.envs import QuadrotorEnv, action_to_input
-    from jaxaero.scenarios import ch6
+    from jaxaero.thesis import ch6
 
     t0w, t0c = time.perf_counter(), time.process_time()
     fast = ppo.preset("fast", "rc")

@@ -40,7 +40,7 @@ if [ "$part" = A ]; then
   run tth_gpu 300 env JAXAERO_STEPS_PRESETS="fast gpu" JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=all \
       JAXAERO_TTH_LOGDIR="$W/tth_logs" python benchmarks/bench_ppo.py --only steps hover --out "$W/tth_gpu.txt"
   # issue 6: the thesis preset's reward study (r_a, r_b, r_c x 6 seeds, resumable from $OUT/thesis)
-  run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
+  run thesis 260 python -u -m jaxaero.thesis.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
 elif [ "$part" = C ]; then
   # issue 3: the full QSF's scalar program as a GPU kernel (goal >= 1e8 evals/s), with the XLA evaluation of
@@ -56,7 +56,7 @@ elif [ "$part" = C ]; then
   # issue 8: the 10,000-scenario QSF_0 study at 1 kHz with every control period one GPU kernel (goal <= 60 s);
   # the same scenarios as docs/results/mc10k_1khz_scaled_c (rollout i from fold_in(PRNGKey(0), i))
   run mc10k_gpu ${T_MC:-150} env JAXAERO_GPU_KERNEL=${MC_KERNEL:-cuda} JAXAERO_GPU_STAGE_OPS=${STAGE_OPS:-1000} \
-      python -m jaxaero.studies.sls mc --n 10000 --chunk ${MC_CHUNK:-5000} --integral scaled --kinds QSF_0 \
+      python -m jaxaero.thesis.sls_studies mc --n 10000 --chunk ${MC_CHUNK:-5000} --integral scaled --kinds QSF_0 \
       --backend c-period --out "$W/mc10k_gpu"
   # issue 6: ppo_time_to_hover <= 5 s on one GPU (gpu preset, now with --async-host; 3 seeds cold, seed 0 warm)
   run tth_gpu ${T_TTH:-100} env JAXAERO_TTH_PRESET=gpu JAXAERO_TTH_WARM_SEEDS=0 JAXAERO_TTH_SEEDS=${TTH_SEEDS:-3} \
@@ -97,16 +97,16 @@ elif [ "$part" = F ]; then
       --out "$W/tune.jsonl"
 elif [ "$part" = E ]; then
   # what C leaves: the thesis-preset reward study (issue 6), the C-QSF Monte-Carlo rate, the XLA QSF baseline
-  run thesis 260 python -u -m jaxaero.scenarios.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
+  run thesis 260 python -u -m jaxaero.thesis.ch6_study --out "$W/thesis" --parts thesis_rewards figures \
       --iterations 4000 --chunk 50 --train-wall-limit 170 --eval-at-limit
-  run rate_c 90 python -m jaxaero.studies.sls rate --kind QSF_0 --n 5000 --t-final 20 --integral scaled --backend c
+  run rate_c 90 python -m jaxaero.thesis.sls_studies rate --kind QSF_0 --n 5000 --t-final 20 --integral scaled --backend c
   run qsf_xla 110 python benchmarks/run.py bench_qsf_full
   run scaling 60 python benchmarks/gpu_kernel_scaling.py 12 25
 else
   # issue 3: qsf_full_eval_throughput on the GPU (goal >= 1e8 evals/s; batches up to 2^20)
   run qsf 240 python benchmarks/run.py bench_qsf_full
   # issue 8: mc_sls_rollouts_per_s, 20 s QSF_0 closed loops at 1 kHz (goal 10,000 in <= 60 s), float64 and float32
-  run mc_rate_f64 150 python -m jaxaero.studies.sls rate --kind QSF_0 --n 2048 --t-final 20 --integral scaled
-  run mc_rate_f32 150 python -m jaxaero.studies.sls rate --kind QSF_0 --n 4096 --t-final 20 --integral scaled --f32
+  run mc_rate_f64 150 python -m jaxaero.thesis.sls_studies rate --kind QSF_0 --n 2048 --t-final 20 --integral scaled
+  run mc_rate_f32 150 python -m jaxaero.thesis.sls_studies rate --kind QSF_0 --n 4096 --t-final 20 --integral scaled --f32
 fi
 ls -la "$W" >> "$W/log_$part.txt"; pack

@@ -16,7 +16,7 @@ def watchdog():
 threading.Thread(target=watchdog, daemon=True).start()
 import jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
-from jaxaero.studies import sls as S, tuning
+from jaxaero.thesis import sls_studies as S, tuning
 mode = sys.argv[1]; kind = sys.argv[2] if len(sys.argv) > 2 else "QSF_1"
 T = float(os.environ.get("T", "2")); dt = float(os.environ.get("DT", "2e-3")); cdt = float(os.environ.get("CDT", "1e-2"))
 n = int(os.environ.get("N", "4"))

@@ -30,7 +30,7 @@ if __name__ == "__main__" and __package__ is None:
 
 from jaxaero.rl import evaluate as ev  # noqa: E402
 from jaxaero.rl import ppo  # noqa: E402
-from jaxaero.scenarios import ch6  # noqa: E402
+from jaxaero.thesis import ch6  # noqa: E402
 
 LR_HI = dict(lr_actor=1e-3, lr_critic=5e-3)
 JOINT8 = dict(joint_epochs=True, actor_epochs=8, critic_epochs=8)

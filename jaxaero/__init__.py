@@ -2,7 +2,7 @@
 
 Models (``jaxaero.models``), controllers (``jaxaero.control``), the rollout engine
 (``jaxaero.sim``), references (``jaxaero.trajectories``), reinforcement learning (``jaxaero.rl``),
-studies (``jaxaero.studies``) and the thesis scenarios as data (``jaxaero.scenarios``).
+studies (``jaxaero.studies``); the thesis's experiments are the reproduction layer, ``jaxaero.thesis``.
 
 ``import jaxaero`` needs only jax, numpy, chex and optax; mujoco, brax and matplotlib are imported by
 the modules that use them.

@@ -15,7 +15,7 @@ import sys
 
 # module path -> function ``register(subparsers)`` adding its subcommands
 _PLUGINS = [
-    "jaxaero.scenarios.demo",
+    "jaxaero.thesis.demo",
     "jaxaero.rl.cli",
 ]
 

@@ -28,7 +28,7 @@ from IPython.display import Markdown, display
 from jaxaero import trajectories as tr
 from jaxaero.control import qsf
 from jaxaero.models import sls
-from jaxaero.scenarios import ch3
+from jaxaero.thesis import ch3
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 p = sls.SLSParams.table_3_1()
 ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
@@ -123,7 +123,7 @@ jax.config.update("jax_enable_x64", True)
 import matplotlib.pyplot as plt
 from jaxaero.control import qsf
 from jaxaero.models import sls
-from jaxaero.scenarios import ch4
+from jaxaero.thesis import ch4
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 ctrl = qsf.outer_loop_qsf(sls.SLSParams.table_4_1(), qsf.sls_outer_lqr_gain())
 print(ctrl.structure)"""),

@@ -42,7 +42,7 @@ import matplotlib.pyplot as plt
 from jaxaero import sim, trajectories as tr
 from jaxaero.control import geometric as G, px4
 from jaxaero.models import quadrotor as quad, rotations as rot
-from jaxaero.scenarios import ch3_gc as S
+from jaxaero.thesis import ch3_gc as S
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 T_STAB = 3.0 if QUICK else 20.0
@@ -63,7 +63,7 @@ for label, bw in [("GC (fitted to QSF)", S.GC_TUNED), ("GC_sep (hand design)", S
     md("""## GC vs QSF on the Section 3.2 studies (same plant, same references)
 
 `ch3_gc.gc_vs_qsf` rolls out every study with the GC (fitted), GC_sep (hand design) and, outside quick
-mode, QSF_0 / QSF_0_th / QSF_1 / QSF_2 (`jaxaero.scenarios.ch3.section_3_2_runs`): Table 3.1 plant,
+mode, QSF_0 / QSF_0_th / QSF_1 / QSF_2 (`jaxaero.thesis.ch3.section_3_2_runs`): Table 3.1 plant,
 same initial states, references and disturbance, RK4 at 2 ms and every controller at 4 ms (zero-order
 hold). Quick mode: GC rows only, 3 s horizons (a smoke test; the QSF figures are in `03_sls_qsf`)."""),
     code("""rows = S.gc_vs_qsf(t_stab=T_STAB, t_track=T_TRACK, qsf_variants=() if QUICK else None,

@@ -15,7 +15,7 @@ cells = [
 An aerial manipulator pushes on a surface whose orientation it does not know and learns it while
 controlling force and motion. Everything here comes from `jaxaero.control.iandi` (laws),
 `jaxaero.models.manipulators` (the Chapter 5 example robots), `jaxaero.models.hexarotor` and
-`jaxaero.control.se3` (the platform and its attitude loop) and the scenarios in `jaxaero.scenarios.ch5`.
+`jaxaero.control.se3` (the platform and its attitude loop) and the scenarios in `jaxaero.thesis.ch5`.
 
 Forms used where the printed derivations slip (details in the module docstrings, each verified below
 and in `tests/control/test_iandi.py`):
@@ -48,7 +48,7 @@ from jaxaero import sim
 from jaxaero.control import iandi
 from jaxaero.models import manipulators as man
 from jaxaero.models import hexarotor as hx
-from jaxaero.scenarios import ch5
+from jaxaero.thesis import ch5
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 S = 0.3 if QUICK else 1.0          # horizon scale

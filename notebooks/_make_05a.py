@@ -27,7 +27,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 from jaxaero.models import hexarotor as hx
-from jaxaero.scenarios import hexarotor_free as hf
+from jaxaero.thesis import hexarotor_free as hf
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 T_FINAL = 6.0 if QUICK else 15.0"""),

@@ -23,7 +23,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 from jaxaero.rl import ppo, evaluate
-from jaxaero.scenarios import ch6
+from jaxaero.thesis import ch6
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 PRESET = "tiny" if QUICK else "fast"
@@ -32,7 +32,7 @@ OVER = {"num_iterations": 2} if QUICK else {}
 HOVER_N = 10 if QUICK else ch6.HOVER_N"""),
     nbf.v4.new_markdown_cell("""## The committed study run (Figs. 6.5-6.11 from a real run)
 
-`python -m jaxaero.scenarios.ch6_study --out docs/results/rl_study` (CPU, fast preset, 600
+`python -m jaxaero.thesis.ch6_study --out docs/results/rl_study` (CPU, fast preset, 600
 iterations, 6 seeds per setting; the JSON files carry the date, command, load and timings). The
 cells below only read and draw those files, so they show the real run also in quick mode; the
 sections after them retrain live (in quick mode as a smoke test). Input oscillation: the RMS
@@ -91,7 +91,7 @@ ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per episode)"); ax.lege
 ax.set_title("Fig. 6.5: training progress, mean and range over seeds");"""),
     nbf.v4.new_markdown_cell("""## Hover test per reward (Figs. 6.7-6.10)
 
-100 documented initial states around p(0) = [1, 1, 0] (`jaxaero.scenarios.ch6`), 10 s closed loop with
+100 documented initial states around p(0) = [1, 1, 0] (`jaxaero.thesis.ch6`), 10 s closed loop with
 the deterministic policy of seed 0; success = never leaves the volume and ends with |p| < 0.2 m,
 |v| < 0.1 m/s, tilt < 5 deg. Steady-state error: mean |p| over the last 2 s; input oscillation:
 half the peak-to-peak over the last 2 s. The PD (6.29) with the thesis gains is the reference."""),

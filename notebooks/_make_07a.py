@@ -44,7 +44,7 @@ import matplotlib.pyplot as plt
 from jaxaero import sim
 from jaxaero.models import sls
 from jaxaero.models.mjx import plant as P
-from jaxaero.scenarios import sitl
+from jaxaero.thesis import sitl
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 print("quick mode:", QUICK)
@@ -140,14 +140,14 @@ for k, v in out.items():
 md("""
 ## 4. SITL studies in MJX
 
-Scenario data live in `jaxaero.scenarios.sitl.SCENARIOS`; `sitl.run_all()` runs them all (QSF_0/QSF_1
+Scenario data live in `jaxaero.thesis.sitl.SCENARIOS`; `sitl.run_all()` runs them all (QSF_0/QSF_1
 studies vmapped in one program, QSF_2 in a second, the outer-loop QSF with the PX4-style attitude loop at
 50/250 Hz in a third) and `sitl.markdown_table` gives the table of `docs/results/sitl.md`. Building the
 full-system QSF and compiling it with the MJX plant takes minutes on a CPU, so in quick mode this
-notebook plots the trajectories saved by `python -m jaxaero.scenarios.sitl docs/results/sitl_runs.npz`
+notebook plots the trajectories saved by `python -m jaxaero.thesis.sitl docs/results/sitl_runs.npz`
 if that file exists, and otherwise skips the plots; outside quick mode it runs the studies itself.
 
-Choices (see `jaxaero.scenarios.sitl`): set-point runs start at rest 1 m off in n1, n2 and 0.2 m below
+Choices (see `jaxaero.thesis.sitl`): set-point runs start at rest 1 m off in n1, n2 and 0.2 m below
 the set point (from 1 m below, the QSF asks 23.5 N of the 20 N the rotors give: `stab_qsf0_far`); the
 figure-8 starts on the reference with its velocity; drag C_D = 0.000175, C_R = 1e-6 on in every run.
 """)
@@ -165,7 +165,7 @@ if R is None and saved.exists():
     R = dict(np.load(saved))
     print("plotting", saved)
 if R is None:
-    print("quick mode: no saved SITL runs; run `python -m jaxaero.scenarios.sitl docs/results/sitl_runs.npz`")
+    print("quick mode: no saved SITL runs; run `python -m jaxaero.thesis.sitl docs/results/sitl_runs.npz`")
 """)
 
 code("""

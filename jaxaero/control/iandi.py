@@ -574,7 +574,7 @@ class PlaneControllerState(NamedTuple):
 
 MODE_APPROACH, MODE_CONTACT, MODE_RETREAT = 0, 1, 2
 
-# layout of the measured state the plane controller expects (see jaxaero.scenarios.ch5.hexarotor_plant)
+# layout of the measured state the plane controller expects (see jaxaero.thesis.ch5.hexarotor_plant)
 S_HX = slice(0, 12)
 S_FBODY = slice(12, 15)
 S_FN = 15
@@ -589,7 +589,7 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
     """Hybrid force-motion controller of the hexarotor on an unknown plane, as a :class:`Controller`.
 
     Measured state ``y`` (16,): the hexarotor state (12,), the body-frame 3-DoF force reading (3,) and
-    the 1-DoF normal reading (1,) (:func:`jaxaero.scenarios.ch5.hexarotor_plant`); ``sensor`` picks which
+    the 1-DoF normal reading (1,) (:func:`jaxaero.thesis.ch5.hexarotor_plant`); ``sensor`` picks which
     reading the law uses (``"3dof"`` or ``"1dof"``). Output: rotor speeds Omega (6,) [rad/s].
 
     Modes (hysteresis on the normal force, no chattering): approach (guarded move along the estimated

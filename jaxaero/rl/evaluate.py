@@ -21,7 +21,7 @@ Metrics (Figs. 6.7-6.11):
 
 The batched functions (:func:`hover_rollout`, :func:`hover_metrics`, :func:`tracking_rmse`) are pure
 in the network parameters, so all seeds of a study evaluate in one vmapped program
-(:mod:`jaxaero.scenarios.ch6_study`).
+(:mod:`jaxaero.thesis.ch6_study`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from jaxaero import sim
 from jaxaero.models import quadrotor as quad
 from jaxaero.rl import networks as nets
 from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input
-from jaxaero.scenarios import ch6
+from jaxaero.rl import tasks
 
 __all__ = ["make_policy", "closed_loop", "hover_test", "hover_success_fast", "make_hover_rate", "tracking",
            "summarize_hover", "SS_WINDOW", "network_input", "hover_rollout", "input_oscillation",
@@ -82,16 +82,16 @@ def closed_loop(controller, s0, t_final: float, *, control_dt: float, dt: float 
     return sim.simulate(_plant(qp), controller, jnp.asarray(s0), t_final, dt, control_dt=control_dt)
 
 
-def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = ch6.HOVER_T,
+def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T,
                control_dt: float | None = None):
-    """The hover test of :mod:`jaxaero.scenarios.ch6` for one controller over ``s0s (n, 12)``.
+    """The hover test of :mod:`jaxaero.thesis.ch6` for one controller over ``s0s (n, 12)``.
 
     Returns a dict of arrays: ``success (n,)``, ``left_volume (n,)``, ``final_pos_err``,
     ``final_speed``, ``final_tilt``, ``ss_pos_err``, ``osc_amp (n, 4)``, and the trajectories
     ``t (N,)``, ``x (n, N, 12)``, ``u (n, N, 4)``.
     """
     env = QuadrotorEnv(env_config)
-    s0s = ch6.hover_initial_states() if s0s is None else s0s
+    s0s = tasks.hover_initial_states() if s0s is None else s0s
     cdt = env.dt if control_dt is None else control_dt
 
     def one(s0):
@@ -104,7 +104,7 @@ def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = 
     x_ss, u_ss = tr.x[:, -n_ss:], tr.u[:, -n_ss:]
     xf = tr.x_final
     return {
-        "success": ch6.hover_success(xf, left),
+        "success": tasks.hover_success(xf, left),
         "left_volume": left,
         "final_pos_err": jnp.linalg.norm(xf[:, 0:3], axis=-1),
         "final_speed": jnp.linalg.norm(xf[:, 6:9], axis=-1),
@@ -115,7 +115,7 @@ def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = 
     }
 
 
-def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = ch6.HOVER_T,
+def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = tasks.HOVER_T,
                        quad_params: quad.QuadParams | None = None):
     """The hover test's success flags without trajectories: ``(success (n,), left (n,), s_final (n, 12))``.
 
@@ -140,12 +140,12 @@ def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = c
         return sf, left
 
     sf, left = jax.vmap(one)(jnp.asarray(s0s))
-    return ch6.hover_success(sf, left), left, sf
+    return tasks.hover_success(sf, left), left, sf
 
 
 def make_hover_rate(env_config: EnvConfig, s0s=None):
     """A jitted ``rate(params) -> success rate`` of the network policy on the hover test (fast form)."""
-    s0s = ch6.hover_initial_states() if s0s is None else s0s
+    s0s = tasks.hover_initial_states() if s0s is None else s0s
 
     def rate(params):
         ok, _, _ = hover_success_fast(make_policy(params, env_config), env_config, s0s)
@@ -168,14 +168,14 @@ def summarize_hover(res) -> dict:
 
 
 # m/s, per axis: the velocity error a policy is fed on the figure-8. Chosen by
-# ``python -m jaxaero.scenarios.ch6_study --parts fig8`` among CLIP_CANDIDATES on the selection
+# ``python -m jaxaero.thesis.ch6_study --parts fig8`` among CLIP_CANDIDATES on the selection
 # seeds 10..15 only (lowest median RMSE; no position clip), and reported on seeds 20..25
 # (docs/results/rl.md). (Was 1.0, chosen on the seeds it was reported on.)
 TRACK_VEL_ERR_CLIP = 0.5
 
 
-def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final: float = ch6.FIG8_T,
-             ref=ch6.figure8, control_dt: float | None = None, vel_err_clip: float | None = TRACK_VEL_ERR_CLIP):
+def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final: float = tasks.FIG8_T,
+             ref=tasks.figure8, control_dt: float | None = None, vel_err_clip: float | None = TRACK_VEL_ERR_CLIP):
     """Figure-8 of Section 6.3.3 with a policy (``"policy"``, fed the relative state) or a
     ``sim.Controller`` (``"controller"``, e.g. the PD (6.29) which takes the reference itself).
 
@@ -189,7 +189,7 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
     Returns ``{"t", "x", "u", "p_r", "err (N,)", "rmse", "diverged"}``.
     """
     cdt = env_config.dt * env_config.action_repeat if control_dt is None else control_dt
-    s0 = ch6.figure8_initial_state()
+    s0 = tasks.figure8_initial_state()
     if controller_kind == "policy":
         def c(t, y):
             t = jnp.asarray(t, y.dtype)
@@ -218,7 +218,7 @@ def pd_baseline(env_config: EnvConfig | None = None):
     qp = quad.QuadParams.section_6_3_1()
     origin = lambda t: jnp.zeros(3, jnp.asarray(t).dtype) + 0.0 * t  # noqa: E731
     hover = pd_controller(PDGains.thesis(), qp, origin, env_config.dt)
-    fig8 = pd_controller(PDGains.thesis(), qp, ch6.figure8, env_config.dt)
+    fig8 = pd_controller(PDGains.thesis(), qp, tasks.figure8, env_config.dt)
     return hover, fig8
 
 
@@ -236,7 +236,7 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
     run_dir = pathlib.Path(run_dir)
     config, rs, history, meta = ck.load(run_dir)
     pol = make_policy(rs.params, config.env)
-    s0s = ch6.hover_initial_states(ch6.HOVER_N if hover_n is None else hover_n)
+    s0s = tasks.hover_initial_states(tasks.HOVER_N if hover_n is None else hover_n)
     hov = hover_test(lambda t, y: pol(y), config.env, s0s)
     pd_hover, pd_fig8 = pd_baseline(config.env)
     hov_pd = hover_test(pd_hover, config.env, s0s, control_dt=config.env.dt)
@@ -315,7 +315,7 @@ def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.
     return action_to_input(a, qp, env_config)
 
 
-def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T,
+def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = tasks.HOVER_T,
                   quad_params: quad.QuadParams | None = None, sigma=None):
     """The hover test's closed loop of the network policy, recording every control period.
 
@@ -385,19 +385,19 @@ OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "
                "ss_pos_err")
 
 
-def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = ch6.HOVER_T, sigma=None):
+def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = tasks.HOVER_T, sigma=None):
     """Success rate and the medians over the initial states of :func:`input_oscillation` for one
     policy (``key``: the stochastic policy, ``sigma`` as in :func:`network_input`). Pure in
     ``params``: ``jax.vmap`` it over seeds."""
     u, s, left = hover_rollout(params, env_config, s0s, key=key, t_final=t_final, sigma=sigma)
     m = input_oscillation(u, s, env_config.dt * env_config.action_repeat)
     out = {k: jnp.median(v) for k, v in m.items()}
-    out["success_rate"] = jnp.mean(ch6.hover_success(s[:, -1], left).astype(jnp.float32))
+    out["success_rate"] = jnp.mean(tasks.hover_success(s[:, -1], left).astype(jnp.float32))
     return out
 
 
-def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final: float = ch6.FIG8_T,
-                  ref=ch6.figure8, quad_params: quad.QuadParams | None = None):
+def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final: float = tasks.FIG8_T,
+                  ref=tasks.figure8, quad_params: quad.QuadParams | None = None):
     """Figure-8 RMSE of the network policy fed the relative state, pure in all arguments.
 
     Same closed loop as :func:`tracking` (``"policy"``): the policy sees ``s - [p_r, 0, v_r, 0]``
@@ -408,7 +408,7 @@ def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final:
     env = QuadrotorEnv(env_config, quad_params)
     cdt = env.dt
     n_ctrl = int(round(t_final / cdt))
-    s0 = ch6.figure8_initial_state()
+    s0 = tasks.figure8_initial_state()
     dtype = s0.dtype
 
     def body(c, k):

@@ -1,13 +1,12 @@
-"""The Section 6.3.3 hyperparameter study as one compiled program.
+"""A PPO hyperparameter grid as one compiled program.
 
-27 combinations of ``lambda in {0.35, 0.65, 0.95}``, ``eps in {0.1, 0.2, 0.3}`` and ``(alpha, beta) in
-{(3e-3, 1e-2), (3e-4, 1e-3), (3e-5, 1e-4)}`` (:func:`jaxaero.scenarios.ch6.grid`) times 6 seeds:
-all 162 runs are one ``jax.jit(jax.vmap(train))`` over stacked :class:`~jaxaero.rl.ppo.HParams` and
-PRNG keys, followed by one vmapped hover test of the 162 final policies.
+``combos`` of ``(lambda, eps, alpha, beta)`` times ``seeds`` seeds (the thesis's Section 6.3.3 grid, 27 x 6,
+is :func:`jaxaero.thesis.ch6.grid`): all runs are one ``jax.jit(jax.vmap(train))`` over stacked
+:class:`~jaxaero.rl.ppo.HParams` and PRNG keys, followed by one vmapped hover test of the final policies.
 
 Classification (the thesis: "training was defined to fail if there is convergence to a local maximum
 which is unable to stabilize the quadrotor"): a *run* succeeds when its final deterministic policy
-passes the hover test of :mod:`jaxaero.scenarios.ch6` on at least ``run_threshold`` (default 0.9) of
+passes the hover test of :mod:`jaxaero.rl.tasks` on at least ``run_threshold`` (default 0.9) of
 the initial states, i.e. it stabilises the vehicle near the origin from around [1, 1, 0]; a
 *combination* succeeds when at least ``min_seeds`` (default 4) of its 6 seeds succeed.
 """
@@ -19,7 +18,7 @@ import jax.numpy as jnp
 
 from jaxaero.rl import ppo
 from jaxaero.rl.evaluate import SS_WINDOW  # noqa: F401  (documented metric window)
-from jaxaero.scenarios import ch6
+from jaxaero.rl import tasks
 
 __all__ = ["grid_hparams", "run_grid"]
 
@@ -41,7 +40,7 @@ def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
     return jnp.mean(ok.astype(jnp.float32))
 
 
-def run_grid(config: ppo.PPOConfig, combos=None, seeds=6, *, hover_n: int = ch6.HOVER_N,
+def run_grid(config: ppo.PPOConfig, combos, seeds=6, *, hover_n: int = tasks.HOVER_N,
              run_threshold: float = 0.9, min_seeds: int = 4, seed0: int = 0):
     """Train every ``combo x seed`` in one program and classify them.
 
@@ -50,13 +49,13 @@ def run_grid(config: ppo.PPOConfig, combos=None, seeds=6, *, hover_n: int = ch6.
     """
     import numpy as np  # noqa: PLC0415
 
-    combos = ch6.grid() if combos is None else list(combos)
+    combos = list(combos)
     C = len(combos)
     hp = grid_hparams(config, combos)
     hp_b = jax.tree_util.tree_map(lambda x: jnp.repeat(x, seeds), hp)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.tile(jnp.arange(seeds) + seed0, C))
     train = ppo.make_train(config)
-    s0s = ch6.hover_initial_states(hover_n)
+    s0s = tasks.hover_initial_states(hover_n)
 
     def one(key, h):
         out = train(key, h)

@@ -1,5 +1,5 @@
 """jaxaero.studies: Monte-Carlo robustness, regions of attraction, gradient tuning and identification,
-sharded over devices (issue 8).
+generic over models and controllers, sharded over devices.
 
 Submodules (import them explicitly; nothing heavy is imported here):
 
@@ -9,11 +9,10 @@ Submodules (import them explicitly; nothing heavy is imported here):
 * :mod:`jaxaero.studies.tuning` -- gradient-based tuning of gains / LQR weights and parameter
   identification with optax;
 * :mod:`jaxaero.studies.sharding` -- the batch axis over a device mesh (shard_map);
-* :mod:`jaxaero.studies.examples` -- a small point-mass system to exercise the machinery;
-* :mod:`jaxaero.studies.sls` -- the issue-8 SLS studies: QSF_0/1/2 and GC Monte-Carlo
-  (``python -m jaxaero.studies.sls mc --n 10000 --out DIR``), throughput (``rate``), LQR-weight tuning of
-  the outer-loop and full QSF (``tune-outer``, ``tune-full``), mass/drag identification (``identify``);
-* :mod:`jaxaero.studies.compare` -- I&I over random planes and the PD / RL hover over initial states;
 * :mod:`jaxaero.studies.breakdown` -- which Monte-Carlo samples fail: binned rates, AUCs, a logistic fit and a
-  tree on the sampled parameters (``python -m jaxaero.studies.breakdown DIR``).
+  tree on the sampled parameters;
+* :mod:`jaxaero.studies.examples` -- a small point-mass system to exercise the machinery.
+
+The thesis's own studies (the slung-load Monte-Carlo, ROA maps, LQR-weight tuning and identification)
+are data and runners in the reproduction layer, :mod:`jaxaero.thesis`.
 """

@@ -243,7 +243,7 @@ def test_gc_zero_error_on_full_sls_model_without_rod_and_drag():
 
 
 def test_section_3_2_scenario_data():
-    from jaxaero.scenarios import ch3_gc as S
+    from jaxaero.thesis import ch3_gc as S
     t = np.linspace(0, 12, 121)
     y = S.qsf_target_response((2.0, 2.0, 2.0), t)
     np.testing.assert_allclose(y[0], [2, 2, 2])

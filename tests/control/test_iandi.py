@@ -11,7 +11,7 @@ import pytest
 from jaxaero import sim
 from jaxaero.control import iandi
 from jaxaero.models import manipulators as man
-from jaxaero.scenarios import ch5
+from jaxaero.thesis import ch5
 from jaxaero.trajectories import setpoint
 
 

@@ -11,7 +11,7 @@ import pytest
 from jaxaero import trajectories
 from jaxaero.control import qsf
 from jaxaero.models import sls
-from jaxaero.scenarios import ch3
+from jaxaero.thesis import ch3
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import pytest
 from jaxaero import codegen
 from jaxaero.control import qsf
 from jaxaero.models import sls
-from jaxaero.scenarios import ch3
+from jaxaero.thesis import ch3
 
 needs_cc = pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
 

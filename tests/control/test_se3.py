@@ -9,7 +9,7 @@ from jaxaero import sim
 from jaxaero.control import se3
 from jaxaero.models import hexarotor as hx
 from jaxaero.models import rotations as rot
-from jaxaero.scenarios import hexarotor_free as hf
+from jaxaero.thesis import hexarotor_free as hf
 
 P = hx.HexarotorParams.tarot680()
 G = se3.SE3Gains.table_5_2()

@@ -288,7 +288,7 @@ def test_hexarotor_contact_force_matches_commanded_push():
 
 
 def test_px4_attitude_loop_gain_and_sign():
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
 
     S3 = jnp.array([1.8383, 1.8383, 0.9546])
     init, step = sitl.px4_attitude_loop(sitl.PX4AttitudeGains(), S3, 0.004)
@@ -302,7 +302,7 @@ def test_px4_attitude_loop_gain_and_sign():
 
 
 def test_two_rate_holds_outer_output():
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
 
 
     def outer_update(t, y, ocs):
@@ -322,7 +322,7 @@ def test_two_rate_holds_outer_output():
 
 def test_sitl_figure8_start_is_on_the_reference():
     """The figure-8 runs start on y_d(0) with the reference velocity y_d'(0) (level, load hanging)."""
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
     from jaxaero.trajectories import derivatives
 
     scn = sitl.scenario("fig8_qsf0")
@@ -342,7 +342,7 @@ def test_sitl_figure8_start_is_on_the_reference():
 
 
 def test_sitl_batch_needs_one_design_model():
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
 
     with pytest.raises(ValueError, match="design model"):
         sitl.run_full_batch([sitl.scenario("fig8_qsf0"), sitl.scenario("fig8_qsf2")])
@@ -353,7 +353,7 @@ def test_sitl_batch_needs_one_design_model():
 def test_sitl_metrics_on_a_known_trajectory():
     """metrics() on a hand-made trajectory: exponential approach with a 10 % overshoot in n1, a
     saturated first second (u_bar = 25 N > 20 N), a known steady offset in n2."""
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
 
     scn = sitl.scenario("stab_qsf0")
     pl = sitl.make_plant(scn)
@@ -382,7 +382,7 @@ def test_sitl_metrics_on_a_known_trajectory():
 def test_iandi_hexarotor_push_on_mjx_contact():
     """The I&I hybrid force-motion controller on the MJX hexarotor against the plane (5.126): the
     contact multiplier measured from MuJoCo's constraint force tracks lambda_d within 2 %."""
-    from jaxaero.scenarios import sitl
+    from jaxaero.thesis import sitl
 
     tr, inf = sitl.hexarotor_push(lam_d=5.0, t_final=1.0, actuation="wrench")
     assert not bool(tr.diverged)

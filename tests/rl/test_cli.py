@@ -204,12 +204,12 @@ def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("jaxaero eval: error:") and "not a jaxaero run directory" in err and "\n" not in err
-    # the module scripts share it: `python -m jaxaero.scenarios.ch6_study --chunk 0` stops in argparse, and a
+    # the module scripts share it: `python -m jaxaero.thesis.ch6_study --chunk 0` stops in argparse, and a
     # library check raised inside a script's main is one line, status 2
     import pytest as _pytest
 
     from jaxaero.cli import run_reporting
-    from jaxaero.scenarios import ch6_study
+    from jaxaero.thesis import ch6_study
 
     with _pytest.raises(SystemExit) as e:
         ch6_study.main(["--out", str(tmp_path / "s"), "--chunk", "0"])
@@ -218,8 +218,8 @@ def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
     def bad():
         raise ValueError("n = 0 is invalid: n must be >= 1")
 
-    assert run_reporting("python -m jaxaero.studies.sls", bad) == 2
-    assert capsys.readouterr().err == "python -m jaxaero.studies.sls: error: n = 0 is invalid: n must be >= 1\n"
+    assert run_reporting("python -m jaxaero.thesis.sls_studies", bad) == 2
+    assert capsys.readouterr().err == "python -m jaxaero.thesis.sls_studies: error: n = 0 is invalid: n must be >= 1\n"
 
 
 def test_policy_shape_and_checkpoint_layout_are_checked(tmp_path):

@@ -94,7 +94,7 @@ def test_fast_hover_check_agrees_with_the_full_hover_test():
     # hover test (jaxaero.sim) must give the same flags, and the law must actually hover some states
     from jaxaero.control.pd import PDGains, pd_law
     from jaxaero.rl import evaluate
-    from jaxaero.scenarios import ch6
+    from jaxaero.thesis import ch6
 
     qp = quad.QuadParams.section_6_3_1()
     z = jnp.zeros(3, jnp.float32)

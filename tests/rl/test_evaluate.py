@@ -12,7 +12,7 @@ from jaxaero.rl import networks as nets
 from jaxaero.models.quadrotor import QuadParams
 from jaxaero.rl import ppo
 from jaxaero.rl.envs import input_to_action
-from jaxaero.scenarios import ch6
+from jaxaero.thesis import ch6
 
 
 def _params(scale=1.0, seed=0):
@@ -103,7 +103,7 @@ def test_tracking_rmse_is_the_tracking_closed_loop():
 
 
 def test_figure8_clip_is_chosen_on_the_selection_seeds_only(monkeypatch):
-    from jaxaero.scenarios import ch6_study as st
+    from jaxaero.thesis import ch6_study as st
 
     cands = ((np.inf, np.inf), (1.0, np.inf), (0.5, 0.5))
     # fake runs: the selection seeds prefer candidate 1, the test seeds would prefer candidate 2

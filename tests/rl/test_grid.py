@@ -5,7 +5,7 @@ import numpy as np
 
 from jaxaero.rl import ppo
 from jaxaero.rl.grid import grid_hparams, run_grid
-from jaxaero.scenarios import ch6
+from jaxaero.thesis import ch6
 
 
 def test_grid_is_the_thesis_grid():

@@ -24,7 +24,7 @@ def test_reward_weights_give_the_static_rewards_bit_for_bit():
 
 
 def test_vmapped_reward_training_matches_separate_runs_and_resumes(tmp_path):
-    from jaxaero.scenarios import ch6_study as st
+    from jaxaero.thesis import ch6_study as st
 
     cfg = ppo.preset("tiny", "rc", num_iterations=2)
     rewards, seeds = ("ra", "rc"), (1,)

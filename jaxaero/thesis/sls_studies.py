@@ -11,20 +11,20 @@ start (rest, hanging load, level). The controllers are designed once on the *nom
   (rod included), integral + drag / drag / neither, with the Section 3.2.1 LQR gain
   (``Q = blockdiag(diag(100,100,100,1,1,1) x2, I2, I2)``, ``R = 0.1 I4``); QSF_0's integral action from
   the augmented LQR by default (:func:`qsf_gains`; the thesis's ``K_sigma`` with ``integral="thesis"``);
-* ``GC``: the geometric controller of [3] with the gains of ``jaxaero.scenarios.ch3_gc``.
+* ``GC``: the geometric controller of [3] with the gains of ``jaxaero.thesis.ch3_gc``.
 
 The output is the load position ``p_L``; metrics are those of :mod:`jaxaero.studies.montecarlo`
 (errors in m, settling to ``settle_tol`` m), ``singular`` from the controllers' own flags.
 
-Command line (``python -m jaxaero.studies.sls -h``)::
+Command line (``python -m jaxaero.thesis.sls_studies -h``)::
 
-    python -m jaxaero.studies.sls mc --n 10000 --out DIR [--control-dt 0.01] [--kinds QSF_0,GC] ...
-    python -m jaxaero.studies.sls rate --kind QSF_0 --n 64 --t-final 20     # mc_sls_rollouts_per_s
-    python -m jaxaero.studies.sls tune-outer --n-train 16 --n-test 256 --steps 30
-    python -m jaxaero.studies.sls tune-full --kind QSF_1 --n-train 8 --t-final 3 --control-dt 0.01
-    python -m jaxaero.studies.sls identify [--noise 0.01]
-    python -m jaxaero.studies.sls outer-full --tuned tuned=OUT.json --n-test 1024   # through the PX4 loop
-    python -m jaxaero.studies.sls tune-outer-full --n-train 8 --t-final 2 --steps 20
+    python -m jaxaero.thesis.sls_studies mc --n 10000 --out DIR [--control-dt 0.01] [--kinds QSF_0,GC] ...
+    python -m jaxaero.thesis.sls_studies rate --kind QSF_0 --n 64 --t-final 20     # mc_sls_rollouts_per_s
+    python -m jaxaero.thesis.sls_studies tune-outer --n-train 16 --n-test 256 --steps 30
+    python -m jaxaero.thesis.sls_studies tune-full --kind QSF_1 --n-train 8 --t-final 3 --control-dt 0.01
+    python -m jaxaero.thesis.sls_studies identify [--noise 0.01]
+    python -m jaxaero.thesis.sls_studies outer-full --tuned tuned=OUT.json --n-test 1024   # through the PX4 loop
+    python -m jaxaero.thesis.sls_studies tune-outer-full --n-train 8 --t-final 2 --steps 20
 
 ``mc`` is chunked and resumable (:func:`run_study`): rerun the same command after an interruption.
 Results of these commands: ``docs/results/studies.md``.
@@ -66,7 +66,7 @@ def design_params(p=None):
 
     :func:`jaxaero.control.qsf.full_system_qsf` handles ``m_C > 0`` (it tracks the centre of
     oscillation shifted onto ``p_L`` at hover, the flat output of the rod model), so the study designs on
-    the same nominal model as ``jaxaero.scenarios.ch3``; every sample's perturbed plant is a mismatch."""
+    the same nominal model as ``jaxaero.thesis.ch3``; every sample's perturbed plant is a mismatch."""
     return nominal_params() if p is None else p
 
 
@@ -84,11 +84,11 @@ def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
 
     QSF_1 and QSF_2: the Section 3.2.1 LQR gain, no integral action. QSF_0: ``integral="lqr"`` (default)
     designs ``K`` and ``K_sigma`` by one augmented LQR (``qsf.sls_full_lqr_integral_gain``, as
-    ``jaxaero.scenarios.ch3`` does for the disturbed and tracking studies: the thesis's ``K_sigma`` either
+    ``jaxaero.thesis.ch3`` does for the disturbed and tracking studies: the thesis's ``K_sigma`` either
     rejects a constant disturbance with a 12.5 s time constant, [2, 2, 0.5, 0.5], or destabilises the loop,
     [500, 500, 30, 30]); ``integral="thesis"`` uses the Section 3.2.1 LQR gain with the thesis's
     ``K_sigma`` (:data:`K_SIGMA_STAB` / :data:`K_SIGMA_TRACK`). ``integral="scaled"``: every QSF uses the
-    time-scaled Section 3.2 design of ``jaxaero.scenarios.ch3.SCALED_GAIN_SET`` (x/y poles x 2,
+    time-scaled Section 3.2 design of ``jaxaero.thesis.ch3.SCALED_GAIN_SET`` (x/y poles x 2,
     ``qsf.sls_full_time_scaled_gain``; QSF_0 with the scaled ``K_sigma = [4, 4, 1, 1]``), the weakest change
     found under which QSF_0 rejects the Section 3.2 disturbance (docs/results/ch3.md)."""
     from jaxaero.control import qsf  # noqa: PLC0415
@@ -96,7 +96,7 @@ def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
     if integral not in INTEGRAL_DESIGNS:
         raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
     if integral == "scaled":
-        from jaxaero.scenarios.ch3 import SCALED_GAIN_SET  # noqa: PLC0415
+        from jaxaero.thesis.ch3 import SCALED_GAIN_SET  # noqa: PLC0415
 
         K, ks = qsf.sls_full_time_scaled_gain(SCALED_GAIN_SET["scale"], SCALED_GAIN_SET["K_sigma"])
         return (K, np.asarray(ks)) if kind == "QSF_0" else (K, None)
@@ -119,7 +119,7 @@ def make_controller(kind: str, reference, control_dt: float, tracking: bool = Fa
     """The ``sim.Controller`` of ``kind`` in :data:`CONTROLLERS`, designed on ``params`` (Table 3.1).
 
     The QSFs are built on :func:`design_params` of ``params`` with the gains of :func:`qsf_gains`; the
-    GC's model uses ``m_Q, m_L, L, J`` only (``jaxaero.scenarios.ch3_gc.gc_model``). ``K`` (4, 16)
+    GC's model uses ``m_Q, m_L, L, J`` only (``jaxaero.thesis.ch3_gc.gc_model``). ``K`` (4, 16)
     overrides the LQR gain (e.g. a tuned one; QSF_0 keeps its ``K_sigma``). ``gains``: precomputed
     :func:`qsf_gains` (they are solved with numpy, so a controller built under a trace -- a traced ``K``
     for tuning -- needs them computed outside it).
@@ -136,7 +136,7 @@ def make_controller(kind: str, reference, control_dt: float, tracking: bool = Fa
         raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
     if kind == "GC":
         from jaxaero.control import geometric as G  # noqa: PLC0415
-        from jaxaero.scenarios import ch3_gc  # noqa: PLC0415
+        from jaxaero.thesis import ch3_gc  # noqa: PLC0415
 
         return G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), reference)
     from jaxaero.control import qsf  # noqa: PLC0415
@@ -802,7 +802,7 @@ def compare_heldout(res: dict) -> dict:
 
 def outer_px4_controller(K, *, p_design=None, p_meas=None, reference=None, outer_dt: float = 0.02,
                          inner_dt: float = 0.004, psi_d: float = 0.0, gains=None):
-    """The Chapter 4 cascade (as :func:`jaxaero.scenarios.ch4.make_controller`) as one
+    """The Chapter 4 cascade (as :func:`jaxaero.thesis.ch4.make_controller`) as one
     ``sim.Controller`` at ``inner_dt``: outer-loop QSF with gain ``K`` (3, 10) designed on ``p_design``
     (default nominal Table 4.1) at ``outer_dt`` -> (4.13) thrust vector (rotor drag of ``p_design``
     compensated) -> ``px4.setpoint_from_force`` -> PX4 attitude/rate loop (``gains``, default PX4 v1.13)
@@ -1072,7 +1072,7 @@ def tune_outer_through_inner(*, n_train: int = 8, t_final: float = 2.0, dt: floa
 
 
 # ----------------------------------------------------------------------------------------------
-# command line: python -m jaxaero.studies.sls {mc, rate, tune-outer, tune-full, identify}
+# command line: python -m jaxaero.thesis.sls_studies {mc, rate, tune-outer, tune-full, identify}
 
 
 def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0,
@@ -1084,7 +1084,7 @@ def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_s
     from jaxaero import sim  # noqa: PLC0415
     from jaxaero.control import geometric as G  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
-    from jaxaero.scenarios import ch3_gc  # noqa: PLC0415
+    from jaxaero.thesis import ch3_gc  # noqa: PLC0415
 
     p = nominal_params()
     truth = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4} if truth is None else dict(truth)
@@ -1107,7 +1107,7 @@ def main(argv=None) -> int:
     import argparse  # noqa: PLC0415
     import json  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.studies.sls", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.sls_studies", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     mc = sub.add_parser("mc", help="the Monte-Carlo study (chunked, resumable: rerun the same command)")
     mc.add_argument("--n", type=int, default=10000)
@@ -1369,5 +1369,5 @@ def _timed_adam(J, th0, lr, steps, args, grad, log):
 if __name__ == "__main__":
     from jaxaero.cli import run_reporting
 
-    raise SystemExit(run_reporting("python -m jaxaero.studies.sls", main))
+    raise SystemExit(run_reporting("python -m jaxaero.thesis.sls_studies", main))
 

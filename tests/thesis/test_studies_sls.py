@@ -8,13 +8,13 @@ import pytest
 from jaxaero import sim, trajectories as tr
 from jaxaero.models import sls
 from jaxaero.studies import montecarlo as mc
-from jaxaero.studies import sls as S
+from jaxaero.thesis import sls_studies as S
 
 
 def test_identify_masses_and_drag_from_gc_trajectory():
     """Record a GC closed loop of a plant with m_Q, m_L and drag off their nominal values; recover them."""
     from jaxaero.control import geometric as G
-    from jaxaero.scenarios import ch3_gc
+    from jaxaero.thesis import ch3_gc
 
     p = S.nominal_params()
     truth = {"m_Q": 1.75, "m_L": 0.2, "L": float(p.L), "drag": 1.4}
@@ -186,9 +186,9 @@ def _nominal_outer_sample(p_L0=(0.8, -0.5, 0.4)):
 
 def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
     """On the nominal Table 4.1 plant without disturbance the study's full-plant scenario (outer QSF ->
-    (4.13) -> PX4 loop, QSF evaluated only at its 50 Hz updates) is ``jaxaero.scenarios.ch4``'s closed
+    (4.13) -> PX4 loop, QSF evaluated only at its 50 Hz updates) is ``jaxaero.thesis.ch4``'s closed
     loop: same states and inputs (1 s, RK4 2 ms, PX4 at 4 ms)."""
-    from jaxaero.scenarios import ch4
+    from jaxaero.thesis import ch4
 
     s = _nominal_outer_sample()
     scn = ch4.OuterScenario("t", jnp.zeros(16).at[0:3].set(s["p_L0"]), tr.setpoint([0.0, 0.0, 0.0]), 1.0,

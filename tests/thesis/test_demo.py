@@ -1,10 +1,10 @@
-"""``jaxaero demo`` (jaxaero.scenarios.demo): argument validation, and the quick run end to end."""
+"""``jaxaero demo`` (jaxaero.thesis.demo): argument validation, and the quick run end to end."""
 
 import numpy as np
 import pytest
 
 from jaxaero import cli
-from jaxaero.scenarios import demo
+from jaxaero.thesis import demo
 
 
 @pytest.mark.parametrize("kw, match", [

@@ -12,7 +12,7 @@ controller is one compiled closed loop, the same code for both backends.
 
 Exactness: the continuous closed loop of QSF_1 (the law evaluated in every RK4 stage, no zero-order
 hold) is compared with the LTI prediction ``expm((A_c - B_c K) t) z~(0)`` on the first ``--lti-t`` seconds
-of the same figure-8 (:func:`jaxaero.scenarios.ch3.lti_check`; a third compile, skipped with
+of the same figure-8 (:func:`jaxaero.thesis.ch3.lti_check`; a third compile, skipped with
 ``JAXAERO_QUICK=1`` or ``--lti-t 0``).
 
 ``--backend`` (default ``auto``: ``c`` where a C compiler exists, else ``xla``): with ``c`` each
@@ -81,7 +81,7 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
 
     Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
     """
-    from jaxaero.scenarios import ch3  # noqa: PLC0415  (no jax import at module level)
+    from jaxaero.thesis import ch3  # noqa: PLC0415  (no jax import at module level)
 
     quick = ch3.quick()
     T = (4.0 if quick else 40.0) if t_final is None else t_final
@@ -152,7 +152,7 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
         rows.append([_LABELS[n]] + [f"{v:.3g}" for v in m["peak"]] + [f"{v:.3g}" for v in m["steady"]]
                     + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags])
     if lti_err is None:
-        exact = ("Exactness check skipped (JAXAERO_QUICK=1 or --lti-t 0); `python -m jaxaero.scenarios.ch3 lti 10` "
+        exact = ("Exactness check skipped (JAXAERO_QUICK=1 or --lti-t 0); `python -m jaxaero.thesis.ch3 lti 10` "
                  "runs it over 10 s.")
     else:
         exact = (f"Exactness: continuous closed loop of QSF_1 (law evaluated in every RK4 stage, 1 ms) on the "

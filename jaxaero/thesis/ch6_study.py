@@ -1,13 +1,13 @@
 """The Chapter 6 reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11) as one reproducible command.
 
-    python -m jaxaero.scenarios.ch6_study --out docs/results/rl_study [--parts rewards fig8 table61 figures]
+    python -m jaxaero.thesis.ch6_study --out docs/results/rl_study [--parts rewards fig8 table61 figures]
 
 Every part trains with the ``fast`` preset (600 iterations; all seeds of one setting in one vmapped
 program) and evaluates the final policies, pure in the parameters, with one vmapped program per
 setting. Each part writes ``OUT/<part>.json`` (atomic); ``figures`` draws the PNGs from those files.
 
 * ``rewards`` (Figs. 6.5, 6.7-6.10): r_a, r_b, r_c, seeds 0..5 each. Per seed: the V_avg curve, and
-  on the 100-state hover test (:mod:`jaxaero.scenarios.ch6`) the success rate and the medians over
+  on the 100-state hover test (:mod:`jaxaero.thesis.ch6`) the success rate and the medians over
   the 100 states of :func:`jaxaero.rl.evaluate.input_oscillation`, for the deterministic policy
   (mean of the Gaussian, how the thesis tests a trained controller) and for the stochastic policy
   (the learned Gaussian, fresh draw every control period), and with one action noise common to
@@ -56,7 +56,7 @@ import numpy as np
 
 from jaxaero.rl import evaluate as ev
 from jaxaero.rl import ppo
-from jaxaero.scenarios import ch6
+from jaxaero.thesis import ch6
 
 __all__ = ["train_seeds", "reward_part", "fig8_part", "table61_part", "thesis_rewards_part", "train_rewards_vmapped",
            "figures_part", "main",
@@ -104,7 +104,7 @@ def _header() -> dict:
     except OSError:
         load = None
     return {"date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
-            "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.scenarios.ch6_study"] + sys.argv[1:]),
+            "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.thesis.ch6_study"] + sys.argv[1:]),
             "jax": jax.__version__, "backend": jax.default_backend(), "machine": platform.machine(),
             "load_1min_start": load, "preset": PRESET}
 
@@ -481,7 +481,7 @@ def figures_part(out: pathlib.Path) -> list:
 def main(argv=None) -> int:
     from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.scenarios.ch6_study", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.ch6_study", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
     ap.add_argument("--iterations", type=int_at_least(1), default=None,
                     help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)")
@@ -535,4 +535,4 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     from jaxaero.cli import run_reporting
 
-    raise SystemExit(run_reporting("python -m jaxaero.scenarios.ch6_study", main))
+    raise SystemExit(run_reporting("python -m jaxaero.thesis.ch6_study", main))

@@ -1,19 +1,19 @@
 """Robustness as distributions for the other controllers of the thesis (issue 8): I&I over random planes
 (Chapter 5) and the RL policy against the PD (6.29) over initial states (Chapter 6).
 
-* :func:`iandi_planes`: the random-plane batch of :func:`jaxaero.scenarios.ch5.robustness_batch`
+* :func:`iandi_planes`: the random-plane batch of :func:`jaxaero.thesis.ch5.robustness_batch`
   (planes, initial estimates and force-noise levels drawn at random; I&I plane-contact law, 3-DoF
   sensor) summarised as distributions: convergence rate, percentiles of the convergence time and of the
   final position / parameter / multiplier errors.
 * :func:`rl_vs_pd`: the hover test of Section 6.3.3 for a policy and the PD over ``n`` initial states
-  drawn like :func:`jaxaero.scenarios.ch6.hover_initial_states` with the spread scaled by ``scale``
+  drawn like :func:`jaxaero.thesis.ch6.hover_initial_states` with the spread scaled by ``scale``
   (``scale = 1``: the thesis's distribution; larger: harder starts), success rate and percentiles.
 
 Command line::
 
-    python -m jaxaero.studies.compare iandi --n 1000
-    python -m jaxaero.studies.compare rl --run RUN_DIR --n 1000 --scales 1,2,4
-    python -m jaxaero.studies.compare rl --train-preset fast --n 1000     # trains a policy first
+    python -m jaxaero.thesis.compare iandi --n 1000
+    python -m jaxaero.thesis.compare rl --run RUN_DIR --n 1000 --scales 1,2,4
+    python -m jaxaero.thesis.compare rl --train-preset fast --n 1000     # trains a policy first
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: i
     Returns ``dict(raw=per-run numpy arrays, summary=percentiles, converged_rate, diverged, wall_s)``."""
     import time  # noqa: PLC0415
 
-    from jaxaero.scenarios import ch5  # noqa: PLC0415
+    from jaxaero.thesis import ch5  # noqa: PLC0415
 
     t0 = time.perf_counter()
     raw = jax.jit(lambda k: ch5.robustness_batch(k, n, t_final=t_final, chunk=min(chunk, n), **kw))(
@@ -60,7 +60,7 @@ def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: i
 def hover_states(n: int, scale: float = 1.0, seed: int = 1, dtype=jnp.float32):
     """``n`` initial states ``(n, 12)`` around ``p = [1, 1, 0]`` with ``scale`` times the half-widths of
     ``ch6.HOVER_SPREAD`` (``scale = 1``, ``seed = ch6.HOVER_SEED``, ``n = 100``: the documented set)."""
-    from jaxaero.scenarios import ch6  # noqa: PLC0415
+    from jaxaero.thesis import ch6  # noqa: PLC0415
 
     z = jax.random.uniform(jax.random.PRNGKey(seed), (n, 12), dtype, -1.0, 1.0)
     center = jnp.zeros(12, dtype).at[0:3].set(jnp.array([1.0, 1.0, 0.0], dtype))
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.studies.compare")
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.compare")
     sub = ap.add_subparsers(dest="cmd", required=True)
     a1 = sub.add_parser("iandi", help="I&I over random planes")
     a1.add_argument("--n", type=int, default=1000)
@@ -178,4 +178,4 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     from jaxaero.cli import run_reporting
 
-    raise SystemExit(run_reporting("python -m jaxaero.studies.compare", main))
+    raise SystemExit(run_reporting("python -m jaxaero.thesis.compare", main))

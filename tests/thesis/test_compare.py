@@ -1,9 +1,9 @@
-"""Distribution helpers of jaxaero.studies.compare (I&I planes, RL vs PD)."""
+"""Distribution helpers of jaxaero.thesis.compare (I&I planes, RL vs PD)."""
 
 import numpy as np
 
-from jaxaero.scenarios import ch6
-from jaxaero.studies import compare
+from jaxaero.thesis import ch6
+from jaxaero.thesis import compare
 
 
 def test_hover_states_scale_one_is_the_documented_set():

@@ -7,7 +7,7 @@ import pytest
 
 from jaxaero import codegen
 from jaxaero.studies import montecarlo as mc
-from jaxaero.studies import sls
+from jaxaero.thesis import sls_studies as sls
 
 pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
 

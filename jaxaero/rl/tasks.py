@@ -1,28 +1,21 @@
-"""Chapter 6 scenarios as data: the hover test, the figure-8 of Section 6.3.3, the PD baseline, the grid.
+"""Evaluation tasks of the Chapter 6 quadrotor: the hover test and the figure-8 of Section 6.3.3.
 
-Shared by the tests, ``notebooks/06_ppo.ipynb``, ``benchmarks/bench_ppo.py`` and ``jaxaero eval``.
-
-* Hover test (Section 6.3.3, "stabilize [0, 0, 0] from p(0) = [1, 1, 0]"): ``HOVER_N = 100`` initial
-  states, independent uniforms ``p = [1, 1, 0] + U(+-0.2 m)^3``, ``eta = U(+-0.05 rad)^3``,
+* Hover test ("stabilize [0, 0, 0] from p(0) = [1, 1, 0]"): ``HOVER_N = 100`` initial states,
+  independent uniforms ``p = [1, 1, 0] + U(+-0.2 m)^3``, ``eta = U(+-0.05 rad)^3``,
   ``v = U(+-0.1 m/s)^3``, ``omega = U(+-0.05 rad/s)^3`` drawn with ``PRNGKey(HOVER_SEED)``;
   ``HOVER_T = 10 s`` closed loop; success = never leaves the flight volume of the env and ends with
   ``|p| < 0.2 m``, ``|v| < 0.1 m/s`` and tilt ``max(|phi|, |theta|) < 5 deg``.
 * Figure-8: ``p_r(t) = [1.5 sin(2t) + 1, 0.75 sin(4t), -4 + 2 sin(2t)]`` m (NED), from
   ``p(0) = p_r(0)`` at rest, ``FIG8_T = 2 pi`` s (two periods of the slow axis).
-* The hyperparameter grid of Section 6.3.3: lambda x epsilon x (alpha, beta), 27 combinations, and
-  Table 6.1's five successful sets.
 """
 
 from __future__ import annotations
-
-import itertools
 
 import jax
 import jax.numpy as jnp
 
 __all__ = ["HOVER_N", "HOVER_T", "HOVER_SEED", "HOVER_SPREAD", "hover_initial_states", "hover_success",
-           "figure8", "FIG8_T", "figure8_initial_state", "GRID_LAMBDA", "GRID_EPS", "GRID_LR", "grid",
-           "TABLE_6_1", "SUCCESS_POS", "SUCCESS_SPEED", "SUCCESS_TILT"]
+           "figure8", "FIG8_T", "figure8_initial_state", "SUCCESS_POS", "SUCCESS_SPEED", "SUCCESS_TILT"]
 
 HOVER_N = 100
 HOVER_T = 10.0
@@ -60,16 +53,3 @@ FIG8_T = 2.0 * 3.141592653589793
 def figure8_initial_state(dtype=jnp.float32):
     """At rest on the reference at t = 0: ``p = [1, 0, -4]``."""
     return jnp.zeros(12, dtype).at[0:3].set(figure8(jnp.asarray(0.0, dtype)))
-
-
-GRID_LAMBDA = (0.35, 0.65, 0.95)
-GRID_EPS = (0.1, 0.2, 0.3)
-GRID_LR = ((3e-3, 1e-2), (3e-4, 1e-3), (3e-5, 1e-4))
-# Table 6.1: {lambda, eps, alpha, beta} of the five sets that trained successfully
-TABLE_6_1 = ((0.95, 0.3, 3e-4, 1e-3), (0.95, 0.3, 3e-5, 1e-4), (0.95, 0.2, 3e-4, 1e-3),
-             (0.95, 0.2, 3e-5, 1e-4), (0.95, 0.1, 3e-4, 1e-3))
-
-
-def grid():
-    """The 27 combinations ``(lambda, eps, alpha, beta)`` of Section 6.3.3, lambda slowest."""
-    return [(lam, eps, a, b) for lam, eps, (a, b) in itertools.product(GRID_LAMBDA, GRID_EPS, GRID_LR)]

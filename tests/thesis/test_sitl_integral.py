@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-pytest.importorskip("mujoco.mjx")  # jaxaero.scenarios.sitl imports the MJX plant lazily; keep with the mjx tests
+pytest.importorskip("mujoco.mjx")  # jaxaero.thesis.sitl imports the MJX plant lazily; keep with the mjx tests
 
 import jax.numpy as jnp  # noqa: E402
 
 from jaxaero import sim  # noqa: E402
 from jaxaero.control import qsf  # noqa: E402
-from jaxaero.scenarios import sitl  # noqa: E402
+from jaxaero.thesis import sitl  # noqa: E402
 
 
 def _chain_response(k, ks, e0, sigma0, t_final=40.0, dt=0.01):

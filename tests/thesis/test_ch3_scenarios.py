@@ -1,4 +1,4 @@
-"""Section 3.2 scenario data and tables (jaxaero.scenarios.ch3, ch3_gc): cheap checks, no QSF compile."""
+"""Section 3.2 scenario data and tables (jaxaero.thesis.ch3, ch3_gc): cheap checks, no QSF compile."""
 
 import dataclasses
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxaero import sim, trajectories as tr
-from jaxaero.scenarios import ch3, ch3_gc as S
+from jaxaero.thesis import ch3, ch3_gc as S
 
 
 def test_studies_match_between_ch3_and_ch3_gc():

@@ -544,7 +544,7 @@ def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
     return rows
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]] | scaled [scale [control_dt [dt]]] | scalesweep | equilibrium [scale]
+if __name__ == "__main__":  # python -m jaxaero.thesis.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]] | scaled [scale [control_dt [dt]]] | scalesweep | equilibrium [scale]
     import sys
 
     jax.config.update("jax_enable_x64", True)

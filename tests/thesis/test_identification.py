@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxaero.studies import identification as I
+from jaxaero.thesis import sls_identification as I
 
 DT = 4e-3
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim, trajectories
-from jaxaero.scenarios.ch3 import quick
+from jaxaero.thesis.ch3 import quick
 
 __all__ = ["OuterScenario", "stabilization", "tracking", "make_controller", "run", "metrics"]
 

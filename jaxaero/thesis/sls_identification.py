@@ -1,6 +1,6 @@
 """Joint identification of masses, drag and a constant external wrench from noisy SLS records (issue 8).
 
-Extends :func:`jaxaero.studies.sls.identify_params` (masses and drag from one noise-free record) to
+Extends :func:`jaxaero.thesis.sls_studies.identify_params` (masses and drag from one noise-free record) to
 
 * unknown constant disturbances: the force ``f_e`` (3,) [N] and, optionally, the torque ``tau_e`` (3,)
   [N m] of (2.16), estimated jointly with ``log m_Q, log m_L, log drag`` (drag scales Table 3.1's
@@ -37,8 +37,8 @@ Checks independent of the optimiser (:func:`analyse`):
 
 Command line::
 
-    python -m jaxaero.studies.identification sweep --seeds 8 --out /tmp/h20/ident_sweep.json
-    python -m jaxaero.studies.identification observability --out /tmp/h20/ident_obs.json
+    python -m jaxaero.thesis.sls_identification sweep --seeds 8 --out /tmp/h20/ident_sweep.json
+    python -m jaxaero.thesis.sls_identification observability --out /tmp/h20/ident_obs.json
 
 Results: ``docs/results/studies.md`` section 4.
 """
@@ -82,7 +82,7 @@ def param_names(fit_tau_e: bool = True) -> tuple:
 
 
 def _nominal():
-    from jaxaero.studies import sls as S  # noqa: PLC0415
+    from jaxaero.thesis import sls_studies as S  # noqa: PLC0415
 
     return S.nominal_params()
 
@@ -103,7 +103,7 @@ def prior_vector(fit_tau_e: bool = True) -> np.ndarray:
 
 def unpack(theta, p=None):
     """``(SLSParams, f_e, tau_e or None)`` of a parameter vector (6 or 9 entries)."""
-    from jaxaero.studies import sls as S  # noqa: PLC0415
+    from jaxaero.thesis import sls_studies as S  # noqa: PLC0415
 
     p = _nominal() if p is None else p
     s = {"m_Q": jnp.exp(theta[0]), "m_L": jnp.exp(theta[1]), "L": jnp.asarray(p.L, theta.dtype),
@@ -152,7 +152,7 @@ def simulate_records(exc: dict, w=None, *, truth=None, t_final: float = 4.0, dt:
     from jaxaero import sim  # noqa: PLC0415
     from jaxaero.control import geometric as G  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
-    from jaxaero.scenarios import ch3_gc  # noqa: PLC0415
+    from jaxaero.thesis import ch3_gc  # noqa: PLC0415
 
     p = _nominal()
     n = int(round(t_final / dt))
@@ -413,7 +413,7 @@ def main(argv=None) -> int:
     import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.studies.identification", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.sls_identification", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     sw = sub.add_parser("sweep", help="joint identification over noise levels x seeds")
     sw.add_argument("--seeds", type=int, default=8)
@@ -450,4 +450,4 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     from jaxaero.cli import run_reporting
 
-    raise SystemExit(run_reporting("python -m jaxaero.studies.identification", main))
+    raise SystemExit(run_reporting("python -m jaxaero.thesis.sls_identification", main))

@@ -15,7 +15,7 @@ import pytest
 from jaxaero import sim
 from jaxaero.control import qsf
 from jaxaero.models import sls
-from jaxaero.scenarios import ch3
+from jaxaero.thesis import ch3
 
 
 @pytest.mark.parametrize("scale", [0.5, 2.0, 3.0])

@@ -49,8 +49,8 @@ Choices the thesis leaves open, and why:
   (:func:`jaxaero.control.px4.px4_attitude_controller`) at 250 Hz; MJX RK4 at 2 ms; drag C_D =
   0.000175 and C_R = 1e-6 on in every scenario (Gazebo's rotors always have drag).
 
-Results: ``python -m jaxaero.scenarios.sitl`` (:func:`run_all`, :func:`markdown_table`) and
-``python -m jaxaero.scenarios.sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
+Results: ``python -m jaxaero.thesis.sitl`` (:func:`run_all`, :func:`markdown_table`) and
+``python -m jaxaero.thesis.sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
 tables and their discussion are in ``docs/results/sitl.md``.
 """
 
@@ -688,7 +688,7 @@ def hexarotor_push(lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, 
     """
     from jaxaero.models.mjx import plant as P  # noqa: PLC0415
     from jaxaero.models.mjx.statemap import quat_to_R  # noqa: PLC0415
-    from jaxaero.scenarios import ch5  # noqa: PLC0415
+    from jaxaero.thesis import ch5  # noqa: PLC0415
 
     scn = ch5.hexarotor_stabilisation(ee_model="rigid", lam_d=lam_d, actuation="wrench" if actuation == "wrench"
                                       else "rotors", dt=dt)
@@ -1087,7 +1087,7 @@ def compact_runs(src: str, dst: str, hz: float = 10.0):
     np.savez_compressed(dst, **out)
 
 
-if __name__ == "__main__":  # python -m jaxaero.scenarios.sitl [--robustness] [save.npz [compact.npz]]
+if __name__ == "__main__":  # python -m jaxaero.thesis.sitl [--robustness] [save.npz [compact.npz]]
     import sys
 
     jax.config.update("jax_enable_x64", True)

@@ -15,9 +15,9 @@ name                   initial state                reference               dist
 with ``f_e = [5, 5, 10] N``, ``tau_e = [1, 0, 0] N m`` applied as in (2.16) (``-f_e`` on the quadrotor CoM,
 ``-tau_e`` on its body). The thesis does not print the initial state of the tracking runs; here the
 SLS starts at rest at the reference's initial point (``p_L = y_d(0)``, hanging load, level, yaw 0).
-These are the studies of :func:`jaxaero.scenarios.ch3.section_3_2_studies` (same data, checked in
+These are the studies of :func:`jaxaero.thesis.ch3.section_3_2_studies` (same data, checked in
 ``tests/scenarios/test_ch3_scenarios.py``); :func:`gc_vs_qsf` puts the GC and QSF_0/QSF_0_th/QSF_1/QSF_2
-rows side by side (QSF rows from :func:`jaxaero.scenarios.ch3.section_3_2_runs`), and
+rows side by side (QSF rows from :func:`jaxaero.thesis.ch3.section_3_2_runs`), and
 ``docs/results/ch3.md`` has the tables, one per study, with the analysis.
 
 GC gains. The thesis tuned its GC "by trial and error in an effort to match the transient performance
@@ -27,7 +27,7 @@ the rollout (jax.grad of ``simulate``) so that the GC's ``p_L(t)`` from ``[2, 2,
 LTI error response (the Brunovsky chains closed by the Section 3.2.1 LQR gain, which the QSF realises
 exactly); :data:`GC_TUNED` stores the result (see its docstring for how it was obtained).
 
-Results (GC side; 2-core CPU, float64, RK4 dt 2 ms, control 4 ms, ``python -m jaxaero.scenarios.ch3_gc``)
+Results (GC side; 2-core CPU, float64, RK4 dt 2 ms, control 4 ms, ``python -m jaxaero.thesis.ch3_gc``)
 --------------------------------------------------------------------------------------------------
 GC = :data:`GC_TUNED` (fitted to the QSF transient), GC_sep = :data:`GC_BANDWIDTH` (hand design, wide
 time-scale separation). ``|e|`` is the load position error [m]; "osc" the peak-to-peak of ``|e|`` over
@@ -120,7 +120,7 @@ GC_BANDWIDTH = (1.2, 0.9, 1.8, 0.9, 5.0, 0.9, 25.0, 0.9)
 
 #: Loop bandwidths fitted by :func:`tune_gc` to the QSF transient (``stab_222``, 20 s horizon, dt 4 ms,
 #: swing weight 10, 60 Adam steps, lr 0.03, from :data:`GC_BANDWIDTH`; loss 0.207 -> 0.0075), produced
-#: by ``python -m jaxaero.scenarios.ch3_gc tune`` on the 2-core CPU (float64). The fit lowers the
+#: by ``python -m jaxaero.thesis.ch3_gc tune`` on the 2-core CPU (float64). The fit lowers the
 #: horizontal bandwidth (the QSF's 6-chain starts slowly) and the attitude bandwidth (10.5 rad/s, heavily
 #: damped), i.e. it gives up most of the time-scale separation the cascade relies on.
 GC_TUNED = (0.623, 0.786, 2.4712, 1.4841, 4.1521, 1.0117, 10.4798, 2.3006)
@@ -372,12 +372,12 @@ K_SIGMA_TRACK = (500.0, 500.0, 30.0, 30.0)   # Section 3.2.2
 
 
 def _qsf_gains(variant: int):
-    """``(K, K_sigma or None)`` of QSF_variant, as in :mod:`jaxaero.scenarios.ch3`: QSF_0 takes ``K`` and
+    """``(K, K_sigma or None)`` of QSF_variant, as in :mod:`jaxaero.thesis.ch3`: QSF_0 takes ``K`` and
     ``K_sigma`` from the augmented LQR (:func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`, the
     thesis's ``K_sigma`` being too slow or unstable, see ch3's docstring), QSF_1/QSF_2 the Section 3.2 LQR
     gain without integral action."""
     from jaxaero.control import qsf  # noqa: PLC0415
-    from jaxaero.scenarios import ch3  # noqa: PLC0415
+    from jaxaero.thesis import ch3  # noqa: PLC0415
 
     if variant == 0:
         K, ks = qsf.sls_full_lqr_integral_gain(ch3.SLSScenario.q_sigma)
@@ -488,7 +488,7 @@ def comparison_table(studies=tuple(STUDIES), gains=None, with_qsf: bool = True, 
     return rows
 
 
-#: ch3's Section 3.2 studies (:func:`jaxaero.scenarios.ch3.section_3_2_studies`) in their order, by name here
+#: ch3's Section 3.2 studies (:func:`jaxaero.thesis.ch3.section_3_2_studies`) in their order, by name here
 CH3_ORDER = {"stab": ("stab_222", "stab_m05", "stab_222_dist"), "track": ("fig8", "fig8_dist")}
 
 
@@ -500,14 +500,14 @@ def gc_vs_qsf(*, dt: float = 2e-3, control_dt: float = 4e-3, params=None, gains=
     Table 3.1), same references, initial states and disturbances, same RK4 step ``dt`` and controller
     period ``control_dt`` (zero-order hold) for every controller.
 
-    The QSF rows come from :func:`jaxaero.scenarios.ch3.section_3_2_runs` (one source for both tables);
+    The QSF rows come from :func:`jaxaero.thesis.ch3.section_3_2_runs` (one source for both tables);
     the GC rows from :func:`run_batch`. ``groups``: ``"stab"`` and/or ``"track"`` studies. ``gc_labels``: ``(label, bandwidths or None)`` pairs (None:
     :data:`GC_TUNED`). Returns one row per (study, controller): ``study`` (name in :data:`STUDIES`),
-    ``variant`` (controller label), the :func:`jaxaero.scenarios.ch3.metrics` keys (peak, steady, rmse per
+    ``variant`` (controller label), the :func:`jaxaero.thesis.ch3.metrics` keys (peak, steady, rmse per
     output, thrust range, singular/diverged with times), ``gc`` (this module's :func:`metrics`) and
     ``traj`` (the :class:`jaxaero.sim.Trajectory`).
     """
-    from jaxaero.scenarios import ch3  # noqa: PLC0415
+    from jaxaero.thesis import ch3  # noqa: PLC0415
 
     p = sls_params() if params is None else params
     qsf_variants = ch3.TABLE_VARIANTS if qsf_variants is None else qsf_variants
@@ -538,7 +538,7 @@ def gc_vs_qsf(*, dt: float = 2e-3, control_dt: float = 4e-3, params=None, gains=
 
 def markdown_tables(rows: list[dict]) -> str:
     """One markdown table per study of :func:`gc_vs_qsf` rows (peak, steady-state, RMSE per controller)."""
-    from jaxaero.scenarios import ch3  # noqa: PLC0415
+    from jaxaero.thesis import ch3  # noqa: PLC0415
 
     out = []
     for n in dict.fromkeys(r["study"] for r in rows):
@@ -600,7 +600,7 @@ if __name__ == "__main__":  # pragma: no cover - manual tuning / table entry poi
         rows = gc_vs_qsf(params=sls.SLSParams.table_4_1(), groups=("stab",))
         print(markdown_tables(rows))
     else:
-        # python -m jaxaero.scenarios.ch3_gc [control_dt [dt]]: GC, GC_sep and the QSFs, Table 3.1 plant
+        # python -m jaxaero.thesis.ch3_gc [control_dt [dt]]: GC, GC_sep and the QSFs, Table 3.1 plant
         cdt = float(sys.argv[1]) if len(sys.argv) > 1 else 4e-3
         dt_ = float(sys.argv[2]) if len(sys.argv) > 2 else 2e-3
         rows = gc_vs_qsf(dt=dt_, control_dt=cdt, gc_labels=(("GC", None), ("GC_sep", GC_BANDWIDTH)))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxaero import codegen
-from jaxaero.studies import sls
+from jaxaero.thesis import sls_studies as sls
 
 
 def test_bad_plane_and_grid_are_refused():
