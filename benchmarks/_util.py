@@ -1,13 +1,30 @@
-"""Timing helpers shared by the benchmark modules."""
+"""Helpers shared by the benchmark modules: timing, the device, and the run's options.
+
+``benchmarks/run.py`` sets :data:`QUICK` (``--quick``: small sizes, a smoke run) and :data:`OPTIONS`
+(``--set NAME=VALUE``) before it loads the ``bench_*.py`` modules; a module reads a size with
+:func:`option`.
+"""
 
 from __future__ import annotations
 
-import os
 import time
+from typing import Any
 
 import jax
 
-QUICK = os.environ.get("JAXAERO_BENCH_QUICK", "0") == "1"
+QUICK = False
+OPTIONS: dict[str, str] = {}
+
+
+def option(name: str, default: Any) -> Any:
+    """The value of ``--set name=VALUE`` converted to ``type(default)``, or ``default``."""
+    if name not in OPTIONS:
+        return default
+    raw = OPTIONS[name]
+    try:
+        return type(default)(raw) if default is not None else raw
+    except ValueError:
+        raise ValueError(f"--set {name}={raw!r} is invalid: must be a {type(default).__name__}") from None
 
 
 def block(x):

@@ -36,7 +36,7 @@ import jax
 if __name__ == "__main__" and __package__ is None:  # `python benchmarks/bench_ppo.py`
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks._util import QUICK, block, on_gpu
+from benchmarks._util import QUICK, block, on_gpu, option
 from jaxaero.rl import ppo
 
 
@@ -60,7 +60,7 @@ def _steps_one(preset: str):
 
 def bench_ppo_env_steps_per_s():
     out = []
-    for preset in os.environ.get("JAXAERO_STEPS_PRESETS", "fast").split():
+    for preset in option("steps_presets", "fast").split():
         out += _steps_one(preset)
     return out
 
@@ -81,7 +81,7 @@ def _train_once(seed: int, cache_dir: str, out_dir: str, preset: str = "fast", e
     # from the launch of the process (interpreter start, imports) to the passing check, on one clock
     log["time_to_hover_from_launch_s"] = log["hover_unix_s"] - u0 if log.get("hover_unix_s") else None
     log["launch_to_start_s"] = log["start_unix_s"] - u0 if log.get("start_unix_s") else None
-    logdir = os.environ.get("JAXAERO_TTH_LOGDIR")
+    logdir = option("tth_logdir", None)
     if logdir:
         os.makedirs(logdir, exist_ok=True)
         name = f"{preset}_seed{seed}_{'warm' if os.path.basename(out_dir).startswith('warm') else 'cold'}.json"
@@ -96,11 +96,11 @@ def bench_ppo_time_to_hover():
         return []
     import shlex
 
-    preset = os.environ.get("JAXAERO_TTH_PRESET", "fast")
-    extra = shlex.split(os.environ.get("JAXAERO_TTH_ARGS", ""))
+    preset = option("tth_preset", "fast")
+    extra = shlex.split(option("tth_args", ""))
     name = "ppo_time_to_hover" + ("" if preset == "fast" else f"_{preset}")
-    seeds = list(range(int(os.environ.get("JAXAERO_TTH_SEEDS", "5"))))
-    warm_env = os.environ.get("JAXAERO_TTH_WARM_SEEDS", "0")
+    seeds = list(range(option("tth_seeds", 5)))
+    warm_env = option("tth_warm_seeds", "0")
     warm_seeds = seeds if warm_env == "all" else [int(s) for s in warm_env.split()]
     out, tths, cpus, warms, launches = [], [], [], [], []
     nan = float("nan")
@@ -175,7 +175,7 @@ def bench_ppo_rewards():
     from jaxaero.thesis import ch6_study
 
     res = {"rewards": ch6_study.reward_part(), "fig8": ch6_study.fig8_part()}
-    path = os.environ.get("JAXAERO_REWARDS_JSON")
+    path = option("rewards_json", None)
     if path:
         fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
         with os.fdopen(fd, "w") as f:

@@ -31,7 +31,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from benchmarks._util import QUICK, block, on_gpu, timeit
+from benchmarks._util import QUICK, block, on_gpu, option, timeit
 
 
 def _x64():
@@ -97,7 +97,7 @@ def bench_sls_track40():
 
     T = 4.0 if QUICK else 40.0
     scn = ch3.tracking(False, t_final=T)
-    ctrl = ch3.make_qsf(scn, "QSF1")
+    ctrl = ch3.make_qsf(scn, "QSF_1")
     c = ctrl.controller(scn.reference, scn.control_dt)
     f = ch3.plant(scn)
     fn = jax.jit(lambda x0: sim.simulate(f, c, x0, T, scn.dt, control_dt=scn.control_dt).x_final)
@@ -163,7 +163,7 @@ def bench_qsf_full_c():
 
     T = 4.0 if QUICK else 40.0
     scn = ch3.tracking(False, t_final=T)
-    cq = ch3.make_qsf(scn, "QSF1").compiled()
+    cq = ch3.make_qsf(scn, "QSF_1").compiled()
     c = cq.controller(scn.reference, scn.control_dt)
     f = ch3.plant(scn)
     run = jax.jit(lambda x0: sim.simulate(f, c, x0, T, scn.dt, control_dt=scn.control_dt).x_final)
@@ -171,7 +171,7 @@ def bench_qsf_full_c():
     block(run(x0))
     out.append(("sls_track40_c_wall" if not QUICK else "sls_track4_c_wall", timeit(run, x0, repeat=2), "s"))
     # the whole control period (reference derivatives, QSF, integral state, RK4 step) as one C call
-    c2 = ch3.make_qsf(scn, "QSF1").controller(scn.reference, scn.control_dt)
+    c2 = ch3.make_qsf(scn, "QSF_1").controller(scn.reference, scn.control_dt)
     run2 = jax.jit(lambda x0: sim.simulate(f, c2, x0, T, scn.dt, control_dt=scn.control_dt, backend="c").x_final)
     block(run2(x0))
     out.append(("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall",
@@ -194,8 +194,8 @@ def bench_qsf_full_gpu():
     # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6).
     # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI), "xla" (the same rows as an XLA
     # graph) or "pallas" in stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
-    mode = os.environ.get("JAXAERO_BENCH_GPU_MODE", "cuda")
-    so = int(os.environ.get("JAXAERO_GPU_STAGE_OPS", "1000")) or None
+    mode = option("gpu_mode", "cuda")
+    so = None
     with _cold_codegen_cache():
         t0 = time.perf_counter()
         c32 = ctrl.compiled(jnp.float32, gpu=mode, gpu_stage_ops=so)

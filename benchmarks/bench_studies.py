@@ -10,7 +10,7 @@ H100, <= 30 min on the 2-core CPU.
 (``XLA_FLAGS=--xla_force_host_platform_device_count=k``, one subprocess per ``k``, ``shard_map`` over the
 batch), rollouts/s. Skipped on GPU.
 
-Sizes: ``JAXAERO_BENCH_QUICK=1`` runs 2 s horizons and small batches (smoke test);
+Sizes: ``--quick`` runs 2 s horizons and small batches (smoke test);
 ``JAXAERO_BENCH_MC_BATCH`` overrides the batch (default 4096 on GPU, 32 on CPU),
 ``JAXAERO_BENCH_SCALING_BATCH`` / ``JAXAERO_BENCH_SCALING_T`` the scaling study's batch and horizon.
 ``JAXAERO_BENCH_MC_KIND=GC`` measures the geometric controller instead (names get a ``_gc`` tag).
@@ -25,12 +25,11 @@ import os
 import pathlib
 import subprocess
 import sys
-import time
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from benchmarks._util import QUICK, on_gpu  # noqa: E402
+from benchmarks._util import QUICK, on_gpu, option  # noqa: E402
 
 
 def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str = "QSF_0",
@@ -50,12 +49,12 @@ def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str 
     return m
 
 
-KIND = os.environ.get("JAXAERO_BENCH_MC_KIND", "QSF_0")   # QSF_0 (the benchmark) or GC
-BACKEND = os.environ.get("JAXAERO_BENCH_MC_BACKEND", "xla")
+KIND = option("mc_kind", "QSF_0")   # QSF_0 (the benchmark) or GC
+BACKEND = option("mc_backend", "xla")
 
 
 def bench_mc_sls():
-    batch = 8 if QUICK else int(os.environ.get("JAXAERO_BENCH_MC_BATCH", "4096" if on_gpu() else "32"))
+    batch = 8 if QUICK else option("mc_batch", 4096 if on_gpu() else 32)
     t_final = 2.0 if QUICK else 20.0
     m = _measure(1, batch, t_final, kind=KIND, backend=BACKEND)
     rate = m["rollouts_per_s"] * t_final / 20.0     # express in 20 s rollouts
@@ -71,8 +70,8 @@ def bench_mc_sls():
 def bench_mc_sls_cpu_scaling():
     if on_gpu():
         return []
-    batch = 8 if QUICK else int(os.environ.get("JAXAERO_BENCH_SCALING_BATCH", "16"))
-    t_final = 1.0 if QUICK else float(os.environ.get("JAXAERO_BENCH_SCALING_T", "5.0"))
+    batch = 8 if QUICK else option("scaling_batch", 16)
+    t_final = 1.0 if QUICK else option("scaling_t", 5.0)
     out = []
     for k in (1, 2, 4):
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={k}", JAX_PLATFORMS="cpu",

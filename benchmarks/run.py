@@ -1,40 +1,68 @@
-"""Run every benchmark and print ``name value unit`` lines after a header naming the device.
+"""Run the benchmarks and print ``name value unit`` lines after a header naming the device.
 
-Benchmarks live in ``benchmarks/bench_*.py``; each module defines functions ``bench_*()`` that
-return an iterable of ``(name, value, unit)`` tuples. Run all: ``python benchmarks/run.py``; a
-subset: ``python benchmarks/run.py qsf quad`` (substring match on module or function names).
-Set ``JAXAERO_BENCH_QUICK=1`` for a smoke run with small sizes.
+Benchmarks live in ``benchmarks/bench_*.py``; each module defines functions ``bench_*()`` that return an
+iterable of ``(name, value, unit)`` or ``(name, value, unit, goal)`` tuples, where ``goal`` names the
+target or anchor the value is compared with (a module may also give them in a dict ``GOALS``).
+
+Examples::
+
+    python benchmarks/run.py                      # everything
+    python benchmarks/run.py qsf quad             # modules or functions whose name contains a filter
+    python benchmarks/run.py --quick              # small sizes: a smoke run
+    python benchmarks/run.py studies --set mc_batch=64
+    python benchmarks/run.py --markdown BENCHMARKS.md   # also rewrite this device's table in BENCHMARKS.md
 """
 
 from __future__ import annotations
 
+import argparse
+import datetime
 import importlib.util
 import os
 import pathlib
 import platform
+import re
+import subprocess
 import sys
-import time
 import traceback
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
+from benchmarks import _util  # noqa: E402
 
-def device_header() -> str:
-    import jax
+
+def device_name() -> str:
+    import jax  # noqa: PLC0415
 
     devs = jax.devices()
     kinds = sorted({d.device_kind for d in devs})
-    cpu = platform.processor() or platform.machine()
-    return (f"# device: {jax.default_backend()} x{len(devs)} ({', '.join(kinds)}); host: {cpu}, "
-            f"{os.cpu_count()} cores; jax {jax.__version__}; {time.strftime('%Y-%m-%d')}")
+    if jax.default_backend() == "cpu":
+        return f"CPU, {os.cpu_count()} cores ({platform.processor() or platform.machine()})"
+    return f"{len(devs)} x {', '.join(kinds)}"
 
 
-def main(argv: list[str]) -> int:
-    filters = [a for a in argv if not a.startswith("-")]
-    print(device_header(), flush=True)
-    failed = 0
+def device_header() -> str:
+    import jax  # noqa: PLC0415
+
+    return (f"# device: {jax.default_backend()} x{len(jax.devices())} ({device_name()}); "
+            f"jax {jax.__version__}; {datetime.date.today().isoformat()}")
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run(filters: list[str], emit=print) -> tuple[list[tuple], int]:
+    """Run the matching benchmarks; ``emit`` each line as it comes. Returns ``(rows, failures)`` with rows
+    ``(name, value, unit, goal, function)``."""
+    rows, failed = [], 0
     for path in sorted(HERE.glob("bench_*.py")):
+        fnames = None
         spec = importlib.util.spec_from_file_location(path.stem, path)
         mod = importlib.util.module_from_spec(spec)
         try:
@@ -43,16 +71,73 @@ def main(argv: list[str]) -> int:
             traceback.print_exc()
             failed += 1
             continue
-        for fname in sorted(n for n in dir(mod) if n.startswith("bench_")):
+        goals = getattr(mod, "GOALS", {})
+        fnames = sorted(n for n in dir(mod) if n.startswith("bench_"))
+        for fname in fnames:
             if filters and not any(f in path.stem or f in fname for f in filters):
                 continue
             try:
-                for name, value, unit in getattr(mod, fname)():
-                    print(f"{name} {value:.6g} {unit}", flush=True)
+                for row in getattr(mod, fname)():
+                    name, value, unit = row[:3]
+                    goal = row[3] if len(row) > 3 else goals.get(name, "")
+                    emit(f"{name} {value:.6g} {unit}")
+                    rows.append((name, value, unit, goal, fname))
             except Exception:
                 traceback.print_exc()
-                print(f"{fname} nan error", flush=True)
+                emit(f"{fname} nan error")
+                rows.append((fname, float("nan"), "error", "", fname))
                 failed += 1
+    return rows, failed
+
+
+def markdown_section(rows: list[tuple], argv_extra: str) -> str:
+    import jax  # noqa: PLC0415
+
+    head = (f"## {device_name()}\n\nMeasured {datetime.date.today().isoformat()} at commit {_commit()}, "
+            f"jax {jax.__version__}, Python {platform.python_version()}.\n\n"
+            "| benchmark | value | unit | goal or anchor | command |\n|---|---|---|---|---|\n")
+    body = "".join(f"| `{n}` | {v:.4g} | {u} | {g} | `python benchmarks/run.py {f[6:]}{argv_extra}` |\n"
+                   for n, v, u, g, f in rows)
+    return head + body
+
+
+def update_markdown(path: pathlib.Path, section: str) -> None:
+    """Replace this device's section of ``path`` (a ``## <device>`` heading up to the next one) by
+    ``section``; the sections of other devices keep their dates until they are measured again."""
+    from jaxaero import io  # noqa: PLC0415
+
+    title = section.splitlines()[0]
+    intro = ("# Benchmarks\n\nCurrent numbers, one table per device, written by "
+             "`python benchmarks/run.py --markdown BENCHMARKS.md` (do not edit by hand). Compare values as ratios "
+             "measured side by side in one run: these machines are shared and noisy.\n\n")
+    old = path.read_text() if path.exists() else intro
+    parts = re.split(r"(?m)^(?=## )", old)
+    kept = [p for p in parts[1:] if p.splitlines()[0] != title]
+    io.write_text(path, (parts[0] if parts[0].startswith("# Benchmarks") else intro) + "".join(
+        sorted(kept + [section.rstrip() + "\n\n"], key=lambda p: (not p.startswith("## CPU"), p))).rstrip() + "\n")
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python benchmarks/run.py", description=__doc__.split("\n\n")[0],
+                                 epilog=__doc__.split("Examples::")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("filters", nargs="*", help="substrings of module or function names (default: all)")
+    ap.add_argument("--quick", action="store_true", help="small sizes: a smoke run, not a measurement")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a size or option of a benchmark")
+    ap.add_argument("--markdown", default=None, metavar="PATH", help="rewrite this device's table in PATH")
+    a = ap.parse_args(argv)
+    _util.QUICK = a.quick
+    for kv in a.set:
+        if "=" not in kv:
+            ap.error(f"--set {kv!r} is invalid: must be NAME=VALUE")
+        k, v = kv.split("=", 1)
+        _util.OPTIONS[k] = v
+    if a.markdown and a.quick:
+        ap.error("--markdown records measurements: it cannot be combined with --quick")
+    print(device_header(), flush=True)
+    rows, failed = run(a.filters, emit=lambda line: print(line, flush=True))
+    if a.markdown:
+        extra = "".join(f" --set {kv}" for kv in a.set)
+        update_markdown(pathlib.Path(a.markdown), markdown_section(rows, extra))
     return 1 if failed else 0
 
 

@@ -2,6 +2,8 @@
 
 ``jaxaero demo``                        the flagship scenario: figure + summary table
 ``jaxaero train ...`` / ``jaxaero eval DIR``   PPO for the Chapter 6 quadrotor (``jaxaero.rl.cli``)
+``jaxaero mc | roa | tune | identify``  the slung-load studies (``jaxaero.thesis.cli``)
+``jaxaero reproduce TARGET``            a chapter's results (``jaxaero.thesis.cli``)
 
 Subcommands are registered by the modules that implement them, imported lazily, so ``jaxaero demo``
 does not import the RL stack and vice versa.
@@ -17,6 +19,7 @@ import sys
 _PLUGINS = [
     "jaxaero.thesis.demo",
     "jaxaero.rl.cli",
+    "jaxaero.thesis.cli",
 ]
 
 

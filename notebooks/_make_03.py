@@ -56,7 +56,7 @@ All five studies (stabilisation from `[2, 2, 2]` and `[-0.5, 1.5, 0]`, from `[2,
 for QSF_0 (`K, K_sigma` from the augmented LQR), QSF_0_th (the thesis's `K_sigma` on the Section 3.2
 `K`), QSF_1 and QSF_2, one `vmap` per design model. QSF every 10 ms (zero-order hold), RK4 at 2 ms."""),
     code("""T_S, T_T = (3.0, 3.0) if QUICK else (20.0, 40.0)
-variants = ("QSF0", "QSF0_th", "QSF1") if QUICK else ch3.TABLE_VARIANTS
+variants = ("QSF_0", "QSF_0_th", "QSF_1") if QUICK else ch3.TABLE_VARIANTS
 runs = ch3.section_3_2_runs(control_dt=0.01, dt=2e-3, t_stab=T_S, t_track=T_T, variants=variants)
 rows = [dict(ch3.metrics(r["study"], r["traj"]), study=r["study"].name, variant=r["variant"]) for r in runs]
 for name in dict.fromkeys(r["study"] for r in rows):
@@ -102,7 +102,7 @@ t = np.linspace(0, 20, 2001)
 _, _, xs = ss.lsim((A - B @ Ka, B, np.eye(7), np.zeros((7, 1))), np.ones_like(t), t)
 K1 = qsf.sls_full_lqr_gain()[0, 0]
 r1 = {r["variant"]: r for r in rows if r["study"] == "stabilization with constant disturbance"}
-d = K1 * r1["QSF1"]["steady"][:2]   # equivalent y^(6) disturbance from QSF_1's offset (short in quick mode)
+d = K1 * r1["QSF_1"]["steady"][:2]   # equivalent y^(6) disturbance from QSF_1's offset (short in quick mode)
 print("K_1 =", round(float(K1), 2), "; equivalent y^(6) disturbance d (x, y) ~", np.round(d, 0), "m/s^6")
 print("LTI response of QSF_0 per unit d: peak", round(float(np.abs(xs[:, 0]).max()), 4), "m at",
       t[np.abs(xs[:, 0]).argmax()], "s, peak velocity", round(float(np.abs(xs[:, 1]).max()), 4),
@@ -140,7 +140,7 @@ ax[1].plot(t, np.degrees(x[:, 5:8])); ax[1].set_xlabel("t [s]"); ax[1].set_ylabe
 plt.tight_layout()"""),
     md("""## The figure-8 (4.30) (skipped in quick mode: a second compiled program)"""),
     code("""if not QUICK:
-    scn8 = ch4.tracking()
+    scn8 = ch4.tracking(t_final=3.0 if QUICK else None)
     tr8 = ch4.run(scn8)
     m8 = ch4.metrics(scn8, tr8)
     print({k: (np.round(v, 4) if isinstance(v, np.ndarray) else v) for k, v in m8.items()})

@@ -32,7 +32,7 @@ OVER = {"num_iterations": 2} if QUICK else {}
 HOVER_N = 10 if QUICK else ch6.HOVER_N"""),
     nbf.v4.new_markdown_cell("""## The committed study run (Figs. 6.5-6.11 from a real run)
 
-`python -m jaxaero.thesis.ch6_study --out docs/results/rl_study` (CPU, fast preset, 600
+`jaxaero reproduce ch6 --out docs/results/rl_study` (CPU, fast preset, 600
 iterations, 6 seeds per setting; the JSON files carry the date, command, load and timings). The
 cells below only read and draw those files, so they show the real run also in quick mode; the
 sections after them retrain live (in quick mode as a smoke test). Input oscillation: the RMS

@@ -74,7 +74,7 @@ roa.plot_success_map(rp, labels=("theta0 [rad]", "theta_dot0 [rad/s]"),
                      domain=lambda P: np.arcsin(0.8) - np.abs(P[:, 0]));"""),
     nbf.v4.new_markdown_cell("""### 2b. The slung-load system: QSF_1 against the geometric controller
 
-`python -m jaxaero.thesis.sls_studies roa --plane angles|position --backend c ...` maps success over 41 x 41
+`jaxaero roa --plane angles|position --backend c ...` maps success over 41 x 41
 initial conditions of the nominal plant (results and explanation in `docs/results/roa/README.md`). The
 QSF's region of attraction is bounded by the zero-thrust singularity (3.51c), long before the QSF domain
 of Section 3.1.4 (black square). Quick mode shows the saved maps; the full notebook recomputes a 21 x 21
@@ -128,7 +128,7 @@ thi, h = tuning.identify(f, {"log_m": jnp.array(0.0), "log_d": jnp.array(np.log(
 print(f"mass {float(np.exp(thi['log_m'])):.4f} kg (true 1.3), drag {float(np.exp(thi['log_d'])):.4f} N s/m (true 0.7)")"""),
     nbf.v4.new_markdown_cell("""## 5. The slung-load system: QSF_0, QSF_1, QSF_2 and GC as distributions
 
-`jaxaero.thesis.sls_studies.run_study` (command line: `python -m jaxaero.thesis.sls_studies mc --n 10000 --out DIR`)
+`jaxaero.thesis.sls_studies.run_study` (command line: `jaxaero mc --n 10000 --out DIR`)
 runs every controller on the *same* scenarios: Table 3.1 plant with masses +-20 %, `L` +-10 %, drag
 x0.5-1.5, constant disturbances up to `f_e = [5, 5, 10] N`, `tau_e` up to `[1, 0.2, 0.2] N m`, initial load
 offsets in a +-2 m box; controllers designed on nominal Table 3.1 (QSF_0's integral action from the
@@ -172,7 +172,7 @@ drag scale to the one-step RK4 prediction error by L-BFGS, starting from Table 3
 `jaxaero.thesis.compare`: the I&I plane-contact law over random planes, estimates and force-noise levels
 (`ch5.robustness_batch`), and the hover test of Section 6.3.3 from initial states with the thesis's
 spread scaled by 1, 2, 4. A trained policy is compared when `JAXAERO_RL_RUN` names a `jaxaero train` run
-(`python -m jaxaero.thesis.compare rl --run DIR`); otherwise the PD alone."""),
+(`jaxaero reproduce compare rl --run DIR`); otherwise the PD alone."""),
     nbf.v4.new_code_cell("""from jaxaero.thesis import compare
 ii = compare.iandi_planes(16 if QUICK else 1000, t_final=0.5 if QUICK else 6.0)
 print(f"I&I: {ii['n']} planes, converged {100 * ii['converged_rate']:.1f} %, diverged {ii['diverged']}, "

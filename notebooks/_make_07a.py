@@ -144,7 +144,7 @@ Scenario data live in `jaxaero.thesis.sitl.SCENARIOS`; `sitl.run_all()` runs the
 studies vmapped in one program, QSF_2 in a second, the outer-loop QSF with the PX4-style attitude loop at
 50/250 Hz in a third) and `sitl.markdown_table` gives the table of `docs/results/sitl.md`. Building the
 full-system QSF and compiling it with the MJX plant takes minutes on a CPU, so in quick mode this
-notebook plots the trajectories saved by `python -m jaxaero.thesis.sitl docs/results/sitl_runs.npz`
+notebook plots the trajectories saved by `jaxaero reproduce sitl docs/results/sitl_runs.npz`
 if that file exists, and otherwise skips the plots; outside quick mode it runs the studies itself.
 
 Choices (see `jaxaero.thesis.sitl`): set-point runs start at rest 1 m off in n1, n2 and 0.2 m below
@@ -165,7 +165,7 @@ if R is None and saved.exists():
     R = dict(np.load(saved))
     print("plotting", saved)
 if R is None:
-    print("quick mode: no saved SITL runs; run `python -m jaxaero.thesis.sitl docs/results/sitl_runs.npz`")
+    print("quick mode: no saved SITL runs; run `jaxaero reproduce sitl docs/results/sitl_runs.npz`")
 """)
 
 code("""

@@ -57,7 +57,7 @@ reference flatness map (``Tq ~ 0``, free-fall reference), ``cos(beta) ~ 0`` or `
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -43,7 +43,7 @@ Forms implemented where the printed derivations slip (each verified by simulatio
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Optional
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp

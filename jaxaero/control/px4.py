@@ -56,73 +56,25 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim
+from jaxaero.control import cascade
 from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass
 from jaxaero.models import rotations as rot
 
 __all__ = ["K_P_IRIS", "QuadRotorChain", "PX4Gains", "AttitudeSetpoint", "RateState", "quat_mul",
            "quat_conj", "quat_from_R", "R_from_quat", "quat_from_two_vectors", "attitude_rate_setpoint",
-           "rate_control", "allocate", "desaturate", "px4_attitude_controller", "setpoint_from_force",
+           "rate_control", "allocate", "desaturate", "attitude_loop", "px4_attitude_controller", "setpoint_from_force",
            "euler_setpoint"]
 
 # PX4 mixer of the 3DR Iris (2.29): one definition, in jaxaero.models.rotors
 from jaxaero.models.rotors import K_P as K_P_IRIS  # noqa: E402
 
 
-# ----------------------------------------------------------------------------------------------
-# quaternions (Hamilton, [w, x, y, z], body -> navigation)
-
-
-def quat_mul(a, b):
-    """Hamilton product ``a b``."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz,
-                      aw * bx + ax * bw + ay * bz - az * by,
-                      aw * by - ax * bz + ay * bw + az * bx,
-                      aw * bz + ax * by - ay * bx + az * bw])
-
-
-def quat_conj(q):
-    """Inverse of a unit quaternion."""
-    return q * jnp.array([1.0, -1.0, -1.0, -1.0], q.dtype)
-
-
-def R_from_quat(q):
-    """Rotation matrix of a unit quaternion."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])])
-
-
-def quat_from_R(R):
-    """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method, branch-free via jnp.select)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cands = jnp.stack([
-        jnp.stack([1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]),
-        jnp.stack([R[2, 1] - R[1, 2], 1 + R[0, 0] - R[1, 1] - R[2, 2], R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]]),
-        jnp.stack([R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 - R[0, 0] + R[1, 1] - R[2, 2], R[1, 2] + R[2, 1]]),
-        jnp.stack([R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 - R[0, 0] - R[1, 1] + R[2, 2]])])
-    diag = jnp.stack([tr, R[0, 0], R[1, 1], R[2, 2]])
-    q = cands[jnp.argmax(diag)]
-    q = q / jnp.linalg.norm(q)
-    return jnp.where(q[0] < 0, -q, q)
-
-
-def quat_from_two_vectors(src, dst, eps=1e-5):
-    """Shortest-arc unit quaternion rotating ``src`` onto ``dst`` (PX4 ``Quatf(src, dst)``, incl. 180 deg)."""
-    cr = jnp.cross(src, dst)
-    d = jnp.dot(src, dst)
-    anti = (jnp.linalg.norm(cr) < eps) & (d < 0)
-    a = jnp.abs(src)
-    # PX4 picks the axis of src's smallest component to build an orthogonal rotation axis
-    e = jnp.eye(3, dtype=src.dtype)
-    axis = jnp.where(a[0] < a[1], jnp.where(a[0] < a[2], e[0], e[2]), jnp.where(a[1] < a[2], e[1], e[2]))
-    cr = jnp.where(anti, jnp.cross(src, axis), cr)
-    w = jnp.where(anti, 0.0, d + jnp.sqrt(jnp.dot(src, src) * jnp.dot(dst, dst)))
-    q = jnp.concatenate([w[None], cr])
-    return q / jnp.linalg.norm(q)
+# quaternions: one implementation, in jaxaero.models.rotations (re-exported under PX4's names)
+quat_mul = rot.quat_mul
+quat_conj = rot.quat_conj
+quat_from_R = rot.R_to_quat
+R_from_quat = rot.quat_to_R
+quat_from_two_vectors = rot.quat_from_two_vectors
 
 
 def _canonical(q):
@@ -399,26 +351,24 @@ def allocate(c, chain: QuadRotorChain):
     return w2, c_alloc, saturated, sat_pos, sat_neg
 
 
-def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoint], *,
-                            gains: Optional[PX4Gains] = None, chain: Optional[QuadRotorChain] = None,
-                            dt: float = 4e-3, eta_slice=slice(3, 6), omega_slice=slice(9, 12)) -> sim.Controller:
-    """PX4 attitude + rate cascade and actuator chain as a :class:`jaxaero.sim.Controller`.
+def attitude_loop(*, gains: Optional[PX4Gains] = None, chain: Optional[QuadRotorChain] = None,
+                  dt: float = 4e-3, eta_slice=slice(3, 6), omega_slice=slice(9, 12)) -> cascade.InnerLoop:
+    """PX4 attitude + rate cascade and actuator chain as an :class:`jaxaero.control.cascade.InnerLoop`:
+    the set point (an :class:`AttitudeSetpoint`) is an input of every update.
 
     Args:
-      setpoint: ``setpoint(t, y) -> AttitudeSetpoint`` (an outer loop, or a constant).
       gains: :class:`PX4Gains` (PX4 v1.13 defaults); chain: :class:`QuadRotorChain` (3DR Iris).
-      dt: the controller period [s] (must equal ``simulate``'s ``control_dt``: it scales the integrator
-        and the rate derivative).
+      dt: the loop period [s] (it scales the integrator and the rate derivative).
       eta_slice, omega_slice: where the ZYX Euler angles and body rates sit in the measured state
         (defaults: the Chapter 6 quadrotor ``[p, eta, v, omega]``; the 16-state SLS uses 5:8 and 13:16).
 
     Returns:
-      ``Controller`` with state :class:`RateState`; ``update`` returns the physical wrench
+      ``InnerLoop`` with state :class:`RateState`; ``update(t, y, sp, rs)`` returns the physical wrench
       ``u = [u_bar N, tau N m]`` produced by the saturated chain, and aux ``rate_sp (3,)``,
       ``command (4,)`` (requested normalised ``[u_tilde, tau_tilde]``), ``w2 (4,)`` (``Omega_tilde^2``),
       ``saturated`` (bool), ``singular`` (cos theta ~ 0, Euler measurement singular).
     """
-    check_positive("px4_attitude_controller", "dt", dt)  # dt = 0 makes the rate derivative inf/NaN
+    check_positive("attitude_loop", "dt", dt)  # dt = 0 makes the rate derivative inf/NaN
     gains = PX4Gains() if gains is None else gains
     chain = QuadRotorChain() if chain is None else chain
 
@@ -427,11 +377,10 @@ def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoin
         f = jnp.zeros(3, bool)
         return RateState(z, z, z, f, f, jnp.array(False))
 
-    def update(t, y, rs):
+    def update(t, y, sp: AttitudeSetpoint, rs):
         eta = y[eta_slice]
         omega = y[omega_slice]
         R = rot.euler_to_R(eta)
-        sp = setpoint(t, y)
         rate_sp = attitude_rate_setpoint(R, sp, gains)
         torque, rs = rate_control(rate_sp, omega, rs, gains, dt)
         c = jnp.concatenate([jnp.clip(jnp.asarray(sp.thrust, y.dtype), 0.0, 1.0)[None],
@@ -443,4 +392,18 @@ def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoin
                    singular=jnp.abs(jnp.cos(eta[1])) < 1e-6)
         return u, rs, aux
 
-    return sim.Controller(init=init, update=update)
+    return cascade.InnerLoop(init=init, update=update)
+
+
+def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoint], *,
+                            gains: Optional[PX4Gains] = None, chain: Optional[QuadRotorChain] = None,
+                            dt: float = 4e-3, eta_slice=slice(3, 6), omega_slice=slice(9, 12)) -> sim.Controller:
+    """:func:`attitude_loop` as a :class:`jaxaero.sim.Controller` tracking ``setpoint(t, y)`` (a fixed
+    set point or a function of time). To feed it from an outer loop, compose the two with
+    :func:`jaxaero.control.cascade.cascade` instead."""
+    loop = attitude_loop(gains=gains, chain=chain, dt=dt, eta_slice=eta_slice, omega_slice=omega_slice)
+
+    def update(t, y, rs):
+        return loop.update(t, y, setpoint(t, y), rs)
+
+    return sim.Controller(init=loop.init, update=update)

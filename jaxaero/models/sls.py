@@ -769,24 +769,6 @@ def reference_mjcf(p: SLSParams, eps: float = 1e-10, visual: bool = True) -> str
 """
 
 
-def _quat_from_R(R):
-    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, branch-free enough for tests)."""
-    R = np.asarray(R, float)
-    tr = np.trace(R)
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        return np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    i = int(np.argmax(np.diag(R)))
-    j, k = (i + 1) % 3, (i + 2) % 3
-    s = np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k]) * 2
-    qv = np.zeros(4)
-    qv[0] = (R[k, j] - R[j, k]) / s
-    qv[1 + i] = 0.25 * s
-    qv[1 + j] = (R[j, i] + R[i, j]) / s
-    qv[1 + k] = (R[k, i] + R[i, k]) / s
-    return qv
-
-
 def to_mujoco(x, p: SLSParams):
     """``(qpos (9,), qvel (8,))`` of :func:`reference_mjcf` for a full state ``x`` (16,) (numpy, float64).
 
@@ -808,7 +790,7 @@ def to_mujoco(x, p: SLSParams):
     _, pa, pb = _np_pend2(a1, b1)[:3]
     a1d = float(pa @ qbdot) / np.cos(b1) ** 2
     b1d = float(pb @ qbdot)
-    qpos = np.concatenate([MJ_P @ pQ, _quat_from_R(MJ_P @ R), [a1, b1]])
+    qpos = np.concatenate([MJ_P @ pQ, rot.R_to_quat(np.asarray(MJ_P @ R, float)), [a1, b1]])
     qvel = np.concatenate([MJ_P @ vQ, om, [a1d, b1d]])
     return qpos, qvel
 

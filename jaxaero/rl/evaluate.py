@@ -168,7 +168,7 @@ def summarize_hover(res) -> dict:
 
 
 # m/s, per axis: the velocity error a policy is fed on the figure-8. Chosen by
-# ``python -m jaxaero.thesis.ch6_study --parts fig8`` among CLIP_CANDIDATES on the selection
+# ``jaxaero reproduce ch6 --parts fig8`` among CLIP_CANDIDATES on the selection
 # seeds 10..15 only (lowest median RMSE; no position clip), and reported on seeds 20..25
 # (docs/results/rl.md). (Was 1.0, chosen on the seeds it was reported on.)
 TRACK_VEL_ERR_CLIP = 0.5

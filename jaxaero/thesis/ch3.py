@@ -4,13 +4,13 @@ Each scenario is a :class:`SLSScenario` (plant parameters, disturbance, initial 
 gains, horizon, rates). :func:`run` builds the requested QSF variant from the QSFA and rolls it out with
 :func:`jaxaero.sim.simulate`; :func:`metrics` gives the peak, steady-state and RMS output errors.
 
-Variants (Section 3.2): ``QSF0`` integral action + drag compensation, ``QSF1`` drag compensation only,
-``QSF2`` neither (designed on the drag-free model). Gains: LQR with ``Q = blockdiag(Q1..Q4)``,
-``Q1 = Q2 = diag(100,100,100,1,1,1)``, ``Q3 = Q4 = I2``, ``R = 0.1 I4``. Integral action (QSF0): by
+Variants (Section 3.2): ``QSF_0`` integral action + drag compensation, ``QSF_1`` drag compensation only,
+``QSF_2`` neither (designed on the drag-free model). Gains: LQR with ``Q = blockdiag(Q1..Q4)``,
+``Q1 = Q2 = diag(100,100,100,1,1,1)``, ``Q3 = Q4 = I2``, ``R = 0.1 I4``. Integral action (QSF_0): by
 default ``K`` and ``K_sigma`` come from one LQR on the chains augmented with the integrators
 (``integral_design="lqr"``, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`, ``q_sigma =
 (100, 100, 10, 10)``), because the thesis's ``K_sigma`` on the Section 3.2 ``K`` (``integral_design=
-"thesis"``, kept as the ``QSF0_th`` row of the table) is either very slow or unstable with the sign
+"thesis"``, kept as the ``QSF_0_th`` row of the table) is either very slow or unstable with the sign
 convention ``v = y_d^(r) - K z~ - K_sigma sigma``: ``[2, 2, 0.5, 0.5]`` (stabilisation) puts the slowest
 closed-loop pole of the 6-chains at -0.08 rad/s (12.5 s), ``[500, 500, 30, 30]`` (tracking) gives
 eigenvalues with real part +0.83 (x, y chains) and +0.34 (z, psi chains).
@@ -19,7 +19,6 @@ eigenvalues with real part +0.83 (x, y chains) and +0.34 (z, psi chains).
 from __future__ import annotations
 
 import dataclasses
-import os
 from typing import Any, Callable, Optional
 
 import jax
@@ -27,18 +26,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim, trajectories
+from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK, QSF_VARIANTS, variant_flags
 
 __all__ = ["SLSScenario", "stabilization", "disturbed_stabilization", "tracking", "run", "metrics",
-           "VARIANTS", "TABLE_VARIANTS", "quick", "lti_check", "section_3_2_studies", "section_3_2_runs",
+           "VARIANTS", "TABLE_VARIANTS", "lti_check", "section_3_2_studies", "section_3_2_runs",
            "section_3_2_table", "markdown_table", "integral_weight_sweep", "lti_report", "scaled_gains",
            "disturbed_equilibrium", "scale_sweep", "SCALED_GAIN_SET"]
 
-VARIANTS = ("QSF0", "QSF1", "QSF2")
-
-
-def quick() -> bool:
-    """True when ``JAXAERO_QUICK=1`` (tests, notebook smoke runs): shorter horizons."""
-    return os.environ.get("JAXAERO_QUICK", "0") == "1"
+VARIANTS = QSF_VARIANTS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +44,7 @@ class SLSScenario:
     x0: Any
     reference: Callable
     t_final: float
-    K_sigma: tuple = (2.0, 2.0, 0.5, 0.5)
+    K_sigma: tuple = K_SIGMA_STAB
     f_e: Any = None
     tau_e: Any = None
     dt: float = 1e-3
@@ -70,7 +65,7 @@ def _x0(p_L):
 
 def stabilization(p_L0=(2.0, 2.0, 2.0), t_final: Optional[float] = None) -> SLSScenario:
     """Fig. 3.1-3.3: stabilisation of ``x = 0`` from rest at ``p_L(0)`` (``[2,2,2]`` or ``[-0.5,1.5,0]``)."""
-    T = (4.0 if quick() else 20.0) if t_final is None else t_final
+    T = 20.0 if t_final is None else t_final
     return SLSScenario(name=f"stabilization from {list(p_L0)}", x0=_x0(p_L0),
                        reference=trajectories.setpoint([0.0, 0.0, 0.0, 0.0]), t_final=T)
 
@@ -91,13 +86,13 @@ def disturbed_stabilization(t_final: Optional[float] = None) -> SLSScenario:
 
 def tracking(disturbance: bool = False, t_final: Optional[float] = None) -> SLSScenario:
     """Fig. 3.6-3.11: the figure-8 (3.52) from rest at ``y_d(0)``, optionally with the constant disturbance."""
-    T = (4.0 if quick() else 40.0) if t_final is None else t_final
+    T = 40.0 if t_final is None else t_final
     y0 = trajectories.figure8_sls(0.0)
     x0 = _x0(y0[:3]).at[7].set(y0[3])
     # the thesis's K_sigma = [500, 500, 30, 30] destabilises the LQR loop (see qsf.sls_full_lqr_integral_gain):
     # the integral action for tracking comes from the augmented LQR instead
     return SLSScenario(name="figure-8 tracking" + (" with disturbance" if disturbance else ""), x0=x0,
-                       reference=trajectories.figure8_sls, t_final=T, K_sigma=(500.0, 500.0, 30.0, 30.0),
+                       reference=trajectories.figure8_sls, t_final=T, K_sigma=K_SIGMA_TRACK,
                        integral_design="lqr",
                        f_e=jnp.array([5.0, 5.0, 10.0]) if disturbance else None,
                        tau_e=jnp.array([1.0, 0.0, 0.0]) if disturbance else None)
@@ -109,8 +104,7 @@ def make_qsf(scn: SLSScenario, variant: str, K=None):
 
     if variant not in VARIANTS:
         raise ValueError(f"variant = {variant!r} is invalid: must be one of {VARIANTS}")
-    integral = variant == "QSF0"
-    drag = variant in ("QSF0", "QSF1")
+    integral, drag = variant_flags(variant)
     K_sigma = scn.K_sigma if integral else None
     if K is None:
         if integral and scn.integral_design == "lqr":
@@ -128,7 +122,7 @@ def plant(scn: SLSScenario) -> Callable:
     return lambda t, x, u: sls.full_dynamics(x, u, p, scn.f_e, scn.tau_e)
 
 
-def run(scn: SLSScenario, variant: str = "QSF0", K=None, *, jit: bool = True) -> sim.Trajectory:
+def run(scn: SLSScenario, variant: str = "QSF_0", K=None, *, jit: bool = True) -> sim.Trajectory:
     """Roll out ``variant`` on the scenario (RK4 at ``dt``, QSF at ``control_dt`` with zero-order hold)."""
     ctrl = make_qsf(scn, variant, K)
     c = ctrl.controller(scn.reference, scn.control_dt)
@@ -223,11 +217,11 @@ def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: 
     return t_all[::every], z_all[::every], z_lti_all[::every], err
 
 
-#: Controllers of the Section 3.2 table. ``QSF0``: integral action (``K`` and ``K_sigma`` from one augmented
-#: LQR, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`) + drag compensation; ``QSF0_th``: the
+#: Controllers of the Section 3.2 table. ``QSF_0``: integral action (``K`` and ``K_sigma`` from one augmented
+#: LQR, :func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`) + drag compensation; ``QSF_0_th``: the
 #: thesis's ``K_sigma`` (the study's ``SLSScenario.K_sigma``) on the Section 3.2 LQR gain + drag
-#: compensation; ``QSF1``: drag compensation only; ``QSF2``: neither (drag-free design model).
-TABLE_VARIANTS = ("QSF0", "QSF0_th", "QSF1", "QSF2")
+#: compensation; ``QSF_1``: drag compensation only; ``QSF_2``: neither (drag-free design model).
+TABLE_VARIANTS = ("QSF_0", "QSF_0_th", "QSF_1", "QSF_2")
 
 
 def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float] = None) -> dict:
@@ -241,11 +235,11 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
                      t_track: Optional[float] = None, params=None, groups=("stab", "track"),
                      variants=TABLE_VARIANTS, progress=print, gains: Optional[Callable] = None) -> list:
     """Roll out every (study, controller) pair of Section 3.2 with one compiled program per design
-    model: two compiles in all (one if ``variants`` excludes ``QSF2``).
+    model: two compiles in all (one if ``variants`` excludes ``QSF_2``).
 
     The studies differ only in data: initial state, disturbance, and the reference, ``w * y_d8(t)`` with
     ``w = 1`` for the figure-8 (3.52) and ``w = 0`` for the set point ``x = 0``; the QSF variants designed
-    on the same model (``QSF0``, ``QSF0_th``, ``QSF1``) differ only in ``(K, K_sigma)`` (``QSF1`` has
+    on the same model (``QSF_0``, ``QSF_0_th``, ``QSF_1``) differ only in ``(K, K_sigma)`` (``QSF_1`` has
     ``K_sigma = 0``). So every (variant, study) pair of a design model is one lane of a ``vmap``; all lanes
     run the longest horizon and are cut to their own. ``params``: plant and design model (default
     Table 3.1). ``gains(variant, study) -> (K, K_sigma)`` replaces the default gains (e.g.
@@ -266,8 +260,8 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
     K0, ks0 = qsf.sls_full_lqr_integral_gain(scns[0].q_sigma)
 
     def default_gains(v, s):
-        return {"QSF0": (K0, ks0), "QSF0_th": (K, np.asarray(s.K_sigma, float)),
-                "QSF1": (K, np.zeros(4)), "QSF2": (K, np.zeros(4))}[v]
+        return {"QSF_0": (K0, ks0), "QSF_0_th": (K, np.asarray(s.K_sigma, float)),
+                "QSF_1": (K, np.zeros(4)), "QSF_2": (K, np.zeros(4))}[v]
 
     gains = default_gains if gains is None else gains
 
@@ -281,7 +275,7 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
 
     out = []
     for design in (True, False):
-        vs = [v for v in variants if (v != "QSF2") == design]
+        vs = [v for v in variants if (v != "QSF_2") == design]
         if not vs:
             continue
         qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)  # concrete QSFA run (cached) before tracing
@@ -386,18 +380,18 @@ SCALED_GAIN_SET = dict(scale=2.0, K_sigma=(4.0, 4.0, 1.0, 1.0))
 
 def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SET["K_sigma"]) -> Callable:
     """``gains(variant, study) -> (K, K_sigma)`` for :func:`section_3_2_runs` with the time-scaled
-    Section 3.2 design (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`): ``QSF0`` the scaled ``K``
-    with ``K_sigma`` (scaled with the chains); ``QSF0_th`` the scaled ``K`` with the study's printed
-    ``K_sigma`` scaled the same way (``[2, 2, 0.5, 0.5]`` / ``[500, 500, 30, 30]``); ``QSF1``, ``QSF2``
+    Section 3.2 design (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`): ``QSF_0`` the scaled ``K``
+    with ``K_sigma`` (scaled with the chains); ``QSF_0_th`` the scaled ``K`` with the study's printed
+    ``K_sigma`` scaled the same way (``[2, 2, 0.5, 0.5]`` / ``[500, 500, 30, 30]``); ``QSF_1``, ``QSF_2``
     the scaled ``K`` without integral action."""
     from jaxaero.control import qsf  # noqa: PLC0415
 
     K, ks = qsf.sls_full_time_scaled_gain(scale, K_sigma)
 
     def gains(v, s):
-        if v == "QSF0":
+        if v == "QSF_0":
             return K, ks
-        if v == "QSF0_th":
+        if v == "QSF_0_th":
             return qsf.sls_full_time_scaled_gain(scale, s.K_sigma)
         return K, np.zeros(4)
 
@@ -467,7 +461,7 @@ def scale_sweep(scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5), K_sigma=SCALED_GAIN_SET
     lanes = []
     for sc in scales:
         K, ks = qsf.sls_full_time_scaled_gain(sc, K_sigma)
-        lanes += [(sc, "QSF0", K, ks, s) for s in scns] + [(sc, "QSF1", K, np.zeros(4), s) for s in scns]
+        lanes += [(sc, "QSF_0", K, ks, s) for s in scns] + [(sc, "QSF_1", K, np.zeros(4), s) for s in scns]
     T = max(s.t_final for s in scns)
     qsf.full_system_qsf(p, lanes[0][2], jnp.zeros(4))  # concrete QSFA run (cached)
 
@@ -506,8 +500,8 @@ def markdown_table(rows: list, study: str) -> str:
     """One markdown table (peak, steady-state, RMS error of ``p_L1, p_L2, p_L3, psi`` per controller) of
     the :func:`metrics` rows (with ``study`` and ``variant`` keys) of one study."""
     f = lambda a: " / ".join(f"{v:.3g}" for v in a)  # noqa: E731
-    out = [f"| controller | peak abs error p_L1 / p_L2 / p_L3 [m] / psi [rad] | steady-state (last 25 %) | RMSE | "
-           f"thrust min..max [N] | notes |", "|---|---|---|---|---|---|"]
+    out = ["| controller | peak abs error p_L1 / p_L2 / p_L3 [m] / psi [rad] | steady-state (last 25 %) | RMSE | "
+           "thrust min..max [N] | notes |", "|---|---|---|---|---|---|"]
     for r in rows:
         if r["study"] != study:
             continue
@@ -529,7 +523,7 @@ def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
     times (``t``, ``err_t``) and the CPU / wall seconds of the case (compile included)."""
     import time  # noqa: PLC0415
 
-    ctrl = make_qsf(stabilization((2.0, 2.0, 2.0), t_final), "QSF1")
+    ctrl = make_qsf(stabilization((2.0, 2.0, 2.0), t_final), "QSF_1")
     rows = []
     for scn in (stabilization((2.0, 2.0, 2.0), t_final), tracking(False, t_final)):
         c0, w0 = time.process_time(), time.perf_counter()
@@ -542,49 +536,3 @@ def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
                  f"at t = {', '.join(f'{ts[i]:g} s: {e_t[i]:.2g}' for i in k)}; "
                  f"{rows[-1]['cpu_s']:.0f} s CPU, {rows[-1]['wall_s']:.0f} s wall")
     return rows
-
-
-if __name__ == "__main__":  # python -m jaxaero.thesis.ch3 [control_dt [dt]] | qsigma | lti [t_final [dt]] | scaled [scale [control_dt [dt]]] | scalesweep | equilibrium [scale]
-    import sys
-
-    jax.config.update("jax_enable_x64", True)
-    if len(sys.argv) > 1 and sys.argv[1] == "equilibrium":
-        from jaxaero.control import qsf as _qsf
-
-        for sc in [float(a) for a in sys.argv[2:]] or [1.0, 2.0]:
-            for drag in (True, False):
-                r = disturbed_equilibrium(_qsf.sls_full_time_scaled_gain(sc), drag=drag)
-                print(f"scale {sc:g} {'QSF1' if drag else 'QSF2'}: steady offset e = {np.round(r['e'], 3)} m, "
-                      f"psi = {r['psi']:.3g} rad, tilt {r['tilt_deg']:.1f} deg, u_eq = {np.round(r['u_eq'], 3)} "
-                      f"(residual {r['residual']:.1e})")
-        sys.exit(0)
-    if len(sys.argv) > 1 and sys.argv[1] == "scalesweep":
-        for r in scale_sweep():
-            print(f"scale {r['scale']:<5g} {r['variant']} {r['study'][:40]:40s} peak {np.round(r['peak'][:3], 3)} "
-                  f"steady {np.round(r['steady'][:3], 4)} rmse {np.round(r['rmse'][:3], 3)} max tilt "
-                  f"{r['max_tilt_deg']:.0f} deg thrust {r['min_thrust']:.1f}..{r['peak_thrust']:.1f} "
-                  f"diverged={r['diverged']} (t={r['t_diverged']})")
-        sys.exit(0)
-    if len(sys.argv) > 1 and sys.argv[1] == "scaled":
-        sc = float(sys.argv[2]) if len(sys.argv) > 2 else SCALED_GAIN_SET["scale"]
-        rows = section_3_2_table(float(sys.argv[3]) if len(sys.argv) > 3 else 0.01,
-                                 float(sys.argv[4]) if len(sys.argv) > 4 else 1e-3,
-                                 gains=scaled_gains(sc), variants=TABLE_VARIANTS)
-        for name in dict.fromkeys(r["study"] for r in rows):
-            print(f"\n### {name}\n\n" + markdown_table(rows, name))
-        sys.exit(0)
-    if len(sys.argv) > 1 and sys.argv[1] == "lti":
-        rows = lti_report(float(sys.argv[2]) if len(sys.argv) > 2 else 10.0,
-                          float(sys.argv[3]) if len(sys.argv) > 3 else 1e-3)
-        sys.exit(0 if all(r["max_err"] <= 1e-6 for r in rows) else 1)
-    if len(sys.argv) > 1 and sys.argv[1] == "qsigma":
-        for r in integral_weight_sweep():
-            print(f"q_sigma {str(r['q_sigma']):26s} K_sigma {np.round(r['K_sigma'], 3)} K1 {np.round(r['K1'], 1)} "
-                  f"{r['study'][:40]:40s} peak {np.round(r['peak'][:3], 2)} steady {np.round(r['steady'][:3], 3)} "
-                  f"max tilt {r['max_tilt_deg']:.0f} deg thrust {r['min_thrust']:.1f}..{r['peak_thrust']:.1f} "
-                  f"diverged={r['diverged']} (t={r['t_diverged']})")
-        sys.exit(0)
-    rows = section_3_2_table(float(sys.argv[1]) if len(sys.argv) > 1 else 0.01,
-                             float(sys.argv[2]) if len(sys.argv) > 2 else 1e-3)
-    for name in dict.fromkeys(r["study"] for r in rows):
-        print(f"\n### {name}\n\n" + markdown_table(rows, name))

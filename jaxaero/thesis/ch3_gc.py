@@ -27,7 +27,7 @@ the rollout (jax.grad of ``simulate``) so that the GC's ``p_L(t)`` from ``[2, 2,
 LTI error response (the Brunovsky chains closed by the Section 3.2.1 LQR gain, which the QSF realises
 exactly); :data:`GC_TUNED` stores the result (see its docstring for how it was obtained).
 
-Results (GC side; 2-core CPU, float64, RK4 dt 2 ms, control 4 ms, ``python -m jaxaero.thesis.ch3_gc``)
+Results (GC side; 2-core CPU, float64, RK4 dt 2 ms, control 4 ms, ``jaxaero reproduce ch3-gc``)
 --------------------------------------------------------------------------------------------------
 GC = :data:`GC_TUNED` (fitted to the QSF transient), GC_sep = :data:`GC_BANDWIDTH` (hand design, wide
 time-scale separation). ``|e|`` is the load position error [m]; "osc" the peak-to-peak of ``|e|`` over
@@ -61,7 +61,7 @@ fig8_dist      oscillates/diverges: RMS 3.5 m, osc 2.5 m   RMS 1.78 m, osc 0.26 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional
+from typing import Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -120,7 +120,7 @@ GC_BANDWIDTH = (1.2, 0.9, 1.8, 0.9, 5.0, 0.9, 25.0, 0.9)
 
 #: Loop bandwidths fitted by :func:`tune_gc` to the QSF transient (``stab_222``, 20 s horizon, dt 4 ms,
 #: swing weight 10, 60 Adam steps, lr 0.03, from :data:`GC_BANDWIDTH`; loss 0.207 -> 0.0075), produced
-#: by ``python -m jaxaero.thesis.ch3_gc tune`` on the 2-core CPU (float64). The fit lowers the
+#: by ``jaxaero reproduce ch3-gc tune`` on the 2-core CPU (float64). The fit lowers the
 #: horizontal bandwidth (the QSF's 6-chain starts slowly) and the attitude bandwidth (10.5 rad/s, heavily
 #: damped), i.e. it gives up most of the time-scale separation the cascade relies on.
 GC_TUNED = (0.623, 0.786, 2.4712, 1.4841, 4.1521, 1.0117, 10.4798, 2.3006)
@@ -367,8 +367,7 @@ def metrics(traj: sim.Trajectory, study: Study, settle_tol: float = 0.05) -> dic
     )
 
 
-K_SIGMA_STAB = (2.0, 2.0, 0.5, 0.5)          # Section 3.2.1
-K_SIGMA_TRACK = (500.0, 500.0, 30.0, 30.0)   # Section 3.2.2
+from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK  # noqa: E402
 
 
 def _qsf_gains(variant: int):
@@ -562,48 +561,3 @@ def format_table(rows: list[dict]) -> str:
             f"{r['final_psi_err']:7.3f} {r['rms_last']:9.3f} {r['osc_last']:9.3f} {r['settle']:9.2f} "
             f"{r['u_max'][0]:7.2f} {r['u_max'][1:].max():8.3f}")
     return "\n".join(lines)
-
-
-if __name__ == "__main__":  # pragma: no cover - manual tuning / table entry point
-    import sys
-
-    jax.config.update("jax_enable_x64", True)
-    if len(sys.argv) > 1 and sys.argv[1] == "sensitivity":
-        r = gain_sensitivity(int(sys.argv[2]) if len(sys.argv) > 2 else 256)
-        ok = ~r["diverged"].any(axis=1) & (r["osc_222"] < 0.05)
-        good = ok & (r["fit"] < 2 * r["fit"][ok].min())
-        print(f"{ok.sum()} of {len(ok)} gain sets settle without oscillation; {good.sum()} fit the QSF within 2x "
-              f"of the best (fit {r['fit'][ok].min():.4f})")
-        for lab, m in [("settling", ok), ("good fit", good)]:
-            v = r["peak_e3_m05"][m]
-            if v.size:
-                print(f"  peak |p_L3| from [-0.5, 1.5, 0] over {lab} sets: min {v.min():.3f} median "
-                      f"{np.median(v):.3f} max {v.max():.3f} m")
-        v = r["peak_e3_m05"][~r["diverged"][:, 1]]
-        print(f"  over all non-diverged sets: max {v.max():.3f} m; fraction with > 0.5 m: {(v > 0.5).mean():.3f}")
-    elif len(sys.argv) > 1 and sys.argv[1] == "tune":
-        bw, hist = tune_gc()
-        print("GC_TUNED =", tuple(np.round(bw, 4)), "loss", hist[0], "->", hist[-1])
-    elif len(sys.argv) > 1 and sys.argv[1] == "sweep":
-        wx, wq = (0.6, 1.0, 1.5, 2.0, 3.0), (2.0, 4.0, 8.0)
-        r = bandwidth_sweep(wx, wq)
-        print("peak |p_L3| from [-0.5, 1.5, 0] [m] (rows w_x, columns w_q; other loops of GC_TUNED)")
-        print("w_x \\ w_q", wq)
-        for i, w in enumerate(wx):
-            print(f"{w:5.2f}", " ".join(f"{v:7.3f}{'*' if r['diverged'][i, j] else ('~' if r['osc_222'][i, j] > 0.05 else ' ')}"
-                                        for j, v in enumerate(r["peak_e3_m05"][i])))
-        print("(* diverged, ~ stab_222 still oscillates over the last quarter by > 5 cm)")
-    elif len(sys.argv) > 1 and sys.argv[1] == "table41":
-        # Table 4.1 plant (m_C = 0, lighter: 14.6 N weight against the 10 N upward disturbance)
-        from jaxaero.models import sls  # noqa: E402
-
-        rows = gc_vs_qsf(params=sls.SLSParams.table_4_1(), groups=("stab",))
-        print(markdown_tables(rows))
-    else:
-        # python -m jaxaero.thesis.ch3_gc [control_dt [dt]]: GC, GC_sep and the QSFs, Table 3.1 plant
-        cdt = float(sys.argv[1]) if len(sys.argv) > 1 else 4e-3
-        dt_ = float(sys.argv[2]) if len(sys.argv) > 2 else 2e-3
-        rows = gc_vs_qsf(dt=dt_, control_dt=cdt, gc_labels=(("GC", None), ("GC_sep", GC_BANDWIDTH)))
-        print(markdown_tables(rows))
-        print()
-        print(format_table([dict(r, controller=r["variant"], **r["gc"]) for r in rows]))

@@ -19,7 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim, trajectories
-from jaxaero.thesis.ch3 import quick
 
 __all__ = ["OuterScenario", "stabilization", "tracking", "make_controller", "run", "metrics"]
 
@@ -44,67 +43,27 @@ class OuterScenario:
 
 def stabilization(p_L0=(1.0, 0.5, -0.6), setpoint=(0.0, 0.0, -0.3), t_final: Optional[float] = None):
     """Set-point stabilisation (Fig. 4.1, 4.4): from rest at ``p_L0`` to ``setpoint``."""
-    T = (3.0 if quick() else 15.0) if t_final is None else t_final
+    T = 15.0 if t_final is None else t_final
     x0 = jnp.zeros(16).at[0:3].set(jnp.asarray(p_L0, float))
     return OuterScenario("outer-loop stabilization", x0, trajectories.setpoint(setpoint), T)
 
 
 def tracking(t_final: Optional[float] = None):
     """The figure-8 (4.30) from rest at ``y_d(0)``."""
-    T = (3.0 if quick() else 32.0) if t_final is None else t_final
+    T = 32.0 if t_final is None else t_final
     x0 = jnp.zeros(16).at[0:3].set(trajectories.figure8_outer(0.0))
     return OuterScenario("outer-loop figure-8 (4.30)", x0, trajectories.figure8_outer, T)
 
 
 def make_controller(scn: OuterScenario, K=None, gains=None):
-    """The multi-rate outer QSF + PX4 cascade as one :class:`jaxaero.sim.Controller` at ``inner_dt``."""
-    from jaxaero.control import px4, qsf  # noqa: PLC0415
-    from jaxaero.models import rotations as rot  # noqa: PLC0415
-    from jaxaero.models import sls  # noqa: PLC0415
+    """The multi-rate outer QSF + PX4 cascade (:func:`jaxaero.control.outer_loop.outer_qsf_px4`) as one
+    :class:`jaxaero.sim.Controller` at ``inner_dt``."""
+    from jaxaero.control import outer_loop, qsf  # noqa: PLC0415
 
     p = scn.plant_params()
     K = qsf.sls_outer_lqr_gain() if K is None else K
-    outer = qsf.outer_loop_qsf(p, K)
-    chain = px4.QuadRotorChain()
-    every = int(round(scn.outer_dt / scn.inner_dt))
-    order = outer.ref_order
-    D = jnp.asarray(p.D)
-
-    def outer_force(t, y):
-        xo = sls.full_to_outer(y, p)
-        inf = outer.info(xo, trajectories.derivatives(scn.reference, t, order).astype(y.dtype))
-        return inf.u, inf.singular
-
-    def setpoint_of(F, y):
-        R = rot.euler_to_R(y[5:8])
-        vQ = sls.quad_velocity(y, p)
-        thrust_vec = F - R @ (D * (R.T @ vQ))          # (4.13): ubar R n3 = F - R D R^T v_Q
-        return px4.setpoint_from_force(-thrust_vec, scn.psi_d, chain)
-
-    holder = {}
-
-    def sp_fn(t, y):
-        return holder["sp"]
-
-    att = px4.px4_attitude_controller(sp_fn, gains=gains, chain=chain, dt=scn.inner_dt,
-                                      eta_slice=slice(5, 8), omega_slice=slice(13, 16))
-
-    def init(x0):
-        F0, _ = outer_force(0.0, x0)
-        return (att.init(x0), F0, jnp.array(0), jnp.array(False))
-
-    def update(t, y, state):
-        rs, F_hold, k, sing = state
-        F_new, sing_new = outer_force(t, y)
-        refresh = (k % every) == 0
-        F = jnp.where(refresh, F_new, F_hold)
-        sing = jnp.where(refresh, sing_new, sing)
-        holder["sp"] = setpoint_of(F, y)
-        u, rs, aux = att.update(t, y, rs)
-        aux = dict(aux, F=F, singular=sing | aux["singular"])
-        return u, (rs, F, k + 1, sing), aux
-
-    return sim.Controller(init=init, update=update)
+    return outer_loop.outer_qsf_px4(qsf.outer_loop_qsf(p, K), scn.reference, params=p, outer_dt=scn.outer_dt,
+                                    inner_dt=scn.inner_dt, psi_d=scn.psi_d, gains=gains)
 
 
 def plant(scn: OuterScenario):

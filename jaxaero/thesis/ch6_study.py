@@ -1,6 +1,6 @@
 """The Chapter 6 reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11) as one reproducible command.
 
-    python -m jaxaero.thesis.ch6_study --out docs/results/rl_study [--parts rewards fig8 table61 figures]
+    jaxaero reproduce ch6 --out docs/results/rl_study [--parts rewards fig8 table61 figures]
 
 Every part trains with the ``fast`` preset (600 iterations; all seeds of one setting in one vmapped
 program) and evaluates the final policies, pure in the parameters, with one vmapped program per
@@ -478,10 +478,9 @@ def figures_part(out: pathlib.Path) -> list:
     return written
 
 
-def main(argv=None) -> int:
+def configure(ap) -> None:
+    """Add this command's arguments to the parser ``ap``."""
     from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
-
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.ch6_study", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
     ap.add_argument("--iterations", type=int_at_least(1), default=None,
                     help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)")
@@ -499,7 +498,10 @@ def main(argv=None) -> int:
     ap.add_argument("--hover-n", type=int_at_least(1), default=ch6.HOVER_N,
                     help="thesis_rewards: hover-test states (100)")
     ap.add_argument("--seeds", type=int_at_least(1), default=len(REWARD_SEEDS), help="thesis_rewards: seeds 0..N-1 (6)")
-    args = ap.parse_args(argv)
+
+
+def run(args) -> int:
+    """Run the command with the parsed arguments ``args``."""
     if args.iterations is not None:
         OVERRIDES["num_iterations"] = args.iterations
     out = pathlib.Path(args.out)
@@ -532,7 +534,9 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from jaxaero.cli import run_reporting
+def main(argv=None) -> int:
+    """``jaxaero reproduce ch6`` with the command-line arguments ``argv``."""
 
-    raise SystemExit(run_reporting("python -m jaxaero.thesis.ch6_study", main))
+    ap = argparse.ArgumentParser(prog='jaxaero reproduce ch6', description=__doc__.splitlines()[0])
+    configure(ap)
+    return run(ap.parse_args(argv))

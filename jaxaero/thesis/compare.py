@@ -11,14 +11,13 @@
 
 Command line::
 
-    python -m jaxaero.thesis.compare iandi --n 1000
-    python -m jaxaero.thesis.compare rl --run RUN_DIR --n 1000 --scales 1,2,4
-    python -m jaxaero.thesis.compare rl --train-preset fast --n 1000     # trains a policy first
+    jaxaero reproduce compare iandi --n 1000
+    jaxaero reproduce compare rl --run RUN_DIR --n 1000 --scales 1,2,4
+    jaxaero reproduce compare rl --train-preset fast --n 1000     # trains a policy first
 """
 
 from __future__ import annotations
 
-from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -124,12 +123,8 @@ def plot_cdfs(groups: dict, metric: str, ax=None, logx: bool = True):
     return ax
 
 
-def main(argv=None) -> int:
-    import argparse  # noqa: PLC0415
-    import json  # noqa: PLC0415
-    import pathlib  # noqa: PLC0415
-
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.compare")
+def configure(ap) -> None:
+    """Add this command's arguments to the parser ``ap``."""
     sub = ap.add_subparsers(dest="cmd", required=True)
     a1 = sub.add_parser("iandi", help="I&I over random planes")
     a1.add_argument("--n", type=int, default=1000)
@@ -142,7 +137,12 @@ def main(argv=None) -> int:
     a2.add_argument("--n", type=int, default=1000)
     a2.add_argument("--scales", default="1,2,4")
     a2.add_argument("--out", default=None)
-    a = ap.parse_args(argv)
+
+
+def run(a) -> int:
+    """Run the command with the parsed arguments ``a``."""
+    import json  # noqa: PLC0415
+    import pathlib  # noqa: PLC0415
 
     def dump(obj):
         txt = json.dumps(obj, indent=1)
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
         dump({k: v for k, v in r.items() if k != "raw"})
     else:
         if (a.run is None) == (a.train_preset is None):
-            ap.error("give exactly one of --run and --train-preset")
+            raise ValueError("give exactly one of --run and --train-preset")
         info = {}
         if a.run is not None:
             from jaxaero.rl import load_policy  # noqa: PLC0415
@@ -175,7 +175,10 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from jaxaero.cli import run_reporting
+def main(argv=None) -> int:
+    """``jaxaero reproduce compare`` with the command-line arguments ``argv``."""
+    import argparse  # noqa: PLC0415
 
-    raise SystemExit(run_reporting("python -m jaxaero.thesis.compare", main))
+    ap = argparse.ArgumentParser(prog='jaxaero reproduce compare', description=__doc__.splitlines()[0])
+    configure(ap)
+    return run(ap.parse_args(argv))

@@ -13,14 +13,14 @@ controller is one compiled closed loop, the same code for both backends.
 Exactness: the continuous closed loop of QSF_1 (the law evaluated in every RK4 stage, no zero-order
 hold) is compared with the LTI prediction ``expm((A_c - B_c K) t) z~(0)`` on the first ``--lti-t`` seconds
 of the same figure-8 (:func:`jaxaero.thesis.ch3.lti_check`; a third compile, skipped with
-``JAXAERO_QUICK=1`` or ``--lti-t 0``).
+``--quick`` or ``--lti-t 0``).
 
 ``--backend`` (default ``auto``: ``c`` where a C compiler exists, else ``xla``): with ``c`` each
 controller's control period (reference derivatives, QSF, integral state, RK4 steps) is C generated from
 its own trace (``sim.simulate(backend="c")``, :mod:`jaxaero.codegen`), one program per controller and
 about 5-10 s of code generation each instead of XLA's large compiles; the exactness check then
 evaluates the compiled QSF (``TrackingQSF.compiled()``) in every RK4 stage. Both backends give the
-same trajectories to rounding (``tests/control/test_qsf_codegen.py``).
+same trajectories to rounding (tested).
 
 Writes ``demo.png`` (load path, errors and inputs) and ``summary.md`` (structure found, peak /
 steady-state / RMS errors per controller, the exactness line, timings) into ``--out``, both atomically.
@@ -29,27 +29,32 @@ steady-state / RMS errors per controller, the exactness line, timings) into ``--
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import time
 
-#: controller name -> (design with drag, integral action)
-CONTROLLERS = {"QSF_0": (True, True), "QSF_1": (True, False), "QSF_2": (False, False)}
+from jaxaero import io
+from jaxaero.thesis.constants import variant_flags
+
+#: the Section 3.2 variants the demo flies
+CONTROLLERS = ("QSF_0", "QSF_1", "QSF_2")
 _LABELS = {"QSF_0": "QSF_0 (integral + drag)", "QSF_1": "QSF_1 (drag)", "QSF_2": "QSF_2 (drag-free design)"}
 _PLANT_DT = 1e-3
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2")
+    p = sub.add_parser("demo", help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2",
+                       description=__doc__.split("\n\n")[0], epilog="example: jaxaero demo --out out/demo  (or --quick: 4 s, no exactness check)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
-    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 40, 4 with JAXAERO_QUICK=1)")
+    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 40, 4 with --quick)")
     p.add_argument("--control-dt", type=float, default=0.01,
                    help="QSF period [s], a multiple of the 1 ms RK4 step (default 0.01)")
     p.add_argument("--lti-t", type=float, default=None,
-                   help="horizon [s] of the exactness check (default 2, 0 = skip; skipped with JAXAERO_QUICK=1)")
+                   help="horizon [s] of the exactness check (default 2, 0 = skip; skipped with --quick)")
     p.add_argument("--backend", default="auto", choices=("auto", "xla", "c"),
                    help="how the closed loops run: XLA, or generated C (jaxaero.codegen); auto = C if a "
                         "C compiler is found")
+    p.add_argument("--quick", action="store_true", help="a 4 s smoke run without the exactness check")
     p.set_defaults(func=main)
 
 
@@ -76,14 +81,13 @@ def _validate(T, control_dt, lti_t):
 
 
 def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.01, progress=print,
-             lti_t: float | None = None, backend: str = "auto") -> dict:
+             lti_t: float | None = None, backend: str = "auto", quick: bool = False) -> dict:
     """Run the demo, write ``summary.md`` and ``demo.png`` into ``out_dir``.
 
     Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
     """
     from jaxaero.thesis import ch3  # noqa: PLC0415  (no jax import at module level)
 
-    quick = ch3.quick()
     T = (4.0 if quick else 40.0) if t_final is None else t_final
     lti_t = (0.0 if quick else 2.0) if lti_t is None else lti_t
     _validate(T, control_dt, lti_t)
@@ -122,7 +126,8 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
     same = str(base2.structure) == str(base.structure)
 
     trajs = {}
-    for n, (drag, _) in CONTROLLERS.items():
+    for n in CONTROLLERS:
+        _, drag = variant_flags(n)
         what = "generating C for" if backend == "c" else "compiling"
         progress(f"{what} {n} and running it ({T:g} s figure-8, QSF at {1 / control_dt:g} Hz with zero-order "
                  f"hold, RK4 at {1 / _PLANT_DT:g} Hz) ...")
@@ -152,12 +157,12 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
         rows.append([_LABELS[n]] + [f"{v:.3g}" for v in m["peak"]] + [f"{v:.3g}" for v in m["steady"]]
                     + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags])
     if lti_err is None:
-        exact = ("Exactness check skipped (JAXAERO_QUICK=1 or --lti-t 0); `python -m jaxaero.thesis.ch3 lti 10` "
+        exact = ("Exactness check skipped (--quick or --lti-t 0); `jaxaero reproduce ch3-lti` "
                  "runs it over 10 s.")
     else:
         exact = (f"Exactness: continuous closed loop of QSF_1 (law evaluated in every RK4 stage, 1 ms) on the "
                  f"figure-8, max |z~(t) - expm((A_c - B_c K) t) z~(0)| over 0..{lti_t:g} s = **{lti_err:.2g}** "
-                 f"(issue 3 asks <= 1e-6).")
+                 f"(target <= 1e-6).")
     s = scn.t_final
     md = [f"# jaxaero demo: {scn.name} (3.52), full 16-state SLS with rotor drag (Table 3.1)", "",
           "Structure found by the QSFA (design model with drag"
@@ -174,9 +179,7 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
           "Timings (wall, this machine): " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "summary.md.tmp"
-    tmp.write_text("\n".join(md) + "\n")
-    os.replace(tmp, out / "summary.md")
+    io.write_text(out / "summary.md", "\n".join(md) + "\n")
 
     import matplotlib  # noqa: PLC0415
 
@@ -210,9 +213,7 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
         a.grid(alpha=0.3)
     fig.suptitle("Full SLS with rotor drag, figure-8 (3.52): QSF_0 and QSF_1 converge, QSF_2 (drag-free design) does not")
     fig.tight_layout()
-    tmpf = out / "demo.tmp.png"
-    fig.savefig(tmpf, dpi=110)
-    os.replace(tmpf, out / "demo.png")
+    io.save_figure(fig, out / "demo.png", dpi=110)
     plt.close(fig)
     progress((out / "summary.md").read_text())
     progress(f"wrote {out / 'demo.png'} and {out / 'summary.md'}")
@@ -220,5 +221,5 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
 
 
 def main(args: argparse.Namespace) -> int:
-    run_demo(args.out, args.t_final, args.control_dt, lti_t=args.lti_t, backend=args.backend)
+    run_demo(args.out, args.t_final, args.control_dt, lti_t=args.lti_t, backend=args.backend, quick=args.quick)
     return 0

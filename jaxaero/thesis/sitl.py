@@ -49,8 +49,8 @@ Choices the thesis leaves open, and why:
   (:func:`jaxaero.control.px4.px4_attitude_controller`) at 250 Hz; MJX RK4 at 2 ms; drag C_D =
   0.000175 and C_R = 1e-6 on in every scenario (Gazebo's rotors always have drag).
 
-Results: ``python -m jaxaero.thesis.sitl`` (:func:`run_all`, :func:`markdown_table`) and
-``python -m jaxaero.thesis.sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
+Results: ``jaxaero reproduce sitl`` (:func:`run_all`, :func:`markdown_table`) and
+``jaxaero reproduce sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
 tables and their discussion are in ``docs/results/sitl.md``.
 """
 
@@ -64,10 +64,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim
-from jaxaero._pytree import pytree_dataclass
+from jaxaero.thesis.constants import check_variant
 
-__all__ = ["SITLScenario", "SCENARIOS", "scenario", "make_plant", "PX4AttitudeGains", "px4_attitude_loop",
-           "two_rate", "full_qsf_controller", "outer_qsf_controller", "run", "run_full_batch", "metrics",
+__all__ = ["SITLScenario", "SCENARIOS", "scenario", "make_plant", "full_qsf_controller", "outer_qsf_controller", "run", "run_full_batch", "metrics",
            "hexarotor_push", "settling_time", "initial_state", "lumped_vs_per_rotor_drag",
            "drag_along_trajectory", "figure8_reference", "setpoint_reference", "P0_FEASIBLE", "P0_FAR"]
 
@@ -89,7 +88,7 @@ class SITLScenario:
     """One SITL experiment (data only).
 
     Attributes:
-      name, figure: identifiers; controller: ``"qsf0" | "qsf1" | "qsf2" | "outer"``.
+      name, figure: identifiers; controller: ``"QSF_0" | "QSF_1" | "QSF_2" | "outer"``.
       p0: (3,) initial load position [m] (everything else at rest, hanging load, level, yaw 0),
         or ``None`` to start on the reference.
       reference: ``"setpoint"`` (with ``y_d``) or ``"figure8"`` (3.52).
@@ -148,32 +147,32 @@ P0_FAR = (1.0, -1.0, -9.0)
 NOISE_STD = (0.01,) * 3 + (2.5e-3,) * 4 + (5e-3,) * 2 + (0.02,) * 3 + (0.01,) * 3 + (0.02,) * 2 + (0.0,) * 4
 
 SCENARIOS = {s.name: s for s in [
-    SITLScenario("stab_qsf0", "3.13-3.14", "qsf0", p0=P0_FEASIBLE),
-    SITLScenario("stab_qsf0_lqr", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, integral="lqr"),
-    SITLScenario("stab_qsf1", "3.13-3.14", "qsf1", p0=P0_FEASIBLE),
-    SITLScenario("stab_qsf0_far", "3.13-3.14", "qsf0", p0=P0_FAR),
-    SITLScenario("stab_qsf0_table31", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, drag_design="table_3_1"),
-    SITLScenario("wind_qsf0", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
-    SITLScenario("wind_qsf0_lqr", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
+    SITLScenario("stab_qsf0", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE),
+    SITLScenario("stab_qsf0_lqr", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="lqr"),
+    SITLScenario("stab_qsf1", "3.13-3.14", "QSF_1", p0=P0_FEASIBLE),
+    SITLScenario("stab_qsf0_far", "3.13-3.14", "QSF_0", p0=P0_FAR),
+    SITLScenario("stab_qsf0_table31", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, drag_design="table_3_1"),
+    SITLScenario("wind_qsf0", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
+    SITLScenario("wind_qsf0_lqr", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
                  integral="lqr"),
-    SITLScenario("wind_qsf1", "3.15", "qsf1", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
-    SITLScenario("fig8_qsf0", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0),
-    SITLScenario("fig8_qsf0_lqr", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+    SITLScenario("wind_qsf1", "3.15", "QSF_1", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
+    SITLScenario("fig8_qsf0", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0),
+    SITLScenario("fig8_qsf0_lqr", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
                  integral="lqr"),
-    SITLScenario("fig8_qsf0_table31", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+    SITLScenario("fig8_qsf0_table31", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
                  drag_design="table_3_1"),
-    SITLScenario("fig8_qsf2", "3.19", "qsf2", p0=None, reference="figure8", t_final=32.0),
+    SITLScenario("fig8_qsf2", "3.19", "QSF_2", p0=None, reference="figure8", t_final=32.0),
     # robustness (issue 7): the integrator preset, state noise and input delay, all with the thesis gains
-    SITLScenario("stab_qsf0_preset", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, integral="preset"),
-    SITLScenario("wind_qsf0_preset", "3.15", "qsf0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
+    SITLScenario("stab_qsf0_preset", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="preset"),
+    SITLScenario("wind_qsf0_preset", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
                  integral="preset"),
-    SITLScenario("stab_qsf0_noise", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, noise_std=NOISE_STD),
-    SITLScenario("fig8_qsf0_noise", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+    SITLScenario("stab_qsf0_noise", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, noise_std=NOISE_STD),
+    SITLScenario("fig8_qsf0_noise", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
                  noise_std=NOISE_STD),
-    SITLScenario("stab_qsf0_delay1", "3.13-3.14", "qsf0", p0=P0_FEASIBLE, delay_steps=1),
-    SITLScenario("fig8_qsf0_delay1", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+    SITLScenario("stab_qsf0_delay1", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, delay_steps=1),
+    SITLScenario("fig8_qsf0_delay1", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
                  delay_steps=1),
-    SITLScenario("fig8_qsf0_delay2", "3.16-3.18", "qsf0", p0=None, reference="figure8", t_final=32.0,
+    SITLScenario("fig8_qsf0_delay2", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
                  delay_steps=2),
     SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
     SITLScenario("outer_stab_q1", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0), outer_q12=1.0),
@@ -195,90 +194,6 @@ def make_plant(scn: SITLScenario):
 
     return P.MJXSLSPlant(P.SLSBodyParams.gazebo(), rotors.RotorParams.iris(C_D=scn.C_D, C_R=scn.C_R),
                          actuation="px4", wind=jnp.asarray(scn.wind, float), dt=scn.plant_dt)
-
-
-# ----------------------------------------------------------------------------------------------
-# PX4-style attitude loop and two-rate composition
-
-
-@pytree_dataclass
-class PX4AttitudeGains:
-    """Gains of a PX4 ``mc_att_control``/``mc_rate_control``-style cascade (PX4 defaults).
-
-    Attitude: ``omega_sp = att_P * e_q`` (quaternion error, clipped to ``rate_max``); rates:
-    ``tau_tilde = rate_P e_w + rate_I int e_w - rate_D d omega/dt`` in PX4's normalised torque units,
-    scaled to N m by the (2.31) scaling ``S2..S4`` (so the gains mean what they mean in PX4).
-    """
-
-    att_P: Any = (6.5, 6.5, 2.8)
-    rate_P: Any = (0.15, 0.15, 0.2)
-    rate_I: Any = (0.2, 0.2, 0.1)
-    rate_D: Any = (0.003, 0.003, 0.0)
-    rate_max: Any = (3.84, 3.84, 3.49)      # 220, 220, 200 deg/s
-    int_lim: Any = (0.3, 0.3, 0.3)
-
-
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def px4_attitude_loop(gains: PX4AttitudeGains, S, dt: float):
-    """``(init, step)`` of the attitude+rate loop: ``step(eta, omega, eta_d, cstate) -> (tau (3,), cstate)``.
-
-    ``S`` (3,): torque scaling (2.31) [N m per normalised unit]; ``dt`` its period [s].
-    """
-    from jaxaero.models import rotations as rot  # noqa: PLC0415
-    from jaxaero.models.mjx.statemap import R_to_quat  # noqa: PLC0415
-
-    # tuple-valued fields are pytree nodes, not leaves: convert each field to one array
-    g = {f.name: jnp.asarray(getattr(gains, f.name)) for f in dataclasses.fields(gains)}
-
-    def init(dtype):
-        return (jnp.zeros(3, dtype), jnp.zeros(3, dtype))          # rate integral, previous omega
-
-    def step(eta, omega, eta_d, cs):
-        integ, w_prev = cs
-        q = R_to_quat(rot.euler_to_R(eta))
-        qd = R_to_quat(rot.euler_to_R(eta_d))
-        qe = _quat_mul(q * jnp.array([1.0, -1.0, -1.0, -1.0]), qd)
-        e = 2.0 * jnp.where(qe[0] < 0, -1.0, 1.0) * qe[1:]
-        w_sp = jnp.clip(g["att_P"] * e, -g["rate_max"], g["rate_max"])
-        ew = w_sp - omega
-        integ = jnp.clip(integ + g["rate_I"] * ew * dt, -g["int_lim"], g["int_lim"])
-        tau_n = g["rate_P"] * ew + integ - g["rate_D"] * (omega - w_prev) / dt
-        return jnp.asarray(S) * tau_n, (integ, omega)
-
-    return init, step
-
-
-def two_rate(outer_update: Callable, outer_init: Callable, inner_update: Callable, inner_init: Callable,
-             n_inner: int) -> sim.Controller:
-    """Compose an outer loop (every ``n_inner`` calls, zero-order hold) and an inner loop (every call).
-
-    ``outer_update(t, y, ocs) -> (setpoint, ocs, aux)``; ``inner_update(t, y, setpoint, ics) -> (u, ics)``.
-    Run with ``simulate(control_dt = inner period)``.
-    """
-
-    def init(x0):
-        ocs = outer_init(x0)
-        sp, _, aux = outer_update(0.0, x0, ocs)
-        return (jnp.array(0), ocs, sp, aux, inner_init(x0))
-
-    def update(t, y, cs):
-        k, ocs, sp, aux, ics = cs
-
-        def do_outer(_):
-            sp2, ocs2, aux2 = outer_update(t, y, ocs)
-            return sp2, ocs2, aux2
-
-        sp, ocs, aux = jax.lax.cond(k % n_inner == 0, do_outer, lambda _: (sp, ocs, aux), None)
-        u, ics = inner_update(t, y, sp, ics)
-        return u, (k + 1, ocs, sp, aux, ics), aux
-
-    return sim.Controller(init, update)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,11 +261,10 @@ def full_qsf_controller(variant: str, reference: Callable, control_dt: float, pa
     """
     from jaxaero.control import qsf  # noqa: PLC0415
 
-    if variant not in ("qsf0", "qsf1", "qsf2"):
-        raise ValueError(f"variant = {variant!r} is invalid: must be 'qsf0', 'qsf1' or 'qsf2'")
+    check_variant(variant)
     p = _design_params() if params is None else params
-    drag = variant != "qsf2"
-    Ks = jnp.array([2.0, 2.0, 0.5, 0.5]) if variant == "qsf0" else None
+    drag = variant != "QSF_2"
+    Ks = jnp.array(K_SIGMA_QSF0) if variant == "QSF_0" else None
     try:
         ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain(), Ks, drag=drag)
     except ValueError:
@@ -370,69 +284,27 @@ def full_qsf_controller(variant: str, reference: Callable, control_dt: float, pa
 
 
 def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: float, params=None,
-                         gains=None, attitude: str = "px4", K=None):
+                         gains=None, K=None):
     """Outer-loop QSF (4.24)-(4.29) at ``outer_dt`` + PX4 attitude loop at ``inner_dt``, on the MJX state.
 
-    The outer QSF sees the 10-state ``full_to_outer(to_analytic(y))`` and returns the force ``F``;
-    :func:`jaxaero.models.sls.attitude_thrust_from_force` turns it into ``(phi_d, theta_d, u_bar)`` with
-    ``psi_d = 0`` (held between outer updates); the attitude loop tracks ``eta_d``. ``attitude``:
-    ``"px4"`` (default: :func:`jaxaero.control.px4.px4_attitude_controller`, PX4 v1.13 mc_att_control +
-    mc_rate_control with its allocator, ``gains`` a :class:`jaxaero.control.px4.PX4Gains`) or
-    ``"simple"`` (:func:`px4_attitude_loop`, ``gains`` a :class:`PX4AttitudeGains`). Design model:
+    :func:`jaxaero.control.outer_loop.outer_qsf_px4` with ``measure = plant.to_analytic``: the outer QSF
+    sees ``full_to_outer(to_analytic(y))`` and returns the force ``F``, which (4.13) solved for the
+    attitude (``thrust="implicit"``, ``psi_d = 0``) turns into an attitude set point held between outer
+    updates; the PX4 v1.13 mc_att_control + mc_rate_control loop (``gains`` a
+    :class:`jaxaero.control.px4.PX4Gains`) with the plant's rotor chain tracks it. Design model:
     :func:`_design_params` (``params`` overrides). ``K``: the outer LQR gain (default
-    :func:`jaxaero.control.qsf.sls_outer_lqr_gain`, Section 4.3.3).
+    :func:`jaxaero.control.qsf.sls_outer_lqr_gain`, Section 4.3.3). Returns ``(outer QSF, controller)``.
     """
-    from jaxaero.control import px4, qsf  # noqa: PLC0415
-    from jaxaero.models import sls  # noqa: PLC0415
-    from jaxaero.models.mjx.plant import px4_scaling  # noqa: PLC0415
+    from jaxaero.control import outer_loop, px4, qsf  # noqa: PLC0415
 
-    if attitude not in ("px4", "simple"):
-        raise ValueError(f"attitude = {attitude!r} is invalid: must be 'px4' or 'simple'")
     p = _design_params() if params is None else params
     K = qsf.sls_outer_lqr_gain() if K is None else K
     oq = qsf.outer_loop_qsf(p, K)
     ref3 = lambda t: reference(t)[:3]  # noqa: E731
-    oc = oq.controller(ref3, outer_dt, state_map=lambda xa: sls.full_to_outer(xa, p))
-    n_inner = int(round(outer_dt / inner_dt))
-
-    def outer_update(t, y, ocs):
-        xa, _ = plant.to_analytic(y)
-        F, ocs, aux = oc.update(t, xa, ocs)
-        vQ = sls.quad_velocity(xa, p)
-        phi, theta, ub = sls.attitude_thrust_from_force(F, 0.0, vQ, p)
-        return jnp.stack([ub, phi, theta, jnp.zeros_like(phi)]), ocs, aux
-
-    def outer_init(x0):
-        return oc.init(plant.to_analytic(x0)[0])
-
-    if attitude == "simple":
-        S = px4_scaling(plant.rotors)[1:]
-        a_init, a_step = px4_attitude_loop(PX4AttitudeGains() if gains is None else gains, S, inner_dt)
-
-        def inner_update(t, y, sp, ics):
-            xa, _ = plant.to_analytic(y)
-            tau, ics = a_step(xa[5:8], xa[13:16], sp[1:4], ics)
-            return jnp.concatenate([sp[:1], tau]), ics
-
-        return oq, two_rate(outer_update, outer_init, inner_update, lambda x0: a_init(x0.dtype), n_inner)
-
     chain = px4.QuadRotorChain.from_rotor_params(plant.rotors)
-    pg = px4.PX4Gains() if gains is None else gains
-
-    def cascade(sp):
-        spo = px4.euler_setpoint(sp[1:4], sp[0] / chain.scaling()[0])
-        return px4.px4_attitude_controller(lambda tt, yy: spo, gains=pg, chain=chain, dt=inner_dt,
-                                           eta_slice=slice(5, 8), omega_slice=slice(13, 16))
-
-    def inner_update(t, y, sp, ics):
-        xa, _ = plant.to_analytic(y)
-        u, ics, _ = cascade(sp).update(t, xa, ics)
-        return u, ics
-
-    def inner_init(x0):
-        return cascade(jnp.zeros(4, x0.dtype)).init(plant.to_analytic(x0)[0])
-
-    return oq, two_rate(outer_update, outer_init, inner_update, inner_init, n_inner)
+    ctrl = outer_loop.outer_qsf_px4(oq, ref3, params=p, outer_dt=outer_dt, inner_dt=inner_dt, gains=gains,
+                                    chain=chain, thrust="implicit", measure=lambda y: plant.to_analytic(y)[0])
+    return oq, ctrl
 
 
 # ----------------------------------------------------------------------------------------------
@@ -482,7 +354,7 @@ def run(scn: SITLScenario, key=None):
     return traj, xa, dict(plant=plant, reference=ref, controller=ctrl_obj)
 
 
-K_SIGMA_QSF0 = (2.0, 2.0, 0.5, 0.5)
+from jaxaero.thesis.constants import K_SIGMA_STAB as K_SIGMA_QSF0  # noqa: E402
 
 
 def _chain_closed_loop(k, ks):
@@ -563,9 +435,9 @@ def run_full_batch(scns, key=None):
     from jaxaero.trajectories import figure8_sls  # noqa: PLC0415
 
     s0 = scns[0]
-    design = s0.controller != "qsf2"
+    design = s0.controller != "QSF_2"
     for s in scns:
-        if s.controller not in ("qsf0", "qsf1", "qsf2") or (s.controller != "qsf2") != design:
+        if s.controller not in ("QSF_0", "QSF_1", "QSF_2") or (s.controller != "QSF_2") != design:
             raise ValueError(f"scenario {s.name!r}: a batch needs one design model (QSF_0/QSF_1 or QSF_2)")
         if (s.t_final, s.plant_dt, s.outer_dt, s.C_D, s.C_R, s.drag_design) != \
                 (s0.t_final, s0.plant_dt, s0.outer_dt, s0.C_D, s0.C_R, s0.drag_design):
@@ -583,13 +455,13 @@ def run_full_batch(scns, key=None):
     X0 = jnp.stack([initial_state(s, plant) for s in scns])
 
     def gains(s):
-        if s.controller == "qsf0" and s.integral == "lqr":
+        if s.controller == "QSF_0" and s.integral == "lqr":
             return K_lqr, Ks_lqr
-        return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "qsf0" else (0.0,) * 4, float)
+        return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "QSF_0" else (0.0,) * 4, float)
 
     def sigma0(s):
         # preset from the initial position error at rest (z~(0) = [e(0), 0, ...]; see integral_preset_ratios)
-        if s.controller != "qsf0" or s.integral != "preset" or s.p0 is None:
+        if s.controller != "QSF_0" or s.integral != "preset" or s.p0 is None:
             return np.zeros(4)
         e0 = np.concatenate([np.asarray(s.p0, float) - np.asarray(s.y_d[:3], float), [0.0]])
         return P_preset * e0
@@ -1085,26 +957,3 @@ def compact_runs(src: str, dst: str, hz: float = 10.0):
             v = v[::step]
         out[k] = v.astype(np.float32) if v.dtype.kind == "f" else v
     np.savez_compressed(dst, **out)
-
-
-if __name__ == "__main__":  # python -m jaxaero.thesis.sitl [--robustness] [save.npz [compact.npz]]
-    import sys
-
-    jax.config.update("jax_enable_x64", True)
-    if "--diagnostic" in sys.argv:
-        noise_delay_diagnostic()
-        sys.exit(0)
-    if "--lti" in sys.argv:
-        lti_checks()
-        sys.exit(0)
-    if "--robustness" in sys.argv:
-        args = [a for a in sys.argv[1:] if a != "--robustness"]
-        res = run_robustness(save=args[0] if args else None)
-        print(robustness_table(res))
-        if len(args) > 1:
-            compact_runs(args[0], args[1])
-        sys.exit(0)
-    res = run_all(save=sys.argv[1] if len(sys.argv) > 1 else None)
-    print(markdown_table(res))
-    if len(sys.argv) > 2:
-        compact_runs(sys.argv[1], sys.argv[2])

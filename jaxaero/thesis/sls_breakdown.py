@@ -44,11 +44,8 @@ def sls_features(samples: Mapping[str, np.ndarray], params=None) -> dict:
 
 
 
-def main(argv=None) -> int:
-    import argparse  # noqa: PLC0415
-    import json  # noqa: PLC0415
-
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.sls_breakdown", description=__doc__.splitlines()[0])
+def configure(ap) -> None:
+    """Add this command's arguments to the parser ``ap``."""
     ap.add_argument("dir", help="a run_study output directory (DIR/<kind>/chunk_*.npz)")
     ap.add_argument("--kinds", default=None, help="comma-separated (default: every DIR/<kind> with chunks)")
     ap.add_argument("--out", default=None, help="where to write (default: DIR)")
@@ -61,7 +58,11 @@ def main(argv=None) -> int:
     ap.add_argument("--pair", default="load,drag", help="two features for the 2-D rate grid ('' for none)")
     ap.add_argument("--exclude", default="|f_e|,|tau_e|,|p_L0|,|f_e_xy|,load",
                     help="features left out of the logistic fit (collinear with the components)")
-    a = ap.parse_args(argv)
+
+
+def run(a) -> int:
+    """Run the command with the parsed arguments ``a``."""
+    import json  # noqa: PLC0415
     d = pathlib.Path(a.dir)
     out = pathlib.Path(a.out or d)
     out.mkdir(parents=True, exist_ok=True)
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
         (out / f"breakdown_{kind}.json").write_text(json.dumps(bd, indent=1))
         md.append(breakdown_markdown(bd, label=kind))
         print(md[-1], "\n")
-    (out / "breakdown.md").write_text(f"Divergence breakdown of {d} (`python -m jaxaero.thesis.sls_breakdown`, flag "
+    (out / "breakdown.md").write_text(f"Divergence breakdown of {d} (`jaxaero reproduce breakdown`, flag "
                                       f"{a.flag}, tree depth {a.depth})\n\n" + "\n\n".join(md) + "\n")
     if bds:
         feats = [k for k in a.plot_features.split(",") if k] or None
@@ -91,7 +92,10 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from jaxaero.cli import run_reporting
+def main(argv=None) -> int:
+    """``jaxaero reproduce breakdown`` with the command-line arguments ``argv``."""
+    import argparse  # noqa: PLC0415
 
-    raise SystemExit(run_reporting("python -m jaxaero.thesis.sls_breakdown", main))
+    ap = argparse.ArgumentParser(prog='jaxaero reproduce breakdown', description=__doc__.splitlines()[0])
+    configure(ap)
+    return run(ap.parse_args(argv))

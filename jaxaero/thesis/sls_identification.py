@@ -37,8 +37,8 @@ Checks independent of the optimiser (:func:`analyse`):
 
 Command line::
 
-    python -m jaxaero.thesis.sls_identification sweep --seeds 8 --out /tmp/h20/ident_sweep.json
-    python -m jaxaero.thesis.sls_identification observability --out /tmp/h20/ident_obs.json
+    jaxaero identify sweep --seeds 8 --out /tmp/h20/ident_sweep.json
+    jaxaero identify observability --out /tmp/h20/ident_obs.json
 
 Results: ``docs/results/studies.md`` section 4.
 """
@@ -51,6 +51,9 @@ from typing import NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxaero import trajectories as tr
+from jaxaero.thesis.sls_mc import nominal_params, perturbed_params
 
 __all__ = ["TRUTH", "EXCITATIONS", "PARAM_NAMES", "param_names", "truth_vector", "prior_vector", "unpack",
            "excitations", "simulate_records", "noise_scales", "add_noise", "residuals", "loss",
@@ -408,14 +411,72 @@ def observability(*, sets=None, t_final: float = 4.0, dt: float = 4e-3, state_le
     return {"param_names": names_p, "state_level": state_level, "input_level": input_level, "sets": out}
 
 
-def main(argv=None) -> int:
-    import argparse  # noqa: PLC0415
-    import json  # noqa: PLC0415
-    import pathlib  # noqa: PLC0415
+# ----------------------------------------------------------------------------------------------
+# mass and drag from one closed-loop record of the GC
 
-    ap = argparse.ArgumentParser(prog="python -m jaxaero.thesis.sls_identification", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    sw = sub.add_parser("sweep", help="joint identification over noise levels x seeds")
+
+def identify_params(ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60,
+                    method: str = "one_step", optimizer="lbfgs"):
+    """Identify ``m_Q``, ``m_L`` and the drag scale (multiplying Table 3.1's ``D, A, B``) from a recorded
+    full-state trajectory by gradient (:func:`jaxaero.studies.tuning.identify` on
+    ``sls.full_dynamics``; log-parameters, L-BFGS by default -- the split of the total mass between
+    quadrotor and load is weakly conditioned and Adam crawls along it). ``L``, ``m_C``, ``J`` are known.
+
+    Args:
+      ts (N,), xs (N, 16), us (N, 4): the record (inputs held between samples, e.g. a ``Trajectory``).
+      params: the prior model (default Table 3.1); its values are the initial guess.
+
+    Returns:
+      ``(estimates, history)``, ``estimates = {"m_Q": kg, "m_L": kg, "drag": scale}``.
+    """
+    from jaxaero.models import sls  # noqa: PLC0415
+    from jaxaero.studies import tuning  # noqa: PLC0415
+
+    p = nominal_params() if params is None else params
+
+    def f(th, x, u):
+        s = {"m_Q": jnp.exp(th["log_m_Q"]), "m_L": jnp.exp(th["log_m_L"]), "L": jnp.asarray(p.L),
+             "drag": jnp.exp(th["log_drag"])}
+        return sls.full_dynamics(x, u, perturbed_params(p, s), f_e, tau_e)
+
+    th0 = {"log_m_Q": jnp.log(jnp.asarray(p.m_Q, float)), "log_m_L": jnp.log(jnp.asarray(p.m_L, float)),
+           "log_drag": jnp.asarray(0.0)}
+    th, hist = tuning.identify(f, th0, ts, xs, us, method=method, steps=steps, optimizer=optimizer)
+    return {"m_Q": float(jnp.exp(th["log_m_Q"])), "m_L": float(jnp.exp(th["log_m_L"])),
+            "drag": float(jnp.exp(th["log_drag"]))}, hist
+
+
+
+def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0,
+                  steps: int = 40) -> dict:
+    """Record a GC figure-8 closed loop of a plant whose ``m_Q, m_L`` and drag scale are off Table 3.1
+    (default truth ``m_Q = 1.75 kg, m_L = 0.2 kg, drag x1.4``), optionally add Gaussian noise of
+    ``noise_std`` (relative to each state's std) to the recorded states, and identify them by gradient
+    (:func:`identify_params`). Returns ``dict(truth, prior, estimate, rel_error, loss)``."""
+    from jaxaero import sim  # noqa: PLC0415
+    from jaxaero.control import geometric as G  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+    from jaxaero.thesis import ch3_gc  # noqa: PLC0415
+
+    p = nominal_params()
+    truth = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4} if truth is None else dict(truth)
+    pt = perturbed_params(p, {"m_Q": jnp.asarray(truth["m_Q"]), "m_L": jnp.asarray(truth["m_L"]),
+                              "L": jnp.asarray(p.L), "drag": jnp.asarray(truth["drag"])})
+    ctrl = G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), tr.figure8_sls)
+    x0 = jnp.zeros(16).at[0:3].set(tr.figure8_sls(0.0)[:3] + jnp.array([0.5, -0.5, 0.3]))
+    tj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, t_final, dt))()
+    xs = tj.x
+    if noise_std > 0:
+        xs = xs + noise_std * jnp.std(xs, axis=0) * jax.random.normal(jax.random.PRNGKey(seed), xs.shape)
+    est, hist = identify_params(tj.t, xs, tj.u, params=p, steps=steps)
+    prior = {"m_Q": float(p.m_Q), "m_L": float(p.m_L), "drag": 1.0}
+    return {"truth": truth, "prior": prior, "estimate": est, "noise_std": noise_std, "diverged": bool(tj.diverged),
+            "rel_error": {k: est[k] / truth[k] - 1 for k in truth}, "loss_first": float(hist[0]),
+            "loss_last": float(hist[-1])}
+
+
+def configure_sweep(sw) -> None:
+    """The arguments of ``jaxaero identify sweep``."""
     sw.add_argument("--seeds", type=int, default=8)
     sw.add_argument("--state-levels", default="0,0.01")
     sw.add_argument("--input-levels", default="0,0.01,0.05")
@@ -424,11 +485,32 @@ def main(argv=None) -> int:
     sw.add_argument("--dt", type=float, default=4e-3)
     sw.add_argument("--steps", type=int, default=80)
     sw.add_argument("--out", default=None)
-    ob = sub.add_parser("observability", help="Gauss-Newton conditioning per record and jointly")
+    sw.set_defaults(cmd="sweep")
+
+
+def configure_observability(ob) -> None:
+    """The arguments of ``jaxaero identify observability``."""
     ob.add_argument("--t-final", type=float, default=4.0)
     ob.add_argument("--dt", type=float, default=4e-3)
     ob.add_argument("--out", default=None)
-    a = ap.parse_args(argv)
+    ob.set_defaults(cmd="observability")
+
+
+def configure(ap) -> None:
+    """Add the ``sweep`` and ``observability`` commands to the parser ``ap``."""
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    configure_sweep(sub.add_parser("sweep", help="joint identification over noise levels x seeds"))
+    configure_observability(sub.add_parser("observability", help="Gauss-Newton conditioning per record and jointly"))
+
+
+def run(a) -> int:
+    """Run ``sweep`` or ``observability`` with the parsed arguments ``a``; print the JSON result and, with
+    ``--out``, write it there atomically."""
+    import json  # noqa: PLC0415
+    import pathlib  # noqa: PLC0415
+
+    from jaxaero import io  # noqa: PLC0415
+
     jax.config.update("jax_enable_x64", True)
     fl = lambda s: tuple(float(v) for v in s.split(","))  # noqa: E731
     if a.cmd == "sweep":
@@ -438,16 +520,17 @@ def main(argv=None) -> int:
         res = observability(t_final=a.t_final, dt=a.dt)
     txt = json.dumps(res, indent=1, default=lambda o: np.asarray(o).tolist())
     if a.out:
-        from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
-
         pathlib.Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(a.out, txt)          # an interrupted write never leaves a truncated result
+        io.write_text(a.out, txt + "\n")
     else:
         print(txt)
     return 0
 
 
-if __name__ == "__main__":
-    from jaxaero.cli import run_reporting
+def main(argv=None) -> int:
+    """``jaxaero identify`` with the command-line arguments ``argv``."""
+    import argparse  # noqa: PLC0415
 
-    raise SystemExit(run_reporting("python -m jaxaero.thesis.sls_identification", main))
+    ap = argparse.ArgumentParser(prog='jaxaero identify', description=__doc__.splitlines()[0])
+    configure(ap)
+    return run(ap.parse_args(argv))

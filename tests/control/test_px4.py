@@ -280,8 +280,10 @@ def test_zero_force_setpoint_is_level_and_keeps_the_cascade_finite():
 
 
 def test_controller_period_must_be_positive():
-    with pytest.raises(ValueError, match="px4_attitude_controller.dt"):
+    with pytest.raises(ValueError, match="attitude_loop.dt"):
         px4.px4_attitude_controller(_setpoint([0, 0, 0], QP.m * QP.g), dt=0.0)
+    with pytest.raises(ValueError, match="attitude_loop.dt"):
+        px4.attitude_loop(dt=-0.004)
 
 
 def test_non_finite_rate_sample_does_not_poison_the_integrator():

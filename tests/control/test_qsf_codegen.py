@@ -147,7 +147,7 @@ def test_qsf_closed_loop_in_c_equals_xla():
     from jaxaero import sim
 
     scn = ch3.tracking(False, t_final=0.5)
-    q = ch3.make_qsf(scn, "QSF0")
+    q = ch3.make_qsf(scn, "QSF_0")
     f = ch3.plant(scn)
     x0 = jnp.asarray(scn.x0)
 

@@ -287,39 +287,6 @@ def test_hexarotor_contact_force_matches_commanded_push():
 # SITL building blocks (pure JAX)
 
 
-def test_px4_attitude_loop_gain_and_sign():
-    from jaxaero.thesis import sitl
-
-    S3 = jnp.array([1.8383, 1.8383, 0.9546])
-    init, step = sitl.px4_attitude_loop(sitl.PX4AttitudeGains(), S3, 0.004)
-    tau, cs = step(jnp.zeros(3), jnp.zeros(3), jnp.array([0.1, 0.0, 0.0]), init(jnp.float64))
-    # quaternion error 2 sin(0.05) ~ 0.09996 rad -> rate setpoint 6.5 x that; torque = S (P e + I e dt)
-    e = 2 * np.sin(0.05) * 6.5
-    np.testing.assert_allclose(tau, [1.8383 * (0.15 * e + 0.2 * e * 0.004), 0.0, 0.0], rtol=1e-9)
-    # rate limit: a huge yaw error saturates the yaw-rate setpoint at 200 deg/s
-    tau, _ = step(jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, 3.0]), init(jnp.float64))
-    np.testing.assert_allclose(tau[2], 0.9546 * (0.2 * 3.49 + 0.1 * 3.49 * 0.004), rtol=1e-9)
-
-
-def test_two_rate_holds_outer_output():
-    from jaxaero.thesis import sitl
-
-
-    def outer_update(t, y, ocs):
-        return jnp.stack([t]), ocs + 1, ocs
-
-    def inner_update(t, y, sp, ics):
-        return jnp.concatenate([sp, jnp.stack([t])]), ics
-
-    c = sitl.two_rate(outer_update, lambda x0: jnp.array(0), inner_update, lambda x0: (), 5)
-    tr = sim.simulate(lambda t, x, u: jnp.zeros(1), c, jnp.zeros(1), 0.2, 0.004, control_dt=0.004)
-    t = np.asarray(tr.t)
-    held = np.asarray(tr.u[:, 0])
-    # the outer output is refreshed every 5th inner call (50 Hz vs 250 Hz) and held in between
-    np.testing.assert_allclose(held, t - np.mod(np.round(t / 0.004), 5) * 0.004, atol=1e-12)
-    np.testing.assert_allclose(tr.u[:, 1], t, atol=1e-12)
-
-
 def test_sitl_figure8_start_is_on_the_reference():
     """The figure-8 runs start on y_d(0) with the reference velocity y_d'(0) (level, load hanging)."""
     from jaxaero.thesis import sitl

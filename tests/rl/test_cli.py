@@ -204,7 +204,7 @@ def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("jaxaero eval: error:") and "not a jaxaero run directory" in err and "\n" not in err
-    # the module scripts share it: `python -m jaxaero.thesis.ch6_study --chunk 0` stops in argparse, and a
+    # the module scripts share it: `jaxaero reproduce ch6 --chunk 0` stops in argparse, and a
     # library check raised inside a script's main is one line, status 2
     import pytest as _pytest
 

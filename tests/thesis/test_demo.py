@@ -27,7 +27,7 @@ def test_demo_cli_parses():
 
 
 def test_demo_quick_figure8(tmp_path):
-    """JAXAERO_QUICK=1 (conftest): 4 s of the figure-8, one closed loop per controller, no exactness
+    """--quick: 4 s of the figure-8, one closed loop per controller, no exactness
     compile, with the default backend (generated C where a compiler exists, as on CI; XLA otherwise:
     the demo's code is the same for both, only ``sim.simulate``'s backend differs, and that is tested
     against XLA in tests/control/test_qsf_codegen.py). Outputs written atomically; QSF_2 (drag-free
@@ -35,7 +35,7 @@ def test_demo_quick_figure8(tmp_path):
     from jaxaero import codegen
 
     backend = "c" if codegen.compiler_available() else "xla"
-    res = demo.run_demo(str(tmp_path), progress=lambda *_: None)
+    res = demo.run_demo(str(tmp_path), progress=lambda *_: None, quick=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.png", "summary.md"]
     md = (tmp_path / "summary.md").read_text()
     for s in ("QSF_0", "QSF_1", "QSF_2", "r<0>", "Exactness check skipped", "Timings", f"Backend: {backend}"):

@@ -199,11 +199,11 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
     assert tj2.x.shape == tj.x.shape and not bool(tj2.diverged)
     np.testing.assert_allclose(np.asarray(tj2.x), np.asarray(tj.x), atol=1e-10)
     np.testing.assert_allclose(np.asarray(tj2.u), np.asarray(tj.u), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(tj2.aux["F"]), np.asarray(tj.aux["F"]), atol=1e-9)
-    # the study's cost is the outer tuning's cost on F = aux["F"]
+    np.testing.assert_allclose(np.asarray(tj2.aux["setpoint"]), np.asarray(tj.aux["setpoint"]), atol=1e-9)
+    # the study's cost is the outer tuning's cost on F = aux["setpoint"]
     c = S.outer_full_cost(1e-3)(sc, tj2, s)
     e2 = np.sum((np.asarray(tj.x[:, 0:3])) ** 2, axis=1).mean()
-    dF = np.asarray(tj.aux["F"]) - S.hover_force_nominal()
+    dF = np.asarray(tj.aux["setpoint"]) - S.hover_force_nominal()
     np.testing.assert_allclose(float(c), e2 + 1e-3 * np.sum(dF ** 2, axis=1).mean(), rtol=1e-12)
 
 

@@ -36,42 +36,9 @@ SLS_NV = 8
 SING_TOL = 1e-6
 
 
-def quat_to_R(quat):
-    """Rotation matrix (3, 3) of a unit quaternion ``[w, x, y, z]`` (MuJoCo's convention, body -> world).
-
-    The quaternion is normalised first (MJX keeps it unit up to round-off).
-    """
-    n = jnp.sqrt(jnp.sum(quat ** 2))
-    w, x, y, z = quat / jnp.where(n > 0, n, 1.0)
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-    ])
-
-
-def R_to_quat(R):
-    """Unit quaternion ``[w, x, y, z]`` with ``w >= 0`` of a rotation matrix (Shepperd's method).
-
-    All four branches are evaluated on safe (positive) arguments and the best-conditioned one is
-    selected, so the result and its gradient stay finite for every rotation.
-    """
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cands = []
-    # branch 0: w largest
-    s0 = 2.0 * jnp.sqrt(jnp.maximum(1.0 + tr, 1e-12))
-    cands.append(jnp.stack([0.25 * s0, (R[2, 1] - R[1, 2]) / s0, (R[0, 2] - R[2, 0]) / s0, (R[1, 0] - R[0, 1]) / s0]))
-    s1 = 2.0 * jnp.sqrt(jnp.maximum(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 1e-12))
-    cands.append(jnp.stack([(R[2, 1] - R[1, 2]) / s1, 0.25 * s1, (R[0, 1] + R[1, 0]) / s1, (R[0, 2] + R[2, 0]) / s1]))
-    s2 = 2.0 * jnp.sqrt(jnp.maximum(1.0 - R[0, 0] + R[1, 1] - R[2, 2], 1e-12))
-    cands.append(jnp.stack([(R[0, 2] - R[2, 0]) / s2, (R[0, 1] + R[1, 0]) / s2, 0.25 * s2, (R[1, 2] + R[2, 1]) / s2]))
-    s3 = 2.0 * jnp.sqrt(jnp.maximum(1.0 - R[0, 0] - R[1, 1] + R[2, 2], 1e-12))
-    cands.append(jnp.stack([(R[1, 0] - R[0, 1]) / s3, (R[0, 2] + R[2, 0]) / s3, (R[1, 2] + R[2, 1]) / s3, 0.25 * s3]))
-    cands = jnp.stack(cands)
-    k = jnp.argmax(jnp.stack([tr, R[0, 0], R[1, 1], R[2, 2]]))
-    q = cands[k]
-    q = q * jnp.where(q[0] < 0, -1.0, 1.0)
-    return q / jnp.sqrt(jnp.sum(q ** 2))
+# quaternions: one implementation, in jaxaero.models.rotations
+quat_to_R = rot.quat_to_R
+R_to_quat = rot.R_to_quat
 
 
 def pendulum_q_jacobian(a, b):
