@@ -23,10 +23,20 @@ import tempfile
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
-__all__ = ["DamagedFileError", "atomic_write", "write_bytes", "write_text", "write_json", "save_npz",
+__all__ = ["cache_dir", "DamagedFileError", "atomic_write", "write_bytes", "write_text", "write_json", "save_npz",
            "save_figure", "read_json", "load_npz", "remove_stale_temporaries"]
 
 _TMP_SUFFIX = ".tmp"
+
+
+def cache_dir(*parts: str) -> pathlib.Path:
+    """jaxaero's cache directory (generated code, reproduced results), joined with ``parts``.
+
+    ``$JAXAERO_CACHE_DIR`` if set, else ``~/.cache/jaxaero``: the one environment variable the library
+    reads. The directory is not created here; writers create what they need.
+    """
+    root = os.environ.get("JAXAERO_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "jaxaero")
+    return pathlib.Path(root, *parts)
 
 
 class DamagedFileError(ValueError):
