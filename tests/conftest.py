@@ -2,9 +2,9 @@
 
 import os
 
-os.environ.setdefault("JAXAERO_QUICK", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import pathlib  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
@@ -88,3 +88,15 @@ def pytest_sessionfinish(session, exitstatus):
 
     jax.clear_caches()
     gc.collect()
+
+
+_REPRODUCTION = ("thesis", "test_notebooks.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests of the reproduction layer (``tests/thesis``) and the notebooks carry the ``reproduction``
+    marker: ``-m "not reproduction"`` runs the fast library tests alone."""
+    for item in items:
+        rel = pathlib.Path(str(item.fspath)).relative_to(pathlib.Path(__file__).parent)
+        if rel.parts[0] in _REPRODUCTION:
+            item.add_marker(pytest.mark.reproduction)

@@ -480,7 +480,7 @@ def figures_part(out: pathlib.Path) -> list:
 
 def configure(ap) -> None:
     """Add this command's arguments to the parser ``ap``."""
-    from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
+    from jaxaero._cli_args import float_in, int_at_least  # noqa: PLC0415
     ap.add_argument("--out", required=True)
     ap.add_argument("--iterations", type=int_at_least(1), default=None,
                     help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)")
