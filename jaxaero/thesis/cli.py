@@ -446,6 +446,18 @@ def _target(name: str, help: str, example: str):
     return deco
 
 
+def _delegated(name: str, module: str, help: str, example: str) -> None:
+    """A target whose module defines ``configure(parser)`` and ``run(args)`` itself."""
+
+    def configure(p):
+        import importlib  # noqa: PLC0415
+
+        importlib.import_module(module).configure(p)
+        p.set_defaults(func=_delegate(module))
+
+    REPRODUCE_TARGETS[name] = (help, example, configure)
+
+
 @_target("ch3", "Section 3.2: QSF_0/QSF_0_th/QSF_1/QSF_2 on the stabilisation and tracking studies (Figs. 3.2-3.8)",
          "jaxaero reproduce ch3 --out runs/ch3")
 def _cfg_ch3(p):
@@ -478,13 +490,8 @@ def _cfg_ch4(p):
     p.set_defaults(func=_ch4)
 
 
-@_target("ch6", "Chapter 6: the reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11)",
+_delegated("ch6", "jaxaero.thesis.ch6_study", "Chapter 6: the reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11)",
          "jaxaero reproduce ch6 --out runs/ch6 --parts rewards figures")
-def _cfg_ch6(p):
-    from jaxaero.thesis import ch6_study  # noqa: PLC0415
-
-    ch6_study.configure(p)
-    p.set_defaults(func=_delegate("jaxaero.thesis.ch6_study"))
 
 
 @_target("sitl", "the MJX software-in-the-loop runs of Sections 2.3.3, 3.3 and 4.3.1 (Figs. 3.13-3.18, 4.4-4.6)",
@@ -494,22 +501,12 @@ def _cfg_sitl(p):
     p.set_defaults(func=_sitl)
 
 
-@_target("compare", "I&I over random planes; the RL policy against the PD over initial states",
+_delegated("compare", "jaxaero.thesis.compare", "I&I over random planes; the RL policy against the PD over initial states",
          "jaxaero reproduce compare iandi --n 1000")
-def _cfg_compare(p):
-    from jaxaero.thesis import compare  # noqa: PLC0415
-
-    compare.configure(p)
-    p.set_defaults(func=_delegate("jaxaero.thesis.compare"))
 
 
-@_target("breakdown", "which Monte-Carlo samples fail, explained by the sampled parameters",
+_delegated("breakdown", "jaxaero.thesis.sls_breakdown", "which Monte-Carlo samples fail, explained by the sampled parameters",
          "jaxaero reproduce breakdown runs/mc")
-def _cfg_breakdown(p):
-    from jaxaero.thesis import sls_breakdown  # noqa: PLC0415
-
-    sls_breakdown.configure(p)
-    p.set_defaults(func=_delegate("jaxaero.thesis.sls_breakdown"))
 
 
 def _add_reproduce(sub) -> None:
