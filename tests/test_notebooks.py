@@ -1,4 +1,9 @@
-"""Every notebook in notebooks/ is executed in quick mode (JAXAERO_QUICK=1), so none can rot."""
+"""Every notebook in notebooks/ is executed in quick mode (JAXAERO_QUICK=1), so none can rot.
+
+The notebooks' one source is the jupytext percent-format ``notebooks/*.py``: each is converted to a
+notebook here and executed by a kernel, with the result cache in a fresh temporary directory, so a
+notebook that needs reproduced data computes its quick version through ``jaxaero.thesis.results``.
+"""
 
 import os
 import pathlib
@@ -6,22 +11,23 @@ import pathlib
 import pytest
 
 NB_DIR = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
-NOTEBOOKS = sorted(NB_DIR.glob("*.ipynb"))
+NOTEBOOKS = sorted(NB_DIR.glob("[0-9]*.py"))
 
 #: The kernels inherit this process's environment, so they compile with the suite's XLA_FLAGS (conftest:
-#: LLVM optimisation off, XLA:CPU's legacy fusion emitters; code generation only). The quick runs are
-#: compile-bound (measured alone on the 2-core machine, 2026-12-21: 275 -> 183 s for the seven notebooks
-#: besides 06_ppo, 54 -> 23 s for 06_ppo).
+#: LLVM optimisation off, XLA:CPU's legacy fusion emitters; code generation only): the quick runs are
+#: compile-bound.
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
-    nbformat = pytest.importorskip("nbformat")
+    jupytext = pytest.importorskip("jupytext")
     nbclient = pytest.importorskip("nbclient")
-    nb = nbformat.read(path, as_version=4)
+    nb = jupytext.read(path)
+    assert any(c.cell_type == "code" for c in nb.cells), f"{path.name} holds no code cell"
     env_before = dict(os.environ)
     os.environ["JAXAERO_QUICK"] = "1"
     os.environ["MPLBACKEND"] = "Agg"
+    os.environ["JAXAERO_CACHE_DIR"] = str(tmp_path / "cache")
     # the kernel is a new process: it finds this checkout's jaxaero even where it is not pip-installed
     os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(NB_DIR.parent), env_before.get("PYTHONPATH")]))
     try:
@@ -34,6 +40,21 @@ def test_notebook_runs(path, tmp_path):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors, errors
+
+
+def _without_version(text: str) -> str:
+    return "\n".join(line for line in text.splitlines() if "jupytext_version:" not in line)
+
+
+def test_notebook_sources_round_trip():
+    """Each source is in jupytext's percent format as jupytext writes it (reading and writing it back
+    changes nothing), so the file is the notebook and nothing else."""
+    jupytext = pytest.importorskip("jupytext")
+    for path in NOTEBOOKS:
+        text = path.read_text()
+        again = jupytext.writes(jupytext.reads(text, fmt="py:percent"), fmt="py:percent")
+        # the header names the jupytext version that wrote it; any version's rewrite is the same file
+        assert _without_version(again) == _without_version(text), f"{path.name} is not in jupytext percent format as written by jupytext"
 
 
 def test_there_are_notebooks():

@@ -1,0 +1,1 @@
+../../notebooks/03b_gc_vs_qsf.py

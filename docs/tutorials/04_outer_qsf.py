@@ -1,0 +1,1 @@
+../../notebooks/04_outer_qsf.py

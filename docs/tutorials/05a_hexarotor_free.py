@@ -1,0 +1,1 @@
+../../notebooks/05a_hexarotor_free.py

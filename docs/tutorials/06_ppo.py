@@ -1,0 +1,1 @@
+../../notebooks/06_ppo.py

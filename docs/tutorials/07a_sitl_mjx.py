@@ -1,0 +1,1 @@
+../../notebooks/07a_sitl_mjx.py
