@@ -59,3 +59,43 @@ def test_notebook_sources_round_trip():
 
 def test_there_are_notebooks():
     assert len(NOTEBOOKS) >= 1, "notebooks/ holds no notebook"
+
+
+# ------------------------------------------------------------------------------------------------
+# jaxaero.thesis.results: where the notebooks get reproduced data
+
+
+def test_results_paths_live_in_the_cache_and_quick_is_separate(tmp_path, monkeypatch):
+    from jaxaero.thesis import results
+
+    monkeypatch.setenv("JAXAERO_CACHE_DIR", str(tmp_path))
+    assert results.path("roa") == tmp_path / "results" / "roa"
+    assert results.path("roa", quick=True) == tmp_path / "results" / "quick" / "roa"
+    assert not results.exists("roa")
+    # the commands write where path() reads, one command line per plane
+    cmds = results.command("roa")
+    assert len(cmds) == 2 and all(c.startswith("jaxaero roa ") and str(results.path("roa")) in c for c in cmds)
+    with pytest.raises(ValueError, match="name"):
+        results.path("nope")
+
+
+def test_results_ensure_computes_once_and_checks_the_files(tmp_path, monkeypatch):
+    from jaxaero.thesis import results
+
+    monkeypatch.setenv("JAXAERO_CACHE_DIR", str(tmp_path))
+    calls = []
+
+    def compute(d):
+        calls.append(d)
+        for f in results.RESULTS["roa"].files:
+            (d / f).write_text("{}")
+
+    d = results.ensure("roa", compute)
+    assert d == results.path("roa") and calls == [d] and results.exists("roa")
+    assert results.ensure("roa", compute) == d and len(calls) == 1       # found: not computed again
+    assert not results.exists("roa", quick=True)                        # the full result is not the quick one
+
+    with pytest.raises(RuntimeError, match="missing"):
+        results.ensure("ch6", lambda d: (d / "rewards.json").write_text("{}"))
+    # no quick version registered and none given: the caller learns it is missing
+    assert results.ensure("sitl", quick=True) is None
