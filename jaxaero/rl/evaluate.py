@@ -170,7 +170,7 @@ def summarize_hover(res) -> dict:
 # m/s, per axis: the velocity error a policy is fed on the figure-8. Chosen by
 # ``jaxaero reproduce ch6 --parts fig8`` among CLIP_CANDIDATES on the selection
 # seeds 10..15 only (lowest median RMSE; no position clip), and reported on seeds 20..25
-# (docs/results/rl.md). (Was 1.0, chosen on the seeds it was reported on.)
+# (docs/results/ch6.md).
 TRACK_VEL_ERR_CLIP = 0.5
 
 
@@ -184,7 +184,7 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
     ``|v_i| <= 0.2`` m/s and fly at most about 1 m/s, while the figure-8 reference moves at up to
     4 m/s; fed raw, the tanh networks extrapolate far outside their training states and the
     vehicle flies off. The default bound (:data:`TRACK_VEL_ERR_CLIP`) was chosen on training seeds
-    that are not the ones reported (docs/results/rl.md, Section 3). The PD takes the raw reference.
+    that are not the ones reported (docs/results/ch6.md). The PD takes the raw reference.
 
     Returns ``{"t", "x", "u", "p_r", "err (N,)", "rmse", "diverged"}``.
     """

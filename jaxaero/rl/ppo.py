@@ -156,7 +156,7 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
       M = B = 80 full-batch Adam steps, gamma = 0.99, lambda = 0.95, eps = 0.2, alpha = 3e-4,
       beta = 1e-3, N = 64, T = 1000, fixed sigma = exp(-1), critic (6.21); 4000 iterations (16 M
       steps, the thesis's 15.5 M).
-    fast: tuned for wall time on a 2-core CPU (time-to-hover; see docs/results/rl.md): the policy
+    fast: tuned for wall time on a 2-core CPU (time-to-hover; see docs/results/ch6.md): the policy
       acts every 40 ms (action_repeat = 40: one T = 1000-step episode is 25 decisions; gamma = 0.98
       spans ~2 s, the time to fly from [1, 1, 0] to the origin), 64 envs x 16 steps with
       desynchronised episode phases, actor 4 epochs / critic 8 epochs of 4 minibatches of 256
@@ -173,7 +173,7 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
       (``joint_epochs``: one forward/backward per minibatch over both networks, each with its own
       Adam) for 8 epochs of 4 minibatches of 256 = 32 sequential gradient steps per iteration
       (fast: 16 + 32 = 48), half the update code to compile. Everything else as fast. On the CPU
-      (docs/results/rl.md, section 6) it needs about as many iterations to the hover test as fast
+      (docs/results/ch6.md) it needs about as many iterations to the hover test as fast
       (seeds 0..5: 190, 70, >500, 310, 220, 400); wider batches (256-1024 envs, with the fast
       preset's or larger steps) needed as many or more iterations, so the gain on a GPU is the
       cheaper iteration, not fewer of them.

@@ -1,7 +1,7 @@
 """Chapter 5 scenarios as data: plant, controller, initial state, horizon, rates (one function per figure).
 
 Each function returns a :class:`Scenario`; :func:`run` rolls it out with :func:`jaxaero.sim.simulate`.
-Tests, the notebook ``notebooks/05_iandi.ipynb`` and ``benchmarks/bench_iandi.py`` share these.
+Tests, the notebook ``notebooks/05_iandi.py`` and ``benchmarks/bench_iandi.py`` share these.
 
 Section 5.2 (Fig. 5.1-5.8): ``A = b = 1``, ``p(0) = (-1, 0)``, set point ``p_d = (-2, 1)``,
 ``A_hat(0) = 0.8``, ``kv = kp = 4``, ``kf = 1``. The thesis gives neither ``f_d`` nor the I&I ``gamma``

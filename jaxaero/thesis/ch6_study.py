@@ -1,6 +1,6 @@
 """The Chapter 6 reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11) as one reproducible command.
 
-    jaxaero reproduce ch6 --out docs/results/rl_study [--parts rewards fig8 table61 figures]
+    jaxaero reproduce ch6 --out runs/ch6 [--parts rewards fig8 table61 figures]
 
 Every part trains with the ``fast`` preset (600 iterations; all seeds of one setting in one vmapped
 program) and evaluates the final policies, pure in the parameters, with one vmapped program per

@@ -51,7 +51,7 @@ Choices the thesis leaves open, and why:
 
 Results: ``jaxaero reproduce sitl`` (:func:`run_all`, :func:`markdown_table`) and
 ``jaxaero reproduce sitl --robustness`` (:func:`run_robustness`: preset, noise, delay); the
-tables and their discussion are in ``docs/results/sitl.md``.
+tables and their discussion are in ``docs/results/mjx.md``.
 """
 
 from __future__ import annotations
@@ -225,7 +225,7 @@ def rotor_fit_design_params(rotors=None, params=None):
 
     Table 3.1's ``B = diag(0.9, 0.9, 0.01)`` N m s has no counterpart in the per-rotor model, and a QSF
     that cancels it adds ``+B omega`` to a plant without that damping (``B_11 / J_1 = 30 1/s``): the
-    SITL runs designed on Table 3.1 diverge within 1 s (docs/results/sitl.md).
+    SITL runs designed on Table 3.1 diverge within 1 s (docs/results/mjx.md).
     """
     import dataclasses  # noqa: PLC0415
 
@@ -674,7 +674,7 @@ def drag_along_trajectory(plant, xs, params=None):
 
 
 # ----------------------------------------------------------------------------------------------
-# all studies -> the table of docs/results/sitl.md
+# all studies -> the table of docs/results/mjx.md
 
 
 def _fmt(v, nd=3):
@@ -687,7 +687,7 @@ def _fmt(v, nd=3):
 
 def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_table31: float = 6.0,
             save: Optional[str] = None, progress=print) -> dict:
-    """Every SITL study of issue 7 on MJX (CPU-sized: batch of 5 + 3 single programs), as table rows.
+    """Every SITL study on MJX (CPU-sized: batch of 5 + 3 single programs), as table rows.
 
     Groups (one compiled program each): the QSF_0/QSF_1 design with the rotor-fit drag (stabilisation,
     wind and figure-8 with both integral designs, and the far start; ``t_full`` s), the QSF_2 design
@@ -766,7 +766,7 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
 
 
 def lti_checks(progress=print) -> dict:
-    """The LTI numbers behind docs/results/sitl.md's diagnosis of issue 7 (numpy, a few seconds).
+    """The LTI numbers behind docs/results/mjx.md's the MJX page's diagnosis (numpy, a few seconds).
 
     * set-point transient of the integral-augmented p_L1 and p_L3 chains (Section 3.2 K) from rest,
       against ``K_sigma`` (thesis 2 / 0.5, a sweep, the augmented LQR of

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C c
 @pytest.mark.parametrize("kind, ref", [("QSF_0", "c"), ("GC", "xla")])
 def test_c_period_study_equals_reference(kind, ref):
     """QSF_0 against the C-QSF-in-XLA-loop study (itself equal to XLA: test_qsf_codegen and the 7,500-
-    scenario comparison in docs/results/mc10k_1khz_scaled_c; much cheaper to compile here), GC against
+    scenario comparison in docs/results/studies.md; much cheaper to compile here), GC against
     XLA."""
     kw = dict(t_final=1.0, dt=1e-3, control_dt=0.01, integral="scaled")
     samp = sls.sls_sampler()

@@ -226,7 +226,7 @@ def test_outer_pole_helpers_and_paired_comparison():
 
     P = S.closed_loop_poles(S.outer_gain_from_log_weights(S.outer_thesis_log_weights()))
     assert P.shape == (10,) and np.all(P.real < 0)
-    assert np.abs(P).max() == pytest.approx(9.95, abs=0.01)      # docs/results/sitl.md: fastest 9.95 rad/s
+    assert np.abs(P).max() == pytest.approx(9.95, abs=0.01)      # docs/results/mjx.md: fastest 9.95 rad/s
     np.testing.assert_allclose(np.sort(np.abs(P)), np.sort(np.abs(S.closed_loop_poles(qsf.sls_outer_lqr_gain()))),
                                rtol=1e-6)
     pi = S.inner_attitude_poles()
