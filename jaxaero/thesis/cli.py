@@ -409,6 +409,41 @@ def _ch4(a) -> int:
     return 0
 
 
+def _ch5(a) -> int:
+    import jax  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from jaxaero.thesis import ch5  # noqa: PLC0415
+    from jaxaero.thesis import hexarotor_free as hf  # noqa: PLC0415
+
+    jax.config.update("jax_enable_x64", True)
+    f = lambda v: ", ".join(f"{x:.4g}" for x in np.atleast_1d(np.asarray(v, float)))  # noqa: E731
+    rows = ["| thesis item | run | result |", "|---|---|---|"]
+    for law, fig in (("lyapunov", "Fig. 5.1-5.4"), ("iandi", "Fig. 5.5-5.8")):
+        x = ch5.run(ch5.section_5_2(law, t_final=10.0)).aux
+        rows.append(f"| {fig} | Section 5.2, {law} law, 10 s | e2 = {f(x['e2'][-1])} m, A - A_hat = "
+                    f"{f(1 - x['A_hat'][-1])}, f_d - f1 = {f(1 - x['f1'][-1])} N |")
+    arm = ch5.run(ch5.section_5_2_3(t_final=20.0)).aux
+    rows.append(f"| Fig. 5.9 | 2-DoF arm, I&I, 20 s | e2 = {f(arm['e2'][-1])} m, f1 = {f(arm['f1'][-1])} N, "
+                f"a_hat = {f(arm['A_hat'][-1])} |")
+    sc = hf.fig_5_10()
+    m = hf.metrics(sc, hf.run(sc))
+    rows.append(f"| Fig. 5.10-5.11 | hexarotor free motion, {sc.t_final:g} s | "
+                + ", ".join(f"{k} = {f(v)}" for k, v in m.items() if np.size(v) <= 3) + " |")
+    for sensor in ("3dof", "1dof"):
+        tr = ch5.run(ch5.hexarotor_stabilisation(sensor=sensor, t_final=8.0))
+        k = int(round(5.0 / float(tr.t[1] - tr.t[0])))
+        rows.append(f"| Fig. 5.12-5.13 | plane stabilisation, {sensor} sensor, at 5 s | p_E = {f(tr.aux['pE'][k])} m, "
+                    f"A_hat = {f(tr.aux['theta'][k])}, lambda = {f(tr.aux['lam'][k])} N |")
+    f8 = ch5.run(ch5.hexarotor_figure8(t_final=15.0))
+    n5 = int(round(5.0 / float(f8.t[1] - f8.t[0])))
+    e = np.asarray(f8.aux["e"])[-n5:]
+    rows.append(f"| Fig. 5.14-5.16 | figure-8 on the plane, 15 s | RMS error over the last 5 s = "
+                f"{f(np.sqrt((e ** 2).mean(0)))} m, A_hat = {f(f8.aux['theta'][-1])} |")
+    _md(a.out, "ch5", "\n".join(rows))
+    return 0
+
+
 def _sitl(a) -> int:
     import jax  # noqa: PLC0415
 
@@ -488,6 +523,12 @@ def _cfg_ch3_gc(p):
 def _cfg_ch4(p):
     p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 15 s / 32 s)")
     p.set_defaults(func=_ch4)
+
+
+@_target("ch5", "Chapter 5: the I&I laws on the manipulators and the hexarotor on a plane (Figs. 5.1-5.16)",
+         "jaxaero reproduce ch5 --out runs/ch5")
+def _cfg_ch5(p):
+    p.set_defaults(func=_ch5)
 
 
 _delegated("ch6", "jaxaero.thesis.ch6_study", "Chapter 6: the reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11)",

@@ -11,7 +11,7 @@ from jaxaero import cli
 
 COMMANDS = ["demo", "train", "eval", "mc", "roa", "tune", "identify", "reproduce"]
 NESTED = {"tune": ["full", "outer", "outer-full", "outer-through-inner"], "identify": ["gc", "sweep", "observability"],
-          "reproduce": ["ch3", "ch3-lti", "ch3-gc", "ch4", "ch6", "sitl", "compare", "breakdown"]}
+          "reproduce": ["ch3", "ch3-lti", "ch3-gc", "ch4", "ch5", "ch6", "sitl", "compare", "breakdown"]}
 
 
 def _sub(parser):
