@@ -1,7 +1,7 @@
-"""The scalar program of jaxaero.codegen as a GPU kernel (jaxaero._dag_kernel), checked on the CPU.
+"""The scalar program of jaxaero.codegen as a GPU kernel (jaxaero.codegen._pallas), checked on the CPU.
 
-The Pallas kernel runs here in interpret mode and the same rows as an XLA graph ("xla" mode); both must
-equal the traced function. The Triton lowering for CUDA is also checked (it needs no GPU): the kernel
+The Pallas kernel runs here in interpret mode and the same rows as an XLA graph (the "xla" row
+evaluator); both must equal the traced function. The Triton lowering for CUDA is also checked (it needs no GPU): the kernel
 that runs on a GPU is exactly what is lowered here.
 """
 
@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxaero import codegen
+from jaxaero.codegen import _build, _cuda, _pallas, _runtime
 
 pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
 
@@ -27,9 +28,20 @@ X0 = jnp.array([0.3, -0.2, 0.5])
 A0 = jnp.arange(9.0).reshape(3, 3) / 7
 
 
+class _Rows:
+    """The program as XLA row operations (``batched_kernel(mode="xla")``), called like ``gpu_call``."""
+
+    gpu = "xla"
+
+    def __init__(self, c):
+        g, outs = c._graph
+        self.gpu_call = _pallas.vmappable(_pallas.batched_kernel(g, outs, c._in_specs, c._out_specs, mode="xla"))
+
+
 @pytest.fixture(scope="module", params=["interpret", "xla"])
 def cf(request):
-    return codegen.c_function(_f, X0, A0, gpu=request.param)
+    c = codegen.c_function(_f, X0, A0, gpu="interpret")
+    return c if request.param == "interpret" else _Rows(c)
 
 
 def _flat_ref(xs, A):
@@ -102,7 +114,7 @@ def test_bad_gpu_option_is_named():
 
 
 def test_block_choice_spreads_small_batches():
-    from jaxaero._dag_kernel import MIN_PROGRAMS, pick_block
+    from jaxaero.codegen._pallas import MIN_PROGRAMS, pick_block
 
     assert pick_block(1 << 20) == 128                          # large batches: full blocks
     assert pick_block(10_000) == 32 and -(-10_000 // 32) >= MIN_PROGRAMS // 2
@@ -111,34 +123,12 @@ def test_block_choice_spreads_small_batches():
         codegen.c_function(_f, X0, A0, gpu_block=48)
 
 
-@pytest.mark.parametrize("stage_ops", [6, 40])
-def test_staged_kernel_equals_one_kernel(stage_ops):
-    """Split into kernels of at most ``stage_ops`` operations (values crossing a boundary through
-    memory, booleans among them): the same results; and one Triton kernel per stage for CUDA."""
-    from jaxaero import _dag_kernel
-
-    c = codegen.c_function(_f, X0, A0, gpu="interpret", gpu_stage_ops=stage_ops)
-    xs = jnp.asarray(np.random.default_rng(5).normal(size=(19, 3)) * 1.5)
-    _assert_same(jax.jit(jax.vmap(c.gpu_call, (0, None)))(xs, A0), _flat_ref(xs, A0))
-    st, ex = _dag_kernel.stages(*c._graph, stage_ops)
-    assert len(st) == -(-sum(map(len, st)) // stage_ops) and all(len(s) <= stage_ops for s in st)
-    if stage_ops == 40:
-        pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
-        c2 = codegen.c_function(_f, X0, A0, gpu="pallas", gpu_stage_ops=stage_ops)
-        specs = [jax.ShapeDtypeStruct((500,) + s, np.dtype(d)) for s, d in c2._in_specs]
-        exp = jax.export.export(jax.jit(jax.vmap(c2.gpu_call)), platforms=["cuda"], disabled_checks=[
-            jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(*specs)
-        assert exp.mlir_module().count("__gpu$xla.gpu.triton") == len(st) > 1
-
-
 def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
     """gpu="cuda": nvcc compiles the C program as a kernel with its XLA FFI handler, and a vmapped call on
     CUDA lowers to one custom call of that target (no GPU needed for either; nvcc is)."""
-    from jaxaero import _cuda_kernel
-
-    if _cuda_kernel.nvcc() is None:
+    if _cuda.nvcc() is None:
         pytest.skip("no nvcc on this machine")
-    monkeypatch.setattr(codegen, "_GPU_PRESENT", True)        # as on a GPU machine: build at construction
+    monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)        # as on a GPU machine: build at construction
     c = codegen.c_function(_f, X0, A0, gpu="cuda")
     assert c.cuda_path and c._cuda_target and c.nvcc_s >= 0.0
     specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
@@ -152,22 +142,20 @@ def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
 
 
 def test_auto_picks_cuda_for_long_programs_and_falls_back_to_the_host_if_nvcc_fails(monkeypatch):
-    """gpu="auto" on a GPU machine: programs over PALLAS_MAX_OPS go to the nvcc kernel (session 12: 2.7e8
-    evaluations/s for the full QSF on an H100); if that build fails, a warning and the host C code, never an
-    error. A program within the limit stays a Pallas kernel, and without a GPU nothing changes."""
-    from jaxaero import _cuda_kernel
-
+    """gpu="auto" on a GPU machine: programs over PALLAS_MAX_OPS go to the nvcc kernel; if that build
+    fails, a warning and the host C code, never an error. A program within the limit stays a Pallas
+    kernel, and without a GPU nothing changes."""
     c0 = codegen.c_function(_f, X0, A0)                 # no GPU here: the host path, as before
     assert c0.gpu in ("pallas", "callback") and c0._cuda_target is None
-    monkeypatch.setattr(codegen, "_GPU_PRESENT", True)
+    monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)
     assert codegen.c_function(_f, X0, A0).gpu == "pallas"          # short: Pallas, as before
-    monkeypatch.setattr(codegen, "PALLAS_MAX_OPS", 1)              # make _f a "long" program
-    monkeypatch.setattr(codegen, "_cuda_available", lambda: True)
+    monkeypatch.setattr(_runtime, "PALLAS_MAX_OPS", 1)             # make _f a "long" program
+    monkeypatch.setattr(_runtime, "_cuda_available", lambda: True)
 
     def broken(*a, **k):
         raise RuntimeError("nvcc failed:\nsimulated")
 
-    monkeypatch.setattr(_cuda_kernel, "build", broken)
+    monkeypatch.setattr(_cuda, "build", broken)
     with pytest.warns(UserWarning, match="CUDA kernel could not be built"):
         c = codegen.c_function(_f, X0, A0)
     assert c.gpu == "callback" and c._cuda_target is None
@@ -176,8 +164,8 @@ def test_auto_picks_cuda_for_long_programs_and_falls_back_to_the_host_if_nvcc_fa
     with pytest.raises(codegen.CodegenError, match="simulated"):   # asked for by name: the error stands
         codegen.c_function(_f, X0, A0, gpu="cuda")
     monkeypatch.undo()
-    if _cuda_kernel.nvcc() is not None and codegen._ffi_include() is not None:
-        monkeypatch.setattr(codegen, "_GPU_PRESENT", True)
-        monkeypatch.setattr(codegen, "PALLAS_MAX_OPS", 1)
+    if _cuda.nvcc() is not None and _build.ffi_include() is not None:
+        monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)
+        monkeypatch.setattr(_runtime, "PALLAS_MAX_OPS", 1)
         c = codegen.c_function(_f, X0, A0)                         # nvcc works here: the kernel is built
         assert c.gpu == "cuda" and c._cuda_target

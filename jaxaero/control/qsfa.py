@@ -55,7 +55,7 @@ import numpy as np
 from jax.experimental import jet
 
 from jaxaero.control import lie
-from jaxaero.control._compact import compact, numpy_version
+from jaxaero.jaxpr import compact, numpy_version
 
 __all__ = ["qsfa", "QSFAError", "QSFAStructure", "QSFAStep", "QuasiStaticFeedback", "small_inv"]
 

@@ -60,15 +60,15 @@ def test_full_qsf_in_c_equals_xla(full_c):
     np.testing.assert_allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(a.v, b.v, rtol=1e-11, atol=1e-11 * np.abs(np.asarray(b.v)).max())
     np.testing.assert_array_equal(a.singular, b.singular)
-    # the program the GPU kernel runs (jaxaero._dag_kernel), evaluated here op by op on (N,) rows (XLA:CPU
+    # the program the GPU kernel runs (jaxaero.codegen._pallas), evaluated here op by op on (N,) rows (XLA:CPU
     # would take minutes to fuse 8k rows), equals the same reference; and it lowers to one Triton kernel
     # for CUDA (no GPU needed for the lowering)
-    from jaxaero import _dag_kernel
+    from jaxaero.codegen import _pallas
 
     cf = cc._cfun
     # 8k operations: too long for Triton to compile in reasonable time, so GPUs default to the host C code
     assert cf.n_ops > codegen.PALLAS_MAX_OPS and cf.gpu == "callback"
-    rows = _dag_kernel.batched_kernel(*cf._graph, cf._in_specs, cf._out_specs, mode="xla")
+    rows = _pallas.batched_kernel(*cf._graph, cf._in_specs, cf._out_specs, mode="xla")
     with jax.disable_jit():
         got = rows(jnp.asarray(X), jnp.asarray(Y), jnp.asarray(S))
     for g_, r_ in zip(got, jax.tree_util.tree_leaves(b)):
@@ -122,7 +122,7 @@ def test_outer_loop_qsf_in_c_equals_xla():
 
 @needs_cc
 def test_c_closed_loop_matches_lti_prediction():
-    """The exactness check of issue 3 with the generated C in every RK4 stage (float64, 1 ms)."""
+    """The exactness check with the generated C in every RK4 stage (float64, 1 ms)."""
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain()).compiled()
     scn = ch3.stabilization((2.0, 2.0, 2.0), t_final=1.0)
