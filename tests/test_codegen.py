@@ -3,6 +3,10 @@
 Skipped only where the machine has no C compiler (CI has gcc); the skip says so.
 """
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -141,3 +145,74 @@ def test_unusable_cache_dir_falls_back(tmp_path, monkeypatch):
     c = codegen.c_function(lambda x: x * 2.0, jnp.ones(2))
     assert not c.path.startswith(str(blocker))
     np.testing.assert_array_equal(c.numpy(jnp.ones(2)), [2.0, 2.0])
+
+
+def _fresh_cache(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv("JAXAERO_CACHE_DIR", str(d))
+    return d / "codegen"
+
+
+def _g(x):
+    return jnp.tanh(x) * 3.0 + x[::-1]
+
+
+@pytest.mark.parametrize("damage", ["truncated library", "empty record", "corrupt record", "foreign library"])
+def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, damage):
+    """A cache entry that is not whole is detected and rebuilt (not an error forever)."""
+    d = _fresh_cache(tmp_path, monkeypatch)
+    x = jnp.array([0.1, -0.4, 2.0])
+    c = codegen.c_function(_g, x)
+    so = c.path
+    assert so.startswith(str(d)) and c.cc_s > 0
+
+    def damage_file(path, data):      # a new file in its place: the loaded library's pages stay valid
+        with open(path + ".damaged", "wb") as fh:
+            fh.write(data)
+        os.replace(path + ".damaged", path)
+
+    if damage == "truncated library":
+        damage_file(so, open(so, "rb").read()[:1000])
+    elif damage == "empty record":
+        damage_file(so + ".json", b"")
+    elif damage == "corrupt record":
+        damage_file(so + ".json", b'{"ffi": tr')
+    else:
+        damage_file(so, b"\x7fELF not really a library")
+    c2 = codegen.c_function(_g, x)
+    assert c2.path == so and c2.cc_s > 0                          # rebuilt, same entry
+    np.testing.assert_allclose(c2.numpy(x), _g(x), rtol=1e-14)
+    c3 = codegen.c_function(_g, x)
+    assert c3.cc_s == 0.0                                          # and whole again: reused
+    assert not [p for p in os.listdir(d) if p.startswith(".")]     # no temporary left behind
+
+
+_CONCURRENT = """
+import sys
+import jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
+from jaxaero import codegen
+def f(x):
+    return jnp.sin(x) * jnp.exp(-x) + x @ x
+c = codegen.c_function(f, jnp.zeros(5))
+x = np.linspace(-1, 1, 5)
+np.testing.assert_allclose(c.numpy(x), f(x), rtol=1e-13)
+print("ok", c.path)
+"""
+
+
+def test_two_processes_building_one_entry(tmp_path, monkeypatch):
+    """Two processes compile the same entry at the same moment: both succeed, one whole entry remains."""
+    d = _fresh_cache(tmp_path, monkeypatch)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.getcwd())
+    procs = [subprocess.Popen([sys.executable, "-c", _CONCURRENT], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-2000:]
+        assert out.startswith("ok")
+    paths = {out.split()[1] for out, _ in outs}
+    assert len(paths) == 1
+    entries = sorted(os.listdir(d))
+    assert [e for e in entries if not e.startswith(".")] == [os.path.basename(*paths), os.path.basename(*paths) + ".json"]
+    assert not [e for e in entries if e.startswith(".")]           # no temporary left behind

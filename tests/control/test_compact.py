@@ -1,4 +1,4 @@
-"""Tests of :mod:`jaxaero.control._compact`: folded/simplified graphs equal the originals and are smaller."""
+"""Tests of :mod:`jaxaero.jaxpr`: folded/simplified graphs equal the originals and are smaller."""
 
 import dataclasses
 
@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from jax.experimental import jet
 
-from jaxaero.control import _compact as C
-from jaxaero.control._compact import compact, count_eqns
+import jaxaero.jaxpr as C
+from jaxaero.jaxpr import _simplify
+from jaxaero.jaxpr import compact, count_eqns
 
 
 def _close(a, b, rtol=1e-12):
@@ -79,31 +80,44 @@ def test_taylor_mode_zero_series_folded():
     """A jet with explicit zero higher coefficients shrinks a lot and stays exact."""
     fun = lambda x: jet.jet(lambda y: jnp.sin(y) * jnp.exp(y), (x,), ([x, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3)],))
     before, after = _check(fun, X)
-    unfolded = count_eqns(compact(fun, X, fold=False), X)
-    assert after < 0.6 * unfolded, (before, unfolded, after)
+    assert after < 0.6 * before, (before, after)
 
 
-def test_fallback_on_internal_failure(monkeypatch):
+def test_a_failing_rewrite_warns_once_and_runs_unsimplified(monkeypatch):
+    """A rewrite failure is reported (once per function and error) and the trace runs unsimplified;
+    an error that is not a rewrite failure propagates."""
     fun = lambda x: jnp.sin(x) * 0.0
-    monkeypatch.setattr(C, "simplify_jaxpr", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("api")))
-    assert compact(fun, X) is fun
+
+    def broken(*a, **k):
+        raise TypeError("unexpected parameter layout")
+
+    monkeypatch.setattr(_simplify, "simplify_jaxpr", broken)
+    monkeypatch.setattr(_simplify, "_WARNED", set())
+    with pytest.warns(C.SimplifyWarning, match="unexpected parameter layout"):
+        g = compact(fun, X)
+    _close(g(X), fun(X))
+    assert count_eqns(g, X) == count_eqns(fun, X)                 # unsimplified
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        compact(fun, X)                                           # the same failure again: no second warning
+
+    def bug(*a, **k):
+        raise RuntimeError("a simplifier bug")
+
+    monkeypatch.setattr(_simplify, "simplify_jaxpr", bug)
+    with pytest.raises(RuntimeError, match="simplifier bug"):
+        compact(fun, X)
 
 
-def test_unfuse_small_dots():
-    """Small dot_generals become mul + reduce_sum (rounding-level equal), large ones stay dots."""
-    A, B = jnp.asarray(np.random.default_rng(2).normal(size=(2, 3, 3))), jnp.asarray(np.arange(3.0))
-    fun = lambda a, x: (a[0] @ x, jnp.outer(x, x), jnp.einsum("bij,bj->bi", a, jnp.stack([x, 2 * x])),
-                        jnp.ones((20, 20)) @ jnp.tile(x, 7)[:20])
-    g = compact(fun, A, B, unfuse_dots=True)
-    jax.tree_util.tree_map(lambda u, v: _close(u, v, 1e-14), g(A, B), fun(A, B))
-    hist = dict(C.eqn_histogram(g, A, B))
-    assert hist.get("dot_general", 0) == 1, hist  # only the 20x20 one
-
-
-def test_fold_false_matches():
-    fun = lambda x: jnp.concatenate([x * 0.0, jnp.sin(x)])[3:]
-    g = compact(fun, X, fold=False)
-    np.testing.assert_allclose(g(X), fun(X), rtol=1e-12)
+def test_numpy_interpreter_equals_jax():
+    """``.numpy`` (the NumPy interpreter of the simplified jaxpr) equals the JAX evaluation."""
+    fun = lambda x, A: (jnp.tanh(A @ x) * jnp.exp(-x) + jnp.where(x > 0, x, -x) ** 3, jnp.prod(x) + jnp.max(A))
+    A = jnp.asarray(np.random.default_rng(4).normal(size=(3, 3)))
+    g = compact(fun, X, A)
+    for a, b in zip(g.numpy(np.asarray(X), np.asarray(A)), fun(X, A)):
+        _close(a, b, 1e-14)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -127,8 +141,8 @@ def sls_qsf():
     return Q, make
 
 
-def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch):
-    """Order-2 SLS linearised series: folded compaction == CSE/DCE-only compaction (1e-12), far fewer eqns."""
+def test_sls_lin_series_compacted_equals_the_plain_trace(sls_qsf, monkeypatch):
+    """Order-2 SLS linearised series: the compacted trace == the plain trace (1e-12), far fewer eqns."""
     Q, make = sls_qsf
     rng = np.random.default_rng(0)
     x0 = jnp.zeros(16) + 0.01
@@ -146,12 +160,11 @@ def test_sls_lin_series_folded_equals_unfolded(sls_qsf, monkeypatch):
     f_jit, n_folded = compiled_and_count(lambda a, b: qs.lin_series(a, b, 2))
     folded = [f_jit(a, b) for a, b in pts]
 
-    monkeypatch.setattr(Q, "compact", lambda fun, *a, **k: compact(fun, *a, fold=False))
+    monkeypatch.setattr(Q, "compact", lambda fun, *a: fun)
     qs0 = make()
     f0, n_plain = compiled_and_count(lambda a, b: qs0.lin_series(a, b, 2))
     plain = [f0(a, b) for a, b in pts]
     for (Y, dY), (Y0, dY0) in zip(folded, plain):
         _close(Y, Y0)
         _close(dY, dY0)
-    # measured 2026-12-14 (jax 0.10.2): 2418 folded vs 14433 with CSE/DCE only
     assert n_folded < 4000 and n_folded < 0.3 * n_plain, (n_folded, n_plain)
