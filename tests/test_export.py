@@ -110,6 +110,8 @@ def test_export_refuses_bad_arguments(tmp_path):
         codegen.export_c(jnp.sin, jnp.zeros(2), name="f", out_dir=tmp_path, dtype="float16")
     with pytest.raises(ValueError, match="name"):
         codegen.export_c(jnp.sin, jnp.zeros(2), name="my-fn", out_dir=tmp_path)
+    with jax.enable_x64(False), pytest.raises(ValueError, match="jax_enable_x64"):
+        codegen.export_c(jnp.sin, jnp.zeros(2), name="f", out_dir=tmp_path, dtype="float64")
     with pytest.raises(codegen.CodegenError, match="'scan'|'while'"):
         codegen.export_c(lambda x: jax.lax.fori_loop(0, 3, lambda i, c: c * 2.0, x), jnp.zeros(2), name="f",
                          out_dir=tmp_path)

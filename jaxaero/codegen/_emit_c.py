@@ -127,7 +127,8 @@ def function_text(name: str, g: Graph, outs, in_specs, out_specs, *, static: boo
     in_names = in_names or [f"in{k}" for k in range(len(in_specs))]
     out_names = out_names or [f"out{k}" for k in range(len(out_specs))]
     live = live_nodes(g, outs)
-    lines = [f"  (void){nm};" for nm in in_names]           # an input the function does not read is no warning
+    read = {g.ops[i][1][0] for i in range(len(g.ops)) if live[i] and g.ops[i][0] == "in"}
+    lines = [f"  (void){nm};" for k, nm in enumerate(in_names) if k not in read]   # unused: no warning
     n_ops = 0
     for i, (op, args, dt) in enumerate(g.ops):
         if live[i]:

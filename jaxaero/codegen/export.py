@@ -190,7 +190,7 @@ def export_c(fn: Callable, *example_args: Any, name: str, out_dir: os.PathLike |
       :class:`ExportedC` (``header, source = export_c(...)`` unpacks the two paths).
 
     Raises:
-      ValueError: bad ``name`` or ``dtype``; :class:`~jaxaero.codegen.CodegenError` for a function that
+      ValueError: bad ``name`` or ``dtype`` (``"float64"`` needs ``jax_enable_x64``); :class:`~jaxaero.codegen.CodegenError` for a function that
       cannot be C (the message names the primitive); :class:`~jaxaero.codegen.TracedClosureError` if
       ``fn`` closes over traced values.
     """
@@ -200,6 +200,9 @@ def export_c(fn: Callable, *example_args: Any, name: str, out_dir: os.PathLike |
         raise ValueError(f"name must be a C identifier, got {name!r}")
     if dtype not in _DTYPES:
         raise ValueError(f"dtype must be 'float64' or 'float32', got {dtype!r}")
+    if dtype == "float64" and jax.dtypes.canonicalize_dtype(np.float64) != np.float64:
+        raise ValueError("dtype='float64' needs 64-bit JAX: jax.config.update('jax_enable_x64', True) first "
+                         "(or export with dtype='float32')")
     dt = np.dtype(dtype)
     specs = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(np.shape(a), dt), example_args)
 
