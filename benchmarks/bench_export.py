@@ -6,6 +6,11 @@
                                          function on 2,000 different near-hover states (a control loop's
                                          pattern: one call per period), best of 5 passes
 ``export_qsf_full_time_1core_f32``       the same with ``--dtype float32``
+``export_qsf_full_time_1core_f64_native`` the float64 source compiled with ``-O2 -march=native -fno-math-errno``
+                                         (the flags of the in-process library: inlined ``sqrt``, the host's
+                                         vector instructions)
+``export_qsf_full_inprocess_time_1core_f64`` s per evaluation of the in-process library of the same function
+                                         (``jaxaero.codegen.c_function``, the same C), host batch, one thread
 ``export_qsf_full_vs_authors_cpp_f64``   ratio: ``_time_1core_f64`` / 3.7e-6 s, the authors' Matlab Coder C++
                                          evaluation of the same controller (thesis Section 3.3: 3.7 us per call)
 ``export_qsf_full_xla_latency_f64``      s: one jitted call of the same controller through XLA (jaxaero's
@@ -59,14 +64,15 @@ int main(void) {
 """
 
 
-def _c_time(ex, cc: str, n: int) -> tuple[float, float]:
-    """``(cc seconds, seconds per evaluation)`` of the exported function under the C driver (one core)."""
+def _c_time(ex, cc: str, n: int, flags: tuple = ()) -> tuple[float, float]:
+    """``(cc seconds, seconds per evaluation)`` of the exported function under the C driver (one core),
+    the source compiled with ``-std=c99 -O2`` and ``flags``."""
     d = pathlib.Path(ex.source).parent
     drv = d / "driver.c"
     drv.write_text(_DRIVER.replace("NAME", ex.name).replace("NSAMPLES", str(n)).replace(
         "static T", f"static {ex.ctype}").replace("  T ", f"  {ex.ctype} ").replace("(T)", f"({ex.ctype})"))
     t0 = time.perf_counter()
-    subprocess.run([cc, "-std=c99", "-O2", "-c", str(ex.source), "-o", str(d / "f.o")], check=True)
+    subprocess.run([cc, "-std=c99", "-O2", *flags, "-c", str(ex.source), "-o", str(d / "f.o")], check=True)
     cc_s = time.perf_counter() - t0
     subprocess.run([cc, "-std=c99", "-O2", f"-I{d}", str(drv), str(d / "f.o"), "-lm", "-o", str(d / "drv")],
                    check=True)
@@ -100,9 +106,19 @@ def bench_export_qsf_full():
             cc_s, t[dtype] = _c_time(ex, cc, n)
             if dtype == "float64":
                 out += [("export_qsf_full_ops", ex.n_ops, "scalar ops"), ("export_qsf_full_cc", cc_s, "s")]
+                _, t["native"] = _c_time(ex, cc, n, ("-march=native", "-fno-math-errno"))
     out += [("export_qsf_full_time_1core_f64", t["float64"], "s"),
             ("export_qsf_full_time_1core_f32", t["float32"], "s"),
+            ("export_qsf_full_time_1core_f64_native", t["native"], "s"),
             ("export_qsf_full_vs_authors_cpp_f64", t["float64"] / AUTHORS_CPP_S, "ratio")]
+    # the in-process library of the same function (the same C text), one thread
+    from jaxaero import codegen
+
+    lib = codegen.c_function(fn, *ex_args, name="qsf_full_lib", threads=1)
+    X1 = np.asarray(0.01 * jax.random.normal(jax.random.PRNGKey(1), (n, 16)))
+    Y1, S1 = np.zeros((n, 4, 7)), np.zeros((n, 4))
+    out.append(("export_qsf_full_inprocess_time_1core_f64", timeit(lambda: lib.host(X1, Y1, S1), repeat=5) / n,
+                "s"))
     # jaxaero's XLA path for the same function, side by side
     x, yd, s = ex_args
     one = jax.jit(fn)

@@ -168,3 +168,24 @@ def test_sls_lin_series_compacted_equals_the_plain_trace(sls_qsf, monkeypatch):
         _close(Y, Y0)
         _close(dY, dY0)
     assert n_folded < 4000 and n_folded < 0.3 * n_plain, (n_folded, n_plain)
+
+
+def test_primitive_table_numpy_equals_lax():
+    """Every entry of the shared elementwise table: its NumPy function equals its lax function (the
+    simplifier's and the C DAG's constant folding agree with what the GPU kernel and XLA compute)."""
+    rng = np.random.default_rng(7)
+    a = rng.uniform(0.1, 0.9, size=64)                 # inside every domain (asin, acos, log, sqrt, ...)
+    b = rng.uniform(0.1, 0.9, size=64)
+    for name, e in C.ELEMENTWISE.items():
+        if name in ("and", "or", "not"):
+            x, y = rng.integers(-9, 9, size=64), rng.integers(-9, 9, size=64)
+            args = (x,) if e.arity == 1 else (x, y)
+            np.testing.assert_array_equal(e.numpy(*args), np.asarray(e.lax(*[jnp.asarray(v) for v in args])),
+                                          err_msg=name)
+            continue
+        args = (a,) if e.arity == 1 else (a, b)
+        ref = np.asarray(e.lax(*[jnp.asarray(v) for v in args]))
+        got = np.asarray(e.numpy(*args))
+        assert got.dtype == ref.dtype, name
+        np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0, err_msg=name)
+    assert C.UNARY | C.BINARY == set(C.ELEMENTWISE) and not (C.UNARY & C.BINARY)
