@@ -29,6 +29,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 from benchmarks._util import QUICK, block, timeit
 
 #: the authors' C++ (Maple -> Matlab Coder) per-evaluation time of the full-system QSF [s]

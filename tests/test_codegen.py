@@ -4,14 +4,14 @@ Skipped only where the machine has no C compiler (CI has gcc); the skip says so.
 """
 
 import os
+import pathlib
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from jaxaero import codegen
 
@@ -172,7 +172,7 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, damage):
         os.replace(path + ".damaged", path)
 
     if damage == "truncated library":
-        damage_file(so, open(so, "rb").read()[:1000])
+        damage_file(so, pathlib.Path(so).read_bytes()[:1000])
     elif damage == "empty record":
         damage_file(so + ".json", b"")
     elif damage == "corrupt record":

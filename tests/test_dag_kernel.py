@@ -5,11 +5,10 @@ evaluator); both must equal the traced function. The Triton lowering for CUDA is
 that runs on a GPU is exactly what is lowered here.
 """
 
-import numpy as np
-import pytest
-
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from jaxaero import codegen
 from jaxaero.codegen import _build, _cuda, _pallas, _runtime

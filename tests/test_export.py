@@ -30,7 +30,7 @@ def _compile(ex, tmp_path, main_src=None):
     ``main_src``, a program, both with -lm alone. Returns the loaded function."""
     obj = tmp_path / f"{ex.name}.o"
     r = subprocess.run([CC, *STRICT_CFLAGS, "-fPIC", "-c", str(ex.source), "-o", str(obj)], capture_output=True,
-                       text=True)
+                       text=True, check=False)
     assert r.returncode == 0, r.stderr[-3000:]
     so = tmp_path / f"lib{ex.name}.so"
     subprocess.run([CC, "-shared", str(obj), "-o", str(so), "-lm"], check=True)
@@ -39,7 +39,7 @@ def _compile(ex, tmp_path, main_src=None):
         main.write_text(main_src)
         exe = tmp_path / "example"
         r = subprocess.run([CC, *STRICT_CFLAGS, f"-I{ex.header.parent}", str(main), str(obj), "-lm", "-o", str(exe)],
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, check=False)
         assert r.returncode == 0, r.stderr[-3000:]
         run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
         assert len(run.stdout.splitlines()) == sum(a.size for a in ex.outputs)
@@ -231,7 +231,7 @@ def test_cli_writes_the_pair_and_an_example_main(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["example_main.c", "gc_law.c", "gc_law.h"]
     exe = tmp_path / "example"
     r = subprocess.run([CC, *STRICT_CFLAGS, str(out / "example_main.c"), str(out / "gc_law.c"), "-lm", "-o", str(exe)],
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr[-3000:]
     lines = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.splitlines()
     u = [float(ln.split("=")[1]) for ln in lines if ln.startswith("u[")]

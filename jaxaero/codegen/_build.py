@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
 
 from jaxaero import io as jio
 from jaxaero.codegen._errors import CodegenError
@@ -35,7 +35,7 @@ _C_COMPILERS = ("cc", "gcc", "clang")
 _CXX_COMPILERS = ("c++", "g++", "clang++")
 
 
-def find_compiler(cc: Optional[str] = None, cxx: bool = False) -> Optional[str]:
+def find_compiler(cc: str | None = None, cxx: bool = False) -> str | None:
     """The compiler to use: ``cc`` if given (a name on the PATH or a path), else the first of
     ``cc``, ``gcc``, ``clang`` (``c++``, ``g++``, ``clang++`` with ``cxx``) found on the PATH."""
     if cc is not None:
@@ -47,7 +47,7 @@ def find_compiler(cc: Optional[str] = None, cxx: bool = False) -> Optional[str]:
     return None
 
 
-def compiler_available(cc: Optional[str] = None) -> bool:
+def compiler_available(cc: str | None = None) -> bool:
     """True if a C compiler is found (``cc``, or ``cc``/``gcc``/``clang`` on the PATH)."""
     return find_compiler(cc) is not None
 
@@ -67,7 +67,7 @@ def cache_dir() -> str:
     return d
 
 
-def ffi_include() -> Optional[str]:
+def ffi_include() -> str | None:
     """jaxlib's XLA FFI header directory, or None where this jax has none."""
     import jax  # noqa: PLC0415
 
@@ -102,7 +102,7 @@ def _sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def _valid_entry(so: str) -> Optional[dict]:
+def _valid_entry(so: str) -> dict | None:
     """The build record of the cache entry ``so`` if the entry is whole, else None."""
     meta = so + ".json"
     if not (os.path.isfile(so) and os.path.isfile(meta)):
@@ -137,7 +137,7 @@ def cached_library(stem: str, build: Callable[[str, str], dict], force: bool = F
     return so, m, True
 
 
-def _variants(opt: str, openmp: bool, ffi: bool, cc: Optional[str], cxx: Optional[str]) -> list:
+def _variants(opt: str, openmp: bool, ffi: bool, cc: str | None, cxx: str | None) -> list:
     """Build attempts, best first: ``(compiler, flags, ffi, openmp)``."""
     out = []
     inc = ffi_include() if ffi else None
@@ -152,8 +152,8 @@ def _variants(opt: str, openmp: bool, ffi: bool, cc: Optional[str], cxx: Optiona
     return out
 
 
-def build_c(src: str, opt: str = "-O2", openmp: bool = True, ffi: bool = True, cc: Optional[str] = None,
-            cxx: Optional[str] = None, force: bool = False) -> tuple[str, bool, bool, float]:
+def build_c(src: str, opt: str = "-O2", openmp: bool = True, ffi: bool = True, cc: str | None = None,
+            cxx: str | None = None, force: bool = False) -> tuple[str, bool, bool, float]:
     """``(path, ffi, openmp, cc seconds)`` of the shared library for the library source ``src``: the
     first of the build variants (C++ with the XLA FFI handler and OpenMP, ... , plain C) that compiles.
     ``cc``/``cxx`` name the C / C++ compiler (default: found on the PATH). Cached (module docstring);
@@ -169,7 +169,7 @@ def build_c(src: str, opt: str = "-O2", openmp: bool = True, ffi: bool = True, c
         errs = []
         for comp, flags, use_ffi, omp in variants:
             t0 = time.perf_counter()
-            r = subprocess.run([comp, *flags, c_path, "-o", out, "-lm"], capture_output=True, text=True)
+            r = subprocess.run([comp, *flags, c_path, "-o", out, "-lm"], capture_output=True, text=True, check=False)
             if r.returncode == 0:
                 return {"ffi": use_ffi, "openmp": omp, "compiler": comp, "flags": flags,
                         "cc_s": time.perf_counter() - t0}

@@ -23,7 +23,6 @@ import os
 import shutil
 import subprocess
 import time
-from typing import Optional
 
 from jaxaero.codegen._build import cached_library
 
@@ -32,12 +31,12 @@ __all__ = ["nvcc", "cuda_source", "build", "gpu_arch"]
 _CUDA_HOME_NVCC = "/usr/local/cuda/bin/nvcc"
 
 
-def nvcc() -> Optional[str]:
+def nvcc() -> str | None:
     """The nvcc to use: ``nvcc`` on the PATH, else ``/usr/local/cuda/bin/nvcc``; None if neither exists."""
     return shutil.which("nvcc") or shutil.which(_CUDA_HOME_NVCC)
 
 
-def gpu_arch() -> Optional[str]:
+def gpu_arch() -> str | None:
     """``sm_XY`` of the first CUDA device JAX sees, or None."""
     import jax  # noqa: PLC0415
 
@@ -108,7 +107,7 @@ def build(src: str, arch: str, ffi_include: str, opt: str = "-O3") -> tuple[str,
         raise RuntimeError("nvcc not found (put it on the PATH)")
     flags = [opt, "--fmad=false", f"-arch={arch}", "-std=c++17", "-shared", "-Xcompiler", "-fPIC",
              f"-I{ffi_include}"]
-    ver = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout
+    ver = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False).stdout
     tag = hashlib.sha256((src + "\0" + repr(flags) + "\0" + ver).encode()).hexdigest()[:24]
 
     def compile_cuda(tmp: str, out: str) -> dict:
@@ -117,7 +116,7 @@ def build(src: str, arch: str, ffi_include: str, opt: str = "-O3") -> tuple[str,
         cu = os.path.join(tmp, "k.cu")
         jio.write_text(cu, src)
         t0 = time.perf_counter()
-        r = subprocess.run([exe, *flags, cu, "-o", out], capture_output=True, text=True)
+        r = subprocess.run([exe, *flags, cu, "-o", out], capture_output=True, text=True, check=False)
         if r.returncode:
             raise RuntimeError(f"nvcc failed:\n{r.stderr[-3000:]}")
         return {"compiler": exe, "flags": flags, "nvcc_s": time.perf_counter() - t0}

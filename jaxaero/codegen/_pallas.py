@@ -27,7 +27,7 @@ Triton lowering uses libdevice for transcendental functions; results agree with 
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp

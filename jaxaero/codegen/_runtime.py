@@ -17,7 +17,7 @@ import ctypes
 import os
 import time
 import warnings
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -38,7 +38,7 @@ GPU_MODES = ("auto", "pallas", "cuda", "callback", "interpret")
 _ARG_DTYPES = ("float64", "float32", "bool", "int32", "int64")
 
 _REGISTERED: dict = {}          # FFI target name -> loaded library (kept alive)
-_GPU_PRESENT: Optional[bool] = None
+_GPU_PRESENT: bool | None = None
 
 
 def _have_gpu() -> bool:
@@ -112,7 +112,7 @@ class CFunction:
             _REGISTERED[target] = self._lib
         return target
 
-    def build_cuda(self, arch: Optional[str] = None) -> str:
+    def build_cuda(self, arch: str | None = None) -> str:
         """Compile the CUDA version (:mod:`jaxaero.codegen._cuda`) with nvcc for ``arch`` (default: the
         GPU JAX sees) and register it as this function's XLA FFI target on CUDA; returns the library path."""
         from jaxaero.codegen import _cuda  # noqa: PLC0415
@@ -250,8 +250,8 @@ def _resolve_gpu(gpu: str, n_ops: int) -> tuple[str, bool]:
 
 
 def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str = "-O2", openmp: bool = True,
-               threads: Optional[int] = None, ffi: bool = True, lift_tracers: bool = False, gpu: str = "auto",
-               gpu_block: int = 128, cc: Optional[str] = None, cxx: Optional[str] = None) -> CFunction:
+               threads: int | None = None, ffi: bool = True, lift_tracers: bool = False, gpu: str = "auto",
+               gpu_block: int = 128, cc: str | None = None, cxx: str | None = None) -> CFunction:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C and load it (module docstring).
 
     Args:

@@ -11,7 +11,8 @@ gathers) only move nodes; a ``dot_general`` with a constant operand keeps only i
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp

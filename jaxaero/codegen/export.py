@@ -30,7 +30,8 @@ import keyword
 import os
 import pathlib
 import re
-from typing import Any, Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -115,7 +116,7 @@ def _unique(names: list, taken: set) -> list:
     return out
 
 
-def _positional_names(fn: Callable, n: int, arg_names: Optional[Sequence[str]]) -> list:
+def _positional_names(fn: Callable, n: int, arg_names: Sequence[str] | None) -> list:
     if arg_names is not None:
         if len(arg_names) != n:
             raise ValueError(f"arg_names has {len(arg_names)} names; expected one per positional argument ({n})")
@@ -158,8 +159,8 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
         " * Every argument points to a contiguous array in row-major (C) order; inputs are read only,",
         " * outputs are written in full. Inputs and outputs must not overlap.",
         " *",
-        f" * Inputs, in call order (name  [shape]  elements  pytree path):", *rows(ex.inputs), " *",
-        f" * Outputs, in call order:", *rows(ex.outputs), " */",
+        " * Inputs, in call order (name  [shape]  elements  pytree path):", *rows(ex.inputs), " *",
+        " * Outputs, in call order:", *rows(ex.outputs), " */",
         f"#ifndef {guard}", f"#define {guard}", "",
         "#ifdef __cplusplus", 'extern "C" {', "#endif", "",
         f"#define {ex.name.upper()}_N_OPS {ex.n_ops}",
@@ -170,7 +171,7 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
 
 
 def export_c(fn: Callable, *example_args: Any, name: str, out_dir: os.PathLike | str, dtype: str = "float64",
-             description: str = "", arg_names: Optional[Sequence[str]] = None,
+             description: str = "", arg_names: Sequence[str] | None = None,
              out_name: str = "out") -> ExportedC:
     """Write ``out_dir/{name}.h`` and ``out_dir/{name}.c``: ``fn`` as a dependency-free C99 function.
 

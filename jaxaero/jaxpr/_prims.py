@@ -15,7 +15,7 @@ A primitive missing here is not elementwise for these three consumers: the struc
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 from jax import lax
@@ -31,9 +31,9 @@ class Elementwise:
     name: str
     arity: int
     numpy: Callable
-    lax: Optional[Callable] = None
-    c_infix: Optional[str] = None
-    c_fn: Optional[str] = None
+    lax: Callable | None = None
+    c_infix: str | None = None
+    c_fn: str | None = None
 
 
 def _np_div(a, b):

@@ -41,7 +41,7 @@ only slower. Errors of the function itself (it does not trace) are raised.
 from __future__ import annotations
 
 import warnings
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import numpy as np

@@ -9,8 +9,7 @@ import pytest
 from jax.experimental import jet
 
 import jaxaero.jaxpr as C
-from jaxaero.jaxpr import _simplify
-from jaxaero.jaxpr import compact, count_eqns
+from jaxaero.jaxpr import _simplify, compact, count_eqns
 
 
 def _close(a, b, rtol=1e-12):
