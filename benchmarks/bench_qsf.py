@@ -195,14 +195,13 @@ def bench_qsf_full_gpu():
     # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI), "xla" (the same rows as an XLA
     # graph) or "pallas" in stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
     mode = option("gpu_mode", "cuda")
-    so = None
     with _cold_codegen_cache():
         t0 = time.perf_counter()
-        c32 = ctrl.compiled(jnp.float32, gpu=mode, gpu_stage_ops=so)
+        c32 = ctrl.compiled(jnp.float32, gpu=mode)
         out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
-        c64 = ctrl.compiled(jnp.float64, gpu=mode, gpu_stage_ops=so)
+        c64 = ctrl.compiled(jnp.float64, gpu=mode)
     print(f"# kernel: {c32._cfun.n_ops} scalar ops, mode {mode}, nvcc {c32._cfun.nvcc_s:.1f} s, "
-          f"max block {c32._cfun.gpu_block}, stages of {so} ops", flush=True)
+          f"max block {c32._cfun.gpu_block}", flush=True)
 
     def batch(B, dt, seed=0):
         k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
@@ -250,7 +249,7 @@ def bench_qsf_full_gpu():
 def bench_lie_modes():
     _x64()
     from jaxaero.control import lie
-    from jaxaero.control._compact import count_eqns
+    from jaxaero.jaxpr import count_eqns
     from jaxaero.models import sls
 
     p = sls.SLSParams.table_3_1()

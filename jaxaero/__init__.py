@@ -8,7 +8,7 @@ studies (``jaxaero.studies``); the thesis's experiments are the reproduction lay
 the modules that use them.
 """
 
-__version__ = "0.1.0"
+from jaxaero._version import __version__
 
 from jaxaero import sim, trajectories  # noqa: E402,F401
 

@@ -22,6 +22,7 @@ _PLUGINS = [
     "jaxaero.thesis.demo",
     "jaxaero.rl.cli",
     "jaxaero.thesis.cli",
+    "jaxaero.export_cli",
 ]
 
 

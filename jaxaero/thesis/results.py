@@ -88,10 +88,15 @@ def command(name: str, *, quick: bool = False) -> list[str]:
 
 
 def _run_commands(argvs, out: pathlib.Path) -> None:
-    from jaxaero.cli import main  # noqa: PLC0415 -- the CLI imports the reproduction layer
+    import argparse  # noqa: PLC0415
 
+    from jaxaero.thesis import cli  # noqa: PLC0415  (the commands of the reproduction layer)
+
+    parser = argparse.ArgumentParser(prog="jaxaero")
+    cli.register(parser.add_subparsers(dest="command"))
     for argv in argvs:
-        rc = main([a.replace("{out}", str(out)) for a in argv])
+        args = parser.parse_args([a.replace("{out}", str(out)) for a in argv])
+        rc = int(args.func(args) or 0)
         if rc:
             raise RuntimeError(f"`jaxaero {' '.join(argv)}` exited with status {rc}")
 

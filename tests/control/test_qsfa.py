@@ -9,7 +9,7 @@ from jax.experimental import jet
 
 from jaxaero import sim
 from jaxaero.control import lie, qsf
-from jaxaero.control._compact import compact, count_eqns
+from jaxaero.jaxpr import compact, count_eqns
 from jaxaero.control.qsfa import QSFAError, qsfa
 
 M_, J_, G_ = 1.2, 0.05, 9.81
@@ -238,7 +238,7 @@ def test_qsfa_notes_a_coefficient_vanishing_only_at_x0_and_falls_back():
 
 def test_numpy_evaluator_equals_xla():
     """The NumPy interpreter the QSFA uses for its probe points gives XLA's numbers."""
-    from jaxaero.control._compact import eval_jaxpr_numpy  # noqa: F401
+    from jaxaero.jaxpr import eval_jaxpr_numpy  # noqa: F401
 
     def fun(x, M):
         y = jnp.sin(x) * jnp.cos(x[::-1]) + jnp.tan(0.1 * x) ** 2

@@ -32,23 +32,31 @@ and ``0 / x`` fold to ``0`` even where ``x`` is ``inf``/``NaN`` (a zero Taylor c
 singular value), so a singular state shows up through the non-zero terms only; callers that must flag
 singular points check their own denominators (as ``jaxaero.control.qsf`` does).
 
-This uses JAX's internal jaxpr API; on any failure it returns ``fun`` unchanged (correct, only slower).
+This uses JAX's internal jaxpr API (``jax._src.core``). If simplifying a traced function fails (a
+primitive or parameter layout the rewrites do not know), :func:`compact` warns once per function and
+error, naming both (:class:`SimplifyWarning`), and returns the traced function unsimplified: correct,
+only slower. Errors of the function itself (it does not trace) are raised.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import warnings
+from collections.abc import Callable
 
 import jax
 import numpy as np
 
-__all__ = ["compact", "count_eqns", "eqn_histogram", "eval_jaxpr_numpy", "numpy_version"]
+from jaxaero.jaxpr._numpy import NP_RULES, apply_rule, eval_jaxpr_numpy
+
+__all__ = ["compact", "simplify_jaxpr", "count_eqns", "eqn_histogram", "numpy_version", "SimplifyWarning"]
+
+
+class SimplifyWarning(RuntimeWarning):
+    """The simplifier could not rewrite a traced function; it runs unsimplified (same values, slower)."""
+
 
 #: largest constant (number of elements) that constant folding materialises
 _FOLD_LIMIT = 1 << 16
-
-#: dot_general with (output size x contraction size) up to this becomes mul + reduce_sum (unfuse_dots)
-_SMALL_DOT = 64
 
 #: primitives never evaluated at compaction time (randomness state, effects, sub-computations)
 _NO_FOLD = {"rng_bit_generator", "random_bits", "random_seed", "random_wrap", "random_unwrap",
@@ -126,7 +134,7 @@ class _Consts:
             try:
                 z = bool(np.all(val == 0)) and val.dtype != np.bool_
                 o = bool(np.all(val == 1)) and val.dtype != np.bool_
-            except Exception:
+            except (TypeError, ValueError):  # a dtype without numeric comparison (PRNG keys)
                 z = o = False
             self.info[id(lit)] = (("c", len(self.table)), z, o)
         return lit
@@ -140,7 +148,7 @@ class _Consts:
             if not hasattr(aval, "shape") or not hasattr(aval, "dtype"):
                 return lit
             return self.literal(lit.val, aval)
-        except Exception:
+        except (TypeError, ValueError):  # not representable as a NumPy array (an extended dtype)
             return lit
 
     def key(self, a):
@@ -174,7 +182,6 @@ class _Simplifier:
         self.defn: dict = {}  # new Var -> the emitted equation defining it
         self.eqns: list = []
         self.n_folded = 0
-        self.unfuse_dots = False
 
     # atoms -----------------------------------------------------------------------------------
     def is_lit(self, a):
@@ -209,22 +216,16 @@ class _Simplifier:
             return False
         name = eqn.primitive.name
         outs = None
-        if name in _NP_RULES and not eqn.primitive.multiple_results:
+        if name in NP_RULES and not eqn.primitive.multiple_results:
             # NumPy evaluates the constant (an eager JAX bind compiles one XLA program per primitive and
-            # shape: about 40 ms each, over a hundred of them per QSF build)
+            # shape, tens of milliseconds each, and a QSF build has hundreds of them); where NumPy
+            # cannot (a parameter it does not take, an extended dtype), JAX binds it below
             try:
                 vals = [np.asarray(a.val, dtype=a.aval.dtype) for a in invars]
-                rule = _NP_RULES[name]
-                if name == "integer_pow":
-                    o = rule(*vals, eqn.params["y"])
-                elif name in _NP_PARAMS:
-                    o = rule(*vals, **eqn.params)
-                else:
-                    o = rule(*vals)
-                o = np.asarray(o, dtype=avals[0].dtype)
+                o = np.asarray(apply_rule(name, vals, eqn.params), dtype=avals[0].dtype)
                 if o.shape == tuple(avals[0].shape):
                     outs = [o]
-            except Exception:
+            except (TypeError, ValueError):
                 outs = None
         if outs is None:
             with jax.ensure_compile_time_eval():
@@ -392,40 +393,6 @@ class _Simplifier:
             return src
         return None
 
-    def emit_small_dot(self, eqn, invars) -> bool:
-        """Replace a small ``dot_general`` by ``mul`` + ``reduce_sum`` (XLA CPU fuses those, not dots)."""
-        (lc, rc), (lb, rb) = eqn.params["dimension_numbers"]
-        a, b = invars
-        out = eqn.outvars[0].aval
-        csize = int(np.prod([a.aval.shape[i] for i in lc])) if lc else 1
-        if int(np.prod(out.shape)) * csize > _SMALL_DOT or eqn.params.get("preferred_element_type") not in (
-                None, out.dtype) or a.aval.dtype != out.dtype or b.aval.dtype != out.dtype:
-            return False
-        import jax.numpy as jnp  # noqa: PLC0415
-
-        def as_mul(x, y):
-            la = [i for i in range(x.ndim) if i not in lc and i not in lb]
-            ra = [i for i in range(y.ndim) if i not in rc and i not in rb]
-            xt = jnp.transpose(x, list(lb) + la + list(lc))
-            yt = jnp.transpose(y, list(rb) + ra + list(rc))
-            B = xt.shape[:len(lb)]
-            nb, nl, nr = int(np.prod(B)), int(np.prod([x.shape[i] for i in la])), int(np.prod([y.shape[i] for i in ra]))
-            xt = xt.reshape(nb, nl, 1, csize)
-            yt = yt.reshape(nb, 1, nr, csize)
-            return jnp.sum(xt * yt, axis=-1).reshape(out.shape)
-
-        closed = jax.make_jaxpr(as_mul)(jax.ShapeDtypeStruct(a.aval.shape, a.aval.dtype),
-                                        jax.ShapeDtypeStruct(b.aval.shape, b.aval.dtype))
-        inner = closed.jaxpr
-        if inner.constvars:
-            return False
-        for iv, v in zip(inner.invars, invars):
-            self.subst[iv] = v
-        for e in inner.eqns:
-            self.emit(e, [self.read(v) for v in e.invars])
-        self.bind_out(eqn.outvars[0], self.read(inner.outvars[0]))
-        return True
-
     # emission ---------------------------------------------------------------------------------
     def emit(self, eqn, invars):
         core = self.core
@@ -441,8 +408,6 @@ class _Simplifier:
                 self.bind_out(ov, self.read(iv))
             return
         if self.try_fold(eqn, invars):
-            return
-        if prim.name == "dot_general" and self.unfuse_dots and self.emit_small_dot(eqn, invars):
             return
         if not eqn.effects and len(eqn.outvars) == 1 and not prim.multiple_results:
             r = self.rewrite(eqn, invars)
@@ -462,7 +427,7 @@ class _Simplifier:
                 key = (prim, tuple(self.consts.key(v) if self.is_lit(v) else ("var", id(v))
                                    for v in invars), params)
                 hash(key)
-            except Exception:
+            except TypeError:  # an unhashable parameter: this equation is not merged with others
                 key = None
         if key is not None and key in self.seen:
             for ov, prev in zip(eqn.outvars, self.seen[key]):
@@ -504,7 +469,8 @@ def _dce(eqns, outvars, core):
     return kept
 
 
-def simplify_jaxpr(closed, core=None, unfuse_dots: bool = False):
+
+def simplify_jaxpr(closed, core=None):
     """``(jaxpr, consts)``: ``closed`` (a ``ClosedJaxpr``) inlined, folded, simplified, CSE'd and DCE'd.
 
     The returned jaxpr may have :class:`Literal` outputs (constant results); evaluate it with
@@ -514,14 +480,13 @@ def simplify_jaxpr(closed, core=None, unfuse_dots: bool = False):
         from jax._src import core  # noqa: PLC0415
     jaxpr = closed.jaxpr
     s = _Simplifier(core)
-    s.unfuse_dots = unfuse_dots
     # small closed-over constants become foldable literals; large ones stay constvars
     keep_cv, keep_c = [], []
     for cv, c in zip(jaxpr.constvars, closed.consts):
         try:
             arr = np.asarray(c)
             ok = arr.size <= _FOLD_LIMIT and arr.dtype.kind in "biufc"
-        except Exception:
+        except (TypeError, ValueError):  # not a NumPy array (a tracer, an extended dtype)
             ok = False
         if ok:
             s.subst[cv] = s.consts.literal(arr, cv.aval)
@@ -535,220 +500,63 @@ def simplify_jaxpr(closed, core=None, unfuse_dots: bool = False):
     return jaxpr.replace(constvars=keep_cv, eqns=eqns, outvars=outvars), keep_c
 
 
-def compact(fun: Callable, *example_args, fold: bool = True, unfuse_dots: bool = False) -> Callable:
+#: failures of the rewrites (a primitive or parameter layout they do not expect) that :func:`compact`
+#: reports with a warning; anything else is raised
+_SIMPLIFY_ERRORS = (TypeError, ValueError, KeyError, IndexError, AttributeError, NotImplementedError)
+_WARNED: set = set()
+
+
+def _warn_once(fun: Callable, err: BaseException) -> None:
+    name = getattr(fun, "__qualname__", None) or getattr(fun, "__name__", None) or repr(fun)
+    key = (name, type(err).__name__, str(err)[:200])
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
+    warnings.warn(f"jaxaero.jaxpr.compact: simplifying {name} failed ({type(err).__name__}: {err}); "
+                  f"it runs unsimplified (same values, slower)", SimplifyWarning, stacklevel=3)
+
+
+def compact(fun: Callable, *example_args) -> Callable:
     """An equivalent of ``fun`` for arguments shaped like ``example_args``, with a smaller trace.
 
     Args:
       fun: a JAX-traceable function of (flat or pytree) array arguments.
       *example_args: arrays or ``jax.ShapeDtypeStruct`` s fixing the argument shapes and dtypes.
-      fold: apply constant folding and the algebraic/structural rewrites (default); ``False`` only
-        inlines, CSEs and DCEs (the pre-folding behaviour, kept for comparison).
 
     Returns:
       a function with the same call signature and output pytree (float64-rounding identical results;
-      see the module docstring for the one ``0 * inf`` difference), or ``fun`` itself if JAX's internal
-      jaxpr API is not as expected. The returned function has ``.numpy(*args)``, the same computation
-      evaluated by NumPy (:func:`eval_jaxpr_numpy`; fast for a few concrete points), and ``.jaxpr``.
+      see the module docstring for the one ``0 * inf`` difference). It has ``.numpy(*args)``, the same
+      computation evaluated by NumPy (:func:`eval_jaxpr_numpy`; fast for a few concrete points), and
+      ``.jaxpr``. If the rewrites fail, a :class:`SimplifyWarning` (once) and the unsimplified trace.
     """
-    try:
-        from jax._src import core  # noqa: PLC0415
-
-        closed, out_shape = jax.make_jaxpr(fun, return_shape=True)(*example_args)
-        out_tree = jax.tree_util.tree_structure(out_shape)
-        if fold:
-            jaxpr3, consts = simplify_jaxpr(closed, core, unfuse_dots=unfuse_dots)
-        else:
-            jaxpr3, consts = _inline_cse_only(closed, core)
-
-        def fun2(*args):
-            flat = jax.tree_util.tree_leaves(args)
-            out = core.eval_jaxpr(jaxpr3, consts, *flat)
-            out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
-            return jax.tree_util.tree_unflatten(out_tree, out)
-
-        def numpy_fun(*args):
-            """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
-            flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
-            return jax.tree_util.tree_unflatten(out_tree, eval_jaxpr_numpy(jaxpr3, consts, *flat))
-
-        fun2.numpy = numpy_fun
-        fun2.jaxpr = jaxpr3
-        return fun2
-    except Exception:  # internal API changed: fall back to the original (correct, just slower)
-        return fun
-
-
-def _inline_cse_only(closed, core):
-    s = _Simplifier(core)
-    s.try_fold = lambda eqn, invars: False
-    s.rewrite = lambda eqn, invars: None
-    jaxpr = closed.jaxpr
-    for eqn in jaxpr.eqns:
-        s.emit(eqn, [s.read(v) for v in eqn.invars])
-    outvars = [s.read(v) for v in jaxpr.outvars]
-    eqns = _dce(s.eqns, outvars, core)
-    return jaxpr.replace(eqns=eqns, outvars=outvars), list(closed.consts)
-
-
-# ----------------------------------------------------------------------------------------------
-# a NumPy interpreter for (compacted) jaxprs
-#
-# The QSFA decides its structure from a handful of evaluations at probe points. Evaluating a
-# 10^4-equation jaxpr eagerly through JAX dispatches (and compiles) every primitive separately
-# (about 0.2 ms each); NumPy on the same tiny arrays takes about 1-3 us per equation. The same IEEE
-# operations are performed (transcendental functions may differ in the last ulp between NumPy's and
-# XLA's libm), so decisions taken with a tolerance are unaffected. Primitives without a NumPy rule are
-# bound through JAX (correct, only slower).
-
-
-def _np_dot_general(a, b, dimension_numbers, **_):
-    (lc, rc), (lb, rb) = dimension_numbers
-    letters = iter("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ")
-    la = [None] * a.ndim
-    lbb = [None] * b.ndim
-    batch = []
-    for i, j in zip(lb, rb):
-        c = next(letters)
-        la[i] = lbb[j] = c
-        batch.append(c)
-    for i, j in zip(lc, rc):
-        c = next(letters)
-        la[i] = lbb[j] = c
-    fa = []
-    for i in range(a.ndim):
-        if la[i] is None:
-            la[i] = next(letters)
-            fa.append(la[i])
-    fb = []
-    for j in range(b.ndim):
-        if lbb[j] is None:
-            lbb[j] = next(letters)
-            fb.append(lbb[j])
-    spec = f"{''.join(la)},{''.join(lbb)}->{''.join(batch + fa + fb)}"
-    return np.einsum(spec, a, b)
-
-
-def _np_broadcast_in_dim(x, shape, broadcast_dimensions, **_):
-    ns = [1] * len(shape)
-    for i, d in enumerate(broadcast_dimensions):
-        ns[d] = x.shape[i]
-    return np.broadcast_to(np.reshape(x, ns), shape)
-
-
-def _np_slice(x, start_indices, limit_indices, strides=None, **_):
-    st = strides or (1,) * x.ndim
-    return x[tuple(slice(a, b, s) for a, b, s in zip(start_indices, limit_indices, st))]
-
-
-def _np_iota(dtype, shape, dimension, **_):
-    r = np.arange(shape[dimension], dtype=dtype)
-    ns = [1] * len(shape)
-    ns[dimension] = shape[dimension]
-    return np.broadcast_to(r.reshape(ns), shape)
-
-
-def _np_select_n(pred, *cases):
-    if pred.dtype == np.bool_:
-        return np.where(pred, cases[1], cases[0]) if len(cases) == 2 else np.where(pred, cases[-1], cases[0])
-    return np.choose(pred, cases)
-
-
-def _np_div(a, b):
-    if np.result_type(a, b).kind in "iu":
-        return (np.trunc(np.true_divide(a, b))).astype(np.result_type(a, b))
-    return np.true_divide(a, b)
-
-
-_NP_RULES = {
-    "add": np.add, "add_any": np.add, "sub": np.subtract, "mul": np.multiply, "div": _np_div,
-    "max": np.maximum, "min": np.minimum, "pow": np.power, "atan2": np.arctan2, "rem": np.fmod,
-    "and": np.logical_and, "or": np.logical_or, "eq": np.equal, "ne": np.not_equal, "lt": np.less,
-    "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
-    "neg": np.negative, "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin,
-    "acos": np.arccos, "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh,
-    "exp": np.exp, "log": np.log, "log1p": np.log1p, "expm1": np.expm1, "sqrt": np.sqrt,
-    "rsqrt": lambda x: 1.0 / np.sqrt(x), "abs": np.abs, "sign": np.sign, "floor": np.floor,
-    "ceil": np.ceil, "not": np.logical_not, "is_finite": np.isfinite, "square": np.square,
-    "logistic": lambda x: 1.0 / (1.0 + np.exp(-x)), "exp2": np.exp2, "stop_gradient": lambda x: x,
-    "copy": lambda x: x, "copy_p": lambda x: x,
-    "integer_pow": lambda x, y: np.power(x, y),
-    "convert_element_type": lambda x, new_dtype, **_: np.asarray(x).astype(new_dtype),
-    "broadcast_in_dim": _np_broadcast_in_dim,
-    "reshape": lambda x, new_sizes, dimensions=None, **_: np.reshape(x, new_sizes),
-    "squeeze": lambda x, dimensions: np.squeeze(x, axis=tuple(dimensions)),
-    "expand_dims": lambda x, dimensions: np.expand_dims(x, tuple(dimensions)),
-    "transpose": lambda x, permutation: np.transpose(x, permutation),
-    "slice": _np_slice,
-    "concatenate": lambda *xs, dimension: np.concatenate(xs, axis=dimension),
-    "stack": lambda *xs, axis, **_: np.stack(xs, axis=axis),
-    "dot_general": _np_dot_general,
-    "reduce_sum": lambda x, axes, **_: np.sum(x, axis=tuple(axes)),
-    "reduce_max": lambda x, axes, **_: np.max(x, axis=tuple(axes)),
-    "reduce_min": lambda x, axes, **_: np.min(x, axis=tuple(axes)),
-    "reduce_prod": lambda x, axes, **_: np.prod(x, axis=tuple(axes)),
-    "select_n": _np_select_n,
-    "iota": _np_iota,
-    "clamp": lambda lo, x, hi: np.clip(x, lo, hi),
-}
-
-# rules whose keyword parameters are passed through (the others take positional operands only)
-_NP_PARAMS = {"integer_pow", "convert_element_type", "broadcast_in_dim", "reshape", "squeeze", "expand_dims",
-              "transpose", "slice", "concatenate", "stack", "dot_general", "reduce_sum", "reduce_max",
-              "reduce_min", "reduce_prod", "iota"}
-
-
-def eval_jaxpr_numpy(jaxpr, consts, *args):
-    """Evaluate ``jaxpr`` (a ``core.Jaxpr``) on NumPy arrays; returns a list of NumPy arrays."""
     from jax._src import core  # noqa: PLC0415
 
-    env: dict = {}
+    closed, out_shape = jax.make_jaxpr(fun, return_shape=True)(*example_args)
+    out_tree = jax.tree_util.tree_structure(out_shape)
+    try:
+        jaxpr, consts = simplify_jaxpr(closed, core)
+    except _SIMPLIFY_ERRORS as err:
+        _warn_once(fun, err)
+        jaxpr, consts = closed.jaxpr, list(closed.consts)
 
-    def read(a):
-        if isinstance(a, core.Literal):
-            return np.asarray(a.val, dtype=a.aval.dtype)
-        return env[a]
+    def fun2(*args):
+        flat = jax.tree_util.tree_leaves(args)
+        out = core.eval_jaxpr(jaxpr, consts, *flat)
+        out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
+        return jax.tree_util.tree_unflatten(out_tree, out)
 
-    for v, c in zip(jaxpr.constvars, consts):
-        env[v] = np.asarray(c)
-    for v, a in zip(jaxpr.invars, args):
-        env[v] = np.asarray(a, dtype=v.aval.dtype)
-    for eqn in jaxpr.eqns:
-        name = eqn.primitive.name
-        vals = [read(a) for a in eqn.invars]
-        sub = eqn.params.get("jaxpr", None) if name in ("pjit", "jit", "closed_call", "core_call") else None
-        if sub is None and name == "custom_jvp_call":
-            sub = eqn.params.get("call_jaxpr")
-        if sub is not None:
-            inner = sub.jaxpr if isinstance(sub, core.ClosedJaxpr) else sub
-            cs = sub.consts if isinstance(sub, core.ClosedJaxpr) else ()
-            outs = eval_jaxpr_numpy(inner, cs, *vals)
-        elif name in _NP_RULES:
-            rule = _NP_RULES[name]
-            if name in _NP_PARAMS:
-                outs = rule(*vals, **eqn.params)
-            elif name == "integer_pow":
-                outs = rule(*vals, eqn.params["y"])
-            else:
-                outs = rule(*vals)
-            outs = [np.asarray(outs, dtype=eqn.outvars[0].aval.dtype)]
-        else:
-            import jax.numpy as jnp  # noqa: PLC0415
+    def numpy_fun(*args):
+        """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
+        flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
+        return jax.tree_util.tree_unflatten(out_tree, eval_jaxpr_numpy(jaxpr, consts, *flat))
 
-            res = eqn.primitive.bind(*[jnp.asarray(v) for v in vals], **eqn.params)
-            outs = [np.asarray(r) for r in res] if eqn.primitive.multiple_results else [np.asarray(res)]
-        for v, o in zip(eqn.outvars, outs):
-            if not isinstance(v, core.DropVar):
-                env[v] = o
-    return [read(a) for a in jaxpr.outvars]
+    fun2.numpy = numpy_fun
+    fun2.jaxpr = jaxpr
+    return fun2
 
 
 def numpy_version(fun: Callable, *example_args) -> Callable:
-    """``fun`` for concrete arguments shaped like ``example_args``, evaluated by NumPy.
-
-    The compacted trace's ``.numpy`` if available; otherwise (compaction fell back) ``fun`` itself with
-    its outputs converted to NumPy.
-    """
+    """``fun`` for concrete arguments shaped like ``example_args``, evaluated by NumPy: the compacted
+    trace's ``.numpy`` (``fun``'s own if it is already compacted)."""
     c = fun if hasattr(fun, "numpy") else compact(fun, *example_args)
-    if hasattr(c, "numpy"):
-        return c.numpy
-    return lambda *a: jax.tree_util.tree_map(np.asarray, fun(*a))
+    return c.numpy
