@@ -66,29 +66,60 @@ def float_in(lo: float, hi: float, lo_open: bool = False):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run a subcommand. A ``ValueError`` or ``FileNotFoundError`` it raises (bad input: the library's own
-    checks name the field and the allowed range) is printed as one line, exit status 2;
-    ``JAXAERO_TRACEBACK=1`` shows the traceback instead."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run a subcommand; every failure a user can cause is one line on stderr and an exit status
+    (:func:`run_reporting`), Ctrl-C included (status 130, also while the parser imports its modules)."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("jaxaero: interrupted", file=sys.stderr)
+        return 130
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     return run_reporting(f"jaxaero {args.command}", args.func, args)
 
 
+def _os_message(exc: OSError) -> str:
+    """An ``OSError`` as one sentence: jaxaero's own messages as they are, the system's as 'what: path'."""
+    if exc.filename is not None and exc.strerror:
+        return f"{exc.strerror}: {exc.filename}"
+    return str(exc)
+
+
 def run_reporting(prog: str, fn, *args) -> int:
-    """``fn(*args)`` as a command's exit status: bad input (``ValueError``, ``FileNotFoundError``) becomes
-    one line ``PROG: error: ...`` and status 2; ``JAXAERO_TRACEBACK=1`` re-raises instead."""
+    """``fn(*args)`` as a command's exit status, every expected failure as one line ``PROG: error: ...``:
+
+    * status 2, bad input: ``ValueError`` (the library's checks name the field and the allowed range),
+      :class:`jaxaero.io.DamagedFileError` (a damaged or foreign file, named, with what to do),
+      ``FileNotFoundError``, ``FileExistsError``, ``NotADirectoryError``, ``IsADirectoryError``;
+    * status 1, the system: ``PermissionError`` (an unwritable directory),
+      :class:`jaxaero.io.DirectoryInUseError` (another process holds the directory), other ``OSError``
+      (e.g. a full disk);
+    * status 130, Ctrl-C (``KeyboardInterrupt``): ``PROG: interrupted`` and what was saved, if the
+      command says.
+
+    ``JAXAERO_TRACEBACK=1`` re-raises instead (the full traceback).
+    """
     import os  # noqa: PLC0415
+
+    from jaxaero import io  # noqa: PLC0415
+
+    def report(kind: str, msg: str, status: int) -> int:
+        if os.environ.get("JAXAERO_TRACEBACK"):
+            raise
+        text = " ".join(str(msg).split())  # one line, whatever the message holds
+        print(f"{prog}: {kind}{': ' if text else ''}{text}", file=sys.stderr)
+        return status
 
     try:
         return int(fn(*args) or 0)
-    except (ValueError, FileNotFoundError) as exc:
-        if os.environ.get("JAXAERO_TRACEBACK"):
-            raise
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt as exc:
+        return report("interrupted", str(exc), 130)
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
+        return report("error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 2)
+    except (io.DirectoryInUseError, OSError) as exc:
+        return report("error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 1)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
-__all__ = ["DamagedFileError", "atomic_write", "write_bytes", "write_text", "write_json", "save_npz",
+__all__ = ["DamagedFileError", "DirectoryInUseError", "atomic_write", "write_bytes", "write_text", "write_json", "save_npz",
            "save_figure", "read_json", "load_npz", "remove_stale_temporaries"]
 
 _TMP_SUFFIX = ".tmp"
@@ -44,6 +44,11 @@ class DamagedFileError(ValueError):
         if advice:
             msg += f"; {advice}"
         super().__init__(msg)
+
+
+class DirectoryInUseError(RuntimeError):
+    """Another process holds the lock of a directory (:func:`directory_lock`); the ``jaxaero`` command
+    prints it as one line with exit status 1."""
 
 
 def atomic_write(path: os.PathLike | str, write: Callable[[IO[bytes]], Any], mode: int = 0o644) -> pathlib.Path:
@@ -134,7 +139,9 @@ def load_npz(path: os.PathLike | str, what: str = "array file", advice: str = ""
             return {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError, MemoryError,
+            SyntaxError, TypeError) as exc:  # what zipfile/numpy raise on damaged bytes (a flipped byte in a
+        # header gives an unknown compression method, a huge shape or an unparsable dict)
         raise DamagedFileError(path, f"{what} is truncated or corrupt ({type(exc).__name__}: {exc})",
                                advice) from None
 
@@ -170,7 +177,7 @@ def directory_lock(directory: os.PathLike | str, name: str = ".lock") -> Iterato
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise RuntimeError(f"{directory} is in use by another jaxaero process (it holds {lock_path}); "
+            raise DirectoryInUseError(f"{directory} is in use by another jaxaero process (it holds {lock_path}); "
                                "wait for it to finish or choose another directory") from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
@@ -179,4 +186,48 @@ def directory_lock(directory: os.PathLike | str, name: str = ".lock") -> Iterato
         os.close(fd)
 
 
-__all__ += ["directory_lock"]
+def replace_directory(new: os.PathLike | str, old: os.PathLike | str) -> None:
+    """Put the directory ``new`` in the place of the directory ``old`` in one step, then delete what ``old`` held.
+
+    On Linux the two are swapped by ``renameat2(RENAME_EXCHANGE)``, so at every instant ``old``'s path
+    names either the complete old or the complete new directory; where that call is missing the old
+    directory is first renamed aside (a crash between the two renames leaves it beside ``old`` under a
+    hidden ``.tmp`` name). ``new`` must be on the same filesystem (e.g. a ``mkdtemp`` sibling). A lock
+    held on a file inside ``new`` (:func:`directory_lock`) stays held: it moves with the directory.
+    """
+    import shutil  # noqa: PLC0415
+
+    new, old = os.fspath(new), os.fspath(old)
+    if _rename_exchange(new, old):
+        shutil.rmtree(new)  # the name ``new`` now holds the old content
+        return
+    aside = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(old)), prefix="." + os.path.basename(old) + ".",
+                             suffix=".old" + _TMP_SUFFIX)
+    os.rmdir(aside)
+    os.rename(old, aside)
+    os.rename(new, old)
+    shutil.rmtree(aside)
+
+
+def _rename_exchange(a: str, b: str) -> bool:
+    """Swap the paths ``a`` and ``b`` atomically (Linux ``renameat2``); False where unsupported."""
+    import ctypes  # noqa: PLC0415
+    import errno  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):  # this filesystem or kernel cannot swap
+        return False
+    raise OSError(err, os.strerror(err), b)
+
+
+__all__ += ["directory_lock", "replace_directory"]

@@ -225,15 +225,17 @@ def pd_baseline(env_config: EnvConfig | None = None):
 def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> dict:
     """Everything ``jaxaero eval DIR`` reports: hover test (policy and PD), figure-8 RMSE, curves.
 
-    Writes ``eval.json`` and, with ``figures``, ``hover.png``, ``figure8.png``, ``training.png``.
+    Writes ``eval.json`` and, with ``figures``, ``hover.png``, ``figure8.png``, ``training.png``, each
+    atomically (:mod:`jaxaero.io`).
     ``hover_n`` (default 100) initial states of the hover test (fewer for smoke tests).
     """
-    import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
 
+    from jaxaero import io  # noqa: PLC0415
     from jaxaero.rl import checkpoint as ck  # noqa: PLC0415
 
     run_dir = pathlib.Path(run_dir)
+    # config and checkpoint checked to belong to one run; a damaged file raises io.DamagedFileError
     config, rs, history, meta = ck.load(run_dir)
     pol = make_policy(rs.params, config.env)
     s0s = tasks.hover_initial_states(tasks.HOVER_N if hover_n is None else hover_n)
@@ -248,7 +250,7 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
                "figure8_rmse_policy_m": tr_rl["rmse"], "figure8_rmse_pd_m": tr_pd["rmse"],
                "figure8_policy_diverged": tr_rl["diverged"], "figure8_pd_diverged": tr_pd["diverged"],
                "v_avg_last": float(history["v_avg"][-1]) if "v_avg" in history else None}
-    (run_dir / "eval.json").write_text(json.dumps(summary, indent=2))
+    io.write_json(run_dir / "eval.json", summary)  # atomic: a reader never sees half a summary
     if figures:
         plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history)
     return summary
@@ -264,8 +266,9 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
+    from jaxaero import io  # noqa: PLC0415
+
     run_dir = pathlib.Path(run_dir)
-    t = np.asarray(hov["t"])
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
     for name, res, ls in (("policy", hov, "-"), ("PD (6.29)", hov_pd, "--")):
         x, u = np.asarray(res["x"][0]), np.asarray(res["u"][0])
@@ -278,21 +281,21 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
     for a, yl in zip(ax.flat, ["p [m]", "eta [deg]", "thrust u [N]", "tau [N m]"]):
         a.set_xlabel("t [s]"); a.set_ylabel(yl); a.grid(True); a.legend(fontsize=6)
     fig.suptitle("Hover from p(0) ~ [1, 1, 0] (first of the 100 test states)")
-    fig.tight_layout(); fig.savefig(run_dir / "hover.png", dpi=110); plt.close(fig)
+    fig.tight_layout(); io.save_figure(fig, run_dir / "hover.png", dpi=110); plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(np.asarray(tr_pd["t"]), np.asarray(tr_pd["err"]), label=f"PD (6.29), RMSE {tr_pd['rmse']:.3f} m")
     ax.plot(np.asarray(tr_rl["t"]), np.asarray(tr_rl["err"]), label=f"RL policy, RMSE {tr_rl['rmse']:.3f} m")
     ax.set_xlabel("t [s]"); ax.set_ylabel("|p - p_r| [m]"); ax.grid(True); ax.legend()
     ax.set_title("Figure-8 tracking error (Fig. 6.11)")
-    fig.tight_layout(); fig.savefig(run_dir / "figure8.png", dpi=110); plt.close(fig)
+    fig.tight_layout(); io.save_figure(fig, run_dir / "figure8.png", dpi=110); plt.close(fig)
 
     if "v_avg" in history:
         fig, ax = plt.subplots(figsize=(7, 4))
         ax.plot(np.arange(1, len(history["v_avg"]) + 1), np.asarray(history["v_avg"]))
         ax.set_xlabel("iteration"); ax.set_ylabel("V_avg"); ax.grid(True)
         ax.set_title("Training progress (Fig. 6.5)")
-        fig.tight_layout(); fig.savefig(run_dir / "training.png", dpi=110); plt.close(fig)
+        fig.tight_layout(); io.save_figure(fig, run_dir / "training.png", dpi=110); plt.close(fig)
 
 
 # ----------------------------------------------------------------------------------------------
