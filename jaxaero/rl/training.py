@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import os
 import pathlib
 import signal
@@ -217,6 +218,38 @@ class _Compiles:
                     continue
 
 
+class _Interrupts:
+    """Ctrl-C while training: SIGINT raises ``KeyboardInterrupt`` at once (out of a wait for a compilation too),
+    except inside a garbage-collector callback (jax frees XLA buffers in one), where Python would print the
+    exception and drop it: there it is kept and raised by the next :meth:`check`, between chunks."""
+
+    def __init__(self) -> None:
+        self.pending, self.old = False, None
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+
+    def _handler(self, signum, frame) -> None:
+        self.pending = True
+        codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+        f = frame
+        while f is not None:
+            if f.f_code in codes:
+                return
+            f = f.f_back
+        raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.pending:
+            raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
 def _sigint_ignored() -> Iterator[None]:
     """No second Ctrl-C while an interrupted run saves itself (only the main thread can set handlers)."""
@@ -316,6 +349,8 @@ def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.
         if src.exists() and run_dir.exists() and src.samefile(run_dir):
             owner = _own(run_dir, new=False)
         else:
+            if not (src / ck.CONFIG).is_file():
+                raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
             ck.read_run_info(src)   # a damaged source fails before the copy is made
 
             def populate(d):
@@ -323,8 +358,6 @@ def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.
                     if (src / name).exists():
                         io.write_bytes(d / name, (src / name).read_bytes())
 
-            if not (src / ck.CONFIG).is_file():
-                raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
             owner = _own(run_dir, new=True, force=force, populate=populate)
     with owner as d:
         return _train_owned(d, resumed=config is None, num_iterations=num_iterations,
@@ -332,146 +365,196 @@ def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.
                             hover_threshold=hover_threshold, stop_on_hover=stop_on_hover, progress_fn=progress_fn)
 
 
-def _train_owned(d: pathlib.Path, *, resumed, num_iterations, checkpoint_every, stop_after, hover_check,
-                 hover_threshold, stop_on_hover, progress_fn) -> dict:
+def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_every, stop_after, **run) -> dict:
     """:func:`train` in the directory ``d``, whose lock this process holds and whose config.json is written."""
-    t_start, c_start, u_start = time.perf_counter(), time.process_time(), time.time()
-    timing: dict = {}
-    mark = lambda name: timing.setdefault(name, round(time.perf_counter() - t_start, 4))  # noqa: E731
-    import jax  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from jaxaero.rl import ppo  # noqa: PLC0415
-
-    backend = jax.default_backend()
     config, info = ck.read_run_info(d)
     every = info["checkpoint_every"]
     if resumed and checkpoint_every is not None and checkpoint_every != every:
         raise ValueError(f"checkpoint_every = {checkpoint_every} is invalid for this run: its chunks are {every} "
                          "iterations (fixed when it started, so that a resumed run equals an uninterrupted one)")
-    train_fns = ppo.make_train(config)
-    key = seed_key(info["seed"])
-    rs_shape = jax.eval_shape(train_fns.init, key)
-    restored = ck.read_checkpoint(d, config, info, template=rs_shape)
-    rs, history = (restored[0], {k: list(np.asarray(v).tolist()) for k, v in restored[1].items()}) \
-        if restored is not None else (None, {})
-    done = int(rs.iteration) if rs is not None else 0
+    s = _Session(d, config, info)
+    restored = ck.read_checkpoint(d, config, info, template=s.rs_shape)
+    if restored is not None:
+        s.rs, s.history = restored[0], {k: np.asarray(v).tolist() for k, v in restored[1].items()}
+        s.done = s.saved = int(s.rs.iteration)
     if num_iterations is not None and num_iterations != config.num_iterations:
-        if num_iterations < done:
-            raise ValueError(f"num_iterations = {num_iterations} is invalid: the run has done {done} iterations")
-        config = dataclasses.replace(config, num_iterations=num_iterations)
-        info = {**info, "config": {**info["config"], "num_iterations": num_iterations}}
+        if num_iterations < s.done:
+            raise ValueError(f"num_iterations = {num_iterations} is invalid: the run has done {s.done} iterations")
+        s.config = config = dataclasses.replace(config, num_iterations=num_iterations)
+        s.info = info = {**info, "config": {**info["config"], "num_iterations": num_iterations}}
         ck.write_json_atomic(d / ck.CONFIG, info)  # the hash leaves num_iterations out: the identity stays
-    log = _read_log(d / ck.LOG, info, done)
+    s.log = _read_log(d / ck.LOG, info, s.done)
     total = config.num_iterations
     stop_at = total if stop_after is None else min(total, stop_after)
-    result = lambda status: {"run_dir": str(d), **log, "status": status}  # noqa: E731
-    hovered = stop_on_hover and log["time_to_hover_s"] is not None
-    if done >= stop_at or hovered:   # nothing to train: nothing is compiled or written
-        return result("finished" if done >= total else "hover" if hovered else "stopped")
+    hovered = run["stop_on_hover"] and s.log["time_to_hover_s"] is not None
+    if s.done >= stop_at or hovered:   # nothing to train: nothing is compiled or written
+        return s.result("finished" if s.done >= total else "hover" if hovered else "stopped")
+    with _Interrupts() as interrupts:
+        return s.run(stop_at, interrupts, **run)
 
-    prior_wall = sum(s.get("wall_s", 0.0) for s in log["segments"])
-    prior_cpu = sum(s.get("cpu_s", 0.0) for s in log["segments"])
-    seg = {"start_unix_s": u_start, "start_iteration": done, "iterations": done, "backend": backend,
-           "status": "running", "timing": timing}
-    log["segments"].append(seg)
-    log.setdefault("start_unix_s", u_start)
-    log.update(backend=backend, checkpoint_every=every)
-    steps_per_it = config.steps_per_iteration
-    t_save = t_check = 0.0
-    state = {"done": done, "saved": done, "rs": rs, "history": history}
 
-    def write_log(status: str) -> None:
-        wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
-        timing.update(hover_checks_s=round(t_check, 4), checkpoint_saves_s=round(t_save, 4))
-        seg.update(iterations=state["saved"], wall_s=wall, cpu_s=cpu, status=status)
-        it = state["saved"]
-        log.update(iterations=it, env_steps=it * steps_per_it, agent_steps=it * config.num_envs * config.num_steps,
-                   wall_s=prior_wall + wall, cpu_s=prior_cpu + cpu, timing=timing, status=status)
-        ck.write_json_atomic(d / ck.LOG, log)
+class _Session:
+    """One process's training of a run directory (a segment of its log): state, log, checkpoints, the loop."""
 
-    def save() -> None:
-        nonlocal t_save
+    def __init__(self, d: pathlib.Path, config, info: dict) -> None:
+        import jax  # noqa: PLC0415
+
+        from jaxaero.rl import ppo  # noqa: PLC0415
+
+        self.t_start, self.c_start, self.u_start = time.perf_counter(), time.process_time(), time.time()
+        self.d, self.config, self.info, self.every = d, config, info, info["checkpoint_every"]
+        self.timing: dict = {}
+        self.backend = jax.default_backend()
+        self.fns = ppo.make_train(config)
+        self.key = seed_key(info["seed"])
+        self.rs_shape = jax.eval_shape(self.fns.init, self.key)
+        self.rs, self.history, self.done, self.saved = None, {}, 0, 0
+        self.t_save = self.t_check = 0.0
+        self.compiles = _Compiles()
+        self.log: dict = {}
+
+    def mark(self, name: str) -> None:
+        self.timing.setdefault(name, round(time.perf_counter() - self.t_start, 4))
+
+    def result(self, status: str) -> dict:
+        return {"run_dir": str(self.d), **self.log, "status": status}
+
+    def chunk(self, k: int) -> int:
+        """Iterations of the chunk starting at ``k``: chunks end at multiples of ``every`` (or the end)."""
+        return min(self.every - k % self.every, self.config.num_iterations - k)
+
+    def begin(self) -> None:
+        """Open this process's segment in the log."""
+        self.prior_wall = sum(s.get("wall_s", 0.0) for s in self.log["segments"])
+        self.prior_cpu = sum(s.get("cpu_s", 0.0) for s in self.log["segments"])
+        self.seg = {"start_unix_s": self.u_start, "start_iteration": self.done, "iterations": self.done,
+                    "backend": self.backend, "status": "running", "timing": self.timing}
+        self.log["segments"].append(self.seg)
+        self.log.setdefault("start_unix_s", self.u_start)
+        self.log.update(backend=self.backend, checkpoint_every=self.every)
+
+    def clocks(self) -> tuple[float, float]:
+        """Training wall and CPU time of the run so far (all segments) [s]."""
+        return (self.prior_wall + time.perf_counter() - self.t_start,
+                self.prior_cpu + time.process_time() - self.c_start)
+
+    def write_log(self, status: str) -> None:
+        c, it = self.config, self.saved
+        self.timing.update(hover_checks_s=round(self.t_check, 4), checkpoint_saves_s=round(self.t_save, 4))
+        wall, cpu = self.clocks()
+        self.seg.update(iterations=it, wall_s=wall - self.prior_wall, cpu_s=cpu - self.prior_cpu, status=status)
+        self.log.update(iterations=it, env_steps=it * c.steps_per_iteration, agent_steps=it * c.num_envs * c.num_steps,
+                        wall_s=wall, cpu_s=cpu, timing=self.timing, status=status)
+        ck.write_json_atomic(self.d / ck.LOG, self.log)
+
+    def save(self) -> None:
+        import numpy as np  # noqa: PLC0415
+
         t = time.perf_counter()
-        hist = state["history"]
-        ck.save(d, state["rs"], {k: np.asarray(v) for k, v in hist.items()},
-                {"iteration": state["done"], "seed": info["seed"], "checkpoint_every": every,
-                 "run_id": info.get("run_id"), "config_hash": info.get("config_hash")})
-        state["saved"] = state["done"]
-        t_save += time.perf_counter() - t
+        rs, hist, done = self.latest
+        ck.save(self.d, rs, {k: np.asarray(v) for k, v in hist.items()},
+                {"iteration": done, "seed": self.info["seed"], "checkpoint_every": self.every,
+                 "run_id": self.info.get("run_id"), "config_hash": self.info.get("config_hash")})
+        self.saved = done
+        self.t_save += time.perf_counter() - t
 
-    chunk = lambda k: min(every - k % every, total - k)  # noqa: E731  (aligned to multiples of `every`)
-    compiles = _Compiles()
-    try:
-        write_log("running")   # the segment is on record before the first compile
-        if progress_fn is not None:
-            progress_fn(done, {"num_iterations": total})
-        # the first chunk's compile is the longest: trace and lower it here, then compile it, the hover check
-        # and the init in parallel (tracing holds the GIL; XLA's compilation does not)
-        run_jit = jax.jit(train_fns.run, static_argnums=1)
-        low = run_jit.lower(rs_shape, chunk(done))
-        mark("lower_first_chunk_s")
-        exes = {chunk(done): compiles.start(low.compile, lambda: mark("compile_first_chunk_s"))}
+    def hover(self, exe, threshold: float) -> tuple[float, bool]:
+        """Run the hover check on the latest checkpoint; ``(rate, first pass)``."""
+        t = time.perf_counter()
+        rate = float(exe()(self.rs.params))
+        self.t_check += time.perf_counter() - t
+        wall, cpu = self.clocks()
+        self.log["hover_checks"].append({"iteration": self.done, "success_rate": rate, "wall_s": wall, "cpu_s": cpu,
+                                         "check_s": time.perf_counter() - t, "unix_s": time.time()})
+        first = rate >= threshold and self.log["time_to_hover_s"] is None
+        if first:
+            self.log.update(time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu,
+                            hover_iteration=self.done)
+        return rate, first
+
+    def compile_first(self, hover_check: bool):
+        """Lower the first chunk here, then compile it, the hover check and ``init`` side by side (tracing holds
+        the GIL; XLA's compilation does not). Returns ``(executables by chunk length, hover executable)``."""
+        import jax  # noqa: PLC0415
+
+        self.run_jit = jax.jit(self.fns.run, static_argnums=1)
+        n = self.chunk(self.done)
+        low = self.run_jit.lower(self.rs_shape, n)
+        self.mark("lower_first_chunk_s")
+        exes = {n: self.compiles.start(low.compile, lambda: self.mark("compile_first_chunk_s"))}
+        hover_exe = None
         if hover_check:
             from jaxaero.rl import evaluate  # noqa: PLC0415
 
-            hover_exe = compiles.start(lambda: evaluate.make_hover_rate(config.env).lower(rs_shape.params).compile(),
-                                       lambda: mark("compile_hover_check_s"))
-        if state["rs"] is None:
-            state["rs"] = jax.block_until_ready(jax.jit(train_fns.init)(key))
-        mark("init_s")
-        stop = False
-        t0 = time.perf_counter()
-        while state["done"] < stop_at and not stop:
-            n = chunk(state["done"])
-            if n not in exes:
-                exes[n] = compiles.start(run_jit.lower(rs_shape, n).compile)
-            rs, m = exes[n]()(state["rs"])
-            m = jax.device_get(m)
-            t1 = time.perf_counter()
-            dt, t0 = t1 - t0, t1
-            hist = {**state["history"]}
-            for k, v in m.items():
-                hist[k] = hist.get(k, []) + np.asarray(v).tolist()
-            state.update(rs=rs, history=hist, done=int(rs.iteration))   # one update: a Ctrl-C sees old or new
-            mark("first_chunk_done_s")
-            save()
-            if progress_fn is not None:
-                progress_fn(state["done"], {"num_iterations": total, "v_avg": float(m["v_avg"][-1]),
-                                            "env_steps_per_s": n * steps_per_it / max(dt, 1e-9),
-                                            "chunk_iterations": n})
-            if hover_check:
-                t = time.perf_counter()
-                rate = float(hover_exe()(rs.params))
-                now = time.perf_counter()
-                t_check += now - t
-                wall, cpu = prior_wall + now - t_start, prior_cpu + time.process_time() - c_start
-                log["hover_checks"].append({"iteration": state["done"], "success_rate": rate, "wall_s": wall,
-                                            "cpu_s": cpu, "check_s": now - t, "unix_s": time.time()})
-                if rate >= hover_threshold and log["time_to_hover_s"] is None:
-                    log.update(time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu,
-                               hover_iteration=state["done"])
-                    stop = stop_on_hover
-                if progress_fn is not None:
-                    progress_fn(state["done"], {"num_iterations": total, "hover_success_rate": rate})
-            write_log("running")
-        status = "hover" if stop else "finished" if state["done"] >= total else "stopped"
-        compiles.join()
-        write_log(status)
-        return result(status)
-    except KeyboardInterrupt:
-        with _sigint_ignored():
-            if state["done"] > state["saved"]:
-                save()
-            compiles.join()
-            write_log("interrupted")
-        raise TrainingInterrupted(f"interrupted; {d} holds iteration {state['saved']} of {total} (continue with: "
-                                  f"jaxaero train --resume {d})") from None
-    except BaseException:
-        with _sigint_ignored():
-            compiles.join()
-            with contextlib.suppress(Exception):
-                write_log("failed")
-        raise
-    finally:
-        compiles.join()
+            env, params = self.config.env, self.rs_shape.params
+            hover_exe = self.compiles.start(lambda: evaluate.make_hover_rate(env).lower(params).compile(),
+                                            lambda: self.mark("compile_hover_check_s"))
+        if self.rs is None:
+            self.rs = jax.block_until_ready(jax.jit(self.fns.init)(self.key))
+        self.mark("init_s")
+        return exes, hover_exe
+
+    def step(self, exes: dict) -> tuple[int, dict, float]:
+        """Train one chunk; ``(iterations, metrics, seconds)``."""
+        import jax  # noqa: PLC0415
+        import numpy as np  # noqa: PLC0415
+
+        n = self.chunk(self.done)
+        if n not in exes:
+            exes[n] = self.compiles.start(self.run_jit.lower(self.rs_shape, n).compile)
+        t = time.perf_counter()
+        rs, m = exes[n]()(self.rs)
+        m = jax.device_get(m)
+        hist = {**self.history}
+        for k, v in m.items():
+            hist[k] = hist.get(k, []) + np.asarray(v).tolist()
+        self.latest = (rs, hist, int(rs.iteration))   # one assignment: a Ctrl-C sees the old or the new chunk
+        self.rs, self.history, self.done = self.latest
+        self.mark("first_chunk_done_s")
+        return n, m, time.perf_counter() - t
+
+    def run(self, stop_at: int, interrupts: _Interrupts, *, hover_check: bool, hover_threshold: float,
+            stop_on_hover: bool, progress_fn) -> dict:
+        total = self.config.num_iterations
+        self.begin()
+        self.latest = (self.rs, self.history, self.done)
+        report = progress_fn or (lambda it, m: None)
+        try:
+            self.write_log("running")   # the segment is on record before the first compile
+            report(self.done, {"num_iterations": total})
+            exes, hover_exe = self.compile_first(hover_check)
+            stop = False
+            while self.done < stop_at and not stop:
+                interrupts.check()
+                n, m, dt = self.step(exes)
+                self.save()
+                report(self.done, {"num_iterations": total, "v_avg": float(m["v_avg"][-1]), "chunk_iterations": n,
+                                   "env_steps_per_s": n * self.config.steps_per_iteration / max(dt, 1e-9)})
+                if hover_check:
+                    rate, first = self.hover(hover_exe, hover_threshold)
+                    stop = first and stop_on_hover
+                    report(self.done, {"num_iterations": total, "hover_success_rate": rate})
+                self.write_log("running")
+            interrupts.check()
+            status = "hover" if stop else "finished" if self.done >= total else "stopped"
+            self.compiles.join()
+            self.write_log(status)
+            return self.result(status)
+        except KeyboardInterrupt:
+            with _sigint_ignored():
+                if self.latest[2] > self.saved:
+                    self.save()
+                self.compiles.join()
+                self.write_log("interrupted")
+            raise TrainingInterrupted(f"interrupted; {self.d} holds iteration {self.saved} of {total} (continue "
+                                      f"with: jaxaero train --resume {self.d})") from None
+        except BaseException:
+            with _sigint_ignored():
+                self.compiles.join()
+                with contextlib.suppress(Exception):
+                    self.write_log("failed")
+            raise
+        finally:
+            self.compiles.join()

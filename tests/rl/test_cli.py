@@ -1,6 +1,15 @@
-"""`jaxaero train` checkpoints and resume (bit for bit), load_policy, `jaxaero eval`."""
+"""`jaxaero train` checkpoints and resume (bit for bit), load_policy, `jaxaero eval`; and, in real processes,
+Ctrl-C during the first compile and during training, two starts on one directory, finished and empty runs,
+seeds, damaged files: one line on stderr and the exit status, never a traceback or an abort."""
 
 import json
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -31,36 +40,6 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     with np.load(a / "ckpt.npz") as za, np.load(b / "ckpt.npz") as zb:
         np.testing.assert_array_equal(za["metric_v_avg"], zb["metric_v_avg"])
         assert za["metric_v_avg"].shape == (4,)
-    # --program split (rollout and learn as two programs per iteration), interrupted and resumed: on XLA:CPU the
-    # same bits as the fused chunks (same operations; only the program boundaries differ)
-    d = tmp_path / "d"
-    assert main(common + ["--out", str(d), "--program", "split", "--stop-after", "2"]) == 0
-    assert main(["train", "--resume", str(d), "--no-progress", "--program", "split"]) == 0
-    ld = _leaves(d)
-    for k in la:
-        assert np.array_equal(la[k], ld[k]), k
-    assert json.loads((d / "train_log.json").read_text())["program"] == "split"
-    # --optimizer flat (Adam on one vector per network): stored in the run's config, kept on resume (the flag is not
-    # given again), the same parameters to rounding; Adam's state is laid out differently, so other leaves
-    from jaxaero.rl import checkpoint as ck
-
-    e = tmp_path / "e"
-    assert main(common + ["--out", str(e), "--optimizer", "flat", "--stop-after", "2"]) == 0
-    assert json.loads((e / "config.json").read_text())["config"]["flat_optimizer"] is True
-    assert main(["train", "--resume", str(e), "--no-progress"]) == 0
-    assert json.loads((e / "train_log.json").read_text())["optimizer"] == "flat"
-    assert json.loads((a / "train_log.json").read_text())["optimizer"] == "leaves"
-    (cfg_a, rs_a, _, _), (cfg_e, rs_e, _, _) = ck.load(a), ck.load(e)
-    assert (cfg_a.flat_optimizer, cfg_e.flat_optimizer) == (False, True) and int(rs_e.iteration) == 4
-    for x, y in zip(jax.tree_util.tree_leaves(rs_a.params), jax.tree_util.tree_leaves(rs_e.params)):
-        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-6)
-    assert _leaves(e).keys() != la.keys()
-    # a different seed gives a different run (the comparison above can fail)
-    c = tmp_path / "c"
-    assert main(common[:5] + ["--seed", "4"] + common[7:] + ["--out", str(c)]) == 0
-    lc = _leaves(c)
-    assert not all(np.array_equal(la[k], lc[k]) for k in la)
-
     # load_policy: jittable, deterministic, physical units
     from jaxaero.rl import load_policy
 
@@ -78,6 +57,7 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     assert summ["figure8_rmse_pd_m"] > 0
     for f in ("hover.png", "figure8.png", "training.png"):
         assert (a / f).stat().st_size > 1000
+    assert not [p.name for p in a.iterdir() if p.name.endswith(".tmp")]   # written atomically, nothing left over
 
 
 def test_train_cli_presets_and_hover_check_log(tmp_path):
@@ -88,101 +68,22 @@ def test_train_cli_presets_and_hover_check_log(tmp_path):
     sub = argparse.ArgumentParser().add_subparsers()
     cli.register(sub)
     choices = next(a.choices for a in sub.choices["train"]._actions if a.dest == "preset")
-    assert tuple(choices) == ppo.PRESETS
-    g, f = ppo.preset("gpu", "rb"), ppo.preset("fast", "rb")
-    assert g.joint_epochs and g.num_envs * g.num_steps >= f.num_envs * f.num_steps and g.env == f.env
-    # the check on the host CPU (here the only device) is timed and logged per checkpoint
+    assert tuple(choices) == ppo.PRESETS        # a new preset appears in the CLI by itself
+    # the removed performance-experiment flags are gone
+    opts = {o for a in sub.choices["train"]._actions for o in a.option_strings}
+    assert not opts & {"--program", "--compile-options", "--hover-checks", "--async-host", "--optimizer",
+                       "--hover-device"}
+    # the hover check is timed and logged per checkpoint
     out = tmp_path / "h"
     assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
-                 "--hover-device", "cpu", "--no-progress", "--out", str(out)]) == 0
+                 "--no-progress", "--out", str(out)]) == 0
     log = json.loads((out / "train_log.json").read_text())
-    assert log["hover_device"] == "cpu" and [c["iteration"] for c in log["hover_checks"]] == [1, 2]
-    for k in ("jax_import_s", "compile_first_chunk_s", "compile_hover_check_s", "init_s", "first_chunk_done_s",
+    assert [c["iteration"] for c in log["hover_checks"]] == [1, 2]
+    assert all(0.0 <= c["success_rate"] <= 1.0 and c["check_s"] > 0 for c in log["hover_checks"])
+    for k in ("lower_first_chunk_s", "compile_first_chunk_s", "compile_hover_check_s", "init_s", "first_chunk_done_s",
               "hover_checks_s"):
         assert log["timing"][k] >= 0.0, k
-    assert log["agent_steps"] == 2 * 4 * 8
-    # the same run with checkpoint writes and checks in background threads (what accelerators do by
-    # default): the same checkpoint bit for bit and the same checks, in order
-    out2 = tmp_path / "h_async"
-    assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
-                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--hover-checks", "all",
-                 "--out", str(out2)]) == 0
-    log2 = json.loads((out2 / "train_log.json").read_text())
-    assert log2["async_host"] and not log["async_host"]
-    assert log["hover_check_policy"] == "all" == log2["hover_check_policy"]
-    assert [(c["iteration"], c["success_rate"]) for c in log2["hover_checks"]] == \
-        [(c["iteration"], c["success_rate"]) for c in log["hover_checks"]]
-    with np.load(out / "ckpt.npz") as a, np.load(out2 / "ckpt.npz") as b:
-        assert sorted(a.files) == sorted(b.files)
-        for k in a.files:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    # --hover-checks latest (the default with --async-host): an ordered subset of those checks with the same
-    # results, always including the last checkpoint; the checkpoint is unchanged
-    out3 = tmp_path / "h_latest"
-    assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
-                 "--hover-device", "cpu", "--no-progress", "--async-host", "on", "--out", str(out3)]) == 0
-    log3 = json.loads((out3 / "train_log.json").read_text())
-    ref = {c["iteration"]: c["success_rate"] for c in log["hover_checks"]}
-    got = [(c["iteration"], c["success_rate"]) for c in log3["hover_checks"]]
-    assert log3["hover_check_policy"] == "latest" and got and got[-1][0] == 2
-    assert [i for i, _ in got] == sorted(i for i, _ in got) and all(ref[i] == r for i, r in got)
-    assert log3["hover_checks_skipped"] == 2 - len(got)
-    with np.load(out / "ckpt.npz") as a, np.load(out3 / "ckpt.npz") as b:
-        for k in a.files:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-
-
-def test_latest_hover_checks_are_an_ordered_subset_ending_with_the_last_checkpoint(tmp_path):
-    """``--hover-checks latest`` (the default with --async-host): a check that is slower than a chunk makes the
-    checker skip to the newest checkpoint. What it checks is a subset of what ``all`` checks, in order, with
-    the same results, always including the last checkpoint (the CLI run: in
-    ``test_train_cli_presets_and_hover_check_log``)."""
-    import time
-
-    from jaxaero.rl import cli
-
-    # a slow check (0.2 s against chunks of ~ms): most checkpoints are submitted while one is running
-    seen = []
-    chk = cli._LatestCheck(lambda it: (time.sleep(0.2), seen.append(it), {"iteration": it})[-1])
-    for it in range(1, 9):
-        chk.submit(it)
-        time.sleep(0.01)
-    res = [r["iteration"] for r in chk.finished(wait=True)]
-    chk.close()
-    assert res == seen and res == sorted(res) and res[0] == 1 and res[-1] == 8 and len(res) < 8
-    assert chk.skipped == 8 - len(res)
-    # an error in a check reaches the training loop
-    bad = cli._LatestCheck(lambda it: 1 / 0)
-    bad.submit(1)
-    with pytest.raises(ZeroDivisionError):
-        list(bad.finished(wait=True))
-    bad.close()
-
-
-def test_compile_options_are_real_xla_options():
-    """``--compile-options fast`` names XLA options that exist (XLA rejects an unknown name with "No such compile
-    option", so a misspelt flag fails here rather than on the GPU) and changes nothing on the CPU."""
-    import pytest
-
-    from jaxaero.rl import cli
-
-    assert cli.compile_options("fast", "cpu") == {} and cli.compile_options("auto", "gpu") == {}
-    assert cli.compile_options("fast", "gpu") == cli.FAST_COMPILE_GPU
-    assert cli.compile_options("graphs", "gpu") == cli.GRAPHS_GPU and cli.compile_options("graphs", "cpu") == {}
-    with pytest.raises(ValueError, match="compile_options"):
-        cli.compile_options("fastest", "gpu")
-    with pytest.raises(Exception, match="No such compile option"):
-        jax.jit(lambda x: x * 2).lower(1.0).compile({"xla_gpu_no_such_flag": 1})
-    # an MLP layer's GEMM and tanh, as in the PPO networks: GPU options on the CPU are accepted, no effect
-    f = jax.jit(lambda w, x: jnp.tanh(x @ w).sum(0))
-    w, x = jax.random.normal(jax.random.PRNGKey(0), (12, 64)), jax.random.normal(jax.random.PRNGKey(1), (128, 12))
-    low = f.lower(w, x)
-    np.testing.assert_array_equal(np.asarray(low.compile()(w, x)),
-                                  np.asarray(low.compile(dict(cli.FAST_COMPILE_GPU))(w, x)))
-    # the command-buffer set's enum names are XLA's (an unknown one is "not a valid enum value")
-    np.testing.assert_array_equal(np.asarray(low.compile()(w, x)), np.asarray(low.compile(dict(cli.GRAPHS_GPU))(w, x)))
-    with pytest.raises(Exception, match="not a valid enum value"):
-        low.compile({**cli.GRAPHS_GPU, "xla_gpu_enable_command_buffer": "FUSION,LOOPS"})
+    assert log["agent_steps"] == 2 * 4 * 8 and log["status"] == "finished"
 
 
 def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
@@ -194,7 +95,10 @@ def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
                              (["--iterations", "-3"], "--iterations", ">= 1"),
                              (["--stop-after", "x"], "--stop-after", ">= 0"),
                              (["--hover-threshold", "1.5"], "--hover-threshold", "(0.0, 1.0]"),
-                             (["--hover-threshold", "nan"], "--hover-threshold", "(0.0, 1.0]")):
+                             (["--hover-threshold", "nan"], "--hover-threshold", "(0.0, 1.0]"),
+                             (["--seed", str(2**64)], "--seed", f"[0, {2**64 - 1}]"),
+                             (["--seed", "10" * 40], "--seed", f"[0, {2**64 - 1}]"),
+                             (["--seed", "-1"], "--seed", f"[0, {2**64 - 1}]")):
         with pytest.raises(SystemExit) as e:
             main(["train", "--preset", "tiny", "--out", str(tmp_path / "r"), *argv])
         assert e.value.code == 2
@@ -241,3 +145,173 @@ def test_policy_shape_and_checkpoint_layout_are_checked(tmp_path):
     np.savez(out / "ckpt.npz", **d)
     with pytest.raises(ValueError, match="another version of jaxaero"):
         load_policy(out)
+    assert main(["eval", str(out)]) == 2   # the same as one line naming the checkpoint
+
+
+# ----------------------------------------------------------------------------------------------
+# real processes: `python -m jaxaero ...` from this tree, on the CPU, sharing one compilation cache so that
+# only the first compiles the tiny preset's programs
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+TINY4 = ["--preset", "tiny", "--reward", "rc", "--iterations", "4", "--checkpoint-every", "2", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("xla_cache")
+
+
+def _env(cache_dir=None):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env.pop("JAXAERO_TRACEBACK", None)
+    if cache_dir is not None:
+        env["JAX_COMPILATION_CACHE_DIR"] = str(cache_dir)
+    return env
+
+
+def _popen(args, cache_dir=None):
+    return subprocess.Popen([sys.executable, "-m", "jaxaero", *args], cwd=ROOT, env=_env(cache_dir),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _run(args, cache_dir=None):
+    p = _popen(args, cache_dir)
+    out, err = p.communicate(timeout=600)
+    return p.returncode, out, err
+
+
+def _clean(rc, err, want_rc):
+    """Exit status ``want_rc``, no traceback, no abort (``terminate called ...``: status 134)."""
+    assert rc == want_rc, (rc, err[-3000:])
+    for bad in ("Traceback", "terminate called", "FATAL", "Aborted"):
+        assert bad not in err, err[-3000:]
+
+
+def _one_line(err, start):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(start), err[-3000:]
+    return lines[0]
+
+
+def _wait_for(path, proc, timeout=300):
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < timeout, f"{path} did not appear"
+        time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def ref_run(tmp_path_factory, cache_dir):
+    """An uninterrupted tiny run (seed 0, 4 iterations in chunks of 2) in its own process."""
+    d = tmp_path_factory.mktemp("proc") / "ref"
+    rc, out, err = _run(["train", *TINY4, "--seed", "0", "--out", str(d)], cache_dir)
+    _clean(rc, err, 0)
+    assert json.loads(out)["status"] == "finished"
+    return d
+
+
+def test_finished_resume_and_stop_after_zero_exit_cleanly(tmp_path, ref_run, cache_dir):
+    before = {p.name: p.read_bytes() for p in ref_run.iterdir() if p.name != ".lock"}
+    rc, out, err = _run(["train", "--resume", str(ref_run), "--no-progress"], cache_dir)
+    _clean(rc, err, 0)
+    assert json.loads(out)["status"] == "finished"
+    assert {p.name: p.read_bytes() for p in ref_run.iterdir() if p.name != ".lock"} == before  # nothing written
+    d = tmp_path / "zero"
+    rc, out, err = _run(["train", *TINY4, "--out", str(d), "--stop-after", "0"], cache_dir)
+    _clean(rc, err, 0)
+    assert sorted(p.name for p in d.iterdir()) == [".lock", "config.json"]
+
+
+def test_seeds_are_used_in_full_or_refused_before_anything_is_written(tmp_path, ref_run, cache_dir):
+    d = tmp_path / "s32"
+    rc, _, err = _run(["train", *TINY4, "--seed", str(2**32), "--out", str(d)], cache_dir)
+    _clean(rc, err, 0)
+    from jaxaero.rl import checkpoint as ck
+
+    (_, r0, _, _), (_, r1, _, _) = ck.load(ref_run), ck.load(d)   # seed 2**32 wrapped to 0 before
+    assert not np.array_equal(r0.params["actor"][0]["W"], r1.params["actor"][0]["W"])
+    assert not np.array_equal(r0.key, r1.key) and not np.array_equal(r0.env_state.obs, r1.env_state.obs)
+    assert json.loads((d / "config.json").read_text())["seed"] == 2**32
+    for seed in ("-1", str(2**64)):
+        bad = tmp_path / f"bad{seed}"
+        rc, _, err = _run(["train", *TINY4, "--seed", seed, "--out", str(bad)], cache_dir)
+        assert rc == 2 and f"--seed: must be an integer in [0, {2**64 - 1}]" in err and "Traceback" not in err
+        assert not bad.exists()
+
+
+def test_ctrl_c_during_the_first_compile_then_resume_gives_the_same_run(tmp_path, ref_run, cache_dir):
+    d = tmp_path / "c"
+    p = _popen(["train", *TINY4, "--seed", "0", "--out", str(d)])   # no cache: a real first compile
+    _wait_for(d / "train_log.json", p)                                # written just before the compile starts
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=600)
+    _clean(p.returncode, err, 130)
+    line = _one_line(err, "jaxaero train: interrupted; ")
+    assert "holds iteration 0 of 4" in line and f"--resume {d}" in line
+    log = json.loads((d / "train_log.json").read_text())
+    assert log["status"] == "interrupted" and "compile_first_chunk_s" not in log["timing"]   # it hit the compile
+    assert not (d / "ckpt.npz").exists()
+    rc, out, err = _run(["train", "--resume", str(d), "--no-progress"], cache_dir)
+    _clean(rc, err, 0)
+    la, lb = _leaves(ref_run), _leaves(d)
+    assert la.keys() == lb.keys() and all(np.array_equal(la[k], lb[k]) for k in la)
+    assert [s["status"] for s in json.loads(out)["segments"]] == ["interrupted", "finished"]
+
+
+def test_a_concurrent_start_fails_at_once_and_ctrl_c_during_training_saves(tmp_path, cache_dir):
+    d = tmp_path / "long"
+    args = ["train", "--preset", "tiny", "--iterations", "100000", "--checkpoint-every", "2", "--no-progress",
+            "--out", str(d)]
+    a = _popen(args, cache_dir)
+    b = _popen(args, cache_dir)
+    t0 = time.monotonic()
+    while a.poll() is None and b.poll() is None:
+        assert time.monotonic() - t0 < 300
+        time.sleep(0.05)
+    loser, winner = (a, b) if a.poll() is not None else (b, a)
+    _, err = loser.communicate()
+    _clean(loser.returncode, err, 1)
+    assert "in use by another jaxaero process" in _one_line(err, "jaxaero train: error: ")
+    _wait_for(d / "ckpt.npz", winner)
+    time.sleep(0.5)                                      # a few chunks into training
+    winner.send_signal(signal.SIGINT)
+    out, err = winner.communicate(timeout=600)
+    _clean(winner.returncode, err, 130)
+    _one_line(err, "jaxaero train: interrupted; ")
+    from jaxaero.rl import checkpoint as ck
+
+    _, rs, hist, _ = ck.load(d)
+    log = json.loads((d / "train_log.json").read_text())
+    assert log["status"] == "interrupted" and log["iterations"] == int(rs.iteration) >= 2
+    assert len(hist["v_avg"]) == int(rs.iteration)
+    assert not [q.name for q in d.iterdir() if q.name.endswith(".tmp")]
+
+
+def test_damaged_files_are_one_line_errors(tmp_path, ref_run, cache_dir, capsys):
+    d = tmp_path / "dmg"
+    shutil.copytree(ref_run, d)
+    raw = (d / "ckpt.npz").read_bytes()
+    (d / "ckpt.npz").write_bytes(raw[: len(raw) // 3])
+    rc, _, err = _run(["eval", str(d), "--no-figures"], cache_dir)
+    _clean(rc, err, 2)
+    line = _one_line(err, "jaxaero eval: error: ")
+    assert f"{d / 'ckpt.npz'}: checkpoint is truncated or corrupt" in line and "delete it" in line
+    # the same in this process for resume, and for the other damaged files
+    assert main(["train", "--resume", str(d), "--no-progress"]) == 2
+    assert "ckpt.npz: checkpoint is truncated" in _one_line(capsys.readouterr().err, "jaxaero train: error: ")
+    (d / "ckpt.npz").write_bytes(b"")
+    assert main(["eval", str(d)]) == 2
+    assert "ckpt.npz: checkpoint is truncated or corrupt" in capsys.readouterr().err
+    (d / "ckpt.npz").write_bytes(raw)
+    info = (d / "config.json").read_text()
+    (d / "config.json").write_text(info[: len(info) // 2])
+    assert main(["train", "--resume", str(d), "--no-progress"]) == 2
+    assert "config.json: run configuration is truncated" in _one_line(capsys.readouterr().err, "jaxaero train: error:")
+    cfg = json.loads(info)
+    cfg["config"]["no_such_knob"] = 1
+    (d / "config.json").write_text(json.dumps(cfg))
+    assert main(["eval", str(d)]) == 2
+    assert "config.json: unknown PPOConfig key(s) 'no_such_knob'" in capsys.readouterr().err
