@@ -5,7 +5,9 @@
 * :mod:`jaxaero.rl.ppo` -- ``make_train(config)`` -> pure ``train(key)``, presets ``thesis``/``fast``.
 * :mod:`jaxaero.rl.grid` -- the Section 6.3.3 hyperparameter grid as one program.
 * :mod:`jaxaero.rl.evaluate` -- hover test, figure-8 against the PD (6.29), figures.
-* :mod:`jaxaero.rl.checkpoint` -- atomic exact checkpoints; :func:`load_policy`.
+* :mod:`jaxaero.rl.training` -- ``train(run_dir, config, seed=...)``: chunks, checkpoints, resume, hover
+  checks, the log; progress through ``progress_fn`` (``jaxaero train`` is a thin layer over it).
+* :mod:`jaxaero.rl.checkpoint` -- atomic exact checkpoints and the run directory's identity; :func:`load_policy`.
 """
 
 from __future__ import annotations

@@ -491,6 +491,7 @@ class _Session:
             env, params = self.config.env, self.rs_shape.params
             hover_exe = self.compiles.start(lambda: evaluate.make_hover_rate(env).lower(params).compile(),
                                             lambda: self.mark("compile_hover_check_s"))
+        self.write_log("running")   # on record: the compilations have started
         if self.rs is None:
             self.rs = jax.block_until_ready(jax.jit(self.fns.init)(self.key))
         self.mark("init_s")
@@ -548,7 +549,7 @@ class _Session:
                     self.save()
                 self.compiles.join()
                 self.write_log("interrupted")
-            raise TrainingInterrupted(f"interrupted; {self.d} holds iteration {self.saved} of {total} (continue "
+            raise TrainingInterrupted(f"{self.d} holds iteration {self.saved} of {total} (continue "
                                       f"with: jaxaero train --resume {self.d})") from None
         except BaseException:
             with _sigint_ignored():

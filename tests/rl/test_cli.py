@@ -184,7 +184,7 @@ def _run(args, cache_dir=None):
 def _clean(rc, err, want_rc):
     """Exit status ``want_rc``, no traceback, no abort (``terminate called ...``: status 134)."""
     assert rc == want_rc, (rc, err[-3000:])
-    for bad in ("Traceback", "terminate called", "FATAL", "Aborted"):
+    for bad in ("Traceback", "terminate called", "FATAL", "Aborted", "Exception ignored"):
         assert bad not in err, err[-3000:]
 
 
@@ -192,6 +192,13 @@ def _one_line(err, start):
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith(start), err[-3000:]
     return lines[0]
+
+
+def _log_timing(d):
+    try:
+        return json.loads((d / "train_log.json").read_text())["timing"]
+    except (FileNotFoundError, KeyError):
+        return {}
 
 
 def _wait_for(path, proc, timeout=300):
@@ -244,15 +251,18 @@ def test_seeds_are_used_in_full_or_refused_before_anything_is_written(tmp_path, 
 def test_ctrl_c_during_the_first_compile_then_resume_gives_the_same_run(tmp_path, ref_run, cache_dir):
     d = tmp_path / "c"
     p = _popen(["train", *TINY4, "--seed", "0", "--out", str(d)])   # no cache: a real first compile
-    _wait_for(d / "train_log.json", p)                                # written just before the compile starts
-    time.sleep(0.3)
+    t0 = time.monotonic()
+    while "lower_first_chunk_s" not in _log_timing(d):               # the chunk is traced: its compile has begun
+        assert p.poll() is None and time.monotonic() - t0 < 300, p.communicate()
+        time.sleep(0.01)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=600)
     _clean(p.returncode, err, 130)
-    line = _one_line(err, "jaxaero train: interrupted; ")
+    line = _one_line(err, "jaxaero train: interrupted: ")
     assert "holds iteration 0 of 4" in line and f"--resume {d}" in line
     log = json.loads((d / "train_log.json").read_text())
-    assert log["status"] == "interrupted" and "compile_first_chunk_s" not in log["timing"]   # it hit the compile
+    # sent while the chunk compiled in the background and init compiled in the main thread: stopped before training
+    assert log["status"] == "interrupted" and not {"init_s", "first_chunk_done_s"} & set(log["timing"])
     assert not (d / "ckpt.npz").exists()
     rc, out, err = _run(["train", "--resume", str(d), "--no-progress"], cache_dir)
     _clean(rc, err, 0)
@@ -280,7 +290,7 @@ def test_a_concurrent_start_fails_at_once_and_ctrl_c_during_training_saves(tmp_p
     winner.send_signal(signal.SIGINT)
     out, err = winner.communicate(timeout=600)
     _clean(winner.returncode, err, 130)
-    _one_line(err, "jaxaero train: interrupted; ")
+    _one_line(err, "jaxaero train: interrupted: ")
     from jaxaero.rl import checkpoint as ck
 
     _, rs, hist, _ = ck.load(d)
