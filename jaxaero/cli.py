@@ -105,21 +105,19 @@ def run_reporting(prog: str, fn, *args) -> int:
 
     from jaxaero import io  # noqa: PLC0415
 
-    def report(kind: str, msg: str, status: int) -> int:
-        if os.environ.get("JAXAERO_TRACEBACK"):
-            raise
-        text = " ".join(str(msg).split())  # one line, whatever the message holds
-        print(f"{prog}: {kind}{': ' if text else ''}{text}", file=sys.stderr)
-        return status
-
     try:
         return int(fn(*args) or 0)
     except KeyboardInterrupt as exc:
-        return report("interrupted", str(exc), 130)
+        kind, msg, status, err = "interrupted", str(exc), 130, exc
     except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
-        return report("error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 2)
+        kind, msg, status, err = "error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 2, exc
     except (io.DirectoryInUseError, OSError) as exc:
-        return report("error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 1)
+        kind, msg, status, err = "error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 1, exc
+    if os.environ.get("JAXAERO_TRACEBACK"):
+        raise err
+    text = " ".join(msg.split())  # one line, whatever the message holds
+    print(f"{prog}: {kind}{': ' if text else ''}{text}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":

@@ -194,10 +194,9 @@ def read_checkpoint(run_dir, config: PPOConfig, info: dict, template=None):
         return None
     leaves, metrics, meta = read_arrays(path)
     for k in ("run_id", "config_hash", "seed", "checkpoint_every"):
-        if k in info or k in meta:
-            if meta.get(k) != info.get(k):
-                raise io.DamagedFileError(path, f"belongs to another run: its {k} is {meta.get(k)!r}, "
-                                                f"{CONFIG}'s is {info.get(k)!r}", _CKPT_ADVICE)
+        if (k in info or k in meta) and meta.get(k) != info.get(k):
+            raise io.DamagedFileError(path, f"belongs to another run: its {k} is {meta.get(k)!r}, "
+                                            f"{CONFIG}'s is {info.get(k)!r}", _CKPT_ADVICE)
     if template is None:
         template = jax.eval_shape(make_train(config).init, jax.random.PRNGKey(0))
     rs = restore(template, leaves, path)

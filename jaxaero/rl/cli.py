@@ -43,18 +43,37 @@ def seed_arg(text: str) -> int:
 seed_arg.__name__ = "seed"
 
 
+class _Presets:
+    """``--preset``'s choices: :data:`jaxaero.rl.ppo.PRESETS` (a new preset appears by itself), imported only
+    when argparse looks at them, so building the ``jaxaero`` parser (e.g. for ``jaxaero demo``) does not
+    import the RL stack."""
+
+    def _names(self) -> tuple:
+        from jaxaero.rl.ppo import PRESETS  # noqa: PLC0415
+
+        return tuple(PRESETS)
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, name) -> bool:
+        return name in self._names()
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+
 def register(subparsers) -> None:
     from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
-    from jaxaero.rl.ppo import PRESETS  # noqa: PLC0415
 
     p = subparsers.add_parser("train", help="train a PPO hover policy for the Chapter 6 quadrotor",
-                              description=__doc__.split("\n\n")[1].strip(),
+                              description=__doc__.split("\n\n")[1].split("``jaxaero eval")[0].strip(),
                               epilog="example: jaxaero train --preset fast --reward rc --seed 0 --out runs/rc0 "
                                      "--hover-check --stop-on-hover",
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--reward", choices=["ra", "rb", "rc"], default="rc")
-    p.add_argument("--preset", choices=list(PRESETS), default="fast",
-                   help="PPO configuration (jaxaero.rl.ppo.preset): " + ", ".join(PRESETS))
+    p.add_argument("--preset", choices=_Presets(), default="fast", metavar="PRESET",
+                   help="PPO configuration (jaxaero.rl.ppo.preset): %(choices)s (default %(default)s)")
     p.add_argument("--seed", type=seed_arg, default=0, help="integer in [0, 2**64 - 1] (default 0)")
     p.add_argument("--out", type=str, default=None,
                    help="run directory (default runs/<preset>_<reward>_<seed>; with --resume, the run's own)")

@@ -172,7 +172,7 @@ def test_damaged_and_foreign_files_name_the_file(tmp_path, ref, monkeypatch):
             b[m.header_offset + 30 + len(m.filename) + m.file_size // 2] ^= 0xFF
             data = bytes(b)
         (d / ck.CKPT).write_bytes(data)
-        for fn in (lambda: training.train(d, resume=d), lambda: ck.load(d)):
+        for fn in (lambda d=d: training.train(d, resume=d), lambda d=d: ck.load(d)):
             with pytest.raises(io.DamagedFileError, match="ckpt.npz: checkpoint is truncated or corrupt") as e:
                 fn()
             assert e.value.path == d / ck.CKPT and "delete it" in str(e.value), name
@@ -190,7 +190,7 @@ def test_damaged_and_foreign_files_name_the_file(tmp_path, ref, monkeypatch):
                       (json.dumps([1, 2]), "not a jaxaero run configuration")):
         d = copy()
         (d / ck.CONFIG).write_text(text)
-        for fn in (lambda: training.train(d, resume=d), lambda: ck.load(d)):
+        for fn in (lambda d=d: training.train(d, resume=d), lambda d=d: ck.load(d)):
             with pytest.raises(io.DamagedFileError, match=f"config.json: {msg}"):
                 fn()
         assert (d / ck.CKPT).read_bytes() == raw          # nothing was trained
