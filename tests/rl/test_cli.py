@@ -261,8 +261,9 @@ def test_ctrl_c_during_the_first_compile_then_resume_gives_the_same_run(tmp_path
     line = _one_line(err, "jaxaero train: interrupted: ")
     assert "holds iteration 0 of 4" in line and f"--resume {d}" in line
     log = json.loads((d / "train_log.json").read_text())
-    # sent while the chunk compiled in the background and init compiled in the main thread: stopped before training
-    assert log["status"] == "interrupted" and not {"init_s", "first_chunk_done_s"} & set(log["timing"])
+    # sent while the chunk compiled in a background thread (the main thread compiling init or waiting for it): the
+    # compilation was waited for, no chunk ran
+    assert log["status"] == "interrupted" and "first_chunk_done_s" not in log["timing"]
     assert not (d / "ckpt.npz").exists()
     rc, out, err = _run(["train", "--resume", str(d), "--no-progress"], cache_dir)
     _clean(rc, err, 0)
