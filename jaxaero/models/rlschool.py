@@ -201,6 +201,16 @@ class _Cast:
         return jnp.asarray(getattr(self._p, name), self._d)
 
 
+def _mv(A, x):
+    """``A @ x`` for a 3x3 ``A`` as elementwise products and sums (fuses on the CPU, unlike a tiny dot)."""
+    return jnp.sum(A * x[None, :], axis=1)
+
+
+def _mm(A, B):
+    """``A @ B`` for 3x3 matrices, elementwise (see :func:`_mv`)."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
+
 def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     """One integration step of ``h`` seconds with motor voltages ``U (4,)`` [V] (clipped to the range).
 
@@ -213,33 +223,34 @@ def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     h = P.h
     U = jnp.clip(jnp.asarray(U, dt_), P.u_min, P.u_max)
     Rinv = _inv3(x.R)
-    v_b = Rinv @ x.v
+    v_b = _mv(Rinv, x.v)
     # motors: back-EMF and armature resistance give the torque; rotor inertia integrates it
     M = P.k_phi / P.r_a * (U - P.k_phi * x.w_r)
     power = jnp.sum(jnp.abs(M / P.k_phi * U))
     w_new = x.w_r + h * (M - P.m_m) / P.j_m
-    # inflow along the rotor axis: body velocity plus the rate-induced velocity at the rotor
+    # inflow along the rotor axis: body velocity plus the rate-induced velocity at the rotor, whose z
+    # component is (omega x r)_z = omega_x r_y - omega_y r_x (scaled by the arm |r_i|, as the simulator)
+    rx, ry = P.rotors[:, 0], P.rotors[:, 1]
     arm = jnp.sqrt(jnp.sum(P.rotors ** 2, axis=1))
-    rot_v = jnp.cross(jnp.broadcast_to(x.omega, P.rotors.shape), P.rotors)[:, 2] * arm
-    v1 = v_b[2] + rot_v
+    v1 = v_b[2] + (x.omega[0] * ry - x.omega[1] * rx) * arm
     sgn = jnp.where(v1 > 0, 1.0, -1.0).astype(dt_)
     thrust = P.ct[0] * w_new * w_new + P.ct[1] * w_new * v1 + P.ct[2] * v1 * v1 * sgn
     # r_i x (0, 0, T_i) = (y_i T_i, -x_i T_i, 0), plus the reaction torques of the motors about z
-    tau_prop = jnp.stack([jnp.sum(P.rotors[:, 1] * thrust), -jnp.sum(P.rotors[:, 0] * thrust),
-                          -M[0] + M[1] - M[2] + M[3]])
-    f_grav = P.m * (Rinv @ jnp.stack([jnp.zeros((), dt_), jnp.zeros((), dt_), -P.g]))
-    f_drag = -jnp.linalg.norm(x.v) * (P.drag_force * v_b)
-    t_drag = -jnp.linalg.norm(x.omega) * (P.drag_moment * x.omega)
-    t_grav = -jnp.cross(f_grav, P.r_cg)
-    z = jnp.zeros((), dt_)
-    f_all = jnp.stack([z, z, jnp.sum(thrust)]) + f_grav + f_drag
+    tau_prop = jnp.stack([jnp.sum(ry * thrust), -jnp.sum(rx * thrust), -M[0] + M[1] - M[2] + M[3]])
+    f_grav = -(P.m * P.g) * Rinv[:, 2]
+    f_drag = -jnp.sqrt(jnp.sum(x.v * x.v)) * (P.drag_force * v_b)
+    t_drag = -jnp.sqrt(jnp.sum(x.omega * x.omega)) * (P.drag_moment * x.omega)
+    c = P.r_cg
+    t_grav = -jnp.stack([f_grav[1] * c[2] - f_grav[2] * c[1], f_grav[2] * c[0] - f_grav[0] * c[2],
+                         f_grav[0] * c[1] - f_grav[1] * c[0]])
+    f_all = f_grav + f_drag + jnp.sum(thrust) * jnp.asarray([0.0, 0.0, 1.0], dt_)
     t_all = tau_prop + t_grav + t_drag
-    acc = x.R @ (f_all / P.m)
+    acc = _mv(x.R, f_all / P.m)
     p = x.p + x.v * h + 0.5 * h * h * acc
     v = x.v + h * acc
-    domega = _inv3(P.J) @ t_all
+    domega = _mv(_inv3(P.J), t_all)
     w_mid = x.omega + 0.5 * h * domega
-    R = x.R + h * (x.R @ _skew(w_mid))
+    R = x.R + h * _mm(x.R, _skew(w_mid))
     omega = x.omega + h * domega
     return RLSchoolState(p=p, v=v, R=R, omega=omega, w_r=w_new, power=power, tau_prop=tau_prop)
 

@@ -47,9 +47,10 @@ import jax.numpy as jnp
 
 from jaxaero._pytree import pytree_dataclass
 from jaxaero.models import quadrotor as quad
+from jaxaero.models import rlschool as rls
 
 __all__ = ["State", "EnvConfig", "QuadrotorEnv", "reward", "action_to_input", "input_to_action",
-           "REWARDS", "REWARD_WEIGHTS", "P0"]
+           "REWARDS", "REWARD_WEIGHTS", "P0", "AuthorsEnvConfig", "AuthorsHoverEnv", "authors_reward", "PLANTS"]
 
 REWARDS = ("ra", "rb", "rc")
 # (w_p, w_tau) of the traced form r = r_a - w_p |p| - w_tau |tau| (QuadrotorEnv(reward_weights=...)):
@@ -132,6 +133,11 @@ class EnvConfig:
                              "must be > 1 (the vehicle must be able to hover)")
         if not 0 < self.tilt_limit < 1.5:
             raise ValueError(f"EnvConfig.tilt_limit = {self.tilt_limit} is invalid: must be in (0, 1.5) rad")
+
+    @property
+    def actions_per_episode(self) -> int:
+        """T in agent steps (actions)."""
+        return max(1, self.episode_length // self.action_repeat)
 
 
 def action_to_input(a, params: quad.QuadParams, config: EnvConfig):
@@ -290,3 +296,222 @@ class QuadrotorEnv(_base()):
                    "tilt": jnp.max(jnp.abs(s_next[3:5]))}
         return state.replace(pipeline_state=s_next, obs=s_next, reward=r.astype(s.dtype), done=done,
                              metrics=metrics)
+
+
+# ----------------------------------------------------------------------------------------------
+# The training protocol of the Chapter 6 code: 10 ms actions, 10 s episodes, RLSchool's hover reward
+
+PLANTS = ("rlschool", "thesis")
+
+
+@dataclasses.dataclass(frozen=True)
+class AuthorsEnvConfig:
+    """Static configuration of :class:`AuthorsHoverEnv` (hashable).
+
+    Attributes:
+      plant: ``"rlschool"`` (the voltage-driven quadrotor of :mod:`jaxaero.models.rlschool`, actions mapped
+        linearly from ``[-1, 1]`` to ``[u_min, u_max]`` = [0.1, 15] V) or ``"thesis"`` ((6.23) stepped by
+        (6.24), actions ``[u, tau]`` mapped as in :func:`action_to_input`).
+      reward: ``"ra"``, ``"rb"`` or ``"rc"`` (which of ``-|p|``, ``-|tau_prop|`` are added; see
+        :func:`authors_reward`).
+      dt: physics step [s] (1 ms).
+      control_dt: the period of an action [s] (10 ms); the power term is ``control_dt * P``.
+      substeps: physics steps per action. The simulator runs ``int(control_dt / precision)`` steps; the
+        training code's record is **9** per 10 ms action (the default), which is what that integer
+        division gives when the period is held in float32 (``float32(0.01) / 0.001 = 9.99999978``;
+        in float64 it is exactly 10). So an action lasts 9 ms of simulated time while the power
+        term counts 10 ms. ``None``: ``int(control_dt / dt)`` in float64 (10, the intended timing).
+      episode_actions: actions per episode (1000 = 10 s), then a truncation (bootstrapped).
+      height: altitude of the reset above the ground [m] (5); the ground is a collision.
+      healthy_reward, power_cap, hover_band, in_band_reward, out_band_floor: the reward constants
+        (1, 1, 0.5 m, +10, -20).
+      fail_range, fail_velocity, fail_omega: the simulator's failure bounds on |p|, |v|, |omega|
+        (1000 m, 100 m/s, 1000 rad/s): termination.
+      tau_max, thrust_max_factor: the action map of the ``thesis`` plant (as :class:`EnvConfig`).
+      physics_unroll: unroll of the scan over the substeps (``True``: fully; one loop trip per action).
+    """
+
+    plant: str = "rlschool"
+    reward: str = "rb"
+    dt: float = 1e-3
+    control_dt: float = 1e-2
+    substeps: int | None = 9
+    episode_actions: int = 1000
+    height: float = 5.0
+    healthy_reward: float = 1.0
+    power_cap: float = 1.0
+    hover_band: float = 0.5
+    in_band_reward: float = 10.0
+    out_band_floor: float = -20.0
+    fail_range: float = 1000.0
+    fail_velocity: float = 100.0
+    fail_omega: float = 1000.0
+    tau_max: tuple = (0.05, 0.05, 0.05)
+    thrust_max_factor: float = 2.0
+    physics_unroll: int | bool = True
+
+    def __post_init__(self):
+        if self.plant not in PLANTS:
+            raise ValueError(f"AuthorsEnvConfig.plant = {self.plant!r} is invalid: must be one of {PLANTS}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"AuthorsEnvConfig.reward = {self.reward!r} is invalid: must be one of {REWARDS}")
+        if not (self.dt > 0 and self.control_dt >= self.dt):
+            raise ValueError(f"AuthorsEnvConfig.dt = {self.dt}, control_dt = {self.control_dt} are invalid: "
+                             "need 0 < dt <= control_dt")
+        if self.substeps is not None and (int(self.substeps) != self.substeps or self.substeps < 1):
+            raise ValueError(f"AuthorsEnvConfig.substeps = {self.substeps} is invalid: must be None or an "
+                             "integer >= 1")
+        if int(self.episode_actions) != self.episode_actions or self.episode_actions < 1:
+            raise ValueError(f"AuthorsEnvConfig.episode_actions = {self.episode_actions} is invalid: must be an "
+                             "integer >= 1")
+        for name in ("height", "hover_band", "fail_range", "fail_velocity", "fail_omega", "power_cap"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AuthorsEnvConfig.{name} = {getattr(self, name)} is invalid: must be > 0")
+        if not self.thrust_max_factor > 1.0:
+            raise ValueError(f"AuthorsEnvConfig.thrust_max_factor = {self.thrust_max_factor} is invalid: must be > 1")
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per action (``substeps``, or ``int(control_dt / dt)`` when it is None)."""
+        return int(self.substeps) if self.substeps is not None else int(self.control_dt / self.dt + 1e-9)
+
+    # the names the trainer reads (all in physics steps, as EnvConfig's)
+    @property
+    def action_repeat(self) -> int:
+        return self.n_substeps
+
+    @property
+    def episode_length(self) -> int:
+        return self.episode_actions * self.n_substeps
+
+    @property
+    def actions_per_episode(self) -> int:
+        return int(self.episode_actions)
+
+
+def authors_reward(config: AuthorsEnvConfig, power, crashed, v, omega, p, tau_prop, dz, weights):
+    """The per-action reward of the training code (all weights 1), with ``weights = (w_p, w_tau)``::
+
+        r = -min(control_dt P, power_cap) + healthy (0 when crashed) - |v| - |omega| - w_p |p| - w_tau |tau_prop|
+            + (in_band_reward if |dz| < hover_band else max(out_band_floor, hover_band - |dz|))
+
+    ``P`` [W] the electrical power of the motors, ``v`` [m/s] the velocity, ``omega`` [rad/s] the body rate,
+    ``p`` [m] the position from the reset point, ``tau_prop`` [N m] the propeller (or commanded) torque,
+    ``dz`` [m] the altitude change since the reset. (w_p, w_tau) = (0, 0), (1, 0), (1, 1): r_a, r_b, r_c.
+    Scalars in, a scalar out (the dtype of ``v``)."""
+    dt_ = v.dtype
+    wp, wt = (jnp.asarray(x, dt_) for x in weights)
+    r = -jnp.minimum(config.control_dt * power, config.power_cap).astype(dt_)
+    r = r + jnp.where(crashed, 0.0, config.healthy_reward).astype(dt_)
+    r = r - jnp.linalg.norm(v) - jnp.linalg.norm(omega) - wp * jnp.linalg.norm(p) - wt * jnp.linalg.norm(tau_prop)
+    adz = jnp.abs(dz)
+    band = jnp.where(adz < config.hover_band, config.in_band_reward,
+                     jnp.maximum(config.out_band_floor, config.hover_band - adz))
+    return (r + band).astype(dt_)
+
+
+class AuthorsHoverEnv(_base()):
+    """Hover at 5 m with the training protocol of the Chapter 6 code, with the Brax ``Env`` API.
+
+    One action lasts ``config.n_substeps`` physics steps of ``config.dt``; the reset is at rest at the
+    origin (level, rotors stopped for the ``rlschool`` plant), ``config.height`` above the ground, with no
+    noise, so every episode starts from the same state. Termination (``done = 1``): the ground
+    (altitude below 0), the failure bounds, or a non-finite state or action (the state is then frozen
+    at the last finite one). Truncation after ``episode_actions`` actions is the trainer's.
+
+    Observations: ``rlschool``, the simulator's 16 sensor values (:func:`jaxaero.models.rlschool.observation`);
+    ``thesis``, the state ``[p, eta, v, omega]`` (12,) of (6.23) (NED: altitude is ``-p3``).
+
+    Args:
+      config: :class:`AuthorsEnvConfig` (or keyword overrides of it).
+      params: :class:`jaxaero.models.rlschool.RLSchoolParams` or
+        :class:`jaxaero.models.quadrotor.QuadParams` (defaults: the simulator's, Section 6.3.1).
+      reward_weights: optional traced ``(w_p, w_tau)`` (vmap over the three rewards); default from
+        ``config.reward`` (:data:`REWARD_WEIGHTS`).
+    """
+
+    def __init__(self, config: AuthorsEnvConfig | None = None, params=None, reward_weights=None, **kw):
+        config = config or AuthorsEnvConfig()
+        if kw:
+            config = dataclasses.replace(config, **kw)
+        self.config = config
+        if params is None:
+            params = rls.RLSchoolParams() if config.plant == "rlschool" else quad.QuadParams.section_6_3_1()
+        self.params = params
+        self.reward_weights = REWARD_WEIGHTS[config.reward] if reward_weights is None else reward_weights
+
+    @property
+    def observation_size(self) -> int:
+        return rls.N_OBS if self.config.plant == "rlschool" else quad.N_STATE
+
+    @property
+    def action_size(self) -> int:
+        return 4
+
+    @property
+    def backend(self) -> str:
+        return "jaxaero"
+
+    @property
+    def unwrapped(self):
+        return self
+
+    @property
+    def dt(self) -> float:
+        """The control period of the reward [s] (``config.control_dt``)."""
+        return self.config.control_dt
+
+    def _obs(self, x):
+        if self.config.plant == "rlschool":
+            return rls.observation(x, self.params, self.config.height).astype(x.p.dtype)
+        return x
+
+    def initial_state(self, dtype=jnp.float32):
+        """The reset's physical state (at rest at the origin, level)."""
+        return rls.at_rest(dtype) if self.config.plant == "rlschool" else jnp.zeros(quad.N_STATE, dtype)
+
+    def reset_to(self, x) -> State:
+        """A :class:`State` at the physical state ``x``."""
+        z = jnp.zeros((), jax.tree_util.tree_leaves(x)[0].dtype)
+        return State(pipeline_state=x, obs=self._obs(x), reward=z, done=z,
+                     metrics={"power": z, "altitude": z + self.config.height}, info={})
+
+    def reset(self, rng) -> State:
+        """Brax API: the deterministic reset (``rng`` is unused; the protocol has no initial noise)."""
+        del rng
+        return self.reset_to(self.initial_state())
+
+    def step(self, state: State, action) -> State:
+        """Brax API: hold ``action (4,)`` for ``n_substeps`` physics steps, then reward and termination."""
+        c = self.config
+        x = state.pipeline_state
+        dt_ = jax.tree_util.tree_leaves(x)[0].dtype
+        action = jnp.asarray(action, dt_)
+        if action.shape != (4,):
+            raise ValueError(f"action has shape {action.shape}; expected (4,) in [-1, 1]"
+                             + (" (one env per call: jax.vmap for a batch)" if action.ndim > 1 else ""))
+        finite_in = jnp.all(jnp.isfinite(action))
+        action = jnp.where(finite_in, action, 0.0)
+        if c.plant == "rlschool":
+            U = rls.voltage_from_action(action, self.params)
+            xn = rls.advance(x, U, self.params, c.n_substeps, unroll=c.physics_unroll)
+            finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(xn)]))
+            xn = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), xn, x)
+            p, v, omega, tau, power = xn.p, xn.v, xn.omega, xn.tau_prop, xn.power
+            dz = xn.p[2]
+        else:
+            uin = action_to_input(action, self.params, c)
+            xn = jax.lax.scan(lambda s, _: (quad.step(s, uin, self.params, c.dt), None), x, None,
+                              length=c.n_substeps, unroll=c.physics_unroll)[0]
+            finite = jnp.all(jnp.isfinite(xn))
+            xn = jnp.where(finite, xn, x)
+            p, v, omega, tau, power = xn[0:3], xn[6:9], xn[9:12], uin[1:4], jnp.zeros((), dt_)
+            dz = -xn[2]
+        altitude = c.height + dz
+        bounds = (jnp.linalg.norm(p) > c.fail_range) | (jnp.linalg.norm(v) > c.fail_velocity) \
+            | (jnp.linalg.norm(omega) > c.fail_omega)
+        crashed = (altitude < 0.0) | bounds | ~finite | ~finite_in
+        r = authors_reward(c, power, crashed, v, omega, p, tau, dz, self.reward_weights)
+        done = jnp.maximum(state.done, crashed.astype(dt_))
+        return state.replace(pipeline_state=xn, obs=self._obs(xn), reward=r, done=done,
+                             metrics={"power": jnp.asarray(power, dt_), "altitude": altitude.astype(dt_)})

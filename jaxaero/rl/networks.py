@@ -10,7 +10,10 @@ Critic (6.11)-(6.13): same trunk, scalar output ``v(s)``.
 
 Weights are stored as ``W (in, out)`` so ``x @ W`` is ``theta^T x`` of the thesis. Initialisation
 follows PureJaxRL/CleanRL (orthogonal, gain sqrt(2) in the trunk, 0.01 on the policy mean, 1 on the
-value head, zero biases), so the initial policy commands the hover thrust with small spread.
+value head, zero biases), so the initial policy commands the hover thrust with small spread; or
+brax's lecun-uniform with the same gains (``kind="lecun"``, no QR decomposition); or PyTorch's
+``nn.Linear`` default (``kind="torch"``: weights and biases uniform in ``+-1/sqrt(fan_in)``, every layer
+alike), the networks of Spinning Up that the Chapter 6 code trained.
 An optional fixed ``obs_scale (12,)`` divides the input (not trained, default ones: raw state).
 """
 
@@ -21,7 +24,9 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy",
+INITS = ("lecun", "orthogonal", "torch")
+
+__all__ = ["INITS", "init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy",
            "sample"]
 
 
@@ -40,9 +45,20 @@ def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind="orthogonal"):
 
     ``kind``: ``"orthogonal"`` (gain sqrt(2) in the trunk, ``out_gain`` on the last layer) or
     ``"lecun"`` (uniform with variance ``gain^2 / fan_in``, same gains; no QR decomposition, which
-    dominates the compile time of the orthogonal init on CPU).
+    dominates the compile time of the orthogonal init on CPU), or ``"torch"`` (``W`` and ``b``
+    uniform in ``+-1/sqrt(fan_in)``, ``out_gain`` ignored: PyTorch's ``nn.Linear`` default).
     """
+    if kind not in INITS:
+        raise ValueError(f"init kind = {kind!r} is invalid: must be one of {INITS}")
     keys = jax.random.split(key, len(sizes) - 1)
+    if kind == "torch":
+        layers = []
+        for k, a, b in zip(keys, sizes[:-1], sizes[1:]):
+            kw, kb = jax.random.split(k)
+            lim = 1.0 / math.sqrt(a)
+            layers.append({"W": jax.random.uniform(kw, (a, b), dtype, -lim, lim),
+                           "b": jax.random.uniform(kb, (b,), dtype, -lim, lim)})
+        return layers
     draw = {"orthogonal": _orth, "lecun": _lecun}[kind]
     layers = []
     for i, (k, a, b) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
@@ -59,7 +75,7 @@ def mlp(layers, x):
 
 
 def init_actor_critic(key, obs_size=12, action_size=4, hidden=64, log_std_init=-0.5, dtype=jnp.float32,
-                      obs_scale=None, kind="orthogonal"):
+                      obs_scale=None, kind="lecun"):
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 
     ``obs_scale`` is stored with the parameters so a checkpoint is self-contained; it is excluded from

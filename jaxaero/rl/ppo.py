@@ -25,6 +25,14 @@ Implemented forms (and where they differ from the printed thesis):
 * Separate optax Adam optimisers with step sizes alpha (actor) and beta (critic) as in (6.20),
   (6.22), optional global-norm clipping.
 * Policy: Gaussian (6.10) with fixed (``learn_sigma=False``) or learned log sigma.
+* Spinning Up's PPO (the ``authors`` preset): ``target_kl`` stops the policy steps of an iteration at
+  the first step whose approximate KL ``mean(log pi_old - log pi)`` (evaluated before the step, on the
+  whole batch) exceeds ``1.5 target_kl`` (a ``lax.while_loop``: traceable and vmappable; under ``vmap``
+  a run that has stopped keeps its parameters while the others go on); ``critic_target="rtg"``
+  regresses the critic on the discounted rewards-to-go, bootstrapped with ``v(s')`` at truncations and
+  at the end of the rollout; ``reset_every_iteration`` starts every iteration from fresh episodes
+  (Spinning Up resets at the end of each epoch), so the episode cut there is neither logged nor a
+  termination; advantages are normalised over the whole batch (``normalize_adv`` with one minibatch).
 
 ``V_avg`` (Figs. 6.5, 6.6) is logged as ``metrics["v_avg"]``: the mean return of the episodes that
 ended during the iteration (the last value is carried when none ended).
@@ -40,10 +48,10 @@ import jax.numpy as jnp
 import optax
 
 from jaxaero.rl import networks as nets
-from jaxaero.rl.envs import EnvConfig, QuadrotorEnv
+from jaxaero.rl.envs import AuthorsEnvConfig, AuthorsHoverEnv, EnvConfig, QuadrotorEnv
 
-__all__ = ["PPOConfig", "HParams", "preset", "make_train", "compute_gae", "clipped_surrogate",
-           "make_env", "PRESETS", "Transition"]
+__all__ = ["PPOConfig", "HParams", "preset", "make_train", "compute_gae", "compute_rewards_to_go",
+           "clipped_surrogate", "make_env", "PRESETS", "Transition"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,18 +69,26 @@ class PPOConfig:
       gamma, gae_lambda, clip_eps, lr_actor, lr_critic, ent_coef: defaults of :class:`HParams`.
       max_grad_norm: global-norm gradient clip (None: off).
       normalize_adv: normalise advantages per minibatch.
-      critic_target: ``"td0"`` ((6.21)) or ``"gae"`` (lambda-returns).
+      critic_target: ``"td0"`` ((6.21)), ``"gae"`` (lambda-returns) or ``"rtg"`` (discounted
+        rewards-to-go, Spinning Up).
       learn_sigma, log_std_init: the policy's standard deviation ``sigma = exp(log_std)``.
       obs_scale: optional fixed (12,) divisor of the network input.
       reward_scale: the learner sees ``reward_scale * r`` (logged returns are unscaled).
       desync_episodes: start env i ``U{0..T-1}`` actions into its first episode (the first
         episodes are shorter; afterwards the envs' episode phases stay spread out).
+      target_kl: stop the actor steps of an iteration once the approximate KL exceeds
+        ``1.5 target_kl`` (None: always ``actor_epochs`` x ``num_minibatches`` steps).
+      reset_every_iteration: reset every environment at the start of each iteration (Spinning Up's
+        epochs); needs ``desync_episodes=False``.
+      rollout_unroll: unroll factor of the rollout's ``lax.scan`` (fewer loop trips on an accelerator).
       joint_epochs: run the actor and critic updates in one scan (one forward/backward pass per
         minibatch over both networks, each still with its own Adam and step size; needs
         ``actor_epochs == critic_epochs``). Same algorithm as two scans when the critic loss does
         not depend on the actor (it does not), but half the compiled code and kernel launches.
-      init: ``"orthogonal"`` (PureJaxRL/CleanRL) or ``"lecun"`` (brax's lecun-uniform; no QR, so
-        it compiles in a fraction of the time on CPU).
+      init: ``"lecun"`` (the default: brax's lecun-uniform; no QR, so it compiles about 2 s faster
+        on the CPU than the orthogonal init, and the hovering presets use it), ``"orthogonal"``
+        (PureJaxRL/CleanRL; the ``thesis`` preset, as its documented runs) or ``"torch"`` (PyTorch's
+        ``nn.Linear`` default, the authors' Spinning Up networks; :func:`jaxaero.rl.networks.init_mlp`).
       flat_optimizer: run each network's gradient clip and Adam on one flat vector of its parameters
         (``optax.flatten``) instead of leaf by leaf. The same algorithm (Adam is elementwise, the
         global norm is the same sum), rounded differently (the norm's sum is taken in another
@@ -80,7 +96,7 @@ class PPOConfig:
         compile and to launch per gradient step.
     """
 
-    env: EnvConfig = EnvConfig()
+    env: EnvConfig | AuthorsEnvConfig = EnvConfig()
     num_envs: int = 4
     num_steps: int = 1000
     num_iterations: int = 4000
@@ -102,8 +118,11 @@ class PPOConfig:
     obs_scale: tuple | None = None
     reward_scale: float = 1.0
     desync_episodes: bool = True
+    target_kl: float | None = None
+    reset_every_iteration: bool = False
+    rollout_unroll: int = 1
     joint_epochs: bool = False
-    init: str = "orthogonal"
+    init: str = "lecun"
     flat_optimizer: bool = False
 
     def __post_init__(self):
@@ -118,11 +137,21 @@ class PPOConfig:
         if self.joint_epochs and self.actor_epochs != self.critic_epochs:
             raise ValueError(f"PPOConfig.joint_epochs needs actor_epochs == critic_epochs, got "
                              f"{self.actor_epochs} and {self.critic_epochs}")
-        if self.init not in ("orthogonal", "lecun"):
-            raise ValueError(f"PPOConfig.init = {self.init!r} is invalid: must be 'orthogonal' or 'lecun'")
-        if self.critic_target not in ("td0", "gae"):
+        if self.init not in nets.INITS:
+            raise ValueError(f"PPOConfig.init = {self.init!r} is invalid: must be one of {nets.INITS}")
+        if self.critic_target not in ("td0", "gae", "rtg"):
             raise ValueError(f"PPOConfig.critic_target = {self.critic_target!r} is invalid: "
-                             "must be 'td0' or 'gae'")
+                             "must be 'td0', 'gae' or 'rtg'")
+        if self.target_kl is not None and not self.target_kl > 0:
+            raise ValueError(f"PPOConfig.target_kl = {self.target_kl} is invalid: must be None or > 0")
+        if self.target_kl is not None and self.joint_epochs:
+            raise ValueError("PPOConfig.target_kl needs joint_epochs=False (the KL stop ends the actor's steps "
+                             "only)")
+        if self.reset_every_iteration and self.desync_episodes:
+            raise ValueError("PPOConfig.reset_every_iteration needs desync_episodes=False (every iteration "
+                             "starts fresh episodes)")
+        if int(self.rollout_unroll) != self.rollout_unroll or self.rollout_unroll < 1:
+            raise ValueError(f"PPOConfig.rollout_unroll = {self.rollout_unroll} is invalid: must be an integer >= 1")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
             raise ValueError(f"PPOConfig.gamma = {self.gamma}, gae_lambda = {self.gae_lambda} are invalid: "
                              "need 0 < gamma <= 1 and 0 <= gae_lambda <= 1")
@@ -178,11 +207,27 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
       preset's or larger steps) needed as many or more iterations, so the gain on a GPU is the
       cheaper iteration, not fewer of them.
     tiny: a few-second smoke configuration for tests (4 envs, N = 16).
+    authors: the protocol of the Chapter 6 training code (Spinning Up's PPO on RLSchool's quadrotor):
+      :class:`jaxaero.rl.envs.AuthorsEnvConfig` (10 ms actions over 1 ms physics, 9 substeps per action as
+      the training code ran them, 10 s = 1000-action episodes from rest at 5 m, the hover reward with
+      the power, healthy and hover-band terms; ``env_plant="thesis"`` for (6.23) with [u, tau]
+      actions), one environment x 4000 steps per iteration (epoch), a reset at each epoch, 80
+      full-batch policy steps with the KL stop at 1.5 x 0.01 and 80 value steps on the
+      rewards-to-go, advantages normalised over the epoch, alpha = 3e-4, beta = 4e-4, gamma = 0.99,
+      lambda = 0.95, eps = 0.2, 64 x 64 tanh, state-independent learned log sigma from -0.5,
+      PyTorch's default init, no gradient clip, unscaled rewards and observations; 4000 epochs.
     """
     env_over = {k[4:]: overrides.pop(k) for k in list(overrides) if k.startswith("env_")}
     if name == "thesis":
         env = EnvConfig(**{"reward": reward, "action_repeat": 1, "episode_length": 1000, **env_over})
-        cfg = PPOConfig(env=env)
+        cfg = PPOConfig(env=env, init="orthogonal")
+    elif name == "authors":
+        env = AuthorsEnvConfig(**{"reward": reward, **env_over})
+        cfg = PPOConfig(env=env, num_envs=1, num_steps=4000, num_iterations=4000, actor_epochs=80,
+                        critic_epochs=80, num_minibatches=1, normalize_adv=True, critic_target="rtg",
+                        learn_sigma=True, log_std_init=-0.5, lr_actor=3e-4, lr_critic=4e-4, gamma=0.99,
+                        gae_lambda=0.95, clip_eps=0.2, target_kl=0.01, desync_episodes=False,
+                        reset_every_iteration=True, init="torch", max_grad_norm=None)
     elif name == "fast":
         env = EnvConfig(**{"reward": reward, "action_repeat": 40, "episode_length": 1000, "fast_trig": True,
                            **env_over})
@@ -206,13 +251,17 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
     return dataclasses.replace(cfg, **overrides) if overrides else cfg
 
 
-PRESETS = ("thesis", "fast", "gpu", "tiny")
+PRESETS = ("thesis", "fast", "gpu", "tiny", "authors")
 GPU_ENVS, GPU_STEPS, GPU_EPOCHS = 128, 8, 8  # the gpu preset (see preset())
 FAST_OBS_SCALE = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5)
 
 
-def make_env(config: PPOConfig) -> QuadrotorEnv:
-    return QuadrotorEnv(config.env)
+def make_env(config: PPOConfig, reward_weights=None) -> QuadrotorEnv | AuthorsHoverEnv:
+    """The environment of ``config.env`` (:class:`QuadrotorEnv` or, for an :class:`AuthorsEnvConfig`,
+    :class:`AuthorsHoverEnv`), optionally with traced reward weights ``(w_p, w_tau)``."""
+    if isinstance(config.env, AuthorsEnvConfig):
+        return AuthorsHoverEnv(config.env, reward_weights=reward_weights)
+    return QuadrotorEnv(config.env, reward_weights=reward_weights)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -238,6 +287,25 @@ def compute_gae(rewards, values, next_values, terminated, done, gamma, lam):
 
     _, adv = jax.lax.scan(body, jnp.zeros_like(rewards[0]), (deltas, cont), reverse=True)
     return adv, adv + values
+
+
+def compute_rewards_to_go(rewards, next_values, terminated, done, gamma):
+    """Discounted rewards-to-go over a time-major rollout ``(T, N)`` (Spinning Up's value targets).
+
+    ``R_t = r_t + gamma R_{t+1}`` inside an episode; where it ends (``done``) or the rollout ends,
+    ``R_t = r_t + gamma (1 - terminated_t) v(s'_t)``: zero after a termination, the critic's value of
+    the true next state after a truncation or the cut at the rollout's end.
+    """
+    cut = done.astype(bool).at[-1].set(True)
+    boot = (1.0 - terminated.astype(rewards.dtype)) * next_values
+
+    def body(acc, x):
+        r, c, b = x
+        acc = r + gamma * jnp.where(c, b, acc)
+        return acc, acc
+
+    _, ret = jax.lax.scan(body, jnp.zeros_like(rewards[0]), (rewards, cut, boot), reverse=True)
+    return ret
 
 
 def clipped_surrogate(ratio, adv, clip_eps):
@@ -291,7 +359,7 @@ def make_train(config: PPOConfig, env=None):
     """
     env = make_env(config) if env is None else env
     N, S = config.num_envs, config.num_steps
-    T_agent = max(1, config.env.episode_length // config.env.action_repeat)
+    T_agent = config.env.actions_per_episode
     batch = N * S
     mb = batch // config.num_minibatches
     dtype = jnp.float32
@@ -346,8 +414,14 @@ def make_train(config: PPOConfig, env=None):
                     fin_sum, fin_cnt), tr
 
         key, k_roll = jax.random.split(rs.key)
-        carry0 = (rs.env_state, rs.steps, rs.ep_return, k_roll, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
-        (env_state, steps, ep_ret, _, fin_sum, fin_cnt), traj = jax.lax.scan(env_step, carry0, None, length=S)
+        env0, steps0, ret0 = rs.env_state, rs.steps, rs.ep_return
+        if config.reset_every_iteration:  # Spinning Up: every epoch starts fresh episodes
+            k_roll, k_fresh = jax.random.split(k_roll)
+            env0 = jax.vmap(env.reset)(jax.random.split(k_fresh, N))
+            steps0, ret0 = jnp.zeros_like(steps0), jnp.zeros_like(ret0)
+        carry0 = (env0, steps0, ret0, k_roll, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
+        (env_state, steps, ep_ret, _, fin_sum, fin_cnt), traj = jax.lax.scan(env_step, carry0, None, length=S,
+                                                                             unroll=config.rollout_unroll)
         return rs._replace(env_state=env_state, steps=steps, ep_return=ep_ret, key=key), traj, fin_sum, fin_cnt
 
     def update(rs: RunnerState):
@@ -360,6 +434,8 @@ def make_train(config: PPOConfig, env=None):
         next_v = nets.critic(rs.params, traj.next_obs)
         adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma,
                                hp.gae_lambda)
+        if config.critic_target == "rtg":
+            ret = compute_rewards_to_go(traj.reward, next_v, traj.terminated, traj.done, hp.gamma)
         flat = jax.tree_util.tree_map(lambda x: x.reshape((batch,) + x.shape[2:]), (traj, adv, ret))
 
         def actor_loss(pa, data):
@@ -376,9 +452,12 @@ def make_train(config: PPOConfig, env=None):
 
         def critic_loss(pc, data):
             tr, _, r_ = data
+            rtg = r_
             p = {**rs.params, **pc}
             v = nets.critic(p, tr.obs)
-            if config.critic_target == "td0":
+            if config.critic_target == "rtg":
+                target = rtg
+            elif config.critic_target == "td0":
                 v_next = jax.lax.stop_gradient(nets.critic(p, tr.next_obs))
                 target = tr.reward + hp.gamma * (1.0 - tr.terminated.astype(dtype)) * v_next
             else:
@@ -405,9 +484,64 @@ def make_train(config: PPOConfig, env=None):
                                                        jax.random.split(key, n_epochs))
             return params, opt_state, losses[-1]
 
+        def full_batch_steps(loss_fn, opt, params, opt_state, n):
+            """``n`` Adam steps on the whole batch (no shuffling: one minibatch)."""
+            def one(c, _):
+                params, opt_state = c
+                loss, g = jax.value_and_grad(loss_fn)(params, flat)
+                upd, opt_state = opt.update(g, opt_state, params)
+                return (optax.apply_updates(params, upd), opt_state), loss
+
+            (params, opt_state), losses = jax.lax.scan(one, (params, opt_state), None, length=n)
+            return params, opt_state, losses[-1]
+
+        def kl_stopped_actor(params, opt_state):
+            """Up to ``actor_epochs`` full-batch policy steps, stopping at the first whose KL (before the
+            step) exceeds 1.5 target_kl (Spinning Up). Returns params, state, loss, steps taken, last KL."""
+            limit = jnp.asarray(1.5 * config.target_kl, dtype)
+            tr = flat[0]
+
+            adv_n = flat[1]
+            if config.normalize_adv:  # over the whole batch: Spinning Up's per-epoch normalisation
+                adv_n = (adv_n - adv_n.mean()) / (adv_n.std() + 1e-8)
+
+            def loss_kl(pa):
+                p = {**rs.params, **pa}
+                log_std = p["log_std"] if config.learn_sigma else jax.lax.stop_gradient(p["log_std"])
+                logp = nets.log_prob(nets.actor_mean(p, tr.obs), log_std, tr.action)
+                obj = clipped_surrogate(jnp.exp(logp - tr.log_prob), adv_n, hp.clip_eps)
+                # the approximate KL of Spinning Up, from the same forward pass
+                return -(obj + hp.ent_coef * nets.entropy(log_std)), jnp.mean(tr.log_prob - logp)
+
+            def cond(c):
+                return (c[0] < config.actor_epochs) & ~c[3]
+
+            def body(c):
+                i, params, opt_state, _, _, _ = c
+                (loss, kl), g = jax.value_and_grad(loss_kl, has_aux=True)(params)
+                stop = kl > limit
+                upd, new_state = oa.update(g, opt_state, params)
+                new_params = optax.apply_updates(params, upd)
+                keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(stop, b, a), new, old)  # noqa: E731
+                return (i + jnp.where(stop, 0, 1), keep(new_params, params), keep(new_state, opt_state), stop,
+                        kl, loss)
+
+            z = jnp.zeros((), dtype)
+            i, params, opt_state, _, kl, loss = jax.lax.while_loop(
+                cond, body, (jnp.zeros((), jnp.int32), params, opt_state, jnp.zeros((), bool), z, z))
+            return params, opt_state, loss, i, kl
+
         key, ka, kc = jax.random.split(rs.key, 3)
         pa, pc = _split_params(rs.params)
-        if config.joint_epochs:
+        extra = {}
+        if config.target_kl is not None:
+            if config.num_minibatches != 1:
+                raise ValueError(f"PPOConfig.target_kl needs num_minibatches = 1 (full-batch steps), got "
+                                 f"{config.num_minibatches}")
+            pa, opt_a, la, n_pi, kl = kl_stopped_actor(pa, rs.opt_actor)
+            pc, opt_c, lc = full_batch_steps(critic_loss, oc, pc, rs.opt_critic, config.critic_epochs)
+            extra = {"actor_steps": n_pi, "kl": kl}
+        elif config.joint_epochs:
             # one pass per minibatch: the two losses touch disjoint parameters, so the gradient of
             # their sum is the pair of separate gradients; each half keeps its own Adam (alpha, beta)
             class _Pair:
@@ -432,7 +566,14 @@ def make_train(config: PPOConfig, env=None):
         v_avg = jnp.where(fin_cnt > 0, fin_sum / jnp.maximum(fin_cnt, 1), rs.v_avg)
         it = rs.iteration + 1
         rs = rs._replace(params=params, opt_actor=opt_a, opt_critic=opt_c, key=key, v_avg=v_avg, iteration=it)
-        metrics = {"v_avg": v_avg, "episodes": fin_cnt, "crash_rate": jnp.mean(traj.terminated),
+        if config.reset_every_iteration:
+            # every env started the rollout at t = 0, so its finished episodes cover the steps up to its
+            # last episode end: their mean length is that sum over the number of episodes
+            t_idx = jnp.arange(S)[:, None]
+            covered = jnp.max(jnp.where(traj.done, t_idx + 1, 0), axis=0)
+            extra["episode_length"] = jnp.where(fin_cnt > 0, jnp.sum(covered) / jnp.maximum(fin_cnt, 1),
+                                                0).astype(dtype)
+        metrics = {**extra, "v_avg": v_avg, "episodes": fin_cnt, "crash_rate": jnp.mean(traj.terminated),
                    "reward_mean": jnp.mean(traj.reward) / config.reward_scale, "actor_loss": la, "critic_loss": lc,
                    "sigma": jnp.mean(jnp.exp(params["log_std"])),
                    "env_steps": it * config.steps_per_iteration}
