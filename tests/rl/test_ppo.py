@@ -149,3 +149,124 @@ def test_lecun_init_has_the_documented_scale():
     p = nets.init_actor_critic(jax.random.PRNGKey(0), 12, 4, 256, kind="lecun")
     w = np.asarray(p["critic"][1]["W"])  # (256, 256), gain 1: variance 1/fan_in
     assert abs(w.var() * 256 - 1.0) < 0.05 and np.abs(w).max() <= np.sqrt(3.0 / 256) + 1e-7
+
+
+# ---- the authors' protocol (Spinning Up's PPO): configuration, rewards-to-go, the KL stop
+
+def _small_authors(**kw):
+    """The authors preset, shrunk for tests: 64-step epochs, 20-action episodes."""
+    return ppo.preset("authors", "rb", **{"num_steps": 64, "env_episode_actions": 20, **kw})
+
+
+def test_authors_preset_is_the_published_protocol():
+    c = ppo.preset("authors", "rc")
+    assert "authors" in ppo.PRESETS
+    e = c.env
+    assert (e.plant, e.reward, e.dt, e.control_dt, e.n_substeps, e.actions_per_episode) == \
+        ("rlschool", "rc", 1e-3, 1e-2, 9, 1000)
+    assert (e.height, e.hover_band, e.in_band_reward, e.out_band_floor, e.healthy_reward, e.power_cap) == \
+        (5.0, 0.5, 10.0, -20.0, 1.0, 1.0)
+    assert (e.fail_range, e.fail_velocity, e.fail_omega) == (1000.0, 100.0, 1000.0)
+    assert (c.num_envs, c.num_steps, c.num_minibatches, c.actor_epochs, c.critic_epochs) == (1, 4000, 1, 80, 80)
+    assert (c.target_kl, c.lr_actor, c.lr_critic, c.gamma, c.gae_lambda, c.clip_eps) == \
+        (0.01, 3e-4, 4e-4, 0.99, 0.95, 0.2)
+    assert c.learn_sigma and c.log_std_init == -0.5 and c.hidden == 64 and c.normalize_adv
+    assert c.critic_target == "rtg" and c.reset_every_iteration and not c.desync_episodes
+    assert c.max_grad_norm is None and c.reward_scale == 1.0 and c.obs_scale is None and c.init == "torch"
+    assert c.steps_per_iteration == 4000 * 9  # physics steps per epoch
+    assert ppo.preset("authors", env_plant="thesis").env.plant == "thesis"
+    with pytest.raises(ValueError, match="target_kl"):
+        ppo.preset("authors", target_kl=-1.0)
+    with pytest.raises(ValueError, match="reset_every_iteration"):
+        ppo.preset("authors", desync_episodes=True)
+
+
+def test_rewards_to_go_match_a_numpy_loop():
+    rng = np.random.default_rng(4)
+    T, N, g = 29, 3, 0.97
+    r, vn = rng.normal(size=(2, T, N))
+    term = rng.random((T, N)) < 0.1
+    done = term | (rng.random((T, N)) < 0.1)
+    got = ppo.compute_rewards_to_go(jnp.asarray(r), jnp.asarray(vn), jnp.asarray(term), jnp.asarray(done), g)
+    ref = np.zeros((T, N))
+    for n in range(N):
+        acc = 0.0
+        for t in reversed(range(T)):
+            if done[t, n] or t == T - 1:
+                acc = r[t, n] + g * (0.0 if term[t, n] else vn[t, n])
+            else:
+                acc = r[t, n] + g * acc
+            ref[t, n] = acc
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_kl_early_stop_matches_an_eager_loop():
+    import optax
+
+    cfg = _small_authors(lr_actor=1e-4)
+    train = ppo.make_train(cfg)
+    rs = jax.jit(train.init)(jax.random.PRNGKey(0))
+    rs1, traj, fs, fc = jax.jit(train.rollout)(rs)
+    rs2, m = jax.jit(train.learn)(rs1, traj, fs, fc)
+    n_steps = int(m["actor_steps"])
+    # the same steps by hand: GAE, advantages normalised over the batch, Adam until the KL before a step > 0.015
+    next_v = nets.critic(rs1.params, traj.next_obs)
+    adv, _ = ppo.compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, 0.99, 0.95)
+    adv = adv.reshape(-1)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    obs, act, lp0 = (x.reshape((adv.shape[0],) + x.shape[2:]) for x in (traj.obs, traj.action, traj.log_prob))
+    pa = {"actor": rs1.params["actor"], "log_std": rs1.params["log_std"]}
+    opt = optax.adam(1e-4)
+    st = opt.init(pa)
+
+    def logp(pa):
+        p = {**rs1.params, **pa}
+        return nets.log_prob(nets.actor_mean(p, obs), p["log_std"], act)
+
+    def loss(pa):
+        ratio = jnp.exp(logp(pa) - lp0)
+        return -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 0.8, 1.2) * adv))
+
+    taken = 0
+    for _ in range(80):
+        if float(jnp.mean(lp0 - logp(pa))) > 0.015:
+            break
+        upd, st = opt.update(jax.grad(loss)(pa), st, pa)
+        pa = optax.apply_updates(pa, upd)
+        taken += 1
+    assert 1 < taken < 80, taken  # the stop did fire, after some steps
+    assert n_steps == taken
+    for a, b in zip(jax.tree_util.tree_leaves(pa), jax.tree_util.tree_leaves(
+            {"actor": rs2.params["actor"], "log_std": rs2.params["log_std"]})):
+        np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-6)
+    assert float(m["kl"]) > 0.015
+    # with the stop off, all 80 steps run
+    _, m80 = jax.jit(ppo.make_train(_small_authors(lr_actor=1e-4, target_kl=None, num_minibatches=1)).learn)(
+        rs1, traj, fs, fc)
+    assert "actor_steps" not in m80
+
+
+def test_authors_vmap_over_seeds_equals_separate_runs_with_their_own_stops():
+    cfg = _small_authors(num_iterations=2, lr_actor=2e-3)
+    train = ppo.make_train(cfg)
+    keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(7)])
+    batched = jax.jit(jax.vmap(train))(keys)
+    for i in range(2):
+        single = jax.jit(train)(keys[i])
+        for a, b in zip(jax.tree_util.tree_leaves(single["runner_state"].params),
+                        jax.tree_util.tree_leaves(batched["runner_state"].params)):
+            np.testing.assert_allclose(a, b[i], rtol=1e-4, atol=1e-6)
+        np.testing.assert_array_equal(single["metrics"]["actor_steps"], batched["metrics"]["actor_steps"][i])
+    # every epoch starts fresh 20-action episodes: 64 steps hold at most 3 finished ones
+    ep = np.asarray(batched["metrics"]["episodes"])
+    assert np.all(ep <= 3) and np.all(np.asarray(batched["metrics"]["episode_length"]) <= 20)
+
+
+def test_init_defaults_and_the_torch_init():
+    assert ppo.PPOConfig().init == "lecun" and ppo.preset("thesis").init == "orthogonal"
+    assert ppo.preset("fast").init == "lecun" and ppo.preset("authors").init == "torch"
+    p = nets.init_actor_critic(jax.random.PRNGKey(0), 16, 4, 256, kind="torch")
+    w, b = np.asarray(p["actor"][1]["W"]), np.asarray(p["actor"][1]["b"])  # U(+-1/sqrt(256))
+    assert np.abs(w).max() <= 1 / 16 + 1e-7 and abs(w.var() * 256 * 3 - 1.0) < 0.05 and np.abs(b).max() > 0.03
+    with pytest.raises(ValueError, match="init"):
+        nets.init_mlp(jax.random.PRNGKey(0), [2, 3], 1.0, kind="he")
