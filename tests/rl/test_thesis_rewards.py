@@ -45,3 +45,25 @@ def test_vmapped_reward_training_matches_separate_runs_and_resumes(tmp_path):
         np.testing.assert_allclose(single["metrics"]["v_avg"], v_avg[i], rtol=2e-5, atol=1e-5)
     # the rewards differ, so the runs do
     assert not np.allclose(params["actor"][0]["W"][0], params["actor"][0]["W"][1])
+
+
+def test_authors_reward_weights_give_the_static_rewards_bit_for_bit():
+    # the Fig. 6.5 runner vmaps the three rewards of the authors' protocol as traced (w_p, w_tau)
+    acts = jax.random.uniform(jax.random.PRNGKey(2), (8, 4), minval=-1.0, maxval=1.0)
+    for plant in envs.PLANTS:
+        for name, w in envs.REWARD_WEIGHTS.items():
+            static = envs.AuthorsHoverEnv(plant=plant, reward=name)
+
+            def roll(env):
+                st = env.reset(None)
+                out = []
+                for a in acts:
+                    st = env.step(st, a)
+                    out.append(st.reward)
+                return jnp.stack(out)
+
+            a = jax.jit(lambda: roll(static))()
+            b = jax.jit(lambda ww: roll(envs.AuthorsHoverEnv(plant=plant, reward_weights=(ww[0], ww[1]))))(
+                jnp.asarray(w, jnp.float32))
+            assert np.array_equal(a, b), (plant, name)
+        assert not np.array_equal(a, jax.jit(lambda: roll(envs.AuthorsHoverEnv(plant=plant, reward="ra")))())
