@@ -85,6 +85,8 @@ class PPOConfig:
         minibatch over both networks, each still with its own Adam and step size; needs
         ``actor_epochs == critic_epochs``). Same algorithm as two scans when the critic loss does
         not depend on the actor (it does not), but half the compiled code and kernel launches.
+        Kept as the ``gpu`` preset's setting (6/6 seeds hover there, median 250 iterations;
+        docs/results/rl.md 6.1f), not a default: it needs equal epoch counts.
       init: ``"lecun"`` (the default: brax's lecun-uniform; no QR, so it compiles about 2 s faster
         on the CPU than the orthogonal init, and the hovering presets use it), ``"orthogonal"``
         (PureJaxRL/CleanRL; the ``thesis`` preset, as its documented runs) or ``"torch"`` (PyTorch's
@@ -93,7 +95,9 @@ class PPOConfig:
         (``optax.flatten``) instead of leaf by leaf. The same algorithm (Adam is elementwise, the
         global norm is the same sum), rounded differently (the norm's sum is taken in another
         order), and one update kernel per network instead of one per leaf: fewer fusions to
-        compile and to launch per gradient step.
+        compile and to launch per gradient step. Off by default: on 12 seeds it hovered as often within
+        the noise (9/12 against 11/12, same median; docs/results/rl.md 6.1g) and compiles about a
+        sixth faster; ``jaxaero train --optimizer flat`` turns it on.
     """
 
     env: EnvConfig | AuthorsEnvConfig = EnvConfig()

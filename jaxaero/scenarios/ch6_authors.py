@@ -225,7 +225,8 @@ def main(argv=None) -> int:
         _log(f"device {jax.devices()[0].device_kind}; {len(a.rewards) * len(a.seeds)} runs x {a.epochs} epochs")
         runs, log, info = train(cfg, a.rewards, a.seeds, a.out / "run", a.chunk, a.wall_limit)
         res = {**summarise(runs, log), "train": info, "device": jax.devices()[0].device_kind,
-               "jax": jax.__version__, "command": " ".join(sys.argv)}
+               "jax": jax.__version__,
+               "command": "python -m jaxaero.scenarios.ch6_authors " + " ".join(sys.argv[1:] if argv is None else argv)}
         io.write_json(a.out / "ch6_authors.json", res)
         if log["v_avg"].shape[1]:
             plot(runs, log, a.out / "fig6_5_authors.png")
