@@ -481,8 +481,12 @@ def _target(name: str, help: str, example: str):
     return deco
 
 
+_DELEGATED: set[str] = set()
+
+
 def _delegated(name: str, module: str, help: str, example: str) -> None:
-    """A target whose module defines ``configure(parser)`` and ``run(args)`` itself."""
+    """A target whose module defines ``configure(parser)`` (its own ``--out`` included) and ``run(args)``."""
+    _DELEGATED.add(name)
 
     def configure(p):
         import importlib  # noqa: PLC0415
@@ -535,6 +539,11 @@ _delegated("ch6", "jaxaero.thesis.ch6_study", "Chapter 6: the reward, figure-8 a
          "jaxaero reproduce ch6 --out runs/ch6 --parts rewards figures")
 
 
+_delegated("ch6-authors", "jaxaero.thesis.ch6_authors", "Fig. 6.5 under the authors' published training protocol "
+           "(10 ms actions, 10 s episodes, Spinning Up's PPO; 3 rewards x 6 seeds in one program)",
+           "jaxaero reproduce ch6-authors --epochs 4000 --out runs/ch6_authors --chunk 100")
+
+
 @_target("sitl", "the MJX software-in-the-loop runs of Sections 2.3.3, 3.3 and 4.3.1 (Figs. 3.13-3.18, 4.4-4.6)",
          "jaxaero reproduce sitl --out runs/sitl")
 def _cfg_sitl(p):
@@ -555,7 +564,7 @@ def _add_reproduce(sub) -> None:
     rs = r.add_subparsers(dest="target", metavar="TARGET", required=True)
     for name, (hlp, example, configure) in REPRODUCE_TARGETS.items():
         p = _parser(rs, name, hlp, example)
-        if name not in ("ch6", "compare", "breakdown"):
+        if name not in _DELEGATED:
             p.add_argument("--out", default=None, help="write the tables here (Markdown)")
         configure(p)
 
