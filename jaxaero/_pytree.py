@@ -4,6 +4,12 @@ Every parameter set in jaxaero is a frozen dataclass registered as a JAX pytree,
 passed through ``jit``, ``vmap`` (batches of parameters) and ``grad`` (identification). Concrete
 values are validated at construction; traced values (inside ``jit``/``vmap``) are not, because their
 values are unknown at trace time.
+
+Construction and unflattening are separate: a user's ``Params(...)`` (or ``dataclasses.replace``) runs
+``__post_init__`` and its checks, while JAX rebuilding an instance from its leaves (``tree_map``,
+``vmap`` axis specs filled with ``None`` or placeholder objects, tracers) does not -- so a
+``__post_init__`` can refuse a non-numeric leaf (``None``, a string) with the field's name instead of
+having to tolerate placeholders.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import numpy as np
 T = TypeVar("T")
 
 __all__ = ["pytree_dataclass", "static_field", "is_concrete", "check", "check_positive",
-           "check_nonnegative", "check_shape", "replace"]
+           "check_nonnegative", "check_shape", "replace", "is_numeric", "check_numeric"]
 
 
 def static_field(default: Any = dataclasses.MISSING, **kw) -> Any:
@@ -36,9 +42,27 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
     """
     cls = dataclasses.dataclass(frozen=True)(cls)
     fields = dataclasses.fields(cls)
-    data = [f.name for f in fields if not f.metadata.get("static", False)]
-    meta = [f.name for f in fields if f.metadata.get("static", False)]
-    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+    data = tuple(f.name for f in fields if not f.metadata.get("static", False))
+    meta = tuple(f.name for f in fields if f.metadata.get("static", False))
+    keys = tuple(jax.tree_util.GetAttrKey(n) for n in data)
+
+    def flatten_with_keys(obj):
+        return [(k, getattr(obj, n)) for k, n in zip(keys, data)], tuple(getattr(obj, n) for n in meta)
+
+    def flatten(obj):
+        return [getattr(obj, n) for n in data], tuple(getattr(obj, n) for n in meta)
+
+    def unflatten(aux, children):
+        # JAX rebuilds instances from leaves that may be tracers, None or placeholder objects: bypass
+        # __init__/__post_init__ (the checks belong to a user's construction, not to JAX's bookkeeping)
+        obj = object.__new__(cls)
+        for n, v in zip(data, children):
+            object.__setattr__(obj, n, v)
+        for n, v in zip(meta, aux):
+            object.__setattr__(obj, n, v)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     return cls
 
 
@@ -52,11 +76,34 @@ def is_concrete(x: Any) -> bool:
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
 
 
+def is_numeric(value: Any) -> bool:
+    """True for a real number or an array (or tracer) of booleans, integers or floats; False for
+    ``None``, strings, objects and complex values."""
+    if isinstance(value, jax.core.Tracer):
+        return np.dtype(value.dtype).kind in "biuf"
+    if value is None or isinstance(value, (str, bytes)):
+        return False
+    try:
+        return np.asarray(value).dtype.kind in "biuf"
+    except Exception:  # noqa: BLE001 - anything numpy cannot turn into an array is not a number
+        return False
+
+
+def check_numeric(owner: str, name: str, value: Any) -> None:
+    """Raise ``ValueError`` naming ``owner.name`` if ``value`` is not a real number or array (``None``,
+    a string, an object): such a leaf cannot be validated, differentiated or batched."""
+    if not is_numeric(value):
+        raise ValueError(f"{owner}.{name} = {value!r} is invalid: {name} must be a real number or array "
+                         f"(got {type(value).__name__})")
+
+
 def check(owner: str, name: str, value: Any, ok: Callable[[np.ndarray], bool], allowed: str) -> None:
     """Raise ``ValueError`` naming ``owner.name`` and the allowed range if ``ok(value)`` fails.
 
-    Traced values are skipped (validation happens where the values are known).
+    Traced values are skipped (validation happens where the values are known); a non-numeric value
+    (``None``, a string) is refused by name (:func:`check_numeric`).
     """
+    check_numeric(owner, name, value)
     if not is_concrete(value):
         return
     arr = np.asarray(value)
@@ -74,6 +121,7 @@ def check_nonnegative(owner: str, name: str, value: Any) -> None:
 
 
 def check_shape(owner: str, name: str, value: Any, shape: tuple[int, ...]) -> None:
+    check_numeric(owner, name, value)
     if not is_concrete(value):
         return
     s = np.shape(value)

@@ -18,17 +18,31 @@ controller
 
 A diverging or non-finite state never propagates NaNs: from the first bad step on, the state is frozen
 at its last finite value and ``Trajectory.valid`` turns False; a blow-up in the last control period (no
-sample after it) shows in ``Trajectory.valid_final`` (``Trajectory.diverged`` summarises both).
+sample after it) shows in ``Trajectory.valid_final`` (``Trajectory.diverged`` summarises both). An
+initial state that is already non-finite or out of bounds is flagged at once (``valid[0]`` False) and
+kept as given: the plant never advances it.
+
+Batches: ``jax.vmap`` over :func:`simulate` gives a batched :class:`Trajectory` (leading batch axes on
+every field); ``Trajectory.diverged`` reduces over the time axis only, so it is one flag per rollout,
+and ``jnp.any(traj.diverged)`` (or ``jnp.mean``) is the batch summary.
+
+Arguments are checked before tracing: a ``dt``, ``t_final``, ``control_dt``, ``x0``, ``max_abs_state``,
+``noise_std`` or ``integrator`` out of range raises ``ValueError`` naming the argument and the allowed
+range (values traced under ``jit``/``vmap``/``grad`` -- a vmapped noise level, a differentiated bound
+-- are not known then and are not checked).
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple, Optional
 
+import math
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxaero._pytree import pytree_dataclass
+from jaxaero._pytree import is_concrete, pytree_dataclass
 
 __all__ = ["Controller", "DiscretePlant", "Trajectory", "simulate", "rk4_step", "rk4_step_scan", "euler_step",
            "stateless", "integrate", "solve_ode"]
@@ -99,11 +113,15 @@ def _as_controller(c) -> Controller:
     return c if isinstance(c, Controller) else stateless(c)
 
 
+def _check_integrator(integrator: Any) -> None:
+    if not isinstance(integrator, str) or integrator not in _INTEGRATORS:
+        raise ValueError(f"integrator = {integrator!r} is invalid: must be one of {sorted(_INTEGRATORS)}")
+
+
 def _as_step(plant, integrator: str) -> Callable:
     if isinstance(plant, DiscretePlant):
         return plant.step
-    if integrator not in _INTEGRATORS:
-        raise ValueError(f"integrator = {integrator!r} is invalid: must be one of {sorted(_INTEGRATORS)}")
+    _check_integrator(integrator)
     stepper = _INTEGRATORS[integrator]
     return lambda t, x, u, dt: stepper(plant, t, x, u, dt)
 
@@ -140,13 +158,51 @@ class Trajectory:
 
     @property
     def diverged(self) -> Array:
-        """True if the state became non-finite or exceeded the bound at any time up to ``t_final``."""
-        bad = ~jnp.all(self.valid)
-        return bad if self.valid_final is None else bad | ~jnp.all(self.valid_final)
+        """True if the state became non-finite or exceeded the bound at any time up to ``t_final``.
+
+        Reduced over the time axis (the last axis of ``valid``) only: shape ``()`` for one rollout,
+        ``(B,)`` for a trajectory batched by ``jax.vmap`` (one flag per rollout). The batch summary is
+        ``jnp.any(traj.diverged)`` (any rollout diverged) or ``jnp.mean(traj.diverged)`` (the rate).
+        """
+        bad = ~jnp.all(self.valid, axis=-1)
+        return bad if self.valid_final is None else bad | ~jnp.asarray(self.valid_final)
 
 
 def _bad(x, bound):
     return ~jnp.all(jnp.isfinite(x)) | (jnp.max(jnp.abs(x)) > bound)
+
+
+def _static_positive(name: str, value: Any) -> float:
+    """A static step size or horizon: a finite real number > 0 (``ValueError`` naming it otherwise)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError):
+        raise ValueError(f"{name} = {value!r} is invalid: {name} must be a finite number > 0 [s] "
+                         "(a static Python float, not a traced value)") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} = {value!r} is invalid: {name} must be a finite number > 0 [s]")
+    return v
+
+
+def _check_bound(name: str, value: Any, allowed: str, ok: Callable[[np.ndarray], bool]) -> None:
+    """Check a concrete (not traced) numeric argument; ``ok`` gets it as a float array."""
+    if value is None or not is_concrete(value):
+        return
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is invalid: {name} must be {allowed}") from None
+    if np.any(np.isnan(arr)) or not ok(arr):
+        raise ValueError(f"{name} = {np.array2string(arr, precision=6)} is invalid: {name} must be {allowed}")
+
+
+def _check_x0(x0: Array) -> None:
+    if x0.ndim != 1 or x0.shape[0] < 1:
+        raise ValueError(f"x0 has shape {x0.shape}; expected (n,) with n >= 1 (one initial state; "
+                         "jax.vmap for a batch)")
+    if not jnp.issubdtype(x0.dtype, jnp.floating):
+        raise ValueError(f"x0 has dtype {x0.dtype}; expected a floating-point state (the plant integrates "
+                         "it): pass e.g. jnp.asarray(x0, float)")
 
 
 def simulate(
@@ -174,20 +230,21 @@ def simulate(
       plant: ``f(t, x, u) -> xdot`` or a :class:`DiscretePlant`.
       controller: ``c(t, y) -> u`` or a :class:`Controller`.
       x0: (n,) initial state.
-      t_final: horizon [s] (static).
-      dt: plant step [s] (static).
+      t_final: horizon [s] (static), finite and > 0, an integer multiple of ``control_dt``
+        (to 1e-6 of a period).
+      dt: plant step [s] (static), finite and > 0.
       control_dt: controller period [s], an integer multiple of ``dt`` (default ``dt``); the input
         is held constant between updates (zero-order hold).
-      integrator: ``"rk4"`` or ``"euler"`` for a continuous-time plant.
-      noise_std: optional (n,) or scalar standard deviation of additive Gaussian measurement noise
-        on the state the controller sees; needs ``key``.
+      integrator: ``"rk4"``, ``"rk4_scan"`` or ``"euler"`` for a continuous-time plant.
+      noise_std: optional (n,) or scalar standard deviation (>= 0) of additive Gaussian measurement
+        noise on the state the controller sees; needs ``key``.
       key: PRNG key for the noise.
       delay_steps: the input computed at a control update is applied ``delay_steps`` control
         periods later (computational/communication delay); before that ``u0`` is applied.
       u0: (m,) input applied during the initial delay (default zeros).
       cstate0: initial controller state (default ``controller.init(x0)``).
       t0: initial time.
-      max_abs_state: a state component beyond this magnitude counts as divergence.
+      max_abs_state: a state component beyond this magnitude counts as divergence (> 0; ``inf``: no bound).
       remat: wrap each control period in ``jax.checkpoint``: reverse mode then stores only the scan
         carry per period and recomputes the period's controller and plant steps on the way back
         (bounded memory for gradients through long rollouts); no effect on values or forward mode.
@@ -200,9 +257,12 @@ def simulate(
         the plain (not ``.compiled()``) controller. Derivatives are those of the XLA loop.
 
     Returns:
-      :class:`Trajectory` with ``N = round(t_final / control_dt)`` samples.
+      :class:`Trajectory` with ``N = round(t_final / control_dt)`` samples; ``valid (N,)``, ``diverged ()``
+      per rollout (batched by ``vmap``: ``(B, N)``, ``(B,)``).
     """
-    control_dt = dt if control_dt is None else control_dt
+    dt = _static_positive("dt", dt)
+    t_final = _static_positive("t_final", t_final)
+    control_dt = dt if control_dt is None else _static_positive("control_dt", control_dt)
     n_sub = int(round(control_dt / dt))
     if n_sub < 1 or abs(n_sub * dt - control_dt) > 1e-9 * max(1.0, control_dt):
         raise ValueError(f"control_dt = {control_dt} is invalid: must be a positive integer multiple "
@@ -210,19 +270,42 @@ def simulate(
     n_ctrl = int(round(t_final / control_dt))
     if n_ctrl < 1:
         raise ValueError(f"t_final = {t_final} is invalid: must be >= control_dt = {control_dt}")
-    if delay_steps < 0:
-        raise ValueError(f"delay_steps = {delay_steps} is invalid: must be >= 0")
+    if abs(n_ctrl * control_dt - t_final) > 1e-6 * control_dt:
+        raise ValueError(f"t_final = {t_final} is invalid: must be an integer multiple of control_dt = "
+                         f"{control_dt} (the nearest are {max(n_ctrl - 1, 1) * control_dt:g} and "
+                         f"{(n_ctrl + 1) * control_dt:g})")
+    if isinstance(delay_steps, bool) or not isinstance(delay_steps, (int, np.integer)) or delay_steps < 0:
+        raise ValueError(f"delay_steps = {delay_steps!r} is invalid: must be an int >= 0")
+    if not isinstance(plant, DiscretePlant):
+        _check_integrator(integrator)
+    _check_bound("max_abs_state", max_abs_state, "> 0 (inf: no bound)", lambda a: bool(np.all(a > 0)))
+    _check_bound("noise_std", noise_std, ">= 0 and finite", lambda a: bool(np.all((a >= 0) & np.isfinite(a))))
     if noise_std is not None and key is None:
         raise ValueError("noise_std is set but key is None: pass a PRNG key for the sensor noise")
 
     ctrl = _as_controller(controller)
     step = _as_step(plant, integrator)
     x0 = jnp.asarray(x0)
+    _check_x0(x0)
     cstate = ctrl.init(x0) if cstate0 is None else cstate0
     key = jax.random.PRNGKey(0) if key is None else key
 
-    # probe the input shape/dtype once (abstractly) so the delay buffer can be allocated
-    u_shape = jax.eval_shape(lambda: ctrl.update(jnp.asarray(t0, x0.dtype), x0, cstate)[0])
+    # probe the input shape/dtype once (abstractly) so the delay buffer can be allocated; a state the
+    # controller or the plant cannot take (wrong length) is reported as a bad x0, not deep inside them
+    try:
+        u_shape = jax.eval_shape(lambda: ctrl.update(jnp.asarray(t0, x0.dtype), x0, cstate)[0])
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"x0 has shape {x0.shape}: the controller cannot take it ({type(exc).__name__}: "
+                         f"{exc})") from exc
+    try:
+        x1_shape = jax.eval_shape(lambda: step(jnp.asarray(t0, x0.dtype), x0,
+                                               jnp.zeros(u_shape.shape, u_shape.dtype), dt))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"x0 has shape {x0.shape}: the plant cannot take it ({type(exc).__name__}: "
+                         f"{exc})") from exc
+    if tuple(x1_shape.shape) != tuple(x0.shape):
+        raise ValueError(f"x0 has shape {x0.shape}, but the plant returns a state of shape {x1_shape.shape}: "
+                         "x0 must have the plant's state length")
     u_init = jnp.zeros(u_shape.shape, u_shape.dtype) if u0 is None else jnp.asarray(u0, u_shape.dtype)
     buf0 = jnp.broadcast_to(u_init, (delay_steps,) + u_shape.shape)
 
@@ -276,7 +359,8 @@ def simulate(
         cs_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok_next, a, b), cs_new, cs)
         return (x_next, cs_new, buf, ok_next, key), (t, x, u_apply, aux, ok)
 
-    carry0 = (x0, cstate, buf0, jnp.array(True), key)
+    # an initial state that is already non-finite or out of bounds is flagged at once and never advanced
+    carry0 = (x0, cstate, buf0, ~_bad(x0, max_abs_state), key)
     body = jax.checkpoint(control_period) if remat else control_period
     (xf, _, _, ok_f, _), (ts, xs, us, auxs, oks) = jax.lax.scan(body, carry0, jnp.arange(n_ctrl))
     return Trajectory(t=ts, x=xs, u=us, aux=auxs, valid=oks, x_final=xf, valid_final=ok_f)
@@ -284,9 +368,13 @@ def simulate(
 
 def integrate(f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float, *,
               integrator: str = "rk4", t0: float = 0.0):
-    """Open-loop integration of ``xdot = f(t, x, u_fn(t))``; returns ``(ts (N+1,), xs (N+1, n))``."""
+    """Open-loop integration of ``xdot = f(t, x, u_fn(t))``; returns ``(ts (N+1,), xs (N+1, n))``,
+    ``N = round(t_final / dt)`` (``dt``, ``t_final`` finite and > 0)."""
+    _check_integrator(integrator)
     stepper = _INTEGRATORS[integrator]
-    n = int(round(t_final / dt))
+    n = int(round(_static_positive("t_final", t_final) / _static_positive("dt", dt)))
+    if n < 1:
+        raise ValueError(f"t_final = {t_final} is invalid: must be >= dt = {dt}")
 
     def body(x, k):
         t = t0 + k * dt

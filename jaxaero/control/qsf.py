@@ -390,6 +390,24 @@ def _params_key(kind, params):
         return None
 
 
+def _check_gains(builder: str, K, K_sigma, shape: tuple[int, int]) -> None:
+    """Refuse a gain that cannot give a controller: the wrong shape, or NaN/inf entries (a NaN gain
+    would make every call return the nominal input flagged singular). Traced gains (tuning under
+    ``grad``) are checked for shape only."""
+    from jaxaero._pytree import check, check_numeric  # noqa: PLC0415
+
+    check_numeric(builder, "K", K)
+    if tuple(np.shape(K)) != tuple(shape):
+        raise ValueError(f"{builder}: K has shape {tuple(np.shape(K))}; expected {shape}")
+    check(builder, "K", K, lambda a: True, f"a finite {shape} matrix")
+    if K_sigma is not None:
+        check_numeric(builder, "K_sigma", K_sigma)
+        if np.size(K_sigma) not in (1, shape[0]):
+            raise ValueError(f"{builder}: K_sigma has shape {tuple(np.shape(K_sigma))}; expected ({shape[0]},) "
+                             "or a scalar")
+        check(builder, "K_sigma", K_sigma, lambda a: True, "finite")
+
+
 def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: float = 1e-6) -> TrackingQSF:
     """QSF of the full 16-state SLS (3.46)-(3.48) from the QSFA.
 
@@ -406,7 +424,10 @@ def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol:
     The tracked output is ``[p_L, psi]`` for a point load; with rod mass ``m_C > 0`` it is the centre of
     oscillation shifted to coincide with ``p_L`` at hover (see the comment in the code), the only choice
     for which the QSFA finds the structure of Section 3.1.2 with the physically right rod model.
+
+    ``ValueError`` for a ``K`` not of shape (4, 16) or with NaN/inf entries, or a non-finite ``K_sigma``.
     """
+    _check_gains("full_system_qsf", K, K_sigma, (4, 16))
     sls = _sls()
     p = _design_params(params, drag)
     f = lambda x: sls.full_vector_fields(x, p)[0]
@@ -452,7 +473,10 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
 
     Returns:
       :class:`TrackingQSF`: ``F = ctrl(x, yd)`` with ``x (10,)`` outer state, ``yd (3, 5)``, ``F (3,)``.
+
+    ``ValueError`` for a ``K`` not of shape (3, 10) or with NaN/inf entries, or a non-finite ``K_sigma``.
     """
+    _check_gains("outer_loop_qsf", K, K_sigma, (3, 10))
     sls = _sls()
     p = params
     f = lambda x: sls.outer_vector_fields(x, p)[0]

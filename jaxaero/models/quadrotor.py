@@ -187,7 +187,11 @@ def step(s, u, params: QuadParams, dt=1e-3, *, fast_trig: bool = False):
 
 
 def rollout(s0, u, params: QuadParams, n_steps: int, dt=1e-3):
-    """Open-loop rollout of (6.24) with a constant input: ``(n_steps + 1, 12, ...)`` states (lax.scan)."""
+    """Open-loop rollout of (6.24) with a constant input: ``(n_steps + 1, 12, ...)`` states (lax.scan).
+
+    ``n_steps`` must be an int >= 0 and ``dt`` > 0 [s] (``ValueError``)."""
+    n_steps = _static_int("n_steps", n_steps, 0, func="quadrotor.rollout")
+    check_positive("quadrotor.rollout", "dt", dt)
 
     def body(s, _):
         sn = step(s, u, params, dt)
@@ -197,14 +201,15 @@ def rollout(s0, u, params: QuadParams, n_steps: int, dt=1e-3):
     return jnp.concatenate([jnp.asarray(s0)[None], xs], axis=0)
 
 
-def _static_int(name: str, value, lo: int) -> int:
-    """A static (Python/NumPy/concrete) integer argument of :func:`rollout_state_major`, >= ``lo``."""
+def _static_int(name: str, value, lo: int, func: str = "quadrotor.rollout_state_major") -> int:
+    """A static (Python/NumPy/concrete) integer argument of :func:`rollout` / :func:`rollout_state_major`,
+    >= ``lo``."""
     try:
         iv = operator.index(value)
     except TypeError:
         iv = None
     if iv is None or isinstance(value, bool) or iv < lo:
-        raise ValueError(f"quadrotor.rollout_state_major: {name} = {value!r} is invalid: "
+        raise ValueError(f"{func}: {name} = {value!r} is invalid: "
                          f"{name} must be an int >= {lo}")
     return iv
 

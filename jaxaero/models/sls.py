@@ -121,7 +121,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxaero._pytree import (check, check_arg, check_nonnegative, check_positive, check_shape, is_concrete,
+from jaxaero._pytree import (check, check_arg, check_numeric, check_nonnegative, check_positive, check_shape, is_concrete,
                              pytree_dataclass)
 from jaxaero.models import rotations as rot
 
@@ -224,14 +224,17 @@ class SLSParams:
     B: jax.Array = ((0.0, 0.0, 0.0),) * 3
 
     def __post_init__(self):
-        # pytree unflattening re-runs __init__ with tracers or placeholders: validate only real numbers
-        leaves = [self.m_Q, self.m_L, self.m_C, self.L, self.g, self.J, self.D, self.A, self.B]
-        if not all(_numeric(v) for v in leaves if is_concrete(v)):
-            return
+        # pytree unflattening bypasses __init__ (jaxaero._pytree), so every field here is a user's value:
+        # a non-numeric one (None, a string) is refused by name instead of switching the checks off
         for name in ("J", "D", "A", "B"):
             v = getattr(self, name)
             if isinstance(v, (tuple, list)):
-                object.__setattr__(self, name, np.asarray(v, dtype=float))
+                try:
+                    object.__setattr__(self, name, np.asarray(v, dtype=float))
+                except (TypeError, ValueError):
+                    raise ValueError(f"SLSParams.{name} = {v!r} is invalid: {name} must be a real array") from None
+        for name in ("m_Q", "m_L", "m_C", "L", "g", "J", "D", "A", "B"):
+            check_numeric("SLSParams", name, getattr(self, name))
         o = "SLSParams"
         check_positive(o, "m_Q", self.m_Q)
         check_positive(o, "m_L", self.m_L)
