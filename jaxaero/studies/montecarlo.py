@@ -1,4 +1,4 @@
-"""Vectorised Monte-Carlo robustness studies of closed loops (issue 8, item 1).
+"""Vectorised Monte-Carlo robustness studies of closed loops.
 
 A :class:`Scenario` is data: how to build the plant ``f(t, x, u)`` and the controller from one
 random *sample* (params, disturbances, initial state, noise level), the reference ``y_d(t)``, the
@@ -40,9 +40,13 @@ metrics are added through ``Scenario.metrics``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import hashlib
 import json
 import os
+import types
 import pathlib
 import time
 from typing import Any, Callable, Mapping, Optional, Sequence
@@ -51,11 +55,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxaero import io as jio
 from jaxaero import sim
 
 __all__ = ["Scenario", "MCResult", "montecarlo", "rollout", "rollout_metrics", "independent", "uniform",
            "normal", "scaled", "constant", "summary_table", "plot_cdfs", "plot_histograms",
-           "ERROR_METRICS"]
+           "ERROR_METRICS", "fingerprint", "callable_name"]
 
 Array = jax.Array
 Sample = Any
@@ -353,25 +358,155 @@ def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ER
 # the study loop
 
 
-def _write_atomic(path: os.PathLike, mode: str, write) -> None:
-    """``write(f)`` into a temp file beside ``path``, then ``os.replace``: atomic on POSIX, so an interrupted
-    write leaves the previous file (or none), never a truncated one that a later run would trust."""
-    path = pathlib.Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, mode) as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def write_text_atomic(path: os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file + ``os.replace``)."""
-    _write_atomic(path, "w", lambda f: f.write(text))
+    """Write ``text`` to ``path`` atomically (:func:`jaxaero.io.write_text`: a temporary file unique to the
+    call, then ``os.replace``)."""
+    jio.write_text(path, text)
 
 
-def _save_atomic(path: pathlib.Path, arrays: dict) -> None:
-    _write_atomic(path, "wb", lambda f: np.savez(f, **arrays))   # a chunk file is either absent or complete
+# ----------------------------------------------------------------------------------------------
+# what a study ran: stable fingerprints of its callables and parameters
+
+
+def callable_name(fn: Any) -> str:
+    """``module.qualname`` of a function (through ``functools.partial`` and ``jax.jit`` wrappers), else the
+    type's; for the record in ``meta.json``."""
+    while isinstance(fn, functools.partial) or (hasattr(fn, "__wrapped__") and not isinstance(fn, type)):
+        fn = fn.func if isinstance(fn, functools.partial) else fn.__wrapped__
+    target = fn if isinstance(fn, (types.FunctionType, types.BuiltinFunctionType, type)) else type(fn)
+    return f"{getattr(target, '__module__', '?')}.{getattr(target, '__qualname__', type(target).__name__)}"
+
+
+_PLAIN = (bool, int, float, complex, str, bytes, type(None))
+
+
+def _feed(h: Any, obj: Any, depth: int, seen: set) -> None:
+    """Feed ``obj``'s identity into the hash ``h``: values of numbers, strings and arrays (bytes, dtype,
+    shape), the code and closure values of functions, the fields of containers, dataclasses and pytrees,
+    the public numeric attributes of other objects. Never ``id()`` or ``hash()`` (which change between
+    processes), so the same study gives the same fingerprint in every process and every run."""
+    def w(tag: str) -> None:
+        h.update(tag.encode("utf-8", "backslashreplace") + b"\0")
+
+    if isinstance(obj, _PLAIN):
+        w(f"{type(obj).__name__}:{obj!r}")
+        return
+    if isinstance(obj, jax.core.Tracer):
+        w(f"tracer:{obj.dtype}:{obj.shape}")
+        return
+    if isinstance(obj, (np.ndarray, np.generic, jax.Array)):
+        if isinstance(obj, jax.Array) and jnp.issubdtype(obj.dtype, jax.dtypes.prng_key):
+            obj = jax.random.key_data(obj)
+        a = np.ascontiguousarray(np.asarray(obj))
+        w(f"array:{a.dtype.str}:{a.shape}")
+        h.update(a.tobytes())
+        return
+    if depth <= 0:
+        w(f"deep:{type(obj).__module__}.{type(obj).__qualname__}")
+        return
+    if id(obj) in seen:
+        w("cycle")
+        return
+    seen = seen | {id(obj)}
+    d = depth - 1
+    if isinstance(obj, types.ModuleType):
+        w(f"module:{obj.__name__}")
+    elif isinstance(obj, functools.partial):
+        w("partial")
+        _feed(h, obj.func, d, seen)
+        _feed(h, obj.args, d, seen)
+        _feed(h, dict(obj.keywords), d, seen)
+    elif isinstance(obj, types.MethodType):
+        w("method")
+        _feed(h, obj.__func__, d, seen)
+        _feed(h, obj.__self__, d, seen)
+    elif isinstance(obj, types.FunctionType):
+        w(f"function:{obj.__module__}.{obj.__qualname__}")
+        _feed_code(h, obj.__code__, w)
+        _feed(h, obj.__defaults__, d, seen)
+        _feed(h, obj.__kwdefaults__, d, seen)
+        for name, cell in zip(obj.__code__.co_freevars, obj.__closure__ or ()):
+            w(f"free:{name}")
+            try:
+                _feed(h, cell.cell_contents, d, seen)
+            except ValueError:                     # an empty cell (a name assigned later)
+                w("empty")
+    elif isinstance(obj, (types.BuiltinFunctionType, type)):
+        w(f"named:{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', obj.__name__)}")
+    elif hasattr(obj, "__wrapped__"):              # jax.jit and other wrappers: what they wrap
+        w(f"wrapper:{type(obj).__qualname__}")
+        _feed(h, obj.__wrapped__, d, seen)
+    elif isinstance(obj, Mapping):
+        w(f"mapping:{type(obj).__qualname__}:{len(obj)}")
+        for k in sorted(obj, key=repr):
+            _feed(h, k, d, seen)
+            _feed(h, obj[k], d, seen)
+    elif isinstance(obj, (list, tuple)):
+        w(f"seq:{type(obj).__qualname__}:{len(obj)}")
+        for v in obj:
+            _feed(h, v, d, seen)
+    elif dataclasses.is_dataclass(obj):
+        w(f"dataclass:{type(obj).__module__}.{type(obj).__qualname__}")
+        for f in dataclasses.fields(obj):
+            w(f.name)
+            _feed(h, getattr(obj, f.name, None), d, seen)
+    else:
+        leaves, treedef = jax.tree_util.tree_flatten(obj)
+        if not (len(leaves) == 1 and leaves[0] is obj):      # a registered pytree node
+            w(f"pytree:{type(obj).__module__}.{type(obj).__qualname__}:{treedef.num_leaves}")
+            for v in leaves:
+                _feed(h, v, d, seen)
+            return
+        # any other object: its type and its public numbers, strings and arrays (gains, tolerances, names);
+        # not its methods, caches or private state, which change as it is used
+        w(f"object:{type(obj).__module__}.{type(obj).__qualname__}")
+        attrs = getattr(obj, "__dict__", {})
+        for name in sorted(attrs):
+            v = attrs[name]
+            if name.startswith("_"):
+                continue
+            if isinstance(v, _PLAIN + (np.ndarray, np.generic, jax.Array)) or (
+                    isinstance(v, (list, tuple)) and all(isinstance(x, _PLAIN) for x in v)):
+                w(f"attr:{name}")
+                _feed(h, v, d, seen)
+
+
+def _feed_code(h: Any, code: types.CodeType, w: Callable) -> None:
+    h.update(code.co_code)
+    w("names:" + ",".join(code.co_names))
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            _feed_code(h, c, w)
+        elif isinstance(c, _PLAIN) or isinstance(c, (tuple, frozenset)):
+            w(f"const:{c!r}")
+
+
+def fingerprint(obj: Any, depth: int = 8) -> str:
+    """A stable 16-hex-digit fingerprint of ``obj`` -- a pytree of parameters, or a callable with the
+    values it closes over (a controller factory and its gains, a sampler and its bounds).
+
+    Equal for equal values in every process and every run of the same code; different when an array
+    leaf, a number, a closed-over gain or the function's code differs. ``depth`` bounds how far nested
+    closures and containers are followed.
+    """
+    h = hashlib.sha256()
+    _feed(h, obj, int(depth), set())
+    return h.hexdigest()[:16]
+
+
+def _study_identity(scenario: Scenario, sampler: Callable, indexed: bool, controller_name: Optional[str],
+                    controller_params: Any) -> dict:
+    """What ``meta.json`` records about the controller, the plant and the sampler of a study."""
+    callables = {name: fingerprint(getattr(scenario, name)) for name in
+                 ("plant", "x0", "reference", "output", "noise_std", "singular")}
+    callables["metrics"] = fingerprint(dict(scenario.metrics))
+    return {
+        "controller": {"name": controller_name if controller_name is not None else callable_name(scenario.controller),
+                       "fingerprint": fingerprint(scenario.controller),
+                       "params": None if controller_params is None else fingerprint(controller_params)},
+        "sampler": {"name": callable_name(sampler), "fingerprint": fingerprint(sampler), "indexed": bool(indexed)},
+        "scenario_callables": callables,
+    }
 
 
 _META_V1 = ("scenario", "n", "chunk", "key")
@@ -427,6 +562,8 @@ def montecarlo(
     on_chunk: Optional[Callable[[int, dict], None]] = None,
     dtype=None,
     indexed: bool = False,
+    controller_name: Optional[str] = None,
+    controller_params: Any = None,
 ) -> MCResult:
     """Run ``n`` rollouts of ``scenario`` with samples ``sampler(fold_in(key, i))``.
 
@@ -438,35 +575,55 @@ def montecarlo(
       chunk: rollouts per compiled batch (bounds memory: one chunk's trajectories live at a time).
         The last chunk is padded to this size, so every chunk runs the same compiled program.
       out: directory for partial results. Each finished chunk ``k`` is written atomically to
-        ``out/chunk_<k>.npz`` (temp file + ``os.replace``); a later call with the same ``out``,
-        ``scenario.name``, ``n``, ``chunk``, ``key``, scenario data fields (``t_final``, ``dt``,
-        ``control_dt``, ``settle_tol``, ``ss_window``, ``integrator``, ``max_abs_state``, ``backend``) and
-        ``dtype`` loads the finished chunks and computes only the missing ones (resume after an
-        interruption). Mismatched settings raise ``ValueError``, and so does a saved chunk whose samples
-        differ from the ones this call's ``sampler`` draws (the samples alone are redrawn to check).
-      devices: None (default device), ``"all"`` (every device of ``jax.devices()``), an int (the first
-        that many devices) or a sequence of devices: the chunk's batch is split over them with
-        ``shard_map`` (:mod:`jaxaero.studies.sharding`); ``chunk`` is rounded up to a multiple of the
-        device count. Results do not depend on it.
-      progress: show a tqdm progress bar.
-      on_chunk: optional ``on_chunk(k, metrics_of_chunk)`` called after chunk ``k`` is saved.
+        ``out/chunk_<k>.npz`` (:mod:`jaxaero.io`: a temporary name unique to the writer, then
+        ``os.replace``), and ``out/meta.json`` records what the study ran: ``scenario.name``, ``n``,
+        ``chunk``, ``key``, the scenario's data fields (``t_final``, ``dt``, ``control_dt``,
+        ``settle_tol``, ``ss_window``, ``integrator``, ``max_abs_state``, ``backend``), ``dtype``, and
+        the identity of the controller (``controller_name``, a :func:`fingerprint` of the scenario's
+        controller factory with the gains it closes over, of ``controller_params``), of the sampler
+        (name and fingerprint) and of the scenario's other callables. A later call with the same ``out``
+        and the same study loads the finished chunks and computes only the missing ones (resume after an
+        interruption); anything else raises ``ValueError`` naming the field (a resume never mixes two
+        studies), and so does a saved chunk whose samples differ from the ones this call's ``sampler``
+        draws. A truncated or corrupt chunk or ``meta.json`` raises :class:`jaxaero.io.DamagedFileError`
+        naming the file. One process at a time writes into ``out`` (a lock; a second study there fails).
+      devices: None (default device), ``"all"`` (every local device), an int (the first that many) or a
+        sequence of devices: the chunk's batch is split over them with ``shard_map``
+        (:mod:`jaxaero.studies.sharding`); ``chunk`` is rounded up to a multiple of the device count.
+        Results do not depend on it (to rounding: another per-device batch is another program).
+      progress: show a tqdm progress bar (process 0 of a multi-process run only).
+      on_chunk: optional ``on_chunk(k, metrics_of_chunk)`` called after chunk ``k`` is computed and saved
+        (by the process that computed it).
       dtype: optional float dtype for the samples (e.g. ``jnp.float32`` for throughput runs).
       indexed: call ``sampler(i, key)`` with the rollout index ``i`` (deterministic designs such as
         the grids of :mod:`jaxaero.studies.roa`) instead of ``sampler(key)``.
+      controller_name: a name for the controller, recorded in ``meta.json`` and checked on resume
+        (default: the factory's ``module.qualname``).
+      controller_params: optional pytree of the controller's parameters (gains, weights) recorded by
+        fingerprint and checked on resume, for parameters the factory reads from elsewhere.
+
+    Multiple processes (:mod:`jaxaero.studies.distributed`): after ``jax.distributed`` is initialised,
+    the same call in every process splits the chunks over the processes (chunk ``k`` on process
+    ``k mod P``, which alone computes and writes it, with the program a single process would use), then
+    exchanges the chunks' results; every process returns the complete :class:`MCResult`, bit-identical
+    to a one-process run on the same backend. ``out`` may be shared by all processes or local to each.
 
     Returns:
-      :class:`MCResult` with metrics and samples for all ``n`` rollouts, in rollout order.
+      :class:`MCResult` with metrics and samples for all ``n`` rollouts, in rollout order
+      (``computed_chunks``: the chunks computed by all processes in this call).
     """
     from jaxaero import _xla  # noqa: PLC0415
+    from jaxaero.studies import distributed as dist  # noqa: PLC0415
     from jaxaero.studies import sharding  # noqa: PLC0415
 
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n = {n!r} is invalid: n must be an int >= 1")
     n = int(n)
-    if n < 1:
-        raise ValueError(f"n = {n} is invalid: n must be >= 1")
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk = {chunk!r} is invalid: chunk must be an int >= 1")
     chunk = int(min(chunk, n))
-    if chunk < 1:
-        raise ValueError(f"chunk = {chunk} is invalid: chunk must be >= 1")
-    mesh = sharding.batch_mesh(devices) if devices is not None else None
+    n_proc, rank = jax.process_count(), jax.process_index()
+    mesh = sharding.batch_mesh(devices, local=True) if devices is not None else None
     if mesh is not None:
         nd = mesh.devices.size
         chunk = -(-chunk // nd) * nd
@@ -488,64 +645,148 @@ def montecarlo(
     run = sharding.shard_batch(batched, mesh) if mesh is not None else _xla.jit(batched)
     redraw = None          # the samples alone (cheap): checks that a saved chunk was drawn the same way
 
-    outdir = None
-    if out is not None:
-        outdir = pathlib.Path(out)
-        outdir.mkdir(parents=True, exist_ok=True)
-        meta = {"scenario": scenario.name, "n": n, "chunk": chunk, "key": _key_data(key),
-                **_scenario_settings(scenario), "dtype": None if dtype is None else str(np.dtype(dtype)),
-                "x64": bool(jax.config.jax_enable_x64)}
-        mpath = outdir / "meta.json"
-        if mpath.exists():
-            old = json.loads(mpath.read_text())
-            for field in meta:
-                # fields after the first four were added later: a meta.json written before them is not
-                # checked on them (the saved chunks are still checked against their samples below)
-                if (field in old or field in _META_V1) and old.get(field) != meta[field]:
-                    raise ValueError(f"montecarlo: out = {str(outdir)!r} holds a study with {field} = "
-                                     f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
-                                     "or the same settings to resume")
+    with contextlib.ExitStack() as stack:
+        outdir = None
+        if out is not None:
+            outdir = pathlib.Path(out)
+            meta = {"scenario": scenario.name, "n": n, "chunk": chunk, "key": _key_data(key),
+                    **_scenario_settings(scenario), "dtype": None if dtype is None else str(np.dtype(dtype)),
+                    "x64": bool(jax.config.jax_enable_x64),
+                    **_study_identity(scenario, sampler, indexed, controller_name, controller_params)}
+            _open_study_dir(outdir, meta, stack, dist)
+
+        bar = None
+        if progress and rank == 0:
+            from tqdm.auto import tqdm  # noqa: PLC0415
+
+            desc = f"montecarlo {scenario.name}" + (f" (process 0 of {n_proc})" if n_proc > 1 else "")
+            bar = tqdm(total=n if n_proc == 1 else len(dist.owned_items(n_chunks)) * chunk, desc=desc, unit="rollout")
+
+        local = {}
+        computed = 0
+        error: Optional[BaseException] = None
+        t0 = time.perf_counter()
+        try:
+            for c in dist.owned_items(n_chunks):
+                lo, hi = c * chunk, min((c + 1) * chunk, n)
+                path = outdir / f"chunk_{c:05d}.npz" if outdir is not None else None
+                if path is not None and path.exists():
+                    data = jio.load_npz(path, "Monte-Carlo chunk",
+                                        "delete it to have the chunk computed again, or use another out directory")
+                    if redraw is None:
+                        redraw = jax.jit(jax.vmap(lambda i: draw(i)[0]))
+                    _check_saved_samples(path, data, _flat(jax.device_get(redraw(jnp.arange(lo, lo + chunk)))),
+                                         hi - lo)
+                else:
+                    idx = jnp.arange(lo, lo + chunk)       # padded to the full chunk: one program for all
+                    m, smp = run(idx)
+                    m, smp = jax.device_get((m, smp))
+                    data = {"m:" + k: np.asarray(v)[: hi - lo] for k, v in m.items()}
+                    data.update({"s:" + k: np.asarray(v)[: hi - lo] for k, v in _flat(smp).items()})
+                    if path is not None:
+                        jio.save_npz(path, **data)     # only its owner writes a chunk, once
+                    computed += 1
+                    if on_chunk is not None:
+                        on_chunk(c, {k[2:]: v for k, v in data.items() if k.startswith("m:")})
+                local[c] = data
+                if bar is not None:
+                    bar.update(hi - lo)
+        except Exception as exc:  # noqa: BLE001 - re-raised below, after the other processes are told
+            if n_proc == 1:
+                raise
+            error = exc
+        finally:
+            if bar is not None:
+                bar.close()
+        wall = time.perf_counter() - t0
+
+        if n_proc == 1:
+            parts = [local[c] for c in range(n_chunks)]
         else:
-            write_text_atomic(mpath, json.dumps(meta))
+            dist.all_ok(error, f"montecarlo {scenario.name}")
+            computed = int(sum(dist.allgather_sizes(computed)))
+            parts = _exchange_chunks(local, n_chunks, chunk, n, batched, dist)
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm  # noqa: PLC0415
-
-        bar = tqdm(total=n, desc=f"montecarlo {scenario.name}", unit="rollout")
-
-    parts = []
-    computed = 0
-    t0 = time.perf_counter()
-    for c in range(n_chunks):
-        lo, hi = c * chunk, min((c + 1) * chunk, n)
-        path = outdir / f"chunk_{c:05d}.npz" if outdir is not None else None
-        if path is not None and path.exists():
-            with np.load(path) as z:
-                data = {k: z[k] for k in z.files}
-            if redraw is None:
-                redraw = jax.jit(jax.vmap(lambda i: draw(i)[0]))
-            _check_saved_samples(path, data, _flat(jax.device_get(redraw(jnp.arange(lo, lo + chunk)))), hi - lo)
-        else:
-            idx = jnp.arange(lo, lo + chunk)       # padded to the full chunk: one program for all
-            m, s = run(idx)
-            m, s = jax.device_get((m, s))
-            data = {"m:" + k: np.asarray(v)[: hi - lo] for k, v in m.items()}
-            data.update({"s:" + k: np.asarray(v)[: hi - lo] for k, v in _flat(s).items()})
-            if path is not None:
-                _save_atomic(path, data)
-            computed += 1
-            if on_chunk is not None:
-                on_chunk(c, {k[2:]: v for k, v in data.items() if k.startswith("m:")})
-        parts.append(data)
-        if bar is not None:
-            bar.update(hi - lo)
-    if bar is not None:
-        bar.close()
-    wall = time.perf_counter() - t0
     keys = parts[0].keys()
     cat = {k: np.concatenate([p[k] for p in parts], axis=0) for k in keys}
     metrics = {k[2:]: v for k, v in cat.items() if k.startswith("m:")}
     samples = {k[2:]: v for k, v in cat.items() if k.startswith("s:")}
     return MCResult(scenario=scenario.name, metrics=metrics, samples=samples, wall_s=wall,
                     computed_chunks=computed)
+
+
+def _open_study_dir(outdir: pathlib.Path, meta: dict, stack: contextlib.ExitStack, dist: Any) -> None:
+    """Check ``outdir/meta.json`` against ``meta`` (or write it) on every process, and lock the directory.
+
+    Every process checks the existing ``meta.json`` (a shared directory or its own), then all agree
+    (one failure stops all), then process 0 writes a missing ``meta.json`` and the others write theirs
+    if they still see none (a directory local to each host). Process 0 holds the lock.
+    """
+    mpath = outdir / "meta.json"
+    error: Optional[BaseException] = None
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        if jax.process_index() == 0:
+            stack.enter_context(jio.directory_lock(outdir))
+        if mpath.exists():
+            _check_meta(outdir, jio.read_json(mpath, "Monte-Carlo meta.json",
+                                              "delete the directory to start the study again"), meta)
+    except Exception as exc:  # noqa: BLE001 - re-raised below (on every process)
+        if jax.process_count() == 1:
+            raise
+        error = exc
+    if jax.process_count() > 1:
+        dist.all_ok(error, "montecarlo")
+        # every process must be running the same study (same chunk: the same local device count)
+        digest = int(hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()[:7], 16)
+        if len(set(dist.allgather_sizes(digest))) != 1:
+            raise ValueError("montecarlo: the processes run different studies (arguments, chunk or local "
+                             "device counts differ): every process must make the same call")
+    if jax.process_index() == 0 and not mpath.exists():
+        jio.write_json(mpath, meta)
+    dist.barrier("jaxaero.montecarlo.meta")
+    if jax.process_index() != 0 and not mpath.exists():
+        jio.write_json(mpath, meta)
+
+
+def _check_meta(outdir: pathlib.Path, old: Any, meta: dict) -> None:
+    if not isinstance(old, dict):
+        raise jio.DamagedFileError(outdir / "meta.json", "Monte-Carlo meta.json is not a JSON object",
+                                   "delete the directory to start the study again")
+    for field in meta:
+        # fields after the first four were added later: a meta.json written before them is not
+        # checked on them (the saved chunks are still checked against their samples)
+        if (field in old or field in _META_V1) and old.get(field) != meta[field]:
+            raise ValueError(f"montecarlo: out = {str(outdir)!r} holds a study with {field} = "
+                             f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
+                             "or the same settings to resume")
+
+
+def _exchange_chunks(local: dict, n_chunks: int, chunk: int, n: int, batched: Callable, dist: Any) -> list:
+    """Every chunk's data on every process: each owner's chunks padded to ``chunk`` rows, one all-gather."""
+    m_shape, s_shape = jax.eval_shape(batched, jax.ShapeDtypeStruct((chunk,), jnp.arange(1).dtype))
+    template = {"m:" + k: v for k, v in m_shape.items()}
+    template.update({"s:" + jax.tree_util.keystr(p): v
+                     for p, v in jax.tree_util.tree_flatten_with_path(s_shape)[0]})
+
+    def padded(c, data):
+        if sorted(data) != sorted(template):
+            raise ValueError(f"montecarlo: chunk {c} holds the fields {sorted(data)}, this study makes "
+                             f"{sorted(template)}")
+        out = {}
+        for k, t in template.items():
+            a = np.asarray(data[k])
+            if a.dtype != t.dtype or a.shape[1:] != tuple(t.shape[1:]):
+                raise ValueError(f"montecarlo: chunk {c} field {k} has {a.dtype}{a.shape}, this study makes "
+                                 f"{t.dtype}{t.shape}")
+            out[k] = np.concatenate([a, np.zeros((chunk - a.shape[0],) + a.shape[1:], a.dtype)])
+        return out
+
+    error, mine = None, {}
+    try:
+        mine = {c: padded(c, d) for c, d in local.items()}
+    except Exception as exc:  # noqa: BLE001 - re-raised by all_ok on this process, reported on the others
+        error = exc
+    dist.all_ok(error, "montecarlo")
+    parts = dist.gather_items(n_chunks, mine, template)
+    return [{k: v[: min((c + 1) * chunk, n) - c * chunk] for k, v in p.items()} for c, p in enumerate(parts)]

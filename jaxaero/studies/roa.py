@@ -1,4 +1,4 @@
-"""Region-of-attraction success maps over grids or samples of initial conditions (issue 8, item 2).
+"""Region-of-attraction success maps over grids or samples of initial conditions.
 
 A success map runs the closed loop of a :class:`~jaxaero.studies.montecarlo.Scenario` from every point
 of a set of initial conditions (a grid over two or more coordinates, or random samples) and marks a

@@ -1,15 +1,16 @@
-"""Scale a batched study over devices with JAX's own sharding (issue 8, item 4).
+"""Scale a batched study over devices with JAX's own sharding.
 
 The batch (rollout index) axis is split over a one-dimensional :class:`jax.sharding.Mesh` with axis
 name ``"batch"``; :func:`shard_batch` wraps a batched function ``fn(idx (B,)) -> pytree of (B, ...)``
 with ``jax.shard_map`` so that each device runs ``fn`` on its own ``B / n_devices`` slice (no
 cross-device communication: rollouts are independent).
 
-Single host: ``devices="all"`` uses ``jax.devices()``. Multiple hosts: call
-``jax.distributed.initialize()`` first on every process; ``jax.devices()`` then lists the devices of
-all hosts, the index array is assembled as a global array with ``jax.make_array_from_callback`` (each
-process supplies its addressable shards) and the outputs are gathered to every process with
-``multihost_utils.process_allgather``. On CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
+Single host: ``devices="all"`` uses ``jax.devices()``. Multiple processes
+(:func:`jaxaero.studies.distributed.initialize` on every process): the studies split their chunks over
+the processes and shard each chunk over the process's own devices (``batch_mesh(..., local=True)``);
+a mesh over several processes' devices also works here -- the index array is then assembled as a global
+array with ``jax.make_array_from_callback`` (each process supplies its addressable shards) and the
+outputs are gathered to every process with ``multihost_utils.process_allgather``. On CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
 (set before importing jax) gives four host devices to test with.
 """
 
@@ -29,9 +30,13 @@ __all__ = ["batch_mesh", "shard_batch", "AXIS"]
 AXIS = "batch"
 
 
-def batch_mesh(devices: Any = "all") -> Mesh:
-    """A 1-D mesh named ``"batch"`` over ``devices``: ``"all"``, an int (first k devices) or a list."""
-    all_devs = jax.devices()
+def batch_mesh(devices: Any = "all", *, local: bool = False) -> Mesh:
+    """A 1-D mesh named ``"batch"`` over ``devices``: ``"all"``, an int (first k devices) or a list.
+
+    ``local``: choose among this process's devices (``jax.local_devices()``) instead of all processes'
+    (``jax.devices()``); the same in a single process. A multi-process study splits its chunks over the
+    processes and each chunk's batch over a local mesh (:mod:`jaxaero.studies.distributed`)."""
+    all_devs = jax.local_devices() if local else jax.devices()
     if devices is None or (isinstance(devices, str) and devices == "all"):
         devs = all_devs
     elif isinstance(devices, int):
@@ -61,18 +66,21 @@ def shard_batch(fn: Callable, mesh: Optional[Mesh] = None) -> Callable:
     mapped = _xla.jit(jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
     sharding = NamedSharding(mesh, spec)
     nd = mesh.devices.size
+    # a mesh of this process's devices alone (every mesh of a single process; a multi-process study's
+    # per-process mesh) needs no cross-process assembly or gather
+    is_local = all(d.process_index == jax.process_index() for d in mesh.devices.flat)
 
     def call(idx):
         idx_np = np.asarray(idx)
         if idx_np.shape[0] % nd:
             raise ValueError(f"batch size {idx_np.shape[0]} is invalid: must be a multiple of the "
                              f"{nd} devices of the mesh")
-        if jax.process_count() == 1:
+        if is_local:
             garr = jax.device_put(jnp.asarray(idx_np), sharding)
         else:  # multi-host: every process holds the full (small) index array and serves its shards
             garr = jax.make_array_from_callback(idx_np.shape, sharding, lambda sl: idx_np[sl])
         outs = mapped(garr)
-        if jax.process_count() > 1:
+        if not is_local:
             from jax.experimental import multihost_utils  # noqa: PLC0415
 
             outs = multihost_utils.process_allgather(outs, tiled=True)

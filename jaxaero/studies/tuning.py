@@ -1,4 +1,4 @@
-"""Gradient-based tuning through closed-loop rollouts and parameter identification (issue 8, item 3).
+"""Gradient-based tuning through closed-loop rollouts and parameter identification.
 
 Tuning: a parameter vector ``theta`` (any pytree: gains, log LQR weights, ...) is mapped to controller
 gains by ``gains_fn(theta)`` -- e.g. an LQR solve through the differentiable CARE of

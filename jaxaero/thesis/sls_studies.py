@@ -1317,9 +1317,11 @@ def main(argv=None) -> int:
         rep = dict(outer_full_report(thetas, ev), args=vars(a), times=ev["times"],
                    loadavg=[list(load0), list(os.getloadavg())])
         if a.out:
-            np.savez(str(pathlib.Path(a.out).with_suffix(".npz")),
-                     **{f"{part}/{n}/{k}": v for part in ("full", "model") for n, m in ev[part].items()
-                        for k, v in m.items()})
+            from jaxaero import io as jio  # noqa: PLC0415
+
+            jio.save_npz(pathlib.Path(a.out).with_suffix(".npz"),
+                             **{f"{part}/{n}/{k}": v for part in ("full", "model") for n, m in ev[part].items()
+                            for k, v in m.items()})
         dump(rep, a.out)
     elif a.cmd == "tune-outer-full":
         import os  # noqa: PLC0415

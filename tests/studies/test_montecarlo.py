@@ -192,7 +192,7 @@ def test_resume_refuses_other_scenario_fields_sampler_or_dtype(tmp_path):
     np.testing.assert_array_equal(again.metrics["rmse"], first.metrics["rmse"])
     with pytest.raises(ValueError, match="t_final"):
         mc.montecarlo(mc.Scenario(**{**sc.__dict__, "t_final": 1.0}), samp, 8, key, **kw)
-    with pytest.raises(ValueError, match="samples"):
+    with pytest.raises(ValueError, match="sampler"):
         mc.montecarlo(sc, ex.point_mass_sampler(x0_box=1.0), 8, key, **kw)
     with pytest.raises(ValueError, match="dtype"):
         mc.montecarlo(sc, samp, 8, key, dtype=jnp.float32, **kw)

@@ -79,5 +79,5 @@ def test_success_map_resume_refuses_another_grid_of_the_same_size(tmp_path):
     assert r2.result.computed_chunks == 0
     np.testing.assert_array_equal(r.success, r2.success)
     pts_b, axes_b = roa.grid([-0.5, -0.5], [0.5, 0.5], [3, 3])
-    with pytest.raises(ValueError, match="samples"):
+    with pytest.raises(ValueError, match="sampler"):       # the grid is part of the sampler's identity
         roa.success_map(sc, {}, lambda p: p, pts_b, axes=axes_b, chunk=9, out=tmp_path, progress=False)
