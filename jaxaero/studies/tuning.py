@@ -168,9 +168,25 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
     return theta, np.asarray(hist)
 
 
-def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Callable] = None) -> dict:
-    """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict)."""
+def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Callable] = None, *,
+             chunk: Optional[int] = None) -> dict:
+    """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict).
+
+    ``samples``: a batched pytree (leading axis B), ``keys (B, ...)`` the noise keys (e.g. from
+    :func:`draw_samples`). ``chunk``: rollouts per compiled batch (default: all B in one); the last chunk
+    is padded. In a ``jax.distributed`` program (:mod:`jaxaero.studies.distributed`) chunk ``k`` is
+    evaluated by process ``k mod P`` and every process returns all B rows, bit-identical to one process
+    with the same ``chunk``.
+    """
+    from jaxaero.studies import distributed as dist  # noqa: PLC0415
+
     cost = (lambda sc, tj, s: tracking_cost(sc, tj)) if cost is None else cost
+    n = int(jax.tree_util.tree_leaves(keys)[0].shape[0])
+    chunk = n if chunk is None else chunk
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk = {chunk!r} is invalid: chunk must be an int >= 1")
+    chunk = int(min(chunk, n))
+    n_chunks = -(-n // chunk)
 
     # gains are an argument, not a constant: the thesis and the tuned gains share one program
     @jax.jit
@@ -184,7 +200,16 @@ def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Call
 
         return jax.vmap(one)(samples, keys)
 
-    return {k: np.asarray(v) for k, v in run(gains, samples, keys).items()}
+    def rows(c):
+        idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)     # the last chunk padded
+        return jax.tree_util.tree_map(lambda a: jnp.asarray(a)[idx], (samples, keys))
+
+    local = {c: {k: np.asarray(v) for k, v in run(gains, *rows(c)).items()} for c in dist.owned_items(n_chunks)}
+    if jax.process_count() > 1:
+        parts = dist.gather_items(n_chunks, local, jax.eval_shape(run, gains, *rows(0)))
+    else:
+        parts = [local[c] for c in range(n_chunks)]
+    return {k: np.concatenate([p[k] for p in parts])[:n] for k in parts[0]}
 
 
 def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps: int = 300,
