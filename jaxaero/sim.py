@@ -193,7 +193,8 @@ def _check_bound(name: str, value: Any, allowed: str, ok: Callable[[np.ndarray],
     except (TypeError, ValueError):
         raise ValueError(f"{name} = {value!r} is invalid: {name} must be {allowed}") from None
     if np.any(np.isnan(arr)) or not ok(arr):
-        raise ValueError(f"{name} = {np.array2string(arr, precision=6)} is invalid: {name} must be {allowed}")
+        shown = repr(float(arr)) if arr.ndim == 0 else np.array2string(arr, precision=6)
+        raise ValueError(f"{name} = {shown} is invalid: {name} must be {allowed}")
 
 
 def _check_x0(x0: Array) -> None:

@@ -162,3 +162,88 @@ def test_smooth_step_is_monotone_and_flat_at_ends():
     assert bool(jnp.all(jnp.diff(s) >= -1e-15))
     d = tr.derivatives(lambda t: jnp.atleast_1d(tr.smooth_step(t, 0.0, 1.0)), 1e-3, 3)
     assert bool(jnp.all(jnp.abs(d[0, 1:]) < 1e-6))
+
+
+# ----------------------------------------------------------------------------------------------
+# batches: one divergence flag per rollout; bad initial states; argument checks
+
+f_blow = lambda t, x, u: x ** 2 + 0.0 * u[0]       # finite-time blow-up from x0 > 0, decay from x0 < 0
+zero_u = lambda t, y: jnp.zeros(1)
+
+
+def test_vmapped_diverged_is_per_rollout_and_equals_the_loop():
+    xs = jnp.array([[-1.0], [2.0], [-0.5], [0.8]])
+    run = lambda x0: sim.simulate(f_blow, zero_u, x0, 2.0, 1e-2)
+    batch = jax.vmap(run)(xs)
+    assert batch.diverged.shape == (4,)
+    loop = np.array([bool(run(x0).diverged) for x0 in xs])
+    np.testing.assert_array_equal(np.asarray(batch.diverged), loop)
+    assert loop.tolist() == [False, True, False, True]
+    # the documented batch summaries
+    assert bool(jnp.any(batch.diverged)) and float(jnp.mean(batch.diverged)) == 0.5
+    # jit == eager
+    np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(run))(xs).diverged), loop)
+    # nested batches: the flag keeps every batch axis and drops time only
+    nested = jax.vmap(jax.vmap(run))(xs.reshape(2, 2, 1))
+    np.testing.assert_array_equal(np.asarray(nested.diverged), loop.reshape(2, 2))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 2e6])
+def test_non_finite_or_out_of_bounds_initial_state_is_frozen_and_flagged(bad):
+    x0 = jnp.array([1.0, bad])
+    traj = sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2, control_dt=0.05)
+    assert bool(traj.diverged) and not bool(traj.valid[0]) and not bool(jnp.any(traj.valid))
+    # never advanced: every sample and the final state are the initial state as given
+    np.testing.assert_array_equal(np.asarray(traj.x), np.tile(np.asarray(x0), (traj.t.shape[0], 1)))
+    np.testing.assert_array_equal(np.asarray(traj.x_final), np.asarray(x0))
+    # in a batch it flags only its own rollout
+    batch = jax.vmap(lambda x: sim.simulate(f_lin, ctrl, x, 0.5, 1e-2, control_dt=0.05))(
+        jnp.stack([x0, jnp.array([1.0, 0.0])]))
+    assert np.asarray(batch.diverged).tolist() == [True, False]
+    assert bool(jnp.all(batch.valid[1])) and bool(jnp.all(jnp.isfinite(batch.x[1])))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(dt=0.0), r"dt = 0.0 is invalid: dt must be a finite number > 0"),
+    (dict(dt=-1e-3), r"dt = -0.001 is invalid"),
+    (dict(dt=float("nan")), r"dt = nan is invalid"),
+    (dict(t_final=float("nan")), r"t_final = nan is invalid"),
+    (dict(t_final=float("inf")), r"t_final = inf is invalid"),
+    (dict(t_final=-1.0), r"t_final = -1.0 is invalid"),
+    (dict(t_final=1.003), r"t_final = 1.003 is invalid: must be an integer multiple of control_dt"),
+    (dict(control_dt=0.0), r"control_dt = 0.0 is invalid"),
+    (dict(control_dt=0.015), r"control_dt = 0.015 is invalid: must be a positive integer multiple of dt"),
+    (dict(x0=jnp.zeros(3)), r"x0 has shape \(3,\)"),
+    (dict(x0=jnp.zeros((2, 2))), r"x0 has shape \(2, 2\); expected \(n,\)"),
+    (dict(x0=jnp.array([1, 0])), r"x0 has dtype int"),
+    (dict(max_abs_state=float("nan")), r"max_abs_state = nan is invalid: max_abs_state must be > 0"),
+    (dict(max_abs_state=0.0), r"max_abs_state = 0.0 is invalid"),
+    (dict(noise_std=-0.1, key=jax.random.PRNGKey(0)), r"noise_std = -0.1 is invalid: noise_std must be >= 0"),
+    (dict(noise_std=jnp.array([0.1, jnp.nan]), key=jax.random.PRNGKey(0)), r"noise_std = .* is invalid"),
+    (dict(integrator="rk5"), r"integrator = 'rk5' is invalid: must be one of \['euler', 'rk4', 'rk4_scan'\]"),
+    (dict(delay_steps=-1), r"delay_steps = -1 is invalid"),
+])
+def test_invalid_arguments_name_the_argument_and_the_range(kwargs, match):
+    args = dict(x0=jnp.array([1.0, 0.0]), t_final=1.0, dt=1e-2)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        sim.simulate(f_lin, ctrl, args.pop("x0"), args.pop("t_final"), args.pop("dt"), **args)
+
+
+def test_integrate_checks_its_integrator_and_steps():
+    with pytest.raises(ValueError, match="integrator = 'rk5'"):
+        sim.integrate(f_lin, jnp.zeros(2), lambda t: jnp.zeros(1), 1.0, 0.1, integrator="rk5")
+    with pytest.raises(ValueError, match="dt = 0"):
+        sim.integrate(f_lin, jnp.zeros(2), lambda t: jnp.zeros(1), 1.0, 0)
+
+
+def test_traced_bounds_and_noise_levels_skip_the_check_and_still_work():
+    """Under vmap the bound and the noise level are traced (unknown at trace time): no check, and each
+    rollout uses its own value (a bound below |x0| flags that rollout at once)."""
+    x0 = jnp.array([1.0, 0.0])
+    run = lambda b, s: sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2, max_abs_state=b, noise_std=s,
+                                    key=jax.random.PRNGKey(1))
+    tr_ = jax.vmap(run)(jnp.array([10.0, 0.5]), jnp.array([0.0, 0.0]))
+    assert np.asarray(tr_.diverged).tolist() == [False, True]
+    ref = sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2)
+    np.testing.assert_allclose(tr_.x[0], ref.x, atol=1e-14)

@@ -68,3 +68,65 @@ def test_controller_argument_shapes():
         ctrl(jnp.zeros(12), z3, z3, z3, z3, z3, z3)
     with pytest.raises(ValueError, match=r"p_d has shape \(2,\)"):
         ctrl(jnp.zeros(12), jnp.zeros(2), z3, z3, I3, z3, z3)
+
+
+@pytest.mark.parametrize("field", ["m_Q", "m_L", "m_C", "L", "g", "J", "D", "A", "B"])
+@pytest.mark.parametrize("value", [None, "1.6", ("a", 1.0, 2.0)])
+def test_sls_params_refuse_a_non_numeric_field_by_name(field, value):
+    """A None or string leaf used to switch off every check of SLSParams; it is refused, naming the field."""
+    import dataclasses
+
+    with pytest.raises(ValueError, match=rf"SLSParams\.{field} = .* is invalid"):
+        dataclasses.replace(sls.SLSParams.table_3_1(), **{field: value})
+
+
+def test_sls_params_still_rebuild_from_jax_placeholders():
+    """JAX rebuilds parameter sets from None or placeholder leaves (tree_map, vmap axis specs): that
+    bookkeeping bypasses the checks, so batching over parameters keeps working."""
+    p = sls.SLSParams.table_3_1()
+    axes = jax.tree_util.tree_map(lambda _: None, p)
+    assert all(v is None for v in (axes.m_Q, axes.J))
+    batch = jax.tree_util.tree_map(lambda a: jnp.stack([jnp.asarray(a), jnp.asarray(a)]), p)
+    batch = sls.SLSParams(**{**batch.__dict__, "m_Q": jnp.array([1.6, 2.0])})
+    in_axes = jax.tree_util.tree_map(lambda _: 0, p)
+    acc = jax.vmap(lambda q: sls.full_dynamics(jnp.zeros(16), jnp.array([20.0, 0, 0, 0]), q), in_axes=(in_axes,))(batch)
+    single = [sls.full_dynamics(jnp.zeros(16), jnp.array([20.0, 0, 0, 0]),
+                                sls.SLSParams(**{**p.__dict__, "m_Q": m})) for m in (1.6, 2.0)]
+    np.testing.assert_allclose(np.asarray(acc), np.stack(single), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n_steps", [-1, 2.5, "3", True])
+def test_quadrotor_rollout_refuses_a_bad_step_count(n_steps):
+    qp = quad.QuadParams.section_6_3_1()
+    with pytest.raises(ValueError, match=r"quadrotor.rollout: n_steps = .* must be an int >= 0"):
+        quad.rollout(jnp.zeros(12), quad.hover_input(qp), qp, n_steps)
+
+
+def test_quadrotor_rollout_zero_steps_is_the_initial_state():
+    qp = quad.QuadParams.section_6_3_1()
+    s0 = jnp.arange(12.0) * 0.01
+    np.testing.assert_array_equal(np.asarray(quad.rollout(s0, quad.hover_input(qp), qp, 0)), np.asarray(s0)[None])
+
+
+@pytest.mark.parametrize("builder, shape", [("full_system_qsf", (4, 16)), ("outer_loop_qsf", (3, 10))])
+def test_qsf_builders_refuse_bad_gains(builder, shape):
+    """A K with NaN used to be accepted (every call then returned the hover input flagged singular)."""
+    from jaxaero.control import qsf
+
+    build = getattr(qsf, builder)
+    p = sls.SLSParams.table_3_1()
+    K = np.ones(shape)
+    Kn = K.copy()
+    Kn[1, 2] = np.nan
+    with pytest.raises(ValueError, match=rf"(?s){builder}\.K = .* is invalid: K must be a finite"):
+        build(p, Kn)
+    Ki = K.copy()
+    Ki[0, 0] = np.inf
+    with pytest.raises(ValueError, match=rf"{builder}\.K = "):
+        build(p, Ki)
+    with pytest.raises(ValueError, match=rf"{builder}: K has shape \({shape[0]}, {shape[1] - 1}\); expected"):
+        build(p, K[:, :-1])
+    with pytest.raises(ValueError, match=rf"{builder}\.K = None is invalid"):
+        build(p, None)
+    with pytest.raises(ValueError, match=rf"(?s){builder}\.K_sigma = .* is invalid"):
+        build(p, K, np.full(shape[0], np.nan))
