@@ -1,4 +1,4 @@
-"""Monte-Carlo throughput: 20 s QSF_0 closed loops of the full SLS at 1 kHz (issue 8).
+"""Monte-Carlo throughput: 20 s QSF_0 closed loops of the full SLS at 1 kHz, and multi-process scaling.
 
 ``mc_sls_rollouts_per_s``: rollouts per second of :func:`jaxaero.studies.montecarlo.montecarlo` on the
 default device (float32, RK4 at 1 ms, controller at 1 kHz, random Table 3.1 perturbations), after
@@ -9,6 +9,13 @@ H100, <= 30 min on the 2-core CPU.
 ``mc_sls_cpu_scaling_<k>dev``: the same study on ``k`` forced host CPU devices
 (``XLA_FLAGS=--xla_force_host_platform_device_count=k``, one subprocess per ``k``, ``shard_map`` over the
 batch), rollouts/s. Skipped on GPU.
+
+``mc_pm_<k>proc_rollouts_per_s``: a point-mass Monte-Carlo study (:mod:`jaxaero.studies.examples`, 5 s at
+10 ms, LQR, noise) as a ``jax.distributed`` program of ``k`` local CPU processes (gloo collectives), the
+processes launched side by side in one run for k = 1 (plain, no jax.distributed) and 2; steady-state
+rollouts per second (after each process's first, compiling chunk); ``..._wall`` the whole call
+(compile, chunks, exchange); ``mc_pm_2proc_efficiency`` = rate(2) / (2 rate(1)). Skipped on GPU.
+``JAXAERO_BENCH_MP_N`` / ``JAXAERO_BENCH_MP_CHUNK`` set the study size (default 4096 / 256).
 
 Sizes: ``JAXAERO_BENCH_QUICK=1`` runs 2 s horizons and small batches (smoke test);
 ``JAXAERO_BENCH_MC_BATCH`` overrides the batch (default 4096 on GPU, 32 on CPU),
@@ -88,6 +95,69 @@ def bench_mc_sls_cpu_scaling():
                     "rollouts/s (20 s equiv.)"))
         out.append((f"mc_sls{tag}_cpu_scaling_{k}dev_chunk_wall", m["steady_chunk_wall_s"], "s"))
     return out
+
+
+MP_WORKER = """
+import json, sys, time
+rank, nproc, port, n, chunk = (int(a) for a in sys.argv[1:6])
+import jax
+from jaxaero.studies import distributed as dist
+if nproc > 1:
+    dist.initialize(f"127.0.0.1:{port}", nproc, rank, initialization_timeout=300)
+import jax.numpy as jnp
+from jaxaero.studies import examples as ex, montecarlo as mc
+K = ex.point_mass_lqr(jnp.zeros(4), jnp.log(0.1))
+sc = ex.point_mass_scenario(K, t_final=5.0, dt=0.01, noise=True)
+stamps = []
+t0 = time.time()
+r = mc.montecarlo(sc, ex.point_mass_sampler(noise_std=0.01), n, jax.random.PRNGKey(0), chunk=chunk,
+                  progress=False, on_chunk=lambda c, m: stamps.append(time.time()))
+print(json.dumps({"t0": t0, "t_end": time.time(), "stamps": stamps, "n": r.n,
+                  "rmse_sum": float(jnp.sum(jnp.where(jnp.isfinite(r.metrics["rmse"]), r.metrics["rmse"], 0)))}))
+dist.shutdown()
+"""
+
+
+def _run_mp(nproc: int, n: int, chunk: int) -> list[dict]:
+    import socket
+
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        port = sk.getsockname()[1]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(HERE.parent))
+    procs = [subprocess.Popen([sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for r in range(nproc)]
+    res = []
+    for p in procs:
+        out, err = p.communicate(timeout=3600)
+        if p.returncode != 0:
+            raise RuntimeError(err[-2000:])
+        res.append(json.loads(out.strip().splitlines()[-1]))
+    return res
+
+
+def bench_mc_multiprocess_cpu():
+    """1 and 2 local processes of one Monte-Carlo study, side by side in this run (module docstring)."""
+    if on_gpu():
+        return []
+    n = 512 if QUICK else int(os.environ.get("JAXAERO_BENCH_MP_N", "4096"))
+    chunk = 64 if QUICK else int(os.environ.get("JAXAERO_BENCH_MP_CHUNK", "256"))
+    rows, rates, sums = [], {}, {}
+    for k in (1, 2):
+        res = _run_mp(k, n, chunk)
+        # steady state: the chunks after each process's first (which compiles), over the span from the
+        # earliest first-chunk end to the latest last-chunk end
+        steady = sum(len(r["stamps"]) - 1 for r in res) * chunk
+        span = max(r["stamps"][-1] for r in res) - min(r["stamps"][0] for r in res)
+        rates[k] = steady / span
+        wall = max(r["t_end"] for r in res) - min(r["t0"] for r in res)
+        sums[k] = res[0]["rmse_sum"]
+        rows += [(f"mc_pm_{k}proc_rollouts_per_s", rates[k], "rollouts/s"),
+                 (f"mc_pm_{k}proc_wall", wall, "s")]
+    rows.append(("mc_pm_2proc_efficiency", rates[2] / (2 * rates[1]), "fraction of 2x one process"))
+    rows.append(("mc_pm_2proc_same_result", float(sums[1] == sums[2]), "1 = identical summary"))
+    return rows
 
 
 if __name__ == "__main__":

@@ -25,7 +25,8 @@ WORKER = textwrap.dedent('''
     jax.config.update("jax_enable_x64", True)
     from jaxaero.studies import distributed as dist
     if nproc > 1:
-        dist.initialize(f"127.0.0.1:{port}", nproc, rank, initialization_timeout=120)
+        dist.initialize(f"127.0.0.1:{port}", nproc, rank, initialization_timeout=120,
+                        heartbeat_timeout_seconds=10 if task == "die" else None)
     import jax.numpy as jnp, numpy as np
     from jaxaero import io as jio
     assert jax.process_count() == nproc and jax.process_index() == rank
@@ -50,6 +51,19 @@ WORKER = textwrap.dedent('''
         samples, keys = tuning.draw_samples(ex.point_mass_sampler(), 10, jax.random.PRNGKey(4))
         ev = tuning.evaluate(ex.point_mass_scenario(None, t_final=1.0, dt=0.02), {"K": K}, samples, keys, chunk=3)
         res.update({"ev:" + k: v for k, v in ev.items()})
+    elif task in ("die", "after_death"):
+        import os
+        from jaxaero.studies import examples as ex, montecarlo as mc
+        K = ex.point_mass_lqr(jnp.zeros(4), jnp.log(0.1))
+        sc = ex.point_mass_scenario(K, t_final=1.0, dt=0.02)
+
+        def killed(c, m):
+            if task == "die" and rank == 1 and c == 3:
+                os._exit(9)                  # process 1 dies abruptly right after writing its chunk 3
+        r = mc.montecarlo(sc, ex.point_mass_sampler(), 40, jax.random.PRNGKey(6), chunk=4, out=out / "mc",
+                          progress=False, on_chunk=killed)
+        res.update({"mc:" + k: v for k, v in r.metrics.items()})
+        res["computed_all"] = np.asarray([r.computed_chunks])
     elif task == "grid":
         from jaxaero.rl import ppo
         from jaxaero.rl.grid import run_grid
@@ -186,3 +200,18 @@ def test_two_process_grid_equals_one_process_per_run():
     assert one["v_avg"].shape == (2, 2, 2)
     for r in two:
         _assert_identical(one, r)
+
+
+def test_a_killed_process_stops_the_other_and_the_study_resumes_identically(tmp_path):
+    """Process 1 dies (os._exit) after its chunk 3: process 0 is stopped by jax.distributed's heartbeat
+    check; every chunk written before is complete, and one process resumes the study to the result of an
+    uninterrupted run."""
+    (rc0, err0), (rc1, _) = _run("die", tmp_path / "killed", 2, timeout=400)
+    assert rc1 == 9 and rc0 != 0
+    assert "heartbeat" in err0 or "unhealthy" in err0
+    done = sorted(p.name for p in (tmp_path / "killed" / "mc").glob("chunk_*.npz"))
+    assert {"chunk_00001.npz", "chunk_00003.npz"} <= set(done) and "chunk_00005.npz" not in done
+    resumed = _launch("after_death", tmp_path / "killed", 1)[0]
+    fresh = _launch("after_death", tmp_path / "fresh", 1)[0]
+    assert resumed["computed_all"][0] == 10 - len(done)
+    _assert_identical(fresh, resumed, skip=("computed_all",))

@@ -41,7 +41,8 @@ __all__ = ["initialize", "shutdown", "process_count", "process_index", "is_multi
 
 def initialize(coordinator_address: Optional[str] = None, num_processes: Optional[int] = None,
                process_id: Optional[int] = None, *, local_device_ids: Optional[Sequence[int]] = None,
-               cpu_collectives: Optional[str] = "gloo", initialization_timeout: Optional[int] = None) -> None:
+               cpu_collectives: Optional[str] = "gloo", initialization_timeout: Optional[int] = None,
+               heartbeat_timeout_seconds: Optional[int] = None) -> None:
     """Join this process to a multi-process program (``jax.distributed.initialize``).
 
     Call it first, before any computation (the backend must not exist yet), in every process.
@@ -55,7 +56,9 @@ def initialize(coordinator_address: Optional[str] = None, num_processes: Optiona
         None: all of them, or the cluster's assignment.
       cpu_collectives: the CPU backend's cross-process collectives (``"gloo"``, ``"mpi"``) or None to keep
         JAX's setting; GPUs ignore it (NCCL).
-      initialization_timeout: seconds to wait for every process to connect (None: JAX's default).
+      initialization_timeout: seconds to wait for every process to connect (None: JAX's default, 300).
+      heartbeat_timeout_seconds: seconds after which a silent (dead) process is declared lost and the
+        others are stopped (None: JAX's default, 100).
     """
     if num_processes is not None and (isinstance(num_processes, bool) or int(num_processes) != num_processes
                                       or num_processes < 1):
@@ -76,7 +79,8 @@ def initialize(coordinator_address: Optional[str] = None, num_processes: Optiona
     kw: dict[str, Any] = {}
     for name, value in (("coordinator_address", coordinator_address), ("num_processes", num_processes),
                         ("process_id", process_id), ("local_device_ids", local_device_ids),
-                        ("initialization_timeout", initialization_timeout)):
+                        ("initialization_timeout", initialization_timeout),
+                        ("heartbeat_timeout_seconds", heartbeat_timeout_seconds)):
         if value is not None:
             kw[name] = list(value) if name == "local_device_ids" else value
     jax.distributed.initialize(**kw)
