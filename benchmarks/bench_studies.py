@@ -14,7 +14,9 @@ batch), rollouts/s. Skipped on GPU.
 10 ms, LQR, noise) as a ``jax.distributed`` program of ``k`` local CPU processes (gloo collectives), the
 processes launched side by side in one run for k = 1 (plain, no jax.distributed) and 2; steady-state
 rollouts per second (after each process's first, compiling chunk); ``..._wall`` the whole call
-(compile, chunks, exchange); ``mc_pm_2proc_efficiency`` = rate(2) / (2 rate(1)). Skipped on GPU.
+(compile, chunks, exchange); ``mc_pm_2proc_efficiency`` = rate(2) / (2 rate(1)). The ``_1core`` rows
+pin each process to one core (``sched_setaffinity``), the per-core scaling of the multi-process
+machinery without XLA's threads sharing the cores. Skipped on GPU.
 ``JAXAERO_BENCH_MP_N`` / ``JAXAERO_BENCH_MP_CHUNK`` set the study size (default 4096 / 256).
 
 Sizes: ``JAXAERO_BENCH_QUICK=1`` runs 2 s horizons and small batches (smoke test);
@@ -99,7 +101,10 @@ def bench_mc_sls_cpu_scaling():
 
 MP_WORKER = """
 import json, sys, time
-rank, nproc, port, n, chunk = (int(a) for a in sys.argv[1:6])
+rank, nproc, port, n, chunk, pin = (int(a) for a in sys.argv[1:7])
+if pin:
+    import os
+    os.sched_setaffinity(0, {rank % os.cpu_count()})     # one core per process
 import jax
 from jaxaero.studies import distributed as dist
 if nproc > 1:
@@ -118,14 +123,15 @@ dist.shutdown()
 """
 
 
-def _run_mp(nproc: int, n: int, chunk: int) -> list[dict]:
+def _run_mp(nproc: int, n: int, chunk: int, pin: bool = False) -> list[dict]:
     import socket
 
     with socket.socket() as sk:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(HERE.parent))
-    procs = [subprocess.Popen([sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk)],
+    procs = [subprocess.Popen([sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk),
+                               str(int(pin))],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for r in range(nproc)]
     res = []
@@ -143,20 +149,23 @@ def bench_mc_multiprocess_cpu():
         return []
     n = 512 if QUICK else int(os.environ.get("JAXAERO_BENCH_MP_N", "4096"))
     chunk = 64 if QUICK else int(os.environ.get("JAXAERO_BENCH_MP_CHUNK", "256"))
-    rows, rates, sums = [], {}, {}
-    for k in (1, 2):
-        res = _run_mp(k, n, chunk)
-        # steady state: the chunks after each process's first (which compiles), over the span from the
-        # earliest first-chunk end to the latest last-chunk end
-        steady = sum(len(r["stamps"]) - 1 for r in res) * chunk
-        span = max(r["stamps"][-1] for r in res) - min(r["stamps"][0] for r in res)
-        rates[k] = steady / span
-        wall = max(r["t_end"] for r in res) - min(r["t0"] for r in res)
-        sums[k] = res[0]["rmse_sum"]
-        rows += [(f"mc_pm_{k}proc_rollouts_per_s", rates[k], "rollouts/s"),
-                 (f"mc_pm_{k}proc_wall", wall, "s")]
-    rows.append(("mc_pm_2proc_efficiency", rates[2] / (2 * rates[1]), "fraction of 2x one process"))
-    rows.append(("mc_pm_2proc_same_result", float(sums[1] == sums[2]), "1 = identical summary"))
+    rows, sums = [], {}
+    # as launched (XLA's threads may use every core in each process), then pinned to one core per process
+    for pin, tag in ((False, ""), (True, "_1core")):
+        rates = {}
+        for k in (1, 2):
+            res = _run_mp(k, n, chunk, pin)
+            # steady state: the chunks after each process's first (which compiles), over the span from the
+            # earliest first-chunk end to the latest last-chunk end
+            steady = sum(len(r["stamps"]) - 1 for r in res) * chunk
+            span = max(r["stamps"][-1] for r in res) - min(r["stamps"][0] for r in res)
+            rates[k] = steady / span
+            wall = max(r["t_end"] for r in res) - min(r["t0"] for r in res)
+            sums[(pin, k)] = res[0]["rmse_sum"]
+            rows += [(f"mc_pm_{k}proc{tag}_rollouts_per_s", rates[k], "rollouts/s"),
+                     (f"mc_pm_{k}proc{tag}_wall", wall, "s")]
+        rows.append((f"mc_pm_2proc{tag}_efficiency", rates[2] / (2 * rates[1]), "fraction of 2x one process"))
+    rows.append(("mc_pm_2proc_same_result", float(len(set(sums.values())) == 1), "1 = identical summaries"))
     return rows
 
 
