@@ -359,9 +359,27 @@ def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ER
 
 
 def write_text_atomic(path: os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`jaxaero.io.write_text`: a temporary file unique to the
-    call, then ``os.replace``)."""
-    jio.write_text(path, text)
+    """Write ``text`` (UTF-8) to ``path`` atomically, as :func:`jaxaero.io.write_text` does: a temporary file
+    beside it under a name unique to the call (the naming of :mod:`jaxaero.io`, so
+    ``jaxaero.io.remove_stale_temporaries`` knows it), flushed, then ``os.replace``; removed on any
+    exception. The temporary is written through ``open`` in text mode (what the reproduction layer's
+    interruption tests intercept)."""
+    import tempfile  # noqa: PLC0415
+
+    path = pathlib.Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
 
 
 # ----------------------------------------------------------------------------------------------
