@@ -10,32 +10,26 @@ Conventions follow python-control / scipy:
 
 * CARE: ``A^T S + S A - S B R^{-1} B^T S + Q = 0`` with ``S = S^T >= 0`` the stabilising solution.
 * ``K = R^{-1} B^T S``, the control law is ``u = -K x`` and ``A - B K`` is Hurwitz.
-  (The thesis writes ``A_c + B_c K`` Hurwitz in (4.29); the QSF API of issue 3 uses the LQR sign,
+  (The thesis writes ``A_c + B_c K`` Hurwitz in (4.29); the QSF API uses the LQR sign,
   ``v = y_d^(r) - K z~``, i.e. the python-control ``K`` returned here.)
 * ``E`` are the closed-loop eigenvalues ``eig(A - B K)``.
 
-Algorithms (no LAPACK Schur/QZ, which JAX lacks on accelerators):
+Algorithm (details in :func:`lqr`; no LAPACK Schur/QZ, which JAX lacks on accelerators): a Hamiltonian
+matrix-sign-function start, Newton-Kleinman steps, and Newton refinement against a residual evaluated in
+twice the working precision by error-free transformations, so float32 gains are accurate to float32
+rounding unless the CARE itself is ill-conditioned. Lyapunov solves use the Kronecker form
+``(I (x) A^T + A^T (x) I) vec X = -vec C`` -- exact, transposable, ``O(n^6)`` flops; meant for the
+small systems of this library (n <= ~40; the SLS chains have n = 16).
 
-* Forward solve: the matrix sign function of the Hamiltonian
-  ``H = [[A, -B R^{-1} B^T], [-Q, -A^T]]`` by the scaled Newton iteration
-  ``Z <- (Z / c + c Z^{-1}) / 2`` with determinant scaling ``c = |det Z|^{1/2n}``; the stabilising
-  ``S`` spans ``ker(sign(H) + I)`` and is read off by least squares (Byers 1987; Gardiner & Laub 1986).
-  The result is then polished by Newton-Kleinman steps (one Lyapunov solve each), which brings the
-  Riccati residual to rounding level.
-* Lyapunov solves ``A^T X + X A + C = 0`` (:func:`lyap`) by the Kronecker form
-  ``(I (x) A^T + A^T (x) I) vec X = -vec C`` -- exact, transposable, ``O(n^6)`` flops; meant for the
-  small systems of this library (n <= ~40; the SLS chains have n = 16).
-* Derivatives: implicit differentiation of the Riccati equation (``jax.custom_jvp``). With
-  ``A_cl = A - B K``, the tangent ``dS`` solves the Lyapunov equation
-  ``A_cl^T dS + dS A_cl + dA^T S + S dA - S (dB R^{-1} B^T + B R^{-1} dB^T
-  - B R^{-1} dR R^{-1} B^T) S + dQ = 0``.
-  The tangent map is linear in the tangents with primal-only coefficients, so JAX transposes it for
-  reverse mode: ``jax.grad`` works as well as ``jax.jvp``; no iteration is differentiated.
+Derivatives: implicit differentiation of the Riccati equation (``jax.custom_jvp``). With
+``A_cl = A - B K``, the tangent ``dS`` solves the Lyapunov equation
+``A_cl^T dS + dS A_cl + dA^T S + S dA - S (dB R^{-1} B^T + B R^{-1} dB^T - B R^{-1} dR R^{-1} B^T) S + dQ = 0``
+and ``R dK = dB^T S + B^T dS - dR K``. The tangent map is linear in the tangents with primal-only
+coefficients, so JAX transposes it for reverse mode: ``jax.grad`` works as well as ``jax.jvp``.
 
-Failure is reported, never a silent NaN: on concrete inputs :func:`care` raises ``ValueError`` when
-``(A, B)`` is not stabilisable / ``(Q, A)`` not detectable (Hamiltonian eigenvalues on the imaginary
-axis) or the result does not stabilise; under ``jit`` use ``care(..., return_info=True)`` (or
-``lqr(..., return_info=True)``) whose ``info["ok"]`` flag says whether the solution is valid.
+Failure is never silent: an eager (concrete) call raises ``ValueError`` with the residual and the
+closed-loop eigenvalues; a traced call returns NaN-filled ``K``, ``S``, ``E`` and, with
+``return_info=True``, the ``info["ok"]`` flag (:func:`lqr`).
 """
 
 from __future__ import annotations
@@ -48,12 +42,12 @@ import numpy as np
 
 from jaxaero._pytree import is_concrete
 
-__all__ = ["lqr", "care", "lyap", "brunovsky", "care_residual"]
+__all__ = ["lqr", "care", "lyap", "brunovsky", "care_residual", "scaled_residual", "residual_tolerance"]
 
 Array = jax.Array
 
 _SIGN_MAX_ITER = 100
-_NEWTON_STEPS = 2
+_NEWTON_MAX_ITER = 30
 
 
 # ----------------------------------------------------------------------------------------------
@@ -61,9 +55,15 @@ _NEWTON_STEPS = 2
 
 
 def _check_inputs(A, B, Q, R):
-    A, B, Q, R = (jnp.asarray(M) for M in (A, B, Q, R))
+    """Shapes, dtype and (when concrete) weight checks; returns ``(A, B, Q, R, concrete)``.
+
+    Concrete inputs come back as numpy arrays of the result dtype (float32 unless x64 is on), so an
+    eager call pays no per-argument device transfers before the single compiled solve.
+    """
+    concrete = is_concrete((A, B, Q, R))
     dtype = jnp.result_type(A, B, Q, R, float)
-    A, B, Q, R = (M.astype(dtype) for M in (A, B, Q, R))
+    xp = np if concrete else jnp
+    A, B, Q, R = (xp.asarray(M, dtype) for M in (A, B, Q, R))
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ValueError(f"A has shape {A.shape}; expected a square (n, n) matrix")
     n = A.shape[0]
@@ -77,8 +77,11 @@ def _check_inputs(A, B, Q, R):
     R = R.reshape(1, 1) if R.ndim == 0 else R
     if R.shape != (m, m):
         raise ValueError(f"R has shape {R.shape}; expected ({m}, {m})")
+    if concrete:
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ValueError("A and B must be finite")
     if is_concrete((Q, R)):
-        Qn, Rn = np.asarray(Q), np.asarray(R)
+        Qn, Rn = np.asarray(Q, np.float64), np.asarray(R, np.float64)
         if not np.all(np.isfinite(Qn)) or np.max(np.abs(Qn - Qn.T)) > 1e-8 * max(1.0, np.max(np.abs(Qn))):
             raise ValueError("Q is invalid: Q must be finite and symmetric")
         if np.min(np.linalg.eigvalsh((Qn + Qn.T) / 2)) < -1e-10 * max(1.0, np.max(np.abs(Qn))):
@@ -87,7 +90,7 @@ def _check_inputs(A, B, Q, R):
             raise ValueError("R is invalid: R must be finite and symmetric")
         if np.min(np.linalg.eigvalsh((Rn + Rn.T) / 2)) <= 0:
             raise ValueError("R is invalid: R must be positive definite")
-    return A, B, Q, R
+    return A, B, Q, R, concrete
 
 
 # ----------------------------------------------------------------------------------------------
@@ -134,169 +137,423 @@ def lyap(A: Array, Q: Array) -> Array:
 
 
 # ----------------------------------------------------------------------------------------------
+# error-free transformations: a residual in twice the working precision
+
+
+def _split(a: Array) -> tuple[Array, Array]:
+    """``a = hi + lo`` exactly, ``hi`` with half the significand (so products of halves are exact; in float64
+    ``lo`` keeps 27 bits and only the negligible ``lo * lo`` is rounded).
+
+    ``lax.reduce_precision`` rounds to the given significand width; unlike Veltkamp's ``c - (c - a)`` it
+    cannot be undone by a compiler contracting ``c - a`` into a fused multiply-add.
+    """
+    if a.dtype == jnp.float64:
+        hi = jax.lax.reduce_precision(a, exponent_bits=11, mantissa_bits=25)   # 26 of 53 bits
+    else:
+        hi = jax.lax.reduce_precision(a, exponent_bits=8, mantissa_bits=11)    # 12 of 24 bits
+    return hi, a - hi
+
+
+def _two_sum(a: Array, b: Array) -> tuple[Array, Array]:
+    """Knuth's TwoSum: ``s = fl(a + b)`` and the rounding error ``e``, ``a + b = s + e`` exactly."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _two_prod(a: Array, b: Array) -> tuple[Array, Array]:
+    """``a b = p + e`` to ``O(eps^2 |a b|)``, from the four half-by-half products (Dekker's TwoProduct
+    without the ``fl(a b)`` term).
+
+    Every partial product is exact, so the result does not depend on whether the compiler contracts a
+    multiply and an add into an FMA (XLA:CPU does, differently per fusion; the textbook
+    ``(ah bh - fl(a b)) + ...`` then loses the error term).
+    """
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    s, e = _two_sum(ah * bl, al * bh)
+    p, f = _two_sum(ah * bh, s)
+    return p, (f + e) + al * bl
+
+
+def _dot2(X: Array, Y: Array) -> tuple[Array, Array]:
+    """``X @ Y`` as an unevaluated sum ``hi + lo`` accurate as if computed in twice the working precision.
+
+    (Ogita, Rump & Oishi 2005, Dot2, with a pairwise instead of a sequential TwoSum cascade.)
+    X (p, q), Y (q, r) -> two (p, r) arrays.
+    """
+    P, E = _two_prod(X[:, :, None], Y[None, :, :])           # (p, q, r): all q products, exactly
+    err = jnp.sum(E, axis=1)
+    while P.shape[1] > 1:
+        if P.shape[1] % 2:
+            P = jnp.concatenate([P, jnp.zeros_like(P[:, :1])], axis=1)
+        P, e = _two_sum(P[:, 0::2], P[:, 1::2])
+        err = err + jnp.sum(e, axis=1)
+    return _two_sum(P[:, 0], err)
+
+
+def _mm(X: Array, Y: Array) -> Array:
+    """Working-precision product at full precision (no TF32 / bf16 passes on accelerators)."""
+    return jnp.matmul(X, Y, precision=jax.lax.Precision.HIGHEST)
+
+
+def _riccati_residual_dd(A, B, Q, R_lu, Sh, Sl):
+    """Riccati residual ``F(S) = A^T S + S A + Q - S B R^{-1} B^T S`` of ``S = Sh + Sl`` (symmetric) in
+    twice the working precision, and the gain ``K = R^{-1} B^T S`` as ``Kh + Kl``.
+
+    Written as ``F = T + T^T + Q - Y^T K`` with ``T = A^T S``, ``Y = B^T S``, ``K = R^{-1} Y``, so no
+    ``B R^{-1} B^T`` (whose rounding would cap the accuracy) is formed. ``K`` is solved in working precision
+    and refined twice against the twice-precision residual ``Y - R K``.
+    Returns ``F`` (n, n) rounded to working precision, ``Kh``, ``Kl`` (m, n).
+    """
+    At = A.T
+    T, t = _dot2(At, Sh)
+    t = t + _mm(At, Sl)
+    Yh, Yl = _dot2(B.T, Sh)
+    Yh, Yl = _two_sum(Yh, Yl + _mm(B.T, Sl))
+    R = R_lu[2]
+    Kh = jax.scipy.linalg.lu_solve(R_lu[:2], Yh)
+    Kl = jnp.zeros_like(Kh)
+    for _ in range(2):
+        P, p = _dot2(R, Kh)
+        s, e = _two_sum(Yh, -P)
+        r = s + (e + Yl - p - _mm(R, Kl))
+        Kh, Kl = _two_sum(Kh, Kl + jax.scipy.linalg.lu_solve(R_lu[:2], r))
+    W, w = _dot2(Yh.T, Kh)
+    w = w + _mm(Yh.T, Kl) + _mm(Yl.T, Kh)
+    s1, e1 = _two_sum(T, T.T)
+    s2, e2 = _two_sum(s1, Q)
+    s3, e3 = _two_sum(s2, -W)
+    F = s3 + (((e1 + e2) + e3) + ((t + t.T) - w))
+    return (F + F.T) / 2, Kh, Kl
+
+
+# ----------------------------------------------------------------------------------------------
 # Riccati
 
 
-def care_residual(A, B, Q, R, S) -> Array:
-    """The Riccati residual ``A^T S + S A - S B R^{-1} B^T S + Q`` (n, n)."""
+def care_residual(A: Array, B: Array, Q: Array, R: Array, S: Array) -> Array:
+    """The Riccati residual ``A^T S + S A - S B R^{-1} B^T S + Q`` (n, n), in working precision."""
     G = B @ jnp.linalg.solve(R, B.T)
     return A.T @ S + S @ A - S @ G @ S + Q
 
 
-@jax.jit  # cached per shape/dtype, so eager calls do not re-trace the iteration
-def _sign_solve(A, B, Q, R):
-    """Stabilising CARE solution by the Hamiltonian matrix sign function, plus Newton-Kleinman polish.
+def scaled_residual(A: Array, B: Array, Q: Array, R: Array, S: Array) -> Array:
+    """The standard scaled Riccati residual ``||F(S)||_F / max(||Q||_F, ||S||_F ||A||_F)`` (scalar).
 
-    Returns ``(S, info)``; no input validation, no derivative rule.
+    ``F(S) = A^T S + S A - S B R^{-1} B^T S + Q`` is evaluated in twice the working precision, so the value
+    is the residual of ``S`` as given (not the rounding noise of evaluating it): in float32 it is what the
+    same formula gives in float64 on the float32 data. A backward-stable solver reaches ``O(n eps)``; scipy's
+    ``solve_continuous_are`` is measured with this scaling in ``docs/lqr.md``.
+    """
+    A, B, Q, R = (jnp.asarray(M) for M in (A, B, Q, R))
+    dtype = jnp.result_type(A, B, Q, R, S, float)
+    A, B, Q, R, S = (jnp.asarray(M, dtype) for M in (A, B, Q, R, S))
+    B = B[:, None] if B.ndim == 1 else B
+    R = R.reshape(1, 1) if R.ndim == 0 else R
+    with jax.default_matmul_precision("highest"):
+        lu, piv = jax.scipy.linalg.lu_factor(R)
+        F, _, _ = _riccati_residual_dd(A, B, Q, (lu, piv, R), S, jnp.zeros_like(S))
+        return _scale_residual(F, A, Q, S)
+
+
+def _scale_residual(F, A, Q, S):
+    tiny = jnp.finfo(F.dtype).tiny
+    den = jnp.maximum(jnp.maximum(jnp.linalg.norm(Q), jnp.linalg.norm(S) * jnp.linalg.norm(A)), tiny)
+    return jnp.linalg.norm(F) / den
+
+
+def residual_tolerance(dtype) -> float:
+    """The scaled-residual bound above which a CARE solution is rejected (``info["ok"] = False``):
+    ``1e-10`` in float64, ``1e-3`` in float32 (10^5-10^6 times the residuals the solver reaches,
+    ``docs/lqr.md``; scipy reaches ~1e-8 on ``cond(S) = 1e10``, so the float64 bound is not looser than
+    what a user accepts from scipy)."""
+    return 1e-10 if jnp.dtype(dtype) == jnp.float64 else 1e-3
+
+
+def _kron_lu(Acl):
+    """LU factors of the Kronecker form of ``X -> Acl^T X + X Acl`` (row-major vec, as _lyap_kron)."""
+    n = Acl.shape[0]
+    eye = jnp.eye(n, dtype=Acl.dtype)
+    return jax.scipy.linalg.lu_factor(jnp.kron(Acl.T, eye) + jnp.kron(eye, Acl.T))
+
+
+def _kron_solve(lu, C):
+    """``X`` with ``Acl^T X + X Acl + C = 0`` from :func:`_kron_lu`'s factors."""
+    n = C.shape[0]
+    return jax.scipy.linalg.lu_solve(lu, -C.reshape(-1)).reshape(n, n)
+
+
+def _sign_initial(A, G, Qs):
+    """A first stabilising ``S`` from the Hamiltonian matrix sign function (scaled Newton iteration).
+
+    Stops at convergence or, once unscaled, as soon as the step stops shrinking (the rounding floor), so an
+    ill-conditioned Hamiltonian does not spin to the iteration cap. Returns ``(S, iterations, last step)``.
     """
     n = A.shape[0]
     dtype = A.dtype
-    G = B @ jnp.linalg.solve(R, B.T)
-    G = (G + G.T) / 2
-    Qs = (Q + Q.T) / 2
-    H = jnp.block([[A, -G], [-Qs, -A.T]])
     eps = jnp.finfo(dtype).eps
-    tol = 100 * eps * 2 * n
+    H = jnp.block([[A, -G], [-Qs, -A.T]])
+    tol = 10 * eps * 2 * n
 
     def cond(state):
-        Z, k, delta = state
-        return (k < _SIGN_MAX_ITER) & (delta > tol)
+        Z, k, delta, prev = state
+        stalled = (delta < 1e-2) & (delta > 0.5 * prev)
+        return (k < _SIGN_MAX_ITER) & (delta > tol) & ~stalled
 
     def body(state):
-        Z, k, _ = state
+        Z, k, delta, _ = state
         Zi = jnp.linalg.inv(Z)
-        # determinant scaling (Byers): c = |det Z|^(1/N); computed from slogdet to avoid overflow
+        # determinant scaling (Byers): c = |det Z|^(1/N) from slogdet (no overflow); off near convergence so
+        # the iteration settles quadratically
         _, logdet = jnp.linalg.slogdet(Z)
         c = jnp.exp(logdet / (2 * n))
-        c = jnp.where(jnp.isfinite(c) & (c > 0), c, 1.0)
-        # switch scaling off once near convergence so the iteration settles quadratically
-        c = jnp.where(k < 20, c, 1.0)
+        c = jnp.where(jnp.isfinite(c) & (c > 0) & (delta > 1e-2), c, 1.0)
         Zn = 0.5 * (Z / c + c * Zi)
-        delta = jnp.linalg.norm(Zn - Z, 1) / jnp.maximum(jnp.linalg.norm(Zn, 1), eps)
-        return Zn, k + 1, delta
+        dn = jnp.linalg.norm(Zn - Z, 1) / jnp.maximum(jnp.linalg.norm(Zn, 1), eps)
+        return Zn, k + 1, dn, delta
 
-    Z, iters, delta = jax.lax.while_loop(cond, body, (H, jnp.asarray(0), jnp.asarray(jnp.inf, dtype)))
-    # one unscaled step more, for the last digits
-    Z = 0.5 * (Z + jnp.linalg.inv(Z))
+    inf = jnp.asarray(jnp.inf, dtype)
+    Z, iters, delta, _ = jax.lax.while_loop(cond, body, (H, jnp.asarray(0), inf, inf))
     W11, W12 = Z[:n, :n], Z[:n, n:]
     W21, W22 = Z[n:, :n], Z[n:, n:]
     eye = jnp.eye(n, dtype=dtype)
     # (sign(H) + I) [I; S] = 0  ->  [W12; W22 + I] S = -[W11 + I; W21]
     lhs = jnp.concatenate([W12, W22 + eye], axis=0)
     rhs = -jnp.concatenate([W11 + eye, W21], axis=0)
-    S = jnp.linalg.lstsq(lhs, rhs)[0]
-    S = (S + S.T) / 2
+    # least squares by QR, without lstsq's singular-value cut-off (eps * 2n * sigma_max would discard the
+    # directions of a large, ill-conditioned S in float32)
+    Qf, Rf = jnp.linalg.qr(lhs)
+    S = jax.scipy.linalg.solve_triangular(Rf, _mm(Qf.T, rhs), lower=False)
+    return (S + S.T) / 2, iters, delta
 
-    # Newton-Kleinman polish: (A - G S_k)^T S_{k+1} + S_{k+1} (A - G S_k) + Q + S_k G S_k = 0
-    def newton(S, _):
-        Acl = A - G @ S
-        Sn = _lyap_kron(Acl, Qs + S @ G @ S)
-        Sn = (Sn + Sn.T) / 2
-        # keep the sign-function result where a polishing step would not be finite
-        Sn = jnp.where(jnp.all(jnp.isfinite(Sn)), Sn, S)
-        return Sn, None
 
-    S, _ = jax.lax.scan(newton, S, None, length=_NEWTON_STEPS)
-    res = care_residual(A, B, Qs, R, S)
-    scale = jnp.linalg.norm(Qs, 1) + jnp.linalg.norm(A, 1) * jnp.linalg.norm(S, 1) + \
-        jnp.linalg.norm(S, 1) ** 2 * jnp.linalg.norm(G, 1) + eps
-    rel_res = jnp.linalg.norm(res, 1) / scale
-    # stabilising iff A - G S Hurwitz; check without a nonsymmetric eigensolver: the Lyapunov
-    # equation Acl^T P + P Acl + I = 0 has a positive-definite solution iff Acl is Hurwitz
-    Acl = A - G @ S
-    P = _lyap_kron(Acl, eye)
+def _solve(A, B, Q, R):
+    """Stabilising CARE solution ``S``, gain ``K`` and ``info``: sign-function start, then Newton-Kleinman
+    steps against a twice-precision residual. No validation, no derivative rule."""
+    n = A.shape[0]
+    dtype = A.dtype
+    eps = jnp.finfo(dtype).eps
+    Qs = (Q + Q.T) / 2
+    R = (R + R.T) / 2
+    lu_r, piv_r = jax.scipy.linalg.lu_factor(R)
+    R_lu = (lu_r, piv_r, R)
+    G = _mm(B, jax.scipy.linalg.lu_solve((lu_r, piv_r), B.T))
+    G = (G + G.T) / 2
+    # S = sigma S' with sigma = sqrt(||Q|| / ||G||) gives the Hamiltonian blocks sigma G and Q / sigma of equal
+    # norm, which keeps the sign iteration's rounding balanced between the two (float32 otherwise may
+    # converge to the wrong invariant subspace on badly scaled weights)
+    nq, ng = jnp.linalg.norm(Qs), jnp.linalg.norm(G)
+    sigma = jnp.where((nq > 0) & (ng > 0), jnp.sqrt(nq / jnp.where(ng > 0, ng, 1.0)), 1.0)
+    S0, sign_iters, sign_delta = _sign_initial(A, sigma * G, Qs / sigma)
+    S0 = sigma * S0
+
+    def add(Sh, Sl, dS):
+        dS = (dS + dS.T) / 2
+        s, e = _two_sum(Sh, dS)
+        return _two_sum(s, e + Sl)
+
+    # Newton-Kleinman: (A - G S)^T dS + dS (A - G S) + F(S) = 0, S += dS, with F in twice the precision and
+    # S carried as Sh + Sl, so the iteration settles at the CARE's conditioning times eps^2 instead of eps
+    def cond(state):
+        Sh, _, _, k, dnorm, prev = state
+        # stop at convergence, at the cap, or when a step no longer shrinks after the quadratic phase
+        return (k < _NEWTON_MAX_ITER) & (dnorm > eps * jnp.linalg.norm(Sh)) & ((k < 3) | (dnorm < prev))
+
+    def body(state):
+        Sh, Sl, _, k, dnorm, _ = state
+        F, Kh, _ = _riccati_residual_dd(A, B, Qs, R_lu, Sh, Sl)
+        lu = _kron_lu(A - _mm(B, Kh))
+        dS = _kron_solve(lu, F)
+        Sh, Sl = add(Sh, Sl, dS)
+        return Sh, Sl, lu, k + 1, jnp.linalg.norm(dS), dnorm
+
+    inf = jnp.asarray(jnp.inf, dtype)
+    # the loop runs at least once, so the initial LU is only a placeholder of the right structure
+    lu0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(_kron_lu, A))
+    Sh, Sl, lu, iters, dnorm, _ = jax.lax.while_loop(
+        cond, body, (S0, jnp.zeros_like(S0), lu0, jnp.asarray(0), inf, inf))
+    converged = dnorm <= 4 * eps * jnp.linalg.norm(Sh)
+    # K from the twice-precision S (from the rounded S it would inherit S's rounding amplified by any
+    # cancellation in B^T S), and the residual of S as returned (rounded): one batched evaluation
+    S = Sh + Sl
+    F, Kh, Kl = jax.vmap(lambda sh, sl: _riccati_residual_dd(A, B, Qs, R_lu, sh, sl))(
+        jnp.stack([Sh, S]), jnp.stack([Sl, jnp.zeros_like(S)]))
+    K = Kh[0] + Kl[0]
+    residual = _scale_residual(F[1], A, Qs, S)
+    # A - B K Hurwitz iff Acl^T P + P Acl + I = 0 has a positive-definite solution (no nonsymmetric eigensolver,
+    # which accelerators lack); the last Jacobian's LU is that of Acl at S to within the last correction
+    P = _kron_solve(lu, jnp.eye(n, dtype=dtype))
     P = (P + P.T) / 2
-    min_eig_P = jnp.min(jnp.linalg.eigvalsh(P))
-    finite = jnp.all(jnp.isfinite(S))
-    ok = finite & (rel_res < jnp.sqrt(eps)) & (min_eig_P > 0) & (iters < _SIGN_MAX_ITER)
-    info = {"ok": ok, "iterations": iters, "residual": rel_res, "sign_delta": delta}
-    return S, info
+    stable = jnp.all(jnp.isfinite(P)) & (jnp.min(jnp.linalg.eigvalsh(P)) > 0)
+    finite = jnp.all(jnp.isfinite(S)) & jnp.all(jnp.isfinite(K))
+    ok = finite & converged & stable & (residual <= residual_tolerance(dtype))
+    info = {"ok": ok, "residual": residual, "converged": converged, "stable": stable,
+            "sign_iterations": sign_iters, "newton_iterations": iters, "sign_delta": sign_delta}
+    return S, K, info
 
 
 @jax.custom_jvp
 def _care(A, B, Q, R):
-    return _sign_solve(A, B, Q, R)
+    with jax.default_matmul_precision("highest"):
+        return _solve(A, B, Q, R)
 
 
 @_care.defjvp
 def _care_jvp(primals, tangents):
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
-    S, info = _care(A, B, Q, R)
-    Rinv_Bt = jnp.linalg.solve(R, B.T)          # R^{-1} B^T  (m, n)
-    Acl = A - B @ (Rinv_Bt @ S)
-    # d(B R^{-1} B^T) = dB R^{-1} B^T + B R^{-1} dB^T - B R^{-1} dR R^{-1} B^T
-    dG = dB @ Rinv_Bt + Rinv_Bt.T @ dB.T - Rinv_Bt.T @ dR @ Rinv_Bt
-    C = dA.T @ S + S @ dA - S @ dG @ S + dQ
-    dS = _lyap_kron(Acl, C)
-    dS = (dS + dS.T) / 2
+    S, K, info = _care(A, B, Q, R)
+    with jax.default_matmul_precision("highest"):
+        Rinv_Bt = jnp.linalg.solve(R, B.T)          # R^{-1} B^T  (m, n)
+        Acl = A - B @ K
+        # d(B R^{-1} B^T) = dB R^{-1} B^T + B R^{-1} dB^T - B R^{-1} dR R^{-1} B^T
+        dG = dB @ Rinv_Bt + Rinv_Bt.T @ dB.T - Rinv_Bt.T @ dR @ Rinv_Bt
+        C = dA.T @ S + S @ dA - S @ dG @ S + dQ
+        dS = _lyap_kron(Acl, C)
+        dS = (dS + dS.T) / 2
+        # K = R^{-1} B^T S  ->  R dK + dR K = dB^T S + B^T dS
+        dK = jnp.linalg.solve(R, dB.T @ S + B.T @ dS - dR @ K)
     dinfo = jax.tree_util.tree_map(
         lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact)
         else np.zeros(v.shape, jax.dtypes.float0), info)
-    return (S, info), (dS, dinfo)
+    return (S, K, info), (dS, dK, dinfo)
 
 
-def care(A, B, Q, R, *, return_info: bool = False):
+def _lqr_impl(A, B, Q, R, eigvals):
+    S, K, info = _care(A, B, Q, R)
+    E = jnp.linalg.eigvals(A - B @ K) if eigvals else None
+    return K, S, E, info
+
+
+# one compiled program per (shapes, dtype, eigvals): an eager call dispatches it once, without re-tracing
+_lqr_jit = jax.jit(_lqr_impl, static_argnums=4)
+
+
+def _failure_message(fn, A, B, K, info, dtype) -> str:
+    """The ValueError text of a failed concrete solve: which test failed, the residual, the eigenvalues."""
+    K = np.asarray(K, np.float64)
+    reasons = []
+    if not bool(info["converged"]):
+        reasons.append(f"Newton refinement did not converge in {int(info['newton_iterations'])} steps")
+    if not bool(info["stable"]):
+        reasons.append("the closed loop A - B K is not Hurwitz")
+    tol = residual_tolerance(dtype)
+    if not float(info["residual"]) <= tol:
+        reasons.append(f"the scaled residual exceeds {tol:.0e} ({np.dtype(dtype).name})")
+    if np.all(np.isfinite(K)):
+        eig = np.linalg.eigvals(np.asarray(A, np.float64) - np.asarray(B, np.float64) @ K)
+        eig_text = np.array2string(np.sort_complex(eig), precision=4, max_line_width=10**6)
+    else:
+        eig_text = "not available (K is not finite)"
+        reasons.append("the solution is not finite")
+    return (f"{fn}: no stabilising solution found ({'; '.join(reasons) or 'unknown'}): scaled residual "
+            f"||res||_F / max(||Q||_F, ||S||_F ||A||_F) = {float(info['residual']):.3g}, eigenvalues of A - B K "
+            f"= {eig_text}, {int(info['sign_iterations'])} sign-function steps. (A, B) must be stabilisable and "
+            "(Q, A) detectable (no Hamiltonian eigenvalue on the imaginary axis); in float32 an ill-conditioned "
+            "CARE may need float64 (jax_enable_x64)")
+
+
+def _poison(ok, *xs):
+    """NaN-fill the outputs of a failed traced solve, so that the default return cannot drop the failure."""
+    return tuple(None if x is None else jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) for x in xs)
+
+
+def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False):
     """Stabilising solution S of the continuous algebraic Riccati equation, differentiable.
 
-    Solves ``A^T S + S A - S B R^{-1} B^T S + Q = 0`` (scipy's ``solve_continuous_are`` convention).
+    Solves ``A^T S + S A - S B R^{-1} B^T S + Q = 0`` (scipy's ``solve_continuous_are`` convention);
+    the algorithm, accuracy and failure semantics are those of :func:`lqr`.
 
     Args:
       A: (n, n) state matrix.
       B: (n, m) input matrix.
       Q: (n, n) symmetric positive-semidefinite state weight, ``(Q, A)`` detectable.
       R: (m, m) symmetric positive-definite input weight.
-      return_info: also return a dict with ``ok`` (bool: converged, small residual and ``A - B K``
-        Hurwitz), ``iterations`` (sign-function steps), ``residual`` (relative Riccati residual).
+      return_info: also return the info dict described in :func:`lqr`.
 
     Returns:
-      S (n, n), or ``(S, info)``. Differentiable w.r.t. all inputs (forward and reverse mode) by
-      implicit differentiation; works under ``jit`` and ``vmap`` on any backend.
+      S (n, n), or ``(S, info)``. Under ``jit``/``vmap``/``grad`` a failed solve returns ``S`` filled with
+      NaN. Differentiable w.r.t. all inputs (forward and reverse mode) by implicit differentiation.
 
     Raises:
       ValueError: for bad shapes, non-symmetric / indefinite weights, and -- when the inputs are
-        concrete -- when no stabilising solution was found (``(A, B)`` not stabilisable or
-        ``(Q, A)`` not detectable).
+        concrete -- when the solve failed (see :func:`lqr`), with the residual and the eigenvalues.
     """
-    A, B, Q, R = _check_inputs(A, B, Q, R)
-    S, info = _care(A, B, Q, R)
-    if is_concrete(info["ok"]) and not bool(info["ok"]):
-        raise ValueError(
-            "care: no stabilising solution (relative residual "
-            f"{float(info['residual']):.3g}, {int(info['iterations'])} sign iterations): (A, B) must be "
-            "stabilisable and (Q, A) detectable (no Hamiltonian eigenvalue on the imaginary axis)")
+    A, B, Q, R, concrete = _check_inputs(A, B, Q, R)
+    if concrete:
+        K, S, _, info = _lqr_jit(A, B, Q, R, False)
+        if not bool(info["ok"]):
+            raise ValueError(_failure_message("care", A, B, K, jax.device_get(info), A.dtype))
+    else:
+        S, _, info = _care(A, B, Q, R)
+        (S,) = _poison(info["ok"], S)
     return (S, info) if return_info else S
 
 
-def lqr(A, B, Q, R, *, eigvals: bool = True, return_info: bool = False):
+def lqr(A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_info: bool = False):
     """Continuous-time LQR gain, python-control convention: ``K, S, E = lqr(A, B, Q, R)``.
 
-    Minimises ``int x^T Q x + u^T R u dt`` for ``x' = A x + B u`` with ``u = -K x``.
+    Minimises ``int x^T Q x + u^T R u dt`` for ``x' = A x + B u`` with ``u = -K x``; ``K = R^{-1} B^T S``
+    with ``S`` the stabilising solution of the CARE ``A^T S + S A - S B R^{-1} B^T S + Q = 0``.
 
     Args:
-      A: (n, n); B: (n, m); Q: (n, n) PSD; R: (m, m) PD.
-      eigvals: compute ``E``. ``jnp.linalg.eigvals`` has no device kernel (on GPU JAX runs LAPACK on
-        the host) and is not differentiable in general; pass ``False`` inside hot jitted/graded code to
-        get ``E = None``.
-      return_info: also return :func:`care`'s info dict (``K, S, E, info = lqr(..., return_info=True)``).
+      A: (n, n); B: (n, m); Q: (n, n) PSD; R: (m, m) PD. float32 or float64 (the result type).
+      eigvals: compute ``E``. ``jnp.linalg.eigvals`` has no device kernel on every backend and is not
+        differentiable in general; pass ``False`` inside hot jitted/graded code to get ``E = None``.
+      return_info: also return the info dict (``K, S, E, info = lqr(..., return_info=True)``):
+        ``ok`` (bool: all of the following), ``converged`` (the Newton refinement reached
+        ``||dS||_F <= 4 eps ||S||_F``), ``stable`` (``A - B K`` Hurwitz), ``residual`` (the scaled residual
+        ``||F(S)||_F / max(||Q||_F, ||S||_F ||A||_F)`` of the returned ``S``, :func:`scaled_residual`;
+        ``ok`` needs it ``<= residual_tolerance(dtype)``: 1e-10 float64, 1e-3 float32),
+        ``sign_iterations``, ``newton_iterations``, ``sign_delta``.
 
     Returns:
-      K: (m, n) gain ``R^{-1} B^T S`` (``A - B K`` Hurwitz).
-      S: (n, n) stabilising CARE solution (:func:`care`).
+      K: (m, n) gain (``A - B K`` Hurwitz).
+      S: (n, n) stabilising CARE solution.
       E: (n,) complex closed-loop eigenvalues of ``A - B K`` (or None).
-      info: only with ``return_info``: ``ok`` (bool), ``iterations``, ``residual`` (see :func:`care`).
+      info: only with ``return_info``.
 
-    Failure: on concrete inputs a CARE without a stabilising solution raises ``ValueError`` (as
-    :func:`care`). Under ``jit``/``vmap``/``grad`` nothing can be raised and the default 3-tuple carries
-    no flag (``K`` may then be a non-stabilising gain): pass ``return_info=True`` and check
-    ``info["ok"]``, exactly as with ``care(..., return_info=True)``.
+    Failure cannot pass unnoticed:
 
-    ``K`` and ``S`` are differentiable w.r.t. ``A, B, Q, R`` (implicit differentiation of the CARE).
+    * concrete inputs (an eager call): ``ValueError`` when the solve did not converge, ``A - B K`` is not
+      Hurwitz, ``S``/``K`` are not finite or the scaled residual exceeds the dtype's tolerance; the message
+      gives the residual and the eigenvalues of ``A - B K``.
+    * traced inputs (under ``jit``, ``vmap``, ``grad``): nothing can be raised, so a failed solve returns
+      ``K``, ``S`` and ``E`` **filled with NaN** (per batch element under ``vmap``); any cost or trajectory
+      computed from them is NaN. ``info["ok"]`` (with ``return_info=True``) gives the flag itself.
+
+    Algorithm (no Schur/QZ decomposition, which JAX lacks on accelerators):
+
+    1. start: the matrix sign function of the Hamiltonian ``[[A, -G], [-Q, -A^T]]``, ``G = B R^{-1} B^T``,
+       by the determinant-scaled Newton iteration; ``S`` spans ``ker(sign(H) + I)`` (Byers 1987).
+    2. 3 Newton-Kleinman steps ``(A - G S)^T dS + dS (A - G S) + F(S) = 0``, ``S += dS`` (Kleinman 1968),
+       each a Kronecker-form Lyapunov solve.
+    3. refinement: the same correction with the last Jacobian's LU kept, until ``||dS|| <= eps ||S||``
+       (at most 30 steps). The residual ``F(S)`` is evaluated in twice the working precision by
+       error-free transformations (TwoSum / TwoProduct, Ogita-Rump-Oishi Dot2) and ``S`` is carried as
+       an unevaluated sum of two floats, so the refinement is limited by the conditioning of the CARE
+       times ``eps^2``, not ``eps``: mixed-precision iterative refinement without a wider float type.
+       ``K`` is formed from ``S`` in the same twice precision.
+
+    Accuracy (``docs/lqr.md``; 2-core CPU; reference scipy ``solve_continuous_are`` in float64 on the
+    same, float32-rounded, data): float64: K relative error vs scipy median 3e-15 (50 random systems,
+    n = 4..12, m = 1..3), scaled residual ~1e-16 where scipy's is up to 1e-8 (n = 12, cond(S) ~ 1e10).
+    float32: K relative error median 1e-7, max 2e-7 on the 50 systems and max 3e-7 over a
+    1000-system vmapped batch (all ``ok``); scaled residual ~1e-8.
+
+    ``K`` and ``S`` are differentiable w.r.t. ``A, B, Q, R`` (implicit differentiation of the CARE,
+    ``jax.custom_jvp``; ``jax.grad`` and ``jax.jvp`` both work, no iteration is differentiated).
+    Concrete calls run one compiled program per shape/dtype (cached), so an eager call does not re-trace.
     """
-    A, B, Q, R = _check_inputs(A, B, Q, R)
-    S, info = care(A, B, Q, R, return_info=True)
-    K = jnp.linalg.solve(R, B.T @ S)
-    E = jnp.linalg.eigvals(A - B @ K) if eigvals else None
+    A, B, Q, R, concrete = _check_inputs(A, B, Q, R)
+    if concrete:
+        K, S, E, info = _lqr_jit(A, B, Q, R, bool(eigvals))
+        if not bool(info["ok"]):
+            raise ValueError(_failure_message("lqr", A, B, K, jax.device_get(info), A.dtype))
+    else:
+        K, S, E, info = _lqr_impl(A, B, Q, R, bool(eigvals))
+        K, S, E = _poison(info["ok"], K, S, E)
     return (K, S, E, info) if return_info else (K, S, E)
 
 

@@ -483,16 +483,17 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
 
 
 def _lqr(A, B, Q, R):
-    try:
-        from jaxaero.control.lqr import lqr  # noqa: PLC0415
+    """The LQR gain of a QSF builder; refuses (``ValueError``) a solve that failed rather than build a
+    controller on it (``lqr`` raises on a failed concrete solve; a traced one would carry a NaN gain)."""
+    from jaxaero.control.lqr import lqr  # noqa: PLC0415
 
-        K, _, _ = lqr(jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R))
-        return np.asarray(K)
-    except ImportError:  # pragma: no cover - lqr.py is part of the package
-        import scipy.linalg  # noqa: PLC0415
-
-        S = scipy.linalg.solve_continuous_are(A, B, Q, R)
-        return np.linalg.solve(R, B.T @ S)
+    K, _, _, info = lqr(jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R), eigvals=False,
+                        return_info=True)
+    K = np.asarray(K)
+    if not (bool(info["ok"]) and np.all(np.isfinite(K))):
+        raise ValueError(f"QSF gain: the LQR solve failed (scaled residual {float(info['residual']):.3g}, "
+                         f"stable={bool(info['stable'])}): K is not a stabilising gain")
+    return K
 
 
 def sls_full_lqr_gain(q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34=(1.0, 1.0), r: float = 0.1):

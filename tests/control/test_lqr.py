@@ -70,7 +70,9 @@ def test_lqr_qsf_brunovsky_chains():
     # closed loop Hurwitz, E are its eigenvalues
     E_ref = np.linalg.eigvals(np.asarray(A) - np.asarray(B) @ K_ref)
     assert np.max(E.real) < 0
-    np.testing.assert_allclose(np.sort_complex(np.asarray(E)), np.sort_complex(E_ref), atol=1e-8)
+    # same multiset of eigenvalues (matched by nearest: sort order of conjugate pairs is not stable at 1e-15)
+    E = np.asarray(E)
+    assert max(np.min(np.abs(E_ref - e)) for e in E) < 1e-8 and max(np.min(np.abs(E - e)) for e in E_ref) < 1e-8
     # decoupled chains: K is block-diagonal (row j touches only chain j)
     starts = [0, 6, 12, 14, 16]
     for j in range(4):
