@@ -284,17 +284,17 @@ def _kron_solve(lu, C):
     return jax.scipy.linalg.lu_solve(lu, -C.reshape(-1)).reshape(n, n)
 
 
-def _sign_initial(A, G, Qs):
-    """A first stabilising ``S`` from the Hamiltonian matrix sign function (scaled Newton iteration).
+def _matrix_sign(M):
+    """``sign(M)`` by the determinant-scaled Newton iteration ``Z <- (Z / c + c Z^{-1}) / 2``,
+    ``c = |det Z|^{1/N}`` (Byers 1987).
 
     Stops at convergence or, once unscaled, as soon as the step stops shrinking (the rounding floor), so an
-    ill-conditioned Hamiltonian does not spin to the iteration cap. Returns ``(S, iterations, last step)``.
+    ill-conditioned matrix does not spin to the iteration cap. Returns ``(Z, iterations, last step)``.
     """
-    n = A.shape[0]
-    dtype = A.dtype
+    N = M.shape[0]
+    dtype = M.dtype
     eps = jnp.finfo(dtype).eps
-    H = jnp.block([[A, -G], [-Qs, -A.T]])
-    tol = 10 * eps * 2 * n
+    tol = 10 * eps * N
 
     def cond(state):
         Z, k, delta, prev = state
@@ -304,17 +304,35 @@ def _sign_initial(A, G, Qs):
     def body(state):
         Z, k, delta, _ = state
         Zi = jnp.linalg.inv(Z)
-        # determinant scaling (Byers): c = |det Z|^(1/N) from slogdet (no overflow); off near convergence so
-        # the iteration settles quadratically
+        # c from slogdet (no overflow); scaling off near convergence so the iteration settles quadratically
         _, logdet = jnp.linalg.slogdet(Z)
-        c = jnp.exp(logdet / (2 * n))
+        c = jnp.exp(logdet / N)
         c = jnp.where(jnp.isfinite(c) & (c > 0) & (delta > 1e-2), c, 1.0)
         Zn = 0.5 * (Z / c + c * Zi)
         dn = jnp.linalg.norm(Zn - Z, 1) / jnp.maximum(jnp.linalg.norm(Zn, 1), eps)
         return Zn, k + 1, dn, delta
 
     inf = jnp.asarray(jnp.inf, dtype)
-    Z, iters, delta, _ = jax.lax.while_loop(cond, body, (H, jnp.asarray(0), inf, inf))
+    return jax.lax.while_loop(cond, body, (M, jnp.asarray(0), inf, inf))[:3]
+
+
+def _is_hurwitz(Acl):
+    """``Acl`` Hurwitz iff ``sign(Acl) = -I``; the trace of the computed sign counts the eigenvalues
+    (``#right - #left``) and, being an integer, tolerates the sign's rounding, unlike the definiteness test of a
+    Lyapunov solution (ill-conditioned in float32 for lightly damped closed loops). No nonsymmetric
+    eigensolver, which accelerators lack."""
+    n = Acl.shape[0]
+    Z, _, delta = _matrix_sign(Acl)
+    return jnp.all(jnp.isfinite(Z)) & (delta < 1e-2) & (jnp.trace(Z) < 0.5 - n)
+
+
+def _sign_initial(A, G, Qs):
+    """A first stabilising ``S`` from the Hamiltonian's matrix sign function (:func:`_matrix_sign`).
+    Returns ``(S, iterations, last step)``."""
+    n = A.shape[0]
+    dtype = A.dtype
+    H = jnp.block([[A, -G], [-Qs, -A.T]])
+    Z, iters, delta = _matrix_sign(H)
     W11, W12 = Z[:n, :n], Z[:n, n:]
     W21, W22 = Z[n:, :n], Z[n:, n:]
     eye = jnp.eye(n, dtype=dtype)
@@ -371,7 +389,7 @@ def _solve(A, B, Q, R):
     inf = jnp.asarray(jnp.inf, dtype)
     # the loop runs at least once, so the initial LU is only a placeholder of the right structure
     lu0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(_kron_lu, A))
-    Sh, Sl, lu, iters, dnorm, _ = jax.lax.while_loop(
+    Sh, Sl, _, iters, dnorm, _ = jax.lax.while_loop(
         cond, body, (S0, jnp.zeros_like(S0), lu0, jnp.asarray(0), inf, inf))
     converged = dnorm <= 4 * eps * jnp.linalg.norm(Sh)
     # K from the twice-precision S (from the rounded S it would inherit S's rounding amplified by any
@@ -381,11 +399,7 @@ def _solve(A, B, Q, R):
         jnp.stack([Sh, S]), jnp.stack([Sl, jnp.zeros_like(S)]))
     K = Kh[0] + Kl[0]
     residual = _scale_residual(F[1], A, Qs, S)
-    # A - B K Hurwitz iff Acl^T P + P Acl + I = 0 has a positive-definite solution (no nonsymmetric eigensolver,
-    # which accelerators lack); the last Jacobian's LU is that of Acl at S to within the last correction
-    P = _kron_solve(lu, jnp.eye(n, dtype=dtype))
-    P = (P + P.T) / 2
-    stable = jnp.all(jnp.isfinite(P)) & (jnp.min(jnp.linalg.eigvalsh(P)) > 0)
+    stable = _is_hurwitz(A - _mm(B, K))
     finite = jnp.all(jnp.isfinite(S)) & jnp.all(jnp.isfinite(K))
     ok = finite & converged & stable & (residual <= residual_tolerance(dtype))
     info = {"ok": ok, "residual": residual, "converged": converged, "stable": stable,

@@ -31,7 +31,8 @@ def _ill_conditioned(seed, n=12, m=2, span=2.5):
     V = np.linalg.qr(rng.normal(size=(n, n)))[0]
     T = U @ np.diag(np.logspace(-span, span, n)) @ V.T
     Ti = np.linalg.inv(T)
-    return Ti @ A @ T, Ti @ B, T.T @ Q @ T, R
+    Qz = T.T @ Q @ T
+    return Ti @ A @ T, Ti @ B, (Qz + Qz.T) / 2, R
 
 
 def _ref(A, B, Q, R):
