@@ -48,6 +48,7 @@ Array = jax.Array
 
 _SIGN_MAX_ITER = 100
 _NEWTON_MAX_ITER = 30
+_NEWTON_FRESH = 2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -379,9 +380,11 @@ def _solve(A, B, Q, R):
         return (k < _NEWTON_MAX_ITER) & (dnorm > eps * jnp.linalg.norm(Sh)) & ((k < 3) | (dnorm < prev))
 
     def body(state):
-        Sh, Sl, _, k, dnorm, _ = state
+        Sh, Sl, lu, k, dnorm, _ = state
         F, Kh, _ = _riccati_residual_dd(A, B, Qs, R_lu, Sh, Sl)
-        lu = _kron_lu(A - _mm(B, Kh))
+        # a fresh Jacobian (one n^2 x n^2 LU, the dominant cost) for the first steps only; from then on S is
+        # at rounding level, the kept Jacobian is exact to that level and each step is one LU solve
+        lu = jax.lax.cond(k < _NEWTON_FRESH, lambda: _kron_lu(A - _mm(B, Kh)), lambda: lu)
         dS = _kron_solve(lu, F)
         Sh, Sl = add(Sh, Sl, dS)
         return Sh, Sl, lu, k + 1, jnp.linalg.norm(dS), dnorm
