@@ -48,7 +48,6 @@ Array = jax.Array
 
 _SIGN_MAX_ITER = 100
 _NEWTON_MAX_ITER = 30
-_NEWTON_FRESH = 2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -272,17 +271,15 @@ def residual_tolerance(dtype) -> float:
     return 1e-10 if jnp.dtype(dtype) == jnp.float64 else 1e-3
 
 
-def _kron_lu(Acl):
-    """LU factors of the Kronecker form of ``X -> Acl^T X + X Acl`` (row-major vec, as _lyap_kron)."""
+def _lyap_sign(Acl, C):
+    """``X`` with ``Acl^T X + X Acl + C = 0`` for Hurwitz ``Acl``, from the matrix sign function:
+    ``sign([[Acl^T, C], [0, -Acl]]) = [[-I, 2X], [0, I]]`` (Roberts 1971). ``O(n^3)`` per step (2n x 2n
+    inverses) instead of the Kronecker form's ``O(n^6)``; its rounding is removed by the outer Newton
+    refinement, whose residual is exact to twice the precision."""
     n = Acl.shape[0]
-    eye = jnp.eye(n, dtype=Acl.dtype)
-    return jax.scipy.linalg.lu_factor(jnp.kron(Acl.T, eye) + jnp.kron(eye, Acl.T))
-
-
-def _kron_solve(lu, C):
-    """``X`` with ``Acl^T X + X Acl + C = 0`` from :func:`_kron_lu`'s factors."""
-    n = C.shape[0]
-    return jax.scipy.linalg.lu_solve(lu, -C.reshape(-1)).reshape(n, n)
+    Z = jnp.block([[Acl.T, C], [jnp.zeros_like(C), -Acl]])
+    Zs, _, _ = _matrix_sign(Z)
+    return 0.5 * Zs[:n, n:]
 
 
 def _matrix_sign(M):
@@ -375,25 +372,20 @@ def _solve(A, B, Q, R):
     # Newton-Kleinman: (A - G S)^T dS + dS (A - G S) + F(S) = 0, S += dS, with F in twice the precision and
     # S carried as Sh + Sl, so the iteration settles at the CARE's conditioning times eps^2 instead of eps
     def cond(state):
-        Sh, _, _, k, dnorm, prev = state
+        Sh, _, k, dnorm, prev = state
         # stop at convergence, at the cap, or when a step no longer shrinks after the quadratic phase
         return (k < _NEWTON_MAX_ITER) & (dnorm > eps * jnp.linalg.norm(Sh)) & ((k < 3) | (dnorm < prev))
 
     def body(state):
-        Sh, Sl, lu, k, dnorm, _ = state
+        Sh, Sl, k, dnorm, _ = state
         F, Kh, _ = _riccati_residual_dd(A, B, Qs, R_lu, Sh, Sl)
-        # a fresh Jacobian (one n^2 x n^2 LU, the dominant cost) for the first steps only; from then on S is
-        # at rounding level, the kept Jacobian is exact to that level and each step is one LU solve
-        lu = jax.lax.cond(k < _NEWTON_FRESH, lambda: _kron_lu(A - _mm(B, Kh)), lambda: lu)
-        dS = _kron_solve(lu, F)
+        dS = _lyap_sign(A - _mm(B, Kh), F)
         Sh, Sl = add(Sh, Sl, dS)
-        return Sh, Sl, lu, k + 1, jnp.linalg.norm(dS), dnorm
+        return Sh, Sl, k + 1, jnp.linalg.norm(dS), dnorm
 
     inf = jnp.asarray(jnp.inf, dtype)
-    # the loop runs at least once, so the initial LU is only a placeholder of the right structure
-    lu0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(_kron_lu, A))
-    Sh, Sl, _, iters, dnorm, _ = jax.lax.while_loop(
-        cond, body, (S0, jnp.zeros_like(S0), lu0, jnp.asarray(0), inf, inf))
+    Sh, Sl, iters, dnorm, _ = jax.lax.while_loop(
+        cond, body, (S0, jnp.zeros_like(S0), jnp.asarray(0), inf, inf))
     converged = dnorm <= 4 * eps * jnp.linalg.norm(Sh)
     # K from the twice-precision S (from the rounded S it would inherit S's rounding amplified by any
     # cancellation in B^T S), and the residual of S as returned (rounded): one batched evaluation
