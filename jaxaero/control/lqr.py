@@ -17,7 +17,8 @@ Conventions follow python-control / scipy:
 Algorithm (details in :func:`lqr`; no LAPACK Schur/QZ, which JAX lacks on accelerators): a Hamiltonian
 matrix-sign-function start, Newton-Kleinman steps, and Newton refinement against a residual evaluated in
 twice the working precision by error-free transformations, so float32 gains are accurate to float32
-rounding unless the CARE itself is ill-conditioned. Lyapunov solves use the Kronecker form
+rounding unless the CARE itself is ill-conditioned. The Newton corrections solve their Lyapunov equations
+by a matrix sign function (``O(n^3)``); :func:`lyap` and the derivative rule use the Kronecker form
 ``(I (x) A^T + A^T (x) I) vec X = -vec C`` -- exact, transposable, ``O(n^6)`` flops; meant for the
 small systems of this library (n <= ~40; the SLS chains have n = 16).
 
@@ -534,22 +535,26 @@ def lqr(A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_
 
     Algorithm (no Schur/QZ decomposition, which JAX lacks on accelerators):
 
-    1. start: the matrix sign function of the Hamiltonian ``[[A, -G], [-Q, -A^T]]``, ``G = B R^{-1} B^T``,
-       by the determinant-scaled Newton iteration; ``S`` spans ``ker(sign(H) + I)`` (Byers 1987).
-    2. 3 Newton-Kleinman steps ``(A - G S)^T dS + dS (A - G S) + F(S) = 0``, ``S += dS`` (Kleinman 1968),
-       each a Kronecker-form Lyapunov solve.
-    3. refinement: the same correction with the last Jacobian's LU kept, until ``||dS|| <= eps ||S||``
-       (at most 30 steps). The residual ``F(S)`` is evaluated in twice the working precision by
-       error-free transformations (TwoSum / TwoProduct, Ogita-Rump-Oishi Dot2) and ``S`` is carried as
-       an unevaluated sum of two floats, so the refinement is limited by the conditioning of the CARE
-       times ``eps^2``, not ``eps``: mixed-precision iterative refinement without a wider float type.
-       ``K`` is formed from ``S`` in the same twice precision.
+    1. start: the matrix sign function of the Hamiltonian ``[[A, -s G], [-Q / s, -A^T]]``,
+       ``G = B R^{-1} B^T``, ``s = sqrt(||Q|| / ||G||)``, by the determinant-scaled Newton iteration; ``S``
+       spans ``ker(sign(H) + I)`` (Byers 1987), read off by QR least squares.
+    2. Newton-Kleinman steps ``(A - G S)^T dS + dS (A - G S) + F(S) = 0``, ``S += dS`` (Kleinman 1968), each
+       Lyapunov equation solved by the sign function of ``[[Acl^T, F], [0, -Acl]]`` (``O(n^3)``), until
+       ``||dS|| <= eps ||S||`` (at most 30 steps). The residual ``F(S)`` is evaluated in twice the working
+       precision by error-free transformations (TwoSum / TwoProduct, Ogita-Rump-Oishi Dot2) and ``S`` is
+       carried as an unevaluated sum of two floats: mixed-precision iterative refinement without a wider
+       float type, so the result is limited by the CARE's conditioning times ``eps^2``, not ``eps``. ``K`` is
+       formed from that ``S`` in the same twice precision, then rounded.
+    3. checks: ``A - B K`` Hurwitz by the trace of its matrix sign (``= -n``), the residual of the rounded
+       ``S`` against :func:`residual_tolerance`.
 
-    Accuracy (``docs/lqr.md``; 2-core CPU; reference scipy ``solve_continuous_are`` in float64 on the
-    same, float32-rounded, data): float64: K relative error vs scipy median 3e-15 (50 random systems,
-    n = 4..12, m = 1..3), scaled residual ~1e-16 where scipy's is up to 1e-8 (n = 12, cond(S) ~ 1e10).
-    float32: K relative error median 1e-7, max 2e-7 on the 50 systems and max 3e-7 over a
-    1000-system vmapped batch (all ``ok``); scaled residual ~1e-8.
+    Accuracy (``docs/lqr.md``; reference python-control / scipy in float64 on the same, for float32 the
+    float32-rounded, data): float64: K relative error ~1e-14, scaled residual ~1e-16, also on the
+    ill-conditioned family (n = 12, cond(S) ~ 1e10) where scipy's residual is ~1e-9.
+    float32: K relative error median 2.5e-8, max 3.8e-8 on 50 random systems (n = 4..12, m = 1..3) and
+    max 4.7e-8 on a 1000-system vmapped batch (n = 8, m = 2), i.e. float32 rounding of the exact gain. A
+    float32 CARE with cond(S) >~ 1e8 (2 of the 50, 2 of the 1000, all of the ill-conditioned family) is
+    beyond float32 and fails the refinement: it raises / returns NaN; enable ``jax_enable_x64`` for it.
 
     ``K`` and ``S`` are differentiable w.r.t. ``A, B, Q, R`` (implicit differentiation of the CARE,
     ``jax.custom_jvp``; ``jax.grad`` and ``jax.jvp`` both work, no iteration is differentiated).
