@@ -550,10 +550,10 @@ def lqr(A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_
 
     Accuracy (``docs/lqr.md``; reference python-control / scipy in float64 on the same, for float32 the
     float32-rounded, data): float64: K relative error ~1e-14, scaled residual ~1e-16, also on the
-    ill-conditioned family (n = 12, cond(S) ~ 1e10) where scipy's residual is ~1e-9.
+    ill-conditioned family (n = 12, cond(S) >= 2.6e11) where scipy's residual is up to 1.4e-9.
     float32: K relative error median 2.5e-8, max 3.8e-8 on 50 random systems (n = 4..12, m = 1..3) and
     max 4.7e-8 on a 1000-system vmapped batch (n = 8, m = 2), i.e. float32 rounding of the exact gain. A
-    float32 CARE with cond(S) >~ 1e8 (2 of the 50, 2 of the 1000, all of the ill-conditioned family) is
+    float32 CARE with cond(S) >~ 1e8 (2 of the 50, none of the 1000, all of the ill-conditioned family) is
     beyond float32 and fails the refinement: it raises / returns NaN; enable ``jax_enable_x64`` for it.
 
     ``K`` and ``S`` are differentiable w.r.t. ``A, B, Q, R`` (implicit differentiation of the CARE,
