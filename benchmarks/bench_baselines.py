@@ -43,7 +43,7 @@ def bench_gc_eval():
     one = jax.jit(lambda t, x: ctrl.update(t, x, ())[0])
     x = jnp.zeros(16, F32).at[0:3].set(jnp.array([0.1, -0.2, -8.9], F32))
     t1 = timeit(one, jnp.float32(1.0), x, repeat=5, number=20)
-    B = (2 ** 16 if on_gpu() else 2 ** 10) if not QUICK else 64
+    B = (2**16 if on_gpu() else 2**10) if not QUICK else 64
     xs = x + 0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16), F32)
     many = jax.jit(jax.vmap(lambda xx: ctrl.update(jnp.float32(1.0), xx, ())[0]))
     tB = timeit(many, xs, repeat=3)
@@ -64,9 +64,11 @@ def bench_gc_rollout():
     steps = B * int(round(T / dt))
     out = np.asarray(run(X0))
     ok = float(np.mean(np.isfinite(out).all(axis=1)))
-    return [(f"gc_rollout_stab_B{B}_plant_steps", steps / t, "steps/s"),
-            (f"gc_rollout_stab_B{B}_rollouts", B / t, "rollouts/s"),
-            (f"gc_rollout_stab_B{B}_finite_fraction", ok, "fraction")]
+    return [
+        (f"gc_rollout_stab_B{B}_plant_steps", steps / t, "steps/s"),
+        (f"gc_rollout_stab_B{B}_rollouts", B / t, "rollouts/s"),
+        (f"gc_rollout_stab_B{B}_finite_fraction", ok, "fraction"),
+    ]
 
 
 def bench_quad_baselines():
@@ -79,8 +81,7 @@ def bench_quad_baselines():
     m = jax.tree_util.tree_map(lambda v: jnp.asarray(v, F32), m)
     g = jax.tree_util.tree_map(lambda v: jnp.asarray(v, F32), g)
     se3 = G.se3_controller(m, g, tr.setpoint([0.0, 0.0, 0.0, 0.0]))
-    X0 = jnp.zeros((B, 12), F32).at[:, 0:3].set(
-        jax.random.uniform(jax.random.PRNGKey(2), (B, 3), F32, -1.0, 1.0))
+    X0 = jnp.zeros((B, 12), F32).at[:, 0:3].set(jax.random.uniform(jax.random.PRNGKey(2), (B, 3), F32, -1.0, 1.0))
     run = jax.jit(jax.vmap(lambda x0: sim.simulate(plant, se3, x0, T, 1e-3).x_final))
     t_se3 = timeit(run, X0, repeat=2)
     chain = px4.QuadRotorChain()
@@ -89,5 +90,7 @@ def bench_quad_baselines():
     runp = jax.jit(jax.vmap(lambda x0: sim.simulate(plant, casc, x0, T, 1e-3, control_dt=4e-3).x_final))
     t_px4 = timeit(runp, X0, repeat=2)
     steps = B * int(round(T / 1e-3))
-    return [(f"se3_rollout_B{B}_plant_steps", steps / t_se3, "steps/s"),
-            (f"px4_cascade_rollout_B{B}_plant_steps", steps / t_px4, "steps/s")]
+    return [
+        (f"se3_rollout_B{B}_plant_steps", steps / t_se3, "steps/s"),
+        (f"px4_cascade_rollout_B{B}_plant_steps", steps / t_px4, "steps/s"),
+    ]

@@ -34,7 +34,7 @@ def bench_ch6_authors_throughput():
     train = ppo.make_train(cfg)
     rs = jax.jit(train.init)(jax.random.PRNGKey(0))
     run = jax.jit(train.run, static_argnums=1)
-    rs, _ = run(rs, n)   # compile and warm up
+    rs, _ = run(rs, n)  # compile and warm up
     block(rs)
     t0 = time.perf_counter()
     rs, m = run(rs, n)
@@ -51,13 +51,15 @@ def bench_ch6_authors_throughput():
     block(learn(*out))
     t3 = time.perf_counter()
     agent = n * cfg.num_envs * cfg.num_steps / dt
-    return [("ch6_authors_agent_steps_per_s", agent, "steps/s"),
-            ("ch6_authors_physics_steps_per_s", n * cfg.steps_per_iteration / dt, "steps/s"),
-            ("ch6_authors_epoch_s", dt / n, "s"),
-            ("ch6_authors_rollout_s", t2 - t1, "s"),
-            ("ch6_authors_update_s", t3 - t2, "s"),
-            ("ch6_authors_policy_steps", float(m["actor_steps"].mean()), "steps"),
-            ("ch6_authors_speedup_vs_authors", agent / AUTHORS_STEPS_PER_S, "x")]
+    return [
+        ("ch6_authors_agent_steps_per_s", agent, "steps/s"),
+        ("ch6_authors_physics_steps_per_s", n * cfg.steps_per_iteration / dt, "steps/s"),
+        ("ch6_authors_epoch_s", dt / n, "s"),
+        ("ch6_authors_rollout_s", t2 - t1, "s"),
+        ("ch6_authors_update_s", t3 - t2, "s"),
+        ("ch6_authors_policy_steps", float(m["actor_steps"].mean()), "steps"),
+        ("ch6_authors_speedup_vs_authors", agent / AUTHORS_STEPS_PER_S, "x"),
+    ]
 
 
 if __name__ == "__main__":

@@ -70,13 +70,17 @@ def _c_time(ex, cc: str, n: int, flags: tuple = ()) -> tuple[float, float]:
     the source compiled with ``-std=c99 -O2`` and ``flags``."""
     d = pathlib.Path(ex.source).parent
     drv = d / "driver.c"
-    drv.write_text(_DRIVER.replace("NAME", ex.name).replace("NSAMPLES", str(n)).replace(
-        "static T", f"static {ex.ctype}").replace("  T ", f"  {ex.ctype} ").replace("(T)", f"({ex.ctype})"))
+    drv.write_text(
+        _DRIVER.replace("NAME", ex.name)
+        .replace("NSAMPLES", str(n))
+        .replace("static T", f"static {ex.ctype}")
+        .replace("  T ", f"  {ex.ctype} ")
+        .replace("(T)", f"({ex.ctype})")
+    )
     t0 = time.perf_counter()
     subprocess.run([cc, "-std=c99", "-O2", *flags, "-c", str(ex.source), "-o", str(d / "f.o")], check=True)
     cc_s = time.perf_counter() - t0
-    subprocess.run([cc, "-std=c99", "-O2", f"-I{d}", str(drv), str(d / "f.o"), "-lm", "-o", str(d / "drv")],
-                   check=True)
+    subprocess.run([cc, "-std=c99", "-O2", f"-I{d}", str(drv), str(d / "f.o"), "-lm", "-o", str(d / "drv")], check=True)
     # one core: taskset where available (the driver is single-threaded either way)
     cmd = [str(d / "drv")]
     if shutil.which("taskset"):
@@ -102,24 +106,32 @@ def bench_export_qsf_full():
     with tempfile.TemporaryDirectory() as tmp:
         t = {}
         for dtype in ("float64", "float32"):
-            ex = export_c(fn, *ex_args, name="qsf_full", out_dir=pathlib.Path(tmp) / dtype, dtype=dtype,
-                          description=desc, arg_names=names)
+            ex = export_c(
+                fn,
+                *ex_args,
+                name="qsf_full",
+                out_dir=pathlib.Path(tmp) / dtype,
+                dtype=dtype,
+                description=desc,
+                arg_names=names,
+            )
             cc_s, t[dtype] = _c_time(ex, cc, n)
             if dtype == "float64":
                 out += [("export_qsf_full_ops", ex.n_ops, "scalar ops"), ("export_qsf_full_cc", cc_s, "s")]
                 _, t["native"] = _c_time(ex, cc, n, ("-march=native", "-fno-math-errno"))
-    out += [("export_qsf_full_time_1core_f64", t["float64"], "s"),
-            ("export_qsf_full_time_1core_f32", t["float32"], "s"),
-            ("export_qsf_full_time_1core_f64_native", t["native"], "s"),
-            ("export_qsf_full_vs_authors_cpp_f64", t["float64"] / AUTHORS_CPP_S, "ratio")]
+    out += [
+        ("export_qsf_full_time_1core_f64", t["float64"], "s"),
+        ("export_qsf_full_time_1core_f32", t["float32"], "s"),
+        ("export_qsf_full_time_1core_f64_native", t["native"], "s"),
+        ("export_qsf_full_vs_authors_cpp_f64", t["float64"] / AUTHORS_CPP_S, "ratio"),
+    ]
     # the in-process library of the same function (the same C text), one thread
     from jaxaero import codegen
 
     lib = codegen.c_function(fn, *ex_args, name="qsf_full_lib", threads=1)
     X1 = np.asarray(0.01 * jax.random.normal(jax.random.PRNGKey(1), (n, 16)))
     Y1, S1 = np.zeros((n, 4, 7)), np.zeros((n, 4))
-    out.append(("export_qsf_full_inprocess_time_1core_f64", timeit(lambda: lib.host(X1, Y1, S1), repeat=5) / n,
-                "s"))
+    out.append(("export_qsf_full_inprocess_time_1core_f64", timeit(lambda: lib.host(X1, Y1, S1), repeat=5) / n, "s"))
     # jaxaero's XLA path for the same function, side by side
     x, yd, s = ex_args
     one = jax.jit(fn)
@@ -128,6 +140,7 @@ def bench_export_qsf_full():
     B = 256 if QUICK else 1024
     X = 0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16))
     batch = jax.jit(jax.vmap(fn))
-    out.append(("export_qsf_full_xla_time_f64",
-                timeit(batch, X, jnp.zeros((B, 4, 7)), jnp.zeros((B, 4)), repeat=3) / B, "s"))
+    out.append(
+        ("export_qsf_full_xla_time_f64", timeit(batch, X, jnp.zeros((B, 4, 7)), jnp.zeros((B, 4)), repeat=3) / B, "s")
+    )
     return out

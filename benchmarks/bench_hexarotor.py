@@ -74,10 +74,10 @@ def _closed_loop(B, n_steps):
 
 def bench_hexarotor_step_throughput():
     if on_gpu():
-        sizes = [2 ** 16, 2 ** 18, 2 ** 20] if not QUICK else [2 ** 14]
+        sizes = [2**16, 2**18, 2**20] if not QUICK else [2**14]
         n_steps = 200 if not QUICK else 20
     else:
-        sizes = [2 ** 8, 2 ** 10, 2 ** 12] if not QUICK else [2 ** 8]
+        sizes = [2**8, 2**10, 2**12] if not QUICK else [2**8]
         n_steps = 200 if not QUICK else 20
     best, best_B = 0.0, None
     for B in sizes:
@@ -89,7 +89,9 @@ def bench_hexarotor_step_throughput():
         r = _closed_loop(B, n_steps)
         if r > best_cl:
             best_cl, best_cl_B = r, B
-    return [("hexarotor_step_throughput", best, "steps/s"),
-            ("hexarotor_step_throughput_best_batch", best_B, "envs"),
-            ("hexarotor_closed_loop_step_throughput", best_cl, "steps/s"),
-            ("hexarotor_closed_loop_step_throughput_best_batch", best_cl_B, "envs")]
+    return [
+        ("hexarotor_step_throughput", best, "steps/s"),
+        ("hexarotor_step_throughput_best_batch", best_B, "envs"),
+        ("hexarotor_closed_loop_step_throughput", best_cl, "steps/s"),
+        ("hexarotor_closed_loop_step_throughput_best_batch", best_cl_B, "envs"),
+    ]

@@ -23,7 +23,9 @@ def bench_iandi_plane_batch():
     out = block(f(jax.random.PRNGKey(1)))
     wall = time.perf_counter() - t0
     steps = n * round(t_final / 1e-3)
-    return [("iandi_plane_batch_wall", wall, f"s ({n} planes x {t_final:g} s)"),
-            ("iandi_plane_batch_first_call", t_compile, "s (compile + run)"),
-            ("iandi_plane_batch_throughput", steps / wall, "closed-loop steps/s"),
-            ("iandi_plane_batch_diverged", float(out["diverged"].sum()), "runs")]
+    return [
+        ("iandi_plane_batch_wall", wall, f"s ({n} planes x {t_final:g} s)"),
+        ("iandi_plane_batch_first_call", t_compile, "s (compile + run)"),
+        ("iandi_plane_batch_throughput", steps / wall, "closed-loop steps/s"),
+        ("iandi_plane_batch_diverged", float(out["diverged"].sum()), "runs"),
+    ]

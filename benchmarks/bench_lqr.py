@@ -22,7 +22,6 @@ from __future__ import annotations
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from benchmarks._util import QUICK, block
 
@@ -100,15 +99,23 @@ def _accuracy(tag, systems, dtype, *, residual=True):
     err = np.array([_relerr(K, Kr) if ok else np.nan for (K, _, ok), (Kr, _) in zip(sols, refs)])
     name = "f64" if dtype == np.float64 else "f32"
     good = err[np.isfinite(err)]
-    rows += [(f"lqr_{tag}_{name}_relerr_median", float(np.median(good)) if good.size else np.nan, "ratio"),
-             (f"lqr_{tag}_{name}_relerr_max", float(np.max(good)) if good.size else np.nan, "ratio"),
-             (f"lqr_{tag}_{name}_failed", float(np.sum(~np.isfinite(err))), "count")]
+    rows += [
+        (f"lqr_{tag}_{name}_relerr_median", float(np.median(good)) if good.size else np.nan, "ratio"),
+        (f"lqr_{tag}_{name}_relerr_max", float(np.max(good)) if good.size else np.nan, "ratio"),
+        (f"lqr_{tag}_{name}_failed", float(np.sum(~np.isfinite(err))), "count"),
+    ]
     if residual:
-        rows.append((f"lqr_{tag}_{name}_residual_max",
-                     max(_residual(*d, S) for d, (_, S, ok) in zip(data, sols) if ok), "ratio"))
+        rows.append(
+            (
+                f"lqr_{tag}_{name}_residual_max",
+                max(_residual(*d, S) for d, (_, S, ok) in zip(data, sols) if ok),
+                "ratio",
+            )
+        )
         if dtype == np.float64:
-            rows.append((f"control_{tag}_residual_max", max(_residual(*d, Sr) for d, (_, Sr) in zip(data, refs)),
-                         "ratio"))
+            rows.append(
+                (f"control_{tag}_residual_max", max(_residual(*d, Sr) for d, (_, Sr) in zip(data, refs)), "ratio")
+            )
     return rows
 
 
@@ -136,7 +143,7 @@ def bench_lqr_accuracy_f64():
 
 
 def bench_lqr_accuracy_f32():
-    jax.config.update("jax_enable_x64", True)   # float64 only for the reference data; the solves get float32
+    jax.config.update("jax_enable_x64", True)  # float64 only for the reference data; the solves get float32
     from jaxaero.control import lqr as L
 
     rows = []
@@ -169,9 +176,11 @@ def bench_lqr_batch():
             data = [tuple(M[i].astype(np.float64) for M in args) for i in range(count)]
             err = np.array([_relerr(K[i], _ref(*d)[0]) for i, d in enumerate(data)])
             ok = np.asarray(info["ok"])
-            rows += [(f"lqr_batch{count}_f32_relerr_median", float(np.median(err[ok])), "ratio"),
-                     (f"lqr_batch{count}_f32_relerr_max", float(np.max(err[ok])), "ratio"),
-                     (f"lqr_batch{count}_f32_failed", float(np.sum(~ok)), "count")]
+            rows += [
+                (f"lqr_batch{count}_f32_relerr_median", float(np.median(err[ok])), "ratio"),
+                (f"lqr_batch{count}_f32_relerr_max", float(np.max(err[ok])), "ratio"),
+                (f"lqr_batch{count}_f32_failed", float(np.sum(~ok)), "count"),
+            ]
     t = _best(lambda: [control.lqr(*s) for s in sys_], 1)
     rows.append((f"control_batch{count}_time", t, "s"))
     return rows

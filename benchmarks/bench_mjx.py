@@ -25,8 +25,13 @@ def bench_mjx_sls_step_throughput():
 
     batch, K = _sizes()
     dt = 0.002
-    pl = P.MJXSLSPlant(P.SLSBodyParams.gazebo(), P.RotorParams.iris(), actuation="px4",
-                       wind=jnp.array([0.0, 5.0, 0.0], jnp.float32), dt=dt)
+    pl = P.MJXSLSPlant(
+        P.SLSBodyParams.gazebo(),
+        P.RotorParams.iris(),
+        actuation="px4",
+        wind=jnp.array([0.0, 5.0, 0.0], jnp.float32),
+        dt=dt,
+    )
     p = sls.SLSParams.table_3_1().astype(jnp.float32)
     key = jax.random.PRNGKey(0)
     xa = jnp.zeros((batch, 16), jnp.float32).at[:, :5].set(0.1 * jax.random.normal(key, (batch, 5), jnp.float32))
@@ -37,6 +42,7 @@ def bench_mjx_sls_step_throughput():
     def run_mjx(x):
         def body(x, _):
             return jax.vmap(lambda xi, ui: pl.step(0.0, xi, ui, dt))(x, u), None
+
         return jax.lax.scan(body, x, None, length=K)[0]
 
     xa0 = xa
@@ -44,10 +50,12 @@ def bench_mjx_sls_step_throughput():
     @jax.jit
     def run_analytic(x):
         from jaxaero.sim import rk4_step
+
         f = lambda t, xi, ui: sls.full_dynamics(xi, ui, p)  # noqa: E731
 
         def body(x, _):
             return jax.vmap(lambda xi, ui: rk4_step(f, 0.0, xi, ui, dt))(x, u), None
+
         return jax.lax.scan(body, x, None, length=K)[0]
 
     t_m = timeit(run_mjx, x0, repeat=3)

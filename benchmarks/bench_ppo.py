@@ -53,9 +53,11 @@ def _steps_one(preset: str):
     block(rs3)
     dt = time.perf_counter() - t0
     sfx = "" if preset == "fast" else f"_{preset}"
-    return [(f"ppo_env_steps_per_s{sfx}", n * cfg.steps_per_iteration / dt, "steps/s"),
-            (f"ppo_agent_steps_per_s{sfx}", n * cfg.num_envs * cfg.num_steps / dt, "steps/s"),
-            (f"ppo_iteration_ms{sfx}", 1e3 * dt / n, "ms")]
+    return [
+        (f"ppo_env_steps_per_s{sfx}", n * cfg.steps_per_iteration / dt, "steps/s"),
+        (f"ppo_agent_steps_per_s{sfx}", n * cfg.num_envs * cfg.num_steps / dt, "steps/s"),
+        (f"ppo_iteration_ms{sfx}", 1e3 * dt / n, "ms"),
+    ]
 
 
 def bench_ppo_env_steps_per_s():
@@ -67,8 +69,24 @@ def bench_ppo_env_steps_per_s():
 
 def _train_once(seed: int, cache_dir: str, out_dir: str, preset: str = "fast", extra=()):
     """One ``jaxaero train --preset P --reward rc --hover-check --stop-on-hover`` in a fresh process."""
-    cmd = [sys.executable, "-m", "jaxaero", "train", "--preset", preset, "--reward", "rc", "--seed", str(seed),
-           "--out", out_dir, "--hover-check", "--stop-on-hover", "--no-progress", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxaero",
+        "train",
+        "--preset",
+        preset,
+        "--reward",
+        "rc",
+        "--seed",
+        str(seed),
+        "--out",
+        out_dir,
+        "--hover-check",
+        "--stop-on-hover",
+        "--no-progress",
+        *extra,
+    ]
     # the child must not expect the GPU memory that this process (steps benchmark) already preallocated
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     t0, u0 = time.perf_counter(), time.time()
@@ -111,16 +129,18 @@ def bench_ppo_time_to_hover():
             checks = log["hover_checks"]
             best = max([c["success_rate"] for c in checks] or [0.0])
             tim = log.get("timing", {})
-            out += [(f"{name}_seed{s}", nan if tth is None else tth, "s"),
-                    (f"{name}_cpu_seed{s}", log.get("time_to_hover_cpu_s", nan), "s"),
-                    (f"{name}_best_rate_seed{s}", best, "fraction"),
-                    (f"{name}_iteration_seed{s}", log.get("hover_iteration", nan), "iterations"),
-                    (f"{name}_first_check_seed{s}", checks[0]["wall_s"] if checks else nan, "s"),
-                    (f"{name}_compile_chunk_seed{s}", tim.get("compile_first_chunk_s", nan), "s"),
-                    (f"{name}_hover_checks_total_seed{s}", tim.get("hover_checks_s", nan), "s"),
-                    (f"{name}_process_wall_seed{s}", wall, "s"),
-                    (f"{name}_from_launch_seed{s}", log.get("time_to_hover_from_launch_s") or nan, "s"),
-                    (f"{name}_launch_to_start_seed{s}", log.get("launch_to_start_s") or nan, "s")]
+            out += [
+                (f"{name}_seed{s}", nan if tth is None else tth, "s"),
+                (f"{name}_cpu_seed{s}", log.get("time_to_hover_cpu_s", nan), "s"),
+                (f"{name}_best_rate_seed{s}", best, "fraction"),
+                (f"{name}_iteration_seed{s}", log.get("hover_iteration", nan), "iterations"),
+                (f"{name}_first_check_seed{s}", checks[0]["wall_s"] if checks else nan, "s"),
+                (f"{name}_compile_chunk_seed{s}", tim.get("compile_first_chunk_s", nan), "s"),
+                (f"{name}_hover_checks_total_seed{s}", tim.get("hover_checks_s", nan), "s"),
+                (f"{name}_process_wall_seed{s}", wall, "s"),
+                (f"{name}_from_launch_seed{s}", log.get("time_to_hover_from_launch_s") or nan, "s"),
+                (f"{name}_launch_to_start_seed{s}", log.get("launch_to_start_s") or nan, "s"),
+            ]
             # a seed that never passes counts as infinitely slow in the medians (not dropped)
             tths.append(float("inf") if tth is None else tth)
             cpus.append(float("inf") if tth is None else log["time_to_hover_cpu_s"])
@@ -134,10 +154,13 @@ def bench_ppo_time_to_hover():
     # median over all seeds (a seed that did not pass counts as inf: reported as nan if it is the median)
     med = lambda v: (lambda m: nan if m == float("inf") else m)(sorted(v)[len(v) // 2]) if v else nan  # noqa: E731
     passed = [t for t in tths if t != float("inf")]
-    out += [(name, med(tths), "s"), (f"{name}_cpu", med(cpus), "s"),
-            (f"{name}_from_launch", med(launches), "s"),
-            (f"{name}_max", max(tths) if len(passed) == n else nan, "s"),
-            (f"{name}_success_over_seeds", len(passed) / n, "fraction")]
+    out += [
+        (name, med(tths), "s"),
+        (f"{name}_cpu", med(cpus), "s"),
+        (f"{name}_from_launch", med(launches), "s"),
+        (f"{name}_max", max(tths) if len(passed) == n else nan, "s"),
+        (f"{name}_success_over_seeds", len(passed) / n, "fraction"),
+    ]
     if len(warms) > 1:
         out.append((f"{name}_warm_cache", med(warms), "s"))
     return out
@@ -156,9 +179,11 @@ def bench_ppo_grid_wall():
     res = run_grid(cfg, combos, seeds, hover_n=100 if full else 20)
     wall = time.perf_counter() - t0
     runs = len(combos) * seeds
-    return [("ppo_grid_wall" if full else "ppo_grid_wall_reduced", wall, "s"),
-            ("ppo_grid_runs", runs, "runs"),
-            ("ppo_grid_successful_combos", int(res["combo_success"].sum()), "combos")]
+    return [
+        ("ppo_grid_wall" if full else "ppo_grid_wall_reduced", wall, "s"),
+        ("ppo_grid_runs", runs, "runs"),
+        ("ppo_grid_successful_combos", int(res["combo_success"].sum()), "combos"),
+    ]
 
 
 def bench_ppo_rewards():
@@ -186,20 +211,26 @@ def bench_ppo_rewards():
     out, osc = [], {}
     for rew, rows in res["rewards"]["rewards"].items():
         osc[rew] = {m: med([r[m]["incr_rms_tau"] for r in rows]) for m in ("det", "stoch")}
-        out += [(f"ppo_hover_success_{rew}", med([r["det"]["success_rate"] for r in rows]), "fraction"),
-                (f"ppo_hover_ss_pos_err_{rew}", med([r["det"]["ss_pos_err"] for r in rows]), "m"),
-                (f"ppo_hover_osc_tau_det_{rew}", osc[rew]["det"], "N m"),
-                (f"ppo_hover_osc_tau_stoch_{rew}", osc[rew]["stoch"], "N m")]
+        out += [
+            (f"ppo_hover_success_{rew}", med([r["det"]["success_rate"] for r in rows]), "fraction"),
+            (f"ppo_hover_ss_pos_err_{rew}", med([r["det"]["ss_pos_err"] for r in rows]), "m"),
+            (f"ppo_hover_osc_tau_det_{rew}", osc[rew]["det"], "N m"),
+            (f"ppo_hover_osc_tau_stoch_{rew}", osc[rew]["stoch"], "N m"),
+        ]
     pd = res["rewards"]["pd"]
     f8 = res["fig8"]
     out += [("pd_hover_ss_pos_err", pd["ss_pos_err"], "m"), ("pd_hover_osc_tau", pd["incr_rms_tau"], "N m")]
-    out += [(f"ppo_rc_smallest_torque_oscillation_{m}", float(osc["rc"][m] < min(osc["ra"][m], osc["rb"][m])), "flag")
-            for m in ("det", "stoch")]
-    out += [("ppo_figure8_clip_vel_chosen", f8["chosen"][0], "m/s"),
-            ("ppo_figure8_rmse_rc", med(f8["test_rmse_chosen"]), "m"),
-            ("ppo_figure8_rmse_rc_unclipped", med(f8["test_rmse_unclipped"]), "m"),
-            ("ppo_figure8_rc_seeds_beating_pd", sum(r < f8["pd_rmse"] for r in f8["test_rmse_chosen"]), "seeds"),
-            ("pd_figure8_rmse", f8["pd_rmse"], "m")]
+    out += [
+        (f"ppo_rc_smallest_torque_oscillation_{m}", float(osc["rc"][m] < min(osc["ra"][m], osc["rb"][m])), "flag")
+        for m in ("det", "stoch")
+    ]
+    out += [
+        ("ppo_figure8_clip_vel_chosen", f8["chosen"][0], "m/s"),
+        ("ppo_figure8_rmse_rc", med(f8["test_rmse_chosen"]), "m"),
+        ("ppo_figure8_rmse_rc_unclipped", med(f8["test_rmse_unclipped"]), "m"),
+        ("ppo_figure8_rc_seeds_beating_pd", sum(r < f8["pd_rmse"] for r in f8["test_rmse_chosen"]), "seeds"),
+        ("pd_figure8_rmse", f8["pd_rmse"], "m"),
+    ]
     return out
 
 
@@ -230,8 +261,12 @@ def main(argv=None) -> int:
             os.chmod(tmp, 0o644)
             os.replace(tmp, args.out)
 
-    benches = {"steps": bench_ppo_env_steps_per_s, "hover": bench_ppo_time_to_hover, "grid": bench_ppo_grid_wall,
-               "rewards": bench_ppo_rewards}
+    benches = {
+        "steps": bench_ppo_env_steps_per_s,
+        "hover": bench_ppo_time_to_hover,
+        "grid": bench_ppo_grid_wall,
+        "rewards": bench_ppo_rewards,
+    }
     failed = 0
     for key, fn in benches.items():
         if args.only and key not in args.only:

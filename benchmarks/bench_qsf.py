@@ -74,8 +74,12 @@ def bench_qsf_full():
     t_compile = time.perf_counter() - t1
     c_compile = time.process_time() - c1
     lat = timeit(fn, x, yd, repeat=5, number=20)
-    out = [("qsf_full_qsfa", t_qsfa, "s"), ("qsf_full_compile", t_qsfa + t_compile, "s"),
-           ("qsf_full_compile_cpu_time", c_qsfa + c_compile, "s"), ("qsf_full_eval_latency", lat, "s")]
+    out = [
+        ("qsf_full_qsfa", t_qsfa, "s"),
+        ("qsf_full_compile", t_qsfa + t_compile, "s"),
+        ("qsf_full_compile_cpu_time", c_qsfa + c_compile, "s"),
+        ("qsf_full_eval_latency", lat, "s"),
+    ]
     # the batch that gives the best throughput: small on CPU (intermediates stay in cache), large on a
     # GPU (a thousand fusion kernels per call, so launch overhead needs a large batch to amortise)
     sizes = [256] if QUICK else ([1 << 14, 1 << 17, 1 << 20] if on_gpu() else [256, 1024, 4096])
@@ -114,12 +118,12 @@ def bench_qsf_full_c():
     from jaxaero.control import qsf
     from jaxaero.models import sls
 
-    if not codegen.compiler_available() or on_gpu():   # a CPU backend (on a GPU it would be a host callback)
+    if not codegen.compiler_available() or on_gpu():  # a CPU backend (on a GPU it would be a host callback)
         return []
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
     out = []
-    with _cold_codegen_cache():                          # the compile time is measured
+    with _cold_codegen_cache():  # the compile time is measured
         t0 = time.perf_counter()
         c64 = ctrl.compiled(jnp.float64)
         out.append(("qsf_full_c_compile", time.perf_counter() - t0, "s"))
@@ -134,7 +138,7 @@ def bench_qsf_full_c():
     host = c64._cfun.host
     out.append(("qsf_full_c_host_latency", timeit(lambda: host(xs, ys, ss), repeat=5, number=200), "s"))
     best32 = best64 = 0.0
-    for B in ([256] if QUICK else [1024, 8192, 65536]):
+    for B in [256] if QUICK else [1024, 8192, 65536]:
         for dt, cc in ((jnp.float32, c32), (jnp.float64, c64)):
             X = (0.01 * jax.random.normal(jax.random.PRNGKey(0), (B, 16))).astype(dt)
             Yd = jnp.zeros((B, 4, 7), dt)
@@ -144,8 +148,7 @@ def bench_qsf_full_c():
                 best32 = max(best32, r)
             else:
                 best64 = max(best64, r)
-    out += [("qsf_full_c_eval_throughput", best32, "evals/s"),
-            ("qsf_full_c_eval_throughput_f64", best64, "evals/s")]
+    out += [("qsf_full_c_eval_throughput", best32, "evals/s"), ("qsf_full_c_eval_throughput_f64", best64, "evals/s")]
     # one core, float64, host batch: the per-evaluation cost to compare with the thesis's C++ (3.7 us)
     B1 = 256 if QUICK else 8192
     X1 = np.asarray(0.01 * jax.random.normal(jax.random.PRNGKey(1), (B1, 16)))
@@ -174,8 +177,9 @@ def bench_qsf_full_c():
     c2 = ch3.make_qsf(scn, "QSF_1").controller(scn.reference, scn.control_dt)
     run2 = jax.jit(lambda x0: sim.simulate(f, c2, x0, T, scn.dt, control_dt=scn.control_dt, backend="c").x_final)
     block(run2(x0))
-    out.append(("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall",
-                timeit(run2, x0, repeat=2), "s"))
+    out.append(
+        ("sls_track40_c_period_wall" if not QUICK else "sls_track4_c_period_wall", timeit(run2, x0, repeat=2), "s")
+    )
     return out
 
 
@@ -200,8 +204,11 @@ def bench_qsf_full_gpu():
         c32 = ctrl.compiled(jnp.float32, gpu=mode)
         out.append(("qsf_full_gpu_build", time.perf_counter() - t0, "s"))
         c64 = ctrl.compiled(jnp.float64, gpu=mode)
-    print(f"# kernel: {c32._cfun.n_ops} scalar ops, mode {mode}, nvcc {c32._cfun.nvcc_s:.1f} s, "
-          f"max block {c32._cfun.gpu_block}", flush=True)
+    print(
+        f"# kernel: {c32._cfun.n_ops} scalar ops, mode {mode}, nvcc {c32._cfun.nvcc_s:.1f} s, "
+        f"max block {c32._cfun.gpu_block}",
+        flush=True,
+    )
 
     def batch(B, dt, seed=0):
         k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
@@ -235,14 +242,18 @@ def bench_qsf_full_gpu():
     out += [("qsf_full_gpu_eval_throughput_f64", r64, "evals/s"), ("qsf_full_gpu_first_call_f64", first64, "s")]
     ref = block(jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd)))(X64, Y64))
     scale = jnp.max(jnp.abs(ref))
-    out += [("qsf_full_gpu_max_rel_err", float(jnp.max(jnp.abs(u64 - ref)) / scale), "rel"),
-            ("qsf_full_gpu_max_rel_err_f32", float(jnp.max(jnp.abs(u32 - ref)) / scale), "rel"),
-            ("qsf_full_gpu_nonfinite", int(jnp.sum(~jnp.isfinite(u64)) + jnp.sum(~jnp.isfinite(u32))), "count")]
+    out += [
+        ("qsf_full_gpu_max_rel_err", float(jnp.max(jnp.abs(u64 - ref)) / scale), "rel"),
+        ("qsf_full_gpu_max_rel_err_f32", float(jnp.max(jnp.abs(u32 - ref)) / scale), "rel"),
+        ("qsf_full_gpu_nonfinite", int(jnp.sum(~jnp.isfinite(u64)) + jnp.sum(~jnp.isfinite(u32))), "count"),
+    ]
     print(f"# errors: {out[-3:]}", flush=True)
     # the XLA evaluation of the same controller, same process and card (side-by-side baseline)
     r_xla = rate("XLA vmapped controller f32", jax.jit(jax.vmap(lambda x, yd: ctrl(x, yd))), X32, Y32)[0]
-    out += [("qsf_full_gpu_xla_baseline_throughput", r_xla, "evals/s"),
-            ("qsf_full_gpu_kernel_over_xla", best32 / r_xla, "ratio")]
+    out += [
+        ("qsf_full_gpu_xla_baseline_throughput", r_xla, "evals/s"),
+        ("qsf_full_gpu_kernel_over_xla", best32 / r_xla, "ratio"),
+    ]
     return out
 
 
@@ -259,5 +270,8 @@ def bench_lie_modes():
     K = 4 if QUICK else 6
     n_jvp = count_eqns(lambda x: lie.lie_derivative(h, f, K)(x), x)
     n_tay = count_eqns(lambda x: lie.lie_derivatives_taylor(h, f, x, K), x)
-    return [(f"lie_order{K}_jvp_eqns", n_jvp, "eqns"), (f"lie_order{K}_taylor_eqns", n_tay, "eqns"),
-            (f"lie_taylor_vs_jvp_order{K}", n_jvp / n_tay, "ratio")]
+    return [
+        (f"lie_order{K}_jvp_eqns", n_jvp, "eqns"),
+        (f"lie_order{K}_taylor_eqns", n_tay, "eqns"),
+        (f"lie_taylor_vs_jvp_order{K}", n_jvp / n_tay, "ratio"),
+    ]

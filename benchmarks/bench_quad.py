@@ -47,10 +47,10 @@ def _naive(B, n_steps):
 
 def bench_quad_step_throughput():
     if on_gpu():
-        sizes = [2 ** 20, 2 ** 22, 2 ** 24] if not QUICK else [2 ** 18]
+        sizes = [2**20, 2**22, 2**24] if not QUICK else [2**18]
         n_steps, fuses = 1000, [10, 50]
     else:
-        sizes = [2 ** 10, 2 ** 12, 2 ** 14] if not QUICK else [2 ** 10]
+        sizes = [2**10, 2**12, 2**14] if not QUICK else [2**10]
         n_steps, fuses = (1000 if not QUICK else 100), [10, 20]
     best, best_cfg = 0.0, None
     for B in sizes:
@@ -59,7 +59,9 @@ def bench_quad_step_throughput():
             if r > best:
                 best, best_cfg = r, (B, fuse)
     naive = _naive(sizes[0], n_steps)
-    return [("quad_step_throughput", best, "steps/s"),
-            ("quad_step_throughput_best_batch", best_cfg[0], "envs"),
-            ("quad_step_throughput_best_fuse", best_cfg[1], "steps/iter"),
-            ("quad_step_throughput_naive_vmap_scan", naive, "steps/s")]
+    return [
+        ("quad_step_throughput", best, "steps/s"),
+        ("quad_step_throughput_best_batch", best_cfg[0], "envs"),
+        ("quad_step_throughput_best_fuse", best_cfg[1], "steps/iter"),
+        ("quad_step_throughput_naive_vmap_scan", naive, "steps/s"),
+    ]

@@ -38,8 +38,8 @@ def _throughput(rhs, X, U, n_steps, unroll):
 
 def _sizes():
     if on_gpu():
-        return ([2 ** 16, 2 ** 18, 2 ** 20] if not QUICK else [2 ** 14]), (1000 if not QUICK else 100)
-    return ([2 ** 8, 2 ** 10, 2 ** 12] if not QUICK else [2 ** 8]), (200 if not QUICK else 20)
+        return ([2**16, 2**18, 2**20] if not QUICK else [2**14]), (1000 if not QUICK else 100)
+    return ([2**8, 2**10, 2**12] if not QUICK else [2**8]), (200 if not QUICK else 20)
 
 
 def _best(rhs, n, u0):
@@ -60,9 +60,11 @@ def bench_sls_full_step_throughput():
     u0 = (sls.hover_input(p) + jnp.array([0.0, 1e-3, -1e-3, 1e-3])).astype(jnp.float32)
     rhs = lambda t, x, u: sls.full_dynamics(x, u, p)  # noqa: E731
     best, (B, unroll) = _best(rhs, 16, u0)
-    return [("sls_full_step_throughput", best, "steps/s"),
-            ("sls_full_step_throughput_best_batch", B, "envs"),
-            ("sls_full_step_throughput_best_unroll", unroll, "steps/iter")]
+    return [
+        ("sls_full_step_throughput", best, "steps/s"),
+        ("sls_full_step_throughput_best_batch", B, "envs"),
+        ("sls_full_step_throughput_best_unroll", unroll, "steps/iter"),
+    ]
 
 
 def bench_sls_outer_step_throughput():
@@ -70,6 +72,8 @@ def bench_sls_outer_step_throughput():
     F0 = (sls.hover_force(p) + jnp.array([0.1, -0.1, 0.0])).astype(jnp.float32)
     rhs = lambda t, x, F: sls.outer_dynamics(x, F, p)  # noqa: E731
     best, (B, unroll) = _best(rhs, 10, F0)
-    return [("sls_outer_step_throughput", best, "steps/s"),
-            ("sls_outer_step_throughput_best_batch", B, "envs"),
-            ("sls_outer_step_throughput_best_unroll", unroll, "steps/iter")]
+    return [
+        ("sls_outer_step_throughput", best, "steps/s"),
+        ("sls_outer_step_throughput_best_batch", B, "envs"),
+        ("sls_outer_step_throughput_best_unroll", unroll, "steps/iter"),
+    ]

@@ -41,16 +41,26 @@ sys.path.insert(0, str(HERE.parent))
 from benchmarks._util import QUICK, on_gpu, option  # noqa: E402
 
 
-def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str = "QSF_0",
-             backend: str = "xla") -> dict:
+def _measure(
+    n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str = "QSF_0", backend: str = "xla"
+) -> dict:
     """``jaxaero.thesis.sls_studies.measure_rate``: ``chunks + 1`` chunks of ``batch`` rollouts, float32; the
     first compiles, the rest are timed (wall and process CPU time)."""
     import jax.numpy as jnp
 
     from jaxaero.thesis import sls_studies as S
 
-    m = S.measure_rate(kind, batch, t_final, 1e-3, None, jnp.float32, chunks=chunks,
-                       devices=n_dev if n_dev > 1 else None, backend=backend)
+    m = S.measure_rate(
+        kind,
+        batch,
+        t_final,
+        1e-3,
+        None,
+        jnp.float32,
+        chunks=chunks,
+        devices=n_dev if n_dev > 1 else None,
+        backend=backend,
+    )
     # per-horizon rate (the 20 s scaling is applied by the callers)
     m["rollouts_per_s"] = m["rollouts_per_s_20s"] * 20.0 / t_final
     m["compile_s"] = m["compile_wall_s"]
@@ -58,7 +68,7 @@ def _measure(n_dev: int, batch: int, t_final: float, chunks: int = 2, kind: str 
     return m
 
 
-KIND = option("mc_kind", "QSF_0")   # QSF_0 (the reference benchmark) or GC
+KIND = option("mc_kind", "QSF_0")  # QSF_0 (the reference benchmark) or GC
 BACKEND = option("mc_backend", "xla")
 
 
@@ -66,14 +76,16 @@ def bench_mc_sls():
     batch = 8 if QUICK else option("mc_batch", 4096 if on_gpu() else 32)
     t_final = 2.0 if QUICK else 20.0
     m = _measure(1, batch, t_final, kind=KIND, backend=BACKEND)
-    rate = m["rollouts_per_s"] * t_final / 20.0     # express in 20 s rollouts
+    rate = m["rollouts_per_s"] * t_final / 20.0  # express in 20 s rollouts
     tag = ("" if KIND == "QSF_0" else f"_{KIND.lower()}") + ("" if BACKEND == "xla" else f"_{BACKEND}")
-    cpu_rate = m["rollouts_per_cpu_s_20s"]        # already in 20 s rollouts
-    return [(f"mc_sls{tag}_rollouts_per_s", rate, "rollouts/s"),
-            (f"mc_sls{tag}_rollouts_per_cpu_s", cpu_rate, "rollouts per process-CPU s"),
-            (f"mc_sls{tag}_compile", m["compile_s"], "s"),
-            (f"mc_sls{tag}_10k_projected", 1e4 / rate, "s"),
-            (f"mc_sls{tag}_diverged_frac", m["diverged"], "fraction")]
+    cpu_rate = m["rollouts_per_cpu_s_20s"]  # already in 20 s rollouts
+    return [
+        (f"mc_sls{tag}_rollouts_per_s", rate, "rollouts/s"),
+        (f"mc_sls{tag}_rollouts_per_cpu_s", cpu_rate, "rollouts per process-CPU s"),
+        (f"mc_sls{tag}_compile", m["compile_s"], "s"),
+        (f"mc_sls{tag}_10k_projected", 1e4 / rate, "s"),
+        (f"mc_sls{tag}_diverged_frac", m["diverged"], "fraction"),
+    ]
 
 
 def bench_mc_sls_cpu_scaling():
@@ -83,17 +95,26 @@ def bench_mc_sls_cpu_scaling():
     t_final = 1.0 if QUICK else option("scaling_t", 5.0)
     out = []
     for k in (1, 2, 4):
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={k}", JAX_PLATFORMS="cpu",
-                   PYTHONPATH=str(HERE.parent))
-        p = subprocess.run([sys.executable, str(pathlib.Path(__file__)), "--worker", str(k), str(batch), str(t_final),
-                            KIND],
-                           env=env, capture_output=True, text=True, timeout=3600)
+        env = dict(
+            os.environ,
+            XLA_FLAGS=f"--xla_force_host_platform_device_count={k}",
+            JAX_PLATFORMS="cpu",
+            PYTHONPATH=str(HERE.parent),
+        )
+        p = subprocess.run(
+            [sys.executable, str(pathlib.Path(__file__)), "--worker", str(k), str(batch), str(t_final), KIND],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=3600,
+        )
         if p.returncode != 0:
             raise RuntimeError(p.stderr[-2000:])
         m = json.loads(p.stdout.strip().splitlines()[-1])
         tag = "" if KIND == "QSF_0" else f"_{KIND.lower()}"
-        out.append((f"mc_sls{tag}_cpu_scaling_{k}dev", m["rollouts_per_s"] * t_final / 20.0,
-                    "rollouts/s (20 s equiv.)"))
+        out.append(
+            (f"mc_sls{tag}_cpu_scaling_{k}dev", m["rollouts_per_s"] * t_final / 20.0, "rollouts/s (20 s equiv.)")
+        )
         out.append((f"mc_sls{tag}_cpu_scaling_{k}dev_chunk_wall", m["steady_chunk_wall_s"], "s"))
     return out
 
@@ -129,10 +150,16 @@ def _run_mp(nproc: int, n: int, chunk: int, pin: bool = False) -> list[dict]:
         sk.bind(("127.0.0.1", 0))
         port = sk.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(HERE.parent))
-    procs = [subprocess.Popen([sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk),
-                               str(int(pin))],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for r in range(nproc)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk), str(int(pin))],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for r in range(nproc)
+    ]
     res = []
     for p in procs:
         out, err = p.communicate(timeout=3600)
@@ -161,8 +188,10 @@ def bench_mc_multiprocess_cpu():
             rates[k] = steady / span
             wall = max(r["t_end"] for r in res) - min(r["t0"] for r in res)
             sums[(pin, k)] = res[0]["rmse_sum"]
-            rows += [(f"mc_pm_{k}proc{tag}_rollouts_per_s", rates[k], "rollouts/s"),
-                     (f"mc_pm_{k}proc{tag}_wall", wall, "s")]
+            rows += [
+                (f"mc_pm_{k}proc{tag}_rollouts_per_s", rates[k], "rollouts/s"),
+                (f"mc_pm_{k}proc{tag}_wall", wall, "s"),
+            ]
         rows.append((f"mc_pm_2proc{tag}_efficiency", rates[2] / (2 * rates[1]), "fraction of 2x one process"))
     rows.append(("mc_pm_2proc_same_result", float(len(set(sums.values())) == 1), "1 = identical summaries"))
     return rows

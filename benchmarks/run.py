@@ -45,14 +45,17 @@ def device_name() -> str:
 def device_header() -> str:
     import jax  # noqa: PLC0415
 
-    return (f"# device: {jax.default_backend()} x{len(jax.devices())} ({device_name()}); "
-            f"jax {jax.__version__}; {datetime.date.today().isoformat()}")
+    return (
+        f"# device: {jax.default_backend()} x{len(jax.devices())} ({device_name()}); "
+        f"jax {jax.__version__}; {datetime.date.today().isoformat()}"
+    )
 
 
 def _commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -93,11 +96,14 @@ def run(filters: list[str], emit=print) -> tuple[list[tuple], int]:
 def markdown_section(rows: list[tuple], argv_extra: str) -> str:
     import jax  # noqa: PLC0415
 
-    head = (f"## {device_name()}\n\nMeasured {datetime.date.today().isoformat()} at commit {_commit()}, "
-            f"jax {jax.__version__}, Python {platform.python_version()}.\n\n"
-            "| benchmark | value | unit | goal or anchor | command |\n|---|---|---|---|---|\n")
-    body = "".join(f"| `{n}` | {v:.4g} | {u} | {g} | `python benchmarks/run.py {f[6:]}{argv_extra}` |\n"
-                   for n, v, u, g, f in rows)
+    head = (
+        f"## {device_name()}\n\nMeasured {datetime.date.today().isoformat()} at commit {_commit()}, "
+        f"jax {jax.__version__}, Python {platform.python_version()}.\n\n"
+        "| benchmark | value | unit | goal or anchor | command |\n|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| `{n}` | {v:.4g} | {u} | {g} | `python benchmarks/run.py {f[6:]}{argv_extra}` |\n" for n, v, u, g, f in rows
+    )
     return head + body
 
 
@@ -107,19 +113,29 @@ def update_markdown(path: pathlib.Path, section: str) -> None:
     from jaxaero import io  # noqa: PLC0415
 
     title = section.splitlines()[0]
-    intro = ("# Benchmarks\n\nCurrent numbers, one table per device, written by "
-             "`python benchmarks/run.py --markdown BENCHMARKS.md` (do not edit by hand). Compare values as ratios "
-             "measured side by side in one run: these machines are shared and noisy.\n\n")
+    intro = (
+        "# Benchmarks\n\nCurrent numbers, one table per device, written by "
+        "`python benchmarks/run.py --markdown BENCHMARKS.md` (do not edit by hand). Compare values as ratios "
+        "measured side by side in one run: these machines are shared and noisy.\n\n"
+    )
     old = path.read_text() if path.exists() else intro
     parts = re.split(r"(?m)^(?=## )", old)
     kept = [p for p in parts[1:] if p.splitlines()[0] != title]
-    io.write_text(path, (parts[0] if parts[0].startswith("# Benchmarks") else intro) + "".join(
-        sorted(kept + [section.rstrip() + "\n\n"], key=lambda p: (not p.startswith("## CPU"), p))).rstrip() + "\n")
+    io.write_text(
+        path,
+        (parts[0] if parts[0].startswith("# Benchmarks") else intro)
+        + "".join(sorted(kept + [section.rstrip() + "\n\n"], key=lambda p: (not p.startswith("## CPU"), p))).rstrip()
+        + "\n",
+    )
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python benchmarks/run.py", description=__doc__.split("\n\n")[0],
-                                 epilog=__doc__.split("Examples::")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python benchmarks/run.py",
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("Examples::")[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("filters", nargs="*", help="substrings of module or function names (default: all)")
     ap.add_argument("--quick", action="store_true", help="small sizes: a smoke run, not a measurement")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a size or option of a benchmark")

@@ -4,7 +4,7 @@ Models (``jaxaero.models``), controllers (``jaxaero.control``), the rollout engi
 (``jaxaero.sim``), references (``jaxaero.trajectories``), reinforcement learning (``jaxaero.rl``),
 studies (``jaxaero.studies``); the thesis's experiments are the reproduction layer, ``jaxaero.thesis``.
 
-``import jaxaero`` needs only jax, numpy, chex and optax; mujoco, brax and matplotlib are imported by
+``import jaxaero`` needs only jax, numpy and optax; mujoco, brax and matplotlib are imported by
 the modules that use them.
 """
 

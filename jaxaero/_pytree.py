@@ -22,8 +22,18 @@ import numpy as np
 
 T = TypeVar("T")
 
-__all__ = ["pytree_dataclass", "static_field", "is_concrete", "check", "check_positive",
-           "check_nonnegative", "check_shape", "replace", "is_numeric", "check_numeric"]
+__all__ = [
+    "pytree_dataclass",
+    "static_field",
+    "is_concrete",
+    "check",
+    "check_positive",
+    "check_nonnegative",
+    "check_shape",
+    "replace",
+    "is_numeric",
+    "check_numeric",
+]
 
 
 def static_field(default: Any = dataclasses.MISSING, **kw) -> Any:
@@ -93,8 +103,9 @@ def check_numeric(owner: str, name: str, value: Any) -> None:
     """Raise ``ValueError`` naming ``owner.name`` if ``value`` is not a real number or array (``None``,
     a string, an object): such a leaf cannot be validated, differentiated or batched."""
     if not is_numeric(value):
-        raise ValueError(f"{owner}.{name} = {value!r} is invalid: {name} must be a real number or array "
-                         f"(got {type(value).__name__})")
+        raise ValueError(
+            f"{owner}.{name} = {value!r} is invalid: {name} must be a real number or array (got {type(value).__name__})"
+        )
 
 
 def check(owner: str, name: str, value: Any, ok: Callable[[np.ndarray], bool], allowed: str) -> None:
@@ -108,8 +119,7 @@ def check(owner: str, name: str, value: Any, ok: Callable[[np.ndarray], bool], a
         return
     arr = np.asarray(value)
     if not np.all(np.isfinite(arr)) or not ok(arr):
-        raise ValueError(f"{owner}.{name} = {np.array2string(arr, precision=6)} is invalid: "
-                         f"{name} must be {allowed}")
+        raise ValueError(f"{owner}.{name} = {np.array2string(arr, precision=6)} is invalid: {name} must be {allowed}")
 
 
 def check_positive(owner: str, name: str, value: Any) -> None:
@@ -126,7 +136,7 @@ def check_shape(owner: str, name: str, value: Any, shape: tuple[int, ...]) -> No
         return
     s = np.shape(value)
     # allow leading batch dims (e.g. params built for vmap)
-    if len(s) < len(shape) or tuple(s[len(s) - len(shape):]) != tuple(shape):
+    if len(s) < len(shape) or tuple(s[len(s) - len(shape) :]) != tuple(shape):
         raise ValueError(f"{owner}.{name} has shape {s}; expected {shape}")
 
 
@@ -143,6 +153,9 @@ def check_arg(func: str, name: str, value: Any, n: int, *, batch_last: bool = Fa
     alt = f" or ({n}, ...) with the batch last" if batch_last else ""
     hint = ""
     if len(s) > 1 and s[-1] == n:
-        hint = f" (batches go last: transpose to ({n}, B), or jax.vmap)" if batch_last else \
-            " (one sample per call: jax.vmap for a batch)"
+        hint = (
+            f" (batches go last: transpose to ({n}, B), or jax.vmap)"
+            if batch_last
+            else " (one sample per call: jax.vmap for a batch)"
+        )
     raise ValueError(f"{func}: {name} has shape {s}; expected ({n},){alt}{hint}")

@@ -71,8 +71,11 @@ def jit(fun: Callable, **jit_kwargs: Any) -> Callable:
                 if not _is_option_error(err):
                     raise
                 state["ok"] = False
-                warnings.warn(f"jaxaero: XLA rejected {CPU_COMPILER_OPTIONS} ({err}); using jax.jit's "
-                              "default options", RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"jaxaero: XLA rejected {CPU_COMPILER_OPTIONS} ({err}); using jax.jit's default options",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
         return plain(*args, **kwargs)
 
     call.compiler_options = dict(CPU_COMPILER_OPTIONS)

@@ -55,12 +55,18 @@ def _qsf_full(args) -> tuple[Callable, tuple, tuple, str]:
     p = _sls_params(args.params or "table_3_1")
     K, Ks = qsf.sls_full_lqr_integral_gain()
     ctrl = qsf.full_system_qsf(p, K, Ks, drag=not args.no_drag)
-    return _qsf_with_state(ctrl, args.control_dt), (jnp.zeros(16), jnp.zeros((4, 7)), jnp.zeros(4)), \
-        ("x", "yd", "sigma"), (f"full-system QSF (thesis (3.46)-(3.48)), SLSParams.{args.params or 'table_3_1'}"
-                               f"{', drag-free design' if args.no_drag else ''}; gains: "
-                               f"qsf.sls_full_lqr_integral_gain() (LQR on the chains with integrators):\n"
-                               f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}\n"
-                               f"K_sigma = {np.asarray(Ks).tolist()}")
+    return (
+        _qsf_with_state(ctrl, args.control_dt),
+        (jnp.zeros(16), jnp.zeros((4, 7)), jnp.zeros(4)),
+        ("x", "yd", "sigma"),
+        (
+            f"full-system QSF (thesis (3.46)-(3.48)), SLSParams.{args.params or 'table_3_1'}"
+            f"{', drag-free design' if args.no_drag else ''}; gains: "
+            f"qsf.sls_full_lqr_integral_gain() (LQR on the chains with integrators):\n"
+            f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}\n"
+            f"K_sigma = {np.asarray(Ks).tolist()}"
+        ),
+    )
 
 
 def _qsf_outer(args):
@@ -76,10 +82,16 @@ def _qsf_outer(args):
         inf = ctrl.info(x, yd)
         return {"F": inf.u, "singular": inf.singular}
 
-    return law, (jnp.zeros(10), jnp.zeros((3, 5))), ("x", "yd"), (
-        f"outer-loop QSF (thesis (4.24)-(4.29)), SLSParams.{args.params or 'table_4_1'}; gains: "
-        f"qsf.sls_outer_lqr_gain() (Section 4.3.3), no integral action (as in Chapter 4):\n"
-        f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}")
+    return (
+        law,
+        (jnp.zeros(10), jnp.zeros((3, 5))),
+        ("x", "yd"),
+        (
+            f"outer-loop QSF (thesis (4.24)-(4.29)), SLSParams.{args.params or 'table_4_1'}; gains: "
+            f"qsf.sls_outer_lqr_gain() (Section 4.3.3), no integral action (as in Chapter 4):\n"
+            f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}"
+        ),
+    )
 
 
 def _qsf_with_state(ctrl, control_dt: float) -> Callable:
@@ -87,7 +99,7 @@ def _qsf_with_state(ctrl, control_dt: float) -> Callable:
     forward-Euler step of :meth:`jaxaero.control.qsf.TrackingQSF.controller`."""
     import jax.numpy as jnp  # noqa: PLC0415
 
-    offs = [int(o) for o in ctrl._offs[:ctrl.m]]
+    offs = [int(o) for o in ctrl._offs[: ctrl.m]]
 
     def step(x, yd, sigma):
         inf = ctrl.info(x, yd, sigma)
@@ -110,10 +122,16 @@ def _gc(args):
         u, aux = gc.sls_gc_law(x, gc.sls_flat_reference(model, yd), model, gains)
         return {"u": u, "singular": aux["singular"]}
 
-    return law, (jnp.zeros(16), jnp.zeros((4, 7))), ("x", "yd"), (
-        f"geometric controller of the slung load (jaxaero.control.geometric.sls_gc_law with the flatness "
-        f"map sls_flat_reference), model SLSGCModel.from_sls(SLSParams.{args.params or 'table_3_1'}), "
-        f"gains SLSGCGains() defaults")
+    return (
+        law,
+        (jnp.zeros(16), jnp.zeros((4, 7))),
+        ("x", "yd"),
+        (
+            f"geometric controller of the slung load (jaxaero.control.geometric.sls_gc_law with the flatness "
+            f"map sls_flat_reference), model SLSGCModel.from_sls(SLSParams.{args.params or 'table_3_1'}), "
+            f"gains SLSGCGains() defaults"
+        ),
+    )
 
 
 def _iandi(args):
@@ -130,11 +148,16 @@ def _iandi(args):
         F, A_hat_dot, theta = iandi.plane_iandi_law(p_E, v_E, lam[0], A_hat, ref, gains, m)
         return {"F": F, "A_hat_next": A_hat + dt * A_hat_dot, "theta": theta}
 
-    return law, (jnp.zeros(3), jnp.zeros(3), jnp.zeros(1), jnp.zeros(2), jnp.zeros((2, 3))), \
-        ("p_E", "v_E", "lam", "A_hat", "ref"), (
+    return (
+        law,
+        (jnp.zeros(3), jnp.zeros(3), jnp.zeros(1), jnp.zeros(2), jnp.zeros((2, 3))),
+        ("p_E", "v_E", "lam", "A_hat", "ref"),
+        (
             f"I&I adaptive hybrid force-motion law of the hexarotor on an unknown plane (thesis (5.114), "
             f"(5.116)-(5.120); jaxaero.control.iandi.plane_iandi_law), PlaneContactGains.table_5_2(), "
-            f"m = {m} kg (HexarotorParams.tarot680()), estimate integrated over control_dt = {dt} s")
+            f"m = {m} kg (HexarotorParams.tarot680()), estimate integrated over control_dt = {dt} s"
+        ),
+    )
 
 
 def _ppo(args):
@@ -156,10 +179,16 @@ def _ppo(args):
     def policy(s):
         return action_to_input(nets.actor_mean(params, s), qp, config.env)
 
-    return policy, (jnp.zeros(12),), ("s",), (
-        f"PPO hover policy from {pathlib.Path(args.run).resolve().name} (deterministic: the mean of the trained "
-        f"Gaussian mapped to [thrust N, tau N m]); s = [p, eta, v, omega] in the frames of (6.23); trained to "
-        f"act every {config.env.dt * config.env.action_repeat} s")
+    return (
+        policy,
+        (jnp.zeros(12),),
+        ("s",),
+        (
+            f"PPO hover policy from {pathlib.Path(args.run).resolve().name} (deterministic: the mean of the trained "
+            f"Gaussian mapped to [thrust N, tau N m]); s = [p, eta, v, omega] in the frames of (6.23); trained to "
+            f"act every {config.env.dt * config.env.action_repeat} s"
+        ),
+    )
 
 
 _BUILDERS = {"qsf-full": _qsf_full, "qsf-outer": _qsf_outer, "gc": _gc, "iandi": _iandi, "ppo": _ppo}
@@ -181,8 +210,10 @@ def _run(args) -> int:
     name = args.name or args.kind.replace("-", "_")
     ex = export_c(fn, *ex_args, name=name, out_dir=args.out, dtype=args.dtype, description=desc, arg_names=names)
     main_path = jio.write_text(pathlib.Path(args.out) / "example_main.c", example_main(ex, *ex_args))
-    print(f"{ex.header}\n{ex.source}\n{main_path}\n{name}: {ex.n_ops} scalar operations, "
-          f"{len(ex.inputs)} inputs, {len(ex.outputs)} outputs ({ex.ctype})")
+    print(
+        f"{ex.header}\n{ex.source}\n{main_path}\n{name}: {ex.n_ops} scalar operations, "
+        f"{len(ex.inputs)} inputs, {len(ex.outputs)} outputs ({ex.ctype})"
+    )
     return 0
 
 
@@ -190,18 +221,34 @@ def register(subparsers) -> None:
     """Add ``jaxaero export`` to the ``jaxaero`` command."""
     from jaxaero._cli_args import float_in  # noqa: PLC0415
 
-    p = subparsers.add_parser("export", help="write a controller or trained policy as dependency-free C99",
-                              description=__doc__.splitlines()[0], epilog=_EXAMPLE,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "export",
+        help="write a controller or trained policy as dependency-free C99",
+        description=__doc__.splitlines()[0],
+        epilog=_EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("kind", choices=KINDS, help="what to export (see `jaxaero export --help`)")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--name", default=None, help="C function and file name (default: the kind, e.g. qsf_full)")
-    p.add_argument("--dtype", choices=["float64", "float32"], default="float64",
-                   help="C type of every argument and of the arithmetic (double or float)")
-    p.add_argument("--params", choices=["table_3_1", "table_4_1"], default=None,
-                   help="SLS parameter preset (qsf-full, gc: table_3_1; qsf-outer: table_4_1)")
+    p.add_argument(
+        "--dtype",
+        choices=["float64", "float32"],
+        default="float64",
+        help="C type of every argument and of the arithmetic (double or float)",
+    )
+    p.add_argument(
+        "--params",
+        choices=["table_3_1", "table_4_1"],
+        default=None,
+        help="SLS parameter preset (qsf-full, gc: table_3_1; qsf-outer: table_4_1)",
+    )
     p.add_argument("--no-drag", action="store_true", help="qsf-full: design without the rotor-drag model")
-    p.add_argument("--control-dt", type=float_in(0.0, 1.0, lo_open=True), default=0.001,
-                   help="controller period [s] over which the state arguments are integrated (default 0.001)")
+    p.add_argument(
+        "--control-dt",
+        type=float_in(0.0, 1.0, lo_open=True),
+        default=0.001,
+        help="controller period [s] over which the state arguments are integrated (default 0.001)",
+    )
     p.add_argument("--run", default=None, help="ppo: the run directory of `jaxaero train`")
     p.set_defaults(func=_run)

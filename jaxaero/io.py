@@ -23,9 +23,20 @@ import tempfile
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
-__all__ = ["cache_dir", "DamagedFileError", "DirectoryInUseError", "atomic_write", "write_bytes", "write_text",
-           "write_json", "save_npz",
-           "save_figure", "read_json", "load_npz", "remove_stale_temporaries"]
+__all__ = [
+    "cache_dir",
+    "DamagedFileError",
+    "DirectoryInUseError",
+    "atomic_write",
+    "write_bytes",
+    "write_text",
+    "write_json",
+    "save_npz",
+    "save_figure",
+    "read_json",
+    "load_npz",
+    "remove_stale_temporaries",
+]
 
 _TMP_SUFFIX = ".tmp"
 
@@ -133,8 +144,9 @@ def read_json(path: os.PathLike | str, what: str = "JSON file", advice: str = ""
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise DamagedFileError(path, f"{what} is truncated or not valid JSON ({exc.msg} at line {exc.lineno})",
-                               advice) from None
+        raise DamagedFileError(
+            path, f"{what} is truncated or not valid JSON ({exc.msg} at line {exc.lineno})", advice
+        ) from None
 
 
 def load_npz(path: os.PathLike | str, what: str = "array file", advice: str = "") -> dict[str, Any]:
@@ -150,11 +162,19 @@ def load_npz(path: os.PathLike | str, what: str = "array file", advice: str = ""
             return {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError, MemoryError,
-            SyntaxError, TypeError) as exc:  # what zipfile/numpy raise on damaged bytes (a flipped byte in a
+    except (
+        zipfile.BadZipFile,
+        EOFError,
+        OSError,
+        ValueError,
+        KeyError,
+        NotImplementedError,
+        MemoryError,
+        SyntaxError,
+        TypeError,
+    ) as exc:  # what zipfile/numpy raise on damaged bytes (a flipped byte in a
         # header gives an unknown compression method, a huge shape or an unparsable dict)
-        raise DamagedFileError(path, f"{what} is truncated or corrupt ({type(exc).__name__}: {exc})",
-                               advice) from None
+        raise DamagedFileError(path, f"{what} is truncated or corrupt ({type(exc).__name__}: {exc})", advice) from None
 
 
 def remove_stale_temporaries(directory: os.PathLike | str) -> list[pathlib.Path]:
@@ -188,8 +208,10 @@ def directory_lock(directory: os.PathLike | str, name: str = ".lock") -> Iterato
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise DirectoryInUseError(f"{directory} is in use by another jaxaero process (it holds {lock_path}); "
-                               "wait for it to finish or choose another directory") from None
+            raise DirectoryInUseError(
+                f"{directory} is in use by another jaxaero process (it holds {lock_path}); "
+                "wait for it to finish or choose another directory"
+            ) from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         yield lock_path
@@ -212,8 +234,9 @@ def replace_directory(new: os.PathLike | str, old: os.PathLike | str) -> None:
     if _rename_exchange(new, old):
         shutil.rmtree(new)  # the name ``new`` now holds the old content
         return
-    aside = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(old)), prefix="." + os.path.basename(old) + ".",
-                             suffix=".old" + _TMP_SUFFIX)
+    aside = tempfile.mkdtemp(
+        dir=os.path.dirname(os.path.abspath(old)), prefix="." + os.path.basename(old) + ".", suffix=".old" + _TMP_SUFFIX
+    )
     os.rmdir(aside)
     os.rename(old, aside)
     os.rename(new, old)

@@ -44,8 +44,18 @@ import numpy as np
 
 from jaxaero._pytree import is_concrete, pytree_dataclass
 
-__all__ = ["Controller", "DiscretePlant", "Trajectory", "simulate", "rk4_step", "rk4_step_scan", "euler_step",
-           "stateless", "integrate", "solve_ode"]
+__all__ = [
+    "Controller",
+    "DiscretePlant",
+    "Trajectory",
+    "simulate",
+    "rk4_step",
+    "rk4_step_scan",
+    "euler_step",
+    "stateless",
+    "integrate",
+    "solve_ode",
+]
 
 Array = jax.Array
 
@@ -177,8 +187,10 @@ def _static_positive(name: str, value: Any) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError, jax.errors.ConcretizationTypeError):
-        raise ValueError(f"{name} = {value!r} is invalid: {name} must be a finite number > 0 [s] "
-                         "(a static Python float, not a traced value)") from None
+        raise ValueError(
+            f"{name} = {value!r} is invalid: {name} must be a finite number > 0 [s] "
+            "(a static Python float, not a traced value)"
+        ) from None
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} = {value!r} is invalid: {name} must be a finite number > 0 [s]")
     return v
@@ -199,11 +211,14 @@ def _check_bound(name: str, value: Any, allowed: str, ok: Callable[[np.ndarray],
 
 def _check_x0(x0: Array) -> None:
     if x0.ndim != 1 or x0.shape[0] < 1:
-        raise ValueError(f"x0 has shape {x0.shape}; expected (n,) with n >= 1 (one initial state; "
-                         "jax.vmap for a batch)")
+        raise ValueError(
+            f"x0 has shape {x0.shape}; expected (n,) with n >= 1 (one initial state; jax.vmap for a batch)"
+        )
     if not jnp.issubdtype(x0.dtype, jnp.floating):
-        raise ValueError(f"x0 has dtype {x0.dtype}; expected a floating-point state (the plant integrates "
-                         "it): pass e.g. jnp.asarray(x0, float)")
+        raise ValueError(
+            f"x0 has dtype {x0.dtype}; expected a floating-point state (the plant integrates "
+            "it): pass e.g. jnp.asarray(x0, float)"
+        )
 
 
 def simulate(
@@ -266,15 +281,16 @@ def simulate(
     control_dt = dt if control_dt is None else _static_positive("control_dt", control_dt)
     n_sub = int(round(control_dt / dt))
     if n_sub < 1 or abs(n_sub * dt - control_dt) > 1e-9 * max(1.0, control_dt):
-        raise ValueError(f"control_dt = {control_dt} is invalid: must be a positive integer multiple "
-                         f"of dt = {dt}")
+        raise ValueError(f"control_dt = {control_dt} is invalid: must be a positive integer multiple of dt = {dt}")
     n_ctrl = int(round(t_final / control_dt))
     if n_ctrl < 1:
         raise ValueError(f"t_final = {t_final} is invalid: must be >= control_dt = {control_dt}")
     if abs(n_ctrl * control_dt - t_final) > 1e-6 * control_dt:
-        raise ValueError(f"t_final = {t_final} is invalid: must be an integer multiple of control_dt = "
-                         f"{control_dt} (the nearest are {max(n_ctrl - 1, 1) * control_dt:g} and "
-                         f"{(n_ctrl + 1) * control_dt:g})")
+        raise ValueError(
+            f"t_final = {t_final} is invalid: must be an integer multiple of control_dt = "
+            f"{control_dt} (the nearest are {max(n_ctrl - 1, 1) * control_dt:g} and "
+            f"{(n_ctrl + 1) * control_dt:g})"
+        )
     if isinstance(delay_steps, bool) or not isinstance(delay_steps, (int, np.integer)) or delay_steps < 0:
         raise ValueError(f"delay_steps = {delay_steps!r} is invalid: must be an int >= 0")
     if not isinstance(plant, DiscretePlant):
@@ -296,17 +312,20 @@ def simulate(
     try:
         u_shape = jax.eval_shape(lambda: ctrl.update(jnp.asarray(t0, x0.dtype), x0, cstate)[0])
     except (TypeError, ValueError, IndexError) as exc:
-        raise ValueError(f"x0 has shape {x0.shape}: the controller cannot take it ({type(exc).__name__}: "
-                         f"{exc})") from exc
+        raise ValueError(
+            f"x0 has shape {x0.shape}: the controller cannot take it ({type(exc).__name__}: {exc})"
+        ) from exc
     try:
-        x1_shape = jax.eval_shape(lambda: step(jnp.asarray(t0, x0.dtype), x0,
-                                               jnp.zeros(u_shape.shape, u_shape.dtype), dt))
+        x1_shape = jax.eval_shape(
+            lambda: step(jnp.asarray(t0, x0.dtype), x0, jnp.zeros(u_shape.shape, u_shape.dtype), dt)
+        )
     except (TypeError, ValueError, IndexError) as exc:
-        raise ValueError(f"x0 has shape {x0.shape}: the plant cannot take it ({type(exc).__name__}: "
-                         f"{exc})") from exc
+        raise ValueError(f"x0 has shape {x0.shape}: the plant cannot take it ({type(exc).__name__}: {exc})") from exc
     if tuple(x1_shape.shape) != tuple(x0.shape):
-        raise ValueError(f"x0 has shape {x0.shape}, but the plant returns a state of shape {x1_shape.shape}: "
-                         "x0 must have the plant's state length")
+        raise ValueError(
+            f"x0 has shape {x0.shape}, but the plant returns a state of shape {x1_shape.shape}: "
+            "x0 must have the plant's state length"
+        )
     u_init = jnp.zeros(u_shape.shape, u_shape.dtype) if u0 is None else jnp.asarray(u0, u_shape.dtype)
     buf0 = jnp.broadcast_to(u_init, (delay_steps,) + u_shape.shape)
 
@@ -326,6 +345,7 @@ def simulate(
             for j in range(n_sub):
                 x_next = step(t + j * dt, x_next, u_apply, dt)
         else:
+
             def plant_step(xc, j):
                 return step(t + j * dt, xc, u_apply, dt), None
 
@@ -341,8 +361,9 @@ def simulate(
         # values the plant or controller close over that are traced (a sample's parameters under vmap, a
         # gain under grad) become inputs of the C code (lift_tracers), so one C function serves every
         # sample of a vmapped study and derivatives with respect to them are JAX's
-        core = codegen.c_function(lambda t, y, x, cs, buf: period_core(t, y, x, cs, buf, True), *ex,
-                                  name="jaxaero_period", lift_tracers=True)
+        core = codegen.c_function(
+            lambda t, y, x, cs, buf: period_core(t, y, x, cs, buf, True), *ex, name="jaxaero_period", lift_tracers=True
+        )
 
     def control_period(carry, k):
         x, cs, buf, ok, key = carry
@@ -367,8 +388,9 @@ def simulate(
     return Trajectory(t=ts, x=xs, u=us, aux=auxs, valid=oks, x_final=xf, valid_final=ok_f)
 
 
-def integrate(f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float, *,
-              integrator: str = "rk4", t0: float = 0.0):
+def integrate(
+    f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float, *, integrator: str = "rk4", t0: float = 0.0
+):
     """Open-loop integration of ``xdot = f(t, x, u_fn(t))``; returns ``(ts (N+1,), xs (N+1, n))``,
     ``N = round(t_final / dt)`` (``dt``, ``t_final`` finite and > 0)."""
     _check_integrator(integrator)
@@ -387,9 +409,18 @@ def integrate(f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float,
     return ts, jnp.concatenate([jnp.asarray(x0)[None], xs], axis=0)
 
 
-def solve_ode(f: Callable, x0: Array, t_final: float, *, u_fn: Callable = lambda t: 0.0,
-              ts: Optional[Array] = None, rtol: float = 1e-10, atol: float = 1e-10, t0: float = 0.0,
-              max_steps: int = 1_000_000):
+def solve_ode(
+    f: Callable,
+    x0: Array,
+    t_final: float,
+    *,
+    u_fn: Callable = lambda t: 0.0,
+    ts: Optional[Array] = None,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    t0: float = 0.0,
+    max_steps: int = 1_000_000,
+):
     """Adaptive-step integration with diffrax (Dopri8), for reference solutions.
 
     ``diffrax`` is imported here so that ``import jaxaero`` does not need it.
@@ -398,7 +429,15 @@ def solve_ode(f: Callable, x0: Array, t_final: float, *, u_fn: Callable = lambda
 
     term = diffrax.ODETerm(lambda t, x, args: f(t, x, u_fn(t)))
     saveat = diffrax.SaveAt(ts=ts) if ts is not None else diffrax.SaveAt(t1=True)
-    sol = diffrax.diffeqsolve(term, diffrax.Dopri8(), t0, t_final, None, jnp.asarray(x0), saveat=saveat,
-                              stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
-                              max_steps=max_steps)
+    sol = diffrax.diffeqsolve(
+        term,
+        diffrax.Dopri8(),
+        t0,
+        t_final,
+        None,
+        jnp.asarray(x0),
+        saveat=saveat,
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+    )
     return sol.ts, sol.ys

@@ -17,8 +17,7 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import jet
 
-__all__ = ["derivatives", "derivatives_jvp", "setpoint", "figure8_sls", "figure8_outer",
-           "smooth_step", "Reference"]
+__all__ = ["derivatives", "derivatives_jvp", "setpoint", "figure8_sls", "figure8_outer", "smooth_step", "Reference"]
 
 Reference = Callable[[jax.Array], jax.Array]
 

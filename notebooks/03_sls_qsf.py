@@ -25,14 +25,15 @@
 import os
 import numpy as np
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
-from jaxaero import trajectories as tr
 from jaxaero.control import qsf
 from jaxaero.models import sls
 from jaxaero.thesis import ch3
+
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 p = sls.SLSParams.table_3_1()
 ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
@@ -53,10 +54,16 @@ if not QUICK:
     print(f"max |z~ - z~_LTI| over {T} s: {err:.2e}")
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
     for k, lab in [(0, "p_L1"), (6, "p_L2"), (12, "p_L3"), (14, "psi")]:
-        ax[0].plot(ts, z[:, k], label=lab); ax[0].plot(ts, z_lti[:, k], "k:", lw=1)
-    ax[0].set_xlabel("t [s]"); ax[0].set_ylabel("output error"); ax[0].legend()
-    ax[1].semilogy(ts, np.abs(z - z_lti).max(1) + 1e-18); ax[1].set_xlabel("t [s]"); ax[1].set_ylabel("|z~ - LTI|")
-    plt.tight_layout(); plt.show()
+        ax[0].plot(ts, z[:, k], label=lab)
+        ax[0].plot(ts, z_lti[:, k], "k:", lw=1)
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("output error")
+    ax[0].legend()
+    ax[1].semilogy(ts, np.abs(z - z_lti).max(1) + 1e-18)
+    ax[1].set_xlabel("t [s]")
+    ax[1].set_ylabel("|z~ - LTI|")
+    plt.tight_layout()
+    plt.show()
 
 # %% [markdown]
 # ## The Section 3.2 studies (Fig. 3.1-3.11)
@@ -82,22 +89,33 @@ def plot_study(name, what="error", logy=False):
     labels = ["p_L1 [m]", "p_L2 [m]", "p_L3 [m]", "psi [rad]"]
     for r in sel:
         t = np.asarray(r["traj"].t)
-        e = np.asarray(ch3.output_error(r["study"], r["traj"])) if what == "error" else \
-            np.asarray(jnp.concatenate([r["traj"].x[:, 0:3], r["traj"].x[:, 7:8]], 1))
+        e = (
+            np.asarray(ch3.output_error(r["study"], r["traj"]))
+            if what == "error"
+            else np.asarray(jnp.concatenate([r["traj"].x[:, 0:3], r["traj"].x[:, 7:8]], 1))
+        )
         for k in range(4):
-            (ax[k].semilogy(t, np.abs(e[:, k]) + 1e-9, label=r["variant"]) if logy else
-             ax[k].plot(t, e[:, k], label=r["variant"]))
+            (
+                ax[k].semilogy(t, np.abs(e[:, k]) + 1e-9, label=r["variant"])
+                if logy
+                else ax[k].plot(t, e[:, k], label=r["variant"])
+            )
             ax[k].set_title(("|error| " if logy else ("error " if what == "error" else "")) + labels[k])
-        ax[4].plot(t, np.asarray(r["traj"].u)[:, 0], label=r["variant"]); ax[4].set_title("thrust ubar [N]")
+        ax[4].plot(t, np.asarray(r["traj"].u)[:, 0], label=r["variant"])
+        ax[4].set_title("thrust ubar [N]")
     for a in ax:
         a.set_xlabel("t [s]")
-    ax[0].legend(); fig.suptitle(name); plt.tight_layout(); plt.show()
+    ax[0].legend()
+    fig.suptitle(name)
+    plt.tight_layout()
+    plt.show()
 
-plot_study("stabilization from [2.0, 2.0, 2.0]", "state")       # Fig. 3.1-3.2
-plot_study("stabilization from [-0.5, 1.5, 0.0]", "state")      # Fig. 3.3
+
+plot_study("stabilization from [2.0, 2.0, 2.0]", "state")  # Fig. 3.1-3.2
+plot_study("stabilization from [-0.5, 1.5, 0.0]", "state")  # Fig. 3.3
 plot_study("stabilization with constant disturbance", "state")  # Fig. 3.4-3.5
-plot_study("figure-8 tracking", "error", logy=True)             # Fig. 3.6-3.8
-plot_study("figure-8 tracking with disturbance", "error")       # Fig. 3.9-3.11
+plot_study("figure-8 tracking", "error", logy=True)  # Fig. 3.6-3.8
+plot_study("figure-8 tracking with disturbance", "error")  # Fig. 3.9-3.11
 
 # %% [markdown]
 # ## Why the disturbance transient is so large (and why QSF_0 diverges on the figure-8)
@@ -112,18 +130,29 @@ plot_study("figure-8 tracking with disturbance", "error")       # Fig. 3.9-3.11
 # and the attitude runs away.
 
 # %%
-import scipy.linalg as sl, scipy.signal as ss
-A = np.zeros((7, 7)); A[:5, 1:6] = np.eye(5); A[6, 0] = 1.0
-B = np.zeros((7, 1)); B[5] = 1.0
+import scipy.signal as ss
+
+A = np.zeros((7, 7))
+A[:5, 1:6] = np.eye(5)
+A[6, 0] = 1.0
+B = np.zeros((7, 1))
+B[5] = 1.0
 K0, ks0 = qsf.sls_full_lqr_integral_gain()
 Ka = np.hstack([K0[0, :6], ks0[:1]])[None]
 t = np.linspace(0, 20, 2001)
 _, _, xs = ss.lsim((A - B @ Ka, B, np.eye(7), np.zeros((7, 1))), np.ones_like(t), t)
 K1 = qsf.sls_full_lqr_gain()[0, 0]
 r1 = {r["variant"]: r for r in rows if r["study"] == "stabilization with constant disturbance"}
-d = K1 * r1["QSF_1"]["steady"][:2]   # equivalent y^(6) disturbance from QSF_1's offset (short in quick mode)
+d = K1 * r1["QSF_1"]["steady"][:2]  # equivalent y^(6) disturbance from QSF_1's offset (short in quick mode)
 print("K_1 =", round(float(K1), 2), "; equivalent y^(6) disturbance d (x, y) ~", np.round(d, 0), "m/s^6")
-print("LTI response of QSF_0 per unit d: peak", round(float(np.abs(xs[:, 0]).max()), 4), "m at",
-      t[np.abs(xs[:, 0]).argmax()], "s, peak velocity", round(float(np.abs(xs[:, 1]).max()), 4),
-      ", peak acceleration", round(float(np.abs(xs[:, 2]).max()), 4))
+print(
+    "LTI response of QSF_0 per unit d: peak",
+    round(float(np.abs(xs[:, 0]).max()), 4),
+    "m at",
+    t[np.abs(xs[:, 0]).argmax()],
+    "s, peak velocity",
+    round(float(np.abs(xs[:, 1]).max()), 4),
+    ", peak acceleration",
+    round(float(np.abs(xs[:, 2]).max()), 4),
+)
 print("=> predicted peak error (x, y):", np.round(np.abs(xs[:, 0]).max() * d, 1), "m")

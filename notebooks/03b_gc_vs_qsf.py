@@ -37,16 +37,17 @@
 # slow on a small CPU; `03_sls_qsf` shows them): its numbers are a smoke test only.
 
 # %%
-import os, time
+import os
 import numpy as np
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
 
 from jaxaero import sim, trajectories as tr
 from jaxaero.control import geometric as G, px4
-from jaxaero.models import quadrotor as quad, rotations as rot
+from jaxaero.models import quadrotor as quad
 from jaxaero.thesis import ch3_gc as S
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
@@ -79,9 +80,14 @@ for label, bw in [("GC (fitted to QSF)", S.GC_TUNED), ("GC_sep (hand design)", S
 # hold). Quick mode: GC rows only, 3 s horizons (a smoke test; the QSF figures are in `03_sls_qsf`).
 
 # %%
-rows = S.gc_vs_qsf(t_stab=T_STAB, t_track=T_TRACK, qsf_variants=() if QUICK else None,
-                  gc_labels=(("GC", None), ("GC_sep", S.GC_BANDWIDTH)))
+rows = S.gc_vs_qsf(
+    t_stab=T_STAB,
+    t_track=T_TRACK,
+    qsf_variants=() if QUICK else None,
+    gc_labels=(("GC", None), ("GC_sep", S.GC_BANDWIDTH)),
+)
 from IPython.display import Markdown, display
+
 display(Markdown(S.markdown_tables(rows)))
 
 
@@ -92,9 +98,11 @@ display(Markdown(S.markdown_tables(rows)))
 # Section 3.2.1 LQR-closed Brunovsky chains (`ch3_gc.qsf_target_response`, dotted), whatever the initial
 # condition. The GC's transient depends on it.
 
+
 # %%
 def traj_of(name, label):
     return next(r["traj"] for r in rows if r["study"] == name and r["variant"] == label)
+
 
 labels = [l for l in dict.fromkeys(r["variant"] for r in rows)]
 fig, axes = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
@@ -102,17 +110,20 @@ for row, name in enumerate(["stab_222", "stab_m05"]):
     st = S.STUDIES[name]
     for lab in labels:
         tj = traj_of(name, lab)
-        t = np.asarray(tj.t); x = np.asarray(tj.x)
+        t = np.asarray(tj.t)
+        x = np.asarray(tj.x)
         for i in range(3):
             axes[row, i].plot(t, x[:, i], label=lab)
         axes[row, 3].plot(t, x[:, 7], label=lab)
     yq = S.qsf_target_response(st.p_L0, t)
     for i in range(3):
         axes[row, i].plot(t, yq[:, i], "k:", label="QSF (LTI)")
-        axes[row, i].set_ylabel(f"p_L{i+1} [m] ({name})")
+        axes[row, i].set_ylabel(f"p_L{i + 1} [m] ({name})")
     axes[row, 3].set_ylabel("psi [rad]")
-axes[0, 0].legend(); [a.set_xlabel("t [s]") for a in axes[1]]
-plt.tight_layout(); plt.show()
+axes[0, 0].legend()
+[a.set_xlabel("t [s]") for a in axes[1]]
+plt.tight_layout()
+plt.show()
 
 # %% [markdown]
 # The GC does not reach the setpoint exactly without disturbance: the unmodelled rod weight
@@ -132,8 +143,12 @@ for ax, name in zip(axes, ["stab_222_dist", "fig8", "fig8_dist"]):
         yd = np.asarray(jax.vmap(st.reference)(tj.t))
         e = np.linalg.norm(np.asarray(tj.x[:, 0:3]) - yd[:, 0:3], axis=1)
         ax.semilogy(np.asarray(tj.t), e + 1e-6, label=lab)
-    ax.set_title(name); ax.set_xlabel("t [s]"); ax.set_ylabel("|p_L - y_d| [m]"); ax.legend()
-plt.tight_layout(); plt.show()
+    ax.set_title(name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|p_L - y_d| [m]")
+    ax.legend()
+plt.tight_layout()
+plt.show()
 
 # %% [markdown]
 # ## Lee SE(3) control of the Chapter 6 quadrotor
@@ -143,22 +158,35 @@ plt.tight_layout(); plt.show()
 
 # %%
 P = quad.QuadParams.section_6_3_1()
-m = G.QuadSE3Model.from_quad(P); gains = G.SE3Gains.from_bandwidths(m)
+m = G.QuadSE3Model.from_quad(P)
+gains = G.SE3Gains.from_bandwidths(m)
 plant = sim.DiscretePlant(lambda t, x, u, dt: quad.step(x, u, P, dt))
 s0 = jnp.zeros(12).at[0:3].set(jnp.array([1.0, 1.0, 0.0]))
 T = 2.0 if QUICK else 10.0
 tj = jax.jit(lambda: sim.simulate(plant, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0, T, 1e-3))()
+
+
 def fig8q(t):
     w = jnp.pi / 8
     return jnp.stack([1.5 * jnp.sin(w * t), 0.75 * jnp.sin(2 * w * t), 0.5 * jnp.sin(w * t) - 1.0, 0.05 * t])
+
+
 tj8 = jax.jit(lambda: sim.simulate(plant, G.se3_controller(m, gains, fig8q), jnp.zeros(12), 2 * T, 1e-3))()
 e8 = np.asarray(tj8.x[:, 0:3]) - np.asarray(jax.vmap(fig8q)(tj8.t))[:, 0:3]
-print("SE(3) hover: final |p| =", float(np.linalg.norm(tj.x_final[0:3])), "m; figure-8 RMS error over the last half =",
-      float(np.sqrt(np.mean(np.sum(e8[len(e8)//2:]**2, 1)))), "m")
+print(
+    "SE(3) hover: final |p| =",
+    float(np.linalg.norm(tj.x_final[0:3])),
+    "m; figure-8 RMS error over the last half =",
+    float(np.sqrt(np.mean(np.sum(e8[len(e8) // 2 :] ** 2, 1)))),
+    "m",
+)
 fig, ax = plt.subplots(1, 2, figsize=(12, 3.5))
-ax[0].plot(np.asarray(tj.t), np.asarray(tj.x[:, 0:3])); ax[0].set_title("SE(3) hover from [1, 1, 0]")
-ax[1].plot(np.asarray(tj8.t), e8); ax[1].set_title("SE(3) figure-8 tracking error [m]")
-plt.tight_layout(); plt.show()
+ax[0].plot(np.asarray(tj.t), np.asarray(tj.x[:, 0:3]))
+ax[0].set_title("SE(3) hover from [1, 1, 0]")
+ax[1].plot(np.asarray(tj8.t), e8)
+ax[1].set_title("SE(3) figure-8 tracking error [m]")
+plt.tight_layout()
+plt.show()
 
 # %% [markdown]
 # ## PX4 cascade + mixer: unsaturated and saturated
@@ -172,13 +200,24 @@ chain = px4.QuadRotorChain()
 print("S (2.31) =", np.round(np.asarray(chain.scaling()), 4))
 for c in [jnp.array([0.5, 0.1, -0.05, 0.02]), jnp.array([0.9, 0.5, 0.0, 0.3]), jnp.array([0.1, 0.5, 0.0, 0.0])]:
     w2, ca, sat, sp_, sn_ = px4.allocate(c, chain)
-    print("request", np.asarray(c), "-> produced", np.round(np.asarray(ca), 4), "saturated", bool(sat),
-          "Omega~^2", np.round(np.asarray(w2), 3))
+    print(
+        "request",
+        np.asarray(c),
+        "-> produced",
+        np.round(np.asarray(ca), 4),
+        "saturated",
+        bool(sat),
+        "Omega~^2",
+        np.round(np.asarray(w2), 3),
+    )
 sp = px4.euler_setpoint(jnp.array([0.2, -0.15, 0.6]), P.m * P.g / chain.scaling()[0])
 ctrl = px4.px4_attitude_controller(lambda t, y: sp, dt=4e-3)
 tjp = jax.jit(lambda: sim.simulate(plant, ctrl, jnp.zeros(12), T, 1e-3, control_dt=4e-3))()
 fig, ax = plt.subplots(1, 2, figsize=(12, 3.5))
-ax[0].plot(np.asarray(tjp.t), np.degrees(np.asarray(tjp.x[:, 3:6]))); ax[0].set_title("PX4 cascade: attitude step [deg]")
-ax[1].plot(np.asarray(tjp.t), np.asarray(tjp.aux["w2"])); ax[1].set_title("Omega~^2 (clipped to [0, 1])")
-plt.tight_layout(); plt.show()
-print("saturated during", float(np.mean(np.asarray(tjp.aux['saturated'])) * T), "s of", T, "s")
+ax[0].plot(np.asarray(tjp.t), np.degrees(np.asarray(tjp.x[:, 3:6])))
+ax[0].set_title("PX4 cascade: attitude step [deg]")
+ax[1].plot(np.asarray(tjp.t), np.asarray(tjp.aux["w2"]))
+ax[1].set_title("Omega~^2 (clipped to [0, 1])")
+plt.tight_layout()
+plt.show()
+print("saturated during", float(np.mean(np.asarray(tjp.aux["saturated"])) * T), "s of", T, "s")

@@ -23,11 +23,13 @@
 import os
 import numpy as np
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import matplotlib.pyplot as plt
 from jaxaero.control import qsf
 from jaxaero.models import sls
 from jaxaero.thesis import ch4
+
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
 ctrl = qsf.outer_loop_qsf(sls.SLSParams.table_4_1(), qsf.sls_outer_lqr_gain())
 print(ctrl.structure)
@@ -37,12 +39,17 @@ scn = ch4.stabilization(t_final=2.0 if QUICK else 15.0)
 traj = ch4.run(scn)
 m = ch4.metrics(scn, traj)
 print({k: (np.round(v, 4) if isinstance(v, np.ndarray) else v) for k, v in m.items()})
-t = np.asarray(traj.t); x = np.asarray(traj.x)
+t = np.asarray(traj.t)
+x = np.asarray(traj.x)
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
 for k in range(3):
     ax[0].plot(t, x[:, k], label=f"p_L{k + 1}")
-ax[0].set_xlabel("t [s]"); ax[0].set_ylabel("load position [m]"); ax[0].legend()
-ax[1].plot(t, np.degrees(x[:, 5:8])); ax[1].set_xlabel("t [s]"); ax[1].set_ylabel("attitude [deg]")
+ax[0].set_xlabel("t [s]")
+ax[0].set_ylabel("load position [m]")
+ax[0].legend()
+ax[1].plot(t, np.degrees(x[:, 5:8]))
+ax[1].set_xlabel("t [s]")
+ax[1].set_ylabel("attitude [deg]")
 plt.tight_layout()
 
 # %% [markdown]
@@ -57,6 +64,11 @@ if not QUICK:
     t8 = np.asarray(tr8.t)
     e8 = np.asarray(tr8.x[:, 0:3]) - np.asarray(jax.vmap(scn8.reference)(tr8.t))
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
-    ax[0].plot(t8, e8); ax[0].set_xlabel("t [s]"); ax[0].set_ylabel("p_L - y_d [m]"); ax[0].legend(["1", "2", "3"])
-    ax[1].plot(np.asarray(tr8.x[:, 0]), np.asarray(tr8.x[:, 1])); ax[1].set_xlabel("p_L1 [m]"); ax[1].set_ylabel("p_L2 [m]")
+    ax[0].plot(t8, e8)
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("p_L - y_d [m]")
+    ax[0].legend(["1", "2", "3"])
+    ax[1].plot(np.asarray(tr8.x[:, 0]), np.asarray(tr8.x[:, 1]))
+    ax[1].set_xlabel("p_L1 [m]")
+    ax[1].set_ylabel("p_L2 [m]")
     plt.tight_layout()

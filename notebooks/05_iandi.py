@@ -41,8 +41,10 @@
 # `JAXAERO_QUICK=1` (the test suite) shortens horizons and the batch: its numbers are a smoke test only.
 
 # %%
-import os, time
+import os
+import time
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
@@ -50,12 +52,10 @@ import matplotlib.pyplot as plt
 
 from jaxaero import sim
 from jaxaero.control import iandi
-from jaxaero.models import manipulators as man
-from jaxaero.models import hexarotor as hx
 from jaxaero.thesis import ch5
 
 QUICK = os.environ.get("JAXAERO_QUICK", "0") == "1"
-S = 0.3 if QUICK else 1.0          # horizon scale
+S = 0.3 if QUICK else 1.0  # horizon scale
 N_BATCH = 16 if QUICK else 1000
 
 # %% [markdown]
@@ -72,18 +72,31 @@ for x0 in [(1.2, 1.0), (-1.0, 1.5), (0.5, -2.0), (-1.3, -0.7)]:
     f = lambda t, x, u: iandi.scalar_example_dynamics(x, iandi.scalar_example_control(x), 2.0)
     ts, xs = sim.integrate(f, jnp.array(x0), lambda t: 0.0, 6.0, 1e-3)
     ax[0].plot(xs[:, 0], xs[:, 1])
-ax[0].set_xlabel("x1"); ax[0].set_ylabel("x2"); ax[0].set_title("(5.18)-(5.24), theta = 2 (unknown to u)"); ax[0].grid(True)
+ax[0].set_xlabel("x1")
+ax[0].set_ylabel("x2")
+ax[0].set_title("(5.18)-(5.24), theta = 2 (unknown to u)")
+ax[0].grid(True)
 
-sys_ = iandi.Thm512System(f=lambda x1: -x1, g=lambda x1: 1.0 + 0.0 * x1,
-                          Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1), dV=lambda x1: x1)
+sys_ = iandi.Thm512System(
+    f=lambda x1: -x1,
+    g=lambda x1: 1.0 + 0.0 * x1,
+    Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1),
+    dV=lambda x1: x1,
+)
 g_ = iandi.Thm512Gains(k=2.0, eps=1.0, gamma1=0.7, gamma2=0.4)
 theta = jnp.array([0.8, 1.6])
-ts, xs = sim.integrate(iandi.thm512_closed_loop(theta, sys_, g_), jnp.array([1.0, -0.5, 0.0, 0.2]),
-                       lambda t: 0.0, 15.0, 1e-3)
+ts, xs = sim.integrate(
+    iandi.thm512_closed_loop(theta, sys_, g_), jnp.array([1.0, -0.5, 0.0, 0.2]), lambda t: 0.0, 15.0, 1e-3
+)
 zs = jax.vmap(lambda s: iandi.thm512_z(s[:2], s[2:], theta, sys_, g_))(xs)
-ax[1].plot(ts, xs[:, 0], label="x1"); ax[1].plot(ts, xs[:, 1], label="x2")
-ax[1].plot(ts, zs[:, 0], "--", label="z1"); ax[1].plot(ts, zs[:, 1], "--", label="z2")
-ax[1].set_xlabel("t [s]"); ax[1].legend(); ax[1].grid(True); ax[1].set_title("Theorem 5.1.2 example")
+ax[1].plot(ts, xs[:, 0], label="x1")
+ax[1].plot(ts, xs[:, 1], label="x2")
+ax[1].plot(ts, zs[:, 0], "--", label="z1")
+ax[1].plot(ts, zs[:, 1], "--", label="z2")
+ax[1].set_xlabel("t [s]")
+ax[1].legend()
+ax[1].grid(True)
+ax[1].set_title("Theorem 5.1.2 example")
 plt.tight_layout()
 
 # %% [markdown]
@@ -100,19 +113,32 @@ runs52 = {law: ch5.run(ch5.section_5_2(law, t_final=T52)) for law in ("lyapunov"
 fig, ax = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
 for law, tr in runs52.items():
     t, a = np.asarray(tr.t), tr.aux
-    ax[0, 0].plot(t, a["e2"], label=law); ax[0, 1].plot(t, a["e2_dot"], label=law)
-    ax[1, 0].plot(t, 1.0 - np.asarray(a["f1"]), label=law); ax[1, 1].plot(t, 1.0 - np.asarray(a["A_hat"]), label=law)
-for axx, title in zip(ax.flat, ["Fig. 5.1/5.5: e2 = q2d - q2", "Fig. 5.2/5.6: e2_dot", "Fig. 5.3/5.7: f_d - f1",
-                                 "Fig. 5.4/5.8: A - A_hat"]):
-    axx.set_title(title); axx.grid(True); axx.legend()
-ax[1, 0].set_ylim(-1, 1.2); ax[1, 0].set_xlabel("t [s]"); ax[1, 1].set_xlabel("t [s]"); plt.tight_layout()
+    ax[0, 0].plot(t, a["e2"], label=law)
+    ax[0, 1].plot(t, a["e2_dot"], label=law)
+    ax[1, 0].plot(t, 1.0 - np.asarray(a["f1"]), label=law)
+    ax[1, 1].plot(t, 1.0 - np.asarray(a["A_hat"]), label=law)
+for axx, title in zip(
+    ax.flat,
+    ["Fig. 5.1/5.5: e2 = q2d - q2", "Fig. 5.2/5.6: e2_dot", "Fig. 5.3/5.7: f_d - f1", "Fig. 5.4/5.8: A - A_hat"],
+):
+    axx.set_title(title)
+    axx.grid(True)
+    axx.legend()
+ax[1, 0].set_ylim(-1, 1.2)
+ax[1, 0].set_xlabel("t [s]")
+ax[1, 1].set_xlabel("t [s]")
+plt.tight_layout()
 ly = runs52["lyapunov"].aux
 A_hat_f = float(ly["A_hat"][-1])
-print(f"Lyapunov: e2(T) = {float(ly['e2'][-1]):.5f}, predicted {-(1 - A_hat_f) / (4 * (1 + A_hat_f)):.5f}, "
-      f"A_tilde(T) = {1 - A_hat_f:.4f}, f_d - f1 = {1 - float(ly['f1'][-1]):.4f}")
+print(
+    f"Lyapunov: e2(T) = {float(ly['e2'][-1]):.5f}, predicted {-(1 - A_hat_f) / (4 * (1 + A_hat_f)):.5f}, "
+    f"A_tilde(T) = {1 - A_hat_f:.4f}, f_d - f1 = {1 - float(ly['f1'][-1]):.4f}"
+)
 ii = runs52["iandi"].aux
-print(f"I&I:      e2(T) = {float(ii['e2'][-1]):.2e}, A_tilde(T) = {1 - float(ii['A_hat'][-1]):.2e}, "
-      f"f_d - f1 = {1 - float(ii['f1'][-1]):.2e}")
+print(
+    f"I&I:      e2(T) = {float(ii['e2'][-1]):.2e}, A_tilde(T) = {1 - float(ii['A_hat'][-1]):.2e}, "
+    f"f_d - f1 = {1 - float(ii['f1'][-1]):.2e}"
+)
 
 # %% [markdown]
 # ## 5.2.3 The 2-DoF arm (Fig. 5.9)
@@ -127,13 +153,22 @@ arm = ch5.run(ch5.section_5_2_3(t_final=20.0 * S))
 lit = ch5.run(ch5.section_5_2_3(t_final=6.0 * S, force_compensation=False))
 fig, ax = plt.subplots(1, 3, figsize=(13, 3.5))
 t = np.asarray(arm.t)
-ax[0].plot(t, arm.aux["e2"]); ax[0].set_title("X_e2d - X_e2 [m]")
-ax[1].plot(t, arm.aux["f1"]); ax[1].axhline(10, ls=":", c="k"); ax[1].set_title("f1 [N] (f_d = 10)")
-ax[2].plot(t, 1 - np.asarray(arm.aux["A_hat"])); ax[2].set_title("a - a_hat")
-for a_ in ax: a_.grid(True); a_.set_xlabel("t [s]")
-plt.suptitle("Fig. 5.9: 2-DoF arm, I&I"); plt.tight_layout()
-print(f"final: e2 = {float(arm.aux['e2'][-1]):.2e}, f1 = {float(arm.aux['f1'][-1]):.6f}, a_hat = {float(arm.aux['A_hat'][-1]):.6f}, "
-      f"inner-loop gain max = {float(jnp.max(arm.aux['inner_gain'])):.3f}")
+ax[0].plot(t, arm.aux["e2"])
+ax[0].set_title("X_e2d - X_e2 [m]")
+ax[1].plot(t, arm.aux["f1"])
+ax[1].axhline(10, ls=":", c="k")
+ax[1].set_title("f1 [N] (f_d = 10)")
+ax[2].plot(t, 1 - np.asarray(arm.aux["A_hat"]))
+ax[2].set_title("a - a_hat")
+for a_ in ax:
+    a_.grid(True)
+    a_.set_xlabel("t [s]")
+plt.suptitle("Fig. 5.9: 2-DoF arm, I&I")
+plt.tight_layout()
+print(
+    f"final: e2 = {float(arm.aux['e2'][-1]):.2e}, f1 = {float(arm.aux['f1'][-1]):.6f}, a_hat = {float(arm.aux['A_hat'][-1]):.6f}, "
+    f"inner-loop gain max = {float(jnp.max(arm.aux['inner_gain'])):.3f}"
+)
 print("thesis-literal (5.75): diverged =", bool(lit.diverged), " e2 =", float(lit.aux["e2"][-1]))
 
 # %% [markdown]
@@ -152,30 +187,47 @@ for sen, tr in stab.items():
     t, a = np.asarray(tr.t), tr.aux
     ls = "-" if sen == "3dof" else "--"
     for i, c in enumerate("rgb"):
-        ax[0, 0].plot(t, np.asarray(a["pE"])[:, i], ls, c=c, label=f"p_E{i+1} {sen}")
-        ax[0, 1].plot(t, np.asarray(tr.x)[:, 3 + i], ls, c=c, label=f"eta{i+1} {sen}")
+        ax[0, 0].plot(t, np.asarray(a["pE"])[:, i], ls, c=c, label=f"p_E{i + 1} {sen}")
+        ax[0, 1].plot(t, np.asarray(tr.x)[:, 3 + i], ls, c=c, label=f"eta{i + 1} {sen}")
     ax[1, 0].plot(t, np.asarray(a["theta"])[:, 0], ls, c="m", label=f"A1_hat {sen}")
     ax[1, 0].plot(t, np.asarray(a["theta"])[:, 1], ls, c="c", label=f"A2_hat {sen}")
     ax[1, 1].plot(t, a["lam"], ls, label=f"lambda {sen}")
-ax[1, 1].axhline(5.0, ls=":", c="k"); ax[1, 1].set_ylim(0, 12)
+ax[1, 1].axhline(5.0, ls=":", c="k")
+ax[1, 1].set_ylim(0, 12)
 for a_, tt in zip(ax.flat, ["p_E [m]", "eta [rad]", "A_hat (-> 1, 3)", "lambda [N] (-> 5)"]):
-    a_.set_title(tt); a_.grid(True); a_.legend(fontsize=7)
-plt.suptitle("Fig. 5.12: stabilisation on the unknown plane"); plt.tight_layout()
+    a_.set_title(tt)
+    a_.grid(True)
+    a_.legend(fontsize=7)
+plt.suptitle("Fig. 5.12: stabilisation on the unknown plane")
+plt.tight_layout()
 for sen, tr in stab.items():
-    a = tr.aux; k5 = min(len(tr.t) - 1, 5000)
-    print(f"{sen}: at t = {float(tr.t[k5]):.1f} s  p_E = {np.round(np.asarray(a['pE'][k5]), 4)}, "
-          f"A_hat = {np.round(np.asarray(a['theta'][k5]), 4)}, lambda = {float(a['lam'][k5]):.4f} N")
+    a = tr.aux
+    k5 = min(len(tr.t) - 1, 5000)
+    print(
+        f"{sen}: at t = {float(tr.t[k5]):.1f} s  p_E = {np.round(np.asarray(a['pE'][k5]), 4)}, "
+        f"A_hat = {np.round(np.asarray(a['theta'][k5]), 4)}, lambda = {float(a['lam'][k5]):.4f} N"
+    )
 
 # %%
 tr = stab["3dof"]
-w = np.asarray(tr.u); t = np.asarray(tr.t)
+w = np.asarray(tr.u)
+t = np.asarray(tr.t)
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
-ax[0].plot(t, w[:, :3]); ax[0].set_title("T_sum [N] (body)"); ax[0].legend(["T1", "T2", "T3"])
-ax[1].plot(t, w[:, 3:]); ax[1].set_title("tau_sum [N m]"); ax[1].legend(["tau1", "tau2", "tau3"])
-for a_ in ax: a_.grid(True); a_.set_xlabel("t [s]")
-plt.suptitle("Fig. 5.13: control inputs"); plt.tight_layout()
-print("fraction of time the wrench would saturate the Tarot 680 rotors (0 <= Omega <= 1000 rad/s):",
-      float(jnp.mean(tr.aux["saturated"])))
+ax[0].plot(t, w[:, :3])
+ax[0].set_title("T_sum [N] (body)")
+ax[0].legend(["T1", "T2", "T3"])
+ax[1].plot(t, w[:, 3:])
+ax[1].set_title("tau_sum [N m]")
+ax[1].legend(["tau1", "tau2", "tau3"])
+for a_ in ax:
+    a_.grid(True)
+    a_.set_xlabel("t [s]")
+plt.suptitle("Fig. 5.13: control inputs")
+plt.tight_layout()
+print(
+    "fraction of time the wrench would saturate the Tarot 680 rotors (0 <= Omega <= 1000 rad/s):",
+    float(jnp.mean(tr.aux["saturated"])),
+)
 
 # %% [markdown]
 # *Rigid end effector.* With `ee_model="rigid"` (`p_E = p_Q + R r_e`, contact moment `r_e x f` fed
@@ -195,17 +247,32 @@ print("fraction of time the wrench would saturate the Tarot 680 rotors (0 <= Ome
 
 # %%
 lift = ch5.run(ch5.hexarotor_approach_lift(t_final=13.0 if not QUICK else 4.0))
-a = lift.aux; t = np.asarray(lift.t)
+a = lift.aux
+t = np.asarray(lift.t)
 q1 = np.asarray(a["pE"]) @ np.array([1.0, 1.0, 3.0])
 fig, ax = plt.subplots(1, 4, figsize=(15, 3.3))
-ax[0].plot(t, a["mode"]); ax[0].set_title("mode (0 approach, 1 contact, 2 retreat)")
-ax[1].plot(t, q1 / np.sqrt(11)); ax[1].set_title("distance to plane [m] (<= 0 free side)")
-ax[2].plot(t, a["lam"]); ax[2].axhline(2.0, ls=":", c="k"); ax[2].set_title("lambda [N]")
-ax[3].plot(t, np.asarray(lift.u)); ax[3].set_title("rotor speeds [rad/s]")
-for a_ in ax: a_.grid(True); a_.set_xlabel("t [s]")
+ax[0].plot(t, a["mode"])
+ax[0].set_title("mode (0 approach, 1 contact, 2 retreat)")
+ax[1].plot(t, q1 / np.sqrt(11))
+ax[1].set_title("distance to plane [m] (<= 0 free side)")
+ax[2].plot(t, a["lam"])
+ax[2].axhline(2.0, ls=":", c="k")
+ax[2].set_title("lambda [N]")
+ax[3].plot(t, np.asarray(lift.u))
+ax[3].set_title("rotor speeds [rad/s]")
+for a_ in ax:
+    a_.grid(True)
+    a_.set_xlabel("t [s]")
 plt.tight_layout()
-m_ = np.asarray(a["mode"]); print("mode switches at t =", t[1:][np.diff(m_) != 0], "; saturated fraction",
-                                 float(jnp.mean(a["saturated"])), "; A_hat at lift-off", np.asarray(a["theta"][-1]))
+m_ = np.asarray(a["mode"])
+print(
+    "mode switches at t =",
+    t[1:][np.diff(m_) != 0],
+    "; saturated fraction",
+    float(jnp.mean(a["saturated"])),
+    "; A_hat at lift-off",
+    np.asarray(a["theta"][-1]),
+)
 
 # %% [markdown]
 # ## Figure-8 on the plane (5.127)-(5.128) (Fig. 5.14-5.16)
@@ -214,26 +281,47 @@ m_ = np.asarray(a["mode"]); print("mode switches at t =", t[1:][np.diff(m_) != 0
 
 # %%
 f8 = ch5.run(ch5.hexarotor_figure8(t_final=15.0 * S))
-a = f8.aux; t = np.asarray(f8.t); pE = np.asarray(a["pE"])
+a = f8.aux
+t = np.asarray(f8.t)
+pE = np.asarray(a["pE"])
 ref = np.asarray(jax.vmap(ch5.figure8_5_127)(f8.t))
 fig, ax = plt.subplots(1, 3, figsize=(14, 3.5))
-ax[0].plot(t, np.asarray(a["e"])); ax[0].set_title("e = q_d - q [m]"); ax[0].legend(["e2", "e3"])
-ax[1].plot(t, np.asarray(a["theta"]) - np.array([1.0, 3.0])); ax[1].set_title("A_hat - A"); ax[1].set_ylim(-3.5, 1)
-ax[2].plot(t, a["lam"]); ax[2].axhline(5, ls=":", c="k"); ax[2].set_title("lambda [N]"); ax[2].set_ylim(0, 12)
-for a_ in ax: a_.grid(True); a_.set_xlabel("t [s]")
-plt.suptitle("Fig. 5.14: figure-8 tracking"); plt.tight_layout()
+ax[0].plot(t, np.asarray(a["e"]))
+ax[0].set_title("e = q_d - q [m]")
+ax[0].legend(["e2", "e3"])
+ax[1].plot(t, np.asarray(a["theta"]) - np.array([1.0, 3.0]))
+ax[1].set_title("A_hat - A")
+ax[1].set_ylim(-3.5, 1)
+ax[2].plot(t, a["lam"])
+ax[2].axhline(5, ls=":", c="k")
+ax[2].set_title("lambda [N]")
+ax[2].set_ylim(0, 12)
+for a_ in ax:
+    a_.grid(True)
+    a_.set_xlabel("t [s]")
+plt.suptitle("Fig. 5.14: figure-8 tracking")
+plt.tight_layout()
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.5))
-ax[0].plot(t, np.asarray(f8.u)[:, :3]); ax[0].set_title("T_sum [N]")
-ax[1].plot(t, np.asarray(f8.u)[:, 3:]); ax[1].set_title("tau_sum [N m]")
-for a_ in ax: a_.grid(True)
-plt.suptitle("Fig. 5.15: control inputs"); plt.tight_layout()
+ax[0].plot(t, np.asarray(f8.u)[:, :3])
+ax[0].set_title("T_sum [N]")
+ax[1].plot(t, np.asarray(f8.u)[:, 3:])
+ax[1].set_title("tau_sum [N m]")
+for a_ in ax:
+    a_.grid(True)
+plt.suptitle("Fig. 5.15: control inputs")
+plt.tight_layout()
 
-fig = plt.figure(figsize=(7, 6)); ax3 = fig.add_subplot(projection="3d")
+fig = plt.figure(figsize=(7, 6))
+ax3 = fig.add_subplot(projection="3d")
 yy, zz = np.meshgrid(np.linspace(-2.5, 2.5, 8), np.linspace(-1.5, 1.5, 8))
 ax3.plot_surface(-yy - 3 * zz, yy, zz, alpha=0.15, color="gray")
 ax3.plot(-ref[:, 0] - 3 * ref[:, 1], ref[:, 0], ref[:, 1], "g", label="desired")
 ax3.plot(pE[:, 0], pE[:, 1], pE[:, 2], "r", lw=1, label="actual")
-ax3.set_xlabel("p_E1 (N)"); ax3.set_ylabel("p_E2 (E)"); ax3.set_zlabel("p_E3 (D)"); ax3.invert_zaxis(); ax3.legend()
+ax3.set_xlabel("p_E1 (N)")
+ax3.set_ylabel("p_E2 (E)")
+ax3.set_zlabel("p_E3 (D)")
+ax3.invert_zaxis()
+ax3.legend()
 ax3.set_title("Fig. 5.16: figure-8 on the plane, 3-D view")
 print("RMS tracking error over the last 5 s [m]:", np.sqrt(np.mean(np.asarray(a["e"])[-5000:] ** 2, axis=0)))
 
@@ -247,18 +335,26 @@ print("RMS tracking error over the last 5 s [m]:", np.sqrt(np.mean(np.asarray(a[
 
 # %%
 t0 = time.perf_counter()
-out = jax.jit(lambda k: ch5.robustness_batch(k, N_BATCH, t_final=6.0 if not QUICK else 1.0,
-                                             chunk=min(250, N_BATCH)))(jax.random.PRNGKey(0))
+out = jax.jit(lambda k: ch5.robustness_batch(k, N_BATCH, t_final=6.0 if not QUICK else 1.0, chunk=min(250, N_BATCH)))(
+    jax.random.PRNGKey(0)
+)
 out = jax.tree_util.tree_map(np.asarray, out)
-print(f"{N_BATCH} runs in {time.perf_counter() - t0:.1f} s (incl. compile); diverged: {int(out['diverged'].sum())}; "
-      f"converged: {int(np.isfinite(out['t_conv']).sum())}")
+print(
+    f"{N_BATCH} runs in {time.perf_counter() - t0:.1f} s (incl. compile); diverged: {int(out['diverged'].sum())}; "
+    f"converged: {int(np.isfinite(out['t_conv']).sum())}"
+)
 fig, ax = plt.subplots(1, 4, figsize=(15, 3.3))
 tc = out["t_conv"]
-ax[0].hist(tc[np.isfinite(tc)], bins=30); ax[0].set_title(f"convergence time [s] ({int(np.isfinite(tc).sum())}/{len(tc)} converged)")
-ax[1].hist(np.log10(out["e_final"] + 1e-12), bins=30); ax[1].set_title("log10 final |e|_inf [m]")
-ax[2].hist(np.log10(out["A_err_final"] + 1e-12), bins=30); ax[2].set_title("log10 final |A_hat - A|_inf")
-ax[3].scatter(out["noise"], out["lam_err_final"], s=4); ax[3].set_title("final |lambda - lambda_d| [N] vs noise sigma")
-for a_ in ax: a_.grid(True)
+ax[0].hist(tc[np.isfinite(tc)], bins=30)
+ax[0].set_title(f"convergence time [s] ({int(np.isfinite(tc).sum())}/{len(tc)} converged)")
+ax[1].hist(np.log10(out["e_final"] + 1e-12), bins=30)
+ax[1].set_title("log10 final |e|_inf [m]")
+ax[2].hist(np.log10(out["A_err_final"] + 1e-12), bins=30)
+ax[2].set_title("log10 final |A_hat - A|_inf")
+ax[3].scatter(out["noise"], out["lam_err_final"], s=4)
+ax[3].set_title("final |lambda - lambda_d| [N] vs noise sigma")
+for a_ in ax:
+    a_.grid(True)
 plt.tight_layout()
 for k in ("t_conv", "e_final", "A_err_final", "lam_err_final"):
     v = out[k][np.isfinite(out[k])]

@@ -29,6 +29,7 @@
 # %%
 import os
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
@@ -47,8 +48,13 @@ T_FINAL = 6.0 if QUICK else 15.0
 sc = hf.fig_5_10(t_final=T_FINAL)
 A6 = np.asarray(hx.allocation_matrix(sc.params))
 print("rank A6 =", np.linalg.matrix_rank(A6), " cond =", round(float(np.linalg.cond(A6)), 2))
-print("hover rotor speed =", np.round(np.asarray(hx.hover_rotor_speeds(sc.params)), 1), "rad/s;",
-      "Omega_max =", float(sc.params.Omega_max))
+print(
+    "hover rotor speed =",
+    np.round(np.asarray(hx.hover_rotor_speeds(sc.params)), 1),
+    "rad/s;",
+    "Omega_max =",
+    float(sc.params.Omega_max),
+)
 
 # %% [markdown]
 # ## Closed loop, two saturation policies
@@ -81,26 +87,38 @@ for i, lab in enumerate(["p1", "p2", "p3"]):
 for i, lab in enumerate(["phi", "theta", "psi"]):
     ax[1].plot(t, x[:, 3 + i], label=lab)
     ax[1].axhline(float(s.eta_d[i]), ls=":", c="k", lw=0.8)
-ax[0].set_ylabel("p_Q [m] (NED)"); ax[1].set_ylabel("eta [rad]"); ax[1].set_xlabel("t [s]")
-for a in ax: a.legend(loc="right"); a.grid(alpha=0.3)
+ax[0].set_ylabel("p_Q [m] (NED)")
+ax[1].set_ylabel("eta [rad]")
+ax[1].set_xlabel("t [s]")
+for a in ax:
+    a.legend(loc="right")
+    a.grid(alpha=0.3)
 plt.tight_layout()
 
 # %% [markdown]
 # ## Fig. 5.11: control inputs (wrench) and rotor speeds
 
 # %%
-W = np.asarray(tr.aux["wrench"]); Wc = np.asarray(tr.aux["wrench_cmd"]); Om = np.asarray(tr.u)
+W = np.asarray(tr.aux["wrench"])
+Wc = np.asarray(tr.aux["wrench_cmd"])
+Om = np.asarray(tr.u)
 fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
 for i in range(3):
-    ax[0].plot(t, W[:, i], label=f"T{i+1}"); ax[0].plot(t, Wc[:, i], ls="--", lw=0.8)
-    ax[1].plot(t, W[:, 3 + i], label=f"tau{i+1}"); ax[1].plot(t, Wc[:, 3 + i], ls="--", lw=0.8)
+    ax[0].plot(t, W[:, i], label=f"T{i + 1}")
+    ax[0].plot(t, Wc[:, i], ls="--", lw=0.8)
+    ax[1].plot(t, W[:, 3 + i], label=f"tau{i + 1}")
+    ax[1].plot(t, Wc[:, 3 + i], ls="--", lw=0.8)
 for i in range(6):
-    ax[2].plot(t, Om[:, i], label=f"rotor {i+1}")
+    ax[2].plot(t, Om[:, i], label=f"rotor {i + 1}")
 ax[2].axhline(float(s.params.Omega_max), c="k", ls=":")
-ax[0].set_ylabel("T_sum [N]"); ax[1].set_ylabel("tau_sum [N m]"); ax[2].set_ylabel("Omega [rad/s]")
+ax[0].set_ylabel("T_sum [N]")
+ax[1].set_ylabel("tau_sum [N m]")
+ax[2].set_ylabel("Omega [rad/s]")
 ax[1].set_ylim(-3, 3)
 ax[2].set_xlabel("t [s] (dashed: commanded wrench, solid: realised)")
-for a in ax: a.legend(loc="right", fontsize=7); a.grid(alpha=0.3)
+for a in ax:
+    a.legend(loc="right", fontsize=7)
+    a.grid(alpha=0.3)
 plt.tight_layout()
 
 # %% [markdown]
@@ -118,7 +136,10 @@ for mode, (s_, tr_, m_) in runs.items():
     ax.semilogy(np.asarray(tr_.t), e, label=mode)
 tt = np.asarray(tr.t)
 ax.semilogy(tt, 5 * np.exp(poles.real.max() * tt), "k:", label=f"exp({poles.real.max():.2f} t)")
-ax.set_xlabel("t [s]"); ax.set_ylabel("|[e_p, e_R]|"); ax.legend(); ax.grid(alpha=0.3)
+ax.set_xlabel("t [s]")
+ax.set_ylabel("|[e_p, e_R]|")
+ax.legend()
+ax.grid(alpha=0.3)
 print("position poles:", poles)
 
 # %% [markdown]
@@ -133,9 +154,11 @@ plane = hx.Plane.thesis_5_126()
 n = plane.normal
 for model in ("thesis", "rigid"):
     p = hx.HexarotorParams.tarot680(ee_model=model)
-    x = hx.make_state(p=-np.asarray(p.r_e))          # p_E = 0, on the plane, level
+    x = hx.make_state(p=-np.asarray(p.r_e))  # p_E = 0, on the plane, level
     T = p.m * p.g * jnp.array([0.0, 0.0, 1.0]) - p.m * 5.0 * n
     xd, lam, c = hx.contact_dynamics(x, jnp.concatenate([T, jnp.zeros(3)]), p, plane)
     fs = hx.force_sensor(x, lam, p, plane)
-    print(f"{model:>6s}: in contact {bool(c)}, lambda = {float(lam):.3f} m/s^2, |f| = {float(fs.f_normal):.2f} N, "
-          f"omega_dot = {np.round(np.asarray(xd[9:12]), 2)} rad/s^2")
+    print(
+        f"{model:>6s}: in contact {bool(c)}, lambda = {float(lam):.3f} m/s^2, |f| = {float(fs.f_normal):.2f} N, "
+        f"omega_dot = {np.round(np.asarray(xd[9:12]), 2)} rad/s^2"
+    )

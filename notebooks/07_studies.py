@@ -26,8 +26,11 @@
 # test suite) shrinks batches and horizons.
 
 # %%
-import os, tempfile, time
+import os
+import tempfile
+import time
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
@@ -56,8 +59,7 @@ for r in (0.1, 1.0):
     results[f"LQR R={r}"] = mc.montecarlo(sc, samp, N_MC, key, chunk=512, progress=False)
     print(f"R={r}: {N_MC} rollouts in {time.perf_counter() - t0:.2f} s (incl. compile)")
 print(mc.summary_table(results))
-mc.plot_cdfs(results);
-
+mc.plot_cdfs(results)
 # %% [markdown]
 # ### Interrupted and resumed
 #
@@ -68,17 +70,25 @@ mc.plot_cdfs(results);
 # %%
 sc = ex.point_mass_scenario(ex.point_mass_lqr(jnp.zeros(4), jnp.log(0.1)))
 out = tempfile.mkdtemp()
+
+
 def crash(k, m):
     if k == 1:
         raise KeyboardInterrupt
+
+
 try:
     mc.montecarlo(sc, samp, N_MC, key, chunk=N_MC // 4, out=out, progress=False, on_chunk=crash)
 except KeyboardInterrupt:
     print("interrupted; on disk:", sorted(os.listdir(out)))
 res = mc.montecarlo(sc, samp, N_MC, key, chunk=N_MC // 4, out=out, progress=False)
 ref = mc.montecarlo(sc, samp, N_MC, key, chunk=N_MC // 4, progress=False)
-print("chunks computed on resume:", res.computed_chunks,
-      "| identical:", all(np.array_equal(res.metrics[k], ref.metrics[k]) for k in ref.metrics))
+print(
+    "chunks computed on resume:",
+    res.computed_chunks,
+    "| identical:",
+    all(np.array_equal(res.metrics[k], ref.metrics[k]) for k in ref.metrics),
+)
 
 # %% [markdown]
 # ## 2. Region of attraction
@@ -90,9 +100,9 @@ print("chunks computed on resume:", res.computed_chunks,
 n = 15 if QUICK else 41
 pts, axes = roa.grid([-1.6, -2.0], [1.6, 2.0], [n, n])
 rp = roa.success_map(ex.pendulum_scenario(), {}, lambda p: p, pts, axes=axes, progress=False)
-roa.plot_success_map(rp, labels=("theta0 [rad]", "theta_dot0 [rad/s]"),
-                     domain=lambda P: np.arcsin(0.8) - np.abs(P[:, 0]));
-
+roa.plot_success_map(
+    rp, labels=("theta0 [rad]", "theta_dot0 [rad/s]"), domain=lambda P: np.arcsin(0.8) - np.abs(P[:, 0])
+)
 # %% [markdown]
 # ### 2b. The slung-load system: QSF_1 against the geometric controller
 #
@@ -106,12 +116,18 @@ roa.plot_success_map(rp, labels=("theta0 [rad]", "theta_dot0 [rad/s]"),
 # %%
 from jaxaero import io
 from jaxaero.thesis import results as reproduced
+
 roa_dir = reproduced.ensure("roa", quick=QUICK)
 fig, axs = plt.subplots(2, 1, figsize=(9, 8))
 for ax, plane in zip(axs, ("angles", "position")):
-    ax.imshow(plt.imread(roa_dir / f"roa_{plane}.png")); ax.axis("off")
+    ax.imshow(plt.imread(roa_dir / f"roa_{plane}.png"))
+    ax.axis("off")
     res = io.read_json(roa_dir / f"roa_{plane}.json")
-    print(plane, f"({res['num']} x {res['num']})", {k: f"{100 * v['success_rate']:.1f} %" for k, v in res["results"].items()})
+    print(
+        plane,
+        f"({res['num']} x {res['num']})",
+        {k: f"{100 * v['success_rate']:.1f} %" for k, v in res["results"].items()},
+    )
 
 # %% [markdown]
 # ## 3. Tuning LQR weights by gradient through rollouts and the CARE
@@ -132,12 +148,16 @@ th0 = {"log_q": jnp.zeros(4), "log_r": jnp.array(np.log(10.0))}
 th, hist = tuning.optimize(J, th0, optimizer=optax.adam(0.1), steps=40 if QUICK else 150, args=(S_tr, k_tr))
 e0 = tuning.evaluate(scT, gains_fn(th0), S_te, k_te, cost)
 e1 = tuning.evaluate(scT, gains_fn(th), S_te, k_te, cost)
-print(f"held-out cost: initial {e0['cost'].mean():.4f} -> tuned {e1['cost'].mean():.4f} "
-      f"({100 * (1 - e1['cost'].mean() / e0['cost'].mean()):.1f} % lower; better on "
-      f"{100 * np.mean(e1['cost'] < e0['cost']):.0f} % of held-out scenarios)")
-print("tuned Q diag =", np.round(np.exp(np.asarray(th['log_q'])), 3), " R =", float(np.exp(th['log_r'])))
-plt.figure(figsize=(4, 3)); plt.semilogy(hist); plt.xlabel("Adam step"); plt.ylabel("training cost");
-
+print(
+    f"held-out cost: initial {e0['cost'].mean():.4f} -> tuned {e1['cost'].mean():.4f} "
+    f"({100 * (1 - e1['cost'].mean() / e0['cost'].mean()):.1f} % lower; better on "
+    f"{100 * np.mean(e1['cost'] < e0['cost']):.0f} % of held-out scenarios)"
+)
+print("tuned Q diag =", np.round(np.exp(np.asarray(th["log_q"])), 3), " R =", float(np.exp(th["log_r"])))
+plt.figure(figsize=(4, 3))
+plt.semilogy(hist)
+plt.xlabel("Adam step")
+plt.ylabel("training cost")
 # %% [markdown]
 # ## 4. Identifying mass and drag from a trajectory
 #
@@ -145,14 +165,24 @@ plt.figure(figsize=(4, 3)); plt.semilogy(hist); plt.xlabel("Adam step"); plt.yla
 
 # %%
 from jaxaero import sim
-dt = 0.02; ts = dt * np.arange(200)
+
+dt = 0.02
+ts = dt * np.arange(200)
 u_fn = lambda t: jnp.stack([2.0 * jnp.sin(1.3 * t), 1.5 * jnp.cos(0.7 * t)])
-_, xs = sim.integrate(lambda t, x, u: ex.point_mass_dynamics(x, u, 1.3, 0.7), jnp.array([0.5, -0.2, 0.0, 0.3]),
-                      u_fn, ts[-1], dt)
+_, xs = sim.integrate(
+    lambda t, x, u: ex.point_mass_dynamics(x, u, 1.3, 0.7), jnp.array([0.5, -0.2, 0.0, 0.3]), u_fn, ts[-1], dt
+)
 us = jax.vmap(u_fn)(jnp.asarray(ts))
 f = lambda th, x, u: ex.point_mass_dynamics(x, u, jnp.exp(th["log_m"]), jnp.exp(th["log_d"]))
-thi, h = tuning.identify(f, {"log_m": jnp.array(0.0), "log_d": jnp.array(np.log(0.3))}, ts, xs[:200], us,
-                         steps=300, optimizer=optax.adam(0.05))
+thi, h = tuning.identify(
+    f,
+    {"log_m": jnp.array(0.0), "log_d": jnp.array(np.log(0.3))},
+    ts,
+    xs[:200],
+    us,
+    steps=300,
+    optimizer=optax.adam(0.05),
+)
 print(f"mass {float(np.exp(thi['log_m'])):.4f} kg (true 1.3), drag {float(np.exp(thi['log_d'])):.4f} N s/m (true 0.7)")
 
 # %% [markdown]
@@ -170,11 +200,19 @@ print(f"mass {float(np.exp(thi['log_m'])):.4f} kg (true 1.3), drag {float(np.exp
 
 # %%
 from jaxaero.thesis import sls_mc
+
 N_SLS, T_SLS = (8, 0.5) if QUICK else (256, 20.0)
-study = sls_mc.run_study(tempfile.mkdtemp(), N_SLS, kinds=("GC",) if QUICK else sls_mc.CONTROLLERS, chunk=N_SLS // 2,
-                    t_final=T_SLS, dt=2e-3 if QUICK else 1e-3, progress=False)
+study = sls_mc.run_study(
+    tempfile.mkdtemp(),
+    N_SLS,
+    kinds=("GC",) if QUICK else sls_mc.CONTROLLERS,
+    chunk=N_SLS // 2,
+    t_final=T_SLS,
+    dt=2e-3 if QUICK else 1e-3,
+    progress=False,
+)
 if not QUICK:
-    sls_mc.plot_study(study["results"]);
+    sls_mc.plot_study(study["results"])
 
 # %% [markdown]
 # ## 6. Gradient tuning of the outer-loop QSF against the thesis weights
@@ -188,12 +226,16 @@ if not QUICK:
 # %%
 from jaxaero.control import qsf
 from jaxaero.thesis import sls_tuning
+
 K_th = sls_tuning.outer_gain_from_log_weights(sls_tuning.outer_thesis_log_weights())
 print("thesis weights -> Section 4.3.3 gain:", np.allclose(K_th, qsf.sls_outer_lqr_gain(), rtol=1e-8, atol=1e-10))
 if not QUICK:
     res = sls_tuning.tune_outer_lqr_weights(n_train=16, n_test=256, t_final=4.0, steps=30)
     print(sls_tuning.compare_heldout(res))
-    plt.figure(figsize=(4, 3)); plt.plot(res["history"]); plt.xlabel("Adam step"); plt.ylabel("training cost")
+    plt.figure(figsize=(4, 3))
+    plt.plot(res["history"])
+    plt.xlabel("Adam step")
+    plt.ylabel("training cost")
 
 # %% [markdown]
 # ## 7. Masses and drag of the slung-load system from one trajectory
@@ -203,12 +245,15 @@ if not QUICK:
 # drag scale to the one-step RK4 prediction error by L-BFGS, starting from Table 3.1 (full mode only).
 
 # %%
-if not QUICK:   # a GC closed loop and an L-BFGS fit: about a minute of CPU, skipped in quick mode
+if not QUICK:  # a GC closed loop and an L-BFGS fit: about a minute of CPU, skipped in quick mode
     from jaxaero.thesis import sls_identification
+
     idr = sls_identification.identify_demo(t_final=4.0, steps=40)
     for k in idr["truth"]:
-        print(f"{k:5s} true {idr['truth'][k]:.4f}  prior {idr['prior'][k]:.4f}  estimate {idr['estimate'][k]:.4f}  "
-              f"rel. error {100 * idr['rel_error'][k]:+.3f} %")
+        print(
+            f"{k:5s} true {idr['truth'][k]:.4f}  prior {idr['prior'][k]:.4f}  estimate {idr['estimate'][k]:.4f}  "
+            f"rel. error {100 * idr['rel_error'][k]:+.3f} %"
+        )
 
 # %% [markdown]
 # ## 8. I&I over random planes and the PD / RL hover over initial states
@@ -220,16 +265,22 @@ if not QUICK:   # a GC closed loop and an L-BFGS fit: about a minute of CPU, ski
 
 # %%
 from jaxaero.thesis import compare
+
 ii = compare.iandi_planes(16 if QUICK else 1000, t_final=0.5 if QUICK else 6.0)
-print(f"I&I: {ii['n']} planes, converged {100 * ii['converged_rate']:.1f} %, diverged {ii['diverged']}, "
-      f"{ii['wall_s']:.1f} s"); print(ii["summary"])
+print(
+    f"I&I: {ii['n']} planes, converged {100 * ii['converged_rate']:.1f} %, diverged {ii['diverged']}, "
+    f"{ii['wall_s']:.1f} s"
+)
+print(ii["summary"])
 pol, env = None, None
 if os.environ.get("JAXAERO_RL_RUN"):
     from jaxaero.rl import load_policy
-    pol = load_policy(os.environ["JAXAERO_RL_RUN"]); env = pol.config.env
+
+    pol = load_policy(os.environ["JAXAERO_RL_RUN"])
+    env = pol.config.env
 hv = compare.rl_vs_pd(pol, env, n=16 if QUICK else 1000, scales=(1.0, 4.0) if QUICK else (1.0, 2.0, 4.0))
 fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
 compare.plot_cdfs({"I&I": ii["raw"]}, "e_final", ax=ax[0])
 compare.plot_cdfs({f"{c} x{s:g}": hv[s][c] for s in hv for c in ("PD", "RL") if c in hv[s]}, "ss_pos_err", ax=ax[1])
 for s in hv:
-    print(f"spread x{s:g}:", {c: round(v['success_rate'], 3) for c, v in hv[s]["summary"].items()})
+    print(f"spread x{s:g}:", {c: round(v["success_rate"], 3) for c, v in hv[s]["summary"].items()})

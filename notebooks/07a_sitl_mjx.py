@@ -31,6 +31,7 @@
 import os
 import numpy as np
 import jax
+
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
@@ -55,9 +56,12 @@ print("quick mode:", QUICK)
 # %%
 gz = P.load_sls_model(P.SLSBodyParams.gazebo())
 import mujoco
+
 for i in range(1, gz.nbody):
-    print(f"{mujoco.mj_id2name(gz, mujoco.mjtObj.mjOBJ_BODY, i):14s} mass {gz.body_mass[i]:.3f} kg  "
-          f"inertia {np.round(gz.body_inertia[i], 6)}  CoM {gz.body_ipos[i]}")
+    print(
+        f"{mujoco.mj_id2name(gz, mujoco.mjtObj.mjOBJ_BODY, i):14s} mass {gz.body_mass[i]:.3f} kg  "
+        f"inertia {np.round(gz.body_inertia[i], 6)}  CoM {gz.body_ipos[i]}"
+    )
 print("nq, nv =", gz.nq, gz.nv, "| integrator RK4, dt =", gz.opt.timestep)
 
 # %% [markdown]
@@ -75,18 +79,27 @@ dt, cdt = 0.002, 0.02
 T = 1.0 if QUICK else 5.0
 pl = P.MJXSLSPlant(P.SLSBodyParams.from_sls(p), actuation="wrench", dt=dt)
 n = int(round(T / cdt))
-U = sls.hover_input(p)[None] + jax.random.uniform(jax.random.PRNGKey(0), (n, 4), minval=-1, maxval=1) * jnp.array([1.0, 0.01, 0.01, 0.005])
+U = sls.hover_input(p)[None] + jax.random.uniform(jax.random.PRNGKey(0), (n, 4), minval=-1, maxval=1) * jnp.array(
+    [1.0, 0.01, 0.01, 0.005]
+)
 ctrl = lambda t, y: U[jnp.clip(jnp.round(t / cdt).astype(int), 0, n - 1)]
 xa0 = jnp.zeros(16).at[3].set(0.2).at[4].set(-0.1).at[11].set(0.3)
 tra = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt, control_dt=cdt))()
 trm = jax.jit(lambda: sim.simulate(pl.discrete, ctrl, pl.from_analytic(xa0), T, dt, control_dt=cdt))()
 xm = jax.vmap(lambda x: pl.to_analytic(x)[0])(trm.x)
 err = np.linalg.norm(np.asarray(xm[:, :3] - tra.x[:, :3]), axis=1)
-print(f"max |p_L(MJX) - p_L(2.14)| over {T} s = {err.max():.3e} m; load travelled "
-      f"{np.linalg.norm(np.asarray(tra.x[-1, :3] - xa0[:3])):.2f} m")
+print(
+    f"max |p_L(MJX) - p_L(2.14)| over {T} s = {err.max():.3e} m; load travelled "
+    f"{np.linalg.norm(np.asarray(tra.x[-1, :3] - xa0[:3])):.2f} m"
+)
 fig, ax = plt.subplots(1, 2, figsize=(10, 3))
-ax[0].plot(tra.t, tra.x[:, :3]); ax[0].plot(tra.t, xm[:, :3], "k:"); ax[0].set_title("p_L: (2.14) vs MJX (dotted)")
-ax[1].semilogy(tra.t, err + 1e-16); ax[1].set_title("|p_L error| [m]"); ax[0].set_xlabel("t [s]"); ax[1].set_xlabel("t [s]")
+ax[0].plot(tra.t, tra.x[:, :3])
+ax[0].plot(tra.t, xm[:, :3], "k:")
+ax[0].set_title("p_L: (2.14) vs MJX (dotted)")
+ax[1].semilogy(tra.t, err + 1e-16)
+ax[1].set_title("|p_L error| [m]")
+ax[0].set_xlabel("t [s]")
+ax[1].set_xlabel("t [s]")
 
 # %% [markdown]
 # The same inputs on the **Gazebo** bodies (rod 0.01 kg, load with inertia) show the model error that the
@@ -100,8 +113,10 @@ if not QUICK:
     ctrl_g = lambda t, y: ctrl(t, y) * jnp.array([scale, 1.0, 1.0, 1.0])
     trg = jax.jit(lambda: sim.simulate(plg.discrete, ctrl_g, plg.from_analytic(xa0), T, dt, control_dt=cdt))()
     xg = jax.vmap(lambda x: plg.to_analytic(x)[0])(trg.x)
-    print(f"max |p_L(Gazebo bodies) - p_L(2.14)| = {np.max(np.linalg.norm(np.asarray(xg[:, :3] - tra.x[:, :3]), axis=1)):.3e} m, "
-          f"max |alpha, beta| difference = {np.max(np.abs(np.asarray(xg[:, 3:5] - tra.x[:, 3:5]))):.3e} rad")
+    print(
+        f"max |p_L(Gazebo bodies) - p_L(2.14)| = {np.max(np.linalg.norm(np.asarray(xg[:, :3] - tra.x[:, :3]), axis=1)):.3e} m, "
+        f"max |alpha, beta| difference = {np.max(np.abs(np.asarray(xg[:, 3:5] - tra.x[:, 3:5]))):.3e} rad"
+    )
 
 # %% [markdown]
 # ## 3. Lumped drag (2.3b), (2.3d) against RotorS per-rotor drag (2.26b)-(2.26c)
@@ -140,6 +155,7 @@ for k, v in out.items():
 # %%
 from jaxaero import io
 from jaxaero.thesis import results as reproduced
+
 saved = reproduced.path("sitl") / "sitl_runs.npz"
 R = None
 if not QUICK:
@@ -157,18 +173,29 @@ if R is None:
 def err(name):
     return R[f"{name}/xa"][:, :3] - R[f"{name}/yd"][:, :3]
 
+
 if R is not None:
     lab = ["n1", "n2", "n3"]
     fig, ax = plt.subplots(2, 3, figsize=(14, 6))
     t = R["stab_qsf0/t"]
-    ax[0, 0].plot(t, err("stab_qsf0"), label=lab); ax[0, 0].plot(t, err("stab_qsf0_lqr"), ":")
-    ax[0, 0].set_title("Fig. 3.13: QSF_0 p_L - y_d [m] (dotted: augmented-LQR integral)"); ax[0, 0].legend()
-    ax[0, 1].plot(t, np.rad2deg(R["stab_qsf0/xa"][:, 3:8])); ax[0, 1].set_title("alpha, beta, eta [deg]")
-    ax[0, 2].plot(t, R["stab_qsf0/u"][:, 0]); ax[0, 2].axhline(20.0, color="k", ls=":"); ax[0, 2].set_title("Fig. 3.14: u_bar [N] (max 20 N)")
-    ax[1, 0].plot(t, R["stab_qsf0/u"][:, 1:]); ax[1, 0].set_title("tau [N m]")
-    ax[1, 1].plot(t, R["stab_qsf0_far/u"][:, 0]); ax[1, 1].axhline(20.0, color="k", ls=":"); ax[1, 1].set_title("stab_qsf0_far (1 m below): u_bar [N]")
-    ax[1, 2].plot(t, R["stab_qsf0/Omega"]); ax[1, 2].set_title("rotor speeds [rad/s]")
-    for a in ax.ravel(): a.set_xlabel("t [s]")
+    ax[0, 0].plot(t, err("stab_qsf0"), label=lab)
+    ax[0, 0].plot(t, err("stab_qsf0_lqr"), ":")
+    ax[0, 0].set_title("Fig. 3.13: QSF_0 p_L - y_d [m] (dotted: augmented-LQR integral)")
+    ax[0, 0].legend()
+    ax[0, 1].plot(t, np.rad2deg(R["stab_qsf0/xa"][:, 3:8]))
+    ax[0, 1].set_title("alpha, beta, eta [deg]")
+    ax[0, 2].plot(t, R["stab_qsf0/u"][:, 0])
+    ax[0, 2].axhline(20.0, color="k", ls=":")
+    ax[0, 2].set_title("Fig. 3.14: u_bar [N] (max 20 N)")
+    ax[1, 0].plot(t, R["stab_qsf0/u"][:, 1:])
+    ax[1, 0].set_title("tau [N m]")
+    ax[1, 1].plot(t, R["stab_qsf0_far/u"][:, 0])
+    ax[1, 1].axhline(20.0, color="k", ls=":")
+    ax[1, 1].set_title("stab_qsf0_far (1 m below): u_bar [N]")
+    ax[1, 2].plot(t, R["stab_qsf0/Omega"])
+    ax[1, 2].set_title("rotor speeds [rad/s]")
+    for a in ax.ravel():
+        a.set_xlabel("t [s]")
     fig.tight_layout()
 
 # %%
@@ -179,33 +206,47 @@ if R is not None:
         for i in range(3):
             ax[i].plot(R[f"{name}/t"], e[:, i], ls, label=name)
     for i in range(3):
-        ax[i].set_title(f"Fig. 3.15: 5 m/s wind along n2, p_L{i + 1} - y_d{i + 1} [m]"); ax[i].set_xlabel("t [s]")
-    ax[1].legend(); fig.tight_layout()
+        ax[i].set_title(f"Fig. 3.15: 5 m/s wind along n2, p_L{i + 1} - y_d{i + 1} [m]")
+        ax[i].set_xlabel("t [s]")
+    ax[1].legend()
+    fig.tight_layout()
 
 # %%
 if R is not None:
     fig, ax = plt.subplots(1, 4, figsize=(16, 3.5))
     t = R["fig8_qsf0/t"]
     ax[0].plot(R["fig8_qsf0/yd"][:, 0], R["fig8_qsf0/yd"][:, 1], "k:", label="y_d")
-    ax[0].plot(R["fig8_qsf0/xa"][:, 0], R["fig8_qsf0/xa"][:, 1], label="QSF_0"); ax[0].legend(); ax[0].set_title("figure-8 (n1, n2) [m]")
-    ax[1].plot(t, err("fig8_qsf0")); ax[1].set_title("Fig. 3.16: QSF_0 p_L - y_d [m]")
-    ax[2].plot(t, R["fig8_qsf0/u"][:, 0]); ax[2].axhline(20.0, color="k", ls=":"); ax[2].set_title("Fig. 3.18: u_bar [N]")
+    ax[0].plot(R["fig8_qsf0/xa"][:, 0], R["fig8_qsf0/xa"][:, 1], label="QSF_0")
+    ax[0].legend()
+    ax[0].set_title("figure-8 (n1, n2) [m]")
+    ax[1].plot(t, err("fig8_qsf0"))
+    ax[1].set_title("Fig. 3.16: QSF_0 p_L - y_d [m]")
+    ax[2].plot(t, R["fig8_qsf0/u"][:, 0])
+    ax[2].axhline(20.0, color="k", ls=":")
+    ax[2].set_title("Fig. 3.18: u_bar [N]")
     ax[3].plot(t, np.linalg.norm(err("fig8_qsf0"), axis=1), label="QSF_0 (drag comp.)")
     ax[3].plot(t, np.linalg.norm(err("fig8_qsf2"), axis=1), label="QSF_2 (no drag comp.)")
-    ax[3].legend(); ax[3].set_title("Fig. 3.19: |p_L - y_d| [m]")
-    for a in ax[1:]: a.set_xlabel("t [s]")
+    ax[3].legend()
+    ax[3].set_title("Fig. 3.19: |p_L - y_d| [m]")
+    for a in ax[1:]:
+        a.set_xlabel("t [s]")
     fig.tight_layout()
 
 # %%
 if R is not None:
     fig, ax = plt.subplots(1, 3, figsize=(14, 3.5))
     t = R["outer_stab_q1/t"]
-    ax[0].plot(t, err("outer_stab_q1")); ax[0].plot(R["outer_stab/t"], err("outer_stab")[:, 2], "k:", label="q12 = 10: n3")
-    ax[0].set_title("Fig. 4.1: outer QSF (q12 = 1) + PX4 loop, p_L - y_d [m]"); ax[0].legend()
-    ax[1].plot(t, np.rad2deg(R["outer_stab_q1/xa"][:, 3:8])); ax[1].set_title("alpha, beta, eta [deg]")
-    ax[2].plot(t, R["outer_stab_q1/u"][:, 0]); ax[2].plot(R["outer_stab/t"], R["outer_stab/u"][:, 0], "k:", lw=0.8)
+    ax[0].plot(t, err("outer_stab_q1"))
+    ax[0].plot(R["outer_stab/t"], err("outer_stab")[:, 2], "k:", label="q12 = 10: n3")
+    ax[0].set_title("Fig. 4.1: outer QSF (q12 = 1) + PX4 loop, p_L - y_d [m]")
+    ax[0].legend()
+    ax[1].plot(t, np.rad2deg(R["outer_stab_q1/xa"][:, 3:8]))
+    ax[1].set_title("alpha, beta, eta [deg]")
+    ax[2].plot(t, R["outer_stab_q1/u"][:, 0])
+    ax[2].plot(R["outer_stab/t"], R["outer_stab/u"][:, 0], "k:", lw=0.8)
     ax[2].set_title("Fig. 4.2: u_bar [N] (dotted: q12 = 10)")
-    for a in ax: a.set_xlabel("t [s]")
+    for a in ax:
+        a.set_xlabel("t [s]")
     fig.tight_layout()
     # lumped drag (what QSF_0 compensates) against the per-rotor drag MJX applied, along the figure-8
     fig, ax = plt.subplots(1, 2, figsize=(10, 3))
@@ -213,8 +254,10 @@ if R is not None:
         a.plot(R["fig8_qsf0/t"], R["drag/F_rotor"][:, i], label="per-rotor (MJX)")
         a.plot(R["fig8_qsf0/t"], R["drag/F_lumped"][:, i], "--", label="lumped, Table 3.1")
         a.plot(R["fig8_qsf0/t"], R["drag/F_lumped_fit"][:, i], ":", label="lumped, rotor fit")
-        a.set_title(f"drag force along n{i + 1} [N]"); a.set_xlabel("t [s]")
-    ax[0].legend(); fig.tight_layout()
+        a.set_title(f"drag force along n{i + 1} [N]")
+        a.set_xlabel("t [s]")
+    ax[0].legend()
+    fig.tight_layout()
 
 # %% [markdown]
 # ## 5. The I&I hexarotor pushing on a plane (MJX contact)
@@ -235,9 +278,15 @@ else:
     tp = None
 if tp is not None:
     last = tp >= tp[-1] - 1.0
-    print(f"lambda_d = 5 N: measured lambda over the last 1 s = {lam[last].mean():.3f} N (std {lam[last].std():.3f}); "
-          f"tangential error {np.abs(ep[last]).mean(axis=0)} m")
+    print(
+        f"lambda_d = 5 N: measured lambda over the last 1 s = {lam[last].mean():.3f} N (std {lam[last].std():.3f}); "
+        f"tangential error {np.abs(ep[last]).mean(axis=0)} m"
+    )
     fig, ax = plt.subplots(1, 2, figsize=(10, 3))
-    ax[0].plot(tp, lam); ax[0].axhline(5.0, color="k", ls=":"); ax[0].set_title("lambda (MJX contact) [N]")
-    ax[1].plot(tp, ep); ax[1].set_title("tangential error p_E2,3 [m]")
-    for a in ax: a.set_xlabel("t [s]")
+    ax[0].plot(tp, lam)
+    ax[0].axhline(5.0, color="k", ls=":")
+    ax[0].set_title("lambda (MJX contact) [N]")
+    ax[1].plot(tp, ep)
+    ax[1].set_title("tangential error p_E2,3 [m]")
+    for a in ax:
+        a.set_xlabel("t [s]")

@@ -37,7 +37,7 @@ def _suite_xla_flags() -> None:
         ok = "1" if subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0 else "0"
         os.environ["_JAXAERO_TEST_FAST_XLA_FLAGS_OK"] = ok
     if ok == "1":
-        if FAST_XLA_FLAGS in os.environ.get("XLA_FLAGS", ""):   # an xdist worker: inherited from the controller
+        if FAST_XLA_FLAGS in os.environ.get("XLA_FLAGS", ""):  # an xdist worker: inherited from the controller
             return
         os.environ["XLA_FLAGS"] = " ".join(filter(None, [FAST_XLA_FLAGS, os.environ.get("XLA_FLAGS")]))
     else:
@@ -59,8 +59,10 @@ def default_codegen_jit():
     """``default_codegen_jit(fun, **jit_kwargs)``: ``jax.jit`` with XLA's default code generation
     (:data:`XLA_DEFAULT_CODEGEN`, overriding the suite's XLA_FLAGS for this program), for a test whose
     reference must be what a user's plain ``jax.jit`` compiles."""
+
     def jit(fun, **kw):
         return jax.jit(fun, compiler_options=dict(XLA_DEFAULT_CODEGEN), **kw)
+
     return jit
 
 

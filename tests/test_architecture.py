@@ -85,8 +85,10 @@ def test_the_library_reads_only_the_cache_directory_from_the_environment():
 
 
 def test_import_jaxaero_needs_only_jax_numpy_and_optax():
-    code = ("import sys, jaxaero, jaxaero.models.sls, jaxaero.control.qsf, jaxaero.sim; "
-            "heavy = [m for m in ('mujoco', 'matplotlib', 'brax', 'scipy', 'diffrax', 'tqdm', 'jaxaero.thesis') "
-            "if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, jaxaero, jaxaero.models.sls, jaxaero.control.qsf, jaxaero.sim; "
+        "heavy = [m for m in ('mujoco', 'matplotlib', 'brax', 'scipy', 'diffrax', 'tqdm', 'jaxaero.thesis') "
+        "if m in sys.modules]; print(heavy)"
+    )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -21,8 +21,12 @@ pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C c
 def _f(x, A):
     y = A @ jnp.sin(x) + jnp.maximum(x, 0.1) ** 3 - jnp.clip(x, -0.2, 0.2) / (1.0 + x * x)
     z = jnp.where(x > 0, jnp.exp(-x), jnp.cos(x) ** -2) + jnp.arctan2(x, 1.0 + x[::-1]) + jnp.sign(x)
-    return {"y": y, "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z), "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
-            "i": (x > 0).astype(jnp.int32)}
+    return {
+        "y": y,
+        "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z),
+        "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
+        "i": (x > 0).astype(jnp.int32),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +61,7 @@ def test_jit_vmap_scan_and_loop_agree(cf):
     def body(carry, _):
         y = c(carry, A)["y"]
         return 0.5 * jnp.tanh(y), y
+
     _, ys = jax.lax.scan(body, x, None, length=5)
     _, ys_ref = jax.lax.scan(lambda cr, _: (0.5 * jnp.tanh(_f(cr, A)["y"]), _f(cr, A)["y"]), x, None, length=5)
     np.testing.assert_allclose(ys, ys_ref, rtol=1e-13, atol=1e-14)
@@ -70,19 +75,23 @@ def test_gradients_are_the_jax_graphs(cf):
     g_ref = jax.grad(lambda x: _f(x, A)["n"])(x)
     np.testing.assert_allclose(g, g_ref, rtol=1e-13)
     h = 1e-6
-    fd = np.array([(float(c.numpy(x + h * e, A)["n"]) - float(c.numpy(x - h * e, A)["n"])) / (2 * h)
-                   for e in np.eye(3)])
+    fd = np.array(
+        [(float(c.numpy(x + h * e, A)["n"]) - float(c.numpy(x - h * e, A)["n"])) / (2 * h) for e in np.eye(3)]
+    )
     np.testing.assert_allclose(g, fd, rtol=1e-6)
 
 
 def test_float32_and_folding():
     def f(x):
         z = jnp.zeros(4, x.dtype)
-        return (z * jnp.exp(x)).sum() + 1.0 * x + 0.0 + jnp.ones(4, x.dtype) @ jnp.outer(x, jnp.eye(4, dtype=x.dtype)[0])
+        return (
+            (z * jnp.exp(x)).sum() + 1.0 * x + 0.0 + jnp.ones(4, x.dtype) @ jnp.outer(x, jnp.eye(4, dtype=x.dtype)[0])
+        )
+
     x = jnp.array([0.1, 0.2, 0.3, 0.4], jnp.float32)
     c = codegen.c_function(f, x)
     assert "double" not in c.source.split("_one(")[1].split("}")[0]  # float32 stays float32
-    assert "exp" not in c.source                                      # 0 * exp(x) folded away
+    assert "exp" not in c.source  # 0 * exp(x) folded away
     np.testing.assert_allclose(c.numpy(x), f(x), rtol=1e-6)
     assert c.numpy(x).dtype == np.float32
 
@@ -90,6 +99,7 @@ def test_float32_and_folding():
 def test_nan_semantics_match_xla():
     def f(x):
         return jnp.stack([jnp.maximum(x[0], x[1]), jnp.minimum(x[1], x[0]), jnp.sign(x[0]), jnp.abs(x[1])])
+
     c = codegen.c_function(f, jnp.zeros(2))
     for v in ([np.nan, 1.0], [1.0, np.nan], [-0.0, 2.0], [0.0, -3.0]):
         v = jnp.asarray(v)
@@ -106,10 +116,11 @@ def test_unsupported_primitive_is_named():
 def test_constant_index_gather():
     def f(x):
         return x[jnp.array([2, 0, 2])] * 2.0 + x[1:][::-1][0] + jnp.take(x, jnp.array([1, 5, 3]), mode="fill")
+
     x = jnp.array([1.0, 2.0, 3.0, 4.0])
     c = codegen.c_function(f, x)
     np.testing.assert_array_equal(c.numpy(x), f(x))
-    with pytest.raises(codegen.CodegenError, match="gather"):      # a data-dependent index is not C
+    with pytest.raises(codegen.CodegenError, match="gather"):  # a data-dependent index is not C
         codegen.c_function(lambda x: x[jnp.argmax(x)], x)
 
 
@@ -134,13 +145,12 @@ def test_pure_callback_path_equals_ffi_path(cf):
     b = jax.jit(jax.vmap(c, (0, None)))(X, A)
     for k in a:
         np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
-    np.testing.assert_allclose(jax.grad(lambda x: cb(x, A)["n"])(x), jax.grad(lambda x: _f(x, A)["n"])(x),
-                               rtol=1e-13)
+    np.testing.assert_allclose(jax.grad(lambda x: cb(x, A)["n"])(x), jax.grad(lambda x: _f(x, A)["n"])(x), rtol=1e-13)
 
 
 def test_unusable_cache_dir_falls_back(tmp_path, monkeypatch):
     blocker = tmp_path / "not_a_dir"
-    blocker.write_text("a file where the cache directory should be")   # makedirs fails, even for root
+    blocker.write_text("a file where the cache directory should be")  # makedirs fails, even for root
     monkeypatch.setenv("JAXAERO_CACHE_DIR", str(blocker))
     c = codegen.c_function(lambda x: x * 2.0, jnp.ones(2))
     assert not c.path.startswith(str(blocker))
@@ -166,7 +176,7 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, damage):
     so = c.path
     assert so.startswith(str(d)) and c.cc_s > 0
 
-    def damage_file(path, data):      # a new file in its place: the loaded library's pages stay valid
+    def damage_file(path, data):  # a new file in its place: the loaded library's pages stay valid
         with open(path + ".damaged", "wb") as fh:
             fh.write(data)
         os.replace(path + ".damaged", path)
@@ -180,11 +190,11 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, damage):
     else:
         damage_file(so, b"\x7fELF not really a library")
     c2 = codegen.c_function(_g, x)
-    assert c2.path == so and c2.cc_s > 0                          # rebuilt, same entry
+    assert c2.path == so and c2.cc_s > 0  # rebuilt, same entry
     np.testing.assert_allclose(c2.numpy(x), _g(x), rtol=1e-14)
     c3 = codegen.c_function(_g, x)
-    assert c3.cc_s == 0.0                                          # and whole again: reused
-    assert not [p for p in os.listdir(d) if p.startswith(".")]     # no temporary left behind
+    assert c3.cc_s == 0.0  # and whole again: reused
+    assert not [p for p in os.listdir(d) if p.startswith(".")]  # no temporary left behind
 
 
 _CONCURRENT = """
@@ -205,8 +215,12 @@ def test_two_processes_building_one_entry(tmp_path, monkeypatch):
     """Two processes compile the same entry at the same moment: both succeed, one whole entry remains."""
     d = _fresh_cache(tmp_path, monkeypatch)
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.getcwd())
-    procs = [subprocess.Popen([sys.executable, "-c", _CONCURRENT], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _CONCURRENT], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     for p, (out, err) in zip(procs, outs):
         assert p.returncode == 0, err[-2000:]
@@ -214,5 +228,8 @@ def test_two_processes_building_one_entry(tmp_path, monkeypatch):
     paths = {out.split()[1] for out, _ in outs}
     assert len(paths) == 1
     entries = sorted(os.listdir(d))
-    assert [e for e in entries if not e.startswith(".")] == [os.path.basename(*paths), os.path.basename(*paths) + ".json"]
-    assert not [e for e in entries if e.startswith(".")]           # no temporary left behind
+    assert [e for e in entries if not e.startswith(".")] == [
+        os.path.basename(*paths),
+        os.path.basename(*paths) + ".json",
+    ]
+    assert not [e for e in entries if e.startswith(".")]  # no temporary left behind

@@ -19,8 +19,13 @@ pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C c
 def _f(x, A):
     y = A @ jnp.sin(x) + jnp.maximum(x, 0.1) ** 3 - jnp.clip(x, -0.2, 0.2) / (1.0 + x * x)
     z = jnp.where(x > 0, jnp.exp(-x), jnp.cos(x) ** -2) + jnp.arctan2(x, 1.0 + x[::-1]) + jnp.sign(x)
-    return {"y": y, "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z), "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
-            "i": (x > 0).astype(jnp.int32), "c": jnp.full((2,), 3.5)}      # a constant output too
+    return {
+        "y": y,
+        "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z),
+        "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
+        "i": (x > 0).astype(jnp.int32),
+        "c": jnp.full((2,), 3.5),
+    }  # a constant output too
 
 
 X0 = jnp.array([0.3, -0.2, 0.5])
@@ -57,7 +62,7 @@ def _assert_same(got, ref):
 
 def test_kernel_equals_traced_function_under_vmap(cf):
     rng = np.random.default_rng(0)
-    xs = jnp.asarray(rng.normal(size=(37, 3)) * 1.5)       # 37: a partial last block
+    xs = jnp.asarray(rng.normal(size=(37, 3)) * 1.5)  # 37: a partial last block
     As = jnp.broadcast_to(A0, (37, 3, 3))
     _assert_same(jax.jit(jax.vmap(cf.gpu_call))(xs, As), _flat_ref(xs, A0))
     # an unbatched argument (in_axes None) is broadcast, and the unbatched call works too
@@ -92,19 +97,27 @@ def test_triton_lowering_for_cuda_without_a_gpu():
     pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
     c = codegen.c_function(_f, X0, A0, gpu="pallas")
     specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
-    exp = jax.export.export(jax.jit(jax.vmap(c.gpu_call)), platforms=["cuda"],
-                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(
-        *specs)
+    exp = jax.export.export(
+        jax.jit(jax.vmap(c.gpu_call)),
+        platforms=["cuda"],
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
+    )(*specs)
     txt = exp.mlir_module()
     assert txt.count("__gpu$xla.gpu.triton") == 1
-    assert [tuple(o.shape) for o in exp.out_avals] == [(1000, 2), (1000, 3), (1000,), (1000,), (1000, 3)]  # c, i, n, ok, y
+    assert [tuple(o.shape) for o in exp.out_avals] == [
+        (1000, 2),
+        (1000, 3),
+        (1000,),
+        (1000,),
+        (1000, 3),
+    ]  # c, i, n, ok, y
 
 
 def test_cpu_calls_keep_the_ffi_path():
     c = codegen.c_function(_f, X0, A0)
-    assert c.gpu == "pallas" and c.n_ops <= codegen.PALLAS_MAX_OPS    # "auto" picks the kernel
+    assert c.gpu == "pallas" and c.n_ops <= codegen.PALLAS_MAX_OPS  # "auto" picks the kernel
     jaxpr = str(jax.make_jaxpr(jax.vmap(c, (0, None)))(jnp.ones((5, 3)), A0))
-    assert "pallas_call" not in jaxpr            # no GPU here: the kernel branch is not even traced
+    assert "pallas_call" not in jaxpr  # no GPU here: the kernel branch is not even traced
 
 
 def test_bad_gpu_option_is_named():
@@ -115,7 +128,7 @@ def test_bad_gpu_option_is_named():
 def test_block_choice_spreads_small_batches():
     from jaxaero.codegen._pallas import MIN_PROGRAMS, pick_block
 
-    assert pick_block(1 << 20) == 128                          # large batches: full blocks
+    assert pick_block(1 << 20) == 128  # large batches: full blocks
     assert pick_block(10_000) == 32 and -(-10_000 // 32) >= MIN_PROGRAMS // 2
     assert pick_block(5) == 16 and pick_block(40) == 32
     with pytest.raises(ValueError, match="gpu_block"):
@@ -127,12 +140,15 @@ def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
     CUDA lowers to one custom call of that target (no GPU needed for either; nvcc is)."""
     if _cuda.nvcc() is None:
         pytest.skip("no nvcc on this machine")
-    monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)        # as on a GPU machine: build at construction
+    monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)  # as on a GPU machine: build at construction
     c = codegen.c_function(_f, X0, A0, gpu="cuda")
     assert c.cuda_path and c._cuda_target and c.nvcc_s >= 0.0
     specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
-    exp = jax.export.export(jax.jit(jax.vmap(c)), platforms=["cuda"],
-                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(c._cuda_target)])(*specs)
+    exp = jax.export.export(
+        jax.jit(jax.vmap(c)),
+        platforms=["cuda"],
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(c._cuda_target)],
+    )(*specs)
     txt = exp.mlir_module()
     assert txt.count(c._cuda_target) == 1 and "pallas" not in txt and "callback" not in txt
     # the CPU path of the same function is unchanged
@@ -144,11 +160,11 @@ def test_auto_picks_cuda_for_long_programs_and_falls_back_to_the_host_if_nvcc_fa
     """gpu="auto" on a GPU machine: programs over PALLAS_MAX_OPS go to the nvcc kernel; if that build
     fails, a warning and the host C code, never an error. A program within the limit stays a Pallas
     kernel, and without a GPU nothing changes."""
-    c0 = codegen.c_function(_f, X0, A0)                 # no GPU here: the host path, as before
+    c0 = codegen.c_function(_f, X0, A0)  # no GPU here: the host path, as before
     assert c0.gpu in ("pallas", "callback") and c0._cuda_target is None
     monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)
-    assert codegen.c_function(_f, X0, A0).gpu == "pallas"          # short: Pallas, as before
-    monkeypatch.setattr(_runtime, "PALLAS_MAX_OPS", 1)             # make _f a "long" program
+    assert codegen.c_function(_f, X0, A0).gpu == "pallas"  # short: Pallas, as before
+    monkeypatch.setattr(_runtime, "PALLAS_MAX_OPS", 1)  # make _f a "long" program
     monkeypatch.setattr(_runtime, "_cuda_available", lambda: True)
 
     def broken(*a, **k):
@@ -160,11 +176,11 @@ def test_auto_picks_cuda_for_long_programs_and_falls_back_to_the_host_if_nvcc_fa
     assert c.gpu == "callback" and c._cuda_target is None
     got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)
     _assert_same(jax.tree_util.tree_leaves(got), _flat_ref(jnp.stack([X0, -X0]), A0))
-    with pytest.raises(codegen.CodegenError, match="simulated"):   # asked for by name: the error stands
+    with pytest.raises(codegen.CodegenError, match="simulated"):  # asked for by name: the error stands
         codegen.c_function(_f, X0, A0, gpu="cuda")
     monkeypatch.undo()
     if _cuda.nvcc() is not None and _build.ffi_include() is not None:
         monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)
         monkeypatch.setattr(_runtime, "PALLAS_MAX_OPS", 1)
-        c = codegen.c_function(_f, X0, A0)                         # nvcc works here: the kernel is built
+        c = codegen.c_function(_f, X0, A0)  # nvcc works here: the kernel is built
         assert c.gpu == "cuda" and c._cuda_target

@@ -18,7 +18,7 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
-WORKER = textwrap.dedent('''
+WORKER = textwrap.dedent("""
     import json, pathlib, sys
     rank, nproc, port, out, task = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], pathlib.Path(sys.argv[4]), sys.argv[5]
     import jax
@@ -73,7 +73,7 @@ WORKER = textwrap.dedent('''
         res.update({k: np.asarray(g[k]) for k in ("v_avg", "hover_rate", "run_success", "combo_success")})
     jio.save_npz(out / f"result_{nproc}_{rank}.npz", **res)
     dist.shutdown()
-''')
+""")
 
 
 def _free_port() -> int:
@@ -87,8 +87,16 @@ def _run(task: str, out: pathlib.Path, nproc: int, timeout: float = 600) -> list
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
     port = str(_free_port())
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(r), str(nproc), port, str(out), task], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for r in range(nproc)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", WORKER, str(r), str(nproc), port, str(out), task],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for r in range(nproc)
+    ]
     done = []
     try:
         for p in procs:
@@ -133,7 +141,7 @@ def study_runs(tmp_path_factory):
 def test_two_process_study_roa_and_evaluation_are_bit_identical_to_one_process(study_runs):
     _, one, two = study_runs
     per_process = ("computed_here",)
-    for r in two:                               # every process returns the whole result
+    for r in two:  # every process returns the whole result
         _assert_identical(one, r, skip=per_process)
     assert len(one["mc:rmse"]) == 22 and one["roa"].shape == (20,)
     assert np.isfinite(one["mc:rmse"]).all()

@@ -29,8 +29,9 @@ def _compile(ex, tmp_path, main_src=None):
     """Compile with the strict flags (errors on any warning); link a shared library and, given
     ``main_src``, a program, both with -lm alone. Returns the loaded function."""
     obj = tmp_path / f"{ex.name}.o"
-    r = subprocess.run([CC, *STRICT_CFLAGS, "-fPIC", "-c", str(ex.source), "-o", str(obj)], capture_output=True,
-                       text=True, check=False)
+    r = subprocess.run(
+        [CC, *STRICT_CFLAGS, "-fPIC", "-c", str(ex.source), "-o", str(obj)], capture_output=True, text=True, check=False
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     so = tmp_path / f"lib{ex.name}.so"
     subprocess.run([CC, "-shared", str(obj), "-o", str(so), "-lm"], check=True)
@@ -38,8 +39,12 @@ def _compile(ex, tmp_path, main_src=None):
         main = tmp_path / "example_main.c"
         main.write_text(main_src)
         exe = tmp_path / "example"
-        r = subprocess.run([CC, *STRICT_CFLAGS, f"-I{ex.header.parent}", str(main), str(obj), "-lm", "-o", str(exe)],
-                           capture_output=True, text=True, check=False)
+        r = subprocess.run(
+            [CC, *STRICT_CFLAGS, f"-I{ex.header.parent}", str(main), str(obj), "-lm", "-o", str(exe)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
         assert r.returncode == 0, r.stderr[-3000:]
         run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
         assert len(run.stdout.splitlines()) == sum(a.size for a in ex.outputs)
@@ -65,8 +70,9 @@ def _check(fn, example_args, sample, tmp_path, dtype, name, **kw):
     rng = np.random.default_rng(0)
     samples = [jax.tree_util.tree_map(lambda a: np.asarray(a, dt), sample(rng)) for _ in range(N_SAMPLES)]
     batch = jax.tree_util.tree_map(lambda *a: np.stack(a), *samples)
-    ref = jax.tree_util.tree_leaves(jax.jit(jax.vmap(lambda *a: jax.tree_util.tree_map(
-        lambda o: jnp.asarray(o).astype(dt), fn(*a))))(*batch))
+    ref = jax.tree_util.tree_leaves(
+        jax.jit(jax.vmap(lambda *a: jax.tree_util.tree_map(lambda o: jnp.asarray(o).astype(dt), fn(*a))))(*batch)
+    )
     got = [_call(cfn, ex, jax.tree_util.tree_leaves(s), dt) for s in samples]
     assert len(ref) == len(ex.outputs)
     for k, (r, a) in enumerate(zip(ref, ex.outputs)):
@@ -81,8 +87,12 @@ def _check(fn, example_args, sample, tmp_path, dtype, name, **kw):
 def _user_fn(x, p):
     A = (jnp.arange(9.0).reshape(3, 3) / 7).astype(x.dtype)
     y = A @ jnp.sin(x) + jnp.maximum(x, 0.1) ** 3 - jnp.clip(x, -0.2, 0.2) / (1.0 + x * x)
-    return {"y": y * p["gain"], "n": jnp.sqrt(jnp.sum(y * y)) + jnp.arctan2(x[0], p["k"][0]),
-            "pos": (x > 0).astype(jnp.int32), "ok": jnp.all(jnp.isfinite(y))}
+    return {
+        "y": y * p["gain"],
+        "n": jnp.sqrt(jnp.sum(y * y)) + jnp.arctan2(x[0], p["k"][0]),
+        "pos": (x > 0).astype(jnp.int32),
+        "ok": jnp.all(jnp.isfinite(y)),
+    }
 
 
 def _user_sample(rng):
@@ -93,7 +103,7 @@ def _user_sample(rng):
 def test_user_function_matches_jax_and_the_header_documents_it(tmp_path, dtype):
     args = (jnp.zeros(3), {"gain": jnp.ones(3), "k": jnp.ones(1)})
     ex = _check(_user_fn, args, _user_sample, tmp_path, dtype, "user_fn", description="a test function */ with text")
-    assert [a.name for a in ex.inputs] == ["x", "p_gain", "p_k"]                 # flatten order, dict keys sorted
+    assert [a.name for a in ex.inputs] == ["x", "p_gain", "p_k"]  # flatten order, dict keys sorted
     assert [a.name for a in ex.outputs] == ["n", "ok", "pos", "y"]
     assert [a.shape for a in ex.outputs] == [(), (), (3,), (3,)]
     h = ex.header.read_text()
@@ -101,8 +111,8 @@ def test_user_function_matches_jax_and_the_header_documents_it(tmp_path, dtype):
     assert f"jaxaero {__version__}" in h and f"{ex.n_ops} scalar operations" in h and "a test function" in h
     ctype = "double" if dtype == "float64" else "float"
     assert f"void user_fn(const {ctype} *x, const {ctype} *p_gain, const {ctype} *p_k, {ctype} *n," in h
-    assert ("double" in c) == (dtype == "float64")                             # float stays float
-    assert "malloc" not in c and "static" not in c                             # no allocation, no state
+    assert ("double" in c) == (dtype == "float64")  # float stays float
+    assert "malloc" not in c and "static" not in c  # no allocation, no state
 
 
 def test_export_refuses_bad_arguments(tmp_path):
@@ -113,8 +123,9 @@ def test_export_refuses_bad_arguments(tmp_path):
     with jax.enable_x64(False), pytest.raises(ValueError, match="jax_enable_x64"):
         codegen.export_c(jnp.sin, jnp.zeros(2), name="f", out_dir=tmp_path, dtype="float64")
     with pytest.raises(codegen.CodegenError, match="'scan'|'while'"):
-        codegen.export_c(lambda x: jax.lax.fori_loop(0, 3, lambda i, c: c * 2.0, x), jnp.zeros(2), name="f",
-                         out_dir=tmp_path)
+        codegen.export_c(
+            lambda x: jax.lax.fori_loop(0, 3, lambda i, c: c * 2.0, x), jnp.zeros(2), name="f", out_dir=tmp_path
+        )
 
 
 def test_same_generator_as_the_in_process_library(tmp_path):
@@ -127,6 +138,7 @@ def test_same_generator_as_the_in_process_library(tmp_path):
     def body(text, marker):
         seg = text.split(marker, 1)[1].split("\n}", 1)[0]
         return [ln for ln in seg.splitlines()[1:] if ln.startswith("  const")]
+
     lib_body = [ln.replace("in0[", "x[") for ln in body(lib.source, "static void same_one(")]
     assert body(ex.source.read_text(), "void same(") == lib_body
 
@@ -150,6 +162,7 @@ def test_export_gc(tmp_path, dtype):
         yd = np.zeros((4, 7))
         yd[:, :3] = 0.3 * rng.normal(size=(4, 3))
         return _hover_sls(rng), yd
+
     _check(fn, ex_args, sample, tmp_path, dtype, "gc", description=desc, arg_names=names)
 
 
@@ -158,8 +171,14 @@ def test_export_iandi_with_its_estimate_as_state(tmp_path, dtype):
     fn, ex_args, names, desc = cli.build(_args("iandi", control_dt=0.002))
 
     def sample(rng):
-        return (rng.normal(size=3), rng.normal(size=3), rng.uniform(0, 10, size=1), rng.normal(size=2),
-                rng.normal(size=(2, 3)))
+        return (
+            rng.normal(size=3),
+            rng.normal(size=3),
+            rng.uniform(0, 10, size=1),
+            rng.normal(size=2),
+            rng.normal(size=(2, 3)),
+        )
+
     ex = _check(fn, ex_args, sample, tmp_path, dtype, "iandi", description=desc, arg_names=names)
     assert [a.name for a in ex.inputs] == ["p_E", "v_E", "lam", "A_hat", "ref"]
     assert "A_hat_next" in [a.name for a in ex.outputs]
@@ -173,6 +192,7 @@ def test_export_outer_loop_qsf(tmp_path, dtype):
         yd = np.zeros((3, 5))
         yd[:, :2] = 0.2 * rng.normal(size=(3, 2))
         return _hover_sls(rng, 10), yd
+
     _check(fn, ex_args, sample, tmp_path, dtype, "qsf_outer", description=desc, arg_names=names)
 
 
@@ -184,6 +204,7 @@ def test_export_full_qsf_with_its_integrators_as_state(tmp_path, dtype):
         yd = np.zeros((4, 7))
         yd[:, :2] = 0.1 * rng.normal(size=(4, 2))
         return _hover_sls(rng, 16, 0.02), yd, 0.05 * rng.normal(size=4)
+
     ex = _check(fn, ex_args, sample, tmp_path, dtype, "qsf_full", description=desc, arg_names=names)
     assert [a.name for a in ex.inputs] == ["x", "yd", "sigma"]
     assert [a.name for a in ex.outputs] == ["sigma_next", "singular", "u"]
@@ -202,9 +223,10 @@ def tiny_run(tmp_path_factory):
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_export_ppo_policy(tmp_path, tiny_run, dtype):
     fn, ex_args, names, desc = cli.build(_args("ppo", run=str(tiny_run), dtype=dtype))
-    _check(fn, ex_args, lambda rng: (rng.normal(size=12),), tmp_path, dtype, "policy", description=desc,
-           arg_names=names)
-    if dtype == "float32":                    # the float32 export is the policy jaxaero.rl.load_policy returns
+    _check(
+        fn, ex_args, lambda rng: (rng.normal(size=12),), tmp_path, dtype, "policy", description=desc, arg_names=names
+    )
+    if dtype == "float32":  # the float32 export is the policy jaxaero.rl.load_policy returns
         from jaxaero.rl import load_policy
 
         s = jnp.asarray(np.random.default_rng(3).normal(size=(8, 12)), jnp.float32)
@@ -230,8 +252,12 @@ def test_cli_writes_the_pair_and_an_example_main(tmp_path):
     assert _export_main(["export", "gc", "--out", str(out), "--name", "gc_law"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["example_main.c", "gc_law.c", "gc_law.h"]
     exe = tmp_path / "example"
-    r = subprocess.run([CC, *STRICT_CFLAGS, str(out / "example_main.c"), str(out / "gc_law.c"), "-lm", "-o", str(exe)],
-                       capture_output=True, text=True, check=False)
+    r = subprocess.run(
+        [CC, *STRICT_CFLAGS, str(out / "example_main.c"), str(out / "gc_law.c"), "-lm", "-o", str(exe)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     lines = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.splitlines()
     u = [float(ln.split("=")[1]) for ln in lines if ln.startswith("u[")]

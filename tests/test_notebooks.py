@@ -31,14 +31,16 @@ def test_notebook_runs(path, tmp_path):
     # the kernel is a new process: it finds this checkout's jaxaero even where it is not pip-installed
     os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(NB_DIR.parent), env_before.get("PYTHONPATH")]))
     try:
-        client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                         resources={"metadata": {"path": str(tmp_path)}})
+        client = nbclient.NotebookClient(
+            nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+        )
         client.execute()
     finally:
         os.environ.clear()
         os.environ.update(env_before)
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-              if o.get("output_type") == "error"]
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"
+    ]
     assert not errors, errors
 
 
@@ -54,7 +56,9 @@ def test_notebook_sources_round_trip():
         text = path.read_text()
         again = jupytext.writes(jupytext.reads(text, fmt="py:percent"), fmt="py:percent")
         # the header names the jupytext version that wrote it; any version's rewrite is the same file
-        assert _without_version(again) == _without_version(text), f"{path.name} is not in jupytext percent format as written by jupytext"
+        assert _without_version(again) == _without_version(text), (
+            f"{path.name} is not in jupytext percent format as written by jupytext"
+        )
 
 
 def test_there_are_notebooks():
@@ -92,8 +96,8 @@ def test_results_ensure_computes_once_and_checks_the_files(tmp_path, monkeypatch
 
     d = results.ensure("roa", compute)
     assert d == results.path("roa") and calls == [d] and results.exists("roa")
-    assert results.ensure("roa", compute) == d and len(calls) == 1       # found: not computed again
-    assert not results.exists("roa", quick=True)                        # the full result is not the quick one
+    assert results.ensure("roa", compute) == d and len(calls) == 1  # found: not computed again
+    assert not results.exists("roa", quick=True)  # the full result is not the quick one
 
     with pytest.raises(RuntimeError, match="missing"):
         results.ensure("ch6", lambda d: (d / "rewards.json").write_text("{}"))

@@ -37,7 +37,7 @@ def test_delay_shifts_the_input_sequence():
     a = sim.simulate(f_lin, ctrl, x0, 1.0, 1e-3, control_dt=0.01)
     b = sim.simulate(f_lin, ctrl, x0, 1.0, 1e-3, control_dt=0.01, delay_steps=2)
     np.testing.assert_allclose(b.u[:2], 0.0)
-    assert not np.allclose(a.x[-1], b.x[-1])   # the delay changes the closed loop
+    assert not np.allclose(a.x[-1], b.x[-1])  # the delay changes the closed loop
     # a pure open-loop (state-independent) controller is shifted exactly
     ol = lambda t, y: jnp.array([jnp.sin(t)])
     c = sim.simulate(f_lin, ol, x0, 1.0, 1e-3, control_dt=0.01)
@@ -46,12 +46,11 @@ def test_delay_shifts_the_input_sequence():
 
 
 def test_divergence_is_flagged_and_state_frozen_not_nan():
-    f = lambda t, x, u: x ** 2          # finite-time blow-up
+    f = lambda t, x, u: x**2  # finite-time blow-up
     traj = sim.simulate(f, lambda t, y: jnp.zeros(1), jnp.array([1.0]), 2.0, 1e-2)
     assert bool(traj.diverged)
     assert bool(jnp.all(jnp.isfinite(traj.x)))
     assert not bool(traj.valid[-1]) and bool(traj.valid[0])
-
 
 
 @pytest.mark.parametrize("backend", ["xla", "c"])
@@ -60,27 +59,27 @@ def test_blow_up_in_last_control_period_is_flagged(backend):
     after it: valid stays all True (every recorded x is genuine), valid_final and diverged say so, and
     x_final is the frozen last good state, exactly as the same blow-up in a rollout one period longer."""
     from jaxaero import codegen
+
     if backend == "c" and not codegen.compiler_available():
         pytest.skip("no C compiler on this machine")
     zero = sim.stateless(lambda t, y: jnp.zeros(1))
-    dt, cdt = 0.01, 0.05                  # 5 plant steps per period
+    dt, cdt = 0.01, 0.05  # 5 plant steps per period
     nan_from = lambda k0: sim.DiscretePlant(step=lambda t, x, u, dt: jnp.where(t >= (k0 - 0.5) * dt, jnp.nan, x + 1.0))
-    run = lambda n, k0: sim.simulate(nan_from(k0), zero, jnp.array([0.0]), n * cdt, dt, control_dt=cdt,
-                                     backend=backend)
-    last, longer, ok = run(3, 12), run(4, 12), run(3, 15)   # NaN at plant step 12 (in period 2 of 0..2)
+    run = lambda n, k0: sim.simulate(nan_from(k0), zero, jnp.array([0.0]), n * cdt, dt, control_dt=cdt, backend=backend)
+    last, longer, ok = run(3, 12), run(4, 12), run(3, 15)  # NaN at plant step 12 (in period 2 of 0..2)
     assert bool(last.diverged) and not bool(last.valid_final) and bool(jnp.all(last.valid))
-    assert bool(longer.diverged) and not bool(longer.valid[-1])     # the first bad sample: t = 3 cdt
+    assert bool(longer.diverged) and not bool(longer.valid[-1])  # the first bad sample: t = 3 cdt
     np.testing.assert_array_equal(last.x, longer.x[:3])
-    np.testing.assert_array_equal(last.x_final, longer.x_final)     # frozen at x(2 cdt), not NaN
+    np.testing.assert_array_equal(last.x_final, longer.x_final)  # frozen at x(2 cdt), not NaN
     np.testing.assert_array_equal(last.x_final, last.x[-1])
     assert not bool(ok.diverged) and bool(ok.valid_final) and float(ok.x_final[0]) == 15.0
     # bound exceeded in the only (first = last) period; and a blow-up in the first of several
-    f = lambda t, x, u: 900.0 * x                                   # Euler: x -> 10 x per step
+    f = lambda t, x, u: 900.0 * x  # Euler: x -> 10 x per step
     one = sim.simulate(f, zero, jnp.array([1.0]), dt, dt, integrator="euler", max_abs_state=5.0, backend=backend)
     assert bool(one.diverged) and bool(one.valid[0]) and float(one.x_final[0]) == 1.0
-    first = sim.simulate(f, zero, jnp.array([1.0]), 3 * dt, dt, integrator="euler", max_abs_state=5.0,
-                         backend=backend)
+    first = sim.simulate(f, zero, jnp.array([1.0]), 3 * dt, dt, integrator="euler", max_abs_state=5.0, backend=backend)
     assert bool(first.diverged) and np.array_equal(first.valid, [True, False, False]) and float(first.x_final[0]) == 1.0
+
 
 def test_noise_is_reproducible_and_seed_dependent():
     x0 = jnp.array([1.0, 0.0])
@@ -132,8 +131,9 @@ def test_vmap_jit_grad():
 def test_rk4_scan_equals_rk4():
     f = lambda t, x, u: jnp.array([x[1], -jnp.sin(x[0]) + 0.3 * t])
     x = jnp.array([0.4, -0.2])
-    np.testing.assert_allclose(sim.rk4_step_scan(f, 0.3, x, None, 0.01), sim.rk4_step(f, 0.3, x, None, 0.01),
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        sim.rk4_step_scan(f, 0.3, x, None, 0.01), sim.rk4_step(f, 0.3, x, None, 0.01), atol=1e-15
+    )
 
 
 def test_solve_ode_matches_closed_form():
@@ -149,7 +149,7 @@ def test_reference_derivatives_taylor_equals_jvp_and_closed_form():
     d_jvp = tr.derivatives_jvp(tr.figure8_sls, t, 6)
     np.testing.assert_allclose(d_jet, d_jvp, rtol=1e-12, atol=1e-12)
     w = np.pi / 8
-    exact = [3 * w ** k * np.sin(w * t + k * np.pi / 2) for k in range(7)]
+    exact = [3 * w**k * np.sin(w * t + k * np.pi / 2) for k in range(7)]
     np.testing.assert_allclose(d_jet[0], exact, rtol=1e-12)
     np.testing.assert_allclose(d_jet[3], [0.02 * t, 0.02, 0, 0, 0, 0, 0], atol=1e-15)
     np.testing.assert_allclose(tr.derivatives(tr.setpoint([1.0, 2.0]), 0.5, 3), [[1, 0, 0, 0], [2, 0, 0, 0]])
@@ -167,7 +167,7 @@ def test_smooth_step_is_monotone_and_flat_at_ends():
 # ----------------------------------------------------------------------------------------------
 # batches: one divergence flag per rollout; bad initial states; argument checks
 
-f_blow = lambda t, x, u: x ** 2 + 0.0 * u[0]       # finite-time blow-up from x0 > 0, decay from x0 < 0
+f_blow = lambda t, x, u: x**2 + 0.0 * u[0]  # finite-time blow-up from x0 > 0, decay from x0 < 0
 zero_u = lambda t, y: jnp.zeros(1)
 
 
@@ -198,31 +198,35 @@ def test_non_finite_or_out_of_bounds_initial_state_is_frozen_and_flagged(bad):
     np.testing.assert_array_equal(np.asarray(traj.x_final), np.asarray(x0))
     # in a batch it flags only its own rollout
     batch = jax.vmap(lambda x: sim.simulate(f_lin, ctrl, x, 0.5, 1e-2, control_dt=0.05))(
-        jnp.stack([x0, jnp.array([1.0, 0.0])]))
+        jnp.stack([x0, jnp.array([1.0, 0.0])])
+    )
     assert np.asarray(batch.diverged).tolist() == [True, False]
     assert bool(jnp.all(batch.valid[1])) and bool(jnp.all(jnp.isfinite(batch.x[1])))
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(dt=0.0), r"dt = 0.0 is invalid: dt must be a finite number > 0"),
-    (dict(dt=-1e-3), r"dt = -0.001 is invalid"),
-    (dict(dt=float("nan")), r"dt = nan is invalid"),
-    (dict(t_final=float("nan")), r"t_final = nan is invalid"),
-    (dict(t_final=float("inf")), r"t_final = inf is invalid"),
-    (dict(t_final=-1.0), r"t_final = -1.0 is invalid"),
-    (dict(t_final=1.003), r"t_final = 1.003 is invalid: must be an integer multiple of control_dt"),
-    (dict(control_dt=0.0), r"control_dt = 0.0 is invalid"),
-    (dict(control_dt=0.015), r"control_dt = 0.015 is invalid: must be a positive integer multiple of dt"),
-    (dict(x0=jnp.zeros(3)), r"x0 has shape \(3,\)"),
-    (dict(x0=jnp.zeros((2, 2))), r"x0 has shape \(2, 2\); expected \(n,\)"),
-    (dict(x0=jnp.array([1, 0])), r"x0 has dtype int"),
-    (dict(max_abs_state=float("nan")), r"max_abs_state = nan is invalid: max_abs_state must be > 0"),
-    (dict(max_abs_state=0.0), r"max_abs_state = 0.0 is invalid"),
-    (dict(noise_std=-0.1, key=jax.random.PRNGKey(0)), r"noise_std = -0.1 is invalid: noise_std must be >= 0"),
-    (dict(noise_std=jnp.array([0.1, jnp.nan]), key=jax.random.PRNGKey(0)), r"noise_std = .* is invalid"),
-    (dict(integrator="rk5"), r"integrator = 'rk5' is invalid: must be one of \['euler', 'rk4', 'rk4_scan'\]"),
-    (dict(delay_steps=-1), r"delay_steps = -1 is invalid"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(dt=0.0), r"dt = 0.0 is invalid: dt must be a finite number > 0"),
+        (dict(dt=-1e-3), r"dt = -0.001 is invalid"),
+        (dict(dt=float("nan")), r"dt = nan is invalid"),
+        (dict(t_final=float("nan")), r"t_final = nan is invalid"),
+        (dict(t_final=float("inf")), r"t_final = inf is invalid"),
+        (dict(t_final=-1.0), r"t_final = -1.0 is invalid"),
+        (dict(t_final=1.003), r"t_final = 1.003 is invalid: must be an integer multiple of control_dt"),
+        (dict(control_dt=0.0), r"control_dt = 0.0 is invalid"),
+        (dict(control_dt=0.015), r"control_dt = 0.015 is invalid: must be a positive integer multiple of dt"),
+        (dict(x0=jnp.zeros(3)), r"x0 has shape \(3,\)"),
+        (dict(x0=jnp.zeros((2, 2))), r"x0 has shape \(2, 2\); expected \(n,\)"),
+        (dict(x0=jnp.array([1, 0])), r"x0 has dtype int"),
+        (dict(max_abs_state=float("nan")), r"max_abs_state = nan is invalid: max_abs_state must be > 0"),
+        (dict(max_abs_state=0.0), r"max_abs_state = 0.0 is invalid"),
+        (dict(noise_std=-0.1, key=jax.random.PRNGKey(0)), r"noise_std = -0.1 is invalid: noise_std must be >= 0"),
+        (dict(noise_std=jnp.array([0.1, jnp.nan]), key=jax.random.PRNGKey(0)), r"noise_std = .* is invalid"),
+        (dict(integrator="rk5"), r"integrator = 'rk5' is invalid: must be one of \['euler', 'rk4', 'rk4_scan'\]"),
+        (dict(delay_steps=-1), r"delay_steps = -1 is invalid"),
+    ],
+)
 def test_invalid_arguments_name_the_argument_and_the_range(kwargs, match):
     args = dict(x0=jnp.array([1.0, 0.0]), t_final=1.0, dt=1e-2)
     args.update(kwargs)
@@ -241,8 +245,7 @@ def test_traced_bounds_and_noise_levels_skip_the_check_and_still_work():
     """Under vmap the bound and the noise level are traced (unknown at trace time): no check, and each
     rollout uses its own value (a bound below |x0| flags that rollout at once)."""
     x0 = jnp.array([1.0, 0.0])
-    run = lambda b, s: sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2, max_abs_state=b, noise_std=s,
-                                    key=jax.random.PRNGKey(1))
+    run = lambda b, s: sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2, max_abs_state=b, noise_std=s, key=jax.random.PRNGKey(1))
     tr_ = jax.vmap(run)(jnp.array([10.0, 0.5]), jnp.array([0.0, 0.0]))
     assert np.asarray(tr_.diverged).tolist() == [False, True]
     ref = sim.simulate(f_lin, ctrl, x0, 0.5, 1e-2)

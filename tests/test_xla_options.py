@@ -22,12 +22,12 @@ def _rollout(x0):
 def test_agrees_with_jax_jit_to_rounding_and_is_deterministic(default_codegen_jit):
     f = jax.vmap(_rollout)
     x0 = jax.random.normal(jax.random.PRNGKey(0), (64, 2))
-    ref = default_codegen_jit(f)(x0)   # what a user's jax.jit compiles (the suite's XLA_FLAGS overridden)
+    ref = default_codegen_jit(f)(x0)  # what a user's jax.jit compiles (the suite's XLA_FLAGS overridden)
     got = _xla.jit(f)(x0)
     again = _xla.jit(f)(x0)
     for a, b, c in zip(jax.tree.leaves(ref), jax.tree.leaves(got), jax.tree.leaves(again)):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12)
-        assert np.array_equal(np.asarray(b), np.asarray(c))   # same options, same bits
+        assert np.array_equal(np.asarray(b), np.asarray(c))  # same options, same bits
 
 
 @pytest.mark.skipif(jax.default_backend() != "cpu", reason="the options are applied on the CPU backend only")
@@ -45,12 +45,12 @@ def test_options_reach_the_compiler_and_an_unknown_option_falls_back(monkeypatch
     np.testing.assert_allclose(np.asarray(out[0]), np.asarray(jax.jit(f)(x0)[0]), rtol=1e-12)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        g(x0)                                                  # no second warning
+        g(x0)  # no second warning
 
 
 def test_errors_of_the_function_itself_are_not_swallowed():
     def bad(x):
-        return x @ jnp.ones((3, 3))                            # shape error at trace time
+        return x @ jnp.ones((3, 3))  # shape error at trace time
 
     with pytest.raises(TypeError):
         _xla.jit(bad)(jnp.ones((2, 2)))
@@ -60,7 +60,7 @@ def test_env_var_turns_it_off(monkeypatch):
     monkeypatch.setenv("JAXAERO_XLA_DEFAULTS", "1")
     f = jax.vmap(_rollout)
     g = _xla.jit(f)
-    assert not hasattr(g, "compiler_options")                  # plain jax.jit
+    assert not hasattr(g, "compiler_options")  # plain jax.jit
     monkeypatch.delenv("JAXAERO_XLA_DEFAULTS")
     if jax.default_backend() == "cpu":
         assert _xla.jit(f).compiler_options == _xla.CPU_COMPILER_OPTIONS

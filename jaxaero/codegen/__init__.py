@@ -32,5 +32,15 @@ from jaxaero.codegen._graph import live_nodes
 from jaxaero.codegen._runtime import GPU_MODES, PALLAS_MAX_OPS, CFunction, c_function
 from jaxaero.codegen.export import ExportedC, export_c
 
-__all__ = ["c_function", "CFunction", "export_c", "ExportedC", "CodegenError", "TracedClosureError",
-           "compiler_available", "live_nodes", "PALLAS_MAX_OPS", "GPU_MODES"]
+__all__ = [
+    "c_function",
+    "CFunction",
+    "export_c",
+    "ExportedC",
+    "CodegenError",
+    "TracedClosureError",
+    "compiler_available",
+    "live_nodes",
+    "PALLAS_MAX_OPS",
+    "GPU_MODES",
+]

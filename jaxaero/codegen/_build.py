@@ -29,7 +29,7 @@ from jaxaero.codegen._errors import CodegenError
 __all__ = ["find_compiler", "compiler_available", "cache_dir", "cached_library", "build_c", "ffi_include"]
 
 _BASE_FLAGS = ["-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-march=native"]
-_LOCK = threading.Lock()          # one build of an entry at a time within a process
+_LOCK = threading.Lock()  # one build of an entry at a time within a process
 
 _C_COMPILERS = ("cc", "gcc", "clang")
 _CXX_COMPILERS = ("c++", "g++", "clang++")
@@ -40,7 +40,7 @@ def find_compiler(cc: str | None = None, cxx: bool = False) -> str | None:
     ``cc``, ``gcc``, ``clang`` (``c++``, ``g++``, ``clang++`` with ``cxx``) found on the PATH."""
     if cc is not None:
         return shutil.which(cc)
-    for name in (_CXX_COMPILERS if cxx else _C_COMPILERS):
+    for name in _CXX_COMPILERS if cxx else _C_COMPILERS:
         path = shutil.which(name)
         if path:
             return path
@@ -109,7 +109,7 @@ def _valid_entry(so: str) -> dict | None:
         return None
     try:
         m = jio.read_json(meta, "codegen cache record")
-        ok = (isinstance(m, dict) and m.get("size") == os.path.getsize(so) and m.get("sha256") == _sha256(so))
+        ok = isinstance(m, dict) and m.get("size") == os.path.getsize(so) and m.get("sha256") == _sha256(so)
     except (jio.DamagedFileError, OSError):
         return None
     return m if ok else None
@@ -130,7 +130,7 @@ def cached_library(stem: str, build: Callable[[str, str], dict], force: bool = F
             out = os.path.join(tmp, "lib.so")
             m = dict(build(tmp, out))
             m.update(size=os.path.getsize(out), sha256=_sha256(out))
-            os.replace(out, so)                       # atomic: never a half-written library
+            os.replace(out, so)  # atomic: never a half-written library
             jio.write_json(so + ".json", m)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -143,7 +143,7 @@ def _variants(opt: str, openmp: bool, ffi: bool, cc: str | None, cxx: str | None
     inc = ffi_include() if ffi else None
     cxx_path, cc_path = find_compiler(cxx, cxx=True), find_compiler(cc)
     base = [opt] + _BASE_FLAGS
-    for omp in ([True, False] if openmp else [False]):
+    for omp in [True, False] if openmp else [False]:
         extra = ["-fopenmp"] if omp else []
         if cxx_path and inc:
             out.append((cxx_path, base + extra + ["-std=c++17", "-x", "c++", "-DJX_FFI", f"-I{inc}"], True, omp))
@@ -152,8 +152,15 @@ def _variants(opt: str, openmp: bool, ffi: bool, cc: str | None, cxx: str | None
     return out
 
 
-def build_c(src: str, opt: str = "-O2", openmp: bool = True, ffi: bool = True, cc: str | None = None,
-            cxx: str | None = None, force: bool = False) -> tuple[str, bool, bool, float]:
+def build_c(
+    src: str,
+    opt: str = "-O2",
+    openmp: bool = True,
+    ffi: bool = True,
+    cc: str | None = None,
+    cxx: str | None = None,
+    force: bool = False,
+) -> tuple[str, bool, bool, float]:
     """``(path, ffi, openmp, cc seconds)`` of the shared library for the library source ``src``: the
     first of the build variants (C++ with the XLA FFI handler and OpenMP, ... , plain C) that compiles.
     ``cc``/``cxx`` name the C / C++ compiler (default: found on the PATH). Cached (module docstring);
@@ -171,8 +178,13 @@ def build_c(src: str, opt: str = "-O2", openmp: bool = True, ffi: bool = True, c
             t0 = time.perf_counter()
             r = subprocess.run([comp, *flags, c_path, "-o", out, "-lm"], capture_output=True, text=True, check=False)
             if r.returncode == 0:
-                return {"ffi": use_ffi, "openmp": omp, "compiler": comp, "flags": flags,
-                        "cc_s": time.perf_counter() - t0}
+                return {
+                    "ffi": use_ffi,
+                    "openmp": omp,
+                    "compiler": comp,
+                    "flags": flags,
+                    "cc_s": time.perf_counter() - t0,
+                }
             errs.append(f"{comp} {' '.join(flags)}:\n{r.stderr[-1500:]}")
         raise CodegenError("C compilation failed:\n" + "\n".join(errs))
 

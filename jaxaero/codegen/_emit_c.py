@@ -27,8 +27,17 @@ from jaxaero.jaxpr import ELEMENTWISE
 __all__ = ["CTYPE", "PTYPE", "function_text", "library_source"]
 
 #: C type of a node of each dtype
-CTYPE = {"float64": "double", "float32": "float", "bool": "int", "int32": "int32_t", "int64": "int64_t",
-         "uint32": "uint32_t", "uint8": "uint8_t", "int8": "int8_t", "int16": "int16_t"}
+CTYPE = {
+    "float64": "double",
+    "float32": "float",
+    "bool": "int",
+    "int32": "int32_t",
+    "int64": "int64_t",
+    "uint32": "uint32_t",
+    "uint8": "uint8_t",
+    "int8": "int8_t",
+    "int16": "int16_t",
+}
 #: pointer element types of the library's arguments (NumPy's bool is one byte)
 PTYPE = dict(CTYPE, bool="JX_BOOL")
 
@@ -62,7 +71,7 @@ def _special(op: str, a: list, dt: str, ct: str, fn) -> str:
     """C for the operations the table leaves to the emitter (``c_infix`` and ``c_fn`` both unset)."""
     if op == "neg":
         return f"-{a[0]}"
-    if op in ("max", "min"):               # NaN-propagating, like XLA
+    if op in ("max", "min"):  # NaN-propagating, like XLA
         return f"(({a[0]} {'>' if op == 'max' else '<'} {a[1]} || {a[0]} != {a[0]}) ? {a[0]} : {a[1]})"
     if op in ("and", "or"):
         c = ("&&" if op == "and" else "||") if dt == "bool" else ("&" if op == "and" else "|")
@@ -113,9 +122,19 @@ def _expr(g: Graph, op: str, args: tuple, dt: str, in_names: list) -> str:
     return _special(op, a, dt, ct, fn)
 
 
-def function_text(name: str, g: Graph, outs, in_specs, out_specs, *, static: bool, restrict: str = "restrict",
-                  ptype: dict | None = None, in_names: list | None = None,
-                  out_names: list | None = None) -> tuple[str, int]:
+def function_text(
+    name: str,
+    g: Graph,
+    outs,
+    in_specs,
+    out_specs,
+    *,
+    static: bool,
+    restrict: str = "restrict",
+    ptype: dict | None = None,
+    in_names: list | None = None,
+    out_names: list | None = None,
+) -> tuple[str, int]:
     """``(text, n_ops)``: C function ``name(in0, ..., out0, ...)`` evaluating the graph once.
 
     ``in_specs``/``out_specs`` are ``(shape, dtype)`` per leaf (flattened row-major); ``ptype`` maps a
@@ -128,7 +147,7 @@ def function_text(name: str, g: Graph, outs, in_specs, out_specs, *, static: boo
     out_names = out_names or [f"out{k}" for k in range(len(out_specs))]
     live = live_nodes(g, outs)
     read = {g.ops[i][1][0] for i in range(len(g.ops)) if live[i] and g.ops[i][0] == "in"}
-    lines = [f"  (void){nm};" for k, nm in enumerate(in_names) if k not in read]   # unused: no warning
+    lines = [f"  (void){nm};" for k, nm in enumerate(in_names) if k not in read]  # unused: no warning
     n_ops = 0
     for i, (op, args, dt) in enumerate(g.ops):
         if live[i]:
@@ -137,8 +156,9 @@ def function_text(name: str, g: Graph, outs, in_specs, out_specs, *, static: boo
     for nm, arr, (_, dt) in zip(out_names, outs, out_specs):
         for j, a in enumerate(np.asarray(arr, dtype=object).reshape(-1)):
             lines.append(f"  {nm}[{j}] = {_ref(a, dt)};")
-    decl = ([f"const {ptype[dt]} *{restrict} {nm}" for nm, (_, dt) in zip(in_names, in_specs)]
-            + [f"{ptype[dt]} *{restrict} {nm}" for nm, (_, dt) in zip(out_names, out_specs)])
+    decl = [f"const {ptype[dt]} *{restrict} {nm}" for nm, (_, dt) in zip(in_names, in_specs)] + [
+        f"{ptype[dt]} *{restrict} {nm}" for nm, (_, dt) in zip(out_names, out_specs)
+    ]
     head = f"{'static ' if static else ''}void {name}({', '.join(decl) or 'void'}) {{"
     return "\n".join([head, *lines, "}"]), n_ops
 
@@ -147,53 +167,81 @@ def library_source(name: str, g: Graph, outs, in_specs, out_specs) -> tuple[str,
     """``(source, n_ops)`` of the in-process library: ``<name>_one`` (:func:`function_text`), the batch
     entry point ``<name>(n, nthreads, in..., out...)``, ``<name>_has_openmp`` and, compiled as C++ with
     ``JX_FFI``, the XLA FFI handler ``<name>_ffi`` (``<name>_set_threads`` sets its thread count)."""
-    one, n_ops = function_text(f"{name}_one", g, outs, in_specs, out_specs, static=True, restrict="JX_RESTRICT",
-                               ptype=PTYPE)
+    one, n_ops = function_text(
+        f"{name}_one", g, outs, in_specs, out_specs, static=True, restrict="JX_RESTRICT", ptype=PTYPE
+    )
     in_sz = [int(np.prod(s)) for s, _ in in_specs]
     out_sz = [int(np.prod(s)) for s, _ in out_specs]
     nz = next((k for k, sz in enumerate(out_sz) if sz > 0), None)
     if nz is None:
         raise CodegenError("the function has no non-empty output")
-    batch = ", ".join([f"const {PTYPE[dt]} *in{k}" for k, (_, dt) in enumerate(in_specs)]
-                      + [f"{PTYPE[dt]} *out{k}" for k, (_, dt) in enumerate(out_specs)])
-    call = ", ".join([f"in{k} + b * {in_sz[k]}" for k in range(len(in_specs))] +
-                     [f"out{k} + b * {out_sz[k]}" for k in range(len(out_specs))])
-    ffi_args = ", ".join([f"jxffi::AnyBuffer in{k}" for k in range(len(in_specs))] +
-                         [f"jxffi::Result<jxffi::AnyBuffer> out{k}" for k in range(len(out_specs))])
-    ffi_call = ", ".join([f"(const {PTYPE[dt]} *)in{k}.untyped_data()" for k, (_, dt) in enumerate(in_specs)] +
-                         [f"({PTYPE[dt]} *)out{k}->untyped_data()" for k, (_, dt) in enumerate(out_specs)])
+    batch = ", ".join(
+        [f"const {PTYPE[dt]} *in{k}" for k, (_, dt) in enumerate(in_specs)]
+        + [f"{PTYPE[dt]} *out{k}" for k, (_, dt) in enumerate(out_specs)]
+    )
+    call = ", ".join(
+        [f"in{k} + b * {in_sz[k]}" for k in range(len(in_specs))]
+        + [f"out{k} + b * {out_sz[k]}" for k in range(len(out_specs))]
+    )
+    ffi_args = ", ".join(
+        [f"jxffi::AnyBuffer in{k}" for k in range(len(in_specs))]
+        + [f"jxffi::Result<jxffi::AnyBuffer> out{k}" for k in range(len(out_specs))]
+    )
+    ffi_call = ", ".join(
+        [f"(const {PTYPE[dt]} *)in{k}.untyped_data()" for k, (_, dt) in enumerate(in_specs)]
+        + [f"({PTYPE[dt]} *)out{k}->untyped_data()" for k, (_, dt) in enumerate(out_specs)]
+    )
     ffi_bind = "".join(".Arg<jxffi::AnyBuffer>()" for _ in in_specs) + "".join(
-        ".Ret<jxffi::AnyBuffer>()" for _ in out_specs)
-    src = "\n".join([
-        "/* generated by jaxaero.codegen from a traced JAX function; do not edit */",
-        "#include <math.h>", "#include <stdint.h>",
-        "#ifdef __cplusplus",
-        "#define JX_RESTRICT __restrict__", "#define JX_BOOL bool", '#define JX_EXTERN extern "C"',
-        "#else",
-        "#define JX_RESTRICT restrict", "#define JX_BOOL _Bool", "#define JX_EXTERN",
-        "#endif", "",
-        one, "",
-        f"JX_EXTERN void {name}(int64_t n, int nthreads, {batch}) {{",
-        "#ifdef _OPENMP",
-        "  #pragma omp parallel for schedule(static) num_threads(nthreads) if(n >= 2 * nthreads && nthreads > 1)",
-        "#endif",
-        "  for (int64_t b = 0; b < n; ++b)",
-        f"    {name}_one({call});",
-        "  (void)nthreads;",
-        "}", "",
-        f"JX_EXTERN int {name}_has_openmp(void) {{",
-        "#ifdef _OPENMP", "  return 1;", "#else", "  return 0;", "#endif", "}", "",
-        "#ifdef JX_FFI",
-        "/* XLA FFI handler: the batched call as an XLA:CPU custom call (no Python in the loop) */",
-        '#include "xla/ffi/api/ffi.h"',
-        "namespace jxffi = xla::ffi;",
-        "static int jx_threads = 1;",
-        f"JX_EXTERN void {name}_set_threads(int t) {{ jx_threads = t; }}",
-        f"static jxffi::Error {name}_ffi_impl({ffi_args}) {{",
-        f"  const int64_t n = (int64_t)(out{nz}->element_count() / {out_sz[nz]});",
-        f"  {name}(n, jx_threads, {ffi_call});",
-        "  return jxffi::Error::Success();",
-        "}",
-        f"XLA_FFI_DEFINE_HANDLER_SYMBOL({name}_ffi, {name}_ffi_impl, jxffi::Ffi::Bind(){ffi_bind});",
-        "#endif", ""])
+        ".Ret<jxffi::AnyBuffer>()" for _ in out_specs
+    )
+    src = "\n".join(
+        [
+            "/* generated by jaxaero.codegen from a traced JAX function; do not edit */",
+            "#include <math.h>",
+            "#include <stdint.h>",
+            "#ifdef __cplusplus",
+            "#define JX_RESTRICT __restrict__",
+            "#define JX_BOOL bool",
+            '#define JX_EXTERN extern "C"',
+            "#else",
+            "#define JX_RESTRICT restrict",
+            "#define JX_BOOL _Bool",
+            "#define JX_EXTERN",
+            "#endif",
+            "",
+            one,
+            "",
+            f"JX_EXTERN void {name}(int64_t n, int nthreads, {batch}) {{",
+            "#ifdef _OPENMP",
+            "  #pragma omp parallel for schedule(static) num_threads(nthreads) if(n >= 2 * nthreads && nthreads > 1)",
+            "#endif",
+            "  for (int64_t b = 0; b < n; ++b)",
+            f"    {name}_one({call});",
+            "  (void)nthreads;",
+            "}",
+            "",
+            f"JX_EXTERN int {name}_has_openmp(void) {{",
+            "#ifdef _OPENMP",
+            "  return 1;",
+            "#else",
+            "  return 0;",
+            "#endif",
+            "}",
+            "",
+            "#ifdef JX_FFI",
+            "/* XLA FFI handler: the batched call as an XLA:CPU custom call (no Python in the loop) */",
+            '#include "xla/ffi/api/ffi.h"',
+            "namespace jxffi = xla::ffi;",
+            "static int jx_threads = 1;",
+            f"JX_EXTERN void {name}_set_threads(int t) {{ jx_threads = t; }}",
+            f"static jxffi::Error {name}_ffi_impl({ffi_args}) {{",
+            f"  const int64_t n = (int64_t)(out{nz}->element_count() / {out_sz[nz]});",
+            f"  {name}(n, jx_threads, {ffi_call});",
+            "  return jxffi::Error::Success();",
+            "}",
+            f"XLA_FFI_DEFINE_HANDLER_SYMBOL({name}_ffi, {name}_ffi_impl, jxffi::Ffi::Bind(){ffi_bind});",
+            "#endif",
+            "",
+        ]
+    )
     return src, n_ops

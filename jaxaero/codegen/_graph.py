@@ -40,7 +40,7 @@ class Graph:
     """Hash-consed scalar DAG. Constants are NumPy scalars of their dtype; nodes are :class:`Sym`."""
 
     def __init__(self):
-        self.ops: list = []          # (op, args tuple, dtype str)
+        self.ops: list = []  # (op, args tuple, dtype str)
         self.memo: dict = {}
 
     # -- node construction ---------------------------------------------------------------------

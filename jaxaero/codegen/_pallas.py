@@ -42,6 +42,7 @@ __all__ = ["row_evaluator", "batched_kernel", "vmappable", "pick_block", "MIN_PR
 
 def _apply(op: str, vals: list, dt, shape):
     """One DAG node on vectors: ``vals`` are arrays of ``shape`` or NumPy scalars (constants)."""
+
     def arr(v):  # constants become full vectors: Triton ops want equal shapes and dtypes
         return jnp.full(shape, v, dtype=v.dtype) if isinstance(v, (np.ndarray, np.generic)) else v
 
@@ -51,7 +52,7 @@ def _apply(op: str, vals: list, dt, shape):
     if op == "select":
         p, c0, c1 = (arr(v) for v in vals)
         return lax.select(p, c1, c0)
-    if op == "logistic":                     # written out: Triton lowers exp and division, not logistic
+    if op == "logistic":  # written out: Triton lowers exp and division, not logistic
         a = arr(vals[0])
         one = jnp.ones(shape, a.dtype)
         return one / (one + lax.exp(-a))
@@ -83,9 +84,14 @@ def row_evaluator(g, outs, out_specs) -> Callable:
                 v[i] = _apply(op, [get(a) for a in args], np.dtype(dt), shape)
         res = []
         for o, (_, dt) in zip(flat_outs, out_specs):
-            res.append([jnp.full(shape, np.asarray(get(a)), dtype=dt) if not is_sym(a)
-                        else (get(a) if get(a).dtype == np.dtype(dt) else lax.convert_element_type(get(a), dt))
-                        for a in o])
+            res.append(
+                [
+                    jnp.full(shape, np.asarray(get(a)), dtype=dt)
+                    if not is_sym(a)
+                    else (get(a) if get(a).dtype == np.dtype(dt) else lax.convert_element_type(get(a), dt))
+                    for a in o
+                ]
+            )
         return res
 
     return evaluate
@@ -137,8 +143,9 @@ def pick_block(n: int, block: int = 128) -> int:
     return min(blk, max(16, _next_pow2(n)))
 
 
-def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: int = 128,
-                   interpret: bool = False) -> Callable:
+def batched_kernel(
+    g, outs, in_specs, out_specs, mode: str = "pallas", block: int = 128, interpret: bool = False
+) -> Callable:
     """``f(*flat)`` for inputs with one common leading batch axis ``N`` (shapes ``(N, *s_k)``): the DAG
     evaluated per lane, returning ``(N, *s_o)`` outputs. ``mode`` "pallas" or "xla" (module docstring);
     ``block``: the largest number of lanes per program (:func:`pick_block`)."""
@@ -162,8 +169,10 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
                 r = a.reshape(n, sz).T
                 rows.append([r[j] for j in range(sz)])
             res = evaluate(rows, (n,))
-            return tuple(jnp.stack(rs, axis=0).T.reshape((n,) + tuple(s)) if rs else jnp.zeros((n,) + tuple(s), dt)
-                         for rs, (s, dt) in zip(res, out_specs))
+            return tuple(
+                jnp.stack(rs, axis=0).T.reshape((n,) + tuple(s)) if rs else jnp.zeros((n,) + tuple(s), dt)
+                for rs, (s, dt) in zip(res, out_specs)
+            )
         from jax.experimental import pallas as pl  # noqa: PLC0415
 
         blk = pick_block(n, block)
@@ -192,7 +201,10 @@ def batched_kernel(g, outs, in_specs, out_specs, mode: str = "pallas", block: in
             grid=(npad // blk,),
             in_specs=[pl.BlockSpec((in_sz[k], blk), lambda i: (0, i)) for k in keep],
             out_specs=[pl.BlockSpec((out_sz[k], blk), lambda i: (0, i)) for k in okeep],
-            interpret=interpret, name="jaxaero_dag", **_triton_params(blk, interpret))
+            interpret=interpret,
+            name="jaxaero_dag",
+            **_triton_params(blk, interpret),
+        )
         res = call(*ins)
         out, it = [], iter(res)
         for k, (s, dt) in enumerate(out_specs):

@@ -37,7 +37,7 @@ GPU_MODES = ("auto", "pallas", "cuda", "callback", "interpret")
 #: dtypes a library's arguments may have
 _ARG_DTYPES = ("float64", "float32", "bool", "int32", "int64")
 
-_REGISTERED: dict = {}          # FFI target name -> loaded library (kept alive)
+_REGISTERED: dict = {}  # FFI target name -> loaded library (kept alive)
 _GPU_PRESENT: bool | None = None
 
 
@@ -69,23 +69,35 @@ class CFunction:
     C compilation, s; C compilation alone is ``cc_s``, 0 when the library came from the cache).
     """
 
-    def __init__(self, traced: Traced, source: str, n_ops: int, path: str, ffi: bool, openmp: bool, name: str,
-                 threads: int, gpu: str = "pallas", gpu_block: int = 128, gpu_fallback: bool = False):
-        self._flat_fun = traced.flat_fun       # flat inputs (explicit, then lifted) -> flat outputs, in JAX
-        self._lifted = tuple(traced.lifted)    # closed-over traced values passed as trailing inputs
+    def __init__(
+        self,
+        traced: Traced,
+        source: str,
+        n_ops: int,
+        path: str,
+        ffi: bool,
+        openmp: bool,
+        name: str,
+        threads: int,
+        gpu: str = "pallas",
+        gpu_block: int = 128,
+        gpu_fallback: bool = False,
+    ):
+        self._flat_fun = traced.flat_fun  # flat inputs (explicit, then lifted) -> flat outputs, in JAX
+        self._lifted = tuple(traced.lifted)  # closed-over traced values passed as trailing inputs
         self._in_tree, self._in_specs = traced.in_tree, traced.in_specs
         self._out_tree, self._out_specs = traced.out_tree, traced.out_specs
-        self.source, self.n_ops, self.path, self.ffi, self.openmp, self.name = (source, n_ops, path, ffi,
-                                                                                 openmp, name)
+        self.source, self.n_ops, self.path, self.ffi, self.openmp, self.name = (source, n_ops, path, ffi, openmp, name)
         self.threads = int(threads)
-        self._graph = (traced.graph, traced.outs)   # the GPU kernel's program
+        self._graph = (traced.graph, traced.outs)  # the GPU kernel's program
         self.gpu, self.gpu_block = gpu, int(gpu_block)
         self._gpu_fn = None
         self._lib = ctypes.CDLL(path)
         self._c = getattr(self._lib, name)
         self._c.restype = None
-        self._c.argtypes = [ctypes.c_int64, ctypes.c_int] + [ctypes.c_void_p] * (len(self._in_specs) +
-                                                                                len(self._out_specs))
+        self._c.argtypes = [ctypes.c_int64, ctypes.c_int] + [ctypes.c_void_p] * (
+            len(self._in_specs) + len(self._out_specs)
+        )
         self.compile_s = float("nan")
         self.cc_s = float("nan")
         self._target = self._register_ffi() if ffi else None
@@ -95,11 +107,14 @@ class CFunction:
             try:
                 self.build_cuda()
             except CodegenError as e:
-                if not gpu_fallback:       # asked for by name: fail loudly
+                if not gpu_fallback:  # asked for by name: fail loudly
                     raise
                 # chosen by gpu="auto": run the host C code instead, and say why
-                warnings.warn(f"{name}: the CUDA kernel could not be built, so jitted GPU calls run the C code "
-                              f"on the host (gpu='callback'): {str(e).splitlines()[0][:300]}", stacklevel=3)
+                warnings.warn(
+                    f"{name}: the CUDA kernel could not be built, so jitted GPU calls run the C code "
+                    f"on the host (gpu='callback'): {str(e).splitlines()[0][:300]}",
+                    stacklevel=3,
+                )
                 self.gpu = "callback"
         self._jax = self._make_jax()
 
@@ -107,8 +122,9 @@ class CFunction:
         getattr(self._lib, f"{self.name}_set_threads")(ctypes.c_int(self.threads))
         target = "jaxaero_" + os.path.basename(self.path)[3:-3]
         if target not in _REGISTERED:
-            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(self._lib, f"{self.name}_ffi")),
-                                        platform="cpu")
+            jax.ffi.register_ffi_target(
+                target, jax.ffi.pycapsule(getattr(self._lib, f"{self.name}_ffi")), platform="cpu"
+            )
             _REGISTERED[target] = self._lib
         return target
 
@@ -129,8 +145,9 @@ class CFunction:
         target = "jaxaero_cu_" + os.path.basename(path)[5:-3]
         if target not in _REGISTERED:
             lib = ctypes.CDLL(path)
-            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, f"{self.name}_cuda_ffi")),
-                                        platform="CUDA")
+            jax.ffi.register_ffi_target(
+                target, jax.ffi.pycapsule(getattr(lib, f"{self.name}_cuda_ffi")), platform="CUDA"
+            )
             _REGISTERED[target] = lib
         self.cuda_path, self._cuda_target = path, target
         return path
@@ -141,8 +158,9 @@ class CFunction:
         for a, (s, _) in zip(flat, self._in_specs):
             nb = a.ndim - len(s)
             if nb < 0 or tuple(a.shape[nb:]) != tuple(s):
-                raise ValueError(f"{self.name}: argument of shape {a.shape} does not end with the traced "
-                                 f"shape {tuple(s)}")
+                raise ValueError(
+                    f"{self.name}: argument of shape {a.shape} does not end with the traced shape {tuple(s)}"
+                )
             b = a.shape[:nb]
             bs = b if bs is None else np.broadcast_shapes(bs, b)
         return () if bs is None else tuple(bs)
@@ -152,8 +170,10 @@ class CFunction:
         flat = [np.asarray(a) for a in flat]
         bs = self._batch_shape(flat)
         n = int(np.prod(bs)) if bs else 1
-        ins = [np.ascontiguousarray(np.broadcast_to(a.astype(dt, copy=False), bs + tuple(s)))
-               for a, (s, dt) in zip(flat, self._in_specs)]
+        ins = [
+            np.ascontiguousarray(np.broadcast_to(a.astype(dt, copy=False), bs + tuple(s)))
+            for a, (s, dt) in zip(flat, self._in_specs)
+        ]
         outs = [np.empty(bs + tuple(s), dtype=dt) for s, dt in self._out_specs]
         self._c(n, self.threads, *([a.ctypes.data for a in ins] + [o.ctypes.data for o in outs]))
         return outs
@@ -169,14 +189,14 @@ class CFunction:
         branches = {}
         if self._target is not None:
             target = self._target
-            branches["cpu"] = lambda *flat: tuple(
-                jax.ffi.ffi_call(target, out_sds, vmap_method="broadcast_all")(*flat))
-        if self._cuda_target is not None:         # nvcc-built kernel, XLA FFI on the GPU's stream
+            branches["cpu"] = lambda *flat: tuple(jax.ffi.ffi_call(target, out_sds, vmap_method="broadcast_all")(*flat))
+        if self._cuda_target is not None:  # nvcc-built kernel, XLA FFI on the GPU's stream
             cu_target = self._cuda_target
             branches["cuda"] = lambda *flat: tuple(
-                jax.ffi.ffi_call(cu_target, out_sds, vmap_method="broadcast_all")(*flat))
+                jax.ffi.ffi_call(cu_target, out_sds, vmap_method="broadcast_all")(*flat)
+            )
         elif self.gpu not in ("callback", "cuda") and _have_gpu():
-            branches["cuda"] = self.gpu_call    # the same program as a Pallas kernel
+            branches["cuda"] = self.gpu_call  # the same program as a Pallas kernel
         return branches
 
     def _make_jax(self) -> Callable:
@@ -184,11 +204,13 @@ class CFunction:
         flat_fun = self._flat_fun
 
         def by_callback(*flat):
-            return tuple(jax.pure_callback(lambda *a: tuple(self.host(*a)), out_sds, *flat,
-                                           vmap_method="broadcast_all"))
+            return tuple(
+                jax.pure_callback(lambda *a: tuple(self.host(*a)), out_sds, *flat, vmap_method="broadcast_all")
+            )
 
         branches = self._branches(out_sds)
         if branches:
+
             def impl(*flat):
                 return jax.lax.platform_dependent(*flat, default=by_callback, **branches)
         else:
@@ -213,16 +235,25 @@ class CFunction:
             from jaxaero.codegen import _pallas  # noqa: PLC0415
 
             g, outs = self._graph
-            batched = _pallas.batched_kernel(g, outs, self._in_specs, self._out_specs, mode="pallas",
-                                             block=self.gpu_block, interpret=self.gpu == "interpret")
+            batched = _pallas.batched_kernel(
+                g,
+                outs,
+                self._in_specs,
+                self._out_specs,
+                mode="pallas",
+                block=self.gpu_block,
+                interpret=self.gpu == "interpret",
+            )
             self._gpu_fn = _pallas.vmappable(batched)
         return self._gpu_fn(*flat)
 
     def __call__(self, *args):
         leaves = list(jax.tree_util.tree_leaves(args)) + list(self._lifted)
         if len(leaves) != len(self._in_specs):
-            raise TypeError(f"{self.name}: expected {len(self._in_specs) - len(self._lifted)} array leaves, "
-                            f"got {len(leaves) - len(self._lifted)}")
+            raise TypeError(
+                f"{self.name}: expected {len(self._in_specs) - len(self._lifted)} array leaves, "
+                f"got {len(leaves) - len(self._lifted)}"
+            )
         flat = [jnp.asarray(a, dtype=dt) for a, (_, dt) in zip(leaves, self._in_specs)]
         out = self._jax(*flat)
         return jax.tree_util.tree_unflatten(self._out_tree, list(out))
@@ -249,9 +280,20 @@ def _resolve_gpu(gpu: str, n_ops: int) -> tuple[str, bool]:
     return "callback", False
 
 
-def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str = "-O2", openmp: bool = True,
-               threads: int | None = None, ffi: bool = True, lift_tracers: bool = False, gpu: str = "auto",
-               gpu_block: int = 128, cc: str | None = None, cxx: str | None = None) -> CFunction:
+def c_function(
+    fun: Callable,
+    *example_args,
+    name: str = "jx_kernel",
+    opt: str = "-O2",
+    openmp: bool = True,
+    threads: int | None = None,
+    ffi: bool = True,
+    lift_tracers: bool = False,
+    gpu: str = "auto",
+    gpu_block: int = 128,
+    cc: str | None = None,
+    cxx: str | None = None,
+) -> CFunction:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C and load it (module docstring).
 
     Args:
@@ -290,20 +332,42 @@ def c_function(fun: Callable, *example_args, name: str = "jx_kernel", opt: str =
     _check_options(name, gpu, gpu_block)
     t0 = time.perf_counter()
     tr = trace_graph(fun, example_args, lift_tracers)
-    for (_, dt) in tr.in_specs + tr.out_specs:
+    for _, dt in tr.in_specs + tr.out_specs:
         if dt not in _ARG_DTYPES:
             raise CodegenError(f"dtype {dt} is not supported ({', '.join(_ARG_DTYPES)})")
     src, n_ops = library_source(name, tr.graph, tr.outs, tr.in_specs, tr.out_specs)
     gpu, fallback = _resolve_gpu(gpu, n_ops)
-    tr.graph.memo = None                       # construction only; the GPU kernel keeps the node list
+    tr.graph.memo = None  # construction only; the GPU kernel keeps the node list
     path, use_ffi, used_omp, cc_s = _build.build_c(src, opt, openmp, ffi, cc, cxx)
     try:
-        cf = CFunction(tr, src, n_ops, path, use_ffi, used_omp, name, int(threads or os.cpu_count() or 1), gpu=gpu,
-                       gpu_block=gpu_block, gpu_fallback=fallback)
-    except OSError:                            # the cached library cannot be loaded: build it again
+        cf = CFunction(
+            tr,
+            src,
+            n_ops,
+            path,
+            use_ffi,
+            used_omp,
+            name,
+            int(threads or os.cpu_count() or 1),
+            gpu=gpu,
+            gpu_block=gpu_block,
+            gpu_fallback=fallback,
+        )
+    except OSError:  # the cached library cannot be loaded: build it again
         path, use_ffi, used_omp, cc_s = _build.build_c(src, opt, openmp, ffi, cc, cxx, force=True)
-        cf = CFunction(tr, src, n_ops, path, use_ffi, used_omp, name, int(threads or os.cpu_count() or 1), gpu=gpu,
-                       gpu_block=gpu_block, gpu_fallback=fallback)
+        cf = CFunction(
+            tr,
+            src,
+            n_ops,
+            path,
+            use_ffi,
+            used_omp,
+            name,
+            int(threads or os.cpu_count() or 1),
+            gpu=gpu,
+            gpu_block=gpu_block,
+            gpu_fallback=fallback,
+        )
     cf.compile_s = time.perf_counter() - t0
     cf.cc_s = cc_s
     return cf

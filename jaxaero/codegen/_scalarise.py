@@ -91,13 +91,25 @@ def _reduce(B, x, axes, op, init, dtype):
 
 
 _IDENTITY_PRIMS = {"stop_gradient", "copy", "copy_p", "optimization_barrier"}
-_CALL_PRIMS = {"pjit": ("jaxpr", "call_jaxpr"), "jit": ("jaxpr", "call_jaxpr"),
-               "closed_call": ("jaxpr", "call_jaxpr"), "core_call": ("jaxpr", "call_jaxpr"),
-               "remat": ("jaxpr", "call_jaxpr"), "checkpoint": ("jaxpr", "call_jaxpr"),
-               "custom_jvp_call": ("call_jaxpr",), "custom_vjp_call": ("call_jaxpr", "fun_jaxpr"),
-               "custom_vjp_call_jaxpr": ("call_jaxpr", "fun_jaxpr")}
-_REDUCTIONS = {"reduce_sum": ("add", 0), "reduce_max": ("max", -np.inf), "reduce_min": ("min", np.inf),
-               "reduce_prod": ("mul", 1), "reduce_and": ("and", True), "reduce_or": ("or", False)}
+_CALL_PRIMS = {
+    "pjit": ("jaxpr", "call_jaxpr"),
+    "jit": ("jaxpr", "call_jaxpr"),
+    "closed_call": ("jaxpr", "call_jaxpr"),
+    "core_call": ("jaxpr", "call_jaxpr"),
+    "remat": ("jaxpr", "call_jaxpr"),
+    "checkpoint": ("jaxpr", "call_jaxpr"),
+    "custom_jvp_call": ("call_jaxpr",),
+    "custom_vjp_call": ("call_jaxpr", "fun_jaxpr"),
+    "custom_vjp_call_jaxpr": ("call_jaxpr", "fun_jaxpr"),
+}
+_REDUCTIONS = {
+    "reduce_sum": ("add", 0),
+    "reduce_max": ("max", -np.inf),
+    "reduce_min": ("min", np.inf),
+    "reduce_prod": ("mul", 1),
+    "reduce_and": ("and", True),
+    "reduce_or": ("or", False),
+}
 
 
 def _broadcast_in_dim(x, p):
@@ -135,7 +147,7 @@ _STRUCTURAL = {
     "transpose": lambda ins, p: np.transpose(ins[0], p["permutation"]),
     "slice": lambda ins, p: _slice(ins[0], p),
     "concatenate": lambda ins, p: np.concatenate(ins, axis=p["dimension"]),
-    "stack": lambda ins, p: np.stack(ins, axis=p["axis"]),          # jaxaero.control.lie's stacking primitive
+    "stack": lambda ins, p: np.stack(ins, axis=p["axis"]),  # jaxaero.control.lie's stacking primitive
     "rev": lambda ins, p: np.flip(ins[0], axis=tuple(p["dimensions"])),
     "iota": lambda ins, p: _iota(p),
     "pad": lambda ins, p: _pad(ins[0], ins[1], p),
@@ -205,9 +217,11 @@ def _equation(B: Builder, eqn, ins, core):
         return [_constant_index_gather(eqn, ins, dt)]
     outs = _arith(B, eqn, ins, dt, shp)
     if outs is None:
-        raise CodegenError(f"primitive '{name}' is not supported by jaxaero.codegen "
-                           f"(supported: elementwise, select_n, dot_general, reductions, structural ops; "
-                           f"no control flow, gathers or LAPACK calls)")
+        raise CodegenError(
+            f"primitive '{name}' is not supported by jaxaero.codegen "
+            f"(supported: elementwise, select_n, dot_general, reductions, structural ops; "
+            f"no control flow, gathers or LAPACK calls)"
+        )
     return outs
 
 
@@ -238,21 +252,23 @@ def scalarise(jaxpr, consts, args, B: Builder) -> list:
 class Traced(NamedTuple):
     """A traced and scalarised function (:func:`trace_graph`)."""
 
-    graph: Graph                 #: the scalar DAG
-    outs: list                   #: per output leaf, an object array of nodes/constants of its shape
-    in_tree: Any                 #: pytree of the positional arguments
-    in_specs: list               #: per input leaf ``(shape, dtype name)``, explicit inputs then lifted ones
-    out_tree: Any                #: pytree of the result
-    out_specs: list              #: per output leaf ``(shape, dtype name)``
-    flat_fun: Callable           #: flat inputs -> flat outputs, in JAX (for derivatives)
-    lifted: list                 #: closed-over tracers that became trailing inputs
-    in_paths: list               #: per explicit input leaf, its pytree path
-    out_paths: list              #: per output leaf, its pytree path
+    graph: Graph  #: the scalar DAG
+    outs: list  #: per output leaf, an object array of nodes/constants of its shape
+    in_tree: Any  #: pytree of the positional arguments
+    in_specs: list  #: per input leaf ``(shape, dtype name)``, explicit inputs then lifted ones
+    out_tree: Any  #: pytree of the result
+    out_specs: list  #: per output leaf ``(shape, dtype name)``
+    flat_fun: Callable  #: flat inputs -> flat outputs, in JAX (for derivatives)
+    lifted: list  #: closed-over tracers that became trailing inputs
+    in_paths: list  #: per explicit input leaf, its pytree path
+    out_paths: list  #: per output leaf, its pytree path
 
 
 def _specs(flat_args):
-    return [jax.ShapeDtypeStruct(np.shape(a), np.dtype(a.dtype if hasattr(a, "dtype") else np.result_type(a)))
-            for a in flat_args]
+    return [
+        jax.ShapeDtypeStruct(np.shape(a), np.dtype(a.dtype if hasattr(a, "dtype") else np.result_type(a)))
+        for a in flat_args
+    ]
 
 
 def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Traced:
@@ -276,9 +292,11 @@ def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Trace
     traced = [i for i, c in enumerate(closed.consts) if isinstance(c, jax.core.Tracer)]
     lifted = [closed.consts[i] for i in traced]
     if traced and not lift:
-        raise TracedClosureError("the function closes over traced values (e.g. parameters under jit/vmap/grad); "
-                                 "C code needs them concrete: pass them as arguments or build the function "
-                                 "from concrete values")
+        raise TracedClosureError(
+            "the function closes over traced values (e.g. parameters under jit/vmap/grad); "
+            "C code needs them concrete: pass them as arguments or build the function "
+            "from concrete values"
+        )
     if traced:
         n_exp = len(specs)
         base_consts = list(closed.consts)

@@ -25,6 +25,22 @@ from jaxaero.control.px4 import AttitudeSetpoint, PX4Gains, QuadRotorChain
 from jaxaero.control.qsf import TrackingQSF, full_system_qsf, outer_loop_qsf
 from jaxaero.control.qsfa import QSFAError, QuasiStaticFeedback
 
-__all__ = ["InnerLoop", "SE3Gains", "SLSGCGains", "SLSGCModel", "HybridGains", "PlaneContactGains", "care", "lyap",
-           "PDGains", "AttitudeSetpoint", "PX4Gains", "QuadRotorChain", "TrackingQSF", "full_system_qsf",
-           "outer_loop_qsf", "QSFAError", "QuasiStaticFeedback"]
+__all__ = [
+    "InnerLoop",
+    "SE3Gains",
+    "SLSGCGains",
+    "SLSGCModel",
+    "HybridGains",
+    "PlaneContactGains",
+    "care",
+    "lyap",
+    "PDGains",
+    "AttitudeSetpoint",
+    "PX4Gains",
+    "QuadRotorChain",
+    "TrackingQSF",
+    "full_system_qsf",
+    "outer_loop_qsf",
+    "QSFAError",
+    "QuasiStaticFeedback",
+]

@@ -51,8 +51,9 @@ def rate_ratio(outer_dt: float, inner_dt: float) -> int:
         raise ValueError(f"inner_dt = {inner_dt} is invalid: must be > 0")
     n = int(round(outer_dt / inner_dt))
     if n < 1 or abs(n * inner_dt - outer_dt) > 1e-9 * max(1.0, outer_dt):
-        raise ValueError(f"outer_dt = {outer_dt} is invalid: must be a positive integer multiple of "
-                         f"inner_dt = {inner_dt}")
+        raise ValueError(
+            f"outer_dt = {outer_dt} is invalid: must be a positive integer multiple of inner_dt = {inner_dt}"
+        )
     return n
 
 
@@ -63,8 +64,14 @@ def _flag(aux: Any) -> Optional[jax.Array]:
     return getattr(aux, "singular", None)
 
 
-def cascade(outer: sim.Controller, inner: InnerLoop, *, outer_dt: float, inner_dt: float,
-            measure: Optional[Callable[[jax.Array], jax.Array]] = None) -> sim.Controller:
+def cascade(
+    outer: sim.Controller,
+    inner: InnerLoop,
+    *,
+    outer_dt: float,
+    inner_dt: float,
+    measure: Optional[Callable[[jax.Array], jax.Array]] = None,
+) -> sim.Controller:
     """The two loops as one :class:`jaxaero.sim.Controller`; simulate it with ``control_dt = inner_dt``.
 
     Args:
@@ -84,7 +91,7 @@ def cascade(outer: sim.Controller, inner: InnerLoop, *, outer_dt: float, inner_d
     def init(x0):
         y0 = see(x0)
         ocs = outer.init(y0)
-        sp, _, oaux = outer.update(0.0, y0, ocs)       # the held value before the first update (shapes)
+        sp, _, oaux = outer.update(0.0, y0, ocs)  # the held value before the first update (shapes)
         flag = _flag(oaux)
         flag = jnp.asarray(False) if flag is None else jnp.asarray(flag)
         return (jnp.zeros((), jnp.int32), ocs, sp, flag, inner.init(y0))

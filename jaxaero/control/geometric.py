@@ -69,16 +69,35 @@ from jaxaero._pytree import check_arg, check_positive, check_shape, pytree_datac
 from jaxaero.models import rotations as rot
 from jaxaero.trajectories import derivatives
 
-__all__ = ["SLSGCModel", "SLSGCGains", "SLSFlatRef", "QuadSE3Model", "SE3Gains", "QuadFlatRef",
-           "frame_from_axis_yaw", "sls_flat_reference", "sls_gc_law", "sls_geometric_controller",
-           "quad_flat_reference", "se3_law", "se3_controller", "sls_state_to_geometric"]
+__all__ = [
+    "SLSGCModel",
+    "SLSGCGains",
+    "SLSFlatRef",
+    "QuadSE3Model",
+    "SE3Gains",
+    "QuadFlatRef",
+    "frame_from_axis_yaw",
+    "sls_flat_reference",
+    "sls_gc_law",
+    "sls_geometric_controller",
+    "quad_flat_reference",
+    "se3_law",
+    "se3_controller",
+    "sls_state_to_geometric",
+]
 
 _EPS = 1e-6
 
 # full 16-state SLS layout of jaxaero.models.sls (documented there; repeated here only as slices so
 # that this module does not need the model to import): x = [p_L, alpha, beta, eta, v_L, g_a, g_b, w]
-_P_L, _AB, _ETA, _V_L, _GAB, _OMEGA = (slice(0, 3), slice(3, 5), slice(5, 8), slice(8, 11),
-                                       slice(11, 13), slice(13, 16))
+_P_L, _AB, _ETA, _V_L, _GAB, _OMEGA = (
+    slice(0, 3),
+    slice(3, 5),
+    slice(5, 8),
+    slice(8, 11),
+    slice(11, 13),
+    slice(13, 16),
+)
 
 
 def _safe_norm(v, eps=_EPS):
@@ -89,7 +108,6 @@ def _safe_norm(v, eps=_EPS):
     n = jnp.where(small, 0.0, n)
     unit = v / jnp.where(small, 1.0, n)
     return n, unit, small
-
 
 
 def _model_arrays(model, dtype, *names):
@@ -184,10 +202,13 @@ class SLSGCModel:
         J = jnp.asarray(_get(p, ("J",), "SLSGCModel.from_sls"))
         if J.ndim == 2:
             J = jnp.diagonal(J)
-        return cls(m_Q=_get(p, ("m_Q", "mQ", "m"), "SLSGCModel.from_sls"),
-                   m_L=_get(p, ("m_L", "mL", "m_p"), "SLSGCModel.from_sls"),
-                   L=_get(p, ("L", "l"), "SLSGCModel.from_sls"), J=J,
-                   g=_get(p, ("g",), "SLSGCModel.from_sls"))
+        return cls(
+            m_Q=_get(p, ("m_Q", "mQ", "m"), "SLSGCModel.from_sls"),
+            m_L=_get(p, ("m_L", "mL", "m_p"), "SLSGCModel.from_sls"),
+            L=_get(p, ("L", "l"), "SLSGCModel.from_sls"),
+            J=J,
+            g=_get(p, ("g",), "SLSGCModel.from_sls"),
+        )
 
 
 @pytree_dataclass
@@ -221,9 +242,14 @@ class SLSGCGains:
         mt = model.m_Q + model.m_L
         mql = model.m_Q * model.L
         ones = jnp.ones(3)
-        return cls(k_x=mt * w_x ** 2 * ones, k_v=2 * zeta * w_x * mt * ones,
-                   k_q=mql * w_q ** 2 * ones, k_w=2 * zeta * w_q * mql * ones,
-                   k_R=model.J * w_R ** 2, k_W=2 * zeta * w_R * model.J)
+        return cls(
+            k_x=mt * w_x**2 * ones,
+            k_v=2 * zeta * w_x * mt * ones,
+            k_q=mql * w_q**2 * ones,
+            k_w=2 * zeta * w_q * mql * ones,
+            k_R=model.J * w_R**2,
+            k_W=2 * zeta * w_R * model.J,
+        )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -248,8 +274,9 @@ def _attitude_law(R, Omega, Rc, Omega_d, dOmega_d, J, k_R, k_W):
     e_R = 0.5 * rot.vee(Rc.T @ R - R.T @ Rc)
     RtRc = R.T @ Rc
     e_W = Omega - RtRc @ Omega_d
-    tau = (-k_R * e_R - k_W * e_W + jnp.cross(Omega, J * Omega)
-           - J * (rot.skew(Omega) @ RtRc @ Omega_d - RtRc @ dOmega_d))
+    tau = (
+        -k_R * e_R - k_W * e_W + jnp.cross(Omega, J * Omega) - J * (rot.skew(Omega) @ RtRc @ Omega_d - RtRc @ dOmega_d)
+    )
     return tau, e_R, e_W
 
 
@@ -326,8 +353,20 @@ def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
     W, dW = _omega_from_R_series(R0, R1, R2)
     tau = J * dW + jnp.cross(W, J * W)
     u = jnp.concatenate([f[None], tau])
-    return SLSFlatRef(p_L=P[:, 0], v_L=P[:, 1], a_L=P[:, 2], q=q0, dq=q1, ddq=q2, R=R0, Omega=W,
-                      dOmega=dW, u=u, psi=psi[0], singular=singular_T | small_f | sing_yaw)
+    return SLSFlatRef(
+        p_L=P[:, 0],
+        v_L=P[:, 1],
+        a_L=P[:, 2],
+        q=q0,
+        dq=q1,
+        ddq=q2,
+        R=R0,
+        Omega=W,
+        dOmega=dW,
+        u=u,
+        psi=psi[0],
+        singular=singular_T | small_f | sing_yaw,
+    )
 
 
 def sls_state_to_geometric(x):
@@ -368,8 +407,7 @@ def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
     # load position loop
     e_x = p_L - ref.p_L
     e_v = v_L - ref.v_L
-    A = (-gains.k_x * e_x - gains.k_v * e_v + (mQ + mL) * (ref.a_L - g * n3)
-         + mQ * L * jnp.dot(dq, dq) * q)
+    A = -gains.k_x * e_x - gains.k_v * e_v + (mQ + mL) * (ref.a_L - g * n3) + mQ * L * jnp.dot(dq, dq) * q
     _, a_unit, small_A = _safe_norm(A)
     q_c = -a_unit
 
@@ -380,8 +418,7 @@ def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
     e_dq = dq - jnp.cross(wq_d, q)
     F_n = jnp.dot(A, q) * q
     F_pd = -gains.k_q * e_q - gains.k_w * e_dq
-    F_ff = (mQ * L * jnp.dot(q, wq_d) * jnp.cross(q, dq)
-            + mQ * L * jnp.cross(jnp.cross(ref.q, ref.ddq), q))
+    F_ff = mQ * L * jnp.dot(q, wq_d) * jnp.cross(q, dq) + mQ * L * jnp.cross(jnp.cross(ref.q, ref.ddq), q)
     F = F_n - F_pd - F_ff
 
     # thrust and attitude loop
@@ -394,8 +431,18 @@ def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
     u = jnp.concatenate([u_bar[None], tau])
     singular = sing_x | small_A | small_F | sing_yaw | ref.singular | ~jnp.all(jnp.isfinite(u))
     u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
-    aux = dict(e_x=e_x, e_v=e_v, e_q=e_q, e_dq=e_dq, e_R=e_R, e_W=e_W, q_c=q_c, R_c=Rc,
-               singular=singular, thrust_negative=u_bar < 0)
+    aux = dict(
+        e_x=e_x,
+        e_v=e_v,
+        e_q=e_q,
+        e_dq=e_dq,
+        e_R=e_R,
+        e_W=e_W,
+        q_c=q_c,
+        R_c=Rc,
+        singular=singular,
+        thrust_negative=u_bar < 0,
+    )
     return u, aux
 
 
@@ -417,8 +464,13 @@ def sls_geometric_controller(model: SLSGCModel, gains: SLSGCGains, ref: Callable
         Y = derivatives(ref, t, 6).astype(y.dtype)
         r = sls_flat_reference(model, Y)
         u, aux = sls_gc_law(y, r, model, gains)
-        aux = dict(singular=aux["singular"], thrust_negative=aux["thrust_negative"],
-                   e_x=aux["e_x"], e_q=aux["e_q"], e_R=aux["e_R"])
+        aux = dict(
+            singular=aux["singular"],
+            thrust_negative=aux["thrust_negative"],
+            e_x=aux["e_x"],
+            e_q=aux["e_q"],
+            e_R=aux["e_R"],
+        )
         return u, cstate, aux
 
     return sim.Controller(init=lambda x0: (), update=update)
@@ -448,8 +500,11 @@ class QuadSE3Model:
     @classmethod
     def from_quad(cls, p) -> "QuadSE3Model":
         """From ``jaxaero.models.quadrotor.QuadParams`` (fields m, J, g)."""
-        return cls(m=_get(p, ("m",), "QuadSE3Model.from_quad"), J=_get(p, ("J",), "QuadSE3Model.from_quad"),
-                   g=_get(p, ("g",), "QuadSE3Model.from_quad"))
+        return cls(
+            m=_get(p, ("m",), "QuadSE3Model.from_quad"),
+            J=_get(p, ("J",), "QuadSE3Model.from_quad"),
+            g=_get(p, ("g",), "QuadSE3Model.from_quad"),
+        )
 
 
 @pytree_dataclass
@@ -468,8 +523,12 @@ class SE3Gains:
     def from_bandwidths(cls, model: QuadSE3Model, w_x=2.0, w_R=20.0, zeta=0.9) -> "SE3Gains":
         """Gains placing the linearised position / attitude loops at ``w_x`` / ``w_R`` rad/s, damping zeta."""
         ones = jnp.ones(3)
-        return cls(k_x=model.m * w_x ** 2 * ones, k_v=2 * zeta * w_x * model.m * ones,
-                   k_R=model.J * w_R ** 2, k_W=2 * zeta * w_R * model.J)
+        return cls(
+            k_x=model.m * w_x**2 * ones,
+            k_v=2 * zeta * w_x * model.m * ones,
+            k_R=model.J * w_R**2,
+            k_W=2 * zeta * w_R * model.J,
+        )
 
 
 class QuadFlatRef(NamedTuple):
@@ -506,8 +565,17 @@ def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
     _, sing_yaw = frame_from_axis_yaw(b3, psi[0])
     W, dW = _omega_from_R_series(R0, R1, R2)
     tau = J * dW + jnp.cross(W, J * W)
-    return QuadFlatRef(p=P[:, 0], v=P[:, 1], a=P[:, 2], R=R0, Omega=W, dOmega=dW,
-                       u=jnp.concatenate([f[None], tau]), psi=psi[0], singular=small | sing_yaw)
+    return QuadFlatRef(
+        p=P[:, 0],
+        v=P[:, 1],
+        a=P[:, 2],
+        R=R0,
+        Omega=W,
+        dOmega=dW,
+        u=jnp.concatenate([f[None], tau]),
+        psi=psi[0],
+        singular=small | sing_yaw,
+    )
 
 
 def se3_law(s, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains):
@@ -533,8 +601,7 @@ def se3_law(s, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains):
     Rc, sing_yaw = frame_from_axis_yaw(-f_unit, ref.psi)
     tau, e_R, e_W = _attitude_law(R, Omega, Rc, ref.Omega, ref.dOmega, J, gains.k_R, gains.k_W)
     u = jnp.concatenate([u_bar[None], tau])
-    singular = (small_F | sing_yaw | ref.singular | (jnp.abs(jnp.cos(eta[1])) < 1e-6)
-                | ~jnp.all(jnp.isfinite(u)))
+    singular = small_F | sing_yaw | ref.singular | (jnp.abs(jnp.cos(eta[1])) < 1e-6) | ~jnp.all(jnp.isfinite(u))
     u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
     return u, dict(e_x=e_x, e_v=e_v, e_R=e_R, e_W=e_W, R_c=Rc, singular=singular)
 

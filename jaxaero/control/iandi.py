@@ -55,15 +55,39 @@ from jaxaero.sim import Controller
 from jaxaero.trajectories import derivatives
 
 __all__ = [
-    "scalar_example_dynamics", "scalar_example_control", "scalar_example_lyapunov",
-    "scalar_example_vdot_bound", "manifold_error",
-    "Thm512System", "Thm512Gains", "thm512_beta", "thm512_control", "thm512_update", "thm512_z",
-    "thm512_z_dot", "thm512_closed_loop",
-    "HybridGains", "cartesian_exact_law", "cartesian_lyapunov_law", "cartesian_iandi_law",
-    "cartesian_iandi_beta", "cartesian_iandi_z", "cartesian_iandi_z_rate", "cartesian_iandi_ode",
-    "cartesian_controller", "arm_iandi_law", "arm_controller",
-    "PlaneContactGains", "plane_iandi_law", "plane_nominal_law", "plane_z", "PlaneControllerState",
-    "plane_controller", "MODE_APPROACH", "MODE_CONTACT", "MODE_RETREAT",
+    "scalar_example_dynamics",
+    "scalar_example_control",
+    "scalar_example_lyapunov",
+    "scalar_example_vdot_bound",
+    "manifold_error",
+    "Thm512System",
+    "Thm512Gains",
+    "thm512_beta",
+    "thm512_control",
+    "thm512_update",
+    "thm512_z",
+    "thm512_z_dot",
+    "thm512_closed_loop",
+    "HybridGains",
+    "cartesian_exact_law",
+    "cartesian_lyapunov_law",
+    "cartesian_iandi_law",
+    "cartesian_iandi_beta",
+    "cartesian_iandi_z",
+    "cartesian_iandi_z_rate",
+    "cartesian_iandi_ode",
+    "cartesian_controller",
+    "arm_iandi_law",
+    "arm_controller",
+    "PlaneContactGains",
+    "plane_iandi_law",
+    "plane_nominal_law",
+    "plane_z",
+    "PlaneControllerState",
+    "plane_controller",
+    "MODE_APPROACH",
+    "MODE_CONTACT",
+    "MODE_RETREAT",
 ]
 
 Array = jax.Array
@@ -148,8 +172,9 @@ def thm512_beta(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
     x1, x2 = x[0], x[1]
     b1 = lambda chi: gains.gamma1 * _int0(lambda c: sys.Phi(x1, c), chi)
     beta1 = b1(x2)
-    beta2 = gains.gamma2 * (gains.k * x2**2 / 2 + gains.eps * sys.dV(x1) * sys.g(x1) * x2) + \
-        gains.gamma2 * _int0(lambda c: sys.Phi(x1, c) * (theta_hat[0] + b1(c)), x2)
+    beta2 = gains.gamma2 * (gains.k * x2**2 / 2 + gains.eps * sys.dV(x1) * sys.g(x1) * x2) + gains.gamma2 * _int0(
+        lambda c: sys.Phi(x1, c) * (theta_hat[0] + b1(c)), x2
+    )
     return jnp.stack([beta1, beta2])
 
 
@@ -174,8 +199,13 @@ def thm512_z(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
 
     ``theta`` is the true (user-given) parameter; a concrete ``theta2 = 0`` raises ``ValueError``.
     """
-    check("thm512_z", "theta", theta, lambda a: bool(np.all(a[..., 1] != 0)),
-          "[theta1, theta2] with theta2 != 0 (finite): z uses 1/theta2")
+    check(
+        "thm512_z",
+        "theta",
+        theta,
+        lambda a: bool(np.all(a[..., 1] != 0)),
+        "[theta1, theta2] with theta2 != 0 (finite): z uses 1/theta2",
+    )
     beta = thm512_beta(x, theta_hat, sys, gains)
     return manifold_error(theta_hat, jnp.stack([theta[0], 1.0 / theta[1]]), beta)
 
@@ -324,8 +354,9 @@ def cartesian_iandi_ode(params: man.CartesianLineParams, ref: Callable, fd, gain
     return f
 
 
-def cartesian_controller(law: str, ref: Callable, fd, gains: HybridGains, *, control_dt: float,
-                         A_hat0=0.8, A_true=None, A_law=None) -> Controller:
+def cartesian_controller(
+    law: str, ref: Callable, fd, gains: HybridGains, *, control_dt: float, A_hat0=0.8, A_true=None, A_law=None
+) -> Controller:
     """A :class:`~jaxaero.sim.Controller` for the planar plant (state ``[p, v, f]`` of
     :mod:`jaxaero.models.manipulators`).
 
@@ -400,13 +431,29 @@ def arm_iandi_law(x, A_hat, ref_d, fd, gains: HybridGains, arm: man.ArmParams, f
     tau = J.T @ F
     n_hat = jnp.stack([jnp.ones_like(A_hat), A_hat + beta])
     c_hat = n_hat @ jnp.linalg.solve(Lam, n_hat)
-    aux = dict(A_hat=A_hat, theta=A_hat + beta, e2=ref_d[0] - p[1], e2_dot=ref_d[1] - v[1], f1=fm[0],
-               sigma_min_J=smin, singular=smin < 1e-3, inner_gain=jnp.abs(1.0 - n_hat @ n_hat / c_hat))
+    aux = dict(
+        A_hat=A_hat,
+        theta=A_hat + beta,
+        e2=ref_d[0] - p[1],
+        e2_dot=ref_d[1] - v[1],
+        f1=fm[0],
+        sigma_min_J=smin,
+        singular=smin < 1e-3,
+        inner_gain=jnp.abs(1.0 - n_hat @ n_hat / c_hat),
+    )
     return tau, A_hat_dot, aux
 
 
-def arm_controller(arm: man.ArmParams, ref: Callable, fd, gains: HybridGains, *, control_dt: float,
-                   A_hat0=0.1, force_compensation: bool = True) -> Controller:
+def arm_controller(
+    arm: man.ArmParams,
+    ref: Callable,
+    fd,
+    gains: HybridGains,
+    *,
+    control_dt: float,
+    A_hat0=0.1,
+    force_compensation: bool = True,
+) -> Controller:
     """A :class:`~jaxaero.sim.Controller` running :func:`arm_iandi_law` (state ``A_hat``, Euler-integrated)."""
     check_positive("arm_controller", "control_dt", control_dt)
 
@@ -499,8 +546,13 @@ class PlaneContactGains:
         for n in ("kp", "kv", "gamma", "lam_d", "tau_f", "v_app", "k_app", "kp_free", "kv_free", "d_retreat"):
             check_positive(o, n, getattr(self, n))
         check_nonnegative(o, "f_off", self.f_off)
-        check(o, "f_on", jnp.asarray(self.f_on) - jnp.asarray(self.f_off), lambda a: bool(np.all(a > 0)),
-              "> f_off (hysteresis)")
+        check(
+            o,
+            "f_on",
+            jnp.asarray(self.f_on) - jnp.asarray(self.f_off),
+            lambda a: bool(np.all(a > 0)),
+            "> f_off (hysteresis)",
+        )
 
     @classmethod
     def table_5_2(cls, **kw) -> "PlaneContactGains":
@@ -508,8 +560,9 @@ class PlaneContactGains:
         return cls(**kw)
 
 
-def plane_iandi_law(pE, vE, lam_meas, A_hat, ref_d, gains: PlaneContactGains, m, *, f_e=None,
-                    form: str = "estimate", F_real=None):
+def plane_iandi_law(
+    pE, vE, lam_meas, A_hat, ref_d, gains: PlaneContactGains, m, *, f_e=None, form: str = "estimate", F_real=None
+):
     """I&I adaptive hybrid force-motion law (5.114), (5.116)-(5.120) (form: see the notes above).
 
     Args:
@@ -529,11 +582,11 @@ def plane_iandi_law(pE, vE, lam_meas, A_hat, ref_d, gains: PlaneContactGains, m,
         raise ValueError(f"form = {form!r} is invalid: must be 'estimate' or 'ratio'")
     q, qd = pE[1:], vE[1:]
     e, ed, qdd_d = ref_d[:, 0] - q, ref_d[:, 1] - qd, ref_d[:, 2]
-    v = qdd_d + gains.kv * ed + gains.kp * e                                   # (5.112)-(5.113)
-    beta = gains.gamma * ed                                                    # (5.116)-(5.117)
+    v = qdd_d + gains.kv * ed + gains.kp * e  # (5.112)-(5.113)
+    beta = gains.gamma * ed  # (5.116)-(5.117)
     th = A_hat + beta
     lam_d = gains.lam_d / m
-    F = jnp.stack([th @ v - lam_d, -v[0] - th[0] * lam_d, -v[1] - th[1] * lam_d])   # (5.114)
+    F = jnp.stack([th @ v - lam_d, -v[0] - th[0] * lam_d, -v[1] - th[1] * lam_d])  # (5.114)
     if form == "estimate" and F_real is not None:
         A_hat_dot = -gains.gamma * (F_real[1:] + qdd_d + th * lam_meas / m)
     elif form == "estimate":
@@ -581,11 +634,25 @@ S_FN = 15
 N_HX_MEAS = 16
 
 
-def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains, *, control_dt: float,
-                     A_hat0=(0.0, 0.0), sensor: str = "3dof", mode0: int = MODE_APPROACH, t_lift=None,
-                     form: str = "estimate", alloc_mode: str = "prioritized", moment_ff: bool = True,
-                     adapt: bool = True, A_known=None, output: str = "rotors",
-                     ee_velocity: str = "com") -> Controller:
+def plane_controller(
+    params,
+    se3_gains,
+    ref: Callable,
+    gains: PlaneContactGains,
+    *,
+    control_dt: float,
+    A_hat0=(0.0, 0.0),
+    sensor: str = "3dof",
+    mode0: int = MODE_APPROACH,
+    t_lift=None,
+    form: str = "estimate",
+    alloc_mode: str = "prioritized",
+    moment_ff: bool = True,
+    adapt: bool = True,
+    A_known=None,
+    output: str = "rotors",
+    ee_velocity: str = "com",
+) -> Controller:
     """Hybrid force-motion controller of the hexarotor on an unknown plane, as a :class:`Controller`.
 
     Measured state ``y`` (16,): the hexarotor state (12,), the body-frame 3-DoF force reading (3,) and
@@ -646,9 +713,12 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
         return A / jnp.sqrt(1.0 + A @ A) if one_dof else A
 
     def init(x0):
-        return PlaneControllerState(est=from_A(jnp.asarray(A_hat0, dtype=x0.dtype)),
-                                    mode=jnp.asarray(mode0, jnp.int32),
-                                    p_hold=jnp.zeros(3, x0.dtype), f_filt=jnp.zeros((), x0.dtype))
+        return PlaneControllerState(
+            est=from_A(jnp.asarray(A_hat0, dtype=x0.dtype)),
+            mode=jnp.asarray(mode0, jnp.int32),
+            p_hold=jnp.zeros(3, x0.dtype),
+            f_filt=jnp.zeros((), x0.dtype),
+        )
 
     def update(t, y, cs: PlaneControllerState):
         x = y[S_HX]
@@ -659,7 +729,7 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
         # and feeding it back closes a fast loop omega -> v_E -> F -> lambda -> contact moment -> omega
         # that oscillates at the control rate with the Table 5.2 gains (seen in simulation).
         vE = x[hx.V] if ee_velocity == "com" else vE_rigid
-        rd = derivatives(ref, t, 2)              # (5, 3)
+        rd = derivatives(ref, t, 2)  # (5, 3)
         ref_q = rd[:2]
         ed = ref_q[:, 1] - vE[1:]
         beta = gains.gamma * ed
@@ -667,15 +737,16 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
         # --- mode switching (hysteresis on the filtered normal force) and estimate continuity
         lift = jnp.asarray(False) if t_lift is None else (t >= t_lift)
         mode = cs.mode
-        th_P = jnp.where(mode == MODE_CONTACT, cs.est + beta, cs.est)   # estimate in the law's parameters
-        theta, bad_est = to_A(th_P)                                       # ... and as plane slopes
+        th_P = jnp.where(mode == MODE_CONTACT, cs.est + beta, cs.est)  # estimate in the law's parameters
+        theta, bad_est = to_A(th_P)  # ... and as plane slopes
         a_f = jnp.minimum(control_dt / gains.tau_f, 1.0)
         f_filt = cs.f_filt + a_f * (f_n - cs.f_filt)
         to_contact = (mode == MODE_APPROACH) & (f_filt > gains.f_on)
         to_free = (mode == MODE_CONTACT) & (f_filt < gains.f_off)
         to_retreat = (mode != MODE_RETREAT) & lift
-        new_mode = jnp.where(to_retreat, MODE_RETREAT,
-                             jnp.where(to_contact, MODE_CONTACT, jnp.where(to_free, MODE_APPROACH, mode)))
+        new_mode = jnp.where(
+            to_retreat, MODE_RETREAT, jnp.where(to_contact, MODE_CONTACT, jnp.where(to_free, MODE_APPROACH, mode))
+        )
         n_hat = jnp.concatenate([jnp.ones(1, x.dtype), theta])
         nu = n_hat / jnp.linalg.norm(n_hat)
         p_hold = jnp.where(to_retreat, pE - gains.d_retreat * nu, cs.p_hold)
@@ -717,7 +788,7 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
         F_real = (R @ T_real) / m - params.g * n3
 
         # --- adaptation in the law's parameters
-        P_hat = th_P - beta                       # A_hat (3-DoF) or phi_hat (1-DoF)
+        P_hat = th_P - beta  # A_hat (3-DoF) or phi_hat (1-DoF)
         if A_known is not None or not adapt:
             P_dot = jnp.zeros(2, x.dtype)
         elif one_dof:
@@ -725,17 +796,37 @@ def plane_controller(params, se3_gains, ref: Callable, gains: PlaneContactGains,
             # phi_hat_dot = -gamma (F_real[1:] + q_d_ddot + (f_n / m) (phi_hat + beta)) gives z_dot = -gamma f_n z / m
             P_dot = -gains.gamma * (F_real[1:] + ref_q[:, 2] + (f_n / m) * th_P)
         else:
-            _, P_dot, _ = plane_iandi_law(pE, vE, lam, P_hat, ref_q, gains, m, f_e=f_world, form=form,
-                                          F_real=F_real if form == "estimate" else None)
+            _, P_dot, _ = plane_iandi_law(
+                pE,
+                vE,
+                lam,
+                P_hat,
+                ref_q,
+                gains,
+                m,
+                f_e=f_world,
+                form=form,
+                F_real=F_real if form == "estimate" else None,
+            )
 
         # --- estimate update (Euler over control_dt); representation follows the new mode
         P_next = P_hat + control_dt * P_dot
-        est_next = jnp.where(new_mode == MODE_CONTACT,
-                             jnp.where(mode == MODE_CONTACT, P_next, th_P - beta),
-                             th_P)
-        aux = dict(A_hat=theta - beta, theta=theta, est=th_P, mode=new_mode, lam=lam, f_filt=f_filt,
-                   e=ref_q[:, 0] - pE[1:], e_dot=ed, F=F, F_real=F_real, pE=pE, saturated=jnp.any(sat),
-                   singular=hx.is_singular(x) | bad_est)
+        est_next = jnp.where(new_mode == MODE_CONTACT, jnp.where(mode == MODE_CONTACT, P_next, th_P - beta), th_P)
+        aux = dict(
+            A_hat=theta - beta,
+            theta=theta,
+            est=th_P,
+            mode=new_mode,
+            lam=lam,
+            f_filt=f_filt,
+            e=ref_q[:, 0] - pE[1:],
+            e_dot=ed,
+            F=F,
+            F_real=F_real,
+            pE=pE,
+            saturated=jnp.any(sat),
+            singular=hx.is_singular(x) | bad_est,
+        )
         u = Omega if output == "rotors" else wrench
         return u, PlaneControllerState(est=est_next, mode=new_mode, p_hold=p_hold, f_filt=f_filt), aux
 

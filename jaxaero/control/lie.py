@@ -27,8 +27,15 @@ import jax.numpy as jnp
 from jax import lax
 from jax.experimental import jet
 
-__all__ = ["lie_derivative", "lie_derivatives_jvp", "lie_derivatives_taylor", "lie_bracket",
-           "flow_taylor", "jet_along", "LgLf"]
+__all__ = [
+    "lie_derivative",
+    "lie_derivatives_jvp",
+    "lie_derivatives_taylor",
+    "lie_bracket",
+    "flow_taylor",
+    "jet_along",
+    "LgLf",
+]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -72,7 +79,6 @@ def _register_extra_jet_rules():
     _register(lax.asin_p, jnp.arcsin, lambda x: lax.rsqrt(1.0 - x * x))
     _register(lax.acos_p, jnp.arccos, lambda x: -lax.rsqrt(1.0 - x * x))
     _register(lax.atan_p, jnp.arctan, lambda x: 1.0 / (1.0 + x * x))
-
 
 
 _register_extra_jet_rules()
@@ -146,9 +152,9 @@ def flow_taylor(F: Callable, x0, order: int, v_series: Sequence = ()) -> list:
             xk1 = F(x0, v_series[0]) if has_v else F(x0)
         else:
             if has_v:
-                _, s = jet.jet(F, (x0, v_series[0]), (xs[1:k + 1], [vk(j) for j in range(1, k + 1)]))
+                _, s = jet.jet(F, (x0, v_series[0]), (xs[1 : k + 1], [vk(j) for j in range(1, k + 1)]))
             else:
-                _, s = jet.jet(F, (x0,), (xs[1:k + 1],))
+                _, s = jet.jet(F, (x0,), (xs[1 : k + 1],))
             xk1 = s[k - 1]
         xs.append(xk1)
     return xs

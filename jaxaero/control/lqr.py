@@ -132,8 +132,10 @@ def lyap(A: Array, Q: Array) -> Array:
     # A X + X A^T + Q = 0 is the transposed-A form of _lyap_kron's A'^T X + X A' + Q = 0 with A' = A^T
     X = _lyap_kron(A.T.astype(dtype), Q.astype(dtype))
     if is_concrete(X) and not bool(np.all(np.isfinite(np.asarray(X)))):
-        raise ValueError("lyap: the solution is not finite: A must have no eigenvalues with lambda_i + "
-                         "lambda_j = 0 (no zero or imaginary-axis eigenvalue pair) and A, Q must be finite")
+        raise ValueError(
+            "lyap: the solution is not finite: A must have no eigenvalues with lambda_i + "
+            "lambda_j = 0 (no zero or imaginary-axis eigenvalue pair) and A, Q must be finite"
+        )
     return X
 
 
@@ -149,9 +151,9 @@ def _split(a: Array) -> tuple[Array, Array]:
     cannot be undone by a compiler contracting ``c - a`` into a fused multiply-add.
     """
     if a.dtype == jnp.float64:
-        hi = jax.lax.reduce_precision(a, exponent_bits=11, mantissa_bits=25)   # 26 of 53 bits
+        hi = jax.lax.reduce_precision(a, exponent_bits=11, mantissa_bits=25)  # 26 of 53 bits
     else:
-        hi = jax.lax.reduce_precision(a, exponent_bits=8, mantissa_bits=11)    # 12 of 24 bits
+        hi = jax.lax.reduce_precision(a, exponent_bits=8, mantissa_bits=11)  # 12 of 24 bits
     return hi, a - hi
 
 
@@ -183,7 +185,7 @@ def _dot2(X: Array, Y: Array) -> tuple[Array, Array]:
     (Ogita, Rump & Oishi 2005, Dot2, with a pairwise instead of a sequential TwoSum cascade.)
     X (p, q), Y (q, r) -> two (p, r) arrays.
     """
-    P, E = _two_prod(X[:, :, None], Y[None, :, :])           # (p, q, r): all q products, exactly
+    P, E = _two_prod(X[:, :, None], Y[None, :, :])  # (p, q, r): all q products, exactly
     err = jnp.sum(E, axis=1)
     while P.shape[1] > 1:
         if P.shape[1] % 2:
@@ -348,7 +350,6 @@ def _sign_initial(A, G, Qs):
 def _solve(A, B, Q, R):
     """Stabilising CARE solution ``S``, gain ``K`` and ``info``: sign-function start, then Newton-Kleinman
     steps against a twice-precision residual. No validation, no derivative rule."""
-    n = A.shape[0]
     dtype = A.dtype
     eps = jnp.finfo(dtype).eps
     Qs = (Q + Q.T) / 2
@@ -385,21 +386,28 @@ def _solve(A, B, Q, R):
         return Sh, Sl, k + 1, jnp.linalg.norm(dS), dnorm
 
     inf = jnp.asarray(jnp.inf, dtype)
-    Sh, Sl, iters, dnorm, _ = jax.lax.while_loop(
-        cond, body, (S0, jnp.zeros_like(S0), jnp.asarray(0), inf, inf))
+    Sh, Sl, iters, dnorm, _ = jax.lax.while_loop(cond, body, (S0, jnp.zeros_like(S0), jnp.asarray(0), inf, inf))
     converged = dnorm <= 4 * eps * jnp.linalg.norm(Sh)
     # K from the twice-precision S (from the rounded S it would inherit S's rounding amplified by any
     # cancellation in B^T S), and the residual of S as returned (rounded): one batched evaluation
     S = Sh + Sl
     F, Kh, Kl = jax.vmap(lambda sh, sl: _riccati_residual_dd(A, B, Qs, R_lu, sh, sl))(
-        jnp.stack([Sh, S]), jnp.stack([Sl, jnp.zeros_like(S)]))
+        jnp.stack([Sh, S]), jnp.stack([Sl, jnp.zeros_like(S)])
+    )
     K = Kh[0] + Kl[0]
     residual = _scale_residual(F[1], A, Qs, S)
     stable = _is_hurwitz(A - _mm(B, K))
     finite = jnp.all(jnp.isfinite(S)) & jnp.all(jnp.isfinite(K))
     ok = finite & converged & stable & (residual <= residual_tolerance(dtype))
-    info = {"ok": ok, "residual": residual, "converged": converged, "stable": stable,
-            "sign_iterations": sign_iters, "newton_iterations": iters, "sign_delta": sign_delta}
+    info = {
+        "ok": ok,
+        "residual": residual,
+        "converged": converged,
+        "stable": stable,
+        "sign_iterations": sign_iters,
+        "newton_iterations": iters,
+        "sign_delta": sign_delta,
+    }
     return S, K, info
 
 
@@ -415,7 +423,7 @@ def _care_jvp(primals, tangents):
     dA, dB, dQ, dR = tangents
     S, K, info = _care(A, B, Q, R)
     with jax.default_matmul_precision("highest"):
-        Rinv_Bt = jnp.linalg.solve(R, B.T)          # R^{-1} B^T  (m, n)
+        Rinv_Bt = jnp.linalg.solve(R, B.T)  # R^{-1} B^T  (m, n)
         Acl = A - B @ K
         # d(B R^{-1} B^T) = dB R^{-1} B^T + B R^{-1} dB^T - B R^{-1} dR R^{-1} B^T
         dG = dB @ Rinv_Bt + Rinv_Bt.T @ dB.T - Rinv_Bt.T @ dR @ Rinv_Bt
@@ -425,8 +433,9 @@ def _care_jvp(primals, tangents):
         # K = R^{-1} B^T S  ->  R dK + dR K = dB^T S + B^T dS
         dK = jnp.linalg.solve(R, dB.T @ S + B.T @ dS - dR @ K)
     dinfo = jax.tree_util.tree_map(
-        lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact)
-        else np.zeros(v.shape, jax.dtypes.float0), info)
+        lambda v: jnp.zeros_like(v) if jnp.issubdtype(v.dtype, jnp.inexact) else np.zeros(v.shape, jax.dtypes.float0),
+        info,
+    )
     return (S, K, info), (dS, dK, dinfo)
 
 
@@ -457,11 +466,13 @@ def _failure_message(fn, A, B, K, info, dtype) -> str:
     else:
         eig_text = "not available (K is not finite)"
         reasons.append("the solution is not finite")
-    return (f"{fn}: no stabilising solution found ({'; '.join(reasons) or 'unknown'}): scaled residual "
-            f"||res||_F / max(||Q||_F, ||S||_F ||A||_F) = {float(info['residual']):.3g}, eigenvalues of A - B K "
-            f"= {eig_text}, {int(info['sign_iterations'])} sign-function steps. (A, B) must be stabilisable and "
-            "(Q, A) detectable (no Hamiltonian eigenvalue on the imaginary axis); in float32 an ill-conditioned "
-            "CARE may need float64 (jax_enable_x64)")
+    return (
+        f"{fn}: no stabilising solution found ({'; '.join(reasons) or 'unknown'}): scaled residual "
+        f"||res||_F / max(||Q||_F, ||S||_F ||A||_F) = {float(info['residual']):.3g}, eigenvalues of A - B K "
+        f"= {eig_text}, {int(info['sign_iterations'])} sign-function steps. (A, B) must be stabilisable and "
+        "(Q, A) detectable (no Hamiltonian eigenvalue on the imaginary axis); in float32 an ill-conditioned "
+        "CARE may need float64 (jax_enable_x64)"
+    )
 
 
 def _poison(ok, *xs):

@@ -32,9 +32,9 @@ __all__ = ["force_setpoint_map", "implicit_force_setpoint", "outer_qsf_px4", "TH
 THRUST_MAPS = ("current", "implicit")
 
 
-def force_setpoint_map(params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0,
-                       p_meas: Optional[sls.SLSParams] = None) -> Callable[[Any, jnp.ndarray, jnp.ndarray],
-                                                                            px4.AttitudeSetpoint]:
+def force_setpoint_map(
+    params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0, p_meas: Optional[sls.SLSParams] = None
+) -> Callable[[Any, jnp.ndarray, jnp.ndarray], px4.AttitudeSetpoint]:
     """``(t, y, F) -> AttitudeSetpoint`` by (4.13) at the attitude of the 16-state ``y``.
 
     ``D`` is the design model's lumped rotor drag (``params``); the quadrotor velocity ``v_Q`` is read
@@ -46,14 +46,15 @@ def force_setpoint_map(params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: 
     def setpoint(t, y, F):
         R = rot.euler_to_R(y[5:8])
         vQ = sls.quad_velocity(y, pm)
-        thrust_vec = F - R @ (D.astype(y.dtype) * (R.T @ vQ))      # (4.13): u_bar R n3 = F - R D R^T v_Q
+        thrust_vec = F - R @ (D.astype(y.dtype) * (R.T @ vQ))  # (4.13): u_bar R n3 = F - R D R^T v_Q
         return px4.setpoint_from_force(-thrust_vec, psi_d, chain)
 
     return setpoint
 
 
-def implicit_force_setpoint(params: sls.SLSParams, chain: px4.QuadRotorChain,
-                            psi_d: float = 0.0) -> Callable[[jnp.ndarray, jnp.ndarray, Any], px4.AttitudeSetpoint]:
+def implicit_force_setpoint(
+    params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0
+) -> Callable[[jnp.ndarray, jnp.ndarray, Any], px4.AttitudeSetpoint]:
     """``(F, y, t) -> AttitudeSetpoint`` solving (4.13) for the attitude (an ``output_map`` of
     :meth:`jaxaero.control.qsf.TrackingQSF.controller`)."""
 
@@ -65,10 +66,20 @@ def implicit_force_setpoint(params: sls.SLSParams, chain: px4.QuadRotorChain,
     return setpoint
 
 
-def outer_qsf_px4(outer_qsf, reference: Callable, *, params: sls.SLSParams, p_meas: Optional[sls.SLSParams] = None,
-                  outer_dt: float = 0.02, inner_dt: float = 0.004, psi_d: float = 0.0,
-                  gains: Optional[px4.PX4Gains] = None, chain: Optional[px4.QuadRotorChain] = None,
-                  thrust: str = "current", measure: Optional[Callable] = None) -> sim.Controller:
+def outer_qsf_px4(
+    outer_qsf,
+    reference: Callable,
+    *,
+    params: sls.SLSParams,
+    p_meas: Optional[sls.SLSParams] = None,
+    outer_dt: float = 0.02,
+    inner_dt: float = 0.004,
+    psi_d: float = 0.0,
+    gains: Optional[px4.PX4Gains] = None,
+    chain: Optional[px4.QuadRotorChain] = None,
+    thrust: str = "current",
+    measure: Optional[Callable] = None,
+) -> sim.Controller:
     """The Chapter 4 cascade: ``outer_qsf`` at ``outer_dt`` -> (4.13) -> PX4 attitude loop at ``inner_dt``.
 
     Args:
@@ -94,12 +105,12 @@ def outer_qsf_px4(outer_qsf, reference: Callable, *, params: sls.SLSParams, p_me
     pm = params if p_meas is None else p_meas
     chain = px4.QuadRotorChain() if chain is None else chain
     to_outer = lambda y: sls.full_to_outer(y, pm)  # noqa: E731
-    inner = px4.attitude_loop(gains=gains, chain=chain, dt=inner_dt, eta_slice=slice(5, 8),
-                              omega_slice=slice(13, 16))
+    inner = px4.attitude_loop(gains=gains, chain=chain, dt=inner_dt, eta_slice=slice(5, 8), omega_slice=slice(13, 16))
     if thrust == "current":
         outer = outer_qsf.controller(reference, outer_dt, state_map=to_outer)
         inner = cascade.with_setpoint_map(inner, force_setpoint_map(params, chain, psi_d, pm))
     else:
-        outer = outer_qsf.controller(reference, outer_dt, state_map=to_outer,
-                                     output_map=implicit_force_setpoint(params, chain, psi_d))
+        outer = outer_qsf.controller(
+            reference, outer_dt, state_map=to_outer, output_map=implicit_force_setpoint(params, chain, psi_d)
+        )
     return cascade.cascade(outer, inner, outer_dt=outer_dt, inner_dt=inner_dt, measure=measure)

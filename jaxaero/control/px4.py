@@ -60,10 +60,26 @@ from jaxaero.control import cascade
 from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass
 from jaxaero.models import rotations as rot
 
-__all__ = ["K_P_IRIS", "QuadRotorChain", "PX4Gains", "AttitudeSetpoint", "RateState", "quat_mul",
-           "quat_conj", "quat_from_R", "R_from_quat", "quat_from_two_vectors", "attitude_rate_setpoint",
-           "rate_control", "allocate", "desaturate", "attitude_loop", "px4_attitude_controller", "setpoint_from_force",
-           "euler_setpoint"]
+__all__ = [
+    "K_P_IRIS",
+    "QuadRotorChain",
+    "PX4Gains",
+    "AttitudeSetpoint",
+    "RateState",
+    "quat_mul",
+    "quat_conj",
+    "quat_from_R",
+    "R_from_quat",
+    "quat_from_two_vectors",
+    "attitude_rate_setpoint",
+    "rate_control",
+    "allocate",
+    "desaturate",
+    "attitude_loop",
+    "px4_attitude_controller",
+    "setpoint_from_force",
+    "euler_setpoint",
+]
 
 # PX4 mixer of the 3DR Iris (2.29): one definition, in jaxaero.models.rotors
 from jaxaero.models.rotors import K_P as K_P_IRIS  # noqa: E402
@@ -133,7 +149,7 @@ class QuadRotorChain:
     def scaling(self):
         """``S = diag(C_Omega^2 A K_P)`` (4,) of (2.31): physical wrench per unit normalised command
         (``rotors.px4_scaling`` for the printed K_P; computed here so a custom K_P is honoured)."""
-        return jnp.diag(self.rotor.C_Omega ** 2 * self.allocation() @ self.K_P)
+        return jnp.diag(self.rotor.C_Omega**2 * self.allocation() @ self.K_P)
 
     def wrench_from_normalized_speeds2(self, w2):
         """(2.30), (2.26), (2.28): ``Omega_tilde^2`` (4,) in [0, 1] -> ``[u_bar, tau]`` (4,) [N, N m].
@@ -146,7 +162,7 @@ class QuadRotorChain:
         pos = w2 > 0
         Om = self.rotor.C_Omega * jnp.where(pos, jnp.sqrt(jnp.where(pos, w2, 1.0)), 0.0)
         Om, _ = rotors.clip_rotor_speeds(Om, self.rotor)
-        return self.allocation() @ Om ** 2
+        return self.allocation() @ Om**2
 
     def with_exact_mixer(self) -> "QuadRotorChain":
         """The same chain with ``K_P = A^-1 diag(diag(A K_P))``: the printed 4-digit K_P of (2.29) makes
@@ -351,8 +367,14 @@ def allocate(c, chain: QuadRotorChain):
     return w2, c_alloc, saturated, sat_pos, sat_neg
 
 
-def attitude_loop(*, gains: Optional[PX4Gains] = None, chain: Optional[QuadRotorChain] = None,
-                  dt: float = 4e-3, eta_slice=slice(3, 6), omega_slice=slice(9, 12)) -> cascade.InnerLoop:
+def attitude_loop(
+    *,
+    gains: Optional[PX4Gains] = None,
+    chain: Optional[QuadRotorChain] = None,
+    dt: float = 4e-3,
+    eta_slice=slice(3, 6),
+    omega_slice=slice(9, 12),
+) -> cascade.InnerLoop:
     """PX4 attitude + rate cascade and actuator chain as an :class:`jaxaero.control.cascade.InnerLoop`:
     the set point (an :class:`AttitudeSetpoint`) is an input of every update.
 
@@ -383,21 +405,25 @@ def attitude_loop(*, gains: Optional[PX4Gains] = None, chain: Optional[QuadRotor
         R = rot.euler_to_R(eta)
         rate_sp = attitude_rate_setpoint(R, sp, gains)
         torque, rs = rate_control(rate_sp, omega, rs, gains, dt)
-        c = jnp.concatenate([jnp.clip(jnp.asarray(sp.thrust, y.dtype), 0.0, 1.0)[None],
-                             jnp.clip(torque, -1.0, 1.0)])
+        c = jnp.concatenate([jnp.clip(jnp.asarray(sp.thrust, y.dtype), 0.0, 1.0)[None], jnp.clip(torque, -1.0, 1.0)])
         w2, _, saturated, sat_pos, sat_neg = allocate(c, chain)
         rs = rs._replace(sat_pos=sat_pos, sat_neg=sat_neg)
         u = chain.wrench_from_normalized_speeds2(w2).astype(y.dtype)
-        aux = dict(rate_sp=rate_sp, command=c, w2=w2, saturated=saturated,
-                   singular=jnp.abs(jnp.cos(eta[1])) < 1e-6)
+        aux = dict(rate_sp=rate_sp, command=c, w2=w2, saturated=saturated, singular=jnp.abs(jnp.cos(eta[1])) < 1e-6)
         return u, rs, aux
 
     return cascade.InnerLoop(init=init, update=update)
 
 
-def px4_attitude_controller(setpoint: Callable[[Any, jax.Array], AttitudeSetpoint], *,
-                            gains: Optional[PX4Gains] = None, chain: Optional[QuadRotorChain] = None,
-                            dt: float = 4e-3, eta_slice=slice(3, 6), omega_slice=slice(9, 12)) -> sim.Controller:
+def px4_attitude_controller(
+    setpoint: Callable[[Any, jax.Array], AttitudeSetpoint],
+    *,
+    gains: Optional[PX4Gains] = None,
+    chain: Optional[QuadRotorChain] = None,
+    dt: float = 4e-3,
+    eta_slice=slice(3, 6),
+    omega_slice=slice(9, 12),
+) -> sim.Controller:
     """:func:`attitude_loop` as a :class:`jaxaero.sim.Controller` tracking ``setpoint(t, y)`` (a fixed
     set point or a function of time). To feed it from an outer loop, compose the two with
     :func:`jaxaero.control.cascade.cascade` instead."""

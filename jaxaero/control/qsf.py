@@ -44,9 +44,18 @@ import numpy as np
 from jaxaero import sim
 from jaxaero.control.qsfa import QuasiStaticFeedback, qsfa
 
-__all__ = ["TrackingQSF", "small_solve_det", "full_system_qsf", "outer_loop_qsf", "brunovsky", "sls_full_lqr_gain",
-           "sls_full_lqr_integral_gain", "sls_full_time_scaled_gain",
-           "sls_outer_lqr_gain", "QSFInfo"]
+__all__ = [
+    "TrackingQSF",
+    "small_solve_det",
+    "full_system_qsf",
+    "outer_loop_qsf",
+    "brunovsky",
+    "sls_full_lqr_gain",
+    "sls_full_lqr_integral_gain",
+    "sls_full_time_scaled_gain",
+    "sls_outer_lqr_gain",
+    "QSFInfo",
+]
 
 
 def brunovsky(orders: Sequence[int]):
@@ -57,7 +66,7 @@ def brunovsky(orders: Sequence[int]):
     B = np.zeros((n, len(orders)))
     o = 0
     for j, r in enumerate(orders):
-        A[o:o + r - 1, o + 1:o + r] = np.eye(r - 1)
+        A[o : o + r - 1, o + 1 : o + r] = np.eye(r - 1)
         B[o + r - 1, j] = 1.0
         o += r
     return A, B
@@ -86,33 +95,47 @@ class TrackingQSF:
     derivatives by Taylor mode.
     """
 
-    def __init__(self, qs: QuasiStaticFeedback, K, K_sigma=None, *, domain: Optional[Callable] = None,
-                 x_nominal=None, u_nominal=None, singular_tol: float = 1e-6, name: str = "QSF"):
+    def __init__(
+        self,
+        qs: QuasiStaticFeedback,
+        K,
+        K_sigma=None,
+        *,
+        domain: Optional[Callable] = None,
+        x_nominal=None,
+        u_nominal=None,
+        singular_tol: float = 1e-6,
+        name: str = "QSF",
+    ):
         self.qs = qs
         st = qs.structure
         self.name = name
         m = qs.m
         self.m = m
         self.rho = [0] * m
-        for (i, o) in st.v:
+        for i, o in st.v:
             self.rho[i] = o
         self.nz = int(sum(self.rho))
         self._offs = np.concatenate([[0], np.cumsum(self.rho)]).astype(int)
         K = jnp.asarray(K)
         if K.shape != (m, self.nz):
-            raise ValueError(f"K has shape {K.shape}; expected ({m}, {self.nz}) (rows = outputs, columns = "
-                             f"z~ with chain lengths {self.rho})")
+            raise ValueError(
+                f"K has shape {K.shape}; expected ({m}, {self.nz}) (rows = outputs, columns = "
+                f"z~ with chain lengths {self.rho})"
+            )
         self.K = K
         self.K_sigma = None if K_sigma is None else jnp.broadcast_to(jnp.asarray(K_sigma, K.dtype), (m,))
         self._I0 = [i for (i, o) in st.v[: st.steps[0].rank]]
-        self._J = [i for (i, o) in st.v[st.steps[0].rank:]]
+        self._J = [i for (i, o) in st.v[st.steps[0].rank :]]
         self._cols0 = np.concatenate([np.arange(self._offs[i], self._offs[i + 1]) for i in self._I0])
         other = np.setdiff1d(np.arange(self.nz), self._cols0)
         if other.size and _is_concrete(K):
             blk = np.asarray(K)[np.ix_(self._I0, other)]
             if np.any(np.abs(blk) > 1e-9 * max(1.0, float(np.abs(np.asarray(K)).max()))):
-                raise ValueError(f"K[{self._I0}, {list(other)}] must be zero: the step-0 auxiliary inputs "
-                                 f"(3.50) may depend only on their own error chains")
+                raise ValueError(
+                    f"K[{self._I0}, {list(other)}] must be zero: the step-0 auxiliary inputs "
+                    f"(3.50) may depend only on their own error chains"
+                )
         self.domain = domain
         self.x_nominal = jnp.zeros(0) if x_nominal is None else jnp.asarray(x_nominal)
         self.singular_tol = singular_tol
@@ -196,7 +219,7 @@ class TrackingQSF:
             y0.append(jnp.stack(ys))
         z0 = jnp.concatenate([y0[n] - yd[i, : self.rho[i]] for n, i in enumerate(I0)])
         zeta = z0 if self.K_sigma is None else jnp.concatenate([z0, sigma[jnp.asarray(I0)]])
-        ydr0 = jnp.stack([yd[i, self.rho[i]: self.rho[i] + Kc + 1] for i in I0])  # (s0, Kc+1)
+        ydr0 = jnp.stack([yd[i, self.rho[i] : self.rho[i] + Kc + 1] for i in I0])  # (s0, Kc+1)
         Vcols = []
         zk = zeta
         for k in range(Kc + 1):
@@ -239,8 +262,10 @@ class TrackingQSF:
             raise ValueError(f"x has shape {x.shape}; expected ({n or 'n'},){batch if x.ndim > 1 else ''}")
         need = self.ref_order + 1
         if yd.ndim != 2 or yd.shape[0] != self.m or yd.shape[1] < need:
-            raise ValueError(f"yd has shape {yd.shape}; expected ({self.m}, {need}): derivatives 0..{need - 1} "
-                             f"of the {self.m} outputs{batch if yd.ndim > 2 else ''}")
+            raise ValueError(
+                f"yd has shape {yd.shape}; expected ({self.m}, {need}): derivatives 0..{need - 1} "
+                f"of the {self.m} outputs{batch if yd.ndim > 2 else ''}"
+            )
         if tuple(sigma_shape) != (self.m,):
             raise ValueError(f"sigma has shape {tuple(sigma_shape)}; expected ({self.m},) (one integrator per output)")
 
@@ -266,8 +291,11 @@ class TrackingQSF:
         n = int(self.x_nominal.size) if self.x_nominal.size else n_state
         if not n:
             raise ValueError("n_state (the state dimension) is required when the controller has no x_nominal")
-        spec = (jax.ShapeDtypeStruct((n,), dt), jax.ShapeDtypeStruct((self.m, self.ref_order + 1), dt),
-                jax.ShapeDtypeStruct((self.m,), dt))
+        spec = (
+            jax.ShapeDtypeStruct((n,), dt),
+            jax.ShapeDtypeStruct((self.m, self.ref_order + 1), dt),
+            jax.ShapeDtypeStruct((self.m,), dt),
+        )
         plain = copy.copy(self)
         plain._cfun = None
         cf = codegen.c_function(lambda x, yd, s: plain.info(x, yd, s), *spec, name="jaxaero_qsf", **codegen_kw)
@@ -276,8 +304,14 @@ class TrackingQSF:
         return new
 
     # -------------------------------------------------------------------------------------------
-    def controller(self, reference: Callable, control_dt: float, *, state_map: Optional[Callable] = None,
-                   output_map: Optional[Callable] = None) -> sim.Controller:
+    def controller(
+        self,
+        reference: Callable,
+        control_dt: float,
+        *,
+        state_map: Optional[Callable] = None,
+        output_map: Optional[Callable] = None,
+    ) -> sim.Controller:
         """A :class:`jaxaero.sim.Controller` tracking ``reference(t) -> (m,)``.
 
         Integral states ``sigma`` (if ``K_sigma`` is set) are integrated with forward Euler at the
@@ -324,7 +358,7 @@ def small_solve_det(A, b):
     n = A.shape[0]
     if n > SMALL_SOLVE_MAX:
         return jnp.linalg.solve(A, b), jnp.linalg.det(A)
-    rows = [jnp.concatenate([A[i], b[i:i + 1]]) for i in range(n)]       # augmented rows [A_i, b_i]
+    rows = [jnp.concatenate([A[i], b[i : i + 1]]) for i in range(n)]  # augmented rows [A_i, b_i]
     sign = jnp.ones((), A.dtype)
     pivots = []
     for k in range(n):
@@ -403,8 +437,9 @@ def _check_gains(builder: str, K, K_sigma, shape: tuple[int, int]) -> None:
     if K_sigma is not None:
         check_numeric(builder, "K_sigma", K_sigma)
         if np.size(K_sigma) not in (1, shape[0]):
-            raise ValueError(f"{builder}: K_sigma has shape {tuple(np.shape(K_sigma))}; expected ({shape[0]},) "
-                             "or a scalar")
+            raise ValueError(
+                f"{builder}: K_sigma has shape {tuple(np.shape(K_sigma))}; expected ({shape[0]},) or a scalar"
+            )
         check(builder, "K_sigma", K_sigma, lambda a: True, "finite")
 
 
@@ -457,8 +492,9 @@ def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol:
         c_b, c_t = jnp.cos(x[L.beta]), jnp.cos(x[L.eta][1])
         return (jnp.abs(c_b) > 1e-3) & (jnp.abs(c_t) > 1e-3)
 
-    return TrackingQSF(qs, K, K_sigma, domain=domain, x_nominal=x0, u_nominal=u_nom,
-                       singular_tol=singular_tol, name="full-system QSF")
+    return TrackingQSF(
+        qs, K, K_sigma, domain=domain, x_nominal=x0, u_nominal=u_nom, singular_tol=singular_tol, name="full-system QSF"
+    )
 
 
 def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: float = 1e-6) -> TrackingQSF:
@@ -502,8 +538,9 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
     def domain(x):
         return (jnp.abs(jnp.cos(x[O.alpha])) > 1e-3) & (jnp.abs(jnp.cos(x[O.beta])) > 1e-3)
 
-    return TrackingQSF(qs, K, K_sigma, domain=domain, x_nominal=x0, u_nominal=F_nom,
-                       singular_tol=singular_tol, name="outer-loop QSF")
+    return TrackingQSF(
+        qs, K, K_sigma, domain=domain, x_nominal=x0, u_nominal=F_nom, singular_tol=singular_tol, name="outer-loop QSF"
+    )
 
 
 def _lqr(A, B, Q, R):
@@ -511,12 +548,13 @@ def _lqr(A, B, Q, R):
     controller on it (``lqr`` raises on a failed concrete solve; a traced one would carry a NaN gain)."""
     from jaxaero.control.lqr import lqr  # noqa: PLC0415
 
-    K, _, _, info = lqr(jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R), eigvals=False,
-                        return_info=True)
+    K, _, _, info = lqr(jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R), eigvals=False, return_info=True)
     K = np.asarray(K)
     if not (bool(info["ok"]) and np.all(np.isfinite(K))):
-        raise ValueError(f"QSF gain: the LQR solve failed (scaled residual {float(info['residual']):.3g}, "
-                         f"stable={bool(info['stable'])}): K is not a stabilising gain")
+        raise ValueError(
+            f"QSF gain: the LQR solve failed (scaled residual {float(info['residual']):.3g}, "
+            f"stable={bool(info['stable'])}): K is not a stabilising gain"
+        )
     return K
 
 
@@ -535,13 +573,14 @@ def _block_diagonal(K, orders):
     offs = np.concatenate([[0], np.cumsum(orders)]).astype(int)
     mask = np.zeros_like(K, dtype=bool)
     for i in range(len(orders)):
-        mask[i, offs[i]:offs[i + 1]] = True
+        mask[i, offs[i] : offs[i + 1]] = True
     K[~mask] = 0.0
     return K
 
 
-def sls_full_lqr_integral_gain(q_sigma=(100.0, 100.0, 10.0, 10.0), q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
-                               q34=(1.0, 1.0), r: float = 0.1):
+def sls_full_lqr_integral_gain(
+    q_sigma=(100.0, 100.0, 10.0, 10.0), q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34=(1.0, 1.0), r: float = 0.1
+):
     """``(K (4, 16), K_sigma (4,))`` from one LQR on the chains augmented with the integrators (3.47).
 
     The thesis's tracking gains ``K_sigma = [500, 500, 30, 30]`` added to the Section 3.2 LQR gain give an
@@ -565,8 +604,14 @@ def sls_full_lqr_integral_gain(q_sigma=(100.0, 100.0, 10.0, 10.0), q_pos=(100.0,
     return Ka[:, :16], np.diag(Ks).copy()
 
 
-def sls_full_time_scaled_gain(scale: float = 2.0, K_sigma=None, q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
-                              q34=(1.0, 1.0), r: float = 0.1, chains=(0, 1)):
+def sls_full_time_scaled_gain(
+    scale: float = 2.0,
+    K_sigma=None,
+    q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+    q34=(1.0, 1.0),
+    r: float = 0.1,
+    chains=(0, 1),
+):
     """The Section 3.2 LQR design with the closed-loop poles of the ``chains`` (default the p_L1, p_L2
     6-chains) multiplied by ``scale``: ``K_ij -> scale^(rho_i - j) K_ij`` (``j = 0..rho_i - 1`` the
     derivative order of the column) and ``K_sigma_i -> scale^(rho_i + 1) K_sigma_i``.
@@ -596,7 +641,7 @@ def sls_full_time_scaled_gain(scale: float = 2.0, K_sigma=None, q_pos=(100.0, 10
     Ks = None if K_sigma is None else np.array(np.broadcast_to(np.asarray(K_sigma, float), (4,)))
     for i in chains:
         n = orders[i]
-        K[i, offs[i]:offs[i + 1]] *= scale ** (n - np.arange(n))
+        K[i, offs[i] : offs[i + 1]] *= scale ** (n - np.arange(n))
         if Ks is not None:
             Ks[i] *= scale ** (n + 1)
     return K if Ks is None else (K, Ks)

@@ -126,9 +126,11 @@ class QSFAStructure:
         names = [f"y{i + 1}" + ("''" if o == 2 else (f"^({o})" if o != 1 else "'")) for i, o in self.v]
         lines = ["QSFA structure:"]
         for st in self.steps:
-            lines.append(f"  step {st.index}: r<{st.index}> = {list(st.orders)} over outputs "
-                         f"{[i + 1 for i in st.outputs]}, s<{st.index}> = {st.rank}, independent rows "
-                         f"{[i + 1 for i in st.independent]}")
+            lines.append(
+                f"  step {st.index}: r<{st.index}> = {list(st.orders)} over outputs "
+                f"{[i + 1 for i in st.outputs]}, s<{st.index}> = {st.rank}, independent rows "
+                f"{[i + 1 for i in st.independent]}"
+            )
         lines.append(f"  v = ({', '.join(names)}); feedback needs v1 .. v1^({self.chain_order})")
         lines.append(f"  rank D° at x0 = {np.linalg.matrix_rank(self.D_final)} of {self.D_final.shape[0]}")
         lines += [f"  note: {n}" for n in self.notes]
@@ -142,7 +144,7 @@ def small_inv(M: jax.Array) -> jax.Array:
     (``jnp.linalg`` has no jet rules). Intended for the ``s x s`` Gram matrix ``D~ D~^T`` (s <= m).
     """
     n = M.shape[0]
-    A = [M[i] for i in range(n)]                      # rows as a Python list: no scatter (no jet rule)
+    A = [M[i] for i in range(n)]  # rows as a Python list: no scatter (no jet rule)
     Inv = [jnp.eye(n, dtype=M.dtype)[i] for i in range(n)]
     for i in range(n):
         piv = A[i][i]
@@ -206,8 +208,9 @@ class QuasiStaticFeedback:
         self.affine_exact = affine_exact
         # highest output derivative that does not involve u: y_i^(r_i - 1) for step-0 rows and
         # y_j^(r_j + k_j - 1) for the dependent rows (their next derivative is the u-dependent one)
-        self.order = max([r0[i] - 1 for i in range(len(r0))] +
-                         [r0[j] + k1[n] - 1 for n, j in enumerate(J0) if n < len(k1)] + [1])
+        self.order = max(
+            [r0[i] - 1 for i in range(len(r0))] + [r0[j] + k1[n] - 1 for n, j in enumerate(J0) if n < len(k1)] + [1]
+        )
 
     # -- step 0 pieces (nested jvp: orders are small) ------------------------------------------
     def step0_terms(self, x):
@@ -270,8 +273,9 @@ class QuasiStaticFeedback:
     def phi_terms(self, x):
         """``phi (s0,)``: ``phi_i = L_f^(r_i - 1) h_i`` for the independent step-0 rows, i.e. ``y_i^(r_i - 1)``
         (no input appears in it), so that ``y_i^(r_i) = d/dt phi_i(x(t))``."""
-        return jnp.stack([lie.lie_derivative(lambda z, i=i: self.h(z)[i], self.f, self._r0[i] - 1)(x)
-                          for i in self._I0])
+        return jnp.stack(
+            [lie.lie_derivative(lambda z, i=i: self.h(z)[i], self.f, self._r0[i] - 1)(x) for i in self._I0]
+        )
 
     def series_u(self, x, V, w, order: int):
         """``Y (m, order + 1)``: output derivatives along an admissible input solved order by order.
@@ -310,7 +314,7 @@ class QuasiStaticFeedback:
             """``F^(k)``: k-th derivative of ``F(x(t))`` given ``X = [x, x', ..., x^(>=k)]``."""
             if k == 0:
                 return F(X[0])
-            return jet.jet(F, (X[0],), (list(X[1:k + 1]),))[1][k - 1]
+            return jet.jet(F, (X[0],), (list(X[1 : k + 1]),))[1][k - 1]
 
         def series(xx, VV, ww):
             _, D = self.step0_terms(xx)
@@ -377,9 +381,9 @@ class QuasiStaticFeedback:
         def fun(xx, VV):
             Vshift = jnp.concatenate([VV[:, 1:], jnp.zeros_like(VV[:, :1])], axis=1)
             Y, lin = jax.linearize(lambda a, b: self.output_series(a, b, order), xx, VV)
-            tx = jnp.concatenate([self.f(xx)[None], self.g(xx).T], axis=0)          # (1 + m, n)
+            tx = jnp.concatenate([self.f(xx)[None], self.g(xx).T], axis=0)  # (1 + m, n)
             tV = jnp.concatenate([Vshift[None], jnp.zeros((self.m,) + VV.shape, VV.dtype)], axis=0)
-            return Y, jax.vmap(lin)(tx, tV)                                         # (1 + m, m, order + 1)
+            return Y, jax.vmap(lin)(tx, tV)  # (1 + m, m, order + 1)
 
         return self._compacted(f"lin{order}", fun, x, V)(x, V)
 
@@ -404,7 +408,7 @@ class QuasiStaticFeedback:
         nw = self.m - len(self._I0)
         o = max(self._r0[j] + self._k1[n] for n, j in enumerate(self._J0))
         W = jnp.concatenate([jnp.zeros((1, nw), x.dtype), jnp.eye(nw, dtype=x.dtype)])
-        Yw = jax.vmap(lambda w: self.series_u(x, V, w, o))(W)          # (1 + nw, m, o + 1)
+        Yw = jax.vmap(lambda w: self.series_u(x, V, w, o))(W)  # (1 + nw, m, o + 1)
         N = self.null_basis(x)
         Npinv = small_inv(N.T @ N) @ N.T
         rows_a, rows_D = [], []
@@ -421,8 +425,12 @@ class QuasiStaticFeedback:
     def _evaluate_lin(self, x, V):
         a0, D0 = self.step0_terms(x)
         if self.structure.static:
-            Y = jnp.stack([lie.lie_derivatives_jvp(lambda z, i=i: self.h(z)[i], self.f, x, self.order)[:, 0]
-                           for i in range(self.m)])
+            Y = jnp.stack(
+                [
+                    lie.lie_derivatives_jvp(lambda z, i=i: self.h(z)[i], self.f, x, self.order)[:, 0]
+                    for i in range(self.m)
+                ]
+            )
             return Y, a0, D0
         Y, dY = self.lin_series(x, V)
         rows_a, rows_D = [], []
@@ -442,9 +450,20 @@ class QuasiStaticFeedback:
         return jnp.linalg.solve(D, v - a)
 
 
-def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[float]] = None,
-         tol: Optional[float] = None, max_order: int = 8, n_probe: int = 4, probe_radius: float = 0.1,
-         seed: int = 0, step1_test: str = "nominal") -> QuasiStaticFeedback:
+def qsfa(
+    f: Callable,
+    g: Callable,
+    h: Callable,
+    x0,
+    *,
+    v0: Optional[Sequence[float]] = None,
+    tol: Optional[float] = None,
+    max_order: int = 8,
+    n_probe: int = 4,
+    probe_radius: float = 0.1,
+    seed: int = 0,
+    step1_test: str = "nominal",
+) -> QuasiStaticFeedback:
     """Run the QSFA on ``xdot = f(x) + g(x) u``, ``y = h(x)`` about the nominal point ``x0``.
 
     Args:
@@ -487,7 +506,7 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
 
     # ---- step 0: relative orders r<0> and D<0> ---------------------------------------------
     r0 = [None] * m
-    LgLf_at = {}                      # k -> (probes, m, m) values of L_g L_f^k h
+    LgLf_at = {}  # k -> (probes, m, m) values of L_g L_f^k h
     for k in range(max_order):
         if all(r is not None for r in r0):
             break
@@ -501,18 +520,22 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
                     r0[i] = k + 1
     for i in range(m):
         if r0[i] is None:
-            raise QSFAError(f"QSFA step 0: the input never appears in y{i + 1} up to derivative order "
-                            f"{max_order} (L_g L_f^k h_{i + 1} = 0 near x0 for k < {max_order}); "
-                            f"rank 0 for this row")
+            raise QSFAError(
+                f"QSFA step 0: the input never appears in y{i + 1} up to derivative order "
+                f"{max_order} (L_g L_f^k h_{i + 1} = 0 near x0 for k < {max_order}); "
+                f"rank 0 for this row"
+            )
     Dp = np.stack([np.stack([LgLf_at[r0[i] - 1][p, i] for i in range(m)]) for p in range(len(probes))])
     D0 = Dp[0]
     s0 = _rank(D0, tol)
     I0 = _greedy_rows(D0, np.zeros((0, m)), tol)
     J0 = [i for i in range(m) if i not in I0]
-    for p in range(1, len(probes)):   # constant rank near x0 (the algorithm's assumption)
+    for p in range(1, len(probes)):  # constant rank near x0 (the algorithm's assumption)
         if _rank(Dp[p], tol) != s0:
-            raise QSFAError(f"QSFA step 0: rank D<0> is {s0} at x0 but {_rank(Dp[p], tol)} at a point "
-                            f"within {probe_radius} of it; the rank is not constant about x0")
+            raise QSFAError(
+                f"QSFA step 0: rank D<0> is {s0} at x0 but {_rank(Dp[p], tol)} at a point "
+                f"within {probe_radius} of it; the rank is not constant about x0"
+            )
     step0 = QSFAStep(0, tuple(range(m)), tuple(r0), s0, tuple(I0), tuple(J0), D0)
     if s0 == m:
         st = QSFAStructure((step0,), tuple((i, r0[i]) for i in I0), 0, D0[I0], tol, ())
@@ -523,9 +546,10 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     # ---- step 1: differentiate the dependent outputs along F(x, v1) ------------------------
     Bt = D0[I0]
     P_N = np.eye(m) - np.linalg.pinv(Bt) @ Bt
-    E = np.linalg.svd(Bt)[2][s0:].T          # (m, m - s0) orthonormal basis of null D~<0>(x0)
-    prelim = QuasiStaticFeedback(f, g, h, QSFAStructure((step0,), (), 0, D0, tol, ()), I0, J0, r0,
-                                 [0] * len(J0), [], E=E)
+    E = np.linalg.svd(Bt)[2][s0:].T  # (m, m - s0) orthonormal basis of null D~<0>(x0)
+    prelim = QuasiStaticFeedback(
+        f, g, h, QSFAStructure((step0,), (), 0, D0, tol, ()), I0, J0, r0, [0] * len(J0), [], E=E
+    )
     r_dep = max(r0[j] for j in J0)
     nw = m - s0
     V0 = np.zeros((s0, max_order + 2), dtype)
@@ -541,18 +565,21 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
         The difference to w = 0 is, at the first order where it is non-zero, exactly the coefficient of
         the null-space input w (D N); below it, zero up to rounding. Evaluated by NumPy on the compacted
         trace that the feedback reuses (no XLA compile for a handful of points)."""
-        nv = order - r_dep + 1    # v1 .. v1^(order - r_dep): the chain length the feedback will use
+        nv = order - r_dep + 1  # v1 .. v1^(order - r_dep): the chain length the feedback will use
         fn = prelim.series_u_fn(probes[0], Vprobe[0][:, :nv], Wprobe[0], order)
         ev = getattr(fn, "numpy", None) or (lambda *a: np.asarray(fn(*a)))
-        return np.stack([np.stack([np.asarray(ev(np.asarray(pt), np.asarray(Vp[:, :nv]), w)) for w in Wprobe])
-                         for pt, Vp in zip(probes, Vprobe)])
+        return np.stack(
+            [
+                np.stack([np.asarray(ev(np.asarray(pt), np.asarray(Vp[:, :nv]), w)) for w in Wprobe])
+                for pt, Vp in zip(probes, Vprobe)
+            ]
+        )
 
     def coeff_rows_lin(order):
         """u-coefficients of y^(k+1) for k = 0..order along F, at every probe (linearised series; used
         only when the affine premise fails near x0): (probes, m, order+1, m)."""
         nv = order - r_dep + 2
-        out = np.stack([np.asarray(prelim.lin_series(pt, Vp[:, :nv], order)[1][1:])
-                        for pt, Vp in zip(probes, Vprobe)])
+        out = np.stack([np.asarray(prelim.lin_series(pt, Vp[:, :nv], order)[1][1:]) for pt, Vp in zip(probes, Vprobe)])
         return np.transpose(out, (0, 2, 3, 1))
 
     k1 = [None] * len(J0)
@@ -563,28 +590,32 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     while any(k is None for k in k1):
         if order > max_order:
             bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
-            raise QSFAError(f"QSFA step 1: outputs {bad} never gain an input coefficient independent of "
-                            f"D~<0> (rank s<0> = {s0}) up to derivative order {max_order}; the system may "
-                            f"not be flat with this output, or needs more steps")
+            raise QSFAError(
+                f"QSFA step 1: outputs {bad} never gain an input coefficient independent of "
+                f"D~<0> (rank s<0> = {s0}) up to derivative order {max_order}; the system may "
+                f"not be flat with this output, or needs more steps"
+            )
         Yw = w_series(order)
-        dif = Yw[:, 1:] - Yw[:, :1]                     # (probes, nw, m, order + 1)
+        dif = Yw[:, 1:] - Yw[:, :1]  # (probes, nw, m, order + 1)
         for n, j in enumerate(J0):
             if k1[n] is not None:
                 continue
-            for kk in range(r0[j] + 1, order + 1):      # derivative y_j^(kk)
+            for kk in range(r0[j] + 1, order + 1):  # derivative y_j^(kk)
                 scale = max(1.0, float(np.abs(Yw[:, :, j, kk]).max()))
                 nz = [float(np.abs(dif[p, :, j, kk]).max()) > tol * scale for p in range(len(probes))]
                 independent = nz[0] if step1_test == "nominal" else any(nz)
                 if not nz[0] and any(nz[1:]):
                     affine_exact = False
                     if step1_test == "nominal":
-                        notes.append(f"y{j + 1}^({kk}): the input enters independently of D~<0> with a "
-                                     f"coefficient that vanishes at x0 but not near it (non-constant rank, "
-                                     f"e.g. rotor drag times velocity); as the thesis does, the decision is "
-                                     f"made at x0 and this term is neglected by the feedback")
+                        notes.append(
+                            f"y{j + 1}^({kk}): the input enters independently of D~<0> with a "
+                            f"coefficient that vanishes at x0 but not near it (non-constant rank, "
+                            f"e.g. rotor drag times velocity); as the thesis does, the decision is "
+                            f"made at x0 and this term is neglected by the feedback"
+                        )
                 if independent:
                     k1[n] = kk - r0[j]
-                    D1rows[n] = dif[0, :, j, kk] @ E.T   # D N (N = E at x0, N^+ = E^T)
+                    D1rows[n] = dif[0, :, j, kk] @ E.T  # D N (N = E at x0, N^+ = E^T)
                     break
         order += 2
     if not affine_exact and step1_test == "nominal":
@@ -595,9 +626,11 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
         while any(k is None for k in k1):
             if order > max_order:
                 bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
-                raise QSFAError(f"QSFA step 1: outputs {bad} never gain an input coefficient independent "
-                                f"of D~<0> (rank s<0> = {s0}) at x0 up to derivative order {max_order}")
-            C = coeff_rows_lin(order)   # C[p, i, k] = coefficient of u in y_i^(k+1)
+                raise QSFAError(
+                    f"QSFA step 1: outputs {bad} never gain an input coefficient independent "
+                    f"of D~<0> (rank s<0> = {s0}) at x0 up to derivative order {max_order}"
+                )
+            C = coeff_rows_lin(order)  # C[p, i, k] = coefficient of u in y_i^(k+1)
             for n, j in enumerate(J0):
                 if k1[n] is not None:
                     continue
@@ -611,11 +644,14 @@ def qsfa(f: Callable, g: Callable, h: Callable, x0, *, v0: Optional[Sequence[flo
     D1 = np.stack([D1rows[n] for n in range(len(J0))])
     sel = _greedy_rows(D1, Bt, tol)
     s1 = len(sel)
-    step1 = QSFAStep(1, tuple(J0), tuple(k1), s1, tuple(J0[i] for i in sel),
-                     tuple(J0[i] for i in range(len(J0)) if i not in sel), D1)
+    step1 = QSFAStep(
+        1, tuple(J0), tuple(k1), s1, tuple(J0[i] for i in sel), tuple(J0[i] for i in range(len(J0)) if i not in sel), D1
+    )
     if s0 + s1 < m:
-        raise QSFAError(f"QSFA step 1: rank of [D~<0>; D<1>] is {s0 + s1} < m = {m}; a further step would "
-                        f"be needed (not implemented) or the system is not flat with this output")
+        raise QSFAError(
+            f"QSFA step 1: rank of [D~<0>; D<1>] is {s0 + s1} < m = {m}; a further step would "
+            f"be needed (not implemented) or the system is not flat with this output"
+        )
     K = max(k1[n] for n in sel)
     Dfinal = np.vstack([Bt, D1[sel]])
     v = tuple((i, r0[i]) for i in I0) + tuple((J0[n], r0[J0[n]] + k1[n]) for n in sel)

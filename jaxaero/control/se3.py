@@ -35,8 +35,7 @@ from jaxaero._pytree import check, check_arg, check_shape, pytree_dataclass
 from jaxaero.models import hexarotor as hx
 from jaxaero.models import rotations as rot
 
-__all__ = ["SE3Gains", "SE3Errors", "se3_errors", "fully_actuated_se3", "pose_reference",
-           "tracking_controller"]
+__all__ = ["SE3Gains", "SE3Errors", "se3_errors", "fully_actuated_se3", "pose_reference", "tracking_controller"]
 
 
 def _spd(a):
@@ -65,8 +64,12 @@ class SE3Gains:
     def table_5_2(cls) -> "SE3Gains":
         """Table 5.2: k_p = 4, k_v = 4 (times I3), K_R = diag(30, 30, 30), K_omega = diag(25, 25, 25)."""
         f = jnp.result_type(float)
-        return cls(K_p=4.0 * jnp.eye(3, dtype=f), K_v=4.0 * jnp.eye(3, dtype=f),
-                   K_R=30.0 * jnp.eye(3, dtype=f), K_omega=25.0 * jnp.eye(3, dtype=f))
+        return cls(
+            K_p=4.0 * jnp.eye(3, dtype=f),
+            K_v=4.0 * jnp.eye(3, dtype=f),
+            K_R=30.0 * jnp.eye(3, dtype=f),
+            K_omega=25.0 * jnp.eye(3, dtype=f),
+        )
 
 
 class SE3Errors(NamedTuple):
@@ -95,6 +98,7 @@ def fully_actuated_se3(params: hx.HexarotorParams, gains: SE3Gains) -> Callable:
     the desired body rates [rad/s, rad/s^2], and the output is the body wrench ``[T_sum, tau_sum]``
     [N, N m] of ``jaxaero.models.hexarotor`` (hover: ``[0, 0, m g, 0, 0, 0]``).
     """
+
     def controller(x, p_d, v_d, a_d, R_d, omega_d, omega_d_dot):
         check_arg("fully_actuated_se3 controller", "x", x, 12)
         for name, v in (("p_d", p_d), ("v_d", v_d), ("a_d", a_d), ("omega_d", omega_d), ("omega_d_dot", omega_d_dot)):
@@ -108,8 +112,12 @@ def fully_actuated_se3(params: hx.HexarotorParams, gains: SE3Gains) -> Callable:
         T = R.T @ (params.m * params.g * n3 - params.m * a_d + gains.K_p @ e.e_p + gains.K_v @ e.e_v)
         J = params.J
         RtRd = R.T @ R_d
-        tau = (jnp.cross(w, J @ w) - gains.K_R @ e.e_R - gains.K_omega @ e.e_omega
-               - J @ (jnp.cross(w, RtRd @ omega_d) - RtRd @ omega_d_dot))
+        tau = (
+            jnp.cross(w, J @ w)
+            - gains.K_R @ e.e_R
+            - gains.K_omega @ e.e_omega
+            - J @ (jnp.cross(w, RtRd @ omega_d) - RtRd @ omega_d_dot)
+        )
         return jnp.concatenate([T, tau])
 
     return controller

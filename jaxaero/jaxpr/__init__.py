@@ -16,13 +16,25 @@ Nothing here is specific to control: any JAX function of arrays can be compacted
 from jaxaero.jaxpr._numpy import eval_jaxpr_numpy
 from jaxaero.jaxpr._prims import ALIASES, BINARY, ELEMENTWISE, UNARY, Elementwise
 from jaxaero.jaxpr._simplify import (
-                                     SimplifyWarning,
-                                     compact,
-                                     count_eqns,
-                                     eqn_histogram,
-                                     numpy_version,
-                                     simplify_jaxpr,
+    SimplifyWarning,
+    compact,
+    count_eqns,
+    eqn_histogram,
+    numpy_version,
+    simplify_jaxpr,
 )
 
-__all__ = ["compact", "simplify_jaxpr", "SimplifyWarning", "eval_jaxpr_numpy", "numpy_version", "count_eqns",
-           "eqn_histogram", "Elementwise", "ELEMENTWISE", "UNARY", "BINARY", "ALIASES"]
+__all__ = [
+    "compact",
+    "simplify_jaxpr",
+    "SimplifyWarning",
+    "eval_jaxpr_numpy",
+    "numpy_version",
+    "count_eqns",
+    "eqn_histogram",
+    "Elementwise",
+    "ELEMENTWISE",
+    "UNARY",
+    "BINARY",
+    "ALIASES",
+]

@@ -76,32 +76,52 @@ def _identity(x):
 #: primitive name -> NumPy function: the elementwise table, then the structural primitives
 NP_RULES = {name: e.numpy for name, e in ELEMENTWISE.items()}
 NP_RULES.update({alias: ELEMENTWISE[name].numpy for alias, name in ALIASES.items()})
-NP_RULES.update({
-    "stop_gradient": _identity, "copy": _identity, "copy_p": _identity,
-    "integer_pow": lambda x, y: np.power(x, y),
-    "convert_element_type": lambda x, new_dtype, **_: np.asarray(x).astype(new_dtype),
-    "broadcast_in_dim": _np_broadcast_in_dim,
-    "reshape": lambda x, new_sizes, dimensions=None, **_: np.reshape(x, new_sizes),
-    "squeeze": lambda x, dimensions: np.squeeze(x, axis=tuple(dimensions)),
-    "expand_dims": lambda x, dimensions: np.expand_dims(x, tuple(dimensions)),
-    "transpose": lambda x, permutation: np.transpose(x, permutation),
-    "slice": _np_slice,
-    "concatenate": lambda *xs, dimension: np.concatenate(xs, axis=dimension),
-    "stack": lambda *xs, axis, **_: np.stack(xs, axis=axis),
-    "dot_general": _np_dot_general,
-    "reduce_sum": lambda x, axes, **_: np.sum(x, axis=tuple(axes)),
-    "reduce_max": lambda x, axes, **_: np.max(x, axis=tuple(axes)),
-    "reduce_min": lambda x, axes, **_: np.min(x, axis=tuple(axes)),
-    "reduce_prod": lambda x, axes, **_: np.prod(x, axis=tuple(axes)),
-    "select_n": _np_select_n,
-    "iota": _np_iota,
-    "clamp": lambda lo, x, hi: np.clip(x, lo, hi),
-})
+NP_RULES.update(
+    {
+        "stop_gradient": _identity,
+        "copy": _identity,
+        "copy_p": _identity,
+        "integer_pow": lambda x, y: np.power(x, y),
+        "convert_element_type": lambda x, new_dtype, **_: np.asarray(x).astype(new_dtype),
+        "broadcast_in_dim": _np_broadcast_in_dim,
+        "reshape": lambda x, new_sizes, dimensions=None, **_: np.reshape(x, new_sizes),
+        "squeeze": lambda x, dimensions: np.squeeze(x, axis=tuple(dimensions)),
+        "expand_dims": lambda x, dimensions: np.expand_dims(x, tuple(dimensions)),
+        "transpose": lambda x, permutation: np.transpose(x, permutation),
+        "slice": _np_slice,
+        "concatenate": lambda *xs, dimension: np.concatenate(xs, axis=dimension),
+        "stack": lambda *xs, axis, **_: np.stack(xs, axis=axis),
+        "dot_general": _np_dot_general,
+        "reduce_sum": lambda x, axes, **_: np.sum(x, axis=tuple(axes)),
+        "reduce_max": lambda x, axes, **_: np.max(x, axis=tuple(axes)),
+        "reduce_min": lambda x, axes, **_: np.min(x, axis=tuple(axes)),
+        "reduce_prod": lambda x, axes, **_: np.prod(x, axis=tuple(axes)),
+        "select_n": _np_select_n,
+        "iota": _np_iota,
+        "clamp": lambda lo, x, hi: np.clip(x, lo, hi),
+    }
+)
 
 #: rules whose keyword parameters are passed through (the others take positional operands only)
-NP_PARAMS = frozenset({"convert_element_type", "broadcast_in_dim", "reshape", "squeeze", "expand_dims",
-                       "transpose", "slice", "concatenate", "stack", "dot_general", "reduce_sum",
-                       "reduce_max", "reduce_min", "reduce_prod", "iota"})
+NP_PARAMS = frozenset(
+    {
+        "convert_element_type",
+        "broadcast_in_dim",
+        "reshape",
+        "squeeze",
+        "expand_dims",
+        "transpose",
+        "slice",
+        "concatenate",
+        "stack",
+        "dot_general",
+        "reduce_sum",
+        "reduce_max",
+        "reduce_min",
+        "reduce_prod",
+        "iota",
+    }
+)
 
 
 def apply_rule(name: str, vals: list, params: dict):

@@ -59,10 +59,29 @@ class SimplifyWarning(RuntimeWarning):
 _FOLD_LIMIT = 1 << 16
 
 #: primitives never evaluated at compaction time (randomness state, effects, sub-computations)
-_NO_FOLD = {"rng_bit_generator", "random_bits", "random_seed", "random_wrap", "random_unwrap",
-            "custom_jvp_call", "custom_vjp_call", "custom_vjp_call_jaxpr", "while", "cond", "scan",
-            "pjit", "jit", "closed_call", "core_call", "remat", "checkpoint", "custom_lin",
-            "debug_callback", "pure_callback", "io_callback"}
+_NO_FOLD = {
+    "rng_bit_generator",
+    "random_bits",
+    "random_seed",
+    "random_wrap",
+    "random_unwrap",
+    "custom_jvp_call",
+    "custom_vjp_call",
+    "custom_vjp_call_jaxpr",
+    "while",
+    "cond",
+    "scan",
+    "pjit",
+    "jit",
+    "closed_call",
+    "core_call",
+    "remat",
+    "checkpoint",
+    "custom_lin",
+    "debug_callback",
+    "pure_callback",
+    "io_callback",
+}
 
 
 def count_eqns(fun: Callable, *args) -> int:
@@ -293,9 +312,14 @@ class _Simplifier:
             if all(C.is_zero(c) for c in cases):
                 return self.zero(out)
         elif name in ("convert_element_type", "copy", "copy_p", "reduce_precision"):
-            if not self.is_lit(invars[0]) and _same_type(invars[0], out) and (
+            if (
+                not self.is_lit(invars[0])
+                and _same_type(invars[0], out)
+                and (
                     name != "convert_element_type"
-                    or getattr(invars[0].aval, "weak_type", False) == getattr(out, "weak_type", False)):
+                    or getattr(invars[0].aval, "weak_type", False) == getattr(out, "weak_type", False)
+                )
+            ):
                 return invars[0]
         elif name == "reshape":
             a = invars[0]
@@ -317,8 +341,11 @@ class _Simplifier:
                 return keep(invars[0])
         elif name == "broadcast_in_dim":
             a = invars[0]
-            if (len(invars) == 1 and _same_type(a, out)
-                    and tuple(eqn.params.get("broadcast_dimensions", ())) == tuple(range(len(out.shape)))):
+            if (
+                len(invars) == 1
+                and _same_type(a, out)
+                and tuple(eqn.params.get("broadcast_dimensions", ())) == tuple(range(len(out.shape)))
+            ):
                 return a
         elif name == "slice":
             return self.rewrite_slice(eqn, invars[0], out)
@@ -343,9 +370,12 @@ class _Simplifier:
             s0 = list(q["start_indices"])
             new_start = [s + t for s, t in zip(start, s0)]
             new_limit = [lim + t for lim, t in zip(limit, s0)]
-            return ("eqn", eqn.replace(invars=[d.invars[0]],
-                                       params=dict(p, start_indices=tuple(new_start),
-                                                   limit_indices=tuple(new_limit))))
+            return (
+                "eqn",
+                eqn.replace(
+                    invars=[d.invars[0]], params=dict(p, start_indices=tuple(new_start), limit_indices=tuple(new_limit))
+                ),
+            )
         if d.primitive.name == "concatenate":
             ax = d.params["dimension"]
             off = 0
@@ -359,8 +389,10 @@ class _Simplifier:
                         return keep_atom(piece, out)
                     if self.is_lit(piece):
                         return None  # constant folding handles literal pieces
-                    return ("eqn", eqn.replace(invars=[piece],
-                                               params=dict(p, start_indices=tuple(ns), limit_indices=tuple(nl))))
+                    return (
+                        "eqn",
+                        eqn.replace(invars=[piece], params=dict(p, start_indices=tuple(ns), limit_indices=tuple(nl))),
+                    )
                 off += n
         return None
 
@@ -397,8 +429,7 @@ class _Simplifier:
     def emit(self, eqn, invars):
         core = self.core
         prim = eqn.primitive
-        if (prim.name in ("pjit", "jit") and "jaxpr" in eqn.params
-                and not getattr(eqn.params["jaxpr"], "consts", ())):
+        if prim.name in ("pjit", "jit") and "jaxpr" in eqn.params and not getattr(eqn.params["jaxpr"], "consts", ()):
             inner = eqn.params["jaxpr"].jaxpr
             for iv, a in zip(inner.invars, invars):
                 self.subst[iv] = a
@@ -424,8 +455,7 @@ class _Simplifier:
         if not eqn.effects:
             try:
                 params = tuple(sorted((k, _hashable(p)) for k, p in eqn.params.items()))
-                key = (prim, tuple(self.consts.key(v) if self.is_lit(v) else ("var", id(v))
-                                   for v in invars), params)
+                key = (prim, tuple(self.consts.key(v) if self.is_lit(v) else ("var", id(v)) for v in invars), params)
                 hash(key)
             except TypeError:  # an unhashable parameter: this equation is not merged with others
                 key = None
@@ -467,7 +497,6 @@ def _dce(eqns, outvars, core):
                     live.add(id(v))
     kept.reverse()
     return kept
-
 
 
 def simplify_jaxpr(closed, core=None):
@@ -512,8 +541,12 @@ def _warn_once(fun: Callable, err: BaseException) -> None:
     if key in _WARNED:
         return
     _WARNED.add(key)
-    warnings.warn(f"jaxaero.jaxpr.compact: simplifying {name} failed ({type(err).__name__}: {err}); "
-                  f"it runs unsimplified (same values, slower)", SimplifyWarning, stacklevel=3)
+    warnings.warn(
+        f"jaxaero.jaxpr.compact: simplifying {name} failed ({type(err).__name__}: {err}); "
+        f"it runs unsimplified (same values, slower)",
+        SimplifyWarning,
+        stacklevel=3,
+    )
 
 
 def compact(fun: Callable, *example_args) -> Callable:

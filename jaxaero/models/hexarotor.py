@@ -51,14 +51,42 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxaero._pytree import (check, check_arg, check_nonnegative, check_positive, check_shape, pytree_dataclass,
-                             static_field)
+from jaxaero._pytree import (
+    check,
+    check_arg,
+    check_nonnegative,
+    check_positive,
+    check_shape,
+    pytree_dataclass,
+    static_field,
+)
 from jaxaero.models import rotations as rot
 
-__all__ = ["HexarotorParams", "Plane", "ForceReading", "P", "ETA", "V", "OMEGA", "N_STATE",
-           "rotor_frames", "allocation_matrix", "rotor_speeds_to_wrench", "wrench_to_rotor_speeds", "allocate",
-           "hover_wrench", "hover_rotor_speeds", "dynamics", "rotor_dynamics", "end_effector",
-           "end_effector_acceleration", "contact_dynamics", "force_sensor", "is_singular", "make_state"]
+__all__ = [
+    "HexarotorParams",
+    "Plane",
+    "ForceReading",
+    "P",
+    "ETA",
+    "V",
+    "OMEGA",
+    "N_STATE",
+    "rotor_frames",
+    "allocation_matrix",
+    "rotor_speeds_to_wrench",
+    "wrench_to_rotor_speeds",
+    "allocate",
+    "hover_wrench",
+    "hover_rotor_speeds",
+    "dynamics",
+    "rotor_dynamics",
+    "end_effector",
+    "end_effector_acceleration",
+    "contact_dynamics",
+    "force_sensor",
+    "is_singular",
+    "make_state",
+]
 
 # named slices of the state
 P = slice(0, 3)
@@ -109,9 +137,13 @@ class HexarotorParams:
         o = "HexarotorParams"
         check_positive(o, "m", self.m)
         check_shape(o, "J", self.J, (3, 3))
-        check(o, "J", self.J, lambda a: bool(np.allclose(a, np.swapaxes(a, -1, -2))
-                                              and np.all(np.linalg.eigvalsh(a) > 0)),
-              "symmetric positive definite")
+        check(
+            o,
+            "J",
+            self.J,
+            lambda a: bool(np.allclose(a, np.swapaxes(a, -1, -2)) and np.all(np.linalg.eigvalsh(a) > 0)),
+            "symmetric positive definite",
+        )
         check_positive(o, "g", self.g)
         check_shape(o, "r_e", self.r_e, (3,))
         for name in ("lam", "alpha", "beta", "L_x", "spin"):
@@ -125,12 +157,10 @@ class HexarotorParams:
         check(o, "spin", self.spin, lambda a: bool(np.all(np.abs(np.abs(a) - 1) < 1e-12)), "+1 or -1")
         check_positive(o, "Omega_max", self.Omega_max)
         if self.ee_model not in _EE_MODELS:
-            raise ValueError(f"HexarotorParams.ee_model = {self.ee_model!r} is invalid: must be one of "
-                             f"{_EE_MODELS}")
+            raise ValueError(f"HexarotorParams.ee_model = {self.ee_model!r} is invalid: must be one of {_EE_MODELS}")
 
     @classmethod
-    def tarot680(cls, alpha0: float = math.radians(30.0), ee_model: str = "rigid",
-                 **overrides) -> "HexarotorParams":
+    def tarot680(cls, alpha0: float = math.radians(30.0), ee_model: str = "rigid", **overrides) -> "HexarotorParams":
         """Tarot 680 UAM: Table 5.1 (m_Q, J, r_e) plus a documented fully actuated rotor layout.
 
         Table 5.1: m_Q = 2.5 kg, J = diag(0.05, 0.05, 0.08) kg m^2, r_e = [0.6, 0, 0] m, g = 9.81.
@@ -153,13 +183,22 @@ class HexarotorParams:
         """
         i = np.arange(1, 7)
         kw = dict(
-            m=2.5, J=np.diag([0.05, 0.05, 0.08]), g=9.81, r_e=np.array([0.6, 0.0, 0.0]),
-            lam=np.radians(30.0 + 60.0 * (i - 1)), alpha=alpha0 * (-1.0) ** (i + 1), beta=np.zeros(6),
-            L_x=np.full(6, 0.34), C_T=1.5e-5, C_D=0.016 * 1.5e-5, spin=(-1.0) ** i, Omega_max=1000.0,
-            ee_model=ee_model)
+            m=2.5,
+            J=np.diag([0.05, 0.05, 0.08]),
+            g=9.81,
+            r_e=np.array([0.6, 0.0, 0.0]),
+            lam=np.radians(30.0 + 60.0 * (i - 1)),
+            alpha=alpha0 * (-1.0) ** (i + 1),
+            beta=np.zeros(6),
+            L_x=np.full(6, 0.34),
+            C_T=1.5e-5,
+            C_D=0.016 * 1.5e-5,
+            spin=(-1.0) ** i,
+            Omega_max=1000.0,
+            ee_model=ee_model,
+        )
         kw.update(overrides)
-        kw = {k: (v if k == "ee_model" else jnp.asarray(v, dtype=jnp.result_type(float)))
-              for k, v in kw.items()}
+        kw = {k: (v if k == "ee_model" else jnp.asarray(v, dtype=jnp.result_type(float))) for k, v in kw.items()}
         return cls(**kw)
 
 
@@ -215,8 +254,7 @@ def rotor_frames(params: HexarotorParams):
 
     Returns ``(R_P (6, 3, 3), p (6, 3) [m])``.
     """
-    R_P = jax.vmap(lambda l, a, b: rot.rot_z(l) @ rot.rot_x(a) @ rot.rot_y(b))(params.lam, params.alpha,
-                                                                               params.beta)
+    R_P = jax.vmap(lambda l, a, b: rot.rot_z(l) @ rot.rot_x(a) @ rot.rot_y(b))(params.lam, params.alpha, params.beta)
     z = jnp.zeros_like(params.L_x)
     p = jax.vmap(lambda l, Lx, zz: rot.rot_z(l) @ jnp.stack([Lx, zz, zz]))(params.lam, params.L_x, z)
     return R_P, p
@@ -281,7 +319,7 @@ def allocate(wrench: jax.Array, params: HexarotorParams, mode: str = "clip"):
     """
     # explicit inverse (once per params, shared by a vmapped batch) instead of per-env solves
     A6inv = jnp.linalg.inv(allocation_matrix(params))
-    w2max = params.Omega_max ** 2
+    w2max = params.Omega_max**2
     raw = A6inv @ wrench
     saturated = ~((raw >= 0) & (raw <= w2max))  # NaN (singular A6) counts as not realisable
     one = jnp.ones((), raw.dtype)
@@ -354,13 +392,11 @@ def _euler_rate(eta, omega, tol=1e-6):
     ct_safe = jnp.where(jnp.abs(ct) < tol, jnp.where(ct >= 0, tol, -tol), ct)
     sp, cp, st = jnp.sin(eta[0]), jnp.cos(eta[0]), jnp.sin(eta[1])
     p, q, r = omega[0], omega[1], omega[2]
-    return jnp.stack([p + (sp * q + cp * r) * st / ct_safe,
-                      cp * q - sp * r,
-                      (sp * q + cp * r) / ct_safe])
+    return jnp.stack([p + (sp * q + cp * r) * st / ct_safe, cp * q - sp * r, (sp * q + cp * r) / ct_safe])
 
 
 def _accelerations(x, wrench, params, f_e, tau_e):
-    eta, v, w = x[ETA], x[V], x[OMEGA]
+    eta, _v, w = x[ETA], x[V], x[OMEGA]
     R = rot.euler_to_R(eta)
     T, tau = wrench[:3], wrench[3:]
     n3 = rot.E3.astype(x.dtype)
@@ -443,9 +479,19 @@ def _constraint(x, params, plane):
     return n, n @ pE + plane.b, n @ vE
 
 
-def contact_dynamics(x: jax.Array, wrench: jax.Array, params: HexarotorParams, plane: Plane,
-                     f_e=None, tau_e=None, *, kp: float = 400.0, kd: float = 40.0, tol: float = 1e-4,
-                     v_sep: float = 5e-3):
+def contact_dynamics(
+    x: jax.Array,
+    wrench: jax.Array,
+    params: HexarotorParams,
+    plane: Plane,
+    f_e=None,
+    tau_e=None,
+    *,
+    kp: float = 400.0,
+    kd: float = 40.0,
+    tol: float = 1e-4,
+    v_sep: float = 5e-3,
+):
     """Dynamics with a unilateral contact between the end effector and the plane (5.99)-(5.108).
 
     The surface applies ``-m_Q lambda n`` (N frame) at p_E, i.e. (in the notation of (2.23)-(2.24))
@@ -489,8 +535,7 @@ def contact_dynamics(x: jax.Array, wrench: jax.Array, params: HexarotorParams, p
     dv = -n  # v_dot change per unit lambda
     dw = -jnp.linalg.inv(params.J) @ tau_unit  # omega_dot change per unit lambda
     dx = jnp.concatenate([jnp.zeros(6, x.dtype), dv, dw])
-    c1 = -(n @ end_effector_acceleration(x, dx, params) - n @ end_effector_acceleration(
-        x, jnp.zeros_like(dx), params))
+    c1 = -(n @ end_effector_acceleration(x, dx, params) - n @ end_effector_acceleration(x, jnp.zeros_like(dx), params))
     lam_c = (c0 + kd * qd1 + kp * q1) / c1
     in_contact = (q1 >= -tol) & (qd1 >= -v_sep) & (lam_c >= 0)
     lam = jnp.where(in_contact, lam_c, 0.0)
@@ -508,5 +553,4 @@ def force_sensor(x: jax.Array, lam: jax.Array, params: HexarotorParams, plane: P
     n = plane.normal.astype(x.dtype)
     f_world = -params.m * lam * n
     R = rot.euler_to_R(x[ETA])
-    return ForceReading(f_world=f_world, f_body=R.T @ f_world,
-                        f_normal=params.m * lam * jnp.linalg.norm(n), lam=lam)
+    return ForceReading(f_world=f_world, f_body=R.T @ f_world, f_normal=params.m * lam * jnp.linalg.norm(n), lam=lam)

@@ -57,12 +57,36 @@ import numpy as np
 from jaxaero._pytree import check, check_positive, pytree_dataclass
 
 __all__ = [
-    "CartesianLineParams", "cartesian_contact", "cartesian_accel", "cartesian_step", "cartesian_to_q",
-    "q_to_cartesian", "cartesian_constraint", "cartesian_state",
-    "ArmParams", "arm_fk", "arm_jacobian", "arm_jacobian_dot", "arm_mass_matrix", "arm_coriolis",
-    "arm_gravity", "arm_task_space", "arm_contact", "arm_accel", "arm_step", "arm_constraint",
-    "arm_tip_velocity", "arm_ik", "arm_state", "arm_energy",
-    "S_P", "S_V", "S_F", "S_TH", "S_THD", "S_FT",
+    "CartesianLineParams",
+    "cartesian_contact",
+    "cartesian_accel",
+    "cartesian_step",
+    "cartesian_to_q",
+    "q_to_cartesian",
+    "cartesian_constraint",
+    "cartesian_state",
+    "ArmParams",
+    "arm_fk",
+    "arm_jacobian",
+    "arm_jacobian_dot",
+    "arm_mass_matrix",
+    "arm_coriolis",
+    "arm_gravity",
+    "arm_task_space",
+    "arm_contact",
+    "arm_accel",
+    "arm_step",
+    "arm_constraint",
+    "arm_tip_velocity",
+    "arm_ik",
+    "arm_state",
+    "arm_energy",
+    "S_P",
+    "S_V",
+    "S_F",
+    "S_TH",
+    "S_THD",
+    "S_FT",
 ]
 
 S_P, S_V, S_F = slice(0, 2), slice(2, 4), slice(4, 6)
@@ -198,16 +222,14 @@ class ArmParams:
 def arm_fk(th, p: ArmParams):
     """End-effector position ``X_e`` (2,) [m] ((5.81) with the printed dot removed)."""
     t12 = th[0] + th[1]
-    return jnp.stack([p.L1 * jnp.cos(th[0]) + p.L2 * jnp.cos(t12),
-                      p.L1 * jnp.sin(th[0]) + p.L2 * jnp.sin(t12)])
+    return jnp.stack([p.L1 * jnp.cos(th[0]) + p.L2 * jnp.cos(t12), p.L1 * jnp.sin(th[0]) + p.L2 * jnp.sin(t12)])
 
 
 def arm_jacobian(th, p: ArmParams):
     """Jacobian ``J = d X_e / d theta`` (5.80), (2, 2)."""
     s1, c1 = jnp.sin(th[0]), jnp.cos(th[0])
     s12, c12 = jnp.sin(th[0] + th[1]), jnp.cos(th[0] + th[1])
-    return jnp.array([[-s1 * p.L1 - s12 * p.L2, -s12 * p.L2],
-                      [c1 * p.L1 + c12 * p.L2, c12 * p.L2]])
+    return jnp.array([[-s1 * p.L1 - s12 * p.L2, -s12 * p.L2], [c1 * p.L1 + c12 * p.L2, c12 * p.L2]])
 
 
 def arm_jacobian_dot(th, thd, p: ArmParams):
@@ -219,8 +241,7 @@ def arm_mass_matrix(th, p: ArmParams):
     """Inertia matrix M(theta) (5.76), (2, 2) [kg m^2]."""
     c2 = jnp.cos(th[1])
     m12 = p.m2 * (p.L2**2 + p.L1 * p.L2 * c2)
-    return jnp.array([[p.m1 * p.L1**2 + p.m2 * (p.L1**2 + 2 * p.L1 * p.L2 * c2 + p.L2**2), m12],
-                      [m12, p.m2 * p.L2**2]])
+    return jnp.array([[p.m1 * p.L1**2 + p.m2 * (p.L1**2 + 2 * p.L1 * p.L2 * c2 + p.L2**2), m12], [m12, p.m2 * p.L2**2]])
 
 
 def arm_coriolis(th, thd, p: ArmParams):

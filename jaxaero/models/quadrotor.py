@@ -40,8 +40,22 @@ import jax.numpy as jnp
 
 from jaxaero._pytree import check_arg, check_positive, check_shape, pytree_dataclass
 
-__all__ = ["QuadParams", "dynamics", "step", "rollout", "rollout_state_major", "is_singular",
-           "hover_input", "sincos_poly", "S_P", "S_ETA", "S_V", "S_OMEGA", "N_STATE", "N_INPUT"]
+__all__ = [
+    "QuadParams",
+    "dynamics",
+    "step",
+    "rollout",
+    "rollout_state_major",
+    "is_singular",
+    "hover_input",
+    "sincos_poly",
+    "S_P",
+    "S_ETA",
+    "S_V",
+    "S_OMEGA",
+    "N_STATE",
+    "N_INPUT",
+]
 
 S_P, S_ETA, S_V, S_OMEGA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 N_STATE, N_INPUT = 12, 4
@@ -96,8 +110,7 @@ def sincos_poly(x):
     h = 0.5 * r
     h2 = h * h
     sh = h * (1 + h2 * (-1 / 6 + h2 * (1 / 120 + h2 * (-1 / 5040 + h2 * (1 / 362880 + h2 * (-1 / 39916800))))))
-    ch = 1 + h2 * (-0.5 + h2 * (1 / 24 + h2 * (-1 / 720 + h2 * (1 / 40320 + h2 * (-1 / 3628800
-                                                                                  + h2 / 479001600)))))
+    ch = 1 + h2 * (-0.5 + h2 * (1 / 24 + h2 * (-1 / 720 + h2 * (1 / 40320 + h2 * (-1 / 3628800 + h2 / 479001600)))))
     return 2 * sh * ch, (ch - sh) * (ch + sh)
 
 
@@ -127,9 +140,9 @@ def _accels(s, u, params: QuadParams, fast_trig: bool = False):
     r33 = cth * cph
     v_dot = jnp.stack([-a * r13, -a * r23, g - a * r33])
     # J omega_dot = -omega x J omega + tau, J diagonal
-    omega_dot = jnp.stack([((J2 - J3) * wy * wz + u[1]) / J1,
-                           ((J3 - J1) * wz * wx + u[2]) / J2,
-                           ((J1 - J2) * wx * wy + u[3]) / J3])
+    omega_dot = jnp.stack(
+        [((J2 - J3) * wy * wz + u[1]) / J1, ((J3 - J1) * wz * wx + u[2]) / J2, ((J1 - J2) * wx * wy + u[3]) / J3]
+    )
     sec = 1.0 / cth
     return v_dot, omega_dot, sph, cph, sth * sec, sec
 
@@ -174,7 +187,7 @@ def step(s, u, params: QuadParams, dt=1e-3, *, fast_trig: bool = False):
     """
     check_arg("quadrotor.step", "s", s, 12, batch_last=True)
     check_arg("quadrotor.step", "u", u, 4, batch_last=True)
-    check_positive("quadrotor.step", "dt", dt)   # trace-time only under jit (skips tracers)
+    check_positive("quadrotor.step", "dt", dt)  # trace-time only under jit (skips tracers)
     s = jnp.asarray(s)
     u = jnp.asarray(u, s.dtype)
     dt = jnp.asarray(dt, s.dtype)
@@ -209,13 +222,13 @@ def _static_int(name: str, value, lo: int, func: str = "quadrotor.rollout_state_
     except TypeError:
         iv = None
     if iv is None or isinstance(value, bool) or iv < lo:
-        raise ValueError(f"{func}: {name} = {value!r} is invalid: "
-                         f"{name} must be an int >= {lo}")
+        raise ValueError(f"{func}: {name} = {value!r} is invalid: {name} must be an int >= {lo}")
     return iv
 
 
-def rollout_state_major(S, U, params: QuadParams, n_steps: int, dt=1e-3, *, fuse: int = 10,
-                        fast_trig: bool | None = None):
+def rollout_state_major(
+    S, U, params: QuadParams, n_steps: int, dt=1e-3, *, fuse: int = 10, fast_trig: bool | None = None
+):
     """Throughput path: advance a state-major batch ``S (12, B)`` by ``n_steps`` steps of (6.24).
 
     The input ``U (4, B)`` is held constant. ``fuse`` steps are unrolled per ``lax.scan`` iteration

@@ -45,20 +45,36 @@ import numpy as np
 
 from jaxaero._pytree import check, check_positive, check_shape, pytree_dataclass
 
-__all__ = ["RLSchoolParams", "RLSchoolState", "substep", "advance", "failed", "at_rest", "observation",
-           "euler_pitch_roll_yaw", "hover_voltage", "voltage_from_action", "N_OBS", "CONFIG"]
+__all__ = [
+    "RLSchoolParams",
+    "RLSchoolState",
+    "substep",
+    "advance",
+    "failed",
+    "at_rest",
+    "observation",
+    "euler_pitch_roll_yaw",
+    "hover_voltage",
+    "voltage_from_action",
+    "N_OBS",
+    "CONFIG",
+]
 
 # the simulator's published configuration (precision, mass, inertia, drag, motor and thrust constants,
 # rotor positions, failure bounds, voltage range); RLSchoolParams.from_config reads this layout
 CONFIG: dict = {
-    "precision": 0.001, "quality": 0.5,
+    "precision": 0.001,
+    "quality": 0.5,
     "inertia": {"xx": 0.0135, "xy": 0.0, "xz": 0.0, "yy": 0.0135, "yz": 0.0, "zz": 0.024},
     "drag": {"m_xx": 0.074, "m_yy": 0.074, "m_zz": 0.0506, "f_xx": 0.12, "f_yy": 0.12, "f_zz": 0.10},
     "gravity_center": {"x": 0.0, "y": 0.0, "z": 0.0},
-    "thrust": {"CT": [1.538e-5, -2.5e-4, 0.0], "Mm": 0.010, "Jm": 2.573e-4, "RA": 0.2010,
-               "phi": 0.017242179827506},
-    "propeller": [{"x": 0.18, "y": 0.18, "z": 0.0}, {"x": -0.18, "y": 0.18, "z": 0.0},
-                  {"x": -0.18, "y": -0.18, "z": 0.0}, {"x": 0.18, "y": -0.18, "z": 0.0}],
+    "thrust": {"CT": [1.538e-5, -2.5e-4, 0.0], "Mm": 0.010, "Jm": 2.573e-4, "RA": 0.2010, "phi": 0.017242179827506},
+    "propeller": [
+        {"x": 0.18, "y": 0.18, "z": 0.0},
+        {"x": -0.18, "y": 0.18, "z": 0.0},
+        {"x": -0.18, "y": -0.18, "z": 0.0},
+        {"x": 0.18, "y": -0.18, "z": 0.0},
+    ],
     "fail": {"velocity": 100.0, "w": 1000.0, "range": 1000.0},
     "electric": {"min_voltage": 0.10, "max_voltage": 15.0},
 }
@@ -111,19 +127,38 @@ class RLSchoolParams:
             check_positive(own, name, getattr(self, name))
         check(own, "m_m", self.m_m, lambda a: bool(np.all(a >= 0)), ">= 0 (finite)")
         check_shape(own, "J", self.J, (3, 3))
-        check(own, "J", self.J, lambda a: bool(np.allclose(a, np.swapaxes(a, -1, -2))
-                                               and np.all(np.linalg.eigvalsh(a) > 0)),
-              "a symmetric positive definite (3, 3) matrix")
-        for name, shape in (("drag_force", (3,)), ("drag_moment", (3,)), ("ct", (3,)), ("rotors", (4, 3)),
-                            ("r_cg", (3,))):
+        check(
+            own,
+            "J",
+            self.J,
+            lambda a: bool(np.allclose(a, np.swapaxes(a, -1, -2)) and np.all(np.linalg.eigvalsh(a) > 0)),
+            "a symmetric positive definite (3, 3) matrix",
+        )
+        for name, shape in (
+            ("drag_force", (3,)),
+            ("drag_moment", (3,)),
+            ("ct", (3,)),
+            ("rotors", (4, 3)),
+            ("r_cg", (3,)),
+        ):
             check_shape(own, name, getattr(self, name), shape)
         check(own, "drag_force", self.drag_force, lambda a: bool(np.all(a >= 0)), ">= 0 (finite)")
         check(own, "drag_moment", self.drag_moment, lambda a: bool(np.all(a >= 0)), ">= 0 (finite)")
-        check(own, "ct", self.ct, lambda a: bool(np.all(a[..., 0] > 0)), "finite with ct[0] > 0 (thrust rises "
-              "with rotor speed)")
+        check(
+            own,
+            "ct",
+            self.ct,
+            lambda a: bool(np.all(a[..., 0] > 0)),
+            "finite with ct[0] > 0 (thrust rises with rotor speed)",
+        )
         check(own, "u_min", self.u_min, lambda a: bool(np.all(a >= 0)), ">= 0 (finite)")
-        check(own, "u_max", (self.u_min, self.u_max),
-              lambda a: bool(np.all(np.asarray(a[1]) > np.asarray(a[0]))), "> u_min")
+        check(
+            own,
+            "u_max",
+            (self.u_min, self.u_max),
+            lambda a: bool(np.all(np.asarray(a[1]) > np.asarray(a[0]))),
+            "> u_min",
+        )
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any] | str | os.PathLike = CONFIG, g: float = 9.80) -> "RLSchoolParams":
@@ -137,41 +172,60 @@ class RLSchoolParams:
             i, d, t = cfg["inertia"], cfg["drag"], cfg["thrust"]
             J = [[i["xx"], i["xy"], i["xz"]], [i["xy"], i["yy"], i["yz"]], [i["xz"], i["yz"], i["zz"]]]
             gc = cfg.get("gravity_center", {"x": 0.0, "y": 0.0, "z": 0.0})
-            return cls(m=float(cfg["quality"]), g=g, J=np.asarray(J, float),
-                       drag_force=np.asarray([d["f_xx"], d["f_yy"], d["f_zz"]], float),
-                       drag_moment=np.asarray([d["m_xx"], d["m_yy"], d["m_zz"]], float),
-                       ct=np.asarray([float(c) for c in t["CT"]]), k_phi=float(t["phi"]), r_a=float(t["RA"]),
-                       m_m=float(t["Mm"]), j_m=float(t["Jm"]),
-                       rotors=np.asarray([[p["x"], p["y"], p["z"]] for p in cfg["propeller"]], float),
-                       r_cg=np.asarray([gc["x"], gc["y"], gc["z"]], float),
-                       u_min=float(cfg["electric"]["min_voltage"]), u_max=float(cfg["electric"]["max_voltage"]),
-                       h=float(cfg["precision"]), fail_range=float(cfg["fail"]["range"]),
-                       fail_velocity=float(cfg["fail"]["velocity"]), fail_omega=float(cfg["fail"]["w"]))
+            return cls(
+                m=float(cfg["quality"]),
+                g=g,
+                J=np.asarray(J, float),
+                drag_force=np.asarray([d["f_xx"], d["f_yy"], d["f_zz"]], float),
+                drag_moment=np.asarray([d["m_xx"], d["m_yy"], d["m_zz"]], float),
+                ct=np.asarray([float(c) for c in t["CT"]]),
+                k_phi=float(t["phi"]),
+                r_a=float(t["RA"]),
+                m_m=float(t["Mm"]),
+                j_m=float(t["Jm"]),
+                rotors=np.asarray([[p["x"], p["y"], p["z"]] for p in cfg["propeller"]], float),
+                r_cg=np.asarray([gc["x"], gc["y"], gc["z"]], float),
+                u_min=float(cfg["electric"]["min_voltage"]),
+                u_max=float(cfg["electric"]["max_voltage"]),
+                h=float(cfg["precision"]),
+                fail_range=float(cfg["fail"]["range"]),
+                fail_velocity=float(cfg["fail"]["velocity"]),
+                fail_omega=float(cfg["fail"]["w"]),
+            )
         except KeyError as e:
-            raise ValueError(f"RLSchoolParams.from_config: cfg lacks the key {e}; expected the simulator's "
-                             "config.json layout (precision, quality, inertia, drag, thrust, propeller, fail, "
-                             "electric)") from None
+            raise ValueError(
+                f"RLSchoolParams.from_config: cfg lacks the key {e}; expected the simulator's "
+                "config.json layout (precision, quality, inertia, drag, thrust, propeller, fail, "
+                "electric)"
+            ) from None
 
 
 @pytree_dataclass
 class RLSchoolState:
     """State of the voltage-driven quadrotor (see the module docstring); a pytree of arrays."""
 
-    p: jax.Array          # (3,) position in W [m]
-    v: jax.Array          # (3,) velocity in W [m/s]
-    R: jax.Array          # (3, 3) body-to-world map
-    omega: jax.Array      # (3,) body rate [rad/s]
-    w_r: jax.Array        # (4,) rotor speeds [rad/s]
-    power: jax.Array      # () electrical power of the last step [W]
-    tau_prop: jax.Array   # (3,) propeller torque of the last step in B [N m]
+    p: jax.Array  # (3,) position in W [m]
+    v: jax.Array  # (3,) velocity in W [m/s]
+    R: jax.Array  # (3, 3) body-to-world map
+    omega: jax.Array  # (3,) body rate [rad/s]
+    w_r: jax.Array  # (4,) rotor speeds [rad/s]
+    power: jax.Array  # () electrical power of the last step [W]
+    tau_prop: jax.Array  # (3,) propeller torque of the last step in B [N m]
 
 
 def at_rest(dtype=None) -> RLSchoolState:
     """The simulator's reset without noise: at the origin, level, at rest, rotors stopped."""
     dtype = dtype or jnp.result_type(float)
     z3 = jnp.zeros(3, dtype)
-    return RLSchoolState(p=z3, v=z3, R=jnp.eye(3, dtype=dtype), omega=z3, w_r=jnp.zeros(4, dtype),
-                         power=jnp.zeros((), dtype), tau_prop=z3)
+    return RLSchoolState(
+        p=z3,
+        v=z3,
+        R=jnp.eye(3, dtype=dtype),
+        omega=z3,
+        w_r=jnp.zeros(4, dtype),
+        power=jnp.zeros((), dtype),
+        tau_prop=z3,
+    )
 
 
 def _inv3(A):
@@ -179,9 +233,13 @@ def _inv3(A):
     a, b, c = A[0, 0], A[0, 1], A[0, 2]
     d, e, f = A[1, 0], A[1, 1], A[1, 2]
     g, h, i = A[2, 0], A[2, 1], A[2, 2]
-    co = jnp.stack([jnp.stack([e * i - f * h, c * h - b * i, b * f - c * e]),
-                    jnp.stack([f * g - d * i, a * i - c * g, c * d - a * f]),
-                    jnp.stack([d * h - e * g, b * g - a * h, a * e - b * d])])
+    co = jnp.stack(
+        [
+            jnp.stack([e * i - f * h, c * h - b * i, b * f - c * e]),
+            jnp.stack([f * g - d * i, a * i - c * g, c * d - a * f]),
+            jnp.stack([d * h - e * g, b * g - a * h, a * e - b * d]),
+        ]
+    )
     det = a * co[0, 0] + b * co[1, 0] + c * co[2, 0]
     return co / det
 
@@ -231,7 +289,7 @@ def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     # inflow along the rotor axis: body velocity plus the rate-induced velocity at the rotor, whose z
     # component is (omega x r)_z = omega_x r_y - omega_y r_x (scaled by the arm |r_i|, as the simulator)
     rx, ry = P.rotors[:, 0], P.rotors[:, 1]
-    arm = jnp.sqrt(jnp.sum(P.rotors ** 2, axis=1))
+    arm = jnp.sqrt(jnp.sum(P.rotors**2, axis=1))
     v1 = v_b[2] + (x.omega[0] * ry - x.omega[1] * rx) * arm
     sgn = jnp.where(v1 > 0, 1.0, -1.0).astype(dt_)
     thrust = P.ct[0] * w_new * w_new + P.ct[1] * w_new * v1 + P.ct[2] * v1 * v1 * sgn
@@ -241,8 +299,9 @@ def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     f_drag = -jnp.sqrt(jnp.sum(x.v * x.v)) * (P.drag_force * v_b)
     t_drag = -jnp.sqrt(jnp.sum(x.omega * x.omega)) * (P.drag_moment * x.omega)
     c = P.r_cg
-    t_grav = -jnp.stack([f_grav[1] * c[2] - f_grav[2] * c[1], f_grav[2] * c[0] - f_grav[0] * c[2],
-                         f_grav[0] * c[1] - f_grav[1] * c[0]])
+    t_grav = -jnp.stack(
+        [f_grav[1] * c[2] - f_grav[2] * c[1], f_grav[2] * c[0] - f_grav[0] * c[2], f_grav[0] * c[1] - f_grav[1] * c[0]]
+    )
     f_all = f_grav + f_drag + jnp.sum(thrust) * jnp.asarray([0.0, 0.0, 1.0], dt_)
     t_all = tau_prop + t_grav + t_drag
     acc = _mv(x.R, f_all / P.m)
@@ -255,13 +314,11 @@ def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     return RLSchoolState(p=p, v=v, R=R, omega=omega, w_r=w_new, power=power, tau_prop=tau_prop)
 
 
-def advance(x: RLSchoolState, U, params: RLSchoolParams, n_substeps: int = 10, unroll: int | bool = 1
-            ) -> RLSchoolState:
+def advance(x: RLSchoolState, U, params: RLSchoolParams, n_substeps: int = 10, unroll: int | bool = 1) -> RLSchoolState:
     """``n_substeps`` steps of :func:`substep` with ``U`` held (one control period); ``lax.scan``."""
     if int(n_substeps) != n_substeps or n_substeps < 1:
         raise ValueError(f"rlschool.advance: n_substeps = {n_substeps!r} is invalid: must be an integer >= 1")
-    return jax.lax.scan(lambda s, _: (substep(s, U, params), None), x, None, length=int(n_substeps),
-                        unroll=unroll)[0]
+    return jax.lax.scan(lambda s, _: (substep(s, U, params), None), x, None, length=int(n_substeps), unroll=unroll)[0]
 
 
 def failed(x: RLSchoolState, params: RLSchoolParams):
@@ -289,8 +346,9 @@ def observation(x: RLSchoolState, params: RLSchoolParams, z_offset=5.0):
     dt_ = x.p.dtype
     acc = Rinv @ jnp.stack([jnp.zeros((), dt_), jnp.zeros((), dt_), -jnp.asarray(params.g, dt_)])
     pitch, roll, yaw = euler_pitch_roll_yaw(x.R)
-    return jnp.concatenate([Rinv @ x.v, Rinv @ x.p, acc, x.omega, jnp.stack([pitch, roll, yaw]),
-                            (x.p[2] + z_offset)[None]])
+    return jnp.concatenate(
+        [Rinv @ x.v, Rinv @ x.p, acc, x.omega, jnp.stack([pitch, roll, yaw]), (x.p[2] + z_offset)[None]]
+    )
 
 
 def hover_voltage(params: RLSchoolParams):

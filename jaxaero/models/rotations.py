@@ -15,9 +15,25 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["skew", "vee", "rot_x", "rot_y", "rot_z", "euler_to_R", "R_to_euler", "euler_rate_matrix",
-           "euler_rate_matrix_inv", "pendulum_q", "pendulum_omega_map", "E3", "quat_mul", "quat_conj",
-           "quat_to_R", "R_to_quat", "quat_from_two_vectors"]
+__all__ = [
+    "skew",
+    "vee",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "euler_to_R",
+    "R_to_euler",
+    "euler_rate_matrix",
+    "euler_rate_matrix_inv",
+    "pendulum_q",
+    "pendulum_omega_map",
+    "E3",
+    "quat_mul",
+    "quat_conj",
+    "quat_to_R",
+    "R_to_quat",
+    "quat_from_two_vectors",
+]
 
 E3 = jnp.array([0.0, 0.0, 1.0])
 
@@ -72,9 +88,7 @@ def euler_rate_matrix(eta):
     st, ct = jnp.sin(eta[1]), jnp.cos(eta[1])
     tt = st / ct
     o, z = jnp.ones_like(sp), jnp.zeros_like(sp)
-    return jnp.stack([jnp.stack([o, sp * tt, cp * tt]),
-                      jnp.stack([z, cp, -sp]),
-                      jnp.stack([z, sp / ct, cp / ct])])
+    return jnp.stack([jnp.stack([o, sp * tt, cp * tt]), jnp.stack([z, cp, -sp]), jnp.stack([z, sp / ct, cp / ct])])
 
 
 def euler_rate_matrix_inv(eta):
@@ -82,9 +96,7 @@ def euler_rate_matrix_inv(eta):
     sp, cp = jnp.sin(eta[0]), jnp.cos(eta[0])
     st, ct = jnp.sin(eta[1]), jnp.cos(eta[1])
     o, z = jnp.ones_like(sp), jnp.zeros_like(sp)
-    return jnp.stack([jnp.stack([o, z, -st]),
-                      jnp.stack([z, cp, sp * ct]),
-                      jnp.stack([z, -sp, cp * ct])])
+    return jnp.stack([jnp.stack([o, z, -st]), jnp.stack([z, cp, sp * ct]), jnp.stack([z, -sp, cp * ct])])
 
 
 def pendulum_q(alpha, beta):
@@ -110,10 +122,14 @@ def quat_mul(a, b):
     """Hamilton product ``a b`` of two quaternions (4,)."""
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return _xp(a).stack([aw * bw - ax * bx - ay * by - az * bz,
-                         aw * bx + ax * bw + ay * bz - az * by,
-                         aw * by - ax * bz + ay * bw + az * bx,
-                         aw * bz + ax * by - ay * bx + az * bw])
+    return _xp(a).stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def quat_conj(q):
@@ -125,13 +141,15 @@ def quat_to_R(q):
     """Rotation matrix (3, 3) of a quaternion ``[w, x, y, z]``, normalised first (simulators keep it
     unit only up to round-off)."""
     xp = _xp(q)
-    n = xp.sqrt(xp.sum(q ** 2))
+    n = xp.sqrt(xp.sum(q**2))
     w, x, y, z = q / xp.where(n > 0, n, 1.0)
-    return xp.stack([
-        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-    ])
+    return xp.stack(
+        [
+            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+        ]
+    )
 
 
 def R_to_quat(R):
@@ -147,14 +165,17 @@ def R_to_quat(R):
     s1 = 2.0 * xp.sqrt(xp.maximum(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 1e-12))
     s2 = 2.0 * xp.sqrt(xp.maximum(1.0 - R[0, 0] + R[1, 1] - R[2, 2], 1e-12))
     s3 = 2.0 * xp.sqrt(xp.maximum(1.0 - R[0, 0] - R[1, 1] + R[2, 2], 1e-12))
-    cands = xp.stack([
-        xp.stack([0.25 * s0, (R[2, 1] - R[1, 2]) / s0, (R[0, 2] - R[2, 0]) / s0, (R[1, 0] - R[0, 1]) / s0]),
-        xp.stack([(R[2, 1] - R[1, 2]) / s1, 0.25 * s1, (R[0, 1] + R[1, 0]) / s1, (R[0, 2] + R[2, 0]) / s1]),
-        xp.stack([(R[0, 2] - R[2, 0]) / s2, (R[0, 1] + R[1, 0]) / s2, 0.25 * s2, (R[1, 2] + R[2, 1]) / s2]),
-        xp.stack([(R[1, 0] - R[0, 1]) / s3, (R[0, 2] + R[2, 0]) / s3, (R[1, 2] + R[2, 1]) / s3, 0.25 * s3])])
+    cands = xp.stack(
+        [
+            xp.stack([0.25 * s0, (R[2, 1] - R[1, 2]) / s0, (R[0, 2] - R[2, 0]) / s0, (R[1, 0] - R[0, 1]) / s0]),
+            xp.stack([(R[2, 1] - R[1, 2]) / s1, 0.25 * s1, (R[0, 1] + R[1, 0]) / s1, (R[0, 2] + R[2, 0]) / s1]),
+            xp.stack([(R[0, 2] - R[2, 0]) / s2, (R[0, 1] + R[1, 0]) / s2, 0.25 * s2, (R[1, 2] + R[2, 1]) / s2]),
+            xp.stack([(R[1, 0] - R[0, 1]) / s3, (R[0, 2] + R[2, 0]) / s3, (R[1, 2] + R[2, 1]) / s3, 0.25 * s3]),
+        ]
+    )
     q = cands[xp.argmax(xp.stack([tr, R[0, 0], R[1, 1], R[2, 2]]))]
     q = q * xp.where(q[0] < 0, -1.0, 1.0)
-    return q / xp.sqrt(xp.sum(q ** 2))
+    return q / xp.sqrt(xp.sum(q**2))
 
 
 def quat_from_two_vectors(src, dst, eps=1e-5):

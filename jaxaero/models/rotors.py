@@ -65,16 +65,34 @@ import numpy as np
 
 from jaxaero._pytree import check, check_nonnegative, check_positive, check_shape, pytree_dataclass
 
-__all__ = ["RotorParams", "K_P", "arm_positions", "allocation_matrix", "allocation_inverse",
-           "wrench_to_omega_sq", "rotor_thrust_torque", "rotor_air_velocity", "rotor_forces",
-           "rotor_wrench", "px4_scaling", "px4_normalize", "px4_mix", "clip_rotor_speeds", "motor_step",
-           "motor_derivative"]
+__all__ = [
+    "RotorParams",
+    "K_P",
+    "arm_positions",
+    "allocation_matrix",
+    "allocation_inverse",
+    "wrench_to_omega_sq",
+    "rotor_thrust_torque",
+    "rotor_air_velocity",
+    "rotor_forces",
+    "rotor_wrench",
+    "px4_scaling",
+    "px4_normalize",
+    "px4_mix",
+    "clip_rotor_speeds",
+    "motor_step",
+    "motor_derivative",
+]
 
 #: PX4 normalised mixer of the 3DR Iris (2.29): ``[Omega_tilde_i^2] = K_P [u_tilde, tau_tilde]``.
-K_P = np.array([[1.0, -0.4377, 0.7071, 0.9091],
-                [1.0, 0.4377, -0.7071, 1.0],
-                [1.0, 0.4377, 0.7071, -0.9091],
-                [1.0, -0.4377, -0.7071, -1.0]])
+K_P = np.array(
+    [
+        [1.0, -0.4377, 0.7071, 0.9091],
+        [1.0, 0.4377, -0.7071, 1.0],
+        [1.0, 0.4377, 0.7071, -0.9091],
+        [1.0, -0.4377, -0.7071, -1.0],
+    ]
+)
 
 
 @pytree_dataclass
@@ -123,8 +141,17 @@ class RotorParams:
     @classmethod
     def iris(cls, **overrides) -> "RotorParams":
         """3DR Iris of Section 2.3.3 (C_T = 5e-6, C_M = 0.05, C_D = 0.000175, C_R = 1e-6, C_Omega = 1000)."""
-        kw = dict(C_T=5e-6, C_M=0.05, C_D=0.000175, C_R=1e-6, ell=[0.22, 0.13, 0.2, 0.13], C_Omega=1000.0,
-                  Omega_max=1100.0, tau_m=0.0, spin=[1.0, 1.0, -1.0, -1.0])
+        kw = dict(
+            C_T=5e-6,
+            C_M=0.05,
+            C_D=0.000175,
+            C_R=1e-6,
+            ell=[0.22, 0.13, 0.2, 0.13],
+            C_Omega=1000.0,
+            Omega_max=1100.0,
+            tau_m=0.0,
+            spin=[1.0, 1.0, -1.0, -1.0],
+        )
         kw.update(overrides)
         return cls(**{k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in kw.items()})
 
@@ -133,8 +160,9 @@ def arm_positions(params: RotorParams) -> jax.Array:
     """Rotor hub positions r_i (4, 3) in B [m] implied by (2.28) (see the module docstring)."""
     l1, l2, l3, l4 = params.ell[0], params.ell[1], params.ell[2], params.ell[3]
     z = jnp.zeros_like(l1)
-    return jnp.stack([jnp.stack([l2, l1, z]), jnp.stack([-l4, -l3, z]),
-                      jnp.stack([l2, -l1, z]), jnp.stack([-l4, l3, z])])
+    return jnp.stack(
+        [jnp.stack([l2, l1, z]), jnp.stack([-l4, -l3, z]), jnp.stack([l2, -l1, z]), jnp.stack([-l4, l3, z])]
+    )
 
 
 def allocation_matrix(params: RotorParams) -> jax.Array:
@@ -142,10 +170,9 @@ def allocation_matrix(params: RotorParams) -> jax.Array:
     l1, l2, l3, l4 = params.ell[0], params.ell[1], params.ell[2], params.ell[3]
     o = jnp.ones_like(l1)
     s = params.spin
-    return params.C_T * jnp.stack([jnp.stack([o, o, o, o]),
-                                   jnp.stack([-l1, l3, l1, -l3]),
-                                   jnp.stack([l2, -l4, l2, -l4]),
-                                   params.C_M * s])
+    return params.C_T * jnp.stack(
+        [jnp.stack([o, o, o, o]), jnp.stack([-l1, l3, l1, -l3]), jnp.stack([l2, -l4, l2, -l4]), params.C_M * s]
+    )
 
 
 def allocation_inverse(params: RotorParams) -> jax.Array:
@@ -161,7 +188,7 @@ def wrench_to_omega_sq(ubar, tau, params: RotorParams) -> jax.Array:
 def rotor_thrust_torque(Omega, params: RotorParams):
     """Per-rotor thrust (2.26a) and reaction torque (2.26d) in B: ``(u (4, 3) [N], tau (4, 3) [N m])``."""
     e3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.result_type(Omega, float))
-    T = params.C_T * Omega ** 2
+    T = params.C_T * Omega**2
     return -T[:, None] * e3, (params.spin * params.C_M * T)[:, None] * e3
 
 
@@ -207,7 +234,7 @@ def px4_scaling(params: RotorParams) -> jax.Array:
     dividing ``[u_bar, tau]`` by S makes the Gazebo wrench equal the requested one.
     """
     A = allocation_matrix(params)
-    return jnp.diag(params.C_Omega ** 2 * A @ jnp.asarray(K_P, A.dtype))  # A = C_T [...] of (2.28)
+    return jnp.diag(params.C_Omega**2 * A @ jnp.asarray(K_P, A.dtype))  # A = C_T [...] of (2.28)
 
 
 def px4_normalize(ubar, tau, params: RotorParams) -> jax.Array:

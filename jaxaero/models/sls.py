@@ -121,16 +121,48 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxaero._pytree import (check, check_arg, check_numeric, check_nonnegative, check_positive, check_shape, is_concrete,
-                             pytree_dataclass)
+from jaxaero._pytree import (
+    check,
+    check_arg,
+    check_numeric,
+    check_nonnegative,
+    check_positive,
+    check_shape,
+    pytree_dataclass,
+)
 from jaxaero.models import rotations as rot
 
-__all__ = ["SLSParams", "FULL", "OUTER", "full_vector_fields", "disturbance_fields", "full_dynamics",
-           "outer_vector_fields", "outer_dynamics", "full_to_outer", "outer_force",
-           "attitude_thrust_from_force", "load_direction", "load_direction_rate", "quad_position",
-           "quad_velocity", "energy", "outer_energy", "power", "singular", "singularity_margin",
-           "hover_input", "hover_force", "full_system", "outer_system", "equivalent_point_load", "oscillation_center",
-           "reference_mjcf", "to_mujoco", "from_mujoco_acc"]
+__all__ = [
+    "SLSParams",
+    "FULL",
+    "OUTER",
+    "full_vector_fields",
+    "disturbance_fields",
+    "full_dynamics",
+    "outer_vector_fields",
+    "outer_dynamics",
+    "full_to_outer",
+    "outer_force",
+    "attitude_thrust_from_force",
+    "load_direction",
+    "load_direction_rate",
+    "quad_position",
+    "quad_velocity",
+    "energy",
+    "outer_energy",
+    "power",
+    "singular",
+    "singularity_margin",
+    "hover_input",
+    "hover_force",
+    "full_system",
+    "outer_system",
+    "equivalent_point_load",
+    "oscillation_center",
+    "reference_mjcf",
+    "to_mujoco",
+    "from_mujoco_acc",
+]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -145,7 +177,7 @@ class _FullLayout:
     p_L = slice(0, 3)
     alpha = 3
     beta = 4
-    angles = slice(3, 5)       # [alpha, beta]
+    angles = slice(3, 5)  # [alpha, beta]
     eta = slice(5, 8)
     phi = 5
     theta = 6
@@ -153,7 +185,7 @@ class _FullLayout:
     v_L = slice(8, 11)
     g_alpha = 11
     g_beta = 12
-    gammas = slice(11, 13)     # [gamma_alpha, gamma_beta]
+    gammas = slice(11, 13)  # [gamma_alpha, gamma_beta]
     omega = slice(13, 16)
     n = 16
     # input u = [ubar, tau]
@@ -248,9 +280,13 @@ class SLSParams:
         check_shape(o, "A", self.A, (3, 3))
         check(o, "A", self.A, lambda a: True, "finite")
         check_shape(o, "B", self.B, (3, 3))
-        check(o, "B", self.B,
-              lambda b: bool(np.all(np.linalg.eigvalsh((b + np.swapaxes(b, -1, -2)) / 2) >= -1e-12)),
-              "a (3, 3) matrix with positive semidefinite symmetric part (dissipative)")
+        check(
+            o,
+            "B",
+            self.B,
+            lambda b: bool(np.all(np.linalg.eigvalsh((b + np.swapaxes(b, -1, -2)) / 2) >= -1e-12)),
+            "a (3, 3) matrix with positive semidefinite symmetric part (dissipative)",
+        )
 
     @classmethod
     def table_3_1(cls) -> "SLSParams":
@@ -258,9 +294,17 @@ class SLSParams:
         J = diag(0.03, 0.03, 0.05) kg m^2, D = diag(0.49, 0.24, 0) (printed 1/s; used as the force
         coefficient of (2.3b), i.e. kg/s, see the module doc), A = S([0.01, 0, 0]) N s,
         B = diag(0.9, 0.9, 0.01) N m s, g = 9.81 m/s^2."""
-        return cls(m_Q=1.6, m_L=0.16, m_C=0.05, L=1.0, g=9.81, J=np.array([0.03, 0.03, 0.05]),
-                   D=np.array([0.49, 0.24, 0.0]), A=np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.01], [0.0, 0.01, 0.0]]),  # S([0.01,0,0]), numpy: jit-safe
-                   B=np.diag([0.9, 0.9, 0.01]))
+        return cls(
+            m_Q=1.6,
+            m_L=0.16,
+            m_C=0.05,
+            L=1.0,
+            g=9.81,
+            J=np.array([0.03, 0.03, 0.05]),
+            D=np.array([0.49, 0.24, 0.0]),
+            A=np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.01], [0.0, 0.01, 0.0]]),  # S([0.01,0,0]), numpy: jit-safe
+            B=np.diag([0.9, 0.9, 0.01]),
+        )
 
     @classmethod
     def table_4_1(cls, drag: bool = True) -> "SLSParams":
@@ -272,9 +316,17 @@ class SLSParams:
         """
         t = cls.table_3_1()
         z3 = np.zeros(3)
-        return cls(m_Q=1.412, m_L=0.08, m_C=0.0, L=1.0, g=9.81, J=np.array([0.03, 0.03, 0.05]),
-                   D=t.D if drag else z3, A=t.A if drag else np.zeros((3, 3)),
-                   B=t.B if drag else np.zeros((3, 3)))
+        return cls(
+            m_Q=1.412,
+            m_L=0.08,
+            m_C=0.0,
+            L=1.0,
+            g=9.81,
+            J=np.array([0.03, 0.03, 0.05]),
+            D=t.D if drag else z3,
+            A=t.A if drag else np.zeros((3, 3)),
+            B=t.B if drag else np.zeros((3, 3)),
+        )
 
     def without_drag(self) -> "SLSParams":
         """The same system with D = 0, A = 0, B = 0."""
@@ -289,10 +341,10 @@ class _Consts(NamedTuple):
     m_Q: jax.Array
     m_L: jax.Array
     m_C: jax.Array
-    M: jax.Array        # total mass
-    a: jax.Array        # L (m_Q + m_C / 2)
-    c: jax.Array        # L - a / M = L (m_L + m_C / 2) / M
-    kq: jax.Array       # (m_L + m_C / 2) / (L Delta)
+    M: jax.Array  # total mass
+    a: jax.Array  # L (m_Q + m_C / 2)
+    c: jax.Array  # L - a / M = L (m_L + m_C / 2) / M
+    kq: jax.Array  # (m_L + m_C / 2) / (L Delta)
     L: jax.Array
     g: jax.Array
     J: jax.Array
@@ -321,9 +373,9 @@ def _dtype(x):
 
 
 class _Pend(NamedTuple):
-    q: jax.Array       # (3,) cable direction
-    qa: jax.Array      # (3,) dq/dalpha, |qa| = c_beta
-    qb: jax.Array      # (3,) dq/dbeta, |qb| = 1
+    q: jax.Array  # (3,) cable direction
+    qa: jax.Array  # (3,) dq/dalpha, |qa| = c_beta
+    qb: jax.Array  # (3,) dq/dbeta, |qb| = 1
     sa: jax.Array
     ca: jax.Array
     sb: jax.Array
@@ -380,7 +432,7 @@ def _accel_terms(pd: _Pend, ga, gb, c: _Consts):
     ``v_L_dot = vL0 + Bv F_Q``, ``gamma_dot = gam0 + Bg F_Q``; ``qdd0 = -|q_dot|^2 q``.
     """
     q = pd.q
-    qd2 = (pd.cb * ga) ** 2 + gb ** 2
+    qd2 = (pd.cb * ga) ** 2 + gb**2
     qdd0 = -qd2 * q
     n3 = jnp.zeros_like(q).at[2].set(c.g)
     vL0 = n3 + (c.a / c.M) * qdd0
@@ -390,7 +442,7 @@ def _accel_terms(pd: _Pend, ga, gb, c: _Consts):
     kv = c.a * c.kq / c.M
     Bv = (1 / c.M - kv) * jnp.eye(3, dtype=q.dtype) + kv * jnp.outer(q, q)
     z = jnp.zeros_like(pd.sa)
-    row_a = (c.kq / pd.cb) * jnp.stack([z, pd.ca, pd.sa])     # -kq qa / c_beta^2
+    row_a = (c.kq / pd.cb) * jnp.stack([z, pd.ca, pd.sa])  # -kq qa / c_beta^2
     row_b = -c.kq * pd.qb
     Bg = jnp.stack([row_a, row_b])
     return vL0, gam0, Bv, Bg, qdd0
@@ -421,12 +473,11 @@ def full_vector_fields(x, p: SLSParams):
     qdot = pd.qa * ga + pd.qb * gb
     vQ = x[FULL.v_L] - c.L * qdot
     vL0, gam0, Bv, Bg, _ = _accel_terms(pd, ga, gb, c)
-    vb = R.T @ vQ                                   # v_Q in B
-    F_drag = -R @ (c.D * vb)                        # -R D R^T v_Q
+    vb = R.T @ vQ  # v_Q in B
+    F_drag = -R @ (c.D * vb)  # -R D R^T v_Q
     Jinv = 1 / c.J
     tau_drift = -(c.A @ vb) - c.B @ om - jnp.cross(om, c.J * om)
-    f = jnp.concatenate([x[FULL.v_L], x[FULL.gammas], W @ om, vL0 + Bv @ F_drag, gam0 + Bg @ F_drag,
-                         Jinv * tau_drift])
+    f = jnp.concatenate([x[FULL.v_L], x[FULL.gammas], W @ om, vL0 + Bv @ F_drag, gam0 + Bg @ F_drag, Jinv * tau_drift])
     r3 = R[:, 2]
     g_thrust = jnp.concatenate([jnp.zeros(8, x.dtype), -(Bv @ r3), -(Bg @ r3), jnp.zeros(3, x.dtype)])
     g_tau = jnp.concatenate([jnp.zeros((13, 3), x.dtype), jnp.diag(Jinv)])
@@ -454,7 +505,7 @@ def disturbance_fields(x, p: SLSParams):
 def _accels_direct(pd: _Pend, ga, gb, FQ, c: _Consts):
     """``(q_ddot, gamma_dot)`` for the quadrotor force ``F_Q`` without forming (3, 3) matrices (fast path)."""
     q = pd.q
-    qd2 = (pd.cb * ga) ** 2 + gb ** 2
+    qd2 = (pd.cb * ga) ** 2 + gb**2
     qF = q @ FQ
     qdd = -qd2 * q - c.kq * (FQ - qF * q)
     gad = (2 * ga * gb * pd.sb + c.kq * (pd.ca * FQ[1] + pd.sa * FQ[2])) / pd.cb
@@ -607,8 +658,11 @@ def attitude_thrust_from_force(F, psi, v_Q, p: SLSParams, iterations: int = 4):
 def full_system(p: SLSParams):
     """``(f, g, h)`` callables of the full model for the QSFA: ``f(x) (16,)``, ``g(x) (16, 4)`` and the flat
     output ``h(x) = [p_L, psi]`` (4,) of (3.32)."""
-    return (lambda x: full_vector_fields(x, p)[0], lambda x: full_vector_fields(x, p)[1],
-            lambda x: jnp.concatenate([x[FULL.p_L], x[FULL.psi][None]]))
+    return (
+        lambda x: full_vector_fields(x, p)[0],
+        lambda x: full_vector_fields(x, p)[1],
+        lambda x: jnp.concatenate([x[FULL.p_L], x[FULL.psi][None]]),
+    )
 
 
 def outer_system(p: SLSParams, output: str = "load"):
@@ -621,8 +675,11 @@ def outer_system(p: SLSParams, output: str = "load"):
     if output not in ("load", "oscillation"):
         raise ValueError(f"output = {output!r} is invalid: must be 'load' or 'oscillation'")
     ell = p.L if output == "load" else equivalent_point_load(p)[2]
-    return (lambda x: outer_vector_fields(x, p)[0], lambda x: outer_vector_fields(x, p)[1],
-            lambda x: x[OUTER.p_Q] + jnp.asarray(ell, _dtype(x)) * load_direction(x))
+    return (
+        lambda x: outer_vector_fields(x, p)[0],
+        lambda x: outer_vector_fields(x, p)[1],
+        lambda x: x[OUTER.p_Q] + jnp.asarray(ell, _dtype(x)) * load_direction(x),
+    )
 
 
 def hover_input(p: SLSParams) -> jax.Array:
@@ -648,8 +705,9 @@ def energy(x, p: SLSParams) -> jax.Array:
     vQ = vL - c.L * qdot
     vC = vL - c.L / 2 * qdot
     om = x[FULL.omega]
-    kin = (c.m_L * vL @ vL + c.m_Q * vQ @ vQ + c.m_C * vC @ vC + c.m_C * c.L ** 2 / 12 * qdot @ qdot
-           + om @ (c.J * om)) / 2
+    kin = (
+        c.m_L * vL @ vL + c.m_Q * vQ @ vQ + c.m_C * vC @ vC + c.m_C * c.L**2 / 12 * qdot @ qdot + om @ (c.J * om)
+    ) / 2
     q = load_direction(x)
     zL = x[FULL.p_L][2]
     zQ = zL - c.L * q[2]
@@ -664,7 +722,7 @@ def outer_energy(x, p: SLSParams) -> jax.Array:
     qdot = _outer_qdot(x, pd)
     vQ = x[OUTER.v_Q]
     vL, vC = vQ + c.L * qdot, vQ + c.L / 2 * qdot
-    kin = (c.m_L * vL @ vL + c.m_Q * vQ @ vQ + c.m_C * vC @ vC + c.m_C * c.L ** 2 / 12 * qdot @ qdot) / 2
+    kin = (c.m_L * vL @ vL + c.m_Q * vQ @ vQ + c.m_C * vC @ vC + c.m_C * c.L**2 / 12 * qdot @ qdot) / 2
     zQ = x[OUTER.p_Q][2]
     return kin - c.g * (c.m_Q * zQ + c.m_L * (zQ + c.L * pd.q[2]) + c.m_C * (zQ + c.L / 2 * pd.q[2]))
 
@@ -709,7 +767,7 @@ def equivalent_point_load(p: SLSParams):
     centre of oscillation) and ``m_Q' = m_Q + m_L + m_C - m_L'``. Equal to ``(m_Q, m_L, L)`` for m_C = 0.
     """
     S = p.L * (p.m_L + p.m_C / 2)
-    I = p.L ** 2 * (p.m_L + p.m_C / 3)
+    I = p.L**2 * (p.m_L + p.m_C / 3)
     mL = S * S / I
     return p.m_Q + p.m_L + p.m_C - mL, mL, I / S
 
@@ -743,7 +801,7 @@ def reference_mjcf(p: SLSParams, eps: float = 1e-10, visual: bool = True) -> str
     m_Q, m_L, m_C, L, g = (float(np.asarray(v)) for v in (p.m_Q, p.m_L, p.m_C, p.L, p.g))
     eps = float(eps)
     J = [float(v) for v in np.asarray(p.J, float)]
-    Ir = m_C * L ** 2 / 12
+    Ir = m_C * L**2 / 12
     vis = (lambda s: s) if visual else (lambda s: "")
     return f"""<mujoco model="sls_reference">
   <!-- generated by jaxaero.models.sls.reference_mjcf; world z up (x_mj = diag(1,-1,-1) x_ned), body FRD -->
@@ -789,7 +847,7 @@ def to_mujoco(x, p: SLSParams):
     qb = R.T @ q
     b1 = np.arcsin(np.clip(qb[0], -1, 1))
     a1 = np.arctan2(-qb[1], qb[2])
-    qbdot = R.T @ qdot - np.cross(om, qb)      # q = R q_b  ->  q_dot = R (w x q_b + q_b_dot)
+    qbdot = R.T @ qdot - np.cross(om, qb)  # q = R q_b  ->  q_dot = R (w x q_b + q_b_dot)
     _, pa, pb = _np_pend2(a1, b1)[:3]
     a1d = float(pa @ qbdot) / np.cos(b1) ** 2
     b1d = float(pb @ qbdot)
@@ -837,7 +895,7 @@ def from_mujoco_acc(x, qacc, p: SLSParams):
     vQ_dot = MJ_P.T @ qacc[0:3]
     vL_dot = vQ_dot + L * q_ddot
     al, be = x[FULL.alpha], x[FULL.beta]
-    h = _np_qddot(al, be, x[FULL.gammas], np.zeros(2))       # q_ddot with gamma_dot = 0
+    h = _np_qddot(al, be, x[FULL.gammas], np.zeros(2))  # q_ddot with gamma_dot = 0
     _, qa, qbeta = _np_pend2(al, be)[:3]
     ga_dot = float(qa @ (q_ddot - h)) / np.cos(be) ** 2
     gb_dot = float(qbeta @ (q_ddot - h))

@@ -39,8 +39,22 @@ from jaxaero import io
 from jaxaero.rl.envs import EnvConfig
 from jaxaero.rl.ppo import PPOConfig, make_train
 
-__all__ = ["config_to_dict", "config_from_dict", "save", "load", "write_json_atomic", "read_arrays", "restore",
-           "new_run_info", "read_run_info", "read_checkpoint", "config_hash", "CKPT", "CONFIG", "LOG"]
+__all__ = [
+    "config_to_dict",
+    "config_from_dict",
+    "save",
+    "load",
+    "write_json_atomic",
+    "read_arrays",
+    "restore",
+    "new_run_info",
+    "read_run_info",
+    "read_checkpoint",
+    "config_hash",
+    "CKPT",
+    "CONFIG",
+    "LOG",
+]
 
 CKPT = "ckpt.npz"
 CONFIG = "config.json"
@@ -60,23 +74,29 @@ def _build(cls, d: dict, path: pathlib.Path | None):
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - fields - set(_RETIRED.get(cls, ())))
     if unknown:
-        raise io.DamagedFileError(path or CONFIG, f"unknown {cls.__name__} key(s) {', '.join(map(repr, unknown))}",
-                                  "it was written by another version of jaxaero or edited by hand; train a new run "
-                                  "or restore the file")
+        raise io.DamagedFileError(
+            path or CONFIG,
+            f"unknown {cls.__name__} key(s) {', '.join(map(repr, unknown))}",
+            "it was written by another version of jaxaero or edited by hand; train a new run or restore the file",
+        )
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in fields}
     try:
         return cls(**kw)
     except (TypeError, ValueError) as exc:
-        raise io.DamagedFileError(path or CONFIG, f"invalid {cls.__name__}: {exc}",
-                                  "train a new run or restore the file") from None
+        raise io.DamagedFileError(
+            path or CONFIG, f"invalid {cls.__name__}: {exc}", "train a new run or restore the file"
+        ) from None
 
 
 def config_from_dict(d: dict, path: pathlib.Path | None = None) -> PPOConfig:
     """The PPOConfig stored by :func:`config_to_dict`; :class:`jaxaero.io.DamagedFileError` (naming ``path``)
     on an unknown key or an invalid value."""
     if not isinstance(d, dict) or not isinstance(d.get("env"), dict):
-        raise io.DamagedFileError(path or CONFIG, "no PPO configuration in it (needs a 'config' with an 'env')",
-                                  "train a new run or restore the file")
+        raise io.DamagedFileError(
+            path or CONFIG,
+            "no PPO configuration in it (needs a 'config' with an 'env')",
+            "train a new run or restore the file",
+        )
     d = dict(d)
     env = _build(EnvConfig, d.pop("env"), path)
     return _build(PPOConfig, {**d, "env": env}, path)
@@ -85,8 +105,11 @@ def config_from_dict(d: dict, path: pathlib.Path | None = None) -> PPOConfig:
 def config_hash(config: dict, seed: int, checkpoint_every: int) -> str:
     """A hash of what fixes a run's bits: the stored config (without ``num_iterations``: a run may be
     extended), the seed and the chunk length (chunks are aligned to its multiples)."""
-    ident = {"config": {k: v for k, v in config.items() if k != "num_iterations"}, "seed": seed,
-             "checkpoint_every": checkpoint_every}
+    ident = {
+        "config": {k: v for k, v in config.items() if k != "num_iterations"},
+        "seed": seed,
+        "checkpoint_every": checkpoint_every,
+    }
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -94,8 +117,14 @@ def new_run_info(config: PPOConfig, seed: int, checkpoint_every: int, **extra: A
     """The content of ``config.json`` for a new run: config, seed, chunk length, ``extra`` (preset,
     reward), a fresh ``run_id`` and the ``config_hash``."""
     cfg = json.loads(json.dumps(config_to_dict(config)))  # tuples -> lists, as stored
-    return {"config": cfg, "seed": seed, "checkpoint_every": checkpoint_every, **extra,
-            "run_id": uuid.uuid4().hex, "config_hash": config_hash(cfg, seed, checkpoint_every)}
+    return {
+        "config": cfg,
+        "seed": seed,
+        "checkpoint_every": checkpoint_every,
+        **extra,
+        "run_id": uuid.uuid4().hex,
+        "config_hash": config_hash(cfg, seed, checkpoint_every),
+    }
 
 
 def write_json_atomic(path, obj) -> None:
@@ -113,16 +142,20 @@ def read_run_info(run_dir) -> tuple[PPOConfig, dict]:
     advice = "it cannot be resumed or evaluated; train a new run (jaxaero train --force replaces the directory)"
     info = io.read_json(path, "run configuration", advice)
     if not isinstance(info, dict) or not all(k in info for k in ("config", "seed", "checkpoint_every")):
-        raise io.DamagedFileError(path, "not a jaxaero run configuration (needs config, seed, checkpoint_every)",
-                                  advice)
+        raise io.DamagedFileError(
+            path, "not a jaxaero run configuration (needs config, seed, checkpoint_every)", advice
+        )
     seed, every = info["seed"], info["checkpoint_every"]
     if not (isinstance(seed, int) and 0 <= seed < 2**64 and isinstance(every, int) and every >= 1):
         raise io.DamagedFileError(path, f"invalid seed {seed!r} or checkpoint_every {every!r}", advice)
     config = config_from_dict(info["config"], path)
     if "config_hash" in info and info["config_hash"] != config_hash(info["config"], seed, every):
-        raise io.DamagedFileError(path, "its config, seed or checkpoint_every were changed after the run started "
-                                        "(they no longer match its config_hash)",
-                                  "restore the file, or start a new run with the new settings")
+        raise io.DamagedFileError(
+            path,
+            "its config, seed or checkpoint_every were changed after the run started "
+            "(they no longer match its config_hash)",
+            "restore the file, or start a new run with the new settings",
+        )
     return config, info
 
 
@@ -139,8 +172,10 @@ def save(run_dir, runner_state, metrics_history: dict | None = None, meta: dict 
     io.save_npz(run_dir / CKPT, **arrays)
 
 
-_CKPT_ADVICE = ("delete it to restart the run from iteration 0 under its config.json, or train a new run "
-                "(jaxaero train --force replaces the directory)")
+_CKPT_ADVICE = (
+    "delete it to restart the run from iteration 0 under its config.json, or train a new run "
+    "(jaxaero train --force replaces the directory)"
+)
 
 
 def read_arrays(path):
@@ -152,8 +187,7 @@ def read_arrays(path):
     n = sum(k.startswith("leaf_") for k in z)
     names = [f"leaf_{i:05d}" for i in range(n)]
     if n == 0 or any(k not in z for k in names):
-        raise io.DamagedFileError(path, "not a jaxaero checkpoint (no runner-state arrays leaf_00000...)",
-                                  _CKPT_ADVICE)
+        raise io.DamagedFileError(path, "not a jaxaero checkpoint (no runner-state arrays leaf_00000...)", _CKPT_ADVICE)
     try:
         meta = json.loads(bytes(z["meta"]).decode()) if "meta" in z else {}
     except (UnicodeDecodeError, json.JSONDecodeError):
@@ -171,13 +205,19 @@ def restore(template, leaves, path=CKPT):
     (:class:`jaxaero.io.DamagedFileError`)."""
     tl = jax.tree_util.tree_leaves(template)
     if len(leaves) != len(tl):
-        raise io.DamagedFileError(path, f"holds {len(leaves)} runner-state arrays; this jaxaero's runner state for "
-                                        f"its config has {len(tl)}: it was written by another version of jaxaero",
-                                  "resume it with that version, or train a new run")
+        raise io.DamagedFileError(
+            path,
+            f"holds {len(leaves)} runner-state arrays; this jaxaero's runner state for "
+            f"its config has {len(tl)}: it was written by another version of jaxaero",
+            "resume it with that version, or train a new run",
+        )
     for t, x in zip(tl, leaves):
         if t.shape != x.shape or t.dtype != x.dtype:
-            raise io.DamagedFileError(path, f"does not match its config: leaf {t.shape} {t.dtype} vs stored "
-                                            f"{x.shape} {x.dtype}", "train a new run")
+            raise io.DamagedFileError(
+                path,
+                f"does not match its config: leaf {t.shape} {t.dtype} vs stored {x.shape} {x.dtype}",
+                "train a new run",
+            )
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), [jnp.asarray(x) for x in leaves])
 
 
@@ -195,15 +235,20 @@ def read_checkpoint(run_dir, config: PPOConfig, info: dict, template=None):
     leaves, metrics, meta = read_arrays(path)
     for k in ("run_id", "config_hash", "seed", "checkpoint_every"):
         if (k in info or k in meta) and meta.get(k) != info.get(k):
-            raise io.DamagedFileError(path, f"belongs to another run: its {k} is {meta.get(k)!r}, "
-                                            f"{CONFIG}'s is {info.get(k)!r}", _CKPT_ADVICE)
+            raise io.DamagedFileError(
+                path, f"belongs to another run: its {k} is {meta.get(k)!r}, {CONFIG}'s is {info.get(k)!r}", _CKPT_ADVICE
+            )
     if template is None:
         template = jax.eval_shape(make_train(config).init, jax.random.PRNGKey(0))
     rs = restore(template, leaves, path)
     it = int(rs.iteration)
     if meta.get("iteration", it) != it or any(len(v) != it for v in metrics.values()):
-        raise io.DamagedFileError(path, f"is inconsistent: iteration {it}, meta {meta.get('iteration')!r}, "
-                                        f"history lengths {sorted({len(v) for v in metrics.values()})}", _CKPT_ADVICE)
+        raise io.DamagedFileError(
+            path,
+            f"is inconsistent: iteration {it}, meta {meta.get('iteration')!r}, "
+            f"history lengths {sorted({len(v) for v in metrics.values()})}",
+            _CKPT_ADVICE,
+        )
     return rs, metrics, meta
 
 
@@ -213,8 +258,9 @@ def load(run_dir):
     run_dir = pathlib.Path(run_dir)
     cfg_path, ck_path = run_dir / CONFIG, run_dir / CKPT
     if not cfg_path.exists() or not ck_path.exists():
-        raise FileNotFoundError(f"{run_dir} is not a jaxaero run directory with a checkpoint (needs {CONFIG} and "
-                                f"{CKPT})")
+        raise FileNotFoundError(
+            f"{run_dir} is not a jaxaero run directory with a checkpoint (needs {CONFIG} and {CKPT})"
+        )
     config, info = read_run_info(run_dir)
     rs, metrics, meta = read_checkpoint(run_dir, config, info)
     return config, rs, metrics, {**info, **meta}

@@ -66,34 +66,58 @@ class _Presets:
 def register(subparsers) -> None:
     from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
 
-    p = subparsers.add_parser("train", help="train a PPO hover policy for the Chapter 6 quadrotor",
-                              description=__doc__.split("\n\n")[1].split("``jaxaero eval")[0].strip(),
-                              epilog="example: jaxaero train --preset fast --reward rc --seed 0 --out runs/rc0 "
-                                     "--hover-check --stop-on-hover",
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "train",
+        help="train a PPO hover policy for the Chapter 6 quadrotor",
+        description=__doc__.split("\n\n")[1].split("``jaxaero eval")[0].strip(),
+        epilog="example: jaxaero train --preset fast --reward rc --seed 0 --out runs/rc0 --hover-check --stop-on-hover",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--reward", choices=["ra", "rb", "rc"], default="rc")
-    p.add_argument("--preset", choices=_Presets(), default="fast", metavar="PRESET",
-                   help="PPO configuration (jaxaero.rl.ppo.preset): %(choices)s (default %(default)s)")
+    p.add_argument(
+        "--preset",
+        choices=_Presets(),
+        default="fast",
+        metavar="PRESET",
+        help="PPO configuration (jaxaero.rl.ppo.preset): %(choices)s (default %(default)s)",
+    )
     p.add_argument("--seed", type=seed_arg, default=0, help="integer in [0, 2**64 - 1] (default 0)")
-    p.add_argument("--out", type=str, default=None,
-                   help="run directory (default runs/<preset>_<reward>_<seed>; with --resume, the run's own)")
+    p.add_argument(
+        "--out",
+        type=str,
+        default=None,
+        help="run directory (default runs/<preset>_<reward>_<seed>; with --resume, the run's own)",
+    )
     p.add_argument("--resume", type=str, default=None, help="continue the run in this directory")
     p.add_argument("--force", action="store_true", help="replace a run already in --out")
-    p.add_argument("--iterations", type=int_at_least(1), default=None,
-                   help="the run's total iterations (default the preset's; with --resume, extends the run)")
-    p.add_argument("--checkpoint-every", type=int_at_least(1), default=None,
-                   help="iterations per chunk/checkpoint (new runs)")
-    p.add_argument("--stop-after", type=int_at_least(0), default=None,
-                   help="stop (resumable) once this many iterations are done")
+    p.add_argument(
+        "--iterations",
+        type=int_at_least(1),
+        default=None,
+        help="the run's total iterations (default the preset's; with --resume, extends the run)",
+    )
+    p.add_argument(
+        "--checkpoint-every", type=int_at_least(1), default=None, help="iterations per chunk/checkpoint (new runs)"
+    )
+    p.add_argument(
+        "--stop-after", type=int_at_least(0), default=None, help="stop (resumable) once this many iterations are done"
+    )
     p.add_argument("--hover-check", action="store_true", help="run the hover test at every checkpoint")
-    p.add_argument("--hover-threshold", type=float_in(0.0, 1.0, lo_open=True), default=0.95,
-                   help="success rate of the hover test that counts as passing (default 0.95)")
+    p.add_argument(
+        "--hover-threshold",
+        type=float_in(0.0, 1.0, lo_open=True),
+        default=0.95,
+        help="success rate of the hover test that counts as passing (default 0.95)",
+    )
     p.add_argument("--stop-on-hover", action="store_true", help="stop when a checkpoint passes the hover test")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=train_main)
 
-    e = subparsers.add_parser("eval", help="evaluate a trained run: hover test, figure-8 vs PD, curves",
-                              epilog="example: jaxaero eval runs/rc0 --hover-n 100")
+    e = subparsers.add_parser(
+        "eval",
+        help="evaluate a trained run: hover test, figure-8 vs PD, curves",
+        epilog="example: jaxaero eval runs/rc0 --hover-n 100",
+    )
     e.add_argument("run_dir")
     e.add_argument("--no-figures", action="store_true")
     e.add_argument("--hover-n", type=int_at_least(1), default=None, help="hover-test initial states (default 100)")
@@ -109,8 +133,9 @@ def tqdm_progress(disable: bool = False):
 
     def progress(iteration: int, metrics: dict) -> None:
         if st["bar"] is None:
-            st["bar"] = tqdm(total=metrics["num_iterations"], initial=iteration, unit="it", disable=disable,
-                             dynamic_ncols=True)
+            st["bar"] = tqdm(
+                total=metrics["num_iterations"], initial=iteration, unit="it", disable=disable, dynamic_ncols=True
+            )
             st["at"] = iteration
         bar = st["bar"]
         bar.update(iteration - st["at"])
@@ -133,9 +158,15 @@ def train_main(args) -> int:
     if jax.config.jax_compilation_cache_dir and "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
         # with a cache, cache every program (by default those compiling in < 1 s, e.g. the hover check, are not)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    run = dict(num_iterations=args.iterations, checkpoint_every=args.checkpoint_every, stop_after=args.stop_after,
-               hover_check=args.hover_check, hover_threshold=args.hover_threshold, stop_on_hover=args.stop_on_hover,
-               force=args.force)
+    run = dict(
+        num_iterations=args.iterations,
+        checkpoint_every=args.checkpoint_every,
+        stop_after=args.stop_after,
+        hover_check=args.hover_check,
+        hover_threshold=args.hover_threshold,
+        stop_on_hover=args.stop_on_hover,
+        force=args.force,
+    )
     progress = tqdm_progress(disable=args.no_progress)
     try:
         if args.resume:
@@ -143,8 +174,14 @@ def train_main(args) -> int:
         else:
             config = ppo.preset(args.preset, args.reward)
             out = pathlib.Path(args.out or f"runs/{args.preset}_{args.reward}_{args.seed}")
-            log = training.train(out, config, seed=args.seed, labels={"preset": args.preset, "reward": args.reward},
-                                 progress_fn=progress, **run)
+            log = training.train(
+                out,
+                config,
+                seed=args.seed,
+                labels={"preset": args.preset, "reward": args.reward},
+                progress_fn=progress,
+                **run,
+            )
     finally:
         progress.close()
     print(json.dumps(log))

@@ -49,8 +49,21 @@ from jaxaero._pytree import pytree_dataclass
 from jaxaero.models import quadrotor as quad
 from jaxaero.models import rlschool as rls
 
-__all__ = ["State", "EnvConfig", "QuadrotorEnv", "reward", "action_to_input", "input_to_action",
-           "REWARDS", "REWARD_WEIGHTS", "P0", "AuthorsEnvConfig", "AuthorsHoverEnv", "authors_reward", "PLANTS"]
+__all__ = [
+    "State",
+    "EnvConfig",
+    "QuadrotorEnv",
+    "reward",
+    "action_to_input",
+    "input_to_action",
+    "REWARDS",
+    "REWARD_WEIGHTS",
+    "P0",
+    "AuthorsEnvConfig",
+    "AuthorsHoverEnv",
+    "authors_reward",
+    "PLANTS",
+]
 
 REWARDS = ("ra", "rb", "rc")
 # (w_p, w_tau) of the traced form r = r_a - w_p |p| - w_tau |tau| (QuadrotorEnv(reward_weights=...)):
@@ -129,8 +142,10 @@ class EnvConfig:
             if len(v) != 3 or any(not (x >= 0) for x in v):
                 raise ValueError(f"EnvConfig.{name} = {v} is invalid: must be 3 numbers >= 0")
         if not self.thrust_max_factor > 1.0:
-            raise ValueError(f"EnvConfig.thrust_max_factor = {self.thrust_max_factor} is invalid: "
-                             "must be > 1 (the vehicle must be able to hover)")
+            raise ValueError(
+                f"EnvConfig.thrust_max_factor = {self.thrust_max_factor} is invalid: "
+                "must be > 1 (the vehicle must be able to hover)"
+            )
         if not 0 < self.tilt_limit < 1.5:
             raise ValueError(f"EnvConfig.tilt_limit = {self.tilt_limit} is invalid: must be in (0, 1.5) rad")
 
@@ -184,6 +199,7 @@ def reward(name: str, s, tau, weights=None):
 def _base():
     try:  # subclass brax's Env when brax is importable, so isinstance checks in brax pass
         from brax.envs.base import Env as _BraxEnv  # noqa: PLC0415
+
         return _BraxEnv
     except Exception:  # brax missing or broken on this jax: plain duck typing
         return object
@@ -200,8 +216,9 @@ class QuadrotorEnv(_base()):
         (:data:`REWARD_WEIGHTS`: r_a, r_b, r_c in one vmapped program).
     """
 
-    def __init__(self, config: EnvConfig | None = None, params: quad.QuadParams | None = None,
-                 reward_weights=None, **kw):
+    def __init__(
+        self, config: EnvConfig | None = None, params: quad.QuadParams | None = None, reward_weights=None, **kw
+    ):
         config = config or EnvConfig()
         if kw:
             config = dataclasses.replace(config, **kw)
@@ -235,8 +252,14 @@ class QuadrotorEnv(_base()):
     def sample_initial_state(self, rng, dtype=jnp.float32):
         """Draw ``s(0) (12,)`` from the documented distribution around ``P0 = [1, 1, 0]``."""
         c = self.config
-        lo_hi = jnp.concatenate([jnp.asarray(c.init_pos_spread), jnp.full(3, c.init_eta_spread),
-                                 jnp.full(3, c.init_vel_spread), jnp.full(3, c.init_omega_spread)])
+        lo_hi = jnp.concatenate(
+            [
+                jnp.asarray(c.init_pos_spread),
+                jnp.full(3, c.init_eta_spread),
+                jnp.full(3, c.init_vel_spread),
+                jnp.full(3, c.init_omega_spread),
+            ]
+        )
         z = jax.random.uniform(rng, (12,), dtype, -1.0, 1.0)
         center = jnp.zeros(12, dtype).at[0:3].set(jnp.asarray(P0, dtype))
         return (center + lo_hi.astype(dtype) * z).astype(dtype)
@@ -254,8 +277,7 @@ class QuadrotorEnv(_base()):
         """A :class:`State` at a given physical state ``s0 (12,)``."""
         s0 = jnp.asarray(s0)
         z = jnp.zeros((), s0.dtype)
-        return State(pipeline_state=s0, obs=s0, reward=z, done=z,
-                     metrics={"reward_r0": z, "tilt": z}, info={})
+        return State(pipeline_state=s0, obs=s0, reward=z, done=z, metrics={"reward_r0": z, "tilt": z}, info={})
 
     def reset(self, rng) -> State:
         """Brax API: a fresh episode from the initial-state distribution."""
@@ -271,9 +293,10 @@ class QuadrotorEnv(_base()):
         s = state.pipeline_state
         action = jnp.asarray(action, s.dtype)
         if action.shape != (self.action_size,):
-            raise ValueError(f"action has shape {action.shape}; expected ({self.action_size},) = [u, tau1, tau2, "
-                             f"tau3] in [-1, 1]" + (" (one env per call: jax.vmap for a batch)"
-                                                    if action.ndim > 1 else ""))
+            raise ValueError(
+                f"action has shape {action.shape}; expected ({self.action_size},) = [u, tau1, tau2, "
+                f"tau3] in [-1, 1]" + (" (one env per call: jax.vmap for a batch)" if action.ndim > 1 else "")
+            )
         uin = action_to_input(action, self.params, c)
 
         def sub(x, _):
@@ -285,17 +308,19 @@ class QuadrotorEnv(_base()):
         else:
             s_next = jax.lax.scan(sub, s, None, length=c.action_repeat, unroll=c.physics_unroll)[0]
         finite_in = jnp.isfinite(uin)
-        crashed = self.out_of_volume(s_next) | ~jnp.all(finite_in)   # out_of_volume: non-finite states too
+        crashed = self.out_of_volume(s_next) | ~jnp.all(finite_in)  # out_of_volume: non-finite states too
         # never hand NaN/inf to the learner: freeze a non-finite state at the last good one
         s_next = jnp.where(jnp.all(jnp.isfinite(s_next)), s_next, s)
-        r = reward(c.reward, s_next, jnp.where(finite_in, uin, 0.0)[1:4], self.reward_weights) \
-            - c.crash_penalty * crashed.astype(s.dtype)
+        r = reward(
+            c.reward, s_next, jnp.where(finite_in, uin, 0.0)[1:4], self.reward_weights
+        ) - c.crash_penalty * crashed.astype(s.dtype)
         # once done, stay done (brax semantics: the trainer resets)
         done = jnp.maximum(state.done, crashed.astype(s.dtype))
-        metrics = {"reward_r0": jnp.where((s_next[2] >= -0.5) & (s_next[2] <= 0.5), 1.0, -1.0).astype(s.dtype),
-                   "tilt": jnp.max(jnp.abs(s_next[3:5]))}
-        return state.replace(pipeline_state=s_next, obs=s_next, reward=r.astype(s.dtype), done=done,
-                             metrics=metrics)
+        metrics = {
+            "reward_r0": jnp.where((s_next[2] >= -0.5) & (s_next[2] <= 0.5), 1.0, -1.0).astype(s.dtype),
+            "tilt": jnp.max(jnp.abs(s_next[3:5])),
+        }
+        return state.replace(pipeline_state=s_next, obs=s_next, reward=r.astype(s.dtype), done=done, metrics=metrics)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -356,14 +381,16 @@ class AuthorsEnvConfig:
         if self.reward not in REWARDS:
             raise ValueError(f"AuthorsEnvConfig.reward = {self.reward!r} is invalid: must be one of {REWARDS}")
         if not (self.dt > 0 and self.control_dt >= self.dt):
-            raise ValueError(f"AuthorsEnvConfig.dt = {self.dt}, control_dt = {self.control_dt} are invalid: "
-                             "need 0 < dt <= control_dt")
+            raise ValueError(
+                f"AuthorsEnvConfig.dt = {self.dt}, control_dt = {self.control_dt} are invalid: "
+                "need 0 < dt <= control_dt"
+            )
         if self.substeps is not None and (int(self.substeps) != self.substeps or self.substeps < 1):
-            raise ValueError(f"AuthorsEnvConfig.substeps = {self.substeps} is invalid: must be None or an "
-                             "integer >= 1")
+            raise ValueError(f"AuthorsEnvConfig.substeps = {self.substeps} is invalid: must be None or an integer >= 1")
         if int(self.episode_actions) != self.episode_actions or self.episode_actions < 1:
-            raise ValueError(f"AuthorsEnvConfig.episode_actions = {self.episode_actions} is invalid: must be an "
-                             "integer >= 1")
+            raise ValueError(
+                f"AuthorsEnvConfig.episode_actions = {self.episode_actions} is invalid: must be an integer >= 1"
+            )
         for name in ("height", "hover_band", "fail_range", "fail_velocity", "fail_omega", "power_cap"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"AuthorsEnvConfig.{name} = {getattr(self, name)} is invalid: must be > 0")
@@ -405,8 +432,9 @@ def authors_reward(config: AuthorsEnvConfig, power, crashed, v, omega, p, tau_pr
     r = r + jnp.where(crashed, 0.0, config.healthy_reward).astype(dt_)
     r = r - jnp.linalg.norm(v) - jnp.linalg.norm(omega) - wp * jnp.linalg.norm(p) - wt * jnp.linalg.norm(tau_prop)
     adz = jnp.abs(dz)
-    band = jnp.where(adz < config.hover_band, config.in_band_reward,
-                     jnp.maximum(config.out_band_floor, config.hover_band - adz))
+    band = jnp.where(
+        adz < config.hover_band, config.in_band_reward, jnp.maximum(config.out_band_floor, config.hover_band - adz)
+    )
     return (r + band).astype(dt_)
 
 
@@ -473,8 +501,14 @@ class AuthorsHoverEnv(_base()):
     def reset_to(self, x) -> State:
         """A :class:`State` at the physical state ``x``."""
         z = jnp.zeros((), jax.tree_util.tree_leaves(x)[0].dtype)
-        return State(pipeline_state=x, obs=self._obs(x), reward=z, done=z,
-                     metrics={"power": z, "altitude": z + self.config.height}, info={})
+        return State(
+            pipeline_state=x,
+            obs=self._obs(x),
+            reward=z,
+            done=z,
+            metrics={"power": z, "altitude": z + self.config.height},
+            info={},
+        )
 
     def reset(self, rng) -> State:
         """Brax API: the deterministic reset (``rng`` is unused; the protocol has no initial noise)."""
@@ -488,8 +522,10 @@ class AuthorsHoverEnv(_base()):
         dt_ = jax.tree_util.tree_leaves(x)[0].dtype
         action = jnp.asarray(action, dt_)
         if action.shape != (4,):
-            raise ValueError(f"action has shape {action.shape}; expected (4,) in [-1, 1]"
-                             + (" (one env per call: jax.vmap for a batch)" if action.ndim > 1 else ""))
+            raise ValueError(
+                f"action has shape {action.shape}; expected (4,) in [-1, 1]"
+                + (" (one env per call: jax.vmap for a batch)" if action.ndim > 1 else "")
+            )
         finite_in = jnp.all(jnp.isfinite(action))
         action = jnp.where(finite_in, action, 0.0)
         if c.plant == "rlschool":
@@ -501,17 +537,30 @@ class AuthorsHoverEnv(_base()):
             dz = xn.p[2]
         else:
             uin = action_to_input(action, self.params, c)
-            xn = jax.lax.scan(lambda s, _: (quad.step(s, uin, self.params, c.dt), None), x, None,
-                              length=c.n_substeps, unroll=c.physics_unroll)[0]
+            xn = jax.lax.scan(
+                lambda s, _: (quad.step(s, uin, self.params, c.dt), None),
+                x,
+                None,
+                length=c.n_substeps,
+                unroll=c.physics_unroll,
+            )[0]
             finite = jnp.all(jnp.isfinite(xn))
             xn = jnp.where(finite, xn, x)
             p, v, omega, tau, power = xn[0:3], xn[6:9], xn[9:12], uin[1:4], jnp.zeros((), dt_)
             dz = -xn[2]
         altitude = c.height + dz
-        bounds = (jnp.linalg.norm(p) > c.fail_range) | (jnp.linalg.norm(v) > c.fail_velocity) \
+        bounds = (
+            (jnp.linalg.norm(p) > c.fail_range)
+            | (jnp.linalg.norm(v) > c.fail_velocity)
             | (jnp.linalg.norm(omega) > c.fail_omega)
+        )
         crashed = (altitude < 0.0) | bounds | ~finite | ~finite_in
         r = authors_reward(c, power, crashed, v, omega, p, tau, dz, self.reward_weights)
         done = jnp.maximum(state.done, crashed.astype(dt_))
-        return state.replace(pipeline_state=xn, obs=self._obs(xn), reward=r, done=done,
-                             metrics={"power": jnp.asarray(power, dt_), "altitude": altitude.astype(dt_)})
+        return state.replace(
+            pipeline_state=xn,
+            obs=self._obs(xn),
+            reward=r,
+            done=done,
+            metrics={"power": jnp.asarray(power, dt_), "altitude": altitude.astype(dt_)},
+        )

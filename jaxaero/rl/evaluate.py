@@ -37,25 +37,39 @@ from jaxaero.rl import networks as nets
 from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input
 from jaxaero.rl import tasks
 
-__all__ = ["make_policy", "closed_loop", "hover_test", "hover_success_fast", "make_hover_rate", "tracking",
-           "summarize_hover", "SS_WINDOW", "network_input", "hover_rollout", "input_oscillation",
-           "hover_metrics", "tracking_rmse", "OSC_METRICS", "TRACK_VEL_ERR_CLIP"]
+__all__ = [
+    "make_policy",
+    "closed_loop",
+    "hover_test",
+    "hover_success_fast",
+    "make_hover_rate",
+    "tracking",
+    "summarize_hover",
+    "SS_WINDOW",
+    "network_input",
+    "hover_rollout",
+    "input_oscillation",
+    "hover_metrics",
+    "tracking_rmse",
+    "OSC_METRICS",
+    "TRACK_VEL_ERR_CLIP",
+]
 
 SS_WINDOW = 2.0  # s, the steady-state window at the end of the hover test
-
 
 
 def _hold_action(env, env_config, s, left, u):
     """Hold ``u`` for one control period (``action_repeat`` physics steps of (6.24)); ``left`` accumulates
     leaving the flight volume; a non-finite state is replaced by zeros so that no NaN reaches the batch."""
+
     def sub(c2, _):
         x, lft = c2
         x = quad.step(x, u, env.params, env_config.dt)
         return (x, lft | env.out_of_volume(x)), None
 
-    (s, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat,
-                                unroll=env_config.physics_unroll)
+    (s, left), _ = jax.lax.scan(sub, (s, left), None, length=env_config.action_repeat, unroll=env_config.physics_unroll)
     return jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s)), left
+
 
 def make_policy(params, env_config: EnvConfig, quad_params: quad.QuadParams | None = None) -> Callable:
     """Deterministic policy ``s -> u`` (mean of the Gaussian (6.10), mapped to N and N m)."""
@@ -75,15 +89,17 @@ def _plant(qp: quad.QuadParams):
     return sim.DiscretePlant(lambda t, x, u, dt: quad.step(x, u, qp, dt))
 
 
-def closed_loop(controller, s0, t_final: float, *, control_dt: float, dt: float = 1e-3,
-                quad_params: quad.QuadParams | None = None) -> sim.Trajectory:
+def closed_loop(
+    controller, s0, t_final: float, *, control_dt: float, dt: float = 1e-3, quad_params: quad.QuadParams | None = None
+) -> sim.Trajectory:
     """Simulate the quadrotor (6.24) under ``controller`` (``c(t, y)`` or a ``sim.Controller``)."""
     qp = quad_params or quad.QuadParams.section_6_3_1()
     return sim.simulate(_plant(qp), controller, jnp.asarray(s0), t_final, dt, control_dt=control_dt)
 
 
-def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T,
-               control_dt: float | None = None):
+def hover_test(
+    controller, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T, control_dt: float | None = None
+):
     """The hover test of :mod:`jaxaero.thesis.ch6` for one controller over ``s0s (n, 12)``.
 
     Returns a dict of arrays: ``success (n,)``, ``left_volume (n,)``, ``final_pos_err``,
@@ -111,12 +127,15 @@ def hover_test(controller, env_config: EnvConfig, s0s=None, *, t_final: float = 
         "final_tilt": jnp.max(jnp.abs(xf[:, 3:5]), axis=-1),
         "ss_pos_err": jnp.mean(jnp.linalg.norm(x_ss[..., 0:3], axis=-1), axis=-1),
         "osc_amp": 0.5 * (jnp.max(u_ss, axis=1) - jnp.min(u_ss, axis=1)),
-        "t": tr.t[0], "x": tr.x, "u": tr.u,
+        "t": tr.t[0],
+        "x": tr.x,
+        "u": tr.u,
     }
 
 
-def hover_success_fast(policy, env_config: EnvConfig, s0s, *, t_final: float = tasks.HOVER_T,
-                       quad_params: quad.QuadParams | None = None):
+def hover_success_fast(
+    policy, env_config: EnvConfig, s0s, *, t_final: float = tasks.HOVER_T, quad_params: quad.QuadParams | None = None
+):
     """The hover test's success flags without trajectories: ``(success (n,), left (n,), s_final (n, 12))``.
 
     Same closed loop and criteria as :func:`hover_test` for a stateless ``policy(s) -> u`` held
@@ -158,13 +177,16 @@ def summarize_hover(res) -> dict:
     """Scalars of :func:`hover_test`: success rate and medians of the metrics."""
     med = lambda a: float(jnp.median(a))  # noqa: E731
     amp = jnp.median(res["osc_amp"], axis=0)
-    return {"success_rate": float(jnp.mean(res["success"])),
-            "left_volume": int(jnp.sum(res["left_volume"])),
-            "final_pos_err_median": med(res["final_pos_err"]),
-            "ss_pos_err_median": med(res["ss_pos_err"]),
-            "final_speed_median": med(res["final_speed"]),
-            "final_tilt_deg_median": med(res["final_tilt"]) * 180.0 / 3.141592653589793,
-            "osc_amp_u_N": float(amp[0]), "osc_amp_tau_Nm": [float(a) for a in amp[1:]]}
+    return {
+        "success_rate": float(jnp.mean(res["success"])),
+        "left_volume": int(jnp.sum(res["left_volume"])),
+        "final_pos_err_median": med(res["final_pos_err"]),
+        "ss_pos_err_median": med(res["ss_pos_err"]),
+        "final_speed_median": med(res["final_speed"]),
+        "final_tilt_deg_median": med(res["final_tilt"]) * 180.0 / 3.141592653589793,
+        "osc_amp_u_N": float(amp[0]),
+        "osc_amp_tau_Nm": [float(a) for a in amp[1:]],
+    }
 
 
 # m/s, per axis: the velocity error a policy is fed on the figure-8. Chosen by
@@ -174,8 +196,16 @@ def summarize_hover(res) -> dict:
 TRACK_VEL_ERR_CLIP = 0.5
 
 
-def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final: float = tasks.FIG8_T,
-             ref=tasks.figure8, control_dt: float | None = None, vel_err_clip: float | None = TRACK_VEL_ERR_CLIP):
+def tracking(
+    controller_kind: str,
+    controller,
+    env_config: EnvConfig,
+    *,
+    t_final: float = tasks.FIG8_T,
+    ref=tasks.figure8,
+    control_dt: float | None = None,
+    vel_err_clip: float | None = TRACK_VEL_ERR_CLIP,
+):
     """Figure-8 of Section 6.3.3 with a policy (``"policy"``, fed the relative state) or a
     ``sim.Controller`` (``"controller"``, e.g. the PD (6.29) which takes the reference itself).
 
@@ -191,6 +221,7 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
     cdt = env_config.dt * env_config.action_repeat if control_dt is None else control_dt
     s0 = tasks.figure8_initial_state()
     if controller_kind == "policy":
+
         def c(t, y):
             t = jnp.asarray(t, y.dtype)
             p_r, v_r = jax.jvp(ref, (t,), (jnp.ones_like(t),))
@@ -198,6 +229,7 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
             if vel_err_clip is not None:
                 rel = rel.at[6:9].set(jnp.clip(rel[6:9], -vel_err_clip, vel_err_clip))
             return controller(rel)
+
         ctrl = c
     elif controller_kind == "controller":
         ctrl = controller
@@ -206,8 +238,15 @@ def tracking(controller_kind: str, controller, env_config: EnvConfig, *, t_final
     tr = jax.jit(lambda s: closed_loop(ctrl, s, t_final, control_dt=cdt, dt=env_config.dt))(s0)
     p_r = jax.vmap(ref)(tr.t.astype(s0.dtype))
     err = jnp.linalg.norm(tr.x[:, 0:3] - p_r, axis=-1)
-    return {"t": tr.t, "x": tr.x, "u": tr.u, "p_r": p_r, "err": err,
-            "rmse": float(jnp.sqrt(jnp.mean(err ** 2))), "diverged": bool(tr.diverged)}
+    return {
+        "t": tr.t,
+        "x": tr.x,
+        "u": tr.u,
+        "p_r": p_r,
+        "err": err,
+        "rmse": float(jnp.sqrt(jnp.mean(err**2))),
+        "diverged": bool(tr.diverged),
+    }
 
 
 def pd_baseline(env_config: EnvConfig | None = None):
@@ -244,12 +283,20 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
     hov_pd = hover_test(pd_hover, config.env, s0s, control_dt=config.env.dt)
     tr_rl = tracking("policy", pol, config.env)
     tr_pd = tracking("controller", pd_fig8, config.env, control_dt=config.env.dt)
-    summary = {"reward": meta.get("reward"), "preset": meta.get("preset"), "seed": meta.get("seed"),
-               "iteration": int(rs.iteration), "hover_n": int(s0s.shape[0]),
-               "hover_policy": summarize_hover(hov), "hover_pd": summarize_hover(hov_pd),
-               "figure8_rmse_policy_m": tr_rl["rmse"], "figure8_rmse_pd_m": tr_pd["rmse"],
-               "figure8_policy_diverged": tr_rl["diverged"], "figure8_pd_diverged": tr_pd["diverged"],
-               "v_avg_last": float(history["v_avg"][-1]) if "v_avg" in history else None}
+    summary = {
+        "reward": meta.get("reward"),
+        "preset": meta.get("preset"),
+        "seed": meta.get("seed"),
+        "iteration": int(rs.iteration),
+        "hover_n": int(s0s.shape[0]),
+        "hover_policy": summarize_hover(hov),
+        "hover_pd": summarize_hover(hov_pd),
+        "figure8_rmse_policy_m": tr_rl["rmse"],
+        "figure8_rmse_pd_m": tr_pd["rmse"],
+        "figure8_policy_diverged": tr_rl["diverged"],
+        "figure8_pd_diverged": tr_pd["diverged"],
+        "v_avg_last": float(history["v_avg"][-1]) if "v_avg" in history else None,
+    }
     io.write_json(run_dir / "eval.json", summary)  # atomic: a reader never sees half a summary
     if figures:
         plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history)
@@ -279,31 +326,44 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
             ax[1, 1].plot(tt, u[:, 1 + i], c + ls, label=f"tau{i + 1} {name}")
         ax[1, 0].plot(tt, u[:, 0], "k" + ls, label=f"u {name}")
     for a, yl in zip(ax.flat, ["p [m]", "eta [deg]", "thrust u [N]", "tau [N m]"]):
-        a.set_xlabel("t [s]"); a.set_ylabel(yl); a.grid(True); a.legend(fontsize=6)
+        a.set_xlabel("t [s]")
+        a.set_ylabel(yl)
+        a.grid(True)
+        a.legend(fontsize=6)
     fig.suptitle("Hover from p(0) ~ [1, 1, 0] (first of the 100 test states)")
-    fig.tight_layout(); io.save_figure(fig, run_dir / "hover.png", dpi=110); plt.close(fig)
+    fig.tight_layout()
+    io.save_figure(fig, run_dir / "hover.png", dpi=110)
+    plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(np.asarray(tr_pd["t"]), np.asarray(tr_pd["err"]), label=f"PD (6.29), RMSE {tr_pd['rmse']:.3f} m")
     ax.plot(np.asarray(tr_rl["t"]), np.asarray(tr_rl["err"]), label=f"RL policy, RMSE {tr_rl['rmse']:.3f} m")
-    ax.set_xlabel("t [s]"); ax.set_ylabel("|p - p_r| [m]"); ax.grid(True); ax.legend()
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|p - p_r| [m]")
+    ax.grid(True)
+    ax.legend()
     ax.set_title("Figure-8 tracking error (Fig. 6.11)")
-    fig.tight_layout(); io.save_figure(fig, run_dir / "figure8.png", dpi=110); plt.close(fig)
+    fig.tight_layout()
+    io.save_figure(fig, run_dir / "figure8.png", dpi=110)
+    plt.close(fig)
 
     if "v_avg" in history:
         fig, ax = plt.subplots(figsize=(7, 4))
         ax.plot(np.arange(1, len(history["v_avg"]) + 1), np.asarray(history["v_avg"]))
-        ax.set_xlabel("iteration"); ax.set_ylabel("V_avg"); ax.grid(True)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("V_avg")
+        ax.grid(True)
         ax.set_title("Training progress (Fig. 6.5)")
-        fig.tight_layout(); io.save_figure(fig, run_dir / "training.png", dpi=110); plt.close(fig)
+        fig.tight_layout()
+        io.save_figure(fig, run_dir / "training.png", dpi=110)
+        plt.close(fig)
 
 
 # ----------------------------------------------------------------------------------------------
 # batched evaluation (pure in the network parameters, so one program covers all seeds)
 
 
-def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None,
-                  sigma=None):
+def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None, sigma=None):
     """Physical input ``[u N, tau N m]`` of the network policy at state ``s``.
 
     ``key=None``: the deterministic policy (mean of the Gaussian (6.10)); otherwise one draw of the
@@ -318,8 +378,16 @@ def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.
     return action_to_input(a, qp, env_config)
 
 
-def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = tasks.HOVER_T,
-                  quad_params: quad.QuadParams | None = None, sigma=None):
+def hover_rollout(
+    params,
+    env_config: EnvConfig,
+    s0s,
+    *,
+    key=None,
+    t_final: float = tasks.HOVER_T,
+    quad_params: quad.QuadParams | None = None,
+    sigma=None,
+):
     """The hover test's closed loop of the network policy, recording every control period.
 
     Same plant, hold and flight-volume check as :func:`hover_success_fast` (the policy acts every
@@ -338,8 +406,9 @@ def hover_rollout(params, env_config: EnvConfig, s0s, *, key=None, t_final: floa
     def one(s0, k0):
         def body(c, k):
             s, left = c
-            u = network_input(params, env_config, s, None if key is None else jax.random.fold_in(k0, k),
-                              env.params, sigma)
+            u = network_input(
+                params, env_config, s, None if key is None else jax.random.fold_in(k0, k), env.params, sigma
+            )
 
             sn, left = _hold_action(env, env_config, s, left, u)
             return (sn, left), (s, u)
@@ -373,8 +442,8 @@ def input_oscillation(u, s, control_dt: float, ss_window: float = SS_WINDOW):
     d_tau, d_u = jnp.diff(tau, axis=1), jnp.diff(thr, axis=1)
     tau_ss, u_ss, s_ss = tau[:, -n_ss:], thr[:, -n_ss:], s[:, -n_ss:]
     return {
-        "incr_rms_tau": jnp.sqrt(jnp.mean(jnp.sum(d_tau ** 2, axis=-1), axis=1)),
-        "incr_rms_u": jnp.sqrt(jnp.mean(d_u ** 2, axis=1)),
+        "incr_rms_tau": jnp.sqrt(jnp.mean(jnp.sum(d_tau**2, axis=-1), axis=1)),
+        "incr_rms_u": jnp.sqrt(jnp.mean(d_u**2, axis=1)),
         "std_tau": jnp.sqrt(jnp.sum(jnp.var(tau, axis=1), axis=-1)),
         "std_u": jnp.std(thr, axis=1),
         "ss_p2p_tau": jnp.max(0.5 * (jnp.max(tau_ss, axis=1) - jnp.min(tau_ss, axis=1)), axis=-1),
@@ -384,8 +453,7 @@ def input_oscillation(u, s, control_dt: float, ss_window: float = SS_WINDOW):
     }
 
 
-OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "ss_p2p_u", "ss_tilt_std",
-               "ss_pos_err")
+OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "ss_p2p_u", "ss_tilt_std", "ss_pos_err")
 
 
 def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = tasks.HOVER_T, sigma=None):
@@ -399,8 +467,16 @@ def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: floa
     return out
 
 
-def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final: float = tasks.FIG8_T,
-                  ref=tasks.figure8, quad_params: quad.QuadParams | None = None):
+def tracking_rmse(
+    params,
+    env_config: EnvConfig,
+    vel_clip,
+    pos_clip,
+    *,
+    t_final: float = tasks.FIG8_T,
+    ref=tasks.figure8,
+    quad_params: quad.QuadParams | None = None,
+):
     """Figure-8 RMSE of the network policy fed the relative state, pure in all arguments.
 
     Same closed loop as :func:`tracking` (``"policy"``): the policy sees ``s - [p_r, 0, v_r, 0]``
@@ -431,4 +507,4 @@ def tracking_rmse(params, env_config: EnvConfig, vel_clip, pos_clip, *, t_final:
         return (xn, ok_n), jnp.linalg.norm(x[0:3] - p_r)
 
     (_, ok), err = jax.lax.scan(body, (s0, jnp.array(True)), jnp.arange(n_ctrl))
-    return jnp.sqrt(jnp.mean(err ** 2)), err, ~ok
+    return jnp.sqrt(jnp.mean(err**2)), err, ~ok

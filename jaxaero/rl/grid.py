@@ -36,8 +36,14 @@ def grid_hparams(config: ppo.PPOConfig, combos, dtype=jnp.float32) -> ppo.HParam
     c = len(combos)
     col = lambda i: jnp.asarray([x[i] for x in combos], dtype)  # noqa: E731
     full = lambda v: jnp.full((c,), v, dtype)  # noqa: E731
-    return ppo.HParams(gamma=full(config.gamma), gae_lambda=col(0), clip_eps=col(1), lr_actor=col(2),
-                       lr_critic=col(3), ent_coef=full(config.ent_coef))
+    return ppo.HParams(
+        gamma=full(config.gamma),
+        gae_lambda=col(0),
+        clip_eps=col(1),
+        lr_actor=col(2),
+        lr_critic=col(3),
+        ent_coef=full(config.ent_coef),
+    )
 
 
 def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
@@ -48,9 +54,18 @@ def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
     return jnp.mean(ok.astype(jnp.float32))
 
 
-def run_grid(config: ppo.PPOConfig, combos, seeds=6, *, hover_n: int = tasks.HOVER_N,
-             run_threshold: float = 0.9, min_seeds: int = 4, seed0: int = 0, block: int | None = None,
-             devices=None):
+def run_grid(
+    config: ppo.PPOConfig,
+    combos,
+    seeds=6,
+    *,
+    hover_n: int = tasks.HOVER_N,
+    run_threshold: float = 0.9,
+    min_seeds: int = 4,
+    seed0: int = 0,
+    block: int | None = None,
+    devices=None,
+):
     """Train every ``combo x seed`` and classify them.
 
     Args:
@@ -97,7 +112,7 @@ def run_grid(config: ppo.PPOConfig, combos, seeds=6, *, hover_n: int = tasks.HOV
     n_blocks = -(-R // block)
 
     hp = grid_hparams(config, combos)
-    hp_b = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), seeds), hp)       # run r = c * seeds + s
+    hp_b = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), seeds), hp)  # run r = c * seeds + s
     seeds_b = np.tile(np.arange(seeds) + seed0, C)
     train = ppo.make_train(config)
     s0s = tasks.hover_initial_states(hover_n)
@@ -114,16 +129,25 @@ def run_grid(config: ppo.PPOConfig, combos, seeds=6, *, hover_n: int = tasks.HOV
         r = np.minimum(np.arange(b * block, (b + 1) * block), R - 1)
         dev = devs[j % len(devs)]
         args = jax.device_put((seeds_b[r], jax.tree_util.tree_map(lambda x: x[r], hp_b)), dev)
-        pending[b] = program(*args)           # dispatched asynchronously: the devices' blocks overlap
+        pending[b] = program(*args)  # dispatched asynchronously: the devices' blocks overlap
     local = {b: tuple(np.asarray(a) for a in jax.device_get(v)) for b, v in pending.items()}
     if jax.process_count() > 1:
-        template = jax.eval_shape(program, jax.ShapeDtypeStruct((block,), seeds_b.dtype),
-                                  jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct((block,), x.dtype), hp_b))
+        template = jax.eval_shape(
+            program,
+            jax.ShapeDtypeStruct((block,), seeds_b.dtype),
+            jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct((block,), x.dtype), hp_b),
+        )
         parts = dist.gather_items(n_blocks, local, template)
     else:
         parts = [local[b] for b in range(n_blocks)]
     v_avg = np.concatenate([p[0] for p in parts])[:R].reshape(C, seeds, -1)
     rate = np.concatenate([p[1] for p in parts])[:R].reshape(C, seeds)
     run_ok = rate >= run_threshold
-    return {"combos": combos, "v_avg": v_avg, "hover_rate": rate, "run_success": run_ok,
-            "combo_success": run_ok.sum(axis=1) >= min(min_seeds, seeds), "block": block}
+    return {
+        "combos": combos,
+        "v_avg": v_avg,
+        "hover_rate": rate,
+        "run_success": run_ok,
+        "combo_success": run_ok.sum(axis=1) >= min(min_seeds, seeds),
+        "block": block,
+    }

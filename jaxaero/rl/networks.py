@@ -26,8 +26,7 @@ import jax.numpy as jnp
 
 INITS = ("lecun", "orthogonal", "torch")
 
-__all__ = ["INITS", "init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy",
-           "sample"]
+__all__ = ["INITS", "init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy", "sample"]
 
 
 def _orth(key, shape, gain, dtype):
@@ -56,8 +55,12 @@ def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind="orthogonal"):
         for k, a, b in zip(keys, sizes[:-1], sizes[1:]):
             kw, kb = jax.random.split(k)
             lim = 1.0 / math.sqrt(a)
-            layers.append({"W": jax.random.uniform(kw, (a, b), dtype, -lim, lim),
-                           "b": jax.random.uniform(kb, (b,), dtype, -lim, lim)})
+            layers.append(
+                {
+                    "W": jax.random.uniform(kw, (a, b), dtype, -lim, lim),
+                    "b": jax.random.uniform(kb, (b,), dtype, -lim, lim),
+                }
+            )
         return layers
     draw = {"orthogonal": _orth, "lecun": _lecun}[kind]
     layers = []
@@ -74,8 +77,9 @@ def mlp(layers, x):
     return x @ layers[-1]["W"] + layers[-1]["b"]
 
 
-def init_actor_critic(key, obs_size=12, action_size=4, hidden=64, log_std_init=-0.5, dtype=jnp.float32,
-                      obs_scale=None, kind="lecun"):
+def init_actor_critic(
+    key, obs_size=12, action_size=4, hidden=64, log_std_init=-0.5, dtype=jnp.float32, obs_scale=None, kind="lecun"
+):
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 
     ``obs_scale`` is stored with the parameters so a checkpoint is self-contained; it is excluded from

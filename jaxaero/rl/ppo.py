@@ -50,8 +50,18 @@ import optax
 from jaxaero.rl import networks as nets
 from jaxaero.rl.envs import AuthorsEnvConfig, AuthorsHoverEnv, EnvConfig, QuadrotorEnv
 
-__all__ = ["PPOConfig", "HParams", "preset", "make_train", "compute_gae", "compute_rewards_to_go",
-           "clipped_surrogate", "make_env", "PRESETS", "Transition"]
+__all__ = [
+    "PPOConfig",
+    "HParams",
+    "preset",
+    "make_train",
+    "compute_gae",
+    "compute_rewards_to_go",
+    "clipped_surrogate",
+    "make_env",
+    "PRESETS",
+    "Transition",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,35 +140,49 @@ class PPOConfig:
     flat_optimizer: bool = False
 
     def __post_init__(self):
-        for name in ("num_envs", "num_steps", "num_iterations", "actor_epochs", "critic_epochs",
-                     "num_minibatches", "hidden"):
+        for name in (
+            "num_envs",
+            "num_steps",
+            "num_iterations",
+            "actor_epochs",
+            "critic_epochs",
+            "num_minibatches",
+            "hidden",
+        ):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"PPOConfig.{name} = {v} is invalid: must be an integer >= 1")
         if (self.num_envs * self.num_steps) % self.num_minibatches:
-            raise ValueError(f"PPOConfig.num_minibatches = {self.num_minibatches} is invalid: must divide "
-                             f"num_envs * num_steps = {self.num_envs * self.num_steps}")
+            raise ValueError(
+                f"PPOConfig.num_minibatches = {self.num_minibatches} is invalid: must divide "
+                f"num_envs * num_steps = {self.num_envs * self.num_steps}"
+            )
         if self.joint_epochs and self.actor_epochs != self.critic_epochs:
-            raise ValueError(f"PPOConfig.joint_epochs needs actor_epochs == critic_epochs, got "
-                             f"{self.actor_epochs} and {self.critic_epochs}")
+            raise ValueError(
+                f"PPOConfig.joint_epochs needs actor_epochs == critic_epochs, got "
+                f"{self.actor_epochs} and {self.critic_epochs}"
+            )
         if self.init not in nets.INITS:
             raise ValueError(f"PPOConfig.init = {self.init!r} is invalid: must be one of {nets.INITS}")
         if self.critic_target not in ("td0", "gae", "rtg"):
-            raise ValueError(f"PPOConfig.critic_target = {self.critic_target!r} is invalid: "
-                             "must be 'td0', 'gae' or 'rtg'")
+            raise ValueError(
+                f"PPOConfig.critic_target = {self.critic_target!r} is invalid: must be 'td0', 'gae' or 'rtg'"
+            )
         if self.target_kl is not None and not self.target_kl > 0:
             raise ValueError(f"PPOConfig.target_kl = {self.target_kl} is invalid: must be None or > 0")
         if self.target_kl is not None and self.joint_epochs:
-            raise ValueError("PPOConfig.target_kl needs joint_epochs=False (the KL stop ends the actor's steps "
-                             "only)")
+            raise ValueError("PPOConfig.target_kl needs joint_epochs=False (the KL stop ends the actor's steps only)")
         if self.reset_every_iteration and self.desync_episodes:
-            raise ValueError("PPOConfig.reset_every_iteration needs desync_episodes=False (every iteration "
-                             "starts fresh episodes)")
+            raise ValueError(
+                "PPOConfig.reset_every_iteration needs desync_episodes=False (every iteration starts fresh episodes)"
+            )
         if int(self.rollout_unroll) != self.rollout_unroll or self.rollout_unroll < 1:
             raise ValueError(f"PPOConfig.rollout_unroll = {self.rollout_unroll} is invalid: must be an integer >= 1")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
-            raise ValueError(f"PPOConfig.gamma = {self.gamma}, gae_lambda = {self.gae_lambda} are invalid: "
-                             "need 0 < gamma <= 1 and 0 <= gae_lambda <= 1")
+            raise ValueError(
+                f"PPOConfig.gamma = {self.gamma}, gae_lambda = {self.gae_lambda} are invalid: "
+                "need 0 < gamma <= 1 and 0 <= gae_lambda <= 1"
+            )
         if not self.clip_eps > 0:
             raise ValueError(f"PPOConfig.clip_eps = {self.clip_eps} is invalid: must be > 0")
 
@@ -227,29 +251,79 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
         cfg = PPOConfig(env=env, init="orthogonal")
     elif name == "authors":
         env = AuthorsEnvConfig(**{"reward": reward, **env_over})
-        cfg = PPOConfig(env=env, num_envs=1, num_steps=4000, num_iterations=4000, actor_epochs=80,
-                        critic_epochs=80, num_minibatches=1, normalize_adv=True, critic_target="rtg",
-                        learn_sigma=True, log_std_init=-0.5, lr_actor=3e-4, lr_critic=4e-4, gamma=0.99,
-                        gae_lambda=0.95, clip_eps=0.2, target_kl=0.01, desync_episodes=False,
-                        reset_every_iteration=True, init="torch", max_grad_norm=None)
+        cfg = PPOConfig(
+            env=env,
+            num_envs=1,
+            num_steps=4000,
+            num_iterations=4000,
+            actor_epochs=80,
+            critic_epochs=80,
+            num_minibatches=1,
+            normalize_adv=True,
+            critic_target="rtg",
+            learn_sigma=True,
+            log_std_init=-0.5,
+            lr_actor=3e-4,
+            lr_critic=4e-4,
+            gamma=0.99,
+            gae_lambda=0.95,
+            clip_eps=0.2,
+            target_kl=0.01,
+            desync_episodes=False,
+            reset_every_iteration=True,
+            init="torch",
+            max_grad_norm=None,
+        )
     elif name == "fast":
-        env = EnvConfig(**{"reward": reward, "action_repeat": 40, "episode_length": 1000, "fast_trig": True,
-                           **env_over})
-        cfg = PPOConfig(env=env, num_envs=64, num_steps=16, num_iterations=600, actor_epochs=4,
-                        critic_epochs=8, num_minibatches=4, normalize_adv=True, critic_target="gae",
-                        learn_sigma=True, log_std_init=-1.5, max_grad_norm=0.5, lr_actor=5e-4,
-                        lr_critic=3e-3, gamma=0.98, reward_scale=0.1, obs_scale=FAST_OBS_SCALE,
-                        init="lecun")
+        env = EnvConfig(
+            **{"reward": reward, "action_repeat": 40, "episode_length": 1000, "fast_trig": True, **env_over}
+        )
+        cfg = PPOConfig(
+            env=env,
+            num_envs=64,
+            num_steps=16,
+            num_iterations=600,
+            actor_epochs=4,
+            critic_epochs=8,
+            num_minibatches=4,
+            normalize_adv=True,
+            critic_target="gae",
+            learn_sigma=True,
+            log_std_init=-1.5,
+            max_grad_norm=0.5,
+            lr_actor=5e-4,
+            lr_critic=3e-3,
+            gamma=0.98,
+            reward_scale=0.1,
+            obs_scale=FAST_OBS_SCALE,
+            init="lecun",
+        )
     elif name == "gpu":
         cfg = preset("fast", reward, **{f"env_{k}": v for k, v in env_over.items()})
-        cfg = dataclasses.replace(cfg, num_envs=GPU_ENVS, num_steps=GPU_STEPS, joint_epochs=True,
-                                  actor_epochs=GPU_EPOCHS, critic_epochs=GPU_EPOCHS)
+        cfg = dataclasses.replace(
+            cfg,
+            num_envs=GPU_ENVS,
+            num_steps=GPU_STEPS,
+            joint_epochs=True,
+            actor_epochs=GPU_EPOCHS,
+            critic_epochs=GPU_EPOCHS,
+        )
     elif name == "tiny":
-        env = EnvConfig(**{"reward": reward, "action_repeat": 10, "episode_length": 100, "fast_trig": True,
-                           **env_over})
-        cfg = PPOConfig(env=env, num_envs=4, num_steps=8, num_iterations=4, actor_epochs=2,
-                        critic_epochs=2, num_minibatches=2, normalize_adv=True, critic_target="gae",
-                        learn_sigma=True, hidden=16, max_grad_norm=0.5)
+        env = EnvConfig(**{"reward": reward, "action_repeat": 10, "episode_length": 100, "fast_trig": True, **env_over})
+        cfg = PPOConfig(
+            env=env,
+            num_envs=4,
+            num_steps=8,
+            num_iterations=4,
+            actor_epochs=2,
+            critic_epochs=2,
+            num_minibatches=2,
+            normalize_adv=True,
+            critic_target="gae",
+            learn_sigma=True,
+            hidden=16,
+            max_grad_norm=0.5,
+        )
     else:
         raise ValueError(f"preset = {name!r} is invalid: must be one of {PRESETS}")
     return dataclasses.replace(cfg, **overrides) if overrides else cfg
@@ -335,9 +409,9 @@ class RunnerState(NamedTuple):
     opt_actor: Any
     opt_critic: Any
     env_state: Any
-    steps: jax.Array        # (num_envs,) agent steps into the current episode
-    ep_return: jax.Array    # (num_envs,) return of the current episode so far
-    v_avg: jax.Array        # last logged V_avg
+    steps: jax.Array  # (num_envs,) agent steps into the current episode
+    ep_return: jax.Array  # (num_envs,) return of the current episode so far
+    v_avg: jax.Array  # last logged V_avg
     key: jax.Array
     iteration: jax.Array
     hparams: HParams
@@ -373,13 +447,22 @@ def make_train(config: PPOConfig, env=None):
             parts = [] if config.max_grad_norm is None else [optax.clip_by_global_norm(config.max_grad_norm)]
             chain = optax.chain(*parts, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
             return optax.flatten(chain) if config.flat_optimizer else chain
+
         return opt(hp.lr_actor), opt(hp.lr_critic)
 
     def init(key, hparams: HParams | None = None) -> RunnerState:
         hp = config.hparams(dtype) if hparams is None else HParams(*(jnp.asarray(h, dtype) for h in hparams))
         key, k_net, k_env = jax.random.split(key, 3)
-        params = nets.init_actor_critic(k_net, env.observation_size, env.action_size, config.hidden,
-                                        config.log_std_init, dtype, config.obs_scale, kind=config.init)
+        params = nets.init_actor_critic(
+            k_net,
+            env.observation_size,
+            env.action_size,
+            config.hidden,
+            config.log_std_init,
+            dtype,
+            config.obs_scale,
+            kind=config.init,
+        )
         oa, oc = optimisers(hp)
         pa, pc = _split_params(params)
         k_env, k_steps = jax.random.split(k_env)
@@ -387,11 +470,24 @@ def make_train(config: PPOConfig, env=None):
         # desynchronise the episodes: env i starts as if already steps0[i] actions into its first
         # episode, so every batch mixes all phases of an episode (with lock-step episodes each
         # iteration sees one narrow time slice and the updates chase a moving target)
-        steps0 = jax.random.randint(k_steps, (N,), 0, T_agent, jnp.int32) if config.desync_episodes else \
-            jnp.zeros((N,), jnp.int32)
+        steps0 = (
+            jax.random.randint(k_steps, (N,), 0, T_agent, jnp.int32)
+            if config.desync_episodes
+            else jnp.zeros((N,), jnp.int32)
+        )
         z = jnp.zeros((N,), dtype)
-        return RunnerState(params, oa.init(pa), oc.init(pc), env_state, steps0, z,
-                           jnp.zeros((), dtype), key, jnp.zeros((), jnp.int32), hp)
+        return RunnerState(
+            params,
+            oa.init(pa),
+            oc.init(pc),
+            env_state,
+            steps0,
+            z,
+            jnp.zeros((), dtype),
+            key,
+            jnp.zeros((), jnp.int32),
+            hp,
+        )
 
     def rollout(rs: RunnerState):
         def env_step(carry, _):
@@ -414,8 +510,7 @@ def make_train(config: PPOConfig, env=None):
             sel = lambda f, s: jnp.where(done.reshape((N,) + (1,) * (s.ndim - 1)), f, s)  # noqa: E731
             next_state = jax.tree_util.tree_map(sel, fresh, ns)
             tr = Transition(obs, a, logp, v, config.reward_scale * ns.reward, ns.obs, terminated, done)
-            return (next_state, jnp.where(done, 0, steps), jnp.where(done, 0.0, ep_ret), key,
-                    fin_sum, fin_cnt), tr
+            return (next_state, jnp.where(done, 0, steps), jnp.where(done, 0.0, ep_ret), key, fin_sum, fin_cnt), tr
 
         key, k_roll = jax.random.split(rs.key)
         env0, steps0, ret0 = rs.env_state, rs.steps, rs.ep_return
@@ -424,8 +519,9 @@ def make_train(config: PPOConfig, env=None):
             env0 = jax.vmap(env.reset)(jax.random.split(k_fresh, N))
             steps0, ret0 = jnp.zeros_like(steps0), jnp.zeros_like(ret0)
         carry0 = (env0, steps0, ret0, k_roll, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
-        (env_state, steps, ep_ret, _, fin_sum, fin_cnt), traj = jax.lax.scan(env_step, carry0, None, length=S,
-                                                                             unroll=config.rollout_unroll)
+        (env_state, steps, ep_ret, _, fin_sum, fin_cnt), traj = jax.lax.scan(
+            env_step, carry0, None, length=S, unroll=config.rollout_unroll
+        )
         return rs._replace(env_state=env_state, steps=steps, ep_return=ep_ret, key=key), traj, fin_sum, fin_cnt
 
     def update(rs: RunnerState):
@@ -436,8 +532,7 @@ def make_train(config: PPOConfig, env=None):
         hp = rs.hparams
         oa, oc = optimisers(hp)
         next_v = nets.critic(rs.params, traj.next_obs)
-        adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma,
-                               hp.gae_lambda)
+        adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma, hp.gae_lambda)
         if config.critic_target == "rtg":
             ret = compute_rewards_to_go(traj.reward, next_v, traj.terminated, traj.done, hp.gamma)
         flat = jax.tree_util.tree_map(lambda x: x.reshape((batch,) + x.shape[2:]), (traj, adv, ret))
@@ -473,7 +568,8 @@ def make_train(config: PPOConfig, env=None):
                 params, opt_state = c
                 perm = jax.random.permutation(k, batch)
                 shuffled = jax.tree_util.tree_map(
-                    lambda x: x[perm].reshape((config.num_minibatches, mb) + x.shape[1:]), flat)
+                    lambda x: x[perm].reshape((config.num_minibatches, mb) + x.shape[1:]), flat
+                )
 
                 def one_mb(c2, data):
                     params, opt_state = c2
@@ -484,12 +580,12 @@ def make_train(config: PPOConfig, env=None):
                 (params, opt_state), losses = jax.lax.scan(one_mb, (params, opt_state), shuffled)
                 return (params, opt_state), losses.mean()
 
-            (params, opt_state), losses = jax.lax.scan(one_epoch, (params, opt_state),
-                                                       jax.random.split(key, n_epochs))
+            (params, opt_state), losses = jax.lax.scan(one_epoch, (params, opt_state), jax.random.split(key, n_epochs))
             return params, opt_state, losses[-1]
 
         def full_batch_steps(loss_fn, opt, params, opt_state, n):
             """``n`` Adam steps on the whole batch (no shuffling: one minibatch)."""
+
             def one(c, _):
                 params, opt_state = c
                 loss, g = jax.value_and_grad(loss_fn)(params, flat)
@@ -527,12 +623,12 @@ def make_train(config: PPOConfig, env=None):
                 upd, new_state = oa.update(g, opt_state, params)
                 new_params = optax.apply_updates(params, upd)
                 keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(stop, b, a), new, old)  # noqa: E731
-                return (i + jnp.where(stop, 0, 1), keep(new_params, params), keep(new_state, opt_state), stop,
-                        kl, loss)
+                return (i + jnp.where(stop, 0, 1), keep(new_params, params), keep(new_state, opt_state), stop, kl, loss)
 
             z = jnp.zeros((), dtype)
             i, params, opt_state, _, kl, loss = jax.lax.while_loop(
-                cond, body, (jnp.zeros((), jnp.int32), params, opt_state, jnp.zeros((), bool), z, z))
+                cond, body, (jnp.zeros((), jnp.int32), params, opt_state, jnp.zeros((), bool), z, z)
+            )
             return params, opt_state, loss, i, kl
 
         key, ka, kc = jax.random.split(rs.key, 3)
@@ -540,8 +636,9 @@ def make_train(config: PPOConfig, env=None):
         extra = {}
         if config.target_kl is not None:
             if config.num_minibatches != 1:
-                raise ValueError(f"PPOConfig.target_kl needs num_minibatches = 1 (full-batch steps), got "
-                                 f"{config.num_minibatches}")
+                raise ValueError(
+                    f"PPOConfig.target_kl needs num_minibatches = 1 (full-batch steps), got {config.num_minibatches}"
+                )
             pa, opt_a, la, n_pi, kl = kl_stopped_actor(pa, rs.opt_actor)
             pc, opt_c, lc = full_batch_steps(critic_loss, oc, pc, rs.opt_critic, config.critic_epochs)
             extra = {"actor_steps": n_pi, "kl": kl}
@@ -560,8 +657,9 @@ def make_train(config: PPOConfig, env=None):
                     return (ua, uc), (sa, sc)
 
             both = lambda p, d: actor_loss(p[0], d) + critic_loss(p[1], d)  # noqa: E731
-            (pa, pc), (opt_a, opt_c), l_sum = epochs(both, _Pair, (pa, pc), (rs.opt_actor, rs.opt_critic),
-                                                     config.actor_epochs, ka)
+            (pa, pc), (opt_a, opt_c), l_sum = epochs(
+                both, _Pair, (pa, pc), (rs.opt_actor, rs.opt_critic), config.actor_epochs, ka
+            )
             la, lc = l_sum, jnp.zeros_like(l_sum)
         else:
             pa, opt_a, la = epochs(actor_loss, oa, pa, rs.opt_actor, config.actor_epochs, ka)
@@ -575,12 +673,20 @@ def make_train(config: PPOConfig, env=None):
             # last episode end: their mean length is that sum over the number of episodes
             t_idx = jnp.arange(S)[:, None]
             covered = jnp.max(jnp.where(traj.done, t_idx + 1, 0), axis=0)
-            extra["episode_length"] = jnp.where(fin_cnt > 0, jnp.sum(covered) / jnp.maximum(fin_cnt, 1),
-                                                0).astype(dtype)
-        metrics = {**extra, "v_avg": v_avg, "episodes": fin_cnt, "crash_rate": jnp.mean(traj.terminated),
-                   "reward_mean": jnp.mean(traj.reward) / config.reward_scale, "actor_loss": la, "critic_loss": lc,
-                   "sigma": jnp.mean(jnp.exp(params["log_std"])),
-                   "env_steps": it * config.steps_per_iteration}
+            extra["episode_length"] = jnp.where(fin_cnt > 0, jnp.sum(covered) / jnp.maximum(fin_cnt, 1), 0).astype(
+                dtype
+            )
+        metrics = {
+            **extra,
+            "v_avg": v_avg,
+            "episodes": fin_cnt,
+            "crash_rate": jnp.mean(traj.terminated),
+            "reward_mean": jnp.mean(traj.reward) / config.reward_scale,
+            "actor_loss": la,
+            "critic_loss": lc,
+            "sigma": jnp.mean(jnp.exp(params["log_std"])),
+            "env_steps": it * config.steps_per_iteration,
+        }
         return rs, metrics
 
     def run(rs: RunnerState, n: int):

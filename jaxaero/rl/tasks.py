@@ -14,16 +14,28 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["HOVER_N", "HOVER_T", "HOVER_SEED", "HOVER_SPREAD", "hover_initial_states", "hover_success",
-           "figure8", "FIG8_T", "figure8_initial_state", "SUCCESS_POS", "SUCCESS_SPEED", "SUCCESS_TILT"]
+__all__ = [
+    "HOVER_N",
+    "HOVER_T",
+    "HOVER_SEED",
+    "HOVER_SPREAD",
+    "hover_initial_states",
+    "hover_success",
+    "figure8",
+    "FIG8_T",
+    "figure8_initial_state",
+    "SUCCESS_POS",
+    "SUCCESS_SPEED",
+    "SUCCESS_TILT",
+]
 
 HOVER_N = 100
 HOVER_T = 10.0
 HOVER_SEED = 2026
 # half-widths of the uniform spread around s = [1, 1, 0, 0...]: p [m], eta [rad], v [m/s], omega [rad/s]
 HOVER_SPREAD = (0.2, 0.2, 0.2, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05)
-SUCCESS_POS = 0.2          # m
-SUCCESS_SPEED = 0.1        # m/s
+SUCCESS_POS = 0.2  # m
+SUCCESS_SPEED = 0.1  # m/s
 SUCCESS_TILT = 5.0 * jnp.pi / 180.0  # rad
 
 

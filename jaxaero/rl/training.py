@@ -46,8 +46,15 @@ from typing import Any
 from jaxaero import io
 from jaxaero.rl import checkpoint as ck
 
-__all__ = ["train", "seed_key", "check_seed", "default_checkpoint_every", "TrainingInterrupted", "SEED_LIMIT",
-           "ProgressFn"]
+__all__ = [
+    "train",
+    "seed_key",
+    "check_seed",
+    "default_checkpoint_every",
+    "TrainingInterrupted",
+    "SEED_LIMIT",
+    "ProgressFn",
+]
 
 #: seeds are integers in ``[0, SEED_LIMIT)``: both 32-bit halves go into the PRNG key (:func:`seed_key`)
 SEED_LIMIT = 2**64
@@ -70,8 +77,9 @@ class TrainingInterrupted(KeyboardInterrupt):
 def check_seed(seed: Any) -> int:
     """``seed`` as an ``int`` in ``[0, SEED_LIMIT)``, else ``ValueError`` naming the allowed range."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
-        raise ValueError(f"seed = {seed!r} is invalid: must be an integer in [0, 2**64 - 1] "
-                         f"(0 <= seed <= {SEED_LIMIT - 1})")
+        raise ValueError(
+            f"seed = {seed!r} is invalid: must be an integer in [0, 2**64 - 1] (0 <= seed <= {SEED_LIMIT - 1})"
+        )
     return seed
 
 
@@ -133,8 +141,9 @@ def _entries(path: pathlib.Path) -> list[str]:
 
 
 @contextlib.contextmanager
-def _own(path: pathlib.Path, *, new: bool, force: bool = False,
-         populate: Callable[[pathlib.Path], None] | None = None) -> Iterator[pathlib.Path]:
+def _own(
+    path: pathlib.Path, *, new: bool, force: bool = False, populate: Callable[[pathlib.Path], None] | None = None
+) -> Iterator[pathlib.Path]:
     """Hold ``path``'s lock for the block. ``new``: ``path`` may not exist or be empty, or (``force``) hold a run,
     which is then replaced in one step by a directory that ``populate(dir)`` fills."""
     if new:
@@ -154,15 +163,19 @@ def _own(path: pathlib.Path, *, new: bool, force: bool = False,
             return
         if not force:
             what = "a run" if any(n in held for n in (ck.CONFIG, ck.CKPT, ck.LOG)) else f"files ({', '.join(held[:5])})"
-            raise FileExistsError(f"{path} already holds {what}; continue it with --resume {path}, replace it with "
-                                  "--force, or choose another output directory")
+            raise FileExistsError(
+                f"{path} already holds {what}; continue it with --resume {path}, replace it with "
+                "--force, or choose another output directory"
+            )
         if not any(n in held for n in (ck.CONFIG, ck.CKPT, ck.LOG)):
-            raise FileExistsError(f"{path} is not empty and holds no jaxaero run ({', '.join(held[:5])}); --force "
-                                  "only replaces run directories: choose another output directory")
+            raise FileExistsError(
+                f"{path} is not empty and holds no jaxaero run ({', '.join(held[:5])}); --force "
+                "only replaces run directories: choose another output directory"
+            )
         # the new run is built beside the old one and swapped in, so the path always names a whole run
         tmp = pathlib.Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".new.tmp"))
         try:
-            with io.directory_lock(tmp):   # its lock file moves with it: the new run is locked from the start
+            with io.directory_lock(tmp):  # its lock file moves with it: the new run is locked from the start
                 populate(tmp)
                 io.replace_directory(tmp, path)
                 yield path
@@ -277,14 +290,15 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
     if not isinstance(log, dict) or not isinstance(log.get("hover_checks", []), list):
         raise io.DamagedFileError(path, "not a jaxaero training log", advice)
     if log.get("run_id") != info.get("run_id"):
-        raise io.DamagedFileError(path, f"belongs to another run (run_id {log.get('run_id')!r}, {ck.CONFIG}'s "
-                                        f"{info.get('run_id')!r})", advice)
+        raise io.DamagedFileError(
+            path, f"belongs to another run (run_id {log.get('run_id')!r}, {ck.CONFIG}'s {info.get('run_id')!r})", advice
+        )
     log = {**fresh, **log}
     log["hover_checks"] = [c for c in log["hover_checks"] if c.get("iteration", 0) <= done]
     if log.get("hover_iteration") is not None and log["hover_iteration"] > done:
         for k in ("time_to_hover_s", "hover_unix_s", "time_to_hover_cpu_s", "hover_iteration"):
             log[k] = None
-    if not log["segments"] and "wall_s" in log:   # a log written before segments existed: one earlier segment
+    if not log["segments"] and "wall_s" in log:  # a log written before segments existed: one earlier segment
         log["segments"] = [{"wall_s": log["wall_s"], "cpu_s": log.get("cpu_s", 0.0), "iterations": done}]
     return log
 
@@ -298,19 +312,33 @@ def _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after
         raise ValueError("train needs either config (a new run) or resume (a run directory to continue), not both")
     if config is not None:
         check_seed(seed)
-    for name, v, lo in (("num_iterations", num_iterations, 1), ("checkpoint_every", checkpoint_every, 1),
-                        ("stop_after", stop_after, 0)):
+    for name, v, lo in (
+        ("num_iterations", num_iterations, 1),
+        ("checkpoint_every", checkpoint_every, 1),
+        ("stop_after", stop_after, 0),
+    ):
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
             raise ValueError(f"{name} = {v!r} is invalid: must be an integer >= {lo}")
     if not 0.0 < hover_threshold <= 1.0:
         raise ValueError(f"hover_threshold = {hover_threshold!r} is invalid: must be in (0, 1]")
 
 
-def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.PathLike | str | None = None,
-          force: bool = False, labels: dict | None = None, num_iterations: int | None = None,
-          checkpoint_every: int | None = None, stop_after: int | None = None, hover_check: bool = False,
-          hover_threshold: float = 0.95, stop_on_hover: bool = False,
-          progress_fn: ProgressFn | None = None) -> dict:
+def train(
+    run_dir: os.PathLike | str,
+    config=None,
+    *,
+    seed: int = 0,
+    resume: os.PathLike | str | None = None,
+    force: bool = False,
+    labels: dict | None = None,
+    num_iterations: int | None = None,
+    checkpoint_every: int | None = None,
+    stop_after: int | None = None,
+    hover_check: bool = False,
+    hover_threshold: float = 0.95,
+    stop_on_hover: bool = False,
+    progress_fn: ProgressFn | None = None,
+) -> dict:
     """Train a new run (``config``, ``seed``) in ``run_dir``, or continue the run in ``resume``.
 
     Args:
@@ -351,7 +379,7 @@ def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.
         else:
             if not (src / ck.CONFIG).is_file():
                 raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
-            ck.read_run_info(src)   # a damaged source fails before the copy is made
+            ck.read_run_info(src)  # a damaged source fails before the copy is made
 
             def populate(d):
                 for name in (ck.CONFIG, ck.CKPT, ck.LOG):
@@ -360,9 +388,17 @@ def train(run_dir: os.PathLike | str, config=None, *, seed: int = 0, resume: os.
 
             owner = _own(run_dir, new=True, force=force, populate=populate)
     with owner as d:
-        return _train_owned(d, resumed=config is None, num_iterations=num_iterations,
-                            checkpoint_every=checkpoint_every, stop_after=stop_after, hover_check=hover_check,
-                            hover_threshold=hover_threshold, stop_on_hover=stop_on_hover, progress_fn=progress_fn)
+        return _train_owned(
+            d,
+            resumed=config is None,
+            num_iterations=num_iterations,
+            checkpoint_every=checkpoint_every,
+            stop_after=stop_after,
+            hover_check=hover_check,
+            hover_threshold=hover_threshold,
+            stop_on_hover=stop_on_hover,
+            progress_fn=progress_fn,
+        )
 
 
 def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_every, stop_after, **run) -> dict:
@@ -372,8 +408,10 @@ def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_e
     config, info = ck.read_run_info(d)
     every = info["checkpoint_every"]
     if resumed and checkpoint_every is not None and checkpoint_every != every:
-        raise ValueError(f"checkpoint_every = {checkpoint_every} is invalid for this run: its chunks are {every} "
-                         "iterations (fixed when it started, so that a resumed run equals an uninterrupted one)")
+        raise ValueError(
+            f"checkpoint_every = {checkpoint_every} is invalid for this run: its chunks are {every} "
+            "iterations (fixed when it started, so that a resumed run equals an uninterrupted one)"
+        )
     s = _Session(d, config, info)
     restored = ck.read_checkpoint(d, config, info, template=s.rs_shape)
     if restored is not None:
@@ -389,7 +427,7 @@ def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_e
     total = config.num_iterations
     stop_at = total if stop_after is None else min(total, stop_after)
     hovered = run["stop_on_hover"] and s.log["time_to_hover_s"] is not None
-    if s.done >= stop_at or hovered:   # nothing to train: nothing is compiled or written
+    if s.done >= stop_at or hovered:  # nothing to train: nothing is compiled or written
         return s.result("finished" if s.done >= total else "hover" if hovered else "stopped")
     with _Interrupts() as interrupts:
         return s.run(stop_at, interrupts, **run)
@@ -429,24 +467,39 @@ class _Session:
         """Open this process's segment in the log."""
         self.prior_wall = sum(s.get("wall_s", 0.0) for s in self.log["segments"])
         self.prior_cpu = sum(s.get("cpu_s", 0.0) for s in self.log["segments"])
-        self.seg = {"start_unix_s": self.u_start, "start_iteration": self.done, "iterations": self.done,
-                    "backend": self.backend, "status": "running", "timing": self.timing}
+        self.seg = {
+            "start_unix_s": self.u_start,
+            "start_iteration": self.done,
+            "iterations": self.done,
+            "backend": self.backend,
+            "status": "running",
+            "timing": self.timing,
+        }
         self.log["segments"].append(self.seg)
         self.log.setdefault("start_unix_s", self.u_start)
         self.log.update(backend=self.backend, checkpoint_every=self.every)
 
     def clocks(self) -> tuple[float, float]:
         """Training wall and CPU time of the run so far (all segments) [s]."""
-        return (self.prior_wall + time.perf_counter() - self.t_start,
-                self.prior_cpu + time.process_time() - self.c_start)
+        return (
+            self.prior_wall + time.perf_counter() - self.t_start,
+            self.prior_cpu + time.process_time() - self.c_start,
+        )
 
     def write_log(self, status: str) -> None:
         c, it = self.config, self.saved
         self.timing.update(hover_checks_s=round(self.t_check, 4), checkpoint_saves_s=round(self.t_save, 4))
         wall, cpu = self.clocks()
         self.seg.update(iterations=it, wall_s=wall - self.prior_wall, cpu_s=cpu - self.prior_cpu, status=status)
-        self.log.update(iterations=it, env_steps=it * c.steps_per_iteration, agent_steps=it * c.num_envs * c.num_steps,
-                        wall_s=wall, cpu_s=cpu, timing=self.timing, status=status)
+        self.log.update(
+            iterations=it,
+            env_steps=it * c.steps_per_iteration,
+            agent_steps=it * c.num_envs * c.num_steps,
+            wall_s=wall,
+            cpu_s=cpu,
+            timing=self.timing,
+            status=status,
+        )
         ck.write_json_atomic(self.d / ck.LOG, self.log)
 
     def save(self) -> None:
@@ -454,9 +507,18 @@ class _Session:
 
         t = time.perf_counter()
         rs, hist, done = self.latest
-        ck.save(self.d, rs, {k: np.asarray(v) for k, v in hist.items()},
-                {"iteration": done, "seed": self.info["seed"], "checkpoint_every": self.every,
-                 "run_id": self.info.get("run_id"), "config_hash": self.info.get("config_hash")})
+        ck.save(
+            self.d,
+            rs,
+            {k: np.asarray(v) for k, v in hist.items()},
+            {
+                "iteration": done,
+                "seed": self.info["seed"],
+                "checkpoint_every": self.every,
+                "run_id": self.info.get("run_id"),
+                "config_hash": self.info.get("config_hash"),
+            },
+        )
         self.saved = done
         self.t_save += time.perf_counter() - t
 
@@ -466,12 +528,21 @@ class _Session:
         rate = float(exe()(self.rs.params))
         self.t_check += time.perf_counter() - t
         wall, cpu = self.clocks()
-        self.log["hover_checks"].append({"iteration": self.done, "success_rate": rate, "wall_s": wall, "cpu_s": cpu,
-                                         "check_s": time.perf_counter() - t, "unix_s": time.time()})
+        self.log["hover_checks"].append(
+            {
+                "iteration": self.done,
+                "success_rate": rate,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "check_s": time.perf_counter() - t,
+                "unix_s": time.time(),
+            }
+        )
         first = rate >= threshold and self.log["time_to_hover_s"] is None
         if first:
-            self.log.update(time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu,
-                            hover_iteration=self.done)
+            self.log.update(
+                time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu, hover_iteration=self.done
+            )
         return rate, first
 
     def compile_first(self, hover_check: bool):
@@ -489,9 +560,11 @@ class _Session:
             from jaxaero.rl import evaluate  # noqa: PLC0415
 
             env, params = self.config.env, self.rs_shape.params
-            hover_exe = self.compiles.start(lambda: evaluate.make_hover_rate(env).lower(params).compile(),
-                                            lambda: self.mark("compile_hover_check_s"))
-        self.write_log("running")   # on record: the compilations have started
+            hover_exe = self.compiles.start(
+                lambda: evaluate.make_hover_rate(env).lower(params).compile(),
+                lambda: self.mark("compile_hover_check_s"),
+            )
+        self.write_log("running")  # on record: the compilations have started
         if self.rs is None:
             self.rs = jax.block_until_ready(jax.jit(self.fns.init)(self.key))
         self.mark("init_s")
@@ -511,19 +584,27 @@ class _Session:
         hist = {**self.history}
         for k, v in m.items():
             hist[k] = hist.get(k, []) + np.asarray(v).tolist()
-        self.latest = (rs, hist, int(rs.iteration))   # one assignment: a Ctrl-C sees the old or the new chunk
+        self.latest = (rs, hist, int(rs.iteration))  # one assignment: a Ctrl-C sees the old or the new chunk
         self.rs, self.history, self.done = self.latest
         self.mark("first_chunk_done_s")
         return n, m, time.perf_counter() - t
 
-    def run(self, stop_at: int, interrupts: _Interrupts, *, hover_check: bool, hover_threshold: float,
-            stop_on_hover: bool, progress_fn) -> dict:
+    def run(
+        self,
+        stop_at: int,
+        interrupts: _Interrupts,
+        *,
+        hover_check: bool,
+        hover_threshold: float,
+        stop_on_hover: bool,
+        progress_fn,
+    ) -> dict:
         total = self.config.num_iterations
         self.begin()
         self.latest = (self.rs, self.history, self.done)
         report = progress_fn or (lambda it, m: None)
         try:
-            self.write_log("running")   # the segment is on record before the first compile
+            self.write_log("running")  # the segment is on record before the first compile
             report(self.done, {"num_iterations": total})
             exes, hover_exe = self.compile_first(hover_check)
             stop = False
@@ -531,8 +612,15 @@ class _Session:
                 interrupts.check()
                 n, m, dt = self.step(exes)
                 self.save()
-                report(self.done, {"num_iterations": total, "v_avg": float(m["v_avg"][-1]), "chunk_iterations": n,
-                                   "env_steps_per_s": n * self.config.steps_per_iteration / max(dt, 1e-9)})
+                report(
+                    self.done,
+                    {
+                        "num_iterations": total,
+                        "v_avg": float(m["v_avg"][-1]),
+                        "chunk_iterations": n,
+                        "env_steps_per_s": n * self.config.steps_per_iteration / max(dt, 1e-9),
+                    },
+                )
                 if hover_check:
                     rate, first = self.hover(hover_exe, hover_threshold)
                     stop = first and stop_on_hover
@@ -549,8 +637,9 @@ class _Session:
                     self.save()
                 self.compiles.join()
                 self.write_log("interrupted")
-            raise TrainingInterrupted(f"{self.d} holds iteration {self.saved} of {total} (continue "
-                                      f"with: jaxaero train --resume {self.d})") from None
+            raise TrainingInterrupted(
+                f"{self.d} holds iteration {self.saved} of {total} (continue with: jaxaero train --resume {self.d})"
+            ) from None
         except BaseException:
             with _sigint_ignored():
                 self.compiles.join()

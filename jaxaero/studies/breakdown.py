@@ -26,8 +26,16 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["divergence_breakdown", "roc_auc", "fit_logistic", "fit_tree", "tree_rules", "plot_breakdown",
-           "load_study", "breakdown_markdown"]
+__all__ = [
+    "divergence_breakdown",
+    "roc_auc",
+    "fit_logistic",
+    "fit_tree",
+    "tree_rules",
+    "plot_breakdown",
+    "load_study",
+    "breakdown_markdown",
+]
 
 
 def roc_auc(score, flag) -> float:
@@ -40,7 +48,7 @@ def roc_auc(score, flag) -> float:
     if n1 == 0 or n0 == 0:
         return float("nan")
     _, inv, counts = np.unique(score, return_inverse=True, return_counts=True)
-    ranks = (np.cumsum(counts) - 0.5 * (counts - 1))[inv.reshape(-1)]     # average ranks over ties, 1-based
+    ranks = (np.cumsum(counts) - 0.5 * (counts - 1))[inv.reshape(-1)]  # average ranks over ties, 1-based
     return float((ranks[flag].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
@@ -117,8 +125,13 @@ def fit_tree(X, y, names, *, depth: int = 2, min_leaf: int = 100, n_thresholds: 
             return node
         g, j, t = best
         mask = X[idx, j] <= t
-        node.update(feature=names[j], threshold=t, gain=float(g * idx.size / N),
-                    left=grow(idx[mask], level + 1), right=grow(idx[~mask], level + 1))
+        node.update(
+            feature=names[j],
+            threshold=t,
+            gain=float(g * idx.size / N),
+            left=grow(idx[mask], level + 1),
+            right=grow(idx[~mask], level + 1),
+        )
         return node
 
     return grow(np.arange(N), 0)
@@ -130,13 +143,20 @@ def tree_rules(node, prefix: str = "") -> list:
         return [(prefix or "all", node["n"], node["failed"], node["rate"])]
     f, t = node["feature"], node["threshold"]
     join = (prefix + " & ") if prefix else ""
-    return (tree_rules(node["left"], f"{join}{f} <= {t:.4g}")
-            + tree_rules(node["right"], f"{join}{f} > {t:.4g}"))
+    return tree_rules(node["left"], f"{join}{f} <= {t:.4g}") + tree_rules(node["right"], f"{join}{f} > {t:.4g}")
 
 
-def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: int = 5, depth: int = 2,
-                         min_leaf: Optional[int] = None, logistic: Optional[Sequence[str]] = None,
-                         ridge: float = 1e-4, pair: Optional[Sequence[str]] = None) -> dict:
+def divergence_breakdown(
+    failed,
+    features: Mapping[str, np.ndarray],
+    *,
+    bins: int = 5,
+    depth: int = 2,
+    min_leaf: Optional[int] = None,
+    logistic: Optional[Sequence[str]] = None,
+    ridge: float = 1e-4,
+    pair: Optional[Sequence[str]] = None,
+) -> dict:
     """Explain a per-rollout failure flag by the sampled parameters.
 
     Args:
@@ -170,8 +190,12 @@ def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: in
         cnt = np.bincount(b, minlength=bins)
         k1 = np.bincount(b, weights=y, minlength=bins)
         r = k1 / np.maximum(cnt, 1)
-        out["binned"][k] = {"edges": edges.tolist(), "rate": r.tolist(), "n": cnt.astype(int).tolist(),
-                            "se": np.sqrt(r * (1 - r) / np.maximum(cnt, 1)).tolist()}
+        out["binned"][k] = {
+            "edges": edges.tolist(),
+            "rate": r.tolist(),
+            "n": cnt.astype(int).tolist(),
+            "se": np.sqrt(r * (1 - r) / np.maximum(cnt, 1)).tolist(),
+        }
         out["auc"][k] = {"x": roc_auc(x, y), "abs": roc_auc(np.abs(x), y)}
     info = {k: max(abs(v["x"] - 0.5), abs(v["abs"] - 0.5)) for k, v in out["auc"].items()}
     out["ranking"] = sorted(names, key=lambda k: -info[k])
@@ -182,9 +206,16 @@ def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: in
         b0, b, ll = fit_logistic(Z, y, ridge=ridge)
         p0 = y.mean()
         ll0 = n * (p0 * np.log(p0) + (1 - p0) * np.log(1 - p0))
-        out["logistic"] = {"features": lnames, "intercept": b0, "coef": dict(zip(lnames, b.tolist())),
-                           "mean": dict(zip(lnames, mu.tolist())), "std": dict(zip(lnames, sd.tolist())),
-                           "loglik": ll, "pseudo_r2": float(1 - ll / ll0), "auc": roc_auc(Z @ b, y)}
+        out["logistic"] = {
+            "features": lnames,
+            "intercept": b0,
+            "coef": dict(zip(lnames, b.tolist())),
+            "mean": dict(zip(lnames, mu.tolist())),
+            "std": dict(zip(lnames, sd.tolist())),
+            "loglik": ll,
+            "pseudo_r2": float(1 - ll / ll0),
+            "auc": roc_auc(Z @ b, y),
+        }
     if pair is not None:
         (a, b) = pair
         ea, eb = (np.asarray(out["binned"][k]["edges"]) for k in (a, b))
@@ -194,8 +225,14 @@ def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: in
         k1 = np.zeros((bins, bins))
         np.add.at(cnt, (ia, ib), 1.0)
         np.add.at(k1, (ia, ib), y.astype(float))
-        out["binned2d"] = {"x": a, "y": b, "x_edges": ea.tolist(), "y_edges": eb.tolist(),
-                           "rate": (k1 / np.maximum(cnt, 1)).tolist(), "n": cnt.astype(int).tolist()}
+        out["binned2d"] = {
+            "x": a,
+            "y": b,
+            "x_edges": ea.tolist(),
+            "y_edges": eb.tolist(),
+            "rate": (k1 / np.maximum(cnt, 1)).tolist(),
+            "n": cnt.astype(int).tolist(),
+        }
     ml = max(20, int(0.02 * n)) if min_leaf is None else int(min_leaf)
     out["tree"] = fit_tree(X, y, names, depth=depth, min_leaf=ml)
     out["rules"] = [list(r) for r in tree_rules(out["tree"])]
@@ -204,20 +241,29 @@ def divergence_breakdown(failed, features: Mapping[str, np.ndarray], *, bins: in
 
 def breakdown_markdown(bd: dict, top: int = 6, label: str = "") -> str:
     """A short markdown report of :func:`divergence_breakdown` (top features, logistic, tree leaves)."""
-    lines = [f"**{label}** {bd['failed']} of {bd['n']} failed ({100 * bd['rate']:.1f} %).", "",
-             "| feature | AUC (x) | AUC (abs x) | failure rate by quintile-like bin (low -> high x) | bin edges |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"**{label}** {bd['failed']} of {bd['n']} failed ({100 * bd['rate']:.1f} %).",
+        "",
+        "| feature | AUC (x) | AUC (abs x) | failure rate by quintile-like bin (low -> high x) | bin edges |",
+        "|---|---|---|---|---|",
+    ]
     for k in bd["ranking"][:top]:
         a, b = bd["auc"][k], bd["binned"][k]
-        lines.append(f"| {k} | {a['x']:.3f} | {a['abs']:.3f} | "
-                     + " / ".join(f"{100 * r:.1f}" for r in b["rate"]) + " % | "
-                     + ", ".join(f"{e:.3g}" for e in b["edges"]) + " |")
+        lines.append(
+            f"| {k} | {a['x']:.3f} | {a['abs']:.3f} | "
+            + " / ".join(f"{100 * r:.1f}" for r in b["rate"])
+            + " % | "
+            + ", ".join(f"{e:.3g}" for e in b["edges"])
+            + " |"
+        )
     lg = bd.get("logistic")
     if lg:
         co = sorted(lg["coef"].items(), key=lambda kv: -abs(kv[1]))
-        lines += ["", f"Logistic fit on all features (log-odds per standard deviation; McFadden R^2 "
-                  f"{lg['pseudo_r2']:.3f}, in-sample AUC {lg['auc']:.3f}): "
-                  + ", ".join(f"{k} {v:+.2f}" for k, v in co)]
+        lines += [
+            "",
+            f"Logistic fit on all features (log-odds per standard deviation; McFadden R^2 "
+            f"{lg['pseudo_r2']:.3f}, in-sample AUC {lg['auc']:.3f}): " + ", ".join(f"{k} {v:+.2f}" for k, v in co),
+        ]
     lines += ["", "| tree leaf | n | failed | rate |", "|---|---|---|---|"]
     for rule, nn, k, r in bd["rules"]:
         lines.append(f"| {rule} | {nn} | {k} | {100 * r:.1f} % |")
@@ -244,14 +290,21 @@ def plot_breakdown(breakdowns: Mapping[str, dict], path=None, top: int = 4, feat
             b = bd["binned"][k]
             e = np.asarray(b["edges"])
             c = 0.5 * (e[:-1] + e[1:])
-            ax.errorbar(c, 100 * np.asarray(b["rate"]), yerr=100 * np.asarray(b["se"]), marker="o", ms=3,
-                        capsize=2, label=f"{label} (AUC {bd['auc'][k]['x']:.2f})")
+            ax.errorbar(
+                c,
+                100 * np.asarray(b["rate"]),
+                yerr=100 * np.asarray(b["se"]),
+                marker="o",
+                ms=3,
+                capsize=2,
+                label=f"{label} (AUC {bd['auc'][k]['x']:.2f})",
+            )
         ax.set_xlabel(k)
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("failed [%] (equal-count bins)")
-    for ax in axes[0][len(feats):]:
+    for ax in axes[0][len(feats) :]:
         ax.axis("off")
     for ax, (label, b2) in zip(axes[1] if pairs else [], pairs):
         r = 100 * np.asarray(b2["rate"])
@@ -259,15 +312,14 @@ def plot_breakdown(breakdowns: Mapping[str, dict], path=None, top: int = 4, feat
         for i, j in np.ndindex(r.shape):
             xc = 0.5 * (b2["y_edges"][j] + b2["y_edges"][j + 1])
             yc = 0.5 * (b2["x_edges"][i] + b2["x_edges"][i + 1])
-            ax.text(xc, yc, f"{r[i, j]:.0f}", ha="center", va="center", fontsize=7,
-                    color="w" if r[i, j] < 60 else "k")
+            ax.text(xc, yc, f"{r[i, j]:.0f}", ha="center", va="center", fontsize=7, color="w" if r[i, j] < 60 else "k")
         ax.set_xlabel(b2["y"])
         ax.set_ylabel(b2["x"])
         ax.set_title(f"{label}: failed [%]", fontsize=9)
     if pairs:
-        for ax in axes[1][len(pairs):]:
+        for ax in axes[1][len(pairs) :]:
             ax.axis("off")
-        if len(pairs) < ncol:      # in the first empty panel: keeps the columns aligned
+        if len(pairs) < ncol:  # in the first empty panel: keeps the columns aligned
             fig.colorbar(im, cax=axes[1][len(pairs)].inset_axes([0.05, 0.1, 0.07, 0.8]), label="failed [%]")
         else:
             fig.colorbar(im, ax=list(axes[1]), shrink=0.8)
@@ -288,5 +340,7 @@ def load_study(out, kind: str):
         with np.load(f) as z:
             parts.append({k: z[k] for k in z.files})
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return ({k[2:]: v for k, v in cat.items() if k.startswith("m:")},
-            {k[2:]: v for k, v in cat.items() if k.startswith("s:")})
+    return (
+        {k[2:]: v for k, v in cat.items() if k.startswith("m:")},
+        {k[2:]: v for k, v in cat.items() if k.startswith("s:")},
+    )

@@ -35,14 +35,32 @@ from typing import Any, Optional
 import jax
 import numpy as np
 
-__all__ = ["initialize", "shutdown", "process_count", "process_index", "is_multiprocess", "owner",
-           "owned_items", "allgather", "allgather_sizes", "gather_items", "barrier", "all_ok"]
+__all__ = [
+    "initialize",
+    "shutdown",
+    "process_count",
+    "process_index",
+    "is_multiprocess",
+    "owner",
+    "owned_items",
+    "allgather",
+    "allgather_sizes",
+    "gather_items",
+    "barrier",
+    "all_ok",
+]
 
 
-def initialize(coordinator_address: Optional[str] = None, num_processes: Optional[int] = None,
-               process_id: Optional[int] = None, *, local_device_ids: Optional[Sequence[int]] = None,
-               cpu_collectives: Optional[str] = "gloo", initialization_timeout: Optional[int] = None,
-               heartbeat_timeout_seconds: Optional[int] = None) -> None:
+def initialize(
+    coordinator_address: Optional[str] = None,
+    num_processes: Optional[int] = None,
+    process_id: Optional[int] = None,
+    *,
+    local_device_ids: Optional[Sequence[int]] = None,
+    cpu_collectives: Optional[str] = "gloo",
+    initialization_timeout: Optional[int] = None,
+    heartbeat_timeout_seconds: Optional[int] = None,
+) -> None:
     """Join this process to a multi-process program (``jax.distributed.initialize``).
 
     Call it first, before any computation (the backend must not exist yet), in every process.
@@ -60,27 +78,34 @@ def initialize(coordinator_address: Optional[str] = None, num_processes: Optiona
       heartbeat_timeout_seconds: seconds after which a silent (dead) process is declared lost and the
         others are stopped (None: JAX's default, 100).
     """
-    if num_processes is not None and (isinstance(num_processes, bool) or int(num_processes) != num_processes
-                                      or num_processes < 1):
+    if num_processes is not None and (
+        isinstance(num_processes, bool) or int(num_processes) != num_processes or num_processes < 1
+    ):
         raise ValueError(f"num_processes = {num_processes!r} is invalid: must be an int >= 1")
     if process_id is not None:
         if isinstance(process_id, bool) or int(process_id) != process_id or process_id < 0:
             raise ValueError(f"process_id = {process_id!r} is invalid: must be an int >= 0")
         if num_processes is not None and process_id >= num_processes:
             raise ValueError(f"process_id = {process_id} is invalid: must be in [0, num_processes = {num_processes})")
-    if coordinator_address is not None and (not isinstance(coordinator_address, str)
-                                            or coordinator_address.rpartition(":")[2] == ""
-                                            or not coordinator_address.rpartition(":")[2].isdigit()):
+    if coordinator_address is not None and (
+        not isinstance(coordinator_address, str)
+        or coordinator_address.rpartition(":")[2] == ""
+        or not coordinator_address.rpartition(":")[2].isdigit()
+    ):
         raise ValueError(f"coordinator_address = {coordinator_address!r} is invalid: must be 'host:port'")
     if cpu_collectives is not None:
         if cpu_collectives not in ("gloo", "mpi", "none"):
             raise ValueError(f"cpu_collectives = {cpu_collectives!r} is invalid: must be 'gloo', 'mpi', 'none' or None")
         jax.config.update("jax_cpu_collectives_implementation", cpu_collectives)
     kw: dict[str, Any] = {}
-    for name, value in (("coordinator_address", coordinator_address), ("num_processes", num_processes),
-                        ("process_id", process_id), ("local_device_ids", local_device_ids),
-                        ("initialization_timeout", initialization_timeout),
-                        ("heartbeat_timeout_seconds", heartbeat_timeout_seconds)):
+    for name, value in (
+        ("coordinator_address", coordinator_address),
+        ("num_processes", num_processes),
+        ("process_id", process_id),
+        ("local_device_ids", local_device_ids),
+        ("initialization_timeout", initialization_timeout),
+        ("heartbeat_timeout_seconds", heartbeat_timeout_seconds),
+    ):
         if value is not None:
             kw[name] = list(value) if name == "local_device_ids" else value
     jax.distributed.initialize(**kw)
@@ -144,13 +169,15 @@ def allgather(tree: Any) -> Any:
     buf = np.concatenate([a.reshape(-1).view(np.uint8) for a in arrs] + [np.zeros(1, np.uint8)])
     sizes = allgather_sizes(buf.size)
     if len(set(sizes)) != 1:
-        raise ValueError(f"allgather: the processes passed different amounts of data {sizes} bytes: every "
-                         "process must pass the same structure, shapes and dtypes")
+        raise ValueError(
+            f"allgather: the processes passed different amounts of data {sizes} bytes: every "
+            "process must pass the same structure, shapes and dtypes"
+        )
     g = np.asarray(multihost_utils.process_allgather(buf))
     out, off = [], 0
     for a in arrs:
         nb = a.nbytes
-        part = np.ascontiguousarray(g[:, off:off + nb])
+        part = np.ascontiguousarray(g[:, off : off + nb])
         out.append(part.view(a.dtype).reshape((g.shape[0],) + a.shape))
         off += nb
     return jax.tree_util.tree_unflatten(treedef, out)
@@ -193,5 +220,5 @@ def gather_items(n_items: int, local: Mapping[int, Any], template: Any) -> list[
     zeros = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
     stacked = [local[i] for i in mine] + [zeros] * (per - len(mine))
     tree = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *stacked)
-    g = allgather(tree)                   # leaves (P, per, ...)
+    g = allgather(tree)  # leaves (P, per, ...)
     return [jax.tree_util.tree_map(lambda a, i=i: a[i % P, i // P], g) for i in range(n_items)]

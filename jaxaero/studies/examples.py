@@ -14,14 +14,19 @@ identification of ``m, d`` are non-trivial.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from jaxaero.control.lqr import lqr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 
-__all__ = ["point_mass_dynamics", "point_mass_scenario", "point_mass_sampler", "point_mass_lqr", "pendulum_scenario",
-           "NOMINAL"]
+__all__ = [
+    "point_mass_dynamics",
+    "point_mass_scenario",
+    "point_mass_sampler",
+    "point_mass_lqr",
+    "pendulum_scenario",
+    "NOMINAL",
+]
 
 NOMINAL = {"mass": 1.0, "drag": 0.5}
 U_MAX = 4.0
@@ -29,8 +34,8 @@ U_MAX = 4.0
 
 def point_mass_dynamics(x, u, mass, drag, w=0.0, u_max=U_MAX):
     """``xdot`` (4,) of the planar point mass; ``u`` (2,) [N] is saturated at ``u_max``."""
-    p, v = x[:2], x[2:]
-    us = u_max * jnp.tanh(u / u_max)       # smooth saturation keeps rollouts differentiable
+    _p, v = x[:2], x[2:]
+    us = u_max * jnp.tanh(u / u_max)  # smooth saturation keeps rollouts differentiable
     return jnp.concatenate([v, (us - drag * v + w) / mass])
 
 
@@ -54,18 +59,30 @@ def point_mass_scenario(K=None, t_final: float = 5.0, dt: float = 0.01, noise: b
         return lambda t, y: -Kc @ y
 
     return Scenario(
-        name="point_mass", plant=plant, controller=controller, x0=lambda s: s["x0"],
-        reference=lambda t: jnp.zeros(2) + 0.0 * t, output=lambda x: x[:2], t_final=t_final, dt=dt,
-        noise_std=(lambda s: s["noise"]) if noise else None, settle_tol=0.2)
+        name="point_mass",
+        plant=plant,
+        controller=controller,
+        x0=lambda s: s["x0"],
+        reference=lambda t: jnp.zeros(2) + 0.0 * t,
+        output=lambda x: x[:2],
+        t_final=t_final,
+        dt=dt,
+        noise_std=(lambda s: s["noise"]) if noise else None,
+        settle_tol=0.2,
+    )
 
 
 def point_mass_sampler(rel: float = 0.3, x0_box: float = 2.0, w_max: float = 0.5, noise_std: float = 0.0):
     """Mass and drag ``nominal * (1 + U[-rel, rel])``, ``p(0)`` uniform in a box, rest, disturbance
     uniform in ``[-w_max, w_max]^2``."""
     x0u = uniform(jnp.array([-x0_box, -x0_box, 0.0, 0.0]), jnp.array([x0_box, x0_box, 0.0, 0.0]))
-    return independent(mass=scaled(NOMINAL["mass"], rel), drag=scaled(NOMINAL["drag"], rel), x0=x0u,
-                       w=uniform(-w_max * jnp.ones(2), w_max * jnp.ones(2)),
-                       noise=jnp.full(4, noise_std))
+    return independent(
+        mass=scaled(NOMINAL["mass"], rel),
+        drag=scaled(NOMINAL["drag"], rel),
+        x0=x0u,
+        w=uniform(-w_max * jnp.ones(2), w_max * jnp.ones(2)),
+        noise=jnp.full(4, noise_std),
+    )
 
 
 def pendulum_scenario(gains=(3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0, dt: float = 0.02) -> Scenario:
@@ -79,6 +96,14 @@ def pendulum_scenario(gains=(3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0
         us = jnp.clip(u[0], -u_max, u_max)
         return jnp.stack([x[1], jnp.sin(x[0]) - 0.1 * x[1] + us])
 
-    return Scenario(name="pendulum", plant=lambda s: f, controller=lambda s: (lambda t, y: jnp.stack([-kp * y[0] - kd * y[1]])),
-                    x0=lambda s: s["x0"], reference=lambda t: jnp.zeros(1) + 0.0 * t,
-                    output=lambda x: x[:1], t_final=t_final, dt=dt, settle_tol=0.05)
+    return Scenario(
+        name="pendulum",
+        plant=lambda s: f,
+        controller=lambda s: lambda t, y: jnp.stack([-kp * y[0] - kd * y[1]]),
+        x0=lambda s: s["x0"],
+        reference=lambda t: jnp.zeros(1) + 0.0 * t,
+        output=lambda x: x[:1],
+        t_final=t_final,
+        dt=dt,
+        settle_tol=0.05,
+    )

@@ -58,9 +58,24 @@ import numpy as np
 from jaxaero import io as jio
 from jaxaero import sim
 
-__all__ = ["Scenario", "MCResult", "montecarlo", "rollout", "rollout_metrics", "independent", "uniform",
-           "normal", "scaled", "constant", "summary_table", "plot_cdfs", "plot_histograms",
-           "ERROR_METRICS", "fingerprint", "callable_name"]
+__all__ = [
+    "Scenario",
+    "MCResult",
+    "montecarlo",
+    "rollout",
+    "rollout_metrics",
+    "independent",
+    "uniform",
+    "normal",
+    "scaled",
+    "constant",
+    "summary_table",
+    "plot_cdfs",
+    "plot_histograms",
+    "ERROR_METRICS",
+    "fingerprint",
+    "callable_name",
+]
 
 Array = jax.Array
 Sample = Any
@@ -124,8 +139,15 @@ class Scenario:
             raise ValueError(f"Scenario.backend = {self.backend!r} is invalid: must be 'xla' or 'c'")
         if not 0 < self.ss_window <= 1:
             raise ValueError(f"Scenario.ss_window = {self.ss_window} is invalid: must be in (0, 1]")
-        clash = set(self.metrics) & {"rmse", "peak_error", "ss_error", "settling_time", "peak_input",
-                                     "diverged", "singular"}
+        clash = set(self.metrics) & {
+            "rmse",
+            "peak_error",
+            "ss_error",
+            "settling_time",
+            "peak_input",
+            "diverged",
+            "singular",
+        }
         if clash:
             raise ValueError(f"Scenario.metrics names {sorted(clash)} are reserved for the built-in metrics")
 
@@ -134,11 +156,20 @@ def rollout(scenario: Scenario, sample: Sample, key: Array, *, remat: bool = Fal
     """One closed loop of ``scenario`` for ``sample`` (``key`` drives the sensor noise); ``remat``:
     checkpoint every control period (``sim.simulate(remat=True)``, for reverse-mode gradients)."""
     noise = None if scenario.noise_std is None else scenario.noise_std(sample)
-    return sim.simulate(scenario.plant(sample), scenario.controller(sample), scenario.x0(sample),
-                        scenario.t_final, scenario.dt, control_dt=scenario.control_dt,
-                        integrator=scenario.integrator, noise_std=noise,
-                        key=key if noise is not None else None, max_abs_state=scenario.max_abs_state,
-                        remat=remat, backend=scenario.backend)
+    return sim.simulate(
+        scenario.plant(sample),
+        scenario.controller(sample),
+        scenario.x0(sample),
+        scenario.t_final,
+        scenario.dt,
+        control_dt=scenario.control_dt,
+        integrator=scenario.integrator,
+        noise_std=noise,
+        key=key if noise is not None else None,
+        max_abs_state=scenario.max_abs_state,
+        remat=remat,
+        backend=scenario.backend,
+    )
 
 
 def trajectory_metrics(scenario: Scenario, traj: sim.Trajectory, sample: Sample = None) -> dict:
@@ -146,13 +177,13 @@ def trajectory_metrics(scenario: Scenario, traj: sim.Trajectory, sample: Sample 
     yd = jax.vmap(scenario.reference)(traj.t)
     y = jax.vmap(scenario.output)(traj.x)
     e = y - yd
-    en = jnp.sqrt(jnp.sum(e ** 2, axis=-1))
+    en = jnp.sqrt(jnp.sum(e**2, axis=-1))
     N = en.shape[0]
     diverged = traj.diverged
-    rmse = jnp.sqrt(jnp.mean(en ** 2))
+    rmse = jnp.sqrt(jnp.mean(en**2))
     peak = jnp.max(en)
     n_ss = max(1, int(round(scenario.ss_window * N)))
-    ss = jnp.mean(en[N - n_ss:])
+    ss = jnp.mean(en[N - n_ss :])
     outside = en > scenario.settle_tol
     last_out = jnp.max(jnp.where(outside, jnp.arange(N), -1))
     dt_c = scenario.dt if scenario.control_dt is None else scenario.control_dt
@@ -171,7 +202,7 @@ def trajectory_metrics(scenario: Scenario, traj: sim.Trajectory, sample: Sample 
     sing = jnp.asarray(False)
     if isinstance(traj.aux, Mapping) and "singular" in traj.aux:
         sing = sing | jnp.any(traj.aux["singular"])
-    elif getattr(traj.aux, "singular", None) is not None:       # e.g. the QSF's QSFInfo
+    elif getattr(traj.aux, "singular", None) is not None:  # e.g. the QSF's QSFInfo
         sing = sing | jnp.any(traj.aux.singular)
     if scenario.singular is not None:
         sing = sing | jnp.any(jax.vmap(scenario.singular)(traj.x))
@@ -212,8 +243,9 @@ def normal(mean, std) -> Callable[[Array], Array]:
     """Gaussian with element-wise ``mean`` and ``std >= 0``."""
     mean = jnp.asarray(mean, dtype=jnp.result_type(float))
     std = jnp.asarray(std, dtype=jnp.result_type(float))
-    if not (np.all(np.asarray(std) >= 0) and np.all(np.isfinite(np.asarray(std)))
-            and np.all(np.isfinite(np.asarray(mean)))):
+    if not (
+        np.all(np.asarray(std) >= 0) and np.all(np.isfinite(np.asarray(std))) and np.all(np.isfinite(np.asarray(mean)))
+    ):
         raise ValueError(f"normal: mean = {mean}, std = {std} is invalid: mean must be finite, std finite and >= 0")
     shape = jnp.broadcast_shapes(mean.shape, std.shape)
     return lambda key: mean + std * jax.random.normal(key, shape, mean.dtype)
@@ -278,8 +310,12 @@ class MCResult:
     def summary(self) -> dict:
         """Rates and statistics of each metric over successful rollouts (dict of dicts)."""
         ok = self.success
-        rows = {"n": self.n, "diverged_rate": float(np.mean(self.metrics["diverged"])),
-                "singular_rate": float(np.mean(self.metrics["singular"])), "metrics": {}}
+        rows = {
+            "n": self.n,
+            "diverged_rate": float(np.mean(self.metrics["diverged"])),
+            "singular_rate": float(np.mean(self.metrics["singular"])),
+            "metrics": {},
+        }
         for name, v in self.metrics.items():
             if name in ("diverged", "singular") or v.dtype == bool:
                 continue
@@ -300,8 +336,9 @@ class MCResult:
         return rows
 
 
-def summary_table(results: Mapping[str, MCResult], metrics: Sequence[str] = ("rmse", "peak_error",
-                  "ss_error", "settling_time")) -> str:
+def summary_table(
+    results: Mapping[str, MCResult], metrics: Sequence[str] = ("rmse", "peak_error", "ss_error", "settling_time")
+) -> str:
     """A markdown table: one row per labelled result, median / p95 of each metric and failure rates."""
     head = ["controller", "n", "diverged %", "singular %"]
     for m in metrics:
@@ -403,6 +440,7 @@ def _feed(h: Any, obj: Any, depth: int, seen: set) -> None:
     shape), the code and closure values of functions, the fields of containers, dataclasses and pytrees,
     the public numeric attributes of other objects. Never ``id()`` or ``hash()`` (which change between
     processes), so the same study gives the same fingerprint in every process and every run."""
+
     def w(tag: str) -> None:
         h.update(tag.encode("utf-8", "backslashreplace") + b"\0")
 
@@ -447,11 +485,11 @@ def _feed(h: Any, obj: Any, depth: int, seen: set) -> None:
             w(f"free:{name}")
             try:
                 _feed(h, cell.cell_contents, d, seen)
-            except ValueError:                     # an empty cell (a name assigned later)
+            except ValueError:  # an empty cell (a name assigned later)
                 w("empty")
     elif isinstance(obj, (types.BuiltinFunctionType, type)):
         w(f"named:{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', obj.__name__)}")
-    elif hasattr(obj, "__wrapped__"):              # jax.jit and other wrappers: what they wrap
+    elif hasattr(obj, "__wrapped__"):  # jax.jit and other wrappers: what they wrap
         w(f"wrapper:{type(obj).__qualname__}")
         _feed(h, obj.__wrapped__, d, seen)
     elif isinstance(obj, Mapping):
@@ -470,7 +508,7 @@ def _feed(h: Any, obj: Any, depth: int, seen: set) -> None:
             _feed(h, getattr(obj, f.name, None), d, seen)
     else:
         leaves, treedef = jax.tree_util.tree_flatten(obj)
-        if not (len(leaves) == 1 and leaves[0] is obj):      # a registered pytree node
+        if not (len(leaves) == 1 and leaves[0] is obj):  # a registered pytree node
             w(f"pytree:{type(obj).__module__}.{type(obj).__qualname__}:{treedef.num_leaves}")
             for v in leaves:
                 _feed(h, v, d, seen)
@@ -484,7 +522,8 @@ def _feed(h: Any, obj: Any, depth: int, seen: set) -> None:
             if name.startswith("_"):
                 continue
             if isinstance(v, _PLAIN + (np.ndarray, np.generic, jax.Array)) or (
-                    isinstance(v, (list, tuple)) and all(isinstance(x, _PLAIN) for x in v)):
+                isinstance(v, (list, tuple)) and all(isinstance(x, _PLAIN) for x in v)
+            ):
                 w(f"attr:{name}")
                 _feed(h, v, d, seen)
 
@@ -512,16 +551,21 @@ def fingerprint(obj: Any, depth: int = 8) -> str:
     return h.hexdigest()[:16]
 
 
-def _study_identity(scenario: Scenario, sampler: Callable, indexed: bool, controller_name: Optional[str],
-                    controller_params: Any) -> dict:
+def _study_identity(
+    scenario: Scenario, sampler: Callable, indexed: bool, controller_name: Optional[str], controller_params: Any
+) -> dict:
     """What ``meta.json`` records about the controller, the plant and the sampler of a study."""
-    callables = {name: fingerprint(getattr(scenario, name)) for name in
-                 ("plant", "x0", "reference", "output", "noise_std", "singular")}
+    callables = {
+        name: fingerprint(getattr(scenario, name))
+        for name in ("plant", "x0", "reference", "output", "noise_std", "singular")
+    }
     callables["metrics"] = fingerprint(dict(scenario.metrics))
     return {
-        "controller": {"name": controller_name if controller_name is not None else callable_name(scenario.controller),
-                       "fingerprint": fingerprint(scenario.controller),
-                       "params": None if controller_params is None else fingerprint(controller_params)},
+        "controller": {
+            "name": controller_name if controller_name is not None else callable_name(scenario.controller),
+            "fingerprint": fingerprint(scenario.controller),
+            "params": None if controller_params is None else fingerprint(controller_params),
+        },
         "sampler": {"name": callable_name(sampler), "fingerprint": fingerprint(sampler), "indexed": bool(indexed)},
         "scenario_callables": callables,
     }
@@ -532,11 +576,16 @@ _META_V1 = ("scenario", "n", "chunk", "key")
 
 def _scenario_settings(scenario: Scenario) -> dict:
     """The scenario's data fields that change results (its callables cannot be compared)."""
-    return {"t_final": float(scenario.t_final), "dt": float(scenario.dt),
-            "control_dt": None if scenario.control_dt is None else float(scenario.control_dt),
-            "settle_tol": float(scenario.settle_tol), "ss_window": float(scenario.ss_window),
-            "integrator": scenario.integrator, "max_abs_state": float(scenario.max_abs_state),
-            "backend": scenario.backend}
+    return {
+        "t_final": float(scenario.t_final),
+        "dt": float(scenario.dt),
+        "control_dt": None if scenario.control_dt is None else float(scenario.control_dt),
+        "settle_tol": float(scenario.settle_tol),
+        "ss_window": float(scenario.ss_window),
+        "integrator": scenario.integrator,
+        "max_abs_state": float(scenario.max_abs_state),
+        "backend": scenario.backend,
+    }
 
 
 def _check_saved_samples(path: pathlib.Path, data: dict, fresh: dict, m: int) -> None:
@@ -557,9 +606,11 @@ def _check_saved_samples(path: pathlib.Path, data: dict, fresh: dict, m: int) ->
         elif not np.array_equal(a, b):
             bad.append(k)
     if bad:
-        raise ValueError(f"montecarlo: {str(path)!r} holds other samples {bad} than this call draws (another "
-                         "sampler, grid, base sample or dtype): use another out directory or the same "
-                         "arguments to resume")
+        raise ValueError(
+            f"montecarlo: {str(path)!r} holds other samples {bad} than this call draws (another "
+            "sampler, grid, base sample or dtype): use another out directory or the same "
+            "arguments to resume"
+        )
 
 
 def _key_data(key) -> list:
@@ -661,16 +712,22 @@ def montecarlo(
 
     batched = jax.vmap(one)
     run = sharding.shard_batch(batched, mesh) if mesh is not None else _xla.jit(batched)
-    redraw = None          # the samples alone (cheap): checks that a saved chunk was drawn the same way
+    redraw = None  # the samples alone (cheap): checks that a saved chunk was drawn the same way
 
     with contextlib.ExitStack() as stack:
         outdir = None
         if out is not None:
             outdir = pathlib.Path(out)
-            meta = {"scenario": scenario.name, "n": n, "chunk": chunk, "key": _key_data(key),
-                    **_scenario_settings(scenario), "dtype": None if dtype is None else str(np.dtype(dtype)),
-                    "x64": bool(jax.config.jax_enable_x64),
-                    **_study_identity(scenario, sampler, indexed, controller_name, controller_params)}
+            meta = {
+                "scenario": scenario.name,
+                "n": n,
+                "chunk": chunk,
+                "key": _key_data(key),
+                **_scenario_settings(scenario),
+                "dtype": None if dtype is None else str(np.dtype(dtype)),
+                "x64": bool(jax.config.jax_enable_x64),
+                **_study_identity(scenario, sampler, indexed, controller_name, controller_params),
+            }
             _open_study_dir(outdir, meta, stack, dist)
 
         bar = None
@@ -689,20 +746,22 @@ def montecarlo(
                 lo, hi = c * chunk, min((c + 1) * chunk, n)
                 path = outdir / f"chunk_{c:05d}.npz" if outdir is not None else None
                 if path is not None and path.exists():
-                    data = jio.load_npz(path, "Monte-Carlo chunk",
-                                        "delete it to have the chunk computed again, or use another out directory")
+                    data = jio.load_npz(
+                        path,
+                        "Monte-Carlo chunk",
+                        "delete it to have the chunk computed again, or use another out directory",
+                    )
                     if redraw is None:
                         redraw = jax.jit(jax.vmap(lambda i: draw(i)[0]))
-                    _check_saved_samples(path, data, _flat(jax.device_get(redraw(jnp.arange(lo, lo + chunk)))),
-                                         hi - lo)
+                    _check_saved_samples(path, data, _flat(jax.device_get(redraw(jnp.arange(lo, lo + chunk)))), hi - lo)
                 else:
-                    idx = jnp.arange(lo, lo + chunk)       # padded to the full chunk: one program for all
+                    idx = jnp.arange(lo, lo + chunk)  # padded to the full chunk: one program for all
                     m, smp = run(idx)
                     m, smp = jax.device_get((m, smp))
                     data = {"m:" + k: np.asarray(v)[: hi - lo] for k, v in m.items()}
                     data.update({"s:" + k: np.asarray(v)[: hi - lo] for k, v in _flat(smp).items()})
                     if path is not None:
-                        jio.save_npz(path, **data)     # only its owner writes a chunk, once
+                        jio.save_npz(path, **data)  # only its owner writes a chunk, once
                     computed += 1
                     if on_chunk is not None:
                         on_chunk(c, {k[2:]: v for k, v in data.items() if k.startswith("m:")})
@@ -729,8 +788,7 @@ def montecarlo(
     cat = {k: np.concatenate([p[k] for p in parts], axis=0) for k in keys}
     metrics = {k[2:]: v for k, v in cat.items() if k.startswith("m:")}
     samples = {k[2:]: v for k, v in cat.items() if k.startswith("s:")}
-    return MCResult(scenario=scenario.name, metrics=metrics, samples=samples, wall_s=wall,
-                    computed_chunks=computed)
+    return MCResult(scenario=scenario.name, metrics=metrics, samples=samples, wall_s=wall, computed_chunks=computed)
 
 
 def _open_study_dir(outdir: pathlib.Path, meta: dict, stack: contextlib.ExitStack, dist: Any) -> None:
@@ -747,8 +805,11 @@ def _open_study_dir(outdir: pathlib.Path, meta: dict, stack: contextlib.ExitStac
         if jax.process_index() == 0:
             stack.enter_context(jio.directory_lock(outdir))
         if mpath.exists():
-            _check_meta(outdir, jio.read_json(mpath, "Monte-Carlo meta.json",
-                                              "delete the directory to start the study again"), meta)
+            _check_meta(
+                outdir,
+                jio.read_json(mpath, "Monte-Carlo meta.json", "delete the directory to start the study again"),
+                meta,
+            )
     except Exception as exc:  # noqa: BLE001 - re-raised below (on every process)
         if jax.process_count() == 1:
             raise
@@ -758,8 +819,10 @@ def _open_study_dir(outdir: pathlib.Path, meta: dict, stack: contextlib.ExitStac
         # every process must be running the same study (same chunk: the same local device count)
         digest = int(hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()[:7], 16)
         if len(set(dist.allgather_sizes(digest))) != 1:
-            raise ValueError("montecarlo: the processes run different studies (arguments, chunk or local "
-                             "device counts differ): every process must make the same call")
+            raise ValueError(
+                "montecarlo: the processes run different studies (arguments, chunk or local "
+                "device counts differ): every process must make the same call"
+            )
     if jax.process_index() == 0 and not mpath.exists():
         jio.write_json(mpath, meta)
     dist.barrier("jaxaero.montecarlo.meta")
@@ -769,34 +832,40 @@ def _open_study_dir(outdir: pathlib.Path, meta: dict, stack: contextlib.ExitStac
 
 def _check_meta(outdir: pathlib.Path, old: Any, meta: dict) -> None:
     if not isinstance(old, dict):
-        raise jio.DamagedFileError(outdir / "meta.json", "Monte-Carlo meta.json is not a JSON object",
-                                   "delete the directory to start the study again")
+        raise jio.DamagedFileError(
+            outdir / "meta.json",
+            "Monte-Carlo meta.json is not a JSON object",
+            "delete the directory to start the study again",
+        )
     for field in meta:
         # fields after the first four were added later: a meta.json written before them is not
         # checked on them (the saved chunks are still checked against their samples)
         if (field in old or field in _META_V1) and old.get(field) != meta[field]:
-            raise ValueError(f"montecarlo: out = {str(outdir)!r} holds a study with {field} = "
-                             f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
-                             "or the same settings to resume")
+            raise ValueError(
+                f"montecarlo: out = {str(outdir)!r} holds a study with {field} = "
+                f"{old.get(field)!r}, not {meta[field]!r}: use another out directory "
+                "or the same settings to resume"
+            )
 
 
 def _exchange_chunks(local: dict, n_chunks: int, chunk: int, n: int, batched: Callable, dist: Any) -> list:
     """Every chunk's data on every process: each owner's chunks padded to ``chunk`` rows, one all-gather."""
     m_shape, s_shape = jax.eval_shape(batched, jax.ShapeDtypeStruct((chunk,), jnp.arange(1).dtype))
     template = {"m:" + k: v for k, v in m_shape.items()}
-    template.update({"s:" + jax.tree_util.keystr(p): v
-                     for p, v in jax.tree_util.tree_flatten_with_path(s_shape)[0]})
+    template.update({"s:" + jax.tree_util.keystr(p): v for p, v in jax.tree_util.tree_flatten_with_path(s_shape)[0]})
 
     def padded(c, data):
         if sorted(data) != sorted(template):
-            raise ValueError(f"montecarlo: chunk {c} holds the fields {sorted(data)}, this study makes "
-                             f"{sorted(template)}")
+            raise ValueError(
+                f"montecarlo: chunk {c} holds the fields {sorted(data)}, this study makes {sorted(template)}"
+            )
         out = {}
         for k, t in template.items():
             a = np.asarray(data[k])
             if a.dtype != t.dtype or a.shape[1:] != tuple(t.shape[1:]):
-                raise ValueError(f"montecarlo: chunk {c} field {k} has {a.dtype}{a.shape}, this study makes "
-                                 f"{t.dtype}{t.shape}")
+                raise ValueError(
+                    f"montecarlo: chunk {c} field {k} has {a.dtype}{a.shape}, this study makes {t.dtype}{t.shape}"
+                )
             out[k] = np.concatenate([a, np.zeros((chunk - a.shape[0],) + a.shape[1:], a.dtype)])
         return out
 

@@ -56,9 +56,19 @@ class ROAResult:
         return self.success.reshape([len(a) for a in self.axes])
 
 
-def success_map(scenario: Scenario, base_sample: Any, x0_of_point: Callable, points, *,
-                tol: float = 0.05, axes=None, chunk: int = 1024, out=None, devices=None,
-                progress: bool = True) -> ROAResult:
+def success_map(
+    scenario: Scenario,
+    base_sample: Any,
+    x0_of_point: Callable,
+    points,
+    *,
+    tol: float = 0.05,
+    axes=None,
+    chunk: int = 1024,
+    out=None,
+    devices=None,
+    progress: bool = True,
+) -> ROAResult:
     """Run ``scenario`` from every initial condition ``x0_of_point(points[i])``.
 
     Args:
@@ -82,14 +92,29 @@ def success_map(scenario: Scenario, base_sample: Any, x0_of_point: Callable, poi
         s["x0"] = x0_of_point(pts[i])
         return s
 
-    r = montecarlo(scenario, sampler, pts.shape[0], jax.random.PRNGKey(0), chunk=chunk, out=out,
-                   devices=devices, progress=progress, indexed=True)
+    r = montecarlo(
+        scenario,
+        sampler,
+        pts.shape[0],
+        jax.random.PRNGKey(0),
+        chunk=chunk,
+        out=out,
+        devices=devices,
+        progress=progress,
+        indexed=True,
+    )
     ok = ~r.metrics["diverged"] & ~r.metrics["singular"] & (r.metrics["ss_error"] <= tol)
     return ROAResult(points=np.asarray(pts), success=ok, result=r, axes=axes, tol=tol)
 
 
-def plot_success_map(roa: ROAResult, dims=(0, 1), labels=("x", "y"), ax=None, domain: Optional[Callable] = None,
-                     title: Optional[str] = None):
+def plot_success_map(
+    roa: ROAResult,
+    dims=(0, 1),
+    labels=("x", "y"),
+    ax=None,
+    domain: Optional[Callable] = None,
+    title: Optional[str] = None,
+):
     """Scatter (or image, for a 2-D grid) of successes over two coordinates.
 
     ``domain(point) -> margin`` (vectorised over points with numpy) draws its zero contour, e.g. the QSF

@@ -41,8 +41,9 @@ def batch_mesh(devices: Any = "all", *, local: bool = False) -> Mesh:
         devs = all_devs
     elif isinstance(devices, int):
         if not 1 <= devices <= len(all_devs):
-            raise ValueError(f"devices = {devices} is invalid: must be in [1, {len(all_devs)}] "
-                             f"(jax.devices() has {len(all_devs)})")
+            raise ValueError(
+                f"devices = {devices} is invalid: must be in [1, {len(all_devs)}] (jax.devices() has {len(all_devs)})"
+            )
         devs = all_devs[:devices]
     else:
         devs = list(devices)
@@ -73,8 +74,9 @@ def shard_batch(fn: Callable, mesh: Optional[Mesh] = None) -> Callable:
     def call(idx):
         idx_np = np.asarray(idx)
         if idx_np.shape[0] % nd:
-            raise ValueError(f"batch size {idx_np.shape[0]} is invalid: must be a multiple of the "
-                             f"{nd} devices of the mesh")
+            raise ValueError(
+                f"batch size {idx_np.shape[0]} is invalid: must be a multiple of the {nd} devices of the mesh"
+            )
         if is_local:
             garr = jax.device_put(jnp.asarray(idx_np), sharding)
         else:  # multi-host: every process holds the full (small) index array and serves its shards

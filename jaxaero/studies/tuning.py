@@ -29,8 +29,14 @@ from jaxaero.studies.montecarlo import Scenario, rollout, trajectory_metrics
 __all__ = ["tracking_cost", "closed_loop_cost", "value_and_grad", "optimize", "evaluate", "identify", "draw_samples"]
 
 
-def tracking_cost(scenario: Scenario, traj: sim.Trajectory, input_weight: float = 0.0,
-                  u_ref=None, divergence_penalty: float = 1e3, max_error: Optional[float] = None):
+def tracking_cost(
+    scenario: Scenario,
+    traj: sim.Trajectory,
+    input_weight: float = 0.0,
+    u_ref=None,
+    divergence_penalty: float = 1e3,
+    max_error: Optional[float] = None,
+):
     """``mean_t |y(x) - y_d|^2 + input_weight mean_t |u - u_ref|^2`` (+ a penalty if it diverged).
 
     Differentiable; a diverged rollout (frozen state) adds ``divergence_penalty`` so the optimiser is
@@ -40,13 +46,13 @@ def tracking_cost(scenario: Scenario, traj: sim.Trajectory, input_weight: float 
     """
     yd = jax.vmap(scenario.reference)(traj.t)
     e = jax.vmap(scenario.output)(traj.x) - yd
-    e2 = jnp.sum(e ** 2, axis=-1)
+    e2 = jnp.sum(e**2, axis=-1)
     if max_error is not None:
         e2 = jnp.minimum(e2, jnp.asarray(max_error, e2.dtype) ** 2)
     J = jnp.mean(e2)
     if input_weight:
         du = traj.u if u_ref is None else traj.u - jnp.asarray(u_ref, traj.u.dtype)
-        J = J + input_weight * jnp.mean(jnp.sum(du ** 2, axis=-1))
+        J = J + input_weight * jnp.mean(jnp.sum(du**2, axis=-1))
     return J + divergence_penalty * (1.0 - jnp.mean(traj.valid.astype(J.dtype)))
 
 
@@ -63,8 +69,9 @@ def draw_samples(sampler: Callable, n: int, key) -> tuple[Any, jax.Array]:
     return jax.vmap(one)(jnp.arange(n))
 
 
-def closed_loop_cost(scenario: Scenario, gains_fn: Callable, cost: Optional[Callable] = None, *,
-                     remat: bool = False) -> Callable:
+def closed_loop_cost(
+    scenario: Scenario, gains_fn: Callable, cost: Optional[Callable] = None, *, remat: bool = False
+) -> Callable:
     """``J(theta, samples, keys)``: mean closed-loop cost over a batch of samples.
 
     ``gains_fn(theta) -> dict`` is evaluated once per call (outside the vmap, so an LQR solve is not
@@ -107,7 +114,7 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
     def vg(theta, *a):
         def f(th):
             v = loss(th, *a)
-            return v, v                      # the primal rides along as aux (computed once, unbatched)
+            return v, v  # the primal rides along as aux (computed once, unbatched)
 
         g, v = jax.jacfwd(f, has_aux=True)(theta)
         return v, g
@@ -115,9 +122,18 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
     return vg
 
 
-def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: tuple = (),
-             callback: Optional[Callable] = None, progress: bool = False, grad: str = "reverse",
-             keep_best: bool = False):
+def optimize(
+    loss: Callable,
+    theta0,
+    *,
+    optimizer=None,
+    steps: int = 100,
+    args: tuple = (),
+    callback: Optional[Callable] = None,
+    progress: bool = False,
+    grad: str = "reverse",
+    keep_best: bool = False,
+):
     """Minimise ``loss(theta, *args)`` with optax (default Adam, lr 0.05); the step is jitted.
 
     ``grad``: ``"reverse"`` or ``"forward"`` mode (:func:`value_and_grad`). Returns ``(theta, history)``
@@ -158,7 +174,7 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
         theta, state, val = step(theta, state, *args)
         hist.append(float(val))
         if hist[-1] < best[0]:
-            best = (hist[-1], prev)          # val is the loss of the iterate before the update
+            best = (hist[-1], prev)  # val is the loss of the iterate before the update
         if callback is not None:
             callback(k, theta, float(val))
     # the final loss from the same compiled step (its update is discarded): no second compile
@@ -168,8 +184,9 @@ def optimize(loss: Callable, theta0, *, optimizer=None, steps: int = 100, args: 
     return theta, np.asarray(hist)
 
 
-def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Callable] = None, *,
-             chunk: Optional[int] = None) -> dict:
+def evaluate(
+    scenario: Scenario, gains: dict, samples, keys, cost: Optional[Callable] = None, *, chunk: Optional[int] = None
+) -> dict:
     """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict).
 
     ``samples``: a batched pytree (leading axis B), ``keys (B, ...)`` the noise keys (e.g. from
@@ -201,7 +218,7 @@ def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Call
         return jax.vmap(one)(samples, keys)
 
     def rows(c):
-        idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)     # the last chunk padded
+        idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)  # the last chunk padded
         return jax.tree_util.tree_map(lambda a: jnp.asarray(a)[idx], (samples, keys))
 
     local = {c: {k: np.asarray(v) for k, v in run(gains, *rows(c)).items()} for c in dist.owned_items(n_chunks)}
@@ -212,8 +229,19 @@ def evaluate(scenario: Scenario, gains: dict, samples, keys, cost: Optional[Call
     return {k: np.concatenate([p[k] for p in parts])[:n] for k in parts[0]}
 
 
-def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps: int = 300,
-             optimizer=None, scale=None, integrator: str = "rk4"):
+def identify(
+    f: Callable,
+    theta0,
+    ts,
+    xs,
+    us,
+    *,
+    method: str = "one_step",
+    steps: int = 300,
+    optimizer=None,
+    scale=None,
+    integrator: str = "rk4",
+):
     """Fit parameters ``theta`` of ``xdot = f(theta, x, u)`` to a recorded trajectory by gradient.
 
     Args:
@@ -242,8 +270,7 @@ def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps
     tn = np.asarray(ts)
     ulp = 8 * np.finfo(tn.dtype if np.issubdtype(tn.dtype, np.floating) else float).eps * np.max(np.abs(tn))
     if not (np.isfinite(dt) and dt > 0) or not np.allclose(np.diff(tn), dt, rtol=1e-6, atol=ulp):
-        raise ValueError(f"ts is invalid: sample times must be increasing and uniformly spaced "
-                         f"(ts[1] - ts[0] = {dt})")
+        raise ValueError(f"ts is invalid: sample times must be increasing and uniformly spaced (ts[1] - ts[0] = {dt})")
     if integrator not in ("rk4", "euler"):
         raise ValueError(f"integrator = {integrator!r} is invalid: must be 'rk4' or 'euler'")
     if steps < 0:
@@ -254,6 +281,7 @@ def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps
     scale = jnp.asarray(scale, xs.dtype)
 
     if method == "one_step":
+
         def loss(theta):
             fx = lambda t, x, u: f(theta, x, u)
             pred = jax.vmap(lambda t, x, u: stepper(fx, t, x, u, dt))(ts[:-1], xs[:-1], us[:-1])
@@ -261,6 +289,7 @@ def identify(f: Callable, theta0, ts, xs, us, *, method: str = "one_step", steps
             # keeps the loss O(1) for one-step errors that scale with dt
             return jnp.mean(((pred - xs[1:]) / (scale * dt)) ** 2)
     else:
+
         def loss(theta):
             fx = lambda t, x, u: f(theta, x, u)
 

@@ -28,10 +28,27 @@ import numpy as np
 from jaxaero import sim, trajectories
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK, QSF_VARIANTS, variant_flags
 
-__all__ = ["SLSScenario", "stabilization", "disturbed_stabilization", "tracking", "run", "metrics",
-           "VARIANTS", "TABLE_VARIANTS", "lti_check", "section_3_2_studies", "section_3_2_runs",
-           "section_3_2_table", "markdown_table", "integral_weight_sweep", "lti_report", "scaled_gains",
-           "disturbed_equilibrium", "scale_sweep", "SCALED_GAIN_SET"]
+__all__ = [
+    "SLSScenario",
+    "stabilization",
+    "disturbed_stabilization",
+    "tracking",
+    "run",
+    "metrics",
+    "VARIANTS",
+    "TABLE_VARIANTS",
+    "lti_check",
+    "section_3_2_studies",
+    "section_3_2_runs",
+    "section_3_2_table",
+    "markdown_table",
+    "integral_weight_sweep",
+    "lti_report",
+    "scaled_gains",
+    "disturbed_equilibrium",
+    "scale_sweep",
+    "SCALED_GAIN_SET",
+]
 
 VARIANTS = QSF_VARIANTS
 
@@ -66,8 +83,12 @@ def _x0(p_L):
 def stabilization(p_L0=(2.0, 2.0, 2.0), t_final: Optional[float] = None) -> SLSScenario:
     """Fig. 3.1-3.3: stabilisation of ``x = 0`` from rest at ``p_L(0)`` (``[2,2,2]`` or ``[-0.5,1.5,0]``)."""
     T = 20.0 if t_final is None else t_final
-    return SLSScenario(name=f"stabilization from {list(p_L0)}", x0=_x0(p_L0),
-                       reference=trajectories.setpoint([0.0, 0.0, 0.0, 0.0]), t_final=T)
+    return SLSScenario(
+        name=f"stabilization from {list(p_L0)}",
+        x0=_x0(p_L0),
+        reference=trajectories.setpoint([0.0, 0.0, 0.0, 0.0]),
+        t_final=T,
+    )
 
 
 def disturbed_stabilization(t_final: Optional[float] = None) -> SLSScenario:
@@ -79,9 +100,13 @@ def disturbed_stabilization(t_final: Optional[float] = None) -> SLSScenario:
     # (docs/results/ch3.md): that QSF_0 overturns (roll past 90 deg, divergence at ~0.3 s) because the 1 N m
     # roll torque acts on y^(6) like ~3600 m/s^6 against K_1 = 113; softer integrator weights survive but
     # leave tens of metres within 20 s (integral_weight_sweep)
-    return dataclasses.replace(base, name="stabilization with constant disturbance",
-                               f_e=jnp.array([5.0, 5.0, 10.0]), tau_e=jnp.array([1.0, 0.0, 0.0]),
-                               integral_design="lqr")
+    return dataclasses.replace(
+        base,
+        name="stabilization with constant disturbance",
+        f_e=jnp.array([5.0, 5.0, 10.0]),
+        tau_e=jnp.array([1.0, 0.0, 0.0]),
+        integral_design="lqr",
+    )
 
 
 def tracking(disturbance: bool = False, t_final: Optional[float] = None) -> SLSScenario:
@@ -91,11 +116,16 @@ def tracking(disturbance: bool = False, t_final: Optional[float] = None) -> SLSS
     x0 = _x0(y0[:3]).at[7].set(y0[3])
     # the thesis's K_sigma = [500, 500, 30, 30] destabilises the LQR loop (see qsf.sls_full_lqr_integral_gain):
     # the integral action for tracking comes from the augmented LQR instead
-    return SLSScenario(name="figure-8 tracking" + (" with disturbance" if disturbance else ""), x0=x0,
-                       reference=trajectories.figure8_sls, t_final=T, K_sigma=K_SIGMA_TRACK,
-                       integral_design="lqr",
-                       f_e=jnp.array([5.0, 5.0, 10.0]) if disturbance else None,
-                       tau_e=jnp.array([1.0, 0.0, 0.0]) if disturbance else None)
+    return SLSScenario(
+        name="figure-8 tracking" + (" with disturbance" if disturbance else ""),
+        x0=x0,
+        reference=trajectories.figure8_sls,
+        t_final=T,
+        K_sigma=K_SIGMA_TRACK,
+        integral_design="lqr",
+        f_e=jnp.array([5.0, 5.0, 10.0]) if disturbance else None,
+        tau_e=jnp.array([1.0, 0.0, 0.0]) if disturbance else None,
+    )
 
 
 def make_qsf(scn: SLSScenario, variant: str, K=None):
@@ -145,20 +175,31 @@ def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.2
     any controller whose ``aux`` carries ``singular`` (the QSF's :class:`QSFInfo`, the GC's dict)."""
     e = np.asarray(output_error(scn, traj))
     n = e.shape[0]
-    tail = e[int((1 - settle_fraction) * n):]
+    tail = e[int((1 - settle_fraction) * n) :]
     valid = np.asarray(traj.valid)
     t = np.asarray(traj.t)
     u = np.asarray(traj.u)[valid]  # inputs up to the divergence (the state is frozen after it)
     aux = traj.aux
     sing = aux.get("singular") if isinstance(aux, dict) else getattr(aux, "singular", None)
     sing = np.zeros(len(t), bool) if sing is None else np.asarray(sing)
-    return dict(peak=np.abs(e).max(0), steady=np.abs(tail).mean(0), rmse=np.sqrt((e ** 2).mean(0)),
-                peak_thrust=float(u[:, 0].max()), min_thrust=float(u[:, 0].min()),
-                singular=bool(np.any(sing)), t_singular=float(t[np.argmax(sing)]) if sing.any() else None,
-                diverged=bool(traj.diverged),
-                # the first invalid sample ends the diverging period; a blow-up in the last period has none
-                t_diverged=(float(t[np.argmin(valid)]) if not valid.all() else
-                            float(2 * t[-1] - t[-2]) if bool(traj.diverged) and len(t) > 1 else None))
+    return dict(
+        peak=np.abs(e).max(0),
+        steady=np.abs(tail).mean(0),
+        rmse=np.sqrt((e**2).mean(0)),
+        peak_thrust=float(u[:, 0].max()),
+        min_thrust=float(u[:, 0].min()),
+        singular=bool(np.any(sing)),
+        t_singular=float(t[np.argmax(sing)]) if sing.any() else None,
+        diverged=bool(traj.diverged),
+        # the first invalid sample ends the diverging period; a blow-up in the last period has none
+        t_diverged=(
+            float(t[np.argmin(valid)])
+            if not valid.all()
+            else float(2 * t[-1] - t[-2])
+            if bool(traj.diverged) and len(t) > 1
+            else None
+        ),
+    )
 
 
 def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50):
@@ -226,14 +267,27 @@ TABLE_VARIANTS = ("QSF_0", "QSF_0_th", "QSF_1", "QSF_2")
 
 def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float] = None) -> dict:
     """The five Section 3.2 studies, grouped by reference: ``{"stab": [...], "track": [...]}``."""
-    return {"stab": [stabilization((2.0, 2.0, 2.0), t_stab), stabilization((-0.5, 1.5, 0.0), t_stab),
-                     disturbed_stabilization(t_stab)],
-            "track": [tracking(False, t_track), tracking(True, t_track)]}
+    return {
+        "stab": [
+            stabilization((2.0, 2.0, 2.0), t_stab),
+            stabilization((-0.5, 1.5, 0.0), t_stab),
+            disturbed_stabilization(t_stab),
+        ],
+        "track": [tracking(False, t_track), tracking(True, t_track)],
+    }
 
 
-def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
-                     t_track: Optional[float] = None, params=None, groups=("stab", "track"),
-                     variants=TABLE_VARIANTS, progress=print, gains: Optional[Callable] = None) -> list:
+def section_3_2_runs(
+    control_dt: float = 0.01,
+    dt: float = 1e-3,
+    t_stab: Optional[float] = None,
+    t_track: Optional[float] = None,
+    params=None,
+    groups=("stab", "track"),
+    variants=TABLE_VARIANTS,
+    progress=print,
+    gains: Optional[Callable] = None,
+) -> list:
     """Roll out every (study, controller) pair of Section 3.2 with one compiled program per design
     model: two compiles in all (one if ``variants`` excludes ``QSF_2``).
 
@@ -260,8 +314,12 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
     K0, ks0 = qsf.sls_full_lqr_integral_gain(scns[0].q_sigma)
 
     def default_gains(v, s):
-        return {"QSF_0": (K0, ks0), "QSF_0_th": (K, np.asarray(s.K_sigma, float)),
-                "QSF_1": (K, np.zeros(4)), "QSF_2": (K, np.zeros(4))}[v]
+        return {
+            "QSF_0": (K0, ks0),
+            "QSF_0_th": (K, np.asarray(s.K_sigma, float)),
+            "QSF_1": (K, np.zeros(4)),
+            "QSF_2": (K, np.zeros(4)),
+        }[v]
 
     gains = default_gains if gains is None else gains
 
@@ -293,38 +351,60 @@ def section_3_2_runs(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optiona
             plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
             return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
 
-        progress(f"{vs} x {len(scns)} studies ({len(lanes)} lanes in one vmap), {T:g} s, "
-                 f"QSF every {control_dt * 1e3:g} ms, RK4 {dt * 1e3:g} ms ...")
+        progress(
+            f"{vs} x {len(scns)} studies ({len(lanes)} lanes in one vmap), {T:g} s, "
+            f"QSF every {control_dt * 1e3:g} ms, RK4 {dt * 1e3:g} ms ..."
+        )
         trajs = jax.jit(jax.vmap(one))(Ks, KSs, W, X0, FE, TE)
         for li, (v, s) in enumerate(lanes):
             n = int(round(s.t_final / control_dt))
             tj = jax.tree_util.tree_map(lambda a, li=li: a[li], trajs)
-            tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n],
-                                aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux), valid=tj.valid[:n],
-                                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
+            tj = sim.Trajectory(
+                t=tj.t[:n],
+                x=tj.x[:n],
+                u=tj.u[:n],
+                aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+                valid=tj.valid[:n],
+                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+                valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
+            )
             out.append(dict(study=s, variant=v, traj=tj))
     return out
 
 
-def section_3_2_table(control_dt: float = 0.01, dt: float = 1e-3, t_stab: Optional[float] = None,
-                      t_track: Optional[float] = None, params=None, progress=print, gains: Optional[Callable] = None,
-                      variants=TABLE_VARIANTS) -> list:
+def section_3_2_table(
+    control_dt: float = 0.01,
+    dt: float = 1e-3,
+    t_stab: Optional[float] = None,
+    t_track: Optional[float] = None,
+    params=None,
+    progress=print,
+    gains: Optional[Callable] = None,
+    variants=TABLE_VARIANTS,
+) -> list:
     """:func:`metrics` of every (study, controller) of :func:`section_3_2_runs`, printed as they come."""
     rows = []
-    for r in section_3_2_runs(control_dt, dt, t_stab, t_track, params, progress=progress, gains=gains,
-                              variants=variants):
+    for r in section_3_2_runs(
+        control_dt, dt, t_stab, t_track, params, progress=progress, gains=gains, variants=variants
+    ):
         m = metrics(r["study"], r["traj"])
         m.update(study=r["study"].name, variant=r["variant"])
         rows.append(m)
-        progress(f"  {m['variant']:7s} {m['study']:42s} peak {np.round(m['peak'], 3)} steady "
-                 f"{np.round(m['steady'], 4)} rmse {np.round(m['rmse'], 3)} min thrust {m['min_thrust']:.2f} "
-                 f"singular={m['singular']} diverged={m['diverged']} (t={m['t_diverged']})")
+        progress(
+            f"  {m['variant']:7s} {m['study']:42s} peak {np.round(m['peak'], 3)} steady "
+            f"{np.round(m['steady'], 4)} rmse {np.round(m['rmse'], 3)} min thrust {m['min_thrust']:.2f} "
+            f"singular={m['singular']} diverged={m['diverged']} (t={m['t_diverged']})"
+        )
     return rows
 
 
-def integral_weight_sweep(q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0.1, 0.1), (0.1, 0.1, 0.01, 0.01)),
-                          control_dt: float = 0.01, dt: float = 2e-3, t_final: float = 20.0, params=None) -> list:
+def integral_weight_sweep(
+    q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0.1, 0.1), (0.1, 0.1, 0.01, 0.01)),
+    control_dt: float = 0.01,
+    dt: float = 2e-3,
+    t_final: float = 20.0,
+    params=None,
+) -> list:
     """QSF_0 with the augmented-LQR integral design for several integrator weights ``q_sigma`` on the two
     disturbed studies (stabilisation from [2,2,2], figure-8), all lanes in one ``vmap``.
 
@@ -349,11 +429,14 @@ def integral_weight_sweep(q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0
         f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
         return sim.simulate(f, c.controller(ref, control_dt), x0, t_final, dt, control_dt=control_dt)
 
-    trs = jax.jit(jax.vmap(one))(jnp.stack([jnp.asarray(k) for k, _ in gains]),
-                                 jnp.stack([jnp.asarray(ks) for _, ks in gains]), W,
-                                 jnp.stack([jnp.asarray(s.x0) for _, s in lanes]),
-                                 jnp.stack([jnp.asarray(s.f_e) for _, s in lanes]),
-                                 jnp.stack([jnp.asarray(s.tau_e) for _, s in lanes]))
+    trs = jax.jit(jax.vmap(one))(
+        jnp.stack([jnp.asarray(k) for k, _ in gains]),
+        jnp.stack([jnp.asarray(ks) for _, ks in gains]),
+        W,
+        jnp.stack([jnp.asarray(s.x0) for _, s in lanes]),
+        jnp.stack([jnp.asarray(s.f_e) for _, s in lanes]),
+        jnp.stack([jnp.asarray(s.tau_e) for _, s in lanes]),
+    )
     rows = []
     for i, ((q, s), (K, ks)) in enumerate(zip(lanes, gains)):
         tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
@@ -361,8 +444,13 @@ def integral_weight_sweep(q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0
         x = np.asarray(tj.x)
         v = np.asarray(tj.valid)
         k = int(np.argmin(v)) if not v.all() else len(v)
-        m.update(study=s.name, q_sigma=q, K_sigma=np.asarray(ks), K1=np.asarray(K)[0, :6],
-                 max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()))
+        m.update(
+            study=s.name,
+            q_sigma=q,
+            K_sigma=np.asarray(ks),
+            K1=np.asarray(K)[0, :6],
+            max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()),
+        )
         rows.append(m)
     return rows
 
@@ -398,8 +486,9 @@ def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SE
     return gains
 
 
-def disturbed_equilibrium(K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params=None, drag: bool = True,
-                          iterations: int = 8) -> dict:
+def disturbed_equilibrium(
+    K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params=None, drag: bool = True, iterations: int = 8
+) -> dict:
     """Steady state of the QSF without integral action (QSF_1, or QSF_2 with ``drag=False``) under a
     constant disturbance, for the set point ``y_d = 0``: the prediction of the error chains.
 
@@ -428,7 +517,9 @@ def disturbed_equilibrium(K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params
 
     def state(w):  # w = (e1, e2, e3, psi)
         c, s_ = np.cos(w[3]), np.sin(w[3])
-        r = np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) @ r3  # Rz(psi)^T R n3 = [c_phi s_th, -s_phi, c_phi c_th]
+        r = (
+            np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) @ r3
+        )  # Rz(psi)^T R n3 = [c_phi s_th, -s_phi, c_phi c_th]
         x = np.zeros(16)
         x[0:3] = w[0:3]
         x[5], x[6], x[7] = np.arcsin(-r[1]), np.arctan2(r[0], r[2]), w[3]
@@ -443,12 +534,26 @@ def disturbed_equilibrium(K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params
         w = w - np.linalg.solve(J, r0)
     x_eq = state(w)
     R = np.asarray(rotations.euler_to_R(jnp.asarray(x_eq[5:8])))
-    return dict(e=w[0:3], psi=float(w[3]), u_eq=u_eq, x_eq=x_eq, residual=float(np.abs(res(w)).max()),
-                tilt_deg=float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))))
+    return dict(
+        e=w[0:3],
+        psi=float(w[3]),
+        u_eq=u_eq,
+        x_eq=x_eq,
+        residual=float(np.abs(res(w)).max()),
+        tilt_deg=float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))),
+    )
 
 
-def scale_sweep(scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5), K_sigma=SCALED_GAIN_SET["K_sigma"], control_dt: float = 0.01,
-                dt: float = 5e-3, t_stab: float = 20.0, t_track: float = 40.0, params=None, progress=print) -> list:
+def scale_sweep(
+    scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5),
+    K_sigma=SCALED_GAIN_SET["K_sigma"],
+    control_dt: float = 0.01,
+    dt: float = 5e-3,
+    t_stab: float = 20.0,
+    t_track: float = 40.0,
+    params=None,
+    progress=print,
+) -> list:
     """QSF_0 (scaled ``K`` and ``K_sigma``) and QSF_1 (scaled ``K``) of :func:`scaled_gains` for several
     ``scale`` on the two disturbed studies (stabilisation from [2, 2, 2], figure-8), every lane of one
     ``vmap`` (one compile). Returns one :func:`metrics` dict per (scale, variant, study) with ``scale``,
@@ -471,27 +576,42 @@ def scale_sweep(scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5), K_sigma=SCALED_GAIN_SET
         f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
         return sim.simulate(f, c.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
 
-    progress(f"{len(lanes)} lanes (scales {list(scales)}), {T:g} s, QSF every {control_dt * 1e3:g} ms, "
-             f"RK4 {dt * 1e3:g} ms ...")
+    progress(
+        f"{len(lanes)} lanes (scales {list(scales)}), {T:g} s, QSF every {control_dt * 1e3:g} ms, "
+        f"RK4 {dt * 1e3:g} ms ..."
+    )
     st = lambda k: jnp.stack([jnp.asarray(l[k], float) for l in lanes])  # noqa: E731
-    trs = jax.jit(jax.vmap(one))(st(2), st(3), jnp.asarray([float(l[4].reference is trajectories.figure8_sls)
-                                                           for l in lanes]),
-                                 jnp.stack([jnp.asarray(l[4].x0) for l in lanes]),
-                                 jnp.stack([jnp.asarray(l[4].f_e) for l in lanes]),
-                                 jnp.stack([jnp.asarray(l[4].tau_e) for l in lanes]))
+    trs = jax.jit(jax.vmap(one))(
+        st(2),
+        st(3),
+        jnp.asarray([float(l[4].reference is trajectories.figure8_sls) for l in lanes]),
+        jnp.stack([jnp.asarray(l[4].x0) for l in lanes]),
+        jnp.stack([jnp.asarray(l[4].f_e) for l in lanes]),
+        jnp.stack([jnp.asarray(l[4].tau_e) for l in lanes]),
+    )
     rows = []
     for i, (sc, v, _, _, s) in enumerate(lanes):
         n = int(round(s.t_final / control_dt))
         tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
-        tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n], aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-                            valid=tj.valid[:n], x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
+        tj = sim.Trajectory(
+            t=tj.t[:n],
+            x=tj.x[:n],
+            u=tj.u[:n],
+            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+            valid=tj.valid[:n],
+            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
+        )
         m = metrics(s, tj)
         x = np.asarray(tj.x)
         ok = np.asarray(tj.valid)
         k = int(np.argmin(ok)) if not ok.all() else len(ok)
-        m.update(scale=sc, variant=v, study=s.name,
-                 max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()))
+        m.update(
+            scale=sc,
+            variant=v,
+            study=s.name,
+            max_tilt_deg=float(np.degrees(np.arccos(np.clip(np.cos(x[:k, 5]) * np.cos(x[:k, 6]), -1, 1))).max()),
+        )
         rows.append(m)
     return rows
 
@@ -500,8 +620,11 @@ def markdown_table(rows: list, study: str) -> str:
     """One markdown table (peak, steady-state, RMS error of ``p_L1, p_L2, p_L3, psi`` per controller) of
     the :func:`metrics` rows (with ``study`` and ``variant`` keys) of one study."""
     f = lambda a: " / ".join(f"{v:.3g}" for v in a)  # noqa: E731
-    out = ["| controller | peak abs error p_L1 / p_L2 / p_L3 [m] / psi [rad] | steady-state (last 25 %) | RMSE | "
-           "thrust min..max [N] | notes |", "|---|---|---|---|---|---|"]
+    out = [
+        "| controller | peak abs error p_L1 / p_L2 / p_L3 [m] / psi [rad] | steady-state (last 25 %) | RMSE | "
+        "thrust min..max [N] | notes |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r["study"] != study:
             continue
@@ -510,8 +633,10 @@ def markdown_table(rows: list, study: str) -> str:
             notes.append(f"diverged at {r['t_diverged']:.2f} s (errors after it frozen)")
         if r["singular"]:
             notes.append(f"singular flag from {r['t_singular']:.2f} s")
-        out.append(f"| {r['variant']} | {f(r['peak'])} | {f(r['steady'])} | {f(r['rmse'])} | "
-                   f"{r['min_thrust']:.1f}..{r['peak_thrust']:.1f} | {'; '.join(notes)} |")
+        out.append(
+            f"| {r['variant']} | {f(r['peak'])} | {f(r['steady'])} | {f(r['rmse'])} | "
+            f"{r['min_thrust']:.1f}..{r['peak_thrust']:.1f} | {'; '.join(notes)} |"
+        )
     return "\n".join(out)
 
 
@@ -529,10 +654,21 @@ def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
         c0, w0 = time.process_time(), time.perf_counter()
         ts, z, z_lti, err = lti_check(ctrl, scn, t_final, dt, n_save=100)
         e_t = np.abs(z - z_lti).max(1)
-        rows.append(dict(name=scn.name, max_err=err, z0_max=float(np.abs(z_lti[0]).max()), t=ts, err_t=e_t,
-                         cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0))
+        rows.append(
+            dict(
+                name=scn.name,
+                max_err=err,
+                z0_max=float(np.abs(z_lti[0]).max()),
+                t=ts,
+                err_t=e_t,
+                cpu_s=time.process_time() - c0,
+                wall_s=time.perf_counter() - w0,
+            )
+        )
         k = [int(np.searchsorted(ts, f * t_final)) - 1 for f in (0.1, 0.5, 1.0)]
-        progress(f"{scn.name}: max |z~ - LTI| = {err:.3g} over {t_final:g} s (RK4 {dt * 1e3:g} ms); "
-                 f"at t = {', '.join(f'{ts[i]:g} s: {e_t[i]:.2g}' for i in k)}; "
-                 f"{rows[-1]['cpu_s']:.0f} s CPU, {rows[-1]['wall_s']:.0f} s wall")
+        progress(
+            f"{scn.name}: max |z~ - LTI| = {err:.3g} over {t_final:g} s (RK4 {dt * 1e3:g} ms); "
+            f"at t = {', '.join(f'{ts[i]:g} s: {e_t[i]:.2g}' for i in k)}; "
+            f"{rows[-1]['cpu_s']:.0f} s CPU, {rows[-1]['wall_s']:.0f} s wall"
+        )
     return rows

@@ -70,13 +70,38 @@ import numpy as np
 from jaxaero import sim, trajectories as tr
 from jaxaero.control import geometric as G
 
-__all__ = ["Study", "STUDIES", "F_E", "TAU_E", "K_SIGMA_STAB", "K_SIGMA_TRACK", "initial_state", "sls_params", "gc_model", "GC_TUNED", "GC_BANDWIDTH",
-           "gc_gains", "plant", "run_gc", "qsf_target_response", "tune_gc", "metrics", "qsf_controller",
-           "run_qsf", "run_batch", "comparison_table", "format_table", "gain_sensitivity", "gc_vs_qsf",
-           "markdown_tables", "CH3_ORDER", "bandwidth_sweep"]
+__all__ = [
+    "Study",
+    "STUDIES",
+    "F_E",
+    "TAU_E",
+    "K_SIGMA_STAB",
+    "K_SIGMA_TRACK",
+    "initial_state",
+    "sls_params",
+    "gc_model",
+    "GC_TUNED",
+    "GC_BANDWIDTH",
+    "gc_gains",
+    "plant",
+    "run_gc",
+    "qsf_target_response",
+    "tune_gc",
+    "metrics",
+    "qsf_controller",
+    "run_qsf",
+    "run_batch",
+    "comparison_table",
+    "format_table",
+    "gain_sensitivity",
+    "gc_vs_qsf",
+    "markdown_tables",
+    "CH3_ORDER",
+    "bandwidth_sweep",
+]
 
-F_E = (5.0, 5.0, 10.0)       # N, (2.16a), Section 3.2.1
-TAU_E = (1.0, 0.0, 0.0)      # N m, (2.16b)
+F_E = (5.0, 5.0, 10.0)  # N, (2.16a), Section 3.2.1
+TAU_E = (1.0, 0.0, 0.0)  # N m, (2.16b)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +109,7 @@ class Study:
     """One Section 3.2 experiment: initial load position, reference, disturbance, horizon [s]."""
 
     name: str
-    p_L0: Optional[tuple]            # None: start at the reference's initial point
+    p_L0: Optional[tuple]  # None: start at the reference's initial point
     reference: Callable
     disturbed: bool
     t_final: float
@@ -137,11 +162,12 @@ def gc_gains(bw=None, params=None) -> G.SLSGCGains:
     m = gc_model(params)
     mt = m.m_Q + m.m_L
     mql = m.m_Q * m.L
-    k_x = mt * jnp.stack([wx ** 2, wx ** 2, wz ** 2])
+    k_x = mt * jnp.stack([wx**2, wx**2, wz**2])
     k_v = 2 * mt * jnp.stack([zx * wx, zx * wx, zz * wz])
     one = jnp.ones(3)
-    return G.SLSGCGains(k_x=k_x, k_v=k_v, k_q=mql * wq ** 2 * one, k_w=2 * zq * wq * mql * one,
-                        k_R=m.J * wR ** 2, k_W=2 * zR * wR * m.J)
+    return G.SLSGCGains(
+        k_x=k_x, k_v=k_v, k_q=mql * wq**2 * one, k_w=2 * zq * wq * mql * one, k_R=m.J * wR**2, k_W=2 * zR * wR * m.J
+    )
 
 
 def plant(params=None, disturbed: bool = False) -> Callable:
@@ -161,16 +187,25 @@ def initial_state(study: Study, dtype=None) -> jax.Array:
     return jnp.zeros(16, dtype).at[0:3].set(p0)
 
 
-def run_gc(study: Study | str, gains: Optional[G.SLSGCGains] = None, *, params=None, dt: float = 2e-3,
-           control_dt: float = 4e-3, t_final: Optional[float] = None, x0=None) -> sim.Trajectory:
+def run_gc(
+    study: Study | str,
+    gains: Optional[G.SLSGCGains] = None,
+    *,
+    params=None,
+    dt: float = 2e-3,
+    control_dt: float = 4e-3,
+    t_final: Optional[float] = None,
+    x0=None,
+) -> sim.Trajectory:
     """Roll out the GC on the full plant for one study (RK4, plant step ``dt``, controller ZOH ``control_dt``)."""
     study = STUDIES[study] if isinstance(study, str) else study
     p = sls_params() if params is None else params
     gains = gc_gains(params=p) if gains is None else gains
     ctrl = G.sls_geometric_controller(gc_model(p), gains, study.reference)
     x0 = initial_state(study) if x0 is None else x0
-    return sim.simulate(plant(p, study.disturbed), ctrl, x0, study.t_final if t_final is None else t_final,
-                        dt, control_dt=control_dt)
+    return sim.simulate(
+        plant(p, study.disturbed), ctrl, x0, study.t_final if t_final is None else t_final, dt, control_dt=control_dt
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -210,8 +245,16 @@ def qsf_target_response(p_L0, t) -> np.ndarray:
     return out
 
 
-def tune_gc(bw0=GC_BANDWIDTH, *, steps: int = 60, lr: float = 0.03, t_final: float = 20.0,
-            dt: float = 4e-3, swing_weight: float = 10.0, verbose: bool = True):
+def tune_gc(
+    bw0=GC_BANDWIDTH,
+    *,
+    steps: int = 60,
+    lr: float = 0.03,
+    t_final: float = 20.0,
+    dt: float = 4e-3,
+    swing_weight: float = 10.0,
+    verbose: bool = True,
+):
     """Fit the GC's loop bandwidths so its ``stab_222`` transient matches the QSF's (gradient descent).
 
     Loss: mean over time of ``|p_L^GC(t) - p_L^QSF(t)|^2`` (the QSF's LTI response,
@@ -236,11 +279,15 @@ def tune_gc(bw0=GC_BANDWIDTH, *, steps: int = 60, lr: float = 0.03, t_final: flo
         ctrl = G.sls_geometric_controller(gc_model(p), gains, study.reference)
         traj = sim.simulate(pl, ctrl, x0, t_final, dt, control_dt=dt)
         e = traj.x[:, 0:3] - target
-        tail = traj.x[int(0.6 * traj.x.shape[0]):]
+        tail = traj.x[int(0.6 * traj.x.shape[0]) :]
         # the QSF's cable also comes to rest: penalise residual swing (angles, rates) over the last 40 %
         swing = jnp.mean(jnp.sum(tail[:, 3:5] ** 2, axis=1) + 0.1 * jnp.sum(tail[:, 11:13] ** 2, axis=1))
-        return (jnp.mean(jnp.sum(e * e, axis=1)) + 0.1 * jnp.mean(traj.x[:, 7] ** 2) + swing_weight * swing
-                + 10.0 * traj.diverged)
+        return (
+            jnp.mean(jnp.sum(e * e, axis=1))
+            + 0.1 * jnp.mean(traj.x[:, 7] ** 2)
+            + swing_weight * swing
+            + 10.0 * traj.diverged
+        )
 
     vg = jax.jit(jax.value_and_grad(loss))
     opt = optax.adam(lr)
@@ -254,26 +301,27 @@ def tune_gc(bw0=GC_BANDWIDTH, *, steps: int = 60, lr: float = 0.03, t_final: flo
         theta = theta + upd
         hist.append(float(val))
         if verbose and (k % 10 == 0 or k == steps - 1):
-            print(f"tune_gc step {k:3d} loss {float(val):.5f} bw {np.round(np.exp(np.asarray(theta)), 3)}",
-                  flush=True)
+            print(f"tune_gc step {k:3d} loss {float(val):.5f} bw {np.round(np.exp(np.asarray(theta)), 3)}", flush=True)
     return np.exp(np.asarray(theta)), hist
 
 
 def _gc_rollouts(bw, p, pl, x0s, t_final: float, dt: float):
     """The GC with loop bandwidths ``bw`` (8,) on the stab_222 reference, one rollout per initial state."""
-    ctrl = G.sls_geometric_controller(gc_model(p), gc_gains(tuple(bw[i] for i in range(8)), p),
-                                      STUDIES["stab_222"].reference)
+    ctrl = G.sls_geometric_controller(
+        gc_model(p), gc_gains(tuple(bw[i] for i in range(8)), p), STUDIES["stab_222"].reference
+    )
     return [sim.simulate(pl, ctrl, x0, t_final, dt, control_dt=dt) for x0 in x0s]
 
 
 def _tail_oscillation(traj):
     """Peak-to-peak of ``|p_L|`` over the last quarter of ``traj``."""
-    en = jnp.linalg.norm(traj.x[-(traj.x.shape[0] // 4):, 0:3], axis=1)
+    en = jnp.linalg.norm(traj.x[-(traj.x.shape[0] // 4) :, 0:3], axis=1)
     return jnp.max(en) - jnp.min(en)
 
 
-def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_final: float = 20.0,
-                     dt: float = 4e-3, center=None):
+def gain_sensitivity(
+    n: int = 256, *, spread: float = 0.5, seed: int = 0, t_final: float = 20.0, dt: float = 4e-3, center=None
+):
     """How much the GC's transient depends on its gains: ``n`` gain sets, all in one ``vmap``.
 
     Loop bandwidths are drawn log-uniformly within a factor ``exp(+-spread)`` of ``center`` (default
@@ -296,9 +344,13 @@ def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_fina
     def one(b):
         a, b_ = _gc_rollouts(b, p, pl, (x222, xm05), t_final, dt)
         e = a.x[:, 0:3] - target
-        return dict(fit=jnp.mean(jnp.sum(e * e, axis=1)), peak_e3_m05=jnp.max(jnp.abs(b_.x[:, 2])),
-                    final_err_222=jnp.linalg.norm(a.x_final[0:3]), osc_222=_tail_oscillation(a),
-                    diverged=jnp.stack([a.diverged, b_.diverged]))
+        return dict(
+            fit=jnp.mean(jnp.sum(e * e, axis=1)),
+            peak_e3_m05=jnp.max(jnp.abs(b_.x[:, 2])),
+            final_err_222=jnp.linalg.norm(a.x_final[0:3]),
+            osc_222=_tail_oscillation(a),
+            diverged=jnp.stack([a.diverged, b_.diverged]),
+        )
 
     out = jax.jit(jax.vmap(one))(jnp.asarray(bw))
     res = {k: np.asarray(v) for k, v in out.items()}
@@ -306,8 +358,15 @@ def gain_sensitivity(n: int = 256, *, spread: float = 0.5, seed: int = 0, t_fina
     return res
 
 
-def bandwidth_sweep(w_x=(0.6, 1.0, 1.5, 2.0, 3.0), w_q=(2.0, 4.0, 8.0), *, base=None, t_final: float = 20.0,
-                    dt: float = 4e-3, params=None):
+def bandwidth_sweep(
+    w_x=(0.6, 1.0, 1.5, 2.0, 3.0),
+    w_q=(2.0, 4.0, 8.0),
+    *,
+    base=None,
+    t_final: float = 20.0,
+    dt: float = 4e-3,
+    params=None,
+):
     """Peak ``p_L3`` deviation from ``[-0.5, 1.5, 0]`` (``stab_m05``) over a grid of the GC's horizontal
     position bandwidth ``w_x`` and cable bandwidth ``w_q`` (the other loop parameters from ``base``,
     default :data:`GC_TUNED`), all in one ``vmap``; also whether ``stab_222`` settles.
@@ -325,9 +384,12 @@ def bandwidth_sweep(w_x=(0.6, 1.0, 1.5, 2.0, 3.0), w_q=(2.0, 4.0, 8.0), *, base=
 
     def one(bw):
         a, c = _gc_rollouts(bw, p, pl, (x222, xm05), t_final, dt)
-        return dict(peak_e3_m05=jnp.max(jnp.abs(c.x[:, 2])),
-                    peak_e3_222=jnp.maximum(jnp.max(jnp.abs(a.x[:, 2])) - 2.0, 0.0),
-                    osc_222=_tail_oscillation(a), diverged=a.diverged | c.diverged)
+        return dict(
+            peak_e3_m05=jnp.max(jnp.abs(c.x[:, 2])),
+            peak_e3_222=jnp.maximum(jnp.max(jnp.abs(a.x[:, 2])) - 2.0, 0.0),
+            osc_222=_tail_oscillation(a),
+            diverged=a.diverged | c.diverged,
+        )
 
     out = jax.jit(jax.vmap(one))(jnp.asarray(grid))
     shp = (len(w_x), len(w_q))
@@ -360,10 +422,14 @@ def metrics(traj: sim.Trajectory, study: Study, settle_tol: float = 0.05) -> dic
     return dict(
         peak_dev=np.abs(e).max(0),
         peak_dev3_beyond_start=float(max(0.0, np.abs(e[:, 2]).max() - abs(e[0, 2]))),
-        final_err=e[-1], final_psi_err=float(epsi[-1]),
-        rms_last=float(np.sqrt(np.mean(en[-q:] ** 2))), osc_last=float(np.ptp(en[-q:])),
-        settle=settle, u_max=np.abs(np.asarray(traj.u)).max(0),
-        diverged=bool(traj.diverged), singular=bool(np.any(np.asarray(sing))) if sing is not None else False,
+        final_err=e[-1],
+        final_psi_err=float(epsi[-1]),
+        rms_last=float(np.sqrt(np.mean(en[-q:] ** 2))),
+        osc_last=float(np.ptp(en[-q:])),
+        settle=settle,
+        u_max=np.abs(np.asarray(traj.u)).max(0),
+        diverged=bool(traj.diverged),
+        singular=bool(np.any(np.asarray(sing))) if sing is not None else False,
     )
 
 
@@ -397,20 +463,30 @@ def qsf_controller(study: Study, variant: int = 0, params=None, control_dt: floa
     return qsf.full_system_qsf(p, K, ks, drag=variant in (0, 1)).controller(study.reference, control_dt)
 
 
-def run_qsf(study: Study | str, variant: int = 0, *, params=None, dt: float = 2e-3,
-            control_dt: float = 4e-3) -> Optional[sim.Trajectory]:
+def run_qsf(
+    study: Study | str, variant: int = 0, *, params=None, dt: float = 2e-3, control_dt: float = 4e-3
+) -> Optional[sim.Trajectory]:
     """Roll out QSF_variant on the same plant as :func:`run_gc` (jitted here: the QSF is built from
     concrete parameters, outside jit)."""
     study = STUDIES[study] if isinstance(study, str) else study
     p = sls_params() if params is None else params
     ctrl = qsf_controller(study, variant, p, control_dt)
     x0 = initial_state(study)
-    return jax.jit(lambda: sim.simulate(plant(p, study.disturbed), ctrl, x0, study.t_final, dt,
-                                        control_dt=control_dt))()
+    return jax.jit(
+        lambda: sim.simulate(plant(p, study.disturbed), ctrl, x0, study.t_final, dt, control_dt=control_dt)
+    )()
 
 
-def run_batch(controller: str = "GC", variant: int = 0, *, params=None, studies=tuple(STUDIES),
-              gains=None, dt: float = 2e-3, control_dt: float = 4e-3) -> dict:
+def run_batch(
+    controller: str = "GC",
+    variant: int = 0,
+    *,
+    params=None,
+    studies=tuple(STUDIES),
+    gains=None,
+    dt: float = 2e-3,
+    control_dt: float = 4e-3,
+) -> dict:
     """All studies in one jitted ``vmap`` (one compilation per controller): ``{name: Trajectory}``.
 
     The studies differ only in data (initial state, reference weight ``w`` in ``w * figure8(t)``,
@@ -457,16 +533,22 @@ def run_batch(controller: str = "GC", variant: int = 0, *, params=None, studies=
     for i, st in enumerate(sts):
         n = int(round(st.t_final / control_dt))
         tj = jax.tree_util.tree_map(lambda a: a[i], trajs)
-        tj = sim.Trajectory(t=tj.t[:n], x=tj.x[:n], u=tj.u[:n],
-                            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux), valid=tj.valid[:n],
-                            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-                            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final)
+        tj = sim.Trajectory(
+            t=tj.t[:n],
+            x=tj.x[:n],
+            u=tj.u[:n],
+            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+            valid=tj.valid[:n],
+            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
+            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
+        )
         out[st.name] = tj
     return out
 
 
-def comparison_table(studies=tuple(STUDIES), gains=None, with_qsf: bool = True, params=None,
-                     variants=(0, 1, 2)) -> list[dict]:
+def comparison_table(
+    studies=tuple(STUDIES), gains=None, with_qsf: bool = True, params=None, variants=(0, 1, 2)
+) -> list[dict]:
     """One row per (study, controller): the :func:`metrics` of GC and (if available) QSF_0/1/2.
 
     ``params``: the plant (and design model) parameters, default Table 3.1 (:func:`sls_params`);
@@ -491,10 +573,19 @@ def comparison_table(studies=tuple(STUDIES), gains=None, with_qsf: bool = True, 
 CH3_ORDER = {"stab": ("stab_222", "stab_m05", "stab_222_dist"), "track": ("fig8", "fig8_dist")}
 
 
-def gc_vs_qsf(*, dt: float = 2e-3, control_dt: float = 4e-3, params=None, gains=None,
-              t_stab: Optional[float] = None, t_track: Optional[float] = None,
-              qsf_variants=None, gc_labels=(("GC", None),), groups=("stab", "track"),
-              progress=print) -> list[dict]:
+def gc_vs_qsf(
+    *,
+    dt: float = 2e-3,
+    control_dt: float = 4e-3,
+    params=None,
+    gains=None,
+    t_stab: Optional[float] = None,
+    t_track: Optional[float] = None,
+    qsf_variants=None,
+    gc_labels=(("GC", None),),
+    groups=("stab", "track"),
+    progress=print,
+) -> list[dict]:
     """GC against QSF_0/QSF_0_th/QSF_1/QSF_2 on every Section 3.2 study: same plant (``params``, default
     Table 3.1), same references, initial states and disturbances, same RK4 step ``dt`` and controller
     period ``control_dt`` (zero-order hold) for every controller.
@@ -521,15 +612,24 @@ def gc_vs_qsf(*, dt: float = 2e-3, control_dt: float = 4e-3, params=None, gains=
             res = run_batch("GC", params=p, studies=sts, gains=g, dt=dt, control_dt=control_dt)
             for st in sts:
                 tj = res[st.name]
-                rows.append(dict(study=st.name, variant=label, gc=metrics(tj, st), traj=tj,
-                                 **ch3.metrics(by_name[st.name], tj)))
+                rows.append(
+                    dict(study=st.name, variant=label, gc=metrics(tj, st), traj=tj, **ch3.metrics(by_name[st.name], tj))
+                )
     if qsf_variants:
         name_of = {s.name: n for n, s in by_name.items()}
-        for r in ch3.section_3_2_runs(control_dt, dt, t_stab, t_track, p, groups=groups, variants=qsf_variants,
-                                      progress=progress):
+        for r in ch3.section_3_2_runs(
+            control_dt, dt, t_stab, t_track, p, groups=groups, variants=qsf_variants, progress=progress
+        ):
             n = name_of[r["study"].name]
-            rows.append(dict(study=n, variant=r["variant"], gc=metrics(r["traj"], STUDIES[n]), traj=r["traj"],
-                             **ch3.metrics(r["study"], r["traj"])))
+            rows.append(
+                dict(
+                    study=n,
+                    variant=r["variant"],
+                    gc=metrics(r["traj"], STUDIES[n]),
+                    traj=r["traj"],
+                    **ch3.metrics(r["study"], r["traj"]),
+                )
+            )
     order = {n: i for i, n in enumerate(STUDIES)}
     rows.sort(key=lambda r: order[r["study"]])
     return rows
@@ -543,21 +643,26 @@ def markdown_tables(rows: list[dict]) -> str:
     for n in dict.fromkeys(r["study"] for r in rows):
         st = STUDIES[n]
         out.append(f"### {n} ({st.figure})\n\n" + ch3.markdown_table(rows, n))
-        out.append("\npeak p_L3 deviation beyond its initial value [m]: " + ", ".join(
-            f"{r['variant']} {r['gc']['peak_dev3_beyond_start']:.3f}" for r in rows if r["study"] == n))
+        out.append(
+            "\npeak p_L3 deviation beyond its initial value [m]: "
+            + ", ".join(f"{r['variant']} {r['gc']['peak_dev3_beyond_start']:.3f}" for r in rows if r["study"] == n)
+        )
     return "\n\n".join(out)
 
 
 def format_table(rows: list[dict]) -> str:
     """Plain-text table of :func:`comparison_table` rows."""
-    hdr = (f"{'study':15s} {'ctrl':6s} {'div':>4s} {'peak|e1|':>8s} {'peak|e2|':>8s} {'peak|e3|':>8s} "
-           f"{'final|e|':>8s} {'psi_f':>7s} {'rms_lastQ':>9s} {'osc_lastQ':>9s} {'settle5cm':>9s} "
-           f"{'max u':>7s} {'max|tau|':>8s}")
+    hdr = (
+        f"{'study':15s} {'ctrl':6s} {'div':>4s} {'peak|e1|':>8s} {'peak|e2|':>8s} {'peak|e3|':>8s} "
+        f"{'final|e|':>8s} {'psi_f':>7s} {'rms_lastQ':>9s} {'osc_lastQ':>9s} {'settle5cm':>9s} "
+        f"{'max u':>7s} {'max|tau|':>8s}"
+    )
     lines = [hdr]
     for r in rows:
         lines.append(
             f"{r['study']:15s} {r['controller']:6s} {str(r['diverged'])[0]:>4s} {r['peak_dev'][0]:8.3f} "
             f"{r['peak_dev'][1]:8.3f} {r['peak_dev'][2]:8.3f} {np.linalg.norm(r['final_err']):8.3f} "
             f"{r['final_psi_err']:7.3f} {r['rms_last']:9.3f} {r['osc_last']:9.3f} {r['settle']:9.2f} "
-            f"{r['u_max'][0]:7.2f} {r['u_max'][1:].max():8.3f}")
+            f"{r['u_max'][0]:7.2f} {r['u_max'][1:].max():8.3f}"
+        )
     return "\n".join(lines)

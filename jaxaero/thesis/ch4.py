@@ -29,11 +29,11 @@ class OuterScenario:
     x0: Any
     reference: Callable
     t_final: float
-    outer_dt: float = 0.02      # 50 Hz QSF (Section 4.3.2)
-    inner_dt: float = 0.004     # 250 Hz attitude loop
-    dt: float = 1e-3            # plant RK4 step
+    outer_dt: float = 0.02  # 50 Hz QSF (Section 4.3.2)
+    inner_dt: float = 0.004  # 250 Hz attitude loop
+    dt: float = 1e-3  # plant RK4 step
     psi_d: float = 0.0
-    params: Any = None          # SLSParams (default Table 4.1)
+    params: Any = None  # SLSParams (default Table 4.1)
 
     def plant_params(self):
         from jaxaero.models import sls  # noqa: PLC0415
@@ -62,8 +62,15 @@ def make_controller(scn: OuterScenario, K=None, gains=None):
 
     p = scn.plant_params()
     K = qsf.sls_outer_lqr_gain() if K is None else K
-    return outer_loop.outer_qsf_px4(qsf.outer_loop_qsf(p, K), scn.reference, params=p, outer_dt=scn.outer_dt,
-                                    inner_dt=scn.inner_dt, psi_d=scn.psi_d, gains=gains)
+    return outer_loop.outer_qsf_px4(
+        qsf.outer_loop_qsf(p, K),
+        scn.reference,
+        params=p,
+        outer_dt=scn.outer_dt,
+        inner_dt=scn.inner_dt,
+        psi_d=scn.psi_d,
+        gains=gains,
+    )
 
 
 def plant(scn: OuterScenario):
@@ -83,7 +90,12 @@ def run(scn: OuterScenario, K=None) -> sim.Trajectory:
 def metrics(scn: OuterScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict:
     """Peak / steady-state / RMS error of the load position, per axis."""
     e = np.asarray(traj.x[:, 0:3] - jax.vmap(scn.reference)(traj.t))
-    tail = e[int((1 - settle_fraction) * e.shape[0]):]
-    return dict(peak=np.abs(e).max(0), steady=np.abs(tail).mean(0), rmse=np.sqrt((e ** 2).mean(0)),
-                saturated_fraction=float(np.mean(np.asarray(traj.aux["saturated"]))),
-                singular=bool(np.any(np.asarray(traj.aux["singular"]))), diverged=bool(traj.diverged))
+    tail = e[int((1 - settle_fraction) * e.shape[0]) :]
+    return dict(
+        peak=np.abs(e).max(0),
+        steady=np.abs(tail).mean(0),
+        rmse=np.sqrt((e**2).mean(0)),
+        saturated_fraction=float(np.mean(np.asarray(traj.aux["saturated"]))),
+        singular=bool(np.any(np.asarray(traj.aux["singular"]))),
+        diverged=bool(traj.diverged),
+    )

@@ -30,9 +30,20 @@ from jaxaero.control import iandi
 from jaxaero.models import manipulators as man
 from jaxaero.trajectories import setpoint, smooth_step
 
-__all__ = ["Scenario", "run", "section_5_2", "section_5_2_3", "hexarotor_plant", "hexarotor_y0",
-           "hexarotor_stabilisation", "hexarotor_figure8", "hexarotor_approach_lift", "figure8_5_127",
-           "random_plane_batch", "robustness_batch"]
+__all__ = [
+    "Scenario",
+    "run",
+    "section_5_2",
+    "section_5_2_3",
+    "hexarotor_plant",
+    "hexarotor_y0",
+    "hexarotor_stabilisation",
+    "hexarotor_figure8",
+    "hexarotor_approach_lift",
+    "figure8_5_127",
+    "random_plane_batch",
+    "robustness_batch",
+]
 
 
 class Scenario(NamedTuple):
@@ -52,9 +63,23 @@ def run(scn: Scenario, **kw) -> sim.Trajectory:
     return sim.simulate(scn.plant, scn.controller, scn.x0, scn.t_final, scn.dt, control_dt=scn.control_dt, **kw)
 
 
-def section_5_2(law: str = "iandi", *, A: float = 1.0, b: float = 1.0, A_hat0: float = 0.8, fd: float = 1.0,
-                gamma: float = 1.0, kp: float = 4.0, kv: float = 4.0, kf: float = 1.0, p2_0: float = 0.0,
-                p2d: float = 1.0, t_final: float = 10.0, dt: float = 1e-3, A_law=None) -> Scenario:
+def section_5_2(
+    law: str = "iandi",
+    *,
+    A: float = 1.0,
+    b: float = 1.0,
+    A_hat0: float = 0.8,
+    fd: float = 1.0,
+    gamma: float = 1.0,
+    kp: float = 4.0,
+    kv: float = 4.0,
+    kf: float = 1.0,
+    p2_0: float = 0.0,
+    p2d: float = 1.0,
+    t_final: float = 10.0,
+    dt: float = 1e-3,
+    A_law=None,
+) -> Scenario:
     """The planar Cartesian manipulator of Section 5.2 (Fig. 5.1-5.4 for ``"lyapunov"``, 5.5-5.8 for ``"iandi"``)."""
     params = man.CartesianLineParams(A=A, b=b)
     gains = iandi.HybridGains(kp=kp, kv=kv, kf=kf, gamma=gamma)
@@ -62,36 +87,52 @@ def section_5_2(law: str = "iandi", *, A: float = 1.0, b: float = 1.0, A_hat0: f
     ctrl = iandi.cartesian_controller(law, ref, fd, gains, control_dt=dt, A_hat0=A_hat0, A_true=A, A_law=A_law)
     plant = sim.DiscretePlant(functools.partial(man.cartesian_step, params=params))
     x0 = man.cartesian_state(p2_0, 0.0, params)
-    return Scenario(plant, ctrl, x0, t_final, dt, dt,
-                    dict(params=params, gains=gains, ref=ref, fd=fd, A_hat0=A_hat0, law=law))
+    return Scenario(
+        plant, ctrl, x0, t_final, dt, dt, dict(params=params, gains=gains, ref=ref, fd=fd, A_hat0=A_hat0, law=law)
+    )
 
 
-def section_5_2_3(*, a: float = 1.0, A_hat0: float = 0.1, fd: float = 10.0, xe2d: float = 0.5,
-                  gamma: float = 0.08, kp: float = 4.0, kv: float = 4.0, t_final: float = 20.0, dt: float = 1e-3,
-                  force_compensation: bool = True, theta0=(math.pi / 6, -math.pi / 3)) -> Scenario:
+def section_5_2_3(
+    *,
+    a: float = 1.0,
+    A_hat0: float = 0.1,
+    fd: float = 10.0,
+    xe2d: float = 0.5,
+    gamma: float = 0.08,
+    kp: float = 4.0,
+    kv: float = 4.0,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    force_compensation: bool = True,
+    theta0=(math.pi / 6, -math.pi / 3),
+) -> Scenario:
     """The 2-DoF arm of Section 5.5 (Fig. 5.12-5.16): Tarot 680 (Table 5.1, rigid end effector), Table 5.2 gains, the plane
-(5.126) ``p_E1 + p_E2 + 3 p_E3 = 0``, ``lambda_d = 5 N`` (the multiplier in newtons: contact force
-``n lambda``), ``p_E(0) = 0``. The thesis gives no initial estimate; we use ``A_hat(0) = (0, 0)`` (no
-prior: the plane ``x = 0``), 1 ms plant and control steps, and start in the approach mode (the end
-effector touches the plane at t = 0 and the guarded move detects the contact within milliseconds).
+    (5.126) ``p_E1 + p_E2 + 3 p_E3 = 0``, ``lambda_d = 5 N`` (the multiplier in newtons: contact force
+    ``n lambda``), ``p_E(0) = 0``. The thesis gives no initial estimate; we use ``A_hat(0) = (0, 0)`` (no
+    prior: the plane ``x = 0``), 1 ms plant and control steps, and start in the approach mode (the end
+    effector touches the plane at t = 0 and the guarded move detects the contact within milliseconds).
 
-Section 5.2.3 (Fig. 5.9) with the I&I law."""
+    Section 5.2.3 (Fig. 5.9) with the I&I law."""
     arm = man.ArmParams.section_5_2_3(a=a, theta0=theta0)
     gains = iandi.HybridGains(kp=kp, kv=kv, kf=1.0, gamma=gamma)
     ref = setpoint([xe2d])
-    ctrl = iandi.arm_controller(arm, ref, fd, gains, control_dt=dt, A_hat0=A_hat0,
-                                force_compensation=force_compensation)
+    ctrl = iandi.arm_controller(
+        arm, ref, fd, gains, control_dt=dt, A_hat0=A_hat0, force_compensation=force_compensation
+    )
     plant = sim.DiscretePlant(functools.partial(man.arm_step, p=arm))
     x0 = man.arm_state(theta0, arm)
-    return Scenario(plant, ctrl, x0, t_final, dt, dt,
-                    dict(params=arm, gains=gains, ref=ref, fd=fd, A_hat0=A_hat0, law="iandi"))
+    return Scenario(
+        plant, ctrl, x0, t_final, dt, dt, dict(params=arm, gains=gains, ref=ref, fd=fd, A_hat0=A_hat0, law="iandi")
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # Section 5.5: the hexarotor on an unknown plane
 
 
-def hexarotor_plant(params, plane, *, kp: float = 400.0, kd: float = 40.0, actuation: str = "rotors") -> sim.DiscretePlant:
+def hexarotor_plant(
+    params, plane, *, kp: float = 400.0, kd: float = 40.0, actuation: str = "rotors"
+) -> sim.DiscretePlant:
     """The hexarotor with plane contact and its force sensors as a :class:`~jaxaero.sim.DiscretePlant`.
 
     State (16,): the hexarotor state (12,) of :mod:`jaxaero.models.hexarotor`, then the readings of the
@@ -150,11 +191,27 @@ def _hex_common(ee_model):
     return hx.HexarotorParams.tarot680(ee_model=ee_model), se3.SE3Gains.table_5_2(), hx
 
 
-def hexarotor_stabilisation(*, sensor: str = "3dof", A1: float = 1.0, A2: float = 3.0, b: float = 0.0,
-                            A_hat0=(0.0, 0.0), p_Ed=(1.0, 2.0), eta_d=(0.1, 0.2, 0.3), lam_d: float = 5.0,
-                            gamma: float = 0.95, t_final: float = 8.0, dt: float = 1e-3, ee_model: str = "thesis",
-                            p_E0=None, mode0: int = 0, t_lift=None, actuation: str = "wrench",
-                            t_ramp: float = 0.0, **ctrl_kw) -> Scenario:
+def hexarotor_stabilisation(
+    *,
+    sensor: str = "3dof",
+    A1: float = 1.0,
+    A2: float = 3.0,
+    b: float = 0.0,
+    A_hat0=(0.0, 0.0),
+    p_Ed=(1.0, 2.0),
+    eta_d=(0.1, 0.2, 0.3),
+    lam_d: float = 5.0,
+    gamma: float = 0.95,
+    t_final: float = 8.0,
+    dt: float = 1e-3,
+    ee_model: str = "thesis",
+    p_E0=None,
+    mode0: int = 0,
+    t_lift=None,
+    actuation: str = "wrench",
+    t_ramp: float = 0.0,
+    **ctrl_kw,
+) -> Scenario:
     """Fig. 5.12-5.13: stabilisation on the plane (5.126) to ``(p_E2, p_E3) = p_Ed``, ``eta = eta_d``.
 
     ``p_E1`` follows from the plane (``-7`` for the defaults). ``p_E0`` defaults to the point of the plane
@@ -163,42 +220,88 @@ def hexarotor_stabilisation(*, sensor: str = "3dof", A1: float = 1.0, A2: float 
     ``"rotors"``. ``t_ramp > 0`` blends the set point in with a smooth step over ``[0, t_ramp]`` s.
     """
     params, se3g, hx = _hex_common(ee_model)
-    plane = hx.Plane(A1=jnp.asarray(A1, dtype=jnp.result_type(float)), A2=jnp.asarray(A2, dtype=jnp.result_type(float)),
-                     b=jnp.asarray(b, dtype=jnp.result_type(float)))
+    plane = hx.Plane(
+        A1=jnp.asarray(A1, dtype=jnp.result_type(float)),
+        A2=jnp.asarray(A2, dtype=jnp.result_type(float)),
+        b=jnp.asarray(b, dtype=jnp.result_type(float)),
+    )
     gains = iandi.PlaneContactGains(gamma=gamma, lam_d=lam_d)
     target = jnp.asarray(list(p_Ed) + list(eta_d), dtype=jnp.result_type(float))
-    start = jnp.asarray([p_E0[1], p_E0[2], 0.0, 0.0, 0.0] if p_E0 is not None else [0.0] * 5,
-                        dtype=target.dtype)
+    start = jnp.asarray([p_E0[1], p_E0[2], 0.0, 0.0, 0.0] if p_E0 is not None else [0.0] * 5, dtype=target.dtype)
     if t_ramp > 0:
         ref = lambda t: start + (target - start) * smooth_step(t, 0.0, t_ramp)
     else:
         ref = lambda t: target + 0.0 * t
-    ctrl = iandi.plane_controller(params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor,
-                                  mode0=mode0, t_lift=t_lift, output=actuation, **ctrl_kw)
+    ctrl = iandi.plane_controller(
+        params,
+        se3g,
+        ref,
+        gains,
+        control_dt=dt,
+        A_hat0=A_hat0,
+        sensor=sensor,
+        mode0=mode0,
+        t_lift=t_lift,
+        output=actuation,
+        **ctrl_kw,
+    )
     if p_E0 is None:
         p_E0 = (-b, 0.0, 0.0)
     y0 = hexarotor_y0(params, p_E0)
-    return Scenario(hexarotor_plant(params, plane, actuation=actuation), ctrl, y0, t_final, dt, dt,
-                    dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0))
+    return Scenario(
+        hexarotor_plant(params, plane, actuation=actuation),
+        ctrl,
+        y0,
+        t_final,
+        dt,
+        dt,
+        dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0),
+    )
 
 
-def hexarotor_figure8(*, sensor: str = "3dof", A_hat0=(0.0, 0.0), lam_d: float = 5.0, t_final: float = 15.0,
-                      dt: float = 1e-3, ee_model: str = "thesis", actuation: str = "wrench", **ctrl_kw) -> Scenario:
+def hexarotor_figure8(
+    *,
+    sensor: str = "3dof",
+    A_hat0=(0.0, 0.0),
+    lam_d: float = 5.0,
+    t_final: float = 15.0,
+    dt: float = 1e-3,
+    ee_model: str = "thesis",
+    actuation: str = "wrench",
+    **ctrl_kw,
+) -> Scenario:
     """Fig. 5.14-5.16: the figure-8 (5.127)-(5.128) on the plane (5.126), level attitude reference."""
     params, se3g, hx = _hex_common(ee_model)
     plane = hx.Plane.thesis_5_126()
     gains = iandi.PlaneContactGains(lam_d=lam_d)
     ref = lambda t: jnp.concatenate([figure8_5_127(t), jnp.zeros(3, jnp.result_type(float)) * t])
-    ctrl = iandi.plane_controller(params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor,
-                                  output=actuation, **ctrl_kw)
+    ctrl = iandi.plane_controller(
+        params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor, output=actuation, **ctrl_kw
+    )
     y0 = hexarotor_y0(params, (0.0, 0.0, 0.0))
-    return Scenario(hexarotor_plant(params, plane, actuation=actuation), ctrl, y0, t_final, dt, dt,
-                    dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0))
+    return Scenario(
+        hexarotor_plant(params, plane, actuation=actuation),
+        ctrl,
+        y0,
+        t_final,
+        dt,
+        dt,
+        dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0),
+    )
 
 
-def hexarotor_approach_lift(*, sensor: str = "3dof", A_hat0=(0.5, 2.0), t_lift: float = 10.0,
-                            t_final: float = 13.0, dt: float = 1e-3, actuation: str = "rotors", lam_d: float = 2.0,
-                            t_ramp: float = 6.0, **kw) -> Scenario:
+def hexarotor_approach_lift(
+    *,
+    sensor: str = "3dof",
+    A_hat0=(0.5, 2.0),
+    t_lift: float = 10.0,
+    t_final: float = 13.0,
+    dt: float = 1e-3,
+    actuation: str = "rotors",
+    lam_d: float = 2.0,
+    t_ramp: float = 6.0,
+    **kw,
+) -> Scenario:
     """Approach from 0.3 m off the plane (5.126) in free motion, contact detection, stabilisation, lift-off.
 
     Rotor-level by default (allocation with the Tarot 680 limits), level attitude, ``lambda_d = 2 N``
@@ -206,10 +309,20 @@ def hexarotor_approach_lift(*, sensor: str = "3dof", A_hat0=(0.5, 2.0), t_lift: 
     blended in over ``t_ramp`` s.
     """
     n = jnp.array([1.0, 1.0, 3.0])
-    p0 = -0.3 * n / jnp.linalg.norm(n)   # 0.3 m from the plane along its unit normal, on the free side
-    return hexarotor_stabilisation(sensor=sensor, A_hat0=A_hat0, t_lift=t_lift, t_final=t_final, dt=dt,
-                                   p_E0=tuple(float(c) for c in p0), eta_d=(0.0, 0.0, 0.0), actuation=actuation,
-                                   lam_d=lam_d, t_ramp=t_ramp, **kw)
+    p0 = -0.3 * n / jnp.linalg.norm(n)  # 0.3 m from the plane along its unit normal, on the free side
+    return hexarotor_stabilisation(
+        sensor=sensor,
+        A_hat0=A_hat0,
+        t_lift=t_lift,
+        t_final=t_final,
+        dt=dt,
+        p_E0=tuple(float(c) for c in p0),
+        eta_d=(0.0, 0.0, 0.0),
+        actuation=actuation,
+        lam_d=lam_d,
+        t_ramp=t_ramp,
+        **kw,
+    )
 
 
 def random_plane_batch(key, n: int, *, noise_max: float = 0.5, est_spread: float = 1.0):
@@ -231,9 +344,21 @@ def random_plane_batch(key, n: int, *, noise_max: float = 0.5, est_spread: float
     return dict(A1=A1, A2=A2, b=b, A_hat0=A_hat0, noise=noise)
 
 
-def robustness_batch(key, n: int = 1000, *, t_final: float = 6.0, dt: float = 1e-3, chunk: int = 100,
-                     sensor: str = "3dof", noise_max: float = 0.5, est_spread: float = 1.0, lam_d: float = 5.0,
-                     tol_e: float = 0.01, tol_A: float = 0.05, tail: float = 0.5):
+def robustness_batch(
+    key,
+    n: int = 1000,
+    *,
+    t_final: float = 6.0,
+    dt: float = 1e-3,
+    chunk: int = 100,
+    sensor: str = "3dof",
+    noise_max: float = 0.5,
+    est_spread: float = 1.0,
+    lam_d: float = 5.0,
+    tol_e: float = 0.01,
+    tol_A: float = 0.05,
+    tail: float = 0.5,
+):
     """The robustness study: ``n`` random planes / initial estimates / force-noise levels, vmapped.
 
     Each run starts on its plane at ``(p_E2, p_E3) = (0, 0)`` at rest (level), stabilises to
@@ -262,12 +387,21 @@ def robustness_batch(key, n: int = 1000, *, t_final: float = 6.0, dt: float = 1e
     def one(args):
         A1, A2, b, A_hat0, noise, k = args
         plane = hx.Plane(A1=A1, A2=A2, b=b)
-        ctrl = iandi.plane_controller(params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor,
-                                      output="wrench")
+        ctrl = iandi.plane_controller(
+            params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor, output="wrench"
+        )
         y0 = hexarotor_y0(params, jnp.stack([-b, 0.0 * b, 0.0 * b]))
         nstd = jnp.concatenate([jnp.zeros(12, y0.dtype), jnp.full(4, noise, y0.dtype)])
-        tr = sim.simulate(hexarotor_plant(params, plane, actuation="wrench"), ctrl, y0, t_final, dt,
-                          control_dt=dt, noise_std=nstd, key=k)
+        tr = sim.simulate(
+            hexarotor_plant(params, plane, actuation="wrench"),
+            ctrl,
+            y0,
+            t_final,
+            dt,
+            control_dt=dt,
+            noise_std=nstd,
+            key=k,
+        )
         A = jnp.stack([A1, A2])
         e_inf = jnp.max(jnp.abs(tr.aux["e"]), axis=1)
         A_inf = jnp.max(jnp.abs(tr.aux["theta"] - A), axis=1)
@@ -278,9 +412,15 @@ def robustness_batch(key, n: int = 1000, *, t_final: float = 6.0, dt: float = 1e
         t_conv = jnp.where(last_bad == ok.shape[0] - 1, jnp.inf, (last_bad + 1) * dt)
         # the true multiplier from the noise-free plant state (the controller saw the noisy reading)
         lam_true = tr.x[:, 15] / jnp.linalg.norm(plane.normal)
-        return dict(t_conv=t_conv, e_final=jnp.mean(e_inf[-n_tail:]), A_err_final=jnp.mean(A_inf[-n_tail:]),
-                    lam_err_final=jnp.mean(jnp.abs(lam_true[-n_tail:] - lam_d)), diverged=tr.diverged)
+        return dict(
+            t_conv=t_conv,
+            e_final=jnp.mean(e_inf[-n_tail:]),
+            A_err_final=jnp.mean(A_inf[-n_tail:]),
+            lam_err_final=jnp.mean(jnp.abs(lam_true[-n_tail:] - lam_d)),
+            diverged=tr.diverged,
+        )
 
-    out = jax.lax.map(one, (smp["A1"], smp["A2"], smp["b"], smp["A_hat0"], smp["noise"], keys),
-                      batch_size=min(chunk, n))
+    out = jax.lax.map(
+        one, (smp["A1"], smp["A2"], smp["b"], smp["A_hat0"], smp["noise"], keys), batch_size=min(chunk, n)
+    )
     return dict(smp, **out)

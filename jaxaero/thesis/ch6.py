@@ -9,20 +9,52 @@ from __future__ import annotations
 
 import itertools
 
-from jaxaero.rl.tasks import (FIG8_T, HOVER_N, HOVER_SEED, HOVER_SPREAD, HOVER_T, SUCCESS_POS,  # noqa: F401
-                              SUCCESS_SPEED, SUCCESS_TILT, figure8, figure8_initial_state, hover_initial_states,
-                              hover_success)
+from jaxaero.rl.tasks import (
+    FIG8_T,
+    HOVER_N,
+    HOVER_SEED,
+    HOVER_SPREAD,
+    HOVER_T,
+    SUCCESS_POS,  # noqa: F401
+    SUCCESS_SPEED,
+    SUCCESS_TILT,
+    figure8,
+    figure8_initial_state,
+    hover_initial_states,
+    hover_success,
+)
 
-__all__ = ["HOVER_N", "HOVER_T", "HOVER_SEED", "HOVER_SPREAD", "hover_initial_states", "hover_success",
-           "figure8", "FIG8_T", "figure8_initial_state", "GRID_LAMBDA", "GRID_EPS", "GRID_LR", "grid",
-           "TABLE_6_1", "SUCCESS_POS", "SUCCESS_SPEED", "SUCCESS_TILT"]
+__all__ = [
+    "HOVER_N",
+    "HOVER_T",
+    "HOVER_SEED",
+    "HOVER_SPREAD",
+    "hover_initial_states",
+    "hover_success",
+    "figure8",
+    "FIG8_T",
+    "figure8_initial_state",
+    "GRID_LAMBDA",
+    "GRID_EPS",
+    "GRID_LR",
+    "grid",
+    "TABLE_6_1",
+    "SUCCESS_POS",
+    "SUCCESS_SPEED",
+    "SUCCESS_TILT",
+]
 
 GRID_LAMBDA = (0.35, 0.65, 0.95)
 GRID_EPS = (0.1, 0.2, 0.3)
 GRID_LR = ((3e-3, 1e-2), (3e-4, 1e-3), (3e-5, 1e-4))
 # Table 6.1: {lambda, eps, alpha, beta} of the five sets that trained successfully
-TABLE_6_1 = ((0.95, 0.3, 3e-4, 1e-3), (0.95, 0.3, 3e-5, 1e-4), (0.95, 0.2, 3e-4, 1e-3),
-             (0.95, 0.2, 3e-5, 1e-4), (0.95, 0.1, 3e-4, 1e-3))
+TABLE_6_1 = (
+    (0.95, 0.3, 3e-4, 1e-3),
+    (0.95, 0.3, 3e-5, 1e-4),
+    (0.95, 0.2, 3e-4, 1e-3),
+    (0.95, 0.2, 3e-5, 1e-4),
+    (0.95, 0.1, 3e-4, 1e-3),
+)
 
 
 def grid():

@@ -28,7 +28,6 @@ import argparse
 import functools
 import json
 import pathlib
-import sys
 import time
 
 import jax
@@ -44,11 +43,14 @@ __all__ = ["AUTHORS", "train", "summarise", "plot", "main"]
 #: what the authors' logs show (6 seeds per reward; mean episode return per epoch): the start range, the
 #: end range (mean over each run's last 100 epochs) and how many of 6 runs end above a level
 AUTHORS = {
-    "epochs_logged": [3870, 3990], "start_range": [-5800, -900],
+    "epochs_logged": [3870, 3990],
+    "start_range": [-5800, -900],
     "rb": {"end_range": [5600, 8100], "above": 5600, "n_above": 6},
     "ra": {"above": 4000, "n_above": 4},
     "rc": {"above": 3900, "n_above": 3},
-    "others_end_range": [-5000, 900], "pass_5000_epochs": [1000, 2500], "final_episode_length": [500, 990],
+    "others_end_range": [-5000, 900],
+    "pass_5000_epochs": [1000, 2500],
+    "final_episode_length": [500, 990],
 }
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
@@ -60,6 +62,7 @@ def _log(msg: str) -> None:
 @functools.lru_cache(maxsize=4)
 def _programs(cfg: ppo.PPOConfig):
     """Jitted ``init(keys, w)`` and ``run(rs, w, n)`` over runs whose reward weights are ``w (R, 2)``."""
+
     def train_of(w):
         return ppo.make_train(cfg, ppo.make_env(cfg, reward_weights=(w[0], w[1])))
 
@@ -80,8 +83,7 @@ def _ident(cfg: ppo.PPOConfig, runs) -> dict:
     return json.loads(json.dumps(d))
 
 
-def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int = 50,
-          wall_limit: float | None = None):
+def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int = 50, wall_limit: float | None = None):
     """Train every reward x seed of ``cfg`` in one vmapped program, chunked and resumable.
 
     Returns ``(runs [(reward, seed)], log {key: (R, epochs)}, info)``."""
@@ -118,8 +120,10 @@ def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int 
         n = min(chunk, total - done)
         t1 = time.perf_counter()
         if wall_limit is not None and walls and t1 - t0 + 1.1 * np.median(walls[-3:]) * n / chunk > wall_limit:
-            _log(f"stopping at epoch {done} of {total}: the next chunk would pass --wall-limit {wall_limit:.0f} s "
-                 f"(run the same command again to continue)")
+            _log(
+                f"stopping at epoch {done} of {total}: the next chunk would pass --wall-limit {wall_limit:.0f} s "
+                f"(run the same command again to continue)"
+            )
             break
         rs, m = run(rs, w, n)
         jax.block_until_ready(rs)
@@ -131,12 +135,22 @@ def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int 
         io.save_npz(state_path, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
         io.save_npz(log_path, **log)
         io.write_json(meta_path, {"ident": ident, "epochs_done": done, "chunk_walls_s": walls})
-        med = {r: float(np.median([log["v_avg"][i, -1] for i, (rr, _) in enumerate(runs) if rr == r]))
-               for r in dict.fromkeys(rr for rr, _ in runs)}
-        _log(f"epoch {done}/{total}: chunk of {n} in {walls[-1]:.1f} s ({walls[-1] / n:.3f} s/epoch for "
-             f"{len(runs)} runs); median return " + ", ".join(f"{r} {v:.0f}" for r, v in med.items()))
-    info = {"complete": done >= total, "epochs_done": done, "epochs_planned": total, "chunk": chunk,
-            "chunk_walls_s": walls, "wall_s_this_call": time.perf_counter() - t0}
+        med = {
+            r: float(np.median([log["v_avg"][i, -1] for i, (rr, _) in enumerate(runs) if rr == r]))
+            for r in dict.fromkeys(rr for rr, _ in runs)
+        }
+        _log(
+            f"epoch {done}/{total}: chunk of {n} in {walls[-1]:.1f} s ({walls[-1] / n:.3f} s/epoch for "
+            f"{len(runs)} runs); median return " + ", ".join(f"{r} {v:.0f}" for r, v in med.items())
+        )
+    info = {
+        "complete": done >= total,
+        "epochs_done": done,
+        "epochs_planned": total,
+        "chunk": chunk,
+        "chunk_walls_s": walls,
+        "wall_s_this_call": time.perf_counter() - t0,
+    }
     return runs, log, info
 
 
@@ -144,7 +158,7 @@ def _running(x, k=10):
     c = np.cumsum(np.r_[0.0, x])
     out = np.full(len(x), np.nan)
     if len(x) >= k:
-        out[k - 1:] = (c[k:] - c[:-k]) / k
+        out[k - 1 :] = (c[k:] - c[:-k]) / k
     return out
 
 
@@ -156,20 +170,32 @@ def summarise(runs, log) -> dict:
         tail = slice(max(0, len(v) - 100), len(v))
         run10 = _running(v)
         hit = np.nonzero(run10 > 5000)[0]
-        rows.append({"reward": r, "seed": s, "epochs": int(len(v)), "start": float(v[0]) if len(v) else None,
-                     "end_mean_last100": float(np.mean(v[tail])) if len(v) else None,
-                     "max": float(np.max(v)) if len(v) else None,
-                     "first_epoch_running10_above_5000": int(hit[0]) + 1 if len(hit) else None,
-                     "episode_length_last100": float(np.mean(L[tail])) if len(v) else None,
-                     "actor_steps_last100": float(np.mean(log["actor_steps"][i][tail])) if len(v) else None})
+        rows.append(
+            {
+                "reward": r,
+                "seed": s,
+                "epochs": int(len(v)),
+                "start": float(v[0]) if len(v) else None,
+                "end_mean_last100": float(np.mean(v[tail])) if len(v) else None,
+                "max": float(np.max(v)) if len(v) else None,
+                "first_epoch_running10_above_5000": int(hit[0]) + 1 if len(hit) else None,
+                "episode_length_last100": float(np.mean(L[tail])) if len(v) else None,
+                "actor_steps_last100": float(np.mean(log["actor_steps"][i][tail])) if len(v) else None,
+            }
+        )
     per_reward = {}
     for r in dict.fromkeys(r for r, _ in runs):
         ends = [x["end_mean_last100"] for x in rows if x["reward"] == r]
         lvl = AUTHORS[r]["above"]
-        per_reward[r] = {"end_median": float(np.median(ends)), "end_min": float(np.min(ends)),
-                         "end_max": float(np.max(ends)), f"n_above_{lvl}": int(sum(e > lvl for e in ends)),
-                         "n_runs": len(ends), "authors_n_above": AUTHORS[r]["n_above"],
-                         "starts": [x["start"] for x in rows if x["reward"] == r]}
+        per_reward[r] = {
+            "end_median": float(np.median(ends)),
+            "end_min": float(np.min(ends)),
+            "end_max": float(np.max(ends)),
+            f"n_above_{lvl}": int(sum(e > lvl for e in ends)),
+            "n_runs": len(ends),
+            "authors_n_above": AUTHORS[r]["n_above"],
+            "starts": [x["start"] for x in rows if x["reward"] == r],
+        }
     return {"runs": rows, "per_reward": per_reward, "authors": AUTHORS}
 
 
@@ -189,8 +215,9 @@ def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
         if r == "rb":
             ax.axhspan(*AUTHORS["rb"]["end_range"], color="0.85", zorder=0, label="authors' end, 6/6")
         else:
-            ax.axhline(AUTHORS[r]["above"], color="0.5", ls="--", lw=0.8,
-                       label=f"authors: {AUTHORS[r]['n_above']}/6 end above")
+            ax.axhline(
+                AUTHORS[r]["above"], color="0.5", ls="--", lw=0.8, label=f"authors: {AUTHORS[r]['n_above']}/6 end above"
+            )
         ax.axhspan(*AUTHORS["start_range"], color="0.93", zorder=0)
         ax.set_title(f"{r[0]}_{r[1]}")
         ax.set_xlabel("epoch (4000 steps)")
@@ -221,23 +248,39 @@ def run(a) -> int:
     for name in ("epochs", "chunk", "substeps", "rollout_unroll"):
         if getattr(a, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} = {getattr(a, name)} is invalid: must be >= 1")
-    cfg = ppo.preset("authors", "rb", num_iterations=a.epochs, rollout_unroll=a.rollout_unroll,
-                     env_plant=a.plant, env_substeps=a.substeps)
+    cfg = ppo.preset(
+        "authors",
+        "rb",
+        num_iterations=a.epochs,
+        rollout_unroll=a.rollout_unroll,
+        env_plant=a.plant,
+        env_substeps=a.substeps,
+    )
     a.out.mkdir(parents=True, exist_ok=True)
     with io.directory_lock(a.out):
         _log(f"device {jax.devices()[0].device_kind}; {len(a.rewards) * len(a.seeds)} runs x {a.epochs} epochs")
         runs, log, info = train(cfg, a.rewards, a.seeds, a.out / "run", a.chunk, a.wall_limit)
-        args = " ".join(f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
-                        for k, v in vars(a).items() if k in ("epochs", "rewards", "seeds", "chunk", "plant", "substeps"))
-        res = {**summarise(runs, log), "train": info, "device": jax.devices()[0].device_kind,
-               "jax": jax.__version__, "command": "jaxaero reproduce ch6-authors " + args}
+        args = " ".join(
+            f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+            for k, v in vars(a).items()
+            if k in ("epochs", "rewards", "seeds", "chunk", "plant", "substeps")
+        )
+        res = {
+            **summarise(runs, log),
+            "train": info,
+            "device": jax.devices()[0].device_kind,
+            "jax": jax.__version__,
+            "command": "jaxaero reproduce ch6-authors " + args,
+        }
         io.write_json(a.out / "ch6_authors.json", res)
         if log["v_avg"].shape[1]:
             plot(runs, log, a.out / "fig6_5_authors.png")
         for r, d in res["per_reward"].items():
-            _log(f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
-                 f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
-                 f"(authors {d['authors_n_above']}/6)")
+            _log(
+                f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
+                f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
+                f"(authors {d['authors_n_above']}/6)"
+            )
     return 0
 
 

@@ -58,9 +58,20 @@ from jaxaero.rl import evaluate as ev
 from jaxaero.rl import ppo
 from jaxaero.thesis import ch6
 
-__all__ = ["train_seeds", "reward_part", "fig8_part", "table61_part", "thesis_rewards_part", "train_rewards_vmapped",
-           "figures_part", "main",
-           "CLIP_CANDIDATES", "REWARD_SEEDS", "FIG8_SELECT_SEEDS", "FIG8_TEST_SEEDS"]
+__all__ = [
+    "train_seeds",
+    "reward_part",
+    "fig8_part",
+    "table61_part",
+    "thesis_rewards_part",
+    "train_rewards_vmapped",
+    "figures_part",
+    "main",
+    "CLIP_CANDIDATES",
+    "REWARD_SEEDS",
+    "FIG8_SELECT_SEEDS",
+    "FIG8_TEST_SEEDS",
+]
 
 PRESET = "fast"
 REWARD_SEEDS = tuple(range(0, 6))
@@ -90,8 +101,11 @@ def _f32(a) -> list:
 def _write_json(path: pathlib.Path, obj) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     # indented, but every innermost list of numbers on one line (a number per line made the files 2-3 MB)
-    txt = re.sub(r"\[[-+0-9.eEaNIfinty,\s]*\]", lambda m: re.sub(r"\s+", "", m.group(0)).replace(",", ", "),
-                 json.dumps(obj, indent=1, allow_nan=True))
+    txt = re.sub(
+        r"\[[-+0-9.eEaNIfinty,\s]*\]",
+        lambda m: re.sub(r"\s+", "", m.group(0)).replace(",", ", "),
+        json.dumps(obj, indent=1, allow_nan=True),
+    )
     with os.fdopen(fd, "w") as f:
         f.write(txt)
     os.chmod(tmp, 0o644)
@@ -103,10 +117,15 @@ def _header() -> dict:
         load = os.getloadavg()[0]
     except OSError:
         load = None
-    return {"date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
-            "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.thesis.ch6_study"] + sys.argv[1:]),
-            "jax": jax.__version__, "backend": jax.default_backend(), "machine": platform.machine(),
-            "load_1min_start": load, "preset": PRESET}
+    return {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+        "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.thesis.ch6_study"] + sys.argv[1:]),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "machine": platform.machine(),
+        "load_1min_start": load,
+        "preset": PRESET,
+    }
 
 
 def train_seeds(reward: str, seeds, hparams: ppo.HParams | None = None, **overrides):
@@ -145,8 +164,14 @@ def _pd_hover(env_config, s0s):
 
 def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
     s0s = ch6.hover_initial_states(hover_n)
-    res = {"seeds": list(seeds), "hover_n": int(s0s.shape[0]), "common_sigma": COMMON_SIGMA, "rewards": {},
-           "v_avg": {}, "u_example": {}}
+    res = {
+        "seeds": list(seeds),
+        "hover_n": int(s0s.shape[0]),
+        "common_sigma": COMMON_SIGMA,
+        "rewards": {},
+        "v_avg": {},
+        "u_example": {},
+    }
     for rew in ("ra", "rb", "rc"):
         _log(f"rewards: training {rew}, seeds {list(seeds)}")
         cfg, params, v_avg, wall = train_seeds(rew, seeds)
@@ -157,7 +182,7 @@ def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
         res["rewards"][rew] = rows[rew]
         res["v_avg"][rew] = _f32(v_avg)
         res["train_wall_s_" + rew] = wall
-        res["u_example"][rew] = u_example[rew]   # seed 0 from the first hover state (Figs. 6.7/6.8)
+        res["u_example"][rew] = u_example[rew]  # seed 0 from the first hover state (Figs. 6.7/6.8)
     res["pd"], u_pd = _pd_hover(cfg.env, s0s)
     res["u_example"]["pd"] = {"det": _f32(u_pd)}
     res["control_dt"] = cfg.env.dt * cfg.env.action_repeat
@@ -188,29 +213,45 @@ def _pd_figure8(cfg):
 
 
 def fig8_part(select_seeds=FIG8_SELECT_SEEDS, test_seeds=FIG8_TEST_SEEDS, cands=CLIP_CANDIDATES) -> dict:
-    res = {"select_seeds": list(select_seeds), "test_seeds": list(test_seeds),
-           "candidates": [list(c) for c in cands]}
+    res = {"select_seeds": list(select_seeds), "test_seeds": list(test_seeds), "candidates": [list(c) for c in cands]}
     _log(f"fig8: training r_c selection seeds {list(select_seeds)}")
     cfg, p_sel, _, w1 = train_seeds("rc", select_seeds)
     rm_sel, _, dv_sel = _rmse_table(cfg, p_sel, cands)
     med_sel = np.median(rm_sel, axis=0)
     best = int(np.argmin(med_sel))
-    res.update({"select_rmse": rm_sel.tolist(), "select_diverged": dv_sel.tolist(),
-                "select_median_rmse": med_sel.tolist(), "chosen": list(cands[best]), "train_wall_s_select": w1})
-    _log(f"fig8: chosen clip (vel, pos) = {cands[best]} (selection median RMSE {med_sel[best]:.3f} m); "
-         f"training test seeds {list(test_seeds)}")
+    res.update(
+        {
+            "select_rmse": rm_sel.tolist(),
+            "select_diverged": dv_sel.tolist(),
+            "select_median_rmse": med_sel.tolist(),
+            "chosen": list(cands[best]),
+            "train_wall_s_select": w1,
+        }
+    )
+    _log(
+        f"fig8: chosen clip (vel, pos) = {cands[best]} (selection median RMSE {med_sel[best]:.3f} m); "
+        f"training test seeds {list(test_seeds)}"
+    )
     cfg, p_test, _, w2 = train_seeds("rc", test_seeds)
     rm_te, err_te, dv_te = _rmse_table(cfg, p_test, cands)
     unclipped = cands.index((INF, INF))
     rates = _hover_rates(cfg, p_test)
     tr_pd = _pd_figure8(cfg)
-    res.update({"test_rmse_all_candidates": rm_te.tolist(), "test_diverged": dv_te.tolist(),
-                "test_rmse_chosen": rm_te[:, best].tolist(), "test_rmse_unclipped": rm_te[:, unclipped].tolist(),
-                "test_hover_success": np.asarray(rates).tolist(),
-                "test_err_chosen": err_te[:, best].tolist(), "pd_rmse": tr_pd["rmse"],
-                "pd_err": np.asarray(tr_pd["err"])[::cfg.env.action_repeat].tolist(),
-                "pd_diverged": tr_pd["diverged"], "train_wall_s_test": w2,
-                "control_dt": cfg.env.dt * cfg.env.action_repeat})
+    res.update(
+        {
+            "test_rmse_all_candidates": rm_te.tolist(),
+            "test_diverged": dv_te.tolist(),
+            "test_rmse_chosen": rm_te[:, best].tolist(),
+            "test_rmse_unclipped": rm_te[:, unclipped].tolist(),
+            "test_hover_success": np.asarray(rates).tolist(),
+            "test_err_chosen": err_te[:, best].tolist(),
+            "pd_rmse": tr_pd["rmse"],
+            "pd_err": np.asarray(tr_pd["err"])[:: cfg.env.action_repeat].tolist(),
+            "pd_diverged": tr_pd["diverged"],
+            "train_wall_s_test": w2,
+            "control_dt": cfg.env.dt * cfg.env.action_repeat,
+        }
+    )
     return res
 
 
@@ -226,8 +267,13 @@ def table61_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
     _log(f"table61: trained in {wall:.1f} s; hover test")
     rate = np.asarray(_hover_rates(cfg, params, hover_n))
     n = len(seeds)
-    return {"sets": [list(s) for s in sets], "seeds": list(seeds), "train_wall_s": wall,
-            "v_avg": _f32(v_avg.reshape(len(sets), n, -1)), "hover_success": rate.reshape(len(sets), n).tolist()}
+    return {
+        "sets": [list(s) for s in sets],
+        "seeds": list(seeds),
+        "train_wall_s": wall,
+        "v_avg": _f32(v_avg.reshape(len(sets), n, -1)),
+        "hover_success": rate.reshape(len(sets), n).tolist(),
+    }
 
 
 THESIS_ITERATIONS = 4000  # Table 6.2's budget (4000 x 4000 transitions = 16 M steps)
@@ -260,8 +306,9 @@ def _vmapped_reward_fns(cfg):
     return init, jax.jit(run, static_argnums=2)
 
 
-def train_rewards_vmapped(cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int = 100,
-                          wall_limit: float | None = None):
+def train_rewards_vmapped(
+    cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int = 100, wall_limit: float | None = None
+):
     """Train ``cfg`` for every reward x seed in one vmapped program, in chunks, resumable.
 
     After every chunk of ``chunk`` iterations the R runner states and the V_avg history are written
@@ -284,8 +331,9 @@ def train_rewards_vmapped(cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int
     if ck_path.exists():
         leaves, metrics, meta = ck.read_arrays(ck_path)
         if {k: meta.get(k) for k in ident} != ident:
-            raise ValueError(f"{ck_path} is a checkpoint of another configuration or set of runs; "
-                             "use another --out or delete it")
+            raise ValueError(
+                f"{ck_path} is a checkpoint of another configuration or set of runs; use another --out or delete it"
+            )
         rs, v_hist = ck.restore(template, leaves, ck_path), metrics["v_avg"]
         walls = meta.get("chunk_walls_s", [])
         _log(f"resuming {len(runs)} runs at iteration {int(rs.iteration[0])} from {ck_path}")
@@ -297,8 +345,10 @@ def train_rewards_vmapped(cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int
         n = min(chunk - done % chunk, total - done)
         t1 = time.perf_counter()
         if wall_limit is not None and walls and t1 - t0 + max(walls[-3:]) > wall_limit:
-            _log(f"stopping at iteration {done} of {total}: the next chunk would pass --train-wall-limit "
-                 f"{wall_limit:.0f} s (checkpoint in {run_dir}; run the same command again to continue)")
+            _log(
+                f"stopping at iteration {done} of {total}: the next chunk would pass --train-wall-limit "
+                f"{wall_limit:.0f} s (checkpoint in {run_dir}; run the same command again to continue)"
+            )
             break
         rs, m = run(rs, w, n)
         v = np.asarray(m["v_avg"]).reshape(len(runs), n)  # vmapped: (R, n)
@@ -307,8 +357,13 @@ def train_rewards_vmapped(cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int
         v_hist = np.concatenate([v_hist, v], axis=1)
         ck.save(run_dir, rs, {"v_avg": v_hist}, {**ident, "iteration": done, "chunk_walls_s": walls})
         _log(f"trained {done}/{total} iterations ({len(runs)} runs; chunk of {n} in {walls[-1]:.1f} s)")
-    info = {"complete": done >= total, "iterations_done": done, "chunk_walls_s": walls, "chunk": chunk,
-            "train_wall_s_this_call": time.perf_counter() - t0}
+    info = {
+        "complete": done >= total,
+        "iterations_done": done,
+        "chunk_walls_s": walls,
+        "chunk": chunk,
+        "train_wall_s_this_call": time.perf_counter() - t0,
+    }
     return runs, rs.params, v_hist, info
 
 
@@ -324,8 +379,10 @@ def _reward_summary(rows_by_reward, modes=("det", "stoch", "stoch_common")):
     for mode in modes:
         for k in (*ev.OSC_METRICS, "success_rate"):
             vals = {r: [row[mode][k] for row in rows] for r, rows in rows_by_reward.items()}
-            e = {r: {"median": float(np.median(v)), "min": float(np.min(v)), "max": float(np.max(v))}
-                 for r, v in vals.items()}
+            e = {
+                r: {"median": float(np.median(v)), "min": float(np.min(v)), "max": float(np.max(v))}
+                for r, v in vals.items()
+            }
             if "rc" in vals:
                 for o in ("ra", "rb"):
                     if o in vals:
@@ -341,58 +398,89 @@ def _eval_rewards(cfg, runs, params, seeds, s0s, u_stride: int = 1):
     stoch_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(STOCH_KEY), s))(run_seeds)
     sto = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k)))(params, stoch_keys)
     com = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k, sigma=COMMON_SIGMA)))(
-        params, stoch_keys)
+        params, stoch_keys
+    )
     sigma = np.exp(np.asarray(params["log_std"]))
     rows = {}
     for i, (rew, s) in enumerate(runs):
-        rows.setdefault(rew, []).append({
-            "seed": int(s), "det": {k: float(v[i]) for k, v in det.items()},
-            "stoch": {k: float(v[i]) for k, v in sto.items()},
-            "stoch_common": {k: float(v[i]) for k, v in com.items()},
-            "sigma_action": sigma[i].tolist()})
+        rows.setdefault(rew, []).append(
+            {
+                "seed": int(s),
+                "det": {k: float(v[i]) for k, v in det.items()},
+                "stoch": {k: float(v[i]) for k, v in sto.items()},
+                "stoch_common": {k: float(v[i]) for k, v in com.items()},
+                "sigma_action": sigma[i].tolist(),
+            }
+        )
     # inputs of each reward's first seed from the first hover state (Figs. 6.7/6.8), one program per mode
     rews = list(dict.fromkeys(r for r, _ in runs))
     idx = jnp.asarray([runs.index((r, int(seeds[0]))) for r in rews])
     p0 = jax.tree_util.tree_map(lambda x: x[idx], params)
     u0 = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1])[0][0]))(p0)
-    u0s = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY))[0][0]))(p0)
-    u_example = {r: {"det": _f32(np.asarray(u0[j])[::u_stride]), "stoch": _f32(np.asarray(u0s[j])[::u_stride])}
-                 for j, r in enumerate(rews)}
+    u0s = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY))[0][0]))(
+        p0
+    )
+    u_example = {
+        r: {"det": _f32(np.asarray(u0[j])[::u_stride]), "stoch": _f32(np.asarray(u0s[j])[::u_stride])}
+        for j, r in enumerate(rews)
+    }
     return rows, u_example
 
 
-def thesis_rewards_part(out: pathlib.Path, seeds=REWARD_SEEDS, rewards=("ra", "rb", "rc"), *,
-                        hover_n: int = ch6.HOVER_N, chunk: int = 100, wall_limit: float | None = None,
-                        preset: str = "thesis", eval_at_limit: bool = False) -> dict | None:
+def thesis_rewards_part(
+    out: pathlib.Path,
+    seeds=REWARD_SEEDS,
+    rewards=("ra", "rb", "rc"),
+    *,
+    hover_n: int = ch6.HOVER_N,
+    chunk: int = 100,
+    wall_limit: float | None = None,
+    preset: str = "thesis",
+    eval_at_limit: bool = False,
+) -> dict | None:
     """Train ``preset`` for every reward x seed as one program, then the ``rewards`` evaluation.
     When ``wall_limit`` stopped the training (checkpointed; call again to continue): None, or with
     ``eval_at_limit`` the evaluation of the policies reached (``complete`` False, ``iterations_done``)."""
     cfg = ppo.preset(preset, "rc", **{"num_iterations": THESIS_ITERATIONS, **OVERRIDES})
-    _log(f"thesis_rewards: {preset} preset, {len(rewards)} rewards x {len(seeds)} seeds, "
-         f"{cfg.num_iterations} iterations, chunks of {chunk}")
-    runs, params, v_avg, info = train_rewards_vmapped(cfg, rewards, seeds, out / "thesis_rewards_run", chunk,
-                                                      wall_limit)
+    _log(
+        f"thesis_rewards: {preset} preset, {len(rewards)} rewards x {len(seeds)} seeds, "
+        f"{cfg.num_iterations} iterations, chunks of {chunk}"
+    )
+    runs, params, v_avg, info = train_rewards_vmapped(
+        cfg, rewards, seeds, out / "thesis_rewards_run", chunk, wall_limit
+    )
     if not info["complete"] and not eval_at_limit:
         return None
     _log(f"thesis_rewards: trained; evaluating ({hover_n} hover states)")
     s0s = ch6.hover_initial_states(hover_n)
     t1 = time.perf_counter()
-    rows, u_example = _eval_rewards(cfg, runs, params, seeds, s0s,
-                                    U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1)
+    rows, u_example = _eval_rewards(
+        cfg, runs, params, seeds, s0s, U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1
+    )
     for rew, rr in rows.items():
         for row in rr:
             row["v_avg_last"] = float(v_avg[runs.index((rew, row["seed"])), -1])
     pd, u_pd = _pd_hover(cfg.env, s0s)
     stride = U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1
     u_example["pd"] = {"det": _f32(u_pd[::stride])}
-    res = {"preset": preset, "config": json.loads(json.dumps(dataclasses.asdict(cfg))), "seeds": list(seeds),
-           "hover_n": int(s0s.shape[0]), "common_sigma": COMMON_SIGMA, "rewards": rows,
-           "summary": _reward_summary(rows),
-           "v_avg": {rew: _f32(v_avg[[runs.index((rew, int(s))) for s in seeds]]) for rew in rewards},
-           "u_example": u_example, "u_example_stride": stride, "pd": pd,
-           "control_dt": cfg.env.dt * cfg.env.action_repeat, "iterations_planned": cfg.num_iterations,
-           "thesis_budget_fraction": info["iterations_done"] / THESIS_ITERATIONS,
-           "eval_wall_s": time.perf_counter() - t1, **info}
+    res = {
+        "preset": preset,
+        "config": json.loads(json.dumps(dataclasses.asdict(cfg))),
+        "seeds": list(seeds),
+        "hover_n": int(s0s.shape[0]),
+        "common_sigma": COMMON_SIGMA,
+        "rewards": rows,
+        "summary": _reward_summary(rows),
+        "v_avg": {rew: _f32(v_avg[[runs.index((rew, int(s))) for s in seeds]]) for rew in rewards},
+        "u_example": u_example,
+        "u_example_stride": stride,
+        "pd": pd,
+        "control_dt": cfg.env.dt * cfg.env.action_repeat,
+        "iterations_planned": cfg.num_iterations,
+        "thesis_budget_fraction": info["iterations_done"] / THESIS_ITERATIONS,
+        "eval_wall_s": time.perf_counter() - t1,
+        **info,
+    }
     return res
 
 
@@ -407,10 +495,17 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
         it = np.arange(1, v.shape[1] + 1)
         ax.plot(it, v.mean(0), label=rew if v.shape[0] == 1 else f"{rew} (mean of {v.shape[0]} seeds)")
         ax.fill_between(it, v.min(0), v.max(0), alpha=0.2)
-    ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True); ax.legend()
-    ax.set_title(f"Fig. 6.5: V_avg per reward, {preset} preset, "
-                 + (f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)"))
-    fig.tight_layout(); fig.savefig(out / f"fig6_5_vavg_rewards{suffix}.png", dpi=100); plt.close(fig)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("V_avg (return per 1 s episode)")
+    ax.grid(True)
+    ax.legend()
+    ax.set_title(
+        f"Fig. 6.5: V_avg per reward, {preset} preset, "
+        + (f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)")
+    )
+    fig.tight_layout()
+    fig.savefig(out / f"fig6_5_vavg_rewards{suffix}.png", dpi=100)
+    plt.close(fig)
     written.append(f"fig6_5_vavg_rewards{suffix}.png")
 
     dt = r["control_dt"] * r.get("u_example_stride", 1)
@@ -428,11 +523,16 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
             ax[row, j].set_title(f"{name}: {'deterministic' if mode == 'det' else 'stochastic'}", fontsize=9)
             ax[row, j].grid(True)
         ax[1, j].set_xlabel("t [s]")
-    ax[0, 0].set_ylabel("tau [N m]"); ax[1, 0].set_ylabel("tau [N m]"); ax[0, 0].legend(fontsize=7)
+    ax[0, 0].set_ylabel("tau [N m]")
+    ax[1, 0].set_ylabel("tau [N m]")
+    ax[0, 0].legend(fontsize=7)
     every = f", plotted every {1e3 * dt:.0f} ms" if r.get("u_example_stride", 1) > 1 else ""
-    fig.suptitle(f"Figs. 6.7/6.8: torque inputs on the hover test (first of the 100 initial states), {preset} preset"
-                 f"{every}")
-    fig.tight_layout(); fig.savefig(out / f"fig6_7_torques{suffix}.png", dpi=100); plt.close(fig)
+    fig.suptitle(
+        f"Figs. 6.7/6.8: torque inputs on the hover test (first of the 100 initial states), {preset} preset{every}"
+    )
+    fig.tight_layout()
+    fig.savefig(out / f"fig6_7_torques{suffix}.png", dpi=100)
+    plt.close(fig)
     written.append(f"fig6_7_torques{suffix}.png")
     return written
 
@@ -455,10 +555,14 @@ def figures_part(out: pathlib.Path) -> list:
             it = np.arange(1, v.shape[1] + 1)
             ax.plot(it, v.mean(0), label=f"set {i + 1}: lambda={s[0]}, eps={s[1]}, alpha={s[2]:g}, beta={s[3]:g}")
             ax.fill_between(it, v.min(0), v.max(0), alpha=0.12)
-        ax.set_xlabel("iteration"); ax.set_ylabel("V_avg (return per 1 s episode)"); ax.grid(True)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("V_avg (return per 1 s episode)")
+        ax.grid(True)
         ax.legend(fontsize=7)
         ax.set_title("Fig. 6.6: r_c, Table 6.1 sets, fast preset, seeds 0..5 (band: min-max)")
-        fig.tight_layout(); fig.savefig(out / "fig6_6_vavg_table61.png", dpi=100); plt.close(fig)
+        fig.tight_layout()
+        fig.savefig(out / "fig6_6_vavg_table61.png", dpi=100)
+        plt.close(fig)
         written.append("fig6_6_vavg_table61.png")
     if (out / "fig8.json").exists():
         r = json.loads((out / "fig8.json").read_text())
@@ -466,14 +570,31 @@ def figures_part(out: pathlib.Path) -> list:
         err = np.asarray(r["test_err_chosen"])
         t = np.arange(err.shape[1]) * dt
         fig, ax = plt.subplots(figsize=(8, 4))
-        ax.plot(np.arange(len(r["pd_err"])) * dt, r["pd_err"], "C0", lw=2, label=f"PD (6.29): RMSE {r['pd_rmse']:.2f} m")
+        ax.plot(
+            np.arange(len(r["pd_err"])) * dt, r["pd_err"], "C0", lw=2, label=f"PD (6.29): RMSE {r['pd_rmse']:.2f} m"
+        )
         for i, s in enumerate(r["test_seeds"]):
-            ax.plot(t, err[i], "C1", alpha=0.6, lw=1,
-                    label=(f"PPO r_c, test seeds {r['test_seeds'][0]}..{r['test_seeds'][-1]}, clip {r['chosen']} "
-                           f"(median RMSE {np.median(r['test_rmse_chosen']):.2f} m)") if i == 0 else None)
-        ax.set_xlabel("t [s]"); ax.set_ylabel("|p - p_r| [m]"); ax.grid(True); ax.legend(fontsize=7)
+            ax.plot(
+                t,
+                err[i],
+                "C1",
+                alpha=0.6,
+                lw=1,
+                label=(
+                    f"PPO r_c, test seeds {r['test_seeds'][0]}..{r['test_seeds'][-1]}, clip {r['chosen']} "
+                    f"(median RMSE {np.median(r['test_rmse_chosen']):.2f} m)"
+                )
+                if i == 0
+                else None,
+            )
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("|p - p_r| [m]")
+        ax.grid(True)
+        ax.legend(fontsize=7)
         ax.set_title("Fig. 6.11: figure-8 tracking error (clip chosen on seeds 10..15)")
-        fig.tight_layout(); fig.savefig(out / "fig6_11_figure8.png", dpi=100); plt.close(fig)
+        fig.tight_layout()
+        fig.savefig(out / "fig6_11_figure8.png", dpi=100)
+        plt.close(fig)
         written.append("fig6_11_figure8.png")
     return written
 
@@ -481,22 +602,43 @@ def figures_part(out: pathlib.Path) -> list:
 def configure(ap) -> None:
     """Add this command's arguments to the parser ``ap``."""
     from jaxaero._cli_args import float_in, int_at_least  # noqa: PLC0415
+
     ap.add_argument("--out", required=True)
-    ap.add_argument("--iterations", type=int_at_least(1), default=None,
-                    help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)")
-    ap.add_argument("--parts", nargs="*", default=["rewards", "fig8", "table61", "figures"],
-                    choices=["rewards", "fig8", "table61", "thesis_rewards", "figures"])
-    ap.add_argument("--preset", default="thesis", choices=list(ppo.PRESETS),
-                    help="preset of the thesis_rewards part (default thesis; tiny for smoke runs)")
+    ap.add_argument(
+        "--iterations",
+        type=int_at_least(1),
+        default=None,
+        help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)",
+    )
+    ap.add_argument(
+        "--parts",
+        nargs="*",
+        default=["rewards", "fig8", "table61", "figures"],
+        choices=["rewards", "fig8", "table61", "thesis_rewards", "figures"],
+    )
+    ap.add_argument(
+        "--preset",
+        default="thesis",
+        choices=list(ppo.PRESETS),
+        help="preset of the thesis_rewards part (default thesis; tiny for smoke runs)",
+    )
     ap.add_argument("--chunk", type=int_at_least(1), default=100, help="thesis_rewards: iterations per checkpoint")
-    ap.add_argument("--train-wall-limit", type=float_in(0.0, float("inf"), lo_open=True), default=None,
-                    help="thesis_rewards: stop training (checkpointed, exit status 3) before this many seconds; "
-                         "the same command continues")
-    ap.add_argument("--eval-at-limit", action="store_true",
-                    help="thesis_rewards: when --train-wall-limit stops the training, evaluate the policies "
-                         "reached anyway (JSON with complete = false and iterations_done)")
-    ap.add_argument("--hover-n", type=int_at_least(1), default=ch6.HOVER_N,
-                    help="thesis_rewards: hover-test states (100)")
+    ap.add_argument(
+        "--train-wall-limit",
+        type=float_in(0.0, float("inf"), lo_open=True),
+        default=None,
+        help="thesis_rewards: stop training (checkpointed, exit status 3) before this many seconds; "
+        "the same command continues",
+    )
+    ap.add_argument(
+        "--eval-at-limit",
+        action="store_true",
+        help="thesis_rewards: when --train-wall-limit stops the training, evaluate the policies "
+        "reached anyway (JSON with complete = false and iterations_done)",
+    )
+    ap.add_argument(
+        "--hover-n", type=int_at_least(1), default=ch6.HOVER_N, help="thesis_rewards: hover-test states (100)"
+    )
     ap.add_argument("--seeds", type=int_at_least(1), default=len(REWARD_SEEDS), help="thesis_rewards: seeds 0..N-1 (6)")
 
 
@@ -514,9 +656,15 @@ def run(args) -> int:
         t0, c0 = time.perf_counter(), time.process_time()
         if part == "thesis_rewards":
             head["preset"] = args.preset
-            res = thesis_rewards_part(out, tuple(range(args.seeds)), hover_n=args.hover_n, chunk=args.chunk,
-                                      wall_limit=args.train_wall_limit, preset=args.preset,
-                                      eval_at_limit=args.eval_at_limit)
+            res = thesis_rewards_part(
+                out,
+                tuple(range(args.seeds)),
+                hover_n=args.hover_n,
+                chunk=args.chunk,
+                wall_limit=args.train_wall_limit,
+                preset=args.preset,
+                eval_at_limit=args.eval_at_limit,
+            )
             if res is None:
                 return 3
             iters = res["iterations_done"]
@@ -527,8 +675,15 @@ def run(args) -> int:
             load_end = os.getloadavg()[0]
         except OSError:
             load_end = None
-        res = {**head, "part": part, "iterations": iters, "wall_s": time.perf_counter() - t0,
-               "cpu_s": time.process_time() - c0, "load_1min_end": load_end, **res}
+        res = {
+            **head,
+            "part": part,
+            "iterations": iters,
+            "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,
+            "load_1min_end": load_end,
+            **res,
+        }
         _write_json(out / f"{part}.json", res)
         _log(f"{part}: done in {res['wall_s']:.1f} s -> {out / (part + '.json')}")
     return 0
@@ -537,6 +692,6 @@ def run(args) -> int:
 def main(argv=None) -> int:
     """``jaxaero reproduce ch6`` with the command-line arguments ``argv``."""
 
-    ap = argparse.ArgumentParser(prog='jaxaero reproduce ch6', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="jaxaero reproduce ch6", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

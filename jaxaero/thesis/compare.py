@@ -48,12 +48,18 @@ def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: i
 
     t0 = time.perf_counter()
     raw = jax.jit(lambda k: ch5.robustness_batch(k, n, t_final=t_final, chunk=min(chunk, n), **kw))(
-        jax.random.PRNGKey(seed))
+        jax.random.PRNGKey(seed)
+    )
     raw = jax.tree_util.tree_map(np.asarray, raw)
-    return {"raw": raw, "n": n, "t_final": t_final, "wall_s": time.perf_counter() - t0,
-            "converged_rate": float(np.mean(np.isfinite(raw["t_conv"]))),
-            "diverged": int(np.sum(raw["diverged"])),
-            "summary": summarize({k: raw[k] for k in ("t_conv", "e_final", "A_err_final", "lam_err_final")})}
+    return {
+        "raw": raw,
+        "n": n,
+        "t_final": t_final,
+        "wall_s": time.perf_counter() - t0,
+        "converged_rate": float(np.mean(np.isfinite(raw["t_conv"]))),
+        "diverged": int(np.sum(raw["diverged"])),
+        "summary": summarize({k: raw[k] for k in ("t_conv", "e_final", "A_err_final", "lam_err_final")}),
+    }
 
 
 def hover_states(n: int, scale: float = 1.0, seed: int = 1, dtype=jnp.float32):
@@ -96,9 +102,14 @@ def rl_vs_pd(policy, env_config=None, *, n: int = 1000, scales=(1.0, 2.0, 4.0), 
         if policy is not None:
             res["RL"] = evaluate.hover_test(lambda t, y: policy(y), env_config, s0s)
         res = {k: {m: np.asarray(v[m]) for m in keys} for k, v in res.items()}
-        summ = {k: dict(success_rate=float(np.mean(v["success"])), left_volume=int(np.sum(v["left_volume"])),
-                        **summarize({m: v[m] for m in ("final_pos_err", "ss_pos_err")}))
-                for k, v in res.items()}
+        summ = {
+            k: dict(
+                success_rate=float(np.mean(v["success"])),
+                left_volume=int(np.sum(v["left_volume"])),
+                **summarize({m: v[m] for m in ("final_pos_err", "ss_pos_err")}),
+            )
+            for k, v in res.items()
+        }
         out[float(sc)] = dict(res, summary=summ)
     return out
 
@@ -151,7 +162,7 @@ def run(a) -> int:
             from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
 
             pathlib.Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-            write_text_atomic(a.out, txt)      # an interrupted write never leaves a truncated result
+            write_text_atomic(a.out, txt)  # an interrupted write never leaves a truncated result
 
     if a.cmd == "iandi":
         r = iandi_planes(a.n, a.seed, t_final=a.t_final)
@@ -179,6 +190,6 @@ def main(argv=None) -> int:
     """``jaxaero reproduce compare`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog='jaxaero reproduce compare', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="jaxaero reproduce compare", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

@@ -42,18 +42,30 @@ _PLANT_DT = 1e-3
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2",
-                       description=__doc__.split("\n\n")[0], epilog="example: jaxaero demo --out out/demo  (or --quick: 4 s, no exactness check)",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "demo",
+        help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2",
+        description=__doc__.split("\n\n")[0],
+        epilog="example: jaxaero demo --out out/demo  (or --quick: 4 s, no exactness check)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
     p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 40, 4 with --quick)")
-    p.add_argument("--control-dt", type=float, default=0.01,
-                   help="QSF period [s], a multiple of the 1 ms RK4 step (default 0.01)")
-    p.add_argument("--lti-t", type=float, default=None,
-                   help="horizon [s] of the exactness check (default 2, 0 = skip; skipped with --quick)")
-    p.add_argument("--backend", default="auto", choices=("auto", "xla", "c"),
-                   help="how the closed loops run: XLA, or generated C (jaxaero.codegen); auto = C if a "
-                        "C compiler is found")
+    p.add_argument(
+        "--control-dt", type=float, default=0.01, help="QSF period [s], a multiple of the 1 ms RK4 step (default 0.01)"
+    )
+    p.add_argument(
+        "--lti-t",
+        type=float,
+        default=None,
+        help="horizon [s] of the exactness check (default 2, 0 = skip; skipped with --quick)",
+    )
+    p.add_argument(
+        "--backend",
+        default="auto",
+        choices=("auto", "xla", "c"),
+        help="how the closed loops run: XLA, or generated C (jaxaero.codegen); auto = C if a C compiler is found",
+    )
     p.add_argument("--quick", action="store_true", help="a 4 s smoke run without the exactness check")
     p.set_defaults(func=main)
 
@@ -80,8 +92,15 @@ def _validate(T, control_dt, lti_t):
         raise ValueError(f"--lti-t = {lti_t} is invalid: must be 0 (skip) or >= {_PLANT_DT} s")
 
 
-def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.01, progress=print,
-             lti_t: float | None = None, backend: str = "auto", quick: bool = False) -> dict:
+def run_demo(
+    out_dir: str,
+    t_final: float | None = None,
+    control_dt: float = 0.01,
+    progress=print,
+    lti_t: float | None = None,
+    backend: str = "auto",
+    quick: bool = False,
+) -> dict:
     """Run the demo, write ``summary.md`` and ``demo.png`` into ``out_dir``.
 
     Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
@@ -129,13 +148,16 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
     for n in CONTROLLERS:
         _, drag = variant_flags(n)
         what = "generating C for" if backend == "c" else "compiling"
-        progress(f"{what} {n} and running it ({T:g} s figure-8, QSF at {1 / control_dt:g} Hz with zero-order "
-                 f"hold, RK4 at {1 / _PLANT_DT:g} Hz) ...")
+        progress(
+            f"{what} {n} and running it ({T:g} s figure-8, QSF at {1 / control_dt:g} Hz with zero-order "
+            f"hold, RK4 at {1 / _PLANT_DT:g} Hz) ..."
+        )
         t1 = time.perf_counter()
         ctrl = qsf.full_system_qsf(p, jnp.asarray(gains[n][0]), jnp.asarray(gains[n][1]), drag=drag)
         c = ctrl.controller(scn.reference, control_dt)
-        trajs[n] = jax.jit(lambda x0, c=c: sim.simulate(plant_fn, c, x0, T, _PLANT_DT, control_dt=control_dt,
-                                                          backend=backend))(jnp.asarray(scn.x0))
+        trajs[n] = jax.jit(
+            lambda x0, c=c: sim.simulate(plant_fn, c, x0, T, _PLANT_DT, control_dt=control_dt, backend=backend)
+        )(jnp.asarray(scn.x0))
         jax.block_until_ready(trajs[n].x)
         timings[f"{'C code' if backend == 'c' else 'compile'} + rollout {n}"] = time.perf_counter() - t1
 
@@ -154,29 +176,59 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
         m = ch3.metrics(scn, trajs[n])
         results[n] = m
         flags = "diverged" if m["diverged"] else ("singular" if m["singular"] else "no")
-        rows.append([_LABELS[n]] + [f"{v:.3g}" for v in m["peak"]] + [f"{v:.3g}" for v in m["steady"]]
-                    + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags])
+        rows.append(
+            [_LABELS[n]]
+            + [f"{v:.3g}" for v in m["peak"]]
+            + [f"{v:.3g}" for v in m["steady"]]
+            + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags]
+        )
     if lti_err is None:
-        exact = ("Exactness check skipped (--quick or --lti-t 0); `jaxaero reproduce ch3-lti` "
-                 "runs it over 10 s.")
+        exact = "Exactness check skipped (--quick or --lti-t 0); `jaxaero reproduce ch3-lti` runs it over 10 s."
     else:
-        exact = (f"Exactness: continuous closed loop of QSF_1 (law evaluated in every RK4 stage, 1 ms) on the "
-                 f"figure-8, max |z~(t) - expm((A_c - B_c K) t) z~(0)| over 0..{lti_t:g} s = **{lti_err:.2g}** "
-                 f"(target <= 1e-6).")
+        exact = (
+            f"Exactness: continuous closed loop of QSF_1 (law evaluated in every RK4 stage, 1 ms) on the "
+            f"figure-8, max |z~(t) - expm((A_c - B_c K) t) z~(0)| over 0..{lti_t:g} s = **{lti_err:.2g}** "
+            f"(target <= 1e-6)."
+        )
     s = scn.t_final
-    md = [f"# jaxaero demo: {scn.name} (3.52), full 16-state SLS with rotor drag (Table 3.1)", "",
-          "Structure found by the QSFA (design model with drag"
-          + ("; the drag-free model of QSF_2 gives the same" if same else "") + "):", "",
-          "```", str(base.structure), "```", "",
-          *([] if same else ["Drag-free design model (QSF_2):", "", "```", str(base2.structure), "```", ""]),
-          f"{s:g} s from rest at y_d(0), QSF every {control_dt * 1e3:g} ms (zero-order hold), RK4 at 1 ms. "
-          f"Errors y - y_d of p_L1, p_L2, p_L3 [m] and psi [rad]; steady state = mean |error| over the last 25 % "
-          f"({0.75 * s:g}-{s:g} s).", "",
-          _table(rows, ["controller", "peak e1", "peak e2", "peak e3", "peak e_psi", "ss e1", "ss e2", "ss e3",
-                        "ss e_psi", "RMSE |e_pL|", "singular/diverged"]),
-          "", exact, "",
-          f"Backend: {backend} ({'control periods in C generated from the traced controller and plant, jaxaero.codegen' if backend == 'c' else 'XLA'}). "
-          "Timings (wall, this machine): " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
+    md = [
+        f"# jaxaero demo: {scn.name} (3.52), full 16-state SLS with rotor drag (Table 3.1)",
+        "",
+        "Structure found by the QSFA (design model with drag"
+        + ("; the drag-free model of QSF_2 gives the same" if same else "")
+        + "):",
+        "",
+        "```",
+        str(base.structure),
+        "```",
+        "",
+        *([] if same else ["Drag-free design model (QSF_2):", "", "```", str(base2.structure), "```", ""]),
+        f"{s:g} s from rest at y_d(0), QSF every {control_dt * 1e3:g} ms (zero-order hold), RK4 at 1 ms. "
+        f"Errors y - y_d of p_L1, p_L2, p_L3 [m] and psi [rad]; steady state = mean |error| over the last 25 % "
+        f"({0.75 * s:g}-{s:g} s).",
+        "",
+        _table(
+            rows,
+            [
+                "controller",
+                "peak e1",
+                "peak e2",
+                "peak e3",
+                "peak e_psi",
+                "ss e1",
+                "ss e2",
+                "ss e3",
+                "ss e_psi",
+                "RMSE |e_pL|",
+                "singular/diverged",
+            ],
+        ),
+        "",
+        exact,
+        "",
+        f"Backend: {backend} ({'control periods in C generated from the traced controller and plant, jaxaero.codegen' if backend == 'c' else 'XLA'}). "
+        "Timings (wall, this machine): " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ".",
+    ]
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     io.write_text(out / "summary.md", "\n".join(md) + "\n")
@@ -211,7 +263,9 @@ def run_demo(out_dir: str, t_final: float | None = None, control_dt: float = 0.0
     for a in axes.flat:
         a.legend(fontsize=7, ncol=2)
         a.grid(alpha=0.3)
-    fig.suptitle("Full SLS with rotor drag, figure-8 (3.52): QSF_0 and QSF_1 converge, QSF_2 (drag-free design) does not")
+    fig.suptitle(
+        "Full SLS with rotor drag, figure-8 (3.52): QSF_0 and QSF_1 converge, QSF_2 (drag-free design) does not"
+    )
     fig.tight_layout()
     io.save_figure(fig, out / "demo.png", dpi=110)
     plt.close(fig)

@@ -55,9 +55,13 @@ def fig_5_10(**overrides) -> HexarotorFreeScenario:
     needs a period well below 4 ms under a zero-order hold.
     """
     f = jnp.result_type(float)
-    sc = HexarotorFreeScenario(params=hx.HexarotorParams.tarot680(), gains=se3.SE3Gains.table_5_2(),
-                               x0=hx.make_state(), p_d=jnp.array([1.0, 2.0, 3.0], f),
-                               eta_d=jnp.array([0.1, 0.2, 0.3], f))
+    sc = HexarotorFreeScenario(
+        params=hx.HexarotorParams.tarot680(),
+        gains=se3.SE3Gains.table_5_2(),
+        x0=hx.make_state(),
+        p_d=jnp.array([1.0, 2.0, 3.0], f),
+        eta_d=jnp.array([0.1, 0.2, 0.3], f),
+    )
     return dataclasses.replace(sc, **overrides)
 
 
@@ -75,8 +79,15 @@ def make_controller(sc: HexarotorFreeScenario) -> sim.Controller:
         w_cmd = ctrl(x, sc.p_d.astype(x.dtype), z, z, R_d.astype(x.dtype), z, z)
         Omega, sat, scales = hx.allocate(w_cmd, sc.params, sc.allocation)
         err = se3.se3_errors(x, sc.p_d.astype(x.dtype), z, R_d.astype(x.dtype), z)
-        aux = dict(wrench_cmd=w_cmd, wrench=hx.rotor_speeds_to_wrench(Omega, sc.params), saturated=sat,
-                   scales=scales, e_p=err.e_p, e_R=err.e_R, singular=hx.is_singular(x))
+        aux = dict(
+            wrench_cmd=w_cmd,
+            wrench=hx.rotor_speeds_to_wrench(Omega, sc.params),
+            saturated=sat,
+            scales=scales,
+            e_p=err.e_p,
+            e_R=err.e_R,
+            singular=hx.is_singular(x),
+        )
         return Omega, cs, aux
 
     return sim.Controller(init=lambda x0: (), update=update)
@@ -116,8 +127,11 @@ def metrics(sc: HexarotorFreeScenario, traj: sim.Trajectory) -> dict:
     return dict(
         final_pos_err=float(np.linalg.norm(xf[:3] - np.asarray(sc.p_d))),
         final_att_err=float(np.linalg.norm(0.5 * (R_d.T @ R_f - R_f.T @ R_d)[[2, 0, 1], [1, 2, 0]])),
-        max_Omega=float(Om.max()), min_Omega=float(Om.min()),
+        max_Omega=float(Om.max()),
+        min_Omega=float(Om.min()),
         Omega_max=float(np.asarray(sc.params.Omega_max)),
         time_saturated=float(sat_any.sum() * sc.control_dt),
         last_saturated=float(t[sat_any].max()) if sat_any.any() else 0.0,
-        decay_rate=rate, diverged=bool(np.asarray(traj.diverged)))
+        decay_rate=rate,
+        diverged=bool(np.asarray(traj.diverged)),
+    )

@@ -43,22 +43,66 @@ class Result:
     about: str = ""
 
 
-RESULTS: dict[str, Result] = {r.name: r for r in [
-    Result("roa", ("roa_angles.json", "roa_position.json"),
-           tuple(("roa", "--kinds", "QSF_1,GC", "--plane", plane, "--num", "41", "--t-final", "15",
-                  "--backend", "c", "--no-progress", "--out", "{out}") for plane in ("angles", "position")),
-           tuple(("roa", "--kinds", "GC", "--plane", plane, "--num", "5", "--t-final", "2",
-                  "--no-progress", "--out", "{out}") for plane in ("angles", "position")),
-           "regions of attraction of QSF_1 and the geometric controller (41 x 41 grids, two planes)"),
-    Result("ch6", ("rewards.json", "fig8.json", "table61.json"),
-           (("reproduce", "ch6", "--out", "{out}", "--parts", "rewards", "fig8", "table61", "figures"),),
-           (),
-           "the Chapter 6 reward, figure-8 and Table 6.1 studies (fast preset, 600 iterations, 6 seeds)"),
-    Result("sitl", ("sitl_runs.npz",),
-           (("reproduce", "sitl", "--out", "{out}"),),
-           (),
-           "the MJX software-in-the-loop trajectories of Sections 2.3.3, 3.3, 4.3.1 and 5.4"),
-]}
+RESULTS: dict[str, Result] = {
+    r.name: r
+    for r in [
+        Result(
+            "roa",
+            ("roa_angles.json", "roa_position.json"),
+            tuple(
+                (
+                    "roa",
+                    "--kinds",
+                    "QSF_1,GC",
+                    "--plane",
+                    plane,
+                    "--num",
+                    "41",
+                    "--t-final",
+                    "15",
+                    "--backend",
+                    "c",
+                    "--no-progress",
+                    "--out",
+                    "{out}",
+                )
+                for plane in ("angles", "position")
+            ),
+            tuple(
+                (
+                    "roa",
+                    "--kinds",
+                    "GC",
+                    "--plane",
+                    plane,
+                    "--num",
+                    "5",
+                    "--t-final",
+                    "2",
+                    "--no-progress",
+                    "--out",
+                    "{out}",
+                )
+                for plane in ("angles", "position")
+            ),
+            "regions of attraction of QSF_1 and the geometric controller (41 x 41 grids, two planes)",
+        ),
+        Result(
+            "ch6",
+            ("rewards.json", "fig8.json", "table61.json"),
+            (("reproduce", "ch6", "--out", "{out}", "--parts", "rewards", "fig8", "table61", "figures"),),
+            (),
+            "the Chapter 6 reward, figure-8 and Table 6.1 studies (fast preset, 600 iterations, 6 seeds)",
+        ),
+        Result(
+            "sitl",
+            ("sitl_runs.npz",),
+            (("reproduce", "sitl", "--out", "{out}"),),
+            (),
+            "the MJX software-in-the-loop trajectories of Sections 2.3.3, 3.3, 4.3.1 and 5.4",
+        ),
+    ]
+}
 
 
 def _entry(name: str) -> Result:
@@ -101,8 +145,9 @@ def _run_commands(argvs, out: pathlib.Path) -> None:
             raise RuntimeError(f"`jaxaero {' '.join(argv)}` exited with status {rc}")
 
 
-def ensure(name: str, compute: Optional[Callable[[pathlib.Path], None]] = None, *,
-           quick: bool = False) -> Optional[pathlib.Path]:
+def ensure(
+    name: str, compute: Optional[Callable[[pathlib.Path], None]] = None, *, quick: bool = False
+) -> Optional[pathlib.Path]:
     """The directory of result ``name``, computed first when any of its files is missing.
 
     ``compute(directory)``, if given, writes the files instead of the registered command (a notebook may

@@ -66,9 +66,26 @@ import numpy as np
 from jaxaero import sim
 from jaxaero.thesis.constants import check_variant
 
-__all__ = ["SITLScenario", "SCENARIOS", "scenario", "make_plant", "full_qsf_controller", "outer_qsf_controller", "run", "run_full_batch", "metrics",
-           "hexarotor_push", "settling_time", "initial_state", "lumped_vs_per_rotor_drag",
-           "drag_along_trajectory", "figure8_reference", "setpoint_reference", "P0_FEASIBLE", "P0_FAR"]
+__all__ = [
+    "SITLScenario",
+    "SCENARIOS",
+    "scenario",
+    "make_plant",
+    "full_qsf_controller",
+    "outer_qsf_controller",
+    "run",
+    "run_full_batch",
+    "metrics",
+    "hexarotor_push",
+    "settling_time",
+    "initial_state",
+    "lumped_vs_per_rotor_drag",
+    "drag_along_trajectory",
+    "figure8_reference",
+    "setpoint_reference",
+    "P0_FEASIBLE",
+    "P0_FAR",
+]
 
 
 def setpoint_reference(y):
@@ -146,37 +163,51 @@ P0_FAR = (1.0, -1.0, -9.0)
 #: roughly a motion-capture/EKF grade estimate (the thesis' SITL fed Gazebo's ground truth, no noise).
 NOISE_STD = (0.01,) * 3 + (2.5e-3,) * 4 + (5e-3,) * 2 + (0.02,) * 3 + (0.01,) * 3 + (0.02,) * 2 + (0.0,) * 4
 
-SCENARIOS = {s.name: s for s in [
-    SITLScenario("stab_qsf0", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE),
-    SITLScenario("stab_qsf0_lqr", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="lqr"),
-    SITLScenario("stab_qsf1", "3.13-3.14", "QSF_1", p0=P0_FEASIBLE),
-    SITLScenario("stab_qsf0_far", "3.13-3.14", "QSF_0", p0=P0_FAR),
-    SITLScenario("stab_qsf0_table31", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, drag_design="table_3_1"),
-    SITLScenario("wind_qsf0", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
-    SITLScenario("wind_qsf0_lqr", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
-                 integral="lqr"),
-    SITLScenario("wind_qsf1", "3.15", "QSF_1", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
-    SITLScenario("fig8_qsf0", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0),
-    SITLScenario("fig8_qsf0_lqr", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
-                 integral="lqr"),
-    SITLScenario("fig8_qsf0_table31", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
-                 drag_design="table_3_1"),
-    SITLScenario("fig8_qsf2", "3.19", "QSF_2", p0=None, reference="figure8", t_final=32.0),
-    # robustness (issue 7): the integrator preset, state noise and input delay, all with the thesis gains
-    SITLScenario("stab_qsf0_preset", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="preset"),
-    SITLScenario("wind_qsf0_preset", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0,
-                 integral="preset"),
-    SITLScenario("stab_qsf0_noise", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, noise_std=NOISE_STD),
-    SITLScenario("fig8_qsf0_noise", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
-                 noise_std=NOISE_STD),
-    SITLScenario("stab_qsf0_delay1", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, delay_steps=1),
-    SITLScenario("fig8_qsf0_delay1", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
-                 delay_steps=1),
-    SITLScenario("fig8_qsf0_delay2", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0,
-                 delay_steps=2),
-    SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
-    SITLScenario("outer_stab_q1", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0), outer_q12=1.0),
-]}
+SCENARIOS = {
+    s.name: s
+    for s in [
+        SITLScenario("stab_qsf0", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE),
+        SITLScenario("stab_qsf0_lqr", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="lqr"),
+        SITLScenario("stab_qsf1", "3.13-3.14", "QSF_1", p0=P0_FEASIBLE),
+        SITLScenario("stab_qsf0_far", "3.13-3.14", "QSF_0", p0=P0_FAR),
+        SITLScenario("stab_qsf0_table31", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, drag_design="table_3_1"),
+        SITLScenario("wind_qsf0", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
+        SITLScenario(
+            "wind_qsf0_lqr", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0, integral="lqr"
+        ),
+        SITLScenario("wind_qsf1", "3.15", "QSF_1", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0),
+        SITLScenario("fig8_qsf0", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0),
+        SITLScenario("fig8_qsf0_lqr", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0, integral="lqr"),
+        SITLScenario(
+            "fig8_qsf0_table31",
+            "3.16-3.18",
+            "QSF_0",
+            p0=None,
+            reference="figure8",
+            t_final=32.0,
+            drag_design="table_3_1",
+        ),
+        SITLScenario("fig8_qsf2", "3.19", "QSF_2", p0=None, reference="figure8", t_final=32.0),
+        # robustness (issue 7): the integrator preset, state noise and input delay, all with the thesis gains
+        SITLScenario("stab_qsf0_preset", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="preset"),
+        SITLScenario(
+            "wind_qsf0_preset", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0, integral="preset"
+        ),
+        SITLScenario("stab_qsf0_noise", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, noise_std=NOISE_STD),
+        SITLScenario(
+            "fig8_qsf0_noise", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0, noise_std=NOISE_STD
+        ),
+        SITLScenario("stab_qsf0_delay1", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, delay_steps=1),
+        SITLScenario(
+            "fig8_qsf0_delay1", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0, delay_steps=1
+        ),
+        SITLScenario(
+            "fig8_qsf0_delay2", "3.16-3.18", "QSF_0", p0=None, reference="figure8", t_final=32.0, delay_steps=2
+        ),
+        SITLScenario("outer_stab", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0)),
+        SITLScenario("outer_stab_q1", "4.1-4.2", "outer", p0=P0_FEASIBLE, y_d=(0.0, 0.0, -10.0, 0.0), outer_q12=1.0),
+    ]
+}
 
 
 def scenario(name: str, **changes) -> SITLScenario:
@@ -192,8 +223,13 @@ def make_plant(scn: SITLScenario):
 
     from jaxaero.models import rotors  # noqa: PLC0415
 
-    return P.MJXSLSPlant(P.SLSBodyParams.gazebo(), rotors.RotorParams.iris(C_D=scn.C_D, C_R=scn.C_R),
-                         actuation="px4", wind=jnp.asarray(scn.wind, float), dt=scn.plant_dt)
+    return P.MJXSLSPlant(
+        P.SLSBodyParams.gazebo(),
+        rotors.RotorParams.iris(C_D=scn.C_D, C_R=scn.C_R),
+        actuation="px4",
+        wind=jnp.asarray(scn.wind, float),
+        dt=scn.plant_dt,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -283,8 +319,7 @@ def full_qsf_controller(variant: str, reference: Callable, control_dt: float, pa
     return ctrl, ctrl.controller(reference, control_dt)
 
 
-def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: float, params=None,
-                         gains=None, K=None):
+def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: float, params=None, gains=None, K=None):
     """Outer-loop QSF (4.24)-(4.29) at ``outer_dt`` + PX4 attitude loop at ``inner_dt``, on the MJX state.
 
     :func:`jaxaero.control.outer_loop.outer_qsf_px4` with ``measure = plant.to_analytic``: the outer QSF
@@ -302,8 +337,17 @@ def outer_qsf_controller(reference: Callable, plant, outer_dt: float, inner_dt: 
     oq = qsf.outer_loop_qsf(p, K)
     ref3 = lambda t: reference(t)[:3]  # noqa: E731
     chain = px4.QuadRotorChain.from_rotor_params(plant.rotors)
-    ctrl = outer_loop.outer_qsf_px4(oq, ref3, params=p, outer_dt=outer_dt, inner_dt=inner_dt, gains=gains,
-                                    chain=chain, thrust="implicit", measure=lambda y: plant.to_analytic(y)[0])
+    ctrl = outer_loop.outer_qsf_px4(
+        oq,
+        ref3,
+        params=p,
+        outer_dt=outer_dt,
+        inner_dt=inner_dt,
+        gains=gains,
+        chain=chain,
+        thrust="implicit",
+        measure=lambda y: plant.to_analytic(y)[0],
+    )
     return oq, ctrl
 
 
@@ -337,8 +381,9 @@ def run(scn: SITLScenario, key=None):
     if scn.controller == "outer":
         from jaxaero.control import qsf  # noqa: PLC0415
 
-        ctrl_obj, c = outer_qsf_controller(ref, plant, scn.outer_dt, scn.inner_dt,
-                                           K=qsf.sls_outer_lqr_gain(q12=scn.outer_q12))
+        ctrl_obj, c = outer_qsf_controller(
+            ref, plant, scn.outer_dt, scn.inner_dt, K=qsf.sls_outer_lqr_gain(q12=scn.outer_q12)
+        )
         cdt = scn.inner_dt
     else:
         ctrl_obj, c0 = full_qsf_controller(scn.controller, ref, scn.outer_dt)
@@ -346,9 +391,20 @@ def run(scn: SITLScenario, key=None):
         cdt = scn.outer_dt
     noise = None if scn.noise_std is None else scn.noise_std
     key = jax.random.PRNGKey(0) if key is None else key
-    fn = jax.jit(lambda x0: sim.simulate(plant.discrete, c, x0, scn.t_final, scn.plant_dt, control_dt=cdt,
-                                         noise_std=noise, key=key, delay_steps=scn.delay_steps,
-                                         u0=jnp.zeros(4).at[0].set(plant.total_mass() * 9.81)))
+    fn = jax.jit(
+        lambda x0: sim.simulate(
+            plant.discrete,
+            c,
+            x0,
+            scn.t_final,
+            scn.plant_dt,
+            control_dt=cdt,
+            noise_std=noise,
+            key=key,
+            delay_steps=scn.delay_steps,
+            u0=jnp.zeros(4).at[0].set(plant.total_mass() * 9.81),
+        )
+    )
     traj = fn(x0)
     xa = jax.vmap(lambda x: plant.to_analytic(x)[0])(traj.x)
     return traj, xa, dict(plant=plant, reference=ref, controller=ctrl_obj)
@@ -392,7 +448,7 @@ def integral_preset_ratios(K=None, K_sigma=K_SIGMA_QSF0, orders=(6, 6, 2, 2)):
     for i, r in enumerate(orders):
         if float(K_sigma[i]) == 0.0:
             continue
-        A = _chain_closed_loop(K[i, offs[i]:offs[i] + r], K_sigma[i])
+        A = _chain_closed_loop(K[i, offs[i] : offs[i] + r], K_sigma[i])
         ev, W = scipy.linalg.eig(A, left=True, right=False)
         j = int(np.argmin(np.abs(ev.real)))
         if abs(ev[j].imag) > 1e-9:
@@ -412,7 +468,7 @@ def _delayed(ctrl: sim.Controller, delay, n_max: int, u0) -> sim.Controller:
     def update(t, y, cs):
         ics, buf = cs
         u, ics, aux = ctrl.update(t, y, ics)
-        full = jnp.concatenate([u[None], buf], axis=0)             # full[d] = output of d periods ago
+        full = jnp.concatenate([u[None], buf], axis=0)  # full[d] = output of d periods ago
         return full[delay], (ics, full[:-1]), aux
 
     return sim.Controller(init, update)
@@ -439,18 +495,26 @@ def run_full_batch(scns, key=None):
     for s in scns:
         if s.controller not in ("QSF_0", "QSF_1", "QSF_2") or (s.controller != "QSF_2") != design:
             raise ValueError(f"scenario {s.name!r}: a batch needs one design model (QSF_0/QSF_1 or QSF_2)")
-        if (s.t_final, s.plant_dt, s.outer_dt, s.C_D, s.C_R, s.drag_design) != \
-                (s0.t_final, s0.plant_dt, s0.outer_dt, s0.C_D, s0.C_R, s0.drag_design):
-            raise ValueError(f"scenario {s.name!r}: t_final, rates, rotor constants and drag design must match "
-                             f"the batch's")
+        if (s.t_final, s.plant_dt, s.outer_dt, s.C_D, s.C_R, s.drag_design) != (
+            s0.t_final,
+            s0.plant_dt,
+            s0.outer_dt,
+            s0.C_D,
+            s0.C_R,
+            s0.drag_design,
+        ):
+            raise ValueError(
+                f"scenario {s.name!r}: t_final, rates, rotor constants and drag design must match the batch's"
+            )
         if s.integral not in ("thesis", "lqr", "preset"):
-            raise ValueError(f"scenario {s.name!r}: integral = {s.integral!r} is invalid: must be 'thesis', "
-                             f"'lqr' or 'preset'")
+            raise ValueError(
+                f"scenario {s.name!r}: integral = {s.integral!r} is invalid: must be 'thesis', 'lqr' or 'preset'"
+            )
     p = _design_params() if s0.drag_design == "table_3_1" else rotor_fit_design_params(make_plant(s0).rotors)
     K = jnp.asarray(qsf.sls_full_lqr_gain())
     K_lqr, Ks_lqr = (jnp.asarray(a) for a in qsf.sls_full_lqr_integral_gain())
     P_preset = integral_preset_ratios(np.asarray(K), K_SIGMA_QSF0)
-    qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)   # concrete QSFA run (cached) before tracing
+    qsf.full_system_qsf(p, K, jnp.zeros(4), drag=design)  # concrete QSFA run (cached) before tracing
     plant = make_plant(s0)
     X0 = jnp.stack([initial_state(s, plant) for s in scns])
 
@@ -473,8 +537,9 @@ def run_full_batch(scns, key=None):
     S8 = jnp.asarray([1.0 if s.reference == "figure8" else 0.0 for s in scns])
     YD = jnp.stack([jnp.asarray(s.y_d, float) for s in scns])
     any_noise = any(s.noise_std is not None for s in scns)
-    NS = jnp.stack([jnp.broadcast_to(jnp.asarray(0.0 if s.noise_std is None else s.noise_std, float), (plant.nx,))
-                    for s in scns])
+    NS = jnp.stack(
+        [jnp.broadcast_to(jnp.asarray(0.0 if s.noise_std is None else s.noise_std, float), (plant.nx,)) for s in scns]
+    )
     n_delay = max(int(s.delay_steps) for s in scns)
     DL = jnp.asarray([int(s.delay_steps) for s in scns])
     u0 = jnp.zeros(4).at[0].set(plant.total_mass() * 9.81)
@@ -488,21 +553,28 @@ def run_full_batch(scns, key=None):
         c = sim.Controller(lambda x0_: jnp.asarray(sg0, jnp.asarray(x0_).dtype) + c_qsf.init(x0_), c_qsf.update)
         if n_delay > 0:
             c = _delayed(c, dl, n_delay, u0)
-        return sim.simulate(pl.discrete, c, x0, s0.t_final, s0.plant_dt, control_dt=s0.outer_dt,
-                            noise_std=ns if any_noise else None, key=key, u0=u0)
+        return sim.simulate(
+            pl.discrete,
+            c,
+            x0,
+            s0.t_final,
+            s0.plant_dt,
+            control_dt=s0.outer_dt,
+            noise_std=ns if any_noise else None,
+            key=key,
+            u0=u0,
+        )
 
     trajs = jax.jit(jax.vmap(one))(X0, KK, KS, SG0, W, S8, YD, NS, DL)
     out = []
     for i, s in enumerate(scns):
         tr = jax.tree_util.tree_map(lambda a: a[i], trajs)
         xa = jax.vmap(lambda x: plant.to_analytic(x)[0])(tr.x)
-        out.append((tr, xa, dict(plant=plant.with_wind(jnp.asarray(s.wind, float)), reference=s.ref(),
-                                 scenario=s)))
+        out.append((tr, xa, dict(plant=plant.with_wind(jnp.asarray(s.wind, float)), reference=s.ref(), scenario=s)))
     return out
 
 
-def metrics(scn: SITLScenario, traj, xa, plant, t_steady: float = 5.0, tol: float = 0.05,
-            lost: float = 50.0) -> dict:
+def metrics(scn: SITLScenario, traj, xa, plant, t_steady: float = 5.0, tol: float = 0.05, lost: float = 50.0) -> dict:
     """Metrics of one SITL run (load position ``p_L`` against the reference).
 
     ``steady`` (3,): mean error over the last ``t_steady`` s [m]; ``steady_max``: max norm there;
@@ -534,17 +606,26 @@ def metrics(scn: SITLScenario, traj, xa, plant, t_steady: float = 5.0, tol: floa
         inner = aux.get("inner")
         if inner is not None and hasattr(inner, "singular"):
             sing |= bool(np.any(np.asarray(inner.singular)))
-    return dict(name=scn.name, figure=scn.figure, controller=scn.controller,
-                steady=e[last].mean(axis=0), steady_max=float(en[last].max()),
-                psi_steady=float(np.mean(np.asarray(xa[last, 7]) - yd[last, 3])),
-                settle=settling_time(t, en, tol), overshoot=over,
-                peak_rotor=float(np.max(np.asarray(traj.x[:, 17:21]))), sat_frac=float(np.mean(sat)),
-                u_max=float(np.max(np.asarray(traj.u[:, 0]))),
-                diverged=bool(traj.diverged) or bool(np.max(en) > lost), singular=sing)
+    return dict(
+        name=scn.name,
+        figure=scn.figure,
+        controller=scn.controller,
+        steady=e[last].mean(axis=0),
+        steady_max=float(en[last].max()),
+        psi_steady=float(np.mean(np.asarray(xa[last, 7]) - yd[last, 3])),
+        settle=settling_time(t, en, tol),
+        overshoot=over,
+        peak_rotor=float(np.max(np.asarray(traj.x[:, 17:21]))),
+        sat_frac=float(np.mean(sat)),
+        u_max=float(np.max(np.asarray(traj.u[:, 0]))),
+        diverged=bool(traj.diverged) or bool(np.max(en) > lost),
+        singular=sing,
+    )
 
 
-def hexarotor_push(lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, actuation: str = "wrench",
-                   solref=(0.005, 1.0)):
+def hexarotor_push(
+    lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, actuation: str = "wrench", solref=(0.005, 1.0)
+):
     """The I&I hybrid force-motion controller (:func:`jaxaero.control.iandi.plane_controller`, Section 5.4)
     on the MJX hexarotor pushing on the plane (5.126) with MuJoCo contact.
 
@@ -562,11 +643,13 @@ def hexarotor_push(lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, 
     from jaxaero.models.mjx.statemap import quat_to_R  # noqa: PLC0415
     from jaxaero.thesis import ch5  # noqa: PLC0415
 
-    scn = ch5.hexarotor_stabilisation(ee_model="rigid", lam_d=lam_d, actuation="wrench" if actuation == "wrench"
-                                      else "rotors", dt=dt)
+    scn = ch5.hexarotor_stabilisation(
+        ee_model="rigid", lam_d=lam_d, actuation="wrench" if actuation == "wrench" else "rotors", dt=dt
+    )
     prm, plane = scn.info["params"], scn.info["plane"]
-    hp = P.MJXHexarotorPlant(prm, plane, actuation="wrench" if actuation == "wrench" else "rotors", dt=dt,
-                             solref=solref)
+    hp = P.MJXHexarotorPlant(
+        prm, plane, actuation="wrench" if actuation == "wrench" else "rotors", dt=dt, solref=solref
+    )
     n = jnp.array([1.0, float(plane.A1), float(plane.A2)])
     nn = n / jnp.linalg.norm(n)
     inner = sim._as_controller(scn.controller)
@@ -576,15 +659,21 @@ def hexarotor_push(lam_d: float = 5.0, t_final: float = 4.0, dt: float = 0.002, 
         f_c = y[19:22]
         return jnp.concatenate([hp.to_analytic(y), R.T @ f_c, (-(f_c @ nn))[None]])
 
-    ctrl = sim.Controller(lambda x0: inner.init(measure(x0)),
-                          lambda t, y, cs: inner.update(t, measure(y), cs))
+    ctrl = sim.Controller(lambda x0: inner.init(measure(x0)), lambda t, y, cs: inner.update(t, measure(y), cs))
     x0 = hp.from_analytic(scn.x0[:12])
     traj = jax.jit(lambda x0: sim.simulate(hp.discrete, ctrl, x0, t_final, dt, control_dt=dt))(x0)
     f_c = np.asarray(traj.x[:, 19:22])
     pE = np.asarray(traj.aux["pE"])
     ref = np.asarray(jax.vmap(scn.info["ref"])(traj.t))
-    return traj, dict(lam=-f_c[:, 0], f_c=f_c, e=ref[:, :2] - pE[:, 1:], plane=plane, params=prm,
-                      mode=np.asarray(traj.aux["mode"]), saturated=np.asarray(traj.aux["saturated"]))
+    return traj, dict(
+        lam=-f_c[:, 0],
+        f_c=f_c,
+        e=ref[:, :2] - pE[:, 1:],
+        plane=plane,
+        params=prm,
+        mode=np.asarray(traj.aux["mode"]),
+        saturated=np.asarray(traj.aux["saturated"]),
+    )
 
 
 def settling_time(t, err, tol: float):
@@ -625,7 +714,7 @@ def lumped_vs_per_rotor_drag(speeds=(1.0, 2.0, 5.0), params=None, rotors=None, m
     D, A, B = jnp.asarray(p.D), jnp.asarray(p.A), jnp.asarray(p.B)
     out = {"Omega_hover": float(Om[0]), "D_eq": 4 * float(Om[0]) * float(rp.C_D), "D_lumped": np.asarray(D)}
     R, z3 = jnp.eye(3), jnp.zeros(3)
-    F0, tau0 = RM.rotor_wrench(Om, z3, z3, R, z3, rp)          # thrust and rotor torques only
+    F0, tau0 = RM.rotor_wrench(Om, z3, z3, R, z3, rp)  # thrust and rotor torques only
     for s in speeds:
         for ax, name in ((0, "b1"), (1, "b2")):
             v = jnp.zeros(3).at[ax].set(s)
@@ -685,8 +774,14 @@ def _fmt(v, nd=3):
     return f"{float(v):.{nd}g}"
 
 
-def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_table31: float = 6.0,
-            save: Optional[str] = None, progress=print) -> dict:
+def run_all(
+    t_full: float = 32.0,
+    t_outer: float = 15.0,
+    t_push: float = 4.0,
+    t_table31: float = 6.0,
+    save: Optional[str] = None,
+    progress=print,
+) -> dict:
     """Every SITL study on MJX (CPU-sized: batch of 5 + 3 single programs), as table rows.
 
     Groups (one compiled program each): the QSF_0/QSF_1 design with the rotor-fit drag (stabilisation,
@@ -708,21 +803,43 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
         t = np.asarray(tr.t)
         last = t >= t[-1] - 1.0
         lam = inf["lam"]
-        r = dict(actuation=act, lam_d=lam_d, lam_mean=float(lam[last].mean()),
-                 lam_err=float(lam[last].mean() - lam_d), lam_ripple=float(lam[last].std()),
-                 f_norm=float(np.linalg.norm(inf["f_c"][last], axis=1).mean()),
-                 f_norm_d=lam_d * float(np.linalg.norm([1.0, float(inf["plane"].A1), float(inf["plane"].A2)])),
-                 e_final=np.abs(inf["e"][last]).mean(axis=0), contact_frac=float(np.mean(inf["mode"][last] == 1)),
-                 sat_frac=float(np.mean(inf["saturated"])), diverged=bool(tr.diverged))
+        r = dict(
+            actuation=act,
+            lam_d=lam_d,
+            lam_mean=float(lam[last].mean()),
+            lam_err=float(lam[last].mean() - lam_d),
+            lam_ripple=float(lam[last].std()),
+            f_norm=float(np.linalg.norm(inf["f_c"][last], axis=1).mean()),
+            f_norm_d=lam_d * float(np.linalg.norm([1.0, float(inf["plane"].A1), float(inf["plane"].A2)])),
+            e_final=np.abs(inf["e"][last]).mean(axis=0),
+            contact_frac=float(np.mean(inf["mode"][last] == 1)),
+            sat_frac=float(np.mean(inf["saturated"])),
+            diverged=bool(tr.diverged),
+        )
         push.append(r)
-        progress(f"  done in {time.time() - t0:.0f} s: " + " ".join(
-            f"{k}={_fmt(v) if not isinstance(v, str) else v}" for k, v in r.items()))
+        progress(
+            f"  done in {time.time() - t0:.0f} s: "
+            + " ".join(f"{k}={_fmt(v) if not isinstance(v, str) else v}" for k, v in r.items())
+        )
         arrays[f"push_{act}/t"], arrays[f"push_{act}/lam"], arrays[f"push_{act}/e"] = t, lam, inf["e"]
-    groups = [[scenario(n, t_final=t_full) for n in ("stab_qsf0", "stab_qsf0_lqr", "stab_qsf1", "stab_qsf0_far",
-                                                    "wind_qsf0", "wind_qsf0_lqr", "wind_qsf1", "fig8_qsf0",
-                                                    "fig8_qsf0_lqr")],
-              [scenario("fig8_qsf2", t_final=t_full)],
-              [scenario(n, t_final=t_table31) for n in ("stab_qsf0_table31", "fig8_qsf0_table31")]]
+    groups = [
+        [
+            scenario(n, t_final=t_full)
+            for n in (
+                "stab_qsf0",
+                "stab_qsf0_lqr",
+                "stab_qsf1",
+                "stab_qsf0_far",
+                "wind_qsf0",
+                "wind_qsf0_lqr",
+                "wind_qsf1",
+                "fig8_qsf0",
+                "fig8_qsf0_lqr",
+            )
+        ],
+        [scenario("fig8_qsf2", t_final=t_full)],
+        [scenario(n, t_final=t_table31) for n in ("stab_qsf0_table31", "fig8_qsf0_table31")],
+    ]
     results = {}
     for g in groups:
         t0 = time.time()
@@ -742,8 +859,11 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
         m = metrics(info["scenario"], tr, xa, info["plant"])
         rows.append(m)
         progress("  " + " ".join(f"{k}={_fmt(v) if not isinstance(v, str) else v}" for k, v in m.items()))
-        arrays[f"{name}/t"], arrays[f"{name}/xa"], arrays[f"{name}/u"] = (np.asarray(tr.t), np.asarray(xa),
-                                                                          np.asarray(tr.u))
+        arrays[f"{name}/t"], arrays[f"{name}/xa"], arrays[f"{name}/u"] = (
+            np.asarray(tr.t),
+            np.asarray(xa),
+            np.asarray(tr.u),
+        )
         arrays[f"{name}/Omega"] = np.asarray(tr.x[:, 17:21])
         arrays[f"{name}/yd"] = np.asarray(jax.vmap(info["reference"])(tr.t))
     # lumped vs per-rotor drag along the QSF_0 figure-8 (what the plant applied vs what the QSF compensated)
@@ -752,12 +872,17 @@ def run_all(t_full: float = 32.0, t_outer: float = 15.0, t_push: float = 4.0, t_
     for dname, dp in (("table_3_1", None), ("rotor_fit", rotor_fit_design_params(info["plant"].rotors))):
         d = drag_along_trajectory(info["plant"], tr.x, dp)
         dF = np.asarray(d["F_rotor"] - d["F_lumped"])
-        drag[dname] = dict(F_rotor_rms=np.sqrt(np.mean(np.asarray(d["F_rotor"]) ** 2, axis=0)),
-                           F_lumped_rms=np.sqrt(np.mean(np.asarray(d["F_lumped"]) ** 2, axis=0)),
-                           dF_rms=np.sqrt(np.mean(dF ** 2, axis=0)), dF_max=np.max(np.abs(dF), axis=0),
-                           tau_rotor_rms=np.sqrt(np.mean(np.asarray(d["tau_rotor"]) ** 2, axis=0)),
-                           tau_lumped_rms=np.sqrt(np.mean(np.asarray(d["tau_lumped"]) ** 2, axis=0)))
-        progress(f"drag along fig8_qsf0, lumped = {dname}: " + " ".join(f"{k}={_fmt(v)}" for k, v in drag[dname].items()))
+        drag[dname] = dict(
+            F_rotor_rms=np.sqrt(np.mean(np.asarray(d["F_rotor"]) ** 2, axis=0)),
+            F_lumped_rms=np.sqrt(np.mean(np.asarray(d["F_lumped"]) ** 2, axis=0)),
+            dF_rms=np.sqrt(np.mean(dF**2, axis=0)),
+            dF_max=np.max(np.abs(dF), axis=0),
+            tau_rotor_rms=np.sqrt(np.mean(np.asarray(d["tau_rotor"]) ** 2, axis=0)),
+            tau_lumped_rms=np.sqrt(np.mean(np.asarray(d["tau_lumped"]) ** 2, axis=0)),
+        )
+        progress(
+            f"drag along fig8_qsf0, lumped = {dname}: " + " ".join(f"{k}={_fmt(v)}" for k, v in drag[dname].items())
+        )
         for k, v in d.items():
             arrays[f"drag/{k}" if dname == "table_3_1" else f"drag/{k}_fit"] = np.asarray(v)
     if save:
@@ -808,8 +933,11 @@ def lti_checks(progress=print) -> dict:
     out["x_ks_sweep"] = {}
     for ks in (0.5, 1.0, 2.0, 5.0, 10.0):
         e = resp(kx, ks, 1.0)
-        out["x_ks_sweep"][ks] = dict(settle=settle(e), overshoot=float(-e.min()),
-                                     slowest=float(np.max(np.linalg.eigvals(_chain_closed_loop(kx, ks)).real)))
+        out["x_ks_sweep"][ks] = dict(
+            settle=settle(e),
+            overshoot=float(-e.min()),
+            slowest=float(np.max(np.linalg.eigvals(_chain_closed_loop(kx, ks)).real)),
+        )
     out["x_lqr_sweep"] = {}
     for q in (0.1, 1.0, 10.0, 100.0):
         Ka, Ksa = qsf.sls_full_lqr_integral_gain(q_sigma=(q, q, 10.0, 10.0))
@@ -817,7 +945,7 @@ def lti_checks(progress=print) -> dict:
         out["x_lqr_sweep"][q] = dict(K_sigma=float(Ksa[0]), settle=settle(e), overshoot=float(-e.min()))
     for name, ksx, ksz, px, pz in (("thesis", 2.0, 0.5, 0.0, 0.0), ("preset", 2.0, 0.5, P[0], P[2])):
         ex, ez = resp(kx, ksx, 1.0, px * 1.0), resp(kz, ksz, -0.2, pz * -0.2)
-        en = np.sqrt(2 * ex ** 2 + ez ** 2)
+        en = np.sqrt(2 * ex**2 + ez**2)
         out[f"start_{name}"] = dict(e_at=at(en), settle=settle(en))
     # Table 3.1's B on the p_L2 chain: y^(6) = v + b (y^(5) + a y^(3)), b = B_11 / J_1, a = g M / (L m_Q)
     dp = _design_params()
@@ -834,8 +962,17 @@ def lti_checks(progress=print) -> dict:
 
 
 #: the robustness batch (one compiled program): references, integrator preset, state noise, input delay
-ROBUSTNESS = ("stab_qsf0", "stab_qsf0_preset", "stab_qsf0_noise", "stab_qsf0_delay1", "wind_qsf0_preset",
-              "fig8_qsf0", "fig8_qsf0_noise", "fig8_qsf0_delay1", "fig8_qsf0_delay2")
+ROBUSTNESS = (
+    "stab_qsf0",
+    "stab_qsf0_preset",
+    "stab_qsf0_noise",
+    "stab_qsf0_delay1",
+    "wind_qsf0_preset",
+    "fig8_qsf0",
+    "fig8_qsf0_noise",
+    "fig8_qsf0_delay1",
+    "fig8_qsf0_delay2",
+)
 
 
 def run_robustness(t_full: float = 32.0, save: Optional[str] = None, progress=print) -> dict:
@@ -867,8 +1004,14 @@ def run_robustness(t_full: float = 32.0, save: Optional[str] = None, progress=pr
 
 
 #: state-vector slices of the 21-state MJX plant state, per noise channel (:func:`noise_delay_diagnostic`)
-NOISE_CHANNELS = {"pos": [0, 1, 2], "att": [3, 4, 5, 6], "joint": [7, 8], "vel": [9, 10, 11], "rate": [12, 13, 14],
-                  "jrate": [15, 16]}
+NOISE_CHANNELS = {
+    "pos": [0, 1, 2],
+    "att": [3, 4, 5, 6],
+    "joint": [7, 8],
+    "vel": [9, 10, 11],
+    "rate": [12, 13, 14],
+    "jrate": [15, 16],
+}
 
 
 def noise_delay_diagnostic(t_full: float = 32.0, delays=(5, 10), progress=print) -> list:
@@ -882,7 +1025,9 @@ def noise_delay_diagnostic(t_full: float = 32.0, delays=(5, 10), progress=print)
         m[idx] = N[idx]
         g.append(dataclasses.replace(scenario("stab_qsf0", t_final=t_full), name=f"stab_noise_{k}", noise_std=tuple(m)))
     for base in ("stab_qsf0", "fig8_qsf0"):
-        g += [dataclasses.replace(scenario(base, t_final=t_full), name=f"{base}_delay{d}", delay_steps=d) for d in delays]
+        g += [
+            dataclasses.replace(scenario(base, t_final=t_full), name=f"{base}_delay{d}", delay_steps=d) for d in delays
+        ]
     rows = []
     for s, (tr, xa, info) in zip(g, run_full_batch(g)):
         m = metrics(s, tr, xa, info["plant"])
@@ -892,42 +1037,58 @@ def noise_delay_diagnostic(t_full: float = 32.0, delays=(5, 10), progress=print)
         m["rms_last"] = float(np.sqrt(np.mean(en[last] ** 2)))
         m["u_std_last"] = np.asarray(tr.u)[last].std(axis=0)
         rows.append(m)
-        progress(f"{s.name}: steady {_fmt(m['steady'])} max/rms last 5 s {m['steady_max']:.3f}/{m['rms_last']:.3f} "
-                 f"settle {m['settle']:.2f} sat {100 * m['sat_frac']:.1f}% std u last 5 s {_fmt(m['u_std_last'], 4)} "
-                 f"diverged {m['diverged']}")
+        progress(
+            f"{s.name}: steady {_fmt(m['steady'])} max/rms last 5 s {m['steady_max']:.3f}/{m['rms_last']:.3f} "
+            f"settle {m['settle']:.2f} sat {100 * m['sat_frac']:.1f}% std u last 5 s {_fmt(m['u_std_last'], 4)} "
+            f"diverged {m['diverged']}"
+        )
     return rows
 
 
 def robustness_table(res: dict) -> str:
     """:func:`run_robustness` as a markdown table."""
-    out = ["| study | noise | delay [periods] | integral | steady-state error p_L [m] (mean, last 5 s) | "
-           "max / RMS |e| last 5 s [m] | |e| at 5 / 10 / 20 s [m] | settling (5 cm) [s] | overshoot [m] | "
-           "peak rotor [rad/s] | saturated [%] | diverged |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| study | noise | delay [periods] | integral | steady-state error p_L [m] (mean, last 5 s) | "
+        "max / RMS |e| last 5 s [m] | |e| at 5 / 10 / 20 s [m] | settling (5 cm) [s] | overshoot [m] | "
+        "peak rotor [rad/s] | saturated [%] | diverged |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for m in res["rows"]:
         s = SCENARIOS[m["name"]]
         ea = " / ".join(f"{v:.3f}" for v in m["e_at"].values())
-        out.append(f"| {m['name']} | {'yes' if s.noise_std is not None else '-'} | {s.delay_steps} | {s.integral} | "
-                   f"{_fmt(m['steady'])} | {m['steady_max']:.3f} / {m['rms_last']:.3f} | {ea} | {m['settle']:.2f} | "
-                   f"{m['overshoot']:.3f} | {m['peak_rotor']:.0f} | {100 * m['sat_frac']:.1f} | {m['diverged']} |")
+        out.append(
+            f"| {m['name']} | {'yes' if s.noise_std is not None else '-'} | {s.delay_steps} | {s.integral} | "
+            f"{_fmt(m['steady'])} | {m['steady_max']:.3f} / {m['rms_last']:.3f} | {ea} | {m['settle']:.2f} | "
+            f"{m['overshoot']:.3f} | {m['peak_rotor']:.0f} | {100 * m['sat_frac']:.1f} | {m['diverged']} |"
+        )
     return "\n".join(out)
 
 
 def markdown_table(res: dict) -> str:
     """The results of :func:`run_all` as markdown tables."""
-    out = ["| study | fig. | ctrl | steady-state error p_L [m] (mean, last 5 s) | max |e| last 5 s [m] | "
-           "settling (5 cm) [s] | overshoot [m] | peak rotor [rad/s] | saturated [%] | max u_bar [N] | diverged |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| study | fig. | ctrl | steady-state error p_L [m] (mean, last 5 s) | max |e| last 5 s [m] | "
+        "settling (5 cm) [s] | overshoot [m] | peak rotor [rad/s] | saturated [%] | max u_bar [N] | diverged |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for m in res["rows"]:
-        out.append(f"| {m['name']} | {m['figure']} | {m['controller']} | {_fmt(m['steady'])} | "
-                   f"{m['steady_max']:.3f} | {m['settle']:.2f} | {m['overshoot']:.3f} | {m['peak_rotor']:.0f} | "
-                   f"{100 * m['sat_frac']:.1f} | {m['u_max']:.2f} | {m['diverged']} |")
-    out += ["", "| hexarotor push | lambda_d [N] | measured lambda [N] (mean, last 1 s) | error [N] | ripple (std) [N] | "
-            "|f_c| [N] (wanted) | tangential error [m] | in contact [%] | rotor saturated [%] |",
-            "|---|---|---|---|---|---|---|---|---|"]
+        out.append(
+            f"| {m['name']} | {m['figure']} | {m['controller']} | {_fmt(m['steady'])} | "
+            f"{m['steady_max']:.3f} | {m['settle']:.2f} | {m['overshoot']:.3f} | {m['peak_rotor']:.0f} | "
+            f"{100 * m['sat_frac']:.1f} | {m['u_max']:.2f} | {m['diverged']} |"
+        )
+    out += [
+        "",
+        "| hexarotor push | lambda_d [N] | measured lambda [N] (mean, last 1 s) | error [N] | ripple (std) [N] | "
+        "|f_c| [N] (wanted) | tangential error [m] | in contact [%] | rotor saturated [%] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in res["push"]:
-        out.append(f"| {r['actuation']} | {r['lam_d']:g} | {r['lam_mean']:.3f} | {r['lam_err']:+.3f} | "
-                   f"{r['lam_ripple']:.3f} | {r['f_norm']:.2f} ({r['f_norm_d']:.2f}) | {_fmt(r['e_final'])} | "
-                   f"{100 * r['contact_frac']:.0f} | {100 * r['sat_frac']:.1f} |")
+        out.append(
+            f"| {r['actuation']} | {r['lam_d']:g} | {r['lam_mean']:.3f} | {r['lam_err']:+.3f} | "
+            f"{r['lam_ripple']:.3f} | {r['f_norm']:.2f} ({r['f_norm_d']:.2f}) | {_fmt(r['e_final'])} | "
+            f"{100 * r['contact_frac']:.0f} | {100 * r['sat_frac']:.1f} |"
+        )
     out += ["", "| drag along fig8_qsf0 | lumped model | n1 / b1 | n2 / b2 | n3 / b3 |", "|---|---|---|---|---|"]
     for dname, d in res["drag"].items():
         for k in ("F_rotor_rms", "F_lumped_rms", "dF_rms", "dF_max"):
@@ -935,9 +1096,14 @@ def markdown_table(res: dict) -> str:
         for k in ("tau_rotor_rms", "tau_lumped_rms"):
             out.append(f"| {k} [N m] (B frame) | {dname} | " + " | ".join(f"{float(v):.4f}" for v in d[k]) + " |")
     s = res["static_drag"]
-    out += ["", f"Hover (Omega_h = {s['Omega_hover']:.1f} rad/s, Table 3.1 masses): per-rotor drag acts as "
-            f"D_eq = 4 Omega_h C_D = {s['D_eq']:.4f} kg/s on b1 and b2; Table 3.1 has D = {np.asarray(s['D_lumped'])}.",
-            "", "| steady case | lumped (Table 3.1) | per-rotor (RotorS) |", "|---|---|---|"]
+    out += [
+        "",
+        f"Hover (Omega_h = {s['Omega_hover']:.1f} rad/s, Table 3.1 masses): per-rotor drag acts as "
+        f"D_eq = 4 Omega_h C_D = {s['D_eq']:.4f} kg/s on b1 and b2; Table 3.1 has D = {np.asarray(s['D_lumped'])}.",
+        "",
+        "| steady case | lumped (Table 3.1) | per-rotor (RotorS) |",
+        "|---|---|---|",
+    ]
     for k, v in s.items():
         if isinstance(v, tuple):
             out.append(f"| {k} | {_fmt(v[0], 4)} | {_fmt(v[1], 4)} |")

@@ -43,7 +43,6 @@ def sls_features(samples: Mapping[str, np.ndarray], params=None) -> dict:
     return F
 
 
-
 def configure(ap) -> None:
     """Add this command's arguments to the parser ``ap``."""
     ap.add_argument("dir", help="a run_study output directory (DIR/<kind>/chunk_*.npz)")
@@ -51,23 +50,37 @@ def configure(ap) -> None:
     ap.add_argument("--out", default=None, help="where to write (default: DIR)")
     ap.add_argument("--depth", type=int, default=3)
     ap.add_argument("--bins", type=int, default=5)
-    ap.add_argument("--flag", default="diverged", choices=("diverged", "unstable"),
-                    help="diverged, or unstable = diverged or singular")
-    ap.add_argument("--plot-features", default="load,drag,f_e_z,m_Q,|tau_e|,|p_L0|",
-                    help="features of the figure's top row ('' for the 4 most informative)")
+    ap.add_argument(
+        "--flag",
+        default="diverged",
+        choices=("diverged", "unstable"),
+        help="diverged, or unstable = diverged or singular",
+    )
+    ap.add_argument(
+        "--plot-features",
+        default="load,drag,f_e_z,m_Q,|tau_e|,|p_L0|",
+        help="features of the figure's top row ('' for the 4 most informative)",
+    )
     ap.add_argument("--pair", default="load,drag", help="two features for the 2-D rate grid ('' for none)")
-    ap.add_argument("--exclude", default="|f_e|,|tau_e|,|p_L0|,|f_e_xy|,load",
-                    help="features left out of the logistic fit (collinear with the components)")
+    ap.add_argument(
+        "--exclude",
+        default="|f_e|,|tau_e|,|p_L0|,|f_e_xy|,load",
+        help="features left out of the logistic fit (collinear with the components)",
+    )
 
 
 def run(a) -> int:
     """Run the command with the parsed arguments ``a``."""
     import json  # noqa: PLC0415
+
     d = pathlib.Path(a.dir)
     out = pathlib.Path(a.out or d)
     out.mkdir(parents=True, exist_ok=True)
-    kinds = ([k for k in a.kinds.split(",") if k] if a.kinds else
-             sorted(p.name for p in d.iterdir() if p.is_dir() and any(p.glob("chunk_*.npz"))))
+    kinds = (
+        [k for k in a.kinds.split(",") if k]
+        if a.kinds
+        else sorted(p.name for p in d.iterdir() if p.is_dir() and any(p.glob("chunk_*.npz")))
+    )
     excl = {k for k in a.exclude.split(",") if k}
     bds, md = {}, []
     for kind in kinds:
@@ -78,14 +91,17 @@ def run(a) -> int:
             md.append(f"**{kind}**: {int(flag.sum())} of {flag.size} {a.flag}: nothing to break down.")
             continue
         pair = tuple(a.pair.split(",")) if a.pair else None
-        bd = divergence_breakdown(flag, F, bins=a.bins, depth=a.depth, logistic=[k for k in F if k not in excl],
-                                  pair=pair)
+        bd = divergence_breakdown(
+            flag, F, bins=a.bins, depth=a.depth, logistic=[k for k in F if k not in excl], pair=pair
+        )
         bds[kind] = bd
         (out / f"breakdown_{kind}.json").write_text(json.dumps(bd, indent=1))
         md.append(breakdown_markdown(bd, label=kind))
         print(md[-1], "\n")
-    (out / "breakdown.md").write_text(f"Divergence breakdown of {d} (`jaxaero reproduce breakdown`, flag "
-                                      f"{a.flag}, tree depth {a.depth})\n\n" + "\n\n".join(md) + "\n")
+    (out / "breakdown.md").write_text(
+        f"Divergence breakdown of {d} (`jaxaero reproduce breakdown`, flag "
+        f"{a.flag}, tree depth {a.depth})\n\n" + "\n\n".join(md) + "\n"
+    )
     if bds:
         feats = [k for k in a.plot_features.split(",") if k] or None
         plot_breakdown(bds, out / "breakdown.png", top=4, features=feats)
@@ -96,6 +112,6 @@ def main(argv=None) -> int:
     """``jaxaero reproduce breakdown`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog='jaxaero reproduce breakdown', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="jaxaero reproduce breakdown", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

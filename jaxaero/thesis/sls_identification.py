@@ -55,9 +55,26 @@ import numpy as np
 from jaxaero import trajectories as tr
 from jaxaero.thesis.sls_mc import nominal_params, perturbed_params
 
-__all__ = ["TRUTH", "EXCITATIONS", "PARAM_NAMES", "param_names", "truth_vector", "prior_vector", "unpack",
-           "excitations", "simulate_records", "noise_scales", "add_noise", "residuals", "loss",
-           "record_losses", "fit", "analyse", "sweep", "observability"]
+__all__ = [
+    "TRUTH",
+    "EXCITATIONS",
+    "PARAM_NAMES",
+    "param_names",
+    "truth_vector",
+    "prior_vector",
+    "unpack",
+    "excitations",
+    "simulate_records",
+    "noise_scales",
+    "add_noise",
+    "residuals",
+    "loss",
+    "record_losses",
+    "fit",
+    "analyse",
+    "sweep",
+    "observability",
+]
 
 #: True plant of the studies (Table 3.1 otherwise): masses, drag scale, constant disturbance (2.16).
 TRUTH = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4, "f_e": (0.6, -0.4, 1.2), "tau_e": (0.03, -0.02, 0.01)}
@@ -68,11 +85,11 @@ PARAM_NAMES = ("log_m_Q", "log_m_L", "log_drag", "f_e_x", "f_e_y", "f_e_z", "tau
 #: offset ``dp0`` from ``y_d(0)`` (rest, hanging load, level). ``hover`` has no excitation but the
 #: disturbance transient: it shows what a hover record cannot separate.
 EXCITATIONS = {
-    "figure8": dict(a=(1.5, 0.75, 0.3, 0.0), w=(np.pi / 4, np.pi / 2, np.pi / 4, 0.0), phi=(0, 0, 0, 0),
-                    dp0=(0.3, -0.3, 0.2)),
+    "figure8": dict(
+        a=(1.5, 0.75, 0.3, 0.0), w=(np.pi / 4, np.pi / 2, np.pi / 4, 0.0), phi=(0, 0, 0, 0), dp0=(0.3, -0.3, 0.2)
+    ),
     "vertical": dict(a=(0.2, 0.0, 0.8, 0.3), w=(1.0, 0.0, 2.5, 1.0), phi=(0, 0, 0, 0), dp0=(0.0, 0.0, 0.3)),
-    "lateral": dict(a=(0.0, 1.2, 0.2, 0.0), w=(0.0, 1.5, 3.0, 0.0), phi=(0, 0, np.pi / 2, 0),
-                    dp0=(-0.3, 0.0, 0.0)),
+    "lateral": dict(a=(0.0, 1.2, 0.2, 0.0), w=(0.0, 1.5, 3.0, 0.0), phi=(0, 0, np.pi / 2, 0), dp0=(-0.3, 0.0, 0.0)),
     "step": dict(a=(0.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0, 0.0), phi=(0, 0, 0, 0), dp0=(0.5, -0.5, 0.3)),
     "hover": dict(a=(0.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0, 0.0), phi=(0, 0, 0, 0), dp0=(0.0, 0.0, 0.0)),
 }
@@ -100,8 +117,9 @@ def truth_vector(truth=None, fit_tau_e: bool = True) -> np.ndarray:
 def prior_vector(fit_tau_e: bool = True) -> np.ndarray:
     """The initial guess: Table 3.1 masses, nominal drag, no disturbance."""
     p = _nominal()
-    return truth_vector({"m_Q": float(p.m_Q), "m_L": float(p.m_L), "drag": 1.0, "f_e": (0, 0, 0),
-                         "tau_e": (0, 0, 0)}, fit_tau_e)
+    return truth_vector(
+        {"m_Q": float(p.m_Q), "m_L": float(p.m_L), "drag": 1.0, "f_e": (0, 0, 0), "tau_e": (0, 0, 0)}, fit_tau_e
+    )
 
 
 def unpack(theta, p=None):
@@ -109,8 +127,12 @@ def unpack(theta, p=None):
     from jaxaero.thesis import sls_studies as S  # noqa: PLC0415
 
     p = _nominal() if p is None else p
-    s = {"m_Q": jnp.exp(theta[0]), "m_L": jnp.exp(theta[1]), "L": jnp.asarray(p.L, theta.dtype),
-         "drag": jnp.exp(theta[2])}
+    s = {
+        "m_Q": jnp.exp(theta[0]),
+        "m_L": jnp.exp(theta[1]),
+        "L": jnp.asarray(p.L, theta.dtype),
+        "drag": jnp.exp(theta[2]),
+    }
     return S.perturbed_params(p, s), theta[3:6], (theta[6:9] if theta.shape[0] > 6 else None)
 
 
@@ -185,7 +207,7 @@ def noise_scales(rec: Records):
     """``(std_x (16,), rms_u (4,))`` pooled over a (noise-free) set of records: the noise units."""
     x = rec.x.reshape(-1, rec.x.shape[-1])
     u = rec.u.reshape(-1, rec.u.shape[-1])
-    return jnp.std(x, axis=0), jnp.sqrt(jnp.mean(u ** 2, axis=0))
+    return jnp.std(x, axis=0), jnp.sqrt(jnp.mean(u**2, axis=0))
 
 
 def add_noise(key, shape_x, shape_u, std_x, rms_u, state_level, input_level):
@@ -238,7 +260,7 @@ def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
         return jax.vmap(lambda x, u: residuals(th, x, u, scale, dt))(xs, us).reshape(-1)
 
     Jc = jax.jacfwd(rflat)(theta0)
-    d = jnp.sqrt(jnp.sum(Jc ** 2, axis=0) / Jc.shape[0]) + 1e-12
+    d = jnp.sqrt(jnp.sum(Jc**2, axis=0) / Jc.shape[0]) + 1e-12
     f = lambda z: loss(theta0 + z / d, xs, us, scale, dt)  # noqa: E731
     opt = optax.lbfgs()
     vg = optax.value_and_grad_from_state(f)
@@ -254,7 +276,7 @@ def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
         vk, g = vg(th, state=st)
         upd, st2 = opt.update(g, st, th, value=vk, grad=g, value_fn=f)
         th2 = optax.apply_updates(th, upd)
-        good = jnp.all(jnp.isfinite(th2))        # a line search at the rounding floor may return NaN
+        good = jnp.all(jnp.isfinite(th2))  # a line search at the rounding floor may return NaN
         th2 = jnp.where(good, th2, th)
         st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(good, a, b), st2, st)
         v2 = optax.tree_utils.tree_get(st2, "value")
@@ -275,6 +297,7 @@ def analyse(theta, xs, us, scale, std_x, rms_u, state_level, input_level, dt: fl
     Returns a dict: ``H`` (Gauss-Newton Hessian of :func:`loss`), ``cond`` (of ``H`` normalised to unit
     diagonal), ``eig`` / ``weak`` (its eigenvalues and weakest eigenvector), ``cov`` (sandwich),
     ``cov_naive`` (iid), ``grad`` (at ``theta``), ``gn_step`` (one Gauss-Newton step)."""
+
     def rflat(th):
         return jax.vmap(lambda x, u: residuals(th, x, u, scale, dt))(xs, us).reshape(-1)
 
@@ -294,11 +317,20 @@ def analyse(theta, xs, us, scale, std_x, rms_u, state_level, input_level, dt: fl
     S = jnp.einsum("pknj,qknj,j->pq", Mx, Mx, sx2) + jnp.einsum("pknj,qknj,j->pq", Mu, Mu, su2)
     cov = Hi @ S @ Hi
     p = theta.shape[0]
-    s2 = jnp.sum(r ** 2) / (n - p)
+    s2 = jnp.sum(r**2) / (n - p)
     cov_naive = s2 * jnp.linalg.inv(J.T @ J)
     gn_step = -jnp.linalg.solve(J.T @ J, J.T @ r)
-    return {"H": H, "cond": ev[-1] / ev[0], "eig": ev, "weak": evec[:, 0], "cov": cov, "cov_naive": cov_naive,
-            "grad": g, "gn_step": gn_step, "loss": jnp.mean(r ** 2)}
+    return {
+        "H": H,
+        "cond": ev[-1] / ev[0],
+        "eig": ev,
+        "weak": evec[:, 0],
+        "cov": cov,
+        "cov_naive": cov_naive,
+        "grad": g,
+        "gn_step": gn_step,
+        "loss": jnp.mean(r**2),
+    }
 
 
 def _total_mass_stats(theta, cov):
@@ -318,8 +350,18 @@ def _summ(th_true, est, names):
     return rel
 
 
-def sweep(*, seeds: int = 8, state_levels=(0.0, 0.01), input_levels=(0.0, 0.01, 0.05), names=JOINT,
-          t_final: float = 4.0, dt: float = 4e-3, steps: int = 80, fit_tau_e: bool = True, log=print) -> dict:
+def sweep(
+    *,
+    seeds: int = 8,
+    state_levels=(0.0, 0.01),
+    input_levels=(0.0, 0.01, 0.05),
+    names=JOINT,
+    t_final: float = 4.0,
+    dt: float = 4e-3,
+    steps: int = 80,
+    fit_tau_e: bool = True,
+    log=print,
+) -> dict:
     """Identification over noise levels x seeds; per level the mean / std of the parameter errors over
     seeds, the mean predicted (sandwich and naive) std and the largest Gauss-Newton step / predicted std."""
     import time  # noqa: PLC0415
@@ -357,33 +399,68 @@ def sweep(*, seeds: int = 8, state_levels=(0.0, 0.01), input_levels=(0.0, 0.01, 
             err = _summ(th_true, th, names_p)
             sd_pred = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov"])), 0))
             sd_naive = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov_naive"])), 0))
-            gn = np.max(np.abs(np.asarray(an["gn_step"])) / np.maximum(sd_pred, 1e-300), axis=1) \
-                if (sl or il) else np.max(np.abs(np.asarray(an["gn_step"])), axis=1)
+            gn = (
+                np.max(np.abs(np.asarray(an["gn_step"])) / np.maximum(sd_pred, 1e-300), axis=1)
+                if (sl or il)
+                else np.max(np.abs(np.asarray(an["gn_step"])), axis=1)
+            )
             mstats = [_total_mass_stats(th[i], np.asarray(an["cov"][i])) for i in range(seeds)]
-            row = {"state_level": sl, "input_level": il, "all_finite": bool(ok.all()),
-                   "err_mean": dict(zip(names_p, err.mean(0))), "err_std": dict(zip(names_p, err.std(0, ddof=1))),
-                   "err_rms": dict(zip(names_p, np.sqrt((err ** 2).mean(0)))),
-                   "sd_pred": dict(zip(names_p, sd_pred.mean(0))), "sd_naive": dict(zip(names_p, sd_naive.mean(0))),
-                   "estimates": th, "loss_first": np.asarray(hist[:, 0]),
-                   "loss_last": np.array([h[np.isfinite(h)][-1] for h in np.asarray(hist)]),
-                   "iterations": np.sum(np.isfinite(np.asarray(hist)), axis=1) - 1,
-                   "max_gn_step": float(gn.max()), "cond": float(np.mean(np.asarray(an["cond"]))),
-                   "sd_total_mass": float(np.mean([m[0] for m in mstats])),
-                   "corr_total_mass_f_e_z": float(np.mean([m[1] for m in mstats])),
-                   "max_grad": float(np.max(np.abs(np.asarray(an["grad"])))),
-                   "wall_s": time.perf_counter() - t1, "cpu_s": time.process_time() - c1}
+            row = {
+                "state_level": sl,
+                "input_level": il,
+                "all_finite": bool(ok.all()),
+                "err_mean": dict(zip(names_p, err.mean(0))),
+                "err_std": dict(zip(names_p, err.std(0, ddof=1))),
+                "err_rms": dict(zip(names_p, np.sqrt((err**2).mean(0)))),
+                "sd_pred": dict(zip(names_p, sd_pred.mean(0))),
+                "sd_naive": dict(zip(names_p, sd_naive.mean(0))),
+                "estimates": th,
+                "loss_first": np.asarray(hist[:, 0]),
+                "loss_last": np.array([h[np.isfinite(h)][-1] for h in np.asarray(hist)]),
+                "iterations": np.sum(np.isfinite(np.asarray(hist)), axis=1) - 1,
+                "max_gn_step": float(gn.max()),
+                "cond": float(np.mean(np.asarray(an["cond"]))),
+                "sd_total_mass": float(np.mean([m[0] for m in mstats])),
+                "corr_total_mass_f_e_z": float(np.mean([m[1] for m in mstats])),
+                "max_grad": float(np.max(np.abs(np.asarray(an["grad"])))),
+                "wall_s": time.perf_counter() - t1,
+                "cpu_s": time.process_time() - c1,
+            }
             rows.append(row)
             if log is not None:
-                log(f"state {sl:g} input {il:g}: " + " ".join(
-                    f"{k}={row['err_mean'][k]:+.2e}+-{row['err_std'][k]:.1e}(pred {row['sd_pred'][k]:.1e})"
-                    for k in names_p) + f"  gn {row['max_gn_step']:.1e}  {row['wall_s']:.1f} s")
-    return {"truth": TRUTH, "param_names": names_p, "records": list(names), "seeds": seeds, "t_final": t_final,
-            "dt": dt, "steps": steps, "std_x": std_x, "rms_u": rms_u, "rows": rows,
-            "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+                log(
+                    f"state {sl:g} input {il:g}: "
+                    + " ".join(
+                        f"{k}={row['err_mean'][k]:+.2e}+-{row['err_std'][k]:.1e}(pred {row['sd_pred'][k]:.1e})"
+                        for k in names_p
+                    )
+                    + f"  gn {row['max_gn_step']:.1e}  {row['wall_s']:.1f} s"
+                )
+    return {
+        "truth": TRUTH,
+        "param_names": names_p,
+        "records": list(names),
+        "seeds": seeds,
+        "t_final": t_final,
+        "dt": dt,
+        "steps": steps,
+        "std_x": std_x,
+        "rms_u": rms_u,
+        "rows": rows,
+        "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
+    }
 
 
-def observability(*, sets=None, t_final: float = 4.0, dt: float = 4e-3, state_level: float = 0.01,
-                  input_level: float = 0.01, fit_tau_e: bool = True) -> dict:
+def observability(
+    *,
+    sets=None,
+    t_final: float = 4.0,
+    dt: float = 4e-3,
+    state_level: float = 0.01,
+    input_level: float = 0.01,
+    fit_tau_e: bool = True,
+) -> dict:
     """At the true parameters on noise-free records: condition number of the normalised Gauss-Newton
     Hessian, weakest direction, predicted std (sandwich, at the given noise levels) and the total-mass /
     ``f_e_z`` correlation, for each single record and for sets of records fitted jointly."""
@@ -391,8 +468,9 @@ def observability(*, sets=None, t_final: float = 4.0, dt: float = 4e-3, state_le
     names_p = param_names(fit_tau_e)
     allnames = tuple(EXCITATIONS)
     recs = jax.jit(functools.partial(simulate_records, t_final=t_final, dt=dt))(excitations(allnames))
-    std_x, rms_u = noise_scales(jax.tree_util.tree_map(lambda a: a[np.array([allnames.index(n) for n in JOINT])]
-                                                       if a.ndim > 1 else a, recs))
+    std_x, rms_u = noise_scales(
+        jax.tree_util.tree_map(lambda a: a[np.array([allnames.index(n) for n in JOINT])] if a.ndim > 1 else a, recs)
+    )
     th = jnp.asarray(truth_vector(None, fit_tau_e))
     out = {}
     for key, ns in sets.items():
@@ -402,12 +480,18 @@ def observability(*, sets=None, t_final: float = 4.0, dt: float = 4e-3, state_le
         cov = np.asarray(an["cov"])
         sM, cMf = _total_mass_stats(np.asarray(th), cov)
         corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
-        out[key] = {"records": list(ns), "cond": float(an["cond"]), "eig": np.asarray(an["eig"]),
-                    "weak": dict(zip(names_p, np.asarray(an["weak"]))),
-                    "sd_pred": dict(zip(names_p, np.sqrt(np.diag(cov)))), "sd_total_mass": sM,
-                    "corr_total_mass_f_e_z": cMf, "corr": corr,
-                    "thrust_std_over_mean": float(np.std(np.asarray(us[..., 0])) / np.mean(np.asarray(us[..., 0]))),
-                    "a_z_std": float(np.std(np.diff(np.asarray(xs[..., 10]), axis=-1) / dt))}
+        out[key] = {
+            "records": list(ns),
+            "cond": float(an["cond"]),
+            "eig": np.asarray(an["eig"]),
+            "weak": dict(zip(names_p, np.asarray(an["weak"]))),
+            "sd_pred": dict(zip(names_p, np.sqrt(np.diag(cov)))),
+            "sd_total_mass": sM,
+            "corr_total_mass_f_e_z": cMf,
+            "corr": corr,
+            "thrust_std_over_mean": float(np.std(np.asarray(us[..., 0])) / np.mean(np.asarray(us[..., 0]))),
+            "a_z_std": float(np.std(np.diff(np.asarray(xs[..., 10]), axis=-1) / dt)),
+        }
     return {"param_names": names_p, "state_level": state_level, "input_level": input_level, "sets": out}
 
 
@@ -415,8 +499,9 @@ def observability(*, sets=None, t_final: float = 4.0, dt: float = 4e-3, state_le
 # mass and drag from one closed-loop record of the GC
 
 
-def identify_params(ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60,
-                    method: str = "one_step", optimizer="lbfgs"):
+def identify_params(
+    ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60, method: str = "one_step", optimizer="lbfgs"
+):
     """Identify ``m_Q``, ``m_L`` and the drag scale (multiplying Table 3.1's ``D, A, B``) from a recorded
     full-state trajectory by gradient (:func:`jaxaero.studies.tuning.identify` on
     ``sls.full_dynamics``; log-parameters, L-BFGS by default -- the split of the total mass between
@@ -435,20 +520,30 @@ def identify_params(ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int
     p = nominal_params() if params is None else params
 
     def f(th, x, u):
-        s = {"m_Q": jnp.exp(th["log_m_Q"]), "m_L": jnp.exp(th["log_m_L"]), "L": jnp.asarray(p.L),
-             "drag": jnp.exp(th["log_drag"])}
+        s = {
+            "m_Q": jnp.exp(th["log_m_Q"]),
+            "m_L": jnp.exp(th["log_m_L"]),
+            "L": jnp.asarray(p.L),
+            "drag": jnp.exp(th["log_drag"]),
+        }
         return sls.full_dynamics(x, u, perturbed_params(p, s), f_e, tau_e)
 
-    th0 = {"log_m_Q": jnp.log(jnp.asarray(p.m_Q, float)), "log_m_L": jnp.log(jnp.asarray(p.m_L, float)),
-           "log_drag": jnp.asarray(0.0)}
+    th0 = {
+        "log_m_Q": jnp.log(jnp.asarray(p.m_Q, float)),
+        "log_m_L": jnp.log(jnp.asarray(p.m_L, float)),
+        "log_drag": jnp.asarray(0.0),
+    }
     th, hist = tuning.identify(f, th0, ts, xs, us, method=method, steps=steps, optimizer=optimizer)
-    return {"m_Q": float(jnp.exp(th["log_m_Q"])), "m_L": float(jnp.exp(th["log_m_L"])),
-            "drag": float(jnp.exp(th["log_drag"]))}, hist
+    return {
+        "m_Q": float(jnp.exp(th["log_m_Q"])),
+        "m_L": float(jnp.exp(th["log_m_L"])),
+        "drag": float(jnp.exp(th["log_drag"])),
+    }, hist
 
 
-
-def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0,
-                  steps: int = 40) -> dict:
+def identify_demo(
+    truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0, steps: int = 40
+) -> dict:
     """Record a GC figure-8 closed loop of a plant whose ``m_Q, m_L`` and drag scale are off Table 3.1
     (default truth ``m_Q = 1.75 kg, m_L = 0.2 kg, drag x1.4``), optionally add Gaussian noise of
     ``noise_std`` (relative to each state's std) to the recorded states, and identify them by gradient
@@ -460,8 +555,15 @@ def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_s
 
     p = nominal_params()
     truth = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4} if truth is None else dict(truth)
-    pt = perturbed_params(p, {"m_Q": jnp.asarray(truth["m_Q"]), "m_L": jnp.asarray(truth["m_L"]),
-                              "L": jnp.asarray(p.L), "drag": jnp.asarray(truth["drag"])})
+    pt = perturbed_params(
+        p,
+        {
+            "m_Q": jnp.asarray(truth["m_Q"]),
+            "m_L": jnp.asarray(truth["m_L"]),
+            "L": jnp.asarray(p.L),
+            "drag": jnp.asarray(truth["drag"]),
+        },
+    )
     ctrl = G.sls_geometric_controller(ch3_gc.gc_model(p), ch3_gc.gc_gains(params=p), tr.figure8_sls)
     x0 = jnp.zeros(16).at[0:3].set(tr.figure8_sls(0.0)[:3] + jnp.array([0.5, -0.5, 0.3]))
     tj = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, pt), ctrl, x0, t_final, dt))()
@@ -470,9 +572,16 @@ def identify_demo(truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_s
         xs = xs + noise_std * jnp.std(xs, axis=0) * jax.random.normal(jax.random.PRNGKey(seed), xs.shape)
     est, hist = identify_params(tj.t, xs, tj.u, params=p, steps=steps)
     prior = {"m_Q": float(p.m_Q), "m_L": float(p.m_L), "drag": 1.0}
-    return {"truth": truth, "prior": prior, "estimate": est, "noise_std": noise_std, "diverged": bool(tj.diverged),
-            "rel_error": {k: est[k] / truth[k] - 1 for k in truth}, "loss_first": float(hist[0]),
-            "loss_last": float(hist[-1])}
+    return {
+        "truth": truth,
+        "prior": prior,
+        "estimate": est,
+        "noise_std": noise_std,
+        "diverged": bool(tj.diverged),
+        "rel_error": {k: est[k] / truth[k] - 1 for k in truth},
+        "loss_first": float(hist[0]),
+        "loss_last": float(hist[-1]),
+    }
 
 
 def configure_sweep(sw) -> None:
@@ -514,8 +623,15 @@ def run(a) -> int:
     jax.config.update("jax_enable_x64", True)
     fl = lambda s: tuple(float(v) for v in s.split(","))  # noqa: E731
     if a.cmd == "sweep":
-        res = sweep(seeds=a.seeds, state_levels=fl(a.state_levels), input_levels=fl(a.input_levels),
-                    names=tuple(a.records.split(",")), t_final=a.t_final, dt=a.dt, steps=a.steps)
+        res = sweep(
+            seeds=a.seeds,
+            state_levels=fl(a.state_levels),
+            input_levels=fl(a.input_levels),
+            names=tuple(a.records.split(",")),
+            t_final=a.t_final,
+            dt=a.dt,
+            steps=a.steps,
+        )
     else:
         res = observability(t_final=a.t_final, dt=a.dt)
     txt = json.dumps(res, indent=1, default=lambda o: np.asarray(o).tolist())
@@ -531,6 +647,6 @@ def main(argv=None) -> int:
     """``jaxaero identify`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog='jaxaero identify', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="jaxaero identify", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

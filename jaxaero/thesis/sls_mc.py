@@ -31,7 +31,26 @@ from jaxaero import trajectories as tr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK
 
-__all__ = ['CONTROLLERS', 'K_SIGMA_STAB', 'K_SIGMA_TRACK', 'nominal_params', 'design_params', 'perturbed_params', 'qsf_gains', 'make_controller', 'sls_scenario', 'sls_sampler', 'study_summary', 'summary_markdown', 'plot_study', 'run_study', 'measure_rate', 'INTEGRAL_DESIGNS', 'BACKENDS', 'PERCENTILES']
+__all__ = [
+    "CONTROLLERS",
+    "K_SIGMA_STAB",
+    "K_SIGMA_TRACK",
+    "nominal_params",
+    "design_params",
+    "perturbed_params",
+    "qsf_gains",
+    "make_controller",
+    "sls_scenario",
+    "sls_sampler",
+    "study_summary",
+    "summary_markdown",
+    "plot_study",
+    "run_study",
+    "measure_rate",
+    "INTEGRAL_DESIGNS",
+    "BACKENDS",
+    "PERCENTILES",
+]
 
 CONTROLLERS = ("QSF_0", "QSF_1", "QSF_2", "GC")
 
@@ -54,8 +73,15 @@ def design_params(p=None):
 
 def perturbed_params(p, s):
     """``p`` with the sampled ``m_Q, m_L, L`` and drag scale ``drag`` (multiplies D, A, B)."""
-    return dataclasses.replace(p, m_Q=s["m_Q"], m_L=s["m_L"], L=s["L"], D=s["drag"] * jnp.asarray(p.D),
-                               A=s["drag"] * jnp.asarray(p.A), B=s["drag"] * jnp.asarray(p.B))
+    return dataclasses.replace(
+        p,
+        m_Q=s["m_Q"],
+        m_L=s["m_L"],
+        L=s["L"],
+        D=s["drag"] * jnp.asarray(p.D),
+        A=s["drag"] * jnp.asarray(p.A),
+        B=s["drag"] * jnp.asarray(p.B),
+    )
 
 
 INTEGRAL_DESIGNS = ("lqr", "thesis", "scaled")
@@ -96,8 +122,18 @@ def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
 BACKENDS = ("xla", "c", "c-period")
 
 
-def make_controller(kind: str, reference, control_dt: float, tracking: bool = False, params=None, K=None,
-                    integral: str = "lqr", gains=None, backend: str = "xla", dtype=None):
+def make_controller(
+    kind: str,
+    reference,
+    control_dt: float,
+    tracking: bool = False,
+    params=None,
+    K=None,
+    integral: str = "lqr",
+    gains=None,
+    backend: str = "xla",
+    dtype=None,
+):
     """The ``sim.Controller`` of ``kind`` in :data:`CONTROLLERS`, designed on ``params`` (Table 3.1).
 
     The QSFs are built on :func:`design_params` of ``params`` with the gains of :func:`qsf_gains`; the
@@ -129,12 +165,24 @@ def make_controller(kind: str, reference, control_dt: float, tracking: bool = Fa
     ctrl = qsf.full_system_qsf(design_params(p), K, ks, drag=variant in (0, 1))
     if backend == "c":
         ctrl = ctrl.compiled(dtype)
-    return ctrl.controller(reference, control_dt)   # "c-period": the scenario compiles the whole period
+    return ctrl.controller(reference, control_dt)  # "c-period": the scenario compiles the whole period
 
 
-def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt: float = 1e-3,
-                 control_dt: Optional[float] = None, noise: bool = False, settle_tol: float = 0.05,
-                 params=None, K=None, integral: str = "lqr", backend: str = "xla", dtype=None) -> Scenario:
+def sls_scenario(
+    kind: str,
+    *,
+    tracking: bool = False,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    control_dt: Optional[float] = None,
+    noise: bool = False,
+    settle_tol: float = 0.05,
+    params=None,
+    K=None,
+    integral: str = "lqr",
+    backend: str = "xla",
+    dtype=None,
+) -> Scenario:
     """The Monte-Carlo scenario for controller ``kind``: set point ``x = 0`` (``tracking=False``, the
     stabilisation of Section 3.2.1 from random initial load positions) or the figure-8 (3.52).
 
@@ -154,8 +202,9 @@ def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt
         g0 = qsf_gains(kind, tracking, integral)
         controller = lambda s: make_controller(kind, reference, cdt, tracking, p, s["K"], integral, g0)
     else:
-        ctrl = make_controller(kind, reference, cdt, tracking, p, K, integral,
-                               backend="c" if backend == "c" else "xla", dtype=dtype)
+        ctrl = make_controller(
+            kind, reference, cdt, tracking, p, K, integral, backend="c" if backend == "c" else "xla", dtype=dtype
+        )
         controller = lambda s: ctrl
     L = sls.FULL
 
@@ -167,16 +216,33 @@ def sls_scenario(kind: str, *, tracking: bool = False, t_final: float = 20.0, dt
         start = reference(jnp.asarray(0.0, s["p_L0"].dtype))[:3]
         return jnp.zeros(16, s["p_L0"].dtype).at[L.p_L].set(start + s["p_L0"])
 
-    return Scenario(name=f"sls_{'fig8' if tracking else 'stab'}_{kind}", plant=plant,
-                    controller=controller, x0=x0, reference=lambda t: reference(t)[:3],
-                    output=lambda x: x[L.p_L], t_final=t_final, dt=dt, control_dt=control_dt,
-                    noise_std=(lambda s: s["noise"]) if noise else None, settle_tol=settle_tol,
-                    max_abs_state=1e4, backend="c" if backend == "c-period" else "xla")
+    return Scenario(
+        name=f"sls_{'fig8' if tracking else 'stab'}_{kind}",
+        plant=plant,
+        controller=controller,
+        x0=x0,
+        reference=lambda t: reference(t)[:3],
+        output=lambda x: x[L.p_L],
+        t_final=t_final,
+        dt=dt,
+        control_dt=control_dt,
+        noise_std=(lambda s: s["noise"]) if noise else None,
+        settle_tol=settle_tol,
+        max_abs_state=1e4,
+        backend="c" if backend == "c-period" else "xla",
+    )
 
 
-def sls_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, drag_range=(0.5, 1.5),
-                f_e_max=(5.0, 5.0, 10.0), tau_e_max=(1.0, 0.2, 0.2), p0_box=(2.0, 2.0, 2.0),
-                noise_std: float = 0.0):
+def sls_sampler(
+    *,
+    rel_mass: float = 0.2,
+    rel_L: float = 0.1,
+    drag_range=(0.5, 1.5),
+    f_e_max=(5.0, 5.0, 10.0),
+    tau_e_max=(1.0, 0.2, 0.2),
+    p0_box=(2.0, 2.0, 2.0),
+    noise_std: float = 0.0,
+):
     """Independent uniform uncertainty around Table 3.1 (defaults: masses +-20 %, L +-10 %, drag x0.5-1.5,
     disturbance up to the Section 3.2.1 magnitudes ``f_e = [5, 5, 10] N``, ``tau_e`` up to 1 N m about
     x; initial load offset in ``+-p0_box`` m)."""
@@ -193,10 +259,16 @@ def sls_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, drag_range=(0.5, 1
             raise ValueError(f"sls_sampler: {name} = {v} is invalid: must be in [0, 1)")
     if not (np.isfinite(noise_std) and noise_std >= 0):
         raise ValueError(f"sls_sampler: noise_std = {noise_std} is invalid: must be >= 0")
-    return independent(m_Q=scaled(p.m_Q, rel_mass), m_L=scaled(p.m_L, rel_mass), L=scaled(p.L, rel_L),
-                       drag=uniform(*drag_range), f_e=uniform(-fe, fe), tau_e=uniform(-te, te),
-                       p_L0=uniform(-pb, pb), noise=jnp.full(16, noise_std))
-
+    return independent(
+        m_Q=scaled(p.m_Q, rel_mass),
+        m_L=scaled(p.m_L, rel_mass),
+        L=scaled(p.L, rel_L),
+        drag=uniform(*drag_range),
+        f_e=uniform(-fe, fe),
+        tau_e=uniform(-te, te),
+        p_L0=uniform(-pb, pb),
+        noise=jnp.full(16, noise_std),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -222,9 +294,14 @@ def study_summary(results, success_tol: float = 0.1) -> dict:
         m = r.metrics
         stable = ~m["diverged"] & ~m["singular"]
         succ = stable & (m["ss_error"] <= success_tol)
-        row = {"n": r.n, "success_rate": float(np.mean(succ)), "stable_rate": float(np.mean(stable)),
-               "diverged": int(np.sum(m["diverged"])), "singular": int(np.sum(m["singular"])),
-               "singular_not_diverged": int(np.sum(m["singular"] & ~m["diverged"]))}
+        row = {
+            "n": r.n,
+            "success_rate": float(np.mean(succ)),
+            "stable_rate": float(np.mean(stable)),
+            "diverged": int(np.sum(m["diverged"])),
+            "singular": int(np.sum(m["singular"])),
+            "singular_not_diverged": int(np.sum(m["singular"] & ~m["diverged"])),
+        }
         for name in ("rmse", "peak_error", "ss_error", "settling_time"):
             for q in PERCENTILES:
                 row[f"{name}_p{q}"] = _pct(m[name], q)
@@ -235,17 +312,39 @@ def study_summary(results, success_tol: float = 0.1) -> dict:
 
 def summary_markdown(summary: dict, success_tol: float) -> str:
     """The study table (markdown) from :func:`study_summary`."""
-    head = ["controller", "n", f"success % (ss err <= {success_tol:g} m)", "stable %", "diverged", "singular",
-            "RMSE p50 / p90 / p99 [m]", "peak p50 / p90 / p99 [m]", "ss err p50 / p90 [m]", "settle p50 [s]"]
+    head = [
+        "controller",
+        "n",
+        f"success % (ss err <= {success_tol:g} m)",
+        "stable %",
+        "diverged",
+        "singular",
+        "RMSE p50 / p90 / p99 [m]",
+        "peak p50 / p90 / p99 [m]",
+        "ss err p50 / p90 [m]",
+        "settle p50 [s]",
+    ]
     f = lambda v: f"{v:.3g}"  # noqa: E731
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for kind, s in summary.items():
-        lines.append("| " + " | ".join([
-            kind, str(s["n"]), f"{100 * s['success_rate']:.2f}", f"{100 * s['stable_rate']:.2f}",
-            str(s["diverged"]), str(s["singular"]),
-            " / ".join(f(s[f"rmse_p{q}"]) for q in PERCENTILES),
-            " / ".join(f(s[f"peak_error_p{q}"]) for q in PERCENTILES),
-            f"{f(s['ss_error_p50'])} / {f(s['ss_error_p90'])}", f(s["settling_time_p50"])]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    kind,
+                    str(s["n"]),
+                    f"{100 * s['success_rate']:.2f}",
+                    f"{100 * s['stable_rate']:.2f}",
+                    str(s["diverged"]),
+                    str(s["singular"]),
+                    " / ".join(f(s[f"rmse_p{q}"]) for q in PERCENTILES),
+                    " / ".join(f(s[f"peak_error_p{q}"]) for q in PERCENTILES),
+                    f"{f(s['ss_error_p50'])} / {f(s['ss_error_p90'])}",
+                    f(s["settling_time_p50"]),
+                ]
+            )
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -273,10 +372,26 @@ def plot_study(results, path=None, success_tol: float = 0.1):
     return fig
 
 
-def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: float = 20.0, dt: float = 1e-3,
-              control_dt: Optional[float] = None, seed: int = 0, tracking: bool = False, dtype=None,
-              devices=None, success_tol: float = 0.1, integral: str = "lqr", progress: bool = True,
-              sampler_kw: Optional[dict] = None, backend: str = "xla", log=print) -> dict:
+def run_study(
+    out,
+    n: int,
+    *,
+    kinds=CONTROLLERS,
+    chunk: int = 256,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    control_dt: Optional[float] = None,
+    seed: int = 0,
+    tracking: bool = False,
+    dtype=None,
+    devices=None,
+    success_tol: float = 0.1,
+    integral: str = "lqr",
+    progress: bool = True,
+    sampler_kw: Optional[dict] = None,
+    backend: str = "xla",
+    log=print,
+) -> dict:
     """The SLS robustness study of issue 8: ``n`` scenarios of :func:`sls_sampler` for every controller.
 
     All controllers see the *same* ``n`` scenarios (same key; rollout ``i`` is drawn from
@@ -313,66 +428,119 @@ def run_study(out, n: int, *, kinds=CONTROLLERS, chunk: int = 256, t_final: floa
         raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
-    sampler = sls_sampler(**(sampler_kw or {}))          # validates the sampler's arguments
+    sampler = sls_sampler(**(sampler_kw or {}))  # validates the sampler's arguments
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"n": int(n), "chunk": int(chunk), "t_final": float(t_final), "dt": float(dt),
-                "control_dt": None if control_dt is None else float(control_dt), "seed": int(seed),
-                "tracking": bool(tracking), "dtype": None if dtype is None else str(np.dtype(dtype)),
-                "integral": integral, "x64": bool(jax.config.jax_enable_x64),
-                "sampler": {k: np.asarray(v).tolist() for k, v in sorted((sampler_kw or {}).items())}}
-    if backend != "xla":    # (absent for XLA, so that studies written before the C backend still resume)
+    settings = {
+        "n": int(n),
+        "chunk": int(chunk),
+        "t_final": float(t_final),
+        "dt": float(dt),
+        "control_dt": None if control_dt is None else float(control_dt),
+        "seed": int(seed),
+        "tracking": bool(tracking),
+        "dtype": None if dtype is None else str(np.dtype(dtype)),
+        "integral": integral,
+        "x64": bool(jax.config.jax_enable_x64),
+        "sampler": {k: np.asarray(v).tolist() for k, v in sorted((sampler_kw or {}).items())},
+    }
+    if backend != "xla":  # (absent for XLA, so that studies written before the C backend still resume)
         settings["backend"] = backend
     sp = out / "settings.json"
     if sp.exists():
         old = json.loads(sp.read_text())
         diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
         if diff:
-            raise ValueError(f"{sp} was written with other settings {diff} (old, new): use another --out "
-                             "or the same settings to resume")
+            raise ValueError(
+                f"{sp} was written with other settings {diff} (old, new): use another --out "
+                "or the same settings to resume"
+            )
     else:
         write_text_atomic(sp, json.dumps(settings, indent=1))
     key = jax.random.PRNGKey(seed)
     results, timing = {}, {}
     for kind in kinds:
         w0, c0 = time.perf_counter(), time.process_time()
-        sc = sls_scenario(kind, tracking=tracking, t_final=t_final, dt=dt, control_dt=control_dt,
-                          integral=integral, backend=backend, dtype=dtype)
+        sc = sls_scenario(
+            kind,
+            tracking=tracking,
+            t_final=t_final,
+            dt=dt,
+            control_dt=control_dt,
+            integral=integral,
+            backend=backend,
+            dtype=dtype,
+        )
         build = (time.perf_counter() - w0, time.process_time() - c0)
         marks = []
-        w1, c1 = time.perf_counter(), time.process_time()
-        r = montecarlo(sc, sampler, n, key, chunk=chunk, out=out / kind, devices=devices, progress=progress,
-                       dtype=dtype, on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())))
-        t = {"build_wall_s": build[0], "build_cpu_s": build[1], "run_wall_s": time.perf_counter() - w1,
-             "computed_chunks": r.computed_chunks, "chunk": chunk, "first_chunk_wall_s": float("nan"),
-             "steady_rollouts_per_s": float("nan"), "steady_rollouts_per_cpu_s": float("nan"),
-             "loadavg": list(os.getloadavg())}
+        w1, _c1 = time.perf_counter(), time.process_time()
+        r = montecarlo(
+            sc,
+            sampler,
+            n,
+            key,
+            chunk=chunk,
+            out=out / kind,
+            devices=devices,
+            progress=progress,
+            dtype=dtype,
+            on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())),
+        )
+        t = {
+            "build_wall_s": build[0],
+            "build_cpu_s": build[1],
+            "run_wall_s": time.perf_counter() - w1,
+            "computed_chunks": r.computed_chunks,
+            "chunk": chunk,
+            "first_chunk_wall_s": float("nan"),
+            "steady_rollouts_per_s": float("nan"),
+            "steady_rollouts_per_cpu_s": float("nan"),
+            "loadavg": list(os.getloadavg()),
+        }
         if marks:
             t["first_chunk_wall_s"] = marks[0][0] - w1
-        if len(marks) >= 2:   # chunks after the first run the compiled program only
+        if len(marks) >= 2:  # chunks after the first run the compiled program only
             dw = marks[-1][0] - marks[0][0]
             dc = marks[-1][1] - marks[0][1]
             t["steady_rollouts_per_s"] = chunk * (len(marks) - 1) / dw
             t["steady_rollouts_per_cpu_s"] = chunk * (len(marks) - 1) / dc
         timing[kind] = t
         results[kind] = r
-        log(f"{kind}: {r.n} rollouts, {r.computed_chunks} chunks computed, build {build[0]:.0f} s, "
-            f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)")
+        log(
+            f"{kind}: {r.n} rollouts, {r.computed_chunks} chunks computed, build {build[0]:.0f} s, "
+            f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)"
+        )
     summ = study_summary(results, success_tol)
     table = summary_markdown(summ, success_tol)
-    write_text_atomic(out / "summary.md",
+    write_text_atomic(
+        out / "summary.md",
         f"SLS Monte-Carlo study, settings {json.dumps(settings)}, device {jax.devices()[0].device_kind}\n\n"
-        + table + "\n")
-    write_text_atomic(out / "summary.json", json.dumps({"settings": settings, "summary": summ, "timing": timing,
-                                                        "device": jax.devices()[0].device_kind}, indent=1))
+        + table
+        + "\n",
+    )
+    write_text_atomic(
+        out / "summary.json",
+        json.dumps(
+            {"settings": settings, "summary": summ, "timing": timing, "device": jax.devices()[0].device_kind}, indent=1
+        ),
+    )
     plot_study(results, out / "cdf.png", success_tol)
     log(table)
     return {"results": results, "summary": summ, "timing": timing}
 
 
-def measure_rate(kind: str = "QSF_0", n: int = 64, t_final: float = 20.0, dt: float = 1e-3,
-                 control_dt: Optional[float] = None, dtype=None, chunks: int = 1, devices=None,
-                 backend: str = "xla", integral: str = "lqr") -> dict:
+def measure_rate(
+    kind: str = "QSF_0",
+    n: int = 64,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    control_dt: Optional[float] = None,
+    dtype=None,
+    chunks: int = 1,
+    devices=None,
+    backend: str = "xla",
+    integral: str = "lqr",
+) -> dict:
     """Rollouts per second of ``kind`` (``mc_sls_rollouts_per_s``): ``chunks + 1`` batches of ``n``; the
     first compiles, the others are timed (wall and process CPU time). ``per_20s`` rates scale to 20 s
     horizons (cost is linear in the horizon)."""
@@ -383,32 +551,53 @@ def measure_rate(kind: str = "QSF_0", n: int = 64, t_final: float = 20.0, dt: fl
 
     for name, v in (("n", n), ("chunks", chunks)):
         if not int(v) >= 1:
-            raise ValueError(f"{name} = {v} is invalid: {name} must be >= 1 (one compiling batch, then "
-                             "chunks timed ones)")
+            raise ValueError(
+                f"{name} = {v} is invalid: {name} must be >= 1 (one compiling batch, then chunks timed ones)"
+            )
     load0 = os.getloadavg()
-    w0, c0 = time.perf_counter(), time.process_time()
-    sc = sls_scenario(kind, t_final=t_final, dt=dt, control_dt=control_dt, backend=backend, dtype=dtype,
-                      integral=integral)
+    w0, _c0 = time.perf_counter(), time.process_time()
+    sc = sls_scenario(
+        kind, t_final=t_final, dt=dt, control_dt=control_dt, backend=backend, dtype=dtype, integral=integral
+    )
     build_w = time.perf_counter() - w0
     marks = []
-    w1, c1 = time.perf_counter(), time.process_time()
-    r = montecarlo(sc, sls_sampler(), n * (chunks + 1), jax.random.PRNGKey(0), chunk=n, devices=devices,
-                   progress=False, dtype=dtype,
-                   on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())))
+    w1, _c1 = time.perf_counter(), time.process_time()
+    r = montecarlo(
+        sc,
+        sls_sampler(),
+        n * (chunks + 1),
+        jax.random.PRNGKey(0),
+        chunk=n,
+        devices=devices,
+        progress=False,
+        dtype=dtype,
+        on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())),
+    )
     steady_w = (marks[-1][0] - marks[0][0]) / chunks
     steady_c = (marks[-1][1] - marks[0][1]) / chunks
     scale = t_final / 20.0
     rate = n / steady_w * scale
-    return {"kind": kind, "n": n, "t_final": t_final, "dt": dt, "control_dt": control_dt or dt,
-            "dtype": str(np.dtype(dtype)) if dtype is not None else str(jnp.result_type(float)),
-            "backend": backend, "integral": integral,
-            "build_wall_s": build_w, "compile_wall_s": (marks[0][0] - w1) - steady_w,
-            "steady_chunk_wall_s": steady_w, "steady_chunk_cpu_s": steady_c,
-            "rollouts_per_s_20s": rate, "rollouts_per_cpu_s_20s": n / steady_c * scale,
-            "projected_10k_wall_s": 1e4 / rate, "projected_10k_cpu_s": 1e4 / (n / steady_c * scale),
-            "diverged_frac": float(np.mean(r.metrics["diverged"])),
-            "singular_frac": float(np.mean(r.metrics["singular"])),
-            "loadavg_start": list(load0), "loadavg_end": list(os.getloadavg()),
-            "device": jax.devices()[0].device_kind, "n_devices": len(jax.devices())}
-
-
+    return {
+        "kind": kind,
+        "n": n,
+        "t_final": t_final,
+        "dt": dt,
+        "control_dt": control_dt or dt,
+        "dtype": str(np.dtype(dtype)) if dtype is not None else str(jnp.result_type(float)),
+        "backend": backend,
+        "integral": integral,
+        "build_wall_s": build_w,
+        "compile_wall_s": (marks[0][0] - w1) - steady_w,
+        "steady_chunk_wall_s": steady_w,
+        "steady_chunk_cpu_s": steady_c,
+        "rollouts_per_s_20s": rate,
+        "rollouts_per_cpu_s_20s": n / steady_c * scale,
+        "projected_10k_wall_s": 1e4 / rate,
+        "projected_10k_cpu_s": 1e4 / (n / steady_c * scale),
+        "diverged_frac": float(np.mean(r.metrics["diverged"])),
+        "singular_frac": float(np.mean(r.metrics["singular"])),
+        "loadavg_start": list(load0),
+        "loadavg_end": list(os.getloadavg()),
+        "device": jax.devices()[0].device_kind,
+        "n_devices": len(jax.devices()),
+    }

@@ -12,7 +12,7 @@ import numpy as np
 
 from jaxaero.thesis.sls_mc import nominal_params, sls_scenario
 
-__all__ = ['roa_base_sample', 'sls_roa', 'plot_roa', 'ROA_PLANES']
+__all__ = ["roa_base_sample", "sls_roa", "plot_roa", "ROA_PLANES"]
 
 # ----------------------------------------------------------------------------------------------
 # region of attraction (issue 8, item 2): QSF against the GC, drawn against the QSF domain
@@ -27,13 +27,34 @@ ROA_PLANES = {
 def roa_base_sample(params=None) -> dict:
     """The nominal sample (Table 3.1, drag scale 1, no disturbance, no noise) the maps share."""
     p = nominal_params() if params is None else params
-    return {"m_Q": jnp.asarray(p.m_Q), "m_L": jnp.asarray(p.m_L), "L": jnp.asarray(p.L), "drag": jnp.asarray(1.0),
-            "f_e": jnp.zeros(3), "tau_e": jnp.zeros(3), "p_L0": jnp.zeros(3), "noise": jnp.zeros(16)}
+    return {
+        "m_Q": jnp.asarray(p.m_Q),
+        "m_L": jnp.asarray(p.m_L),
+        "L": jnp.asarray(p.L),
+        "drag": jnp.asarray(1.0),
+        "f_e": jnp.zeros(3),
+        "tau_e": jnp.zeros(3),
+        "p_L0": jnp.zeros(3),
+        "noise": jnp.zeros(16),
+    }
 
 
-def sls_roa(kind: str, plane: str = "angles", *, num: int = 41, box=None, t_final: float = 15.0,
-            dt: float = 1e-3, control_dt: Optional[float] = None, tol: float = 0.1, integral: str = "lqr",
-            backend: str = "xla", chunk: int = 512, out=None, progress: bool = True):
+def sls_roa(
+    kind: str,
+    plane: str = "angles",
+    *,
+    num: int = 41,
+    box=None,
+    t_final: float = 15.0,
+    dt: float = 1e-3,
+    control_dt: Optional[float] = None,
+    tol: float = 0.1,
+    integral: str = "lqr",
+    backend: str = "xla",
+    chunk: int = 512,
+    out=None,
+    progress: bool = True,
+):
     """Success map of ``kind`` over a ``num x num`` grid of initial conditions in ``plane``.
 
     ``plane="angles"``: the pendulum angles ``(alpha(0), beta(0))`` with the load at the origin, at rest,
@@ -64,8 +85,9 @@ def sls_roa(kind: str, plane: str = "angles", *, num: int = 41, box=None, t_fina
     def x0_of_point(pt):
         return jnp.zeros(16, pt.dtype).at[i].set(pt[0]).at[j].set(pt[1])
 
-    return roa.success_map(sc, roa_base_sample(), x0_of_point, pts, tol=tol, axes=axes, chunk=chunk, out=out,
-                           progress=progress)
+    return roa.success_map(
+        sc, roa_base_sample(), x0_of_point, pts, tol=tol, axes=axes, chunk=chunk, out=out, progress=progress
+    )
 
 
 def plot_roa(maps: dict, plane: str, path=None):
@@ -87,10 +109,10 @@ def plot_roa(maps: dict, plane: str, path=None):
         # roa.sls_qsf_domain_margin is only negative in a band too thin for the grid)
         def dom(P):
             return np.minimum(np.cos(P[:, 0]), np.cos(P[:, 1]))
+
     fig, axs = plt.subplots(1, len(maps), figsize=(4.6 * len(maps), 4.2), squeeze=False)
     for ax, (k, r) in zip(axs[0], maps.items()):
-        roa.plot_success_map(r, labels=labels, ax=ax, domain=dom,
-                             title=f"{k}: success {100 * r.success_rate:.1f} %")
+        roa.plot_success_map(r, labels=labels, ax=ax, domain=dom, title=f"{k}: success {100 * r.success_rate:.1f} %")
     fig.tight_layout()
     if path is not None:
         tmp = str(path) + ".tmp.png"
@@ -99,5 +121,3 @@ def plot_roa(maps: dict, plane: str, path=None):
 
         os.replace(tmp, path)
     return fig
-
-

@@ -22,7 +22,31 @@ from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 
 from jaxaero.thesis.sls_mc import nominal_params, sls_sampler, sls_scenario
 
-__all__ = ['thesis_log_weights', 'lqr_weights_from_log', 'lqr_gain_from_log_weights', 'hover_input_nominal', 'tune_lqr_weights', 'outer_thesis_log_weights', 'outer_gain_from_log_weights', 'outer_sampler', 'outer_scenario', 'hover_force_nominal', 'tune_outer_lqr_weights', 'compare_heldout', 'outer_px4_controller', 'outer_full_scenario', 'outer_full_cost', 'compare_paired', 'closed_loop_poles', 'inner_attitude_poles', 'evaluate_outer_through_inner', 'outer_full_report', 'tune_outer_through_inner', 'WEIGHT_PARAMS', 'OUTER_ORDERS']
+__all__ = [
+    "thesis_log_weights",
+    "lqr_weights_from_log",
+    "lqr_gain_from_log_weights",
+    "hover_input_nominal",
+    "tune_lqr_weights",
+    "outer_thesis_log_weights",
+    "outer_gain_from_log_weights",
+    "outer_sampler",
+    "outer_scenario",
+    "hover_force_nominal",
+    "tune_outer_lqr_weights",
+    "compare_heldout",
+    "outer_px4_controller",
+    "outer_full_scenario",
+    "outer_full_cost",
+    "compare_paired",
+    "closed_loop_poles",
+    "inner_attitude_poles",
+    "evaluate_outer_through_inner",
+    "outer_full_report",
+    "tune_outer_through_inner",
+    "WEIGHT_PARAMS",
+    "OUTER_ORDERS",
+]
 
 WEIGHT_PARAMS = ("tied", "diag")
 
@@ -70,11 +94,28 @@ def hover_input_nominal(params=None):
     return np.array([(p.m_Q + p.m_L + p.m_C) * p.g, 0.0, 0.0, 0.0])
 
 
-def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64, t_final: float = 3.0,
-                     dt: float = 2e-3, control_dt: Optional[float] = 1e-2, steps: int = 30, lr: float = 0.05,
-                     tracking: bool = False, sampler=None, sampler_kw=None, key=None, seed: int = 0,
-                     input_weight: float = 0.0, weights: str = "tied", grad: str = "forward",
-                     remat: bool = False, max_error: Optional[float] = 10.0, log=None) -> dict:
+def tune_lqr_weights(
+    kind: str = "QSF_1",
+    *,
+    n_train: int = 16,
+    n_test: int = 64,
+    t_final: float = 3.0,
+    dt: float = 2e-3,
+    control_dt: Optional[float] = 1e-2,
+    steps: int = 30,
+    lr: float = 0.05,
+    tracking: bool = False,
+    sampler=None,
+    sampler_kw=None,
+    key=None,
+    seed: int = 0,
+    input_weight: float = 0.0,
+    weights: str = "tied",
+    grad: str = "forward",
+    remat: bool = False,
+    max_error: Optional[float] = 10.0,
+    log=None,
+) -> dict:
     """Tune the full-SLS QSF's LQR weights by gradient through closed-loop rollouts and the CARE.
 
     Starts from the thesis weights (:func:`thesis_log_weights` with ``weights``), minimises
@@ -92,7 +133,6 @@ def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64
     """
     import time  # noqa: PLC0415
 
-
     from jaxaero.studies import tuning  # noqa: PLC0415
 
     key = jax.random.PRNGKey(seed) if key is None else key
@@ -100,8 +140,7 @@ def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64
     sc = sls_scenario(kind, tracking=tracking, t_final=t_final, dt=dt, control_dt=control_dt, K="sample")
     gains_fn = lambda th: {"K": lqr_gain_from_log_weights(th)}
     u0 = hover_input_nominal()
-    cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=input_weight, u_ref=u0,
-                                                   max_error=max_error)
+    cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=input_weight, u_ref=u0, max_error=max_error)
     J = tuning.closed_loop_cost(sc, gains_fn, cost, remat=remat)
     k_tr, k_te = jax.random.split(key)
     S_tr, n_tr = tuning.draw_samples(sampler, n_train, k_tr)
@@ -115,11 +154,20 @@ def tune_lqr_weights(kind: str = "QSF_1", *, n_train: int = 16, n_test: int = 64
     times["evaluate_cpu_s"] = time.process_time() - c0
     q0, r0 = lqr_weights_from_log(th0)
     q1, r1 = lqr_weights_from_log(th)
-    return {"theta": jax.tree_util.tree_map(np.asarray, th), "theta0": jax.tree_util.tree_map(np.asarray, th0),
-            "q_tuned": np.asarray(q1), "r_tuned": float(r1), "q_thesis": np.asarray(q0), "r_thesis": float(r0),
-            "history": hist, "thesis": e0, "tuned": e1, "K_thesis": np.asarray(gains_fn(th0)["K"]),
-            "K_tuned": np.asarray(gains_fn(th)["K"]), "times": times}
-
+    return {
+        "theta": jax.tree_util.tree_map(np.asarray, th),
+        "theta0": jax.tree_util.tree_map(np.asarray, th0),
+        "q_tuned": np.asarray(q1),
+        "r_tuned": float(r1),
+        "q_thesis": np.asarray(q0),
+        "r_thesis": float(r0),
+        "history": hist,
+        "thesis": e0,
+        "tuned": e1,
+        "K_thesis": np.asarray(gains_fn(th0)["K"]),
+        "K_tuned": np.asarray(gains_fn(th)["K"]),
+        "times": times,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -145,7 +193,7 @@ def outer_gain_from_log_weights(theta):
     mask = np.zeros((3, 10))
     o = 0
     for i, r in enumerate(OUTER_ORDERS):
-        mask[i, o:o + r] = 1.0
+        mask[i, o : o + r] = 1.0
         o += r
     return K * jnp.asarray(mask, K.dtype)
 
@@ -157,8 +205,13 @@ def outer_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, f_e_max=(1.0, 1.
 
     p = sls.SLSParams.table_4_1()
     fe, pb = np.asarray(f_e_max, float), np.asarray(p0_box, float)
-    return independent(m_Q=scaled(p.m_Q, rel_mass), m_L=scaled(p.m_L, rel_mass), L=scaled(p.L, rel_L),
-                       f_e=uniform(-fe, fe), p_L0=uniform(-pb, pb))
+    return independent(
+        m_Q=scaled(p.m_Q, rel_mass),
+        m_L=scaled(p.m_L, rel_mass),
+        L=scaled(p.L, rel_L),
+        f_e=uniform(-fe, fe),
+        p_L0=uniform(-pb, pb),
+    )
 
 
 def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float = 0.02, K=None) -> Scenario:
@@ -174,7 +227,7 @@ def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float 
     O = sls.OUTER
     ref = tr.setpoint([0.0, 0.0, 0.0])
     K0 = qsf.sls_outer_lqr_gain()
-    base = qsf.outer_loop_qsf(p, K0)        # concrete build: runs (and caches) the QSFA
+    base = qsf.outer_loop_qsf(p, K0)  # concrete build: runs (and caches) the QSFA
     if isinstance(K, str) and K == "sample":
         controller = lambda s: qsf.outer_loop_qsf(p, s["K"]).controller(ref, control_dt)
     else:
@@ -202,9 +255,18 @@ def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float 
 
         return _sim.Controller(init=lambda x: c.init(x[:10]), update=lambda t, y, st: c.update(t, y[:10], st))
 
-    return Scenario(name="outer_stab", plant=plant_aug, controller=ctrl_aug,
-                    x0=lambda s: jnp.concatenate([x0(s), s["L"][None]]), reference=lambda t: ref(t),
-                    output=output, t_final=t_final, dt=dt, control_dt=control_dt, settle_tol=0.05)
+    return Scenario(
+        name="outer_stab",
+        plant=plant_aug,
+        controller=ctrl_aug,
+        x0=lambda s: jnp.concatenate([x0(s), s["L"][None]]),
+        reference=lambda t: ref(t),
+        output=output,
+        t_final=t_final,
+        dt=dt,
+        control_dt=control_dt,
+        settle_tol=0.05,
+    )
 
 
 def hover_force_nominal():
@@ -214,9 +276,18 @@ def hover_force_nominal():
     return np.array([0.0, 0.0, (p.m_Q + p.m_L + p.m_C) * p.g])
 
 
-def tune_outer_lqr_weights(*, n_train: int = 32, n_test: int = 512, t_final: float = 5.0, dt: float = 2e-3,
-                           steps: int = 40, lr: float = 0.1, input_weight: float = 1e-3, seed: int = 0,
-                           log=None) -> dict:
+def tune_outer_lqr_weights(
+    *,
+    n_train: int = 32,
+    n_test: int = 512,
+    t_final: float = 5.0,
+    dt: float = 2e-3,
+    steps: int = 40,
+    lr: float = 0.1,
+    input_weight: float = 1e-3,
+    seed: int = 0,
+    log=None,
+) -> dict:
     """Tune the outer-loop QSF's LQR log-weights (10 + 1) by Adam on the closed-loop cost
     ``mean_t |p_L - p_d|^2 + input_weight mean_t |F - F_hover|^2`` through the rollouts and the CARE,
     over ``n_train`` sampled scenarios; evaluate thesis and tuned gains on ``n_test`` held-out ones.
@@ -246,30 +317,42 @@ def tune_outer_lqr_weights(*, n_train: int = 32, n_test: int = 512, t_final: flo
     t0 = time.perf_counter()
     e0 = tuning.evaluate(sc, gains_fn(th0), S_te, n_te, cost)
     e1 = tuning.evaluate(sc, gains_fn(th), S_te, n_te, cost)
-    return {"theta": jax.tree_util.tree_map(np.asarray, th), "theta0": jax.tree_util.tree_map(np.asarray, th0),
-            "history": hist, "thesis": e0, "tuned": e1, "K_thesis": np.asarray(gains_fn(th0)["K"]),
-            "K_tuned": np.asarray(gains_fn(th)["K"]),
-            "times": {"optimize_wall_s": t_opt, "evaluate_wall_s": time.perf_counter() - t0}}
+    return {
+        "theta": jax.tree_util.tree_map(np.asarray, th),
+        "theta0": jax.tree_util.tree_map(np.asarray, th0),
+        "history": hist,
+        "thesis": e0,
+        "tuned": e1,
+        "K_thesis": np.asarray(gains_fn(th0)["K"]),
+        "K_tuned": np.asarray(gains_fn(th)["K"]),
+        "times": {"optimize_wall_s": t_opt, "evaluate_wall_s": time.perf_counter() - t0},
+    }
 
 
 def compare_heldout(res: dict) -> dict:
     """Held-out comparison of :func:`tune_outer_lqr_weights` / :func:`tune_lqr_weights` results."""
     a, b = res["thesis"], res["tuned"]
     ok = ~a["diverged"] & ~b["diverged"]
-    return {"n_test": int(len(a["cost"])), "cost_thesis_mean": float(np.mean(a["cost"])),
-            "cost_tuned_mean": float(np.mean(b["cost"])),
-            "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
-            "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
-            "rmse_thesis_median": float(np.median(a["rmse"][ok])), "rmse_tuned_median": float(np.median(b["rmse"][ok])),
-            "peak_error_thesis_median": float(np.median(a["peak_error"][ok])),
-            "peak_error_tuned_median": float(np.median(b["peak_error"][ok])),
-            "cost_change_pct_median": float(100 * np.median(b["cost"] / a["cost"] - 1)),
-            "peak_input_thesis_median": [float(v) for v in np.median(a["peak_input"], axis=0)],
-            "peak_input_tuned_median": [float(v) for v in np.median(b["peak_input"], axis=0)],
-            "peak_input_thesis_max": [float(v) for v in np.max(a["peak_input"][ok], axis=0)] if ok.any() else None,
-            "peak_input_tuned_max": [float(v) for v in np.max(b["peak_input"][ok], axis=0)] if ok.any() else None,
-            "singular_thesis": int(np.sum(a["singular"])), "singular_tuned": int(np.sum(b["singular"])),
-            "diverged_thesis": int(np.sum(a["diverged"])), "diverged_tuned": int(np.sum(b["diverged"]))}
+    return {
+        "n_test": int(len(a["cost"])),
+        "cost_thesis_mean": float(np.mean(a["cost"])),
+        "cost_tuned_mean": float(np.mean(b["cost"])),
+        "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
+        "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
+        "rmse_thesis_median": float(np.median(a["rmse"][ok])),
+        "rmse_tuned_median": float(np.median(b["rmse"][ok])),
+        "peak_error_thesis_median": float(np.median(a["peak_error"][ok])),
+        "peak_error_tuned_median": float(np.median(b["peak_error"][ok])),
+        "cost_change_pct_median": float(100 * np.median(b["cost"] / a["cost"] - 1)),
+        "peak_input_thesis_median": [float(v) for v in np.median(a["peak_input"], axis=0)],
+        "peak_input_tuned_median": [float(v) for v in np.median(b["peak_input"], axis=0)],
+        "peak_input_thesis_max": [float(v) for v in np.max(a["peak_input"][ok], axis=0)] if ok.any() else None,
+        "peak_input_tuned_max": [float(v) for v in np.max(b["peak_input"][ok], axis=0)] if ok.any() else None,
+        "singular_thesis": int(np.sum(a["singular"])),
+        "singular_tuned": int(np.sum(b["singular"])),
+        "diverged_thesis": int(np.sum(a["diverged"])),
+        "diverged_tuned": int(np.sum(b["diverged"])),
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -277,8 +360,17 @@ def compare_heldout(res: dict) -> dict:
 # distribution): checks whether weights tuned on the 10-state model transfer, and tunes through it
 
 
-def outer_px4_controller(K, *, p_design=None, p_meas=None, reference=None, outer_dt: float = 0.02,
-                         inner_dt: float = 0.004, psi_d: float = 0.0, gains=None):
+def outer_px4_controller(
+    K,
+    *,
+    p_design=None,
+    p_meas=None,
+    reference=None,
+    outer_dt: float = 0.02,
+    inner_dt: float = 0.004,
+    psi_d: float = 0.0,
+    gains=None,
+):
     """The Chapter 4 cascade (:func:`jaxaero.control.outer_loop.outer_qsf_px4`) with gain ``K`` (3, 10)
     designed on ``p_design`` (default nominal Table 4.1), the full state mapped to the outer state with
     ``p_meas`` (default ``p_design``; the studies pass the sample's true ``L``: the quadrotor's own
@@ -289,8 +381,16 @@ def outer_px4_controller(K, *, p_design=None, p_meas=None, reference=None, outer
 
     pd = sls.SLSParams.table_4_1() if p_design is None else p_design
     ref = tr.setpoint([0.0, 0.0, 0.0]) if reference is None else reference
-    return outer_loop.outer_qsf_px4(qsf.outer_loop_qsf(pd, K), ref, params=pd, p_meas=p_meas, outer_dt=outer_dt,
-                                    inner_dt=inner_dt, psi_d=psi_d, gains=gains)
+    return outer_loop.outer_qsf_px4(
+        qsf.outer_loop_qsf(pd, K),
+        ref,
+        params=pd,
+        p_meas=p_meas,
+        outer_dt=outer_dt,
+        inner_dt=inner_dt,
+        psi_d=psi_d,
+        gains=gains,
+    )
 
 
 def _thrust_axis_error(traj, e, s):
@@ -301,11 +401,12 @@ def _thrust_axis_error(traj, e, s):
     F = traj.aux["setpoint"]
     c = jnp.sum(R[:, :, 2] * F, axis=-1) / jnp.maximum(jnp.linalg.norm(F, axis=-1), 1e-9)
     ang = jnp.arccos(jnp.clip(c, -1.0, 1.0))
-    return jnp.sqrt(jnp.mean(ang ** 2))
+    return jnp.sqrt(jnp.mean(ang**2))
 
 
-def outer_full_scenario(*, t_final: float = 4.0, dt: float = 2e-3, outer_dt: float = 0.02,
-                        inner_dt: float = 0.004, K=None, gains=None) -> Scenario:
+def outer_full_scenario(
+    *, t_final: float = 4.0, dt: float = 2e-3, outer_dt: float = 0.02, inner_dt: float = 0.004, K=None, gains=None
+) -> Scenario:
     """:func:`outer_scenario`'s set-point regulation on the *full* 16-state plant (Table 4.1 with its
     drag, the sample's ``m_Q, m_L, L`` and force disturbance ``f_e``) flown through
     :func:`outer_px4_controller` (QSF designed on nominal Table 4.1; the true ``L`` for the state map).
@@ -318,15 +419,17 @@ def outer_full_scenario(*, t_final: float = 4.0, dt: float = 2e-3, outer_dt: flo
 
     p = sls.SLSParams.table_4_1()
     ref = tr.setpoint([0.0, 0.0, 0.0])
-    qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())   # concrete build: runs (and caches) the QSFA
+    qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())  # concrete build: runs (and caches) the QSFA
     meas = lambda s: dataclasses.replace(p, L=s["L"])
     if isinstance(K, str) and K == "sample":
-        controller = lambda s: outer_px4_controller(s["K"], p_design=p, p_meas=meas(s), reference=ref,
-                                                    outer_dt=outer_dt, inner_dt=inner_dt, gains=gains)
+        controller = lambda s: outer_px4_controller(
+            s["K"], p_design=p, p_meas=meas(s), reference=ref, outer_dt=outer_dt, inner_dt=inner_dt, gains=gains
+        )
     else:
         K0 = qsf.sls_outer_lqr_gain() if K is None else K
-        controller = lambda s: outer_px4_controller(K0, p_design=p, p_meas=meas(s), reference=ref,
-                                                    outer_dt=outer_dt, inner_dt=inner_dt, gains=gains)
+        controller = lambda s: outer_px4_controller(
+            K0, p_design=p, p_meas=meas(s), reference=ref, outer_dt=outer_dt, inner_dt=inner_dt, gains=gains
+        )
 
     def plant(s):
         pp = dataclasses.replace(p, m_Q=s["m_Q"], m_L=s["m_L"], L=s["L"])
@@ -336,12 +439,24 @@ def outer_full_scenario(*, t_final: float = 4.0, dt: float = 2e-3, outer_dt: flo
         return jnp.zeros(16, s["p_L0"].dtype).at[sls.FULL.p_L].set(s["p_L0"])
 
     F0 = jnp.asarray(hover_force_nominal())
-    extra = {"peak_F_dev": lambda tj, e, s: jnp.max(jnp.abs(tj.aux["setpoint"] - F0.astype(tj.x.dtype)), axis=0),
-             "thrust_axis_rms": _thrust_axis_error,
-             "saturated_frac": lambda tj, e, s: jnp.mean(tj.aux["saturated"].astype(tj.x.dtype))}
-    return Scenario(name="outer_px4_stab", plant=plant, controller=controller, x0=x0, reference=ref,
-                    output=lambda x: x[sls.FULL.p_L], t_final=t_final, dt=dt, control_dt=inner_dt,
-                    settle_tol=0.05, metrics=extra)
+    extra = {
+        "peak_F_dev": lambda tj, e, s: jnp.max(jnp.abs(tj.aux["setpoint"] - F0.astype(tj.x.dtype)), axis=0),
+        "thrust_axis_rms": _thrust_axis_error,
+        "saturated_frac": lambda tj, e, s: jnp.mean(tj.aux["saturated"].astype(tj.x.dtype)),
+    }
+    return Scenario(
+        name="outer_px4_stab",
+        plant=plant,
+        controller=controller,
+        x0=x0,
+        reference=ref,
+        output=lambda x: x[sls.FULL.p_L],
+        t_final=t_final,
+        dt=dt,
+        control_dt=inner_dt,
+        settle_tol=0.05,
+        metrics=extra,
+    )
 
 
 def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = None):
@@ -354,8 +469,15 @@ def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = Non
     F0 = hover_force_nominal()
 
     def cost(sc, tj, s):
-        tF = _sim.Trajectory(t=tj.t, x=tj.x, u=tj.aux["setpoint"], aux=tj.aux, valid=tj.valid, x_final=tj.x_final,
-                              valid_final=tj.valid_final)
+        tF = _sim.Trajectory(
+            t=tj.t,
+            x=tj.x,
+            u=tj.aux["setpoint"],
+            aux=tj.aux,
+            valid=tj.valid,
+            x_final=tj.x_final,
+            valid_final=tj.valid_final,
+        )
         return tuning.tracking_cost(sc, tF, input_weight=input_weight, u_ref=F0, max_error=max_error)
 
     return cost
@@ -366,24 +488,32 @@ def compare_paired(a: dict, b: dict) -> dict:
     paired per-scenario cost change distribution."""
     ok = ~a["diverged"] & ~b["diverged"]
     ratio = b["cost"] / a["cost"]
-    out = {"n": int(len(a["cost"])), "cost_thesis_mean": float(np.mean(a["cost"])),
-           "cost_tuned_mean": float(np.mean(b["cost"])),
-           "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
-           "cost_thesis_median": float(np.median(a["cost"])), "cost_tuned_median": float(np.median(b["cost"])),
-           "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
-           "cost_change_pct_p10_p50_p90": [float(100 * (np.percentile(ratio, q) - 1)) for q in (10, 50, 90)],
-           "diverged_thesis": int(np.sum(a["diverged"])), "diverged_tuned": int(np.sum(b["diverged"])),
-           "diverged_thesis_pct": float(100 * np.mean(a["diverged"])),
-           "diverged_tuned_pct": float(100 * np.mean(b["diverged"])),
-           "singular_thesis": int(np.sum(a["singular"])), "singular_tuned": int(np.sum(b["singular"])),
-           "n_both_stable": int(np.sum(ok))}
+    out = {
+        "n": int(len(a["cost"])),
+        "cost_thesis_mean": float(np.mean(a["cost"])),
+        "cost_tuned_mean": float(np.mean(b["cost"])),
+        "cost_reduction_pct": float(100 * (1 - np.mean(b["cost"]) / np.mean(a["cost"]))),
+        "cost_thesis_median": float(np.median(a["cost"])),
+        "cost_tuned_median": float(np.median(b["cost"])),
+        "better_on_pct": float(100 * np.mean(b["cost"] < a["cost"])),
+        "cost_change_pct_p10_p50_p90": [float(100 * (np.percentile(ratio, q) - 1)) for q in (10, 50, 90)],
+        "diverged_thesis": int(np.sum(a["diverged"])),
+        "diverged_tuned": int(np.sum(b["diverged"])),
+        "diverged_thesis_pct": float(100 * np.mean(a["diverged"])),
+        "diverged_tuned_pct": float(100 * np.mean(b["diverged"])),
+        "singular_thesis": int(np.sum(a["singular"])),
+        "singular_tuned": int(np.sum(b["singular"])),
+        "n_both_stable": int(np.sum(ok)),
+    }
     for m in ("rmse", "peak_error", "thrust_axis_rms", "saturated_frac"):
         if m in a and ok.any():
             out[f"{m}_median"] = [float(np.median(a[m][ok])), float(np.median(b[m][ok]))]
     for m in ("peak_F_dev", "peak_input"):
         if m in a and ok.any():
-            out[f"{m}_median"] = [[float(v) for v in np.median(a[m][ok], axis=0)],
-                                  [float(v) for v in np.median(b[m][ok], axis=0)]]
+            out[f"{m}_median"] = [
+                [float(v) for v in np.median(a[m][ok], axis=0)],
+                [float(v) for v in np.median(b[m][ok], axis=0)],
+            ]
     return out
 
 
@@ -405,16 +535,24 @@ def inner_attitude_poles(gains=None, J: float = 0.03) -> np.ndarray:
     S1 = float(px4.QuadRotorChain().scaling()[1])
     P, kp, ki, kd = (float(np.asarray(v)[0]) for v in (g.att_p, g.rate_p, g.rate_i, g.rate_d))
     b = S1 / J
-    m = 1.0 + b * kd                   # (1 + b kd) omega' = b (kp (P e - omega) + ki int)
-    A = np.array([[0.0, 1.0, 0.0],
-                  [-b * kp * P / m, -b * kp / m, b * ki / m],
-                  [-P, -1.0, 0.0]])    # int' = P (phi_d - phi) - omega (rate error)
+    m = 1.0 + b * kd  # (1 + b kd) omega' = b (kp (P e - omega) + ki int)
+    A = np.array(
+        [[0.0, 1.0, 0.0], [-b * kp * P / m, -b * kp / m, b * ki / m], [-P, -1.0, 0.0]]
+    )  # int' = P (phi_d - phi) - omega (rate error)
     return np.linalg.eigvals(A)
 
 
-def evaluate_outer_through_inner(thetas: dict, *, n_test: int = 256, seed: int = 0, t_final: float = 4.0,
-                                 dt: float = 2e-3, input_weight: float = 1e-3, model: bool = True,
-                                 chunk: int = 256) -> dict:
+def evaluate_outer_through_inner(
+    thetas: dict,
+    *,
+    n_test: int = 256,
+    seed: int = 0,
+    t_final: float = 4.0,
+    dt: float = 2e-3,
+    input_weight: float = 1e-3,
+    model: bool = True,
+    chunk: int = 256,
+) -> dict:
     """Evaluate outer-loop log-weights (``thetas``: name -> ``outer_thesis_log_weights``-shaped dict) on the
     held-out scenarios of :func:`tune_outer_lqr_weights` (``key = split(PRNGKey(seed))[1]``, the first
     ``n_test`` draws; 256 = exactly its held-out set) on the full plant through the PX4 loop
@@ -433,7 +571,7 @@ def evaluate_outer_through_inner(thetas: dict, *, n_test: int = 256, seed: int =
     def chunked(sc, gains, cost):
         parts = []
         for i in range(0, n_test, chunk):
-            sl = jax.tree_util.tree_map(lambda a: a[i:i + chunk], (S_te, n_te))
+            sl = jax.tree_util.tree_map(lambda a: a[i : i + chunk], (S_te, n_te))
             parts.append(tuning.evaluate(sc, gains, sl[0], sl[1], cost))
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
@@ -457,14 +595,20 @@ def outer_full_report(thetas: dict, ev: dict) -> dict:
     ``thetas``, the inner loop's poles, and :func:`compare_paired` of every entry against ``"thesis"`` on
     the full plant (with ``agree_with_model_pct``: per scenario, the model's "tuned is better" equals the
     full plant's) and on the model."""
-    rep = {"inner_attitude_poles": [[float(z.real), float(z.imag)] for z in inner_attitude_poles()],
-           "weights": {}, "full": {}, "model": {}}
+    rep = {
+        "inner_attitude_poles": [[float(z.real), float(z.imag)] for z in inner_attitude_poles()],
+        "weights": {},
+        "full": {},
+        "model": {},
+    }
     for name, th in thetas.items():
         ev_p = closed_loop_poles(outer_gain_from_log_weights(th))
-        rep["weights"][name] = {"q": [float(v) for v in np.exp(np.asarray(th["log_q"]))],
-                                "r": float(np.exp(th["log_r"])),
-                                "poles_abs_sorted": [float(v) for v in np.sort(np.abs(ev_p))[::-1]],
-                                "poles": [[float(z.real), float(z.imag)] for z in ev_p]}
+        rep["weights"][name] = {
+            "q": [float(v) for v in np.exp(np.asarray(th["log_q"]))],
+            "r": float(np.exp(th["log_r"])),
+            "poles_abs_sorted": [float(v) for v in np.sort(np.abs(ev_p))[::-1]],
+            "poles": [[float(z.real), float(z.imag)] for z in ev_p],
+        }
     for part in ("full", "model"):
         for name in thetas:
             if name != "thesis" and ev.get(part):
@@ -477,28 +621,42 @@ def outer_full_report(thetas: dict, ev: dict) -> dict:
     return rep
 
 
-def tune_outer_through_inner(*, n_train: int = 8, t_final: float = 2.0, dt: float = 2e-3, steps: int = 20,
-                             lr: float = 0.05, input_weight: float = 1e-3, seed: int = 0, theta0=None,
-                             grad: str = "forward", max_error: Optional[float] = 10.0, log=None) -> dict:
+def tune_outer_through_inner(
+    *,
+    n_train: int = 8,
+    t_final: float = 2.0,
+    dt: float = 2e-3,
+    steps: int = 20,
+    lr: float = 0.05,
+    input_weight: float = 1e-3,
+    seed: int = 0,
+    theta0=None,
+    grad: str = "forward",
+    max_error: Optional[float] = 10.0,
+    log=None,
+) -> dict:
     """Tune the outer-loop LQR log-weights (10 + 1) by Adam on :func:`outer_full_cost` through full-plant
     rollouts with the PX4 loop (:func:`outer_full_scenario`), forward mode by default (11 tangents; no
     stored trajectory), from ``theta0`` (default the thesis weights), keeping the best iterate. Training
     scenarios: the first ``n_train`` draws of the outer tuning's training key (``split(PRNGKey(seed))[0]``;
     disjoint from the held-out key). Returns ``dict(theta, theta0, history, times)``."""
 
-
     from jaxaero.studies import tuning  # noqa: PLC0415
 
     k_tr, _ = jax.random.split(jax.random.PRNGKey(seed))
     S_tr, n_tr = tuning.draw_samples(outer_sampler(), n_train, k_tr)
     sc = outer_full_scenario(t_final=t_final, dt=dt, K="sample")
-    J = tuning.closed_loop_cost(sc, lambda th: {"K": outer_gain_from_log_weights(th)},
-                                outer_full_cost(input_weight, max_error=max_error))
+    J = tuning.closed_loop_cost(
+        sc, lambda th: {"K": outer_gain_from_log_weights(th)}, outer_full_cost(input_weight, max_error=max_error)
+    )
     th0 = outer_thesis_log_weights() if theta0 is None else jax.tree_util.tree_map(jnp.asarray, theta0)
     th, hist, times = _timed_adam(J, th0, lr, steps, (S_tr, n_tr), grad, log)
-    return {"theta": jax.tree_util.tree_map(np.asarray, th), "theta0": jax.tree_util.tree_map(np.asarray, th0),
-            "history": hist, "times": times}
-
+    return {
+        "theta": jax.tree_util.tree_map(np.asarray, th),
+        "theta0": jax.tree_util.tree_map(np.asarray, th0),
+        "history": hist,
+        "times": times,
+    }
 
 
 def _timed_adam(J, th0, lr, steps, args, grad, log):
@@ -520,8 +678,9 @@ def _timed_adam(J, th0, lr, steps, args, grad, log):
         if log is not None:
             log(f"step {k}: train cost {v:.5f}")
 
-    th, hist = tuning.optimize(J, th0, optimizer=optax.adam(lr), steps=steps, args=args, callback=cb,
-                               grad=grad, keep_best=True)
+    th, hist = tuning.optimize(
+        J, th0, optimizer=optax.adam(lr), steps=steps, args=args, callback=cb, grad=grad, keep_best=True
+    )
     times["optimize_wall_s"] = time.perf_counter() - clock["t"]
     times["optimize_cpu_s"] = time.process_time() - clock["c"]
     return th, hist, times

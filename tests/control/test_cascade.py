@@ -12,13 +12,15 @@ from jaxaero.models import sls
 
 def _counting_outer():
     """An outer loop whose set point is the time of its last update; its state counts the updates."""
-    return sim.Controller(init=lambda x0: jnp.array(0),
-                          update=lambda t, y, n: (jnp.stack([jnp.asarray(t, y.dtype)]), n + 1, {}))
+    return sim.Controller(
+        init=lambda x0: jnp.array(0), update=lambda t, y, n: (jnp.stack([jnp.asarray(t, y.dtype)]), n + 1, {})
+    )
 
 
 def _echo_inner():
-    return cascade.InnerLoop(init=lambda x0: (),
-                             update=lambda t, y, sp, s: (jnp.concatenate([sp, jnp.stack([t])]), s, {}))
+    return cascade.InnerLoop(
+        init=lambda x0: (), update=lambda t, y, sp, s: (jnp.concatenate([sp, jnp.stack([t])]), s, {})
+    )
 
 
 def test_outer_output_is_refreshed_every_n_inner_periods_and_held():
@@ -44,10 +46,10 @@ def test_equal_rates_is_outer_then_inner_every_period():
 
 
 def test_singular_flags_of_both_loops_are_combined():
-    outer = sim.Controller(init=lambda x0: jnp.zeros(()),
-                           update=lambda t, y, s: (y, s, {"singular": t > 0.05}))
-    inner = cascade.InnerLoop(init=lambda x0: (),
-                              update=lambda t, y, sp, s: (jnp.zeros_like(y), s, {"singular": t < 0.015}))
+    outer = sim.Controller(init=lambda x0: jnp.zeros(()), update=lambda t, y, s: (y, s, {"singular": t > 0.05}))
+    inner = cascade.InnerLoop(
+        init=lambda x0: (), update=lambda t, y, sp, s: (jnp.zeros_like(y), s, {"singular": t < 0.015})
+    )
     c = cascade.cascade(outer, inner, outer_dt=0.02, inner_dt=0.01)
     tr = sim.simulate(lambda t, x, u: u, c, jnp.zeros(1), 0.1, 0.01, control_dt=0.01)
     t = np.asarray(tr.t)
@@ -83,8 +85,9 @@ def test_outer_qsf_px4_holds_the_force_and_flies_the_load_to_the_setpoint():
     ref = trajectories.setpoint([0.0, 0.0, 0.0])
     c = outer_loop.outer_qsf_px4(oq, ref, params=p)
     x0 = jnp.zeros(16).at[0:3].set(jnp.array([1.0, 0.5, -0.6]))
-    tr = jax.jit(lambda x0: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), c, x0, 8.0, 1e-3,
-                                         control_dt=0.004))(x0)
+    tr = jax.jit(
+        lambda x0: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), c, x0, 8.0, 1e-3, control_dt=0.004)
+    )(x0)
     assert not bool(tr.diverged)
     assert float(jnp.linalg.norm(tr.x_final[0:2])) < 0.15
     F = np.asarray(tr.aux["setpoint"])

@@ -36,28 +36,34 @@ def _check(fun, *args, max_eqns=None):
 X = jnp.array([0.3, -1.2, 2.5])
 
 
-@pytest.mark.parametrize("name, fun, bound", [
-    ("mul0", lambda x: x * jnp.zeros(3) + jnp.sin(x), 1),
-    ("mul1", lambda x: jnp.ones(3) * x * 1.0 + 0.0, 0),
-    ("add0 sub0", lambda x: (x + jnp.zeros(3)) - jnp.zeros_like(x), 0),
-    ("0 - x", lambda x: jnp.zeros(3) - x, 1),
-    ("neg0 neg neg", lambda x: -jnp.zeros(3) + -(-x), 0),
-    ("div", lambda x: jnp.zeros(3) / x + x / 1.0, 0),
-    ("dot zero", lambda x: jnp.dot(jnp.zeros((3, 3)), x) + jnp.cos(x), 1),
-    ("dot_general zero rhs", lambda x: jnp.outer(x, jnp.zeros(2)).sum(0), 0),
-    ("all-constant folding", lambda x: x + jnp.exp(jnp.arange(3.0)) * jnp.cos(jnp.ones(3)), 1),
-    ("structural zero", lambda x: x + jnp.concatenate([jnp.zeros(2), jnp.zeros(4)])[1:4].reshape(3, 1)[:, 0].T, 0),
-    ("select const pred", lambda x: jnp.where(jnp.ones(3) > 0, x, jnp.sin(x)), 0),
-    ("select same", lambda x: jax.lax.select(x > 0, jnp.sin(x), jnp.sin(x)), 1),
-    ("slice(concat)", lambda x: jnp.concatenate([jnp.sin(x), jnp.cos(x), jnp.tan(x)])[3:5], 2),
-    ("slice(slice)", lambda x: jnp.sin(jnp.concatenate([x, x]))[1:5][1:3], 3),
-    ("squeeze(slice(concat))", lambda x: jnp.concatenate([jnp.sin(x), jnp.cos(x)])[4], 3),
-    ("reshape(reshape)", lambda x: jnp.sin(x).reshape(3, 1).reshape(1, 3), 2),
-    ("concat of covering slices", lambda x: jnp.sin(jnp.concatenate([jnp.sin(x[0:1]), jnp.sin(x)[1:3]])) +
-     jnp.concatenate([x[0:2], x[2:3]]), 7),
-    ("integer_pow 1", lambda x: jax.lax.integer_pow(x, 1) + x ** 2, 2),
-    ("nested jit", lambda x: jax.jit(lambda y: y * 0.0 + jnp.sin(y))(x) + jax.jit(lambda y: jnp.sin(y))(x), 2),
-])
+@pytest.mark.parametrize(
+    "name, fun, bound",
+    [
+        ("mul0", lambda x: x * jnp.zeros(3) + jnp.sin(x), 1),
+        ("mul1", lambda x: jnp.ones(3) * x * 1.0 + 0.0, 0),
+        ("add0 sub0", lambda x: (x + jnp.zeros(3)) - jnp.zeros_like(x), 0),
+        ("0 - x", lambda x: jnp.zeros(3) - x, 1),
+        ("neg0 neg neg", lambda x: -jnp.zeros(3) + -(-x), 0),
+        ("div", lambda x: jnp.zeros(3) / x + x / 1.0, 0),
+        ("dot zero", lambda x: jnp.dot(jnp.zeros((3, 3)), x) + jnp.cos(x), 1),
+        ("dot_general zero rhs", lambda x: jnp.outer(x, jnp.zeros(2)).sum(0), 0),
+        ("all-constant folding", lambda x: x + jnp.exp(jnp.arange(3.0)) * jnp.cos(jnp.ones(3)), 1),
+        ("structural zero", lambda x: x + jnp.concatenate([jnp.zeros(2), jnp.zeros(4)])[1:4].reshape(3, 1)[:, 0].T, 0),
+        ("select const pred", lambda x: jnp.where(jnp.ones(3) > 0, x, jnp.sin(x)), 0),
+        ("select same", lambda x: jax.lax.select(x > 0, jnp.sin(x), jnp.sin(x)), 1),
+        ("slice(concat)", lambda x: jnp.concatenate([jnp.sin(x), jnp.cos(x), jnp.tan(x)])[3:5], 2),
+        ("slice(slice)", lambda x: jnp.sin(jnp.concatenate([x, x]))[1:5][1:3], 3),
+        ("squeeze(slice(concat))", lambda x: jnp.concatenate([jnp.sin(x), jnp.cos(x)])[4], 3),
+        ("reshape(reshape)", lambda x: jnp.sin(x).reshape(3, 1).reshape(1, 3), 2),
+        (
+            "concat of covering slices",
+            lambda x: jnp.sin(jnp.concatenate([jnp.sin(x[0:1]), jnp.sin(x)[1:3]])) + jnp.concatenate([x[0:2], x[2:3]]),
+            7,
+        ),
+        ("integer_pow 1", lambda x: jax.lax.integer_pow(x, 1) + x**2, 2),
+        ("nested jit", lambda x: jax.jit(lambda y: y * 0.0 + jnp.sin(y))(x) + jax.jit(lambda y: jnp.sin(y))(x), 2),
+    ],
+)
 def test_rewrite_exact_and_smaller(name, fun, bound):
     before, after = _check(fun, X, max_eqns=bound)
     assert after <= before
@@ -95,12 +101,12 @@ def test_a_failing_rewrite_warns_once_and_runs_unsimplified(monkeypatch):
     with pytest.warns(C.SimplifyWarning, match="unexpected parameter layout"):
         g = compact(fun, X)
     _close(g(X), fun(X))
-    assert count_eqns(g, X) == count_eqns(fun, X)                 # unsimplified
+    assert count_eqns(g, X) == count_eqns(fun, X)  # unsimplified
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        compact(fun, X)                                           # the same failure again: no second warning
+        compact(fun, X)  # the same failure again: no second warning
 
     def bug(*a, **k):
         raise RuntimeError("a simplifier bug")
@@ -134,8 +140,9 @@ def sls_qsf():
     h = lambda x: jnp.concatenate([x[0:3], x[7:8]])
 
     def make():
-        return Q.QuasiStaticFeedback(f, g, h, Q.QSFAStructure((), (), 0, np.eye(4), 1e-9),
-                                     [2, 3], [0, 1], [2, 2, 2, 2], [4, 4], [0, 1])
+        return Q.QuasiStaticFeedback(
+            f, g, h, Q.QSFAStructure((), (), 0, np.eye(4), 1e-9), [2, 3], [0, 1], [2, 2, 2, 2], [4, 4], [0, 1]
+        )
 
     return Q, make
 
@@ -146,8 +153,9 @@ def test_sls_lin_series_compacted_equals_the_plain_trace(sls_qsf, monkeypatch):
     rng = np.random.default_rng(0)
     x0 = jnp.zeros(16) + 0.01
     V0 = jnp.zeros((2, 1)) + 0.1
-    pts = [(x0, V0)] + [(x0 + 0.3 * jnp.asarray(rng.normal(size=16)), jnp.asarray(rng.normal(size=(2, 1))))
-                        for _ in range(1)]
+    pts = [(x0, V0)] + [
+        (x0 + 0.3 * jnp.asarray(rng.normal(size=16)), jnp.asarray(rng.normal(size=(2, 1)))) for _ in range(1)
+    ]
 
     def compiled_and_count(fun):
         """One trace of ``fun`` (the compaction runs at trace time) for both the equation count (that of
@@ -173,14 +181,15 @@ def test_primitive_table_numpy_equals_lax():
     """Every entry of the shared elementwise table: its NumPy function equals its lax function (the
     simplifier's and the C DAG's constant folding agree with what the GPU kernel and XLA compute)."""
     rng = np.random.default_rng(7)
-    a = rng.uniform(0.1, 0.9, size=64)                 # inside every domain (asin, acos, log, sqrt, ...)
+    a = rng.uniform(0.1, 0.9, size=64)  # inside every domain (asin, acos, log, sqrt, ...)
     b = rng.uniform(0.1, 0.9, size=64)
     for name, e in C.ELEMENTWISE.items():
         if name in ("and", "or", "not"):
             x, y = rng.integers(-9, 9, size=64), rng.integers(-9, 9, size=64)
             args = (x,) if e.arity == 1 else (x, y)
-            np.testing.assert_array_equal(e.numpy(*args), np.asarray(e.lax(*[jnp.asarray(v) for v in args])),
-                                          err_msg=name)
+            np.testing.assert_array_equal(
+                e.numpy(*args), np.asarray(e.lax(*[jnp.asarray(v) for v in args])), err_msg=name
+            )
             continue
         args = (a,) if e.arity == 1 else (a, b)
         ref = np.asarray(e.lax(*[jnp.asarray(v) for v in args]))

@@ -24,7 +24,7 @@ GAINS = G.SLSGCGains.from_bandwidths(MODEL)
 
 
 def sreenath_ned(t, s, u, m=MODEL):
-    xL, vL, q, w, R, Om = s[0:3], s[3:6], s[6:9], s[9:12], s[12:21].reshape(3, 3), s[21:24]
+    _xL, vL, q, w, R, Om = s[0:3], s[3:6], s[6:9], s[9:12], s[12:21].reshape(3, 3), s[21:24]
     f, M = u[0], u[1:]
     dq = jnp.cross(w, q)
     b3 = R @ N3
@@ -104,8 +104,9 @@ def test_gc_hover_input_at_equilibrium():
 
 def test_gc_zero_error_stays_zero_on_figure8():
     r0 = G.sls_flat_reference(MODEL, tr.derivatives(tr.figure8_sls, 0.0, 6))
-    traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.figure8_sls), from_nominal(r0), 6.0,
-                                        2e-3, control_dt=2e-3))()
+    traj = jax.jit(
+        lambda: sim.simulate(sreenath_ned, gc_on_24(tr.figure8_sls), from_nominal(r0), 6.0, 2e-3, control_dt=2e-3)
+    )()
     ref = jax.vmap(tr.figure8_sls)(traj.t)
     err = np.abs(np.asarray(traj.x[:, 0:3] - ref[:, 0:3])).max()
     assert err < 1e-4, err
@@ -117,8 +118,7 @@ def test_gc_shift_and_yaw_rotation_equivariance():
     ref = tr.figure8_sls
     t = 1.1
     r0 = G.sls_flat_reference(MODEL, tr.derivatives(ref, t, 6))
-    s = from_nominal(r0) + jnp.concatenate([jnp.array([0.2, -0.1, 0.3, 0.1, 0.0, -0.2]),
-                                            jnp.zeros(18)])
+    s = from_nominal(r0) + jnp.concatenate([jnp.array([0.2, -0.1, 0.3, 0.1, 0.0, -0.2]), jnp.zeros(18)])
     ctrl = gc_on_24(ref)
     u0 = ctrl.update(t, s, ())[0]
     d = jnp.array([5.0, -3.0, 2.0])
@@ -137,8 +137,11 @@ def test_gc_shift_and_yaw_rotation_equivariance():
 
 @pytest.mark.parametrize("p0", [(2.0, 2.0, 2.0), (-0.5, 1.5, 0.0)])
 def test_gc_stabilises_its_own_model(p0):
-    traj = jax.jit(lambda: sim.simulate(sreenath_ned, gc_on_24(tr.setpoint([0.0, 0, 0, 0])), rest_state(p0),
-                                        15.0, 2e-3, control_dt=2e-3))()
+    traj = jax.jit(
+        lambda: sim.simulate(
+            sreenath_ned, gc_on_24(tr.setpoint([0.0, 0, 0, 0])), rest_state(p0), 15.0, 2e-3, control_dt=2e-3
+        )
+    )()
     assert not bool(traj.diverged)
     pf = np.asarray(traj.x_final[0:3])
     assert np.abs(pf).max() < 2e-2, pf
@@ -153,11 +156,12 @@ def test_gc_flags_singular_states_without_nan():
     u, _, aux = ctrl.update(0.0, x, ())
     assert bool(aux["singular"]) and bool(jnp.all(jnp.isfinite(u)))
     # free-fall reference a_L = g n3: no cable direction in the flatness map
-    free_fall = lambda t: jnp.stack([0.0 * t, 0.0 * t, 0.5 * MODEL.g * t ** 2, 0.0 * t])
+    free_fall = lambda t: jnp.stack([0.0 * t, 0.0 * t, 0.5 * MODEL.g * t**2, 0.0 * t])
     u, _, aux = G.sls_geometric_controller(MODEL, GAINS, free_fall).update(0.5, jnp.zeros(16), ())
     assert bool(aux["singular"]) and bool(jnp.all(jnp.isfinite(u)))
     g = jax.grad(lambda x: G.sls_geometric_controller(MODEL, GAINS, free_fall).update(0.5, x, ())[0].sum())(
-        jnp.zeros(16))
+        jnp.zeros(16)
+    )
     assert bool(jnp.all(jnp.isfinite(g)))
 
 
@@ -174,6 +178,7 @@ def test_gains_validation():
 
 def _quad():
     from jaxaero.models import quadrotor as quad
+
     return quad, quad.QuadParams.section_6_3_1()
 
 
@@ -217,8 +222,9 @@ def test_se3_equivariance_and_convergence():
     # from p(0) = [1, 1, 0] to hover at the origin on the (6.24) discretisation
     step = sim.DiscretePlant(lambda tt, x, u, dt: quad.step(x, u, p, dt))
     s0 = jnp.zeros(12).at[0:3].set(jnp.array([1.0, 1.0, 0.0]))
-    traj = jax.jit(lambda: sim.simulate(step, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0,
-                                        10.0, 1e-3))()
+    traj = jax.jit(
+        lambda: sim.simulate(step, G.se3_controller(m, gains, tr.setpoint([0.0, 0, 0, 0])), s0, 10.0, 1e-3)
+    )()
     assert np.abs(np.asarray(traj.x_final[0:6])).max() < 1e-3
 
 
@@ -229,6 +235,7 @@ def test_se3_equivariance_and_convergence():
 def test_gc_zero_error_on_full_sls_model_without_rod_and_drag():
     """With m_C = 0 and no drag the full model is [3]'s model: the GC's nominal motion is exact there."""
     from jaxaero.models import sls
+
     p = sls.SLSParams(m_Q=MODEL.m_Q, m_L=MODEL.m_L, m_C=0.0, L=MODEL.L, g=MODEL.g, J=np.asarray(MODEL.J))
     m = G.SLSGCModel.from_sls(p)
     r0 = G.sls_flat_reference(m, tr.derivatives(tr.figure8_sls, 0.0, 6))
@@ -244,10 +251,11 @@ def test_gc_zero_error_on_full_sls_model_without_rod_and_drag():
 
 def test_section_3_2_scenario_data():
     from jaxaero.thesis import ch3_gc as S
+
     t = np.linspace(0, 12, 121)
     y = S.qsf_target_response((2.0, 2.0, 2.0), t)
     np.testing.assert_allclose(y[0], [2, 2, 2])
-    assert np.abs(y[-1]).max() < 0.01 and y.min() > -0.05   # LTI: converges, no real overshoot
+    assert np.abs(y[-1]).max() < 0.01 and y.min() > -0.05  # LTI: converges, no real overshoot
     g = S.gc_gains(S.GC_TUNED)
     assert bool(jnp.all(g.k_x > 0)) and g.k_x[2] > g.k_x[0]
     x0 = S.initial_state(S.STUDIES["fig8"])

@@ -41,8 +41,12 @@ def test_scalar_example_converges_without_knowing_theta():
     assert float(jnp.abs(xs[-1]).max()) < 1e-3
 
 
-SYS = iandi.Thm512System(f=lambda x1: -x1, g=lambda x1: 1.0 + 0.0 * x1,
-                         Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1), dV=lambda x1: x1)
+SYS = iandi.Thm512System(
+    f=lambda x1: -x1,
+    g=lambda x1: 1.0 + 0.0 * x1,
+    Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1),
+    dV=lambda x1: x1,
+)
 GAINS = iandi.Thm512Gains(k=2.0, eps=1.0, gamma1=0.7, gamma2=0.4)
 THETA = jnp.array([0.8, 1.6])
 
@@ -60,7 +64,7 @@ def test_thm512_z_dot_matches_prediction():
         return zdot, iandi.thm512_z_dot(xa[:2], xa[2:], THETA, SYS, GAINS)
 
     zdot, pred = both(xas)
-    assert float(jnp.abs(pred).max()) > 1e-2        # non-trivial points
+    assert float(jnp.abs(pred).max()) > 1e-2  # non-trivial points
     np.testing.assert_allclose(zdot, pred, atol=1e-10)
 
 
@@ -87,8 +91,9 @@ def test_exact_law_gives_nominal_target_dynamics():
 
 def _z_along(xs, A, gains):
     ref_d = jnp.array([1.0, 0.0, 0.0])
-    return jax.vmap(lambda s: iandi.cartesian_iandi_z(s[:6], s[6], A, ref_d, gains))(xs), \
-        jax.vmap(lambda s: iandi.cartesian_iandi_z_rate(s[:6], A, ref_d, 1.0, gains))(xs)
+    return jax.vmap(lambda s: iandi.cartesian_iandi_z(s[:6], s[6], A, ref_d, gains))(xs), jax.vmap(
+        lambda s: iandi.cartesian_iandi_z_rate(s[:6], A, ref_d, 1.0, gains)
+    )(xs)
 
 
 def test_iandi_manifold_error_obeys_predicted_dynamics():
@@ -269,7 +274,7 @@ def test_hexarotor_manifold_error_obeys_5_119(sensor):
     z = xs[:, 12:14] - P_true + 0.95 * (0.0 - vE)
     pred = z[0] * jnp.exp(xs[:, 14:15])
     assert float(jnp.max(jnp.abs(z - pred))) < 1e-7 * float(jnp.abs(z[0]).max())
-    assert float(jnp.abs(z[-1]).max()) < 0.05 * float(jnp.abs(z[0]).max())   # it did converge
+    assert float(jnp.abs(z[-1]).max()) < 0.05 * float(jnp.abs(z[0]).max())  # it did converge
     # the end effector stayed on the plane (q1 = n . p_E + b)
     q1 = xs[:, 0] + params.r_e[0] + xs[:, 1] + 3 * xs[:, 2]
     assert float(jnp.abs(q1).max()) < 1e-8
@@ -301,7 +306,7 @@ def test_hexarotor_stabilisation_meets_thesis_claims_and_force_is_consistent():
     assert abs(float(a["lam"][-1]) - 5.0) < 1e-2
     np.testing.assert_allclose(tr.x_final[3:6], [0.1, 0.2, 0.3], atol=2e-3)
     # constraint and force readings consistent along the contact phase
-    params, plane = s.info["params"], s.info["plane"]
+    _params, _plane = s.info["params"], s.info["plane"]
     contact = np.asarray(a["mode"]) == iandi.MODE_CONTACT
     pE = np.asarray(a["pE"])
     q1 = pE @ np.array([1.0, 1.0, 3.0]) + 0.0
@@ -327,10 +332,10 @@ def test_hexarotor_approach_contact_liftoff_switches_without_chattering():
     tr = ch5.run(s)
     mode = np.asarray(tr.aux["mode"])
     switches = np.nonzero(np.diff(mode))[0]
-    assert len(switches) == 2, switches                       # approach -> contact -> retreat, once each
+    assert len(switches) == 2, switches  # approach -> contact -> retreat, once each
     assert mode[0] == iandi.MODE_APPROACH and mode[-1] == iandi.MODE_RETREAT
     t_contact = float(tr.t[switches[0] + 1])
-    assert 0.5 < t_contact < 2.0                              # 0.3 m at 0.3 m/s, detected promptly
+    assert 0.5 < t_contact < 2.0  # 0.3 m at 0.3 m/s, detected promptly
     np.testing.assert_allclose(tr.aux["theta"][switches[1]], [1.0, 3.0], atol=0.05)
     # after lift-off: off the plane, no force
     pE = np.asarray(tr.aux["pE"][-1])
@@ -350,9 +355,14 @@ def test_controller_period_must_be_positive():
         with pytest.raises(ValueError, match="arm_controller.control_dt"):
             iandi.arm_controller(man.ArmParams.section_5_2_3(), setpoint([0.0, 0.0]), 1.0, g, control_dt=dt)
         with pytest.raises(ValueError, match="plane_controller.control_dt"):
-            iandi.plane_controller(hx.HexarotorParams.tarot680(), se3.SE3Gains.table_5_2(),
-                                   lambda t: jnp.zeros(5), iandi.PlaneContactGains(), control_dt=dt)
-    iandi.cartesian_controller("iandi", setpoint([0.0]), 1.0, g, control_dt=1e-3)   # valid period accepted
+            iandi.plane_controller(
+                hx.HexarotorParams.tarot680(),
+                se3.SE3Gains.table_5_2(),
+                lambda t: jnp.zeros(5),
+                iandi.PlaneContactGains(),
+                control_dt=dt,
+            )
+    iandi.cartesian_controller("iandi", setpoint([0.0]), 1.0, g, control_dt=1e-3)  # valid period accepted
 
 
 def test_thm512_z_rejects_zero_input_gain():

@@ -77,7 +77,7 @@ def test_lqr_qsf_brunovsky_chains():
     starts = [0, 6, 12, 14, 16]
     for j in range(4):
         mask = np.ones(16, bool)
-        mask[starts[j]:starts[j + 1]] = False
+        mask[starts[j] : starts[j + 1]] = False
         assert np.abs(np.asarray(K)[j, mask]).max() < 1e-10
 
 
@@ -140,7 +140,7 @@ def test_jvp_and_grad_vs_finite_differences(seed):
     A, B, Q, R = _random_system(rng, 5, 2)
     args = [jnp.asarray(M) for M in (A, B, Q, R)]
     dirs = [rng.normal(size=M.shape) for M in (A, B, Q, R)]
-    dirs[2] = dirs[2] + dirs[2].T      # symmetric weight perturbations
+    dirs[2] = dirs[2] + dirs[2].T  # symmetric weight perturbations
     dirs[3] = dirs[3] + dirs[3].T
 
     def gain(A, B, Q, R):
@@ -171,7 +171,7 @@ def test_grad_qsf_weights_vs_fd():
     @jax.jit
     def cost(logq):
         K, S, _ = L.lqr(A, B, jnp.diag(jnp.exp(logq)), 0.1 * jnp.eye(4), eigvals=False)
-        return jnp.sum(K ** 2) + 1e-3 * jnp.trace(S)
+        return jnp.sum(K**2) + 1e-3 * jnp.trace(S)
 
     logq = jnp.log(jnp.asarray(_qsf_weights()[0].diagonal()))
     g = jax.grad(cost)(logq)
@@ -190,8 +190,9 @@ def test_jit_equals_eager_and_vmap_equals_loop():
     scales = jnp.array([0.1, 1.0, 10.0])
     Ks = jax.vmap(lambda s: L.lqr(A, B, s * jnp.asarray(Q), jnp.asarray(R), eigvals=False)[0])(scales)
     for i, s in enumerate(scales):
-        K_ref = np.linalg.solve(R, np.asarray(B).T @ sl.solve_continuous_are(np.asarray(A), np.asarray(B),
-                                                                             float(s) * Q, R))
+        K_ref = np.linalg.solve(
+            R, np.asarray(B).T @ sl.solve_continuous_are(np.asarray(A), np.asarray(B), float(s) * Q, R)
+        )
         np.testing.assert_allclose(Ks[i], K_ref, rtol=1e-8, atol=1e-9 * np.abs(K_ref).max())
 
 

@@ -185,7 +185,7 @@ def test_traced_failure_poisons_the_gain():
     A, B, Q, R = _not_stabilisable()
     K, S, E = jax.jit(L.lqr)(A, B, Q, R)
     assert np.all(np.isnan(K)) and np.all(np.isnan(S)) and np.all(np.isnan(E))
-    A_ok = np.array([[1.0, 1.0], [0.0, -1.0]])   # the unstable mode now reachable
+    A_ok = np.array([[1.0, 1.0], [0.0, -1.0]])  # the unstable mode now reachable
     As = np.stack([A_ok, A])
     K, _, _, info = jax.vmap(lambda a: L.lqr(a, B, Q, R, eigvals=False, return_info=True))(As)
     assert bool(info["ok"][0]) and not bool(info["ok"][1])

@@ -18,13 +18,13 @@ DT = 4e-3
 
 def test_scaling_matches_2_31():
     from jaxaero.models import rotors
+
     np.testing.assert_allclose(CHAIN.scaling(), [20.0, 1.8383, 1.8383, 0.9546], atol=2e-4)
     np.testing.assert_allclose(CHAIN.scaling(), rotors.px4_scaling(CHAIN.rotor), rtol=1e-12)
     # the chain's rotor speeds are those of the rotors module's PX4 chain
     u = jnp.array([12.0, 0.2, -0.1, 0.05])
     w2 = CHAIN.K_P @ (u / CHAIN.scaling())
-    np.testing.assert_allclose(CHAIN.rotor.C_Omega * jnp.sqrt(w2), rotors.px4_mix(u[0], u[1:], CHAIN.rotor),
-                               rtol=1e-12)
+    np.testing.assert_allclose(CHAIN.rotor.C_Omega * jnp.sqrt(w2), rotors.px4_mix(u[0], u[1:], CHAIN.rotor), rtol=1e-12)
     # the chain's A K_P is diagonal, which is what makes the per-axis scaling (2.31) exact
     AK = CHAIN.allocation() @ CHAIN.K_P
     assert np.abs(AK - np.diag(np.diag(AK))).max() < 1e-3
@@ -35,7 +35,7 @@ def test_chain_reproduces_requested_wrench_when_unsaturated():
     c = jnp.array([0.5, 0.0, 0.0, 0.0]) + jax.random.uniform(key, (64, 4), minval=-0.15, maxval=0.15)
     w2, c_alloc, sat, _, _ = jax.vmap(lambda ci: px4.allocate(ci, CHAIN))(c)
     assert not bool(jnp.any(sat))
-    np.testing.assert_allclose(w2, c @ CHAIN.K_P.T, atol=1e-12)   # no desaturation touched it
+    np.testing.assert_allclose(w2, c @ CHAIN.K_P.T, atol=1e-12)  # no desaturation touched it
     np.testing.assert_allclose(c_alloc, c, atol=1e-12)
     wrench = jax.vmap(CHAIN.wrench_from_normalized_speeds2)(w2)
     # the printed 4-digit K_P (2.29) couples the axes by rounding: ~1e-4 of each axis's full scale S
@@ -48,8 +48,7 @@ def test_chain_reproduces_requested_wrench_when_unsaturated():
     np.testing.assert_allclose(jax.vmap(ex.wrench_from_normalized_speeds2)(w2e), c * ex.scaling(), rtol=1e-10)
     # and so does the whole cascade: a requested physical wrench w, sent as w / S, comes out as w
     w = jnp.array([11.0, 0.12, -0.2, 0.05])
-    np.testing.assert_allclose(ex.wrench_from_normalized_speeds2(px4.allocate(w / ex.scaling(), ex)[0]), w,
-                               rtol=1e-10)
+    np.testing.assert_allclose(ex.wrench_from_normalized_speeds2(px4.allocate(w / ex.scaling(), ex)[0]), w, rtol=1e-10)
 
 
 def test_saturation_prioritises_roll_pitch_and_reduces_thrust():
@@ -58,9 +57,9 @@ def test_saturation_prioritises_roll_pitch_and_reduces_thrust():
     c = jnp.array([0.9, 0.5, 0.0, 0.3])
     w2, ca, sat, sat_pos, sat_neg = px4.allocate(c, CHAIN)
     assert bool(sat) and bool(jnp.all((w2 >= 0) & (w2 <= 1)))
-    assert abs(float(ca[1]) - 0.5) < 1e-9           # roll delivered
-    assert float(ca[0]) < 0.9                        # thrust reduced
-    assert 0 <= float(ca[3]) < 0.3                   # yaw reduced, same sign
+    assert abs(float(ca[1]) - 0.5) < 1e-9  # roll delivered
+    assert float(ca[0]) < 0.9  # thrust reduced
+    assert 0 <= float(ca[3]) < 0.3  # yaw reduced, same sign
     assert bool(sat_pos[2]) and not bool(sat_neg[2])  # yaw saturated in the positive direction
     # low thrust + large roll: thrust is never raised to unsaturate; roll is scaled down instead
     c = jnp.array([0.1, 0.5, 0.0, 0.0])
@@ -119,7 +118,7 @@ def test_attitude_loop_signs_gains_and_limits():
     r = px4.attitude_rate_setpoint(R, px4.euler_setpoint([0, 0, small], 0.5), GAINS)
     np.testing.assert_allclose(r, [0, 0, 2.8 * small], rtol=1e-3, atol=1e-12)  # yaw weight compensated
     r = px4.attitude_rate_setpoint(R, px4.euler_setpoint([1.2, 0, 0], 0.5), GAINS)
-    np.testing.assert_allclose(r[0], np.radians(220.0), rtol=1e-12)           # MC_ROLLRATE_MAX
+    np.testing.assert_allclose(r[0], np.radians(220.0), rtol=1e-12)  # MC_ROLLRATE_MAX
     # yaw weighting (reduced attitude): a pure yaw error gives (P_yaw / w) 2 sin(w e / 2) about b3,
     # and nothing at all with MC_YAW_WEIGHT = 0
     e = 1.0
@@ -136,8 +135,9 @@ def test_attitude_loop_signs_gains_and_limits():
 
 
 def test_rate_integrator_freezes_in_saturated_direction():
-    rs = px4.RateState(jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.array([True, False, False]),
-                       jnp.zeros(3, bool), jnp.array(True))
+    rs = px4.RateState(
+        jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.array([True, False, False]), jnp.zeros(3, bool), jnp.array(True)
+    )
     _, rs1 = px4.rate_control(jnp.array([1.0, 1.0, 0.0]), jnp.zeros(3), rs, GAINS, DT)
     assert float(rs1.integral[0]) == 0.0 and float(rs1.integral[1]) > 0.0
     # clamped at MC_RR_INT_LIM
@@ -157,13 +157,14 @@ def test_closed_loop_attitude_step_converges():
     # the step saturates the torque (hover needs only u_tilde = 0.25 of the Iris chain) at first;
     # the integrator wound up during it unwinds slowly (the yaw tail), as on PX4
     sat = np.asarray(traj.aux["saturated"])
-    assert sat[0] and not sat[int(0.3 / DT):].any()
+    assert sat[0] and not sat[int(0.3 / DT) :].any()
     assert not bool(traj.diverged)
 
 
 def test_from_rotor_params_matches_mjx_chain():
     pytest.importorskip("mujoco")
     from jaxaero.models.mjx import plant as mp
+
     rp = mp.RotorParams.iris()
     ch = px4.QuadRotorChain.from_rotor_params(rp)
     np.testing.assert_allclose(ch.scaling(), mp.px4_scaling(rp), rtol=1e-12)
@@ -193,15 +194,16 @@ def _attitude_rate_setpoint_px4_formula(R, sp, gains):
     q_mix = px4._canonical(px4.quat_mul(px4.quat_conj(qd_red), qd))
     w = jnp.clip(gains.yaw_weight, 0.0, 1.0)
     qm0, qm3 = jnp.clip(q_mix[0], -1.0, 1.0), jnp.clip(q_mix[3], -1.0, 1.0)
-    qd_w = px4.quat_mul(qd_red, jnp.stack([jnp.cos(w * jnp.arccos(qm0)), 0.0 * qm0, 0.0 * qm0,
-                                           jnp.sin(w * jnp.arcsin(qm3))]))
+    qd_w = px4.quat_mul(
+        qd_red, jnp.stack([jnp.cos(w * jnp.arccos(qm0)), 0.0 * qm0, 0.0 * qm0, jnp.sin(w * jnp.arcsin(qm3))])
+    )
     qe = px4._canonical(px4.quat_mul(px4.quat_conj(q), qd_w))
     p = gains.att_p.at[2].set(gains.att_p[2] / w)
     return jnp.clip(p * 2.0 * qe[1:] + R.T[:, 2] * sp.yawspeed, -gains.rate_max, gains.rate_max)
 
 
 def test_yaw_weighting_equals_px4_formula_and_is_differentiable_at_zero_yaw_error():
-    was_x64 = bool(jax.config.jax_enable_x64)      # restore what conftest set (float64), not False
+    was_x64 = bool(jax.config.jax_enable_x64)  # restore what conftest set (float64), not False
     jax.config.update("jax_enable_x64", True)
     try:
         # every evaluation jitted (eager dispatch of these small graphs was ~240 op-by-op compiles)
@@ -228,7 +230,7 @@ def test_yaw_weighting_equals_px4_formula_and_is_differentiable_at_zero_yaw_erro
             np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-7)
             np.testing.assert_allclose(Jr, J, rtol=1e-10, atol=1e-12)
         old = jax.jit(jax.jacfwd(lambda t: f(t, _attitude_rate_setpoint_px4_formula)))(jnp.zeros(2))
-        assert not np.all(np.isfinite(old))                    # what the atan2 form removes
+        assert not np.all(np.isfinite(old))  # what the atan2 form removes
     finally:
         jax.config.update("jax_enable_x64", was_x64)
 
@@ -240,8 +242,9 @@ def test_rate_k_enters_p_i_d_once_and_not_ff():
     K, P, I, D, FF = (np.asarray(a) for a in (g.rate_k, g.rate_p, g.rate_i, g.rate_d, g.rate_ff))
     I0 = np.array([0.1, -0.05, 0.02])
     last = np.array([0.05, -0.1, 0.2])
-    rs = px4.RateState(jnp.asarray(I0), jnp.asarray(last), jnp.zeros(3), jnp.zeros(3, bool), jnp.zeros(3, bool),
-                       jnp.array(True))
+    rs = px4.RateState(
+        jnp.asarray(I0), jnp.asarray(last), jnp.zeros(3), jnp.zeros(3, bool), jnp.zeros(3, bool), jnp.array(True)
+    )
     rate_sp, omega = np.array([0.4, -0.3, 0.2]), np.array([0.1, 0.2, -0.1])
     torque, rs1 = px4.rate_control(jnp.asarray(rate_sp), jnp.asarray(omega), rs, g, DT)
     e = rate_sp - omega
@@ -294,8 +297,10 @@ def test_non_finite_rate_sample_does_not_poison_the_integrator():
     rc = jax.jit(px4.rate_control)
     _, rs1 = rc(jnp.array([0.3, 0.3, 0.0]), jnp.array([jnp.nan, 0.0, jnp.inf]), rs, GAINS, DT)
     assert bool(jnp.all(jnp.isfinite(rs1.integral)))
-    np.testing.assert_allclose(np.asarray(rs1.integral)[[0, 2]], np.asarray(I0)[[0, 2]])   # non-finite axes keep their value
-    assert float(rs1.integral[1]) != float(I0[1])                   # the finite axis still integrates
+    np.testing.assert_allclose(
+        np.asarray(rs1.integral)[[0, 2]], np.asarray(I0)[[0, 2]]
+    )  # non-finite axes keep their value
+    assert float(rs1.integral[1]) != float(I0[1])  # the finite axis still integrates
     # with finite samples again the integrator (and the torque) stay finite
     rs1 = rs1._replace(last_rate=jnp.zeros(3), rate_dot=jnp.zeros(3))
     torque, rs2 = rc(jnp.array([0.3, 0.0, 0.0]), jnp.zeros(3), rs1, GAINS, DT)

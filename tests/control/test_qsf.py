@@ -1,14 +1,12 @@
 """The SLS QSF controllers: the structure the QSFA finds, exactness against the LTI prediction,
 equilibria, equivariance, singular points, batching."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxaero import trajectories
 from jaxaero.control import qsf
 from jaxaero.models import sls
 from jaxaero.thesis import ch3
@@ -18,7 +16,7 @@ from jaxaero.thesis import ch3
 def full():
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
-    return p, ctrl, jax.jit(ctrl.info)          # the compile, not the run, is the cost here
+    return p, ctrl, jax.jit(ctrl.info)  # the compile, not the run, is the cost here
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +30,9 @@ def test_full_structure_found_by_qsfa(full):
     _, ctrl, _ = full
     st = ctrl.structure
     assert st.r[0] == (2, 2, 2, 2) and st.s[0] == 2
-    assert st.steps[0].independent == (2, 3)          # y3 = p_L3 and y4 = psi
+    assert st.steps[0].independent == (2, 3)  # y3 = p_L3 and y4 = psi
     assert st.r[1] == (4, 4) and st.s[1] == 2
-    assert st.v == ((2, 2), (3, 2), (0, 6), (1, 6))   # (y3'', y4'', y1^(6), y2^(6))
+    assert st.v == ((2, 2), (3, 2), (0, 6), (1, 6))  # (y3'', y4'', y1^(6), y2^(6))
     assert st.chain_order == 4
     assert np.linalg.matrix_rank(st.D_final) == 4
     assert ctrl.rho == [6, 6, 2, 2]
@@ -43,7 +41,7 @@ def test_full_structure_found_by_qsfa(full):
 def test_outer_structure_found_by_qsfa(outer):
     _, ctrl, _ = outer
     st = ctrl.structure
-    assert st.s[0] == 1 and st.steps[0].independent == (2,)   # rank D^0 = 1 at hover, v1 = y3''
+    assert st.s[0] == 1 and st.steps[0].independent == (2,)  # rank D^0 = 1 at hover, v1 = y3''
     assert st.v == ((2, 2), (0, 4), (1, 4))
     assert ctrl.rho == [4, 4, 2]
 
@@ -78,11 +76,11 @@ def test_translation_and_yaw_reference_equivariance(full):
 
 def test_singular_points_are_flagged_not_nan(full):
     _, ctrl, info = full
-    x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)   # pendulum horizontal: c_beta = 0
+    x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)  # pendulum horizontal: c_beta = 0
     out = info(x, jnp.zeros((4, 7)))
     assert bool(out.singular)
     assert bool(jnp.all(jnp.isfinite(out.u)))
-    np.testing.assert_allclose(out.u, ctrl.u_nominal)   # the safe (hover) input is returned there
+    np.testing.assert_allclose(out.u, ctrl.u_nominal)  # the safe (hover) input is returned there
 
 
 def test_vmap_equals_loop(outer):
@@ -102,7 +100,7 @@ def test_gain_shape_and_structure_are_validated():
     with pytest.raises(ValueError, match="shape"):
         qsf.full_system_qsf(p, np.zeros((4, 12)))
     K = np.array(qsf.sls_full_lqr_gain())
-    K[2, 0] = 1.0   # v1 (y3'') may not depend on the y1 chain
+    K[2, 0] = 1.0  # v1 (y3'') may not depend on the y1 chain
     with pytest.raises(ValueError, match="must be zero"):
         qsf.full_system_qsf(p, K)
 
@@ -112,10 +110,12 @@ def test_call_shapes_are_validated(full, outer):
     with too few derivative columns was silently sliced short); extra derivative columns are accepted."""
     _, ctrl, _ = full
     x0, yd = ctrl.x_nominal, jnp.zeros((4, 7))
-    for args, msg in (((x0[:15], yd), r"x has shape \(15,\); expected \(16,\)"),
-                      ((x0, yd[:, :6]), r"yd has shape \(4, 6\); expected \(4, 7\)"),
-                      ((jnp.stack([x0, x0]), yd), "jax.vmap"),
-                      ((x0, yd, jnp.zeros(3)), r"sigma has shape \(3,\); expected \(4,\)")):
+    for args, msg in (
+        ((x0[:15], yd), r"x has shape \(15,\); expected \(16,\)"),
+        ((x0, yd[:, :6]), r"yd has shape \(4, 6\); expected \(4, 7\)"),
+        ((jnp.stack([x0, x0]), yd), "jax.vmap"),
+        ((x0, yd, jnp.zeros(3)), r"sigma has shape \(3,\); expected \(4,\)"),
+    ):
         with pytest.raises(ValueError, match=msg):
             ctrl(*args)
     # extra derivative columns are accepted (traced only: the law never reads past column 6)
@@ -131,7 +131,7 @@ def test_closed_loop_matches_lti_prediction(full):
     p, ctrl, _ = full
     scn = ch3.stabilization((2.0, 2.0, 2.0), t_final=1.0)
     ts, z, z_lti, err = ch3.lti_check(ctrl, scn, t_final=1.0, dt=1e-3, n_save=10)
-    assert np.abs(z[0]).max() > 0.1       # the error is not trivially zero
+    assert np.abs(z[0]).max() > 0.1  # the error is not trivially zero
     assert err <= 1e-6, err
 
 

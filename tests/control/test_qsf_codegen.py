@@ -22,7 +22,7 @@ def test_small_solve_det_equals_lapack_and_pivots():
         for _ in range(20):
             A = rng.normal(size=(n, n))
             if n > 1:
-                A[0, 0] = 1e-14                       # forces a row exchange at the first column
+                A[0, 0] = 1e-14  # forces a row exchange at the first column
             b = rng.normal(size=n)
             x, det = qsf.small_solve_det(jnp.asarray(A), jnp.asarray(b))
             np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-11)
@@ -54,7 +54,7 @@ def test_full_qsf_in_c_equals_xla(full_c):
     Y = rng.normal(size=(32, 4, 7))
     S = rng.normal(size=(32, 4)) * 0.1
     a = jax.jit(jax.vmap(cc.info))(X, Y, S)
-    b = jax.jit(jax.vmap(ctrl.info))(X, Y, S)             # the XLA reference (13 -> 4.5 s of compile)
+    b = jax.jit(jax.vmap(ctrl.info))(X, Y, S)  # the XLA reference (13 -> 4.5 s of compile)
     scale = np.abs(np.asarray(b.u)).max()
     np.testing.assert_allclose(a.u, b.u, rtol=1e-11, atol=1e-11 * scale)
     np.testing.assert_allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
@@ -77,9 +77,11 @@ def test_full_qsf_in_c_equals_xla(full_c):
         sc = max(1.0, float(np.abs(r_).max())) if r_.dtype != bool else 1.0
         np.testing.assert_allclose(np.asarray(g_, float), r_.astype(float), rtol=1e-10, atol=1e-11 * sc)
     specs = [jax.ShapeDtypeStruct((4096,) + s, np.dtype(d)) for s, d in cf._in_specs]
-    exp = jax.export.export(jax.jit(jax.vmap(cf.gpu_call)), platforms=["cuda"],
-                            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")])(
-        *specs)
+    exp = jax.export.export(
+        jax.jit(jax.vmap(cf.gpu_call)),
+        platforms=["cuda"],
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
+    )(*specs)
     assert exp.mlir_module().count("__gpu$xla.gpu.triton") == 1
     # host evaluation (no JAX dispatch) and the eager single call agree with the jitted batch
     h = cc._cfun.numpy(X, Y, S)
@@ -90,20 +92,22 @@ def test_full_qsf_in_c_equals_xla(full_c):
     dx = jnp.asarray(rng.normal(size=16))
     _, t = jax.jvp(lambda x: cc(x, Y[0], S[0]), (jnp.asarray(X[0]),), (dx,))
     h = 1e-6
-    fd = (cc._cfun.numpy(X[0] + h * np.asarray(dx), Y[0], S[0]).u
-          - cc._cfun.numpy(X[0] - h * np.asarray(dx), Y[0], S[0]).u) / (2 * h)
+    fd = (
+        cc._cfun.numpy(X[0] + h * np.asarray(dx), Y[0], S[0]).u
+        - cc._cfun.numpy(X[0] - h * np.asarray(dx), Y[0], S[0]).u
+    ) / (2 * h)
     np.testing.assert_allclose(t, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
 
 @needs_cc
 def test_singular_points_flagged_in_c(full_c):
     ctrl, cc = full_c
-    x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)          # c_beta = 0: outside the QSF domain
+    x = jnp.zeros(16).at[sls.FULL.beta].set(jnp.pi / 2)  # c_beta = 0: outside the QSF domain
     out = cc.info(x, jnp.zeros((4, 7)))
     assert bool(out.singular) and bool(jnp.all(jnp.isfinite(out.u)))
     np.testing.assert_allclose(out.u, ctrl.u_nominal)
     x = jnp.zeros(16).at[sls.FULL.v_L].set(jnp.array([0.0, 0.0, 0.0]))
-    yd = jnp.zeros((4, 7)).at[2, 2].set(-9.81)                   # reference: load in free fall (3.51d)
+    yd = jnp.zeros((4, 7)).at[2, 2].set(-9.81)  # reference: load in free fall (3.51d)
     a, b = cc.info(x, yd), ctrl.info(x, yd)
     assert bool(a.singular) == bool(b.singular)
 
@@ -116,7 +120,7 @@ def test_outer_loop_qsf_in_c_equals_xla():
     rng = np.random.default_rng(2)
     X = rng.normal(size=(16, 10)) * 0.2
     Y = rng.normal(size=(16, 3, 5)) * 0.5
-    a, b = jax.vmap(cc)(X, Y), jax.jit(jax.vmap(ctrl))(X, Y)   # (eager, b took 300 op-by-op compiles)
+    a, b = jax.vmap(cc)(X, Y), jax.jit(jax.vmap(ctrl))(X, Y)  # (eager, b took 300 op-by-op compiles)
     np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * np.abs(np.asarray(b)).max())
 
 
@@ -137,6 +141,7 @@ def test_compiled_needs_concrete_gain():
 
     def f(K):
         return qsf.full_system_qsf(p, K).compiled()
+
     with pytest.raises(ValueError, match="concrete"):
         jax.jit(f)(K)
 
@@ -153,12 +158,11 @@ def test_qsf_closed_loop_in_c_equals_xla():
 
     def run(ctrl, backend):
         c = ctrl.controller(scn.reference, scn.control_dt)
-        return jax.jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt,
-                                               backend=backend))(x0)
+        return jax.jit(lambda x0: sim.simulate(f, c, x0, 0.5, scn.dt, control_dt=scn.control_dt, backend=backend))(x0)
+
     a, b, c = run(q, "xla"), run(q.compiled(), "xla"), run(q, "c")
     assert float(jnp.abs(a.x[-1] - a.x[0]).max()) > 1e-2
     for other in (b, c):
         np.testing.assert_allclose(other.x, a.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(other.u, a.u, rtol=1e-11, atol=1e-10)
         np.testing.assert_array_equal(other.aux.singular, a.aux.singular)
-

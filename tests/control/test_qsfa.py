@@ -23,9 +23,16 @@ def pvtol_f(x):
 def pvtol_g(x):
     th = x[2]
     z = jnp.zeros_like(th)
-    return jnp.stack([jnp.stack([z, z]), jnp.stack([z, z]), jnp.stack([z, z]),
-                      jnp.stack([-jnp.sin(th) / M_, z]), jnp.stack([-jnp.cos(th) / M_, z]),
-                      jnp.stack([z, 1.0 / J_ + z])])
+    return jnp.stack(
+        [
+            jnp.stack([z, z]),
+            jnp.stack([z, z]),
+            jnp.stack([z, z]),
+            jnp.stack([-jnp.sin(th) / M_, z]),
+            jnp.stack([-jnp.cos(th) / M_, z]),
+            jnp.stack([z, 1.0 / J_ + z]),
+        ]
+    )
 
 
 def pvtol_h(x):
@@ -59,7 +66,7 @@ def test_lie_taylor_equals_nested_jvp_nonlinear():
 
 @pytest.mark.parametrize("fn", [jnp.tan, jnp.arcsin, jnp.arccos, jnp.arctan])
 def test_extra_jet_rules_match_nested_grad(fn):
-    f = lambda t: fn(0.3 + t + 0.5 * t ** 2 - 0.2 * t ** 3)
+    f = lambda t: fn(0.3 + t + 0.5 * t**2 - 0.2 * t**3)
     _, s = jet.jet(f, (0.0,), ([1.0, 0.0, 0.0, 0.0, 0.0],))
     g, ref = f, []
     for _ in range(5):
@@ -92,7 +99,7 @@ def test_qsfa_static_case_is_io_linearization():
     v = jnp.array([0.7, -1.1])
     u = qs.feedback(x, v[:, None])
     # y'' = L_f^2 h + L_g L_f h u must equal v
-    ydd = (jax.jacfwd(lambda z: jax.jacfwd(h)(z) @ f(z))(x) @ (f(x) + g(x) @ u))
+    ydd = jax.jacfwd(lambda z: jax.jacfwd(h)(z) @ f(z))(x) @ (f(x) + g(x) @ u)
     np.testing.assert_allclose(ydd, v, rtol=1e-12, atol=1e-12)
 
 
@@ -100,7 +107,7 @@ def test_qsfa_pvtol_structure(pvtol):
     st = pvtol.structure
     assert st.r == ((2, 2), (2,)), st
     assert st.s == (1, 1)
-    assert st.v == ((1, 2), (0, 4))          # v = (z'', x^(4))
+    assert st.v == ((1, 2), (0, 4))  # v = (z'', x^(4))
     assert st.chain_order == 2
     assert "step 1" in str(st)
 
@@ -187,8 +194,7 @@ def test_affine_readoff_equals_linearised_series(pvtol):
         np.testing.assert_allclose(Y1, Y2, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(np.linalg.det(D1), np.linalg.det(D2), rtol=1e-10)
         v = jnp.concatenate([V[:, 0], v2])
-        np.testing.assert_allclose(np.linalg.solve(D1, v - a1), np.linalg.solve(D2, v - a2), rtol=1e-10,
-                                   atol=1e-12)
+        np.testing.assert_allclose(np.linalg.solve(D1, v - a1), np.linalg.solve(D2, v - a2), rtol=1e-10, atol=1e-12)
 
 
 def test_order_by_order_series_equals_field_series_where_the_feedback_reads_it(pvtol):
@@ -228,7 +234,7 @@ def test_qsfa_notes_a_coefficient_vanishing_only_at_x0_and_falls_back():
     qs = qsfa(_pvtol_coupled_f, pvtol_g, pvtol_h, jnp.zeros(6))
     assert not qs.affine_exact
     assert any("vanishes at x0" in n for n in qs.structure.notes)
-    assert qs.structure.r == ((2, 2), (2,))          # decided at x0, as the thesis does
+    assert qs.structure.r == ((2, 2), (2,))  # decided at x0, as the thesis does
     x = jnp.array([0.1, -0.2, 0.15, 0.3, -0.1, 0.2])
     V = jnp.array([[0.3, -0.2, 0.1]])
     u = qs.feedback(x, V, jnp.array([0.4]))

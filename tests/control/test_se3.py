@@ -19,13 +19,20 @@ DYN = jax.jit(hx.dynamics)
 
 def _rand_ref(rng):
     R_d = rot.euler_to_R(jnp.asarray(rng.uniform(-0.8, 0.8, 3)))
-    return (jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3)),
-            R_d, jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3)))
+    return (
+        jnp.asarray(rng.normal(size=3)),
+        jnp.asarray(rng.normal(size=3)),
+        jnp.asarray(rng.normal(size=3)),
+        R_d,
+        jnp.asarray(rng.normal(size=3)),
+        jnp.asarray(rng.normal(size=3)),
+    )
 
 
 def _rand_state(rng):
-    return jnp.asarray(np.concatenate([rng.normal(size=3), rng.uniform(-0.8, 0.8, 3), rng.normal(size=3),
-                                       rng.normal(size=3)]))
+    return jnp.asarray(
+        np.concatenate([rng.normal(size=3), rng.uniform(-0.8, 0.8, 3), rng.normal(size=3), rng.normal(size=3)])
+    )
 
 
 def test_equilibrium_returns_hover_wrench():
@@ -54,10 +61,10 @@ def test_closed_loop_error_dynamics(printed):
             T = R.T @ (P.m * a_d + P.m * P.g * rot.E3 - G.K_p @ e.e_p - G.K_v @ e.e_v)
             w = w.at[:3].set(T)
         xd = DYN(x, w, P)
-        res_t = P.m * (xd[6:9] - a_d) + G.K_p @ e.e_p + G.K_v @ e.e_v                      # (5.89)
+        res_t = P.m * (xd[6:9] - a_d) + G.K_p @ e.e_p + G.K_v @ e.e_v  # (5.89)
         om = x[9:12]
-        e_w_dot = xd[9:12] + jnp.cross(om, R.T @ R_d @ w_d) - R.T @ R_d @ wd_d              # (5.91)
-        res_r = P.J @ e_w_dot + G.K_omega @ e.e_omega + G.K_R @ e.e_R                       # (5.90)
+        e_w_dot = xd[9:12] + jnp.cross(om, R.T @ R_d @ w_d) - R.T @ R_d @ wd_d  # (5.91)
+        res_r = P.J @ e_w_dot + G.K_omega @ e.e_omega + G.K_R @ e.e_R  # (5.90)
         worst_t = max(worst_t, float(jnp.max(jnp.abs(res_t))))
         worst_r = max(worst_r, float(jnp.max(jnp.abs(res_r))))
     assert worst_r < 1e-10

@@ -12,15 +12,24 @@ from jaxaero.models import quadrotor as quad
 from jaxaero.models import sls
 
 
-@pytest.mark.parametrize("call, msg", [
-    (lambda p: sls.full_dynamics(jnp.zeros(15), jnp.zeros(4), p), r"sls.full_dynamics: x has shape \(15,\); expected \(16,\)"),
-    (lambda p: sls.full_dynamics(jnp.zeros(16), jnp.zeros(5), p), r"u has shape \(5,\); expected \(4,\)"),
-    (lambda p: sls.full_dynamics(jnp.zeros(16), jnp.zeros(4), p, f_e=jnp.zeros(2)), r"f_e has shape \(2,\)"),
-    (lambda p: sls.full_dynamics(jnp.zeros((2, 16)), jnp.zeros(4), p), "jax.vmap"),
-    (lambda p: sls.full_vector_fields(jnp.zeros(10), p), r"full_vector_fields: x has shape \(10,\)"),
-    (lambda p: sls.outer_dynamics(jnp.zeros(9), jnp.zeros(3), p), r"outer_dynamics: x has shape \(9,\); expected \(10,\)"),
-    (lambda p: sls.outer_dynamics(jnp.zeros(10), jnp.zeros(4), p), r"F has shape \(4,\); expected \(3,\)"),
-])
+@pytest.mark.parametrize(
+    "call, msg",
+    [
+        (
+            lambda p: sls.full_dynamics(jnp.zeros(15), jnp.zeros(4), p),
+            r"sls.full_dynamics: x has shape \(15,\); expected \(16,\)",
+        ),
+        (lambda p: sls.full_dynamics(jnp.zeros(16), jnp.zeros(5), p), r"u has shape \(5,\); expected \(4,\)"),
+        (lambda p: sls.full_dynamics(jnp.zeros(16), jnp.zeros(4), p, f_e=jnp.zeros(2)), r"f_e has shape \(2,\)"),
+        (lambda p: sls.full_dynamics(jnp.zeros((2, 16)), jnp.zeros(4), p), "jax.vmap"),
+        (lambda p: sls.full_vector_fields(jnp.zeros(10), p), r"full_vector_fields: x has shape \(10,\)"),
+        (
+            lambda p: sls.outer_dynamics(jnp.zeros(9), jnp.zeros(3), p),
+            r"outer_dynamics: x has shape \(9,\); expected \(10,\)",
+        ),
+        (lambda p: sls.outer_dynamics(jnp.zeros(10), jnp.zeros(4), p), r"F has shape \(4,\); expected \(3,\)"),
+    ],
+)
 def test_sls_argument_shapes(call, msg):
     with pytest.raises(ValueError, match=msg):
         call(sls.SLSParams.table_3_1())
@@ -28,9 +37,11 @@ def test_sls_argument_shapes(call, msg):
 
 def test_quadrotor_and_hexarotor_argument_shapes():
     qp = quad.QuadParams.section_6_3_1()
-    for s, u, msg in ((jnp.zeros(12), jnp.zeros(3), r"quadrotor.step: u has shape \(3,\)"),
-                      (jnp.zeros(12), jnp.zeros(5), r"u has shape \(5,\)"),
-                      (jnp.zeros((5, 12)), jnp.zeros((4, 5)), r"transpose to \(12, B\)")):
+    for s, u, msg in (
+        (jnp.zeros(12), jnp.zeros(3), r"quadrotor.step: u has shape \(3,\)"),
+        (jnp.zeros(12), jnp.zeros(5), r"u has shape \(5,\)"),
+        (jnp.zeros((5, 12)), jnp.zeros((4, 5)), r"transpose to \(12, B\)"),
+    ):
         with pytest.raises(ValueError, match=msg):
             quad.step(s, u, qp)
     with pytest.raises(ValueError, match=r"quadrotor.dynamics: s has shape \(11,\)"):
@@ -38,8 +49,9 @@ def test_quadrotor_and_hexarotor_argument_shapes():
     # the documented state-major batch (12, B) still works, and equals the vmapped per-sample step
     S = jax.random.normal(jax.random.PRNGKey(0), (12, 5)) * 0.1
     U = jnp.tile(quad.hover_input(qp)[:, None], (1, 5))
-    np.testing.assert_allclose(np.asarray(quad.step(S, U, qp)),
-                               np.asarray(jax.vmap(lambda s, u: quad.step(s, u, qp), 1, 1)(S, U)), rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(quad.step(S, U, qp)), np.asarray(jax.vmap(lambda s, u: quad.step(s, u, qp), 1, 1)(S, U)), rtol=1e-6
+    )
     hp = hexa.HexarotorParams.tarot680()
     with pytest.raises(ValueError, match=r"hexarotor.dynamics: wrench_body has shape \(4,\); expected \(6,\)"):
         hexa.dynamics(jnp.zeros(12), jnp.zeros(4), hp)
@@ -90,8 +102,10 @@ def test_sls_params_still_rebuild_from_jax_placeholders():
     batch = sls.SLSParams(**{**batch.__dict__, "m_Q": jnp.array([1.6, 2.0])})
     in_axes = jax.tree_util.tree_map(lambda _: 0, p)
     acc = jax.vmap(lambda q: sls.full_dynamics(jnp.zeros(16), jnp.array([20.0, 0, 0, 0]), q), in_axes=(in_axes,))(batch)
-    single = [sls.full_dynamics(jnp.zeros(16), jnp.array([20.0, 0, 0, 0]),
-                                sls.SLSParams(**{**p.__dict__, "m_Q": m})) for m in (1.6, 2.0)]
+    single = [
+        sls.full_dynamics(jnp.zeros(16), jnp.array([20.0, 0, 0, 0]), sls.SLSParams(**{**p.__dict__, "m_Q": m}))
+        for m in (1.6, 2.0)
+    ]
     np.testing.assert_allclose(np.asarray(acc), np.stack(single), rtol=1e-12)
 
 

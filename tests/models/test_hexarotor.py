@@ -29,8 +29,11 @@ JCON = jax.jit(hx._constraint)
 
 
 def _rand_state(rng, scale=1.0):
-    return jnp.asarray(np.concatenate([rng.normal(size=3), rng.uniform(-0.6, 0.6, 3) * scale,
-                                       rng.normal(size=3), rng.normal(size=3) * scale]))
+    return jnp.asarray(
+        np.concatenate(
+            [rng.normal(size=3), rng.uniform(-0.6, 0.6, 3) * scale, rng.normal(size=3), rng.normal(size=3) * scale]
+        )
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,7 +108,7 @@ def test_saturation_clip_and_prioritized():
     np.testing.assert_allclose(w_p[:2], s_xy * np.asarray(w[:2]), rtol=1e-8, atol=1e-9)
     # the scales are maximal: a bit more violates a rotor bound
     A = np.asarray(JA(P0))
-    w_more = np.concatenate([w[:2] * min(s_xy + 1e-3, 1) , w_p[2:3], w_p[3:]])
+    w_more = np.concatenate([w[:2] * min(s_xy + 1e-3, 1), w_p[2:3], w_p[3:]])
     w2 = np.linalg.solve(A, w_more)
     assert w2.min() < 0 or w2.max() > float(P0.Omega_max) ** 2
     # a feasible wrench is reproduced exactly by both modes
@@ -283,7 +286,7 @@ def test_contact_constraint_consistency(model):
         # (5.105) verbatim
         R = rot.euler_to_R(x[3:6])
         F = (R @ w[:3] - p.m * p.g * rot.E3) / p.m
-        lam_thesis = -(F[0] + plane.A1 * F[1] + plane.A2 * F[2]) / (1 + plane.A1 ** 2 + plane.A2 ** 2)
+        lam_thesis = -(F[0] + plane.A1 * F[1] + plane.A2 * F[2]) / (1 + plane.A1**2 + plane.A2**2)
         np.testing.assert_allclose(lam, lam_thesis, rtol=1e-12)
 
 
@@ -302,8 +305,9 @@ def test_rigid_contact_against_kkt_solve():
     r = np.asarray(p.r_e)
     m, g = float(p.m), float(p.g)
     M = np.block([[m * np.eye(3), np.zeros((3, 3))], [np.zeros((3, 3)), J]])
-    f = np.concatenate([m * g * np.array([0, 0, 1.0]) - R @ np.asarray(w[:3]),
-                        -np.cross(om, J @ om) + np.asarray(w[3:])])
+    f = np.concatenate(
+        [m * g * np.array([0, 0, 1.0]) - R @ np.asarray(w[:3]), -np.cross(om, J @ om) + np.asarray(w[3:])]
+    )
     S = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
     Jc = np.concatenate([n, -(n @ R @ S)])  # n . a_E = Jc @ [v_dot, w_dot] + n . R (w x (w x r))
     bias = n @ R @ np.cross(om, np.cross(om, r))
@@ -353,8 +357,7 @@ def test_contact_rollout_stays_on_plane_then_lifts_off(model):
         return jnp.concatenate([T, tau])
 
     tr = jax.jit(lambda x0: sim.simulate(plant, ctrl, x0, 0.8, 1e-3))(x0)
-    q1, lam = jax.jit(jax.vmap(lambda x, u: (JCON(x, p, plane)[1],
-                                             JC(x, u, p, plane)[1])))(tr.x, tr.u)
+    q1, lam = jax.jit(jax.vmap(lambda x, u: (JCON(x, p, plane)[1], JC(x, u, p, plane)[1])))(tr.x, tr.u)
     before = tr.t < 0.5
     assert float(jnp.max(jnp.abs(q1[before]))) < 1e-8
     assert bool(jnp.all(lam[before] > 0))

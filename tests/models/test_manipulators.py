@@ -74,8 +74,12 @@ def test_arm_dynamics_match_lagrangian():
     @jax.vmap
     def both(q, qd):
         M, h, G = _lagrangian_terms(q, qd, p)
-        mine = (man.arm_mass_matrix(q, p), man.arm_gravity(q, p),
-                man.arm_coriolis(q, qd, p) @ qd + man.arm_gravity(q, p), man.arm_jacobian(q, p))
+        mine = (
+            man.arm_mass_matrix(q, p),
+            man.arm_gravity(q, p),
+            man.arm_coriolis(q, qd, p) @ qd + man.arm_gravity(q, p),
+            man.arm_jacobian(q, p),
+        )
         return (M, G, h, jax.jacfwd(lambda qq: man.arm_fk(qq, p))(q)), mine
 
     ref, mine = both(th, thd)
@@ -143,10 +147,17 @@ def test_arm_dynamics_gradients_match_finite_differences():
 
     p = man.ArmParams.section_5_2_3()
     f = lambda th, thd, tau: man.arm_accel(th, thd, tau, p)[0]
-    check_grads(f, (jnp.array([0.5, -1.0]), jnp.array([0.2, -0.3]), jnp.array([1.0, 2.0])), order=1,
-                modes=("fwd", "rev"), atol=1e-6, rtol=1e-6)
-    g = lambda u: man.cartesian_step(0.0, jnp.array([-1.0, 0.0, 0.1, -0.1, 0.0, 0.0]), u, 1e-2,
-                                     man.CartesianLineParams.section_5_2())
+    check_grads(
+        f,
+        (jnp.array([0.5, -1.0]), jnp.array([0.2, -0.3]), jnp.array([1.0, 2.0])),
+        order=1,
+        modes=("fwd", "rev"),
+        atol=1e-6,
+        rtol=1e-6,
+    )
+    g = lambda u: man.cartesian_step(
+        0.0, jnp.array([-1.0, 0.0, 0.1, -0.1, 0.0, 0.0]), u, 1e-2, man.CartesianLineParams.section_5_2()
+    )
     check_grads(g, (jnp.array([0.3, -0.7]),), order=2, atol=1e-6, rtol=1e-6)
 
 

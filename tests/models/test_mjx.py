@@ -46,7 +46,7 @@ def test_plant_rotor_wrench_hover_in_side_wind_by_hand():
     parts = RM.rotor_forces(jnp.full(4, 1000.0), jnp.tile(jnp.array([0.0, -5.0, 0.0]), (4, 1)), rp)
     np.testing.assert_allclose(parts["rolling"][0], [0.0, 5e-3, 0.0], atol=1e-15)
     np.testing.assert_allclose(parts["rolling"][2], [0.0, -5e-3, 0.0], atol=1e-15)
-    np.testing.assert_allclose(parts["torque"][:, 2], [0.25, 0.25, -0.25, -0.25])       # C_M C_T Omega^2
+    np.testing.assert_allclose(parts["torque"][:, 2], [0.25, 0.25, -0.25, -0.25])  # C_M C_T Omega^2
 
 
 def test_plant_rolling_moment_sign_is_physical():
@@ -58,10 +58,10 @@ def test_plant_rolling_moment_sign_is_physical():
     Om, v = 800.0, 4.0
     x = _level_state(pl, v_Q=(v, 0.0, 0.0), Omega=(Om, 0.0, 0.0, 0.0))
     F, tau, _ = pl.body_wrench(0.0, x, jnp.zeros(4), 0.002)
-    T = 5e-6 * Om ** 2
+    T = 5e-6 * Om**2
     r1 = np.array([0.13, 0.22, 0.0])
-    tau_thrust = np.cross(r1, [0.0, 0.0, -T])                 # (-l1 T, l2 T, 0) of (2.28)
-    tau_yaw = np.array([0.0, 0.0, 0.05 * T])                  # reaction torque of a ccw rotor: +NED yaw
+    tau_thrust = np.cross(r1, [0.0, 0.0, -T])  # (-l1 T, l2 T, 0) of (2.28)
+    tau_yaw = np.array([0.0, 0.0, 0.05 * T])  # reaction torque of a ccw rotor: +NED yaw
     np.testing.assert_allclose(F, [0.0, 0.0, -T], atol=1e-12)
     np.testing.assert_allclose(np.asarray(tau) - tau_thrust - tau_yaw, [-1e-6 * Om * v, 0.0, 0.0], atol=1e-14)
     # sideways flight (+b2): the rear blade advances, the tail lifts (nose down), a moment along -b2
@@ -72,8 +72,11 @@ def test_plant_rolling_moment_sign_is_physical():
     x = _level_state(pl, v_Q=(v, 0.0, 0.0), Omega=(0.0, 0.0, Om, 0.0))
     _, tau, _ = pl.body_wrench(0.0, x, jnp.zeros(4), 0.002)
     r3 = np.array([0.13, -0.22, 0.0])
-    np.testing.assert_allclose(np.asarray(tau) - np.cross(r3, [0.0, 0.0, -T]) + np.array([0, 0, 0.05 * T]),
-                               [1e-6 * Om * v, 0.0, 0.0], atol=1e-14)
+    np.testing.assert_allclose(
+        np.asarray(tau) - np.cross(r3, [0.0, 0.0, -T]) + np.array([0, 0, 0.05 * T]),
+        [1e-6 * Om * v, 0.0, 0.0],
+        atol=1e-14,
+    )
 
 
 def test_plant_rotor_wrench_general_case_by_hand():
@@ -93,10 +96,10 @@ def test_plant_rotor_wrench_general_case_by_hand():
         vA = Rn.T @ (np.asarray(vQ) - np.asarray(vW)) + np.cross(np.asarray(w), arm[i])
         vperp = np.array([vA[0], vA[1], 0.0])
         o = float(Om[i])
-        f_i = np.array([0, 0, -5e-6 * o ** 2]) - 2e-4 * o * vperp
+        f_i = np.array([0, 0, -5e-6 * o**2]) - 2e-4 * o * vperp
         sig = [1, 1, -1, -1][i]
         Fh += f_i
-        th += np.cross(arm[i], f_i) - sig * 3e-6 * o * vperp + np.array([0, 0, sig * 0.05 * 5e-6 * o ** 2])
+        th += np.cross(arm[i], f_i) - sig * 3e-6 * o * vperp + np.array([0, 0, sig * 0.05 * 5e-6 * o**2])
     np.testing.assert_allclose(F, Fh, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(tau, th, rtol=1e-12, atol=1e-12)
 
@@ -106,7 +109,7 @@ def test_yaw_rate_drag_torque_by_hand():
     rp = P.RotorParams.iris(C_D=1e-4, C_R=0.0)
     pl = P.MJXSLSPlant(rotors=rp, actuation="px4")
     _, tau, _ = pl.body_wrench(0.0, _level_state(pl, omega=(0.0, 0.0, 2.0), Omega=(900.0,) * 4), jnp.zeros(4), 0.002)
-    l2 = 2 * (0.13 ** 2 + 0.22 ** 2) + 2 * (0.13 ** 2 + 0.2 ** 2)
+    l2 = 2 * (0.13**2 + 0.22**2) + 2 * (0.13**2 + 0.2**2)
     np.testing.assert_allclose(tau[2], -900.0 * 1e-4 * 2.0 * l2, rtol=1e-12)
     np.testing.assert_allclose(tau[:2], 0.0, atol=1e-12)
 
@@ -122,7 +125,7 @@ def test_px4_scaling_and_mixer():
     # an unsaturated command is reproduced by the rotors to the rounding of the printed K_P (1e-4)
     u = jnp.array([15.0, 0.05, -0.08, 0.02])
     Om, sat = P.px4_mix(u, rp)
-    np.testing.assert_allclose(RM.allocation_matrix(rp) @ Om ** 2, u, atol=2e-4 * 15.0)
+    np.testing.assert_allclose(RM.allocation_matrix(rp) @ Om**2, u, atol=2e-4 * 15.0)
     # saturation: more than 20 N cannot be produced, and is flagged
     Om, sat = P.px4_mix(jnp.array([30.0, 0.0, 0.0, 0.0]), rp)
     assert bool(sat) and float(jnp.max(Om)) <= 1000.0 + 1e-9
@@ -137,8 +140,11 @@ def test_motor_lag_exact_first_order():
     np.testing.assert_allclose(P.motor_lag(jnp.full(4, 990.0), jnp.full(4, 1500.0), 1.0, rp), float(rp.Omega_max))
     # symmetric time constants: the same as rotors.motor_step
     Om, cmd = jnp.array([500.0, 700.0, 300.0, 900.0]), jnp.array([800.0, 500.0, 0.0, 1000.0])
-    np.testing.assert_allclose(P.motor_lag(Om, cmd, 0.004, rp, 0.02, 0.02),
-                               RM.motor_step(Om, cmd, 0.004, P.RotorParams.iris(tau_m=0.02)), rtol=1e-12)
+    np.testing.assert_allclose(
+        P.motor_lag(Om, cmd, 0.004, rp, 0.02, 0.02),
+        RM.motor_step(Om, cmd, 0.004, P.RotorParams.iris(tau_m=0.02)),
+        rtol=1e-12,
+    )
 
 
 def test_params_validation():
@@ -202,7 +208,7 @@ def test_statemap_matches_mujoco_kinematics():
         mujoco.mj_forward(m, d)
         np.testing.assert_allclose(d.xpos[il], x[0:3], atol=1e-9)
         vel = np.zeros(6)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, il, vel, 0)   # [ang, lin] in world
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, il, vel, 0)  # [ang, lin] in world
         np.testing.assert_allclose(vel[3:], x[8:11], atol=1e-9)
         np.testing.assert_allclose(d.xmat[1].reshape(3, 3), rot.euler_to_R(jnp.asarray(x[5:8])), atol=1e-9)
 
@@ -218,13 +224,13 @@ def test_mjx_agrees_with_analytic_full_model():
     dt, cdt, T = 0.002, 0.02, 5.0
     pl = P.MJXSLSPlant(P.SLSBodyParams.from_sls(p), actuation="wrench", dt=dt)
     n = int(round(T / cdt))
-    U = sls.hover_input(p)[None] + jax.random.uniform(jax.random.PRNGKey(0), (n, 4), minval=-1.0, maxval=1.0) \
-        * jnp.array([1.0, 0.01, 0.01, 0.005])
+    U = sls.hover_input(p)[None] + jax.random.uniform(
+        jax.random.PRNGKey(0), (n, 4), minval=-1.0, maxval=1.0
+    ) * jnp.array([1.0, 0.01, 0.01, 0.005])
     ctrl = lambda t, y: U[jnp.clip(jnp.round(t / cdt).astype(int), 0, n - 1)]  # noqa: E731
     xa0 = jnp.zeros(16).at[3].set(0.2).at[4].set(-0.1).at[11].set(0.3)
     # (jitted, under the suite's fast XLA flags: MJX compiles slowly on the CPU; the runs take < 1 s)
-    tra = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt,
-                                       control_dt=cdt))()
+    tra = jax.jit(lambda: sim.simulate(lambda t, x, u: sls.full_dynamics(x, u, p), ctrl, xa0, T, dt, control_dt=cdt))()
     trm = jax.jit(lambda: sim.simulate(pl.discrete, ctrl, pl.from_analytic(xa0), T, dt, control_dt=cdt))()
     assert not bool(tra.diverged) and not bool(trm.diverged)
     xm = jax.vmap(lambda x: pl.to_analytic(x)[0])(trm.x)
@@ -254,8 +260,8 @@ def test_px4_chain_in_side_wind_momentum_balance():
     a = float(p.L) * float(p.m_Q + p.m_C / 2)
     qdot = S.pendulum_q_jacobian(xa[3], xa[4])
     qdot = qdot[0] * xa[11] + qdot[1] * xa[12]
-    momentum = M * xa[8:11] - a * qdot            # dT/dv_L for the thin rod + point load
-    F_drag = 4 * Om_h * 0.000175 * 5.0            # relative air speed stays ~5 m/s over 0.1 s
+    momentum = M * xa[8:11] - a * qdot  # dT/dv_L for the thin rod + point load
+    F_drag = 4 * Om_h * 0.000175 * 5.0  # relative air speed stays ~5 m/s over 0.1 s
     np.testing.assert_allclose(momentum[1], F_drag * 0.1, rtol=0.02)
     assert abs(float(momentum[0])) < 1e-6 and abs(float(momentum[2])) < 1e-3 * F_drag * 0.1
 
@@ -268,15 +274,16 @@ def test_hexarotor_contact_force_matches_commanded_push():
     wall = H.Plane(A1=jnp.asarray(0.0), A2=jnp.asarray(0.0), b=jnp.asarray(-0.6))
     hp = P.MJXHexarotorPlant(prm, wall, dt=0.002)
     lam_d = 5.0
-    F_N = jnp.array([float(prm.m) * lam_d, 0.0, -float(prm.m) * 9.81])   # push along n + weight
+    F_N = jnp.array([float(prm.m) * lam_d, 0.0, -float(prm.m) * 9.81])  # push along n + weight
 
     def ctrl(t, y):
         R = S.quat_to_R(y[3:7])
         eta = rot.R_to_euler(R)
-        return jnp.concatenate([-(R.T @ F_N), -20.0 * eta - 3.0 * y[10:13]])   # u = [T_sum, tau_sum]
+        return jnp.concatenate([-(R.T @ F_N), -20.0 * eta - 3.0 * y[10:13]])  # u = [T_sum, tau_sum]
 
-    tr = jax.jit(lambda: sim.simulate(hp.discrete, ctrl, hp.from_analytic(jnp.zeros(12)), 1.0, 0.002,
-                                      control_dt=0.004))()
+    tr = jax.jit(
+        lambda: sim.simulate(hp.discrete, ctrl, hp.from_analytic(jnp.zeros(12)), 1.0, 0.002, control_dt=0.004)
+    )()
     f_c = hp.split(tr.x_final)[3]
     np.testing.assert_allclose(f_c, [-float(prm.m) * lam_d, 0.0, 0.0], atol=0.02 * float(prm.m) * lam_d)
     # the robot stays at the wall (penetration below 1 mm, no drift along the wall)
@@ -299,8 +306,8 @@ def test_sitl_figure8_start_is_on_the_reference():
     assert not bool(sing)
     np.testing.assert_allclose(xa[0:3], yd[:3, 0], atol=1e-12)
     np.testing.assert_allclose(xa[8:11], yd[:3, 1], atol=1e-12)
-    np.testing.assert_allclose(yd[:3, 2], 0.0, atol=1e-12)        # no acceleration needed at t = 0
-    assert float(np.linalg.norm(yd[:3, 1])) > 1.0                  # a start at rest would be 1.7 m/s off
+    np.testing.assert_allclose(yd[:3, 2], 0.0, atol=1e-12)  # no acceleration needed at t = 0
+    assert float(np.linalg.norm(yd[:3, 1])) > 1.0  # a start at rest would be 1.7 m/s off
     # the set-point runs start at rest at p0, 0.2 m below and 1 m beside the set point
     s = sitl.scenario("stab_qsf0")
     xa, _ = pl.to_analytic(sitl.initial_state(s, pl))
@@ -325,8 +332,8 @@ def test_sitl_metrics_on_a_known_trajectory():
     scn = sitl.scenario("stab_qsf0")
     pl = sitl.make_plant(scn)
     t = jnp.arange(0.0, 10.0, 0.02)
-    e1 = jnp.exp(-t) * jnp.cos(1.2 * t) * 1.0                     # starts at +1 m, overshoots
-    e2 = -1.0 * jnp.exp(-2 * t) + 0.03                             # starts at -0.97 m, 3 cm steady error
+    e1 = jnp.exp(-t) * jnp.cos(1.2 * t) * 1.0  # starts at +1 m, overshoots
+    e2 = -1.0 * jnp.exp(-2 * t) + 0.03  # starts at -0.97 m, 3 cm steady error
     yd = jnp.asarray(scn.y_d)
     xa = jnp.zeros((t.size, 16)).at[:, 0].set(yd[0] + e1).at[:, 1].set(yd[1] + e2).at[:, 2].set(yd[2])
     x = jax.jit(jax.vmap(lambda a: pl.from_analytic(a, Omega=jnp.full(4, 900.0))))(xa)
@@ -355,7 +362,7 @@ def test_iandi_hexarotor_push_on_mjx_contact():
     assert not bool(tr.diverged)
     t = np.asarray(tr.t)
     last = t >= 0.75
-    assert np.all(inf["mode"][last] == 1)                      # in contact mode
+    assert np.all(inf["mode"][last] == 1)  # in contact mode
     np.testing.assert_allclose(inf["lam"][last].mean(), 5.0, rtol=0.02)
     # the force is along the plane normal [1, 1, 3] (no friction drag along the plane in steady pushing)
     f = inf["f_c"][last].mean(axis=0)

@@ -14,14 +14,15 @@ P = quad.QuadParams.section_6_3_1()
 def _random_states(key, n):
     k1, k2 = jax.random.split(key)
     s = jax.random.uniform(k1, (n, 12), minval=-1.0, maxval=1.0)
-    u = jnp.concatenate([jax.random.uniform(k2, (n, 1), minval=0.0, maxval=10.0),
-                         0.1 * jax.random.normal(k2, (n, 3))], axis=1)
+    u = jnp.concatenate(
+        [jax.random.uniform(k2, (n, 1), minval=0.0, maxval=10.0), 0.1 * jax.random.normal(k2, (n, 3))], axis=1
+    )
     return s, u
 
 
 def _reference_dynamics(s, u):
     """(6.23) written with matrices: R from rotations.euler_to_R, W from euler_rate_matrix."""
-    p, eta, v, w = s[:3], s[3:6], s[6:9], s[9:]
+    _p, eta, v, w = s[:3], s[3:6], s[6:9], s[9:]
     R = euler_to_R(eta)
     J = jnp.diag(P.J)
     n3 = jnp.array([0.0, 0.0, 1.0])
@@ -35,8 +36,7 @@ def test_preset_values():
     np.testing.assert_allclose(P.J, [0.0135, 0.0135, 0.024])
 
 
-@pytest.mark.parametrize("field,val", [("m", -1.0), ("g", 0.0), ("J", (0.01, -0.01, 0.02)),
-                                       ("J", (0.01, 0.02))])
+@pytest.mark.parametrize("field,val", [("m", -1.0), ("g", 0.0), ("J", (0.01, -0.01, 0.02)), ("J", (0.01, 0.02))])
 def test_invalid_params_raise(field, val):
     with pytest.raises(ValueError, match=field):
         quad.QuadParams(**{field: val})
@@ -57,9 +57,14 @@ def test_step_is_624():
     def ref_step(s, u):
         _, v_dot, w_dot = _reference_dynamics(s, u)
         W = euler_rate_matrix(s[3:6])
-        return jnp.concatenate([s[:3] + s[6:9] * dt + 0.5 * v_dot * dt ** 2,
-                                s[3:6] + W @ s[9:] * dt + 0.5 * W @ w_dot * dt ** 2,
-                                s[6:9] + v_dot * dt, s[9:] + w_dot * dt])
+        return jnp.concatenate(
+            [
+                s[:3] + s[6:9] * dt + 0.5 * v_dot * dt**2,
+                s[3:6] + W @ s[9:] * dt + 0.5 * W @ w_dot * dt**2,
+                s[6:9] + v_dot * dt,
+                s[9:] + w_dot * dt,
+            ]
+        )
 
     got = jax.vmap(lambda a, b: quad.step(a, b, P, dt))(s, u)
     np.testing.assert_allclose(got, jax.vmap(ref_step)(s, u), rtol=1e-12, atol=1e-13)
@@ -79,7 +84,7 @@ def test_hover_is_equilibrium_and_free_fall():
     np.testing.assert_allclose(quad.dynamics(s, quad.hover_input(P), P), 0.0, atol=1e-14)
     xs = quad.rollout(jnp.zeros(12), jnp.zeros(4), P, 1000)
     # constant acceleration g along n3 is integrated exactly by (6.24c)
-    np.testing.assert_allclose(xs[-1, 2], 0.5 * 9.81 * 1.0 ** 2, rtol=1e-12)
+    np.testing.assert_allclose(xs[-1, 2], 0.5 * 9.81 * 1.0**2, rtol=1e-12)
     np.testing.assert_allclose(xs[-1, 8], 9.81, rtol=1e-12)
 
 

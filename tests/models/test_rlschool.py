@@ -44,7 +44,7 @@ class _NumpyQuad:
             wm = self.wr[k] + self.h * (me[k] - self.mm) / self.jm
             vb = to_body @ self.v
             vin = vb[2] + np.cross(self.w, self.r[k])[2] * np.linalg.norm(self.r[k])
-            T = self.c[0] * wm ** 2 + self.c[1] * wm * vin + self.c[2] * vin ** 2 * (1.0 if vin > 0 else -1.0)
+            T = self.c[0] * wm**2 + self.c[1] * wm * vin + self.c[2] * vin**2 * (1.0 if vin > 0 else -1.0)
             self.wr[k] = wm
             force[2] += T
             torque += np.cross(self.r[k], np.array([0.0, 0.0, T]))
@@ -55,7 +55,7 @@ class _NumpyQuad:
         fg = to_body @ np.array([0.0, 0.0, -self.g]) * self.m
         F, M = force + fg + fd, torque + td
         a = self.R @ (F / self.m)
-        self.p = self.p + self.v * self.h + 0.5 * self.h ** 2 * a
+        self.p = self.p + self.v * self.h + 0.5 * self.h**2 * a
         self.v = self.v + self.h * a
         self.power = pw.sum()
         wh = self.w + 0.5 * self.h * (self.Jinv @ M)
@@ -83,8 +83,15 @@ def test_port_matches_the_numpy_reference_over_1000_steps():
     for k in range(1000):
         ref.step(U[k])
         x = step(x, jnp.asarray(U[k]))
-        for name, a, b in (("p", x.p, ref.p), ("v", x.v, ref.v), ("R", x.R, ref.R), ("omega", x.omega, ref.w),
-                           ("w_r", x.w_r, ref.wr), ("power", x.power, ref.power), ("tau_prop", x.tau_prop, ref.tau)):
+        for name, a, b in (
+            ("p", x.p, ref.p),
+            ("v", x.v, ref.v),
+            ("R", x.R, ref.R),
+            ("omega", x.omega, ref.w),
+            ("w_r", x.w_r, ref.wr),
+            ("power", x.power, ref.power),
+            ("tau_prop", x.tau_prop, ref.tau),
+        ):
             np.testing.assert_allclose(np.asarray(a), b, rtol=1e-9, atol=1e-11, err_msg=f"{name} at step {k}")
     moved = np.linalg.norm(ref.w) + np.linalg.norm(ref.v)
     # the sequence must have excited the vehicle (a test at rest would prove nothing)
@@ -117,12 +124,17 @@ def test_hover_voltage_holds_the_vehicle():
 
 def test_voltage_map_and_failure_bounds():
     params = rs.RLSchoolParams()
-    np.testing.assert_allclose(rs.voltage_from_action(jnp.array([-1.0, 0.0, 1.0, 2.0]), params),
-                               [0.1, 7.55, 15.0, 15.0], rtol=1e-12)
+    np.testing.assert_allclose(
+        rs.voltage_from_action(jnp.array([-1.0, 0.0, 1.0, 2.0]), params), [0.1, 7.55, 15.0, 15.0], rtol=1e-12
+    )
     x = rs.at_rest(jnp.float64)
     assert not bool(rs.failed(x, params))
-    for field, val in (("p", [0.0, 0.0, 1000.5]), ("v", [0.0, 100.5, 0.0]), ("omega", [1000.5, 0.0, 0.0]),
-                       ("v", [np.nan, 0.0, 0.0])):
+    for field, val in (
+        ("p", [0.0, 0.0, 1000.5]),
+        ("v", [0.0, 100.5, 0.0]),
+        ("omega", [1000.5, 0.0, 0.0]),
+        ("v", [np.nan, 0.0, 0.0]),
+    ):
         assert bool(rs.failed(x.__class__(**{**x.__dict__, field: jnp.asarray(val)}), params)), field
 
 

@@ -46,13 +46,12 @@ def test_allocation_equals_per_rotor_sum_at_zero_airspeed():
     rng = np.random.default_rng(0)
     Om = jnp.asarray(rng.uniform(300, 1000, (20, 4)))
     F, tau = jax.vmap(WRENCH, (0, None, None, None, None, None))(Om, ZERO3, ZERO3, I3, ZERO3, P)
-    w = jnp.einsum("ij,bj->bi", r.allocation_matrix(P), Om ** 2)
+    w = jnp.einsum("ij,bj->bi", r.allocation_matrix(P), Om**2)
     np.testing.assert_allclose(F[:, :2], 0.0, atol=1e-12)
     np.testing.assert_allclose(-F[:, 2], w[:, 0], rtol=1e-12)
     np.testing.assert_allclose(tau, w[:, 1:], rtol=1e-10, atol=1e-12)
     # inverse
-    np.testing.assert_allclose(jax.vmap(r.wrench_to_omega_sq, (0, 0, None))(w[:, 0], w[:, 1:], P), Om ** 2,
-                               rtol=1e-9)
+    np.testing.assert_allclose(jax.vmap(r.wrench_to_omega_sq, (0, 0, None))(w[:, 0], w[:, 1:], P), Om**2, rtol=1e-9)
 
 
 def test_px4_chain_reproduces_requested_wrench():
@@ -133,8 +132,7 @@ def test_motor_step():
     np.testing.assert_allclose(one[:3], cmd[:3] + np.exp(-0.5) * (Om[:3] - cmd[:3]), rtol=1e-12)
     assert float(one[3]) <= float(p.Omega_max)
     # the ODE form agrees with the exact step for small dt
-    np.testing.assert_allclose(Om + 1e-6 * r.motor_derivative(Om, cmd, p), r.motor_step(Om, cmd, 1e-6, p),
-                               rtol=1e-8)
+    np.testing.assert_allclose(Om + 1e-6 * r.motor_derivative(Om, cmd, p), r.motor_step(Om, cmd, 1e-6, p), rtol=1e-8)
 
 
 def test_jit_vmap_grad():
@@ -148,8 +146,12 @@ def test_jit_vmap_grad():
         Fi, Ti = r.rotor_wrench(Om[i], v[i], w[i], R[i], ZERO3, P)
         np.testing.assert_allclose(out[0][i], Fi, rtol=1e-12)
         np.testing.assert_allclose(out[1][i], Ti, rtol=1e-12)
-    check_grads(jax.jit(lambda o, vv: jnp.concatenate(r.rotor_wrench(o, vv, w[0], R[0], ZERO3, P))),
-                (Om[0], v[0]), order=1, modes=["rev"])
+    check_grads(
+        jax.jit(lambda o, vv: jnp.concatenate(r.rotor_wrench(o, vv, w[0], R[0], ZERO3, P))),
+        (Om[0], v[0]),
+        order=1,
+        modes=["rev"],
+    )
     g = jax.grad(lambda u: jnp.sum(r.px4_mix(u, jnp.array([0.1, 0.0, 0.0]), P)))(15.0)
     assert np.isfinite(float(g)) and float(g) > 0
 

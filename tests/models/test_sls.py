@@ -57,7 +57,7 @@ def _mujoco_accels(p, eps, n, seed, with_drag_and_disturbance=False, p_mine=None
     while len(xs) < n:
         x = random_state(rng, ang=1.2)
         qpos, qvel = sls.to_mujoco(x, p)
-        if abs(np.cos(qpos[8])) < 0.3:   # keep the body-fixed universal joint off its gimbal lock
+        if abs(np.cos(qpos[8])) < 0.3:  # keep the body-fixed universal joint off its gimbal lock
             continue
         u = random_input(rng)
         fe, te = (rng.normal(size=3), rng.normal(size=3)) if with_drag_and_disturbance else (np.zeros(3),) * 2
@@ -65,17 +65,18 @@ def _mujoco_accels(p, eps, n, seed, with_drag_and_disturbance=False, p_mine=None
         vQ = np.asarray(sls.quad_velocity(x, p))
         vb = R.T @ vQ
         D, A, B = (np.asarray(v, float) for v in (p.D, p.A, p.B))
-        FQ = -u[0] * R[:, 2] - R @ (D * vb) - fe                     # (2.16a) without gravity
-        tau_b = u[1:] - te - A @ vb - B @ x[FULL.omega]              # (2.16b) without -w x Jw
+        FQ = -u[0] * R[:, 2] - R @ (D * vb) - fe  # (2.16a) without gravity
+        tau_b = u[1:] - te - A @ vb - B @ x[FULL.omega]  # (2.16b) without -w x Jw
         data.qpos[:], data.qvel[:] = qpos, qvel
         data.xfrc_applied[:] = 0.0
         data.xfrc_applied[quad, :3] = sls.MJ_P @ FQ
-        data.xfrc_applied[quad, 3:] = sls.MJ_P @ R @ tau_b           # world-frame torque
+        data.xfrc_applied[quad, 3:] = sls.MJ_P @ R @ tau_b  # world-frame torque
         mujoco.mj_forward(model, data)
         mj.append(sls.from_mujoco_acc(x, data.qacc.copy(), p))
         xs.append(x), us.append(u), fes.append(fe), tes.append(te)
     xd = jax.jit(jax.vmap(lambda x, u, fe, te: sls.full_dynamics(x, u, p_mine, fe, te)))(
-        *map(jnp.asarray, (xs, us, fes, tes)))
+        *map(jnp.asarray, (xs, us, fes, tes))
+    )
     xd = np.asarray(xd)
     mine = np.concatenate([xd[:, FULL.v_L], xd[:, FULL.gammas], xd[:, FULL.omega]], axis=1)
     mj = np.asarray(mj)
@@ -101,8 +102,8 @@ def test_mujoco_difference_is_the_tiny_inertia():
     p = sls.SLSParams.table_3_1().without_drag()
     errs = [_mujoco_accels(p, eps, 30, seed=1)[0] for eps in (1e-6, 1e-8, 1e-10)]
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
-    assert all(50 < r < 200 for r in ratios), (errs, ratios)   # ~100x per 100x less eps
-    assert errs[0] > 1e-5                                        # the check can see eps
+    assert all(50 < r < 200 for r in ratios), (errs, ratios)  # ~100x per 100x less eps
+    assert errs[0] > 1e-5  # the check can see eps
 
 
 def test_mujoco_with_drag_and_disturbances():
@@ -149,8 +150,13 @@ def _internal_energy(x, p):
     M = p.m_Q + p.m_L + p.m_C
     vcm = (p.m_L * vL + p.m_Q * vQ + p.m_C * vC) / M
     om = x[FULL.omega]
-    ke = (p.m_L * vL @ vL + p.m_Q * vQ @ vQ + p.m_C * vC @ vC + p.m_C * p.L ** 2 / 12 * qd @ qd
-          + om @ (jnp.asarray(p.J) * om)) / 2
+    ke = (
+        p.m_L * vL @ vL
+        + p.m_Q * vQ @ vQ
+        + p.m_C * vC @ vC
+        + p.m_C * p.L**2 / 12 * qd @ qd
+        + om @ (jnp.asarray(p.J) * om)
+    ) / 2
     return ke - M * vcm @ vcm / 2
 
 
@@ -172,8 +178,8 @@ def test_energy_conserved_free_fall_and_swing():
     scale = _internal_energy(xs[0], p)
     drift = float(jnp.max(jnp.abs(E - E[0])) / scale)
     assert drift < 1e-6, drift
-    assert float(jnp.max(jnp.abs(xs[:, FULL.beta]))) < 1.4      # stayed in the domain
-    assert float(jnp.ptp(xs[:, FULL.alpha])) > 0.5              # and really swung
+    assert float(jnp.max(jnp.abs(xs[:, FULL.beta]))) < 1.4  # stayed in the domain
+    assert float(jnp.ptp(xs[:, FULL.alpha])) > 0.5  # and really swung
 
 
 def test_energy_conserved_constant_thrust_swing():
@@ -189,7 +195,7 @@ def test_energy_conserved_constant_thrust_swing():
     scale = _internal_energy(xs[0], p)
     drift = float(jnp.max(jnp.abs(E - E[0])) / scale)
     assert drift < 1e-6, drift
-    assert float(jnp.max(jnp.abs(xs[:, FULL.eta]))) == 0.0      # attitude stayed level
+    assert float(jnp.max(jnp.abs(xs[:, FULL.eta]))) == 0.0  # attitude stayed level
 
 
 def test_power_balance():
@@ -209,7 +215,7 @@ def test_power_balance():
 
     dE, P = balance(X, U, FE, TE)
     np.testing.assert_allclose(dE, P, rtol=1e-10, atol=1e-10)
-    assert float(jnp.std(P)) > 1.0          # the forces do real work
+    assert float(jnp.std(P)) > 1.0  # the forces do real work
 
 
 def test_outer_energy_matches_full():
@@ -317,14 +323,13 @@ def test_rod_mass_equivalent_point_load():
     p = sls.SLSParams.table_3_1().without_drag()
     mQe, mLe, Le = sls.equivalent_point_load(p)
     pe = sls.SLSParams(m_Q=mQe, m_L=mLe, m_C=0.0, L=Le, g=p.g, J=p.J)
-    np.testing.assert_allclose(Le, (0.16 + 0.05 / 3) / (0.16 + 0.05 / 2), rtol=1e-14)   # 0.955 m < L
+    np.testing.assert_allclose(Le, (0.16 + 0.05 / 3) / (0.16 + 0.05 / 2), rtol=1e-14)  # 0.955 m < L
     np.testing.assert_allclose(mQe + mLe, p.m_Q + p.m_L + p.m_C, rtol=1e-14)
     rng = np.random.default_rng(10)
     for _ in range(10):
         xo = jnp.asarray(sls.full_to_outer(jnp.asarray(random_state(rng)), p))
         F = jnp.asarray(rng.normal(size=3) * 5 + [0, 0, 17])
-        np.testing.assert_allclose(sls.outer_dynamics(xo, F, p), sls.outer_dynamics(xo, F, pe), rtol=1e-11,
-                                   atol=1e-11)
+        np.testing.assert_allclose(sls.outer_dynamics(xo, F, p), sls.outer_dynamics(xo, F, pe), rtol=1e-11, atol=1e-11)
     np.testing.assert_allclose(sls.equivalent_point_load(sls.SLSParams.table_4_1()), (1.412, 0.08, 1.0))
 
 
@@ -334,10 +339,12 @@ def test_rod_mass_equivalent_point_load():
 
 def _LgLfh(h, f_of, g_of, x):
     """L_g L_f h (m, n_u) at x: nested jvp (L_f h = dh . f, then its derivative along each column of g)."""
+
     def lglfh(x):
         Lfh = lambda x: jax.jvp(h, (x,), (f_of(x),))[1]  # noqa: E731
         g = g_of(x)
         return jax.vmap(lambda gj: jax.jvp(Lfh, (x,), (gj,))[1], out_axes=1)(g.T)
+
     return jax.jit(lglfh)(x)
 
 
@@ -364,8 +371,9 @@ def test_decoupling_rank_full_model_3_33():
     D = _LgLfh(h, fo, go, x)
     np.testing.assert_array_equal(D[:3, 1:], 0.0)
     phi, th = x[FULL.phi], x[FULL.theta]
-    np.testing.assert_allclose(D[3], [0, 0, np.sin(phi) / (p.J[1] * np.cos(th)), np.cos(phi) / (p.J[2] * np.cos(th))],
-                               rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(
+        D[3], [0, 0, np.sin(phi) / (p.J[1] * np.cos(th)), np.cos(phi) / (p.J[2] * np.cos(th))], rtol=1e-12, atol=1e-14
+    )
     assert _rank(D) == 2
 
 
@@ -406,20 +414,20 @@ def test_vmap_equals_loop_and_jit_equals_eager():
     rng = np.random.default_rng(13)
     X = jnp.asarray(np.stack([random_state(rng) for _ in range(3)]))
     U = jnp.asarray(np.stack([random_input(rng) for _ in range(3)]))
-    for fn, args in [(lambda x, u: sls.full_dynamics(x, u, p), (X, U)),
-                     (lambda x, u: sls.full_vector_fields(x, p), (X, U)),
-                     (lambda x, u: sls.disturbance_fields(x, p), (X, U)),
-                     (lambda x, u: sls.outer_dynamics(sls.full_to_outer(x, p), u[1:] + 15, p), (X, U)),
-                     (lambda x, u: sls.outer_vector_fields(sls.full_to_outer(x, p), p), (X, U)),
-                     (lambda x, u: sls.energy(x, p), (X, U))]:
+    for fn, args in [
+        (lambda x, u: sls.full_dynamics(x, u, p), (X, U)),
+        (lambda x, u: sls.full_vector_fields(x, p), (X, U)),
+        (lambda x, u: sls.disturbance_fields(x, p), (X, U)),
+        (lambda x, u: sls.outer_dynamics(sls.full_to_outer(x, p), u[1:] + 15, p), (X, U)),
+        (lambda x, u: sls.outer_vector_fields(sls.full_to_outer(x, p), p), (X, U)),
+        (lambda x, u: sls.energy(x, p), (X, U)),
+    ]:
         batched = jax.vmap(fn)(*args)
         looped = [fn(*(a[i] for a in args)) for i in range(X.shape[0])]
         looped = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *looped)
-        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13),
-                               batched, looped)
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13), batched, looped)
         jitted = jax.jit(jax.vmap(fn))(*args)
-        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12),
-                               jitted, batched)
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12), jitted, batched)
 
 
 def test_vmap_over_params():
@@ -437,14 +445,17 @@ def test_check_grads():
     rng = np.random.default_rng(15)
     x, u = jnp.asarray(random_state(rng, vel=1.0)), jnp.asarray(random_input(rng))
     fe, te = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
-    check_grads(lambda x, u, fe, te: sls.full_dynamics(x, u, p, fe, te), (x, u, fe, te), order=2,
-                modes=("fwd", "rev"))
+    check_grads(lambda x, u, fe, te: sls.full_dynamics(x, u, p, fe, te), (x, u, fe, te), order=2, modes=("fwd", "rev"))
     xo = sls.full_to_outer(x, p)
     F = jnp.asarray([1.0, -2.0, 17.0])
     check_grads(lambda x, F: sls.outer_dynamics(x, F, p), (xo, F), order=2, modes=("fwd", "rev"))
     # gradients with respect to the physical parameters (identification)
-    check_grads(lambda m: sls.full_dynamics(x, u, sls.SLSParams(m_Q=m[0], m_L=m[1], m_C=m[2], L=m[3], J=p.J)),
-                (jnp.array([1.6, 0.16, 0.05, 1.0]),), order=1, modes=("rev",))
+    check_grads(
+        lambda m: sls.full_dynamics(x, u, sls.SLSParams(m_Q=m[0], m_L=m[1], m_C=m[2], L=m[3], J=p.J)),
+        (jnp.array([1.6, 0.16, 0.05, 1.0]),),
+        order=1,
+        modes=("rev",),
+    )
 
 
 def test_float32_stays_float32():
@@ -470,11 +481,24 @@ def test_trace_is_small():
 # parameters and singularities
 
 
-@pytest.mark.parametrize("field,value", [("m_Q", -1.0), ("m_Q", 0.0), ("m_L", -0.1), ("m_C", -0.01),
-                                         ("L", 0.0), ("L", -1.0), ("J", (0.03, 0.0, 0.05)),
-                                         ("J", (0.03, -0.03, 0.05)), ("D", (0.49, -0.24, 0.0)),
-                                         ("B", -np.eye(3)), ("g", -9.81), ("J", (0.03, 0.03)),
-                                         ("m_L", float("nan"))])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("m_Q", -1.0),
+        ("m_Q", 0.0),
+        ("m_L", -0.1),
+        ("m_C", -0.01),
+        ("L", 0.0),
+        ("L", -1.0),
+        ("J", (0.03, 0.0, 0.05)),
+        ("J", (0.03, -0.03, 0.05)),
+        ("D", (0.49, -0.24, 0.0)),
+        ("B", -np.eye(3)),
+        ("g", -9.81),
+        ("J", (0.03, 0.03)),
+        ("m_L", float("nan")),
+    ],
+)
 def test_invalid_params_raise(field, value):
     base = sls.SLSParams.table_3_1()
     with pytest.raises(ValueError, match=rf"SLSParams\.{field}"):

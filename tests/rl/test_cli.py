@@ -26,8 +26,20 @@ def _leaves(run_dir):
 
 def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    common = ["train", "--preset", "tiny", "--reward", "rc", "--seed", "3", "--iterations", "4",
-              "--checkpoint-every", "2", "--no-progress"]
+    common = [
+        "train",
+        "--preset",
+        "tiny",
+        "--reward",
+        "rc",
+        "--seed",
+        "3",
+        "--iterations",
+        "4",
+        "--checkpoint-every",
+        "2",
+        "--no-progress",
+    ]
     assert main(common + ["--out", str(a)]) == 0
     assert main(common + ["--out", str(b), "--stop-after", "2"]) == 0
     with np.load(b / "ckpt.npz") as z:
@@ -57,7 +69,7 @@ def test_resume_equals_uninterrupted_bit_for_bit(tmp_path):
     assert summ["figure8_rmse_pd_m"] > 0
     for f in ("hover.png", "figure8.png", "training.png"):
         assert (a / f).stat().st_size > 1000
-    assert not [p.name for p in a.iterdir() if p.name.endswith(".tmp")]   # written atomically, nothing left over
+    assert not [p.name for p in a.iterdir() if p.name.endswith(".tmp")]  # written atomically, nothing left over
 
 
 def test_train_cli_presets_and_hover_check_log(tmp_path):
@@ -68,20 +80,48 @@ def test_train_cli_presets_and_hover_check_log(tmp_path):
     sub = argparse.ArgumentParser().add_subparsers()
     cli.register(sub)
     choices = next(a.choices for a in sub.choices["train"]._actions if a.dest == "preset")
-    assert tuple(choices) == ppo.PRESETS        # a new preset appears in the CLI by itself
+    assert tuple(choices) == ppo.PRESETS  # a new preset appears in the CLI by itself
     # the removed performance-experiment flags are gone
     opts = {o for a in sub.choices["train"]._actions for o in a.option_strings}
-    assert not opts & {"--program", "--compile-options", "--hover-checks", "--async-host", "--optimizer",
-                       "--hover-device"}
+    assert not opts & {
+        "--program",
+        "--compile-options",
+        "--hover-checks",
+        "--async-host",
+        "--optimizer",
+        "--hover-device",
+    }
     # the hover check is timed and logged per checkpoint
     out = tmp_path / "h"
-    assert main(["train", "--preset", "tiny", "--iterations", "2", "--checkpoint-every", "1", "--hover-check",
-                 "--no-progress", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--preset",
+                "tiny",
+                "--iterations",
+                "2",
+                "--checkpoint-every",
+                "1",
+                "--hover-check",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     log = json.loads((out / "train_log.json").read_text())
     assert [c["iteration"] for c in log["hover_checks"]] == [1, 2]
     assert all(0.0 <= c["success_rate"] <= 1.0 and c["check_s"] > 0 for c in log["hover_checks"])
-    for k in ("lower_first_chunk_s", "compile_first_chunk_s", "compile_hover_check_s", "init_s", "first_chunk_done_s",
-              "hover_checks_s"):
+    for k in (
+        "lower_first_chunk_s",
+        "compile_first_chunk_s",
+        "compile_hover_check_s",
+        "init_s",
+        "first_chunk_done_s",
+        "hover_checks_s",
+    ):
         assert log["timing"][k] >= 0.0, k
     assert log["agent_steps"] == 2 * 4 * 8 and log["status"] == "finished"
 
@@ -91,20 +131,22 @@ def test_cli_bad_input_is_one_line_naming_the_field(tmp_path, capsys):
     the library's own checks (ValueError, FileNotFoundError) come out as one line, exit status 2."""
     import pytest
 
-    for argv, field, rng in ((["--checkpoint-every", "0"], "--checkpoint-every", ">= 1"),
-                             (["--iterations", "-3"], "--iterations", ">= 1"),
-                             (["--stop-after", "x"], "--stop-after", ">= 0"),
-                             (["--hover-threshold", "1.5"], "--hover-threshold", "(0.0, 1.0]"),
-                             (["--hover-threshold", "nan"], "--hover-threshold", "(0.0, 1.0]"),
-                             (["--seed", str(2**64)], "--seed", f"[0, {2**64 - 1}]"),
-                             (["--seed", "10" * 40], "--seed", f"[0, {2**64 - 1}]"),
-                             (["--seed", "-1"], "--seed", f"[0, {2**64 - 1}]")):
+    for argv, field, rng in (
+        (["--checkpoint-every", "0"], "--checkpoint-every", ">= 1"),
+        (["--iterations", "-3"], "--iterations", ">= 1"),
+        (["--stop-after", "x"], "--stop-after", ">= 0"),
+        (["--hover-threshold", "1.5"], "--hover-threshold", "(0.0, 1.0]"),
+        (["--hover-threshold", "nan"], "--hover-threshold", "(0.0, 1.0]"),
+        (["--seed", str(2**64)], "--seed", f"[0, {2**64 - 1}]"),
+        (["--seed", "10" * 40], "--seed", f"[0, {2**64 - 1}]"),
+        (["--seed", "-1"], "--seed", f"[0, {2**64 - 1}]"),
+    ):
         with pytest.raises(SystemExit) as e:
             main(["train", "--preset", "tiny", "--out", str(tmp_path / "r"), *argv])
         assert e.value.code == 2
         err = capsys.readouterr().err
         assert field in err and rng in err, err
-    assert not (tmp_path / "r").exists()              # nothing was started
+    assert not (tmp_path / "r").exists()  # nothing was started
     assert main(["eval", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("jaxaero eval: error:") and "not a jaxaero run directory" in err and "\n" not in err
@@ -145,7 +187,7 @@ def test_policy_shape_and_checkpoint_layout_are_checked(tmp_path):
     np.savez(out / "ckpt.npz", **d)
     with pytest.raises(ValueError, match="another version of jaxaero"):
         load_policy(out)
-    assert main(["eval", str(out)]) == 2   # the same as one line naming the checkpoint
+    assert main(["eval", str(out)]) == 2  # the same as one line naming the checkpoint
 
 
 # ----------------------------------------------------------------------------------------------
@@ -171,8 +213,14 @@ def _env(cache_dir=None):
 
 
 def _popen(args, cache_dir=None):
-    return subprocess.Popen([sys.executable, "-m", "jaxaero", *args], cwd=ROOT, env=_env(cache_dir),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "jaxaero", *args],
+        cwd=ROOT,
+        env=_env(cache_dir),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _run(args, cache_dir=None):
@@ -237,7 +285,7 @@ def test_seeds_are_used_in_full_or_refused_before_anything_is_written(tmp_path, 
     _clean(rc, err, 0)
     from jaxaero.rl import checkpoint as ck
 
-    (_, r0, _, _), (_, r1, _, _) = ck.load(ref_run), ck.load(d)   # seed 2**32 wrapped to 0 before
+    (_, r0, _, _), (_, r1, _, _) = ck.load(ref_run), ck.load(d)  # seed 2**32 wrapped to 0 before
     assert not np.array_equal(r0.params["actor"][0]["W"], r1.params["actor"][0]["W"])
     assert not np.array_equal(r0.key, r1.key) and not np.array_equal(r0.env_state.obs, r1.env_state.obs)
     assert json.loads((d / "config.json").read_text())["seed"] == 2**32
@@ -250,9 +298,9 @@ def test_seeds_are_used_in_full_or_refused_before_anything_is_written(tmp_path, 
 
 def test_ctrl_c_during_the_first_compile_then_resume_gives_the_same_run(tmp_path, ref_run, cache_dir):
     d = tmp_path / "c"
-    p = _popen(["train", *TINY4, "--seed", "0", "--out", str(d)])   # no cache: a real first compile
+    p = _popen(["train", *TINY4, "--seed", "0", "--out", str(d)])  # no cache: a real first compile
     t0 = time.monotonic()
-    while "lower_first_chunk_s" not in _log_timing(d):               # the chunk is traced: its compile has begun
+    while "lower_first_chunk_s" not in _log_timing(d):  # the chunk is traced: its compile has begun
         assert p.poll() is None and time.monotonic() - t0 < 300, p.communicate()
         time.sleep(0.01)
     p.send_signal(signal.SIGINT)
@@ -274,8 +322,18 @@ def test_ctrl_c_during_the_first_compile_then_resume_gives_the_same_run(tmp_path
 
 def test_a_concurrent_start_fails_at_once_and_ctrl_c_during_training_saves(tmp_path, cache_dir):
     d = tmp_path / "long"
-    args = ["train", "--preset", "tiny", "--iterations", "100000", "--checkpoint-every", "2", "--no-progress",
-            "--out", str(d)]
+    args = [
+        "train",
+        "--preset",
+        "tiny",
+        "--iterations",
+        "100000",
+        "--checkpoint-every",
+        "2",
+        "--no-progress",
+        "--out",
+        str(d),
+    ]
     a = _popen(args, cache_dir)
     b = _popen(args, cache_dir)
     t0 = time.monotonic()
@@ -287,7 +345,7 @@ def test_a_concurrent_start_fails_at_once_and_ctrl_c_during_training_saves(tmp_p
     _clean(loser.returncode, err, 1)
     assert "in use by another jaxaero process" in _one_line(err, "jaxaero train: error: ")
     _wait_for(d / "ckpt.npz", winner)
-    time.sleep(0.5)                                      # a few chunks into training
+    time.sleep(0.5)  # a few chunks into training
     winner.send_signal(signal.SIGINT)
     out, err = winner.communicate(timeout=600)
     _clean(winner.returncode, err, 130)

@@ -109,8 +109,9 @@ def test_fast_hover_check_agrees_with_the_full_hover_test():
     np.testing.assert_allclose(jnp.linalg.norm(sf[:, 0:3], axis=-1), full["final_pos_err"], rtol=1e-4, atol=1e-5)
     assert np.asarray(ok_fast).mean() > 0.5
     # a law that flies off fails it
-    ok_bad, left_bad, _ = jax.jit(lambda s: evaluate.hover_success_fast(
-        lambda x: law(x).at[1].set(0.05), cfg, s))(s0s)  # constant roll torque: tips over
+    ok_bad, left_bad, _ = jax.jit(lambda s: evaluate.hover_success_fast(lambda x: law(x).at[1].set(0.05), cfg, s))(
+        s0s
+    )  # constant roll torque: tips over
     assert not np.any(np.asarray(ok_bad)) and np.all(np.asarray(left_bad))
 
 
@@ -154,10 +155,17 @@ def test_authors_reset_is_at_rest_5m_above_the_ground():
 
 def test_authors_reward_terms_by_hand():
     c = envs.AuthorsEnvConfig()
-    v, w, p, tau = np.array([1.0, 2.0, 2.0]), np.array([0.0, 3.0, 4.0]), np.array([0.3, -0.4, 0.0]), \
-        np.array([0.03, 0.04, 0.0])
-    f = jax.jit(lambda P, crash, dz, wts: envs.authors_reward(c, P, crash, jnp.asarray(v), jnp.asarray(w),
-                                                             jnp.asarray(p), jnp.asarray(tau), dz, wts))
+    v, w, p, tau = (
+        np.array([1.0, 2.0, 2.0]),
+        np.array([0.0, 3.0, 4.0]),
+        np.array([0.3, -0.4, 0.0]),
+        np.array([0.03, 0.04, 0.0]),
+    )
+    f = jax.jit(
+        lambda P, crash, dz, wts: envs.authors_reward(
+            c, P, crash, jnp.asarray(v), jnp.asarray(w), jnp.asarray(p), jnp.asarray(tau), dz, wts
+        )
+    )
     # in the band: -0.01 P + 1 - 3 - 5 (+ -0.5 - 0.05) + 10
     assert float(f(12.0, False, 0.2, (0.0, 0.0))) == pytest.approx(-0.12 + 1 - 3 - 5 + 10, rel=1e-12)
     assert float(f(12.0, False, -0.49, (1.0, 0.0))) == pytest.approx(-0.12 + 1 - 3 - 5 - 0.5 + 10, rel=1e-12)
@@ -188,7 +196,9 @@ def test_authors_step_reward_is_the_hand_computation_on_the_new_state():
 def test_authors_ground_and_failure_bounds_terminate():
     env = envs.AuthorsHoverEnv(reward="ra")
     x = rls.at_rest(jnp.float32)
-    falling = x.__class__(**{**x.__dict__, "p": jnp.array([0.0, 0.0, -4.98], jnp.float32), "v": jnp.array([0.0, 0.0, -5.0], jnp.float32)})
+    falling = x.__class__(
+        **{**x.__dict__, "p": jnp.array([0.0, 0.0, -4.98], jnp.float32), "v": jnp.array([0.0, 0.0, -5.0], jnp.float32)}
+    )
     st = env.step(env.reset_to(falling), -jnp.ones(4))
     assert float(st.done) == 1.0 and float(st.metrics["altitude"]) < 0
     # the healthy reward is lost at the crash
@@ -216,16 +226,27 @@ def test_authors_thesis_plant_is_624_with_u_tau_actions_and_the_ground_at_5m():
         ref = quad.step(ref, u, env.params, 1e-3)
     np.testing.assert_allclose(st.pipeline_state, ref, rtol=1e-6, atol=1e-8)
     s = np.asarray(st.pipeline_state, np.float64)
-    want = 1.0 - np.linalg.norm(s[6:9]) - np.linalg.norm(s[9:12]) - np.linalg.norm(s[0:3]) \
-        - np.linalg.norm(np.asarray(u[1:4])) + 10.0   # no motor model: no power term
+    want = (
+        1.0
+        - np.linalg.norm(s[6:9])
+        - np.linalg.norm(s[9:12])
+        - np.linalg.norm(s[0:3])
+        - np.linalg.norm(np.asarray(u[1:4]))
+        + 10.0
+    )  # no motor model: no power term
     assert float(st.reward) == pytest.approx(want, rel=1e-5)
     below = jnp.zeros(12, jnp.float32).at[2].set(4.999).at[8].set(2.0)  # NED: p3 = +5 is the ground
     assert float(env.step(env.reset_to(below), jnp.zeros(4)).done) == 1.0
 
 
 def test_authors_invalid_config_raises():
-    for kw, name in (({"plant": "x"}, "plant"), ({"reward": "rd"}, "reward"), ({"substeps": 0}, "substeps"),
-                     ({"episode_actions": 0}, "episode_actions"), ({"control_dt": 1e-4}, "control_dt"),
-                     ({"height": 0.0}, "height")):
+    for kw, name in (
+        ({"plant": "x"}, "plant"),
+        ({"reward": "rd"}, "reward"),
+        ({"substeps": 0}, "substeps"),
+        ({"episode_actions": 0}, "episode_actions"),
+        ({"control_dt": 1e-4}, "control_dt"),
+        ({"height": 0.0}, "height"),
+    ):
         with pytest.raises(ValueError, match=name):
             envs.AuthorsEnvConfig(**kw)

@@ -16,8 +16,7 @@ from jaxaero.thesis import ch6
 
 
 def _params(scale=1.0, seed=0):
-    p = nets.init_actor_critic(jax.random.PRNGKey(seed), 12, 4, 16, -1.5, obs_scale=ppo.FAST_OBS_SCALE,
-                               kind="lecun")
+    p = nets.init_actor_critic(jax.random.PRNGKey(seed), 12, 4, 16, -1.5, obs_scale=ppo.FAST_OBS_SCALE, kind="lecun")
     p["actor"][-1]["W"] = p["actor"][-1]["W"] * scale
     return p
 
@@ -48,7 +47,7 @@ def test_input_oscillation_by_hand():
     for i in range(n):
         tau = u[i, :, 1:]
         d = np.diff(tau, axis=0)
-        assert float(m["incr_rms_tau"][i]) == pytest.approx(np.sqrt(np.mean(np.sum(d ** 2, axis=1))), rel=1e-5)
+        assert float(m["incr_rms_tau"][i]) == pytest.approx(np.sqrt(np.mean(np.sum(d**2, axis=1))), rel=1e-5)
         assert float(m["incr_rms_u"][i]) == pytest.approx(np.sqrt(np.mean(np.diff(u[i, :, 0]) ** 2)), rel=1e-5)
         assert float(m["std_tau"][i]) == pytest.approx(np.sqrt(np.sum(tau.var(axis=0))), rel=1e-5)
         last = tau[-10:]

@@ -29,14 +29,16 @@ def test_gae_matches_numpy_reference_with_terminations_and_truncations():
     term = rng.random((T, N)) < 0.08
     trunc = (rng.random((T, N)) < 0.08) & ~term
     done = term | trunc
-    adv, ret = ppo.compute_gae(jnp.asarray(r), jnp.asarray(v), jnp.asarray(vn), jnp.asarray(term),
-                               jnp.asarray(done), 0.97, 0.9)
+    adv, ret = ppo.compute_gae(
+        jnp.asarray(r), jnp.asarray(v), jnp.asarray(vn), jnp.asarray(term), jnp.asarray(done), 0.97, 0.9
+    )
     ref = _gae_numpy(r, v, vn, term, done, 0.97, 0.9)
     np.testing.assert_allclose(adv, ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ret, ref + v, rtol=1e-12, atol=1e-12)
     # truncation bootstraps, termination does not: they differ whenever v_next != 0
-    adv_as_term, _ = ppo.compute_gae(jnp.asarray(r), jnp.asarray(v), jnp.asarray(vn), jnp.asarray(done),
-                                     jnp.asarray(done), 0.97, 0.9)
+    adv_as_term, _ = ppo.compute_gae(
+        jnp.asarray(r), jnp.asarray(v), jnp.asarray(vn), jnp.asarray(done), jnp.asarray(done), 0.97, 0.9
+    )
     assert not np.allclose(adv_as_term, adv)
 
 
@@ -93,14 +95,18 @@ def test_vmap_over_seeds_and_hparams_equals_separate_runs():
     batched = jax.jit(jax.vmap(train))(keys, hps)
     for i in range(2):
         single = jax.jit(train)(keys[i], jax.tree_util.tree_map(lambda x: x[i], hps))
-        for a, b in zip(jax.tree_util.tree_leaves(single["runner_state"].params),
-                        jax.tree_util.tree_leaves(batched["runner_state"].params)):
+        for a, b in zip(
+            jax.tree_util.tree_leaves(single["runner_state"].params),
+            jax.tree_util.tree_leaves(batched["runner_state"].params),
+        ):
             np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=1e-6)
-        np.testing.assert_allclose(single["metrics"]["reward_mean"], batched["metrics"]["reward_mean"][i],
-                                   rtol=2e-5, atol=1e-6)
+        np.testing.assert_allclose(
+            single["metrics"]["reward_mean"], batched["metrics"]["reward_mean"][i], rtol=2e-5, atol=1e-6
+        )
     # the two seeds really differ
-    assert not np.allclose(batched["runner_state"].params["actor"][0]["W"][0],
-                           batched["runner_state"].params["actor"][0]["W"][1])
+    assert not np.allclose(
+        batched["runner_state"].params["actor"][0]["W"][0], batched["runner_state"].params["actor"][0]["W"][1]
+    )
 
 
 def test_joint_epochs_update_the_actor_exactly_as_separate_epochs():
@@ -109,8 +115,9 @@ def test_joint_epochs_update_the_actor_exactly_as_separate_epochs():
     base = ppo.preset("tiny", "rc", num_iterations=1, actor_epochs=2, critic_epochs=2, init="lecun")
     import dataclasses
 
-    outs = [jax.jit(ppo.make_train(dataclasses.replace(base, joint_epochs=j)))(jax.random.PRNGKey(5))
-            for j in (False, True)]
+    outs = [
+        jax.jit(ppo.make_train(dataclasses.replace(base, joint_epochs=j)))(jax.random.PRNGKey(5)) for j in (False, True)
+    ]
     pa, pb = (o["runner_state"].params for o in outs)
     for a, b in zip(jax.tree_util.tree_leaves(pa["actor"]), jax.tree_util.tree_leaves(pb["actor"])):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
@@ -128,8 +135,10 @@ def test_flat_optimizer_is_the_same_adam_on_one_vector():
     import dataclasses
 
     base = ppo.preset("tiny", "rc", num_iterations=1, max_grad_norm=0.05)
-    outs = [jax.jit(ppo.make_train(dataclasses.replace(base, flat_optimizer=f)))(jax.random.PRNGKey(3))
-            for f in (False, True)]
+    outs = [
+        jax.jit(ppo.make_train(dataclasses.replace(base, flat_optimizer=f)))(jax.random.PRNGKey(3))
+        for f in (False, True)
+    ]
     pl, pf = (o["runner_state"].params for o in outs)
     p0 = jax.jit(ppo.make_train(base).init)(jax.random.PRNGKey(3)).params
     for a, b in zip(jax.tree_util.tree_leaves(pl), jax.tree_util.tree_leaves(pf)):
@@ -153,6 +162,7 @@ def test_lecun_init_has_the_documented_scale():
 
 # ---- the authors' protocol (Spinning Up's PPO): configuration, rewards-to-go, the KL stop
 
+
 def _small_authors(**kw):
     """The authors preset, shrunk for tests: 64-step epochs, 20-action episodes."""
     return ppo.preset("authors", "rb", **{"num_steps": 64, "env_episode_actions": 20, **kw})
@@ -162,14 +172,32 @@ def test_authors_preset_is_the_published_protocol():
     c = ppo.preset("authors", "rc")
     assert "authors" in ppo.PRESETS
     e = c.env
-    assert (e.plant, e.reward, e.dt, e.control_dt, e.n_substeps, e.actions_per_episode) == \
-        ("rlschool", "rc", 1e-3, 1e-2, 9, 1000)
-    assert (e.height, e.hover_band, e.in_band_reward, e.out_band_floor, e.healthy_reward, e.power_cap) == \
-        (5.0, 0.5, 10.0, -20.0, 1.0, 1.0)
+    assert (e.plant, e.reward, e.dt, e.control_dt, e.n_substeps, e.actions_per_episode) == (
+        "rlschool",
+        "rc",
+        1e-3,
+        1e-2,
+        9,
+        1000,
+    )
+    assert (e.height, e.hover_band, e.in_band_reward, e.out_band_floor, e.healthy_reward, e.power_cap) == (
+        5.0,
+        0.5,
+        10.0,
+        -20.0,
+        1.0,
+        1.0,
+    )
     assert (e.fail_range, e.fail_velocity, e.fail_omega) == (1000.0, 100.0, 1000.0)
     assert (c.num_envs, c.num_steps, c.num_minibatches, c.actor_epochs, c.critic_epochs) == (1, 4000, 1, 80, 80)
-    assert (c.target_kl, c.lr_actor, c.lr_critic, c.gamma, c.gae_lambda, c.clip_eps) == \
-        (0.01, 3e-4, 4e-4, 0.99, 0.95, 0.2)
+    assert (c.target_kl, c.lr_actor, c.lr_critic, c.gamma, c.gae_lambda, c.clip_eps) == (
+        0.01,
+        3e-4,
+        4e-4,
+        0.99,
+        0.95,
+        0.2,
+    )
     assert c.learn_sigma and c.log_std_init == -0.5 and c.hidden == 64 and c.normalize_adv
     assert c.critic_target == "rtg" and c.reset_every_iteration and not c.desync_episodes
     assert c.max_grad_norm is None and c.reward_scale == 1.0 and c.obs_scale is None and c.init == "torch"
@@ -236,13 +264,16 @@ def test_kl_early_stop_matches_an_eager_loop():
         taken += 1
     assert 1 < taken < 80, taken  # the stop did fire, after some steps
     assert n_steps == taken
-    for a, b in zip(jax.tree_util.tree_leaves(pa), jax.tree_util.tree_leaves(
-            {"actor": rs2.params["actor"], "log_std": rs2.params["log_std"]})):
+    for a, b in zip(
+        jax.tree_util.tree_leaves(pa),
+        jax.tree_util.tree_leaves({"actor": rs2.params["actor"], "log_std": rs2.params["log_std"]}),
+    ):
         np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-6)
     assert float(m["kl"]) > 0.015
     # with the stop off, all 80 steps run
     _, m80 = jax.jit(ppo.make_train(_small_authors(lr_actor=1e-4, target_kl=None, num_minibatches=1)).learn)(
-        rs1, traj, fs, fc)
+        rs1, traj, fs, fc
+    )
     assert "actor_steps" not in m80
 
 
@@ -253,8 +284,10 @@ def test_authors_vmap_over_seeds_equals_separate_runs_with_their_own_stops():
     batched = jax.jit(jax.vmap(train))(keys)
     for i in range(2):
         single = jax.jit(train)(keys[i])
-        for a, b in zip(jax.tree_util.tree_leaves(single["runner_state"].params),
-                        jax.tree_util.tree_leaves(batched["runner_state"].params)):
+        for a, b in zip(
+            jax.tree_util.tree_leaves(single["runner_state"].params),
+            jax.tree_util.tree_leaves(batched["runner_state"].params),
+        ):
             np.testing.assert_allclose(a, b[i], rtol=1e-4, atol=1e-6)
         np.testing.assert_array_equal(single["metrics"]["actor_steps"], batched["metrics"]["actor_steps"][i])
     # every epoch starts fresh 20-action episodes: 64 steps hold at most 3 finished ones

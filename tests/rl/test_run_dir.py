@@ -24,7 +24,7 @@ def test_a_new_run_refuses_a_directory_that_holds_one_unless_forced(tmp_path):
     d = tmp_path / "r"
     assert _new(d)["status"] == "stopped"
     info = json.loads((d / ck.CONFIG).read_text())
-    (d / "eval.json").write_text("{}")                     # a result of the first run
+    (d / "eval.json").write_text("{}")  # a result of the first run
     with pytest.raises(FileExistsError, match=r"already holds a run; continue it with --resume .* --force"):
         _new(d, seed=5)
     assert json.loads((d / ck.CONFIG).read_text()) == info  # untouched
@@ -32,7 +32,7 @@ def test_a_new_run_refuses_a_directory_that_holds_one_unless_forced(tmp_path):
     _new(d, seed=5, force=True)
     new = json.loads((d / ck.CONFIG).read_text())
     assert new["seed"] == 5 and new["run_id"] != info["run_id"] and not (d / "eval.json").exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]    # no temporary directory is left beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no temporary directory is left beside it
     # a non-empty directory that holds no run is never replaced, not even with --force
     other = tmp_path / "mine"
     other.mkdir()
@@ -70,7 +70,7 @@ def test_a_second_writer_is_kept_out(tmp_path):
     d = tmp_path / "r"
     _new(d)
     before = (d / ck.CONFIG).read_bytes()
-    with io.directory_lock(d):                 # another writer holds the directory (flock: per open file)
+    with io.directory_lock(d):  # another writer holds the directory (flock: per open file)
         for fn in (lambda: _new(d, force=True), lambda: training.train(d, resume=d)):
             with pytest.raises(io.DirectoryInUseError, match="in use by another jaxaero process"):
                 fn()
@@ -119,7 +119,7 @@ def _make_read_only(d):
 def test_stray_temporaries_are_removed_and_resume_copies_a_run(tmp_path):
     d = tmp_path / "r"
     _new(d)
-    stray = [d / ".ckpt.npz.abc123.tmp", d / ".train_log.json.x.tmp"]   # what a SIGKILL mid-write leaves
+    stray = [d / ".ckpt.npz.abc123.tmp", d / ".train_log.json.x.tmp"]  # what a SIGKILL mid-write leaves
     for p in stray:
         p.write_bytes(b"partial")
     assert training.train(d, resume=d, stop_after=0)["status"] == "stopped"

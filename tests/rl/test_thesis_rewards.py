@@ -15,8 +15,16 @@ def test_reward_weights_give_the_static_rewards_bit_for_bit():
     for name, w in envs.REWARD_WEIGHTS.items():
         static = envs.QuadrotorEnv(cfg, reward=name)
         step_s = jax.jit(jax.vmap(lambda s, a: static.step(static.reset_to(s), a).reward))
-        step_w = jax.jit(jax.vmap(lambda s, a, ww: envs.QuadrotorEnv(cfg, reward_weights=(ww[0], ww[1])).step(
-            envs.QuadrotorEnv(cfg).reset_to(s), a).reward, in_axes=(0, 0, None)))
+        step_w = jax.jit(
+            jax.vmap(
+                lambda s, a, ww: (
+                    envs.QuadrotorEnv(cfg, reward_weights=(ww[0], ww[1]))
+                    .step(envs.QuadrotorEnv(cfg).reset_to(s), a)
+                    .reward
+                ),
+                in_axes=(0, 0, None),
+            )
+        )
         a, b = step_s(states, acts), step_w(states, acts, jnp.asarray(w))
         assert np.array_equal(a, b), name
     r = envs.reward("ra", states[0], acts[0, 1:] * 0.05, (jnp.float32(1.0), jnp.float32(1.0)))
@@ -64,6 +72,7 @@ def test_authors_reward_weights_give_the_static_rewards_bit_for_bit():
 
             a = jax.jit(lambda: roll(static))()
             b = jax.jit(lambda ww: roll(envs.AuthorsHoverEnv(plant=plant, reward_weights=(ww[0], ww[1]))))(
-                jnp.asarray(w, jnp.float32))
+                jnp.asarray(w, jnp.float32)
+            )
             assert np.array_equal(a, b), (plant, name)
         assert not np.array_equal(a, jax.jit(lambda: roll(envs.AuthorsHoverEnv(plant=plant, reward="ra")))())

@@ -12,7 +12,7 @@ from jaxaero import io
 from jaxaero.rl import checkpoint as ck
 from jaxaero.rl import ppo, training
 
-TINY = ppo.preset("tiny", "rc")      # 4 iterations
+TINY = ppo.preset("tiny", "rc")  # 4 iterations
 
 
 def _leaves(run_dir):
@@ -40,8 +40,9 @@ def test_seed_uses_all_64_bits_and_keeps_the_32_bit_keys():
     # below 2**32 the key is jax.random.PRNGKey's (earlier runs keep their bits; 64-bit mode is on here, where
     # PRNGKey itself takes 64-bit seeds in full), and every 64-bit seed has its own key
     for s in (0, 3, 2**31, 2**32 - 1, 2**32, 2**32 + 5, 2**63 + 7, 2**64 - 1):
-        np.testing.assert_array_equal(training.seed_key(s), jax.random.PRNGKey(s) if s < 2**63 else
-                                      np.array([s >> 32, s & 0xFFFFFFFF], np.uint32))
+        np.testing.assert_array_equal(
+            training.seed_key(s), jax.random.PRNGKey(s) if s < 2**63 else np.array([s >> 32, s & 0xFFFFFFFF], np.uint32)
+        )
     keys = {tuple(np.asarray(training.seed_key(s)).tolist()) for s in (0, 1, 2**32, 2**32 + 1, 2**63, 2**64 - 1)}
     assert len(keys) == 6
     # the initial runner states of seeds 0 and 2**32 differ (they coincided when seeds wrapped to 32 bits)
@@ -55,9 +56,14 @@ def test_seed_uses_all_64_bits_and_keeps_the_32_bit_keys():
 
 def test_bad_arguments_fail_before_anything_is_written(tmp_path):
     d = tmp_path / "r"
-    for kw, field in (({"seed": -1}, "seed"), ({"seed": 2**64}, "seed"), ({"checkpoint_every": 0}, "checkpoint_every"),
-                      ({"stop_after": -1}, "stop_after"), ({"num_iterations": 0}, "num_iterations"),
-                      ({"hover_threshold": 0.0}, "hover_threshold")):
+    for kw, field in (
+        ({"seed": -1}, "seed"),
+        ({"seed": 2**64}, "seed"),
+        ({"checkpoint_every": 0}, "checkpoint_every"),
+        ({"stop_after": -1}, "stop_after"),
+        ({"num_iterations": 0}, "num_iterations"),
+        ({"hover_threshold": 0.0}, "hover_threshold"),
+    ):
         with pytest.raises(ValueError, match=f"{field} = .* is invalid"):
             training.train(d, TINY, **kw)
     with pytest.raises(ValueError, match="either config"):
@@ -84,7 +90,7 @@ def _interrupt_at(iteration, exc=KeyboardInterrupt):
 
 def test_interrupted_before_the_first_compile_resumes_to_the_same_bits(tmp_path, ref):
     d = tmp_path / "r"
-    prog = _interrupt_at(0)   # the call before the first compilation
+    prog = _interrupt_at(0)  # the call before the first compilation
     with pytest.raises(training.TrainingInterrupted, match=r"holds iteration 0 of 4 .*--resume"):
         training.train(d, TINY, seed=3, checkpoint_every=2, progress_fn=prog)
     assert not (d / ck.CKPT).exists()
@@ -132,8 +138,7 @@ def test_resume_keeps_every_hover_check_and_the_time_to_hover(tmp_path, monkeypa
 
     monkeypatch.setattr(evaluate, "make_hover_rate", fake_rate)
     d = tmp_path / "h"
-    log = training.train(d, TINY, seed=1, checkpoint_every=1, num_iterations=3, hover_check=True,
-                         stop_on_hover=True)
+    log = training.train(d, TINY, seed=1, checkpoint_every=1, num_iterations=3, hover_check=True, stop_on_hover=True)
     assert log["status"] == "hover" and log["hover_iteration"] == 1 and log["iterations"] == 1
     t_hover = log["time_to_hover_s"]
     assert t_hover == log["hover_checks"][0]["wall_s"] > 0
@@ -144,7 +149,7 @@ def test_resume_keeps_every_hover_check_and_the_time_to_hover(tmp_path, monkeypa
     assert [c["iteration"] for c in log["hover_checks"]] == [1, 2, 3]
     assert log["time_to_hover_s"] == t_hover and log["hover_iteration"] == 1
     walls = [c["wall_s"] for c in log["hover_checks"]]
-    assert walls == sorted(walls) and log["wall_s"] >= walls[-1]   # wall time counts over both segments
+    assert walls == sorted(walls) and log["wall_s"] >= walls[-1]  # wall time counts over both segments
     assert len(log["segments"]) == 2 and log["status"] == "finished"
     on_disk = json.loads((d / ck.LOG).read_text())
     assert on_disk["hover_checks"] == log["hover_checks"] and on_disk["run_id"] == log["run_id"]
@@ -164,7 +169,7 @@ def test_damaged_and_foreign_files_name_the_file(tmp_path, ref, monkeypatch):
     cases = {"truncated": raw[: len(raw) // 2], "empty": b"", "flipped": None}
     for name, data in cases.items():
         d = copy()
-        if data is None:   # one byte in the middle of the largest array's data (the zip CRC catches it)
+        if data is None:  # one byte in the middle of the largest array's data (the zip CRC catches it)
             import zipfile
 
             m = max(zipfile.ZipFile(ref / ck.CKPT).infolist(), key=lambda i: i.file_size)
@@ -184,16 +189,18 @@ def test_damaged_and_foreign_files_name_the_file(tmp_path, ref, monkeypatch):
         training.train(d, resume=d)
     # config.json: truncated, an unknown key, edited after the start (the hash no longer matches)
     info = json.loads((ref / ck.CONFIG).read_text())
-    for text, msg in ((json.dumps(info)[:100], "run configuration is truncated or not valid JSON"),
-                      (json.dumps({**info, "config": {**info["config"], "bogus": 1}}), "unknown PPOConfig key"),
-                      (json.dumps({**info, "seed": 4}), "its config, seed or checkpoint_every were changed"),
-                      (json.dumps([1, 2]), "not a jaxaero run configuration")):
+    for text, msg in (
+        (json.dumps(info)[:100], "run configuration is truncated or not valid JSON"),
+        (json.dumps({**info, "config": {**info["config"], "bogus": 1}}), "unknown PPOConfig key"),
+        (json.dumps({**info, "seed": 4}), "its config, seed or checkpoint_every were changed"),
+        (json.dumps([1, 2]), "not a jaxaero run configuration"),
+    ):
         d = copy()
         (d / ck.CONFIG).write_text(text)
         for fn in (lambda d=d: training.train(d, resume=d), lambda d=d: ck.load(d)):
             with pytest.raises(io.DamagedFileError, match=f"config.json: {msg}"):
                 fn()
-        assert (d / ck.CKPT).read_bytes() == raw          # nothing was trained
+        assert (d / ck.CKPT).read_bytes() == raw  # nothing was trained
     # a log of another run
     d = copy()
     (d / ck.LOG).write_text(json.dumps({"run_id": "x", "hover_checks": []}))

@@ -1,7 +1,6 @@
 """divergence_breakdown recovers known dependences of a failure flag on synthetic samples."""
 
 import itertools
-import json
 
 import numpy as np
 import pytest
@@ -15,7 +14,7 @@ def _uniform(n, d, seed):
 
 def test_roc_auc_equals_pairwise_definition_with_ties():
     rng = np.random.default_rng(1)
-    s = rng.integers(0, 5, size=60).astype(float)          # many ties
+    s = rng.integers(0, 5, size=60).astype(float)  # many ties
     y = rng.random(60) < 0.4
     pos, neg = s[y], s[~y]
     brute = np.mean([1.0 if a > b else 0.5 if a == b else 0.0 for a, b in itertools.product(pos, neg)])
@@ -42,7 +41,7 @@ def test_logistic_dependence_is_recovered():
     assert bd["auc"]["x3"]["x"] == pytest.approx(0.5, abs=0.02)
     assert bd["auc"]["x1"]["x"] > 0.7 and bd["auc"]["x2"]["x"] < 0.35
     r1 = bd["binned"]["x1"]["rate"]
-    assert all(a < b for a, b in zip(r1, r1[1:]))            # monotone in x1
+    assert all(a < b for a, b in zip(r1, r1[1:]))  # monotone in x1
     assert sum(bd["binned"]["x1"]["n"]) == n
     assert bd["tree"]["feature"] == "x1"
 
@@ -68,8 +67,8 @@ def test_tree_recovers_a_threshold_rule_and_abs_auc_a_symmetric_one():
     y2 = np.abs(X[:, 2]) > 0.8
     bd2 = B.divergence_breakdown(y2, feats, depth=1, min_leaf=100)
     assert bd2["ranking"][0] == "x3"
-    assert bd2["auc"]["x3"]["x"] == pytest.approx(0.5, abs=0.03)   # sign carries nothing
-    assert bd2["auc"]["x3"]["abs"] > 0.99                          # the magnitude separates
+    assert bd2["auc"]["x3"]["x"] == pytest.approx(0.5, abs=0.03)  # sign carries nothing
+    assert bd2["auc"]["x3"]["abs"] > 0.99  # the magnitude separates
     assert "x3" in B.breakdown_markdown(bd2, label="sym")
 
 

@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxaero import sim
 from jaxaero.studies import examples as ex
 from jaxaero.studies import montecarlo as mc
 
@@ -33,12 +32,16 @@ def test_metrics_match_independent_computation():
     xs, us = [], []
     for _ in range(100):
         u = -K0 @ x
-        xs.append(x.copy()); us.append(u)
+        xs.append(x.copy())
+        us.append(u)
         h = 0.02
-        k1 = f(x, u); k2 = f(x + h / 2 * k1, u); k3 = f(x + h / 2 * k2, u); k4 = f(x + h * k3, u)
+        k1 = f(x, u)
+        k2 = f(x + h / 2 * k1, u)
+        k3 = f(x + h / 2 * k2, u)
+        k4 = f(x + h * k3, u)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     e = np.linalg.norm(np.array(xs)[:, :2], axis=1)
-    np.testing.assert_allclose(m["rmse"], np.sqrt(np.mean(e ** 2)), rtol=1e-10)
+    np.testing.assert_allclose(m["rmse"], np.sqrt(np.mean(e**2)), rtol=1e-10)
     np.testing.assert_allclose(m["peak_error"], e.max(), rtol=1e-12)
     np.testing.assert_allclose(m["ss_error"], e[-10:].mean(), rtol=1e-10)
     np.testing.assert_allclose(m["peak_input"], np.abs(np.array(us)).max(axis=0), rtol=1e-10)
@@ -51,7 +54,7 @@ def test_metrics_match_independent_computation():
 def test_diverged_is_flagged_not_nan():
     sc = _scenario()
     # an unstable plant (exponential growth rate 10/s) leaves the bound 1e3 within the horizon
-    sc = mc.Scenario(**{**sc.__dict__, "max_abs_state": 1e3, "plant": lambda s: (lambda t, x, u: 10.0 * x)})
+    sc = mc.Scenario(**{**sc.__dict__, "max_abs_state": 1e3, "plant": lambda s: lambda t, x, u: 10.0 * x})
     r = mc.montecarlo(sc, ex.point_mass_sampler(), 8, jax.random.PRNGKey(1), chunk=8, progress=False)
     assert r.metrics["diverged"].all()
     assert np.isposinf(r.metrics["rmse"]).all()
@@ -64,7 +67,7 @@ def test_singular_flag_from_scenario():
     sc = _scenario()
     sc = mc.Scenario(**{**sc.__dict__, "singular": lambda x: jnp.abs(x[0]) > 1.5})
     r = mc.montecarlo(sc, ex.point_mass_sampler(x0_box=2.0), 64, jax.random.PRNGKey(2), chunk=64, progress=False)
-    expect = np.abs(r.samples["['x0']"][:, 0]) > 1.5     # starts outside: flagged at t = 0
+    expect = np.abs(r.samples["['x0']"][:, 0]) > 1.5  # starts outside: flagged at t = 0
     assert np.all(r.metrics["singular"][expect])
     assert 0 < r.metrics["singular"].mean() < 1
 
@@ -113,24 +116,30 @@ def test_resume_after_kill_is_identical(tmp_path):
 
     sc = _scenario()
     seen = []
-    r = mc.montecarlo(sc, ex.point_mass_sampler(), 50, jax.random.PRNGKey(11), chunk=12, out=out,
-                      progress=False, on_chunk=lambda k, m: seen.append(k))
+    r = mc.montecarlo(
+        sc,
+        ex.point_mass_sampler(),
+        50,
+        jax.random.PRNGKey(11),
+        chunk=12,
+        out=out,
+        progress=False,
+        on_chunk=lambda k, m: seen.append(k),
+    )
     assert seen == [2, 3, 4] and r.computed_chunks == 3
-    assert [s.stat().st_mtime_ns for s in saved] == mtimes          # finished chunks not redone
+    assert [s.stat().st_mtime_ns for s in saved] == mtimes  # finished chunks not redone
     fresh = mc.montecarlo(sc, ex.point_mass_sampler(), 50, jax.random.PRNGKey(11), chunk=12, progress=False)
     for k in fresh.metrics:
         np.testing.assert_array_equal(r.metrics[k], fresh.metrics[k])
     for k in fresh.samples:
         np.testing.assert_array_equal(r.samples[k], fresh.samples[k])
     # a second resume loads everything and computes nothing
-    again = mc.montecarlo(sc, ex.point_mass_sampler(), 50, jax.random.PRNGKey(11), chunk=12, out=out,
-                          progress=False)
+    again = mc.montecarlo(sc, ex.point_mass_sampler(), 50, jax.random.PRNGKey(11), chunk=12, out=out, progress=False)
     assert again.computed_chunks == 0
     np.testing.assert_array_equal(again.metrics["rmse"], fresh.metrics["rmse"])
     # different settings on the same directory are refused
     with pytest.raises(ValueError, match="n = 50"):
-        mc.montecarlo(sc, ex.point_mass_sampler(), 60, jax.random.PRNGKey(11), chunk=12, out=out,
-                      progress=False)
+        mc.montecarlo(sc, ex.point_mass_sampler(), 60, jax.random.PRNGKey(11), chunk=12, out=out, progress=False)
 
 
 def test_summary_table_and_figures():
@@ -138,12 +147,12 @@ def test_summary_table_and_figures():
     r = mc.montecarlo(sc, ex.point_mass_sampler(), 40, jax.random.PRNGKey(0), chunk=40, progress=False)
     s = r.summary()
     assert s["n"] == 40 and s["metrics"]["rmse"]["median"] > 0
-    assert s["metrics"]["rmse"]["median"] == pytest.approx(np.percentile(r.metrics["rmse"], 50,
-                                                                          method="inverted_cdf"))
+    assert s["metrics"]["rmse"]["median"] == pytest.approx(np.percentile(r.metrics["rmse"], 50, method="inverted_cdf"))
     assert "peak_input[1]" in s["metrics"]
     table = mc.summary_table({"lqr": r})
     assert table.count("\n") == 2 and "| lqr | 40 |" in table
     import matplotlib
+
     matplotlib.use("Agg")
     fig = mc.plot_cdfs({"lqr": r})
     assert len(fig.axes) == 4
@@ -167,7 +176,7 @@ def test_nan_input_is_flagged_inf_not_nan():
     """A controller that returns NaN (here: once |p_x| > 1) makes the rollout diverge; its peak input is
     +inf like the error metrics, never a NaN that would reach the summary statistics."""
     sc = _scenario()
-    bad_ctrl = lambda s: (lambda t, y: -jnp.asarray(K0) @ y * jnp.where(jnp.abs(y[0]) > 1.0, jnp.nan, 1.0))
+    bad_ctrl = lambda s: lambda t, y: -jnp.asarray(K0) @ y * jnp.where(jnp.abs(y[0]) > 1.0, jnp.nan, 1.0)
     sc = mc.Scenario(**{**sc.__dict__, "controller": bad_ctrl})
     r = mc.montecarlo(sc, ex.point_mass_sampler(x0_box=2.0), 16, jax.random.PRNGKey(4), chunk=16, progress=False)
     starts_out = np.abs(r.samples["['x0']"][:, 0]) > 1.0
@@ -187,7 +196,7 @@ def test_resume_refuses_other_scenario_fields_sampler_or_dtype(tmp_path):
     key = jax.random.PRNGKey(8)
     kw = dict(chunk=4, out=tmp_path, progress=False)
     first = mc.montecarlo(sc, samp, 8, key, **kw)
-    again = mc.montecarlo(sc, ex.point_mass_sampler(), 8, key, **kw)   # same arguments: resumes
+    again = mc.montecarlo(sc, ex.point_mass_sampler(), 8, key, **kw)  # same arguments: resumes
     assert again.computed_chunks == 0
     np.testing.assert_array_equal(again.metrics["rmse"], first.metrics["rmse"])
     with pytest.raises(ValueError, match="t_final"):

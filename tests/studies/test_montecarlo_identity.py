@@ -33,7 +33,7 @@ def test_resume_with_another_controller_is_refused(tmp_path):
     kw = dict(chunk=4, out=tmp_path, progress=False)
     a = mc.montecarlo(_scenario(K0), ex.point_mass_sampler(), 8, key, **kw)
     b_alone = mc.montecarlo(_scenario(K1), ex.point_mass_sampler(), 8, key, chunk=4, progress=False)
-    assert not np.allclose(a.metrics["rmse"], b_alone.metrics["rmse"])   # the two studies do differ
+    assert not np.allclose(a.metrics["rmse"], b_alone.metrics["rmse"])  # the two studies do differ
     with pytest.raises(ValueError, match="controller"):
         mc.montecarlo(_scenario(K1), ex.point_mass_sampler(), 8, key, **kw)
     # a rebuilt but equal controller (new arrays, new closures) is the same study
@@ -51,19 +51,22 @@ def test_controller_name_and_params_are_part_of_the_identity(tmp_path):
     key = jax.random.PRNGKey(0)
     sc = _scenario()
     kw = dict(chunk=4, out=tmp_path, progress=False)
-    mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-a",
-                  controller_params={"K": K0}, **kw)
+    mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-a", controller_params={"K": K0}, **kw)
     with pytest.raises(ValueError, match="controller"):
-        mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-b",
-                      controller_params={"K": K0}, **kw)
+        mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-b", controller_params={"K": K0}, **kw)
     with pytest.raises(ValueError, match="controller"):
-        mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-a",
-                      controller_params={"K": K0 * (1 + 1e-12)}, **kw)
+        mc.montecarlo(
+            sc,
+            ex.point_mass_sampler(),
+            4,
+            key,
+            controller_name="lqr-a",
+            controller_params={"K": K0 * (1 + 1e-12)},
+            **kw,
+        )
     with pytest.raises(ValueError, match="n = "):
-        mc.montecarlo(sc, ex.point_mass_sampler(), 5, key, controller_name="lqr-a",
-                      controller_params={"K": K0}, **kw)
-    r = mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-a",
-                      controller_params={"K": K0}, **kw)
+        mc.montecarlo(sc, ex.point_mass_sampler(), 5, key, controller_name="lqr-a", controller_params={"K": K0}, **kw)
+    r = mc.montecarlo(sc, ex.point_mass_sampler(), 4, key, controller_name="lqr-a", controller_params={"K": K0}, **kw)
     assert r.computed_chunks == 0
 
 
@@ -99,11 +102,11 @@ def test_damaged_chunk_and_meta_raise_damaged_file_error_naming_the_file(tmp_pat
     first = mc.montecarlo(_scenario(), ex.point_mass_sampler(), 8, key, **kw)
     chunk1 = tmp_path / "chunk_00001.npz"
     data = chunk1.read_bytes()
-    chunk1.write_bytes(data[: len(data) // 2])                 # a chunk cut short
+    chunk1.write_bytes(data[: len(data) // 2])  # a chunk cut short
     with pytest.raises(jio.DamagedFileError, match="chunk_00001.npz") as err:
         mc.montecarlo(_scenario(), ex.point_mass_sampler(), 8, key, **kw)
     assert err.value.path == chunk1
-    chunk1.unlink()                                          # the advice: delete it, it is computed again
+    chunk1.unlink()  # the advice: delete it, it is computed again
     r = mc.montecarlo(_scenario(), ex.point_mass_sampler(), 8, key, **kw)
     assert r.computed_chunks == 1
     np.testing.assert_array_equal(r.metrics["rmse"], first.metrics["rmse"])
@@ -122,7 +125,7 @@ def test_no_temporaries_remain_and_a_second_writer_is_kept_out(tmp_path):
     mc.montecarlo(_scenario(), ex.point_mass_sampler(), 8, key, chunk=4, out=tmp_path, progress=False)
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == [".lock", "chunk_00000.npz", "chunk_00001.npz", "meta.json"], names
-    with jio.directory_lock(tmp_path):        # another process writing this study
+    with jio.directory_lock(tmp_path):  # another process writing this study
         with pytest.raises(RuntimeError, match="in use"):
             mc.montecarlo(_scenario(), ex.point_mass_sampler(), 8, key, chunk=4, out=tmp_path, progress=False)
 

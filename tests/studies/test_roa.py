@@ -1,7 +1,5 @@
 """Region-of-attraction maps: a saturated inverted pendulum has a bounded, known-shape basin."""
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -11,13 +9,16 @@ from jaxaero.studies import roa
 
 def _simulate_np(x0, kp=3.0, kd=1.5, u_max=0.8, T=8.0, dt=0.02):
     x = np.array(x0, float)
-    f = lambda x: np.array([x[1], np.sin(x[0]) - 0.1 * x[1] + np.clip(-kp * x[0] - kd * x[1], -u_max, u_max)])
+    lambda x: np.array([x[1], np.sin(x[0]) - 0.1 * x[1] + np.clip(-kp * x[0] - kd * x[1], -u_max, u_max)])
     thetas = []
     for _ in range(int(round(T / dt))):
         thetas.append(x[0])
         u_held = np.clip(-kp * x[0] - kd * x[1], -u_max, u_max)
         g = lambda z: np.array([z[1], np.sin(z[0]) - 0.1 * z[1] + u_held])
-        k1 = g(x); k2 = g(x + dt / 2 * k1); k3 = g(x + dt / 2 * k2); k4 = g(x + dt * k3)
+        k1 = g(x)
+        k2 = g(x + dt / 2 * k1)
+        k3 = g(x + dt / 2 * k2)
+        k4 = g(x + dt * k3)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return np.array(thetas)
 
@@ -25,7 +26,7 @@ def _simulate_np(x0, kp=3.0, kd=1.5, u_max=0.8, T=8.0, dt=0.02):
 def test_grid_shapes():
     pts, axes = roa.grid([-1, -2], [1, 2], [3, 5])
     assert pts.shape == (15, 2) and len(axes) == 2
-    np.testing.assert_allclose(pts[1], [-1, -1])   # C order: last axis fastest
+    np.testing.assert_allclose(pts[1], [-1, -1])  # C order: last axis fastest
     with pytest.raises(ValueError, match="num"):
         roa.grid([0], [1], [0])
 
@@ -52,6 +53,7 @@ def test_pendulum_success_map():
 
 def test_plot_and_domain_margin():
     import matplotlib
+
     matplotlib.use("Agg")
     sc = ex.pendulum_scenario(t_final=2.0)
     pts, axes = roa.grid([-1, -1], [1, 1], [4, 4])
@@ -65,7 +67,8 @@ def test_plot_and_domain_margin():
     m = np.asarray(roa.sls_qsf_domain_margin(x))
     assert m[0] > 0.9 and m[1] < 0 and m[2] < 0
     # pendulum perpendicular to the thrust (3.51b): alpha = 90 deg with a level quadrotor
-    x4 = np.zeros(16); x4[3] = np.pi / 2
+    x4 = np.zeros(16)
+    x4[3] = np.pi / 2
     assert float(roa.sls_qsf_domain_margin(x4)) < 0
 
 
@@ -79,5 +82,5 @@ def test_success_map_resume_refuses_another_grid_of_the_same_size(tmp_path):
     assert r2.result.computed_chunks == 0
     np.testing.assert_array_equal(r.success, r2.success)
     pts_b, axes_b = roa.grid([-0.5, -0.5], [0.5, 0.5], [3, 3])
-    with pytest.raises(ValueError, match="sampler"):       # the grid is part of the sampler's identity
+    with pytest.raises(ValueError, match="sampler"):  # the grid is part of the sampler's identity
         roa.success_map(sc, {}, lambda p: p, pts_b, axes=axes_b, chunk=9, out=tmp_path, progress=False)

@@ -12,7 +12,7 @@ from jaxaero.studies import tuning
 
 
 def _setup():
-    sc = ex.point_mass_scenario(None, t_final=3.0, dt=0.03)          # controller reads sample["K"]
+    sc = ex.point_mass_scenario(None, t_final=3.0, dt=0.03)  # controller reads sample["K"]
     gains_fn = lambda th: {"K": ex.point_mass_lqr(th["log_q"], th["log_r"])}
     cost = lambda sc_, tj, s: tuning.tracking_cost(sc_, tj, input_weight=0.02)
     J = tuning.closed_loop_cost(sc, gains_fn, cost)
@@ -63,14 +63,14 @@ def test_forward_mode_and_checkpointed_reverse_mode_give_the_same_gradient():
 def test_tuned_weights_beat_initial_on_held_out():
     sc, gains_fn, cost, J, samp = _setup()
     S_tr, k_tr = tuning.draw_samples(samp, 16, jax.random.PRNGKey(1))
-    S_te, k_te = tuning.draw_samples(samp, 64, jax.random.PRNGKey(2))   # held out
-    th0 = {"log_q": jnp.zeros(4), "log_r": jnp.array(np.log(10.0))}    # sluggish start
+    S_te, k_te = tuning.draw_samples(samp, 64, jax.random.PRNGKey(2))  # held out
+    th0 = {"log_q": jnp.zeros(4), "log_r": jnp.array(np.log(10.0))}  # sluggish start
     th, hist = tuning.optimize(J, th0, optimizer=optax.adam(0.1), steps=40, args=(S_tr, k_tr))
     assert hist.shape == (41,) and hist[-1] < 0.7 * hist[0]
     e0 = tuning.evaluate(sc, gains_fn(th0), S_te, k_te, cost)
     e1 = tuning.evaluate(sc, gains_fn(th), S_te, k_te, cost)
     assert e1["cost"].mean() < 0.8 * e0["cost"].mean()
-    assert np.mean(e1["cost"] < e0["cost"]) > 0.9                      # better on almost every scenario
+    assert np.mean(e1["cost"] < e0["cost"]) > 0.9  # better on almost every scenario
     assert not e1["diverged"].any()
 
 
@@ -81,15 +81,18 @@ def test_identify_mass_and_drag(method):
     ts = dt * np.arange(200)
     us = np.stack([2.0 * np.sin(1.3 * ts), 1.5 * np.cos(0.7 * ts)], axis=1)
     f_true = lambda t, x, u: ex.point_mass_dynamics(x, u, true["mass"], true["drag"])
-    _, xs = sim.integrate(f_true, jnp.array([0.5, -0.2, 0.0, 0.3]),
-                          lambda t: jnp.stack([2.0 * jnp.sin(1.3 * t), 1.5 * jnp.cos(0.7 * t)]),
-                          ts[-1], dt)
+    _, xs = sim.integrate(
+        f_true,
+        jnp.array([0.5, -0.2, 0.0, 0.3]),
+        lambda t: jnp.stack([2.0 * jnp.sin(1.3 * t), 1.5 * jnp.cos(0.7 * t)]),
+        ts[-1],
+        dt,
+    )
     # the record holds the input at each sample (zero-order hold of the same sinusoid would differ:
     # integrate evaluates u at the step start, which is what the record stores)
     f = lambda th, x, u: ex.point_mass_dynamics(x, u, jnp.exp(th["log_m"]), jnp.exp(th["log_d"]))
     th0 = {"log_m": jnp.array(0.0), "log_d": jnp.array(np.log(0.3))}
-    th, hist = tuning.identify(f, th0, ts, xs[:200], us, method=method, steps=300,
-                               optimizer=optax.adam(0.05))
+    th, hist = tuning.identify(f, th0, ts, xs[:200], us, method=method, steps=300, optimizer=optax.adam(0.05))
     assert hist[-1] < 1e-3 * hist[0]
     np.testing.assert_allclose(np.exp(th["log_m"]), true["mass"], rtol=2e-2)
     np.testing.assert_allclose(np.exp(th["log_d"]), true["drag"], rtol=5e-2)

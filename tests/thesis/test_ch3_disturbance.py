@@ -29,7 +29,7 @@ def test_time_scaled_gain_is_the_lqr_gain_with_scaled_weights(scale):
     # the closed-loop poles of the x/y chains (with the integrator) are the printed ones times scale
     K0, ks0 = qsf.sls_full_lqr_gain(), np.array([2.0, 2.0, 0.5, 0.5])
     Ks, kss = qsf.sls_full_time_scaled_gain(scale, ks0)
-    np.testing.assert_allclose(kss, [2 * scale ** 7, 2 * scale ** 7, 0.5, 0.5])
+    np.testing.assert_allclose(kss, [2 * scale**7, 2 * scale**7, 0.5, 0.5])
 
     def poles(K, ks):  # p_L1 chain with its integrator: [z~_1..6, sigma_1]
         A, B = qsf.brunovsky([6, 6, 2, 2])
@@ -58,8 +58,9 @@ def test_scaled_qsf0_rejects_the_disturbance_and_qsf1_keeps_the_predicted_offset
     def one(ksv):
         c = qsf.full_system_qsf(p, K, ksv)
         f = lambda t, x, u: sls.full_dynamics(x, u, p, scn.f_e, scn.tau_e)  # noqa: E731
-        return sim.simulate(f, c.controller(scn.reference, scn.control_dt), scn.x0, scn.t_final, scn.dt,
-                            control_dt=scn.control_dt)
+        return sim.simulate(
+            f, c.controller(scn.reference, scn.control_dt), scn.x0, scn.t_final, scn.dt, control_dt=scn.control_dt
+        )
 
     trs = jax.jit(jax.vmap(one))(jnp.stack([jnp.asarray(ks), jnp.zeros(4)]))
     m0, m1 = (ch3.metrics(scn, jax.tree_util.tree_map(lambda a, i=i: a[i], trs)) for i in range(2))

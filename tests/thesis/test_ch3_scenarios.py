@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxaero import sim, trajectories as tr
+from jaxaero import sim
 from jaxaero.thesis import ch3, ch3_gc as S
 
 
@@ -41,8 +41,8 @@ def test_metrics_and_markdown_table_report_divergence_and_thrust():
     n = 10
     t = jnp.arange(n) * 0.1
     x = jnp.zeros((n, 16)).at[:, 0].set(jnp.linspace(1.0, 0.1, n))
-    valid = jnp.arange(n) < 7                       # diverged at t = 0.7 s
-    u = jnp.zeros((n, 4)).at[:, 0].set(jnp.where(valid, 17.0, 1e9))   # the frozen tail is not counted
+    valid = jnp.arange(n) < 7  # diverged at t = 0.7 s
+    u = jnp.zeros((n, 4)).at[:, 0].set(jnp.where(valid, 17.0, 1e9))  # the frozen tail is not counted
     aux = dict(singular=jnp.arange(n) >= 5)
     traj = sim.Trajectory(t=t, x=x, u=u, aux=aux, valid=valid, x_final=x[-1])
     m = ch3.metrics(scn, traj)

@@ -20,8 +20,9 @@ def test_runner_vmaps_rewards_stops_resumes_and_writes_results(tmp_path):
     np.testing.assert_allclose(log["v_avg"], log_b["v_avg"], rtol=1e-5)
     # each row is the separately compiled run with its static reward
     for i, r in enumerate(("ra", "rc")):
-        single = jax.jit(ppo.make_train(ppo.preset("authors", r, num_iterations=2, num_steps=48,
-                                                   env_episode_actions=15)))(jax.random.PRNGKey(3))
+        single = jax.jit(
+            ppo.make_train(ppo.preset("authors", r, num_iterations=2, num_steps=48, env_episode_actions=15))
+        )(jax.random.PRNGKey(3))
         np.testing.assert_allclose(single["metrics"]["v_avg"], log["v_avg"][i], rtol=1e-4, atol=1e-3)
     s = ca.summarise(runs, log)
     assert [x["reward"] for x in s["runs"]] == ["ra", "rc"] and s["per_reward"]["ra"]["n_runs"] == 1

@@ -10,8 +10,11 @@ import pytest
 from jaxaero import cli
 
 COMMANDS = ["demo", "train", "eval", "mc", "roa", "tune", "identify", "reproduce"]
-NESTED = {"tune": ["full", "outer", "outer-full", "outer-through-inner"], "identify": ["gc", "sweep", "observability"],
-          "reproduce": ["ch3", "ch3-lti", "ch3-gc", "ch4", "ch5", "ch6", "ch6-authors", "sitl", "compare", "breakdown"]}
+NESTED = {
+    "tune": ["full", "outer", "outer-full", "outer-through-inner"],
+    "identify": ["gc", "sweep", "observability"],
+    "reproduce": ["ch3", "ch3-lti", "ch3-gc", "ch4", "ch5", "ch6", "ch6-authors", "sitl", "compare", "breakdown"],
+}
 
 
 def _sub(parser):
@@ -40,9 +43,30 @@ def test_bad_input_is_one_line_and_exit_status_2(capsys):
 
 def test_mc_runs_and_writes_its_study(tmp_path):
     out = tmp_path / "mc"
-    r = subprocess.run([sys.executable, "-m", "jaxaero", "mc", "--n", "2", "--chunk", "2", "--t-final", "0.05",
-                        "--dt", "0.005", "--kinds", "GC", "--out", str(out), "--no-progress"],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "jaxaero",
+            "mc",
+            "--n",
+            "2",
+            "--chunk",
+            "2",
+            "--t-final",
+            "0.05",
+            "--dt",
+            "0.005",
+            "--kinds",
+            "GC",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert (out / "GC").is_dir() and any((out / "GC").glob("chunk_*.npz"))
     summary = json.loads((out / "summary.json").read_text())

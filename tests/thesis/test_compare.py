@@ -7,8 +7,9 @@ from jaxaero.thesis import compare
 
 
 def test_hover_states_scale_one_is_the_documented_set():
-    np.testing.assert_array_equal(np.asarray(compare.hover_states(ch6.HOVER_N, 1.0, ch6.HOVER_SEED)),
-                                  np.asarray(ch6.hover_initial_states()))
+    np.testing.assert_array_equal(
+        np.asarray(compare.hover_states(ch6.HOVER_N, 1.0, ch6.HOVER_SEED)), np.asarray(ch6.hover_initial_states())
+    )
     wide = np.asarray(compare.hover_states(200, 3.0, 0))
     half = np.asarray(ch6.HOVER_SPREAD)
     dev = np.abs(wide - np.r_[1.0, 1.0, np.zeros(10)])
@@ -27,8 +28,9 @@ def test_cli_result_is_never_left_truncated(tmp_path, monkeypatch, die_mid_write
 
     import pytest
 
-    monkeypatch.setattr(compare, "iandi_planes", lambda n, seed, **kw: {"n": n, "raw": None,
-                                                                       "values": list(range(200))})
+    monkeypatch.setattr(
+        compare, "iandi_planes", lambda n, seed, **kw: {"n": n, "raw": None, "values": list(range(200))}
+    )
     out = tmp_path / "iandi.json"
     Interrupted = die_mid_write("iandi.json")
     with pytest.raises(Interrupted):

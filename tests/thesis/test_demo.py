@@ -7,14 +7,17 @@ from jaxaero import cli
 from jaxaero.thesis import demo
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(control_dt=0.0), "control-dt"),
-    (dict(control_dt=0.0105), "multiple"),
-    (dict(t_final=-1.0), "t-final"),
-    (dict(t_final=0.005), "t-final"),
-    (dict(lti_t=-1.0), "lti-t"),
-    (dict(backend="gpu"), "backend"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(control_dt=0.0), "control-dt"),
+        (dict(control_dt=0.0105), "multiple"),
+        (dict(t_final=-1.0), "t-final"),
+        (dict(t_final=0.005), "t-final"),
+        (dict(lti_t=-1.0), "lti-t"),
+        (dict(backend="gpu"), "backend"),
+    ],
+)
 def test_demo_rejects_bad_arguments_before_any_work(tmp_path, kw, match):
     with pytest.raises(ValueError, match=match):
         demo.run_demo(str(tmp_path), progress=lambda *_: None, **kw)
@@ -49,4 +52,4 @@ def test_demo_quick_figure8(tmp_path):
     h = lambda n: float(np.hypot(*m[n]["rmse"][:2]))  # noqa: E731
     # measured 1.99 m against 1.40 m over the first 4 s (the 40 s run: 1.7 m against 0.45 m)
     assert h("QSF_2") > 1.2 * h("QSF_1"), (h("QSF_2"), h("QSF_1"))
-    assert m["QSF_1"]["peak"][:2].max() < 2.0   # starts at rest on y_d(0): the transient stays bounded
+    assert m["QSF_1"]["peak"][:2].max() < 2.0  # starts at rest on y_d(0): the transient stays bounded

@@ -26,4 +26,4 @@ def test_c_period_study_equals_reference(kind, ref):
         np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-10, atol=1e-12, err_msg=k)
     for k in ("diverged", "singular"):
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
-    assert np.ptp(b.metrics["rmse"]) > 1e-3                      # the samples differ
+    assert np.ptp(b.metrics["rmse"]) > 1e-3  # the samples differ

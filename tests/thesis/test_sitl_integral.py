@@ -36,16 +36,16 @@ def test_zero_started_integral_must_undo_its_area_and_the_preset_removes_the_tai
     P = sitl.integral_preset_ratios(K)
     dt = 0.01
     e_long = _chain_response(k, 2.0, 1.0, 0.0, t_final=150.0, dt=dt)[:, 0]
-    assert abs(np.sum(e_long)) < 1e-3 * np.sum(np.abs(e_long))        # int e dt = sigma(inf) = 0
+    assert abs(np.sum(e_long)) < 1e-3 * np.sum(np.abs(e_long))  # int e dt = sigma(inf) = 0
     e0 = e_long[: int(40.0 / dt)]
-    assert -e0.min() > 0.15                                          # overshoot of 0.17 m per metre
+    assert -e0.min() > 0.15  # overshoot of 0.17 m per metre
     t = np.arange(e0.size) * dt
-    assert t[np.nonzero(np.abs(e0) > 0.05)[0][-1]] > 20.0            # the slow tail
+    assert t[np.nonzero(np.abs(e0) > 0.05)[0][-1]] > 20.0  # the slow tail
     zp = _chain_response(k, 2.0, 1.0, P[0], dt=dt)
     ep = zp[:, 0]
-    assert -ep.min() < 1e-3                                          # no overshoot
+    assert -ep.min() < 1e-3  # no overshoot
     settle = t[np.nonzero(np.abs(ep) > 0.05)[0][-1] + 1]
-    assert settle < 6.5                                              # 6.16 s (4.89 s without integrator)
+    assert settle < 6.5  # 6.16 s (4.89 s without integrator)
     # the preset is what the chain without integrator does, up to the fast modes' change
     zn = _chain_response(k, 0.0, 1.0, 0.0, dt=dt)
     assert np.max(np.abs(ep - zn[:, 0])) < 0.12

@@ -21,21 +21,25 @@ def _fake_study(tmp_path, n_chunks=2, chunk=300, seed=5):
     for c in range(n_chunks):
         fz = rng.uniform(-10, 10, chunk)
         allfz.append(fz)
-        s = {"['m_Q']": np.full(chunk, p.m_Q), "['m_L']": np.full(chunk, p.m_L), "['L']": np.full(chunk, p.L),
-             "['drag']": rng.uniform(0.5, 1.5, chunk),
-             "['f_e']": np.stack([rng.uniform(-5, 5, chunk), rng.uniform(-5, 5, chunk), fz], 1),
-             "['tau_e']": rng.uniform(-1, 1, (chunk, 3)), "['p_L0']": rng.uniform(-2, 2, (chunk, 3)),
-             "['noise']": np.zeros((chunk, 16))}
+        s = {
+            "['m_Q']": np.full(chunk, p.m_Q),
+            "['m_L']": np.full(chunk, p.m_L),
+            "['L']": np.full(chunk, p.L),
+            "['drag']": rng.uniform(0.5, 1.5, chunk),
+            "['f_e']": np.stack([rng.uniform(-5, 5, chunk), rng.uniform(-5, 5, chunk), fz], 1),
+            "['tau_e']": rng.uniform(-1, 1, (chunk, 3)),
+            "['p_L0']": rng.uniform(-2, 2, (chunk, 3)),
+            "['noise']": np.zeros((chunk, 16)),
+        }
         m = {"diverged": fz < -5.0, "singular": np.zeros(chunk, bool), "ss_error": np.ones(chunk)}
-        np.savez(d / f"chunk_{c:05d}.npz", **{"m:" + k: v for k, v in m.items()},
-                 **{"s:" + k: v for k, v in s.items()})
+        np.savez(d / f"chunk_{c:05d}.npz", **{"m:" + k: v for k, v in m.items()}, **{"s:" + k: v for k, v in s.items()})
     return np.concatenate(allfz), p
 
 
 def test_sls_features_load_study_and_cli(tmp_path):
     fz, p = _fake_study(tmp_path)
     m, s = B.load_study(tmp_path, "QSF_0")
-    np.testing.assert_array_equal(s["['f_e']"][:, 2], fz)          # chunk order kept
+    np.testing.assert_array_equal(s["['f_e']"][:, 2], fz)  # chunk order kept
     F = SB.sls_features(s)
     M0g = (p.m_Q + p.m_L + p.m_C) * p.g
     np.testing.assert_allclose(F["load"], 1 - fz / M0g, rtol=1e-12)  # nominal masses: weight minus f_e_z

@@ -18,8 +18,24 @@ def test_bad_plane_and_grid_are_refused():
 
 @pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
 def test_roa_cli_small_grid_resumes(tmp_path, capsys):
-    args = ["roa", "--kinds", "QSF_1,GC", "--plane", "angles", "--num", "3", "--t-final", "4",
-            "--backend", "c", "--chunk", "5", "--no-progress", "--out", str(tmp_path)]
+    args = [
+        "roa",
+        "--kinds",
+        "QSF_1,GC",
+        "--plane",
+        "angles",
+        "--num",
+        "3",
+        "--t-final",
+        "4",
+        "--backend",
+        "c",
+        "--chunk",
+        "5",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    ]
     sls.main(args)
     res = json.loads((tmp_path / "roa_angles.json").read_text())
     assert (tmp_path / "roa_angles.png").exists()
@@ -28,8 +44,16 @@ def test_roa_cli_small_grid_resumes(tmp_path, capsys):
         assert r["n"] == 9 and r["computed_chunks"] == 2
     # the centre (load below the quadrotor at rest on the set point) succeeds for both
     for k in ("QSF_1", "GC"):
-        roa = sls.sls_roa(k, "angles", num=3, t_final=4.0, backend="c" if k != "GC" else "xla", chunk=5,
-                          out=tmp_path / f"{k}_angles", progress=False)
-        assert roa.result.computed_chunks == 0                  # read back from the saved chunks
+        roa = sls.sls_roa(
+            k,
+            "angles",
+            num=3,
+            t_final=4.0,
+            backend="c" if k != "GC" else "xla",
+            chunk=5,
+            out=tmp_path / f"{k}_angles",
+            progress=False,
+        )
+        assert roa.result.computed_chunks == 0  # read back from the saved chunks
         assert roa.as_grid()[1, 1]
         np.testing.assert_array_equal(roa.points[4], [0.0, 0.0])

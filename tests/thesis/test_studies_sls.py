@@ -54,9 +54,16 @@ def test_gc_montecarlo_on_sls_scenarios():
     assert np.all(np.isfinite(r.metrics["rmse"]) | r.metrics["diverged"])
     # the nominal sample through the scenario == the closed loop built by hand
     p = S.nominal_params()
-    nominal = {"m_Q": jnp.asarray(p.m_Q), "m_L": jnp.asarray(p.m_L), "L": jnp.asarray(p.L),
-               "drag": jnp.asarray(1.0), "f_e": jnp.zeros(3), "tau_e": jnp.zeros(3),
-               "p_L0": jnp.array([0.5, 0.0, 0.0]), "noise": jnp.zeros(16)}
+    nominal = {
+        "m_Q": jnp.asarray(p.m_Q),
+        "m_L": jnp.asarray(p.m_L),
+        "L": jnp.asarray(p.L),
+        "drag": jnp.asarray(1.0),
+        "f_e": jnp.zeros(3),
+        "tau_e": jnp.zeros(3),
+        "p_L0": jnp.array([0.5, 0.0, 0.0]),
+        "noise": jnp.zeros(16),
+    }
     tj = jax.jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(nominal)
     ctrl = S.make_controller("GC", tr.setpoint([0.0, 0.0, 0.0, 0.0]), 2e-3)
     x0 = jnp.zeros(16).at[0].set(0.5)
@@ -66,20 +73,27 @@ def test_gc_montecarlo_on_sls_scenarios():
 
 def _fake_result(rmse, ss, diverged, singular):
     n = len(rmse)
-    m = {"rmse": np.asarray(rmse, float), "peak_error": 2 * np.asarray(rmse, float), "ss_error": np.asarray(ss, float),
-         "settling_time": np.ones(n), "peak_input": np.ones((n, 4)), "diverged": np.asarray(diverged),
-         "singular": np.asarray(singular)}
+    m = {
+        "rmse": np.asarray(rmse, float),
+        "peak_error": 2 * np.asarray(rmse, float),
+        "ss_error": np.asarray(ss, float),
+        "settling_time": np.ones(n),
+        "peak_input": np.ones((n, 4)),
+        "diverged": np.asarray(diverged),
+        "singular": np.asarray(singular),
+    }
     return mc.MCResult(scenario="x", metrics=m, samples={})
 
 
 def test_study_summary_counts_and_order_statistics():
-    r = _fake_result([0.1, 0.2, 0.3, np.inf], [0.01, 0.5, 0.02, np.inf], [False, False, False, True],
-                     [False, False, True, True])
+    r = _fake_result(
+        [0.1, 0.2, 0.3, np.inf], [0.01, 0.5, 0.02, np.inf], [False, False, False, True], [False, False, True, True]
+    )
     s = S.study_summary({"A": r}, success_tol=0.1)["A"]
     # success: rollout 0 only (1 has ss 0.5 > tol, 2 singular, 3 diverged)
     assert s["success_rate"] == 0.25 and s["stable_rate"] == 0.5
     assert s["diverged"] == 1 and s["singular"] == 2 and s["singular_not_diverged"] == 1
-    assert s["rmse_p50"] == 0.2 and np.isinf(s["rmse_p99"])      # a diverged rollout is an inf, not dropped
+    assert s["rmse_p50"] == 0.2 and np.isinf(s["rmse_p99"])  # a diverged rollout is an inf, not dropped
     table = S.summary_markdown({"A": s}, 0.1)
     assert "| A | 4 | 25.00 | 50.00 | 1 | 2 |" in table
 
@@ -94,7 +108,7 @@ def test_run_study_gc_resumes_and_refuses_other_settings(tmp_path):
         assert (tmp_path / f).exists(), f
     js = json.loads((tmp_path / "summary.json").read_text())
     assert js["summary"]["GC"]["n"] == 6 and js["timing"]["GC"]["computed_chunks"] == 2
-    r2 = S.run_study(tmp_path, 6, **kw)                    # resumed: nothing recomputed, same numbers
+    r2 = S.run_study(tmp_path, 6, **kw)  # resumed: nothing recomputed, same numbers
     assert r2["timing"]["GC"]["computed_chunks"] == 0
     np.testing.assert_array_equal(r1["results"]["GC"].metrics["rmse"], r2["results"]["GC"].metrics["rmse"])
     with pytest.raises(ValueError, match="t_final"):
@@ -117,8 +131,12 @@ def test_tied_thesis_weights_are_the_section_3_2_1_gain():
     q, r = S.lqr_weights_from_log(S.thesis_log_weights("tied"))
     np.testing.assert_allclose(np.asarray(q), [100, 100, 100, 1, 1, 1] * 2 + [1] * 4)
     assert float(r) == pytest.approx(0.1)
-    np.testing.assert_allclose(np.asarray(S.lqr_gain_from_log_weights(S.thesis_log_weights("tied"))),
-                               qsf.sls_full_lqr_gain(), rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(
+        np.asarray(S.lqr_gain_from_log_weights(S.thesis_log_weights("tied"))),
+        qsf.sls_full_lqr_gain(),
+        rtol=1e-8,
+        atol=1e-8,
+    )
     with pytest.raises(ValueError, match="weights"):
         S.thesis_log_weights("block")
 
@@ -136,8 +154,9 @@ def test_full_qsf_forward_mode_gradient_matches_finite_differences():
     samples, keys = tuning.draw_samples(samp, 2, jax.random.PRNGKey(0))
     th = S.thesis_log_weights("tied")
     leaves, tdef = jax.tree_util.tree_flatten(th)
-    d = jax.tree_util.tree_unflatten(tdef, [jax.random.normal(jax.random.PRNGKey(i + 1), a.shape)
-                                            for i, a in enumerate(leaves)])
+    d = jax.tree_util.tree_unflatten(
+        tdef, [jax.random.normal(jax.random.PRNGKey(i + 1), a.shape) for i, a in enumerate(leaves)]
+    )
     # one compiled program (under the suite's XLA flags: 23 instead of 48 s of compile, same values); the finite
     # differences use its primal output at the shifted weights
     _assert_directional_derivative_matches_fd(J, th, d, samples, keys, min_abs=1e-6)
@@ -151,8 +170,9 @@ def test_full_qsf_cost_traces_with_a_traced_gain():
     from jaxaero.studies import tuning
 
     th0 = S.thesis_log_weights()
-    np.testing.assert_allclose(np.asarray(S.lqr_gain_from_log_weights(th0)), qsf.sls_full_lqr_gain(),
-                               rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(
+        np.asarray(S.lqr_gain_from_log_weights(th0)), qsf.sls_full_lqr_gain(), rtol=1e-8, atol=1e-8
+    )
     sc = S.sls_scenario("QSF_0", t_final=0.02, dt=1e-2, K="sample")
     J = tuning.closed_loop_cost(sc, lambda th: {"K": S.lqr_gain_from_log_weights(th)})
     samples, keys = tuning.draw_samples(S.sls_sampler(), 2, jax.random.PRNGKey(0))
@@ -180,8 +200,13 @@ def test_scaled_gain_design_is_the_time_scaled_section_3_2_gain():
 
 def _nominal_outer_sample(p_L0=(0.8, -0.5, 0.4)):
     p = sls.SLSParams.table_4_1()
-    return {"m_Q": jnp.asarray(p.m_Q), "m_L": jnp.asarray(p.m_L), "L": jnp.asarray(p.L), "f_e": jnp.zeros(3),
-            "p_L0": jnp.asarray(p_L0)}
+    return {
+        "m_Q": jnp.asarray(p.m_Q),
+        "m_L": jnp.asarray(p.m_L),
+        "L": jnp.asarray(p.L),
+        "f_e": jnp.zeros(3),
+        "p_L0": jnp.asarray(p_L0),
+    }
 
 
 def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
@@ -191,8 +216,7 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
     from jaxaero.thesis import ch4
 
     s = _nominal_outer_sample()
-    scn = ch4.OuterScenario("t", jnp.zeros(16).at[0:3].set(s["p_L0"]), tr.setpoint([0.0, 0.0, 0.0]), 1.0,
-                            dt=2e-3)
+    scn = ch4.OuterScenario("t", jnp.zeros(16).at[0:3].set(s["p_L0"]), tr.setpoint([0.0, 0.0, 0.0]), 1.0, dt=2e-3)
     tj = ch4.run(scn)
     sc = S.outer_full_scenario(t_final=1.0, dt=2e-3)
     tj2 = jax.jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(s)
@@ -204,7 +228,7 @@ def test_outer_full_scenario_is_the_ch4_cascade_on_the_nominal_plant():
     c = S.outer_full_cost(1e-3)(sc, tj2, s)
     e2 = np.sum((np.asarray(tj.x[:, 0:3])) ** 2, axis=1).mean()
     dF = np.asarray(tj.aux["setpoint"]) - S.hover_force_nominal()
-    np.testing.assert_allclose(float(c), e2 + 1e-3 * np.sum(dF ** 2, axis=1).mean(), rtol=1e-12)
+    np.testing.assert_allclose(float(c), e2 + 1e-3 * np.sum(dF**2, axis=1).mean(), rtol=1e-12)
 
 
 def test_outer_through_inner_forward_gradient_matches_finite_differences():
@@ -226,13 +250,19 @@ def test_outer_pole_helpers_and_paired_comparison():
 
     P = S.closed_loop_poles(S.outer_gain_from_log_weights(S.outer_thesis_log_weights()))
     assert P.shape == (10,) and np.all(P.real < 0)
-    assert np.abs(P).max() == pytest.approx(9.95, abs=0.01)      # docs/results/mjx.md: fastest 9.95 rad/s
-    np.testing.assert_allclose(np.sort(np.abs(P)), np.sort(np.abs(S.closed_loop_poles(qsf.sls_outer_lqr_gain()))),
-                               rtol=1e-6)
+    assert np.abs(P).max() == pytest.approx(9.95, abs=0.01)  # docs/results/mjx.md: fastest 9.95 rad/s
+    np.testing.assert_allclose(
+        np.sort(np.abs(P)), np.sort(np.abs(S.closed_loop_poles(qsf.sls_outer_lqr_gain()))), rtol=1e-6
+    )
     pi = S.inner_attitude_poles()
     assert np.all(pi.real < 0) and 6.5 < np.abs(pi).max() < 8.0
-    a = {"cost": np.array([1.0, 2.0, 4.0]), "diverged": np.zeros(3, bool), "singular": np.zeros(3, bool),
-         "rmse": np.array([1.0, 1.0, 1.0]), "peak_error": np.ones(3)}
+    a = {
+        "cost": np.array([1.0, 2.0, 4.0]),
+        "diverged": np.zeros(3, bool),
+        "singular": np.zeros(3, bool),
+        "rmse": np.array([1.0, 1.0, 1.0]),
+        "peak_error": np.ones(3),
+    }
     b = dict(a, cost=np.array([0.5, 3.0, 2.0]))
     r = S.compare_paired(a, b)
     assert r["better_on_pct"] == pytest.approx(200 / 3) and r["cost_reduction_pct"] == pytest.approx(100 * 1.5 / 7)
@@ -257,10 +287,14 @@ def test_run_study_refuses_bad_arguments_before_writing_settings(tmp_path):
     """An invalid argument is reported with its name before settings.json exists: it must not leave a
     settings file that then refuses the corrected command."""
     kw = dict(kinds=("GC",), chunk=2, t_final=0.02, dt=1e-2, progress=False, log=lambda *a: None)
-    for bad, match in ((dict(n=0), "n = 0"), (dict(n=2, chunk=0), "chunk = 0"),
-                       (dict(n=2, integral="bogus"), "integral"), (dict(n=2, kinds=()), "kinds"),
-                       (dict(n=2, t_final=-1.0), "t_final"),
-                       (dict(n=2, sampler_kw={"f_e_max": (5.0, 5.0)}), "f_e_max")):
+    for bad, match in (
+        (dict(n=0), "n = 0"),
+        (dict(n=2, chunk=0), "chunk = 0"),
+        (dict(n=2, integral="bogus"), "integral"),
+        (dict(n=2, kinds=()), "kinds"),
+        (dict(n=2, t_final=-1.0), "t_final"),
+        (dict(n=2, sampler_kw={"f_e_max": (5.0, 5.0)}), "f_e_max"),
+    ):
         with pytest.raises(ValueError, match=match):
             S.run_study(tmp_path, **{**kw, **bad})
         assert not (tmp_path / "settings.json").exists(), bad
@@ -280,9 +314,14 @@ def test_run_study_settings_are_never_left_truncated(tmp_path, monkeypatch, die_
 
 
 def test_sls_sampler_and_measure_rate_refuse_bad_arguments():
-    for kw, match in ((dict(f_e_max=(1.0, 2.0)), "f_e_max"), (dict(tau_e_max=(-1.0, 0.0, 0.0)), "tau_e_max"),
-                      (dict(p0_box=(1.0, np.nan, 1.0)), "p0_box"), (dict(drag_range=(-0.5, 1.0)), "drag_range"),
-                      (dict(rel_mass=1.2), "rel_mass"), (dict(noise_std=-0.1), "noise_std")):
+    for kw, match in (
+        (dict(f_e_max=(1.0, 2.0)), "f_e_max"),
+        (dict(tau_e_max=(-1.0, 0.0, 0.0)), "tau_e_max"),
+        (dict(p0_box=(1.0, np.nan, 1.0)), "p0_box"),
+        (dict(drag_range=(-0.5, 1.0)), "drag_range"),
+        (dict(rel_mass=1.2), "rel_mass"),
+        (dict(noise_std=-0.1), "noise_std"),
+    ):
         with pytest.raises(ValueError, match=match):
             S.sls_sampler(**kw)
     with pytest.raises(ValueError, match="chunks"):

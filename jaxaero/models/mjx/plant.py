@@ -38,7 +38,6 @@ from __future__ import annotations
 import os
 from typing import Any, Callable, Optional
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -46,11 +45,21 @@ import mujoco
 from mujoco import mjx
 
 from jaxaero import sim
-from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass, static_field
+from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass
 from jaxaero.models.mjx import statemap
 
-__all__ = ["ASSETS", "RotorParams", "SLSBodyParams", "MJXSLSPlant", "MJXHexarotorPlant", "px4_scaling", "px4_mix",
-           "motor_lag", "load_sls_model", "load_hexarotor_model"]
+__all__ = [
+    "ASSETS",
+    "RotorParams",
+    "SLSBodyParams",
+    "MJXSLSPlant",
+    "MJXHexarotorPlant",
+    "px4_scaling",
+    "px4_mix",
+    "motor_lag",
+    "load_sls_model",
+    "load_hexarotor_model",
+]
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 
@@ -99,7 +108,7 @@ class SLSBodyParams:
         MuJoCo needs strictly positive inertias, so the zero entries become ``eps`` (their effect on the
         trajectories is below 1e-6 m over 5 s, see tests/models/test_mjx.py).
         """
-        Jr = m_C * L ** 2 / 12.0
+        Jr = m_C * L**2 / 12.0
         return cls(m_Q=m_Q, J=tuple(J), m_C=m_C, J_C=(Jr, Jr, eps), m_L=m_L, J_Lc=(eps, eps, eps), L=L)
 
     @classmethod
@@ -107,8 +116,9 @@ class SLSBodyParams:
         """:meth:`analytic` from a ``jaxaero.models.sls.SLSParams``-like object (fields m_Q, m_L, m_C, L, J)."""
         J = np.asarray(getattr(p, "J"))
         J = np.diag(J) if J.ndim == 2 else J
-        return cls.analytic(m_Q=float(p.m_Q), J=tuple(float(v) for v in J), m_C=float(p.m_C),
-                            m_L=float(p.m_L), L=float(p.L), eps=eps)
+        return cls.analytic(
+            m_Q=float(p.m_Q), J=tuple(float(v) for v in J), m_C=float(p.m_C), m_L=float(p.m_L), L=float(p.L), eps=eps
+        )
 
 
 def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, integrator: str = "RK4"):
@@ -120,12 +130,17 @@ def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, i
     """
     body = SLSBodyParams.gazebo() if body is None else body
     check_positive("load_sls_model", "dt", dt)
-    integ = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-             "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+    integ = {
+        "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+        "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    }
     if integrator not in integ:
         raise ValueError(f"integrator = {integrator!r} is invalid: must be one of {sorted(integ)}")
     m = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, "sls_gazebo.xml"))
-    ib, ir, il = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("base_link", "pendulum_link", "load_link"))
+    ib, ir, il = (
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("base_link", "pendulum_link", "load_link")
+    )
     L = float(body.L)
     m.body_mass[ib], m.body_inertia[ib] = float(body.m_Q), np.asarray(body.J, float)
     m.body_mass[ir], m.body_inertia[ir] = float(body.m_C), np.asarray(body.J_C, float)
@@ -184,9 +199,18 @@ class MJXSLSPlant:
       tau_up, tau_down: motor time constants [s] (RotorS Iris 0.0125, 0.025; see :func:`motor_lag`).
     """
 
-    def __init__(self, body: Optional[SLSBodyParams] = None, rotors: Optional[RotorParams] = None, *,
-                 actuation: str = "px4", wind: Any = None, dt: float = 0.002, integrator: str = "RK4",
-                 tau_up: float = 0.0125, tau_down: float = 0.025):
+    def __init__(
+        self,
+        body: Optional[SLSBodyParams] = None,
+        rotors: Optional[RotorParams] = None,
+        *,
+        actuation: str = "px4",
+        wind: Any = None,
+        dt: float = 0.002,
+        integrator: str = "RK4",
+        tau_up: float = 0.0125,
+        tau_down: float = 0.025,
+    ):
         if actuation not in ("wrench", "px4"):
             raise ValueError(f"actuation = {actuation!r} is invalid: must be 'wrench' or 'px4'")
         self.body = SLSBodyParams.gazebo() if body is None else body
@@ -219,7 +243,7 @@ class MJXSLSPlant:
     # -- state helpers -------------------------------------------------------------------------
     def split(self, x):
         """``x (21,) -> (qpos (9,), qvel (8,), Omega (4,))``."""
-        return x[: self.nq], x[self.nq: self.nq + self.nv], x[self.nq + self.nv:]
+        return x[: self.nq], x[self.nq : self.nq + self.nv], x[self.nq + self.nv :]
 
     def to_analytic(self, x):
         """Plant state (21,) -> ``(x_analytic (16,), singular)`` (see :mod:`jaxaero.models.mjx.statemap`)."""
@@ -297,8 +321,7 @@ class MJXSLSPlant:
 # hexarotor pushing on a plane
 
 
-def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrator: str = "RK4",
-                         solref=(0.005, 1.0)):
+def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrator: str = "RK4", solref=(0.005, 1.0)):
     """The hexarotor + plane ``mujoco.MjModel`` (``assets/hexarotor_plane.xml``) for given parameters.
 
     Args:
@@ -317,7 +340,7 @@ def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrat
     # geoms, so editing geom_quat of a compiled model is not seen by the C collision code
     n = np.array([1.0, float(plane.A1), float(plane.A2)])
     nn = n / np.linalg.norm(n)
-    z = -nn                                          # plane geom z axis -> free side
+    z = -nn  # plane geom z axis -> free side
     a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     x_ax = np.cross(a, z)
     x_ax /= np.linalg.norm(x_ax)
@@ -329,8 +352,11 @@ def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrat
     key = 'name="plane" type="plane" size="20 20 0.1" pos="0 0 0"'
     if key not in xml:
         raise RuntimeError("assets/hexarotor_plane.xml: plane geom not found")
-    xml = xml.replace(key, f'name="plane" type="plane" size="20 20 0.1" pos="{pos[0]:.17g} {pos[1]:.17g} '
-                           f'{pos[2]:.17g}" quat="{quat[0]:.17g} {quat[1]:.17g} {quat[2]:.17g} {quat[3]:.17g}"')
+    xml = xml.replace(
+        key,
+        f'name="plane" type="plane" size="20 20 0.1" pos="{pos[0]:.17g} {pos[1]:.17g} '
+        f'{pos[2]:.17g}" quat="{quat[0]:.17g} {quat[1]:.17g} {quat[2]:.17g} {quat[3]:.17g}"',
+    )
     m = mujoco.MjModel.from_xml_string(xml)
     ib = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base_link")
     iee = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ee")
@@ -342,8 +368,11 @@ def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrat
     m.body_pos[iee] = np.asarray(params.r_e, float)
     m.geom_solref[itip] = np.asarray(solref, float)
     m.opt.timestep = dt
-    m.opt.integrator = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-                        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}[integrator]
+    m.opt.integrator = {
+        "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+        "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    }[integrator]
     return m
 
 
@@ -360,8 +389,17 @@ class MJXHexarotorPlant:
     speeds clipped to ``[0, Omega_max]``.
     """
 
-    def __init__(self, params=None, plane=None, *, actuation: str = "wrench", dt: float = 0.002,
-                 tau_motor: float = 0.0125, solref=(0.005, 1.0), integrator: str = "RK4"):
+    def __init__(
+        self,
+        params=None,
+        plane=None,
+        *,
+        actuation: str = "wrench",
+        dt: float = 0.002,
+        tau_motor: float = 0.0125,
+        solref=(0.005, 1.0),
+        integrator: str = "RK4",
+    ):
         from jaxaero.models import hexarotor as H  # noqa: PLC0415
 
         if actuation not in ("wrench", "rotors"):

@@ -28,8 +28,16 @@ import jax.numpy as jnp
 
 from jaxaero.models import rotations as rot
 
-__all__ = ["quat_to_R", "R_to_quat", "mjx_to_analytic", "analytic_to_mjx", "pendulum_q_jacobian",
-           "SLS_NQ", "SLS_NV", "SING_TOL"]
+__all__ = [
+    "quat_to_R",
+    "R_to_quat",
+    "mjx_to_analytic",
+    "analytic_to_mjx",
+    "pendulum_q_jacobian",
+    "SLS_NQ",
+    "SLS_NV",
+    "SING_TOL",
+]
 
 SLS_NQ = 9
 SLS_NV = 8
