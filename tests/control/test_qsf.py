@@ -1,7 +1,6 @@
 """The SLS QSF controllers: the structure the QSFA finds, exactness against the LTI prediction,
 equilibria, equivariance, singular points, batching."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
