@@ -65,3 +65,9 @@ def bench_ch6_authors_throughput():
 if __name__ == "__main__":
     for name, value, unit in bench_ch6_authors_throughput():
         print(f"{name} {value:.6g} {unit}")
+
+#: the anchors of BENCHMARKS.md's goal column
+GOALS = {
+    "ch6_authors_agent_steps_per_s": "authors' training: ~90 steps/s",
+    "ch6_authors_speedup_vs_authors": "> 1",
+}

@@ -144,3 +144,12 @@ def bench_export_qsf_full():
         ("export_qsf_full_xla_time_f64", timeit(batch, X, jnp.zeros((B, 4, 7)), jnp.zeros((B, 4)), repeat=3) / B, "s")
     )
     return out
+
+
+#: the anchors of BENCHMARKS.md's goal column
+GOALS = {
+    "export_qsf_full_time_1core_f64": "authors' Matlab-Coder C++: 3.7 us",
+    "export_qsf_full_time_1core_f32": "authors' Matlab-Coder C++: 3.7 us",
+    "export_qsf_full_vs_authors_cpp_f64": "<= 1 (as fast as the authors' C++)",
+    "export_qsf_full_xla_time_f64": "the XLA path, side by side",
+}

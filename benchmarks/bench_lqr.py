@@ -198,3 +198,22 @@ def bench_lqr_eager():
         rows.append((f"lqr_eager_{tag}_f64_time", _best(lambda: block(L.lqr(A, B, Q, R)[0]), repeat), "s"))
         rows.append((f"control_{tag}_time", _best(lambda: control.lqr(A, B, Q, R), repeat), "s"))
     return rows
+
+
+def _goal(name: str) -> str:
+    if name.startswith("lqr_eager"):
+        return "python-control's control.lqr, side by side (control_* rows)"
+    if name.endswith("_relerr_median") or name.endswith("_relerr_max") or name.endswith("_relerr"):
+        return "K relative error vs python-control: <= 1e-6 (f32), <= 1e-8 (f64)"
+    if name.endswith("_residual_max"):
+        return "scaled Riccati residual: <= 1e-10 (f64), <= 1e-3 (f32)"
+    return ""
+
+
+class _Goals(dict):
+    def get(self, key, default=""):
+        return _goal(key) or default
+
+
+#: the goal column of BENCHMARKS.md (by row-name pattern)
+GOALS = _Goals()

@@ -201,3 +201,10 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
         k, batch, t_final = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
         print(json.dumps(_measure(k, batch, t_final, kind=sys.argv[5] if len(sys.argv) > 5 else "QSF_0")))
+
+#: the anchors of BENCHMARKS.md's goal column
+GOALS = {
+    "mc_pm_2proc_efficiency": "1 = perfect scaling over 2 processes",
+    "mc_pm_2proc_1core_efficiency": "1 = perfect scaling over 2 processes",
+    "mc_sls_10k_projected": "10,000 rollouts <= 30 min on the 2-core CPU",
+}
