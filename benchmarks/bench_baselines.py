@@ -1,4 +1,4 @@
-"""Cost of the baseline controllers (issue 4) in float32: the slung-load GC, Lee SE(3), the PX4 cascade.
+"""Cost of the baseline controllers in float32: the slung-load GC, Lee SE(3), the PX4 cascade.
 
 * ``gc_eval_*``: one GC evaluation (flatness map by ``jet`` to order 6 + the three loops), jitted,
   single state and vmapped over a batch of states.

@@ -1,4 +1,4 @@
-"""MJX slung-load plant throughput next to the analytic full SLS model (issue 7).
+"""MJX slung-load plant throughput next to the analytic full SLS model.
 
 ``mjx_sls_step_throughput``: plant steps per second of the MJX SLS (Gazebo bodies, PX4 mixer, motor
 lag, per-rotor drag in wind; MuJoCo RK4, dt = 2 ms) for a vmapped batch, float32, ``lax.scan`` over

@@ -1,4 +1,4 @@
-"""QSF benchmarks (issue 3): compile time, batched throughput, single-call latency, the 40 s closed loop.
+"""QSF benchmarks: compile time, batched throughput, single-call latency, the 40 s closed loop.
 
 ``qsf_full_compile``          s: QSFA + trace + XLA compile of the full-system QSF (16-state SLS, Table 3.1)
 ``qsf_full_eval_latency``     s: one jitted call after compile (float64)
@@ -184,7 +184,7 @@ def bench_qsf_full_c():
 
 
 def bench_qsf_full_gpu():
-    """The generated scalar program as a GPU kernel (issue 3's H100 goal, >= 1e8 evals/s)."""
+    """The generated scalar program as a GPU kernel (goal on one H100: >= 1e8 evals/s)."""
     _x64()
 
     from jaxaero.control import qsf
@@ -195,7 +195,7 @@ def bench_qsf_full_gpu():
     p = sls.SLSParams.table_3_1()
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
     out = []
-    # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel: session 6).
+    # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel).
     # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI), "xla" (the same rows as an XLA
     # graph) or "pallas" in stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
     mode = option("gpu_mode", "cuda")

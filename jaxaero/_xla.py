@@ -3,29 +3,18 @@
 :func:`jit` is ``jax.jit`` with XLA:CPU's legacy fusion emitters (``xla_cpu_use_fusion_emitters =
 False``) when the default backend is the CPU. On the studies' rollout programs (a QSF evaluated in
 every step of a 20 000-step scan, vmapped over scenarios) this halves the compile time and keeps or
-improves the run time. Measured side by side on the 2-core development CPU (jax 0.10.2, load 6-7,
-2026-12-14, ``measure_rate(kind, n=32, t_final=2)``; BENCHMARKS.md, session 4):
-
-=========  =======================  ==========================
-kind       compile wall, default    rollouts per CPU-s, default
-           -> this option           -> this option
-=========  =======================  ==========================
-QSF_0      39.8 s -> 18.1 s         0.944 -> 0.950
-QSF_2      28.4 s -> 14.3 s         1.20 -> 1.36
-GC         6.3-7.8 s -> 4.6-5.1 s   9.7-13.7 -> 17.5-17.9
-=========  =======================  ==========================
-
+improves the run time (BENCHMARKS.md, ``mc_sls_compile``): about half the compile wall time for the QSF
+rollouts, a third less for the geometric controller, the same rollouts per CPU-second
 (and the same diverged/singular fractions). The option changes code generation only, so results agree
 with the default options to floating-point rounding; within one configuration runs are deterministic
 (same seed, same bits).
 
 It is an XLA debug option: if a later XLA rejects it, :func:`jit` falls back to plain ``jax.jit`` once
-(with a warning) and continues. ``JAXAERO_XLA_DEFAULTS=1`` in the environment turns it off.
+(with a warning) and continues. ``jit(fun, fast=False)`` is plain ``jax.jit``.
 """
 
 from __future__ import annotations
 
-import os
 import warnings
 from typing import Any, Callable
 
@@ -38,8 +27,6 @@ CPU_COMPILER_OPTIONS: dict = {"xla_cpu_use_fusion_emitters": False}
 
 
 def _wanted() -> bool:
-    if os.environ.get("JAXAERO_XLA_DEFAULTS"):
-        return False
     try:
         return jax.default_backend() == "cpu"
     except RuntimeError:  # no backend could be initialised: let jax.jit report it
@@ -51,14 +38,14 @@ def _is_option_error(err: Exception) -> bool:
     return any(k in msg for k in CPU_COMPILER_OPTIONS) or "compiler_options" in msg or "DebugOptions" in msg
 
 
-def jit(fun: Callable, **jit_kwargs: Any) -> Callable:
+def jit(fun: Callable, *, fast: bool = True, **jit_kwargs: Any) -> Callable:
     """``jax.jit(fun, **jit_kwargs)`` with :data:`CPU_COMPILER_OPTIONS` on the CPU backend.
 
     Same call signature and results (to rounding) as ``jax.jit(fun)``; see the module docstring for
     why and the fallback.
     """
     plain = jax.jit(fun, **jit_kwargs)
-    if not _wanted():
+    if not fast or not _wanted():
         return plain
     tuned = jax.jit(fun, compiler_options=dict(CPU_COMPILER_OPTIONS), **jit_kwargs)
     state = {"ok": True}

@@ -23,7 +23,7 @@ XLA_DEFAULT_CODEGEN = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_
 def _suite_xla_flags() -> None:
     """The suite is compile-bound (hundreds of programs, most run for milliseconds), so every process of it
     compiles with :data:`FAST_XLA_FLAGS`: the full suite on the 2-core machine 1195 -> 763 s, same 0 failures,
-    the training and rollout tests no slower (2026-12-21, BENCHMARKS.md session 14). Code generation only;
+    the training and rollout tests no slower. Code generation only;
     ``JAXAERO_TEST_XLA_DEFAULTS=1`` runs the suite with XLA's default code generation instead, and a user's
     XLA_FLAGS come last (they win). XLA aborts the process on an unknown flag, so the flags are first tried in
     a child process once (the result travels to the xdist workers in the environment); a jaxlib without
@@ -80,12 +80,11 @@ def _x64_stays_on():
 def pytest_sessionfinish(session, exitstatus):
     """Free XLA's compiled programs and collect garbage before an xdist worker reports that it is done.
 
-    execnet sends a SIGINT to a worker still running 5 s after the controller shuts it down. In session 15 two
+    execnet sends a SIGINT to a worker still running 5 s after the controller shuts it down. Without this hook
     full runs ended with the ``KeyboardInterrupt`` landing in jax's gc callback (``_xla_gc_callback``, which
     frees XLA's buffers and programs) after the last test (rc 0, every test passed): the worker's final garbage
     collections, after it had reported, outlasted those 5 s. xdist's worker hook wraps this one and sends its
-    report after it, so here the same work happens while the controller still waits; the next full run ended
-    clean."""
+    report after it, so here the same work happens while the controller still waits."""
     import gc  # noqa: PLC0415
 
     jax.clear_caches()

@@ -56,11 +56,9 @@ def test_errors_of_the_function_itself_are_not_swallowed():
         _xla.jit(bad)(jnp.ones((2, 2)))
 
 
-def test_env_var_turns_it_off(monkeypatch):
-    monkeypatch.setenv("JAXAERO_XLA_DEFAULTS", "1")
+def test_fast_false_is_plain_jit():
     f = jax.vmap(_rollout)
-    g = _xla.jit(f)
+    g = _xla.jit(f, fast=False)
     assert not hasattr(g, "compiler_options")  # plain jax.jit
-    monkeypatch.delenv("JAXAERO_XLA_DEFAULTS")
     if jax.default_backend() == "cpu":
         assert _xla.jit(f).compiler_options == _xla.CPU_COMPILER_OPTIONS

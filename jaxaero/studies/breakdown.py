@@ -1,4 +1,4 @@
-"""Which Monte-Carlo samples fail: failure rates explained by the sampled parameters (issue 8).
+"""Which Monte-Carlo samples fail: failure rates explained by the sampled parameters.
 
 Given a per-rollout failure flag (e.g. ``metrics["diverged"]`` of a
 :class:`~jaxaero.studies.montecarlo.MCResult`) and the sampled parameters as named scalar features,

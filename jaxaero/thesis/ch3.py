@@ -641,7 +641,7 @@ def markdown_table(rows: list, study: str) -> str:
 
 
 def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
-    """Issue 3's exactness check: :func:`lti_check` of QSF_1 (drag-compensating design on the Table 3.1
+    """The exactness check: :func:`lti_check` of QSF_1 (drag-compensating design on the Table 3.1
     plant with drag, no integral, no disturbance) for the stabilisation from ``p_L(0) = [2, 2, 2]`` and
     the figure-8 (3.52), RK4 at ``dt`` over ``t_final``. Returns one dict per case with ``max_err``
     (max over the saved samples of ``|z~ - expm(A_cl t) z~(0)|``), ``z0_max``, the error at the saved

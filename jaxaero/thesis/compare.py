@@ -1,4 +1,4 @@
-"""Robustness as distributions for the other controllers of the thesis (issue 8): I&I over random planes
+"""Robustness as distributions for the other controllers of the thesis: I&I over random planes
 (Chapter 5) and the RL policy against the PD (6.29) over initial states (Chapter 6).
 
 * :func:`iandi_planes`: the random-plane batch of :func:`jaxaero.thesis.ch5.robustness_batch`

@@ -1,4 +1,4 @@
-"""The SITL studies of Sections 3.3 and 4.3.1 as data, run on the MJX multibody plant (issue 7).
+"""The SITL studies of Sections 3.3 and 4.3.1 as data, run on the MJX multibody plant.
 
 The thesis validated its controllers in PX4-SITL/Gazebo: a multibody SLS (Section 2.3.3) with RotorS
 per-rotor drag, wind, the PX4 mixer and rotor-speed limit, controller sampling (offboard QSF at 50 Hz,
@@ -188,7 +188,7 @@ SCENARIOS = {
             drag_design="table_3_1",
         ),
         SITLScenario("fig8_qsf2", "3.19", "QSF_2", p0=None, reference="figure8", t_final=32.0),
-        # robustness (issue 7): the integrator preset, state noise and input delay, all with the thesis gains
+        # robustness: the integrator preset, state noise and input delay, all with the thesis gains
         SITLScenario("stab_qsf0_preset", "3.13-3.14", "QSF_0", p0=P0_FEASIBLE, integral="preset"),
         SITLScenario(
             "wind_qsf0_preset", "3.15", "QSF_0", p0=P0_FEASIBLE, wind=(0.0, 5.0, 0.0), t_final=30.0, integral="preset"
@@ -976,7 +976,7 @@ ROBUSTNESS = (
 
 
 def run_robustness(t_full: float = 32.0, save: Optional[str] = None, progress=print) -> dict:
-    """The QSF_0 robustness batch of issue 7 (:data:`ROBUSTNESS`, ``t_full`` s, one vmapped program):
+    """The QSF_0 robustness batch (:data:`ROBUSTNESS`, ``t_full`` s, one vmapped program):
     the thesis-gain QSF_0 with the integrator preset, with state noise :data:`NOISE_STD` and with 1-2
     control periods (20-40 ms) of input delay, next to the nominal ``stab_qsf0`` / ``fig8_qsf0``.
     Returns ``dict(rows=[metrics...], arrays=...)`` (``save``: an ``.npz`` of the trajectories)."""

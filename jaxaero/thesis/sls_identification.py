@@ -1,4 +1,4 @@
-"""Joint identification of masses, drag and a constant external wrench from noisy SLS records (issue 8).
+"""Joint identification of masses, drag and a constant external wrench from noisy SLS records.
 
 Extends :func:`jaxaero.thesis.sls_studies.identify_params` (masses and drag from one noise-free record) to
 

@@ -392,7 +392,7 @@ def run_study(
     backend: str = "xla",
     log=print,
 ) -> dict:
-    """The SLS robustness study of issue 8: ``n`` scenarios of :func:`sls_sampler` for every controller.
+    """The SLS robustness study: ``n`` scenarios of :func:`sls_sampler` for every controller.
 
     All controllers see the *same* ``n`` scenarios (same key; rollout ``i`` is drawn from
     ``fold_in(key, i)``). Each controller's rollouts go to ``out/<kind>/chunk_*.npz`` through

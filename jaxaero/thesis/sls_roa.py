@@ -15,7 +15,7 @@ from jaxaero.thesis.sls_mc import nominal_params, sls_scenario
 __all__ = ["roa_base_sample", "sls_roa", "plot_roa", "ROA_PLANES"]
 
 # ----------------------------------------------------------------------------------------------
-# region of attraction (issue 8, item 2): QSF against the GC, drawn against the QSF domain
+# region of attraction: QSF against the GC, drawn against the QSF domain
 
 #: the planes of initial conditions :func:`sls_roa` maps: (coordinates, state indices, default box)
 ROA_PLANES = {
