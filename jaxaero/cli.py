@@ -28,6 +28,9 @@ _PLUGINS = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxaero", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--traceback", action="store_true", help="show the full traceback of an error instead of the one-line message"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for modname in _PLUGINS:
         try:
@@ -52,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return run_reporting(f"jaxaero {args.command}", args.func, args)
+    return run_reporting(f"jaxaero {args.command}", args.func, args, traceback=args.traceback)
 
 
 def _os_message(exc: OSError) -> str:
@@ -62,7 +65,7 @@ def _os_message(exc: OSError) -> str:
     return str(exc)
 
 
-def run_reporting(prog: str, fn, *args) -> int:
+def run_reporting(prog: str, fn, *args, traceback: bool = False) -> int:
     """``fn(*args)`` as a command's exit status, every expected failure as one line ``PROG: error: ...``:
 
     * status 2, bad input: ``ValueError`` (the library's checks name the field and the allowed range),
@@ -74,9 +77,8 @@ def run_reporting(prog: str, fn, *args) -> int:
     * status 130, Ctrl-C (``KeyboardInterrupt``): ``PROG: interrupted`` and what was saved, if the
       command says.
 
-    ``JAXAERO_TRACEBACK=1`` re-raises instead (the full traceback).
+    ``traceback=True`` (``jaxaero --traceback ...``) re-raises instead (the full traceback).
     """
-    import os  # noqa: PLC0415
 
     from jaxaero import io  # noqa: PLC0415
 
@@ -88,7 +90,7 @@ def run_reporting(prog: str, fn, *args) -> int:
         kind, msg, status, err = "error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 2, exc
     except (io.DirectoryInUseError, OSError) as exc:
         kind, msg, status, err = "error", _os_message(exc) if isinstance(exc, OSError) else str(exc), 1, exc
-    if os.environ.get("JAXAERO_TRACEBACK"):
+    if traceback:
         raise err
     text = " ".join(msg.split())  # one line, whatever the message holds
     print(f"{prog}: {kind}{': ' if text else ''}{text}", file=sys.stderr)

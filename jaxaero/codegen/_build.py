@@ -55,8 +55,9 @@ def compiler_available(cc: str | None = None) -> bool:
 def cache_dir() -> str:
     """``$JAXAERO_CACHE_DIR/codegen`` (default ``~/.cache/jaxaero/codegen``); a private temporary
     directory if that cannot be created or written (a read-only home, say)."""
-    d = os.environ.get("JAXAERO_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "jaxaero")
-    d = os.path.join(d, "codegen")
+    from jaxaero import io  # noqa: PLC0415
+
+    d = str(io.cache_dir("codegen"))
     try:
         os.makedirs(d, exist_ok=True)
         if not os.access(d, os.W_OK):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 
 __all__ = ["register", "train_main", "eval_main", "seed_arg"]
@@ -155,7 +154,7 @@ def train_main(args) -> int:
 
     from jaxaero.rl import ppo, training  # noqa: PLC0415
 
-    if jax.config.jax_compilation_cache_dir and "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+    if jax.config.jax_compilation_cache_dir and jax.config.jax_persistent_cache_min_compile_time_secs == 1.0:
         # with a cache, cache every program (by default those compiling in < 1 s, e.g. the hover check, are not)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     run = dict(

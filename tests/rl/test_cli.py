@@ -206,7 +206,6 @@ def cache_dir(tmp_path_factory):
 def _env(cache_dir=None):
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    env.pop("JAXAERO_TRACEBACK", None)
     if cache_dir is not None:
         env["JAX_COMPILATION_CACHE_DIR"] = str(cache_dir)
     return env
