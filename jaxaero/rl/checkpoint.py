@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import io
-from jaxaero.rl.envs import EnvConfig
+from jaxaero.rl.envs import AuthorsEnvConfig, EnvConfig
 from jaxaero.rl.ppo import PPOConfig, make_train
 
 __all__ = [
@@ -98,7 +98,10 @@ def config_from_dict(d: dict, path: pathlib.Path | None = None) -> PPOConfig:
             "train a new run or restore the file",
         )
     d = dict(d)
-    env = _build(EnvConfig, d.pop("env"), path)
+    env_d = d.pop("env")
+    # the authors' environment is told apart by its plant (the (6.23) hover env has none)
+    env_cls = AuthorsEnvConfig if "plant" in env_d else EnvConfig
+    env = _build(env_cls, env_d, path)
     return _build(PPOConfig, {**d, "env": env}, path)
 
 

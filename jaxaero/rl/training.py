@@ -45,6 +45,7 @@ from typing import Any
 
 from jaxaero import io
 from jaxaero.rl import checkpoint as ck
+from jaxaero.rl.envs import EnvConfig
 
 __all__ = [
     "train",
@@ -365,6 +366,11 @@ def train(
     :class:`TrainingInterrupted` on Ctrl-C (after saving).
     """
     _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after, hover_threshold)
+    if hover_check and config is not None and not isinstance(config.env, EnvConfig):
+        raise ValueError(
+            "hover_check is invalid for this preset: the hover test flies the (6.23) hover "
+            "environment's policies, not those of the authors' environment"
+        )
     run_dir = pathlib.Path(run_dir)
     if config is not None:
         every = checkpoint_every or default_checkpoint_every(config, (labels or {}).get("preset"))

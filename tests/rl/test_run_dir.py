@@ -138,3 +138,19 @@ def test_stray_temporaries_are_removed_and_resume_copies_a_run(tmp_path):
     assert info["config"]["num_iterations"] == 9 and ck.read_run_info(d)[1]["run_id"] == info["run_id"]
     with pytest.raises(FileNotFoundError, match="not a jaxaero run directory"):
         training.train(tmp_path / "none", resume=tmp_path / "none")
+
+
+def test_the_authors_config_round_trips_and_refuses_the_hover_check(tmp_path):
+    """A run of the authors preset stores its AuthorsEnvConfig and reads it back (so --resume works);
+    the hover test, which flies the (6.23) environment, is refused for it before anything is written."""
+    import json
+
+    from jaxaero.rl import checkpoint as ck
+    from jaxaero.rl import ppo, training
+
+    cfg = ppo.preset("authors", "rb")
+    back = ck.config_from_dict(json.loads(json.dumps(ck.config_to_dict(cfg))))
+    assert back == cfg and type(back.env) is type(cfg.env)
+    with pytest.raises(ValueError, match="hover_check"):
+        training.train(tmp_path / "r", cfg, hover_check=True)
+    assert not (tmp_path / "r").exists()
