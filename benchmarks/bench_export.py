@@ -91,7 +91,7 @@ def _c_time(ex, cc: str, n: int, flags: tuple = ()) -> tuple[float, float]:
 
 def bench_export_qsf_full():
     jax.config.update("jax_enable_x64", True)
-    from jaxaero.codegen import cli
+    from jaxaero import export_cli as cli
     from jaxaero.codegen.export import export_c
 
     cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")

@@ -93,40 +93,46 @@ def run(filters: list[str], emit=print) -> tuple[list[tuple], int]:
     return rows, failed
 
 
-def markdown_section(rows: list[tuple], argv_extra: str) -> str:
+_HEAD = "| benchmark | value | unit | goal or anchor | measured | command |\n|---|---|---|---|---|---|\n"
+
+
+def markdown_rows(rows: list[tuple], argv_extra: str) -> dict[str, str]:
+    """One Markdown table row per benchmark row, by name, with the date, commit and jax version."""
     import jax  # noqa: PLC0415
 
-    head = (
-        f"## {device_name()}\n\nMeasured {datetime.date.today().isoformat()} at commit {_commit()}, "
-        f"jax {jax.__version__}, Python {platform.python_version()}.\n\n"
-        "| benchmark | value | unit | goal or anchor | command |\n|---|---|---|---|---|\n"
-    )
-    body = "".join(
-        f"| `{n}` | {v:.4g} | {u} | {g} | `python benchmarks/run.py {f[6:]}{argv_extra}` |\n" for n, v, u, g, f in rows
-    )
-    return head + body
+    when = f"{datetime.date.today().isoformat()}, {_commit()}, jax {jax.__version__}"
+    return {
+        n: f"| `{n}` | {v:.4g} | {u} | {g} | {when} | `python benchmarks/run.py {f[6:]}{argv_extra}` |\n"
+        for n, v, u, g, f in rows
+    }
 
 
-def update_markdown(path: pathlib.Path, section: str) -> None:
-    """Replace this device's section of ``path`` (a ``## <device>`` heading up to the next one) by
-    ``section``; the sections of other devices keep their dates until they are measured again."""
+def update_markdown(path: pathlib.Path, title: str, rows: dict[str, str]) -> None:
+    """Put ``rows`` into the table of the section ``## title`` of ``path`` (created if missing): a row
+    measured now replaces the row of the same name, every other row keeps its own date until it is
+    measured again; the sections of other devices are left as they are."""
     from jaxaero import io  # noqa: PLC0415
 
-    title = section.splitlines()[0]
     intro = (
         "# Benchmarks\n\nCurrent numbers, one table per device, written by "
-        "`python benchmarks/run.py --markdown BENCHMARKS.md` (do not edit by hand). Compare values as ratios "
-        "measured side by side in one run: these machines are shared and noisy.\n\n"
+        "`python benchmarks/run.py [filter] --markdown BENCHMARKS.md` (do not edit by hand): each row keeps "
+        "the date, commit and jax version it was measured at until it is measured again. Compare values as "
+        "ratios measured side by side in one run: these machines are shared and noisy.\n\n"
     )
     old = path.read_text() if path.exists() else intro
     parts = re.split(r"(?m)^(?=## )", old)
-    kept = [p for p in parts[1:] if p.splitlines()[0] != title]
-    io.write_text(
-        path,
-        (parts[0] if parts[0].startswith("# Benchmarks") else intro)
-        + "".join(sorted(kept + [section.rstrip() + "\n\n"], key=lambda p: (not p.startswith("## CPU"), p))).rstrip()
-        + "\n",
-    )
+    head = parts[0] if parts[0].startswith("# Benchmarks") else intro
+    sections = {p.splitlines()[0][3:].strip(): p for p in parts[1:]}
+    kept = {}
+    if title in sections:
+        for line in sections[title].splitlines(keepends=True):
+            m = re.match(r"\| `([^`]+)` \|", line)
+            if m:
+                kept[m.group(1)] = line
+    kept.update(rows)
+    sections[title] = f"## {title}\n\n" + _HEAD + "".join(kept[k] for k in sorted(kept)) + "\n"
+    order = sorted(sections, key=lambda t: (not t.startswith("CPU"), t))
+    io.write_text(path, head + "".join(sections[t].rstrip() + "\n\n" for t in order).rstrip() + "\n")
 
 
 def main(argv: list[str]) -> int:
@@ -153,7 +159,7 @@ def main(argv: list[str]) -> int:
     rows, failed = run(a.filters, emit=lambda line: print(line, flush=True))
     if a.markdown:
         extra = "".join(f" --set {kv}" for kv in a.set)
-        update_markdown(pathlib.Path(a.markdown), markdown_section(rows, extra))
+        update_markdown(pathlib.Path(a.markdown), device_name(), markdown_rows(rows, extra))
     return 1 if failed else 0
 
 
