@@ -246,8 +246,8 @@ def simulate(
       plant: ``f(t, x, u) -> xdot`` or a :class:`DiscretePlant`.
       controller: ``c(t, y) -> u`` or a :class:`Controller`.
       x0: (n,) initial state.
-      t_final: horizon [s] (static), finite and > 0, an integer multiple of ``control_dt``
-        (to 1e-6 of a period).
+      t_final: horizon [s] (static), finite and >= ``control_dt``; it is rounded to the nearest whole number of
+        control periods, ``N = round(t_final / control_dt)``.
       dt: plant step [s] (static), finite and > 0.
       control_dt: controller period [s], an integer multiple of ``dt`` (default ``dt``); the input
         is held constant between updates (zero-order hold).
@@ -285,12 +285,6 @@ def simulate(
     n_ctrl = int(round(t_final / control_dt))
     if n_ctrl < 1:
         raise ValueError(f"t_final = {t_final} is invalid: must be >= control_dt = {control_dt}")
-    if abs(n_ctrl * control_dt - t_final) > 1e-6 * control_dt:
-        raise ValueError(
-            f"t_final = {t_final} is invalid: must be an integer multiple of control_dt = "
-            f"{control_dt} (the nearest are {max(n_ctrl - 1, 1) * control_dt:g} and "
-            f"{(n_ctrl + 1) * control_dt:g})"
-        )
     if isinstance(delay_steps, bool) or not isinstance(delay_steps, (int, np.integer)) or delay_steps < 0:
         raise ValueError(f"delay_steps = {delay_steps!r} is invalid: must be an int >= 0")
     if not isinstance(plant, DiscretePlant):

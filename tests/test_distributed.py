@@ -69,7 +69,7 @@ WORKER = textwrap.dedent("""
         from jaxaero.rl.grid import run_grid
         from jaxaero.thesis import ch6
         cfg = ppo.preset("tiny", "rc", num_iterations=2)
-        g = run_grid(cfg, [ch6.grid()[0], ch6.grid()[26]], seeds=2, hover_n=3)   # default blocks: 4 runs in one, 2 per process
+        g = run_grid(cfg, [ch6.grid()[0], ch6.grid()[26]], seeds=2, hover_n=3, block=2)  # the same block width in both
         res.update({k: np.asarray(g[k]) for k in ("v_avg", "hover_rate", "run_success", "combo_success")})
     jio.save_npz(out / f"result_{nproc}_{rank}.npz", **res)
     dist.shutdown()

@@ -213,7 +213,6 @@ def test_non_finite_or_out_of_bounds_initial_state_is_frozen_and_flagged(bad):
         (dict(t_final=float("nan")), r"t_final = nan is invalid"),
         (dict(t_final=float("inf")), r"t_final = inf is invalid"),
         (dict(t_final=-1.0), r"t_final = -1.0 is invalid"),
-        (dict(t_final=1.003), r"t_final = 1.003 is invalid: must be an integer multiple of control_dt"),
         (dict(control_dt=0.0), r"control_dt = 0.0 is invalid"),
         (dict(control_dt=0.015), r"control_dt = 0.015 is invalid: must be a positive integer multiple of dt"),
         (dict(x0=jnp.zeros(3)), r"x0 has shape \(3,\)"),

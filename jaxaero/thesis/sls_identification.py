@@ -102,7 +102,7 @@ def param_names(fit_tau_e: bool = True) -> tuple:
 
 
 def _nominal():
-    from jaxaero.thesis import sls_studies as S  # noqa: PLC0415
+    from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
     return S.nominal_params()
 
@@ -124,7 +124,7 @@ def prior_vector(fit_tau_e: bool = True) -> np.ndarray:
 
 def unpack(theta, p=None):
     """``(SLSParams, f_e, tau_e or None)`` of a parameter vector (6 or 9 entries)."""
-    from jaxaero.thesis import sls_studies as S  # noqa: PLC0415
+    from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
     p = _nominal() if p is None else p
     s = {

@@ -89,13 +89,25 @@ def test_bad_record_names_and_seed_counts_are_refused():
         I.sweep(seeds=1)  # one seed: err_std (ddof=1) would be NaN
 
 
-def test_cli_result_is_never_left_truncated(tmp_path, monkeypatch, die_mid_write):
+def test_cli_result_is_never_left_truncated(tmp_path, monkeypatch):
+    """A process killed while it writes the result leaves no result file and no temporary (the bytes go to
+    a unique temporary that only a completed write moves onto the final name)."""
     import json
+    import os
+
+    class Killed(BaseException):
+        pass
+
+    def killed(*a, **k):
+        raise Killed
 
     monkeypatch.setattr(I, "observability", lambda **kw: {"sets": list(range(200))})
     out = tmp_path / "ident_obs.json"
-    Interrupted = die_mid_write("ident_obs.json")
-    with pytest.raises(Interrupted):
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(Killed):
         I.main(["observability", "--out", str(out)])
     monkeypatch.undo()
-    assert not out.exists() or json.loads(out.read_text())["sets"] == list(range(200))
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    monkeypatch.setattr(I, "observability", lambda **kw: {"sets": list(range(200))})
+    assert I.main(["observability", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["sets"] == list(range(200))

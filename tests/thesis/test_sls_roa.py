@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxaero import codegen
+from jaxaero import cli, codegen
 from jaxaero.thesis import sls_studies as sls
 
 
@@ -36,7 +36,7 @@ def test_roa_cli_small_grid_resumes(tmp_path, capsys):
         "--out",
         str(tmp_path),
     ]
-    sls.main(args)
+    assert cli.main(args) == 0
     res = json.loads((tmp_path / "roa_angles.json").read_text())
     assert (tmp_path / "roa_angles.png").exists()
     for k in ("QSF_1", "GC"):
