@@ -163,7 +163,10 @@ def test_export_gc(tmp_path, dtype):
         yd[:, :3] = 0.3 * rng.normal(size=(4, 3))
         return _hover_sls(rng), yd
 
-    _check(fn, ex_args, sample, tmp_path, dtype, "gc", description=desc, arg_names=names)
+    ex = _check(fn, ex_args, sample, tmp_path, dtype, "gc", description=desc, arg_names=names)
+    # the C signature is the JAX one: the 16-state and the reference derivatives in, the wrench out
+    assert [tuple(a.shape) for a in ex.inputs] == [(16,), (4, 7)]
+    assert len(ex.outputs) >= 1 and ex.n_ops > 0
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
@@ -193,7 +196,10 @@ def test_export_outer_loop_qsf(tmp_path, dtype):
         yd[:, :2] = 0.2 * rng.normal(size=(3, 2))
         return _hover_sls(rng, 10), yd
 
-    _check(fn, ex_args, sample, tmp_path, dtype, "qsf_outer", description=desc, arg_names=names)
+    ex = _check(fn, ex_args, sample, tmp_path, dtype, "qsf_outer", description=desc, arg_names=names)
+    # stateless (no integral action in Chapter 4): the 10-state and the reference in, no state out
+    assert [tuple(a.shape) for a in ex.inputs] == [(10,), (3, 5)]
+    assert not any(a.name.endswith("_next") for a in ex.outputs)
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])

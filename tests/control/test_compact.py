@@ -121,8 +121,11 @@ def test_numpy_interpreter_equals_jax():
     fun = lambda x, A: (jnp.tanh(A @ x) * jnp.exp(-x) + jnp.where(x > 0, x, -x) ** 3, jnp.prod(x) + jnp.max(A))
     A = jnp.asarray(np.random.default_rng(4).normal(size=(3, 3)))
     g = compact(fun, X, A)
-    for a, b in zip(g.numpy(np.asarray(X), np.asarray(A)), fun(X, A)):
-        _close(a, b, 1e-14)
+    got, want = g.numpy(np.asarray(X), np.asarray(A)), fun(X, A)
+    assert len(got) == len(want) == 2
+    for a, b in zip(got, want):
+        assert isinstance(a, np.ndarray) or np.isscalar(a)  # NumPy, not a JAX array
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14 * max(1.0, float(np.max(np.abs(b)))))
 
 
 # ----------------------------------------------------------------------------------------------
