@@ -338,36 +338,20 @@ def c_function(
     src, n_ops = library_source(name, tr.graph, tr.outs, tr.in_specs, tr.out_specs)
     gpu, fallback = _resolve_gpu(gpu, n_ops)
     tr.graph.memo = None  # construction only; the GPU kernel keeps the node list
-    path, use_ffi, used_omp, cc_s = _build.build_c(src, opt, openmp, ffi, cc, cxx)
+    nthreads = int(threads or os.cpu_count() or 1)
+
+    def load(force: bool):
+        built = _build.build_c(src, opt, openmp, ffi, cc, cxx, force=force)
+        path, use_ffi, used_omp, cc_s = built
+        cf = CFunction(
+            tr, src, n_ops, path, use_ffi, used_omp, name, nthreads, gpu=gpu, gpu_block=gpu_block, gpu_fallback=fallback
+        )
+        return cf, cc_s
+
     try:
-        cf = CFunction(
-            tr,
-            src,
-            n_ops,
-            path,
-            use_ffi,
-            used_omp,
-            name,
-            int(threads or os.cpu_count() or 1),
-            gpu=gpu,
-            gpu_block=gpu_block,
-            gpu_fallback=fallback,
-        )
+        cf, cc_s = load(force=False)
     except OSError:  # the cached library cannot be loaded: build it again
-        path, use_ffi, used_omp, cc_s = _build.build_c(src, opt, openmp, ffi, cc, cxx, force=True)
-        cf = CFunction(
-            tr,
-            src,
-            n_ops,
-            path,
-            use_ffi,
-            used_omp,
-            name,
-            int(threads or os.cpu_count() or 1),
-            gpu=gpu,
-            gpu_block=gpu_block,
-            gpu_fallback=fallback,
-        )
+        cf, cc_s = load(force=True)
     cf.compile_s = time.perf_counter() - t0
     cf.cc_s = cc_s
     return cf
