@@ -1,10 +1,14 @@
-"""Fig. 6.5 under the authors' training protocol: r_a, r_b, r_c x 6 seeds in one vmapped program.
+"""Fig. 6.5 and Table 6.1 under the authors' training protocol, every run in one vmapped program.
 
 ``jaxaero reproduce ch6-authors --epochs N --out DIR`` trains the ``authors`` preset
 (:func:`jaxaero.rl.ppo.preset`: Spinning Up's PPO on the voltage-driven quadrotor of
 :mod:`jaxaero.models.rlschool`, 4000 steps per epoch, 10 ms actions, 10 s episodes) for every
 reward x seed as ONE program (the reward enters as the traced weights ``(w_p, w_tau)``), in chunks
-of ``--chunk`` epochs. After each chunk the runner states and the per-epoch logs are written
+of ``--chunk`` epochs. ``--table6-1`` adds the hyperparameter grid of Section 6.3.3 (Table 6.1, Fig. 6.6):
+the 27 combinations of :func:`jaxaero.thesis.ch6.grid` ``(lambda, eps, alpha, beta)`` on r_c x
+``--grid-seeds`` seeds, in the same program (the hyperparameters are traced :class:`~jaxaero.rl.ppo.HParams`).
+A run is ``(reward, seed, set)``: set 0 is the preset's hyperparameters (the authors' training script:
+lambda 0.95, eps 0.2, alpha 3e-4, beta 4e-4), set k = 1..27 the k-th grid combination. After each chunk the runner states and the per-epoch logs are written
 atomically to ``DIR/run/``; the same command resumes from there. ``--wall-limit S`` stops before a
 chunk would end past S seconds of this call, and the results are written either way:
 
@@ -14,6 +18,9 @@ chunk would end past S seconds of this call, and the results are written either 
   (:data:`AUTHORS`).
 * ``DIR/fig6_5_authors.png``: mean episode return against epoch, one panel per reward, 6 seeds each,
   with the band in which the authors' runs ended.
+* with ``--table6-1``, ``table6_1`` in the JSON (per set: the seeds' end levels, how many pass the
+  success level, the first epoch the seed-mean passes +5,000) and ``DIR/fig6_6_authors.png`` (the
+  seed-mean return of every combination, the successful ones labelled).
 * ``DIR/run/log.npz``: every per-epoch metric of every run (``v_avg`` = mean return of the episodes
   that ended in the epoch, ``episode_length``, ``actor_steps`` = policy steps before the KL stop,
   ``kl``, ``sigma``, ``crash_rate``).
@@ -29,6 +36,7 @@ import functools
 import json
 import pathlib
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -38,7 +46,7 @@ from jaxaero import io
 from jaxaero.rl import ppo
 from jaxaero.rl.envs import REWARD_WEIGHTS
 
-__all__ = ["AUTHORS", "train", "summarise", "plot", "main"]
+__all__ = ["AUTHORS", "GRID_SUCCESS", "study_runs", "run_hparams", "train", "load", "summarise", "plot", "main"]
 
 #: what the authors' logs show (6 seeds per reward; mean episode return per epoch): the start range, the
 #: end range (mean over each run's last 100 epochs) and how many of 6 runs end above a level
@@ -52,6 +60,11 @@ AUTHORS = {
     "pass_5000_epochs": [1000, 2500],
     "final_episode_length": [500, 990],
 }
+#: Table 6.1 under this protocol: a run succeeds when its mean return over the last 100 epochs passes the
+#: level above which the authors' successful r_c runs ended (+3,900: the policy holds the hover band for
+#: most of the 10 s episode); a combination succeeds when ``min_seeds`` of its seeds succeed (as
+#: :func:`jaxaero.rl.grid.run_grid`)
+GRID_SUCCESS = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
 
@@ -61,17 +74,55 @@ def _log(msg: str) -> None:
 
 @functools.lru_cache(maxsize=4)
 def _programs(cfg: ppo.PPOConfig):
-    """Jitted ``init(keys, w)`` and ``run(rs, w, n)`` over runs whose reward weights are ``w (R, 2)``."""
+    """Jitted ``init(keys, w, hp)`` and ``run(rs, w, n)`` over runs whose reward weights are ``w (R, 2)``
+    and whose hyperparameters are ``hp`` (an :class:`~jaxaero.rl.ppo.HParams` of ``(R,)`` arrays)."""
 
     def train_of(w):
         return ppo.make_train(cfg, ppo.make_env(cfg, reward_weights=(w[0], w[1])))
 
-    init = jax.jit(jax.vmap(lambda k, w: train_of(w).init(k)))
+    init = jax.jit(jax.vmap(lambda k, w, h: train_of(w).init(k, h)))
 
     def run(rs, w, n):
         return jax.vmap(lambda r, ww: train_of(ww).run(r, n))(rs, w)
 
     return init, jax.jit(run, static_argnums=2)
+
+
+def study_runs(
+    rewards=("ra", "rb", "rc"), seeds=tuple(range(6)), *, table6_1: bool = False, grid_seeds=tuple(range(6))
+) -> list[tuple[str, int, int]]:
+    """The runs ``(reward, seed, set)`` of Fig. 6.5 (set 0, every reward x seed), then, with ``table6_1``,
+    of Table 6.1 (r_c x sets 1..27 x ``grid_seeds``)."""
+    from jaxaero.thesis import ch6  # noqa: PLC0415
+
+    for r in rewards:
+        if r not in REWARD_WEIGHTS:
+            raise ValueError(f"reward {r!r} is invalid: must be one of {sorted(REWARD_WEIGHTS)}")
+    runs = [(r, int(s), 0) for r in rewards for s in seeds]
+    if table6_1:
+        runs += [(GRID_SUCCESS["reward"], int(s), k) for k in range(1, len(ch6.grid()) + 1) for s in grid_seeds]
+    if not runs:
+        raise ValueError("no runs: give --rewards and --seeds, or --table6-1 with --grid-seeds")
+    return runs
+
+
+def run_hparams(cfg: ppo.PPOConfig, sets) -> ppo.HParams:
+    """Stacked :class:`~jaxaero.rl.ppo.HParams` of the hyperparameter ``sets`` (0: the preset's; k >= 1:
+    the k-th combination of :func:`jaxaero.thesis.ch6.grid`)."""
+    from jaxaero.thesis import ch6  # noqa: PLC0415
+
+    combos = ch6.grid()
+    rows = []
+    for k in sets:
+        if not 0 <= k <= len(combos):
+            raise ValueError(f"hyperparameter set {k} is invalid: must be in [0, {len(combos)}]")
+        if k == 0:
+            rows.append(tuple(float(getattr(cfg, f)) for f in ppo.HParams._fields))
+        else:
+            lam, eps, a, b = combos[k - 1]
+            rows.append((cfg.gamma, lam, eps, a, b, cfg.ent_coef))
+    cols = np.asarray(rows, np.float64).T
+    return ppo.HParams(*(jnp.asarray(c, jnp.float32) for c in cols))
 
 
 def _ident(cfg: ppo.PPOConfig, runs) -> dict:
@@ -83,38 +134,92 @@ def _ident(cfg: ppo.PPOConfig, runs) -> dict:
     return json.loads(json.dumps(d))
 
 
-def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int = 50, wall_limit: float | None = None):
-    """Train every reward x seed of ``cfg`` in one vmapped program, chunked and resumable.
+def _read(run_dir: pathlib.Path, template):
+    """The stored runner states (shaped as ``template``) and epoch log of ``run_dir``."""
+    state_path = run_dir / "state.npz"
+    z = io.load_npz(state_path, "runner states", "delete it to start again")
+    leaves = [z[f"leaf_{i:05d}"] for i in range(len(z))]
+    tl, td = jax.tree_util.tree_flatten(template)
+    if len(leaves) != len(tl) or any(a.shape != b.shape for a, b in zip(leaves, tl)):
+        raise ValueError(f"{state_path} does not match this configuration's runner state")
+    rs = jax.tree_util.tree_unflatten(td, [jnp.asarray(x, t.dtype) for x, t in zip(leaves, tl)])
+    lz = io.load_npz(run_dir / "log.npz", "epoch log")
+    return rs, {k: lz[k] for k in LOG_KEYS}
 
-    Returns ``(runs [(reward, seed)], log {key: (R, epochs)}, info)``."""
+
+def config(
+    epochs: int = 4000, plant: str = "rlschool", substeps: int = 9, rollout_unroll: int = 1, **overrides: Any
+) -> ppo.PPOConfig:
+    """The ``authors`` preset as this runner trains it (the reward enters per run as traced weights);
+    ``overrides`` go to :func:`jaxaero.rl.ppo.preset` (e.g. ``num_steps`` for a short test)."""
+    for name, v in (("epochs", epochs), ("substeps", substeps), ("rollout_unroll", rollout_unroll)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} = {v!r} is invalid: must be an int >= 1")
+    return ppo.preset(
+        "authors",
+        "rb",
+        num_iterations=int(epochs),
+        rollout_unroll=int(rollout_unroll),
+        env_plant=plant,
+        env_substeps=int(substeps),
+        **overrides,
+    )
+
+
+def load(run_dir: pathlib.Path) -> tuple[ppo.PPOConfig, list[tuple[str, int, int]], Any, dict]:
+    """A stored study: ``(cfg, runs, runner_state, log)``; ``runner_state.params`` holds the policies of
+    every run stacked on a leading axis (evaluate them with :mod:`jaxaero.thesis.ch6_authors_eval`)."""
+    run_dir = pathlib.Path(run_dir)
+    meta = io.read_json(run_dir / "meta.json", "run metadata")
+    if "preset" not in meta or "runs" not in meta:
+        raise ValueError(f"{run_dir / 'meta.json'} does not describe a ch6-authors study (no preset/runs)")
+    cfg = config(**meta["preset"])
+    runs = [(str(r), int(s), int(k)) for r, s, k in meta["runs"]]
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([s for _, s, _ in runs]))
+    w = jnp.asarray([REWARD_WEIGHTS[r] for r, _, _ in runs], jnp.float32)
+    if meta.get("ident") != _ident(cfg, runs):
+        raise ValueError(f"{run_dir / 'meta.json'}: its configuration does not rebuild from its preset arguments")
+    init, _ = _programs(cfg)
+    template = jax.eval_shape(init, keys, w, run_hparams(cfg, [k for _, _, k in runs]))
+    rs, log = _read(run_dir, template)
+    return cfg, runs, rs, log
+
+
+def train(
+    cfg: ppo.PPOConfig,
+    runs: list[tuple[str, int, int]],
+    run_dir: pathlib.Path,
+    chunk: int = 50,
+    wall_limit: float | None = None,
+    preset: dict | None = None,
+) -> tuple[list[tuple[str, int, int]], dict, dict]:
+    """Train every run ``(reward, seed, set)`` (:func:`study_runs`) of ``cfg`` in one vmapped program,
+    chunked and resumable. ``preset`` (the keyword arguments of :func:`config` that built ``cfg``) is
+    stored so that :func:`load` can rebuild the study.
+
+    Returns ``(runs, log {key: (R, epochs)}, info)``."""
     t0 = time.perf_counter()
-    runs = [(r, int(s)) for r in rewards for s in seeds]
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([s for _, s in runs]))
-    w = jnp.asarray([REWARD_WEIGHTS[r] for r, _ in runs], jnp.float32)
+    runs = [(r, int(s), int(k)) for r, s, k in runs]
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([s for _, s, _ in runs]))
+    w = jnp.asarray([REWARD_WEIGHTS[r] for r, _, _ in runs], jnp.float32)
+    hp = run_hparams(cfg, [k for _, _, k in runs])
     init, run = _programs(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
     ident = _ident(cfg, runs)
     state_path, log_path, meta_path = run_dir / "state.npz", run_dir / "log.npz", run_dir / "meta.json"
-    template = jax.eval_shape(init, keys, w)
+    template = jax.eval_shape(init, keys, w, hp)
     log = {k: np.zeros((len(runs), 0), np.float32) for k in LOG_KEYS}
     walls: list = []
     if state_path.exists() and meta_path.exists():
         meta = io.read_json(meta_path, "run metadata")
         if meta.get("ident") != ident:
             raise ValueError(f"{run_dir} holds runs of another configuration or set of runs; use another --out")
-        z = io.load_npz(state_path, "runner states", "delete it to start again")
-        leaves = [z[f"leaf_{i:05d}"] for i in range(len(z))]
-        tl, td = jax.tree_util.tree_flatten(template)
-        if len(leaves) != len(tl) or any(a.shape != b.shape for a, b in zip(leaves, tl)):
-            raise ValueError(f"{state_path} does not match this configuration's runner state")
-        rs = jax.tree_util.tree_unflatten(td, [jnp.asarray(x, t.dtype) for x, t in zip(leaves, tl)])
-        lz = io.load_npz(log_path, "epoch log")
-        log = {k: lz[k] for k in LOG_KEYS}
+        rs, log = _read(run_dir, template)
         walls = meta.get("chunk_walls_s", [])
         _log(f"resuming {len(runs)} runs at epoch {int(rs.iteration[0])} from {run_dir}")
     else:
         _log(f"compiling and initialising {len(runs)} runs ({cfg.num_envs} x {cfg.num_steps} steps per epoch)")
-        rs = init(keys, w)
+        rs = init(keys, w, hp)
     done, total = int(rs.iteration[0]), cfg.num_iterations
     while done < total:
         n = min(chunk, total - done)
@@ -134,10 +239,16 @@ def train(cfg: ppo.PPOConfig, rewards, seeds, run_dir: pathlib.Path, chunk: int 
         leaves = jax.tree_util.tree_leaves(jax.device_get(rs))
         io.save_npz(state_path, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
         io.save_npz(log_path, **log)
-        io.write_json(meta_path, {"ident": ident, "epochs_done": done, "chunk_walls_s": walls})
+        io.write_json(
+            meta_path,
+            {"ident": ident, "epochs_done": done, "chunk_walls_s": walls, "runs": ident["runs"], "preset": preset},
+        )
+        groups = dict.fromkeys((rr, k > 0) for rr, _, k in runs)
         med = {
-            r: float(np.median([log["v_avg"][i, -1] for i, (rr, _) in enumerate(runs) if rr == r]))
-            for r in dict.fromkeys(rr for rr, _ in runs)
+            f"{r}{' grid' if g else ''}": float(
+                np.median([log["v_avg"][i, -1] for i, (rr, _, k) in enumerate(runs) if (rr, k > 0) == (r, g)])
+            )
+            for r, g in groups
         }
         _log(
             f"epoch {done}/{total}: chunk of {n} in {walls[-1]:.1f} s ({walls[-1] / n:.3f} s/epoch for "
@@ -163,17 +274,20 @@ def _running(x, k=10):
 
 
 def summarise(runs, log) -> dict:
-    """Per-run and per-reward numbers set beside :data:`AUTHORS` (see the module docstring)."""
+    """Per-run numbers, per reward (set 0) beside :data:`AUTHORS` and, for the grid runs, Table 6.1 under
+    :data:`GRID_SUCCESS` (see the module docstring)."""
+    from jaxaero.thesis import ch6  # noqa: PLC0415
+
     rows = []
-    for i, (r, s) in enumerate(runs):
+    for i, (r, s, k) in enumerate(runs):
         v, L = log["v_avg"][i], log["episode_length"][i]
         tail = slice(max(0, len(v) - 100), len(v))
-        run10 = _running(v)
-        hit = np.nonzero(run10 > 5000)[0]
+        hit = np.nonzero(_running(v) > 5000)[0]
         rows.append(
             {
                 "reward": r,
                 "seed": s,
+                "set": k,
                 "epochs": int(len(v)),
                 "start": float(v[0]) if len(v) else None,
                 "end_mean_last100": float(np.mean(v[tail])) if len(v) else None,
@@ -184,8 +298,8 @@ def summarise(runs, log) -> dict:
             }
         )
     per_reward = {}
-    for r in dict.fromkeys(r for r, _ in runs):
-        ends = [x["end_mean_last100"] for x in rows if x["reward"] == r]
+    for r in dict.fromkeys(x["reward"] for x in rows if x["set"] == 0):
+        ends = [x["end_mean_last100"] for x in rows if x["reward"] == r and x["set"] == 0]
         lvl = AUTHORS[r]["above"]
         per_reward[r] = {
             "end_median": float(np.median(ends)),
@@ -194,23 +308,51 @@ def summarise(runs, log) -> dict:
             f"n_above_{lvl}": int(sum(e > lvl for e in ends)),
             "n_runs": len(ends),
             "authors_n_above": AUTHORS[r]["n_above"],
-            "starts": [x["start"] for x in rows if x["reward"] == r],
+            "starts": [x["start"] for x in rows if x["reward"] == r and x["set"] == 0],
         }
-    return {"runs": rows, "per_reward": per_reward, "authors": AUTHORS}
+    out = {"runs": rows, "per_reward": per_reward, "authors": AUTHORS}
+    sets = sorted({x["set"] for x in rows if x["set"] > 0})
+    if sets:
+        combos, table = ch6.grid(), []
+        for k in sets:
+            idx = [i for i, x in enumerate(rows) if x["set"] == k]
+            ends = [rows[i]["end_mean_last100"] for i in idx]
+            hit = np.nonzero(_running(np.mean(log["v_avg"][idx], axis=0)) > 5000)[0]
+            n_ok = int(sum(e > GRID_SUCCESS["above"] for e in ends))
+            lam, eps, al, be = combos[k - 1]
+            table.append(
+                {
+                    "set": k,
+                    "lambda": lam,
+                    "eps": eps,
+                    "alpha": al,
+                    "beta": be,
+                    "seeds": len(idx),
+                    "n_success": n_ok,
+                    "success": n_ok >= min(GRID_SUCCESS["min_seeds"], len(idx)),
+                    "end_median": float(np.median(ends)),
+                    "end_min": float(np.min(ends)),
+                    "end_max": float(np.max(ends)),
+                    "first_epoch_seed_mean_above_5000": int(hit[0]) + 1 if len(hit) else None,
+                }
+            )
+        out["table6_1"] = {"criterion": GRID_SUCCESS, "sets": table, "n_success": sum(t["success"] for t in table)}
+    return out
 
 
 def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
-    """Fig. 6.5: mean episode return per epoch, a panel per reward, with the authors' end levels."""
+    """Fig. 6.5: mean episode return per epoch of the set-0 runs, a panel per reward, with the authors'
+    end levels."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    rewards = list(dict.fromkeys(r for r, _ in runs))
+    rewards = list(dict.fromkeys(r for r, _, k in runs if k == 0))
     fig, axes = plt.subplots(1, len(rewards), figsize=(4.6 * len(rewards), 3.6), sharey=True, squeeze=False)
     for ax, r in zip(axes[0], rewards):
-        for i, (rr, s) in enumerate(runs):
-            if rr == r:
+        for i, (rr, s, k) in enumerate(runs):
+            if rr == r and k == 0:
                 ax.plot(np.arange(1, log["v_avg"].shape[1] + 1), log["v_avg"][i], lw=0.8, label=f"seed {s}")
         if r == "rb":
             ax.axhspan(*AUTHORS["rb"]["end_range"], color="0.85", zorder=0, label="authors' end, 6/6")
@@ -230,41 +372,76 @@ def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
     return out
 
 
+def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
+    """Fig. 6.6 under this protocol: the seed-mean return (10-epoch running mean) of every grid
+    combination; the successful ones (Table 6.1) in colour and labelled, the others grey."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for t in summary["table6_1"]["sets"]:
+        idx = [i for i, (_, _, k) in enumerate(runs) if k == t["set"]]
+        y = _running(np.mean(log["v_avg"][idx], axis=0))
+        x = np.arange(1, len(y) + 1)
+        if t["success"]:
+            lab = f"set {t['set']}: lambda {t['lambda']}, eps {t['eps']}, alpha {t['alpha']:g}, beta {t['beta']:g}"
+            ax.plot(x, y, lw=1.2, label=lab)
+        else:
+            ax.plot(x, y, lw=0.6, color="0.75", label="_failed")
+    ax.axhline(GRID_SUCCESS["above"], color="0.4", ls="--", lw=0.8)
+    ax.set_xlabel("epoch (4000 steps)")
+    ax.set_ylabel("seed-mean return (10-epoch mean)")
+    ax.set_title(
+        f"Table 6.1 grid on r_c: {summary['table6_1']['n_success']} of {len(summary['table6_1']['sets'])} succeed"
+    )
+    ax.grid(alpha=0.3)
+    if summary["table6_1"]["n_success"]:
+        ax.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    out = io.save_figure(fig, path, dpi=130)
+    plt.close(fig)
+    return out
+
+
 def configure(ap) -> None:
     """The arguments of ``jaxaero reproduce ch6-authors``."""
-    ap.add_argument("--epochs", type=int, default=4000, help="epochs per run (the authors logged 3870-3990)")
+    from jaxaero._cli_args import int_at_least  # noqa: PLC0415
+
+    ap.add_argument(
+        "--epochs", type=int_at_least(1), default=4000, help="epochs per run (the authors logged 3870-3990)"
+    )
     ap.add_argument("--out", type=pathlib.Path, required=True)
-    ap.add_argument("--rewards", nargs="+", default=["ra", "rb", "rc"], choices=["ra", "rb", "rc"])
-    ap.add_argument("--seeds", nargs="+", type=int, default=list(range(6)))
-    ap.add_argument("--chunk", type=int, default=50, help="epochs per compiled chunk and checkpoint")
+    ap.add_argument("--rewards", nargs="*", default=["ra", "rb", "rc"], choices=["ra", "rb", "rc"])
+    ap.add_argument("--seeds", nargs="*", type=int, default=list(range(6)))
+    ap.add_argument("--table6-1", action="store_true", help="also train the 27-set grid of Table 6.1 on r_c")
+    ap.add_argument("--grid-seeds", nargs="+", type=int, default=list(range(6)), help="seeds per grid set")
+    ap.add_argument("--chunk", type=int_at_least(1), default=50, help="epochs per compiled chunk and checkpoint")
     ap.add_argument("--wall-limit", type=float, default=None, help="stop before a chunk ends past S seconds")
     ap.add_argument("--plant", choices=["rlschool", "thesis"], default="rlschool")
-    ap.add_argument("--substeps", type=int, default=9, help="physics steps per 10 ms action (authors: 9)")
-    ap.add_argument("--rollout-unroll", type=int, default=1, help="unroll of the rollout loop (accelerators)")
+    ap.add_argument("--substeps", type=int_at_least(1), default=9, help="physics steps per 10 ms action (authors: 9)")
+    ap.add_argument(
+        "--rollout-unroll", type=int_at_least(1), default=1, help="unroll of the rollout loop (accelerators)"
+    )
 
 
 def run(a) -> int:
     """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes)."""
-    for name in ("epochs", "chunk", "substeps", "rollout_unroll"):
-        if getattr(a, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} = {getattr(a, name)} is invalid: must be >= 1")
-    cfg = ppo.preset(
-        "authors",
-        "rb",
-        num_iterations=a.epochs,
-        rollout_unroll=a.rollout_unroll,
-        env_plant=a.plant,
-        env_substeps=a.substeps,
-    )
+    preset = {"epochs": a.epochs, "plant": a.plant, "substeps": a.substeps, "rollout_unroll": a.rollout_unroll}
+    cfg = config(**preset)
+    runs = study_runs(a.rewards, a.seeds, table6_1=a.table6_1, grid_seeds=a.grid_seeds)
     a.out.mkdir(parents=True, exist_ok=True)
     with io.directory_lock(a.out):
-        _log(f"device {jax.devices()[0].device_kind}; {len(a.rewards) * len(a.seeds)} runs x {a.epochs} epochs")
-        runs, log, info = train(cfg, a.rewards, a.seeds, a.out / "run", a.chunk, a.wall_limit)
+        _log(f"device {jax.devices()[0].device_kind}; {len(runs)} runs x {a.epochs} epochs")
+        runs, log, info = train(cfg, runs, a.out / "run", a.chunk, a.wall_limit, preset=preset)
         args = " ".join(
             f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
             for k, v in vars(a).items()
             if k in ("epochs", "rewards", "seeds", "chunk", "plant", "substeps")
         )
+        if a.table6_1:
+            args += " --table6-1 --grid-seeds " + " ".join(map(str, a.grid_seeds))
         res = {
             **summarise(runs, log),
             "train": info,
@@ -273,14 +450,24 @@ def run(a) -> int:
             "command": "jaxaero reproduce ch6-authors " + args,
         }
         io.write_json(a.out / "ch6_authors.json", res)
-        if log["v_avg"].shape[1]:
-            plot(runs, log, a.out / "fig6_5_authors.png")
+        import importlib.util  # noqa: PLC0415
+
+        if log["v_avg"].shape[1] and importlib.util.find_spec("matplotlib") is None:
+            _log("matplotlib is not installed (pip install 'jaxaero[plot]'): the figures are not drawn")
+        elif log["v_avg"].shape[1]:
+            if res["per_reward"]:
+                plot(runs, log, a.out / "fig6_5_authors.png")
+            if "table6_1" in res:
+                plot_table(runs, log, res, a.out / "fig6_6_authors.png")
         for r, d in res["per_reward"].items():
             _log(
                 f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
                 f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
                 f"(authors {d['authors_n_above']}/6)"
             )
+        if "table6_1" in res:
+            ok = [t["set"] for t in res["table6_1"]["sets"] if t["success"]]
+            _log(f"Table 6.1: {len(ok)} of {len(res['table6_1']['sets'])} sets succeed: {ok}")
     return 0
 
 
