@@ -1,0 +1,281 @@
+"""``jaxaero reproduce TARGET``: a chapter's results of the thesis, as Markdown tables."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+from typing import Callable
+
+from jaxaero.thesis.cli_common import subparser, write_md
+
+__all__ = ["REPRODUCE_TARGETS", "add_reproduce"]
+
+
+def _ch3(a) -> int:
+    from jaxaero.thesis import ch3  # noqa: PLC0415
+
+    gains = ch3.scaled_gains(a.scale) if a.scale else None
+    kw = dict(gains=gains, variants=ch3.TABLE_VARIANTS) if gains is not None else {}
+    rows = ch3.section_3_2_table(a.control_dt, a.dt, **kw)
+    write_md(
+        a.out,
+        "ch3",
+        "\n".join(
+            f"\n### {name}\n\n" + ch3.markdown_table(rows, name) for name in dict.fromkeys(r["study"] for r in rows)
+        ),
+    )
+    return 0
+
+
+def _ch3_lti(a) -> int:
+    from jaxaero.thesis import ch3  # noqa: PLC0415
+
+    rows = ch3.lti_report(a.t_final, a.dt)
+    ok = all(r["max_err"] <= 1e-6 for r in rows)
+    write_md(
+        a.out,
+        "ch3_lti",
+        "\n".join(f"{r['study']}: max |z~ - LTI| = {r['max_err']:.3g}" for r in rows)
+        + f"\n\ntarget <= 1e-6: {'met' if ok else 'NOT met'}",
+    )
+    return 0 if ok else 1
+
+
+def _ch3_gc(a) -> int:
+    from jaxaero.thesis import ch3_gc  # noqa: PLC0415
+
+    rows = ch3_gc.gc_vs_qsf(dt=a.dt, control_dt=a.control_dt, gc_labels=(("GC", None), ("GC_sep", ch3_gc.GC_BANDWIDTH)))
+    write_md(a.out, "ch3_gc", ch3_gc.markdown_tables(rows))
+    return 0
+
+
+def _ch4(a) -> int:
+    import jax  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from jaxaero.thesis import ch4  # noqa: PLC0415
+
+    jax.config.update("jax_enable_x64", True)
+    lines = [
+        "| scenario | peak error [m] | steady error [m] | RMSE [m] | saturated | diverged |",
+        "|---|---|---|---|---|---|",
+    ]
+    for scn in (ch4.stabilization(t_final=a.t_final), ch4.tracking(t_final=a.t_final)):
+        m = ch4.metrics(scn, ch4.run(scn))
+        f = lambda v: ", ".join(f"{x:.3f}" for x in np.asarray(v))  # noqa: E731
+        lines.append(
+            f"| {scn.name} | {f(m['peak'])} | {f(m['steady'])} | {f(m['rmse'])} | "
+            f"{100 * m['saturated_fraction']:.0f} % | {m['diverged']} |"
+        )
+    write_md(a.out, "ch4", "\n".join(lines))
+    return 0
+
+
+def _ch5(a) -> int:
+    import jax  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from jaxaero.thesis import ch5  # noqa: PLC0415
+    from jaxaero.thesis import hexarotor_free as hf  # noqa: PLC0415
+
+    jax.config.update("jax_enable_x64", True)
+    f = lambda v: ", ".join(f"{x:.4g}" for x in np.atleast_1d(np.asarray(v, float)))  # noqa: E731
+    rows = ["| thesis item | run | result |", "|---|---|---|"]
+    for law, fig in (("lyapunov", "Fig. 5.1-5.4"), ("iandi", "Fig. 5.5-5.8")):
+        x = ch5.run(ch5.section_5_2(law, t_final=10.0)).aux
+        rows.append(
+            f"| {fig} | Section 5.2, {law} law, 10 s | e2 = {f(x['e2'][-1])} m, A - A_hat = "
+            f"{f(1 - x['A_hat'][-1])}, f_d - f1 = {f(1 - x['f1'][-1])} N |"
+        )
+    arm = ch5.run(ch5.section_5_2_3(t_final=20.0)).aux
+    rows.append(
+        f"| Fig. 5.9 | 2-DoF arm, I&I, 20 s | e2 = {f(arm['e2'][-1])} m, f1 = {f(arm['f1'][-1])} N, "
+        f"a_hat = {f(arm['A_hat'][-1])} |"
+    )
+    sc = hf.fig_5_10()
+    m = hf.metrics(sc, hf.run(sc))
+    rows.append(
+        f"| Fig. 5.10-5.11 | hexarotor free motion, {sc.t_final:g} s | "
+        + ", ".join(f"{k} = {f(v)}" for k, v in m.items() if np.size(v) <= 3)
+        + " |"
+    )
+    for sensor in ("3dof", "1dof"):
+        tr = ch5.run(ch5.hexarotor_stabilisation(sensor=sensor, t_final=8.0))
+        k = int(round(5.0 / float(tr.t[1] - tr.t[0])))
+        rows.append(
+            f"| Fig. 5.12-5.13 | plane stabilisation, {sensor} sensor, at 5 s | p_E = {f(tr.aux['pE'][k])} m, "
+            f"A_hat = {f(tr.aux['theta'][k])}, lambda = {f(tr.aux['lam'][k])} N |"
+        )
+    f8 = ch5.run(ch5.hexarotor_figure8(t_final=15.0))
+    n5 = int(round(5.0 / float(f8.t[1] - f8.t[0])))
+    e = np.asarray(f8.aux["e"])[-n5:]
+    rows.append(
+        f"| Fig. 5.14-5.16 | figure-8 on the plane, 15 s | RMS error over the last 5 s = "
+        f"{f(np.sqrt((e**2).mean(0)))} m, A_hat = {f(f8.aux['theta'][-1])} |"
+    )
+    write_md(a.out, "ch5", "\n".join(rows))
+    return 0
+
+
+def _sitl(a) -> int:
+    import jax  # noqa: PLC0415
+
+    from jaxaero.thesis import sitl  # noqa: PLC0415
+
+    jax.config.update("jax_enable_x64", True)
+    save = str(pathlib.Path(a.out) / "sitl_runs.npz") if a.out else None
+    if save:
+        pathlib.Path(a.out).mkdir(parents=True, exist_ok=True)
+    if a.robustness:
+        res = sitl.run_robustness(save=save)
+        write_md(a.out, "sitl_robustness", sitl.robustness_table(res))
+    else:
+        res = sitl.run_all(save=save)
+        write_md(a.out, "sitl", sitl.markdown_table(res))
+    return 0
+
+
+def _delegate(module: str) -> Callable:
+    def run(a) -> int:
+        import importlib  # noqa: PLC0415
+
+        return importlib.import_module(module).run(a)
+
+    return run
+
+
+#: ``jaxaero reproduce TARGET``: name -> (help, example, configure(parser), run(args))
+REPRODUCE_TARGETS: dict[str, tuple] = {}
+
+
+def _target(name: str, help: str, example: str):
+    def deco(configure):
+        REPRODUCE_TARGETS[name] = (help, example, configure)
+        return configure
+
+    return deco
+
+
+_DELEGATED: set[str] = set()
+
+
+def _delegated(name: str, module: str, help: str, example: str) -> None:
+    """A target whose module defines ``configure(parser)`` (its own ``--out`` included) and ``run(args)``."""
+    _DELEGATED.add(name)
+
+    def configure(p):
+        import importlib  # noqa: PLC0415
+
+        importlib.import_module(module).configure(p)
+        p.set_defaults(func=_delegate(module))
+
+    REPRODUCE_TARGETS[name] = (help, example, configure)
+
+
+@_target(
+    "ch3",
+    "Section 3.2: QSF_0/QSF_0_th/QSF_1/QSF_2 on the stabilisation and tracking studies (Figs. 3.2-3.8)",
+    "jaxaero reproduce ch3 --out runs/ch3",
+)
+def _cfg_ch3(p):
+    p.add_argument("--control-dt", type=float, default=0.01)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--scale", type=float, default=None, help="time-scaled gains (jaxaero.thesis.ch3.scaled_gains)")
+    p.set_defaults(func=_ch3)
+
+
+@_target(
+    "ch3-lti",
+    "the QSF closed loop against its LTI prediction expm((A_c - B_c K) t) (target <= 1e-6)",
+    "jaxaero reproduce ch3-lti --t-final 10",
+)
+def _cfg_ch3_lti(p):
+    p.add_argument("--t-final", type=float, default=10.0)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.set_defaults(func=_ch3_lti)
+
+
+@_target(
+    "ch3-gc",
+    "Section 3.2.3: the geometric controller against the QSFs (Figs. 3.9-3.12)",
+    "jaxaero reproduce ch3-gc --out runs/ch3_gc",
+)
+def _cfg_ch3_gc(p):
+    p.add_argument("--control-dt", type=float, default=4e-3)
+    p.add_argument("--dt", type=float, default=2e-3)
+    p.set_defaults(func=_ch3_gc)
+
+
+@_target(
+    "ch4",
+    "Chapter 4: the outer-loop QSF through the PX4 attitude loop (Figs. 4.1-4.6, simulated)",
+    "jaxaero reproduce ch4 --out runs/ch4",
+)
+def _cfg_ch4(p):
+    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default 15 s / 32 s)")
+    p.set_defaults(func=_ch4)
+
+
+@_target(
+    "ch5",
+    "Chapter 5: the I&I laws on the manipulators and the hexarotor on a plane (Figs. 5.1-5.16)",
+    "jaxaero reproduce ch5 --out runs/ch5",
+)
+def _cfg_ch5(p):
+    p.set_defaults(func=_ch5)
+
+
+_delegated(
+    "ch6",
+    "jaxaero.thesis.ch6_study",
+    "Chapter 6: the reward, figure-8 and hyperparameter studies (Figs. 6.5-6.11)",
+    "jaxaero reproduce ch6 --out runs/ch6 --parts rewards figures",
+)
+
+
+_delegated(
+    "ch6-authors",
+    "jaxaero.thesis.ch6_authors",
+    "Fig. 6.5 under the authors' published training protocol "
+    "(10 ms actions, 10 s episodes, Spinning Up's PPO; 3 rewards x 6 seeds in one program)",
+    "jaxaero reproduce ch6-authors --epochs 4000 --out runs/ch6_authors --chunk 100",
+)
+
+
+@_target(
+    "sitl",
+    "the MJX software-in-the-loop runs of Sections 2.3.3, 3.3 and 4.3.1 (Figs. 3.13-3.18, 4.4-4.6)",
+    "jaxaero reproduce sitl --out runs/sitl",
+)
+def _cfg_sitl(p):
+    p.add_argument("--robustness", action="store_true", help="integral preset, sensor noise and input delay")
+    p.set_defaults(func=_sitl)
+
+
+_delegated(
+    "compare",
+    "jaxaero.thesis.compare",
+    "I&I over random planes; the RL policy against the PD over initial states",
+    "jaxaero reproduce compare iandi --n 1000",
+)
+
+
+_delegated(
+    "breakdown",
+    "jaxaero.thesis.sls_breakdown",
+    "which Monte-Carlo samples fail, explained by the sampled parameters",
+    "jaxaero reproduce breakdown runs/mc",
+)
+
+
+def add_reproduce(sub: argparse._SubParsersAction) -> None:
+    """``jaxaero reproduce TARGET``, one subcommand per entry of :data:`REPRODUCE_TARGETS`."""
+    r = subparser(
+        sub, "reproduce", "reproduce a chapter's results of the thesis", "jaxaero reproduce ch3 --out runs/ch3"
+    )
+    rs = r.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name, (hlp, example, configure) in REPRODUCE_TARGETS.items():
+        p = subparser(rs, name, hlp, example)
+        if name not in _DELEGATED:
+            p.add_argument("--out", default=None, help="write the tables here (Markdown)")
+        configure(p)
