@@ -30,6 +30,7 @@ from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK, QSF_VARIANTS, 
 
 __all__ = [
     "SLSScenario",
+    "lane_trajectory",
     "stabilization",
     "disturbed_stabilization",
     "tracking",
@@ -277,6 +278,23 @@ def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float]
     }
 
 
+def lane_trajectory(trajs: sim.Trajectory, i: int, n: int) -> sim.Trajectory:
+    """Lane ``i`` of a vmapped :class:`jaxaero.sim.Trajectory`, cut to its first ``n`` samples (a lane whose
+    horizon is shorter than the batch's); the final state and flag are those at sample ``n`` when the lane
+    ran past it."""
+    tj = jax.tree_util.tree_map(lambda a: a[i], trajs)
+    longer = n < tj.x.shape[0]
+    return sim.Trajectory(
+        t=tj.t[:n],
+        x=tj.x[:n],
+        u=tj.u[:n],
+        aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+        valid=tj.valid[:n],
+        x_final=tj.x[n] if longer else tj.x_final,
+        valid_final=tj.valid[n] if longer else tj.valid_final,
+    )
+
+
 def section_3_2_runs(
     control_dt: float = 0.01,
     dt: float = 1e-3,
@@ -358,16 +376,7 @@ def section_3_2_runs(
         trajs = jax.jit(jax.vmap(one))(Ks, KSs, W, X0, FE, TE)
         for li, (v, s) in enumerate(lanes):
             n = int(round(s.t_final / control_dt))
-            tj = jax.tree_util.tree_map(lambda a, li=li: a[li], trajs)
-            tj = sim.Trajectory(
-                t=tj.t[:n],
-                x=tj.x[:n],
-                u=tj.u[:n],
-                aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-                valid=tj.valid[:n],
-                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-                valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
-            )
+            tj = lane_trajectory(trajs, li, n)
             out.append(dict(study=s, variant=v, traj=tj))
     return out
 
@@ -592,16 +601,7 @@ def scale_sweep(
     rows = []
     for i, (sc, v, _, _, s) in enumerate(lanes):
         n = int(round(s.t_final / control_dt))
-        tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
-        tj = sim.Trajectory(
-            t=tj.t[:n],
-            x=tj.x[:n],
-            u=tj.u[:n],
-            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-            valid=tj.valid[:n],
-            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
-        )
+        tj = lane_trajectory(trs, i, n)
         m = metrics(s, tj)
         x = np.asarray(tj.x)
         ok = np.asarray(tj.valid)

@@ -497,6 +497,7 @@ def run_batch(
     QSF is unavailable.
     """
     from jaxaero.models import sls  # noqa: PLC0415
+    from jaxaero.thesis.ch3 import lane_trajectory  # noqa: PLC0415
 
     p = sls_params() if params is None else params
     sts = [STUDIES[n] if isinstance(n, str) else n for n in studies]
@@ -532,16 +533,7 @@ def run_batch(
     out = {}
     for i, st in enumerate(sts):
         n = int(round(st.t_final / control_dt))
-        tj = jax.tree_util.tree_map(lambda a: a[i], trajs)
-        tj = sim.Trajectory(
-            t=tj.t[:n],
-            x=tj.x[:n],
-            u=tj.u[:n],
-            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-            valid=tj.valid[:n],
-            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
-        )
+        tj = lane_trajectory(trajs, i, n)
         out[st.name] = tj
     return out
 

@@ -23,6 +23,7 @@ import functools
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from jaxaero import sim
@@ -191,6 +192,12 @@ def _hex_common(ee_model):
     return hx.HexarotorParams.tarot680(ee_model=ee_model), se3.SE3Gains.table_5_2(), hx
 
 
+def _hex_scenario(ctrl: Any, y0: jax.Array, t_final: float, dt: float, actuation: str, info: dict) -> Scenario:
+    """The hexarotor on ``info["plane"]`` under ``ctrl``, the controller running at the RK4 step ``dt``."""
+    plant = hexarotor_plant(info["params"], info["plane"], actuation=actuation)
+    return Scenario(plant, ctrl, y0, t_final, dt, dt, info)
+
+
 def hexarotor_stabilisation(
     *,
     sensor: str = "3dof",
@@ -247,16 +254,8 @@ def hexarotor_stabilisation(
     )
     if p_E0 is None:
         p_E0 = (-b, 0.0, 0.0)
-    y0 = hexarotor_y0(params, p_E0)
-    return Scenario(
-        hexarotor_plant(params, plane, actuation=actuation),
-        ctrl,
-        y0,
-        t_final,
-        dt,
-        dt,
-        dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0),
-    )
+    info = dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0)
+    return _hex_scenario(ctrl, hexarotor_y0(params, p_E0), t_final, dt, actuation, info)
 
 
 def hexarotor_figure8(
@@ -278,28 +277,20 @@ def hexarotor_figure8(
     ctrl = iandi.plane_controller(
         params, se3g, ref, gains, control_dt=dt, A_hat0=A_hat0, sensor=sensor, output=actuation, **ctrl_kw
     )
-    y0 = hexarotor_y0(params, (0.0, 0.0, 0.0))
-    return Scenario(
-        hexarotor_plant(params, plane, actuation=actuation),
-        ctrl,
-        y0,
-        t_final,
-        dt,
-        dt,
-        dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0),
-    )
+    info = dict(params=params, plane=plane, gains=gains, ref=ref, sensor=sensor, A_hat0=A_hat0)
+    return _hex_scenario(ctrl, hexarotor_y0(params, (0.0, 0.0, 0.0)), t_final, dt, actuation, info)
 
 
 def hexarotor_approach_lift(
     *,
+    t_lift: float = 10.0,
     sensor: str = "3dof",
     A_hat0=(0.5, 2.0),
-    t_lift: float = 10.0,
+    lam_d: float = 2.0,
+    t_ramp: float = 6.0,
     t_final: float = 13.0,
     dt: float = 1e-3,
     actuation: str = "rotors",
-    lam_d: float = 2.0,
-    t_ramp: float = 6.0,
     **kw,
 ) -> Scenario:
     """Approach from 0.3 m off the plane (5.126) in free motion, contact detection, stabilisation, lift-off.

@@ -12,7 +12,7 @@ import argparse
 
 
 from jaxaero.thesis.cli_reproduce import REPRODUCE_TARGETS, add_reproduce
-from jaxaero.thesis.cli_studies import add_mc, add_roa
+from jaxaero.thesis.cli_studies import add_studies
 from jaxaero.thesis.cli_tune import add_identify, add_tune
 
 __all__ = ["register", "REPRODUCE_TARGETS"]
@@ -20,8 +20,7 @@ __all__ = ["register", "REPRODUCE_TARGETS"]
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mc``, ``roa``, ``tune``, ``identify`` and ``reproduce`` to the ``jaxaero`` command tree."""
-    add_mc(sub)
-    add_roa(sub)
+    add_studies(sub)
     add_tune(sub)
     add_identify(sub)
     add_reproduce(sub)

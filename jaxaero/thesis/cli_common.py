@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 __all__ = [
     "subparser",
@@ -19,6 +19,10 @@ __all__ = [
     "sampler_kw",
     "args_dict",
     "write_md",
+    "add_numbers",
+    "picked",
+    "add_commands",
+    "add_group",
 ]
 
 
@@ -113,3 +117,37 @@ def write_md(out: str | None, name: str, text: str) -> None:
     if out:
         pathlib.Path(out).mkdir(parents=True, exist_ok=True)
         io.write_text(pathlib.Path(out) / f"{name}.md", text + "\n")
+
+
+def add_numbers(p: argparse.ArgumentParser, helps: dict | None = None, **defaults: int | float) -> None:
+    """One option ``--a-name`` per keyword ``a_name=default``, of the default's type (int or float), in order;
+    ``helps`` maps a keyword to its help text."""
+    helps = helps or {}
+    for name, default in defaults.items():
+        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, help=helps.get(name))
+
+
+def picked(a: argparse.Namespace, *names: str) -> dict:
+    """The parsed options ``names`` as keyword arguments of the function the command runs."""
+    return {n: getattr(a, n) for n in names}
+
+
+def add_commands(sub: argparse._SubParsersAction, commands: Sequence[tuple[str, str, str, Callable, Callable]]) -> None:
+    """One subcommand per ``(name, help, example, configure(parser), run(args))``, in order."""
+    for name, help, example, configure, run in commands:
+        p = subparser(sub, name, help, example)
+        configure(p)
+        p.set_defaults(func=run)
+
+
+def add_group(
+    sub: argparse._SubParsersAction,
+    name: str,
+    help: str,
+    example: str,
+    commands: Sequence[tuple[str, str, str, Callable, Callable]],
+) -> argparse.ArgumentParser:
+    """Subcommand ``name`` with a required ``TARGET``, one per entry of ``commands`` (:func:`add_commands`)."""
+    p = subparser(sub, name, help, example)
+    add_commands(p.add_subparsers(dest="target", metavar="TARGET", required=True), commands)
+    return p

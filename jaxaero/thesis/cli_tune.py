@@ -6,175 +6,107 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from jaxaero.thesis.cli_common import add_sampler_args, args_dict, dump_json, enable_x64, sampler_kw, subparser
+from jaxaero.thesis.cli_common import add_group, add_numbers, add_sampler_args, args_dict, dump_json, enable_x64
+from jaxaero.thesis.cli_common import picked, sampler_kw
 
 __all__ = ["add_tune", "add_identify"]
 
 
 def add_tune(sub: argparse._SubParsersAction) -> None:
     """``jaxaero tune {outer, full, outer-full, outer-through-inner}``."""
-    t = subparser(
+    add_group(
         sub,
         "tune",
         "gradient tuning of the slung-load QSFs' LQR weights through closed-loop rollouts",
         "jaxaero tune outer --n-train 16 --n-test 256 --steps 30 --out runs/tune_outer.json",
+        _TUNE_TARGETS,
     )
-    ts = t.add_subparsers(dest="target", metavar="TARGET", required=True)
-    for add in (_add_outer, _add_full, _add_outer_full, _add_outer_through_inner):
-        add(ts)
 
 
-def _add_outer(ts: argparse._SubParsersAction) -> None:
-    """``tune outer``: the outer-loop QSF's weights on the 10-state model."""
-    to = subparser(
-        ts,
-        "outer",
-        "LQR log-weights of the outer-loop QSF (10-state model); held-out test",
-        "jaxaero tune outer --n-train 16 --steps 30",
-    )
-    to.add_argument("--n-train", type=int, default=32)
-    to.add_argument("--n-test", type=int, default=512)
-    to.add_argument("--t-final", type=float, default=5.0)
-    to.add_argument("--steps", type=int, default=40)
-    to.add_argument("--lr", type=float, default=0.1)
-    to.add_argument("--input-weight", type=float, default=1e-3)
-    to.add_argument("--seed", type=int, default=0)
-    to.add_argument("--out", default=None, help="write the result as JSON here")
-    to.set_defaults(func=_run_tune_outer)
+_TRAINING_HELP = dict(
+    dt="RK4 step [s]",
+    control_dt="controller period [s] (Section 3.2: 0.01)",
+    input_weight="weight of mean |u - u_hover|^2",
+    max_error="clip |e(t)| in the cost at this [m]",
+)
 
 
-def _add_full(ts: argparse._SubParsersAction) -> None:
-    """``tune full``: a full-SLS QSF's weights."""
+def _cfg_outer(p: argparse.ArgumentParser) -> None:
+    add_numbers(p, n_train=32, n_test=512, t_final=5.0, steps=40, lr=0.1, input_weight=1e-3, seed=0)
+    p.add_argument("--out", default=None, help="write the result as JSON here")
+
+
+def _cfg_full(p: argparse.ArgumentParser) -> None:
     from jaxaero.thesis.sls_mc import CONTROLLERS  # noqa: PLC0415
     from jaxaero.thesis.sls_tuning import WEIGHT_PARAMS  # noqa: PLC0415
 
-    tf = subparser(
-        ts,
-        "full",
-        "LQR log-weights of a full-SLS QSF (short horizons)",
-        "jaxaero tune full --kind QSF_1 --n-train 8 --t-final 3",
-    )
-    tf.add_argument("--kind", default="QSF_1", choices=CONTROLLERS[:3])
-    tf.add_argument("--n-train", type=int, default=16)
-    tf.add_argument("--n-test", type=int, default=256)
-    tf.add_argument("--t-final", type=float, default=3.0)
-    tf.add_argument("--dt", type=float, default=2e-3, help="RK4 step [s]")
-    tf.add_argument("--control-dt", type=float, default=1e-2, help="controller period [s] (Section 3.2: 0.01)")
-    tf.add_argument("--steps", type=int, default=30)
-    tf.add_argument("--lr", type=float, default=0.05)
-    tf.add_argument("--input-weight", type=float, default=0.0, help="weight of mean |u - u_hover|^2")
-    tf.add_argument(
+    p.add_argument("--kind", default="QSF_1", choices=CONTROLLERS[:3])
+    add_numbers(p, _TRAINING_HELP, n_train=16, n_test=256, t_final=3.0, dt=2e-3, control_dt=1e-2, steps=30, lr=0.05)
+    add_numbers(p, _TRAINING_HELP, input_weight=0.0)
+    p.add_argument(
         "--weights",
         default="tied",
         choices=WEIGHT_PARAMS,
         help="tied: 10 log-weights (x/y chains shared, R fixed); diag: all 16 + log r",
     )
-    tf.add_argument("--grad", default="forward", choices=("forward", "reverse"))
-    tf.add_argument("--remat", action="store_true", help="reverse mode: checkpoint every control period")
-    tf.add_argument("--seed", type=int, default=0)
-    tf.add_argument("--max-error", type=float, default=10.0, help="clip |e(t)| in the cost at this [m]")
-    add_sampler_args(tf)
-    tf.add_argument("--out", default=None)
-    tf.set_defaults(func=_run_tune_full)
+    p.add_argument("--grad", default="forward", choices=("forward", "reverse"))
+    p.add_argument("--remat", action="store_true", help="reverse mode: checkpoint every control period")
+    add_numbers(p, _TRAINING_HELP, seed=0, max_error=10.0)
+    add_sampler_args(p)
+    p.add_argument("--out", default=None)
 
 
-def _add_outer_full(ts: argparse._SubParsersAction) -> None:
-    """``tune outer-full``: outer-loop weights evaluated through the PX4 loop on the full plant."""
-    of = subparser(
-        ts,
-        "outer-full",
-        "evaluate outer-loop QSF weights on the full plant through the PX4 loop",
-        "jaxaero tune outer-full --tuned tuned=runs/tune_outer.json --n-test 256",
-    )
-    of.add_argument(
+def _cfg_outer_full(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
         "--tuned",
         action="append",
         default=[],
         help="NAME=PATH: a `tune outer` / `tune outer-through-inner` JSON whose 'theta' to evaluate",
     )
-    of.add_argument("--n-test", type=int, default=256)
-    of.add_argument("--t-final", type=float, default=4.0)
-    of.add_argument("--dt", type=float, default=2e-3, help="plant RK4 step [s] (the PX4 loop runs at 4 ms)")
-    of.add_argument("--input-weight", type=float, default=1e-3)
-    of.add_argument("--seed", type=int, default=0)
-    of.add_argument("--chunk", type=int, default=256)
-    of.add_argument("--no-model", action="store_true", help="skip the 10-state model evaluation")
-    of.add_argument("--out", default=None)
-    of.set_defaults(func=_run_outer_full)
-
-
-def _add_outer_through_inner(ts: argparse._SubParsersAction) -> None:
-    """``tune outer-through-inner``: outer-loop weights by gradient through the PX4 loop."""
-    ti = subparser(
-        ts,
-        "outer-through-inner",
-        "outer-loop QSF weights by gradient through the PX4 loop on the full plant (short horizon, few scenarios)",
-        "jaxaero tune outer-through-inner --n-train 8 --steps 20",
+    add_numbers(
+        p,
+        dict(dt="plant RK4 step [s] (the PX4 loop runs at 4 ms)"),
+        n_test=256,
+        t_final=4.0,
+        dt=2e-3,
+        input_weight=1e-3,
+        seed=0,
+        chunk=256,
     )
-    ti.add_argument("--n-train", type=int, default=8)
-    ti.add_argument("--t-final", type=float, default=2.0)
-    ti.add_argument("--dt", type=float, default=2e-3)
-    ti.add_argument("--steps", type=int, default=20)
-    ti.add_argument("--lr", type=float, default=0.05)
-    ti.add_argument("--input-weight", type=float, default=1e-3)
-    ti.add_argument("--max-error", type=float, default=10.0)
-    ti.add_argument("--grad", default="forward", choices=("forward", "reverse"))
-    ti.add_argument("--seed", type=int, default=0)
-    ti.add_argument("--out", default=None)
-    ti.set_defaults(func=_run_tune_outer_through_inner)
+    p.add_argument("--no-model", action="store_true", help="skip the 10-state model evaluation")
+    p.add_argument("--out", default=None)
 
 
-def _run_tune_outer(a) -> int:
+def _cfg_outer_through_inner(p: argparse.ArgumentParser) -> None:
+    add_numbers(p, n_train=8, t_final=2.0, dt=2e-3, steps=20, lr=0.05, input_weight=1e-3, max_error=10.0)
+    p.add_argument("--grad", default="forward", choices=("forward", "reverse"))
+    add_numbers(p, seed=0)
+    p.add_argument("--out", default=None)
+
+
+def _run_tune_outer(a: argparse.Namespace) -> int:
     from jaxaero.thesis import sls_tuning as T  # noqa: PLC0415
 
     enable_x64(a)
     res = T.tune_outer_lqr_weights(
-        n_train=a.n_train,
-        n_test=a.n_test,
-        t_final=a.t_final,
-        steps=a.steps,
-        lr=a.lr,
-        input_weight=a.input_weight,
-        seed=a.seed,
-        log=print,
+        **picked(a, "n_train", "n_test", "t_final", "steps", "lr", "input_weight", "seed"), log=print
     )
-    dump_json(
-        {
-            "heldout": T.compare_heldout(res),
-            "history": res["history"],
-            "theta": res["theta"],
-            "theta0": res["theta0"],
-            "K_thesis": res["K_thesis"],
-            "K_tuned": res["K_tuned"],
-            "times": res["times"],
-            "args": args_dict(a),
-        },
-        a.out,
-    )
+    keep = ("history", "theta", "theta0", "K_thesis", "K_tuned", "times")
+    dump_json({"heldout": T.compare_heldout(res), **{k: res[k] for k in keep}, "args": args_dict(a)}, a.out)
     return 0
 
 
-def _run_tune_full(a) -> int:
+def _run_tune_full(a: argparse.Namespace) -> int:
     import time  # noqa: PLC0415
 
     from jaxaero.thesis import sls_tuning as T  # noqa: PLC0415
 
     enable_x64(a)
     t0 = time.perf_counter()
+    names = ("n_train", "n_test", "t_final", "dt", "control_dt", "steps", "lr", "input_weight", "weights", "grad")
     res = T.tune_lqr_weights(
         a.kind,
-        n_train=a.n_train,
-        n_test=a.n_test,
-        t_final=a.t_final,
-        dt=a.dt,
-        control_dt=a.control_dt,
-        steps=a.steps,
-        lr=a.lr,
-        input_weight=a.input_weight,
-        weights=a.weights,
-        grad=a.grad,
-        remat=a.remat,
-        seed=a.seed,
+        **picked(a, *names, "remat", "seed"),
         sampler_kw=sampler_kw(a),
         max_error=a.max_error,
         log=print,
@@ -192,7 +124,7 @@ def _run_tune_full(a) -> int:
     return 0
 
 
-def _run_outer_full(a) -> int:
+def _run_outer_full(a: argparse.Namespace) -> int:
     import jax.numpy as jnp  # noqa: PLC0415
 
     from jaxaero import io  # noqa: PLC0415
@@ -207,14 +139,7 @@ def _run_outer_full(a) -> int:
         th = io.read_json(path, "tuning result", "give the JSON written by `jaxaero tune outer --out`")["theta"]
         thetas[name] = {k: jnp.asarray(v) for k, v in th.items()}
     ev = T.evaluate_outer_through_inner(
-        thetas,
-        n_test=a.n_test,
-        seed=a.seed,
-        t_final=a.t_final,
-        dt=a.dt,
-        input_weight=a.input_weight,
-        model=not a.no_model,
-        chunk=a.chunk,
+        thetas, **picked(a, "n_test", "seed", "t_final", "dt", "input_weight", "chunk"), model=not a.no_model
     )
     rep = dict(T.outer_full_report(thetas, ev), args=args_dict(a), times=ev["times"])
     if a.out:
@@ -226,7 +151,7 @@ def _run_outer_full(a) -> int:
     return 0
 
 
-def _run_tune_outer_through_inner(a) -> int:
+def _run_tune_outer_through_inner(a: argparse.Namespace) -> int:
     import time  # noqa: PLC0415
 
     import numpy as np  # noqa: PLC0415
@@ -235,26 +160,15 @@ def _run_tune_outer_through_inner(a) -> int:
 
     enable_x64(a)
     t0 = time.perf_counter()
-    res = T.tune_outer_through_inner(
-        n_train=a.n_train,
-        t_final=a.t_final,
-        dt=a.dt,
-        steps=a.steps,
-        lr=a.lr,
-        input_weight=a.input_weight,
-        seed=a.seed,
-        grad=a.grad,
-        max_error=a.max_error,
-        log=print,
-    )
+    names = ("n_train", "t_final", "dt", "steps", "lr", "input_weight", "seed", "grad", "max_error")
+    res = T.tune_outer_through_inner(**picked(a, *names), log=print)
     poles = np.sort(np.abs(T.closed_loop_poles(T.outer_gain_from_log_weights(res["theta"]))))[::-1]
+    theta = res["theta"]
     dump_json(
         {
-            "theta": res["theta"],
-            "theta0": res["theta0"],
-            "history": res["history"],
-            "q": np.exp(res["theta"]["log_q"]),
-            "r": float(np.exp(res["theta"]["log_r"])),
+            **{k: res[k] for k in ("theta", "theta0", "history")},
+            "q": np.exp(theta["log_q"]),
+            "r": float(np.exp(theta["log_r"])),
             "poles_abs_sorted": [float(v) for v in poles],
             "times": res["times"],
             "wall_s": time.perf_counter() - t0,
@@ -265,38 +179,75 @@ def _run_tune_outer_through_inner(a) -> int:
     return 0
 
 
+#: ``jaxaero tune TARGET``: (name, help, example, configure(parser), run(args))
+_TUNE_TARGETS = (
+    (
+        "outer",
+        "LQR log-weights of the outer-loop QSF (10-state model); held-out test",
+        "jaxaero tune outer --n-train 16 --steps 30",
+        _cfg_outer,
+        _run_tune_outer,
+    ),
+    (
+        "full",
+        "LQR log-weights of a full-SLS QSF (short horizons)",
+        "jaxaero tune full --kind QSF_1 --n-train 8 --t-final 3",
+        _cfg_full,
+        _run_tune_full,
+    ),
+    (
+        "outer-full",
+        "evaluate outer-loop QSF weights on the full plant through the PX4 loop",
+        "jaxaero tune outer-full --tuned tuned=runs/tune_outer.json --n-test 256",
+        _cfg_outer_full,
+        _run_outer_full,
+    ),
+    (
+        "outer-through-inner",
+        "outer-loop QSF weights by gradient through the PX4 loop on the full plant (short horizon, few scenarios)",
+        "jaxaero tune outer-through-inner --n-train 8 --steps 20",
+        _cfg_outer_through_inner,
+        _run_tune_outer_through_inner,
+    ),
+)
+
+
+def _cfg_identify_gc(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--noise", type=float, default=0.0, help="state noise, fraction of each state's std")
+    p.add_argument("--steps", type=int, default=40)
+    p.add_argument("--out", default=None)
+
+
 def add_identify(sub: argparse._SubParsersAction) -> None:
     """``jaxaero identify {gc, sweep, observability}``."""
     from jaxaero.thesis import sls_identification as I  # noqa: PLC0415
 
-    p = subparser(
+    targets = (
+        ("gc", "m_Q, m_L and the drag scale from one GC figure-8 record", "jaxaero identify gc --noise 0.01"),
+        ("sweep", "joint identification over noise levels x seeds", "jaxaero identify sweep --seeds 4"),
+        (
+            "observability",
+            "Gauss-Newton conditioning per record and jointly",
+            "jaxaero identify observability --out runs/ident_obs.json",
+        ),
+    )
+    add_group(
         sub,
         "identify",
         "identify the slung load's masses and drag from closed-loop records by gradient",
         "jaxaero identify gc --noise 0.01",
+        [
+            (*t, configure, run)
+            for t, configure, run in zip(
+                targets,
+                (_cfg_identify_gc, I.configure_sweep, I.configure_observability),
+                (_run_identify_gc, I.run, I.run),
+            )
+        ],
     )
-    s = p.add_subparsers(dest="target", metavar="TARGET", required=True)
-    g = subparser(
-        s, "gc", "m_Q, m_L and the drag scale from one GC figure-8 record", "jaxaero identify gc --noise 0.01"
-    )
-    g.add_argument("--noise", type=float, default=0.0, help="state noise, fraction of each state's std")
-    g.add_argument("--steps", type=int, default=40)
-    g.add_argument("--out", default=None)
-    g.set_defaults(func=_run_identify_gc)
-    sw = subparser(s, "sweep", "joint identification over noise levels x seeds", "jaxaero identify sweep --seeds 4")
-    ob = subparser(
-        s,
-        "observability",
-        "Gauss-Newton conditioning per record and jointly",
-        "jaxaero identify observability --out runs/ident_obs.json",
-    )
-    I.configure_sweep(sw)
-    I.configure_observability(ob)
-    for q in (sw, ob):
-        q.set_defaults(func=I.run)
 
 
-def _run_identify_gc(a) -> int:
+def _run_identify_gc(a: argparse.Namespace) -> int:
     from jaxaero.thesis import sls_identification as I  # noqa: PLC0415
 
     enable_x64(a)

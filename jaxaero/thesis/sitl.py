@@ -56,72 +56,23 @@ tables and their discussion are in ``docs/results/mjx.md``.
 
 from __future__ import annotations
 
-# the studies live in one module per job; this module keeps the names importable from one place
-from jaxaero.thesis.sitl_control import (  # noqa: F401
-    K_SIGMA_QSF0,
-    _chain_closed_loop,
-    _delayed,
-    _design_params,
-    full_qsf_controller,
-    integral_preset_ratios,
-    outer_qsf_controller,
-    rotor_fit_design_params,
-)
-from jaxaero.thesis.sitl_drag import drag_along_trajectory, lumped_vs_per_rotor_drag
-from jaxaero.thesis.sitl_push import hexarotor_push
-from jaxaero.thesis.sitl_run import metrics, run, run_full_batch, settling_time
-from jaxaero.thesis.sitl_scenarios import (
-    NOISE_STD,
-    P0_FAR,
-    P0_FEASIBLE,
-    SCENARIOS,
-    SITLScenario,
-    figure8_reference,
-    initial_state,
-    make_plant,
-    scenario,
-    setpoint_reference,
-)
-from jaxaero.thesis.sitl_studies import (
-    NOISE_CHANNELS,
-    ROBUSTNESS,
-    compact_runs,
-    lti_checks,
-    noise_delay_diagnostic,
-    run_all,
-    run_robustness,
-)
-from jaxaero.thesis.sitl_tables import markdown_table, robustness_table
+# one module per job; this module keeps every name importable from one place
+from jaxaero.thesis import sitl_scenarios, sitl_control, sitl_run, sitl_push, sitl_drag, sitl_studies, sitl_tables
+from jaxaero.thesis.sitl_scenarios import *  # noqa: F403
+from jaxaero.thesis.sitl_control import *  # noqa: F403
+from jaxaero.thesis.sitl_run import *  # noqa: F403
+from jaxaero.thesis.sitl_push import *  # noqa: F403
+from jaxaero.thesis.sitl_drag import *  # noqa: F403
+from jaxaero.thesis.sitl_studies import *  # noqa: F403
+from jaxaero.thesis.sitl_tables import *  # noqa: F403
+from jaxaero.thesis.sitl_control import _chain_closed_loop, _delayed, _design_params  # noqa: F401
 
 __all__ = [
-    "SITLScenario",
-    "SCENARIOS",
-    "scenario",
-    "make_plant",
-    "full_qsf_controller",
-    "outer_qsf_controller",
-    "run",
-    "run_full_batch",
-    "metrics",
-    "hexarotor_push",
-    "settling_time",
-    "initial_state",
-    "lumped_vs_per_rotor_drag",
-    "drag_along_trajectory",
-    "figure8_reference",
-    "setpoint_reference",
-    "P0_FEASIBLE",
-    "P0_FAR",
-    "NOISE_STD",
-    "rotor_fit_design_params",
-    "integral_preset_ratios",
-    "run_all",
-    "lti_checks",
-    "ROBUSTNESS",
-    "run_robustness",
-    "NOISE_CHANNELS",
-    "noise_delay_diagnostic",
-    "compact_runs",
-    "markdown_table",
-    "robustness_table",
+    *sitl_scenarios.__all__,
+    *sitl_control.__all__,
+    *sitl_run.__all__,
+    *sitl_push.__all__,
+    *sitl_drag.__all__,
+    *sitl_studies.__all__,
+    *sitl_tables.__all__,
 ]

@@ -10,15 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import sim
-from jaxaero.thesis.sitl_control import (
-    K_SIGMA_QSF0,
-    _delayed,
-    _design_params,
-    full_qsf_controller,
-    integral_preset_ratios,
-    outer_qsf_controller,
-    rotor_fit_design_params,
-)
+from jaxaero.thesis.sitl_control import K_SIGMA_QSF0, _delayed, _design_params, full_qsf_controller
+from jaxaero.thesis.sitl_control import integral_preset_ratios, outer_qsf_controller, rotor_fit_design_params
 from jaxaero.thesis.sitl_scenarios import SITLScenario, initial_state, make_plant
 
 __all__ = ["run", "run_full_batch", "metrics", "settling_time"]

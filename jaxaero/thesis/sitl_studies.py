@@ -11,12 +11,8 @@ import jax
 import numpy as np
 
 from jaxaero import io
-from jaxaero.thesis.sitl_control import (
-    _chain_closed_loop,
-    _design_params,
-    integral_preset_ratios,
-    rotor_fit_design_params,
-)
+from jaxaero.thesis.sitl_control import _chain_closed_loop, _design_params
+from jaxaero.thesis.sitl_control import integral_preset_ratios, rotor_fit_design_params
 from jaxaero.thesis.sitl_drag import drag_along_trajectory, lumped_vs_per_rotor_drag
 from jaxaero.thesis.sitl_push import hexarotor_push
 from jaxaero.thesis.sitl_run import metrics, run, run_full_batch
