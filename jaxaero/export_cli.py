@@ -47,30 +47,32 @@ def _sls_params(preset: str):
     return sls.SLSParams.table_3_1() if preset == "table_3_1" else sls.SLSParams.table_4_1()
 
 
-def _qsf_full(args) -> tuple[Callable, tuple, tuple, str]:
+def _signature(fn: Callable, shapes: dict, description: str) -> tuple[Callable, tuple, tuple, str]:
+    """``(fn, example_args, arg_names, description)`` of :func:`build`: one zero example argument of each
+    shape in ``shapes`` (argument name -> shape, in order)."""
     import jax.numpy as jnp  # noqa: PLC0415
+
+    return fn, tuple(jnp.zeros(sh) for sh in shapes.values()), tuple(shapes), description
+
+
+def _qsf_full(args) -> tuple[Callable, tuple, tuple, str]:
 
     from jaxaero.control import qsf  # noqa: PLC0415
 
     p = _sls_params(args.params or "table_3_1")
     K, Ks = qsf.sls_full_lqr_integral_gain()
     ctrl = qsf.full_system_qsf(p, K, Ks, drag=not args.no_drag)
-    return (
-        _qsf_with_state(ctrl, args.control_dt),
-        (jnp.zeros(16), jnp.zeros((4, 7)), jnp.zeros(4)),
-        ("x", "yd", "sigma"),
-        (
-            f"full-system QSF (thesis (3.46)-(3.48)), SLSParams.{args.params or 'table_3_1'}"
-            f"{', drag-free design' if args.no_drag else ''}; gains: "
-            f"qsf.sls_full_lqr_integral_gain() (LQR on the chains with integrators):\n"
-            f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}\n"
-            f"K_sigma = {np.asarray(Ks).tolist()}"
-        ),
+    description = (
+        f"full-system QSF (thesis (3.46)-(3.48)), SLSParams.{args.params or 'table_3_1'}"
+        f"{', drag-free design' if args.no_drag else ''}; gains: "
+        f"qsf.sls_full_lqr_integral_gain() (LQR on the chains with integrators):\n"
+        f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}\n"
+        f"K_sigma = {np.asarray(Ks).tolist()}"
     )
+    return _signature(_qsf_with_state(ctrl, args.control_dt), {"x": 16, "yd": (4, 7), "sigma": 4}, description)
 
 
 def _qsf_outer(args):
-    import jax.numpy as jnp  # noqa: PLC0415
 
     from jaxaero.control import qsf  # noqa: PLC0415
 
@@ -82,16 +84,12 @@ def _qsf_outer(args):
         inf = ctrl.info(x, yd)
         return {"F": inf.u, "singular": inf.singular}
 
-    return (
-        law,
-        (jnp.zeros(10), jnp.zeros((3, 5))),
-        ("x", "yd"),
-        (
-            f"outer-loop QSF (thesis (4.24)-(4.29)), SLSParams.{args.params or 'table_4_1'}; gains: "
-            f"qsf.sls_outer_lqr_gain() (Section 4.3.3), no integral action (as in Chapter 4):\n"
-            f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}"
-        ),
+    description = (
+        f"outer-loop QSF (thesis (4.24)-(4.29)), SLSParams.{args.params or 'table_4_1'}; gains: "
+        f"qsf.sls_outer_lqr_gain() (Section 4.3.3), no integral action (as in Chapter 4):\n"
+        f"K = {np.array2string(np.asarray(K), precision=6, max_line_width=200)}"
     )
+    return _signature(law, {"x": 10, "yd": (3, 5)}, description)
 
 
 def _qsf_with_state(ctrl, control_dt: float) -> Callable:
@@ -110,7 +108,6 @@ def _qsf_with_state(ctrl, control_dt: float) -> Callable:
 
 
 def _gc(args):
-    import jax.numpy as jnp  # noqa: PLC0415
 
     from jaxaero.control import geometric as gc  # noqa: PLC0415
 
@@ -122,20 +119,15 @@ def _gc(args):
         u, aux = gc.sls_gc_law(x, gc.sls_flat_reference(model, yd), model, gains)
         return {"u": u, "singular": aux["singular"]}
 
-    return (
-        law,
-        (jnp.zeros(16), jnp.zeros((4, 7))),
-        ("x", "yd"),
-        (
-            f"geometric controller of the slung load (jaxaero.control.geometric.sls_gc_law with the flatness "
-            f"map sls_flat_reference), model SLSGCModel.from_sls(SLSParams.{args.params or 'table_3_1'}), "
-            f"gains SLSGCGains() defaults"
-        ),
+    description = (
+        f"geometric controller of the slung load (jaxaero.control.geometric.sls_gc_law with the flatness "
+        f"map sls_flat_reference), model SLSGCModel.from_sls(SLSParams.{args.params or 'table_3_1'}), "
+        f"gains SLSGCGains() defaults"
     )
+    return _signature(law, {"x": 16, "yd": (4, 7)}, description)
 
 
 def _iandi(args):
-    import jax.numpy as jnp  # noqa: PLC0415
 
     from jaxaero.control import iandi  # noqa: PLC0415
     from jaxaero.models import hexarotor  # noqa: PLC0415
@@ -148,16 +140,12 @@ def _iandi(args):
         F, A_hat_dot, theta = iandi.plane_iandi_law(p_E, v_E, lam[0], A_hat, ref, gains, m)
         return {"F": F, "A_hat_next": A_hat + dt * A_hat_dot, "theta": theta}
 
-    return (
-        law,
-        (jnp.zeros(3), jnp.zeros(3), jnp.zeros(1), jnp.zeros(2), jnp.zeros((2, 3))),
-        ("p_E", "v_E", "lam", "A_hat", "ref"),
-        (
-            f"I&I adaptive hybrid force-motion law of the hexarotor on an unknown plane (thesis (5.114), "
-            f"(5.116)-(5.120); jaxaero.control.iandi.plane_iandi_law), PlaneContactGains.table_5_2(), "
-            f"m = {m} kg (HexarotorParams.tarot680()), estimate integrated over control_dt = {dt} s"
-        ),
+    description = (
+        f"I&I adaptive hybrid force-motion law of the hexarotor on an unknown plane (thesis (5.114), "
+        f"(5.116)-(5.120); jaxaero.control.iandi.plane_iandi_law), PlaneContactGains.table_5_2(), "
+        f"m = {m} kg (HexarotorParams.tarot680()), estimate integrated over control_dt = {dt} s"
     )
+    return _signature(law, {"p_E": 3, "v_E": 3, "lam": 1, "A_hat": 2, "ref": (2, 3)}, description)
 
 
 def _ppo(args):
@@ -179,16 +167,12 @@ def _ppo(args):
     def policy(s):
         return action_to_input(nets.actor_mean(params, s), qp, config.env)
 
-    return (
-        policy,
-        (jnp.zeros(12),),
-        ("s",),
-        (
-            f"PPO hover policy from {pathlib.Path(args.run).resolve().name} (deterministic: the mean of the trained "
-            f"Gaussian mapped to [thrust N, tau N m]); s = [p, eta, v, omega] in the frames of (6.23); trained to "
-            f"act every {config.env.dt * config.env.action_repeat} s"
-        ),
+    description = (
+        f"PPO hover policy from {pathlib.Path(args.run).resolve().name} (deterministic: the mean of the trained "
+        f"Gaussian mapped to [thrust N, tau N m]); s = [p, eta, v, omega] in the frames of (6.23); trained to "
+        f"act every {config.env.dt * config.env.action_repeat} s"
     )
+    return _signature(policy, {"s": 12}, description)
 
 
 _BUILDERS = {"qsf-full": _qsf_full, "qsf-outer": _qsf_outer, "gc": _gc, "iandi": _iandi, "ppo": _ppo}
@@ -244,11 +228,7 @@ def register(subparsers) -> None:
         help="SLS parameter preset (qsf-full, gc: table_3_1; qsf-outer: table_4_1)",
     )
     p.add_argument("--no-drag", action="store_true", help="qsf-full: design without the rotor-drag model")
-    p.add_argument(
-        "--control-dt",
-        type=float_in(0.0, 1.0, lo_open=True),
-        default=0.001,
-        help="controller period [s] over which the state arguments are integrated (default 0.001)",
-    )
+    dt_help = "controller period [s] over which the state arguments are integrated (default 0.001)"
+    p.add_argument("--control-dt", type=float_in(0.0, 1.0, lo_open=True), default=0.001, help=dt_help)
     p.add_argument("--run", default=None, help="ppo: the run directory of `jaxaero train`")
     p.set_defaults(func=_run)

@@ -313,6 +313,24 @@ class SLSFlatRef(NamedTuple):
     singular: jax.Array
 
 
+def _flat_attitude(R_of, primals, series, fb3, psi0, J):
+    """Attitude, body rate, body acceleration and input along a flat reference.
+
+    ``R_of(*primals)`` is the attitude (3.4) whose b3 is the thrust direction ``fb3 / |fb3|`` with yaw
+    ``psi0``; its jet to second order (``series``: the first and second derivatives of the primals)
+    gives ``R, R', R''`` and hence ``Omega, Omega'`` (``_omega_from_R_series``), and the input is
+    ``u = [|fb3|, J Omega' + Omega x J Omega]`` (thrust [N], torques [N m]). Returns
+    ``(R (3, 3), Omega (3,), dOmega (3,), u (4,), singular)``; singular: ``|fb3|`` near 0 or the yaw
+    frame degenerate.
+    """
+    R0, (R1, R2) = jet.jet(R_of, primals, series)
+    f, b3, small_f = _safe_norm(fb3)
+    _, sing_yaw = frame_from_axis_yaw(b3, psi0)
+    W, dW = _omega_from_R_series(R0, R1, R2)
+    tau = J * dW + jnp.cross(W, J * W)
+    return R0, W, dW, jnp.concatenate([f[None], tau]), small_f | sing_yaw
+
+
 def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
     """Evaluate the flatness map of the GC model by Taylor mode (``jet``) from reference derivatives.
 
@@ -346,13 +364,10 @@ def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
         R, _ = frame_from_axis_yaw(b3, ps)
         return R
 
-    R0, (R1, R2) = jet.jet(R_of, (aQ0, P[:, 2], psi[0]), ([aQ1, aQ2], [P[:, 3], P[:, 4]], [psi[1], psi[2]]))
     fb3 = mL * (g * n3 - P[:, 2]) + mQ * (g * n3 - aQ0)
-    f, b3, small_f = _safe_norm(fb3)
-    _, sing_yaw = frame_from_axis_yaw(b3, psi[0])
-    W, dW = _omega_from_R_series(R0, R1, R2)
-    tau = J * dW + jnp.cross(W, J * W)
-    u = jnp.concatenate([f[None], tau])
+    R0, W, dW, u, sing_att = _flat_attitude(
+        R_of, (aQ0, P[:, 2], psi[0]), ([aQ1, aQ2], [P[:, 3], P[:, 4]], [psi[1], psi[2]]), fb3, psi[0], J
+    )
     return SLSFlatRef(
         p_L=P[:, 0],
         v_L=P[:, 1],
@@ -365,7 +380,7 @@ def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
         dOmega=dW,
         u=u,
         psi=psi[0],
-        singular=singular_T | small_f | sing_yaw,
+        singular=singular_T | sing_att,
     )
 
 
@@ -560,11 +575,9 @@ def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
         _, b3, _ = _safe_norm(m * (g * n3 - a))
         return frame_from_axis_yaw(b3, ps)[0]
 
-    R0, (R1, R2) = jet.jet(R_of, (P[:, 2], psi[0]), ([P[:, 3], P[:, 4]], [psi[1], psi[2]]))
-    f, b3, small = _safe_norm(m * (g * n3 - P[:, 2]))
-    _, sing_yaw = frame_from_axis_yaw(b3, psi[0])
-    W, dW = _omega_from_R_series(R0, R1, R2)
-    tau = J * dW + jnp.cross(W, J * W)
+    R0, W, dW, u, singular = _flat_attitude(
+        R_of, (P[:, 2], psi[0]), ([P[:, 3], P[:, 4]], [psi[1], psi[2]]), m * (g * n3 - P[:, 2]), psi[0], J
+    )
     return QuadFlatRef(
         p=P[:, 0],
         v=P[:, 1],
@@ -572,9 +585,9 @@ def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
         R=R0,
         Omega=W,
         dOmega=dW,
-        u=jnp.concatenate([f[None], tau]),
+        u=u,
         psi=psi[0],
-        singular=small | sing_yaw,
+        singular=singular,
     )
 
 

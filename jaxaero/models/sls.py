@@ -268,18 +268,13 @@ class SLSParams:
         for name in ("m_Q", "m_L", "m_C", "L", "g", "J", "D", "A", "B"):
             check_numeric("SLSParams", name, getattr(self, name))
         o = "SLSParams"
-        check_positive(o, "m_Q", self.m_Q)
-        check_positive(o, "m_L", self.m_L)
-        check_nonnegative(o, "m_C", self.m_C)
-        check_positive(o, "L", self.L)
-        check_nonnegative(o, "g", self.g)
-        check_shape(o, "J", self.J, (3,))
-        check_positive(o, "J", self.J)
-        check_shape(o, "D", self.D, (3,))
-        check_nonnegative(o, "D", self.D)
-        check_shape(o, "A", self.A, (3, 3))
+        for name in ("J", "D", "A", "B"):
+            check_shape(o, name, getattr(self, name), (3, 3) if name in ("A", "B") else (3,))
+        for name in ("m_Q", "m_L", "L", "J"):
+            check_positive(o, name, getattr(self, name))
+        for name in ("m_C", "g", "D"):
+            check_nonnegative(o, name, getattr(self, name))
         check(o, "A", self.A, lambda a: True, "finite")
-        check_shape(o, "B", self.B, (3, 3))
         check(
             o,
             "B",

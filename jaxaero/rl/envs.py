@@ -205,7 +205,19 @@ def _base():
         return object
 
 
-class QuadrotorEnv(_base()):
+class _Env(_base()):
+    """What both environments answer the same way in Brax's ``Env`` API."""
+
+    @property
+    def backend(self) -> str:
+        return "jaxaero"
+
+    @property
+    def unwrapped(self) -> "_Env":
+        return self
+
+
+class QuadrotorEnv(_Env):
     """Hover of the Chapter 6 quadrotor with the Brax ``Env`` API (see the module docstring).
 
     Args:
@@ -234,14 +246,6 @@ class QuadrotorEnv(_base()):
     @property
     def action_size(self) -> int:
         return quad.N_INPUT
-
-    @property
-    def backend(self) -> str:
-        return "jaxaero"
-
-    @property
-    def unwrapped(self):
-        return self
 
     @property
     def dt(self) -> float:
@@ -438,7 +442,7 @@ def authors_reward(config: AuthorsEnvConfig, power, crashed, v, omega, p, tau_pr
     return (r + band).astype(dt_)
 
 
-class AuthorsHoverEnv(_base()):
+class AuthorsHoverEnv(_Env):
     """Hover at 5 m with the training protocol of the Chapter 6 code, with the Brax ``Env`` API.
 
     One action lasts ``config.n_substeps`` physics steps of ``config.dt``; the reset is at rest at the
@@ -475,14 +479,6 @@ class AuthorsHoverEnv(_base()):
     @property
     def action_size(self) -> int:
         return 4
-
-    @property
-    def backend(self) -> str:
-        return "jaxaero"
-
-    @property
-    def unwrapped(self):
-        return self
 
     @property
     def dt(self) -> float:

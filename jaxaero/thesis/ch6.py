@@ -9,40 +9,11 @@ from __future__ import annotations
 
 import itertools
 
-from jaxaero.rl.tasks import (
-    FIG8_T,
-    HOVER_N,
-    HOVER_SEED,
-    HOVER_SPREAD,
-    HOVER_T,
-    SUCCESS_POS,  # noqa: F401
-    SUCCESS_SPEED,
-    SUCCESS_TILT,
-    figure8,
-    figure8_initial_state,
-    hover_initial_states,
-    hover_success,
-)
+from jaxaero.rl import tasks
+from jaxaero.rl.tasks import *  # noqa: F403
 
-__all__ = [
-    "HOVER_N",
-    "HOVER_T",
-    "HOVER_SEED",
-    "HOVER_SPREAD",
-    "hover_initial_states",
-    "hover_success",
-    "figure8",
-    "FIG8_T",
-    "figure8_initial_state",
-    "GRID_LAMBDA",
-    "GRID_EPS",
-    "GRID_LR",
-    "grid",
-    "TABLE_6_1",
-    "SUCCESS_POS",
-    "SUCCESS_SPEED",
-    "SUCCESS_TILT",
-]
+# the evaluation tasks live in jaxaero.rl.tasks (the RL layer uses them); re-exported here with the grid
+__all__ = [*tasks.__all__, "GRID_LAMBDA", "GRID_EPS", "GRID_LR", "grid", "TABLE_6_1"]
 
 GRID_LAMBDA = (0.35, 0.65, 0.95)
 GRID_EPS = (0.1, 0.2, 0.3)

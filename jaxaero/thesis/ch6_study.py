@@ -484,6 +484,25 @@ def thesis_rewards_part(
     return res
 
 
+def _save(fig, plt, out: pathlib.Path, name: str, written: list) -> None:
+    """Lay out ``fig``, write it to ``out/name`` atomically, close it and record ``name`` in ``written``."""
+    from jaxaero import io  # noqa: PLC0415
+
+    fig.tight_layout()
+    io.save_figure(fig, out / name, dpi=100)
+    plt.close(fig)
+    written.append(name)
+
+
+def _finish_axes(ax, xlabel: str, ylabel: str, title: str, legend_size=None) -> None:
+    """Labels, grid, legend and title of a one-axes figure."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True)
+    ax.legend(fontsize=legend_size)
+    ax.set_title(title)
+
+
 def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
     """Fig. 6.5 (V_avg per reward) and Figs. 6.7/6.8 (example torques) from a rewards-part JSON."""
     written = []
@@ -495,18 +514,14 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
         it = np.arange(1, v.shape[1] + 1)
         ax.plot(it, v.mean(0), label=rew if v.shape[0] == 1 else f"{rew} (mean of {v.shape[0]} seeds)")
         ax.fill_between(it, v.min(0), v.max(0), alpha=0.2)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("V_avg (return per 1 s episode)")
-    ax.grid(True)
-    ax.legend()
-    ax.set_title(
+    _finish_axes(
+        ax,
+        "iteration",
+        "V_avg (return per 1 s episode)",
         f"Fig. 6.5: V_avg per reward, {preset} preset, "
-        + (f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)")
+        + (f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}..{seeds[-1]} (band: min-max)"),
     )
-    fig.tight_layout()
-    fig.savefig(out / f"fig6_5_vavg_rewards{suffix}.png", dpi=100)
-    plt.close(fig)
-    written.append(f"fig6_5_vavg_rewards{suffix}.png")
+    _save(fig, plt, out, f"fig6_5_vavg_rewards{suffix}.png", written)
 
     dt = r["control_dt"] * r.get("u_example_stride", 1)
     fig, ax = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
@@ -530,10 +545,7 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
     fig.suptitle(
         f"Figs. 6.7/6.8: torque inputs on the hover test (first of the 100 initial states), {preset} preset{every}"
     )
-    fig.tight_layout()
-    fig.savefig(out / f"fig6_7_torques{suffix}.png", dpi=100)
-    plt.close(fig)
-    written.append(f"fig6_7_torques{suffix}.png")
+    _save(fig, plt, out, f"fig6_7_torques{suffix}.png", written)
     return written
 
 
@@ -555,15 +567,9 @@ def figures_part(out: pathlib.Path) -> list:
             it = np.arange(1, v.shape[1] + 1)
             ax.plot(it, v.mean(0), label=f"set {i + 1}: lambda={s[0]}, eps={s[1]}, alpha={s[2]:g}, beta={s[3]:g}")
             ax.fill_between(it, v.min(0), v.max(0), alpha=0.12)
-        ax.set_xlabel("iteration")
-        ax.set_ylabel("V_avg (return per 1 s episode)")
-        ax.grid(True)
-        ax.legend(fontsize=7)
-        ax.set_title("Fig. 6.6: r_c, Table 6.1 sets, fast preset, seeds 0..5 (band: min-max)")
-        fig.tight_layout()
-        fig.savefig(out / "fig6_6_vavg_table61.png", dpi=100)
-        plt.close(fig)
-        written.append("fig6_6_vavg_table61.png")
+        title = "Fig. 6.6: r_c, Table 6.1 sets, fast preset, seeds 0..5 (band: min-max)"
+        _finish_axes(ax, "iteration", "V_avg (return per 1 s episode)", title, legend_size=7)
+        _save(fig, plt, out, "fig6_6_vavg_table61.png", written)
     if (out / "fig8.json").exists():
         r = json.loads((out / "fig8.json").read_text())
         dt = r["control_dt"]
@@ -587,15 +593,9 @@ def figures_part(out: pathlib.Path) -> list:
                 if i == 0
                 else None,
             )
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("|p - p_r| [m]")
-        ax.grid(True)
-        ax.legend(fontsize=7)
-        ax.set_title("Fig. 6.11: figure-8 tracking error (clip chosen on seeds 10..15)")
-        fig.tight_layout()
-        fig.savefig(out / "fig6_11_figure8.png", dpi=100)
-        plt.close(fig)
-        written.append("fig6_11_figure8.png")
+        title = "Fig. 6.11: figure-8 tracking error (clip chosen on seeds 10..15)"
+        _finish_axes(ax, "t [s]", "|p - p_r| [m]", title, legend_size=7)
+        _save(fig, plt, out, "fig6_11_figure8.png", written)
     return written
 
 
@@ -604,12 +604,8 @@ def configure(ap) -> None:
     from jaxaero._cli_args import float_in, int_at_least  # noqa: PLC0415
 
     ap.add_argument("--out", required=True)
-    ap.add_argument(
-        "--iterations",
-        type=int_at_least(1),
-        default=None,
-        help="PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)",
-    )
+    iterations_help = "PPO iterations (default: the preset's, 600 for fast, 4000 for thesis_rewards)"
+    ap.add_argument("--iterations", type=int_at_least(1), default=None, help=iterations_help)
     ap.add_argument(
         "--parts",
         nargs="*",

@@ -626,12 +626,12 @@ def tune_outer_through_inner(
     n_train: int = 8,
     t_final: float = 2.0,
     dt: float = 2e-3,
+    grad: str = "forward",
     steps: int = 20,
     lr: float = 0.05,
     input_weight: float = 1e-3,
     seed: int = 0,
     theta0=None,
-    grad: str = "forward",
     max_error: Optional[float] = 10.0,
     log=None,
 ) -> dict:
