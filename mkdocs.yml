@@ -81,4 +81,5 @@ nav:
       - jaxaero.rl: api/rl.md
       - jaxaero.studies: api/studies.md
       - jaxaero.io: api/io.md
+      - jaxaero.jaxpr: api/jaxpr.md
       - jaxaero.thesis: api/thesis.md

@@ -226,9 +226,9 @@ def export_c(
       :class:`ExportedC` (``header, source = export_c(...)`` unpacks the two paths).
 
     Raises:
-      ValueError: bad ``name`` or ``dtype`` (``"float64"`` needs ``jax_enable_x64``); :class:`~jaxaero.codegen.CodegenError` for a function that
-      cannot be C (the message names the primitive); :class:`~jaxaero.codegen.TracedClosureError` if
-      ``fn`` closes over traced values.
+      ValueError: bad ``name`` or ``dtype`` (``"float64"`` needs ``jax_enable_x64``).
+      CodegenError: a function that cannot be C (the message names the primitive).
+      TracedClosureError: ``fn`` closes over traced values.
     """
     from jaxaero._version import __version__  # noqa: PLC0415
 
