@@ -2,6 +2,9 @@ site_name: jaxaero
 site_description: Nonlinear control of aerial robots in pure JAX
 docs_dir: docs
 strict: true
+# the checker of links and commands (python docs/check_docs.py) is a tool, not a page
+exclude_docs: |
+  check_docs.py
 
 theme:
   name: material
