@@ -403,7 +403,7 @@ def _accelerations(x, wrench, params, f_e, tau_e):
     v_dot = params.g * n3 - (R @ T + f_e) / params.m
     Jw = params.J @ w
     # J^-1 by an explicit inverse: with J shared across a vmapped batch it is computed once, whereas
-    # a batched solve would factor J per env (10-100x slower on CPU)
+    # a batched solve would factor J once per env, much slower on a CPU
     w_dot = jnp.linalg.inv(params.J) @ (-jnp.cross(w, Jw) + tau - tau_e)
     return R, v_dot, w_dot
 

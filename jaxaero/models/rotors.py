@@ -272,8 +272,7 @@ def motor_step(Omega, Omega_cmd, dt, params: RotorParams):
     """First-order motor lag over one step dt [s], exact for a held command (zero-order hold).
 
     ``Omega_next = Omega_cmd + exp(-dt / tau_m) (Omega - Omega_cmd)``; ``tau_m = 0`` returns ``Omega_cmd``.
-    The result is clipped to ``[0, Omega_max]``. (The brief's ``motor_step(Omega, Omega_cmd, dt)`` takes
-    ``params`` as a fourth argument for tau_m and Omega_max.)
+    The result is clipped to ``[0, Omega_max]``; ``params`` supplies ``tau_m`` [s] and ``Omega_max`` [rad/s].
     """
     tau = params.tau_m
     pos = tau > 0

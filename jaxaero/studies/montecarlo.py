@@ -17,7 +17,7 @@ Determinism: rollout ``i`` uses ``jax.random.fold_in(key, i)``, so its sample an
 on the chunk size, on the number of devices, or on which chunks were computed in an earlier
 (interrupted) run. A resumed study is bit-identical to an uninterrupted one (same program); another
 chunk size or device count compiles another XLA program whose fusions (FMA contraction, reduction
-order) may change results by rounding (measured <= 5e-16 relative), never by more.
+order) may change results by rounding, never by more.
 
 Per-rollout metrics (all computed from the error ``e(t) = y(x(t)) - y_d(t)`` at the control rate):
 

@@ -104,7 +104,7 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
     * ``"forward"``: ``jax.jacfwd`` (one forward pass carrying ``dim(theta)`` tangents, vmapped; no
       stored trajectory, memory independent of the horizon). For a handful of parameters and long
       closed loops of a large control law this compiles in a fraction of the reverse-mode time and
-      memory (measured for the full-SLS QSF: ``docs/results/studies.md`` section 3).
+      memory (the full-SLS QSF's figures for both modes are on the studies results page).
     """
     if mode not in GRAD_MODES:
         raise ValueError(f"mode = {mode!r} is invalid: must be one of {GRAD_MODES}")

@@ -143,8 +143,9 @@ def make_controller(
     for tuning -- needs them computed outside it).
 
     ``backend="c"``: the QSF's evaluation is generated C (:meth:`jaxaero.control.qsf.TrackingQSF.compiled`,
-    for ``dtype``, default JAX's default float); the same controller to rounding, 4-10x faster on a CPU
-    (the GC stays XLA). ``"c-period"`` returns the plain controller: :func:`sls_scenario` then has
+    for ``dtype``, default JAX's default float); the same controller to rounding, faster on a CPU
+    (the GC stays XLA; ``python benchmarks/run.py bench_mc_sls`` with and without ``--set mc_backend=c``
+    compares the two). ``"c-period"`` returns the plain controller: :func:`sls_scenario` then has
     ``sim.simulate`` compile each whole control period, GC included.
     """
     p = nominal_params() if params is None else params
