@@ -52,6 +52,7 @@ plugins:
 nav:
   - Home: index.md
   - Tutorials:
+      - "Ch. 2: models": tutorials/02_models.py
       - "Ch. 3: QSF of the slung load": tutorials/03_sls_qsf.py
       - "Ch. 3: geometric controller against the QSF": tutorials/03b_gc_vs_qsf.py
       - "Ch. 4: outer-loop QSF": tutorials/04_outer_qsf.py

@@ -72,3 +72,20 @@ if not QUICK:
     ax[1].set_xlabel("p_L1 [m]")
     ax[1].set_ylabel("p_L2 [m]")
     plt.tight_layout()
+
+# %% [markdown]
+# The simulated analogue of Fig. 4.6: the load's speed `|v_L|` against the speed the reference (4.30)
+# asks for (0.41-0.86 m/s); the saturated cascade swings the load well above it.
+
+# %%
+if not QUICK:
+    speed = np.linalg.norm(np.asarray(tr8.x[:, 8:11]), axis=1)
+    speed_d = np.linalg.norm(np.asarray(jax.vmap(jax.jacfwd(scn8.reference))(tr8.t)), axis=1)
+    print(f"|v_L|: mean {speed.mean():.2f} m/s, max {speed.max():.2f} m/s; reference {speed_d.min():.2f}-{speed_d.max():.2f} m/s")
+    plt.figure(figsize=(6, 3.5))
+    plt.plot(t8, speed, label="|v_L| (simulated)")
+    plt.plot(t8, speed_d, "--", label="|y_d'| (4.30)")
+    plt.xlabel("t [s]")
+    plt.ylabel("speed [m/s]")
+    plt.legend()
+    plt.tight_layout()
