@@ -240,7 +240,7 @@ class MJXSLSPlant:
         new.wind = wind if callable(wind) else (lambda t, w=jnp.asarray(wind): w)
         return new
 
-    # -- state helpers -------------------------------------------------------------------------
+    # -- state layout and conversions ---------------------------------------------------------
     def split(self, x):
         """``x (21,) -> (qpos (9,), qvel (8,), Omega (4,))``."""
         return x[: self.nq], x[self.nq : self.nq + self.nv], x[self.nq + self.nv :]
