@@ -2,6 +2,9 @@ site_name: jaxaero
 site_description: Nonlinear control of aerial robots in pure JAX
 docs_dir: docs
 strict: true
+# the checker of links and commands (python docs/check_docs.py) is a tool, not a page
+exclude_docs: |
+  check_docs.py
 
 theme:
   name: material
@@ -49,6 +52,7 @@ plugins:
 nav:
   - Home: index.md
   - Tutorials:
+      - "Ch. 2: models": tutorials/02_models.py
       - "Ch. 3: QSF of the slung load": tutorials/03_sls_qsf.py
       - "Ch. 3: geometric controller against the QSF": tutorials/03b_gc_vs_qsf.py
       - "Ch. 4: outer-loop QSF": tutorials/04_outer_qsf.py
@@ -81,4 +85,5 @@ nav:
       - jaxaero.rl: api/rl.md
       - jaxaero.studies: api/studies.md
       - jaxaero.io: api/io.md
+      - jaxaero.jaxpr: api/jaxpr.md
       - jaxaero.thesis: api/thesis.md
