@@ -295,6 +295,24 @@ def lane_trajectory(trajs: sim.Trajectory, i: int, n: int) -> sim.Trajectory:
     )
 
 
+def _qsf_lane(p: Any, drag: bool, T: float, dt: float, control_dt: float) -> Callable:
+    """One lane of a vmapped batch of QSF runs on the full SLS (2.1): ``one(K, K_sigma, w, x0, f_e, tau_e)``
+    simulates the full-system QSF (3.46)-(3.48) with gains ``K, K_sigma`` (designed with or without
+    ``drag``) on the reference ``w * figure8_sls(t)`` (``w`` = 1: the figure-8 (3.52), 0: the origin) under
+    the constant disturbances ``f_e`` [N], ``tau_e`` [N m], ``T`` s at RK4 step ``dt``, the QSF every
+    ``control_dt``."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    def one(K, ks, w, x0, fe, te):
+        ctrl = qsf.full_system_qsf(p, K, ks, drag=drag)
+        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
+        plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
+        return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
+
+    return one
+
+
 def section_3_2_runs(
     control_dt: float = 0.01,
     dt: float = 1e-3,
@@ -363,12 +381,7 @@ def section_3_2_runs(
         FE = jnp.stack([jnp.zeros(3) if s.f_e is None else jnp.asarray(s.f_e) for _, s in lanes])
         TE = jnp.stack([jnp.zeros(3) if s.tau_e is None else jnp.asarray(s.tau_e) for _, s in lanes])
 
-        def one(Kv, ksv, w, x0, fe, te, design=design):
-            ctrl = qsf.full_system_qsf(p, Kv, ksv, drag=design)
-            ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
-            plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
-            return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
-
+        one = _qsf_lane(p, design, T, dt, control_dt)
         progress(
             f"{vs} x {len(scns)} studies ({len(lanes)} lanes in one vmap), {T:g} s, "
             f"QSF every {control_dt * 1e3:g} ms, RK4 {dt * 1e3:g} ms ..."
@@ -579,12 +592,7 @@ def scale_sweep(
     T = max(s.t_final for s in scns)
     qsf.full_system_qsf(p, lanes[0][2], jnp.zeros(4))  # concrete QSFA run (cached)
 
-    def one(K, ks, w, x0, fe, te):
-        c = qsf.full_system_qsf(p, K, ks)
-        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
-        f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
-        return sim.simulate(f, c.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
-
+    one = _qsf_lane(p, True, T, dt, control_dt)
     progress(
         f"{len(lanes)} lanes (scales {list(scales)}), {T:g} s, QSF every {control_dt * 1e3:g} ms, "
         f"RK4 {dt * 1e3:g} ms ..."
