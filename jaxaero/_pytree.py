@@ -15,7 +15,7 @@ having to tolerate placeholders.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, TypeVar, cast, dataclass_transform
 
 import jax
 import numpy as np
@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 
-def static_field(default: Any = dataclasses.MISSING, **kw) -> Any:
+def static_field(default: Any = dataclasses.MISSING, **kw: Any) -> Any:
     """A dataclass field that is pytree metadata (hashable, not traced)."""
     md = dict(kw.pop("metadata", {}) or {})
     md["static"] = True
@@ -45,24 +45,25 @@ def static_field(default: Any = dataclasses.MISSING, **kw) -> Any:
     return dataclasses.field(default=default, metadata=md, **kw)
 
 
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field))
 def pytree_dataclass(cls: type[T]) -> type[T]:
     """Make ``cls`` a frozen dataclass and register it as a pytree.
 
     Fields created with :func:`static_field` become metadata; all others are leaves.
     """
     cls = dataclasses.dataclass(frozen=True)(cls)
-    fields = dataclasses.fields(cls)
+    fields = dataclasses.fields(cast(Any, cls))
     data = tuple(f.name for f in fields if not f.metadata.get("static", False))
     meta = tuple(f.name for f in fields if f.metadata.get("static", False))
     keys = tuple(jax.tree_util.GetAttrKey(n) for n in data)
 
-    def flatten_with_keys(obj):
+    def flatten_with_keys(obj: Any) -> tuple[list[tuple[Any, Any]], tuple[Any, ...]]:
         return [(k, getattr(obj, n)) for k, n in zip(keys, data)], tuple(getattr(obj, n) for n in meta)
 
-    def flatten(obj):
+    def flatten(obj: Any) -> tuple[list[Any], tuple[Any, ...]]:
         return [getattr(obj, n) for n in data], tuple(getattr(obj, n) for n in meta)
 
-    def unflatten(aux, children):
+    def unflatten(aux: tuple[Any, ...], children: Any) -> T:
         # JAX rebuilds instances from leaves that may be tracers, None or placeholder objects: bypass
         # __init__/__post_init__ (the checks belong to a user's construction, not to JAX's bookkeeping)
         obj = object.__new__(cls)
@@ -76,9 +77,9 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
     return cls
 
 
-def replace(obj: T, **changes) -> T:
+def replace(obj: T, **changes: Any) -> T:
     """``dataclasses.replace`` (re-runs validation)."""
-    return dataclasses.replace(obj, **changes)
+    return cast(T, dataclasses.replace(cast(Any, obj), **changes))
 
 
 def is_concrete(x: Any) -> bool:

@@ -21,10 +21,10 @@ class Sym:
 
     __slots__ = ("i",)
 
-    def __init__(self, i: int):
+    def __init__(self, i: int) -> None:
         self.i = i
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"t{self.i}"
 
 
@@ -39,7 +39,7 @@ _COMMUTATIVE = {"add", "mul", "max", "min", "and", "or", "eq", "ne"}
 class Graph:
     """Hash-consed scalar DAG. Constants are NumPy scalars of their dtype; nodes are :class:`Sym`."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.ops: list = []  # (op, args tuple, dtype str)
         self.memo: dict = {}
 
@@ -85,7 +85,7 @@ _FOLD = {name: e.numpy for name, e in ELEMENTWISE.items()}
 class Builder:
     """Scalar operations with folding and the algebraic identities of the module docstring."""
 
-    def __init__(self, g: Graph):
+    def __init__(self, g: Graph) -> None:
         self.g = g
 
     def unary(self, op, a, dtype):

@@ -181,7 +181,7 @@ def batched_kernel(
         okeep = [k for k, sz in enumerate(out_sz) if sz > 0]
         n_in = len(ins)
 
-        def kernel(*refs):
+        def kernel(*refs) -> None:
             in_refs, out_refs = refs[:n_in], refs[n_in:]
             rows = [[] for _ in in_specs]
             for r, k in zip(in_refs, keep):

@@ -82,7 +82,7 @@ class CFunction:
         gpu: str = "pallas",
         gpu_block: int = 128,
         gpu_fallback: bool = False,
-    ):
+    ) -> None:
         self._flat_fun = traced.flat_fun  # flat inputs (explicit, then lifted) -> flat outputs, in JAX
         self._lifted = tuple(traced.lifted)  # closed-over traced values passed as trailing inputs
         self._in_tree, self._in_specs = traced.in_tree, traced.in_specs

@@ -148,7 +148,7 @@ class Thm512Gains:
     gamma1: Array = 1.0
     gamma2: Array = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for n in ("k", "eps", "gamma1", "gamma2"):
             check_positive("Thm512Gains", n, getattr(self, n))
 
@@ -253,7 +253,7 @@ class HybridGains:
     kf: Array = 1.0
     gamma: Array = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_positive("HybridGains", "kp", self.kp)
         check_positive("HybridGains", "kv", self.kv)
         check_nonnegative("HybridGains", "kf", self.kf)
@@ -355,7 +355,7 @@ def cartesian_iandi_ode(params: man.CartesianLineParams, ref: Callable, fd, gain
 
 
 def cartesian_controller(
-    law: str, ref: Callable, fd, gains: HybridGains, *, control_dt: float, A_hat0=0.8, A_true=None, A_law=None
+    law: str, ref: Callable, fd, gains: HybridGains, *, control_dt: float, A_hat0: float=0.8, A_true=None, A_law=None
 ) -> Controller:
     """A :class:`~jaxaero.sim.Controller` for the planar plant (state ``[p, v, f]`` of
     :mod:`jaxaero.models.manipulators`).
@@ -451,7 +451,7 @@ def arm_controller(
     gains: HybridGains,
     *,
     control_dt: float,
-    A_hat0=0.1,
+    A_hat0: float=0.1,
     force_compensation: bool = True,
 ) -> Controller:
     """A :class:`~jaxaero.sim.Controller` running :func:`arm_iandi_law` (state ``A_hat``, Euler-integrated)."""
@@ -541,7 +541,7 @@ class PlaneContactGains:
     kv_free: Array = 4.0
     d_retreat: Array = 0.5
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         o = "PlaneContactGains"
         for n in ("kp", "kv", "gamma", "lam_d", "tau_f", "v_app", "k_app", "kp_free", "kv_free", "d_retreat"):
             check_positive(o, n, getattr(self, n))

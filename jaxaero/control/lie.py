@@ -69,12 +69,12 @@ def _unary_rule_from_derivative(F: Callable, dF: Callable):
     return rule
 
 
-def _register(prim, F, dF):
+def _register(prim, F, dF) -> None:
     if prim not in jet.jet_rules:
         jet.jet_rules[prim] = _unary_rule_from_derivative(F, dF)
 
 
-def _register_extra_jet_rules():
+def _register_extra_jet_rules() -> None:
     _register(lax.tan_p, jnp.tan, lambda x: 1.0 / jnp.cos(x) ** 2)
     _register(lax.asin_p, jnp.arcsin, lambda x: lax.rsqrt(1.0 - x * x))
     _register(lax.acos_p, jnp.arccos, lambda x: -lax.rsqrt(1.0 - x * x))

@@ -106,7 +106,7 @@ class TrackingQSF:
         u_nominal=None,
         singular_tol: float = 1e-6,
         name: str = "QSF",
-    ):
+    ) -> None:
         self.qs = qs
         st = qs.structure
         self.name = name

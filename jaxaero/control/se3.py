@@ -55,7 +55,7 @@ class SE3Gains:
     K_R: jax.Array
     K_omega: jax.Array
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("K_p", "K_v", "K_R", "K_omega"):
             check_shape("SE3Gains", name, getattr(self, name), (3, 3))
             check("SE3Gains", name, getattr(self, name), _spd, "symmetric positive definite")

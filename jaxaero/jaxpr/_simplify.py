@@ -131,7 +131,7 @@ def _has_subjaxpr(params, core) -> bool:
 class _Consts:
     """Interned constants: one :class:`Literal` per distinct (dtype, shape, bytes) value."""
 
-    def __init__(self, core):
+    def __init__(self, core) -> None:
         self.core = core
         self.table: dict = {}
         self.info: dict = {}  # id(Literal) -> (key, is_zero, is_one)
@@ -193,7 +193,7 @@ def _same_type(a, aval) -> bool:
 
 
 class _Simplifier:
-    def __init__(self, core):
+    def __init__(self, core) -> None:
         self.core = core
         self.consts = _Consts(core)
         self.subst: dict = {}
@@ -214,7 +214,7 @@ class _Simplifier:
     def getdef(self, a):
         return None if self.is_lit(a) else self.defn.get(a)
 
-    def bind_out(self, ov, atom):
+    def bind_out(self, ov, atom) -> None:
         if not isinstance(ov, self.core.DropVar):
             self.subst[ov] = atom
 
@@ -426,7 +426,7 @@ class _Simplifier:
         return None
 
     # emission ---------------------------------------------------------------------------------
-    def emit(self, eqn, invars):
+    def emit(self, eqn, invars) -> None:
         core = self.core
         prim = eqn.primitive
         if prim.name in ("pjit", "jit") and "jaxpr" in eqn.params and not getattr(eqn.params["jaxpr"], "consts", ()):

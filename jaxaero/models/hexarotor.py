@@ -214,7 +214,7 @@ class Plane:
     A2: jax.Array
     b: jax.Array
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("A1", "A2", "b"):
             check("Plane", name, getattr(self, name), lambda a: True, "finite")
 
@@ -386,7 +386,7 @@ def is_singular(x: jax.Array, tol: float = 1e-6) -> jax.Array:
     return (jnp.abs(jnp.cos(x[ETA][1])) < tol) | ~jnp.all(jnp.isfinite(x), axis=0)
 
 
-def _euler_rate(eta, omega, tol=1e-6):
+def _euler_rate(eta, omega, tol: float=1e-6):
     # W(eta) with cos(theta) kept away from 0 so gradients and values stay finite; is_singular flags it.
     ct = jnp.cos(eta[1])
     ct_safe = jnp.where(jnp.abs(ct) < tol, jnp.where(ct >= 0, tol, -tol), ct)

@@ -93,7 +93,7 @@ S_P, S_V, S_F = slice(0, 2), slice(2, 4), slice(4, 6)
 S_TH, S_THD, S_FT = slice(0, 2), slice(2, 4), slice(4, 6)
 
 
-def _check_finite(owner, name, value):
+def _check_finite(owner, name, value) -> None:
     check(owner, name, value, lambda a: True, "finite")
 
 
@@ -113,7 +113,7 @@ class CartesianLineParams:
     A: jax.Array = 1.0
     b: jax.Array = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_finite("CartesianLineParams", "A", self.A)
         _check_finite("CartesianLineParams", "b", self.b)
 
@@ -204,7 +204,7 @@ class ArmParams:
     a: jax.Array = 1.0
     b: jax.Array = -math.sqrt(3.0)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("m1", "m2", "L1", "L2"):
             check_positive("ArmParams", name, getattr(self, name))
         check("ArmParams", "g", self.g, lambda v: bool(np.all(v >= 0)), ">= 0 (finite)")

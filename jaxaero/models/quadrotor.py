@@ -75,7 +75,7 @@ class QuadParams:
     g: jax.Array = 9.81
     J: jax.Array = (0.0135, 0.0135, 0.024)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "J", jnp.asarray(self.J, dtype=jnp.result_type(float)))
         check_positive("QuadParams", "m", self.m)
         check_positive("QuadParams", "g", self.g)
@@ -173,7 +173,7 @@ def dynamics(s, u, params: QuadParams):
     return jnp.concatenate([s[6:9], eta_dot, v_dot, omega_dot], axis=0)
 
 
-def step(s, u, params: QuadParams, dt=1e-3, *, fast_trig: bool = False):
+def step(s, u, params: QuadParams, dt: float=1e-3, *, fast_trig: bool = False):
     """One step of the simulator's discretisation (6.24) (``v_dot``, ``omega_dot`` constant over dt).
 
     Args:
@@ -199,7 +199,7 @@ def step(s, u, params: QuadParams, dt=1e-3, *, fast_trig: bool = False):
     return jnp.concatenate([p, s[3:6] + eta_inc, s[6:9] + v_dot * dt, w + omega_dot * dt], axis=0)
 
 
-def rollout(s0, u, params: QuadParams, n_steps: int, dt=1e-3):
+def rollout(s0, u, params: QuadParams, n_steps: int, dt: float=1e-3):
     """Open-loop rollout of (6.24) with a constant input: ``(n_steps + 1, 12, ...)`` states (lax.scan).
 
     ``n_steps`` must be an int >= 0 and ``dt`` > 0 [s] (``ValueError``)."""
@@ -227,7 +227,7 @@ def _static_int(name: str, value, lo: int, func: str = "quadrotor.rollout_state_
 
 
 def rollout_state_major(
-    S, U, params: QuadParams, n_steps: int, dt=1e-3, *, fuse: int = 10, fast_trig: bool | None = None
+    S, U, params: QuadParams, n_steps: int, dt: float=1e-3, *, fuse: int = 10, fast_trig: bool | None = None
 ):
     """Throughput path: advance a state-major batch ``S (12, B)`` by ``n_steps`` steps of (6.24).
 

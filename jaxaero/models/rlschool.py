@@ -118,7 +118,7 @@ class RLSchoolParams:
     fail_velocity: jax.Array = 100.0
     fail_omega: jax.Array = 1000.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         f = jnp.result_type(float)
         for name in ("J", "drag_force", "drag_moment", "ct", "rotors", "r_cg"):
             object.__setattr__(self, name, jnp.asarray(getattr(self, name), dtype=f))
@@ -252,7 +252,7 @@ def _skew(w):
 class _Cast:
     """Read-only view of the parameters cast to the state's dtype (float32 states stay float32)."""
 
-    def __init__(self, params, dtype):
+    def __init__(self, params, dtype) -> None:
         self._p, self._d = params, dtype
 
     def __getattr__(self, name):
@@ -338,7 +338,7 @@ def euler_pitch_roll_yaw(R):
     return pitch, roll, yaw
 
 
-def observation(x: RLSchoolState, params: RLSchoolParams, z_offset=5.0):
+def observation(x: RLSchoolState, params: RLSchoolParams, z_offset: float=5.0):
     """The simulator's 16 observations: body velocity (3), body position (3), accelerometer (3; the body
     acceleration term is zero in the simulator, so gravity in B), gyro (3), pitch, roll, yaw, and the
     altitude above ground ``p_z + z_offset`` [m]. Shape (16,)."""

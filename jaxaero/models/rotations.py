@@ -178,7 +178,7 @@ def R_to_quat(R):
     return q / xp.sqrt(xp.sum(q**2))
 
 
-def quat_from_two_vectors(src, dst, eps=1e-5):
+def quat_from_two_vectors(src, dst, eps: float=1e-5):
     """Shortest-arc unit quaternion rotating ``src`` onto ``dst`` (PX4's ``Quatf(src, dst)``; for
     opposite vectors a half turn about an axis orthogonal to ``src``)."""
     cr = jnp.cross(src, dst)

@@ -124,7 +124,7 @@ class RotorParams:
     tau_m: jax.Array
     spin: jax.Array
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         o = "RotorParams"
         check_positive(o, "C_T", self.C_T)
         check_positive(o, "C_M", self.C_M)

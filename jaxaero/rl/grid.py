@@ -57,7 +57,7 @@ def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
 def run_grid(
     config: ppo.PPOConfig,
     combos,
-    seeds=6,
+    seeds: int=6,
     *,
     hover_n: int = tasks.HOVER_N,
     run_threshold: float = 0.9,

@@ -39,7 +39,7 @@ def _lecun(key, shape, gain, dtype):
     return jax.random.uniform(key, shape, dtype, -lim, lim)
 
 
-def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind="orthogonal"):
+def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind: str="orthogonal"):
     """Parameters of a tanh MLP with layer sizes ``sizes`` (e.g. [12, 64, 64, 4]).
 
     ``kind``: ``"orthogonal"`` (gain sqrt(2) in the trunk, ``out_gain`` on the last layer) or
@@ -78,7 +78,7 @@ def mlp(layers, x):
 
 
 def init_actor_critic(
-    key, obs_size=12, action_size=4, hidden=64, log_std_init=-0.5, dtype=jnp.float32, obs_scale=None, kind="lecun"
+    key, obs_size: int=12, action_size: int=4, hidden: int=64, log_std_init=-0.5, dtype=jnp.float32, obs_scale=None, kind: str="lecun"
 ):
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 

@@ -203,7 +203,7 @@ class _Compiles:
     def start(self, make: Callable[[], Any], done: Callable[[], None] | None = None) -> Callable[[], Any]:
         box: dict = {}
 
-        def work():
+        def work() -> None:
             try:
                 box["v"] = make()
                 if done is not None:
@@ -387,7 +387,7 @@ def train(
                 raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
             ck.read_run_info(src)  # a damaged source fails before the copy is made
 
-            def populate(d):
+            def populate(d) -> None:
                 for name in (ck.CONFIG, ck.CKPT, ck.LOG):
                     if (src / name).exists():
                         io.write_bytes(d / name, (src / name).read_bytes())

@@ -32,7 +32,7 @@ NOMINAL = {"mass": 1.0, "drag": 0.5}
 U_MAX = 4.0
 
 
-def point_mass_dynamics(x, u, mass, drag, w=0.0, u_max=U_MAX):
+def point_mass_dynamics(x, u, mass, drag, w: float=0.0, u_max=U_MAX):
     """``xdot`` (4,) of the planar point mass; ``u`` (2,) [N] is saturated at ``u_max``."""
     _p, v = x[:2], x[2:]
     us = u_max * jnp.tanh(u / u_max)  # smooth saturation keeps rollouts differentiable

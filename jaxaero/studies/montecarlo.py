@@ -374,7 +374,7 @@ def plot_cdfs(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_ME
     return axes[0].figure
 
 
-def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, bins=40, axes=None):
+def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, bins: int=40, axes=None):
     """Histograms of each (finite) metric per labelled result."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 

@@ -155,7 +155,7 @@ def run(a) -> int:
     import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
 
-    def dump(obj):
+    def dump(obj) -> None:
         txt = json.dumps(obj, indent=1)
         print(txt)
         if a.out:

@@ -500,7 +500,7 @@ def observability(
 
 
 def identify_params(
-    ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60, method: str = "one_step", optimizer="lbfgs"
+    ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60, method: str = "one_step", optimizer: str="lbfgs"
 ):
     """Identify ``m_Q``, ``m_L`` and the drag scale (multiplying Table 3.1's ``D, A, B``) from a recorded
     full-state trajectory by gradient (:func:`jaxaero.studies.tuning.identify` on

@@ -87,7 +87,7 @@ class SLSBodyParams:
     J_Lc: Any = (4e-3, 4e-3, 4e-3)
     L: Any = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in ("m_Q", "J", "m_C", "m_L", "L"):
             check_positive("SLSBodyParams", f, getattr(self, f))
         for f in ("J_C", "J_Lc"):
@@ -101,7 +101,7 @@ class SLSBodyParams:
         return cls()
 
     @classmethod
-    def analytic(cls, m_Q=1.6, J=(0.03, 0.03, 0.05), m_C=0.05, m_L=0.16, L=1.0, eps=1e-9) -> "SLSBodyParams":
+    def analytic(cls, m_Q: float=1.6, J=(0.03, 0.03, 0.05), m_C: float=0.05, m_L: float=0.16, L: float=1.0, eps: float=1e-9) -> "SLSBodyParams":
         """The bodies the analytic model (2.14) assumes: thin rod ``J_C = diag(m_C L^2/12, m_C L^2/12, 0)``
         and a point-mass load (Section 2.1); defaults are Table 3.1 (m = m_Q, m_p = m_L, m_c = m_C).
 
@@ -210,7 +210,7 @@ class MJXSLSPlant:
         integrator: str = "RK4",
         tau_up: float = 0.0125,
         tau_down: float = 0.025,
-    ):
+    ) -> None:
         if actuation not in ("wrench", "px4"):
             raise ValueError(f"actuation = {actuation!r} is invalid: must be 'wrench' or 'px4'")
         self.body = SLSBodyParams.gazebo() if body is None else body
@@ -399,7 +399,7 @@ class MJXHexarotorPlant:
         tau_motor: float = 0.0125,
         solref=(0.005, 1.0),
         integrator: str = "RK4",
-    ):
+    ) -> None:
         from jaxaero.models import hexarotor as H  # noqa: PLC0415
 
         if actuation not in ("wrench", "rotors"):
