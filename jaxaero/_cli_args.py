@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+import jax
+
 __all__ = ["int_at_least", "float_in"]
 
 
-def int_at_least(lo: int):
+def int_at_least(lo: int) -> Callable[[str], int]:
     """argparse ``type``: an integer >= ``lo`` (the error names the allowed range)."""
 
     def parse(text: str) -> int:
@@ -23,7 +25,7 @@ def int_at_least(lo: int):
     return parse
 
 
-def float_in(lo: float, hi: float, lo_open: bool = False):
+def float_in(lo: float, hi: float, lo_open: bool = False) -> Callable[[str], float]:
     """argparse ``type``: a float in [lo, hi] (``(lo, hi]`` with ``lo_open``; NaN is refused)."""
     must = (
         f"must be a number {'>' if lo_open else '>='} {lo}"

@@ -50,7 +50,7 @@ def jit(fun: Callable, *, fast: bool = True, **jit_kwargs: Any) -> Callable:
     tuned = jax.jit(fun, compiler_options=dict(CPU_COMPILER_OPTIONS), **jit_kwargs)
     state = {"ok": True}
 
-    def call(*args, **kwargs):
+    def call(*args: Any, **kwargs: Any) -> jax.Array:
         if state["ok"]:
             try:
                 return tuned(*args, **kwargs)

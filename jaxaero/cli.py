@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import Any, Callable
 
 from jaxaero._cli_args import float_in, int_at_least  # noqa: F401  (the argument types of every subcommand)
 
@@ -65,7 +66,7 @@ def _os_message(exc: OSError) -> str:
     return str(exc)
 
 
-def run_reporting(prog: str, fn, *args, traceback: bool = False) -> int:
+def run_reporting(prog: str, fn: Callable[..., Any], *args: Any, traceback: bool = False) -> int:
     """``fn(*args)`` as a command's exit status, every expected failure as one line ``PROG: error: ...``:
 
     * status 2, bad input: ``ValueError`` (the library's checks name the field and the allowed range),

@@ -41,6 +41,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import is_concrete, pytree_dataclass
 
@@ -64,7 +65,7 @@ Array = jax.Array
 # integrators
 
 
-def rk4_step(f: Callable, t, x, u, dt):
+def rk4_step(f: Callable, t: ArrayLike, x: Array, u: Array, dt: float) -> Array:
     """One classical Runge-Kutta step of ``xdot = f(t, x, u)`` with ``u`` held constant."""
     k1 = f(t, x, u)
     k2 = f(t + dt / 2, x + dt / 2 * k1, u)
@@ -73,13 +74,13 @@ def rk4_step(f: Callable, t, x, u, dt):
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def rk4_step_scan(f: Callable, t, x, u, dt):
+def rk4_step_scan(f: Callable, t: ArrayLike, x: Array, u: Array, dt: float) -> Array:
     """The same RK4 step with the four stages as a ``lax.scan``: ``f`` is traced once instead of four
     times (for very large fields, e.g. a closed loop with a QSF inside, where compile time matters)."""
     cs = jnp.array([0.0, 0.5, 0.5, 1.0], dtype=jnp.result_type(x))
     ws = jnp.array([1.0, 2.0, 2.0, 1.0], dtype=jnp.result_type(x)) / 6.0
 
-    def stage(carry, cw):
+    def stage(carry: Array, cw: Array) -> tuple[tuple[Array, Array], None]:
         k_prev, acc = carry
         c, w = cw
         k = f(t + c * dt, x + (c * dt) * k_prev, u)
@@ -90,7 +91,7 @@ def rk4_step_scan(f: Callable, t, x, u, dt):
     return x + dt * acc
 
 
-def euler_step(f: Callable, t, x, u, dt):
+def euler_step(f: Callable, t: ArrayLike, x: Array, u: Array, dt: float) -> Array:
     """One explicit Euler step (the scheme of (6.24) for a state ``[p, eta, v, omega]``)."""
     return x + dt * f(t, x, u)
 
@@ -119,7 +120,7 @@ def stateless(fn: Callable[[Any, Array], Array]) -> Controller:
     return Controller(init=lambda x0: (), update=lambda t, y, c: (fn(t, y), c, ()))
 
 
-def _as_controller(c) -> Controller:
+def _as_controller(c: Array) -> Controller:
     return c if isinstance(c, Controller) else stateless(c)
 
 
@@ -128,7 +129,7 @@ def _check_integrator(integrator: Any) -> None:
         raise ValueError(f"integrator = {integrator!r} is invalid: must be one of {sorted(_INTEGRATORS)}")
 
 
-def _as_step(plant, integrator: str) -> Callable:
+def _as_step(plant: Array, integrator: str) -> Callable:
     if isinstance(plant, DiscretePlant):
         return plant.step
     _check_integrator(integrator)
@@ -178,7 +179,7 @@ class Trajectory:
         return bad if self.valid_final is None else bad | ~jnp.asarray(self.valid_final)
 
 
-def _bad(x, bound):
+def _bad(x: Array, bound: Array) -> Array:
     return ~jnp.all(jnp.isfinite(x)) | (jnp.max(jnp.abs(x)) > bound)
 
 
@@ -222,8 +223,8 @@ def _check_x0(x0: Array) -> None:
 
 
 def simulate(
-    plant,
-    controller,
+    plant: Array,
+    controller: Array,
     x0: Array,
     t_final: float,
     dt: float,
@@ -326,7 +327,9 @@ def simulate(
     if backend not in ("xla", "c"):
         raise ValueError(f"backend = {backend!r} is invalid: must be 'xla' or 'c'")
 
-    def period_core(t, y, x, cs, buf, unroll: bool):
+    def period_core(
+        t: ArrayLike, y: Array, x: Array, cs: Array, buf: Array, unroll: bool
+    ) -> tuple[Array, Array, Array, Array, Array]:
         """Controller update on ``y``, the delay buffer, and the period's plant steps from ``x``."""
         u_new, cs_new, aux = ctrl.update(t, y, cs)
         if delay_steps > 0:
@@ -340,7 +343,7 @@ def simulate(
                 x_next = step(t + j * dt, x_next, u_apply, dt)
         else:
 
-            def plant_step(xc, j):
+            def plant_step(xc: Array, j: Array) -> tuple[Array, None]:
                 return step(t + j * dt, xc, u_apply, dt), None
 
             x_next, _ = jax.lax.scan(plant_step, x, jnp.arange(n_sub))
@@ -359,7 +362,9 @@ def simulate(
             lambda t, y, x, cs, buf: period_core(t, y, x, cs, buf, True), *ex, name="jaxaero_period", lift_tracers=True
         )
 
-    def control_period(carry, k):
+    def control_period(
+        carry: Array, k: int
+    ) -> tuple[tuple[Array, Any, Array, Any, Any], tuple[float, Any, Array, Array, Any]]:
         x, cs, buf, ok, key = carry
         t = t0 + k * control_dt
         if noise_std is None:
@@ -384,7 +389,7 @@ def simulate(
 
 def integrate(
     f: Callable, x0: Array, u_fn: Callable, t_final: float, dt: float, *, integrator: str = "rk4", t0: float = 0.0
-):
+) -> tuple[Array, Array]:
     """Open-loop integration of ``xdot = f(t, x, u_fn(t))``; returns ``(ts (N+1,), xs (N+1, n))``,
     ``N = round(t_final / dt)`` (``dt``, ``t_final`` finite and > 0)."""
     _check_integrator(integrator)
@@ -393,7 +398,7 @@ def integrate(
     if n < 1:
         raise ValueError(f"t_final = {t_final} is invalid: must be >= dt = {dt}")
 
-    def body(x, k):
+    def body(x: Array, k: int) -> tuple[Array, Array]:
         t = t0 + k * dt
         xn = stepper(f, t, x, u_fn(t), dt)
         return xn, xn
@@ -414,7 +419,7 @@ def solve_ode(
     atol: float = 1e-10,
     t0: float = 0.0,
     max_steps: int = 1_000_000,
-):
+) -> tuple[Array, Array]:
     """Adaptive-step integration with diffrax (Dopri8), for reference solutions.
 
     ``diffrax`` is imported here so that ``import jaxaero`` does not need it.

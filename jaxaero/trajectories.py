@@ -16,13 +16,14 @@ from typing import Callable, Sequence
 import jax
 import jax.numpy as jnp
 from jax.experimental import jet
+from jax.typing import ArrayLike
 
 __all__ = ["derivatives", "derivatives_jvp", "setpoint", "figure8_sls", "figure8_outer", "smooth_step", "Reference"]
 
 Reference = Callable[[jax.Array], jax.Array]
 
 
-def derivatives(ref: Reference, t, order: int) -> jax.Array:
+def derivatives(ref: Reference, t: ArrayLike, order: int) -> jax.Array:
     """Derivatives ``0..order`` of ``ref`` at ``t`` by Taylor mode; returns ``(m, order + 1)``."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     y0 = jnp.atleast_1d(ref(t))
@@ -34,7 +35,7 @@ def derivatives(ref: Reference, t, order: int) -> jax.Array:
     return jnp.stack([jnp.broadcast_to(c, y0.shape) for c in cols], axis=-1)
 
 
-def derivatives_jvp(ref: Reference, t, order: int) -> jax.Array:
+def derivatives_jvp(ref: Reference, t: ArrayLike, order: int) -> jax.Array:
     """Same as :func:`derivatives` by nested forward-mode differentiation (reference implementation)."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     fs = [lambda tt: jnp.atleast_1d(ref(tt))]
@@ -50,7 +51,7 @@ def setpoint(y: Sequence[float]) -> Reference:
     return lambda t: y + 0.0 * t
 
 
-def figure8_sls(t):
+def figure8_sls(t: ArrayLike) -> jax.Array:
     """The figure-8 of (3.52): ``[3 sin(pi t/8), 1.5 sin(pi t/4), 0.5 sin(pi t/8) - 9, 0.02 t]``.
 
     Units m, m, m, rad; NED, so ``y3 = -9`` is 9 m above the origin.
@@ -59,17 +60,17 @@ def figure8_sls(t):
     return jnp.stack([3.0 * jnp.sin(w * t), 1.5 * jnp.sin(2 * w * t), 0.5 * jnp.sin(w * t) - 9.0, 0.02 * t])
 
 
-def figure8_outer(t):
+def figure8_outer(t: ArrayLike) -> jax.Array:
     """The figure-8 of (4.30): ``[1.5 sin(pi t/8), 0.75 sin(pi t/4), 0.5 sin(pi t/8) - 0.6]`` m."""
     w = jnp.pi / 8
     return jnp.stack([1.5 * jnp.sin(w * t), 0.75 * jnp.sin(2 * w * t), 0.5 * jnp.sin(w * t) - 0.6])
 
 
-def smooth_step(t, t0: float, t1: float):
+def smooth_step(t: ArrayLike, t0: float, t1: float) -> jax.Array:
     """A C-infinity step from 0 at ``t <= t0`` to 1 at ``t >= t1`` (for blending references in)."""
     s = jnp.clip((t - t0) / (t1 - t0), 0.0, 1.0)
 
-    def bump(z):
+    def bump(z: jax.Array) -> jax.Array:
         zs = jnp.where(z > 0, z, 1.0)
         return jnp.where(z > 0, jnp.exp(-1.0 / zs), 0.0)
 

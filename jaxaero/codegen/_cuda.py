@@ -23,6 +23,10 @@ import os
 import shutil
 import subprocess
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import jax
 
 from jaxaero.codegen._build import cached_library
 
@@ -48,7 +52,7 @@ def gpu_arch() -> str | None:
     return "sm_" + str(cc).replace(".", "") if cc else None
 
 
-def cuda_source(c_source: str, name: str, in_specs, out_specs, ptype: dict) -> str:
+def cuda_source(c_source: str, name: str, in_specs: jax.Array, out_specs: jax.Array, ptype: dict) -> str:
     """CUDA text for the C emitter's ``c_source``: its per-call function as device code, a kernel and the
     FFI handler ``<name>_cuda_ffi``."""
     import math  # noqa: PLC0415

@@ -18,7 +18,11 @@ keeps NaN and signed zeros; booleans are ``int`` 0/1. Compiled without floating-
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
+import jax
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero.codegen._errors import CodegenError
 from jaxaero.codegen._graph import Graph, is_sym, live_nodes
@@ -46,7 +50,7 @@ _FLOATS = ("float64", "float32")
 _OWN_TYPED = {"eq", "ne", "lt", "le", "gt", "ge", "and", "or", "not", "is_finite"}
 
 
-def _lit(v, dtype: str) -> str:
+def _lit(v: jax.Array, dtype: str) -> str:
     """A C literal of ``v`` in ``dtype``: exact hexadecimal floats, NaN and infinities by macro."""
     v = np.asarray(v)
     if dtype in _FLOATS:
@@ -63,11 +67,11 @@ def _lit(v, dtype: str) -> str:
     return "((%s)%d)" % (CTYPE.get(dtype, "int64_t"), int(v))
 
 
-def _ref(a, dtype=None) -> str:
+def _ref(a: list, dtype: DTypeLike | None = None) -> str:
     return f"t{a.i}" if is_sym(a) else _lit(a, dtype or np.asarray(a).dtype.name)
 
 
-def _special(op: str, a: list, dt: str, ct: str, fn) -> str:
+def _special(op: str, a: list, dt: str, ct: str, fn: Callable[..., Any]) -> str:
     """C for the operations the table leaves to the emitter (``c_infix`` and ``c_fn`` both unset)."""
     if op == "neg":
         return f"-{a[0]}"
@@ -93,7 +97,7 @@ def _expr(g: Graph, op: str, args: tuple, dt: str, in_names: list) -> str:
     """The C expression of one node (``in_names``: the input pointers)."""
     ct = CTYPE[dt]
 
-    def fn(nm):
+    def fn(nm: jax.Array) -> jax.Array:
         return nm + ("f" if dt == "float32" else "")
 
     if op == "in":
@@ -125,9 +129,9 @@ def _expr(g: Graph, op: str, args: tuple, dt: str, in_names: list) -> str:
 def function_text(
     name: str,
     g: Graph,
-    outs,
-    in_specs,
-    out_specs,
+    outs: jax.Array,
+    in_specs: jax.Array,
+    out_specs: jax.Array,
     *,
     static: bool,
     restrict: str = "restrict",
@@ -163,7 +167,7 @@ def function_text(
     return "\n".join([head, *lines, "}"]), n_ops
 
 
-def library_source(name: str, g: Graph, outs, in_specs, out_specs) -> tuple[str, int]:
+def library_source(name: str, g: Graph, outs: jax.Array, in_specs: jax.Array, out_specs: jax.Array) -> tuple[str, int]:
     """``(source, n_ops)`` of the in-process library: ``<name>_one`` (:func:`function_text`), the batch
     entry point ``<name>(n, nthreads, in..., out...)``, ``<name>_has_openmp`` and, compiled as C++ with
     ``JX_FFI``, the XLA FFI handler ``<name>_ffi`` (``<name>_set_threads`` sets its thread count)."""

@@ -9,7 +9,11 @@ NumPy functions of :data:`jaxaero.jaxpr.ELEMENTWISE`, and :class:`Builder` appli
 
 from __future__ import annotations
 
+from typing import Any
+
+import jax
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero.jaxpr import ELEMENTWISE
 
@@ -28,7 +32,7 @@ class Sym:
         return f"t{self.i}"
 
 
-def is_sym(a) -> bool:
+def is_sym(a: jax.Array) -> bool:
     """Whether ``a`` is a graph node (otherwise it is a NumPy scalar constant)."""
     return isinstance(a, Sym)
 
@@ -44,10 +48,10 @@ class Graph:
         self.memo: dict = {}
 
     # -- node construction ---------------------------------------------------------------------
-    def key(self, a):
+    def key(self, a: jax.Array) -> tuple[str, Any] | tuple[str, str, bytes]:
         return ("s", a.i) if is_sym(a) else ("c", str(np.asarray(a).dtype), np.asarray(a).tobytes())
 
-    def node(self, op: str, args: tuple, dtype) -> Sym:
+    def node(self, op: str, args: tuple, dtype: DTypeLike) -> Sym:
         dtype = np.dtype(dtype).name
         if op in _COMMUTATIVE and len(args) == 2:
             ka, kb = self.key(args[0]), self.key(args[1])
@@ -62,19 +66,19 @@ class Graph:
         self.memo[key] = s
         return s
 
-    def input(self, k: int, j: int, dtype) -> Sym:
+    def input(self, k: int, j: int, dtype: DTypeLike) -> Sym:
         return self.node("in", (int(k), int(j)), dtype)
 
-    def dtype_of(self, a):
+    def dtype_of(self, a: jax.Array) -> np.dtype[Any]:
         return np.dtype(self.ops[a.i][2]) if is_sym(a) else np.asarray(a).dtype
 
 
-def const(x, dtype):
+def const(x: jax.Array, dtype: DTypeLike) -> np.ndarray:
     """``x`` as a NumPy scalar of ``dtype`` (a constant of the graph)."""
     return np.asarray(x, dtype=dtype)[()]
 
 
-def _is_const_val(a, val) -> bool:
+def _is_const_val(a: jax.Array, val: Any) -> bool:
     return not is_sym(a) and bool(np.asarray(a) == val)
 
 
@@ -88,7 +92,7 @@ class Builder:
     def __init__(self, g: Graph) -> None:
         self.g = g
 
-    def unary(self, op, a, dtype):
+    def unary(self, op: str, a: jax.Array, dtype: DTypeLike) -> Sym:
         if not is_sym(a):
             with np.errstate(all="ignore"):
                 return const(_FOLD[op](np.asarray(a, dtype=self.g.dtype_of(a))), dtype)
@@ -100,7 +104,7 @@ class Builder:
             return self.binary("mul", a, a, dtype)
         return self.g.node(op, (a,), dtype)
 
-    def binary(self, op, a, b, dtype):
+    def binary(self, op: str, a: jax.Array, b: jax.Array, dtype: DTypeLike) -> Sym:
         if not is_sym(a) and not is_sym(b):
             with np.errstate(all="ignore"):
                 return const(_FOLD[op](np.asarray(a), np.asarray(b)), dtype)
@@ -139,7 +143,7 @@ class Builder:
                     return const(True, dtype) if bool(x) else y
         return self.g.node(op, (a, b), dtype)
 
-    def select(self, pred, cases, dtype):
+    def select(self, pred: jax.Array, cases: jax.Array, dtype: DTypeLike) -> Sym:
         if not is_sym(pred):
             return cases[int(pred)]
         if all(self.g.key(c) == self.g.key(cases[0]) for c in cases[1:]):
@@ -154,7 +158,7 @@ class Builder:
             pred = self.binary("ne", pred, const(0, self.g.dtype_of(pred)), np.bool_)
         return self.g.node("select", (pred, cases[0], cases[1]), dtype)
 
-    def convert(self, a, dtype):
+    def convert(self, a: jax.Array, dtype: DTypeLike) -> Sym:
         dtype = np.dtype(dtype)
         if not is_sym(a):
             return const(np.asarray(a).astype(dtype), dtype)
@@ -162,7 +166,7 @@ class Builder:
             return a
         return self.g.node("convert", (a,), dtype)
 
-    def integer_pow(self, a, y, dtype):
+    def integer_pow(self, a: jax.Array, y: jax.Array, dtype: DTypeLike) -> jax.Array | None:
         if y == 0:
             return const(1, dtype)
         neg = y < 0
@@ -178,7 +182,7 @@ class Builder:
         return self.binary("div", const(1, dtype), acc, dtype) if neg else acc
 
 
-def live_nodes(g: Graph, outs) -> np.ndarray:
+def live_nodes(g: Graph, outs: jax.Array) -> np.ndarray:
     """Boolean mask of the graph nodes reachable from the output node arrays ``outs``."""
     live = np.zeros(len(g.ops), dtype=bool)
     stack = [a.i for arr in outs for a in np.asarray(arr, dtype=object).reshape(-1) if is_sym(a)]

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -40,10 +41,10 @@ from jaxaero.jaxpr import ELEMENTWISE
 __all__ = ["row_evaluator", "batched_kernel", "vmappable", "pick_block", "MIN_PROGRAMS"]
 
 
-def _apply(op: str, vals: list, dt, shape):
+def _apply(op: str, vals: list, dt: float, shape: tuple[int, ...]) -> jax.Array:
     """One DAG node on vectors: ``vals`` are arrays of ``shape`` or NumPy scalars (constants)."""
 
-    def arr(v):  # constants become full vectors: Triton ops want equal shapes and dtypes
+    def arr(v: jax.Array) -> jax.Array:  # constants become full vectors: Triton ops want equal shapes and dtypes
         return jnp.full(shape, v, dtype=v.dtype) if isinstance(v, (np.ndarray, np.generic)) else v
 
     if op == "convert":
@@ -62,17 +63,17 @@ def _apply(op: str, vals: list, dt, shape):
     return e.lax(*[arr(v) for v in vals])
 
 
-def row_evaluator(g, outs, out_specs) -> Callable:
+def row_evaluator(g: jax.Array, outs: jax.Array, out_specs: jax.Array) -> Callable:
     """``evaluate(rows, shape) -> out_rows``: the DAG on vectors of ``shape``. ``rows[k][j]`` is element
     ``j`` (C order) of input ``k``; the result lists, per output, its elements in C order."""
     live = live_nodes(g, outs)
     order = [i for i in range(len(g.ops)) if live[i]]
     flat_outs = [list(np.asarray(o, dtype=object).reshape(-1)) for o in outs]
 
-    def evaluate(rows: Sequence[Sequence], shape) -> list:
+    def evaluate(rows: Sequence[Sequence], shape: tuple[int, ...]) -> list:
         v: dict = {}
 
-        def get(a):
+        def get(a: jax.Array) -> jax.Array:
             return v[a.i] if is_sym(a) else a
 
         for i in order:
@@ -97,7 +98,7 @@ def row_evaluator(g, outs, out_specs) -> Callable:
     return evaluate
 
 
-def _mem_dtype(dt: str):
+def _mem_dtype(dt: str) -> np.dtype[Any]:
     return np.dtype("int32") if dt == "bool" else np.dtype(dt)
 
 
@@ -105,7 +106,7 @@ def _next_pow2(n: int) -> int:
     return 1 << max(0, (int(n) - 1).bit_length())
 
 
-def _input_rows(flat, in_specs, n: int, npad: int):
+def _input_rows(flat: jax.Array, in_specs: jax.Array, n: int, npad: int) -> tuple[list[int], list[jax.Array]]:
     """``(keep, rows)``: the non-empty inputs, each as a state-major ``(size_k, npad)`` array in its memory
     dtype (booleans as int32), zero-padded to ``npad`` lanes."""
     keep, rows = [], []
@@ -144,7 +145,13 @@ def pick_block(n: int, block: int = 128) -> int:
 
 
 def batched_kernel(
-    g, outs, in_specs, out_specs, mode: str = "pallas", block: int = 128, interpret: bool = False
+    g: jax.Array,
+    outs: jax.Array,
+    in_specs: jax.Array,
+    out_specs: jax.Array,
+    mode: str = "pallas",
+    block: int = 128,
+    interpret: bool = False,
 ) -> Callable:
     """``f(*flat)`` for inputs with one common leading batch axis ``N`` (shapes ``(N, *s_k)``): the DAG
     evaluated per lane, returning ``(N, *s_o)`` outputs. ``mode`` "pallas" or "xla" (module docstring);
@@ -157,11 +164,11 @@ def batched_kernel(
     in_sz = [int(math.prod(s)) for s, _ in in_specs]
     out_sz = [int(math.prod(s)) for s, _ in out_specs]
 
-    def from_rows(r, n, s, dt):
+    def from_rows(r: jax.Array, n: int, s: jax.Array, dt: float) -> jax.Array:
         r = r[:, :n].T.reshape((n,) + tuple(s))
         return r.astype(dt) if r.dtype != np.dtype(dt) else r
 
-    def f(*flat):
+    def f(*flat: jax.Array) -> tuple[Any, ...]:
         n = int(flat[0].shape[0]) if flat else 1
         if mode == "xla":
             rows = []
@@ -181,7 +188,7 @@ def batched_kernel(
         okeep = [k for k, sz in enumerate(out_sz) if sz > 0]
         n_in = len(ins)
 
-        def kernel(*refs) -> None:
+        def kernel(*refs: jax.Array) -> None:
             in_refs, out_refs = refs[:n_in], refs[n_in:]
             rows = [[] for _ in in_specs]
             for r, k in zip(in_refs, keep):
@@ -220,7 +227,7 @@ def vmappable(batched: Callable, nb: int = 0) -> Callable:
     also end in a single kernel over the product of the batch sizes."""
 
     @jax.custom_batching.custom_vmap
-    def f(*flat):
+    def f(*flat: jax.Array) -> tuple[Any, ...]:
         lead = flat[0].shape[:nb] if flat else ()
         n = int(math.prod(lead))
         xs = [a.reshape((n,) + a.shape[nb:]) for a in flat]
@@ -228,7 +235,7 @@ def vmappable(batched: Callable, nb: int = 0) -> Callable:
         return tuple(o.reshape(tuple(lead) + o.shape[1:]) for o in outs)
 
     @f.def_vmap
-    def rule(axis_size, in_batched, *flat):
+    def rule(axis_size: jax.Array, in_batched: jax.Array, *flat: jax.Array) -> tuple[jax.Array, tuple[Any, ...]]:
         flat = [a if b else jnp.broadcast_to(a, (axis_size,) + a.shape) for a, b in zip(flat, in_batched)]
         outs = vmappable(batched, nb + 1)(*flat)
         return outs, tuple(True for _ in outs)

@@ -18,6 +18,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -153,7 +154,7 @@ class CFunction:
         return path
 
     # -- host evaluation -------------------------------------------------------------------------
-    def _batch_shape(self, flat):
+    def _batch_shape(self, flat: jax.Array) -> tuple[Any, ...]:
         bs = None
         for a, (s, _) in zip(flat, self._in_specs):
             nb = a.ndim - len(s)
@@ -165,7 +166,7 @@ class CFunction:
             bs = b if bs is None else np.broadcast_shapes(bs, b)
         return () if bs is None else tuple(bs)
 
-    def host(self, *flat) -> list:
+    def host(self, *flat: jax.Array) -> list:
         """Evaluate on flat NumPy arrays with optional common leading batch dimensions."""
         flat = [np.asarray(a) for a in flat]
         bs = self._batch_shape(flat)
@@ -178,13 +179,13 @@ class CFunction:
         self._c(n, self.threads, *([a.ctypes.data for a in ins] + [o.ctypes.data for o in outs]))
         return outs
 
-    def numpy(self, *args):
+    def numpy(self, *args: Any) -> jax.Array:
         """``fun(*args)`` on concrete arrays, evaluated by the C code without JAX dispatch."""
         flat = jax.tree_util.tree_leaves(args)
         return jax.tree_util.tree_unflatten(self._out_tree, self.host(*flat))
 
     # -- JAX evaluation ----------------------------------------------------------------------------
-    def _branches(self, out_sds) -> dict:
+    def _branches(self, out_sds: jax.Array) -> dict:
         """``platform_dependent`` branches: the FFI call on the CPU, a kernel on CUDA (where built)."""
         branches = {}
         if self._target is not None:
@@ -203,7 +204,7 @@ class CFunction:
         out_sds = tuple(jax.ShapeDtypeStruct(tuple(s), np.dtype(dt)) for s, dt in self._out_specs)
         flat_fun = self._flat_fun
 
-        def by_callback(*flat):
+        def by_callback(*flat: jax.Array) -> tuple[Any, ...]:
             return tuple(
                 jax.pure_callback(lambda *a: tuple(self.host(*a)), out_sds, *flat, vmap_method="broadcast_all")
             )
@@ -211,23 +212,23 @@ class CFunction:
         branches = self._branches(out_sds)
         if branches:
 
-            def impl(*flat):
+            def impl(*flat: jax.Array) -> jax.Array:
                 return jax.lax.platform_dependent(*flat, default=by_callback, **branches)
         else:
             impl = by_callback
 
         @jax.custom_jvp
-        def call(*flat):
+        def call(*flat: jax.Array) -> jax.Array:
             return impl(*flat)
 
         @call.defjvp
-        def call_jvp(primals, tangents):
+        def call_jvp(primals: jax.Array, tangents: jax.Array) -> tuple[jax.Array, jax.Array]:
             _, t_out = jax.jvp(flat_fun, primals, tangents)
             return call(*primals), t_out
 
         return call
 
-    def gpu_call(self, *flat):
+    def gpu_call(self, *flat: jax.Array) -> jax.Array:
         """The flat function as a Pallas GPU kernel (:mod:`jaxaero.codegen._pallas`) on unbatched
         arguments; ``vmap`` of it is one kernel over the whole batch. Any platform where JAX can lower
         it (``gpu="interpret"`` runs the kernel interpreted, as the CPU tests do)."""
@@ -247,7 +248,7 @@ class CFunction:
             self._gpu_fn = _pallas.vmappable(batched)
         return self._gpu_fn(*flat)
 
-    def __call__(self, *args):
+    def __call__(self, *args: Any) -> jax.Array:
         leaves = list(jax.tree_util.tree_leaves(args)) + list(self._lifted)
         if len(leaves) != len(self._in_specs):
             raise TypeError(
@@ -282,7 +283,7 @@ def _resolve_gpu(gpu: str, n_ops: int) -> tuple[str, bool]:
 
 def c_function(
     fun: Callable,
-    *example_args,
+    *example_args: jax.Array,
     name: str = "jx_kernel",
     opt: str = "-O2",
     openmp: bool = True,
@@ -293,7 +294,7 @@ def c_function(
     gpu_block: int = 128,
     cc: str | None = None,
     cxx: str | None = None,
-) -> CFunction:
+) -> jax.Array:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C and load it (module docstring).
 
     Args:
@@ -340,7 +341,7 @@ def c_function(
     tr.graph.memo = None  # construction only; the GPU kernel keeps the node list
     nthreads = int(threads or os.cpu_count() or 1)
 
-    def load(force: bool):
+    def load(force: bool) -> tuple[CFunction, float]:
         built = _build.build_c(src, opt, openmp, ffi, cc, cxx, force=force)
         path, use_ffi, used_omp, cc_s = built
         cf = CFunction(

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero.codegen._errors import CodegenError, TracedClosureError
 from jaxaero.codegen._graph import Builder, Graph, const, is_sym
@@ -25,13 +26,13 @@ from jaxaero.jaxpr import ALIASES, BINARY, UNARY, simplify_jaxpr
 __all__ = ["trace_graph", "scalarise", "Traced"]
 
 
-def _obj(x, shape=None):
+def _obj(x: jax.Array, shape: tuple[int, ...] | None = None) -> np.ndarray:
     a = np.empty(np.shape(x) if shape is None else shape, dtype=object)
     a[...] = x if shape is None else np.broadcast_to(x, shape)
     return a
 
 
-def _const_array(val, dtype):
+def _const_array(val: Any, dtype: DTypeLike) -> np.ndarray:
     arr = np.asarray(val, dtype=dtype)
     out = np.empty(arr.shape, dtype=object)
     for idx in np.ndindex(arr.shape):
@@ -39,7 +40,7 @@ def _const_array(val, dtype):
     return out
 
 
-def _elementwise(fn, arrays, out_shape):
+def _elementwise(fn: Callable[..., Any], arrays: jax.Array, out_shape: jax.Array) -> np.ndarray:
     arrays = [np.broadcast_to(a, out_shape) for a in arrays]
     out = np.empty(out_shape, dtype=object)
     for idx in np.ndindex(out_shape):
@@ -47,7 +48,7 @@ def _elementwise(fn, arrays, out_shape):
     return out
 
 
-def _dot_general(B: Builder, a, b, dimension_numbers, dtype):
+def _dot_general(B: Builder, a: jax.Array, b: jax.Array, dimension_numbers: jax.Array, dtype: DTypeLike) -> np.ndarray:
     (lc, rc), (lb, rb) = dimension_numbers
     lf = [i for i in range(a.ndim) if i not in lc and i not in lb]
     rf = [i for i in range(b.ndim) if i not in rc and i not in rb]
@@ -73,7 +74,7 @@ def _dot_general(B: Builder, a, b, dimension_numbers, dtype):
     return out.reshape(bshape + fa + fb)
 
 
-def _reduce(B, x, axes, op, init, dtype):
+def _reduce(B: Builder, x: jax.Array, axes: jax.Array, op: str, init: jax.Array, dtype: DTypeLike) -> np.ndarray:
     axes = tuple(axes)
     keep = [i for i in range(x.ndim) if i not in axes]
     xt = np.transpose(x, keep + list(axes))
@@ -112,26 +113,26 @@ _REDUCTIONS = {
 }
 
 
-def _broadcast_in_dim(x, p):
+def _broadcast_in_dim(x: jax.Array, p: jax.Array) -> np.ndarray:
     ns = [1] * len(p["shape"])
     for i, d in enumerate(p["broadcast_dimensions"]):
         ns[d] = x.shape[i]
     return np.broadcast_to(x.reshape(ns), p["shape"]).copy()
 
 
-def _slice(x, p):
+def _slice(x: jax.Array, p: jax.Array) -> jax.Array:
     st = p.get("strides") or (1,) * x.ndim
     return x[tuple(slice(a, b, s) for a, b, s in zip(p["start_indices"], p["limit_indices"], st))]
 
 
-def _iota(p):
+def _iota(p: jax.Array) -> jax.Array:
     r = np.arange(p["shape"][p["dimension"]], dtype=p["dtype"])
     ns = [1] * len(p["shape"])
     ns[p["dimension"]] = p["shape"][p["dimension"]]
     return _const_array(np.broadcast_to(r.reshape(ns), p["shape"]), p["dtype"])
 
 
-def _pad(x, pv, p):
+def _pad(x: jax.Array, pv: jax.Array, p: jax.Array) -> np.ndarray:
     lohi = p["padding_config"]
     if any(interior for (_, _, interior) in lohi) or any(lo < 0 or hi < 0 for (lo, hi, _) in lohi):
         raise CodegenError("pad with interior or negative padding is not supported")
@@ -154,7 +155,7 @@ _STRUCTURAL = {
 }
 
 
-def _constant_index_gather(eqn, ins, dt):
+def _constant_index_gather(eqn: Any, ins: jax.Array, dt: float) -> np.ndarray:
     """``gather`` / ``dynamic_slice`` with constant indices: the primitive itself runs on the operand's
     flat positions (+1; 0 marks a filled out-of-bounds element), and its result picks the nodes."""
     pos = np.arange(1, ins[0].size + 1, dtype=np.int64).reshape(ins[0].shape)
@@ -172,11 +173,11 @@ def _constant_index_gather(eqn, ins, dt):
     return out
 
 
-def _is_constant(a) -> bool:
+def _is_constant(a: jax.Array) -> bool:
     return not any(is_sym(e) for e in np.asarray(a, dtype=object).reshape(-1))
 
 
-def _arith(B: Builder, eqn, ins, dt, shp):
+def _arith(B: Builder, eqn: Any, ins: jax.Array, dt: float, shp: jax.Array) -> list[jax.Array]:
     """Output node arrays of an arithmetic equation, or ``None`` if ``eqn`` is not arithmetic."""
     name, p = eqn.primitive.name, eqn.params
     if name in UNARY:
@@ -200,7 +201,7 @@ def _arith(B: Builder, eqn, ins, dt, shp):
     return None
 
 
-def _equation(B: Builder, eqn, ins, core):
+def _equation(B: Builder, eqn: Any, ins: jax.Array, core: jax.Array) -> jax.Array | list[Any]:
     """The output node arrays of one equation."""
     name, p = eqn.primitive.name, eqn.params
     oav = eqn.outvars[0].aval
@@ -225,13 +226,13 @@ def _equation(B: Builder, eqn, ins, core):
     return outs
 
 
-def scalarise(jaxpr, consts, args, B: Builder) -> list:
+def scalarise(jaxpr: Any, consts: Any, args: Any, B: Builder) -> list:
     """The output node arrays of ``jaxpr`` evaluated on the node arrays ``args`` (constants ``consts``)."""
     from jax._src import core  # noqa: PLC0415
 
     env: dict = {}
 
-    def read(a):
+    def read(a: jax.Array) -> jax.Array:
         if isinstance(a, core.Literal):
             return _const_array(a.val, a.aval.dtype)
         return env[a]
@@ -264,7 +265,7 @@ class Traced(NamedTuple):
     out_paths: list  #: per output leaf, its pytree path
 
 
-def _specs(flat_args):
+def _specs(flat_args: jax.Array) -> list[jax.ShapeDtypeStruct]:
     return [
         jax.ShapeDtypeStruct(np.shape(a), np.dtype(a.dtype if hasattr(a, "dtype") else np.result_type(a)))
         for a in flat_args
@@ -281,7 +282,7 @@ def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Trace
     specs = _specs([leaf for _, leaf in path_leaves])
     box: dict = {}
 
-    def flat_fun(*flat):
+    def flat_fun(*flat: jax.Array) -> tuple[Any, ...]:
         res = fun(*jax.tree_util.tree_unflatten(in_tree, list(flat)))
         pl, box["tree"] = jax.tree_util.tree_flatten_with_path(res)
         box["paths"] = [pth for pth, _ in pl]
@@ -302,7 +303,7 @@ def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Trace
         base_consts = list(closed.consts)
         cj = closed.jaxpr
 
-        def flat_fun(*flat):  # noqa: F811  (explicit inputs, then the lifted values) -> outputs
+        def flat_fun(*flat: jax.Array) -> tuple[Any, ...]:  # noqa: F811  (explicit inputs, then the lifted values) -> outputs
             cs = list(base_consts)
             for i, v in zip(traced, flat[n_exp:]):
                 cs[i] = v

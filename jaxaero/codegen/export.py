@@ -82,7 +82,7 @@ class ExportedC:
     inputs: tuple
     outputs: tuple
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Path]:
         return iter((self.header, self.source))
 
 
@@ -91,7 +91,7 @@ def _ident(text: str) -> str:
     return s if s else "a"
 
 
-def _path_suffix(path) -> str:
+def _path_suffix(path: str | os.PathLike[str]) -> str:
     """``_p_0`` for the path ``['p'][0]``: the pytree keys as identifier parts."""
     parts = []
     for k in path:
@@ -151,7 +151,7 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
     guard = f"{ex.name.upper()}_H"
     w = max([len(a.name) for a in ex.inputs + ex.outputs] + [4])
 
-    def rows(args):
+    def rows(args: Any) -> list[str]:
         return [
             f" *   {a.name:<{w}}  [{']['.join(str(d) for d in a.shape) or '1'}]  {a.size:>5} {ex.ctype}"
             f"{'' if a.size == 1 else 's'}  {a.path}"
@@ -244,7 +244,7 @@ def export_c(
     dt = np.dtype(dtype)
     specs = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(np.shape(a), dt), example_args)
 
-    def in_dtype(*args):
+    def in_dtype(*args: Any) -> jax.Array:
         return jax.tree_util.tree_map(lambda o: jnp.asarray(o).astype(dt), fn(*args))
 
     tr = trace_graph(in_dtype, specs)

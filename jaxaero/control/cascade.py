@@ -27,6 +27,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 
@@ -88,7 +89,7 @@ def cascade(
     n = rate_ratio(outer_dt, inner_dt)
     see = (lambda y: y) if measure is None else measure
 
-    def init(x0):
+    def init(x0: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
         y0 = see(x0)
         ocs = outer.init(y0)
         sp, _, oaux = outer.update(0.0, y0, ocs)  # the held value before the first update (shapes)
@@ -96,11 +97,13 @@ def cascade(
         flag = jnp.asarray(False) if flag is None else jnp.asarray(flag)
         return (jnp.zeros((), jnp.int32), ocs, sp, flag, inner.init(y0))
 
-    def update(t, y, state):
+    def update(
+        t: ArrayLike, y: jax.Array, state: jax.Array
+    ) -> tuple[Any, tuple[Any, Any, Any, Any, Any], dict[str, Any]]:
         k, ocs, sp, flag, ics = state
         yy = see(y)
 
-        def refresh(_):
+        def refresh(_: Any) -> tuple[jax.Array, jax.Array, jax.Array]:
             sp2, ocs2, oaux = outer.update(t, yy, ocs)
             f2 = _flag(oaux)
             return sp2, ocs2, (flag if f2 is None else jnp.asarray(f2))
@@ -119,7 +122,7 @@ def with_setpoint_map(inner: InnerLoop, setpoint_map: Callable[[Any, jax.Array, 
     """``inner`` fed with ``setpoint_map(t, y, s)`` where ``s`` is the set point it receives: the
     conversion runs at the inner rate, on the current measurement."""
 
-    def update(t, y, s, state):
+    def update(t: ArrayLike, y: jax.Array, s: jax.Array, state: jax.Array) -> tuple[Any, ...]:
         return inner.update(t, y, setpoint_map(t, y, s), state)
 
     return InnerLoop(init=inner.init, update=update)

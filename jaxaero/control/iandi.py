@@ -43,11 +43,12 @@ Forms implemented where the printed derivations slip (each verified by simulatio
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import check, check_nonnegative, check_positive, pytree_dataclass
 from jaxaero.models import manipulators as man
@@ -97,27 +98,27 @@ Array = jax.Array
 # 1. preliminaries: the scalar example (5.18)-(5.25)
 
 
-def scalar_example_dynamics(x, u, theta):
+def scalar_example_dynamics(x: Array, u: Array, theta: Array) -> Array:
     """The example (5.18)-(5.19): ``x1_dot = -x1 + theta x1^3 x2``, ``x2_dot = u``; returns (2,)."""
     return jnp.stack([-x[0] + theta * x[0] ** 3 * x[1], u])
 
 
-def scalar_example_control(x):
+def scalar_example_control(x: Array) -> Array:
     """The I&I control (5.24) ``u = -(2 + x1^8) x2``: it does not use theta (the manifold is ``x2 = 0``)."""
     return -(2.0 + x[0] ** 8) * x[1]
 
 
-def scalar_example_lyapunov(x, theta):
+def scalar_example_lyapunov(x: Array, theta: Array) -> Array:
     """``V = (x1^2 + theta^2 x2^2) / 2`` of Section 5.1."""
     return 0.5 * (x[0] ** 2 + theta**2 * x[1] ** 2)
 
 
-def scalar_example_vdot_bound(x, theta):
+def scalar_example_vdot_bound(x: Array, theta: Array) -> Array:
     """The right-hand side of (5.25): ``-3/4 x1^2 - theta^2 x2^2 (2 + x1^8 - x1^6)`` (an upper bound of V_dot)."""
     return -0.75 * x[0] ** 2 - theta**2 * x[1] ** 2 * (2.0 + x[0] ** 8 - x[0] ** 6)
 
 
-def manifold_error(theta_hat, theta, beta):
+def manifold_error(theta_hat: Array, theta: Array, beta: Array) -> Array:
     """The off-manifold coordinate (5.11) ``z = theta_hat - theta + beta(x)``."""
     return theta_hat - theta + beta
 
@@ -156,14 +157,14 @@ class Thm512Gains:
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
 
 
-def _int0(h: Callable, x2):
+def _int0(h: Callable, x2: Array) -> Array:
     """``int_0^x2 h(chi) d chi`` by 12-node Gauss-Legendre (exact for polynomials of degree <= 23)."""
     chis = 0.5 * x2 * (jnp.asarray(_GL_X) + 1.0)
     vals = jax.vmap(h)(chis)
     return 0.5 * x2 * jnp.sum(jnp.asarray(_GL_W) * vals)
 
 
-def thm512_beta(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
+def thm512_beta(x: Array, theta_hat: Array, sys: Thm512System, gains: Thm512Gains) -> Array:
     """``beta = [beta1, beta2]`` of (5.34)-(5.35) at ``x = [x1, x2]`` with ``theta_hat = [th1, th2]``.
 
     ``beta1 = gamma1 int_0^x2 Phi(x1, chi)``,
@@ -178,14 +179,14 @@ def thm512_beta(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
     return jnp.stack([beta1, beta2])
 
 
-def thm512_control(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
+def thm512_control(x: Array, theta_hat: Array, sys: Thm512System, gains: Thm512Gains) -> Array:
     """The control (5.33) ``u = -(th2 + beta2) (k x2 + eps V' g + Phi (th1 + beta1))``."""
     beta = thm512_beta(x, theta_hat, sys, gains)
     w = gains.k * x[1] + gains.eps * sys.dV(x[0]) * sys.g(x[0])
     return -(theta_hat[1] + beta[1]) * (w + sys.Phi(x[0], x[1]) * (theta_hat[0] + beta[0]))
 
 
-def thm512_update(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
+def thm512_update(x: Array, theta_hat: Array, sys: Thm512System, gains: Thm512Gains) -> Array:
     """The update law (5.32), with the Jacobians of beta by autodiff; returns ``theta_hat_dot`` (2,)."""
     dbdx = jax.jacfwd(lambda xx: thm512_beta(xx, theta_hat, sys, gains))(x)
     dbdt = jax.jacfwd(lambda th: thm512_beta(x, th, sys, gains))(theta_hat)
@@ -194,7 +195,7 @@ def thm512_update(x, theta_hat, sys: Thm512System, gains: Thm512Gains):
     return -jnp.linalg.solve(jnp.eye(2, dtype=dbdt.dtype) + dbdt, rhs)
 
 
-def thm512_z(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
+def thm512_z(x: Array, theta_hat: Array, theta: Array, sys: Thm512System, gains: Thm512Gains) -> Array:
     """Manifold error for Theorem 5.1.2: ``z = theta_hat - [theta1, 1/theta2] + beta`` (see module notes).
 
     ``theta`` is the true (user-given) parameter; a concrete ``theta2 = 0`` raises ``ValueError``.
@@ -210,7 +211,7 @@ def thm512_z(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
     return manifold_error(theta_hat, jnp.stack([theta[0], 1.0 / theta[1]]), beta)
 
 
-def thm512_z_dot(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
+def thm512_z_dot(x: Array, theta_hat: Array, theta: Array, sys: Thm512System, gains: Thm512Gains) -> Array:
     """Predicted off-manifold dynamics ``z_dot = -[gamma1 Phi; gamma2 W] (Phi z1 + theta2 W z2)``."""
     z = thm512_z(x, theta_hat, theta, sys, gains)
     beta = thm512_beta(x, theta_hat, sys, gains)
@@ -220,10 +221,12 @@ def thm512_z_dot(x, theta_hat, theta, sys: Thm512System, gains: Thm512Gains):
     return -jnp.stack([gains.gamma1 * Phi, gains.gamma2 * W]) * s
 
 
-def thm512_closed_loop(theta, sys: Thm512System, gains: Thm512Gains):
+def thm512_closed_loop(
+    theta: Array, sys: Thm512System, gains: Thm512Gains
+) -> Callable[[ArrayLike, Array, Array | None], Array]:
     """The closed loop (5.30)-(5.33) as ``f(t, xa, u) -> xa_dot`` for ``xa = [x1, x2, th1_hat, th2_hat]``."""
 
-    def f(t, xa, u=None):
+    def f(t: ArrayLike, xa: Array, u: Array | None = None) -> Array:
         x, th = xa[:2], xa[2:]
         uu = thm512_control(x, th, sys, gains)
         x1d = sys.f(x[0]) + sys.g(x[0]) * x[1]
@@ -260,12 +263,12 @@ class HybridGains:
         check("HybridGains", "gamma", self.gamma, lambda a: bool(np.all(a != 0)), "nonzero (finite)")
 
 
-def _errors(q2, q2dot, ref_d):
+def _errors(q2: Array, q2dot: Array, ref_d: Array) -> tuple[Array, Array, Array]:
     """``(e2, e2_dot, q2d_ddot)`` from ``ref_d = [q2d, q2d_dot, q2d_ddot]``."""
     return ref_d[0] - q2, ref_d[1] - q2dot, ref_d[2]
 
 
-def cartesian_exact_law(p, v, f1, ref_d, A, fd, gains: HybridGains):
+def cartesian_exact_law(p: Array, v: Array, f1: Array, ref_d: Array, A: Array, fd: Array, gains: HybridGains) -> Array:
     """The exact hybrid force-motion controller (5.45) (``x2`` of (5.45b) read as ``q2``).
 
     Args:
@@ -280,7 +283,9 @@ def cartesian_exact_law(p, v, f1, ref_d, A, fd, gains: HybridGains):
     return jnp.stack([-A * w - s, w - A * s])
 
 
-def cartesian_lyapunov_law(p, v, f1, A_hat, ref_d, fd, gains: HybridGains, A_law=None):
+def cartesian_lyapunov_law(
+    p: Array, v: Array, f1: Array, A_hat: Array, ref_d: Array, fd: Array, gains: HybridGains, A_law: Array | None = None
+) -> tuple[Array, Array]:
     """The Lyapunov-based adaptive controller (5.49) and update law (5.53).
 
     ``u1 = -A_hat w - s``, ``u2 = w - A_hat s`` with ``w = q2d_ddot + kv e2_dot + kp e2``,
@@ -297,12 +302,14 @@ def cartesian_lyapunov_law(p, v, f1, A_hat, ref_d, fd, gains: HybridGains, A_law
     return jnp.stack([-A_hat * w - s, w - A_hat * s]), e2d * (a_law * w - s)
 
 
-def cartesian_iandi_beta(e2, e2d, gains: HybridGains):
+def cartesian_iandi_beta(e2: Array, e2d: Array, gains: HybridGains) -> Array:
     """(5.56) ``beta = gamma (kp e2 e2_dot + kv e2_dot^2 / 2)`` (even in the error, so ``q2`` or ``e2`` alike)."""
     return gains.gamma * (gains.kp * e2 * e2d + 0.5 * gains.kv * e2d**2)
 
 
-def cartesian_iandi_law(p, v, f1, A_hat, ref_d, fd, gains: HybridGains):
+def cartesian_iandi_law(
+    p: Array, v: Array, f1: Array, A_hat: Array, ref_d: Array, fd: Array, gains: HybridGains
+) -> tuple[Array, Array, Array]:
     """The I&I adaptive hybrid force-motion controller (5.56)-(5.61).
 
     ``theta = A_hat + beta``; ``u1 = -theta w - fd``, ``u2 = w - theta fd`` ((5.59)-(5.60) with
@@ -322,20 +329,22 @@ def cartesian_iandi_law(p, v, f1, A_hat, ref_d, fd, gains: HybridGains):
     return u, A_hat_dot, beta
 
 
-def cartesian_iandi_z(x, A_hat, A, ref_d, gains: HybridGains):
+def cartesian_iandi_z(x: Array, A_hat: Array, A: Array, ref_d: Array, gains: HybridGains) -> Array:
     """``z = A_hat - A + beta`` for the planar plant state ``x`` (6,)."""
     e2, e2d, _ = _errors(x[1], x[3], ref_d)
     return manifold_error(A_hat, A, cartesian_iandi_beta(e2, e2d, gains))
 
 
-def cartesian_iandi_z_rate(x, A, ref_d, fd, gains: HybridGains):
+def cartesian_iandi_z_rate(x: Array, A: Array, ref_d: Array, fd: Array, gains: HybridGains) -> Array:
     """Predicted rate ``z_dot / z = -gamma A (r^2 + fd^2) / (1 + A^2)`` (set point, (5.62) corrected)."""
     e2, e2d, _ = _errors(x[1], x[3], ref_d)
     r = gains.kp * e2 + gains.kv * e2d
     return -gains.gamma * A * (r**2 + fd**2) / (1.0 + A**2)
 
 
-def cartesian_iandi_ode(params: man.CartesianLineParams, ref: Callable, fd, gains: HybridGains):
+def cartesian_iandi_ode(
+    params: man.CartesianLineParams, ref: Callable, fd: Array, gains: HybridGains
+) -> Callable[[ArrayLike, Array, Array | None], Array]:
     """Continuous-time I&I closed loop with an ideal (instantaneous) force sensor.
 
     Returns ``f(t, xa, u=None) -> xa_dot`` for ``xa = [p (2), v (2), A_hat]``; the law's ``u`` does not
@@ -343,7 +352,7 @@ def cartesian_iandi_ode(params: man.CartesianLineParams, ref: Callable, fd, gain
     verification of the z dynamics to integration accuracy.
     """
 
-    def f(t, xa, u=None):
+    def f(t: ArrayLike, xa: Array, u: Array | None = None) -> Array:
         p, v, A_hat = xa[0:2], xa[2:4], xa[4]
         ref_d = derivatives(ref, t, 2)[0]
         u_ctrl, _, _ = cartesian_iandi_law(p, v, 0.0, A_hat, ref_d, fd, gains)
@@ -355,7 +364,15 @@ def cartesian_iandi_ode(params: man.CartesianLineParams, ref: Callable, fd, gain
 
 
 def cartesian_controller(
-    law: str, ref: Callable, fd, gains: HybridGains, *, control_dt: float, A_hat0: float=0.8, A_true=None, A_law=None
+    law: str,
+    ref: Callable,
+    fd: Array,
+    gains: HybridGains,
+    *,
+    control_dt: float,
+    A_hat0: float = 0.8,
+    A_true: Array | None = None,
+    A_law: Array | None = None,
 ) -> Controller:
     """A :class:`~jaxaero.sim.Controller` for the planar plant (state ``[p, v, f]`` of
     :mod:`jaxaero.models.manipulators`).
@@ -376,10 +393,10 @@ def cartesian_controller(
         raise ValueError("law = 'exact' needs A_true (the known slope)")
     check_positive("cartesian_controller", "control_dt", control_dt)
 
-    def init(x0):
+    def init(x0: Array) -> Array:
         return jnp.asarray(A_hat0, dtype=x0.dtype)
 
-    def update(t, y, A_hat):
+    def update(t: ArrayLike, y: Array, A_hat: Array) -> tuple[Array, Array, dict[str, Array]]:
         p, v, f1 = y[man.S_P], y[man.S_V], y[man.S_F][0]
         ref_d = derivatives(ref, t, 2)[0]
         if law == "exact":
@@ -401,7 +418,15 @@ def cartesian_controller(
 # 3. the 2-DoF arm (Section 5.2.3)
 
 
-def arm_iandi_law(x, A_hat, ref_d, fd, gains: HybridGains, arm: man.ArmParams, force_compensation: bool = True):
+def arm_iandi_law(
+    x: Array,
+    A_hat: Array,
+    ref_d: Array,
+    fd: Array,
+    gains: HybridGains,
+    arm: man.ArmParams,
+    force_compensation: bool = True,
+) -> tuple[Array, Array, dict[str, Array]]:
     """I&I hybrid force-motion control of the 2-DoF arm in task space (5.73)-(5.75).
 
     The planar law :func:`cartesian_iandi_law` is applied to the tip (``p = X_e``, ``v = V``,
@@ -447,20 +472,20 @@ def arm_iandi_law(x, A_hat, ref_d, fd, gains: HybridGains, arm: man.ArmParams, f
 def arm_controller(
     arm: man.ArmParams,
     ref: Callable,
-    fd,
+    fd: Array,
     gains: HybridGains,
     *,
     control_dt: float,
-    A_hat0: float=0.1,
+    A_hat0: float = 0.1,
     force_compensation: bool = True,
 ) -> Controller:
     """A :class:`~jaxaero.sim.Controller` running :func:`arm_iandi_law` (state ``A_hat``, Euler-integrated)."""
     check_positive("arm_controller", "control_dt", control_dt)
 
-    def init(x0):
+    def init(x0: Array) -> Array:
         return jnp.asarray(A_hat0, dtype=x0.dtype)
 
-    def update(t, y, A_hat):
+    def update(t: ArrayLike, y: Array, A_hat: Array) -> tuple[Array, Array, Array]:
         ref_d = derivatives(ref, t, 2)[0]
         tau, rate, aux = arm_iandi_law(y, A_hat, ref_d, fd, gains, arm, force_compensation)
         return tau, A_hat + control_dt * rate, aux
@@ -555,14 +580,24 @@ class PlaneContactGains:
         )
 
     @classmethod
-    def table_5_2(cls, **kw) -> "PlaneContactGains":
+    def table_5_2(cls, **kw: Any) -> "PlaneContactGains":
         """Table 5.2: kp = kv = 4, gamma = 0.95; lambda_d = 5 N (Section 5.5)."""
         return cls(**kw)
 
 
 def plane_iandi_law(
-    pE, vE, lam_meas, A_hat, ref_d, gains: PlaneContactGains, m, *, f_e=None, form: str = "estimate", F_real=None
-):
+    pE: Array,
+    vE: Array,
+    lam_meas: Array,
+    A_hat: Array,
+    ref_d: Array,
+    gains: PlaneContactGains,
+    m: Array,
+    *,
+    f_e: Array | None = None,
+    form: str = "estimate",
+    F_real: Array | None = None,
+) -> tuple[Array, Array, Array]:
     """I&I adaptive hybrid force-motion law (5.114), (5.116)-(5.120) (form: see the notes above).
 
     Args:
@@ -600,7 +635,7 @@ def plane_iandi_law(
     return F, A_hat_dot, th
 
 
-def plane_nominal_law(pE, vE, ref_d, gains: PlaneContactGains, m, A):
+def plane_nominal_law(pE: Array, vE: Array, ref_d: Array, gains: PlaneContactGains, m: Array, A: Array) -> Array:
     """The nominal hybrid force-motion controller (5.109)-(5.113) with the plane known: F (3,) [m/s^2]."""
     q, qd = pE[1:], vE[1:]
     v = ref_d[:, 2] + gains.kv * (ref_d[:, 1] - qd) + gains.kp * (ref_d[:, 0] - q)
@@ -608,7 +643,7 @@ def plane_nominal_law(pE, vE, ref_d, gains: PlaneContactGains, m, A):
     return jnp.stack([A @ v - lam_d, -v[0] - A[0] * lam_d, -v[1] - A[1] * lam_d])
 
 
-def plane_z(pE_dot_q, A_hat, A, gains: PlaneContactGains, ref_dot):
+def plane_z(pE_dot_q: Array, A_hat: Array, A: Array, gains: PlaneContactGains, ref_dot: Array) -> Array:
     """``z = A_hat - A + gamma e_dot`` (5.116)-(5.117); ``pE_dot_q`` = ``[p_E2_dot, p_E3_dot]``, ``ref_dot`` their references."""
     return manifold_error(A_hat, A, gains.gamma * (ref_dot - pE_dot_q))
 
@@ -635,21 +670,21 @@ N_HX_MEAS = 16
 
 
 def plane_controller(
-    params,
-    se3_gains,
+    params: man.CartesianLineParams,
+    se3_gains: Array,
     ref: Callable,
     gains: PlaneContactGains,
     *,
     control_dt: float,
-    A_hat0=(0.0, 0.0),
+    A_hat0: float = (0.0, 0.0),
     sensor: str = "3dof",
     mode0: int = MODE_APPROACH,
-    t_lift=None,
+    t_lift: Array | None = None,
     form: str = "estimate",
     alloc_mode: str = "prioritized",
     moment_ff: bool = True,
     adapt: bool = True,
-    A_known=None,
+    A_known: Array | None = None,
     output: str = "rotors",
     ee_velocity: str = "com",
 ) -> Controller:
@@ -701,7 +736,7 @@ def plane_controller(
 
     one_dof = sensor == "1dof"
 
-    def to_A(th):
+    def to_A(th: Array) -> tuple[Array, Array]:
         """Estimate in the law's parameters -> plane slopes A: identity (3-DoF) or phi / sqrt(1 - |phi|^2)."""
         if not one_dof:
             return th, jnp.asarray(False)
@@ -709,10 +744,10 @@ def plane_controller(
         bad = r2 > 1.0 - 1e-6
         return th / jnp.sqrt(1.0 - jnp.where(bad, 1.0 - 1e-6, r2)), bad
 
-    def from_A(A):
+    def from_A(A: Array) -> Array:
         return A / jnp.sqrt(1.0 + A @ A) if one_dof else A
 
-    def init(x0):
+    def init(x0: Array) -> PlaneControllerState:
         return PlaneControllerState(
             est=from_A(jnp.asarray(A_hat0, dtype=x0.dtype)),
             mode=jnp.asarray(mode0, jnp.int32),
@@ -720,7 +755,7 @@ def plane_controller(
             f_filt=jnp.zeros((), x0.dtype),
         )
 
-    def update(t, y, cs: PlaneControllerState):
+    def update(t: ArrayLike, y: Array, cs: PlaneControllerState) -> tuple[Array, PlaneControllerState, dict[str, Any]]:
         x = y[S_HX]
         f_body, f_n = y[S_FBODY], y[S_FN]
         R = rot.euler_to_R(x[hx.ETA])

@@ -20,7 +20,7 @@ calls); :func:`_register_extra_jet_rules` adds them, exactly, from their derivat
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -45,10 +45,12 @@ __all__ = [
 # by a (public, derivative-convention) jet of the supported expression F'.
 
 
-def _unary_rule_from_derivative(F: Callable, dF: Callable):
+def _unary_rule_from_derivative(F: Callable, dF: Callable) -> Any:
     from math import factorial
 
-    def rule(primals_in, series_in, **params):
+    def rule(
+        primals_in: jax.Array, series_in: jax.Array, **params: jax.Array
+    ) -> tuple[Any, list[Any]] | tuple[Any, list[Any | float]]:
         (x,), (xs,) = primals_in, series_in
         K = len(xs)
         y0 = F(x)
@@ -69,7 +71,7 @@ def _unary_rule_from_derivative(F: Callable, dF: Callable):
     return rule
 
 
-def _register(prim, F, dF) -> None:
+def _register(prim: Any, F: Callable, dF: Callable) -> None:
     if prim not in jet.jet_rules:
         jet.jet_rules[prim] = _unary_rule_from_derivative(F, dF)
 
@@ -103,7 +105,7 @@ def lie_derivative(h: Callable, f: Callable, k: int = 1) -> Callable:
     return fun
 
 
-def lie_derivatives_jvp(h: Callable, f: Callable, x, K: int) -> jax.Array:
+def lie_derivatives_jvp(h: Callable, f: Callable, x: jax.Array, K: int) -> jax.Array:
     """``[h, L_f h, ..., L_f^K h]`` at ``x`` by nested jvp; shape ``(K + 1, p)``."""
     return jnp.stack([jnp.atleast_1d(lie_derivative(h, f, k)(x)) for k in range(K + 1)])
 
@@ -112,7 +114,7 @@ def LgLf(h: Callable, f: Callable, g: Callable, k: int) -> Callable:
     """``x -> L_g L_f^k h(x)``, shape ``(p, m)`` for ``g(x)`` of shape ``(n, m)``."""
     Lk = lie_derivative(h, f, k)
 
-    def fun(x):
+    def fun(x: jax.Array) -> jax.Array:
         G = g(x)
         return jax.vmap(lambda gi: jnp.atleast_1d(jax.jvp(Lk, (x,), (gi,))[1]), in_axes=1, out_axes=1)(G)
 
@@ -128,7 +130,7 @@ def lie_bracket(f: Callable, g: Callable) -> Callable:
 # Taylor mode
 
 
-def flow_taylor(F: Callable, x0, order: int, v_series: Sequence = ()) -> list:
+def flow_taylor(F: Callable, x0: jax.Array, order: int, v_series: Sequence = ()) -> list:
     """Derivatives ``[x(0), x'(0), ..., x^(order)(0)]`` of the solution of ``x' = F(x, v(t))``.
 
     ``v(t)`` is an exogenous signal given by its derivatives at 0, ``v_series = [v, v', v'', ...]``
@@ -142,7 +144,7 @@ def flow_taylor(F: Callable, x0, order: int, v_series: Sequence = ()) -> list:
         v_series = [jnp.asarray(v) for v in v_series]
         zero_v = jnp.zeros_like(v_series[0])
 
-        def vk(k):
+        def vk(k: int) -> jax.Array:
             return v_series[k] if k < len(v_series) else zero_v
 
     xs = [x0]
@@ -177,7 +179,7 @@ def jet_along(h: Callable, xs: Sequence, v_series: Sequence = ()) -> list:
     return [p] + list(s)
 
 
-def lie_derivatives_taylor(h: Callable, f: Callable, x, K: int) -> jax.Array:
+def lie_derivatives_taylor(h: Callable, f: Callable, x: jax.Array, K: int) -> jax.Array:
     """``[h, L_f h, ..., L_f^K h]`` at ``x`` by Taylor mode; shape ``(K + 1, p)``.
 
     ``L_f^k h(x)`` is the k-th time derivative of ``h`` along the flow of ``f`` through ``x``.

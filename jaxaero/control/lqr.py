@@ -35,11 +35,12 @@ closed-loop eigenvalues; a traced call returns NaN-filled ``K``, ``S``, ``E`` an
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero._pytree import is_concrete
 
@@ -55,7 +56,7 @@ _NEWTON_MAX_ITER = 30
 # input checks
 
 
-def _check_inputs(A, B, Q, R):
+def _check_inputs(A: Array, B: Array, Q: Array, R: Array) -> tuple[Any, Any, Any, Any, bool]:
     """Shapes, dtype and (when concrete) weight checks; returns ``(A, B, Q, R, concrete)``.
 
     Concrete inputs come back as numpy arrays of the result dtype (float32 unless x64 is on), so an
@@ -200,7 +201,7 @@ def _mm(X: Array, Y: Array) -> Array:
     return jnp.matmul(X, Y, precision=jax.lax.Precision.HIGHEST)
 
 
-def _riccati_residual_dd(A, B, Q, R_lu, Sh, Sl):
+def _riccati_residual_dd(A: Array, B: Array, Q: Array, R_lu: tuple[Any, Any, Array], Sh: Array, Sl: Array) -> tuple[Array, Array, Array]:
     """Riccati residual ``F(S) = A^T S + S A + Q - S B R^{-1} B^T S`` of ``S = Sh + Sl`` (symmetric) in
     twice the working precision, and the gain ``K = R^{-1} B^T S`` as ``Kh + Kl``.
 
@@ -260,13 +261,13 @@ def scaled_residual(A: Array, B: Array, Q: Array, R: Array, S: Array) -> Array:
         return _scale_residual(F, A, Q, S)
 
 
-def _scale_residual(F, A, Q, S):
+def _scale_residual(F: Array, A: Array, Q: Array, S: Array) -> Array:
     tiny = jnp.finfo(F.dtype).tiny
     den = jnp.maximum(jnp.maximum(jnp.linalg.norm(Q), jnp.linalg.norm(S) * jnp.linalg.norm(A)), tiny)
     return jnp.linalg.norm(F) / den
 
 
-def residual_tolerance(dtype) -> float:
+def residual_tolerance(dtype: DTypeLike) -> float:
     """The scaled-residual bound above which a CARE solution is rejected (``info["ok"] = False``):
     ``1e-10`` in float64, ``1e-3`` in float32 (10^5-10^6 times the residuals the solver reaches,
     ``docs/lqr.md``; scipy reaches ~1e-8 on ``cond(S) = 1e10``, so the float64 bound is not looser than
@@ -274,7 +275,7 @@ def residual_tolerance(dtype) -> float:
     return 1e-10 if jnp.dtype(dtype) == jnp.float64 else 1e-3
 
 
-def _lyap_sign(Acl, C):
+def _lyap_sign(Acl: Array, C: Array) -> Array:
     """``X`` with ``Acl^T X + X Acl + C = 0`` for Hurwitz ``Acl``, from the matrix sign function:
     ``sign([[Acl^T, C], [0, -Acl]]) = [[-I, 2X], [0, I]]`` (Roberts 1971). ``O(n^3)`` per step (2n x 2n
     inverses) instead of the Kronecker form's ``O(n^6)``; its rounding is removed by the outer Newton
@@ -285,7 +286,7 @@ def _lyap_sign(Acl, C):
     return 0.5 * Zs[:n, n:]
 
 
-def _matrix_sign(M):
+def _matrix_sign(M: Array) -> tuple[Array, Array, Array]:
     """``sign(M)`` by the determinant-scaled Newton iteration ``Z <- (Z / c + c Z^{-1}) / 2``,
     ``c = |det Z|^{1/N}`` (Byers 1987).
 
@@ -297,12 +298,12 @@ def _matrix_sign(M):
     eps = jnp.finfo(dtype).eps
     tol = 10 * eps * N
 
-    def cond(state):
+    def cond(state: Array) -> Array:
         Z, k, delta, prev = state
         stalled = (delta < 1e-2) & (delta > 0.5 * prev)
         return (k < _SIGN_MAX_ITER) & (delta > tol) & ~stalled
 
-    def body(state):
+    def body(state: Array) -> tuple[Array, Array, Array, Array]:
         Z, k, delta, _ = state
         Zi = jnp.linalg.inv(Z)
         # c from slogdet (no overflow); scaling off near convergence so the iteration settles quadratically
@@ -317,7 +318,7 @@ def _matrix_sign(M):
     return jax.lax.while_loop(cond, body, (M, jnp.asarray(0), inf, inf))[:3]
 
 
-def _is_hurwitz(Acl):
+def _is_hurwitz(Acl: Array) -> Array:
     """``Acl`` Hurwitz iff ``sign(Acl) = -I``; the trace of the computed sign counts the eigenvalues
     (``#right - #left``) and, being an integer, tolerates the sign's rounding, unlike the definiteness test of a
     Lyapunov solution (ill-conditioned in float32 for lightly damped closed loops). No nonsymmetric
@@ -327,7 +328,7 @@ def _is_hurwitz(Acl):
     return jnp.all(jnp.isfinite(Z)) & (delta < 1e-2) & (jnp.trace(Z) < 0.5 - n)
 
 
-def _sign_initial(A, G, Qs):
+def _sign_initial(A: Array, G: Array, Qs: Array) -> tuple[Array, Array, Array]:
     """A first stabilising ``S`` from the Hamiltonian's matrix sign function (:func:`_matrix_sign`).
     Returns ``(S, iterations, last step)``."""
     n = A.shape[0]
@@ -347,7 +348,7 @@ def _sign_initial(A, G, Qs):
     return (S + S.T) / 2, iters, delta
 
 
-def _solve(A, B, Q, R):
+def _solve(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, dict[str, Any]]:
     """Stabilising CARE solution ``S``, gain ``K`` and ``info``: sign-function start, then Newton-Kleinman
     steps against a twice-precision residual. No validation, no derivative rule."""
     dtype = A.dtype
@@ -366,19 +367,19 @@ def _solve(A, B, Q, R):
     S0, sign_iters, sign_delta = _sign_initial(A, sigma * G, Qs / sigma)
     S0 = sigma * S0
 
-    def add(Sh, Sl, dS):
+    def add(Sh: Array, Sl: Array, dS: Array) -> tuple[Array, Array]:
         dS = (dS + dS.T) / 2
         s, e = _two_sum(Sh, dS)
         return _two_sum(s, e + Sl)
 
     # Newton-Kleinman: (A - G S)^T dS + dS (A - G S) + F(S) = 0, S += dS, with F in twice the precision and
     # S carried as Sh + Sl, so the iteration settles at the CARE's conditioning times eps^2 instead of eps
-    def cond(state):
+    def cond(state: Array) -> Array:
         Sh, _, k, dnorm, prev = state
         # stop at convergence, at the cap, or when a step no longer shrinks after the quadratic phase
         return (k < _NEWTON_MAX_ITER) & (dnorm > eps * jnp.linalg.norm(Sh)) & ((k < 3) | (dnorm < prev))
 
-    def body(state):
+    def body(state: Array) -> tuple[Array, Array, Array, Array, Array]:
         Sh, Sl, k, dnorm, _ = state
         F, Kh, _ = _riccati_residual_dd(A, B, Qs, R_lu, Sh, Sl)
         dS = _lyap_sign(A - _mm(B, Kh), F)
@@ -412,13 +413,13 @@ def _solve(A, B, Q, R):
 
 
 @jax.custom_jvp
-def _care(A, B, Q, R):
+def _care(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, Array]:
     with jax.default_matmul_precision("highest"):
         return _solve(A, B, Q, R)
 
 
 @_care.defjvp
-def _care_jvp(primals, tangents):
+def _care_jvp(primals: Array, tangents: Array) -> tuple[tuple[Array, Array, Array], tuple[Array, Array, Array]]:
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
     S, K, info = _care(A, B, Q, R)
@@ -439,7 +440,7 @@ def _care_jvp(primals, tangents):
     return (S, K, info), (dS, dK, dinfo)
 
 
-def _lqr_impl(A, B, Q, R, eigvals):
+def _lqr_impl(A: Array, B: Array, Q: Array, R: Array, eigvals: bool) -> tuple[Any, Any, Any | None, Any]:
     S, K, info = _care(A, B, Q, R)
     E = jnp.linalg.eigvals(A - B @ K) if eigvals else None
     return K, S, E, info
@@ -449,7 +450,7 @@ def _lqr_impl(A, B, Q, R, eigvals):
 _lqr_jit = jax.jit(_lqr_impl, static_argnums=4)
 
 
-def _failure_message(fn, A, B, K, info, dtype) -> str:
+def _failure_message(fn: Any, A: Array, B: Array, K: Array, info: Array, dtype: DTypeLike) -> str:
     """The ValueError text of a failed concrete solve: which test failed, the residual, the eigenvalues."""
     K = np.asarray(K, np.float64)
     reasons = []
@@ -475,12 +476,12 @@ def _failure_message(fn, A, B, K, info, dtype) -> str:
     )
 
 
-def _poison(ok, *xs):
+def _poison(ok: Array, *xs: Array) -> tuple[Any, ...]:
     """NaN-fill the outputs of a failed traced solve, so that the default return cannot drop the failure."""
     return tuple(None if x is None else jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) for x in xs)
 
 
-def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False):
+def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False) -> tuple[Any, Any] | Any:
     """Stabilising solution S of the continuous algebraic Riccati equation, differentiable.
 
     Solves ``A^T S + S A - S B R^{-1} B^T S + Q = 0`` (scipy's ``solve_continuous_are`` convention);
@@ -512,7 +513,9 @@ def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False):
     return (S, info) if return_info else S
 
 
-def lqr(A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_info: bool = False):
+def lqr(
+    A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_info: bool = False
+) -> tuple[Any, Any, Any, Any] | tuple[Any, Any, Any]:
     """Continuous-time LQR gain, python-control convention: ``K, S, E = lqr(A, B, Q, R)``.
 
     Minimises ``int x^T Q x + u^T R u dt`` for ``x' = A x + B u`` with ``u = -K x``; ``K = R^{-1} B^T S``
@@ -582,7 +585,7 @@ def lqr(A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_
     return (K, S, E, info) if return_info else (K, S, E)
 
 
-def brunovsky(orders: Sequence[int], dtype=None) -> tuple[Array, Array]:
+def brunovsky(orders: Sequence[int], dtype: DTypeLike | None = None) -> tuple[Array, Array]:
     """Brunovsky controller form: block-diagonal integrator chains of the given orders.
 
     For ``orders = (r_1, ..., r_m)`` returns ``A_c (n, n)``, ``B_c (n, m)`` with ``n = sum r_i``;

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 from typing import Any, Callable, Optional
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.control import cascade, px4
@@ -34,7 +36,7 @@ THRUST_MAPS = ("current", "implicit")
 
 def force_setpoint_map(
     params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0, p_meas: Optional[sls.SLSParams] = None
-) -> Callable[[Any, jnp.ndarray, jnp.ndarray], px4.AttitudeSetpoint]:
+) -> Callable[[ArrayLike, jax.Array, jax.Array], jax.Array]:
     """``(t, y, F) -> AttitudeSetpoint`` by (4.13) at the attitude of the 16-state ``y``.
 
     ``D`` is the design model's lumped rotor drag (``params``); the quadrotor velocity ``v_Q`` is read
@@ -43,7 +45,7 @@ def force_setpoint_map(
     pm = params if p_meas is None else p_meas
     D = jnp.asarray(params.D)
 
-    def setpoint(t, y, F):
+    def setpoint(t: ArrayLike, y: jax.Array, F: jax.Array) -> AttitudeSetpoint:
         R = rot.euler_to_R(y[5:8])
         vQ = sls.quad_velocity(y, pm)
         thrust_vec = F - R @ (D.astype(y.dtype) * (R.T @ vQ))  # (4.13): u_bar R n3 = F - R D R^T v_Q
@@ -54,11 +56,11 @@ def force_setpoint_map(
 
 def implicit_force_setpoint(
     params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0
-) -> Callable[[jnp.ndarray, jnp.ndarray, Any], px4.AttitudeSetpoint]:
+) -> Callable[[jax.Array, jax.Array, ArrayLike], jax.Array]:
     """``(F, y, t) -> AttitudeSetpoint`` solving (4.13) for the attitude (an ``output_map`` of
     :meth:`jaxaero.control.qsf.TrackingQSF.controller`)."""
 
-    def setpoint(F, y, t):
+    def setpoint(F: jax.Array, y: jax.Array, t: ArrayLike) -> AttitudeSetpoint:
         vQ = sls.quad_velocity(y, params)
         phi, theta, ub = sls.attitude_thrust_from_force(F, psi_d, vQ, params)
         return px4.euler_setpoint(jnp.stack([phi, theta, jnp.full_like(phi, psi_d)]), ub / chain.scaling()[0])
@@ -67,7 +69,7 @@ def implicit_force_setpoint(
 
 
 def outer_qsf_px4(
-    outer_qsf,
+    outer_qsf: jax.Array,
     reference: Callable,
     *,
     params: sls.SLSParams,

@@ -40,6 +40,7 @@ from typing import Any, Callable, Optional, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import sim
 from jaxaero.control.qsfa import QuasiStaticFeedback, qsfa
@@ -58,7 +59,7 @@ __all__ = [
 ]
 
 
-def brunovsky(orders: Sequence[int]):
+def brunovsky(orders: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """Brunovsky form ``(A_c, B_c)`` of the error chains as *numpy* arrays (structure data, concrete
     under jit; :func:`jaxaero.control.lqr.brunovsky` builds the same matrices as JAX arrays)."""
     n = int(sum(orders))
@@ -98,12 +99,12 @@ class TrackingQSF:
     def __init__(
         self,
         qs: QuasiStaticFeedback,
-        K,
-        K_sigma=None,
+        K: jax.Array,
+        K_sigma: jax.Array | None = None,
         *,
         domain: Optional[Callable] = None,
-        x_nominal=None,
-        u_nominal=None,
+        x_nominal: jax.Array | None = None,
+        u_nominal: jax.Array | None = None,
         singular_tol: float = 1e-6,
         name: str = "QSF",
     ) -> None:
@@ -149,7 +150,7 @@ class TrackingQSF:
 
     # -------------------------------------------------------------------------------------------
     @property
-    def structure(self):
+    def structure(self) -> QSFAStructure:
         return self.qs.structure
 
     @property
@@ -157,7 +158,7 @@ class TrackingQSF:
         """Highest reference derivative the law needs: ``yd`` has shape ``(m, ref_order + 1)``."""
         return int(max(max(self.rho), max(self.rho[i] for i in self._I0) + self.structure.chain_order))
 
-    def closed_loop_matrix(self):
+    def closed_loop_matrix(self) -> jax.Array | np.ndarray:
         """LTI error dynamics ``[z~; sigma]' = A_cl [z~; sigma]`` (without integral: ``A_c - B_c K``)."""
         K = np.asarray(self.K)
         A = self.A_c - self.B_c @ K
@@ -168,7 +169,7 @@ class TrackingQSF:
         bot = np.hstack([self.C, np.zeros((self.m, self.m))])
         return np.vstack([top, bot])
 
-    def _chain_matrix(self):
+    def _chain_matrix(self) -> tuple[jax.Array, jax.Array]:
         """``(M, Kbar)`` of the step-0 chains' closed loop: ``zeta' = M zeta``, ``v1 - yd^(r) = -Kbar zeta``."""
         I0 = self._I0
         cols = self._cols0
@@ -183,14 +184,14 @@ class TrackingQSF:
         bot = jnp.hstack([jnp.asarray(C0), jnp.zeros((s, s))])
         return jnp.vstack([top, bot]), jnp.hstack([K0, Ks])
 
-    def _safe_point(self, x):
+    def _safe_point(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         if self.domain is None:
             return x, jnp.array(False)
         ok = self.domain(x)
         xs = jnp.where(ok, x, self.x_nominal.astype(x.dtype)) if self.x_nominal.size else x
         return xs, ~ok
 
-    def info(self, x, yd, sigma=None) -> QSFInfo:
+    def info(self, x: jax.Array, yd: jax.Array, sigma: jax.Array | None = None) -> QSFInfo:
         """Evaluate the controller with diagnostics (see :class:`QSFInfo`)."""
         qs, st = self.qs, self.qs.structure
         x = jnp.asarray(x)
@@ -250,10 +251,10 @@ class TrackingQSF:
         u = jnp.where(singular, u_nom, jnp.where(jnp.isfinite(u), u, 0.0))
         return QSFInfo(u=u, z=z, v=v, singular=singular)
 
-    def __call__(self, x, yd, sigma=None):
+    def __call__(self, x: jax.Array, yd: jax.Array, sigma: jax.Array | None = None) -> jax.Array:
         return self.info(x, yd, sigma).u
 
-    def _check_shapes(self, x, yd, sigma_shape):
+    def _check_shapes(self, x: jax.Array, yd: jax.Array, sigma_shape: jax.Array) -> None:
         """Trace-time shape checks (static shapes: no cost in the compiled program). ``yd`` may carry more
         derivative columns than the law needs; the extra ones are not read."""
         n = int(self.x_nominal.size)
@@ -269,7 +270,9 @@ class TrackingQSF:
         if tuple(sigma_shape) != (self.m,):
             raise ValueError(f"sigma has shape {tuple(sigma_shape)}; expected ({self.m},) (one integrator per output)")
 
-    def compiled(self, dtype=None, *, n_state: Optional[int] = None, **codegen_kw) -> "TrackingQSF":
+    def compiled(
+        self, dtype: DTypeLike | None = None, *, n_state: Optional[int] = None, **codegen_kw: Any
+    ) -> "TrackingQSF":
         """This controller with :meth:`info` evaluated by C code generated from its own trace.
 
         :func:`jaxaero.codegen.c_function` scalarises the traced :meth:`info` (the QSFA's Taylor-mode
@@ -323,10 +326,10 @@ class TrackingQSF:
 
         order = self.ref_order
 
-        def init(x0):
+        def init(x0: jax.Array) -> jax.Array:
             return jnp.zeros(self.m, jnp.asarray(x0).dtype)
 
-        def update(t, y, sigma):
+        def update(t: ArrayLike, y: jax.Array, sigma: jax.Array) -> tuple[Any, jax.Array, QSFInfo]:
             xc = y if state_map is None else state_map(y)
             yd = derivatives(reference, t, order).astype(xc.dtype)
             inf = self.info(xc, yd, sigma if self.K_sigma is not None else None)
@@ -342,7 +345,7 @@ class TrackingQSF:
 SMALL_SOLVE_MAX = 6
 
 
-def small_solve_det(A, b):
+def small_solve_det(A: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(x, det A)`` with ``A x = b``, by Gaussian elimination with partial pivoting unrolled for ``n <= 6``.
 
     The same algorithm as LAPACK's ``getrf``/``getrs`` behind ``jnp.linalg.solve``/``det`` (the pivot of
@@ -382,7 +385,7 @@ def small_solve_det(A, b):
     return jnp.stack(x), det
 
 
-def _is_concrete(x) -> bool:
+def _is_concrete(x: jax.Array) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
@@ -390,13 +393,13 @@ def _is_concrete(x) -> bool:
 # the SLS controllers
 
 
-def _sls():
+def _sls() -> jax.Array:
     from jaxaero.models import sls  # noqa: PLC0415
 
     return sls
 
 
-def _design_params(params, drag: bool):
+def _design_params(params: jax.Array, drag: bool) -> jax.Array:
     if drag:
         return params
     # numpy zeros: the design model stays concrete inside jit, so the cached QSFA structure is found
@@ -406,7 +409,9 @@ def _design_params(params, drag: bool):
 _STRUCTURE_CACHE: dict = {}
 
 
-def _cached_qsfa(key, f, g, h, x0):
+def _cached_qsfa(
+    key: jax.Array, f: Callable[..., Any], g: jax.Array, h: Callable[..., Any], x0: jax.Array
+) -> QuasiStaticFeedback:
     """The QSFA result depends on the model's structure, not on ``K``: cache it per model/params."""
     if key is not None and key in _STRUCTURE_CACHE:
         return _STRUCTURE_CACHE[key]
@@ -416,7 +421,7 @@ def _cached_qsfa(key, f, g, h, x0):
     return qs
 
 
-def _params_key(kind, params):
+def _params_key(kind: str, params: jax.Array) -> tuple[str, str, tuple[Any, ...]]:
     try:
         leaves = [np.asarray(l).tobytes() for l in jax.tree_util.tree_leaves(params)]
         return (kind, type(params).__name__, tuple(leaves))
@@ -424,7 +429,7 @@ def _params_key(kind, params):
         return None
 
 
-def _check_gains(builder: str, K, K_sigma, shape: tuple[int, int]) -> None:
+def _check_gains(builder: str, K: jax.Array, K_sigma: jax.Array, shape: tuple[int, int]) -> None:
     """Refuse a gain that cannot give a controller: the wrong shape, or NaN/inf entries (a NaN gain
     would make every call return the nominal input flagged singular). Traced gains (tuning under
     ``grad``) are checked for shape only."""
@@ -443,7 +448,9 @@ def _check_gains(builder: str, K, K_sigma, shape: tuple[int, int]) -> None:
         check(builder, "K_sigma", K_sigma, lambda a: True, "finite")
 
 
-def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: float = 1e-6) -> TrackingQSF:
+def full_system_qsf(
+    params: jax.Array, K: jax.Array, K_sigma: jax.Array | None = None, *, drag: bool = True, singular_tol: float = 1e-6
+) -> TrackingQSF:
     """QSF of the full 16-state SLS (3.46)-(3.48) from the QSFA.
 
     Args:
@@ -477,7 +484,7 @@ def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol:
     # Table 3.1).
     _, _, Lp = sls.equivalent_point_load(p)
 
-    def h(x):
+    def h(x: jax.Array) -> jax.Array:
         q = sls.load_direction(x)
         y = x[L.p_L] - (p.L - Lp) * (q - jnp.array([0.0, 0.0, 1.0], q.dtype))
         return jnp.concatenate([y, x[L.eta][2:3]])
@@ -488,7 +495,7 @@ def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol:
     mass = p.m_Q + p.m_L + p.m_C
     u_nom = jnp.array([mass * p.g, 0.0, 0.0, 0.0], dtype)
 
-    def domain(x):
+    def domain(x: jax.Array) -> jax.Array:
         c_b, c_t = jnp.cos(x[L.beta]), jnp.cos(x[L.eta][1])
         return (jnp.abs(c_b) > 1e-3) & (jnp.abs(c_t) > 1e-3)
 
@@ -497,7 +504,9 @@ def full_system_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol:
     )
 
 
-def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: float = 1e-6) -> TrackingQSF:
+def outer_loop_qsf(
+    params: jax.Array, K: jax.Array, K_sigma: jax.Array | None = None, *, drag: bool = True, singular_tol: float = 1e-6
+) -> TrackingQSF:
     """Outer-loop QSF of the 10-state SLS model (4.24)-(4.29) from the QSFA.
 
     Args:
@@ -521,7 +530,7 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
 
     _, _, Lp = sls.equivalent_point_load(p)
 
-    def h(x):
+    def h(x: jax.Array) -> jax.Array:
         # the load position for m_C = 0; with a massive rod the flat output is the centre of oscillation
         # (see full_system_qsf), shifted to coincide with p_L at hover
         from jaxaero.models.rotations import pendulum_q  # noqa: PLC0415
@@ -535,7 +544,7 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
     mass = p.m_Q + p.m_L + p.m_C
     F_nom = jnp.array([0.0, 0.0, mass * p.g], dtype)
 
-    def domain(x):
+    def domain(x: jax.Array) -> jax.Array:
         return (jnp.abs(jnp.cos(x[O.alpha])) > 1e-3) & (jnp.abs(jnp.cos(x[O.beta])) > 1e-3)
 
     return TrackingQSF(
@@ -543,7 +552,7 @@ def outer_loop_qsf(params, K, K_sigma=None, *, drag: bool = True, singular_tol: 
     )
 
 
-def _lqr(A, B, Q, R):
+def _lqr(A: jax.Array, B: jax.Array, Q: jax.Array, R: jax.Array) -> np.ndarray:
     """The LQR gain of a QSF builder; refuses (``ValueError``) a solve that failed rather than build a
     controller on it (``lqr`` raises on a failed concrete solve; a traced one would carry a NaN gain)."""
     from jaxaero.control.lqr import lqr  # noqa: PLC0415
@@ -558,7 +567,9 @@ def _lqr(A, B, Q, R):
     return K
 
 
-def sls_full_lqr_gain(q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34=(1.0, 1.0), r: float = 0.1):
+def sls_full_lqr_gain(
+    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34: ArrayLike = (1.0, 1.0), r: float = 0.1
+) -> jax.Array:
     """The Section 3.2 LQR gain: ``Q = blockdiag(Q1, Q2, Q3, Q4)``, ``Q1 = Q2 = diag(100,100,100,1,1,1)``,
     ``Q3 = Q4 = I2``, ``R = 0.1 I4`` on the Brunovsky chains (6, 6, 2, 2); returns ``K (4, 16)``."""
     A, B = brunovsky([6, 6, 2, 2])
@@ -566,7 +577,7 @@ def sls_full_lqr_gain(q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34=(1.0, 1.0)
     return _block_diagonal(_lqr(A, B, Q, r * np.eye(4)), [6, 6, 2, 2])
 
 
-def _block_diagonal(K, orders):
+def _block_diagonal(K: jax.Array, orders: Sequence[int]) -> jax.Array:
     """Zero the entries of a chain-wise gain outside each chain's own block (LQR on decoupled chains with
     block-diagonal weights is block diagonal; the solver leaves rounding noise there)."""
     K = np.array(K, dtype=float)
@@ -579,8 +590,11 @@ def _block_diagonal(K, orders):
 
 
 def sls_full_lqr_integral_gain(
-    q_sigma=(100.0, 100.0, 10.0, 10.0), q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34=(1.0, 1.0), r: float = 0.1
-):
+    q_sigma: ArrayLike = (100.0, 100.0, 10.0, 10.0),
+    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+    q34: ArrayLike = (1.0, 1.0),
+    r: float = 0.1,
+) -> tuple[jax.Array, np.ndarray]:
     """``(K (4, 16), K_sigma (4,))`` from one LQR on the chains augmented with the integrators (3.47).
 
     The thesis's tracking gains ``K_sigma = [500, 500, 30, 30]`` added to the Section 3.2 LQR gain give an
@@ -606,12 +620,12 @@ def sls_full_lqr_integral_gain(
 
 def sls_full_time_scaled_gain(
     scale: float = 2.0,
-    K_sigma=None,
-    q_pos=(100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
-    q34=(1.0, 1.0),
+    K_sigma: jax.Array | None = None,
+    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+    q34: ArrayLike = (1.0, 1.0),
     r: float = 0.1,
-    chains=(0, 1),
-):
+    chains: ArrayLike = (0, 1),
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """The Section 3.2 LQR design with the closed-loop poles of the ``chains`` (default the p_L1, p_L2
     6-chains) multiplied by ``scale``: ``K_ij -> scale^(rho_i - j) K_ij`` (``j = 0..rho_i - 1`` the
     derivative order of the column) and ``K_sigma_i -> scale^(rho_i + 1) K_sigma_i``.
@@ -647,7 +661,7 @@ def sls_full_time_scaled_gain(
     return K if Ks is None else (K, Ks)
 
 
-def sls_outer_lqr_gain(q12: float = 10.0, q3: float = 1.0, r: float = 0.1):
+def sls_outer_lqr_gain(q12: float = 10.0, q3: float = 1.0, r: float = 0.1) -> jax.Array:
     """The Section 4.3.3 LQR gain: ``Q = blockdiag(10 I4, 10 I4, I2)``, ``R = 0.1 I3`` on chains (4, 4, 2)."""
     A, B = brunovsky([4, 4, 2])
     Q = np.diag([q12] * 8 + [q3] * 2)

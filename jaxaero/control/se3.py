@@ -25,11 +25,12 @@ Table 5.2: k_p = k_v = 4, K_R = diag(30, 30, 30), K_w = diag(25, 25, 25).
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import check, check_arg, check_shape, pytree_dataclass
 from jaxaero.models import hexarotor as hx
@@ -38,7 +39,7 @@ from jaxaero.models import rotations as rot
 __all__ = ["SE3Gains", "SE3Errors", "se3_errors", "fully_actuated_se3", "pose_reference", "tracking_controller"]
 
 
-def _spd(a):
+def _spd(a: jax.Array) -> bool:
     a = np.asarray(a)
     return bool(np.allclose(a, np.swapaxes(a, -1, -2)) and np.all(np.linalg.eigvalsh(a) > 0))
 
@@ -81,7 +82,7 @@ class SE3Errors(NamedTuple):
     e_omega: jax.Array
 
 
-def se3_errors(x, p_d, v_d, R_d, omega_d) -> SE3Errors:
+def se3_errors(x: jax.Array, p_d: jax.Array, v_d: jax.Array, R_d: jax.Array, omega_d: jax.Array) -> SE3Errors:
     """Errors ``e_p = p - p_d``, ``e_v = v - v_d``, ``e_R`` (5.87), ``e_omega`` (5.88) for a state x (12,)."""
     R = rot.euler_to_R(x[hx.ETA])
     e_R = 0.5 * rot.vee(R_d.T @ R - R.T @ R_d)
@@ -99,7 +100,15 @@ def fully_actuated_se3(params: hx.HexarotorParams, gains: SE3Gains) -> Callable:
     [N, N m] of ``jaxaero.models.hexarotor`` (hover: ``[0, 0, m g, 0, 0, 0]``).
     """
 
-    def controller(x, p_d, v_d, a_d, R_d, omega_d, omega_d_dot):
+    def controller(
+        x: jax.Array,
+        p_d: jax.Array,
+        v_d: jax.Array,
+        a_d: jax.Array,
+        R_d: jax.Array,
+        omega_d: jax.Array,
+        omega_d_dot: jax.Array,
+    ) -> jax.Array:
         check_arg("fully_actuated_se3 controller", "x", x, 12)
         for name, v in (("p_d", p_d), ("v_d", v_d), ("a_d", a_d), ("omega_d", omega_d), ("omega_d_dot", omega_d_dot)):
             check_arg("fully_actuated_se3 controller", name, v, 3)
@@ -123,7 +132,9 @@ def fully_actuated_se3(params: hx.HexarotorParams, gains: SE3Gains) -> Callable:
     return controller
 
 
-def pose_reference(ref: Callable, t):
+def pose_reference(
+    ref: Callable, t: ArrayLike
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Desired ``(p_d, v_d, a_d, R_d, omega_d, omega_d_dot)`` at t from a pose reference.
 
     ``ref(t) -> [p_d (3) m, eta_d (3) rad]`` (ZYX Euler). Derivatives by forward-mode autodiff:
@@ -132,12 +143,12 @@ def pose_reference(ref: Callable, t):
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     one = jnp.ones_like(t)
 
-    def d1(f):
+    def d1(f: Callable[..., Any]) -> Callable[[Any], Any]:
         return lambda tt: jax.jvp(f, (tt,), (one,))[1]
 
     y, yd, ydd = ref(t), d1(ref)(t), d1(d1(ref))(t)
 
-    def omega_of(tt):
+    def omega_of(tt: jax.Array) -> jax.Array:
         return rot.euler_rate_matrix_inv(ref(tt)[3:]) @ d1(ref)(tt)[3:]
 
     omega_d, omega_d_dot = jax.jvp(omega_of, (t,), (one,))
@@ -148,7 +159,7 @@ def tracking_controller(params: hx.HexarotorParams, gains: SE3Gains, ref: Callab
     """``c(t, x) -> wrench (6,)``: :func:`fully_actuated_se3` following ``ref(t) -> [p_d, eta_d]`` (6,)."""
     ctrl = fully_actuated_se3(params, gains)
 
-    def c(t, x):
+    def c(t: ArrayLike, x: jax.Array) -> jax.Array:
         return ctrl(x, *pose_reference(ref, t))
 
     return c

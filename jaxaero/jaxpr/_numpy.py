@@ -10,14 +10,18 @@ JAX (correct, only slower).
 
 from __future__ import annotations
 
+from typing import Any
+
+import jax
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero.jaxpr._prims import ALIASES, ELEMENTWISE
 
 __all__ = ["NP_RULES", "NP_PARAMS", "eval_jaxpr_numpy", "apply_rule"]
 
 
-def _np_dot_general(a, b, dimension_numbers, **_):
+def _np_dot_general(a: jax.Array, b: jax.Array, dimension_numbers: jax.Array, **_: Any) -> np.ndarray:
     (lc, rc), (lb, rb) = dimension_numbers
     letters = iter("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ")
     la = [None] * a.ndim
@@ -44,32 +48,34 @@ def _np_dot_general(a, b, dimension_numbers, **_):
     return np.einsum(spec, a, b)
 
 
-def _np_broadcast_in_dim(x, shape, broadcast_dimensions, **_):
+def _np_broadcast_in_dim(x: jax.Array, shape: tuple[int, ...], broadcast_dimensions: jax.Array, **_: Any) -> np.ndarray:
     ns = [1] * len(shape)
     for i, d in enumerate(broadcast_dimensions):
         ns[d] = x.shape[i]
     return np.broadcast_to(np.reshape(x, ns), shape)
 
 
-def _np_slice(x, start_indices, limit_indices, strides=None, **_):
+def _np_slice(
+    x: jax.Array, start_indices: jax.Array, limit_indices: jax.Array, strides: jax.Array | None = None, **_: Any
+) -> jax.Array:
     st = strides or (1,) * x.ndim
     return x[tuple(slice(a, b, s) for a, b, s in zip(start_indices, limit_indices, st))]
 
 
-def _np_iota(dtype, shape, dimension, **_):
+def _np_iota(dtype: DTypeLike, shape: tuple[int, ...], dimension: jax.Array, **_: Any) -> np.ndarray:
     r = np.arange(shape[dimension], dtype=dtype)
     ns = [1] * len(shape)
     ns[dimension] = shape[dimension]
     return np.broadcast_to(r.reshape(ns), shape)
 
 
-def _np_select_n(pred, *cases):
+def _np_select_n(pred: jax.Array, *cases: jax.Array) -> jax.Array | np.ndarray:
     if pred.dtype == np.bool_:
         return np.where(pred, cases[1], cases[0]) if len(cases) == 2 else np.where(pred, cases[-1], cases[0])
     return np.choose(pred, cases)
 
 
-def _identity(x):
+def _identity(x: jax.Array) -> jax.Array:
     return x
 
 
@@ -124,7 +130,7 @@ NP_PARAMS = frozenset(
 )
 
 
-def apply_rule(name: str, vals: list, params: dict):
+def apply_rule(name: str, vals: list, params: dict) -> jax.Array:
     """The NumPy rule of primitive ``name`` on operand arrays ``vals`` with the equation's ``params``."""
     rule = NP_RULES[name]
     if name == "integer_pow":
@@ -134,13 +140,13 @@ def apply_rule(name: str, vals: list, params: dict):
     return rule(*vals)
 
 
-def eval_jaxpr_numpy(jaxpr, consts, *args) -> list:
+def eval_jaxpr_numpy(jaxpr: Any, consts: Any, *args: Any) -> list:
     """Evaluate ``jaxpr`` (a ``core.Jaxpr``) on NumPy arrays; returns a list of NumPy arrays."""
     from jax._src import core  # noqa: PLC0415
 
     env: dict = {}
 
-    def read(a):
+    def read(a: jax.Array) -> np.ndarray | jax.Array:
         if isinstance(a, core.Literal):
             return np.asarray(a.val, dtype=a.aval.dtype)
         return env[a]

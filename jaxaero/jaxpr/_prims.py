@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import jax
 import numpy as np
 from jax import lax
 
@@ -36,18 +37,18 @@ class Elementwise:
     c_fn: str | None = None
 
 
-def _np_div(a, b):
+def _np_div(a: jax.Array, b: jax.Array) -> jax.Array | np.ndarray:
     """``lax.div``: true division for floats, division rounding toward zero for integers."""
     if np.result_type(a, b).kind in "iu":
         return (np.trunc(np.true_divide(a, b))).astype(np.result_type(a, b))
     return np.true_divide(a, b)
 
 
-def _np_rsqrt(x):
+def _np_rsqrt(x: jax.Array) -> np.ndarray:
     return 1.0 / np.sqrt(x)
 
 
-def _np_logistic(x):
+def _np_logistic(x: jax.Array) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 

@@ -41,7 +41,9 @@ only slower. Errors of the function itself (it does not trace) are raised.
 from __future__ import annotations
 
 import warnings
+from types import ModuleType
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import numpy as np
@@ -84,12 +86,12 @@ _NO_FOLD = {
 }
 
 
-def count_eqns(fun: Callable, *args) -> int:
+def count_eqns(fun: Callable, *args: Any) -> int:
     """Number of top-level equations in the jaxpr of ``fun(*args)``."""
     return len(jax.make_jaxpr(fun)(*args).jaxpr.eqns)
 
 
-def eqn_histogram(fun: Callable, *args, top: int = 20) -> list:
+def eqn_histogram(fun: Callable, *args: Any, top: int = 20) -> list:
     """``[(primitive name, count), ...]`` of the top-level jaxpr of ``fun(*args)``, most frequent first."""
     from collections import Counter  # noqa: PLC0415
 
@@ -101,14 +103,14 @@ def eqn_histogram(fun: Callable, *args, top: int = 20) -> list:
 # helpers
 
 
-def _fresh(core, aval):
+def _fresh(core: ModuleType, aval: Any) -> Any:
     try:
         return core.Var(aval)
     except TypeError:  # older signature Var(suffix, aval)
         return core.Var("", aval)
 
 
-def _hashable(p):
+def _hashable(p: jax.Array) -> tuple[Any, ...] | tuple[str, jax.Array, jax.Array, jax.Array] | jax.Array:
     if isinstance(p, (list, tuple)):
         return tuple(_hashable(q) for q in p)
     if isinstance(p, dict):
@@ -119,7 +121,7 @@ def _hashable(p):
     return p
 
 
-def _has_subjaxpr(params, core) -> bool:
+def _has_subjaxpr(params: jax.Array, core: ModuleType) -> bool:
     for p in params.values():
         if isinstance(p, (core.Jaxpr, core.ClosedJaxpr)):
             return True
@@ -131,12 +133,12 @@ def _has_subjaxpr(params, core) -> bool:
 class _Consts:
     """Interned constants: one :class:`Literal` per distinct (dtype, shape, bytes) value."""
 
-    def __init__(self, core) -> None:
+    def __init__(self, core: ModuleType) -> None:
         self.core = core
         self.table: dict = {}
         self.info: dict = {}  # id(Literal) -> (key, is_zero, is_one)
 
-    def literal(self, val, aval):
+    def literal(self, val: Any, aval: Any) -> jax.Array:
         val = np.asarray(val, dtype=aval.dtype)
         if val.shape != tuple(aval.shape):
             val = np.broadcast_to(val, aval.shape)
@@ -158,7 +160,7 @@ class _Consts:
             self.info[id(lit)] = (("c", len(self.table)), z, o)
         return lit
 
-    def adopt(self, lit):
+    def adopt(self, lit: jax.Array) -> jax.Array:
         """Intern a literal found in a traced jaxpr (scalars from weak-typed Python numbers)."""
         if id(lit) in self.info:
             return lit
@@ -170,20 +172,20 @@ class _Consts:
         except (TypeError, ValueError):  # not representable as a NumPy array (an extended dtype)
             return lit
 
-    def key(self, a):
+    def key(self, a: jax.Array) -> Any | tuple[str, int]:
         inf = self.info.get(id(a))
         return inf[0] if inf is not None else ("lit-id", id(a))
 
-    def is_zero(self, a):
+    def is_zero(self, a: jax.Array) -> Any:
         inf = self.info.get(id(a))
         return inf is not None and inf[1]
 
-    def is_one(self, a):
+    def is_one(self, a: jax.Array) -> Any:
         inf = self.info.get(id(a))
         return inf is not None and inf[2]
 
 
-def _same_type(a, aval) -> bool:
+def _same_type(a: jax.Array, aval: Any) -> bool:
     """``a`` can stand in for a value of type ``aval`` (same shape and dtype)."""
     return tuple(a.aval.shape) == tuple(aval.shape) and a.aval.dtype == aval.dtype
 
@@ -193,7 +195,7 @@ def _same_type(a, aval) -> bool:
 
 
 class _Simplifier:
-    def __init__(self, core) -> None:
+    def __init__(self, core: ModuleType) -> None:
         self.core = core
         self.consts = _Consts(core)
         self.subst: dict = {}
@@ -203,26 +205,26 @@ class _Simplifier:
         self.n_folded = 0
 
     # atoms -----------------------------------------------------------------------------------
-    def is_lit(self, a):
+    def is_lit(self, a: jax.Array) -> bool:
         return isinstance(a, self.core.Literal)
 
-    def read(self, v):
+    def read(self, v: jax.Array) -> jax.Array:
         if self.is_lit(v):
             return self.consts.adopt(v)
         return self.subst.get(v, v)
 
-    def getdef(self, a):
+    def getdef(self, a: jax.Array) -> Any | None:
         return None if self.is_lit(a) else self.defn.get(a)
 
-    def bind_out(self, ov, atom) -> None:
+    def bind_out(self, ov: jax.Array, atom: jax.Array) -> None:
         if not isinstance(ov, self.core.DropVar):
             self.subst[ov] = atom
 
-    def zero(self, aval):
+    def zero(self, aval: Any) -> jax.Array:
         return self.consts.literal(np.zeros(aval.shape, aval.dtype), aval)
 
     # constant folding --------------------------------------------------------------------------
-    def try_fold(self, eqn, invars) -> bool:
+    def try_fold(self, eqn: Any, invars: Any) -> bool:
         core = self.core
         if eqn.effects or eqn.primitive.name in _NO_FOLD or _has_subjaxpr(eqn.params, core):
             return False
@@ -258,7 +260,7 @@ class _Simplifier:
         return True
 
     # algebraic and structural rewrites ------------------------------------------------------------
-    def rewrite(self, eqn, invars):
+    def rewrite(self, eqn: Any, invars: Any) -> jax.Array | tuple[str, jax.Array] | None:
         """Return an atom equal to the (single) output, a replacement equation, or ``None``."""
         name = eqn.primitive.name
         out = eqn.outvars[0].aval
@@ -266,7 +268,7 @@ class _Simplifier:
         z = [C.is_zero(a) for a in invars]
         o = [C.is_one(a) for a in invars]
 
-        def keep(a):
+        def keep(a: jax.Array) -> jax.Array | None:
             return a if _same_type(a, out) else None
 
         if name == "mul":
@@ -353,7 +355,7 @@ class _Simplifier:
             return self.rewrite_concat(eqn, invars, out)
         return None
 
-    def rewrite_slice(self, eqn, a, out):
+    def rewrite_slice(self, eqn: Any, a: jax.Array, out: jax.Array) -> jax.Array | tuple[str, jax.Array] | None:
         p = eqn.params
         if p.get("strides") not in (None, ()) and any(s != 1 for s in p["strides"]):
             return None
@@ -396,7 +398,7 @@ class _Simplifier:
                 off += n
         return None
 
-    def rewrite_concat(self, eqn, invars, out):
+    def rewrite_concat(self, eqn: Any, invars: Any, out: jax.Array) -> jax.Array | None:
         if len(invars) == 1:
             return invars[0] if _same_type(invars[0], out) else None
         ax = eqn.params["dimension"]
@@ -426,7 +428,7 @@ class _Simplifier:
         return None
 
     # emission ---------------------------------------------------------------------------------
-    def emit(self, eqn, invars) -> None:
+    def emit(self, eqn: Any, invars: Any) -> None:
         core = self.core
         prim = eqn.primitive
         if prim.name in ("pjit", "jit") and "jaxpr" in eqn.params and not getattr(eqn.params["jaxpr"], "consts", ()):
@@ -481,11 +483,11 @@ class _Simplifier:
             self.seen[key] = list(outs)
 
 
-def keep_atom(a, aval):
+def keep_atom(a: jax.Array, aval: Any) -> jax.Array | None:
     return a if _same_type(a, aval) else None
 
 
-def _dce(eqns, outvars, core):
+def _dce(eqns: jax.Array, outvars: jax.Array, core: ModuleType) -> list[Any]:
     """Drop equations none of whose outputs is used (equations with effects are kept)."""
     live = {id(v) for v in outvars if isinstance(v, core.Var)}
     kept = []
@@ -499,7 +501,7 @@ def _dce(eqns, outvars, core):
     return kept
 
 
-def simplify_jaxpr(closed, core=None):
+def simplify_jaxpr(closed: jax.Array, core: ModuleType | None = None) -> tuple[Any, list[Any]]:
     """``(jaxpr, consts)``: ``closed`` (a ``ClosedJaxpr``) inlined, folded, simplified, CSE'd and DCE'd.
 
     The returned jaxpr may have :class:`Literal` outputs (constant results); evaluate it with
@@ -549,7 +551,7 @@ def _warn_once(fun: Callable, err: BaseException) -> None:
     )
 
 
-def compact(fun: Callable, *example_args) -> Callable:
+def compact(fun: Callable, *example_args: jax.Array) -> Callable:
     """An equivalent of ``fun`` for arguments shaped like ``example_args``, with a smaller trace.
 
     Args:
@@ -572,13 +574,13 @@ def compact(fun: Callable, *example_args) -> Callable:
         _warn_once(fun, err)
         jaxpr, consts = closed.jaxpr, list(closed.consts)
 
-    def fun2(*args):
+    def fun2(*args: Any) -> jax.Array:
         flat = jax.tree_util.tree_leaves(args)
         out = core.eval_jaxpr(jaxpr, consts, *flat)
         out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
         return jax.tree_util.tree_unflatten(out_tree, out)
 
-    def numpy_fun(*args):
+    def numpy_fun(*args: Any) -> jax.Array:
         """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
         flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
         return jax.tree_util.tree_unflatten(out_tree, eval_jaxpr_numpy(jaxpr, consts, *flat))
@@ -588,7 +590,7 @@ def compact(fun: Callable, *example_args) -> Callable:
     return fun2
 
 
-def numpy_version(fun: Callable, *example_args) -> Callable:
+def numpy_version(fun: Callable, *example_args: jax.Array) -> Callable:
     """``fun`` for concrete arguments shaped like ``example_args``, evaluated by NumPy: the compacted
     trace's ``.numpy`` (``fun``'s own if it is already compacted)."""
     c = fun if hasattr(fun, "numpy") else compact(fun, *example_args)

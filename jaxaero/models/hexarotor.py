@@ -45,11 +45,12 @@ documented in :meth:`HexarotorParams.tarot680`.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import (
     check,
@@ -133,7 +134,7 @@ class HexarotorParams:
     Omega_max: jax.Array
     ee_model: str = static_field("rigid")
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         o = "HexarotorParams"
         check_positive(o, "m", self.m)
         check_shape(o, "J", self.J, (3, 3))
@@ -160,7 +161,9 @@ class HexarotorParams:
             raise ValueError(f"HexarotorParams.ee_model = {self.ee_model!r} is invalid: must be one of {_EE_MODELS}")
 
     @classmethod
-    def tarot680(cls, alpha0: float = math.radians(30.0), ee_model: str = "rigid", **overrides) -> "HexarotorParams":
+    def tarot680(
+        cls, alpha0: float = math.radians(30.0), ee_model: str = "rigid", **overrides: Any
+    ) -> "HexarotorParams":
         """Tarot 680 UAM: Table 5.1 (m_Q, J, r_e) plus a documented fully actuated rotor layout.
 
         Table 5.1: m_Q = 2.5 kg, J = diag(0.05, 0.05, 0.08) kg m^2, r_e = [0.6, 0, 0] m, g = 9.81.
@@ -249,7 +252,7 @@ class ForceReading(NamedTuple):
 # geometry and allocation (2.18)-(2.22)
 
 
-def rotor_frames(params: HexarotorParams):
+def rotor_frames(params: HexarotorParams) -> tuple[jax.Array, jax.Array]:
     """Rotor frames: ``R_Pi^B = R_z(lambda_i) R_x(alpha_i) R_y(beta_i)`` (2.20), ``p_i = R_z(lambda_i) [L_xi, 0, 0]`` (2.19).
 
     Returns ``(R_P (6, 3, 3), p (6, 3) [m])``.
@@ -278,12 +281,12 @@ def rotor_speeds_to_wrench(Omega: jax.Array, params: HexarotorParams) -> jax.Arr
     return allocation_matrix(params) @ (Omega * Omega)
 
 
-def _safe_sqrt(a):
+def _safe_sqrt(a: jax.Array) -> jax.Array:
     pos = a > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, a, 1.0)), 0.0)
 
 
-def _feasible_scale(a, d, w2max):
+def _feasible_scale(a: jax.Array, d: jax.Array, w2max: jax.Array) -> jax.Array:
     """Largest s in [0, 1] with ``0 <= a + s d <= w2max`` elementwise, assuming ``a`` is feasible."""
     tiny = jnp.finfo(jnp.result_type(a)).tiny
     pos, neg = d > tiny, d < -tiny
@@ -292,7 +295,7 @@ def _feasible_scale(a, d, w2max):
     return jnp.clip(jnp.min(hi), 0.0, 1.0)
 
 
-def allocate(wrench: jax.Array, params: HexarotorParams, mode: str = "clip"):
+def allocate(wrench: jax.Array, params: HexarotorParams, mode: str = "clip") -> tuple[jax.Array, jax.Array, jax.Array]:
     """Rotor speeds for a body wrench under the limits ``0 <= Omega <= Omega_max``, with diagnostics.
 
     Modes (what happens when the commanded wrench is infeasible):
@@ -342,7 +345,9 @@ def allocate(wrench: jax.Array, params: HexarotorParams, mode: str = "clip"):
     return _safe_sqrt(jnp.clip(w2, 0.0, w2max)), saturated, scales
 
 
-def wrench_to_rotor_speeds(wrench: jax.Array, params: HexarotorParams, mode: str = "clip"):
+def wrench_to_rotor_speeds(
+    wrench: jax.Array, params: HexarotorParams, mode: str = "clip"
+) -> tuple[jax.Array, jax.Array]:
     """Rotor speeds realising a body wrench: ``Omega = sqrt(A6^-1 w)`` within ``[0, Omega_max]``.
 
     Thin wrapper of :func:`allocate` (see there for the saturation policies ``"clip"`` (default) and
@@ -357,7 +362,7 @@ def wrench_to_rotor_speeds(wrench: jax.Array, params: HexarotorParams, mode: str
     return Omega, saturated
 
 
-def hover_wrench(params: HexarotorParams, eta=None) -> jax.Array:
+def hover_wrench(params: HexarotorParams, eta: jax.Array | None = None) -> jax.Array:
     """Wrench that balances gravity at attitude eta (default level): ``T_sum = R^T m g n3``, tau = 0."""
     eta = jnp.zeros(3, dtype=jnp.asarray(params.m).dtype) if eta is None else eta
     R = rot.euler_to_R(eta)
@@ -369,7 +374,12 @@ def hover_rotor_speeds(params: HexarotorParams) -> jax.Array:
     return wrench_to_rotor_speeds(hover_wrench(params), params)[0]
 
 
-def make_state(p=(0.0, 0.0, 0.0), eta=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
+def make_state(
+    p: ArrayLike = (0.0, 0.0, 0.0),
+    eta: ArrayLike = (0.0, 0.0, 0.0),
+    v: ArrayLike = (0.0, 0.0, 0.0),
+    omega: ArrayLike = (0.0, 0.0, 0.0),
+) -> jax.Array:
     """Assemble a state (12,) from its named parts."""
     return jnp.concatenate([jnp.asarray(a, dtype=jnp.result_type(float)) for a in (p, eta, v, omega)])
 
@@ -386,7 +396,7 @@ def is_singular(x: jax.Array, tol: float = 1e-6) -> jax.Array:
     return (jnp.abs(jnp.cos(x[ETA][1])) < tol) | ~jnp.all(jnp.isfinite(x), axis=0)
 
 
-def _euler_rate(eta, omega, tol: float=1e-6):
+def _euler_rate(eta: jax.Array, omega: jax.Array, tol: float = 1e-6) -> jax.Array:
     # W(eta) with cos(theta) kept away from 0 so gradients and values stay finite; is_singular flags it.
     ct = jnp.cos(eta[1])
     ct_safe = jnp.where(jnp.abs(ct) < tol, jnp.where(ct >= 0, tol, -tol), ct)
@@ -395,7 +405,9 @@ def _euler_rate(eta, omega, tol: float=1e-6):
     return jnp.stack([p + (sp * q + cp * r) * st / ct_safe, cp * q - sp * r, (sp * q + cp * r) / ct_safe])
 
 
-def _accelerations(x, wrench, params, f_e, tau_e):
+def _accelerations(
+    x: jax.Array, wrench: jax.Array, params: HexarotorParams, f_e: jax.Array, tau_e: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     eta, _v, w = x[ETA], x[V], x[OMEGA]
     R = rot.euler_to_R(eta)
     T, tau = wrench[:3], wrench[3:]
@@ -408,11 +420,17 @@ def _accelerations(x, wrench, params, f_e, tau_e):
     return R, v_dot, w_dot
 
 
-def _zeros3(x):
+def _zeros3(x: jax.Array) -> jax.Array:
     return jnp.zeros(3, dtype=x.dtype)
 
 
-def dynamics(x: jax.Array, wrench_body: jax.Array, params: HexarotorParams, f_e=None, tau_e=None):
+def dynamics(
+    x: jax.Array,
+    wrench_body: jax.Array,
+    params: HexarotorParams,
+    f_e: jax.Array | None = None,
+    tau_e: jax.Array | None = None,
+) -> jax.Array:
     """State derivative of the free hexarotor (2.23)-(2.24) (with the dot of (2.24) restored).
 
     ``p_dot = v``, ``eta_dot = W(eta) omega`` (2.4), ``m v_dot = m g n3 - R T_sum - f_e``,
@@ -436,7 +454,13 @@ def dynamics(x: jax.Array, wrench_body: jax.Array, params: HexarotorParams, f_e=
     return jnp.concatenate([x[V], _euler_rate(x[ETA], x[OMEGA]), v_dot, w_dot])
 
 
-def rotor_dynamics(x: jax.Array, Omega: jax.Array, params: HexarotorParams, f_e=None, tau_e=None):
+def rotor_dynamics(
+    x: jax.Array,
+    Omega: jax.Array,
+    params: HexarotorParams,
+    f_e: jax.Array | None = None,
+    tau_e: jax.Array | None = None,
+) -> jax.Array:
     """:func:`dynamics` driven by rotor speeds Omega (6,) [rad/s], clipped to [0, Omega_max]."""
     check_arg("hexarotor.rotor_dynamics", "Omega", Omega, 6)
     Om = jnp.clip(Omega, 0.0, params.Omega_max)
@@ -447,7 +471,7 @@ def rotor_dynamics(x: jax.Array, Omega: jax.Array, params: HexarotorParams, f_e=
 # end effector (2.25) and contact (5.99)-(5.108)
 
 
-def end_effector(x: jax.Array, params: HexarotorParams):
+def end_effector(x: jax.Array, params: HexarotorParams) -> tuple[jax.Array, jax.Array]:
     """End-effector position and velocity in N: ``(p_E (3,) [m], v_E (3,) [m/s])``.
 
     ``"rigid"``: ``p_E = p_Q + R r_e``, ``v_E = v_Q + R (omega x r_e)`` (2.25 with the body rotation);
@@ -473,7 +497,7 @@ def end_effector_acceleration(x: jax.Array, xdot: jax.Array, params: HexarotorPa
     return xdot[V] + R @ (jnp.cross(xdot[OMEGA], r_e) + jnp.cross(w, jnp.cross(w, r_e)))
 
 
-def _constraint(x, params, plane):
+def _constraint(x: jax.Array, params: HexarotorParams, plane: Plane) -> tuple[jax.Array, jax.Array, jax.Array]:
     n = plane.normal.astype(x.dtype)
     pE, vE = end_effector(x, params)
     return n, n @ pE + plane.b, n @ vE
@@ -484,14 +508,14 @@ def contact_dynamics(
     wrench: jax.Array,
     params: HexarotorParams,
     plane: Plane,
-    f_e=None,
-    tau_e=None,
+    f_e: jax.Array | None = None,
+    tau_e: jax.Array | None = None,
     *,
     kp: float = 400.0,
     kd: float = 40.0,
     tol: float = 1e-4,
     v_sep: float = 5e-3,
-):
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Dynamics with a unilateral contact between the end effector and the plane (5.99)-(5.108).
 
     The surface applies ``-m_Q lambda n`` (N frame) at p_E, i.e. (in the notation of (2.23)-(2.24))

@@ -49,10 +49,12 @@ The thesis gives no masses or lengths; :meth:`ArmParams.section_5_2_3` uses ``m1
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import check, check_positive, pytree_dataclass
 
@@ -93,7 +95,7 @@ S_P, S_V, S_F = slice(0, 2), slice(2, 4), slice(4, 6)
 S_TH, S_THD, S_FT = slice(0, 2), slice(2, 4), slice(4, 6)
 
 
-def _check_finite(owner, name, value) -> None:
+def _check_finite(owner: Any, name: str, value: Any) -> None:
     check(owner, name, value, lambda a: True, "finite")
 
 
@@ -123,7 +125,7 @@ class CartesianLineParams:
         return cls(A=1.0, b=1.0)
 
 
-def cartesian_contact(u, params: CartesianLineParams):
+def cartesian_contact(u: jax.Array, params: CartesianLineParams) -> tuple[jax.Array, jax.Array]:
     """Constraint multiplier and force (5.39)-(5.41).
 
     Args:
@@ -136,13 +138,13 @@ def cartesian_contact(u, params: CartesianLineParams):
     return lam, jnp.stack([lam, A * lam])
 
 
-def cartesian_accel(u, params: CartesianLineParams):
+def cartesian_accel(u: jax.Array, params: CartesianLineParams) -> jax.Array:
     """Constrained acceleration ``p_ddot = u + f`` (5.37)-(5.38), (2,) [m/s^2]."""
     _, f = cartesian_contact(u, params)
     return u + f
 
 
-def cartesian_step(t, x, u, dt, params: CartesianLineParams):
+def cartesian_step(t: ArrayLike, x: jax.Array, u: jax.Array, dt: float, params: CartesianLineParams) -> jax.Array:
     """Exact one-step map of the constrained point mass with a held input.
 
     Args:
@@ -157,22 +159,22 @@ def cartesian_step(t, x, u, dt, params: CartesianLineParams):
     return jnp.concatenate([p + v * dt + 0.5 * a * dt**2, v + a * dt, f])
 
 
-def cartesian_constraint(x, params: CartesianLineParams):
+def cartesian_constraint(x: jax.Array, params: CartesianLineParams) -> tuple[jax.Array, jax.Array]:
     """Constraint residuals ``(p1 + A p2 + b, v1 + A v2)`` (both 0 on the line)."""
     return (x[0] + params.A * x[1] + params.b, x[2] + params.A * x[3])
 
 
-def cartesian_to_q(p, params: CartesianLineParams):
+def cartesian_to_q(p: ArmParams, params: CartesianLineParams) -> jax.Array:
     """The coordinates (5.42): ``q = [p1 + A p2 + b, p2]``."""
     return jnp.stack([p[0] + params.A * p[1] + params.b, p[1]])
 
 
-def q_to_cartesian(q, params: CartesianLineParams):
+def q_to_cartesian(q: jax.Array, params: CartesianLineParams) -> jax.Array:
     """The inverse transformation (5.43): ``p = [q1 - A q2 - b, q2]``."""
     return jnp.stack([q[0] - params.A * q[1] - params.b, q[1]])
 
 
-def cartesian_state(p2, v2, params: CartesianLineParams):
+def cartesian_state(p2: jax.Array, v2: jax.Array, params: CartesianLineParams) -> jax.Array:
     """A state ``(6,)`` on the line with ``p2``, ``v2`` given and zero force reading."""
     p2 = jnp.asarray(p2, dtype=jnp.result_type(float))
     v2 = jnp.asarray(v2, dtype=p2.dtype)
@@ -212,51 +214,51 @@ class ArmParams:
         _check_finite("ArmParams", "b", self.b)
 
     @classmethod
-    def section_5_2_3(cls, a: float = 1.0, theta0=(math.pi / 6, -math.pi / 3)) -> "ArmParams":
+    def section_5_2_3(cls, a: float = 1.0, theta0: ArrayLike = (math.pi / 6, -math.pi / 3)) -> "ArmParams":
         """Section 5.2.3: ``a = 1``; ``m = L = 1`` (not given in the thesis); line through ``theta0``."""
         p = cls(a=a, b=0.0)
         xe = arm_fk(jnp.asarray(theta0, dtype=jnp.result_type(float)), p)
         return cls(a=a, b=float(-(xe[0] + a * xe[1])))
 
 
-def arm_fk(th, p: ArmParams):
+def arm_fk(th: jax.Array, p: ArmParams) -> jax.Array:
     """End-effector position ``X_e`` (2,) [m] ((5.81) with the printed dot removed)."""
     t12 = th[0] + th[1]
     return jnp.stack([p.L1 * jnp.cos(th[0]) + p.L2 * jnp.cos(t12), p.L1 * jnp.sin(th[0]) + p.L2 * jnp.sin(t12)])
 
 
-def arm_jacobian(th, p: ArmParams):
+def arm_jacobian(th: jax.Array, p: ArmParams) -> jax.Array:
     """Jacobian ``J = d X_e / d theta`` (5.80), (2, 2)."""
     s1, c1 = jnp.sin(th[0]), jnp.cos(th[0])
     s12, c12 = jnp.sin(th[0] + th[1]), jnp.cos(th[0] + th[1])
     return jnp.array([[-s1 * p.L1 - s12 * p.L2, -s12 * p.L2], [c1 * p.L1 + c12 * p.L2, c12 * p.L2]])
 
 
-def arm_jacobian_dot(th, thd, p: ArmParams):
+def arm_jacobian_dot(th: jax.Array, thd: jax.Array, p: ArmParams) -> jax.Array:
     """Time derivative ``J_dot`` (2, 2) along ``theta_dot``."""
     return jax.jvp(lambda q: arm_jacobian(q, p), (th,), (thd,))[1]
 
 
-def arm_mass_matrix(th, p: ArmParams):
+def arm_mass_matrix(th: jax.Array, p: ArmParams) -> jax.Array:
     """Inertia matrix M(theta) (5.76), (2, 2) [kg m^2]."""
     c2 = jnp.cos(th[1])
     m12 = p.m2 * (p.L2**2 + p.L1 * p.L2 * c2)
     return jnp.array([[p.m1 * p.L1**2 + p.m2 * (p.L1**2 + 2 * p.L1 * p.L2 * c2 + p.L2**2), m12], [m12, p.m2 * p.L2**2]])
 
 
-def arm_coriolis(th, thd, p: ArmParams):
+def arm_coriolis(th: jax.Array, thd: jax.Array, p: ArmParams) -> jax.Array:
     """Coriolis/centrifugal matrix C(theta, theta_dot) (5.77), (2, 2)."""
     h = p.m2 * p.L1 * p.L2 * jnp.sin(th[1])
     return jnp.array([[-h * thd[1], -h * (thd[0] + thd[1])], [h * thd[0], 0.0 * h]])
 
 
-def arm_gravity(th, p: ArmParams):
+def arm_gravity(th: jax.Array, p: ArmParams) -> jax.Array:
     """Gravity torque G(theta) (2,) [N m]: (5.78) corrected to ``G1 = (m1 + m2) g L1 c1 + m2 g L2 c12``."""
     c1, c12 = jnp.cos(th[0]), jnp.cos(th[0] + th[1])
     return jnp.stack([(p.m1 + p.m2) * p.g * p.L1 * c1 + p.m2 * p.g * p.L2 * c12, p.m2 * p.g * p.L2 * c12])
 
 
-def arm_energy(x, p: ArmParams):
+def arm_energy(x: jax.Array, p: ArmParams) -> jax.Array:
     """Kinetic plus potential energy [J] (for checks: conserved with zero torque and no contact work)."""
     th, thd = x[S_TH], x[S_THD]
     T = 0.5 * thd @ arm_mass_matrix(th, p) @ thd
@@ -264,7 +266,7 @@ def arm_energy(x, p: ArmParams):
     return T + U
 
 
-def arm_task_space(th, thd, p: ArmParams):
+def arm_task_space(th: jax.Array, thd: jax.Array, p: ArmParams) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Task-space terms (5.70)-(5.71): ``(Lambda (2, 2), eta (2,), J (2, 2), sigma_min(J))``.
 
     ``Lambda = J^-T M J^-1`` and ``eta = J^-T (C theta_dot + G) - Lambda J_dot theta_dot``. J is singular
@@ -283,7 +285,7 @@ def arm_task_space(th, thd, p: ArmParams):
     return Lam, eta, J, smin
 
 
-def arm_contact(th, thd, tau, p: ArmParams):
+def arm_contact(th: jax.Array, thd: jax.Array, tau: jax.Array, p: ArmParams) -> tuple[jax.Array, jax.Array]:
     """Constraint multiplier lambda [N] and tip force ``n lambda`` (2,) [N] for torques ``tau``."""
     n = jnp.stack([jnp.ones_like(p.a), p.a])
     M = arm_mass_matrix(th, p)
@@ -296,7 +298,7 @@ def arm_contact(th, thd, tau, p: ArmParams):
     return lam, n * lam
 
 
-def arm_accel(th, thd, tau, p: ArmParams):
+def arm_accel(th: jax.Array, thd: jax.Array, tau: jax.Array, p: ArmParams) -> tuple[jax.Array, jax.Array]:
     """Joint accelerations (2,) on the line and the tip force (2,): ``(theta_ddot, n lambda)``."""
     lam, ft = arm_contact(th, thd, tau, p)
     J = arm_jacobian(th, p)
@@ -304,12 +306,12 @@ def arm_accel(th, thd, tau, p: ArmParams):
     return jnp.linalg.solve(arm_mass_matrix(th, p), rhs), ft
 
 
-def arm_step(t, x, u, dt, p: ArmParams):
+def arm_step(t: ArrayLike, x: jax.Array, u: jax.Array, dt: float, p: ArmParams) -> jax.Array:
     """One RK4 step of the constrained arm with held torques ``u`` (2,); the tip-force reading is the force
     at the end of the step."""
     del t
 
-    def f(z):
+    def f(z: jax.Array) -> jax.Array:
         acc, _ = arm_accel(z[:2], z[2:], u, p)
         return jnp.concatenate([z[2:], acc])
 
@@ -323,18 +325,18 @@ def arm_step(t, x, u, dt, p: ArmParams):
     return jnp.concatenate([zn, ft])
 
 
-def arm_tip_velocity(x, p: ArmParams):
+def arm_tip_velocity(x: jax.Array, p: ArmParams) -> jax.Array:
     """End-effector velocity ``V = J theta_dot`` (5.82), (2,) [m/s]."""
     return arm_jacobian(x[S_TH], p) @ x[S_THD]
 
 
-def arm_constraint(x, p: ArmParams):
+def arm_constraint(x: jax.Array, p: ArmParams) -> tuple[jax.Array, jax.Array]:
     """Constraint residuals ``(n . X_e + b, n . V)`` (both 0 on the line)."""
     xe, ve = arm_fk(x[S_TH], p), arm_tip_velocity(x, p)
     return (xe[0] + p.a * xe[1] + p.b, ve[0] + p.a * ve[1])
 
 
-def arm_ik(xe, p: ArmParams, elbow: float = -1.0):
+def arm_ik(xe: jax.Array, p: ArmParams, elbow: float = -1.0) -> jax.Array:
     """Inverse kinematics (2,) for the tip ``xe``; ``elbow = -1`` picks ``theta2 < 0`` (the Section 5.2.3 branch).
 
     Raises ValueError (concrete inputs) when ``xe`` is out of reach.
@@ -347,7 +349,7 @@ def arm_ik(xe, p: ArmParams, elbow: float = -1.0):
     return jnp.stack([t1, t2])
 
 
-def arm_state(theta, p: ArmParams, theta_dot=(0.0, 0.0)):
+def arm_state(theta: jax.Array, p: ArmParams, theta_dot: ArrayLike = (0.0, 0.0)) -> jax.Array:
     """A state (6,) from joint angles and rates with zero tip-force reading."""
     th = jnp.asarray(theta, dtype=jnp.result_type(float))
     return jnp.concatenate([th, jnp.asarray(theta_dot, dtype=th.dtype), jnp.zeros(2, th.dtype)])

@@ -34,9 +34,11 @@ environment terminates long before, at its tilt limit).
 from __future__ import annotations
 
 import operator
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from jaxaero._pytree import check_arg, check_positive, check_shape, pytree_dataclass
 
@@ -88,12 +90,12 @@ class QuadParams:
         return cls(m=0.5, g=9.81, J=(0.0135, 0.0135, 0.024))
 
     @property
-    def hover_thrust(self):
+    def hover_thrust(self) -> jax.Array:
         """The thrust ``m g`` [N] that holds a level hover."""
         return self.m * self.g
 
 
-def sincos_poly(x):
+def sincos_poly(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(sin x, cos x)`` sharing one range reduction: a float32 throughput path.
 
     Cody-Waite reduction to ``r in [-pi, pi]``, then Taylor polynomials of ``sin(r/2)``, ``cos(r/2)``
@@ -114,11 +116,13 @@ def sincos_poly(x):
     return 2 * sh * ch, (ch - sh) * (ch + sh)
 
 
-def _sincos(x, fast_trig: bool):
+def _sincos(x: jax.Array, fast_trig: bool) -> tuple[jax.Array, jax.Array]:
     return sincos_poly(x) if fast_trig else (jnp.sin(x), jnp.cos(x))
 
 
-def _accels(s, u, params: QuadParams, fast_trig: bool = False):
+def _accels(
+    s: jax.Array, u: jax.Array, params: QuadParams, fast_trig: bool = False
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Common part of (6.23)/(6.24): sin/cos once, then v_dot, omega_dot, and W's entries.
 
     Returns ``(v_dot (3, ...), omega_dot (3, ...), sphi, cphi, ttheta, sec_theta)``.
@@ -147,13 +151,13 @@ def _accels(s, u, params: QuadParams, fast_trig: bool = False):
     return v_dot, omega_dot, sph, cph, sth * sec, sec
 
 
-def _W_times(w, sph, cph, tth, sec):
+def _W_times(w: jax.Array, sph: jax.Array, cph: jax.Array, tth: jax.Array, sec: jax.Array) -> jax.Array:
     """``W(eta) w`` of (2.4)/(6.24e) from precomputed sin/cos (w has shape (3, ...))."""
     t = sph * w[1] + cph * w[2]
     return jnp.stack([w[0] + tth * t, cph * w[1] - sph * w[2], sec * t])
 
 
-def dynamics(s, u, params: QuadParams):
+def dynamics(s: jax.Array, u: jax.Array, params: QuadParams) -> jax.Array:
     """Continuous-time vector field of (6.23) with Euler-angle kinematics (2.4).
 
     Args:
@@ -173,7 +177,7 @@ def dynamics(s, u, params: QuadParams):
     return jnp.concatenate([s[6:9], eta_dot, v_dot, omega_dot], axis=0)
 
 
-def step(s, u, params: QuadParams, dt: float=1e-3, *, fast_trig: bool = False):
+def step(s: jax.Array, u: jax.Array, params: QuadParams, dt: float = 1e-3, *, fast_trig: bool = False) -> jax.Array:
     """One step of the simulator's discretisation (6.24) (``v_dot``, ``omega_dot`` constant over dt).
 
     Args:
@@ -199,14 +203,14 @@ def step(s, u, params: QuadParams, dt: float=1e-3, *, fast_trig: bool = False):
     return jnp.concatenate([p, s[3:6] + eta_inc, s[6:9] + v_dot * dt, w + omega_dot * dt], axis=0)
 
 
-def rollout(s0, u, params: QuadParams, n_steps: int, dt: float=1e-3):
+def rollout(s0: jax.Array, u: jax.Array, params: QuadParams, n_steps: int, dt: float = 1e-3) -> jax.Array:
     """Open-loop rollout of (6.24) with a constant input: ``(n_steps + 1, 12, ...)`` states (lax.scan).
 
     ``n_steps`` must be an int >= 0 and ``dt`` > 0 [s] (``ValueError``)."""
     n_steps = _static_int("n_steps", n_steps, 0, func="quadrotor.rollout")
     check_positive("quadrotor.rollout", "dt", dt)
 
-    def body(s, _):
+    def body(s: jax.Array, _: Any) -> tuple[jax.Array, jax.Array]:
         sn = step(s, u, params, dt)
         return sn, sn
 
@@ -214,7 +218,7 @@ def rollout(s0, u, params: QuadParams, n_steps: int, dt: float=1e-3):
     return jnp.concatenate([jnp.asarray(s0)[None], xs], axis=0)
 
 
-def _static_int(name: str, value, lo: int, func: str = "quadrotor.rollout_state_major") -> int:
+def _static_int(name: str, value: Any, lo: int, func: str = "quadrotor.rollout_state_major") -> int:
     """A static (Python/NumPy/concrete) integer argument of :func:`rollout` / :func:`rollout_state_major`,
     >= ``lo``."""
     try:
@@ -227,8 +231,15 @@ def _static_int(name: str, value, lo: int, func: str = "quadrotor.rollout_state_
 
 
 def rollout_state_major(
-    S, U, params: QuadParams, n_steps: int, dt: float=1e-3, *, fuse: int = 10, fast_trig: bool | None = None
-):
+    S: jax.Array,
+    U: jax.Array,
+    params: QuadParams,
+    n_steps: int,
+    dt: float = 1e-3,
+    *,
+    fuse: int = 10,
+    fast_trig: bool | None = None,
+) -> jax.Array:
     """Throughput path: advance a state-major batch ``S (12, B)`` by ``n_steps`` steps of (6.24).
 
     The input ``U (4, B)`` is held constant. ``fuse`` steps are unrolled per ``lax.scan`` iteration
@@ -248,7 +259,7 @@ def rollout_state_major(
     if n_steps % fuse:
         raise ValueError(f"n_steps = {n_steps} is invalid: must be a multiple of fuse = {fuse}")
 
-    def body(s, _):
+    def body(s: jax.Array, _: Any) -> tuple[jax.Array, None]:
         for _k in range(fuse):
             s = step(s, U, params, dt, fast_trig=fast_trig)
         return s, None
@@ -257,13 +268,13 @@ def rollout_state_major(
     return S
 
 
-def is_singular(s, tol: float = 1e-3):
+def is_singular(s: jax.Array, tol: float = 1e-3) -> jax.Array:
     """True where ``|cos(theta)| < tol`` (W(eta) of (2.4) blows up) or the state is non-finite."""
     s = jnp.asarray(s)
     return (jnp.abs(jnp.cos(s[4])) < tol) | ~jnp.all(jnp.isfinite(s), axis=0)
 
 
-def hover_input(params: QuadParams, dtype=None):
+def hover_input(params: QuadParams, dtype: DTypeLike | None = None) -> jax.Array:
     """The equilibrium input ``[m g, 0, 0, 0]`` (level hover, any position and yaw)."""
     dtype = dtype or jnp.result_type(float)
     return jnp.array([params.m * params.g, 0.0, 0.0, 0.0], dtype=dtype)

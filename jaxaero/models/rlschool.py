@@ -42,6 +42,7 @@ from typing import Any, Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero._pytree import check, check_positive, check_shape, pytree_dataclass
 
@@ -213,7 +214,7 @@ class RLSchoolState:
     tau_prop: jax.Array  # (3,) propeller torque of the last step in B [N m]
 
 
-def at_rest(dtype=None) -> RLSchoolState:
+def at_rest(dtype: DTypeLike | None = None) -> RLSchoolState:
     """The simulator's reset without noise: at the origin, level, at rest, rotors stopped."""
     dtype = dtype or jnp.result_type(float)
     z3 = jnp.zeros(3, dtype)
@@ -228,7 +229,7 @@ def at_rest(dtype=None) -> RLSchoolState:
     )
 
 
-def _inv3(A):
+def _inv3(A: jax.Array) -> jax.Array:
     """Inverse of a 3x3 matrix by the adjugate (the cofactor form: a handful of fused multiply-adds)."""
     a, b, c = A[0, 0], A[0, 1], A[0, 2]
     d, e, f = A[1, 0], A[1, 1], A[1, 2]
@@ -244,7 +245,7 @@ def _inv3(A):
     return co / det
 
 
-def _skew(w):
+def _skew(w: jax.Array) -> jax.Array:
     z = jnp.zeros_like(w[0])
     return jnp.stack([jnp.stack([z, -w[2], w[1]]), jnp.stack([w[2], z, -w[0]]), jnp.stack([-w[1], w[0], z])])
 
@@ -252,24 +253,24 @@ def _skew(w):
 class _Cast:
     """Read-only view of the parameters cast to the state's dtype (float32 states stay float32)."""
 
-    def __init__(self, params, dtype) -> None:
+    def __init__(self, params: RLSchoolParams, dtype: DTypeLike) -> None:
         self._p, self._d = params, dtype
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> jax.Array:
         return jnp.asarray(getattr(self._p, name), self._d)
 
 
-def _mv(A, x):
+def _mv(A: jax.Array, x: Any) -> jax.Array:
     """``A @ x`` for a 3x3 ``A`` as elementwise products and sums (fuses on the CPU, unlike a tiny dot)."""
     return jnp.sum(A * x[None, :], axis=1)
 
 
-def _mm(A, B):
+def _mm(A: jax.Array, B: jax.Array) -> jax.Array:
     """``A @ B`` for 3x3 matrices, elementwise (see :func:`_mv`)."""
     return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
 
 
-def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
+def substep(x: RLSchoolState, U: jax.Array, params: RLSchoolParams) -> RLSchoolState:
     """One integration step of ``h`` seconds with motor voltages ``U (4,)`` [V] (clipped to the range).
 
     Implements the equations of the module docstring in their order: the rotor speeds, inflow and
@@ -314,14 +315,16 @@ def substep(x: RLSchoolState, U, params: RLSchoolParams) -> RLSchoolState:
     return RLSchoolState(p=p, v=v, R=R, omega=omega, w_r=w_new, power=power, tau_prop=tau_prop)
 
 
-def advance(x: RLSchoolState, U, params: RLSchoolParams, n_substeps: int = 10, unroll: int | bool = 1) -> RLSchoolState:
+def advance(
+    x: RLSchoolState, U: jax.Array, params: RLSchoolParams, n_substeps: int = 10, unroll: int | bool = 1
+) -> RLSchoolState:
     """``n_substeps`` steps of :func:`substep` with ``U`` held (one control period); ``lax.scan``."""
     if int(n_substeps) != n_substeps or n_substeps < 1:
         raise ValueError(f"rlschool.advance: n_substeps = {n_substeps!r} is invalid: must be an integer >= 1")
     return jax.lax.scan(lambda s, _: (substep(s, U, params), None), x, None, length=int(n_substeps), unroll=unroll)[0]
 
 
-def failed(x: RLSchoolState, params: RLSchoolParams):
+def failed(x: RLSchoolState, params: RLSchoolParams) -> jax.Array:
     """The simulator's failure bounds: ``|p| > fail_range``, ``|v| > fail_velocity``, ``|omega| > fail_omega``,
     or a non-finite state (True: the episode ends)."""
     bad = (jnp.linalg.norm(x.p) > params.fail_range) | (jnp.linalg.norm(x.v) > params.fail_velocity)
@@ -330,7 +333,7 @@ def failed(x: RLSchoolState, params: RLSchoolParams):
     return bad | ~fin
 
 
-def euler_pitch_roll_yaw(R):
+def euler_pitch_roll_yaw(R: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(pitch, roll, yaw)`` [rad] of a ZYX attitude ``R`` (body to world), as the simulator's sensors."""
     roll = jnp.arctan2(R[2, 1], R[2, 2])
     pitch = jnp.arctan2(-R[2, 0], jnp.sqrt(R[2, 1] ** 2 + R[2, 2] ** 2))
@@ -338,7 +341,7 @@ def euler_pitch_roll_yaw(R):
     return pitch, roll, yaw
 
 
-def observation(x: RLSchoolState, params: RLSchoolParams, z_offset: float=5.0):
+def observation(x: RLSchoolState, params: RLSchoolParams, z_offset: float = 5.0) -> jax.Array:
     """The simulator's 16 observations: body velocity (3), body position (3), accelerometer (3; the body
     acceleration term is zero in the simulator, so gravity in B), gyro (3), pitch, roll, yaw, and the
     altitude above ground ``p_z + z_offset`` [m]. Shape (16,)."""
@@ -351,14 +354,14 @@ def observation(x: RLSchoolState, params: RLSchoolParams, z_offset: float=5.0):
     )
 
 
-def hover_voltage(params: RLSchoolParams):
+def hover_voltage(params: RLSchoolParams) -> jax.Array:
     """The voltage that holds a level hover at rest: rotor speed ``w* = sqrt(m g / (4 c0))``, and at steady
     speed the motor torque equals the friction torque, so ``U* = k_phi w* + R_a M_m / k_phi`` [V]."""
     w = jnp.sqrt(params.m * params.g / (4.0 * params.ct[0]))
     return params.k_phi * w + params.r_a * params.m_m / params.k_phi
 
 
-def voltage_from_action(a, params: RLSchoolParams):
+def voltage_from_action(a: jax.Array, params: RLSchoolParams) -> jax.Array:
     """The linear map of an action in ``[-1, 1]^4`` onto ``[u_min, u_max]`` volts (clipped)."""
     a = jnp.clip(a, -1.0, 1.0)
     return params.u_min + (a + 1.0) * (0.5 * (params.u_max - params.u_min))

@@ -12,6 +12,7 @@ then compute in NumPy (float64), for the MuJoCo reference models.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -38,42 +39,42 @@ __all__ = [
 E3 = jnp.array([0.0, 0.0, 1.0])
 
 
-def skew(w):
+def skew(w: jax.Array) -> jax.Array:
     """S(w) with S(w) x = w x x, the skew operator of (2.3c)."""
     w1, w2, w3 = w[0], w[1], w[2]
     z = jnp.zeros_like(w1)
     return jnp.stack([jnp.stack([z, -w3, w2]), jnp.stack([w3, z, -w1]), jnp.stack([-w2, w1, z])])
 
 
-def vee(S):
+def vee(S: jax.Array) -> jax.Array:
     """Inverse of :func:`skew`: the vector of a skew-symmetric matrix."""
     return jnp.stack([S[2, 1], S[0, 2], S[1, 0]])
 
 
-def rot_x(a):
+def rot_x(a: jax.Array) -> jax.Array:
     c, s = jnp.cos(a), jnp.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([o, z, z]), jnp.stack([z, c, -s]), jnp.stack([z, s, c])])
 
 
-def rot_y(a):
+def rot_y(a: jax.Array) -> jax.Array:
     c, s = jnp.cos(a), jnp.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
 
 
-def rot_z(a):
+def rot_z(a: jax.Array) -> jax.Array:
     c, s = jnp.cos(a), jnp.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
 
 
-def euler_to_R(eta):
+def euler_to_R(eta: jax.Array) -> jax.Array:
     """Body-to-navigation rotation ``R = R_z(psi) R_y(theta) R_x(phi)`` for ZYX Euler angles."""
     return rot_z(eta[2]) @ rot_y(eta[1]) @ rot_x(eta[0])
 
 
-def R_to_euler(R):
+def R_to_euler(R: jax.Array) -> jax.Array:
     """ZYX Euler angles of a rotation matrix (``|theta| < pi/2``)."""
     phi = jnp.arctan2(R[2, 1], R[2, 2])
     theta = -jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
@@ -81,7 +82,7 @@ def R_to_euler(R):
     return jnp.stack([phi, theta, psi])
 
 
-def euler_rate_matrix(eta):
+def euler_rate_matrix(eta: jax.Array) -> jax.Array:
     """W(eta) of (2.4): ``eta_dot = W(eta) omega`` with omega in the body frame. Singular at c_theta = 0."""
     # tan written as sin/cos: Taylor mode (jax.experimental.jet) has no rule for tan
     sp, cp = jnp.sin(eta[0]), jnp.cos(eta[0])
@@ -91,7 +92,7 @@ def euler_rate_matrix(eta):
     return jnp.stack([jnp.stack([o, sp * tt, cp * tt]), jnp.stack([z, cp, -sp]), jnp.stack([z, sp / ct, cp / ct])])
 
 
-def euler_rate_matrix_inv(eta):
+def euler_rate_matrix_inv(eta: jax.Array) -> jax.Array:
     """W(eta)^-1: ``omega = W^-1 eta_dot`` (defined everywhere)."""
     sp, cp = jnp.sin(eta[0]), jnp.cos(eta[0])
     st, ct = jnp.sin(eta[1]), jnp.cos(eta[1])
@@ -99,12 +100,12 @@ def euler_rate_matrix_inv(eta):
     return jnp.stack([jnp.stack([o, z, -st]), jnp.stack([z, cp, sp * ct]), jnp.stack([z, -sp, cp * ct])])
 
 
-def pendulum_q(alpha, beta):
+def pendulum_q(alpha: jax.Array, beta: jax.Array) -> jax.Array:
     """Unit cable direction ``q = [s_beta, -s_alpha c_beta, c_alpha c_beta]`` (from quadrotor to load)."""
     return jnp.stack([jnp.sin(beta), -jnp.sin(alpha) * jnp.cos(beta), jnp.cos(alpha) * jnp.cos(beta)])
 
 
-def pendulum_omega_map(alpha):
+def pendulum_omega_map(alpha: jax.Array) -> jax.Array:
     """The matrix of (2.12): ``omega_L = [e1, (0, c_alpha, s_alpha)] @ [gamma_alpha, gamma_beta]``."""
     z, o = jnp.zeros_like(alpha), jnp.ones_like(alpha)
     return jnp.stack([jnp.stack([o, z]), jnp.stack([z, jnp.cos(alpha)]), jnp.stack([z, jnp.sin(alpha)])])
@@ -114,11 +115,11 @@ def pendulum_omega_map(alpha):
 # quaternions (Hamilton, [w, x, y, z], body -> navigation)
 
 
-def _xp(a):
+def _xp(a: jax.Array) -> jax.Array:
     return np if isinstance(a, np.ndarray) else jnp
 
 
-def quat_mul(a, b):
+def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
     """Hamilton product ``a b`` of two quaternions (4,)."""
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
@@ -132,12 +133,12 @@ def quat_mul(a, b):
     )
 
 
-def quat_conj(q):
+def quat_conj(q: jax.Array) -> jax.Array:
     """Conjugate (the inverse of a unit quaternion)."""
     return q * _xp(q).array([1.0, -1.0, -1.0, -1.0], q.dtype)
 
 
-def quat_to_R(q):
+def quat_to_R(q: jax.Array) -> jax.Array:
     """Rotation matrix (3, 3) of a quaternion ``[w, x, y, z]``, normalised first (simulators keep it
     unit only up to round-off)."""
     xp = _xp(q)
@@ -152,7 +153,7 @@ def quat_to_R(q):
     )
 
 
-def R_to_quat(R):
+def R_to_quat(R: jax.Array) -> jax.Array:
     """Unit quaternion ``[w, x, y, z]`` with ``w >= 0`` of a rotation matrix (Shepperd's method).
 
     All four branches are evaluated on safe (positive) arguments and the best-conditioned one (largest
@@ -178,7 +179,7 @@ def R_to_quat(R):
     return q / xp.sqrt(xp.sum(q**2))
 
 
-def quat_from_two_vectors(src, dst, eps: float=1e-5):
+def quat_from_two_vectors(src: jax.Array, dst: jax.Array, eps: float = 1e-5) -> jax.Array:
     """Shortest-arc unit quaternion rotating ``src`` onto ``dst`` (PX4's ``Quatf(src, dst)``; for
     opposite vectors a half turn about an axis orthogonal to ``src``)."""
     cr = jnp.cross(src, dst)

@@ -59,6 +59,8 @@ S3 = 1.8383 (it equals S2 only to 4 significant digits, ``4 * 0.13 * 0.7071 * 5 
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -139,7 +141,7 @@ class RotorParams:
         check(o, "spin", self.spin, lambda a: bool(np.all(np.abs(np.abs(a) - 1) < 1e-12)), "+1 or -1")
 
     @classmethod
-    def iris(cls, **overrides) -> "RotorParams":
+    def iris(cls, **overrides: Any) -> "RotorParams":
         """3DR Iris of Section 2.3.3 (C_T = 5e-6, C_M = 0.05, C_D = 0.000175, C_R = 1e-6, C_Omega = 1000)."""
         kw = dict(
             C_T=5e-6,
@@ -180,24 +182,26 @@ def allocation_inverse(params: RotorParams) -> jax.Array:
     return jnp.linalg.inv(allocation_matrix(params))
 
 
-def wrench_to_omega_sq(ubar, tau, params: RotorParams) -> jax.Array:
+def wrench_to_omega_sq(ubar: jax.Array, tau: jax.Array, params: RotorParams) -> jax.Array:
     """Squared rotor speeds (4,) [rad^2/s^2] producing thrust ubar [N] and torque tau (3,) [N m] by (2.28)."""
     return jnp.linalg.solve(allocation_matrix(params), jnp.concatenate([jnp.atleast_1d(ubar), tau]))
 
 
-def rotor_thrust_torque(Omega, params: RotorParams):
+def rotor_thrust_torque(Omega: jax.Array, params: RotorParams) -> tuple[jax.Array, jax.Array]:
     """Per-rotor thrust (2.26a) and reaction torque (2.26d) in B: ``(u (4, 3) [N], tau (4, 3) [N m])``."""
     e3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.result_type(Omega, float))
     T = params.C_T * Omega**2
     return -T[:, None] * e3, (params.spin * params.C_M * T)[:, None] * e3
 
 
-def rotor_air_velocity(R, v_Q, omega, v_wind, params: RotorParams) -> jax.Array:
+def rotor_air_velocity(
+    R: jax.Array, v_Q: jax.Array, omega: jax.Array, v_wind: jax.Array, params: RotorParams
+) -> jax.Array:
     """Air velocity of each rotor hub in B (2.27), frame-consistent: ``R^T (v_Q - v_W) + omega x r_i`` (4, 3)."""
     return (R.T @ (v_Q - v_wind))[None, :] + jnp.cross(omega[None, :], arm_positions(params))
 
 
-def rotor_forces(Omega, v_A, params: RotorParams) -> dict:
+def rotor_forces(Omega: jax.Array, v_A: jax.Array, params: RotorParams) -> dict:
     """Per-rotor terms of (2.26) in B given hub air velocities v_A (4, 3) [m/s].
 
     Returns a dict of (4, 3) arrays: ``thrust`` (2.26a), ``drag`` (2.26b), ``rolling`` (2.26c),
@@ -210,7 +214,9 @@ def rotor_forces(Omega, v_A, params: RotorParams) -> dict:
     return dict(thrust=thrust, drag=drag, rolling=rolling, torque=torque)
 
 
-def rotor_wrench(Omega, v_Q, omega, R, v_wind, params: RotorParams):
+def rotor_wrench(
+    Omega: jax.Array, v_Q: jax.Array, omega: jax.Array, R: jax.Array, v_wind: jax.Array, params: RotorParams
+) -> tuple[jax.Array, jax.Array]:
     """Total rotor force and torque on the body, in B, from the 4 rotor speeds (2.26)-(2.27).
 
     Args:
@@ -237,23 +243,25 @@ def px4_scaling(params: RotorParams) -> jax.Array:
     return jnp.diag(params.C_Omega**2 * A @ jnp.asarray(K_P, A.dtype))  # A = C_T [...] of (2.28)
 
 
-def px4_normalize(ubar, tau, params: RotorParams) -> jax.Array:
+def px4_normalize(ubar: jax.Array, tau: jax.Array, params: RotorParams) -> jax.Array:
     """QSF output -> PX4 normalised input ``[u_bar / S1, tau_1 / S2, tau_2 / S3, tau_3 / S4]`` (4,)."""
     return jnp.concatenate([jnp.atleast_1d(ubar), tau]) / px4_scaling(params)
 
 
-def _safe_sqrt(a):
+def _safe_sqrt(a: jax.Array) -> jax.Array:
     pos = a > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, a, 1.0)), 0.0)
 
 
-def clip_rotor_speeds(Omega, params: RotorParams):
+def clip_rotor_speeds(Omega: jax.Array, params: RotorParams) -> tuple[jax.Array, jax.Array]:
     """Clip rotor speeds to ``[0, Omega_max]``; returns ``(Omega (4,), saturated (4,) bool)``."""
     sat = (Omega < 0) | (Omega > params.Omega_max)
     return jnp.clip(Omega, 0.0, params.Omega_max), sat
 
 
-def px4_mix(ubar, tau, params: RotorParams, return_saturated: bool = False):
+def px4_mix(
+    ubar: jax.Array, tau: jax.Array, params: RotorParams, return_saturated: bool = False
+) -> tuple[jax.Array, jax.Array] | jax.Array:
     """The whole chain QSF output -> normalised -> PX4 mixer -> C_Omega scaling -> rotor speeds (4,) [rad/s].
 
     ``Omega_tilde^2 = clip(K_P px4_normalize(ubar, tau), 0, 1)``, ``Omega = min(C_Omega sqrt(.), Omega_max)``.
@@ -268,7 +276,7 @@ def px4_mix(ubar, tau, params: RotorParams, return_saturated: bool = False):
     return Omega
 
 
-def motor_step(Omega, Omega_cmd, dt, params: RotorParams):
+def motor_step(Omega: jax.Array, Omega_cmd: jax.Array, dt: float, params: RotorParams) -> jax.Array:
     """First-order motor lag over one step dt [s], exact for a held command (zero-order hold).
 
     ``Omega_next = Omega_cmd + exp(-dt / tau_m) (Omega - Omega_cmd)``; ``tau_m = 0`` returns ``Omega_cmd``.
@@ -281,7 +289,7 @@ def motor_step(Omega, Omega_cmd, dt, params: RotorParams):
     return jnp.clip(Omega_cmd + a * (Omega - Omega_cmd), 0.0, params.Omega_max)
 
 
-def motor_derivative(Omega, Omega_cmd, params: RotorParams):
+def motor_derivative(Omega: jax.Array, Omega_cmd: jax.Array, params: RotorParams) -> jax.Array:
     """Continuous-time lag ``Omega_dot = (Omega_cmd - Omega) / tau_m`` (needs tau_m > 0), for ODE plants."""
     tau = params.tau_m
     pos = tau > 0

@@ -120,6 +120,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero._pytree import (
     check,
@@ -219,7 +220,7 @@ OUTER = _OuterLayout()
 # parameters
 
 
-def _numeric(v) -> bool:
+def _numeric(v: jax.Array) -> bool:
     try:
         return np.asarray(v).dtype.kind in "biuf"
     except Exception:  # pragma: no cover - exotic leaves
@@ -255,7 +256,7 @@ class SLSParams:
     A: jax.Array = ((0.0, 0.0, 0.0),) * 3
     B: jax.Array = ((0.0, 0.0, 0.0),) * 3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         # pytree unflattening bypasses __init__ (jaxaero._pytree), so every field here is a user's value:
         # a non-numeric one (None, a string) is refused by name instead of switching the checks off
         for name in ("J", "D", "A", "B"):
@@ -332,7 +333,7 @@ class SLSParams:
         """The same system with D = 0, A = 0, B = 0."""
         return dataclasses.replace(self, D=np.zeros(3), A=np.zeros((3, 3)), B=np.zeros((3, 3)))
 
-    def astype(self, dtype) -> "SLSParams":
+    def astype(self, dtype: DTypeLike) -> "SLSParams":
         """All leaves cast to ``dtype`` (e.g. float32 for throughput runs with x64 enabled)."""
         return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=dtype), self)
 
@@ -353,7 +354,7 @@ class _Consts(NamedTuple):
     B: jax.Array
 
 
-def _consts(p: SLSParams, dtype) -> _Consts:
+def _consts(p: SLSParams, dtype: DTypeLike) -> _Consts:
     f = lambda v: jnp.asarray(v, dtype=dtype)  # noqa: E731
     m_Q, m_L, m_C, L = f(p.m_Q), f(p.m_L), f(p.m_C), f(p.L)
     M = m_Q + m_L + m_C
@@ -364,7 +365,7 @@ def _consts(p: SLSParams, dtype) -> _Consts:
     return _Consts(m_Q, m_L, m_C, M, a, c, kq, L, f(p.g), f(p.J), f(p.D), f(p.A), f(p.B))
 
 
-def _dtype(x):
+def _dtype(x: jax.Array) -> np.dtype[Any]:
     return jnp.result_type(x, float)
 
 
@@ -382,7 +383,7 @@ class _Pend(NamedTuple):
     cb: jax.Array
 
 
-def _pend(alpha, beta) -> _Pend:
+def _pend(alpha: jax.Array, beta: jax.Array) -> _Pend:
     sa, ca, sb, cb = jnp.sin(alpha), jnp.cos(alpha), jnp.sin(beta), jnp.cos(beta)
     z = jnp.zeros_like(sa)
     q = jnp.stack([sb, -sa * cb, ca * cb])
@@ -391,33 +392,33 @@ def _pend(alpha, beta) -> _Pend:
     return _Pend(q, qa, qb, sa, ca, sb, cb)
 
 
-def load_direction(x) -> jax.Array:
+def load_direction(x: jax.Array) -> jax.Array:
     """Unit cable direction ``q`` (3,) from quadrotor to load, from ``x[alpha], x[beta]`` (full or outer)."""
     return rot.pendulum_q(x[3], x[4])
 
 
-def load_direction_rate(x) -> jax.Array:
+def load_direction_rate(x: jax.Array) -> jax.Array:
     """``q_dot`` (3,) from the angles and ``gamma_alpha, gamma_beta`` of a full state (16,)."""
     pd = _pend(x[FULL.alpha], x[FULL.beta])
     return pd.qa * x[FULL.g_alpha] + pd.qb * x[FULL.g_beta]
 
 
-def quad_position(x, p: SLSParams) -> jax.Array:
+def quad_position(x: jax.Array, p: SLSParams) -> jax.Array:
     """Quadrotor CoM ``p_Q = p_L - L q`` (3,) [m] of a full state (16,)."""
     return x[FULL.p_L] - jnp.asarray(p.L, _dtype(x)) * load_direction(x)
 
 
-def quad_velocity(x, p: SLSParams) -> jax.Array:
+def quad_velocity(x: jax.Array, p: SLSParams) -> jax.Array:
     """Quadrotor velocity ``v_Q = v_L - L q_dot`` (3,) [m/s] of a full state (16,)."""
     return x[FULL.v_L] - jnp.asarray(p.L, _dtype(x)) * load_direction_rate(x)
 
 
-def full_to_outer(x, p: SLSParams) -> jax.Array:
+def full_to_outer(x: jax.Array, p: SLSParams) -> jax.Array:
     """Map a full state (16,) to the outer-loop state (10,): ``p_Q = p_L - L q``, ``v_Q = v_L - L q_dot``."""
     return jnp.concatenate([quad_position(x, p), x[FULL.angles], quad_velocity(x, p), x[FULL.gammas]])
 
 
-def _outer_qdot(xo, pd: _Pend):
+def _outer_qdot(xo: jax.Array, pd: _Pend) -> jax.Array:
     return pd.qa * xo[OUTER.g_alpha] + pd.qb * xo[OUTER.g_beta]
 
 
@@ -425,7 +426,9 @@ def _outer_qdot(xo, pd: _Pend):
 # translational / pendulum subsystem (shared by the full and the outer model)
 
 
-def _accel_terms(pd: _Pend, ga, gb, c: _Consts):
+def _accel_terms(
+    pd: _Pend, ga: jax.Array, gb: jax.Array, c: _Consts
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Force-free accelerations and the (5, 3) map of the quadrotor force F_Q.
 
     Returns ``(vL0 (3,), gam0 (2,), Bv (3, 3), Bg (2, 3), qdd0 (3,))`` with
@@ -452,7 +455,7 @@ def _accel_terms(pd: _Pend, ga, gb, c: _Consts):
 # full model (2.14)-(2.17), derived
 
 
-def full_vector_fields(x, p: SLSParams):
+def full_vector_fields(x: jax.Array, p: SLSParams) -> tuple[jax.Array, jax.Array]:
     """Control-affine fields of the full SLS model: ``xdot = f(x) + g(x) u`` ((2.14), derived; see module doc).
 
     Args:
@@ -485,7 +488,7 @@ def full_vector_fields(x, p: SLSParams):
     return f, g
 
 
-def disturbance_fields(x, p: SLSParams):
+def disturbance_fields(x: jax.Array, p: SLSParams) -> tuple[jax.Array, jax.Array]:
     """Disturbance fields of (2.17): ``xdot = f + g u + d_f f_e + d_tau tau_e``.
 
     ``f_e`` (3,) [N, in N] is applied to the quadrotor CoM as ``-f_e`` (2.16a), ``tau_e`` (3,) [N m, in B]
@@ -502,7 +505,7 @@ def disturbance_fields(x, p: SLSParams):
     return d_f, d_tau
 
 
-def _accels_direct(pd: _Pend, ga, gb, FQ, c: _Consts):
+def _accels_direct(pd: _Pend, ga: jax.Array, gb: jax.Array, FQ: jax.Array, c: _Consts) -> tuple[jax.Array, jax.Array]:
     """``(q_ddot, gamma_dot)`` for the quadrotor force ``F_Q`` without forming (3, 3) matrices (fast path)."""
     q = pd.q
     qd2 = (pd.cb * ga) ** 2 + gb**2
@@ -513,7 +516,9 @@ def _accels_direct(pd: _Pend, ga, gb, FQ, c: _Consts):
     return qdd, jnp.stack([gad, gbd])
 
 
-def full_dynamics(x, u, p: SLSParams, f_e=None, tau_e=None):
+def full_dynamics(
+    x: jax.Array, u: jax.Array, p: SLSParams, f_e: jax.Array | None = None, tau_e: jax.Array | None = None
+) -> jax.Array:
     """Full SLS dynamics ``xdot`` (16,) for input ``u = [ubar, tau]`` (4,) and disturbances (2.17).
 
     Same equations as :func:`full_vector_fields` (tests check ``f + g u == full_dynamics``), evaluated
@@ -550,7 +555,7 @@ def full_dynamics(x, u, p: SLSParams, f_e=None, tau_e=None):
 # outer-loop model (4.11), derived
 
 
-def _outer_terms(xo, c: _Consts):
+def _outer_terms(xo: jax.Array, c: _Consts) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     pd = _pend(xo[OUTER.alpha], xo[OUTER.beta])
     ga, gb = xo[OUTER.g_alpha], xo[OUTER.g_beta]
     _, gam0, _, Bg, qdd0 = _accel_terms(pd, ga, gb, c)
@@ -562,7 +567,7 @@ def _outer_terms(xo, c: _Consts):
     return vQ0, gam0, BvQ, Bg
 
 
-def outer_vector_fields(x, p: SLSParams):
+def outer_vector_fields(x: jax.Array, p: SLSParams) -> tuple[jax.Array, jax.Array]:
     """Control-affine fields of the outer-loop model (4.11): ``xdot = f(x) + g(x) F``.
 
     Args:
@@ -582,7 +587,7 @@ def outer_vector_fields(x, p: SLSParams):
     return f, g
 
 
-def outer_dynamics(x, F, p: SLSParams, f_e=None):
+def outer_dynamics(x: jax.Array, F: jax.Array, p: SLSParams, f_e: jax.Array | None = None) -> jax.Array:
     """Outer-loop dynamics ``xdot`` (10,) for the force input ``F`` (3,) [N] (force on the quadrotor
     ``-F - f_e``); same equations as :func:`outer_vector_fields`, evaluated directly (fast path)."""
     for name, v, n in (("x", x, 10), ("F", F, 3), ("f_e", f_e, 3)):
@@ -599,7 +604,7 @@ def outer_dynamics(x, F, p: SLSParams, f_e=None):
     return jnp.concatenate([x[OUTER.v_Q], x[OUTER.gammas], vQ_dot, gam_dot])
 
 
-def outer_force(x, ubar, p: SLSParams) -> jax.Array:
+def outer_force(x: jax.Array, ubar: jax.Array, p: SLSParams) -> jax.Array:
     """The outer input realised by thrust ``ubar`` [N] at the attitude of the full state ``x`` (16,):
     ``F = ubar R n3 + R D R^T v_Q`` (3,) [N] (the sign of (4.14a); (4.13) prints the negative)."""
     c = _consts(p, _dtype(x))
@@ -608,7 +613,9 @@ def outer_force(x, ubar, p: SLSParams) -> jax.Array:
     return R[:, 2] * ubar + R @ (c.D * (R.T @ vQ))
 
 
-def attitude_thrust_from_force(F, psi, v_Q, p: SLSParams, iterations: int = 4):
+def attitude_thrust_from_force(
+    F: jax.Array, psi: jax.Array, v_Q: jax.Array, p: SLSParams, iterations: int = 4
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Invert (4.13) for a given yaw: ``(phi, theta, ubar)`` with ``ubar R n3 + R D R^T v_Q = F``.
 
     With drag the relation is implicit in ``(phi, theta)``; it is solved by Newton's method on
@@ -629,7 +636,7 @@ def attitude_thrust_from_force(F, psi, v_Q, p: SLSParams, iterations: int = 4):
     v_Q = jnp.asarray(v_Q, dt)
     psi = jnp.asarray(psi, dt)
 
-    def angles_from_dir(d):
+    def angles_from_dir(d: jax.Array) -> jax.Array:
         # Rz(psi)^T R n3 = [c_phi s_theta, -s_phi, c_phi c_theta]
         dz = rot.rot_z(psi).T @ d
         n = jnp.sqrt(jnp.sum(dz * dz) + jnp.finfo(dt).tiny)
@@ -638,7 +645,7 @@ def attitude_thrust_from_force(F, psi, v_Q, p: SLSParams, iterations: int = 4):
         theta = jnp.arctan2(dz[0], dz[2])
         return jnp.stack([phi, theta])
 
-    def resid(pt):
+    def resid(pt: jax.Array) -> jax.Array:
         R = rot.euler_to_R(jnp.stack([pt[0], pt[1], psi]))
         return jnp.stack([R[:, 0] @ (F - c.D[0] * v_Q), R[:, 1] @ (F - c.D[1] * v_Q)])
 
@@ -655,7 +662,9 @@ def attitude_thrust_from_force(F, psi, v_Q, p: SLSParams, iterations: int = 4):
     return pt[0], pt[1], ubar
 
 
-def full_system(p: SLSParams):
+def full_system(
+    p: SLSParams,
+) -> tuple[Callable[[Any], jax.Array], Callable[[Any], jax.Array], Callable[[Any], jax.Array]]:
     """``(f, g, h)`` callables of the full model for the QSFA: ``f(x) (16,)``, ``g(x) (16, 4)`` and the flat
     output ``h(x) = [p_L, psi]`` (4,) of (3.32)."""
     return (
@@ -665,7 +674,9 @@ def full_system(p: SLSParams):
     )
 
 
-def outer_system(p: SLSParams, output: str = "load"):
+def outer_system(
+    p: SLSParams, output: str = "load"
+) -> tuple[Callable[[Any], jax.Array], Callable[[Any], jax.Array], Callable[[Any], Any]]:
     """``(f, g, h)`` callables of the outer-loop model: ``f(x) (10,)``, ``g(x) (10, 3)``, ``h(x) (3,)``.
 
     ``output="load"``: ``h = p_L = p_Q + L q`` (4.17), the flat output for ``m_C = 0``; with a rod mass its
@@ -696,7 +707,7 @@ def hover_force(p: SLSParams) -> jax.Array:
 # energy, power, singularities, equivalent point load
 
 
-def energy(x, p: SLSParams) -> jax.Array:
+def energy(x: jax.Array, p: SLSParams) -> jax.Array:
     """Total mechanical energy [J] of a full state (16,): kinetic (load, quadrotor, rod translation and
     rotation, quadrotor rotation ``1/2 omega^T J omega``) plus potential ``-g n3 . sum(m_i p_i)`` (NED)."""
     c = _consts(p, _dtype(x))
@@ -715,7 +726,7 @@ def energy(x, p: SLSParams) -> jax.Array:
     return kin - c.g * (c.m_L * zL + c.m_Q * zQ + c.m_C * zC)
 
 
-def outer_energy(x, p: SLSParams) -> jax.Array:
+def outer_energy(x: jax.Array, p: SLSParams) -> jax.Array:
     """Translational + pendulum mechanical energy [J] of an outer state (10,) (no quadrotor rotation)."""
     c = _consts(p, _dtype(x))
     pd = _pend(x[OUTER.alpha], x[OUTER.beta])
@@ -727,7 +738,9 @@ def outer_energy(x, p: SLSParams) -> jax.Array:
     return kin - c.g * (c.m_Q * zQ + c.m_L * (zQ + c.L * pd.q[2]) + c.m_C * (zQ + c.L / 2 * pd.q[2]))
 
 
-def power(x, u, p: SLSParams, f_e=None, tau_e=None) -> jax.Array:
+def power(
+    x: jax.Array, u: jax.Array, p: SLSParams, f_e: jax.Array | None = None, tau_e: jax.Array | None = None
+) -> jax.Array:
     """Power [W] of the non-conservative forces: ``F_Q . v_Q + omega . (tau - tau_e - A R^T v_Q - B omega)``
     with ``F_Q = -ubar R n3 - R D R^T v_Q - f_e``; ``d energy / dt`` along :func:`full_dynamics` equals it."""
     dt = jnp.result_type(x, u, float)
@@ -745,7 +758,7 @@ def power(x, u, p: SLSParams, f_e=None, tau_e=None) -> jax.Array:
     return FQ @ vQ + om @ tau
 
 
-def singularity_margin(x) -> jax.Array:
+def singularity_margin(x: jax.Array) -> jax.Array:
     """``min(|cos beta|, |cos theta|)`` of a full state (16,) (or ``|cos beta|`` of an outer state (10,)):
     the fields are singular where it is 0 (parametrisations of q and of the attitude)."""
     cb = jnp.abs(jnp.cos(x[4]))
@@ -754,12 +767,12 @@ def singularity_margin(x) -> jax.Array:
     return cb
 
 
-def singular(x, tol: float = 1e-3) -> jax.Array:
+def singular(x: jax.Array, tol: float = 1e-3) -> jax.Array:
     """True where :func:`singularity_margin` is below ``tol`` (the fields are huge or meaningless there)."""
     return singularity_margin(x) < tol
 
 
-def equivalent_point_load(p: SLSParams):
+def equivalent_point_load(p: SLSParams) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(m_Q', m_L', L')``: the point-load SLS dynamically equivalent to quadrotor + massive rod + load.
 
     Rod + load about the hinge: mass ``m_L + m_C``, first moment ``S = L (m_L + m_C / 2)``, inertia
@@ -772,7 +785,7 @@ def equivalent_point_load(p: SLSParams):
     return p.m_Q + p.m_L + p.m_C - mL, mL, I / S
 
 
-def oscillation_center(x, p: SLSParams) -> jax.Array:
+def oscillation_center(x: jax.Array, p: SLSParams) -> jax.Array:
     """Centre of oscillation ``p_O = p_Q + L' q`` (3,) of a full state: the flat output of the outer loop
     for ``m_C > 0`` (equals ``p_L`` when ``m_C = 0``). See :func:`equivalent_point_load`."""
     _, _, Le = equivalent_point_load(p)
@@ -830,7 +843,7 @@ def reference_mjcf(p: SLSParams, eps: float = 1e-10, visual: bool = True) -> str
 """
 
 
-def to_mujoco(x, p: SLSParams):
+def to_mujoco(x: jax.Array, p: SLSParams) -> tuple[np.ndarray, np.ndarray]:
     """``(qpos (9,), qvel (8,))`` of :func:`reference_mjcf` for a full state ``x`` (16,) (numpy, float64).
 
     qpos = [p_Q (world), quat(P R), a1, b1] with the hinge angles ``(a1, b1)`` of ``q`` in the body frame
@@ -856,7 +869,9 @@ def to_mujoco(x, p: SLSParams):
     return qpos, qvel
 
 
-def _np_pend2(alpha, beta):
+def _np_pend2(
+    alpha: jax.Array, beta: jax.Array
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """q, first and second partial derivatives of pendulum_q in closed form (numpy, for the MuJoCo map)."""
     sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
     q = np.array([sb, -sa * cb, ca * cb])
@@ -865,14 +880,14 @@ def _np_pend2(alpha, beta):
     return q, qa, qb, qaa, qab, qbb
 
 
-def _np_qddot(alpha, beta, rates, accs):
+def _np_qddot(alpha: jax.Array, beta: jax.Array, rates: jax.Array, accs: jax.Array) -> jax.Array:
     """Second time derivative of pendulum_q(alpha(t), beta(t))."""
     _, qa, qb, qaa, qab, qbb = _np_pend2(alpha, beta)
     ad, bd = rates
     return qa * accs[0] + qb * accs[1] + qaa * ad * ad + 2 * qab * ad * bd + qbb * bd * bd
 
 
-def from_mujoco_acc(x, qacc, p: SLSParams):
+def from_mujoco_acc(x: jax.Array, qacc: jax.Array, p: SLSParams) -> np.ndarray:
     """Map MuJoCo accelerations ``qacc`` (8,) of :func:`reference_mjcf` at the state ``x`` (16,) to
     ``[v_L_dot (3), gamma_alpha_dot, gamma_beta_dot, omega_dot (3)]`` (8,) of the full model (numpy).
 

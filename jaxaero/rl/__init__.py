@@ -12,10 +12,14 @@
 
 from __future__ import annotations
 
+import os
+
+import jax
+
 __all__ = ["load_policy"]
 
 
-def load_policy(run_dir):
+def load_policy(run_dir: str | os.PathLike[str]) -> Callable[..., Any]:
     """A jittable deterministic ``policy(s) -> a`` from a ``jaxaero train`` run directory.
 
     ``s = [p, eta, v, omega] (12,)`` in the frames of (6.23) (NED, body FRD, ZYX Euler, SI units);

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import pathlib
 import uuid
 from typing import Any
@@ -70,7 +71,7 @@ def config_to_dict(config: PPOConfig) -> dict:
     return dataclasses.asdict(config)
 
 
-def _build(cls, d: dict, path: pathlib.Path | None):
+def _build(cls, d: dict, path: pathlib.Path | None) -> jax.Array:
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - fields - set(_RETIRED.get(cls, ())))
     if unknown:
@@ -88,7 +89,7 @@ def _build(cls, d: dict, path: pathlib.Path | None):
         ) from None
 
 
-def config_from_dict(d: dict, path: pathlib.Path | None = None) -> PPOConfig:
+def config_from_dict(d: dict, path: pathlib.Path | None = None) -> jax.Array:
     """The PPOConfig stored by :func:`config_to_dict`; :class:`jaxaero.io.DamagedFileError` (naming ``path``)
     on an unknown key or an invalid value."""
     if not isinstance(d, dict) or not isinstance(d.get("env"), dict):
@@ -130,12 +131,12 @@ def new_run_info(config: PPOConfig, seed: int, checkpoint_every: int, **extra: A
     }
 
 
-def write_json_atomic(path, obj) -> None:
+def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     """``obj`` as JSON onto ``path`` atomically (:func:`jaxaero.io.write_json`)."""
     io.write_json(path, obj)
 
 
-def read_run_info(run_dir) -> tuple[PPOConfig, dict]:
+def read_run_info(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, dict]:
     """``(config, info)`` from ``run_dir/config.json``, its identity checked.
 
     ``FileNotFoundError`` if there is none; :class:`jaxaero.io.DamagedFileError` if it is truncated, not
@@ -162,7 +163,12 @@ def read_run_info(run_dir) -> tuple[PPOConfig, dict]:
     return config, info
 
 
-def save(run_dir, runner_state, metrics_history: dict | None = None, meta: dict | None = None) -> None:
+def save(
+    run_dir: str | os.PathLike[str],
+    runner_state: jax.Array,
+    metrics_history: dict | None = None,
+    meta: dict | None = None,
+) -> None:
     """Write ``runner_state`` (and the metrics history, stacked per key, and ``meta``) to ``run_dir/ckpt.npz``
     atomically."""
     run_dir = pathlib.Path(run_dir)
@@ -181,7 +187,7 @@ _CKPT_ADVICE = (
 )
 
 
-def read_arrays(path):
+def read_arrays(path: str | os.PathLike[str]) -> tuple[list[Any], dict[str, Any], dict[Any, Any]]:
     """``(leaves, metrics_history, meta)`` stored in a checkpoint file by :func:`save`: the runner-state
     arrays in order (numpy), the metric histories and the meta dict. Every array is read in full, so a
     truncated, empty or corrupt file raises :class:`jaxaero.io.DamagedFileError` here."""
@@ -201,7 +207,7 @@ def read_arrays(path):
     return [z[k] for k in names], metrics, meta
 
 
-def restore(template, leaves, path=CKPT):
+def restore(template: Any, leaves: jax.Array, path: str | os.PathLike[str] = CKPT) -> jax.Array:
     """``leaves`` (from :func:`read_arrays`) as a pytree of ``template``'s structure (e.g. from
     ``jax.eval_shape`` of the runner state's init, vmapped or not), each leaf checked against the
     template's shape and dtype; ``path`` names the checkpoint in the errors
@@ -224,7 +230,9 @@ def restore(template, leaves, path=CKPT):
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), [jnp.asarray(x) for x in leaves])
 
 
-def read_checkpoint(run_dir, config: PPOConfig, info: dict, template=None):
+def read_checkpoint(
+    run_dir: str | os.PathLike[str], config: PPOConfig, info: dict, template: Any | None = None
+) -> tuple[jax.Array, jax.Array, jax.Array] | None:
     """``(runner_state, metrics_history, meta)`` of ``run_dir/ckpt.npz``, or None when there is none yet.
 
     The checkpoint must belong to ``info`` (``config.json``): the same ``run_id``, ``config_hash``,
@@ -255,7 +263,7 @@ def read_checkpoint(run_dir, config: PPOConfig, info: dict, template=None):
     return rs, metrics, meta
 
 
-def load(run_dir):
+def load(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, jax.Array | Any, jax.Array | Any, dict[str, Any]]:
     """``(config, runner_state, metrics_history, meta)`` from a run directory (its config and checkpoint
     checked to belong together)."""
     run_dir = pathlib.Path(run_dir)

@@ -21,8 +21,11 @@ every run is bit-identical to the single-device program.
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from jaxaero.rl import ppo
 from jaxaero.rl.evaluate import SS_WINDOW  # noqa: F401  (documented metric window)
@@ -31,7 +34,7 @@ from jaxaero.rl import tasks
 __all__ = ["grid_hparams", "run_grid"]
 
 
-def grid_hparams(config: ppo.PPOConfig, combos, dtype=jnp.float32) -> ppo.HParams:
+def grid_hparams(config: ppo.PPOConfig, combos: jax.Array, dtype: DTypeLike = jnp.float32) -> ppo.HParams:
     """Stack ``combos [(lambda, eps, alpha, beta), ...]`` into an :class:`HParams` of arrays ``(C,)``."""
     c = len(combos)
     col = lambda i: jnp.asarray([x[i] for x in combos], dtype)  # noqa: E731
@@ -46,7 +49,7 @@ def grid_hparams(config: ppo.PPOConfig, combos, dtype=jnp.float32) -> ppo.HParam
     )
 
 
-def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
+def _hover_success_rate(params: jax.Array, config: ppo.PPOConfig, s0s: jax.Array) -> jax.Array:
     """Hover-test success rate of one policy (pure, vmappable over params)."""
     from jaxaero.rl.evaluate import hover_success_fast, make_policy  # noqa: PLC0415
 
@@ -56,16 +59,16 @@ def _hover_success_rate(params, config: ppo.PPOConfig, s0s):
 
 def run_grid(
     config: ppo.PPOConfig,
-    combos,
-    seeds: int=6,
+    combos: jax.Array,
+    seeds: int = 6,
     *,
     hover_n: int = tasks.HOVER_N,
     run_threshold: float = 0.9,
     min_seeds: int = 4,
     seed0: int = 0,
     block: int | None = None,
-    devices=None,
-):
+    devices: Any | None = None,
+) -> dict[str, Any]:
     """Train every ``combo x seed`` and classify them.
 
     Args:
@@ -117,7 +120,7 @@ def run_grid(
     train = ppo.make_train(config)
     s0s = tasks.hover_initial_states(hover_n)
 
-    def one(seed, h):
+    def one(seed: int, h: Callable[..., Any]) -> tuple[jax.Array, jax.Array]:
         out = train(jax.random.PRNGKey(seed), h)
         rate = _hover_success_rate(out["runner_state"].params, config, s0s)
         return out["metrics"]["v_avg"], rate

@@ -20,26 +20,30 @@ An optional fixed ``obs_scale (12,)`` divides the input (not trained, default on
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 INITS = ("lecun", "orthogonal", "torch")
 
 __all__ = ["INITS", "init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy", "sample"]
 
 
-def _orth(key, shape, gain, dtype):
+def _orth(key: jax.Array, shape: tuple[int, ...], gain: jax.Array, dtype: DTypeLike) -> jax.Array:
     return jax.nn.initializers.orthogonal(gain)(key, shape, dtype)
 
 
-def _lecun(key, shape, gain, dtype):
+def _lecun(key: jax.Array, shape: tuple[int, ...], gain: jax.Array, dtype: DTypeLike) -> jax.Array:
     # brax's default kernel init (lecun_uniform: variance 1/fan_in), times the same gains as above
     lim = gain * math.sqrt(3.0 / shape[0])
     return jax.random.uniform(key, shape, dtype, -lim, lim)
 
 
-def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind: str="orthogonal"):
+def init_mlp(
+    key: jax.Array, sizes: list[int], out_gain: ArrayLike, dtype: DTypeLike = jnp.float32, kind: str = "orthogonal"
+) -> list[dict[str, jax.Array]]:
     """Parameters of a tanh MLP with layer sizes ``sizes`` (e.g. [12, 64, 64, 4]).
 
     ``kind``: ``"orthogonal"`` (gain sqrt(2) in the trunk, ``out_gain`` on the last layer) or
@@ -70,7 +74,7 @@ def init_mlp(key, sizes, out_gain, dtype=jnp.float32, kind: str="orthogonal"):
     return layers
 
 
-def mlp(layers, x):
+def mlp(layers: jax.Array, x: jax.Array) -> jax.Array:
     """Apply a tanh MLP (last layer linear): (6.7)-(6.9) / (6.11)-(6.13)."""
     for layer in layers[:-1]:
         x = jnp.tanh(x @ layer["W"] + layer["b"])
@@ -78,8 +82,15 @@ def mlp(layers, x):
 
 
 def init_actor_critic(
-    key, obs_size: int=12, action_size: int=4, hidden: int=64, log_std_init=-0.5, dtype=jnp.float32, obs_scale=None, kind: str="lecun"
-):
+    key: jax.Array,
+    obs_size: int = 12,
+    action_size: int = 4,
+    hidden: int = 64,
+    log_std_init: jax.Array = -0.5,
+    dtype: DTypeLike = jnp.float32,
+    obs_scale: jax.Array | None = None,
+    kind: str = "lecun",
+) -> dict[str, Any]:
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 
     ``obs_scale`` is stored with the parameters so a checkpoint is self-contained; it is excluded from
@@ -95,27 +106,27 @@ def init_actor_critic(
     }
 
 
-def actor_mean(params, obs):
+def actor_mean(params: jax.Array, obs: jax.Array) -> jax.Array:
     """``mu(s)`` of (6.9), shape ``(..., m)``."""
     return mlp(params["actor"], obs / params["obs_scale"])
 
 
-def critic(params, obs):
+def critic(params: jax.Array, obs: jax.Array) -> jax.Array:
     """``v_zeta(s)`` of (6.13), shape ``(...)``."""
     return mlp(params["critic"], obs / params["obs_scale"])[..., 0]
 
 
-def log_prob(mu, log_std, a):
+def log_prob(mu: jax.Array, log_std: jax.Array, a: jax.Array) -> jax.Array:
     """``log pi(a|s)`` of the diagonal Gaussian (6.10) (correct normalisation, see module docstring)."""
     z = (a - mu) * jnp.exp(-log_std)
     return jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2.0 * math.pi), axis=-1)
 
 
-def entropy(log_std):
+def entropy(log_std: jax.Array) -> jax.Array:
     """Entropy of the diagonal Gaussian [nats]."""
     return jnp.sum(log_std + 0.5 * math.log(2.0 * math.pi * math.e), axis=-1)
 
 
-def sample(key, mu, log_std):
+def sample(key: jax.Array, mu: jax.Array, log_std: jax.Array) -> jax.Array:
     """Draw ``a ~ N(mu, diag(exp(log_std)^2))``."""
     return mu + jnp.exp(log_std) * jax.random.normal(key, mu.shape, mu.dtype)

@@ -41,7 +41,10 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import jax
 
 from jaxaero import io
 from jaxaero.rl import checkpoint as ck
@@ -84,7 +87,7 @@ def check_seed(seed: Any) -> int:
     return seed
 
 
-def seed_key(seed: int):
+def seed_key(seed: int) -> jax.Array:
     """The PRNG key of a run's ``seed``, from all 64 bits of it (two seeds never share a key).
 
     With the default threefry implementation this is the raw key ``[seed >> 32, seed & 0xffffffff]``,
@@ -103,7 +106,7 @@ def seed_key(seed: int):
     return jax.random.fold_in(key, hi) if hi else key
 
 
-def default_checkpoint_every(config, preset: str | None = None) -> int:
+def default_checkpoint_every(config: jax.Array, preset: str | None = None) -> int | None:
     """Iterations per chunk when none is given: 10 for the gpu preset, else a tenth of the run (1..20)."""
     return _PRESET_CHECKPOINT_EVERY.get(preset, max(1, min(20, config.num_iterations // 10 or 1)))
 
@@ -215,7 +218,7 @@ class _Compiles:
         th.start()
         self.threads.append(th)
 
-        def get():
+        def get() -> jax.Array:
             th.join()
             if "e" in box:
                 raise box["e"]
@@ -245,11 +248,11 @@ class _Interrupts:
             self.old = signal.signal(signal.SIGINT, self._handler)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: OSError) -> None:
         if self.old is not None:
             signal.signal(signal.SIGINT, self.old)
 
-    def _handler(self, signum, frame) -> None:
+    def _handler(self, signum: jax.Array, frame: jax.Array) -> None:
         self.pending = True
         codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
         f = frame
@@ -308,7 +311,15 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
 # train
 
 
-def _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after, hover_threshold) -> None:
+def _validate(
+    config: jax.Array,
+    resume: os.PathLike | str | None,
+    seed: int,
+    num_iterations: int | None,
+    checkpoint_every: int | None,
+    stop_after: int | None,
+    hover_threshold: float,
+) -> None:
     if (config is None) == (resume is None):
         raise ValueError("train needs either config (a new run) or resume (a run directory to continue), not both")
     if config is not None:
@@ -326,7 +337,7 @@ def _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after
 
 def train(
     run_dir: os.PathLike | str,
-    config=None,
+    config: jax.Array | None = None,
     *,
     seed: int = 0,
     resume: os.PathLike | str | None = None,
@@ -387,7 +398,7 @@ def train(
                 raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
             ck.read_run_info(src)  # a damaged source fails before the copy is made
 
-            def populate(d) -> None:
+            def populate(d: pathlib.Path) -> None:
                 for name in (ck.CONFIG, ck.CKPT, ck.LOG):
                     if (src / name).exists():
                         io.write_bytes(d / name, (src / name).read_bytes())
@@ -407,7 +418,15 @@ def train(
         )
 
 
-def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_every, stop_after, **run) -> dict:
+def _train_owned(
+    d: pathlib.Path,
+    *,
+    resumed: bool,
+    num_iterations: int | None,
+    checkpoint_every: int | None,
+    stop_after: int | None,
+    **run: jax.Array,
+) -> dict:
     """:func:`train` in the directory ``d``, whose lock this process holds and whose config.json is written."""
     import numpy as np  # noqa: PLC0415
 
@@ -442,7 +461,7 @@ def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_e
 class _Session:
     """One process's training of a run directory (a segment of its log): state, log, checkpoints, the loop."""
 
-    def __init__(self, d: pathlib.Path, config, info: dict) -> None:
+    def __init__(self, d: pathlib.Path, config: jax.Array, info: dict) -> None:
         import jax  # noqa: PLC0415
 
         from jaxaero.rl import ppo  # noqa: PLC0415
@@ -528,7 +547,7 @@ class _Session:
         self.saved = done
         self.t_save += time.perf_counter() - t
 
-    def hover(self, exe, threshold: float) -> tuple[float, bool]:
+    def hover(self, exe: jax.Array, threshold: float) -> tuple[float, bool]:
         """Run the hover check on the latest checkpoint; ``(rate, first pass)``."""
         t = time.perf_counter()
         rate = float(exe()(self.rs.params))
@@ -551,7 +570,7 @@ class _Session:
             )
         return rate, first
 
-    def compile_first(self, hover_check: bool):
+    def compile_first(self, hover_check: bool) -> tuple[dict[int, Callable[[], Any]], Callable[[], Any] | None]:
         """Lower the first chunk here, then compile it, the hover check and ``init`` side by side (tracing holds
         the GIL; XLA's compilation does not). Returns ``(executables by chunk length, hover executable)``."""
         import jax  # noqa: PLC0415
@@ -603,7 +622,7 @@ class _Session:
         hover_check: bool,
         hover_threshold: float,
         stop_on_hover: bool,
-        progress_fn,
+        progress_fn: ProgressFn | None,
     ) -> dict:
         total = self.config.num_iterations
         self.begin()

@@ -21,9 +21,11 @@ saved study's chunks (``out/<kind>/chunk_*.npz``) without recomputing anything.
 
 from __future__ import annotations
 
+import os
 import pathlib
 from typing import Mapping, Optional, Sequence
 
+import jax
 import numpy as np
 
 __all__ = [
@@ -38,7 +40,7 @@ __all__ = [
 ]
 
 
-def roc_auc(score, flag) -> float:
+def roc_auc(score: ArrayLike, flag: ArrayLike) -> float:
     """ROC AUC of ``score`` for the boolean ``flag`` (probability that a random flagged sample scores
     higher than a random unflagged one; ties count one half). NaN if either class is empty."""
     score = np.asarray(score, float)
@@ -52,14 +54,16 @@ def roc_auc(score, flag) -> float:
     return float((ranks[flag].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-def _standardise(X):
+def _standardise(X: ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
     mu = X.mean(axis=0)
     sd = X.std(axis=0)
     sd = np.where(sd > 0, sd, 1.0)
     return (X - mu) / sd, mu, sd
 
 
-def fit_logistic(X, y, *, ridge: float = 1e-4, iters: int = 50, tol: float = 1e-10):
+def fit_logistic(
+    X: jax.Array, y: ArrayLike, *, ridge: float = 1e-4, iters: int = 50, tol: float = 1e-10
+) -> tuple[float, np.ndarray, float]:
     """Logistic regression ``P(y) = sigmoid(b0 + X b)`` by Newton's method (IRLS) with an L2 penalty
     ``ridge * n / 2 |b|^2`` on the slopes (keeps separable data finite). Returns ``(b0, b, loglik)``."""
     X = np.asarray(X, float)
@@ -82,12 +86,14 @@ def fit_logistic(X, y, *, ridge: float = 1e-4, iters: int = 50, tol: float = 1e-
     return float(w[0]), w[1:], ll
 
 
-def _gini(k, n):
+def _gini(k: Any, n: int) -> jax.Array:
     p = k / np.maximum(n, 1)
     return 2 * p * (1 - p)
 
 
-def fit_tree(X, y, names, *, depth: int = 2, min_leaf: int = 100, n_thresholds: int = 64):
+def fit_tree(
+    X: ArrayLike, y: ArrayLike, names: Sequence[str], *, depth: int = 2, min_leaf: int = 100, n_thresholds: int = 64
+) -> jax.Array:
     """A greedy classification tree on ``X`` (n, d) for boolean ``y``: at each node the split
     ``x_j <= t`` (``t`` among ``n_thresholds`` quantiles of the node's ``x_j``) of largest Gini
     decrease with both sides >= ``min_leaf`` samples, to ``depth`` levels.
@@ -98,7 +104,7 @@ def fit_tree(X, y, names, *, depth: int = 2, min_leaf: int = 100, n_thresholds: 
     y = np.asarray(y, bool)
     N = y.size
 
-    def grow(idx, level):
+    def grow(idx: Any, level: ArrayLike) -> dict[str, float]:
         yi = y[idx]
         node = {"n": int(idx.size), "failed": int(yi.sum()), "rate": float(yi.mean()) if idx.size else float("nan")}
         if level >= depth or idx.size < 2 * min_leaf or yi.all() or not yi.any():
@@ -137,7 +143,7 @@ def fit_tree(X, y, names, *, depth: int = 2, min_leaf: int = 100, n_thresholds: 
     return grow(np.arange(N), 0)
 
 
-def tree_rules(node, prefix: str = "") -> list:
+def tree_rules(node: Any, prefix: str = "") -> list:
     """The leaves of :func:`fit_tree` as ``(rule, n, failed, rate)``, rule like ``"a <= 1 & b > 2"``."""
     if "feature" not in node:
         return [(prefix or "all", node["n"], node["failed"], node["rate"])]
@@ -147,7 +153,7 @@ def tree_rules(node, prefix: str = "") -> list:
 
 
 def divergence_breakdown(
-    failed,
+    failed: jax.Array,
     features: Mapping[str, np.ndarray],
     *,
     bins: int = 5,
@@ -270,7 +276,12 @@ def breakdown_markdown(bd: dict, top: int = 6, label: str = "") -> str:
     return "\n".join(lines)
 
 
-def plot_breakdown(breakdowns: Mapping[str, dict], path=None, top: int = 4, features: Optional[Sequence[str]] = None):
+def plot_breakdown(
+    breakdowns: Mapping[str, dict],
+    path: str | os.PathLike[str] | None = None,
+    top: int = 4,
+    features: Optional[Sequence[str]] = None,
+) -> Any:
     """Failure rate vs bin centre of the ``top`` most informative features (of the first breakdown, or
     ``features``), one panel per feature, one line per labelled breakdown; error bars are binomial SEs."""
     import matplotlib  # noqa: PLC0415
@@ -329,7 +340,7 @@ def plot_breakdown(breakdowns: Mapping[str, dict], path=None, top: int = 4, feat
     return fig
 
 
-def load_study(out, kind: str):
+def load_study(out: pathlib.Path, kind: str) -> tuple[dict[Any, np.ndarray], dict[Any, np.ndarray]]:
     """``(metrics, samples)`` of controller ``kind`` from a saved study ``out/<kind>/chunk_*.npz``
     (:func:`jaxaero.thesis.sls_studies.run_study`), concatenated in rollout order; nothing is recomputed."""
     files = sorted(pathlib.Path(out, kind).glob("chunk_*.npz"))

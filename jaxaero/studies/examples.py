@@ -14,7 +14,9 @@ identification of ``m, d`` are non-trivial.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero.control.lqr import lqr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
@@ -32,14 +34,16 @@ NOMINAL = {"mass": 1.0, "drag": 0.5}
 U_MAX = 4.0
 
 
-def point_mass_dynamics(x, u, mass, drag, w: float=0.0, u_max=U_MAX):
+def point_mass_dynamics(
+    x: jax.Array, u: jax.Array, mass: jax.Array, drag: jax.Array, w: float = 0.0, u_max: float = U_MAX
+) -> jax.Array:
     """``xdot`` (4,) of the planar point mass; ``u`` (2,) [N] is saturated at ``u_max``."""
     _p, v = x[:2], x[2:]
     us = u_max * jnp.tanh(u / u_max)  # smooth saturation keeps rollouts differentiable
     return jnp.concatenate([v, (us - drag * v + w) / mass])
 
 
-def point_mass_lqr(log_q, log_r, mass=NOMINAL["mass"]):
+def point_mass_lqr(log_q: jax.Array, log_r: jax.Array, mass: jax.Array = NOMINAL["mass"]) -> jax.Array:
     """LQR gain (2, 4) on the nominal double integrator for weights ``Q = diag(exp(log_q))`` (4,),
     ``R = exp(log_r) I_2`` (log weights keep them positive under gradient descent)."""
     A = jnp.block([[jnp.zeros((2, 2)), jnp.eye(2)], [jnp.zeros((2, 2)), jnp.zeros((2, 2))]])
@@ -48,13 +52,15 @@ def point_mass_lqr(log_q, log_r, mass=NOMINAL["mass"]):
     return K
 
 
-def point_mass_scenario(K=None, t_final: float = 5.0, dt: float = 0.01, noise: bool = False) -> Scenario:
+def point_mass_scenario(
+    K: jax.Array | None = None, t_final: float = 5.0, dt: float = 0.01, noise: bool = False
+) -> Scenario:
     """The point-mass set-point scenario; ``K`` (2, 4) fixed gain, or None: ``sample["K"]`` is used."""
 
-    def plant(s):
+    def plant(s: jax.Array) -> Callable[[Any, Any, Any], jax.Array]:
         return lambda t, x, u: point_mass_dynamics(x, u, s["mass"], s["drag"], s["w"])
 
-    def controller(s):
+    def controller(s: jax.Array) -> Callable[[Any, Any], Any]:
         Kc = s["K"] if K is None else K
         return lambda t, y: -Kc @ y
 
@@ -72,7 +78,9 @@ def point_mass_scenario(K=None, t_final: float = 5.0, dt: float = 0.01, noise: b
     )
 
 
-def point_mass_sampler(rel: float = 0.3, x0_box: float = 2.0, w_max: float = 0.5, noise_std: float = 0.0):
+def point_mass_sampler(
+    rel: float = 0.3, x0_box: float = 2.0, w_max: float = 0.5, noise_std: float = 0.0
+) -> Callable[[jax.Array], dict[Any, Any]]:
     """Mass and drag ``nominal * (1 + U[-rel, rel])``, ``p(0)`` uniform in a box, rest, disturbance
     uniform in ``[-w_max, w_max]^2``."""
     x0u = uniform(jnp.array([-x0_box, -x0_box, 0.0, 0.0]), jnp.array([x0_box, x0_box, 0.0, 0.0]))
@@ -85,14 +93,16 @@ def point_mass_sampler(rel: float = 0.3, x0_box: float = 2.0, w_max: float = 0.5
     )
 
 
-def pendulum_scenario(gains=(3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0, dt: float = 0.02) -> Scenario:
+def pendulum_scenario(
+    gains: ArrayLike = (3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0, dt: float = 0.02
+) -> Scenario:
     """Inverted pendulum ``theta'' = sin(theta) - 0.1 theta' + sat(u)`` (units: g/l = 1, 1/s^2) with
     saturated PD ``u = -k_p theta - k_d theta'``, ``|u| <= u_max < 1``: the upright equilibrium has a
     bounded region of attraction (beyond it the pendulum falls to the hanging position), a test case
     for :mod:`jaxaero.studies.roa`. State ``[theta, theta']``; output ``theta`` (target 0)."""
     kp, kd = gains
 
-    def f(t, x, u):
+    def f(t: ArrayLike, x: jax.Array, u: jax.Array) -> jax.Array:
         us = jnp.clip(u[0], -u_max, u_max)
         return jnp.stack([x[1], jnp.sin(x[0]) - 0.1 * x[1] + us])
 

@@ -54,6 +54,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from jaxaero import io as jio
 from jaxaero import sim
@@ -128,7 +129,7 @@ class Scenario:
     max_abs_state: float = 1e6
     backend: str = "xla"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("t_final", "dt", "settle_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -221,13 +222,13 @@ def rollout_metrics(scenario: Scenario, sample: Sample, key: Array) -> dict:
 # samplers
 
 
-def constant(value) -> Callable[[Array], Array]:
+def constant(value: Any) -> Callable[[Array], Array]:
     """A degenerate distribution."""
     v = jnp.asarray(value, dtype=jnp.result_type(float))
     return lambda key: v
 
 
-def uniform(lo, hi) -> Callable[[Array], Array]:
+def uniform(lo: Array, hi: Array) -> Callable[[Array], Array]:
     """Uniform on ``[lo, hi]`` (element-wise; shape from broadcasting ``lo``, ``hi``)."""
     lo = jnp.asarray(lo, dtype=jnp.result_type(float))
     hi = jnp.asarray(hi, dtype=jnp.result_type(float))
@@ -239,7 +240,7 @@ def uniform(lo, hi) -> Callable[[Array], Array]:
     return lambda key: lo + (hi - lo) * jax.random.uniform(key, shape, lo.dtype)
 
 
-def normal(mean, std) -> Callable[[Array], Array]:
+def normal(mean: Array, std: Array) -> Callable[[Array], Array]:
     """Gaussian with element-wise ``mean`` and ``std >= 0``."""
     mean = jnp.asarray(mean, dtype=jnp.result_type(float))
     std = jnp.asarray(std, dtype=jnp.result_type(float))
@@ -251,7 +252,7 @@ def normal(mean, std) -> Callable[[Array], Array]:
     return lambda key: mean + std * jax.random.normal(key, shape, mean.dtype)
 
 
-def scaled(nominal, rel) -> Callable[[Array], Array]:
+def scaled(nominal: Array, rel: Array) -> Callable[[Array], Array]:
     """``nominal * (1 + U[-rel, rel])``: a relative (e.g. +-20 %) parameter uncertainty."""
     if not 0 <= rel < 1:
         raise ValueError(f"scaled: rel = {rel} is invalid: rel must be in [0, 1)")
@@ -260,12 +261,12 @@ def scaled(nominal, rel) -> Callable[[Array], Array]:
     return lambda key: nominal * (1 + u(key))
 
 
-def independent(**fields) -> Callable[[Array], dict]:
+def independent(**fields: Array) -> Callable[[Array], Array]:
     """A sampler drawing a dict of independent fields; each value is a distribution ``dist(key)``
     (:func:`uniform`, :func:`normal`, :func:`scaled`, any callable) or a constant."""
     names = sorted(fields)
 
-    def sampler(key):
+    def sampler(key: Array) -> dict[str, Any | Array]:
         keys = jax.random.split(key, len(names))
         out = {}
         for k, name in zip(keys, names):
@@ -280,7 +281,7 @@ def independent(**fields) -> Callable[[Array], dict]:
 # results
 
 
-def _flat(tree) -> dict[str, np.ndarray]:
+def _flat(tree: Array) -> dict[str, np.ndarray]:
     leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
     return {jax.tree_util.keystr(p): np.asarray(v) for p, v in leaves}
 
@@ -354,7 +355,9 @@ def summary_table(
     return "\n".join(lines)
 
 
-def plot_cdfs(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, axes=None):
+def plot_cdfs(
+    results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, axes: Array | None = None
+) -> Array:
     """Empirical CDFs of each metric per labelled result (matplotlib imported here)."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
@@ -374,7 +377,9 @@ def plot_cdfs(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_ME
     return axes[0].figure
 
 
-def plot_histograms(results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, bins: int=40, axes=None):
+def plot_histograms(
+    results: Mapping[str, MCResult], metrics: Sequence[str] = ERROR_METRICS, bins: int = 40, axes: Array | None = None
+) -> Array:
     """Histograms of each (finite) metric per labelled result."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
@@ -613,7 +618,7 @@ def _check_saved_samples(path: pathlib.Path, data: dict, fresh: dict, m: int) ->
         )
 
 
-def _key_data(key) -> list:
+def _key_data(key: Array) -> list:
     k = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
     return np.asarray(k).astype(np.uint64).tolist()
 
@@ -629,7 +634,7 @@ def montecarlo(
     devices: Any = None,
     progress: bool = True,
     on_chunk: Optional[Callable[[int, dict], None]] = None,
-    dtype=None,
+    dtype: DTypeLike | None = None,
     indexed: bool = False,
     controller_name: Optional[str] = None,
     controller_params: Any = None,
@@ -698,7 +703,7 @@ def montecarlo(
         chunk = -(-chunk // nd) * nd
     n_chunks = -(-n // chunk)
 
-    def draw(i):
+    def draw(i: int) -> tuple[Array, Array]:
         k = jax.random.fold_in(key, i)
         k_sample, k_noise = jax.random.split(k)
         s = sampler(i, k_sample) if indexed else sampler(k_sample)
@@ -706,7 +711,7 @@ def montecarlo(
             s = jax.tree_util.tree_map(lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, s)
         return s, k_noise
 
-    def one(i):
+    def one(i: int) -> tuple[dict[Any, Any], Array]:
         s, k_noise = draw(i)
         return rollout_metrics(scenario, s, k_noise), s
 
@@ -854,7 +859,7 @@ def _exchange_chunks(local: dict, n_chunks: int, chunk: int, n: int, batched: Ca
     template = {"m:" + k: v for k, v in m_shape.items()}
     template.update({"s:" + jax.tree_util.keystr(p): v for p, v in jax.tree_util.tree_flatten_with_path(s_shape)[0]})
 
-    def padded(c, data):
+    def padded(c: Array, data: dict) -> dict[Any, np.ndarray]:
         if sorted(data) != sorted(template):
             raise ValueError(
                 f"montecarlo: chunk {c} holds the fields {sorted(data)}, this study makes {sorted(template)}"

@@ -16,6 +16,7 @@ from typing import Any, Callable, Optional, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero.studies.montecarlo import MCResult, Scenario, montecarlo
 
@@ -60,13 +61,13 @@ def success_map(
     scenario: Scenario,
     base_sample: Any,
     x0_of_point: Callable,
-    points,
+    points: jax.Array,
     *,
     tol: float = 0.05,
-    axes=None,
+    axes: jax.Array | None = None,
     chunk: int = 1024,
-    out=None,
-    devices=None,
+    out: jax.Array | None = None,
+    devices: Any | None = None,
     progress: bool = True,
 ) -> ROAResult:
     """Run ``scenario`` from every initial condition ``x0_of_point(points[i])``.
@@ -87,7 +88,7 @@ def success_map(
     if pts.ndim != 2:
         raise ValueError(f"points has shape {pts.shape}; expected (N, d)")
 
-    def sampler(i, key):
+    def sampler(i: int, key: jax.Array) -> dict[Any, Any]:
         s = dict(base_sample)
         s["x0"] = x0_of_point(pts[i])
         return s
@@ -109,12 +110,12 @@ def success_map(
 
 def plot_success_map(
     roa: ROAResult,
-    dims=(0, 1),
-    labels=("x", "y"),
-    ax=None,
+    dims: ArrayLike = (0, 1),
+    labels: ArrayLike = ("x", "y"),
+    ax: Any | None = None,
     domain: Optional[Callable] = None,
     title: Optional[str] = None,
-):
+) -> Figure | SubFigure | Any:
     """Scatter (or image, for a 2-D grid) of successes over two coordinates.
 
     ``domain(point) -> margin`` (vectorised over points with numpy) draws its zero contour, e.g. the QSF
@@ -141,7 +142,7 @@ def plot_success_map(
     return ax.figure
 
 
-def sls_qsf_domain_margin(x, tol: float = 1e-3):
+def sls_qsf_domain_margin(x: jax.Array, tol: float = 1e-3) -> jax.Array:
     """Signed margin of the full-SLS QSF domain (Section 3.1.4): negative outside.
 
     ``min(|c_beta|, |c_theta|, |c_phi|, |q . R n3|) - tol`` for a full state ``x (..., 16)``: the model
@@ -156,7 +157,7 @@ def sls_qsf_domain_margin(x, tol: float = 1e-3):
     alpha, beta = x[..., FULL.alpha], x[..., FULL.beta]
     phi, theta, psi = x[..., FULL.phi], x[..., FULL.theta], x[..., FULL.psi]
 
-    def one(a, b, ph, th, ps):
+    def one(a: jax.Array, b: jax.Array, ph: jax.Array, th: jax.Array, ps: jax.Array) -> jax.Array:
         q = rot.pendulum_q(a, b)
         Rn3 = rot.euler_to_R(jnp.stack([ph, th, ps]))[:, 2]
         return jnp.min(jnp.abs(jnp.stack([jnp.cos(b), jnp.cos(th), jnp.cos(ph), q @ Rn3])))

@@ -71,7 +71,7 @@ def shard_batch(fn: Callable, mesh: Optional[Mesh] = None) -> Callable:
     # per-process mesh) needs no cross-process assembly or gather
     is_local = all(d.process_index == jax.process_index() for d in mesh.devices.flat)
 
-    def call(idx):
+    def call(idx: jax.Array) -> jax.Array:
         idx_np = np.asarray(idx)
         if idx_np.shape[0] % nd:
             raise ValueError(

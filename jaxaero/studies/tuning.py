@@ -33,10 +33,10 @@ def tracking_cost(
     scenario: Scenario,
     traj: sim.Trajectory,
     input_weight: float = 0.0,
-    u_ref=None,
+    u_ref: jax.Array | None = None,
     divergence_penalty: float = 1e3,
     max_error: Optional[float] = None,
-):
+) -> jax.Array:
     """``mean_t |y(x) - y_d|^2 + input_weight mean_t |u - u_ref|^2`` (+ a penalty if it diverged).
 
     Differentiable; a diverged rollout (frozen state) adds ``divergence_penalty`` so the optimiser is
@@ -56,12 +56,12 @@ def tracking_cost(
     return J + divergence_penalty * (1.0 - jnp.mean(traj.valid.astype(J.dtype)))
 
 
-def draw_samples(sampler: Callable, n: int, key) -> tuple[Any, jax.Array]:
+def draw_samples(sampler: Callable, n: int, key: jax.Array) -> tuple[Any, jax.Array]:
     """``n`` samples (batched pytree) and noise keys, the same way :func:`montecarlo` draws them."""
     if not int(n) >= 1:
         raise ValueError(f"n = {n} is invalid: n must be >= 1 (an empty batch has a NaN mean cost)")
 
-    def one(i):
+    def one(i: int) -> tuple[jax.Array, jax.Array]:
         k = jax.random.fold_in(key, i)
         ks, kn = jax.random.split(k)
         return sampler(ks), kn
@@ -81,10 +81,10 @@ def closed_loop_cost(
     """
     cost = (lambda sc, tj, s: tracking_cost(sc, tj)) if cost is None else cost
 
-    def J(theta, samples, keys):
+    def J(theta: jax.Array, samples: jax.Array, keys: jax.Array) -> jax.Array:
         gains = gains_fn(theta)
 
-        def one(s, k):
+        def one(s: jax.Array, k: int) -> jax.Array:
             s = {**s, **gains}
             return cost(scenario, rollout(scenario, s, k, remat=remat), s)
 
@@ -111,8 +111,8 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
     if mode == "reverse":
         return jax.value_and_grad(loss)
 
-    def vg(theta, *a):
-        def f(th):
+    def vg(theta: jax.Array, *a: jax.Array) -> tuple[jax.Array, jax.Array]:
+        def f(th: jax.Array) -> tuple[jax.Array, jax.Array]:
             v = loss(th, *a)
             return v, v  # the primal rides along as aux (computed once, unbatched)
 
@@ -124,16 +124,16 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
 
 def optimize(
     loss: Callable,
-    theta0,
+    theta0: jax.Array,
     *,
-    optimizer=None,
+    optimizer: jax.Array | None = None,
     steps: int = 100,
     args: tuple = (),
     callback: Optional[Callable] = None,
     progress: bool = False,
     grad: str = "reverse",
     keep_best: bool = False,
-):
+) -> tuple[jax.Array, np.ndarray]:
     """Minimise ``loss(theta, *args)`` with optax (default Adam, lr 0.05); the step is jitted.
 
     ``grad``: ``"reverse"`` or ``"forward"`` mode (:func:`value_and_grad`). Returns ``(theta, history)``
@@ -156,7 +156,7 @@ def optimize(
     state = opt.init(theta0)
 
     @jax.jit
-    def step(theta, state, *a):
+    def step(theta: jax.Array, state: jax.Array, *a: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         val, g = vg_fn(theta, *a)
         upd, state = opt.update(g, state, theta)
         return optax.apply_updates(theta, upd), state, val
@@ -185,7 +185,13 @@ def optimize(
 
 
 def evaluate(
-    scenario: Scenario, gains: dict, samples, keys, cost: Optional[Callable] = None, *, chunk: Optional[int] = None
+    scenario: Scenario,
+    gains: dict,
+    samples: jax.Array,
+    keys: jax.Array,
+    cost: Optional[Callable] = None,
+    *,
+    chunk: Optional[int] = None,
 ) -> dict:
     """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict).
 
@@ -207,8 +213,8 @@ def evaluate(
 
     # gains are an argument, not a constant: the thesis and the tuned gains share one program
     @jax.jit
-    def run(gains, samples, keys):
-        def one(s, k):
+    def run(gains: dict, samples: jax.Array, keys: jax.Array) -> jax.Array:
+        def one(s: jax.Array, k: int) -> dict[Any, Any]:
             s = {**s, **gains}
             tj = rollout(scenario, s, k)
             m = trajectory_metrics(scenario, tj, s)
@@ -217,7 +223,7 @@ def evaluate(
 
         return jax.vmap(one)(samples, keys)
 
-    def rows(c):
+    def rows(c: jax.Array) -> jax.Array:
         idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)  # the last chunk padded
         return jax.tree_util.tree_map(lambda a: jnp.asarray(a)[idx], (samples, keys))
 
@@ -231,17 +237,17 @@ def evaluate(
 
 def identify(
     f: Callable,
-    theta0,
-    ts,
-    xs,
-    us,
+    theta0: jax.Array,
+    ts: jax.Array,
+    xs: jax.Array,
+    us: jax.Array,
     *,
     method: str = "one_step",
     steps: int = 300,
-    optimizer=None,
-    scale=None,
+    optimizer: jax.Array | None = None,
+    scale: float | None = None,
     integrator: str = "rk4",
-):
+) -> tuple[jax.Array, np.ndarray]:
     """Fit parameters ``theta`` of ``xdot = f(theta, x, u)`` to a recorded trajectory by gradient.
 
     Args:
@@ -282,7 +288,7 @@ def identify(
 
     if method == "one_step":
 
-        def loss(theta):
+        def loss(theta: jax.Array) -> jax.Array:
             fx = lambda t, x, u: f(theta, x, u)
             pred = jax.vmap(lambda t, x, u: stepper(fx, t, x, u, dt))(ts[:-1], xs[:-1], us[:-1])
             # normalise by the state's per-step change so residuals of all components count; dt^2
@@ -290,10 +296,10 @@ def identify(
             return jnp.mean(((pred - xs[1:]) / (scale * dt)) ** 2)
     else:
 
-        def loss(theta):
+        def loss(theta: jax.Array) -> jax.Array:
             fx = lambda t, x, u: f(theta, x, u)
 
-            def body(x, k):
+            def body(x: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
                 xn = stepper(fx, ts[k], x, us[k], dt)
                 return xn, xn
 
@@ -305,7 +311,7 @@ def identify(
     return optimize(loss, theta0, optimizer=optimizer, steps=steps)
 
 
-def _lbfgs(loss: Callable, theta0, steps: int):
+def _lbfgs(loss: Callable, theta0: jax.Array, steps: int) -> tuple[jax.Array, np.ndarray]:
     """L-BFGS with zoom line search (optax), for the smooth, often ill-conditioned identification losses."""
     import optax  # noqa: PLC0415
 
@@ -313,7 +319,7 @@ def _lbfgs(loss: Callable, theta0, steps: int):
     vg = optax.value_and_grad_from_state(loss)
 
     @jax.jit
-    def step(theta, state):
+    def step(theta: jax.Array, state: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         val, g = vg(theta, state=state)
         upd, state = opt.update(g, state, theta, value=val, grad=g, value_fn=loss)
         return optax.apply_updates(theta, upd), state, val

@@ -17,6 +17,7 @@ from typing import Any, Callable, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import sim, trajectories
 
@@ -35,27 +36,29 @@ class OuterScenario:
     psi_d: float = 0.0
     params: Any = None  # SLSParams (default Table 4.1)
 
-    def plant_params(self):
+    def plant_params(self) -> SLSParams | Any:
         from jaxaero.models import sls  # noqa: PLC0415
 
         return sls.SLSParams.table_4_1() if self.params is None else self.params
 
 
-def stabilization(p_L0=(1.0, 0.5, -0.6), setpoint=(0.0, 0.0, -0.3), t_final: Optional[float] = None):
+def stabilization(
+    p_L0: ArrayLike = (1.0, 0.5, -0.6), setpoint: ArrayLike = (0.0, 0.0, -0.3), t_final: Optional[float] = None
+) -> OuterScenario:
     """Set-point stabilisation (Fig. 4.1, 4.4): from rest at ``p_L0`` to ``setpoint``."""
     T = 15.0 if t_final is None else t_final
     x0 = jnp.zeros(16).at[0:3].set(jnp.asarray(p_L0, float))
     return OuterScenario("outer-loop stabilization", x0, trajectories.setpoint(setpoint), T)
 
 
-def tracking(t_final: Optional[float] = None):
+def tracking(t_final: Optional[float] = None) -> OuterScenario:
     """The figure-8 (4.30) from rest at ``y_d(0)``."""
     T = 32.0 if t_final is None else t_final
     x0 = jnp.zeros(16).at[0:3].set(trajectories.figure8_outer(0.0))
     return OuterScenario("outer-loop figure-8 (4.30)", x0, trajectories.figure8_outer, T)
 
 
-def make_controller(scn: OuterScenario, K=None, gains=None):
+def make_controller(scn: OuterScenario, K: jax.Array | None = None, gains: jax.Array | None = None) -> Controller:
     """The multi-rate outer QSF + PX4 cascade (:func:`jaxaero.control.outer_loop.outer_qsf_px4`) as one
     :class:`jaxaero.sim.Controller` at ``inner_dt``."""
     from jaxaero.control import outer_loop, qsf  # noqa: PLC0415
@@ -73,14 +76,14 @@ def make_controller(scn: OuterScenario, K=None, gains=None):
     )
 
 
-def plant(scn: OuterScenario):
+def plant(scn: OuterScenario) -> Callable[[Any, Any, Any], jax.Array]:
     from jaxaero.models import sls  # noqa: PLC0415
 
     p = scn.plant_params()
     return lambda t, x, u: sls.full_dynamics(x, u, p)
 
 
-def run(scn: OuterScenario, K=None) -> sim.Trajectory:
+def run(scn: OuterScenario, K: jax.Array | None = None) -> sim.Trajectory:
     ctrl = make_controller(scn, K)
     f = plant(scn)
     fn = lambda x0: sim.simulate(f, ctrl, x0, scn.t_final, scn.dt, control_dt=scn.inner_dt)

@@ -18,15 +18,17 @@ Command line::
 
 from __future__ import annotations
 
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
 __all__ = ["iandi_planes", "summarize", "hover_states", "rl_vs_pd", "train_quick_policy", "plot_cdfs"]
 
 
-def summarize(values: dict, percentiles=(50, 90, 99)) -> dict:
+def summarize(values: dict, percentiles: ArrayLike = (50, 90, 99)) -> dict:
     """Percentiles (order statistics; ``inf`` stays ``inf``) of every 1-D float array in ``values``."""
     out = {}
     for k, v in values.items():
@@ -38,7 +40,7 @@ def summarize(values: dict, percentiles=(50, 90, 99)) -> dict:
     return out
 
 
-def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: int = 250, **kw) -> dict:
+def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: int = 250, **kw: Any) -> dict:
     """I&I plane contact over ``n`` random planes (``ch5.robustness_batch``), as distributions.
 
     Returns ``dict(raw=per-run numpy arrays, summary=percentiles, converged_rate, diverged, wall_s)``."""
@@ -62,7 +64,7 @@ def iandi_planes(n: int = 1000, seed: int = 0, *, t_final: float = 6.0, chunk: i
     }
 
 
-def hover_states(n: int, scale: float = 1.0, seed: int = 1, dtype=jnp.float32):
+def hover_states(n: int, scale: float = 1.0, seed: int = 1, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """``n`` initial states ``(n, 12)`` around ``p = [1, 1, 0]`` with ``scale`` times the half-widths of
     ``ch6.HOVER_SPREAD`` (``scale = 1``, ``seed = ch6.HOVER_SEED``, ``n = 100``: the documented set)."""
     from jaxaero.thesis import ch6  # noqa: PLC0415
@@ -72,7 +74,9 @@ def hover_states(n: int, scale: float = 1.0, seed: int = 1, dtype=jnp.float32):
     return center + scale * jnp.asarray(ch6.HOVER_SPREAD, dtype) * z
 
 
-def train_quick_policy(preset: str = "fast", reward: str = "rc", seed: int = 0, **overrides):
+def train_quick_policy(
+    preset: str = "fast", reward: str = "rc", seed: int = 0, **overrides: Any
+) -> tuple[Callable[..., Any], PPOConfig, float]:
     """Train one PPO policy with :mod:`jaxaero.rl.ppo` (``preset`` of ``ppo.preset``) and return
     ``(policy s -> u, config, wall_s)``."""
     import time  # noqa: PLC0415
@@ -86,7 +90,14 @@ def train_quick_policy(preset: str = "fast", reward: str = "rc", seed: int = 0, 
     return pol, cfg, time.perf_counter() - t0
 
 
-def rl_vs_pd(policy, env_config=None, *, n: int = 1000, scales=(1.0, 2.0, 4.0), seed: int = 1) -> dict:
+def rl_vs_pd(
+    policy: jax.Array,
+    env_config: jax.Array | None = None,
+    *,
+    n: int = 1000,
+    scales: ArrayLike = (1.0, 2.0, 4.0),
+    seed: int = 1,
+) -> dict:
     """Hover test of ``policy`` (``s -> u``; None: the PD only) and of the PD (6.29) from the same ``n``
     initial states per spread ``scale``. Returns ``{scale: {"RL": metrics, "PD": metrics, "summary": ...}}`` (numpy)."""
     from jaxaero.rl import evaluate  # noqa: PLC0415
@@ -114,7 +125,7 @@ def rl_vs_pd(policy, env_config=None, *, n: int = 1000, scales=(1.0, 2.0, 4.0), 
     return out
 
 
-def plot_cdfs(groups: dict, metric: str, ax=None, logx: bool = True):
+def plot_cdfs(groups: dict, metric: str, ax: Any | None = None, logx: bool = True) -> Axes | Any:
     """Empirical CDFs of ``groups[label][metric]`` (finite values; the curve tops out at the finite rate)."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
@@ -134,7 +145,7 @@ def plot_cdfs(groups: dict, metric: str, ax=None, logx: bool = True):
     return ax
 
 
-def configure(ap) -> None:
+def configure(ap: jax.Array) -> None:
     """Add this command's arguments to the parser ``ap``."""
     sub = ap.add_subparsers(dest="cmd", required=True)
     a1 = sub.add_parser("iandi", help="I&I over random planes")
@@ -150,12 +161,12 @@ def configure(ap) -> None:
     a2.add_argument("--out", default=None)
 
 
-def run(a) -> int:
+def run(a: jax.Array) -> int:
     """Run the command with the parsed arguments ``a``."""
     import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
 
-    def dump(obj) -> None:
+    def dump(obj: Any) -> None:
         txt = json.dumps(obj, indent=1)
         print(txt)
         if a.out:
@@ -186,7 +197,7 @@ def run(a) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """``jaxaero reproduce compare`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 

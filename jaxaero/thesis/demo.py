@@ -31,6 +31,10 @@ from __future__ import annotations
 import argparse
 import pathlib
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import jax
 
 from jaxaero import io
 from jaxaero.thesis.constants import variant_flags
@@ -41,7 +45,7 @@ _LABELS = {"QSF_0": "QSF_0 (integral + drag)", "QSF_1": "QSF_1 (drag)", "QSF_2":
 _PLANT_DT = 1e-3
 
 
-def register(sub) -> None:
+def register(sub: jax.Array) -> None:
     p = sub.add_parser(
         "demo",
         help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2",
@@ -70,13 +74,13 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
-def _table(rows, header):
+def _table(rows: jax.Array, header: jax.Array) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out)
 
 
-def _validate(T, control_dt, lti_t):
+def _validate(T: jax.Array, control_dt: float, lti_t: float | None) -> None:
     if not control_dt > 0:
         raise ValueError(f"--control-dt = {control_dt} is invalid: must be > 0")
     n = round(control_dt / _PLANT_DT)
@@ -96,7 +100,7 @@ def run_demo(
     out_dir: str,
     t_final: float | None = None,
     control_dt: float = 0.01,
-    progress=print,
+    progress: jax.Array = print,
     lti_t: float | None = None,
     backend: str = "auto",
     quick: bool = False,

@@ -14,7 +14,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.control import se3
@@ -48,7 +50,7 @@ class HexarotorFreeScenario:
     allocation: str = "prioritized"
 
 
-def fig_5_10(**overrides) -> HexarotorFreeScenario:
+def fig_5_10(**overrides: Any) -> HexarotorFreeScenario:
     """The scenario of Fig. 5.10-5.11 (Tables 5.1-5.2). Keyword overrides replace fields.
 
     The 1 kHz control rate is our choice (not stated in the thesis): the rate loop K_omega / J = 500 1/s
@@ -74,7 +76,7 @@ def make_controller(sc: HexarotorFreeScenario) -> sim.Controller:
     ctrl = se3.fully_actuated_se3(sc.params, sc.gains)
     R_d = rot.euler_to_R(sc.eta_d)
 
-    def update(t, x, cs):
+    def update(t: ArrayLike, x: jax.Array, cs: jax.Array) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
         z = jnp.zeros(3, x.dtype)
         w_cmd = ctrl(x, sc.p_d.astype(x.dtype), z, z, R_d.astype(x.dtype), z, z)
         Omega, sat, scales = hx.allocate(w_cmd, sc.params, sc.allocation)
@@ -97,7 +99,7 @@ def run(sc: HexarotorFreeScenario | None = None) -> sim.Trajectory:
     """Roll the scenario out with :func:`jaxaero.sim.simulate` (RK4 plant driven by rotor speeds)."""
     sc = fig_5_10() if sc is None else sc
 
-    def plant(t, x, Omega):
+    def plant(t: ArrayLike, x: jax.Array, Omega: jax.Array) -> jax.Array:
         return hx.rotor_dynamics(x, Omega, sc.params)
 
     return sim.simulate(plant, make_controller(sc), sc.x0, sc.t_final, sc.dt, control_dt=sc.control_dt)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import pathlib
 from typing import Mapping
 
+import jax
 import numpy as np
 
 from jaxaero.studies.breakdown import breakdown_markdown, divergence_breakdown, load_study, plot_breakdown
@@ -18,7 +19,7 @@ from jaxaero.studies.breakdown import breakdown_markdown, divergence_breakdown, 
 __all__ = ["sls_features", "main"]
 
 
-def sls_features(samples: Mapping[str, np.ndarray], params=None) -> dict:
+def sls_features(samples: Mapping[str, np.ndarray], params: jax.Array | None = None) -> dict:
     """Named scalar features of the SLS study's samples (:func:`jaxaero.thesis.sls_studies.sls_sampler`; the
     ``samples`` of an ``MCResult``, keys like ``"['f_e']"``).
 
@@ -43,7 +44,7 @@ def sls_features(samples: Mapping[str, np.ndarray], params=None) -> dict:
     return F
 
 
-def configure(ap) -> None:
+def configure(ap: jax.Array) -> None:
     """Add this command's arguments to the parser ``ap``."""
     ap.add_argument("dir", help="a run_study output directory (DIR/<kind>/chunk_*.npz)")
     ap.add_argument("--kinds", default=None, help="comma-separated (default: every DIR/<kind> with chunks)")
@@ -69,7 +70,7 @@ def configure(ap) -> None:
     )
 
 
-def run(a) -> int:
+def run(a: jax.Array) -> int:
     """Run the command with the parsed arguments ``a``."""
     import json  # noqa: PLC0415
 
@@ -108,7 +109,7 @@ def run(a) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """``jaxaero reproduce breakdown`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 

@@ -46,11 +46,12 @@ Results: ``docs/results/studies.md`` section 4.
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import trajectories as tr
 from jaxaero.thesis.sls_mc import nominal_params, perturbed_params
@@ -101,13 +102,13 @@ def param_names(fit_tau_e: bool = True) -> tuple:
     return PARAM_NAMES if fit_tau_e else PARAM_NAMES[:6]
 
 
-def _nominal():
+def _nominal() -> jax.Array:
     from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
     return S.nominal_params()
 
 
-def truth_vector(truth=None, fit_tau_e: bool = True) -> np.ndarray:
+def truth_vector(truth: jax.Array | None = None, fit_tau_e: bool = True) -> np.ndarray:
     """``theta`` of ``truth`` (default :data:`TRUTH`): ``[log m_Q, log m_L, log drag, f_e, (tau_e)]``."""
     t = TRUTH if truth is None else truth
     v = [np.log(t["m_Q"]), np.log(t["m_L"]), np.log(t["drag"]), *t["f_e"]]
@@ -122,7 +123,7 @@ def prior_vector(fit_tau_e: bool = True) -> np.ndarray:
     )
 
 
-def unpack(theta, p=None):
+def unpack(theta: jax.Array, p: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array | None]:
     """``(SLSParams, f_e, tau_e or None)`` of a parameter vector (6 or 9 entries)."""
     from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
@@ -150,7 +151,7 @@ def excitations(names: Sequence[str] = JOINT) -> dict:
     return {k: jnp.asarray(np.asarray(v, float)) for k, v in out.items()}
 
 
-def _ref_derivatives(e, t, order: int = 6):
+def _ref_derivatives(e: jax.Array, t: ArrayLike, order: int = 6) -> jax.Array:
     """``Y (4, order + 1)`` of ``c + a sin(w t + phi)`` (analytic: vmappable over the excitation)."""
     k = jnp.arange(order + 1)
     th = e["w"] * t + e["phi"]
@@ -169,7 +170,9 @@ class Records(NamedTuple):
     ok: jax.Array
 
 
-def simulate_records(exc: dict, w=None, *, truth=None, t_final: float = 4.0, dt: float = 4e-3) -> Records:
+def simulate_records(
+    exc: dict, w: jax.Array | None = None, *, truth: jax.Array | None = None, t_final: float = 4.0, dt: float = 4e-3
+) -> Records:
     """Closed-loop GC records of the true plant for stacked excitations ``exc`` (:func:`excitations`).
 
     ``w`` (K, N, 4): input noise added to the command before the plant (default none). Jittable; vmap
@@ -187,10 +190,10 @@ def simulate_records(exc: dict, w=None, *, truth=None, t_final: float = 4.0, dt:
     w = jnp.zeros((K, n, 4)) if w is None else jnp.asarray(w)
     f = lambda t, x, u: sls.full_dynamics(x, u, pt, fe, te)  # noqa: E731
 
-    def one(e, wk):
+    def one(e: jax.Array, wk: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
         x0 = jnp.zeros(16).at[0:3].set(_ref_derivatives(e, 0.0)[:3, 0] + e["dp0"])
 
-        def body(x, k):
+        def body(x: jax.Array, k: int) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array]]:
             t = k * dt
             u, _ = G.sls_gc_law(x, G.sls_flat_reference(model, _ref_derivatives(e, t)), model, gains)
             ua = u + wk[k]
@@ -203,14 +206,22 @@ def simulate_records(exc: dict, w=None, *, truth=None, t_final: float = 4.0, dt:
     return Records(t=dt * jnp.arange(n), x=xs, u=us, u_applied=ua, ok=ok)
 
 
-def noise_scales(rec: Records):
+def noise_scales(rec: Records) -> tuple[jax.Array, jax.Array]:
     """``(std_x (16,), rms_u (4,))`` pooled over a (noise-free) set of records: the noise units."""
     x = rec.x.reshape(-1, rec.x.shape[-1])
     u = rec.u.reshape(-1, rec.u.shape[-1])
     return jnp.std(x, axis=0), jnp.sqrt(jnp.mean(u**2, axis=0))
 
 
-def add_noise(key, shape_x, shape_u, std_x, rms_u, state_level, input_level):
+def add_noise(
+    key: jax.Array,
+    shape_x: jax.Array,
+    shape_u: jax.Array,
+    std_x: jax.Array,
+    rms_u: jax.Array,
+    state_level: float,
+    input_level: float,
+) -> tuple[jax.Array, jax.Array]:
     """``(n (.., 16), w (.., 4))``: state and input noise of the given levels (common random numbers:
     the same key gives the same standard normals at every level)."""
     kx, ku = jax.random.split(key)
@@ -219,13 +230,13 @@ def add_noise(key, shape_x, shape_u, std_x, rms_u, state_level, input_level):
     return n, w
 
 
-def data_scale(xs):
+def data_scale(xs: jax.Array) -> jax.Array:
     """Per-state normalisation of the residual: the std over all samples of all records (floored)."""
     x = xs.reshape(-1, xs.shape[-1])
     return jnp.maximum(jnp.std(x, axis=0), 1e-3 * (jnp.max(jnp.abs(x)) + 1e-12))
 
 
-def residuals(theta, xs, us, scale, dt: float):
+def residuals(theta: jax.Array, xs: jax.Array, us: jax.Array, scale: float, dt: float) -> jax.Array:
     """One-step RK4 prediction errors of one record ``(N - 1, 16)``, normalised by ``scale * dt``."""
     from jaxaero import sim  # noqa: PLC0415
     from jaxaero.models import sls  # noqa: PLC0415
@@ -236,18 +247,20 @@ def residuals(theta, xs, us, scale, dt: float):
     return (pred - xs[1:]) / (scale * dt)
 
 
-def record_losses(theta, xs, us, scale, dt: float):
+def record_losses(theta: jax.Array, xs: jax.Array, us: jax.Array, scale: float, dt: float) -> jax.Array:
     """``(K,)`` mean squared normalised one-step error of each record (vmapped over records)."""
     return jax.vmap(lambda x, u: jnp.mean(residuals(theta, x, u, scale, dt) ** 2))(xs, us)
 
 
-def loss(theta, xs, us, scale, dt: float):
+def loss(theta: jax.Array, xs: jax.Array, us: jax.Array, scale: float, dt: float) -> jax.Array:
     """The joint identification loss: mean of :func:`record_losses` over the ``K`` records."""
     return jnp.mean(record_losses(theta, xs, us, scale, dt))
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "steps"))
-def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
+def fit(
+    theta0: jax.Array, xs: jax.Array, us: jax.Array, scale: float, dt: float, steps: int = 60
+) -> tuple[jax.Array, jax.Array]:
     """L-BFGS (optax, zoom line search) on :func:`loss` from ``theta0``; at most ``steps`` iterations in
     one ``lax.while_loop``. Returns ``(theta, history (steps + 1,))``: the loss before each iteration and
     after the last, NaN past the stop. Vmap over the records' leading axis for seeds."""
@@ -256,7 +269,7 @@ def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
     # Jacobi preconditioning: optimise z with theta = theta0 + z / d, d = sqrt(diag H(theta0)) of the
     # Gauss-Newton Hessian (the sensitivities of tau_e and log m_L differ by ~1e3: without it L-BFGS
     # crawls, loss 6e-4 after 80 iterations on the noise-free joint fit)
-    def rflat(th):
+    def rflat(th: jax.Array) -> jax.Array:
         return jax.vmap(lambda x, u: residuals(th, x, u, scale, dt))(xs, us).reshape(-1)
 
     Jc = jax.jacfwd(rflat)(theta0)
@@ -267,11 +280,11 @@ def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
 
     # a while loop that stops once the loss stalls (relative decrease < 1e-13 after 5 iterations): at the
     # noise floor (or at rounding) every further iteration would run the full zoom line search for nothing
-    def cond(c):
+    def cond(c: jax.Array) -> jax.Array:
         k, _, _, v, vprev, _ = c
         return (k < steps) & ((k < 5) | (vprev - v > 1e-13 * jnp.abs(vprev)))
 
-    def body(c):
+    def body(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
         k, th, st, v, _, hist = c
         vk, g = vg(th, state=st)
         upd, st2 = opt.update(g, st, th, value=vk, grad=g, value_fn=f)
@@ -291,14 +304,24 @@ def fit(theta0, xs, us, scale, dt: float, steps: int = 60):
 
 
 @functools.partial(jax.jit, static_argnames=("dt",))
-def analyse(theta, xs, us, scale, std_x, rms_u, state_level, input_level, dt: float):
+def analyse(
+    theta: jax.Array,
+    xs: jax.Array,
+    us: jax.Array,
+    scale: float,
+    std_x: jax.Array,
+    rms_u: jax.Array,
+    state_level: float,
+    input_level: float,
+    dt: float,
+) -> dict[str, Any]:
     """Conditioning and predicted covariance at ``theta`` for the records ``xs, us`` (see module doc).
 
     Returns a dict: ``H`` (Gauss-Newton Hessian of :func:`loss`), ``cond`` (of ``H`` normalised to unit
     diagonal), ``eig`` / ``weak`` (its eigenvalues and weakest eigenvector), ``cov`` (sandwich),
     ``cov_naive`` (iid), ``grad`` (at ``theta``), ``gn_step`` (one Gauss-Newton step)."""
 
-    def rflat(th):
+    def rflat(th: jax.Array) -> jax.Array:
         return jax.vmap(lambda x, u: residuals(th, x, u, scale, dt))(xs, us).reshape(-1)
 
     r = rflat(theta)
@@ -333,7 +356,7 @@ def analyse(theta, xs, us, scale, std_x, rms_u, state_level, input_level, dt: fl
     }
 
 
-def _total_mass_stats(theta, cov):
+def _total_mass_stats(theta: jax.Array, cov: jax.Array) -> tuple[float, float]:
     """std of the total mass ``M = m_Q + m_L + m_C`` and its correlation with ``f_e_z`` (delta method)."""
     c = np.zeros(theta.shape[0])
     c[0], c[1] = np.exp(theta[0]), np.exp(theta[1])
@@ -343,7 +366,7 @@ def _total_mass_stats(theta, cov):
     return float(np.sqrt(vM)), (float(cMf / den) if den > 0 else float("nan"))
 
 
-def _summ(th_true, est, names):
+def _summ(th_true: jax.Array, est: jax.Array, names: Sequence[str]) -> np.ndarray:
     """Per-parameter errors: relative (exp(log) - 1) for the log-parameters, absolute otherwise."""
     err = est - th_true[None]
     rel = np.where(np.array([n.startswith("log_") for n in names])[None], np.exp(err) - 1, err)
@@ -353,14 +376,14 @@ def _summ(th_true, est, names):
 def sweep(
     *,
     seeds: int = 8,
-    state_levels=(0.0, 0.01),
-    input_levels=(0.0, 0.01, 0.05),
-    names=JOINT,
+    state_levels: ArrayLike = (0.0, 0.01),
+    input_levels: ArrayLike = (0.0, 0.01, 0.05),
+    names: Sequence[str] = JOINT,
     t_final: float = 4.0,
     dt: float = 4e-3,
     steps: int = 80,
     fit_tau_e: bool = True,
-    log=print,
+    log: jax.Array = print,
 ) -> dict:
     """Identification over noise levels x seeds; per level the mean / std of the parameter errors over
     seeds, the mean predicted (sandwich and naive) std and the largest Gauss-Newton step / predicted std."""
@@ -454,7 +477,7 @@ def sweep(
 
 def observability(
     *,
-    sets=None,
+    sets: jax.Array | None = None,
     t_final: float = 4.0,
     dt: float = 4e-3,
     state_level: float = 0.01,
@@ -500,8 +523,17 @@ def observability(
 
 
 def identify_params(
-    ts, xs, us, *, params=None, f_e=None, tau_e=None, steps: int = 60, method: str = "one_step", optimizer: str="lbfgs"
-):
+    ts: jax.Array,
+    xs: jax.Array,
+    us: jax.Array,
+    *,
+    params: jax.Array | None = None,
+    f_e: jax.Array | None = None,
+    tau_e: jax.Array | None = None,
+    steps: int = 60,
+    method: str = "one_step",
+    optimizer: str = "lbfgs",
+) -> tuple[dict[str, Any], jax.Array]:
     """Identify ``m_Q``, ``m_L`` and the drag scale (multiplying Table 3.1's ``D, A, B``) from a recorded
     full-state trajectory by gradient (:func:`jaxaero.studies.tuning.identify` on
     ``sls.full_dynamics``; log-parameters, L-BFGS by default -- the split of the total mass between
@@ -519,7 +551,7 @@ def identify_params(
 
     p = nominal_params() if params is None else params
 
-    def f(th, x, u):
+    def f(th: jax.Array, x: jax.Array, u: jax.Array) -> jax.Array:
         s = {
             "m_Q": jnp.exp(th["log_m_Q"]),
             "m_L": jnp.exp(th["log_m_L"]),
@@ -542,7 +574,13 @@ def identify_params(
 
 
 def identify_demo(
-    truth=None, *, t_final: float = 4.0, dt: float = 4e-3, noise_std: float = 0.0, seed: int = 0, steps: int = 40
+    truth: jax.Array | None = None,
+    *,
+    t_final: float = 4.0,
+    dt: float = 4e-3,
+    noise_std: float = 0.0,
+    seed: int = 0,
+    steps: int = 40,
 ) -> dict:
     """Record a GC figure-8 closed loop of a plant whose ``m_Q, m_L`` and drag scale are off Table 3.1
     (default truth ``m_Q = 1.75 kg, m_L = 0.2 kg, drag x1.4``), optionally add Gaussian noise of
@@ -584,7 +622,7 @@ def identify_demo(
     }
 
 
-def configure_sweep(sw) -> None:
+def configure_sweep(sw: jax.Array) -> None:
     """The arguments of ``jaxaero identify sweep``."""
     sw.add_argument("--seeds", type=int, default=8)
     sw.add_argument("--state-levels", default="0,0.01")
@@ -597,7 +635,7 @@ def configure_sweep(sw) -> None:
     sw.set_defaults(cmd="sweep")
 
 
-def configure_observability(ob) -> None:
+def configure_observability(ob: jax.Array) -> None:
     """The arguments of ``jaxaero identify observability``."""
     ob.add_argument("--t-final", type=float, default=4.0)
     ob.add_argument("--dt", type=float, default=4e-3)
@@ -605,14 +643,14 @@ def configure_observability(ob) -> None:
     ob.set_defaults(cmd="observability")
 
 
-def configure(ap) -> None:
+def configure(ap: jax.Array) -> None:
     """Add the ``sweep`` and ``observability`` commands to the parser ``ap``."""
     sub = ap.add_subparsers(dest="cmd", required=True)
     configure_sweep(sub.add_parser("sweep", help="joint identification over noise levels x seeds"))
     configure_observability(sub.add_parser("observability", help="Gauss-Newton conditioning per record and jointly"))
 
 
-def run(a) -> int:
+def run(a: jax.Array) -> int:
     """Run ``sweep`` or ``observability`` with the parsed arguments ``a``; print the JSON result and, with
     ``--out``, write it there atomically."""
     import json  # noqa: PLC0415
@@ -643,7 +681,7 @@ def run(a) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """``jaxaero identify`` with the command-line arguments ``argv``."""
     import argparse  # noqa: PLC0415
 

@@ -21,11 +21,13 @@ The output is the load position ``p_L``; metrics are those of :mod:`jaxaero.stud
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+import os
+from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import trajectories as tr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
@@ -55,14 +57,14 @@ __all__ = [
 CONTROLLERS = ("QSF_0", "QSF_1", "QSF_2", "GC")
 
 
-def nominal_params():
+def nominal_params() -> SLSParams:
     """Table 3.1 (the nominal plant, rod mass included; samples perturb it)."""
     from jaxaero.models import sls  # noqa: PLC0415
 
     return sls.SLSParams.table_3_1()
 
 
-def design_params(p=None):
+def design_params(p: jax.Array | None = None) -> jax.Array:
     """The QSF design model: ``p`` itself (default Table 3.1), rod mass included.
 
     :func:`jaxaero.control.qsf.full_system_qsf` handles ``m_C > 0`` (it tracks the centre of
@@ -71,7 +73,7 @@ def design_params(p=None):
     return nominal_params() if p is None else p
 
 
-def perturbed_params(p, s):
+def perturbed_params(p: jax.Array, s: jax.Array) -> jax.Array:
     """``p`` with the sampled ``m_Q, m_L, L`` and drag scale ``drag`` (multiplies D, A, B)."""
     return dataclasses.replace(
         p,
@@ -87,7 +89,9 @@ def perturbed_params(p, s):
 INTEGRAL_DESIGNS = ("lqr", "thesis", "scaled")
 
 
-def qsf_gains(kind: str, tracking: bool = False, integral: str = "lqr"):
+def qsf_gains(
+    kind: str, tracking: bool = False, integral: str = "lqr"
+) -> jax.Array | tuple[jax.Array, None] | tuple[jax.Array, jax.Array] | tuple[jax.Array, np.ndarray]:
     """``(K (4, 16), K_sigma (4,) or None)`` of ``kind`` in ``QSF_0/1/2``.
 
     QSF_1 and QSF_2: the Section 3.2.1 LQR gain, no integral action. QSF_0: ``integral="lqr"`` (default)
@@ -124,16 +128,16 @@ BACKENDS = ("xla", "c", "c-period")
 
 def make_controller(
     kind: str,
-    reference,
+    reference: jax.Array,
     control_dt: float,
     tracking: bool = False,
-    params=None,
-    K=None,
+    params: jax.Array | None = None,
+    K: jax.Array | None = None,
     integral: str = "lqr",
-    gains=None,
+    gains: jax.Array | None = None,
     backend: str = "xla",
-    dtype=None,
-):
+    dtype: DTypeLike | None = None,
+) -> Controller:
     """The ``sim.Controller`` of ``kind`` in :data:`CONTROLLERS`, designed on ``params`` (Table 3.1).
 
     The QSFs are built on :func:`design_params` of ``params`` with the gains of :func:`qsf_gains`; the
@@ -177,11 +181,11 @@ def sls_scenario(
     control_dt: Optional[float] = None,
     noise: bool = False,
     settle_tol: float = 0.05,
-    params=None,
-    K=None,
+    params: jax.Array | None = None,
+    K: jax.Array | None = None,
     integral: str = "lqr",
     backend: str = "xla",
-    dtype=None,
+    dtype: DTypeLike | None = None,
 ) -> Scenario:
     """The Monte-Carlo scenario for controller ``kind``: set point ``x = 0`` (``tracking=False``, the
     stabilisation of Section 3.2.1 from random initial load positions) or the figure-8 (3.52).
@@ -208,11 +212,11 @@ def sls_scenario(
         controller = lambda s: ctrl
     L = sls.FULL
 
-    def plant(s):
+    def plant(s: jax.Array) -> Callable[[Any, Any, Any], jax.Array]:
         pp = perturbed_params(p, s)
         return lambda t, x, u: sls.full_dynamics(x, u, pp, s["f_e"], s["tau_e"])
 
-    def x0(s):
+    def x0(s: jax.Array) -> jax.Array:
         start = reference(jnp.asarray(0.0, s["p_L0"].dtype))[:3]
         return jnp.zeros(16, s["p_L0"].dtype).at[L.p_L].set(start + s["p_L0"])
 
@@ -237,12 +241,12 @@ def sls_sampler(
     *,
     rel_mass: float = 0.2,
     rel_L: float = 0.1,
-    drag_range=(0.5, 1.5),
-    f_e_max=(5.0, 5.0, 10.0),
-    tau_e_max=(1.0, 0.2, 0.2),
-    p0_box=(2.0, 2.0, 2.0),
+    drag_range: ArrayLike = (0.5, 1.5),
+    f_e_max: ArrayLike = (5.0, 5.0, 10.0),
+    tau_e_max: ArrayLike = (1.0, 0.2, 0.2),
+    p0_box: ArrayLike = (2.0, 2.0, 2.0),
     noise_std: float = 0.0,
-):
+) -> Callable[[jax.Array], dict[Any, Any]]:
     """Independent uniform uncertainty around Table 3.1 (defaults: masses +-20 %, L +-10 %, drag x0.5-1.5,
     disturbance up to the Section 3.2.1 magnitudes ``f_e = [5, 5, 10] N``, ``tau_e`` up to 1 N m about
     x; initial load offset in ``+-p0_box`` m)."""
@@ -278,12 +282,12 @@ def sls_sampler(
 PERCENTILES = (50, 90, 99)
 
 
-def _pct(v, q):
+def _pct(v: jax.Array, q: jax.Array) -> float:
     v = np.asarray(v, float)
     return float(np.percentile(v, q, method="inverted_cdf")) if v.size else float("nan")
 
 
-def study_summary(results, success_tol: float = 0.1) -> dict:
+def study_summary(results: jax.Array, success_tol: float = 0.1) -> dict:
     """Per-controller rates and percentiles of a study (dict of :class:`MCResult` by controller).
 
     ``stable``: neither diverged nor singular. ``success``: stable and ``ss_error <= success_tol`` (m).
@@ -348,7 +352,7 @@ def summary_markdown(summary: dict, success_tol: float) -> str:
     return "\n".join(lines)
 
 
-def plot_study(results, path=None, success_tol: float = 0.1):
+def plot_study(results: jax.Array, path: str | os.PathLike[str] | None = None, success_tol: float = 0.1) -> Any:
     """CDFs of RMSE, peak and steady-state error (log x; diverged rollouts never reach the top)."""
     import matplotlib  # noqa: PLC0415
 
@@ -373,24 +377,24 @@ def plot_study(results, path=None, success_tol: float = 0.1):
 
 
 def run_study(
-    out,
+    out: jax.Array,
     n: int,
     *,
-    kinds=CONTROLLERS,
+    kinds: jax.Array = CONTROLLERS,
     chunk: int = 256,
     t_final: float = 20.0,
     dt: float = 1e-3,
     control_dt: Optional[float] = None,
     seed: int = 0,
     tracking: bool = False,
-    dtype=None,
-    devices=None,
+    dtype: DTypeLike | None = None,
+    devices: Any | None = None,
     success_tol: float = 0.1,
     integral: str = "lqr",
     progress: bool = True,
     sampler_kw: Optional[dict] = None,
     backend: str = "xla",
-    log=print,
+    log: jax.Array = print,
 ) -> dict:
     """The SLS robustness study: ``n`` scenarios of :func:`sls_sampler` for every controller.
 
@@ -535,9 +539,9 @@ def measure_rate(
     t_final: float = 20.0,
     dt: float = 1e-3,
     control_dt: Optional[float] = None,
-    dtype=None,
+    dtype: DTypeLike | None = None,
     chunks: int = 1,
-    devices=None,
+    devices: Any | None = None,
     backend: str = "xla",
     integral: str = "lqr",
 ) -> dict:

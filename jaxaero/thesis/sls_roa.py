@@ -4,8 +4,10 @@ initial conditions (nominal plant), drawn against the QSF's domain. ``jaxaero ro
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Optional
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -24,7 +26,7 @@ ROA_PLANES = {
 }
 
 
-def roa_base_sample(params=None) -> dict:
+def roa_base_sample(params: jax.Array | None = None) -> dict:
     """The nominal sample (Table 3.1, drag scale 1, no disturbance, no noise) the maps share."""
     p = nominal_params() if params is None else params
     return {
@@ -44,7 +46,7 @@ def sls_roa(
     plane: str = "angles",
     *,
     num: int = 41,
-    box=None,
+    box: jax.Array | None = None,
     t_final: float = 15.0,
     dt: float = 1e-3,
     control_dt: Optional[float] = None,
@@ -52,9 +54,9 @@ def sls_roa(
     integral: str = "lqr",
     backend: str = "xla",
     chunk: int = 512,
-    out=None,
+    out: jax.Array | None = None,
     progress: bool = True,
-):
+) -> ROAResult:
     """Success map of ``kind`` over a ``num x num`` grid of initial conditions in ``plane``.
 
     ``plane="angles"``: the pendulum angles ``(alpha(0), beta(0))`` with the load at the origin, at rest,
@@ -82,7 +84,7 @@ def sls_roa(
     sc = dataclasses.replace(sc, name=f"{sc.name}_roa_{plane}{tag}", x0=lambda s: s["x0"])
     i, j = idx
 
-    def x0_of_point(pt):
+    def x0_of_point(pt: jax.Array) -> jax.Array:
         return jnp.zeros(16, pt.dtype).at[i].set(pt[0]).at[j].set(pt[1])
 
     return roa.success_map(
@@ -90,7 +92,7 @@ def sls_roa(
     )
 
 
-def plot_roa(maps: dict, plane: str, path=None):
+def plot_roa(maps: dict, plane: str, path: str | os.PathLike[str] | None = None) -> Any:
     """Side-by-side success maps ``{kind: ROAResult}``; the angle plane gets the QSF domain boundary
     (black: ``|alpha| = 90 deg`` or ``|beta| = 90 deg``)."""
     import matplotlib  # noqa: PLC0415
@@ -107,7 +109,7 @@ def plot_roa(maps: dict, plane: str, path=None):
         # by c_beta = 0 and by the cable perpendicular to the thrust, q . R n3 = c_alpha c_beta = 0; the
         # signed margin min(c_alpha, c_beta) has exactly that zero level set (the unsigned
         # roa.sls_qsf_domain_margin is only negative in a band too thin for the grid)
-        def dom(P):
+        def dom(P: jax.Array) -> np.ndarray:
             return np.minimum(np.cos(P[:, 0]), np.cos(P[:, 1]))
 
     fig, axs = plt.subplots(1, len(maps), figsize=(4.6 * len(maps), 4.2), squeeze=False)

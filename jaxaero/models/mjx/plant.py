@@ -38,8 +38,10 @@ from __future__ import annotations
 import os
 from typing import Any, Callable, Optional
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 import mujoco
 from mujoco import mjx
@@ -101,7 +103,15 @@ class SLSBodyParams:
         return cls()
 
     @classmethod
-    def analytic(cls, m_Q: float=1.6, J=(0.03, 0.03, 0.05), m_C: float=0.05, m_L: float=0.16, L: float=1.0, eps: float=1e-9) -> "SLSBodyParams":
+    def analytic(
+        cls,
+        m_Q: float = 1.6,
+        J: ArrayLike = (0.03, 0.03, 0.05),
+        m_C: float = 0.05,
+        m_L: float = 0.16,
+        L: float = 1.0,
+        eps: float = 1e-9,
+    ) -> "SLSBodyParams":
         """The bodies the analytic model (2.14) assumes: thin rod ``J_C = diag(m_C L^2/12, m_C L^2/12, 0)``
         and a point-mass load (Section 2.1); defaults are Table 3.1 (m = m_Q, m_p = m_L, m_c = m_C).
 
@@ -112,7 +122,7 @@ class SLSBodyParams:
         return cls(m_Q=m_Q, J=tuple(J), m_C=m_C, J_C=(Jr, Jr, eps), m_L=m_L, J_Lc=(eps, eps, eps), L=L)
 
     @classmethod
-    def from_sls(cls, p, eps: float = 1e-9) -> "SLSBodyParams":
+    def from_sls(cls, p: jax.Array, eps: float = 1e-9) -> "SLSBodyParams":
         """:meth:`analytic` from a ``jaxaero.models.sls.SLSParams``-like object (fields m_Q, m_L, m_C, L, J)."""
         J = np.asarray(getattr(p, "J"))
         J = np.diag(J) if J.ndim == 2 else J
@@ -121,7 +131,7 @@ class SLSBodyParams:
         )
 
 
-def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, integrator: str = "RK4"):
+def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, integrator: str = "RK4") -> jax.Array:
     """The SLS ``mujoco.MjModel`` from ``assets/sls_gazebo.xml`` with ``body``'s masses/inertias written in.
 
     Args:
@@ -156,7 +166,7 @@ def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, i
 # rotors: the aerodynamics are jaxaero.models.rotors' (one source of truth); only the motor lag is here
 
 
-def px4_mix(u, rp: RotorParams):
+def px4_mix(u: jax.Array, rp: RotorParams) -> tuple[jax.Array, jax.Array]:
     """Physical ``u = [u_bar, tau] (4,)`` -> rotor speed commands (4,) [rad/s] and a saturation flag.
 
     :func:`jaxaero.models.rotors.px4_mix` ((2.31) -> (2.29) -> clip [0, 1] -> (2.30)) with ``u`` as one
@@ -166,7 +176,9 @@ def px4_mix(u, rp: RotorParams):
     return Om, jnp.any(sat)
 
 
-def motor_lag(Omega, Omega_cmd, dt, rp: RotorParams, tau_up: float = 0.0125, tau_down: float = 0.025):
+def motor_lag(
+    Omega: jax.Array, Omega_cmd: jax.Array, dt: float, rp: RotorParams, tau_up: float = 0.0125, tau_down: float = 0.025
+) -> jax.Array:
     """RotorS's first-order motor filter over ``dt``, exact for a held command, then clipped to [0, Omega_max].
 
     ``Omega -> Omega_cmd + (Omega - Omega_cmd) exp(-dt / tau)`` with ``tau = tau_up`` when spinning up and
@@ -231,7 +243,7 @@ class MJXSLSPlant:
         self.L = float(self.body.L)
         self.nq, self.nv, self.nx = self.model.nq, self.model.nv, self.model.nq + self.model.nv + 4
 
-    def with_wind(self, wind) -> "MJXSLSPlant":
+    def with_wind(self, wind: jax.Array) -> "MJXSLSPlant":
         """The same plant (same compiled MuJoCo model) with another wind ``(3,)`` or ``t -> (3,)``; ``wind``
         may be a traced array, so a batch of winds can be vmapped through one program."""
         import copy  # noqa: PLC0415
@@ -241,16 +253,16 @@ class MJXSLSPlant:
         return new
 
     # -- state helpers -------------------------------------------------------------------------
-    def split(self, x):
+    def split(self, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """``x (21,) -> (qpos (9,), qvel (8,), Omega (4,))``."""
         return x[: self.nq], x[self.nq : self.nq + self.nv], x[self.nq + self.nv :]
 
-    def to_analytic(self, x):
+    def to_analytic(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Plant state (21,) -> ``(x_analytic (16,), singular)`` (see :mod:`jaxaero.models.mjx.statemap`)."""
         qpos, qvel, _ = self.split(x)
         return statemap.mjx_to_analytic(qpos, qvel, self.L)
 
-    def from_analytic(self, xa, Omega=None):
+    def from_analytic(self, xa: jax.Array, Omega: jax.Array | None = None) -> jax.Array:
         """Analytic 16-state -> plant state (21,); rotors at ``Omega`` (default: hover speed of the total mass)."""
         qpos, qvel, _ = statemap.analytic_to_mjx(jnp.asarray(xa), self.L)
         if Omega is None:
@@ -266,7 +278,9 @@ class MJXSLSPlant:
         return float(np.sqrt(self.total_mass() * 9.81 / (4 * float(self.rotors.C_T))))
 
     # -- dynamics ------------------------------------------------------------------------------
-    def body_wrench(self, t, x, u, dt):
+    def body_wrench(
+        self, t: ArrayLike, x: jax.Array, u: jax.Array, dt: float
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Force and torque on the drone in B (both (3,)), and the rotor speeds after ``dt``."""
         qpos, qvel, Om = self.split(x)
         if self.actuation == "wrench":
@@ -278,7 +292,7 @@ class MJXSLSPlant:
         F_B, tau_B = rotor_model.rotor_wrench(Om, qvel[0:3], qvel[3:6], R, jnp.asarray(self.wind(t), x.dtype), rp)
         return F_B, tau_B, motor_lag(Om, Om_cmd, dt, rp, self.tau_up, self.tau_down)
 
-    def step(self, t, x, u, dt):
+    def step(self, t: ArrayLike, x: jax.Array, u: jax.Array, dt: float) -> jax.Array:
         """One plant step ``x (21,) -> x_next (21,)`` over ``dt`` [s] with input held (``DiscretePlant.step``).
 
         The body-frame wrench enters MuJoCo through six site actuators at the drone CoM (``assets``), so
@@ -298,7 +312,7 @@ class MJXSLSPlant:
         """This plant as a :class:`jaxaero.sim.DiscretePlant` for :func:`jaxaero.sim.simulate`."""
         return sim.DiscretePlant(self.step)
 
-    def analytic_controller(self, controller) -> sim.Controller:
+    def analytic_controller(self, controller: jax.Array) -> sim.Controller:
         """Wrap a controller written for the analytic 16-state so it runs on this plant's 21-state.
 
         The controller receives ``to_analytic(y)`` (noise, if any, is added by ``simulate`` to the MJX
@@ -306,10 +320,10 @@ class MJXSLSPlant:
         """
         ctrl = sim._as_controller(controller)
 
-        def init(x0):
+        def init(x0: jax.Array) -> jax.Array:
             return ctrl.init(self.to_analytic(x0)[0])
 
-        def update(t, y, cs):
+        def update(t: ArrayLike, y: jax.Array, cs: jax.Array) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
             xa, sing = self.to_analytic(y)
             u, cs, aux = ctrl.update(t, xa, cs)
             return u, cs, dict(inner=aux, map_singular=sing)
@@ -321,7 +335,14 @@ class MJXSLSPlant:
 # hexarotor pushing on a plane
 
 
-def load_hexarotor_model(params=None, plane=None, *, dt: float = 0.002, integrator: str = "RK4", solref=(0.005, 1.0)):
+def load_hexarotor_model(
+    params: jax.Array | None = None,
+    plane: jax.Array | None = None,
+    *,
+    dt: float = 0.002,
+    integrator: str = "RK4",
+    solref: ArrayLike = (0.005, 1.0),
+) -> jax.Array:
     """The hexarotor + plane ``mujoco.MjModel`` (``assets/hexarotor_plane.xml``) for given parameters.
 
     Args:
@@ -391,13 +412,13 @@ class MJXHexarotorPlant:
 
     def __init__(
         self,
-        params=None,
-        plane=None,
+        params: jax.Array | None = None,
+        plane: jax.Array | None = None,
         *,
         actuation: str = "wrench",
         dt: float = 0.002,
         tau_motor: float = 0.0125,
-        solref=(0.005, 1.0),
+        solref: ArrayLike = (0.005, 1.0),
         integrator: str = "RK4",
     ) -> None:
         from jaxaero.models import hexarotor as H  # noqa: PLC0415
@@ -416,11 +437,11 @@ class MJXHexarotorPlant:
         self._d0 = mjx.make_data(self.mx)
         self.nx = 7 + 6 + 6 + 3
 
-    def split(self, x):
+    def split(self, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
         """``x (22,) -> (qpos (7,), qvel (6,), Omega (6,), f_c (3,))``."""
         return x[0:7], x[7:13], x[13:19], x[19:22]
 
-    def to_analytic(self, x):
+    def to_analytic(self, x: jax.Array) -> jax.Array:
         """Plant state -> ``jaxaero.models.hexarotor`` 12-state ``[p_Q, eta, v_Q, omega]``."""
         from jaxaero.models import rotations as rot  # noqa: PLC0415
 
@@ -428,7 +449,7 @@ class MJXHexarotorPlant:
         eta = rot.R_to_euler(statemap.quat_to_R(qpos[3:7]))
         return jnp.concatenate([qpos[0:3], eta, qvel[0:3], qvel[3:6]])
 
-    def from_analytic(self, xh, Omega=None):
+    def from_analytic(self, xh: jax.Array, Omega: jax.Array | None = None) -> jax.Array:
         """Hexarotor 12-state -> plant state (contact force reading 0; rotors at ``Omega`` or hover)."""
         from jaxaero.models import rotations as rot  # noqa: PLC0415
 
@@ -438,7 +459,7 @@ class MJXHexarotorPlant:
         Om = jnp.broadcast_to(jnp.asarray(Om, xh.dtype), (6,))
         return jnp.concatenate([xh[0:3], quat, xh[6:9], xh[9:12], Om, jnp.zeros(3, xh.dtype)])
 
-    def step(self, t, x, u, dt):
+    def step(self, t: ArrayLike, x: jax.Array, u: jax.Array, dt: float) -> jax.Array:
         """One plant step ``x (22,) -> x_next (22,)`` (``DiscretePlant.step``)."""
         qpos, qvel, Om, _ = self.split(x)
         if self.actuation == "wrench":

@@ -24,6 +24,7 @@ Both maps are singular where ``c_beta = 0`` (analytic side), ``c_j2 = 0`` (joint
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxaero.models import rotations as rot
@@ -49,7 +50,7 @@ quat_to_R = rot.quat_to_R
 R_to_quat = rot.R_to_quat
 
 
-def pendulum_q_jacobian(a, b):
+def pendulum_q_jacobian(a: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Columns ``dq/da, dq/db`` (each (3,)) of ``q = pendulum_q(a, b)``; orthogonal, norms ``c_b`` and 1."""
     sa, ca, sb, cb = jnp.sin(a), jnp.cos(a), jnp.sin(b), jnp.cos(b)
     dqa = jnp.stack([jnp.zeros_like(a), -ca * cb, -sa * cb])
@@ -57,14 +58,14 @@ def pendulum_q_jacobian(a, b):
     return dqa, dqb
 
 
-def _angles_of_q(q):
+def _angles_of_q(q: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(a, b)`` with ``pendulum_q(a, b) = q`` for a unit vector q (``|b| <= pi/2``)."""
     b = jnp.arcsin(jnp.clip(q[0], -1.0, 1.0))
     a = jnp.arctan2(-q[1], q[2])
     return a, b
 
 
-def _rates_of_qdot(a, b, qdot):
+def _rates_of_qdot(a: jax.Array, b: jax.Array, qdot: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(a_dot, b_dot)`` from ``q_dot`` (least squares, exact on the tangent plane); flags ``c_b ~ 0``."""
     dqa, dqb = pendulum_q_jacobian(a, b)
     cb2 = jnp.cos(b) ** 2
@@ -74,7 +75,7 @@ def _rates_of_qdot(a, b, qdot):
     return a_dot, b_dot, sing
 
 
-def mjx_to_analytic(qpos, qvel, L):
+def mjx_to_analytic(qpos: jax.Array, qvel: jax.Array, L: jax.Array) -> tuple[jax.Array, jax.Array]:
     """MJX SLS state -> analytic 16-state of (2.14).
 
     Args:
@@ -102,7 +103,7 @@ def mjx_to_analytic(qpos, qvel, L):
     return x, singular
 
 
-def analytic_to_mjx(x, L):
+def analytic_to_mjx(x: jax.Array, L: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Analytic 16-state of (2.14) -> MJX SLS ``(qpos (9,), qvel (8,), singular)``; inverse of :func:`mjx_to_analytic`."""
     pL, a, b, eta = x[0:3], x[3], x[4], x[5:8]
     vL, ga, gb, w = x[8:11], x[11], x[12], x[13:16]
