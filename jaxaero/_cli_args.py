@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from typing import Callable
 
-import jax
 
 __all__ = ["int_at_least", "float_in"]
 

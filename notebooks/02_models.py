@@ -121,7 +121,12 @@ print(f"lumped D_eq = 4 Omega_h C_D = {4 * Omega_h * float(rp.C_D):.4f} kg/s")
 # %%
 hp = hx.HexarotorParams.tarot680()
 A6 = hx.allocation_matrix(hp)
-print("rank A6 =", int(np.linalg.matrix_rank(np.asarray(A6))), "; condition number", f"{np.linalg.cond(np.asarray(A6)):.1f}")
+print(
+    "rank A6 =",
+    int(np.linalg.matrix_rank(np.asarray(A6))),
+    "; condition number",
+    f"{np.linalg.cond(np.asarray(A6)):.1f}",
+)
 Om_h = hx.hover_rotor_speeds(hp)
 print("hover rotor speeds [rad/s]:", np.round(np.asarray(Om_h), 1))
 w = hx.rotor_speeds_to_wrench(Om_h, hp)

@@ -81,7 +81,9 @@ if not QUICK:
 if not QUICK:
     speed = np.linalg.norm(np.asarray(tr8.x[:, 8:11]), axis=1)
     speed_d = np.linalg.norm(np.asarray(jax.vmap(jax.jacfwd(scn8.reference))(tr8.t)), axis=1)
-    print(f"|v_L|: mean {speed.mean():.2f} m/s, max {speed.max():.2f} m/s; reference {speed_d.min():.2f}-{speed_d.max():.2f} m/s")
+    print(
+        f"|v_L|: mean {speed.mean():.2f} m/s, max {speed.max():.2f} m/s; reference {speed_d.min():.2f}-{speed_d.max():.2f} m/s"
+    )
     plt.figure(figsize=(6, 3.5))
     plt.plot(t8, speed, label="|v_L| (simulated)")
     plt.plot(t8, speed_d, "--", label="|y_d'| (4.30)")

@@ -40,6 +40,8 @@ import numpy as np
 from jaxaero import io as jio
 from jaxaero.codegen._emit_c import CTYPE, function_text
 from jaxaero.codegen._scalarise import trace_graph
+from collections.abc import Iterator
+from pathlib import Path
 
 __all__ = ["export_c", "ExportedC", "Argument", "example_main", "STRICT_CFLAGS"]
 

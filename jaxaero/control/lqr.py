@@ -35,7 +35,7 @@ closed-loop eigenvalues; a traced call returns NaN-filled ``K``, ``S``, ``E`` an
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -201,7 +201,9 @@ def _mm(X: Array, Y: Array) -> Array:
     return jnp.matmul(X, Y, precision=jax.lax.Precision.HIGHEST)
 
 
-def _riccati_residual_dd(A: Array, B: Array, Q: Array, R_lu: tuple[Any, Any, Array], Sh: Array, Sl: Array) -> tuple[Array, Array, Array]:
+def _riccati_residual_dd(
+    A: Array, B: Array, Q: Array, R_lu: tuple[Any, Any, Array], Sh: Array, Sl: Array
+) -> tuple[Array, Array, Array]:
     """Riccati residual ``F(S) = A^T S + S A + Q - S B R^{-1} B^T S`` of ``S = Sh + Sl`` (symmetric) in
     twice the working precision, and the gain ``K = R^{-1} B^T S`` as ``Kh + Kl``.
 

@@ -18,7 +18,7 @@ Two readings of (4.13) are offered, since the attitude ``R`` appears on both sid
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional
+from typing import Callable, Optional, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +28,10 @@ from jaxaero import sim
 from jaxaero.control import cascade, px4
 from jaxaero.models import rotations as rot
 from jaxaero.models import sls
+
+if TYPE_CHECKING:
+    from jaxaero.control.px4 import AttitudeSetpoint
+
 
 __all__ = ["force_setpoint_map", "implicit_force_setpoint", "outer_qsf_px4", "THRUST_MAPS"]
 

@@ -35,7 +35,7 @@ result sets ``singular`` and returns the hover input.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -44,6 +44,10 @@ from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import sim
 from jaxaero.control.qsfa import QuasiStaticFeedback, qsfa
+
+if TYPE_CHECKING:
+    from jaxaero.control.qsfa import QSFAStructure
+
 
 __all__ = [
     "TrackingQSF",

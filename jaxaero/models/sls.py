@@ -115,7 +115,7 @@ in controllers/rollouts; ``sim.simulate`` also flags diverging states).
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -13,8 +13,7 @@
 from __future__ import annotations
 
 import os
-
-import jax
+from typing import Any, Callable
 
 __all__ = ["load_policy"]
 

@@ -25,6 +25,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from jax.typing import DTypeLike
+from jax.typing import ArrayLike
 
 INITS = ("lecun", "orthogonal", "torch")
 

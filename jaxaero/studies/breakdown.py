@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import os
 import pathlib
-from typing import Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import jax
 import numpy as np
+from jax.typing import ArrayLike
 
 __all__ = [
     "divergence_breakdown",

@@ -20,6 +20,7 @@ from jax.typing import ArrayLike
 
 from jaxaero.control.lqr import lqr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
+from typing import Any, Callable
 
 __all__ = [
     "point_mass_dynamics",

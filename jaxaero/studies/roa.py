@@ -11,7 +11,7 @@ domain of Section 3.1.4 (:func:`sls_qsf_domain_margin`, the zero level set of wh
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +19,11 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from jaxaero.studies.montecarlo import MCResult, Scenario, montecarlo
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from matplotlib.figure import SubFigure
+
 
 __all__ = ["grid", "success_map", "ROAResult", "plot_success_map", "sls_qsf_domain_margin"]
 

@@ -12,7 +12,7 @@ whose saturated actuator chain produces ``[ubar, tau]`` for the plant (Section 4
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -20,6 +20,11 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from jaxaero import sim, trajectories
+
+if TYPE_CHECKING:
+    from jaxaero.sim import Controller
+    from jaxaero.models.sls import SLSParams
+
 
 __all__ = ["OuterScenario", "stabilization", "tracking", "make_controller", "run", "metrics"]
 

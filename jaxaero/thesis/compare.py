@@ -18,12 +18,17 @@ Command line::
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike, DTypeLike
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from jaxaero.rl.ppo import PPOConfig
+
 
 __all__ = ["iandi_planes", "summarize", "hover_states", "rl_vs_pd", "train_quick_policy", "plot_cdfs"]
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Optional
+from typing import Any, Callable, Optional, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +32,11 @@ from jax.typing import ArrayLike, DTypeLike
 from jaxaero import trajectories as tr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK
+
+if TYPE_CHECKING:
+    from jaxaero.sim import Controller
+    from jaxaero.models.sls import SLSParams
+
 
 __all__ = [
     "CONTROLLERS",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Optional
+from typing import Any, Optional, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +13,10 @@ import numpy as np
 
 
 from jaxaero.thesis.sls_mc import nominal_params, sls_scenario
+
+if TYPE_CHECKING:
+    from jaxaero.studies.roa import ROAResult
+
 
 __all__ = ["roa_base_sample", "sls_roa", "plot_roa", "ROA_PLANES"]
 
