@@ -1,9 +1,10 @@
-"""The package's shape: no import cycles, a light core import, no hidden configuration.
+"""The package's shape: no import cycles, a light core import, no hidden configuration, an annotated public API.
 
 The layer contracts themselves (the core never imports the reproduction layer; packages in layers) are
 import-linter contracts in pyproject.toml, checked by `lint-imports` in .ci/run.
 """
 
+import ast
 import pathlib
 import re
 import subprocess
@@ -92,3 +93,41 @@ def test_import_jaxaero_needs_only_jax_numpy_and_optax():
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def _unannotated(path: pathlib.Path) -> list[str]:
+    """The public functions and methods of one module that lack a parameter or return annotation."""
+    out: list[str] = []
+
+    def visit(body: list, prefix: str, in_class: bool) -> None:
+        for n in body:
+            if isinstance(n, ast.ClassDef) and not n.name.startswith("_"):
+                visit(n.body, f"{prefix}{n.name}.", True)
+            elif isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef) and not n.name.startswith("_"):
+                a = n.args
+                params = [*a.posonlyargs, *a.args, *a.kwonlyargs, *filter(None, [a.vararg, a.kwarg])]
+                if in_class and params and params[0].arg in ("self", "cls"):
+                    params = params[1:]
+                missing = [x.arg for x in params if x.annotation is None] + (["return"] if n.returns is None else [])
+                if missing:
+                    out.append(f"{path.relative_to(ROOT)}:{n.lineno} {prefix}{n.name}: {', '.join(missing)}")
+
+    visit(ast.parse(path.read_text()).body, "", False)
+    return out
+
+
+def test_every_public_function_has_type_hints():
+    """mypy checks the bodies of annotated functions; this makes sure the public ones are annotated."""
+    missing = [m for path in sorted(PKG.rglob("*.py")) for m in _unannotated(path)]
+    assert not missing, f"{len(missing)} public functions lack annotations:\n" + "\n".join(missing)
+
+
+def test_the_annotation_check_sees_a_missing_hint(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("def f(x: int):\n    return x\n\nclass A:\n    def g(self, y) -> int:\n        return y\n")
+    global ROOT
+    saved, ROOT = ROOT, tmp_path
+    try:
+        assert _unannotated(f) == ["m.py:1 f: return", "m.py:5 A.g: y"]
+    finally:
+        ROOT = saved
