@@ -16,6 +16,7 @@ Nothing here is specific to control: any JAX function of arrays can be compacted
 from jaxaero.jaxpr._numpy import eval_jaxpr_numpy
 from jaxaero.jaxpr._prims import ALIASES, BINARY, ELEMENTWISE, UNARY, Elementwise
 from jaxaero.jaxpr._simplify import (
+    Compacted,
     SimplifyWarning,
     compact,
     count_eqns,
@@ -26,6 +27,7 @@ from jaxaero.jaxpr._simplify import (
 
 __all__ = [
     "compact",
+    "Compacted",
     "simplify_jaxpr",
     "SimplifyWarning",
     "eval_jaxpr_numpy",

@@ -10,9 +10,9 @@ JAX (correct, only slower).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-import jax
 import numpy as np
 from jax.typing import DTypeLike
 
@@ -21,11 +21,24 @@ from jaxaero.jaxpr._prims import ALIASES, ELEMENTWISE
 __all__ = ["NP_RULES", "NP_PARAMS", "eval_jaxpr_numpy", "apply_rule"]
 
 
-def _np_dot_general(a: jax.Array, b: jax.Array, dimension_numbers: jax.Array, **_: Any) -> np.ndarray:
+def _label_free_axes(labels: list[str | None], letters: Iterator[str]) -> tuple[str, list[str]]:
+    """``(subscripts, free)``: the einsum subscripts of an operand whose unlabelled (free) axes take the
+    next letters, and those letters in axis order."""
+    out, free = [], []
+    for lab in labels:
+        if lab is None:
+            lab = next(letters)
+            free.append(lab)
+        out.append(lab)
+    return "".join(out), free
+
+
+def _np_dot_general(a: np.ndarray, b: np.ndarray, dimension_numbers: Any, **_: Any) -> np.ndarray:
     (lc, rc), (lb, rb) = dimension_numbers
     letters = iter("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ")
-    la = [None] * a.ndim
-    lbb = [None] * b.ndim
+    # the einsum letter of every axis of a and b: batch, contracting, then free axes
+    la: list[str | None] = [None] * a.ndim
+    lbb: list[str | None] = [None] * b.ndim
     batch = []
     for i, j in zip(lb, rb):
         c = next(letters)
@@ -34,21 +47,15 @@ def _np_dot_general(a: jax.Array, b: jax.Array, dimension_numbers: jax.Array, **
     for i, j in zip(lc, rc):
         c = next(letters)
         la[i] = lbb[j] = c
-    fa = []
-    for i in range(a.ndim):
-        if la[i] is None:
-            la[i] = next(letters)
-            fa.append(la[i])
-    fb = []
-    for j in range(b.ndim):
-        if lbb[j] is None:
-            lbb[j] = next(letters)
-            fb.append(lbb[j])
-    spec = f"{''.join(la)},{''.join(lbb)}->{''.join(batch + fa + fb)}"
+    sa, fa = _label_free_axes(la, letters)
+    sb, fb = _label_free_axes(lbb, letters)
+    spec = f"{sa},{sb}->{''.join(batch + fa + fb)}"
     return np.einsum(spec, a, b)
 
 
-def _np_broadcast_in_dim(x: jax.Array, shape: tuple[int, ...], broadcast_dimensions: jax.Array, **_: Any) -> np.ndarray:
+def _np_broadcast_in_dim(
+    x: np.ndarray, shape: tuple[int, ...], broadcast_dimensions: Sequence[int], **_: Any
+) -> np.ndarray:
     ns = [1] * len(shape)
     for i, d in enumerate(broadcast_dimensions):
         ns[d] = x.shape[i]
@@ -56,31 +63,35 @@ def _np_broadcast_in_dim(x: jax.Array, shape: tuple[int, ...], broadcast_dimensi
 
 
 def _np_slice(
-    x: jax.Array, start_indices: jax.Array, limit_indices: jax.Array, strides: jax.Array | None = None, **_: Any
-) -> jax.Array:
+    x: np.ndarray,
+    start_indices: Sequence[int],
+    limit_indices: Sequence[int],
+    strides: Sequence[int] | None = None,
+    **_: Any,
+) -> np.ndarray:
     st = strides or (1,) * x.ndim
     return x[tuple(slice(a, b, s) for a, b, s in zip(start_indices, limit_indices, st))]
 
 
-def _np_iota(dtype: DTypeLike, shape: tuple[int, ...], dimension: jax.Array, **_: Any) -> np.ndarray:
+def _np_iota(dtype: DTypeLike, shape: tuple[int, ...], dimension: int, **_: Any) -> np.ndarray:
     r = np.arange(shape[dimension], dtype=dtype)
     ns = [1] * len(shape)
     ns[dimension] = shape[dimension]
     return np.broadcast_to(r.reshape(ns), shape)
 
 
-def _np_select_n(pred: jax.Array, *cases: jax.Array) -> jax.Array | np.ndarray:
+def _np_select_n(pred: np.ndarray, *cases: np.ndarray) -> np.ndarray:
     if pred.dtype == np.bool_:
         return np.where(pred, cases[1], cases[0]) if len(cases) == 2 else np.where(pred, cases[-1], cases[0])
     return np.choose(pred, cases)
 
 
-def _identity(x: jax.Array) -> jax.Array:
+def _identity(x: np.ndarray) -> np.ndarray:
     return x
 
 
 #: primitive name -> NumPy function: the elementwise table, then the structural primitives
-NP_RULES = {name: e.numpy for name, e in ELEMENTWISE.items()}
+NP_RULES: dict[str, Callable[..., Any]] = {name: e.numpy for name, e in ELEMENTWISE.items()}
 NP_RULES.update({alias: ELEMENTWISE[name].numpy for alias, name in ALIASES.items()})
 NP_RULES.update(
     {
@@ -130,7 +141,7 @@ NP_PARAMS = frozenset(
 )
 
 
-def apply_rule(name: str, vals: list, params: dict) -> jax.Array:
+def apply_rule(name: str, vals: Sequence[np.ndarray], params: dict[str, Any]) -> np.ndarray:
     """The NumPy rule of primitive ``name`` on operand arrays ``vals`` with the equation's ``params``."""
     rule = NP_RULES[name]
     if name == "integer_pow":
@@ -140,15 +151,16 @@ def apply_rule(name: str, vals: list, params: dict) -> jax.Array:
     return rule(*vals)
 
 
-def eval_jaxpr_numpy(jaxpr: Any, consts: Any, *args: Any) -> list:
+def eval_jaxpr_numpy(jaxpr: Any, consts: Sequence[Any], *args: Any) -> list[np.ndarray]:
     """Evaluate ``jaxpr`` (a ``core.Jaxpr``) on NumPy arrays; returns a list of NumPy arrays."""
     from jax._src import core  # noqa: PLC0415
 
-    env: dict = {}
+    env: dict[Any, np.ndarray] = {}  # jaxpr variable -> its value
 
-    def read(a: jax.Array) -> np.ndarray | jax.Array:
+    def read(a: Any) -> np.ndarray:
         if isinstance(a, core.Literal):
-            return np.asarray(a.val, dtype=a.aval.dtype)
+            # jax types a literal's aval as any abstract value; a literal's is always a ShapedArray
+            return np.asarray(a.val, dtype=a.aval.dtype)  # type: ignore[attr-defined]
         return env[a]
 
     for v, c in zip(jaxpr.constvars, consts):

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
-import jax
 import numpy as np
 from jax import lax
 
@@ -31,25 +31,30 @@ class Elementwise:
 
     name: str
     arity: int
-    numpy: Callable
-    lax: Callable | None = None
+    numpy: Callable[..., np.ndarray]
+    lax: Callable[..., Any] | None = None
     c_infix: str | None = None
     c_fn: str | None = None
 
 
-def _np_div(a: jax.Array, b: jax.Array) -> jax.Array | np.ndarray:
+def _np_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``lax.div``: true division for floats, division rounding toward zero for integers."""
     if np.result_type(a, b).kind in "iu":
         return (np.trunc(np.true_divide(a, b))).astype(np.result_type(a, b))
     return np.true_divide(a, b)
 
 
-def _np_rsqrt(x: jax.Array) -> np.ndarray:
+def _np_rsqrt(x: np.ndarray) -> np.ndarray:
     return 1.0 / np.sqrt(x)
 
 
-def _np_logistic(x: jax.Array) -> np.ndarray:
+def _np_logistic(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
+
+
+def _same_named(names: str) -> list[Elementwise]:
+    """Unary entries whose NumPy, ``lax`` and ``<math.h>`` functions all have the primitive's name."""
+    return [Elementwise(n, 1, getattr(np, n), getattr(lax, n), c_fn=n) for n in names.split()]
 
 
 _E = Elementwise
@@ -63,31 +68,17 @@ _TABLE = [
     _E("max", 2, np.maximum, lax.max),
     _E("min", 2, np.minimum, lax.min),
     _E("pow", 2, np.power, lax.pow, c_fn="pow"),
-    _E("atan2", 2, np.arctan2, lax.atan2, c_fn="atan2"),
     _E("rem", 2, np.fmod, lax.rem, c_fn="fmod"),
     _E("abs", 1, np.abs, lax.abs, c_fn="fabs"),
     _E("sign", 1, np.sign, lax.sign),
     _E("square", 1, np.square, lax.square),
-    _E("floor", 1, np.floor, lax.floor, c_fn="floor"),
-    _E("ceil", 1, np.ceil, lax.ceil, c_fn="ceil"),
-    # transcendental
-    _E("sin", 1, np.sin, lax.sin, c_fn="sin"),
-    _E("cos", 1, np.cos, lax.cos, c_fn="cos"),
-    _E("tan", 1, np.tan, lax.tan, c_fn="tan"),
+    # rounding and transcendental; NumPy names the inverse trigonometric functions arc...
+    *_same_named("floor ceil sin cos tan sinh cosh tanh exp exp2 expm1 log log1p sqrt cbrt"),
     _E("asin", 1, np.arcsin, lax.asin, c_fn="asin"),
     _E("acos", 1, np.arccos, lax.acos, c_fn="acos"),
     _E("atan", 1, np.arctan, lax.atan, c_fn="atan"),
-    _E("sinh", 1, np.sinh, lax.sinh, c_fn="sinh"),
-    _E("cosh", 1, np.cosh, lax.cosh, c_fn="cosh"),
-    _E("tanh", 1, np.tanh, lax.tanh, c_fn="tanh"),
-    _E("exp", 1, np.exp, lax.exp, c_fn="exp"),
-    _E("exp2", 1, np.exp2, lax.exp2, c_fn="exp2"),
-    _E("expm1", 1, np.expm1, lax.expm1, c_fn="expm1"),
-    _E("log", 1, np.log, lax.log, c_fn="log"),
-    _E("log1p", 1, np.log1p, lax.log1p, c_fn="log1p"),
-    _E("sqrt", 1, np.sqrt, lax.sqrt, c_fn="sqrt"),
+    _E("atan2", 2, np.arctan2, lax.atan2, c_fn="atan2"),
     _E("rsqrt", 1, _np_rsqrt, lax.rsqrt),
-    _E("cbrt", 1, np.cbrt, lax.cbrt, c_fn="cbrt"),
     _E("logistic", 1, _np_logistic, lax.logistic),
     # comparisons (boolean results)
     _E("eq", 2, np.equal, lax.eq, c_infix="=="),

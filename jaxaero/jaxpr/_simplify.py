@@ -41,16 +41,22 @@ only slower. Errors of the function itself (it does not trace) are raised.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from types import ModuleType
-from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeAlias
 
 import jax
 import numpy as np
 
 from jaxaero.jaxpr._numpy import NP_RULES, apply_rule, eval_jaxpr_numpy
 
-__all__ = ["compact", "simplify_jaxpr", "count_eqns", "eqn_histogram", "numpy_version", "SimplifyWarning"]
+__all__ = ["compact", "Compacted", "simplify_jaxpr", "count_eqns", "eqn_histogram", "numpy_version", "SimplifyWarning"]
+
+#: an operand of a jaxpr equation: a ``Var`` or a ``Literal`` of ``jax._src.core`` (JAX's internal module is
+#: passed in as ``core``, so these are not typed more closely)
+Atom: TypeAlias = Any
+#: what :meth:`_Simplifier.rewrite` returns: an atom equal to the output, ``("eqn", replacement)``, or None
+Rewrite: TypeAlias = "Atom | tuple[str, Any] | None"
 
 
 class SimplifyWarning(RuntimeWarning):
@@ -86,12 +92,12 @@ _NO_FOLD = {
 }
 
 
-def count_eqns(fun: Callable, *args: Any) -> int:
+def count_eqns(fun: Callable[..., Any], *args: Any) -> int:
     """Number of top-level equations in the jaxpr of ``fun(*args)``."""
     return len(jax.make_jaxpr(fun)(*args).jaxpr.eqns)
 
 
-def eqn_histogram(fun: Callable, *args: Any, top: int = 20) -> list:
+def eqn_histogram(fun: Callable[..., Any], *args: Any, top: int = 20) -> list[tuple[str, int]]:
     """``[(primitive name, count), ...]`` of the top-level jaxpr of ``fun(*args)``, most frequent first."""
     from collections import Counter  # noqa: PLC0415
 
@@ -110,7 +116,7 @@ def _fresh(core: ModuleType, aval: Any) -> Any:
         return core.Var("", aval)
 
 
-def _hashable(p: jax.Array) -> tuple[Any, ...] | tuple[str, jax.Array, jax.Array, jax.Array] | jax.Array:
+def _hashable(p: Any) -> Any:
     if isinstance(p, (list, tuple)):
         return tuple(_hashable(q) for q in p)
     if isinstance(p, dict):
@@ -121,7 +127,7 @@ def _hashable(p: jax.Array) -> tuple[Any, ...] | tuple[str, jax.Array, jax.Array
     return p
 
 
-def _has_subjaxpr(params: jax.Array, core: ModuleType) -> bool:
+def _has_subjaxpr(params: Mapping[str, Any], core: ModuleType) -> bool:
     for p in params.values():
         if isinstance(p, (core.Jaxpr, core.ClosedJaxpr)):
             return True
@@ -135,10 +141,10 @@ class _Consts:
 
     def __init__(self, core: ModuleType) -> None:
         self.core = core
-        self.table: dict = {}
-        self.info: dict = {}  # id(Literal) -> (key, is_zero, is_one)
+        self.table: dict[tuple[Any, ...], Atom] = {}  # (dtype, shape, weak type, bytes) -> Literal
+        self.info: dict[int, tuple[tuple[str, int], bool, bool]] = {}  # id(Literal) -> (key, is_zero, is_one)
 
-    def literal(self, val: Any, aval: Any) -> jax.Array:
+    def literal(self, val: Any, aval: Any) -> Atom:
         val = np.asarray(val, dtype=aval.dtype)
         if val.shape != tuple(aval.shape):
             val = np.broadcast_to(val, aval.shape)
@@ -160,7 +166,7 @@ class _Consts:
             self.info[id(lit)] = (("c", len(self.table)), z, o)
         return lit
 
-    def adopt(self, lit: jax.Array) -> jax.Array:
+    def adopt(self, lit: Atom) -> Atom:
         """Intern a literal found in a traced jaxpr (scalars from weak-typed Python numbers)."""
         if id(lit) in self.info:
             return lit
@@ -172,20 +178,20 @@ class _Consts:
         except (TypeError, ValueError):  # not representable as a NumPy array (an extended dtype)
             return lit
 
-    def key(self, a: jax.Array) -> Any | tuple[str, int]:
+    def key(self, a: Atom) -> tuple[str, int]:
         inf = self.info.get(id(a))
         return inf[0] if inf is not None else ("lit-id", id(a))
 
-    def is_zero(self, a: jax.Array) -> Any:
+    def is_zero(self, a: Atom) -> bool:
         inf = self.info.get(id(a))
         return inf is not None and inf[1]
 
-    def is_one(self, a: jax.Array) -> Any:
+    def is_one(self, a: Atom) -> bool:
         inf = self.info.get(id(a))
         return inf is not None and inf[2]
 
 
-def _same_type(a: jax.Array, aval: Any) -> bool:
+def _same_type(a: Atom, aval: Any) -> bool:
     """``a`` can stand in for a value of type ``aval`` (same shape and dtype)."""
     return tuple(a.aval.shape) == tuple(aval.shape) and a.aval.dtype == aval.dtype
 
@@ -198,33 +204,33 @@ class _Simplifier:
     def __init__(self, core: ModuleType) -> None:
         self.core = core
         self.consts = _Consts(core)
-        self.subst: dict = {}
-        self.seen: dict = {}
-        self.defn: dict = {}  # new Var -> the emitted equation defining it
-        self.eqns: list = []
+        self.subst: dict[Atom, Atom] = {}  # traced Var -> the atom that replaces it
+        self.seen: dict[tuple[Any, ...], list[Atom]] = {}  # equation key -> its outputs (CSE)
+        self.defn: dict[Atom, Any] = {}  # new Var -> the emitted equation defining it
+        self.eqns: list[Any] = []
         self.n_folded = 0
 
     # atoms -----------------------------------------------------------------------------------
-    def is_lit(self, a: jax.Array) -> bool:
+    def is_lit(self, a: Atom) -> bool:
         return isinstance(a, self.core.Literal)
 
-    def read(self, v: jax.Array) -> jax.Array:
+    def read(self, v: Atom) -> Atom:
         if self.is_lit(v):
             return self.consts.adopt(v)
         return self.subst.get(v, v)
 
-    def getdef(self, a: jax.Array) -> Any | None:
+    def getdef(self, a: Atom) -> Any | None:
         return None if self.is_lit(a) else self.defn.get(a)
 
-    def bind_out(self, ov: jax.Array, atom: jax.Array) -> None:
+    def bind_out(self, ov: Atom, atom: Atom) -> None:
         if not isinstance(ov, self.core.DropVar):
             self.subst[ov] = atom
 
-    def zero(self, aval: Any) -> jax.Array:
+    def zero(self, aval: Any) -> Atom:
         return self.consts.literal(np.zeros(aval.shape, aval.dtype), aval)
 
     # constant folding --------------------------------------------------------------------------
-    def try_fold(self, eqn: Any, invars: Any) -> bool:
+    def try_fold(self, eqn: Any, invars: Sequence[Atom]) -> bool:
         core = self.core
         if eqn.effects or eqn.primitive.name in _NO_FOLD or _has_subjaxpr(eqn.params, core):
             return False
@@ -260,7 +266,7 @@ class _Simplifier:
         return True
 
     # algebraic and structural rewrites ------------------------------------------------------------
-    def rewrite(self, eqn: Any, invars: Any) -> jax.Array | tuple[str, jax.Array] | None:
+    def rewrite(self, eqn: Any, invars: Sequence[Atom]) -> Rewrite:
         """Return an atom equal to the (single) output, a replacement equation, or ``None``."""
         name = eqn.primitive.name
         out = eqn.outvars[0].aval
@@ -268,7 +274,7 @@ class _Simplifier:
         z = [C.is_zero(a) for a in invars]
         o = [C.is_one(a) for a in invars]
 
-        def keep(a: jax.Array) -> jax.Array | None:
+        def keep(a: Atom) -> Atom | None:
             return a if _same_type(a, out) else None
 
         if name == "mul":
@@ -355,7 +361,7 @@ class _Simplifier:
             return self.rewrite_concat(eqn, invars, out)
         return None
 
-    def rewrite_slice(self, eqn: Any, a: jax.Array, out: jax.Array) -> jax.Array | tuple[str, jax.Array] | None:
+    def rewrite_slice(self, eqn: Any, a: Atom, out: Any) -> Rewrite:
         p = eqn.params
         if p.get("strides") not in (None, ()) and any(s != 1 for s in p["strides"]):
             return None
@@ -398,7 +404,7 @@ class _Simplifier:
                 off += n
         return None
 
-    def rewrite_concat(self, eqn: Any, invars: Any, out: jax.Array) -> jax.Array | None:
+    def rewrite_concat(self, eqn: Any, invars: Sequence[Atom], out: Any) -> Atom | None:
         if len(invars) == 1:
             return invars[0] if _same_type(invars[0], out) else None
         ax = eqn.params["dimension"]
@@ -428,7 +434,7 @@ class _Simplifier:
         return None
 
     # emission ---------------------------------------------------------------------------------
-    def emit(self, eqn: Any, invars: Any) -> None:
+    def emit(self, eqn: Any, invars: Sequence[Atom]) -> None:
         core = self.core
         prim = eqn.primitive
         if prim.name in ("pjit", "jit") and "jaxpr" in eqn.params and not getattr(eqn.params["jaxpr"], "consts", ()):
@@ -483,11 +489,11 @@ class _Simplifier:
             self.seen[key] = list(outs)
 
 
-def keep_atom(a: jax.Array, aval: Any) -> jax.Array | None:
+def keep_atom(a: Atom, aval: Any) -> Atom | None:
     return a if _same_type(a, aval) else None
 
 
-def _dce(eqns: jax.Array, outvars: jax.Array, core: ModuleType) -> list[Any]:
+def _dce(eqns: Sequence[Any], outvars: Iterable[Atom], core: ModuleType) -> list[Any]:
     """Drop equations none of whose outputs is used (equations with effects are kept)."""
     live = {id(v) for v in outvars if isinstance(v, core.Var)}
     kept = []
@@ -501,14 +507,16 @@ def _dce(eqns: jax.Array, outvars: jax.Array, core: ModuleType) -> list[Any]:
     return kept
 
 
-def simplify_jaxpr(closed: jax.Array, core: ModuleType | None = None) -> tuple[Any, list[Any]]:
+def simplify_jaxpr(closed: Any, core: ModuleType | None = None) -> tuple[Any, list[Any]]:
     """``(jaxpr, consts)``: ``closed`` (a ``ClosedJaxpr``) inlined, folded, simplified, CSE'd and DCE'd.
 
     The returned jaxpr may have :class:`Literal` outputs (constant results); evaluate it with
     ``jax.core.eval_jaxpr``-style interpreters that read literals (``jax._src.core.eval_jaxpr`` does).
     """
     if core is None:
-        from jax._src import core  # noqa: PLC0415
+        from jax._src import core as jax_core  # noqa: PLC0415
+
+        core = jax_core
     jaxpr = closed.jaxpr
     s = _Simplifier(core)
     # small closed-over constants become foldable literals; large ones stay constvars
@@ -534,10 +542,10 @@ def simplify_jaxpr(closed: jax.Array, core: ModuleType | None = None) -> tuple[A
 #: failures of the rewrites (a primitive or parameter layout they do not expect) that :func:`compact`
 #: reports with a warning; anything else is raised
 _SIMPLIFY_ERRORS = (TypeError, ValueError, KeyError, IndexError, AttributeError, NotImplementedError)
-_WARNED: set = set()
+_WARNED: set[tuple[str, str, str]] = set()
 
 
-def _warn_once(fun: Callable, err: BaseException) -> None:
+def _warn_once(fun: Callable[..., Any], err: BaseException) -> None:
     name = getattr(fun, "__qualname__", None) or getattr(fun, "__name__", None) or repr(fun)
     key = (name, type(err).__name__, str(err)[:200])
     if key in _WARNED:
@@ -551,7 +559,29 @@ def _warn_once(fun: Callable, err: BaseException) -> None:
     )
 
 
-def compact(fun: Callable, *example_args: jax.Array) -> Callable:
+class Compacted:
+    """The function :func:`compact` returns: the simplified ``jaxpr`` (its closed-over values ``consts``)
+    evaluated by JAX when called, or by NumPy with :meth:`numpy`, on the flattened arguments; the result
+    has the original's pytree ``out_tree``."""
+
+    def __init__(self, jaxpr: Any, consts: list[Any], out_tree: Any) -> None:
+        self.jaxpr, self.consts, self.out_tree = jaxpr, consts, out_tree
+
+    def __call__(self, *args: Any) -> Any:
+        from jax._src import core  # noqa: PLC0415
+
+        flat = jax.tree_util.tree_leaves(args)
+        out = core.eval_jaxpr(self.jaxpr, self.consts, *flat)
+        out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
+        return jax.tree_util.tree_unflatten(self.out_tree, out)
+
+    def numpy(self, *args: Any) -> Any:
+        """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
+        flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
+        return jax.tree_util.tree_unflatten(self.out_tree, eval_jaxpr_numpy(self.jaxpr, self.consts, *flat))
+
+
+def compact(fun: Callable[..., Any], *example_args: Any) -> Compacted:
     """An equivalent of ``fun`` for arguments shaped like ``example_args``, with a smaller trace.
 
     Args:
@@ -559,10 +589,11 @@ def compact(fun: Callable, *example_args: jax.Array) -> Callable:
       *example_args: arrays or ``jax.ShapeDtypeStruct`` s fixing the argument shapes and dtypes.
 
     Returns:
-      a function with the same call signature and output pytree (float64-rounding identical results;
-      see the module docstring for the one ``0 * inf`` difference). It has ``.numpy(*args)``, the same
-      computation evaluated by NumPy (:func:`eval_jaxpr_numpy`; fast for a few concrete points), and
-      ``.jaxpr``. If the rewrites fail, a :class:`SimplifyWarning` (once) and the unsimplified trace.
+      a function (:class:`Compacted`) with the same call signature and output pytree (float64-rounding
+      identical results; see the module docstring for the one ``0 * inf`` difference). It has
+      ``.numpy(*args)``, the same computation evaluated by NumPy (:func:`eval_jaxpr_numpy`; fast for a few
+      concrete points), and ``.jaxpr``. If the rewrites fail, a :class:`SimplifyWarning` (once) and the
+      unsimplified trace.
     """
     from jax._src import core  # noqa: PLC0415
 
@@ -573,25 +604,11 @@ def compact(fun: Callable, *example_args: jax.Array) -> Callable:
     except _SIMPLIFY_ERRORS as err:
         _warn_once(fun, err)
         jaxpr, consts = closed.jaxpr, list(closed.consts)
-
-    def fun2(*args: Any) -> jax.Array:
-        flat = jax.tree_util.tree_leaves(args)
-        out = core.eval_jaxpr(jaxpr, consts, *flat)
-        out = [jax.numpy.asarray(o) if isinstance(o, np.ndarray) or np.isscalar(o) else o for o in out]
-        return jax.tree_util.tree_unflatten(out_tree, out)
-
-    def numpy_fun(*args: Any) -> jax.Array:
-        """The same computation on concrete NumPy arrays (no JAX dispatch; see eval_jaxpr_numpy)."""
-        flat = [np.asarray(a) for a in jax.tree_util.tree_leaves(args)]
-        return jax.tree_util.tree_unflatten(out_tree, eval_jaxpr_numpy(jaxpr, consts, *flat))
-
-    fun2.numpy = numpy_fun
-    fun2.jaxpr = jaxpr
-    return fun2
+    return Compacted(jaxpr, consts, out_tree)
 
 
-def numpy_version(fun: Callable, *example_args: jax.Array) -> Callable:
+def numpy_version(fun: Callable[..., Any], *example_args: Any) -> Callable[..., Any]:
     """``fun`` for concrete arguments shaped like ``example_args``, evaluated by NumPy: the compacted
     trace's ``.numpy`` (``fun``'s own if it is already compacted)."""
-    c = fun if hasattr(fun, "numpy") else compact(fun, *example_args)
-    return c.numpy
+    own: Callable[..., Any] | None = getattr(fun, "numpy", None)
+    return own if own is not None else compact(fun, *example_args).numpy
