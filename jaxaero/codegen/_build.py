@@ -22,6 +22,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from jaxaero import io as jio
 from jaxaero.codegen._errors import CodegenError
@@ -103,7 +104,7 @@ def _sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def _valid_entry(so: str) -> dict | None:
+def _valid_entry(so: str) -> dict[str, Any] | None:
     """The build record of the cache entry ``so`` if the entry is whole, else None."""
     meta = so + ".json"
     if not (os.path.isfile(so) and os.path.isfile(meta)):
@@ -116,7 +117,9 @@ def _valid_entry(so: str) -> dict | None:
     return m if ok else None
 
 
-def cached_library(stem: str, build: Callable[[str, str], dict], force: bool = False) -> tuple[str, dict, bool]:
+def cached_library(
+    stem: str, build: Callable[[str, str], dict[str, Any]], force: bool = False
+) -> tuple[str, dict[str, Any], bool]:
     """``(path, record, built)`` of the cache entry ``stem``: a whole entry is reused (``built``
     False); otherwise ``build(workdir, out_path)`` writes the library to ``out_path`` inside a fresh
     private ``workdir`` and returns its record, and the entry is installed. ``force`` rebuilds."""
@@ -138,7 +141,9 @@ def cached_library(stem: str, build: Callable[[str, str], dict], force: bool = F
     return so, m, True
 
 
-def _variants(opt: str, openmp: bool, ffi: bool, cc: str | None, cxx: str | None) -> list:
+def _variants(
+    opt: str, openmp: bool, ffi: bool, cc: str | None, cxx: str | None
+) -> list[tuple[str, list[str], bool, bool]]:
     """Build attempts, best first: ``(compiler, flags, ffi, openmp)``."""
     out = []
     inc = ffi_include() if ffi else None
@@ -171,7 +176,7 @@ def build_c(
         raise CodegenError("no C/C++ compiler found (pass cc=..., or install gcc or clang)")
     tag = hashlib.sha256((src + "\0" + repr(variants) + "\0" + _host_id()).encode()).hexdigest()[:24]
 
-    def build(tmp: str, out: str) -> dict:
+    def build(tmp: str, out: str) -> dict[str, Any]:
         c_path = os.path.join(tmp, "k.c")
         jio.write_text(c_path, src)
         errs = []

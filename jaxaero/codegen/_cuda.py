@@ -23,12 +23,11 @@ import os
 import shutil
 import subprocess
 import time
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    import jax
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from jaxaero.codegen._build import cached_library
+from jaxaero.codegen._graph import LeafSpec
 
 __all__ = ["nvcc", "cuda_source", "build", "gpu_arch"]
 
@@ -52,7 +51,9 @@ def gpu_arch() -> str | None:
     return "sm_" + str(cc).replace(".", "") if cc else None
 
 
-def cuda_source(c_source: str, name: str, in_specs: jax.Array, out_specs: jax.Array, ptype: dict) -> str:
+def cuda_source(
+    c_source: str, name: str, in_specs: Sequence[LeafSpec], out_specs: Sequence[LeafSpec], ptype: Mapping[str, str]
+) -> str:
     """CUDA text for the C emitter's ``c_source``: its per-call function as device code, a kernel and the
     FFI handler ``<name>_cuda_ffi``."""
     import math  # noqa: PLC0415
@@ -128,7 +129,7 @@ def build(src: str, arch: str, ffi_include: str, opt: str = "-O3") -> tuple[str,
     ver = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False).stdout
     tag = hashlib.sha256((src + "\0" + repr(flags) + "\0" + ver).encode()).hexdigest()[:24]
 
-    def compile_cuda(tmp: str, out: str) -> dict:
+    def compile_cuda(tmp: str, out: str) -> dict[str, Any]:
         from jaxaero import io as jio  # noqa: PLC0415
 
         cu = os.path.join(tmp, "k.cu")

@@ -9,15 +9,15 @@ NumPy functions of :data:`jaxaero.jaxpr.ELEMENTWISE`, and :class:`Builder` appli
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, TypeAlias, TypeGuard
 
-import jax
 import numpy as np
-from jax.typing import DTypeLike
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero.jaxpr import ELEMENTWISE
 
-__all__ = ["Sym", "Graph", "Builder", "is_sym", "live_nodes", "const"]
+__all__ = ["Sym", "Node", "LeafSpec", "Graph", "Builder", "is_sym", "live_nodes", "const"]
 
 
 class Sym:
@@ -32,7 +32,13 @@ class Sym:
         return f"t{self.i}"
 
 
-def is_sym(a: jax.Array) -> bool:
+#: a value of the graph: a node, or a NumPy scalar constant of its dtype
+Node: TypeAlias = Sym | np.generic
+#: ``(shape, dtype name)`` of one array leaf of a traced function's arguments or result
+LeafSpec: TypeAlias = tuple[tuple[int, ...], str]
+
+
+def is_sym(a: object) -> TypeGuard[Sym]:
     """Whether ``a`` is a graph node (otherwise it is a NumPy scalar constant)."""
     return isinstance(a, Sym)
 
@@ -44,14 +50,14 @@ class Graph:
     """Hash-consed scalar DAG. Constants are NumPy scalars of their dtype; nodes are :class:`Sym`."""
 
     def __init__(self) -> None:
-        self.ops: list = []  # (op, args tuple, dtype str)
-        self.memo: dict = {}
+        self.ops: list[tuple[str, tuple[Any, ...], str]] = []  # (op, args, dtype name)
+        self.memo: dict[tuple[Any, ...], Sym] = {}
 
     # -- node construction ---------------------------------------------------------------------
-    def key(self, a: jax.Array) -> tuple[str, Any] | tuple[str, str, bytes]:
+    def key(self, a: Node) -> tuple[str, Any] | tuple[str, str, bytes]:
         return ("s", a.i) if is_sym(a) else ("c", str(np.asarray(a).dtype), np.asarray(a).tobytes())
 
-    def node(self, op: str, args: tuple, dtype: DTypeLike) -> Sym:
+    def node(self, op: str, args: tuple[Any, ...], dtype: DTypeLike) -> Sym:
         dtype = np.dtype(dtype).name
         if op in _COMMUTATIVE and len(args) == 2:
             ka, kb = self.key(args[0]), self.key(args[1])
@@ -69,16 +75,17 @@ class Graph:
     def input(self, k: int, j: int, dtype: DTypeLike) -> Sym:
         return self.node("in", (int(k), int(j)), dtype)
 
-    def dtype_of(self, a: jax.Array) -> np.dtype[Any]:
+    def dtype_of(self, a: Node) -> np.dtype[Any]:
         return np.dtype(self.ops[a.i][2]) if is_sym(a) else np.asarray(a).dtype
 
 
-def const(x: jax.Array, dtype: DTypeLike) -> np.ndarray:
+def const(x: ArrayLike, dtype: DTypeLike) -> np.generic:
     """``x`` as a NumPy scalar of ``dtype`` (a constant of the graph)."""
-    return np.asarray(x, dtype=dtype)[()]
+    # NumPy's stubs type the index () of a 0-d array as an array; it is the scalar
+    return np.asarray(x, dtype=dtype)[()]  # type: ignore[return-value]
 
 
-def _is_const_val(a: jax.Array, val: Any) -> bool:
+def _is_const_val(a: Node, val: object) -> bool:
     return not is_sym(a) and bool(np.asarray(a) == val)
 
 
@@ -92,8 +99,8 @@ class Builder:
     def __init__(self, g: Graph) -> None:
         self.g = g
 
-    def unary(self, op: str, a: jax.Array, dtype: DTypeLike) -> Sym:
-        if not is_sym(a):
+    def unary(self, op: str, a: Node, dtype: DTypeLike) -> Node:
+        if not isinstance(a, Sym):
             with np.errstate(all="ignore"):
                 return const(_FOLD[op](np.asarray(a, dtype=self.g.dtype_of(a))), dtype)
         if op == "neg":
@@ -104,7 +111,7 @@ class Builder:
             return self.binary("mul", a, a, dtype)
         return self.g.node(op, (a,), dtype)
 
-    def binary(self, op: str, a: jax.Array, b: jax.Array, dtype: DTypeLike) -> Sym:
+    def binary(self, op: str, a: Node, b: Node, dtype: DTypeLike) -> Node:
         if not is_sym(a) and not is_sym(b):
             with np.errstate(all="ignore"):
                 return const(_FOLD[op](np.asarray(a), np.asarray(b)), dtype)
@@ -143,8 +150,8 @@ class Builder:
                     return const(True, dtype) if bool(x) else y
         return self.g.node(op, (a, b), dtype)
 
-    def select(self, pred: jax.Array, cases: jax.Array, dtype: DTypeLike) -> Sym:
-        if not is_sym(pred):
+    def select(self, pred: Node, cases: Sequence[Node], dtype: DTypeLike) -> Node:
+        if not isinstance(pred, Sym):
             return cases[int(pred)]
         if all(self.g.key(c) == self.g.key(cases[0]) for c in cases[1:]):
             return cases[0]
@@ -158,7 +165,7 @@ class Builder:
             pred = self.binary("ne", pred, const(0, self.g.dtype_of(pred)), np.bool_)
         return self.g.node("select", (pred, cases[0], cases[1]), dtype)
 
-    def convert(self, a: jax.Array, dtype: DTypeLike) -> Sym:
+    def convert(self, a: Node, dtype: DTypeLike) -> Node:
         dtype = np.dtype(dtype)
         if not is_sym(a):
             return const(np.asarray(a).astype(dtype), dtype)
@@ -166,23 +173,25 @@ class Builder:
             return a
         return self.g.node("convert", (a,), dtype)
 
-    def integer_pow(self, a: jax.Array, y: jax.Array, dtype: DTypeLike) -> jax.Array | None:
+    def integer_pow(self, a: Node, y: int, dtype: DTypeLike) -> Node:
         if y == 0:
             return const(1, dtype)
         neg = y < 0
         y = abs(y)
         # exponentiation by squaring, as XLA expands integer_pow
-        acc, base = None, a
+        acc: Node | None = None
+        base = a
         while y:
             if y & 1:
                 acc = base if acc is None else self.binary("mul", acc, base, dtype)
             y >>= 1
             if y:
                 base = self.binary("mul", base, base, dtype)
+        assert acc is not None  # y != 0 has a set bit
         return self.binary("div", const(1, dtype), acc, dtype) if neg else acc
 
 
-def live_nodes(g: Graph, outs: jax.Array) -> np.ndarray:
+def live_nodes(g: Graph, outs: Sequence[np.ndarray]) -> np.ndarray:
     """Boolean mask of the graph nodes reachable from the output node arrays ``outs``."""
     live = np.zeros(len(g.ops), dtype=bool)
     stack = [a.i for arr in outs for a in np.asarray(arr, dtype=object).reshape(-1) if is_sym(a)]

@@ -28,24 +28,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeAlias
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from jaxaero.codegen._graph import is_sym, live_nodes
+from jaxaero.codegen._graph import Graph, LeafSpec, Node, is_sym, live_nodes
 from jaxaero.jaxpr import ELEMENTWISE
 
 __all__ = ["row_evaluator", "batched_kernel", "vmappable", "pick_block", "MIN_PROGRAMS"]
 
 
-def _apply(op: str, vals: list, dt: float, shape: tuple[int, ...]) -> jax.Array:
+def _apply(op: str, vals: Sequence[Any], dt: np.dtype[Any], shape: tuple[int, ...]) -> jax.Array:
     """One DAG node on vectors: ``vals`` are arrays of ``shape`` or NumPy scalars (constants)."""
 
-    def arr(v: jax.Array) -> jax.Array:  # constants become full vectors: Triton ops want equal shapes and dtypes
-        return jnp.full(shape, v, dtype=v.dtype) if isinstance(v, (np.ndarray, np.generic)) else v
+    def arr(v: Any) -> jax.Array:  # constants become full vectors: Triton ops want equal shapes and dtypes
+        return jnp.full(shape, np.asarray(v), dtype=v.dtype) if isinstance(v, (np.ndarray, np.generic)) else v
 
     if op == "convert":
         a = arr(vals[0])
@@ -63,17 +63,21 @@ def _apply(op: str, vals: list, dt: float, shape: tuple[int, ...]) -> jax.Array:
     return e.lax(*[arr(v) for v in vals])
 
 
-def row_evaluator(g: jax.Array, outs: jax.Array, out_specs: jax.Array) -> Callable:
+#: ``evaluate(rows, shape) -> out_rows`` of :func:`row_evaluator`
+RowEvaluator: TypeAlias = Callable[[Sequence[Sequence[jax.Array]], tuple[int, ...]], list[list[jax.Array]]]
+
+
+def row_evaluator(g: Graph, outs: Sequence[np.ndarray], out_specs: Sequence[LeafSpec]) -> RowEvaluator:
     """``evaluate(rows, shape) -> out_rows``: the DAG on vectors of ``shape``. ``rows[k][j]`` is element
     ``j`` (C order) of input ``k``; the result lists, per output, its elements in C order."""
     live = live_nodes(g, outs)
     order = [i for i in range(len(g.ops)) if live[i]]
     flat_outs = [list(np.asarray(o, dtype=object).reshape(-1)) for o in outs]
 
-    def evaluate(rows: Sequence[Sequence], shape: tuple[int, ...]) -> list:
-        v: dict = {}
+    def evaluate(rows: Sequence[Sequence[jax.Array]], shape: tuple[int, ...]) -> list[list[jax.Array]]:
+        v: dict[int, jax.Array] = {}  # node -> its vector
 
-        def get(a: jax.Array) -> jax.Array:
+        def get(a: Node) -> Any:  # a node's vector, or the constant
             return v[a.i] if is_sym(a) else a
 
         for i in order:
@@ -106,7 +110,9 @@ def _next_pow2(n: int) -> int:
     return 1 << max(0, (int(n) - 1).bit_length())
 
 
-def _input_rows(flat: jax.Array, in_specs: jax.Array, n: int, npad: int) -> tuple[list[int], list[jax.Array]]:
+def _input_rows(
+    flat: Sequence[jax.Array], in_specs: Sequence[LeafSpec], n: int, npad: int
+) -> tuple[list[int], list[jax.Array]]:
     """``(keep, rows)``: the non-empty inputs, each as a state-major ``(size_k, npad)`` array in its memory
     dtype (booleans as int32), zero-padded to ``npad`` lanes."""
     keep, rows = [], []
@@ -120,7 +126,7 @@ def _input_rows(flat: jax.Array, in_specs: jax.Array, n: int, npad: int) -> tupl
     return keep, rows
 
 
-def _triton_params(blk: int, interpret: bool) -> dict:
+def _triton_params(blk: int, interpret: bool) -> dict[str, Any]:
     """``pallas_call`` keyword arguments selecting the Triton lowering: one lane per thread."""
     if interpret:
         return {}
@@ -145,14 +151,14 @@ def pick_block(n: int, block: int = 128) -> int:
 
 
 def batched_kernel(
-    g: jax.Array,
-    outs: jax.Array,
-    in_specs: jax.Array,
-    out_specs: jax.Array,
+    g: Graph,
+    outs: Sequence[np.ndarray],
+    in_specs: Sequence[LeafSpec],
+    out_specs: Sequence[LeafSpec],
     mode: str = "pallas",
     block: int = 128,
     interpret: bool = False,
-) -> Callable:
+) -> Callable[..., tuple[jax.Array, ...]]:
     """``f(*flat)`` for inputs with one common leading batch axis ``N`` (shapes ``(N, *s_k)``): the DAG
     evaluated per lane, returning ``(N, *s_o)`` outputs. ``mode`` "pallas" or "xla" (module docstring);
     ``block``: the largest number of lanes per program (:func:`pick_block`)."""
@@ -164,14 +170,14 @@ def batched_kernel(
     in_sz = [int(math.prod(s)) for s, _ in in_specs]
     out_sz = [int(math.prod(s)) for s, _ in out_specs]
 
-    def from_rows(r: jax.Array, n: int, s: jax.Array, dt: float) -> jax.Array:
+    def from_rows(r: jax.Array, n: int, s: tuple[int, ...], dt: str) -> jax.Array:
         r = r[:, :n].T.reshape((n,) + tuple(s))
         return r.astype(dt) if r.dtype != np.dtype(dt) else r
 
-    def f(*flat: jax.Array) -> tuple[Any, ...]:
+    def f(*flat: jax.Array) -> tuple[jax.Array, ...]:
         n = int(flat[0].shape[0]) if flat else 1
         if mode == "xla":
-            rows = []
+            rows: list[list[jax.Array]] = []
             for a, sz, (_, dt) in zip(flat, in_sz, in_specs):
                 r = a.reshape(n, sz).T
                 rows.append([r[j] for j in range(sz)])
@@ -188,9 +194,9 @@ def batched_kernel(
         okeep = [k for k, sz in enumerate(out_sz) if sz > 0]
         n_in = len(ins)
 
-        def kernel(*refs: jax.Array) -> None:
+        def kernel(*refs: Any) -> None:  # Pallas refs: the input blocks, then the output blocks
             in_refs, out_refs = refs[:n_in], refs[n_in:]
-            rows = [[] for _ in in_specs]
+            rows: list[list[jax.Array]] = [[] for _ in in_specs]
             for r, k in zip(in_refs, keep):
                 dt = in_specs[k][1]
                 for j in range(in_sz[k]):
@@ -221,13 +227,13 @@ def batched_kernel(
     return f
 
 
-def vmappable(batched: Callable, nb: int = 0) -> Callable:
+def vmappable(batched: Callable[..., tuple[jax.Array, ...]], nb: int = 0) -> Callable[..., tuple[jax.Array, ...]]:
     """``batched`` (one leading batch axis) as a function of unbatched arguments whose ``vmap`` is one
     batched call: a ``custom_vmap`` whose rule moves to ``nb + 1`` leading axes, so nested ``vmap`` s
     also end in a single kernel over the product of the batch sizes."""
 
     @jax.custom_batching.custom_vmap
-    def f(*flat: jax.Array) -> tuple[Any, ...]:
+    def f(*flat: jax.Array) -> tuple[jax.Array, ...]:
         lead = flat[0].shape[:nb] if flat else ()
         n = int(math.prod(lead))
         xs = [a.reshape((n,) + a.shape[nb:]) for a in flat]
@@ -235,9 +241,11 @@ def vmappable(batched: Callable, nb: int = 0) -> Callable:
         return tuple(o.reshape(tuple(lead) + o.shape[1:]) for o in outs)
 
     @f.def_vmap
-    def rule(axis_size: jax.Array, in_batched: jax.Array, *flat: jax.Array) -> tuple[jax.Array, tuple[Any, ...]]:
-        flat = [a if b else jnp.broadcast_to(a, (axis_size,) + a.shape) for a, b in zip(flat, in_batched)]
-        outs = vmappable(batched, nb + 1)(*flat)
+    def rule(
+        axis_size: int, in_batched: Sequence[bool], *flat: jax.Array
+    ) -> tuple[tuple[jax.Array, ...], tuple[bool, ...]]:
+        xs = [a if b else jnp.broadcast_to(a, (axis_size,) + a.shape) for a, b in zip(flat, in_batched)]
+        outs = vmappable(batched, nb + 1)(*xs)
         return outs, tuple(True for _ in outs)
 
     return f

@@ -17,12 +17,13 @@ import ctypes
 import os
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero.codegen import _build
 from jaxaero.codegen._emit_c import PTYPE, library_source
@@ -38,7 +39,7 @@ GPU_MODES = ("auto", "pallas", "cuda", "callback", "interpret")
 #: dtypes a library's arguments may have
 _ARG_DTYPES = ("float64", "float32", "bool", "int32", "int64")
 
-_REGISTERED: dict = {}  # FFI target name -> loaded library (kept alive)
+_REGISTERED: dict[str, ctypes.CDLL] = {}  # FFI target name -> loaded library (kept alive)
 _GPU_PRESENT: bool | None = None
 
 
@@ -92,7 +93,7 @@ class CFunction:
         self.threads = int(threads)
         self._graph = (traced.graph, traced.outs)  # the GPU kernel's program
         self.gpu, self.gpu_block = gpu, int(gpu_block)
-        self._gpu_fn = None
+        self._gpu_fn: Callable[..., tuple[jax.Array, ...]] | None = None  # built on first use
         self._lib = ctypes.CDLL(path)
         self._c = getattr(self._lib, name)
         self._c.restype = None
@@ -102,8 +103,9 @@ class CFunction:
         self.compile_s = float("nan")
         self.cc_s = float("nan")
         self._target = self._register_ffi() if ffi else None
-        self._cuda_target = None
-        self.cuda_path, self.nvcc_s = None, float("nan")
+        self._cuda_target: str | None = None
+        self.cuda_path: str | None = None
+        self.nvcc_s = float("nan")
         if self.gpu == "cuda" and _have_gpu():
             try:
                 self.build_cuda()
@@ -154,8 +156,8 @@ class CFunction:
         return path
 
     # -- host evaluation -------------------------------------------------------------------------
-    def _batch_shape(self, flat: jax.Array) -> tuple[Any, ...]:
-        bs = None
+    def _batch_shape(self, flat: Sequence[np.ndarray]) -> tuple[int, ...]:
+        bs: tuple[int, ...] | None = None
         for a, (s, _) in zip(flat, self._in_specs):
             nb = a.ndim - len(s)
             if nb < 0 or tuple(a.shape[nb:]) != tuple(s):
@@ -166,28 +168,28 @@ class CFunction:
             bs = b if bs is None else np.broadcast_shapes(bs, b)
         return () if bs is None else tuple(bs)
 
-    def host(self, *flat: jax.Array) -> list:
+    def host(self, *flat: ArrayLike) -> list[np.ndarray]:
         """Evaluate on flat NumPy arrays with optional common leading batch dimensions."""
-        flat = [np.asarray(a) for a in flat]
-        bs = self._batch_shape(flat)
+        arrays = [np.asarray(a) for a in flat]
+        bs = self._batch_shape(arrays)
         n = int(np.prod(bs)) if bs else 1
         ins = [
             np.ascontiguousarray(np.broadcast_to(a.astype(dt, copy=False), bs + tuple(s)))
-            for a, (s, dt) in zip(flat, self._in_specs)
+            for a, (s, dt) in zip(arrays, self._in_specs)
         ]
         outs = [np.empty(bs + tuple(s), dtype=dt) for s, dt in self._out_specs]
         self._c(n, self.threads, *([a.ctypes.data for a in ins] + [o.ctypes.data for o in outs]))
         return outs
 
-    def numpy(self, *args: Any) -> jax.Array:
+    def numpy(self, *args: Any) -> Any:
         """``fun(*args)`` on concrete arrays, evaluated by the C code without JAX dispatch."""
         flat = jax.tree_util.tree_leaves(args)
         return jax.tree_util.tree_unflatten(self._out_tree, self.host(*flat))
 
     # -- JAX evaluation ----------------------------------------------------------------------------
-    def _branches(self, out_sds: jax.Array) -> dict:
+    def _branches(self, out_sds: tuple[jax.ShapeDtypeStruct, ...]) -> dict[str, Callable[..., tuple[Any, ...]]]:
         """``platform_dependent`` branches: the FFI call on the CPU, a kernel on CUDA (where built)."""
-        branches = {}
+        branches: dict[str, Callable[..., tuple[Any, ...]]] = {}
         if self._target is not None:
             target = self._target
             branches["cpu"] = lambda *flat: tuple(jax.ffi.ffi_call(target, out_sds, vmap_method="broadcast_all")(*flat))
@@ -200,7 +202,7 @@ class CFunction:
             branches["cuda"] = self.gpu_call  # the same program as a Pallas kernel
         return branches
 
-    def _make_jax(self) -> Callable:
+    def _make_jax(self) -> Callable[..., tuple[Any, ...]]:
         out_sds = tuple(jax.ShapeDtypeStruct(tuple(s), np.dtype(dt)) for s, dt in self._out_specs)
         flat_fun = self._flat_fun
 
@@ -212,23 +214,25 @@ class CFunction:
         branches = self._branches(out_sds)
         if branches:
 
-            def impl(*flat: jax.Array) -> jax.Array:
+            def impl(*flat: jax.Array) -> tuple[Any, ...]:
                 return jax.lax.platform_dependent(*flat, default=by_callback, **branches)
         else:
             impl = by_callback
 
         @jax.custom_jvp
-        def call(*flat: jax.Array) -> jax.Array:
+        def call(*flat: jax.Array) -> tuple[Any, ...]:
             return impl(*flat)
 
         @call.defjvp
-        def call_jvp(primals: jax.Array, tangents: jax.Array) -> tuple[jax.Array, jax.Array]:
+        def call_jvp(
+            primals: tuple[jax.Array, ...], tangents: tuple[jax.Array, ...]
+        ) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
             _, t_out = jax.jvp(flat_fun, primals, tangents)
             return call(*primals), t_out
 
         return call
 
-    def gpu_call(self, *flat: jax.Array) -> jax.Array:
+    def gpu_call(self, *flat: jax.Array) -> tuple[jax.Array, ...]:
         """The flat function as a Pallas GPU kernel (:mod:`jaxaero.codegen._pallas`) on unbatched
         arguments; ``vmap`` of it is one kernel over the whole batch. Any platform where JAX can lower
         it (``gpu="interpret"`` runs the kernel interpreted, as the CPU tests do)."""
@@ -248,7 +252,24 @@ class CFunction:
             self._gpu_fn = _pallas.vmappable(batched)
         return self._gpu_fn(*flat)
 
-    def __call__(self, *args: Any) -> jax.Array:
+    def cuda_export(self, batch: int, of: str = "kernel") -> jax.export.Exported:
+        """``jax.jit(jax.vmap(f))`` over a batch of ``batch``, exported for CUDA (:func:`jax.export.export`) on
+        any machine (no GPU needed), to inspect (``.mlir_module()``) or serialise: ``f`` is the Pallas kernel
+        :meth:`gpu_call` (``of="kernel"``) or the flat call as jitted code runs it on a CUDA GPU
+        (``of="call"``: the nvcc kernel where built, else as ``gpu`` says). The kernels' custom calls, which
+        ``jax.export`` refuses by default (no compatibility guarantee across versions), are allowed."""
+        if of not in ("kernel", "call"):
+            raise ValueError(f"of must be 'kernel' or 'call', got {of!r}")
+        fn = self.gpu_call if of == "kernel" else self._jax
+        allowed = ["__gpu$xla.gpu.triton"] + ([self._cuda_target] if self._cuda_target else [])
+        specs = [jax.ShapeDtypeStruct((batch,) + tuple(s), np.dtype(d)) for s, d in self._in_specs]
+        return jax.export.export(
+            jax.jit(jax.vmap(fn)),
+            platforms=["cuda"],
+            disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(t) for t in allowed],
+        )(*specs)
+
+    def __call__(self, *args: Any) -> Any:
         leaves = list(jax.tree_util.tree_leaves(args)) + list(self._lifted)
         if len(leaves) != len(self._in_specs):
             raise TypeError(
@@ -282,8 +303,8 @@ def _resolve_gpu(gpu: str, n_ops: int) -> tuple[str, bool]:
 
 
 def c_function(
-    fun: Callable,
-    *example_args: jax.Array,
+    fun: Callable[..., Any],
+    *example_args: Any,
     name: str = "jx_kernel",
     opt: str = "-O2",
     openmp: bool = True,
@@ -294,7 +315,7 @@ def c_function(
     gpu_block: int = 128,
     cc: str | None = None,
     cxx: str | None = None,
-) -> jax.Array:
+) -> CFunction:
     """Compile ``fun`` (traced at ``example_args``' shapes and dtypes) to C and load it (module docstring).
 
     Args:
@@ -338,7 +359,7 @@ def c_function(
             raise CodegenError(f"dtype {dt} is not supported ({', '.join(_ARG_DTYPES)})")
     src, n_ops = library_source(name, tr.graph, tr.outs, tr.in_specs, tr.out_specs)
     gpu, fallback = _resolve_gpu(gpu, n_ops)
-    tr.graph.memo = None  # construction only; the GPU kernel keeps the node list
+    tr.graph.memo.clear()  # construction only; the GPU kernel keeps the node list
     nthreads = int(threads or os.cpu_count() or 1)
 
     def load(force: bool) -> tuple[CFunction, float]:

@@ -11,28 +11,29 @@ gathers) only move nodes; a ``dot_general`` with a constant operand keeps only i
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import types
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import DTypeLike
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero.codegen._errors import CodegenError, TracedClosureError
-from jaxaero.codegen._graph import Builder, Graph, const, is_sym
+from jaxaero.codegen._graph import Builder, Graph, LeafSpec, Node, const, is_sym
 from jaxaero.jaxpr import ALIASES, BINARY, UNARY, simplify_jaxpr
 
 __all__ = ["trace_graph", "scalarise", "Traced"]
 
 
-def _obj(x: jax.Array, shape: tuple[int, ...] | None = None) -> np.ndarray:
+def _obj(x: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
     a = np.empty(np.shape(x) if shape is None else shape, dtype=object)
     a[...] = x if shape is None else np.broadcast_to(x, shape)
     return a
 
 
-def _const_array(val: Any, dtype: DTypeLike) -> np.ndarray:
+def _const_array(val: ArrayLike, dtype: DTypeLike) -> np.ndarray:
     arr = np.asarray(val, dtype=dtype)
     out = np.empty(arr.shape, dtype=object)
     for idx in np.ndindex(arr.shape):
@@ -40,7 +41,7 @@ def _const_array(val: Any, dtype: DTypeLike) -> np.ndarray:
     return out
 
 
-def _elementwise(fn: Callable[..., Any], arrays: jax.Array, out_shape: jax.Array) -> np.ndarray:
+def _elementwise(fn: Callable[..., Node], arrays: Sequence[np.ndarray], out_shape: tuple[int, ...]) -> np.ndarray:
     arrays = [np.broadcast_to(a, out_shape) for a in arrays]
     out = np.empty(out_shape, dtype=object)
     for idx in np.ndindex(out_shape):
@@ -48,7 +49,7 @@ def _elementwise(fn: Callable[..., Any], arrays: jax.Array, out_shape: jax.Array
     return out
 
 
-def _dot_general(B: Builder, a: jax.Array, b: jax.Array, dimension_numbers: jax.Array, dtype: DTypeLike) -> np.ndarray:
+def _dot_general(B: Builder, a: np.ndarray, b: np.ndarray, dimension_numbers: Any, dtype: DTypeLike) -> np.ndarray:
     (lc, rc), (lb, rb) = dimension_numbers
     lf = [i for i in range(a.ndim) if i not in lc and i not in lb]
     rf = [i for i in range(b.ndim) if i not in rc and i not in rb]
@@ -62,19 +63,18 @@ def _dot_general(B: Builder, a: jax.Array, b: jax.Array, dimension_numbers: jax.
     A3 = at.reshape(nb, na_, K)
     B3 = bt.reshape(nb, K, nbb)
     out = np.empty((nb, na_, nbb), dtype=object)
-    zero = const(0, dtype)
+    zero: Node = const(0, dtype)
     for p in range(nb):
         for i in range(na_):
             for j in range(nbb):
                 acc = zero
-                for k in range(K):
-                    t = B.binary("mul", A3[p, i, k], B3[p, k, j], dtype)
-                    acc = B.binary("add", acc, t, dtype)
+                for x, y in zip(A3[p, i], B3[p, :, j]):  # over k
+                    acc = B.binary("add", acc, B.binary("mul", x, y, dtype), dtype)
                 out[p, i, j] = acc
     return out.reshape(bshape + fa + fb)
 
 
-def _reduce(B: Builder, x: jax.Array, axes: jax.Array, op: str, init: jax.Array, dtype: DTypeLike) -> np.ndarray:
+def _reduce(B: Builder, x: np.ndarray, axes: Sequence[int], op: str, init: ArrayLike, dtype: DTypeLike) -> np.ndarray:
     axes = tuple(axes)
     keep = [i for i in range(x.ndim) if i not in axes]
     xt = np.transpose(x, keep + list(axes))
@@ -83,9 +83,8 @@ def _reduce(B: Builder, x: jax.Array, axes: jax.Array, op: str, init: jax.Array,
     xt = xt.reshape(out_shape + (n,))
     out = np.empty(out_shape, dtype=object)
     for idx in np.ndindex(out_shape):
-        acc = None
-        for k in range(n):
-            v = xt[idx + (k,)]
+        acc: Node | None = None
+        for v in xt[idx]:
             acc = v if acc is None else B.binary(op, acc, v, dtype)
         out[idx] = const(init, dtype) if acc is None else acc
     return out
@@ -113,26 +112,26 @@ _REDUCTIONS = {
 }
 
 
-def _broadcast_in_dim(x: jax.Array, p: jax.Array) -> np.ndarray:
+def _broadcast_in_dim(x: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
     ns = [1] * len(p["shape"])
     for i, d in enumerate(p["broadcast_dimensions"]):
         ns[d] = x.shape[i]
     return np.broadcast_to(x.reshape(ns), p["shape"]).copy()
 
 
-def _slice(x: jax.Array, p: jax.Array) -> jax.Array:
+def _slice(x: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
     st = p.get("strides") or (1,) * x.ndim
     return x[tuple(slice(a, b, s) for a, b, s in zip(p["start_indices"], p["limit_indices"], st))]
 
 
-def _iota(p: jax.Array) -> jax.Array:
+def _iota(p: Mapping[str, Any]) -> np.ndarray:
     r = np.arange(p["shape"][p["dimension"]], dtype=p["dtype"])
     ns = [1] * len(p["shape"])
     ns[p["dimension"]] = p["shape"][p["dimension"]]
     return _const_array(np.broadcast_to(r.reshape(ns), p["shape"]), p["dtype"])
 
 
-def _pad(x: jax.Array, pv: jax.Array, p: jax.Array) -> np.ndarray:
+def _pad(x: np.ndarray, pv: np.ndarray, p: Mapping[str, Any]) -> np.ndarray:
     lohi = p["padding_config"]
     if any(interior for (_, _, interior) in lohi) or any(lo < 0 or hi < 0 for (lo, hi, _) in lohi):
         raise CodegenError("pad with interior or negative padding is not supported")
@@ -155,7 +154,7 @@ _STRUCTURAL = {
 }
 
 
-def _constant_index_gather(eqn: Any, ins: jax.Array, dt: float) -> np.ndarray:
+def _constant_index_gather(eqn: Any, ins: Sequence[np.ndarray], dt: DTypeLike) -> np.ndarray:
     """``gather`` / ``dynamic_slice`` with constant indices: the primitive itself runs on the operand's
     flat positions (+1; 0 marks a filled out-of-bounds element), and its result picks the nodes."""
     pos = np.arange(1, ins[0].size + 1, dtype=np.int64).reshape(ins[0].shape)
@@ -173,11 +172,13 @@ def _constant_index_gather(eqn: Any, ins: jax.Array, dt: float) -> np.ndarray:
     return out
 
 
-def _is_constant(a: jax.Array) -> bool:
+def _is_constant(a: np.ndarray) -> bool:
     return not any(is_sym(e) for e in np.asarray(a, dtype=object).reshape(-1))
 
 
-def _arith(B: Builder, eqn: Any, ins: jax.Array, dt: float, shp: jax.Array) -> list[jax.Array]:
+def _arith(
+    B: Builder, eqn: Any, ins: Sequence[np.ndarray], dt: DTypeLike, shp: tuple[int, ...]
+) -> list[np.ndarray] | None:
     """Output node arrays of an arithmetic equation, or ``None`` if ``eqn`` is not arithmetic."""
     name, p = eqn.primitive.name, eqn.params
     if name in UNARY:
@@ -201,11 +202,13 @@ def _arith(B: Builder, eqn: Any, ins: jax.Array, dt: float, shp: jax.Array) -> l
     return None
 
 
-def _equation(B: Builder, eqn: Any, ins: jax.Array, core: jax.Array) -> jax.Array | list[Any]:
+def _equation(B: Builder, eqn: Any, ins: list[np.ndarray], core: types.ModuleType) -> list[np.ndarray]:
     """The output node arrays of one equation."""
     name, p = eqn.primitive.name, eqn.params
     oav = eqn.outvars[0].aval
-    dt, shp = getattr(oav, "dtype", None), getattr(oav, "shape", ())
+    # an output without a dtype (a token) has None; only the arithmetic and the gathers read it
+    dt: Any = getattr(oav, "dtype", None)
+    shp: tuple[int, ...] = getattr(oav, "shape", ())
     sub = next((p[k] for k in _CALL_PRIMS.get(name, ()) if p.get(k) is not None), None)
     if sub is not None:
         inner = sub.jaxpr if isinstance(sub, core.ClosedJaxpr) else sub
@@ -226,15 +229,16 @@ def _equation(B: Builder, eqn: Any, ins: jax.Array, core: jax.Array) -> jax.Arra
     return outs
 
 
-def scalarise(jaxpr: Any, consts: Any, args: Any, B: Builder) -> list:
+def scalarise(jaxpr: Any, consts: Sequence[ArrayLike], args: Sequence[np.ndarray], B: Builder) -> list[np.ndarray]:
     """The output node arrays of ``jaxpr`` evaluated on the node arrays ``args`` (constants ``consts``)."""
     from jax._src import core  # noqa: PLC0415
 
-    env: dict = {}
+    env: dict[Any, np.ndarray] = {}  # jaxpr variable -> its node array
 
-    def read(a: jax.Array) -> jax.Array:
+    def read(a: Any) -> np.ndarray:
         if isinstance(a, core.Literal):
-            return _const_array(a.val, a.aval.dtype)
+            # jax types a literal's aval as any abstract value; a literal's is always a ShapedArray
+            return _const_array(a.val, a.aval.dtype)  # type: ignore[attr-defined]
         return env[a]
 
     for v, c in zip(jaxpr.constvars, consts):
@@ -254,25 +258,25 @@ class Traced(NamedTuple):
     """A traced and scalarised function (:func:`trace_graph`)."""
 
     graph: Graph  #: the scalar DAG
-    outs: list  #: per output leaf, an object array of nodes/constants of its shape
+    outs: list[np.ndarray]  #: per output leaf, an object array of nodes/constants of its shape
     in_tree: Any  #: pytree of the positional arguments
-    in_specs: list  #: per input leaf ``(shape, dtype name)``, explicit inputs then lifted ones
+    in_specs: list[LeafSpec]  #: per input leaf ``(shape, dtype name)``, explicit inputs then lifted ones
     out_tree: Any  #: pytree of the result
-    out_specs: list  #: per output leaf ``(shape, dtype name)``
-    flat_fun: Callable  #: flat inputs -> flat outputs, in JAX (for derivatives)
-    lifted: list  #: closed-over tracers that became trailing inputs
-    in_paths: list  #: per explicit input leaf, its pytree path
-    out_paths: list  #: per output leaf, its pytree path
+    out_specs: list[LeafSpec]  #: per output leaf ``(shape, dtype name)``
+    flat_fun: Callable[..., tuple[Any, ...]]  #: flat inputs -> flat outputs, in JAX (for derivatives)
+    lifted: list[Any]  #: closed-over tracers that became trailing inputs
+    in_paths: list[tuple[Any, ...]]  #: per explicit input leaf, its pytree path
+    out_paths: list[tuple[Any, ...]]  #: per output leaf, its pytree path
 
 
-def _specs(flat_args: jax.Array) -> list[jax.ShapeDtypeStruct]:
+def _specs(flat_args: Sequence[Any]) -> list[jax.ShapeDtypeStruct]:
     return [
         jax.ShapeDtypeStruct(np.shape(a), np.dtype(a.dtype if hasattr(a, "dtype") else np.result_type(a)))
         for a in flat_args
     ]
 
 
-def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Traced:
+def trace_graph(fun: Callable[..., Any], example_args: tuple[Any, ...], lift: bool = False) -> Traced:
     """Trace ``fun(*example_args)``, simplify and scalarise it (:class:`Traced`); with ``lift``,
     closed-over tracers become trailing inputs (``lifted``), else they raise :class:`TracedClosureError`."""
     from jax._src import core  # noqa: PLC0415
@@ -280,7 +284,7 @@ def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Trace
     path_leaves, in_tree = jax.tree_util.tree_flatten_with_path(example_args)
     in_paths = [pth for pth, _ in path_leaves]
     specs = _specs([leaf for _, leaf in path_leaves])
-    box: dict = {}
+    box: dict[str, Any] = {}  # the result's pytree and paths, seen while tracing
 
     def flat_fun(*flat: jax.Array) -> tuple[Any, ...]:
         res = fun(*jax.tree_util.tree_unflatten(in_tree, list(flat)))
@@ -318,7 +322,7 @@ def trace_graph(fun: Callable, example_args: tuple, lift: bool = False) -> Trace
     jaxpr, consts = simplify_jaxpr(closed, core)
     g = Graph()
     B = Builder(g)
-    args = []
+    args: list[np.ndarray] = []
     for k, s in enumerate(specs):
         a = np.empty(s.shape, dtype=object)
         for j, idx in enumerate(np.ndindex(s.shape)):

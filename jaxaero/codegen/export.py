@@ -30,7 +30,7 @@ import keyword
 import os
 import pathlib
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import jax
@@ -39,9 +39,8 @@ import numpy as np
 
 from jaxaero import io as jio
 from jaxaero.codegen._emit_c import CTYPE, function_text
-from jaxaero.codegen._scalarise import trace_graph
-from collections.abc import Iterator
-from pathlib import Path
+from jaxaero.codegen._graph import LeafSpec
+from jaxaero.codegen._scalarise import Traced, trace_graph
 
 __all__ = ["export_c", "ExportedC", "Argument", "example_main", "STRICT_CFLAGS"]
 
@@ -61,7 +60,7 @@ class Argument:
     the leaf's place in the argument or result pytree (``jax.tree_util.keystr``)."""
 
     name: str
-    shape: tuple
+    shape: tuple[int, ...]
     path: str
 
     @property
@@ -81,10 +80,10 @@ class ExportedC:
     name: str
     ctype: str
     n_ops: int
-    inputs: tuple
-    outputs: tuple
+    inputs: tuple[Argument, ...]
+    outputs: tuple[Argument, ...]
 
-    def __iter__(self) -> Iterator[Path]:
+    def __iter__(self) -> Iterator[pathlib.Path]:
         return iter((self.header, self.source))
 
 
@@ -93,7 +92,7 @@ def _ident(text: str) -> str:
     return s if s else "a"
 
 
-def _path_suffix(path: str | os.PathLike[str]) -> str:
+def _path_suffix(path: Sequence[Any]) -> str:
     """``_p_0`` for the path ``['p'][0]``: the pytree keys as identifier parts."""
     parts = []
     for k in path:
@@ -104,7 +103,7 @@ def _path_suffix(path: str | os.PathLike[str]) -> str:
     return "_".join(parts)
 
 
-def _unique(names: list, taken: set) -> list:
+def _unique(names: Sequence[str], taken: set[str]) -> list[str]:
     """Valid, distinct C identifiers (no keyword, no clash with the temporaries ``t<i>`` or ``taken``)."""
     out = []
     for nm in names:
@@ -119,7 +118,7 @@ def _unique(names: list, taken: set) -> list:
     return out
 
 
-def _positional_names(fn: Callable, n: int, arg_names: Sequence[str] | None) -> list:
+def _positional_names(fn: Callable[..., Any], n: int, arg_names: Sequence[str] | None) -> list[str]:
     if arg_names is not None:
         if len(arg_names) != n:
             raise ValueError(f"arg_names has {len(arg_names)} names; expected one per positional argument ({n})")
@@ -136,7 +135,13 @@ def _positional_names(fn: Callable, n: int, arg_names: Sequence[str] | None) -> 
     return names + [f"in{i}" for i in range(len(names), n)]
 
 
-def _arguments(heads: list, rests: list, paths: list, specs: list, taken: set) -> tuple:
+def _arguments(
+    heads: Sequence[str],
+    rests: Sequence[str],
+    paths: Sequence[tuple[Any, ...]],
+    specs: Sequence[LeafSpec],
+    taken: set[str],
+) -> tuple[Argument, ...]:
     raw = [h if not r else (f"{h}_{r}" if h else r) for h, r in zip(heads, rests)]
     names = _unique(raw, taken)
     return tuple(
@@ -144,7 +149,7 @@ def _arguments(heads: list, rests: list, paths: list, specs: list, taken: set) -
     )
 
 
-def _comment(text: str) -> list:
+def _comment(text: str) -> list[str]:
     """Lines of ``text`` as C comment lines (a ``*/`` inside cannot end the comment)."""
     return [(" * " + ln.replace("*/", "* /")).rstrip() for ln in text.splitlines()]
 
@@ -153,7 +158,7 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
     guard = f"{ex.name.upper()}_H"
     w = max([len(a.name) for a in ex.inputs + ex.outputs] + [4])
 
-    def rows(args: Any) -> list[str]:
+    def rows(args: Sequence[Argument]) -> list[str]:
         return [
             f" *   {a.name:<{w}}  [{']['.join(str(d) for d in a.shape) or '1'}]  {a.size:>5} {ex.ctype}"
             f"{'' if a.size == 1 else 's'}  {a.path}"
@@ -200,11 +205,62 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
     return "\n".join(lines)
 
 
+def _check_export(name: str, dtype: str) -> None:
+    if not isinstance(name, str) or not name.isidentifier() or name in _C_KEYWORDS:
+        raise ValueError(f"name must be a C identifier, got {name!r}")
+    if dtype not in _DTYPES:
+        raise ValueError(f"dtype must be 'float64' or 'float32', got {dtype!r}")
+    if dtype == "float64" and jax.dtypes.canonicalize_dtype(np.float64) != np.float64:
+        raise ValueError(
+            "dtype='float64' needs 64-bit JAX: jax.config.update('jax_enable_x64', True) first "
+            "(or export with dtype='float32')"
+        )
+
+
+def _c_arguments(
+    tr: Traced, positional: Sequence[str], out_name: str, taken: set[str]
+) -> tuple[tuple[Argument, ...], tuple[Argument, ...]]:
+    """``(inputs, outputs)``: an input leaf is named by its positional argument and its keys; a dict (or
+    dataclass) result by its keys; a single array or a tuple by ``out_name``."""
+    inputs = _arguments(
+        [positional[p[0].idx] for p in tr.in_paths],
+        [_path_suffix(p[1:]) for p in tr.in_paths],
+        tr.in_paths,
+        tr.in_specs,
+        taken,
+    )
+    named = [bool(p) and not hasattr(p[0], "idx") for p in tr.out_paths]
+    outputs = _arguments(
+        ["" if nm else out_name for nm in named],
+        [_path_suffix(p) for p in tr.out_paths],
+        tr.out_paths,
+        tr.out_specs,
+        taken,
+    )
+    return inputs, outputs
+
+
+def _source_text(ex: ExportedC, body: str, version: str) -> str:
+    return "\n".join(
+        [
+            f"/* {ex.name}.c: generated by jaxaero {version} (jaxaero.codegen.export_c); do not edit.",
+            f" * See {ex.name}.h for the arguments. Straight-line code: t<i> are the intermediate values. */",
+            f'#include "{ex.name}.h"',
+            "",
+            "#include <math.h>",
+            "#include <stdint.h>",
+            "",
+            body,
+            "",
+        ]
+    )
+
+
 def export_c(
-    fn: Callable,
+    fn: Callable[..., Any],
     *example_args: Any,
     name: str,
-    out_dir: os.PathLike | str,
+    out_dir: os.PathLike[str] | str,
     dtype: str = "float64",
     description: str = "",
     arg_names: Sequence[str] | None = None,
@@ -234,40 +290,16 @@ def export_c(
     """
     from jaxaero._version import __version__  # noqa: PLC0415
 
-    if not isinstance(name, str) or not name.isidentifier() or name in _C_KEYWORDS:
-        raise ValueError(f"name must be a C identifier, got {name!r}")
-    if dtype not in _DTYPES:
-        raise ValueError(f"dtype must be 'float64' or 'float32', got {dtype!r}")
-    if dtype == "float64" and jax.dtypes.canonicalize_dtype(np.float64) != np.float64:
-        raise ValueError(
-            "dtype='float64' needs 64-bit JAX: jax.config.update('jax_enable_x64', True) first "
-            "(or export with dtype='float32')"
-        )
+    _check_export(name, dtype)
     dt = np.dtype(dtype)
     specs = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(np.shape(a), dt), example_args)
 
-    def in_dtype(*args: Any) -> jax.Array:
+    def in_dtype(*args: Any) -> Any:
         return jax.tree_util.tree_map(lambda o: jnp.asarray(o).astype(dt), fn(*args))
 
     tr = trace_graph(in_dtype, specs)
-    taken = {name}
-    pos = _positional_names(fn, len(example_args), arg_names)
-    inputs = _arguments(
-        [pos[p[0].idx] for p in tr.in_paths],
-        [_path_suffix(p[1:]) for p in tr.in_paths],
-        tr.in_paths,
-        tr.in_specs,
-        taken,
-    )
-    # a dict (or dataclass) result is named by its keys; a single array or a tuple by out_name
-    named = [bool(p) and not hasattr(p[0], "idx") for p in tr.out_paths]
-    outputs = _arguments(
-        ["" if nm else out_name for nm in named],
-        [_path_suffix(p) for p in tr.out_paths],
-        tr.out_paths,
-        tr.out_specs,
-        taken,
-    )
+    positional = _positional_names(fn, len(example_args), arg_names)
+    inputs, outputs = _c_arguments(tr, positional, out_name, taken={name})
     body, n_ops = function_text(
         name,
         tr.graph,
@@ -282,22 +314,7 @@ def export_c(
     out_dir.mkdir(parents=True, exist_ok=True)
     ex = ExportedC(out_dir / f"{name}.h", out_dir / f"{name}.c", name, CTYPE[dtype], n_ops, inputs, outputs)
     jio.write_text(ex.header, _header_text(ex, description, __version__))
-    jio.write_text(
-        ex.source,
-        "\n".join(
-            [
-                f"/* {name}.c: generated by jaxaero {__version__} (jaxaero.codegen.export_c); do not edit.",
-                f" * See {name}.h for the arguments. Straight-line code: t<i> are the intermediate values. */",
-                f'#include "{name}.h"',
-                "",
-                "#include <math.h>",
-                "#include <stdint.h>",
-                "",
-                body,
-                "",
-            ]
-        ),
-    )
+    jio.write_text(ex.source, _source_text(ex, body, __version__))
     return ex
 
 
