@@ -12,20 +12,14 @@ import pytest
 
 from jaxaero import codegen
 from jaxaero.codegen import _build, _cuda, _pallas, _runtime
+from test_codegen import _f as _codegen_f
 
 pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler on this machine")
 
 
 def _f(x, A):
-    y = A @ jnp.sin(x) + jnp.maximum(x, 0.1) ** 3 - jnp.clip(x, -0.2, 0.2) / (1.0 + x * x)
-    z = jnp.where(x > 0, jnp.exp(-x), jnp.cos(x) ** -2) + jnp.arctan2(x, 1.0 + x[::-1]) + jnp.sign(x)
-    return {
-        "y": y,
-        "n": jnp.sqrt(jnp.sum(y * y)) + jnp.prod(z),
-        "ok": jnp.all(jnp.isfinite(y)) & (y[0] > -1),
-        "i": (x > 0).astype(jnp.int32),
-        "c": jnp.full((2,), 3.5),
-    }  # a constant output too
+    """The function the C code is checked on (test_codegen), with a constant output too."""
+    return {**_codegen_f(x, A), "c": jnp.full((2,), 3.5)}
 
 
 X0 = jnp.array([0.3, -0.2, 0.5])
@@ -96,12 +90,9 @@ def test_float32_kernel():
 def test_triton_lowering_for_cuda_without_a_gpu():
     pytest.importorskip("jax._src.lib.triton", reason="this jaxlib has no Triton dialect")
     c = codegen.c_function(_f, X0, A0, gpu="pallas")
-    specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
-    exp = jax.export.export(
-        jax.jit(jax.vmap(c.gpu_call)),
-        platforms=["cuda"],
-        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
-    )(*specs)
+    exp = c.cuda_export(1000)
+    with pytest.raises(ValueError, match="of must be"):
+        c.cuda_export(1000, of="gpu")
     txt = exp.mlir_module()
     assert txt.count("__gpu$xla.gpu.triton") == 1
     assert [tuple(o.shape) for o in exp.out_avals] == [
@@ -143,13 +134,7 @@ def test_cuda_kernel_builds_and_lowers_to_an_ffi_call(monkeypatch):
     monkeypatch.setattr(_runtime, "_GPU_PRESENT", True)  # as on a GPU machine: build at construction
     c = codegen.c_function(_f, X0, A0, gpu="cuda")
     assert c.cuda_path and c._cuda_target and c.nvcc_s >= 0.0
-    specs = [jax.ShapeDtypeStruct((1000,) + s, np.dtype(d)) for s, d in c._in_specs]
-    exp = jax.export.export(
-        jax.jit(jax.vmap(c)),
-        platforms=["cuda"],
-        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(c._cuda_target)],
-    )(*specs)
-    txt = exp.mlir_module()
+    txt = c.cuda_export(1000, of="call").mlir_module()
     assert txt.count(c._cuda_target) == 1 and "pallas" not in txt and "callback" not in txt
     # the CPU path of the same function is unchanged
     got = jax.jit(jax.vmap(c, (0, None)))(jnp.stack([X0, -X0]), A0)

@@ -76,13 +76,7 @@ def test_full_qsf_in_c_equals_xla(full_c):
         assert g_.dtype == r_.dtype and g_.shape == r_.shape
         sc = max(1.0, float(np.abs(r_).max())) if r_.dtype != bool else 1.0
         np.testing.assert_allclose(np.asarray(g_, float), r_.astype(float), rtol=1e-10, atol=1e-11 * sc)
-    specs = [jax.ShapeDtypeStruct((4096,) + s, np.dtype(d)) for s, d in cf._in_specs]
-    exp = jax.export.export(
-        jax.jit(jax.vmap(cf.gpu_call)),
-        platforms=["cuda"],
-        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")],
-    )(*specs)
-    assert exp.mlir_module().count("__gpu$xla.gpu.triton") == 1
+    assert cf.cuda_export(4096).mlir_module().count("__gpu$xla.gpu.triton") == 1
     # host evaluation (no JAX dispatch) and the eager single call agree with the jitted batch
     h = cc._cfun.numpy(X, Y, S)
     np.testing.assert_array_equal(h.u, np.asarray(a.u))
