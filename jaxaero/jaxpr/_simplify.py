@@ -199,6 +199,9 @@ def _same_type(a: Atom, aval: Any) -> bool:
 # ----------------------------------------------------------------------------------------------
 # the forward pass
 
+#: primitives whose rewrites are algebraic identities (:meth:`_Simplifier.rewrite_algebraic`)
+_ALGEBRAIC = frozenset({"mul", "add", "add_any", "sub", "div", "neg", "dot_general", "integer_pow", "select_n"})
+
 
 class _Simplifier:
     def __init__(self, core: ModuleType) -> None:
@@ -270,56 +273,69 @@ class _Simplifier:
         """Return an atom equal to the (single) output, a replacement equation, or ``None``."""
         name = eqn.primitive.name
         out = eqn.outvars[0].aval
+        if name in _ALGEBRAIC:
+            return self.rewrite_algebraic(eqn, invars, out)
+        if name == "slice":
+            return self.rewrite_slice(eqn, invars[0], out)
+        if name == "concatenate":
+            return self.rewrite_concat(eqn, invars, out)
+        return self.rewrite_identity(eqn, invars, out)
+
+    def rewrite_algebraic(self, eqn: Any, invars: Sequence[Atom], out: Any) -> Rewrite:
+        """The zeros and ones of the module docstring, ``-(-x)`` and the constant or trivial ``select_n``."""
+        name = eqn.primitive.name
         C = self.consts
         z = [C.is_zero(a) for a in invars]
         o = [C.is_one(a) for a in invars]
-
-        def keep(a: Atom) -> Atom | None:
-            return a if _same_type(a, out) else None
-
         if name == "mul":
             if z[0] or z[1]:
                 return self.zero(out)
             if o[1]:
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
             if o[0]:
-                return keep(invars[1])
+                return keep_atom(invars[1], out)
         elif name in ("add", "add_any"):
             if z[1]:
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
             if z[0]:
-                return keep(invars[1])
+                return keep_atom(invars[1], out)
         elif name == "sub":
             if z[1]:
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
             if z[0] and _same_type(invars[1], out):
                 return ("eqn", eqn.replace(primitive=jax.lax.neg_p, params={}, invars=[invars[1]]))
         elif name == "div":
             if z[0]:
                 return self.zero(out)
             if o[1]:
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
         elif name == "neg":
             d = self.getdef(invars[0])
             if d is not None and d.primitive.name == "neg":
-                return keep(d.invars[0])
+                return keep_atom(d.invars[0], out)
         elif name == "dot_general":
             if z[0] or z[1]:
                 return self.zero(out)
         elif name == "integer_pow":
             if eqn.params.get("y") == 1:
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
         elif name == "select_n":
             pred, cases = invars[0], invars[1:]
             if all(c is cases[0] for c in cases[1:]):
-                return keep(cases[0])
+                return keep_atom(cases[0], out)
             if self.is_lit(pred):
                 pv = np.asarray(pred.val)
                 if pv.size and np.all(pv == pv.flat[0]):
-                    return keep(cases[int(pv.flat[0])])
+                    return keep_atom(cases[int(pv.flat[0])], out)
             if all(C.is_zero(c) for c in cases):
                 return self.zero(out)
-        elif name in ("convert_element_type", "copy", "copy_p", "reduce_precision"):
+        return None
+
+    def rewrite_identity(self, eqn: Any, invars: Sequence[Atom], out: Any) -> Rewrite:
+        """Identity ``convert_element_type``/copies/``reshape``/``squeeze``/``transpose``/``broadcast_in_dim``
+        ``-> x``, and ``reshape(reshape(x)) -> reshape(x)``."""
+        name = eqn.primitive.name
+        if name in ("convert_element_type", "copy", "copy_p", "reduce_precision"):
             if (
                 not self.is_lit(invars[0])
                 and _same_type(invars[0], out)
@@ -346,7 +362,7 @@ class _Simplifier:
         elif name == "transpose":
             perm = tuple(eqn.params.get("permutation", ()))
             if perm == tuple(range(len(perm))):
-                return keep(invars[0])
+                return keep_atom(invars[0], out)
         elif name == "broadcast_in_dim":
             a = invars[0]
             if (
@@ -355,10 +371,6 @@ class _Simplifier:
                 and tuple(eqn.params.get("broadcast_dimensions", ())) == tuple(range(len(out.shape)))
             ):
                 return a
-        elif name == "slice":
-            return self.rewrite_slice(eqn, invars[0], out)
-        elif name == "concatenate":
-            return self.rewrite_concat(eqn, invars, out)
         return None
 
     def rewrite_slice(self, eqn: Any, a: Atom, out: Any) -> Rewrite:
