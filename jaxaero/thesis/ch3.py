@@ -19,14 +19,24 @@ eigenvalues with real part +0.83 (x, y chains) and +0.34 (z, psi chains).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence, TypedDict
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import sim, trajectories
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK, QSF_VARIANTS, variant_flags
+
+if TYPE_CHECKING:
+    from jaxaero.control.qsf import TrackingQSF
+    from jaxaero.models.sls import SLSParams
+
+#: a gain or weight vector: an array, or the thesis's printed numbers as a tuple
+Gains = ArrayLike | Sequence[float]
+#: ``gains(variant, study) -> (K, K_sigma)`` of :func:`section_3_2_runs`
+GainsFn = Callable[[str, "SLSScenario"], tuple[Any, Any]]
 
 __all__ = [
     "SLSScenario",
@@ -62,26 +72,27 @@ class SLSScenario:
     x0: Any
     reference: Callable
     t_final: float
-    K_sigma: tuple = K_SIGMA_STAB
+    K_sigma: tuple[float, ...] = K_SIGMA_STAB
     f_e: Any = None
     tau_e: Any = None
     dt: float = 1e-3
     control_dt: float = 1e-3
     params: Any = None  # SLSParams of the plant (default Table 3.1)
     integral_design: str = "lqr"  # "lqr": K and K_sigma from one augmented LQR; "thesis": K_sigma as given
-    q_sigma: tuple = (100.0, 100.0, 10.0, 10.0)
+    q_sigma: tuple[float, ...] = (100.0, 100.0, 10.0, 10.0)
 
-    def plant_params(self):
+    def plant_params(self) -> SLSParams:
+        """The plant's :class:`~jaxaero.models.sls.SLSParams` (``params``, default Table 3.1)."""
         from jaxaero.models import sls  # noqa: PLC0415
 
         return sls.SLSParams.table_3_1() if self.params is None else self.params
 
 
-def _x0(p_L):
+def _x0(p_L: Gains) -> jax.Array:
     return jnp.zeros(16).at[0:3].set(jnp.asarray(p_L, float))
 
 
-def stabilization(p_L0=(2.0, 2.0, 2.0), t_final: Optional[float] = None) -> SLSScenario:
+def stabilization(p_L0: Sequence[float] = (2.0, 2.0, 2.0), t_final: Optional[float] = None) -> SLSScenario:
     """Fig. 3.1-3.3: stabilisation of ``x = 0`` from rest at ``p_L(0)`` (``[2,2,2]`` or ``[-0.5,1.5,0]``)."""
     T = 20.0 if t_final is None else t_final
     return SLSScenario(
@@ -129,14 +140,14 @@ def tracking(disturbance: bool = False, t_final: Optional[float] = None) -> SLSS
     )
 
 
-def make_qsf(scn: SLSScenario, variant: str, K=None):
+def make_qsf(scn: SLSScenario, variant: str, K: Gains | None = None) -> TrackingQSF:
     """The QSF variant of a scenario (built by the QSFA on the design model)."""
     from jaxaero.control import qsf  # noqa: PLC0415
 
     if variant not in VARIANTS:
         raise ValueError(f"variant = {variant!r} is invalid: must be one of {VARIANTS}")
     integral, drag = variant_flags(variant)
-    K_sigma = scn.K_sigma if integral else None
+    K_sigma: Gains | None = scn.K_sigma if integral else None
     if K is None:
         if integral and scn.integral_design == "lqr":
             K, K_sigma = qsf.sls_full_lqr_integral_gain(scn.q_sigma)
@@ -145,7 +156,7 @@ def make_qsf(scn: SLSScenario, variant: str, K=None):
     return qsf.full_system_qsf(scn.plant_params(), K, K_sigma, drag=drag)
 
 
-def plant(scn: SLSScenario) -> Callable:
+def plant(scn: SLSScenario) -> Callable[[Any, jax.Array, jax.Array], jax.Array]:
     """Continuous-time plant ``f(t, x, u)`` of the scenario (rotor drag and disturbances included)."""
     from jaxaero.models import sls  # noqa: PLC0415
 
@@ -153,7 +164,7 @@ def plant(scn: SLSScenario) -> Callable:
     return lambda t, x, u: sls.full_dynamics(x, u, p, scn.f_e, scn.tau_e)
 
 
-def run(scn: SLSScenario, variant: str = "QSF_0", K=None, *, jit: bool = True) -> sim.Trajectory:
+def run(scn: SLSScenario, variant: str = "QSF_0", K: Gains | None = None, *, jit: bool = True) -> sim.Trajectory:
     """Roll out ``variant`` on the scenario (RK4 at ``dt``, QSF at ``control_dt`` with zero-order hold)."""
     ctrl = make_qsf(scn, variant, K)
     c = ctrl.controller(scn.reference, scn.control_dt)
@@ -162,14 +173,14 @@ def run(scn: SLSScenario, variant: str = "QSF_0", K=None, *, jit: bool = True) -
     return (jax.jit(fn) if jit else fn)(jnp.asarray(scn.x0))
 
 
-def output_error(scn: SLSScenario, traj: sim.Trajectory):
+def output_error(scn: SLSScenario, traj: sim.Trajectory) -> jax.Array:
     """``y - y_d`` (N, 4) with ``y = [p_L, psi]``."""
     yd = jax.vmap(scn.reference)(traj.t)
     y = jnp.concatenate([traj.x[:, 0:3], traj.x[:, 7:8]], axis=1)
     return y - yd
 
 
-def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict:
+def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict[str, Any]:
     """Peak |error|, steady-state |error| (mean over the last ``settle_fraction`` of the run) and RMSE,
     per output ``[p_L1, p_L2, p_L3, psi]``; plus the peak and minimum thrust (up to a divergence) and
     whether (and first when) the controller flagged a singular point or the state diverged. Works for
@@ -203,7 +214,9 @@ def metrics(scn: SLSScenario, traj: sim.Trajectory, settle_fraction: float = 0.2
     )
 
 
-def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50):
+def lti_check(
+    ctrl: TrackingQSF, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: int = 50
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Exactness of the linearisation: integrate the *continuous-time* closed loop (the QSF evaluated in
     every RK4 stage, no zero-order hold) and compare ``z~(t)`` with the LTI prediction
     ``expm(A_cl t) z~(0)``.
@@ -266,7 +279,9 @@ def lti_check(ctrl, scn: SLSScenario, t_final: float, dt: float = 1e-3, n_save: 
 TABLE_VARIANTS = ("QSF_0", "QSF_0_th", "QSF_1", "QSF_2")
 
 
-def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float] = None) -> dict:
+def section_3_2_studies(
+    t_stab: Optional[float] = None, t_track: Optional[float] = None
+) -> dict[str, list[SLSScenario]]:
     """The five Section 3.2 studies, grouped by reference: ``{"stab": [...], "track": [...]}``."""
     return {
         "stab": [
@@ -318,12 +333,12 @@ def section_3_2_runs(
     dt: float = 1e-3,
     t_stab: Optional[float] = None,
     t_track: Optional[float] = None,
-    params=None,
-    groups=("stab", "track"),
-    variants=TABLE_VARIANTS,
-    progress=print,
-    gains: Optional[Callable] = None,
-) -> list:
+    params: SLSParams | None = None,
+    groups: Sequence[str] = ("stab", "track"),
+    variants: Sequence[str] = TABLE_VARIANTS,
+    progress: Callable[[str], Any] = print,
+    gains: GainsFn | None = None,
+) -> list[dict[str, Any]]:
     """Roll out every (study, controller) pair of Section 3.2 with one compiled program per design
     model: two compiles in all (one if ``variants`` excludes ``QSF_2``).
 
@@ -349,7 +364,7 @@ def section_3_2_runs(
     K = np.asarray(qsf.sls_full_lqr_gain())
     K0, ks0 = qsf.sls_full_lqr_integral_gain(scns[0].q_sigma)
 
-    def default_gains(v, s):
+    def default_gains(v: str, s: SLSScenario) -> tuple[Any, Any]:
         return {
             "QSF_0": (K0, ks0),
             "QSF_0_th": (K, np.asarray(s.K_sigma, float)),
@@ -394,21 +409,11 @@ def section_3_2_runs(
     return out
 
 
-def section_3_2_table(
-    control_dt: float = 0.01,
-    dt: float = 1e-3,
-    t_stab: Optional[float] = None,
-    t_track: Optional[float] = None,
-    params=None,
-    progress=print,
-    gains: Optional[Callable] = None,
-    variants=TABLE_VARIANTS,
-) -> list:
-    """:func:`metrics` of every (study, controller) of :func:`section_3_2_runs`, printed as they come."""
+def section_3_2_table(progress: Callable[[str], Any] = print, **runs_kw: Any) -> list[dict[str, Any]]:
+    """:func:`metrics` of every (study, controller) of :func:`section_3_2_runs` (called with ``runs_kw`` and
+    ``progress``), each row printed as it comes."""
     rows = []
-    for r in section_3_2_runs(
-        control_dt, dt, t_stab, t_track, params, progress=progress, gains=gains, variants=variants
-    ):
+    for r in section_3_2_runs(progress=progress, **runs_kw):
         m = metrics(r["study"], r["traj"])
         m.update(study=r["study"].name, variant=r["variant"])
         rows.append(m)
@@ -421,12 +426,17 @@ def section_3_2_table(
 
 
 def integral_weight_sweep(
-    q_sigmas=((100, 100, 10, 10), (10, 10, 1, 1), (1, 1, 0.1, 0.1), (0.1, 0.1, 0.01, 0.01)),
+    q_sigmas: Sequence[Sequence[float]] = (
+        (100, 100, 10, 10),
+        (10, 10, 1, 1),
+        (1, 1, 0.1, 0.1),
+        (0.1, 0.1, 0.01, 0.01),
+    ),
     control_dt: float = 0.01,
     dt: float = 2e-3,
     t_final: float = 20.0,
-    params=None,
-) -> list:
+    params: SLSParams | None = None,
+) -> list[dict[str, Any]]:
     """QSF_0 with the augmented-LQR integral design for several integrator weights ``q_sigma`` on the two
     disturbed studies (stabilisation from [2,2,2], figure-8), all lanes in one ``vmap``.
 
@@ -480,15 +490,23 @@ def integral_weight_sweep(
 # ------------------------------------------------------------------------------------------------
 # The Section 3.2 disturbance with faster x/y chains (docs/results/ch3.md, "What it takes")
 
+
+class _ScaledGainSet(TypedDict):
+    scale: float  # pole scaling of the p_L1 / p_L2 6-chains
+    K_sigma: tuple[float, ...]  # integral gains before scaling
+
+
 #: The gain set found for the disturbed studies: the printed Section 3.2 LQR design with the poles of
 #: the p_L1 / p_L2 6-chains doubled (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`), integral
 #: gains twice the printed stabilisation ``K_sigma`` (``[4, 4, 1, 1]`` before scaling: slowest pole of
 #: the x/y loops -0.61 rad/s, of p_L3 / psi -0.45 rad/s, against -0.16 and -0.21 with the printed
 #: ``[2, 2, 0.5, 0.5]`` scaled the same way).
-SCALED_GAIN_SET = dict(scale=2.0, K_sigma=(4.0, 4.0, 1.0, 1.0))
+SCALED_GAIN_SET: _ScaledGainSet = dict(scale=2.0, K_sigma=(4.0, 4.0, 1.0, 1.0))
 
 
-def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SET["K_sigma"]) -> Callable:
+def scaled_gains(
+    scale: float = SCALED_GAIN_SET["scale"], K_sigma: Sequence[float] = SCALED_GAIN_SET["K_sigma"]
+) -> GainsFn:
     """``gains(variant, study) -> (K, K_sigma)`` for :func:`section_3_2_runs` with the time-scaled
     Section 3.2 design (:func:`jaxaero.control.qsf.sls_full_time_scaled_gain`): ``QSF_0`` the scaled ``K``
     with ``K_sigma`` (scaled with the chains); ``QSF_0_th`` the scaled ``K`` with the study's printed
@@ -498,7 +516,7 @@ def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SE
 
     K, ks = qsf.sls_full_time_scaled_gain(scale, K_sigma)
 
-    def gains(v, s):
+    def gains(v: str, s: SLSScenario) -> tuple[Any, Any]:
         if v == "QSF_0":
             return K, ks
         if v == "QSF_0_th":
@@ -509,8 +527,13 @@ def scaled_gains(scale: float = SCALED_GAIN_SET["scale"], K_sigma=SCALED_GAIN_SE
 
 
 def disturbed_equilibrium(
-    K, f_e=(5.0, 5.0, 10.0), tau_e=(1.0, 0.0, 0.0), params=None, drag: bool = True, iterations: int = 8
-) -> dict:
+    K: Gains,
+    f_e: Gains = (5.0, 5.0, 10.0),
+    tau_e: Gains = (1.0, 0.0, 0.0),
+    params: SLSParams | None = None,
+    drag: bool = True,
+    iterations: int = 8,
+) -> dict[str, Any]:
     """Steady state of the QSF without integral action (QSF_1, or QSF_2 with ``drag=False``) under a
     constant disturbance, for the set point ``y_d = 0``: the prediction of the error chains.
 
@@ -567,15 +590,15 @@ def disturbed_equilibrium(
 
 
 def scale_sweep(
-    scales=(1.0, 1.5, 1.75, 2.0, 2.25, 2.5),
-    K_sigma=SCALED_GAIN_SET["K_sigma"],
+    scales: Sequence[float] = (1.0, 1.5, 1.75, 2.0, 2.25, 2.5),
+    K_sigma: Sequence[float] = SCALED_GAIN_SET["K_sigma"],
     control_dt: float = 0.01,
     dt: float = 5e-3,
     t_stab: float = 20.0,
     t_track: float = 40.0,
-    params=None,
-    progress=print,
-) -> list:
+    params: SLSParams | None = None,
+    progress: Callable[[str], Any] = print,
+) -> list[dict[str, Any]]:
     """QSF_0 (scaled ``K`` and ``K_sigma``) and QSF_1 (scaled ``K``) of :func:`scaled_gains` for several
     ``scale`` on the two disturbed studies (stabilisation from [2, 2, 2], figure-8), every lane of one
     ``vmap`` (one compile). Returns one :func:`metrics` dict per (scale, variant, study) with ``scale``,
@@ -624,7 +647,7 @@ def scale_sweep(
     return rows
 
 
-def markdown_table(rows: list, study: str) -> str:
+def markdown_table(rows: list[dict[str, Any]], study: str) -> str:
     """One markdown table (peak, steady-state, RMS error of ``p_L1, p_L2, p_L3, psi`` per controller) of
     the :func:`metrics` rows (with ``study`` and ``variant`` keys) of one study."""
     f = lambda a: " / ".join(f"{v:.3g}" for v in a)  # noqa: E731
@@ -648,7 +671,7 @@ def markdown_table(rows: list, study: str) -> str:
     return "\n".join(out)
 
 
-def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress=print) -> list:
+def lti_report(t_final: float = 10.0, dt: float = 1e-3, progress: Callable[[str], Any] = print) -> list[dict[str, Any]]:
     """The exactness check: :func:`lti_check` of QSF_1 (drag-compensating design on the Table 3.1
     plant with drag, no integral, no disturbance) for the stabilisation from ``p_L(0) = [2, 2, 2]`` and
     the figure-8 (3.52), RK4 at ``dt`` over ``t_final``. Returns one dict per case with ``max_err``

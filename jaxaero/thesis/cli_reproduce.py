@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-from typing import Callable
+from typing import Any, Callable
 
 from jaxaero.thesis.cli_common import add_numbers, enable_x64, subparser, write_md
 
@@ -34,8 +34,8 @@ def _ch3(a: argparse.Namespace) -> str:
     from jaxaero.thesis import ch3  # noqa: PLC0415
 
     gains = ch3.scaled_gains(a.scale) if a.scale else None
-    kw = dict(gains=gains, variants=ch3.TABLE_VARIANTS) if gains is not None else {}
-    rows = ch3.section_3_2_table(a.control_dt, a.dt, **kw)
+    kw: dict[str, Any] = dict(gains=gains, variants=ch3.TABLE_VARIANTS) if gains is not None else {}
+    rows = ch3.section_3_2_table(control_dt=a.control_dt, dt=a.dt, **kw)
     studies = dict.fromkeys(r["study"] for r in rows)
     return "\n".join(f"\n### {name}\n\n" + ch3.markdown_table(rows, name) for name in studies)
 
@@ -46,7 +46,7 @@ def _ch3_lti(a: argparse.Namespace) -> tuple[str, int]:
 
     rows = ch3.lti_report(a.t_final, a.dt)
     ok = all(r["max_err"] <= 1e-6 for r in rows)
-    text = "\n".join(f"{r['study']}: max |z~ - LTI| = {r['max_err']:.3g}" for r in rows)
+    text = "\n".join(f"{r['name']}: max |z~ - LTI| = {r['max_err']:.3g}" for r in rows)
     return text + f"\n\ntarget <= 1e-6: {'met' if ok else 'NOT met'}", 0 if ok else 1
 
 
@@ -138,8 +138,8 @@ def _sitl(a: argparse.Namespace) -> int:
     return 0
 
 
-def _delegate(module: str) -> Callable:
-    def run(a) -> int:
+def _delegate(module: str) -> Callable[[argparse.Namespace], int]:
+    def run(a: argparse.Namespace) -> int:
         import importlib  # noqa: PLC0415
 
         return importlib.import_module(module).run(a)
