@@ -31,10 +31,15 @@ from __future__ import annotations
 import argparse
 import pathlib
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:
-    import jax
+    import numpy as np
+
+    from jaxaero import sim
+    from jaxaero.control.qsf import TrackingQSF
+    from jaxaero.models.sls import SLSParams
+    from jaxaero.thesis.ch3 import SLSScenario
 
 from jaxaero import io
 from jaxaero.thesis.constants import variant_flags
@@ -43,9 +48,23 @@ from jaxaero.thesis.constants import variant_flags
 CONTROLLERS = ("QSF_0", "QSF_1", "QSF_2")
 _LABELS = {"QSF_0": "QSF_0 (integral + drag)", "QSF_1": "QSF_1 (drag)", "QSF_2": "QSF_2 (drag-free design)"}
 _PLANT_DT = 1e-3
+_HEADER = [
+    "controller",
+    "peak e1",
+    "peak e2",
+    "peak e3",
+    "peak e_psi",
+    "ss e1",
+    "ss e2",
+    "ss e3",
+    "ss e_psi",
+    "RMSE |e_pL|",
+    "singular/diverged",
+]
 
 
-def register(sub: jax.Array) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``jaxaero demo`` to the command tree ``sub``."""
     p = sub.add_parser(
         "demo",
         help="flagship: SLS QSF from the QSFA, figure-8 with rotor drag, QSF_0/1/2",
@@ -74,13 +93,13 @@ def register(sub: jax.Array) -> None:
     p.set_defaults(func=main)
 
 
-def _table(rows: jax.Array, header: jax.Array) -> str:
+def _table(rows: list[list[str]], header: list[str]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out)
 
 
-def _validate(T: jax.Array, control_dt: float, lti_t: float | None) -> None:
+def _validate(T: float, control_dt: float, lti_t: float) -> None:
     if not control_dt > 0:
         raise ValueError(f"--control-dt = {control_dt} is invalid: must be > 0")
     n = round(control_dt / _PLANT_DT)
@@ -96,21 +115,11 @@ def _validate(T: jax.Array, control_dt: float, lti_t: float | None) -> None:
         raise ValueError(f"--lti-t = {lti_t} is invalid: must be 0 (skip) or >= {_PLANT_DT} s")
 
 
-def run_demo(
-    out_dir: str,
-    t_final: float | None = None,
-    control_dt: float = 0.01,
-    progress: jax.Array = print,
-    lti_t: float | None = None,
-    backend: str = "auto",
-    quick: bool = False,
-) -> dict:
-    """Run the demo, write ``summary.md`` and ``demo.png`` into ``out_dir``.
-
-    Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
-    """
-    from jaxaero.thesis import ch3  # noqa: PLC0415  (no jax import at module level)
-
+def _settings(
+    t_final: float | None, control_dt: float, lti_t: float | None, backend: str, quick: bool
+) -> tuple[float, float, str]:
+    """``(T, lti_t, backend)``: the defaults of ``--quick`` applied, every option checked before any work,
+    ``auto`` resolved to ``c`` where a C compiler exists, else ``xla``."""
     T = (4.0 if quick else 40.0) if t_final is None else t_final
     lti_t = (0.0 if quick else 2.0) if lti_t is None else lti_t
     _validate(T, control_dt, lti_t)
@@ -120,25 +129,24 @@ def run_demo(
         from jaxaero import codegen  # noqa: PLC0415
 
         backend = "c" if codegen.compiler_available() else "xla"
+    return T, lti_t, backend
 
-    import jax  # noqa: PLC0415
 
-    jax.config.update("jax_enable_x64", True)
+def _design(
+    p: SLSParams, q_sigma: tuple[float, ...], progress: Callable[[str], Any], timings: dict[str, float]
+) -> tuple[np.ndarray, dict[str, tuple[Any, Any]], TrackingQSF, TrackingQSF]:
+    """The gains and one QSFA run per design model (with drag for QSF_0/QSF_1, without for QSF_2).
+
+    Returns ``(K, gains, base, base2)``: the Section 3.2 LQR gain ``K``, ``{variant: (K, K_sigma)}`` (QSF_0's
+    from the augmented LQR, ``K_sigma = 0`` for the others) and the QSFs found on the two design models."""
     import jax.numpy as jnp  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from jaxaero import sim, trajectories  # noqa: PLC0415
     from jaxaero.control import qsf  # noqa: PLC0415
-    from jaxaero.models import sls  # noqa: PLC0415
 
-    scn = ch3.tracking(False, T)
-    p = scn.plant_params()
     K = np.asarray(qsf.sls_full_lqr_gain())
-    K0, ks0 = qsf.sls_full_lqr_integral_gain(scn.q_sigma)
+    K0, ks0 = qsf.sls_full_lqr_integral_gain(q_sigma)
     gains = {"QSF_0": (K0, ks0), "QSF_1": (K, np.zeros(4)), "QSF_2": (K, np.zeros(4))}
-    plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p)  # noqa: E731  (Table 3.1 with drag, no disturbance)
-    timings = {}
-
     t0 = time.perf_counter()
     progress("running the QSFA on the 16-state SLS (Table 3.1, with rotor drag) ...")
     base = qsf.full_system_qsf(p, K, jnp.zeros(4), drag=True)
@@ -146,8 +154,28 @@ def run_demo(
     progress("running the QSFA on the drag-free design model (QSF_2) ...")
     base2 = qsf.full_system_qsf(p, K, jnp.zeros(4), drag=False)
     timings["QSFA (both design models)"] = time.perf_counter() - t0
-    same = str(base2.structure) == str(base.structure)
+    return K, gains, base, base2
 
+
+def _rollouts(
+    p: SLSParams,
+    scn: SLSScenario,
+    gains: dict[str, tuple[Any, Any]],
+    T: float,
+    control_dt: float,
+    backend: str,
+    progress: Callable[[str], Any],
+    timings: dict[str, float],
+) -> dict[str, sim.Trajectory]:
+    """One compiled closed loop per controller on the plant ``p`` (Table 3.1 with drag), no disturbance."""
+    import jax  # noqa: PLC0415
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from jaxaero import sim  # noqa: PLC0415
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p)  # noqa: E731  (Table 3.1 with drag, no disturbance)
     trajs = {}
     for n in CONTROLLERS:
         _, drag = variant_flags(n)
@@ -164,16 +192,34 @@ def run_demo(
         )(jnp.asarray(scn.x0))
         jax.block_until_ready(trajs[n].x)
         timings[f"{'C code' if backend == 'c' else 'compile'} + rollout {n}"] = time.perf_counter() - t1
+    return trajs
 
-    lti_err = None
-    if lti_t > 0:
-        progress(f"exactness: continuous closed loop of QSF_1 vs its LTI prediction over {lti_t:g} s ...")
-        t1 = time.perf_counter()
-        ctrl1 = qsf.full_system_qsf(p, K, drag=True)  # no integral action
-        if backend == "c":
-            ctrl1 = ctrl1.compiled()
-        _, _, _, lti_err = ch3.lti_check(ctrl1, ch3.tracking(False, lti_t), lti_t, _PLANT_DT, n_save=20)
-        timings["exactness check (compile + run)"] = time.perf_counter() - t1
+
+def _exactness(
+    p: SLSParams, K: np.ndarray, lti_t: float, backend: str, progress: Callable[[str], Any], timings: dict[str, float]
+) -> float | None:
+    """Max ``|z~(t) - expm((A_c - B_c K) t) z~(0)|`` of QSF_1's continuous closed loop over ``lti_t`` s
+    (:func:`jaxaero.thesis.ch3.lti_check`); ``None`` when ``lti_t`` is 0."""
+    if not lti_t > 0:
+        return None
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.thesis import ch3  # noqa: PLC0415
+
+    progress(f"exactness: continuous closed loop of QSF_1 vs its LTI prediction over {lti_t:g} s ...")
+    t1 = time.perf_counter()
+    ctrl1 = qsf.full_system_qsf(p, K, drag=True)  # no integral action
+    if backend == "c":
+        ctrl1 = ctrl1.compiled()
+    _, _, _, lti_err = ch3.lti_check(ctrl1, ch3.tracking(False, lti_t), lti_t, _PLANT_DT, n_save=20)
+    timings["exactness check (compile + run)"] = time.perf_counter() - t1
+    return lti_err
+
+
+def _metric_rows(scn: SLSScenario, trajs: dict[str, sim.Trajectory]) -> tuple[dict[str, dict], list[list[str]]]:
+    """``(metrics, rows)``: :func:`jaxaero.thesis.ch3.metrics` per controller and its row of the summary table."""
+    import numpy as np  # noqa: PLC0415
+
+    from jaxaero.thesis import ch3  # noqa: PLC0415
 
     rows, results = [], {}
     for n in CONTROLLERS:
@@ -186,6 +232,22 @@ def run_demo(
             + [f"{v:.3g}" for v in m["steady"]]
             + [f"{np.sqrt((m['rmse'][:3] ** 2).sum()):.3g}", flags]
         )
+    return results, rows
+
+
+def _summary(
+    scn: SLSScenario,
+    base: TrackingQSF,
+    base2: TrackingQSF,
+    rows: list[list[str]],
+    lti_err: float | None,
+    lti_t: float,
+    control_dt: float,
+    backend: str,
+    timings: dict[str, float],
+) -> str:
+    """The text of ``summary.md``: structure found, error table, exactness line, backend and timings."""
+    same = str(base2.structure) == str(base.structure)
     if lti_err is None:
         exact = "Exactness check skipped (--quick or --lti-t 0); `jaxaero reproduce ch3-lti` runs it over 10 s."
     else:
@@ -194,6 +256,7 @@ def run_demo(
             f"figure-8, max |z~(t) - expm((A_c - B_c K) t) z~(0)| over 0..{lti_t:g} s = **{lti_err:.2g}** "
             f"(target <= 1e-6)."
         )
+    how = "control periods in C generated from the traced controller and plant, jaxaero.codegen"
     s = scn.t_final
     md = [
         f"# jaxaero demo: {scn.name} (3.52), full 16-state SLS with rotor drag (Table 3.1)",
@@ -211,33 +274,25 @@ def run_demo(
         f"Errors y - y_d of p_L1, p_L2, p_L3 [m] and psi [rad]; steady state = mean |error| over the last 25 % "
         f"({0.75 * s:g}-{s:g} s).",
         "",
-        _table(
-            rows,
-            [
-                "controller",
-                "peak e1",
-                "peak e2",
-                "peak e3",
-                "peak e_psi",
-                "ss e1",
-                "ss e2",
-                "ss e3",
-                "ss e_psi",
-                "RMSE |e_pL|",
-                "singular/diverged",
-            ],
-        ),
+        _table(rows, _HEADER),
         "",
         exact,
         "",
-        f"Backend: {backend} ({'control periods in C generated from the traced controller and plant, jaxaero.codegen' if backend == 'c' else 'XLA'}). "
+        f"Backend: {backend} ({how if backend == 'c' else 'XLA'}). "
         "Timings (wall, this machine): " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ".",
     ]
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    io.write_text(out / "summary.md", "\n".join(md) + "\n")
+    return "\n".join(md) + "\n"
 
+
+def _plot(scn: SLSScenario, trajs: dict[str, sim.Trajectory], path: pathlib.Path) -> None:
+    """``demo.png``: load path against the reference, horizontal and vertical errors, thrust (atomic)."""
+    import jax  # noqa: PLC0415
+    import jax.numpy as jnp  # noqa: PLC0415
     import matplotlib  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from jaxaero import trajectories  # noqa: PLC0415
+    from jaxaero.thesis import ch3  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -271,13 +326,48 @@ def run_demo(
         "Full SLS with rotor drag, figure-8 (3.52): QSF_0 and QSF_1 converge, QSF_2 (drag-free design) does not"
     )
     fig.tight_layout()
-    io.save_figure(fig, out / "demo.png", dpi=110)
+    io.save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+def run_demo(
+    out_dir: str,
+    t_final: float | None = None,
+    control_dt: float = 0.01,
+    progress: Callable[[str], Any] = print,
+    lti_t: float | None = None,
+    backend: str = "auto",
+    quick: bool = False,
+) -> dict[str, Any]:
+    """Run the demo, write ``summary.md`` and ``demo.png`` into ``out_dir``.
+
+    Returns ``dict(metrics={name: ch3.metrics(...)}, lti_max_error=float | None, timings={...})``.
+    """
+    from jaxaero.thesis import ch3  # noqa: PLC0415  (no jax import at module level: the command line starts fast)
+
+    T, lti_t, backend = _settings(t_final, control_dt, lti_t, backend, quick)
+    import jax  # noqa: PLC0415
+
+    jax.config.update("jax_enable_x64", True)
+
+    scn = ch3.tracking(False, T)
+    p = scn.plant_params()
+    timings: dict[str, float] = {}
+    K, gains, base, base2 = _design(p, scn.q_sigma, progress, timings)
+    trajs = _rollouts(p, scn, gains, T, control_dt, backend, progress, timings)
+    lti_err = _exactness(p, K, lti_t, backend, progress, timings)
+    results, rows = _metric_rows(scn, trajs)
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    io.write_text(out / "summary.md", _summary(scn, base, base2, rows, lti_err, lti_t, control_dt, backend, timings))
+    _plot(scn, trajs, out / "demo.png")
     progress((out / "summary.md").read_text())
     progress(f"wrote {out / 'demo.png'} and {out / 'summary.md'}")
     return dict(metrics=results, lti_max_error=lti_err, timings=timings)
 
 
 def main(args: argparse.Namespace) -> int:
+    """``jaxaero demo`` with the parsed arguments ``args``."""
     run_demo(args.out, args.t_final, args.control_dt, lti_t=args.lti_t, backend=args.backend, quick=args.quick)
     return 0
