@@ -21,15 +21,22 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.control import iandi
 from jaxaero.models import manipulators as man
 from jaxaero.trajectories import setpoint, smooth_step
+
+if TYPE_CHECKING:
+    from jaxaero.models.hexarotor import HexarotorParams, Plane
+
+#: a vector given as an array or as the thesis's printed numbers
+Vector = ArrayLike | Sequence[float]
 
 __all__ = [
     "Scenario",
@@ -59,7 +66,7 @@ class Scenario(NamedTuple):
     info: dict
 
 
-def run(scn: Scenario, **kw) -> sim.Trajectory:
+def run(scn: Scenario, **kw: Any) -> sim.Trajectory:
     """Roll out ``scn`` (extra keywords go to :func:`jaxaero.sim.simulate`)."""
     return sim.simulate(scn.plant, scn.controller, scn.x0, scn.t_final, scn.dt, control_dt=scn.control_dt, **kw)
 
@@ -67,25 +74,26 @@ def run(scn: Scenario, **kw) -> sim.Trajectory:
 def section_5_2(
     law: str = "iandi",
     *,
-    A: float = 1.0,
-    b: float = 1.0,
+    params: man.CartesianLineParams | None = None,
+    gains: iandi.HybridGains | None = None,
     A_hat0: float = 0.8,
+    A_law: ArrayLike | None = None,
     fd: float = 1.0,
-    gamma: float = 1.0,
-    kp: float = 4.0,
-    kv: float = 4.0,
-    kf: float = 1.0,
     p2_0: float = 0.0,
     p2d: float = 1.0,
     t_final: float = 10.0,
     dt: float = 1e-3,
-    A_law=None,
 ) -> Scenario:
-    """The planar Cartesian manipulator of Section 5.2 (Fig. 5.1-5.4 for ``"lyapunov"``, 5.5-5.8 for ``"iandi"``)."""
-    params = man.CartesianLineParams(A=A, b=b)
-    gains = iandi.HybridGains(kp=kp, kv=kv, kf=kf, gamma=gamma)
+    """The planar Cartesian manipulator of Section 5.2 (Fig. 5.1-5.4 for ``"lyapunov"``, 5.5-5.8 for ``"iandi"``).
+
+    ``params``: the line (default ``A = b = 1``, :meth:`~jaxaero.models.manipulators.CartesianLineParams.section_5_2`;
+    its ``A`` is also the slope of the ``"exact"`` law); ``gains``: default ``kp = kv = 4``, ``kf = 1``,
+    ``gamma = 1`` (:class:`~jaxaero.control.iandi.HybridGains`); ``A_law``: see
+    :func:`jaxaero.control.iandi.cartesian_lyapunov_law`."""
+    params = man.CartesianLineParams.section_5_2() if params is None else params
+    gains = iandi.HybridGains() if gains is None else gains
     ref = setpoint([p2d])
-    ctrl = iandi.cartesian_controller(law, ref, fd, gains, control_dt=dt, A_hat0=A_hat0, A_true=A, A_law=A_law)
+    ctrl = iandi.cartesian_controller(law, ref, fd, gains, control_dt=dt, A_hat0=A_hat0, A_true=params.A, A_law=A_law)
     plant = sim.DiscretePlant(functools.partial(man.cartesian_step, params=params))
     x0 = man.cartesian_state(p2_0, 0.0, params)
     return Scenario(
@@ -95,27 +103,23 @@ def section_5_2(
 
 def section_5_2_3(
     *,
+    theta0: Sequence[float] = (math.pi / 6, -math.pi / 3),
     a: float = 1.0,
+    gains: iandi.HybridGains | None = None,
     A_hat0: float = 0.1,
     fd: float = 10.0,
     xe2d: float = 0.5,
-    gamma: float = 0.08,
-    kp: float = 4.0,
-    kv: float = 4.0,
     t_final: float = 20.0,
     dt: float = 1e-3,
     force_compensation: bool = True,
-    theta0=(math.pi / 6, -math.pi / 3),
 ) -> Scenario:
-    """The 2-DoF arm of Section 5.5 (Fig. 5.12-5.16): Tarot 680 (Table 5.1, rigid end effector), Table 5.2 gains, the plane
-    (5.126) ``p_E1 + p_E2 + 3 p_E3 = 0``, ``lambda_d = 5 N`` (the multiplier in newtons: contact force
-    ``n lambda``), ``p_E(0) = 0``. The thesis gives no initial estimate; we use ``A_hat(0) = (0, 0)`` (no
-    prior: the plane ``x = 0``), 1 ms plant and control steps, and start in the approach mode (the end
-    effector touches the plane at t = 0 and the guarded move detects the contact within milliseconds).
-
-    Section 5.2.3 (Fig. 5.9) with the I&I law."""
+    """The 2-DoF arm of Section 5.2.3 (Fig. 5.9) with the I&I law: ``theta(0) = (pi/6, -pi/3)``, ``a = 1``
+    (the line through the initial tip), unit link masses and lengths (not given in the thesis); gains
+    ``kv = kp = 4``, ``gamma = 0.08`` (default ``gains``), ``a_hat(0) = 0.1``, ``f_d = 10``, set point
+    ``X_e2d = 0.5``. ``force_compensation``: see :func:`jaxaero.control.iandi.arm_iandi_law` (``False``: the
+    printed torque (5.75))."""
     arm = man.ArmParams.section_5_2_3(a=a, theta0=theta0)
-    gains = iandi.HybridGains(kp=kp, kv=kv, kf=1.0, gamma=gamma)
+    gains = iandi.HybridGains(kp=4.0, kv=4.0, kf=1.0, gamma=0.08) if gains is None else gains
     ref = setpoint([xe2d])
     ctrl = iandi.arm_controller(
         arm, ref, fd, gains, control_dt=dt, A_hat0=A_hat0, force_compensation=force_compensation
@@ -132,7 +136,7 @@ def section_5_2_3(
 
 
 def hexarotor_plant(
-    params, plane, *, kp: float = 400.0, kd: float = 40.0, actuation: str = "rotors"
+    params: HexarotorParams, plane: Plane, *, kp: float = 400.0, kd: float = 40.0, actuation: str = "rotors"
 ) -> sim.DiscretePlant:
     """The hexarotor with plane contact and its force sensors as a :class:`~jaxaero.sim.DiscretePlant`.
 
@@ -148,10 +152,10 @@ def hexarotor_plant(
     if actuation not in ("rotors", "wrench"):
         raise ValueError(f"actuation = {actuation!r} is invalid: must be 'rotors' or 'wrench'")
 
-    def f(x, w):
+    def f(x: jax.Array, w: jax.Array) -> jax.Array:
         return hx.contact_dynamics(x, w, params, plane, kp=kp, kd=kd)[0]
 
-    def step(t, y, Omega, dt):
+    def step(t: ArrayLike, y: jax.Array, Omega: jax.Array, dt: float) -> jax.Array:
         x = y[:12]
         if actuation == "rotors":
             w = hx.rotor_speeds_to_wrench(jnp.clip(Omega, 0.0, params.Omega_max), params)
@@ -169,7 +173,7 @@ def hexarotor_plant(
     return sim.DiscretePlant(step)
 
 
-def hexarotor_y0(params, p_E=(0.0, 0.0, 0.0), eta=(0.0, 0.0, 0.0)):
+def hexarotor_y0(params: HexarotorParams, p_E: Vector = (0.0, 0.0, 0.0), eta: Vector = (0.0, 0.0, 0.0)) -> jax.Array:
     """Initial measured state (16,) with the end effector at ``p_E`` [m], attitude ``eta``, at rest, no force."""
     from jaxaero.models import hexarotor as hx  # noqa: PLC0415
     from jaxaero.models import rotations as rot  # noqa: PLC0415
@@ -180,7 +184,7 @@ def hexarotor_y0(params, p_E=(0.0, 0.0, 0.0), eta=(0.0, 0.0, 0.0)):
     return jnp.concatenate([hx.make_state(p=p_E - off, eta=eta), jnp.zeros(4, eta.dtype)])
 
 
-def figure8_5_127(t):
+def figure8_5_127(t: ArrayLike) -> jax.Array:
     """The figure-8 on the plane (5.127)-(5.128): ``[p_E2d, p_E3d] = [2 sin t, 2 sin t cos t]`` [m]."""
     return jnp.stack([2.0 * jnp.sin(t), 2.0 * jnp.sin(t) * jnp.cos(t)])
 
@@ -204,20 +208,20 @@ def hexarotor_stabilisation(
     A1: float = 1.0,
     A2: float = 3.0,
     b: float = 0.0,
-    A_hat0=(0.0, 0.0),
-    p_Ed=(1.0, 2.0),
-    eta_d=(0.1, 0.2, 0.3),
+    A_hat0: Vector = (0.0, 0.0),
+    p_Ed: Sequence[float] = (1.0, 2.0),
+    eta_d: Sequence[float] = (0.1, 0.2, 0.3),
     lam_d: float = 5.0,
     gamma: float = 0.95,
     t_final: float = 8.0,
     dt: float = 1e-3,
     ee_model: str = "thesis",
-    p_E0=None,
+    p_E0: Sequence[float] | None = None,
     mode0: int = 0,
-    t_lift=None,
+    t_lift: float | None = None,
     actuation: str = "wrench",
     t_ramp: float = 0.0,
-    **ctrl_kw,
+    **ctrl_kw: Any,
 ) -> Scenario:
     """Fig. 5.12-5.13: stabilisation on the plane (5.126) to ``(p_E2, p_E3) = p_Ed``, ``eta = eta_d``.
 
@@ -261,13 +265,13 @@ def hexarotor_stabilisation(
 def hexarotor_figure8(
     *,
     sensor: str = "3dof",
-    A_hat0=(0.0, 0.0),
+    A_hat0: Vector = (0.0, 0.0),
     lam_d: float = 5.0,
     t_final: float = 15.0,
     dt: float = 1e-3,
     ee_model: str = "thesis",
     actuation: str = "wrench",
-    **ctrl_kw,
+    **ctrl_kw: Any,
 ) -> Scenario:
     """Fig. 5.14-5.16: the figure-8 (5.127)-(5.128) on the plane (5.126), level attitude reference."""
     params, se3g, hx = _hex_common(ee_model)
@@ -285,13 +289,13 @@ def hexarotor_approach_lift(
     *,
     t_lift: float = 10.0,
     sensor: str = "3dof",
-    A_hat0=(0.5, 2.0),
+    A_hat0: Vector = (0.5, 2.0),
     lam_d: float = 2.0,
     t_ramp: float = 6.0,
     t_final: float = 13.0,
     dt: float = 1e-3,
     actuation: str = "rotors",
-    **kw,
+    **kw: Any,
 ) -> Scenario:
     """Approach from 0.3 m off the plane (5.126) in free motion, contact detection, stabilisation, lift-off.
 
@@ -316,7 +320,9 @@ def hexarotor_approach_lift(
     )
 
 
-def random_plane_batch(key, n: int, *, noise_max: float = 0.5, est_spread: float = 1.0):
+def random_plane_batch(
+    key: jax.Array, n: int, *, noise_max: float = 0.5, est_spread: float = 1.0
+) -> dict[str, jax.Array]:
     """Random planes, initial estimates and force-noise levels for the robustness study.
 
     ``A1 ~ U(-1, 1)``, ``A2 ~ U(2, 4)`` (planes the hexarotor can push on within its rotor limits: the
@@ -336,26 +342,26 @@ def random_plane_batch(key, n: int, *, noise_max: float = 0.5, est_spread: float
 
 
 def robustness_batch(
-    key,
+    key: jax.Array,
     n: int = 1000,
     *,
     t_final: float = 6.0,
     dt: float = 1e-3,
     chunk: int = 100,
     sensor: str = "3dof",
-    noise_max: float = 0.5,
-    est_spread: float = 1.0,
     lam_d: float = 5.0,
+    sampler_kw: dict[str, float] | None = None,
     tol_e: float = 0.01,
     tol_A: float = 0.05,
     tail: float = 0.5,
-):
+) -> dict[str, jax.Array]:
     """The robustness study: ``n`` random planes / initial estimates / force-noise levels, vmapped.
 
     Each run starts on its plane at ``(p_E2, p_E3) = (0, 0)`` at rest (level), stabilises to
     ``(1, 2)``, ``eta = (0.1, 0.2, 0.3)``, ``lambda_d`` with the I&I law (wrench-level actuation as in the
     thesis), and Gaussian noise of its own standard deviation on every force reading (3-DoF and 1-DoF).
-    Runs are vmapped in chunks of ``chunk`` (``lax.map``) to bound memory.
+    Runs are vmapped in chunks of ``chunk`` (``lax.map``) to bound memory. ``sampler_kw``: keywords of
+    :func:`random_plane_batch` (``noise_max``, ``est_spread``).
 
     Returns a dict of (n,) arrays: the sampled ``A1, A2, b, A_hat0 (n, 2), noise`` and
     ``t_conv`` (first time after which ``|e|_inf < tol_e`` and ``|theta - A|_inf < tol_A`` hold to the end,
@@ -367,7 +373,7 @@ def robustness_batch(
 
     from jaxaero.models import hexarotor as hx  # noqa: PLC0415
 
-    smp = random_plane_batch(key, n, noise_max=noise_max, est_spread=est_spread)
+    smp = random_plane_batch(key, n, **(sampler_kw or {}))
     keys = jax.random.split(jax.random.fold_in(key, 1), n)
     params, se3g, _ = _hex_common("thesis")
     gains = iandi.PlaneContactGains(lam_d=lam_d)
