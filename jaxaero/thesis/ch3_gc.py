@@ -61,14 +61,18 @@ fig8_dist      oscillates/diverges: RMS 3.5 m, osc 2.5 m   RMS 1.78 m, osc 0.26 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import sim, trajectories as tr
 from jaxaero.control import geometric as G
+
+if TYPE_CHECKING:
+    from jaxaero.models.sls import SLSParams
 
 __all__ = [
     "Study",
@@ -109,7 +113,7 @@ class Study:
     """One Section 3.2 experiment: initial load position, reference, disturbance, horizon [s]."""
 
     name: str
-    p_L0: Optional[tuple]  # None: start at the reference's initial point
+    p_L0: Optional[tuple[float, ...]]  # None: start at the reference's initial point
     reference: Callable
     disturbed: bool
     t_final: float
@@ -127,14 +131,14 @@ STUDIES = {
 }
 
 
-def sls_params():
+def sls_params() -> SLSParams:
     """Table 3.1 (with rod mass m_C = 0.05 kg and rotor drag D, A, B): the plant of Section 3.2."""
     from jaxaero.models import sls  # noqa: PLC0415
 
     return sls.SLSParams.table_3_1()
 
 
-def gc_model(params=None) -> G.SLSGCModel:
+def gc_model(params: SLSParams | None = None) -> G.SLSGCModel:
     """The GC's model of the plant: m_Q, m_L, L, J, g only (rod mass and drag unmodelled, as in [3])."""
     return G.SLSGCModel.from_sls(sls_params() if params is None else params)
 
@@ -151,7 +155,7 @@ GC_BANDWIDTH = (1.2, 0.9, 1.8, 0.9, 5.0, 0.9, 25.0, 0.9)
 GC_TUNED = (0.623, 0.786, 2.4712, 1.4841, 4.1521, 1.0117, 10.4798, 2.3006)
 
 
-def gc_gains(bw=None, params=None) -> G.SLSGCGains:
+def gc_gains(bw: Sequence[ArrayLike] | None = None, params: SLSParams | None = None) -> G.SLSGCGains:
     """:class:`SLSGCGains` from loop bandwidths ``(w_x, z_x, w_z, z_z, w_q, z_q, w_R, z_R)``.
 
     Linearised per-loop designs: ``(m_Q + m_L) e'' = -k_x e - k_v e'`` (horizontal axes 1-2 with
@@ -170,7 +174,7 @@ def gc_gains(bw=None, params=None) -> G.SLSGCGains:
     )
 
 
-def plant(params=None, disturbed: bool = False) -> Callable:
+def plant(params: SLSParams | None = None, disturbed: bool = False) -> Callable[[Any, jax.Array, jax.Array], jax.Array]:
     """Continuous-time plant ``f(t, x, u)``: ``jaxaero.models.sls.full_dynamics`` with (2.16) disturbances."""
     from jaxaero.models import sls  # noqa: PLC0415
 
@@ -180,7 +184,7 @@ def plant(params=None, disturbed: bool = False) -> Callable:
     return lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)
 
 
-def initial_state(study: Study, dtype=None) -> jax.Array:
+def initial_state(study: Study, dtype: DTypeLike | None = None) -> jax.Array:
     """Rest state (16,) at ``study.p_L0`` (or at the reference's initial point), load hanging, level."""
     dtype = dtype or jnp.result_type(float)
     p0 = study.reference(jnp.asarray(0.0, dtype))[:3] if study.p_L0 is None else jnp.asarray(study.p_L0, dtype)
@@ -191,11 +195,11 @@ def run_gc(
     study: Study | str,
     gains: Optional[G.SLSGCGains] = None,
     *,
-    params=None,
+    params: SLSParams | None = None,
     dt: float = 2e-3,
     control_dt: float = 4e-3,
     t_final: Optional[float] = None,
-    x0=None,
+    x0: jax.Array | None = None,
 ) -> sim.Trajectory:
     """Roll out the GC on the full plant for one study (RK4, plant step ``dt``, controller ZOH ``control_dt``)."""
     study = STUDIES[study] if isinstance(study, str) else study
@@ -223,7 +227,14 @@ def _lqr_chain(n, q_diag, r=0.1):
     return A - B @ K
 
 
-def qsf_target_response(p_L0, t) -> np.ndarray:
+def _start(study: Study) -> tuple[float, ...]:
+    """The initial load position of a set-point study (one that does not start on its reference)."""
+    if study.p_L0 is None:
+        raise ValueError(f"study {study.name!r}: p_L0 is None (it starts on its reference): no set-point transient")
+    return study.p_L0
+
+
+def qsf_target_response(p_L0: Sequence[float], t: ArrayLike) -> np.ndarray:
     """The QSF's closed-loop ``p_L(t)`` (N, 3) from rest at ``p_L0`` towards 0 with no disturbance.
 
     The QSF makes the error dynamics LTI (3.48): ``p_L1, p_L2`` are 6-chains, ``p_L3`` (and psi) 2-chains,
@@ -246,7 +257,7 @@ def qsf_target_response(p_L0, t) -> np.ndarray:
 
 
 def tune_gc(
-    bw0=GC_BANDWIDTH,
+    bw0: Sequence[float] = GC_BANDWIDTH,
     *,
     steps: int = 60,
     lr: float = 0.03,
@@ -254,7 +265,7 @@ def tune_gc(
     dt: float = 4e-3,
     swing_weight: float = 10.0,
     verbose: bool = True,
-):
+) -> tuple[np.ndarray, list[float]]:
     """Fit the GC's loop bandwidths so its ``stab_222`` transient matches the QSF's (gradient descent).
 
     Loss: mean over time of ``|p_L^GC(t) - p_L^QSF(t)|^2`` (the QSF's LTI response,
@@ -270,7 +281,7 @@ def tune_gc(
     study = STUDIES["stab_222"]
     p = sls_params()
     t = np.arange(int(round(t_final / dt))) * dt
-    target = jnp.asarray(qsf_target_response(study.p_L0, t))
+    target = jnp.asarray(qsf_target_response(_start(study), t))
     x0 = initial_state(study)
     pl = plant(p, False)
 
@@ -305,7 +316,9 @@ def tune_gc(
     return np.exp(np.asarray(theta)), hist
 
 
-def _gc_rollouts(bw, p, pl, x0s, t_final: float, dt: float):
+def _gc_rollouts(
+    bw: jax.Array, p: SLSParams, pl: Callable, x0s: Sequence[jax.Array], t_final: float, dt: float
+) -> list[sim.Trajectory]:
     """The GC with loop bandwidths ``bw`` (8,) on the stab_222 reference, one rollout per initial state."""
     ctrl = G.sls_geometric_controller(
         gc_model(p), gc_gains(tuple(bw[i] for i in range(8)), p), STUDIES["stab_222"].reference
@@ -320,8 +333,14 @@ def _tail_oscillation(traj):
 
 
 def gain_sensitivity(
-    n: int = 256, *, spread: float = 0.5, seed: int = 0, t_final: float = 20.0, dt: float = 4e-3, center=None
-):
+    n: int = 256,
+    *,
+    spread: float = 0.5,
+    seed: int = 0,
+    t_final: float = 20.0,
+    dt: float = 4e-3,
+    center: Sequence[float] | None = None,
+) -> dict[str, np.ndarray]:
     """How much the GC's transient depends on its gains: ``n`` gain sets, all in one ``vmap``.
 
     Loop bandwidths are drawn log-uniformly within a factor ``exp(+-spread)`` of ``center`` (default
@@ -337,7 +356,7 @@ def gain_sensitivity(
     bw = np.exp(c + rng.uniform(-spread, spread, size=(n, 8)))
     s222, sm05 = STUDIES["stab_222"], STUDIES["stab_m05"]
     t = np.arange(int(round(t_final / dt))) * dt
-    target = jnp.asarray(qsf_target_response(s222.p_L0, t))
+    target = jnp.asarray(qsf_target_response(_start(s222), t))
     pl = plant(p, False)
     x222, xm05 = initial_state(s222), initial_state(sm05)
 
@@ -359,14 +378,14 @@ def gain_sensitivity(
 
 
 def bandwidth_sweep(
-    w_x=(0.6, 1.0, 1.5, 2.0, 3.0),
-    w_q=(2.0, 4.0, 8.0),
+    w_x: Sequence[float] = (0.6, 1.0, 1.5, 2.0, 3.0),
+    w_q: Sequence[float] = (2.0, 4.0, 8.0),
     *,
-    base=None,
+    base: Sequence[float] | None = None,
     t_final: float = 20.0,
     dt: float = 4e-3,
-    params=None,
-):
+    params: SLSParams | None = None,
+) -> dict[str, np.ndarray]:
     """Peak ``p_L3`` deviation from ``[-0.5, 1.5, 0]`` (``stab_m05``) over a grid of the GC's horizontal
     position bandwidth ``w_x`` and cable bandwidth ``w_q`` (the other loop parameters from ``base``,
     default :data:`GC_TUNED`), all in one ``vmap``; also whether ``stab_222`` settles.
@@ -400,7 +419,7 @@ def bandwidth_sweep(
 # metrics and the comparison table
 
 
-def metrics(traj: sim.Trajectory, study: Study, settle_tol: float = 0.05) -> dict:
+def metrics(traj: sim.Trajectory, study: Study, settle_tol: float = 0.05) -> dict[str, Any]:
     """Scalar summary of a rollout against its reference.
 
     Keys: ``peak_dev`` (3,) max over the run of ``|p_L,i - y_d,i|`` [m]; ``peak_dev3_beyond_start`` max of ``|p_L3 - y_d3|`` exceeding its initial value [m];
@@ -436,7 +455,7 @@ def metrics(traj: sim.Trajectory, study: Study, settle_tol: float = 0.05) -> dic
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK  # noqa: E402
 
 
-def _qsf_gains(variant: int):
+def _qsf_gains(variant: int) -> tuple[Any, Any]:
     """``(K, K_sigma or None)`` of QSF_variant, as in :mod:`jaxaero.thesis.ch3`: QSF_0 takes ``K`` and
     ``K_sigma`` from the augmented LQR (:func:`jaxaero.control.qsf.sls_full_lqr_integral_gain`, the
     thesis's ``K_sigma`` being too slow or unstable, see ch3's docstring), QSF_1/QSF_2 the Section 3.2 LQR
@@ -450,7 +469,9 @@ def _qsf_gains(variant: int):
     return qsf.sls_full_lqr_gain(), None
 
 
-def qsf_controller(study: Study, variant: int = 0, params=None, control_dt: float = 4e-3):
+def qsf_controller(
+    study: Study, variant: int = 0, params: SLSParams | None = None, control_dt: float = 4e-3
+) -> sim.Controller:
     """QSF_0/1/2 of Section 3.2 for a study (a :class:`jaxaero.sim.Controller`).
 
     QSF_0: integral action + drag compensation; QSF_1: drag compensation only; QSF_2: neither
@@ -464,7 +485,7 @@ def qsf_controller(study: Study, variant: int = 0, params=None, control_dt: floa
 
 
 def run_qsf(
-    study: Study | str, variant: int = 0, *, params=None, dt: float = 2e-3, control_dt: float = 4e-3
+    study: Study | str, variant: int = 0, *, params: SLSParams | None = None, dt: float = 2e-3, control_dt: float = 4e-3
 ) -> Optional[sim.Trajectory]:
     """Roll out QSF_variant on the same plant as :func:`run_gc` (jitted here: the QSF is built from
     concrete parameters, outside jit)."""
@@ -481,12 +502,12 @@ def run_batch(
     controller: str = "GC",
     variant: int = 0,
     *,
-    params=None,
-    studies=tuple(STUDIES),
-    gains=None,
+    params: SLSParams | None = None,
+    studies: Sequence[str | Study] = tuple(STUDIES),
+    gains: G.SLSGCGains | None = None,
     dt: float = 2e-3,
     control_dt: float = 4e-3,
-) -> dict:
+) -> dict[str, sim.Trajectory]:
     """All studies in one jitted ``vmap`` (one compilation per controller): ``{name: Trajectory}``.
 
     The studies differ only in data (initial state, reference weight ``w`` in ``w * figure8(t)``,
@@ -539,8 +560,12 @@ def run_batch(
 
 
 def comparison_table(
-    studies=tuple(STUDIES), gains=None, with_qsf: bool = True, params=None, variants=(0, 1, 2)
-) -> list[dict]:
+    studies: Sequence[str] = tuple(STUDIES),
+    gains: G.SLSGCGains | None = None,
+    with_qsf: bool = True,
+    params: SLSParams | None = None,
+    variants: Sequence[int] = (0, 1, 2),
+) -> list[dict[str, Any]]:
     """One row per (study, controller): the :func:`metrics` of GC and (if available) QSF_0/1/2.
 
     ``params``: the plant (and design model) parameters, default Table 3.1 (:func:`sls_params`);
@@ -569,15 +594,15 @@ def gc_vs_qsf(
     *,
     dt: float = 2e-3,
     control_dt: float = 4e-3,
-    params=None,
-    gains=None,
+    params: SLSParams | None = None,
+    gains: G.SLSGCGains | None = None,
     t_stab: Optional[float] = None,
     t_track: Optional[float] = None,
-    qsf_variants=None,
-    gc_labels=(("GC", None),),
-    groups=("stab", "track"),
-    progress=print,
-) -> list[dict]:
+    qsf_variants: Sequence[str] | None = None,
+    gc_labels: Sequence[tuple[str, Sequence[float] | None]] = (("GC", None),),
+    groups: Sequence[str] = ("stab", "track"),
+    progress: Callable[[str], Any] = print,
+) -> list[dict[str, Any]]:
     """GC against QSF_0/QSF_0_th/QSF_1/QSF_2 on every Section 3.2 study: same plant (``params``, default
     Table 3.1), same references, initial states and disturbances, same RK4 step ``dt`` and controller
     period ``control_dt`` (zero-order hold) for every controller.
@@ -627,7 +652,7 @@ def gc_vs_qsf(
     return rows
 
 
-def markdown_tables(rows: list[dict]) -> str:
+def markdown_tables(rows: list[dict[str, Any]]) -> str:
     """One markdown table per study of :func:`gc_vs_qsf` rows (peak, steady-state, RMSE per controller)."""
     from jaxaero.thesis import ch3  # noqa: PLC0415
 
@@ -642,7 +667,7 @@ def markdown_tables(rows: list[dict]) -> str:
     return "\n\n".join(out)
 
 
-def format_table(rows: list[dict]) -> str:
+def format_table(rows: list[dict[str, Any]]) -> str:
     """Plain-text table of :func:`comparison_table` rows."""
     hdr = (
         f"{'study':15s} {'ctrl':6s} {'div':>4s} {'peak|e1|':>8s} {'peak|e2|':>8s} {'peak|e3|':>8s} "
