@@ -49,6 +49,7 @@ import re
 import sys
 import tempfile
 import time
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -57,6 +58,11 @@ import numpy as np
 from jaxaero.rl import evaluate as ev
 from jaxaero.rl import ppo
 from jaxaero.thesis import ch6
+
+if TYPE_CHECKING:
+    from jax.typing import ArrayLike
+
+    from jaxaero.rl.envs import EnvConfig
 
 __all__ = [
     "train_seeds",
@@ -87,18 +93,18 @@ COMMON_SIGMA = 0.1
 OVERRIDES: dict = {}  # PPOConfig overrides for every part (``--iterations`` sets num_iterations; smoke runs)
 
 
-def _log(msg):
+def _log(msg: str) -> None:
     print(f"[ch6_study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def _f32(a) -> list:
+def _f32(a: ArrayLike) -> list[Any]:
     """A float32 array as nested lists of the shortest decimals that read back as the same float32 values
     (``tolist()`` writes each as its float64 expansion, 17 digits: the thesis study's JSON was 3.3 MB)."""
     a = np.asarray(a, np.float32)
     return np.array([float(str(v)) for v in a.ravel()], dtype=object).reshape(a.shape).tolist()
 
 
-def _write_json(path: pathlib.Path, obj) -> None:
+def _write_json(path: pathlib.Path, obj: Any) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     # indented, but every innermost list of numbers on one line (a number per line made the files 2-3 MB)
     txt = re.sub(
@@ -112,14 +118,14 @@ def _write_json(path: pathlib.Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def _header() -> dict:
+def _header() -> dict[str, Any]:
     try:
         load = os.getloadavg()[0]
     except OSError:
         load = None
     return {
         "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
-        "command": " ".join([os.path.basename(sys.executable), "-m", "jaxaero.thesis.ch6_study"] + sys.argv[1:]),
+        "command": " ".join(["jaxaero", *sys.argv[1:]]),  # as typed: `jaxaero reproduce ch6 ...`
         "jax": jax.__version__,
         "backend": jax.default_backend(),
         "machine": platform.machine(),
@@ -128,7 +134,9 @@ def _header() -> dict:
     }
 
 
-def train_seeds(reward: str, seeds, hparams: ppo.HParams | None = None, **overrides):
+def train_seeds(
+    reward: str, seeds: Sequence[int], hparams: ppo.HParams | None = None, **overrides: Any
+) -> tuple[ppo.PPOConfig, Any, np.ndarray, float]:
     """Train ``seeds`` (one vmapped program; ``hparams`` batched like the seeds or None).
 
     Returns ``(config, params (batched over seeds), v_avg (S, iterations) numpy, wall_s)``.
@@ -145,11 +153,21 @@ def train_seeds(reward: str, seeds, hparams: ppo.HParams | None = None, **overri
     return cfg, out["runner_state"].params, np.asarray(out["metrics"]["v_avg"]), wall
 
 
-def _floats(d):
+def _floats(d: dict[str, Any]) -> dict[str, float]:
     return {k: float(v) for k, v in d.items()}
 
 
-def _pd_hover(env_config, s0s):
+def _env(cfg: ppo.PPOConfig) -> EnvConfig:
+    """The quadrotor environment of ``cfg``: this study's presets train on the thesis's plant (the authors'
+    RLSchool protocol is :mod:`jaxaero.thesis.ch6_authors`)."""
+    from jaxaero.rl.envs import EnvConfig  # noqa: PLC0415
+
+    if not isinstance(cfg.env, EnvConfig):
+        raise ValueError(f"cfg.env is a {type(cfg.env).__name__}: this study runs on an EnvConfig (the thesis's plant)")
+    return cfg.env
+
+
+def _pd_hover(env_config: EnvConfig, s0s: jax.Array) -> tuple[dict[str, float], np.ndarray]:
     """The PD (6.29) on the hover test at 1 ms, input and state sampled every control period."""
     pd_hover, _ = ev.pd_baseline(env_config)
     h = ev.hover_test(pd_hover, env_config, s0s, control_dt=env_config.dt)
@@ -162,9 +180,11 @@ def _pd_hover(env_config, s0s):
     return out, np.asarray(u[0])
 
 
-def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
+def reward_part(seeds: Sequence[int] = REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict[str, Any]:
+    """The ``rewards`` part: r_a, r_b, r_c trained on ``seeds``, each evaluated on the hover test and its
+    input oscillation (deterministic, stochastic and common-noise policies), and the PD (6.29)."""
     s0s = ch6.hover_initial_states(hover_n)
-    res = {
+    res: dict[str, Any] = {
         "seeds": list(seeds),
         "hover_n": int(s0s.shape[0]),
         "common_sigma": COMMON_SIGMA,
@@ -183,37 +203,53 @@ def reward_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
         res["v_avg"][rew] = _f32(v_avg)
         res["train_wall_s_" + rew] = wall
         res["u_example"][rew] = u_example[rew]  # seed 0 from the first hover state (Figs. 6.7/6.8)
-    res["pd"], u_pd = _pd_hover(cfg.env, s0s)
+    env = _env(cfg)
+    res["pd"], u_pd = _pd_hover(env, s0s)
     res["u_example"]["pd"] = {"det": _f32(u_pd)}
-    res["control_dt"] = cfg.env.dt * cfg.env.action_repeat
+    res["control_dt"] = env.dt * env.action_repeat
     return res
 
 
-def _rmse_table(cfg, params, cands):
+def _rmse_table(
+    cfg: ppo.PPOConfig, params: Any, cands: Sequence[tuple[float, float]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """RMSE (S, C) and divergence flags of every seed's policy under every clip candidate."""
     vc = jnp.asarray([c[0] for c in cands], jnp.float32)
     pc = jnp.asarray([c[1] for c in cands], jnp.float32)
+    env = _env(cfg)
 
-    def per_seed(p):
-        return jax.vmap(lambda v, q: ev.tracking_rmse(p, cfg.env, v, q))(vc, pc)
+    def per_seed(p: Any) -> tuple[jax.Array, jax.Array, jax.Array]:
+        return jax.vmap(lambda v, q: ev.tracking_rmse(p, env, v, q))(vc, pc)
 
     rmse, err, div = jax.jit(jax.vmap(per_seed))(params)
     return np.asarray(rmse), np.asarray(err), np.asarray(div)
 
 
-def _hover_rates(cfg, params, hover_n: int = ch6.HOVER_N):
+def _hover_rates(cfg: ppo.PPOConfig, params: Any, hover_n: int = ch6.HOVER_N) -> jax.Array:
     """Hover-test success rate of every seed's deterministic policy (one vmapped program)."""
     s0s = ch6.hover_initial_states(hover_n)
-    return jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)["success_rate"]))(params)
+    env = _env(cfg)
+    return jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, env, s0s)["success_rate"]))(params)
 
 
-def _pd_figure8(cfg):
-    _, pd_fig8 = ev.pd_baseline(cfg.env)
-    return ev.tracking("controller", pd_fig8, cfg.env, control_dt=cfg.env.dt)
+def _pd_figure8(cfg: ppo.PPOConfig) -> dict[str, Any]:
+    env = _env(cfg)
+    _, pd_fig8 = ev.pd_baseline(env)
+    return ev.tracking("controller", pd_fig8, env, control_dt=env.dt)
 
 
-def fig8_part(select_seeds=FIG8_SELECT_SEEDS, test_seeds=FIG8_TEST_SEEDS, cands=CLIP_CANDIDATES) -> dict:
-    res = {"select_seeds": list(select_seeds), "test_seeds": list(test_seeds), "candidates": [list(c) for c in cands]}
+def fig8_part(
+    select_seeds: Sequence[int] = FIG8_SELECT_SEEDS,
+    test_seeds: Sequence[int] = FIG8_TEST_SEEDS,
+    cands: Sequence[tuple[float, float]] = CLIP_CANDIDATES,
+) -> dict[str, Any]:
+    """The ``fig8`` part: the clip of the r_c policy's relative state chosen on ``select_seeds``, reported on
+    ``test_seeds`` (trained separately) with the unclipped policy and the PD alongside."""
+    res: dict[str, Any] = {
+        "select_seeds": list(select_seeds),
+        "test_seeds": list(test_seeds),
+        "candidates": [list(c) for c in cands],
+    }
     _log(f"fig8: training r_c selection seeds {list(select_seeds)}")
     cfg, p_sel, _, w1 = train_seeds("rc", select_seeds)
     rm_sel, _, dv_sel = _rmse_table(cfg, p_sel, cands)
@@ -233,6 +269,7 @@ def fig8_part(select_seeds=FIG8_SELECT_SEEDS, test_seeds=FIG8_TEST_SEEDS, cands=
         f"training test seeds {list(test_seeds)}"
     )
     cfg, p_test, _, w2 = train_seeds("rc", test_seeds)
+    env = _env(cfg)
     rm_te, err_te, dv_te = _rmse_table(cfg, p_test, cands)
     unclipped = cands.index((INF, INF))
     rates = _hover_rates(cfg, p_test)
@@ -246,16 +283,18 @@ def fig8_part(select_seeds=FIG8_SELECT_SEEDS, test_seeds=FIG8_TEST_SEEDS, cands=
             "test_hover_success": np.asarray(rates).tolist(),
             "test_err_chosen": err_te[:, best].tolist(),
             "pd_rmse": tr_pd["rmse"],
-            "pd_err": np.asarray(tr_pd["err"])[:: cfg.env.action_repeat].tolist(),
+            "pd_err": np.asarray(tr_pd["err"])[:: env.action_repeat].tolist(),
             "pd_diverged": tr_pd["diverged"],
             "train_wall_s_test": w2,
-            "control_dt": cfg.env.dt * cfg.env.action_repeat,
+            "control_dt": env.dt * env.action_repeat,
         }
     )
     return res
 
 
-def table61_part(seeds=REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict:
+def table61_part(seeds: Sequence[int] = REWARD_SEEDS, hover_n: int = ch6.HOVER_N) -> dict[str, Any]:
+    """The ``table61`` part: the five Table 6.1 sets for r_c, ``seeds`` each, in one program: V_avg curves
+    and hover success."""
     from jaxaero.rl.grid import grid_hparams  # noqa: PLC0415
 
     sets = ch6.TABLE_6_1
@@ -280,7 +319,7 @@ THESIS_ITERATIONS = 4000  # Table 6.2's budget (4000 x 4000 transitions = 16 M s
 U_EXAMPLE_STRIDE_1MS = 5  # the thesis part stores the example inputs every 5 ms (10 s at 1 ms is 10,000 samples)
 
 
-def _reward_runs(rewards, seeds):
+def _reward_runs(rewards: Sequence[str], seeds: Sequence[int]) -> tuple[list[tuple[str, int]], jax.Array, jax.Array]:
     """``(runs [(reward, seed)], keys (R,), weights (R, 2))`` for every reward x seed, reward slowest."""
     from jaxaero.rl.envs import REWARD_WEIGHTS  # noqa: PLC0415
 
@@ -291,12 +330,14 @@ def _reward_runs(rewards, seeds):
 
 
 @functools.lru_cache(maxsize=8)
-def _vmapped_reward_fns(cfg):
+def _vmapped_reward_fns(cfg: ppo.PPOConfig) -> tuple[Any, Any]:
     """Jitted ``init(keys, w)`` and ``run(rs, w, n)`` over R runs whose reward is ``r_a - w_p|p| - w_tau|tau|``."""
     from jaxaero.rl.envs import QuadrotorEnv  # noqa: PLC0415
 
+    env = _env(cfg)
+
     def train_of(w):
-        return ppo.make_train(cfg, QuadrotorEnv(cfg.env, reward_weights=(w[0], w[1])))
+        return ppo.make_train(cfg, QuadrotorEnv(env, reward_weights=(w[0], w[1])))
 
     init = jax.jit(jax.vmap(lambda k, w: train_of(w).init(k)))
 
@@ -307,8 +348,13 @@ def _vmapped_reward_fns(cfg):
 
 
 def train_rewards_vmapped(
-    cfg, rewards, seeds, run_dir: pathlib.Path, chunk: int = 100, wall_limit: float | None = None
-):
+    cfg: ppo.PPOConfig,
+    rewards: Sequence[str],
+    seeds: Sequence[int],
+    run_dir: pathlib.Path,
+    chunk: int = 100,
+    wall_limit: float | None = None,
+) -> tuple[list[tuple[str, int]], Any, np.ndarray, dict[str, Any]]:
     """Train ``cfg`` for every reward x seed in one vmapped program, in chunks, resumable.
 
     After every chunk of ``chunk`` iterations the R runner states and the V_avg history are written
@@ -327,7 +373,8 @@ def train_rewards_vmapped(
     ident = json.loads(json.dumps(ident))  # tuples -> lists, as stored
     template = jax.eval_shape(init, keys, w)
     ck_path = run_dir / ck.CKPT
-    rs, v_hist, walls = None, np.zeros((len(runs), 0), np.float32), []
+    rs: Any  # the runner states of the R runs (a RunnerState whose leaves lead with R)
+    v_hist, walls = np.zeros((len(runs), 0), np.float32), []
     if ck_path.exists():
         leaves, metrics, meta = ck.read_arrays(ck_path)
         if {k: meta.get(k) for k in ident} != ident:
@@ -367,19 +414,20 @@ def train_rewards_vmapped(
     return runs, rs.params, v_hist, info
 
 
-def _pairs_below(a, b):
+def _pairs_below(a: Sequence[float], b: Sequence[float]) -> float:
     """Fraction of the (i, j) pairs with ``a[i] < b[j]``."""
-    a, b = np.asarray(a)[:, None], np.asarray(b)[None, :]
-    return float(np.mean(a < b))
+    return float(np.mean(np.asarray(a)[:, None] < np.asarray(b)[None, :]))
 
 
-def _reward_summary(rows_by_reward, modes=("det", "stoch", "stoch_common")):
+def _reward_summary(
+    rows_by_reward: dict[str, list[dict[str, Any]]], modes: Sequence[str] = ("det", "stoch", "stoch_common")
+) -> dict[str, dict[str, Any]]:
     """Medians over seeds [min, max] of every metric and the fractions P(rc < ra), P(rc < rb) of seed pairs."""
     out = {}
     for mode in modes:
         for k in (*ev.OSC_METRICS, "success_rate"):
             vals = {r: [row[mode][k] for row in rows] for r, rows in rows_by_reward.items()}
-            e = {
+            e: dict[str, Any] = {
                 r: {"median": float(np.median(v)), "min": float(np.min(v)), "max": float(np.max(v))}
                 for r, v in vals.items()
             }
@@ -391,17 +439,23 @@ def _reward_summary(rows_by_reward, modes=("det", "stoch", "stoch_common")):
     return out
 
 
-def _eval_rewards(cfg, runs, params, seeds, s0s, u_stride: int = 1):
+def _eval_rewards(
+    cfg: ppo.PPOConfig,
+    runs: list[tuple[str, int]],
+    params: Any,
+    seeds: Sequence[int],
+    s0s: jax.Array,
+    u_stride: int = 1,
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
     """The ``rewards`` part's evaluation of R policies (one vmapped program per mode)."""
-    det = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, cfg.env, s0s)))(params)
+    env = _env(cfg)
+    det = jax.jit(jax.vmap(lambda p: ev.hover_metrics(p, env, s0s)))(params)
     run_seeds = jnp.asarray([s for _, s in runs])
     stoch_keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(STOCH_KEY), s))(run_seeds)
-    sto = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k)))(params, stoch_keys)
-    com = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, cfg.env, s0s, key=k, sigma=COMMON_SIGMA)))(
-        params, stoch_keys
-    )
+    sto = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, env, s0s, key=k)))(params, stoch_keys)
+    com = jax.jit(jax.vmap(lambda p, k: ev.hover_metrics(p, env, s0s, key=k, sigma=COMMON_SIGMA)))(params, stoch_keys)
     sigma = np.exp(np.asarray(params["log_std"]))
-    rows = {}
+    rows: dict[str, list[dict[str, Any]]] = {}
     for i, (rew, s) in enumerate(runs):
         rows.setdefault(rew, []).append(
             {
@@ -416,10 +470,8 @@ def _eval_rewards(cfg, runs, params, seeds, s0s, u_stride: int = 1):
     rews = list(dict.fromkeys(r for r, _ in runs))
     idx = jnp.asarray([runs.index((r, int(seeds[0]))) for r in rews])
     p0 = jax.tree_util.tree_map(lambda x: x[idx], params)
-    u0 = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1])[0][0]))(p0)
-    u0s = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, cfg.env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY))[0][0]))(
-        p0
-    )
+    u0 = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, env, s0s[:1])[0][0]))(p0)
+    u0s = jax.jit(jax.vmap(lambda p: ev.hover_rollout(p, env, s0s[:1], key=jax.random.PRNGKey(STOCH_KEY))[0][0]))(p0)
     u_example = {
         r: {"det": _f32(np.asarray(u0[j])[::u_stride]), "stoch": _f32(np.asarray(u0s[j])[::u_stride])}
         for j, r in enumerate(rews)
@@ -429,19 +481,20 @@ def _eval_rewards(cfg, runs, params, seeds, s0s, u_stride: int = 1):
 
 def thesis_rewards_part(
     out: pathlib.Path,
-    seeds=REWARD_SEEDS,
-    rewards=("ra", "rb", "rc"),
+    seeds: Sequence[int] = REWARD_SEEDS,
+    rewards: Sequence[str] = ("ra", "rb", "rc"),
     *,
     hover_n: int = ch6.HOVER_N,
     chunk: int = 100,
     wall_limit: float | None = None,
     preset: str = "thesis",
     eval_at_limit: bool = False,
-) -> dict | None:
+) -> dict[str, Any] | None:
     """Train ``preset`` for every reward x seed as one program, then the ``rewards`` evaluation.
     When ``wall_limit`` stopped the training (checkpointed; call again to continue): None, or with
     ``eval_at_limit`` the evaluation of the policies reached (``complete`` False, ``iterations_done``)."""
     cfg = ppo.preset(preset, "rc", **{"num_iterations": THESIS_ITERATIONS, **OVERRIDES})
+    env = _env(cfg)
     _log(
         f"thesis_rewards: {preset} preset, {len(rewards)} rewards x {len(seeds)} seeds, "
         f"{cfg.num_iterations} iterations, chunks of {chunk}"
@@ -455,13 +508,13 @@ def thesis_rewards_part(
     s0s = ch6.hover_initial_states(hover_n)
     t1 = time.perf_counter()
     rows, u_example = _eval_rewards(
-        cfg, runs, params, seeds, s0s, U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1
+        cfg, runs, params, seeds, s0s, U_EXAMPLE_STRIDE_1MS if env.action_repeat == 1 else 1
     )
     for rew, rr in rows.items():
         for row in rr:
             row["v_avg_last"] = float(v_avg[runs.index((rew, row["seed"])), -1])
-    pd, u_pd = _pd_hover(cfg.env, s0s)
-    stride = U_EXAMPLE_STRIDE_1MS if cfg.env.action_repeat == 1 else 1
+    pd, u_pd = _pd_hover(env, s0s)
+    stride = U_EXAMPLE_STRIDE_1MS if env.action_repeat == 1 else 1
     u_example["pd"] = {"det": _f32(u_pd[::stride])}
     res = {
         "preset": preset,
@@ -475,7 +528,7 @@ def thesis_rewards_part(
         "u_example": u_example,
         "u_example_stride": stride,
         "pd": pd,
-        "control_dt": cfg.env.dt * cfg.env.action_repeat,
+        "control_dt": env.dt * env.action_repeat,
         "iterations_planned": cfg.num_iterations,
         "thesis_budget_fraction": info["iterations_done"] / THESIS_ITERATIONS,
         "eval_wall_s": time.perf_counter() - t1,
@@ -484,7 +537,7 @@ def thesis_rewards_part(
     return res
 
 
-def _save(fig, plt, out: pathlib.Path, name: str, written: list) -> None:
+def _save(fig: Any, plt: Any, out: pathlib.Path, name: str, written: list[str]) -> None:
     """Lay out ``fig``, write it to ``out/name`` atomically, close it and record ``name`` in ``written``."""
     from jaxaero import io  # noqa: PLC0415
 
@@ -494,7 +547,7 @@ def _save(fig, plt, out: pathlib.Path, name: str, written: list) -> None:
     written.append(name)
 
 
-def _finish_axes(ax, xlabel: str, ylabel: str, title: str, legend_size=None) -> None:
+def _finish_axes(ax: Any, xlabel: str, ylabel: str, title: str, legend_size: float | None = None) -> None:
     """Labels, grid, legend and title of a one-axes figure."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -503,9 +556,9 @@ def _finish_axes(ax, xlabel: str, ylabel: str, title: str, legend_size=None) -> 
     ax.set_title(title)
 
 
-def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
+def _reward_figures(r: dict[str, Any], out: pathlib.Path, suffix: str, plt: Any) -> list[str]:
     """Fig. 6.5 (V_avg per reward) and Figs. 6.7/6.8 (example torques) from a rewards-part JSON."""
-    written = []
+    written: list[str] = []
     preset = r.get("preset", PRESET)
     seeds = list(r.get("seeds", REWARD_SEEDS))
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -549,13 +602,14 @@ def _reward_figures(r: dict, out: pathlib.Path, suffix: str, plt) -> list:
     return written
 
 
-def figures_part(out: pathlib.Path) -> list:
+def figures_part(out: pathlib.Path) -> list[str]:
+    """The ``figures`` part: the PNGs of Figs. 6.5-6.8 and 6.11 from the parts' JSON files in ``out``."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    written = []
+    written: list[str] = []
     for name, suffix in (("rewards.json", ""), ("thesis_rewards.json", "_thesis")):
         if (out / name).exists():
             written += _reward_figures(json.loads((out / name).read_text()), out, suffix, plt)
@@ -599,7 +653,7 @@ def figures_part(out: pathlib.Path) -> list:
     return written
 
 
-def configure(ap) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """Add this command's arguments to the parser ``ap``."""
     from jaxaero._cli_args import float_in, int_at_least  # noqa: PLC0415
 
@@ -638,7 +692,7 @@ def configure(ap) -> None:
     ap.add_argument("--seeds", type=int_at_least(1), default=len(REWARD_SEEDS), help="thesis_rewards: seeds 0..N-1 (6)")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run the command with the parsed arguments ``args``."""
     if args.iterations is not None:
         OVERRIDES["num_iterations"] = args.iterations
@@ -665,7 +719,12 @@ def run(args) -> int:
                 return 3
             iters = res["iterations_done"]
         else:
-            res = {"rewards": reward_part, "fig8": fig8_part, "table61": table61_part}[part]()
+            parts: dict[str, Callable[[], dict[str, Any]]] = {
+                "rewards": reward_part,
+                "fig8": fig8_part,
+                "table61": table61_part,
+            }
+            res = parts[part]()
             iters = ppo.preset(PRESET, "rc", **OVERRIDES).num_iterations
         try:
             load_end = os.getloadavg()[0]
@@ -685,9 +744,14 @@ def run(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``jaxaero reproduce ch6`` with the command-line arguments ``argv``."""
 
-    ap = argparse.ArgumentParser(prog="jaxaero reproduce ch6", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="jaxaero reproduce ch6",
+        description=__doc__.splitlines()[0],
+        epilog="example:\n  jaxaero reproduce ch6 --out runs/ch6 --parts rewards figures",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     configure(ap)
     return run(ap.parse_args(argv))
