@@ -12,7 +12,7 @@ whose saturated actuator chain produces ``[ubar, tau]`` for the plant (Section 4
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional, TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -22,8 +22,9 @@ from jax.typing import ArrayLike
 from jaxaero import sim, trajectories
 
 if TYPE_CHECKING:
-    from jaxaero.sim import Controller
+    from jaxaero.control.px4 import PX4Gains
     from jaxaero.models.sls import SLSParams
+    from jaxaero.sim import Controller
 
 
 __all__ = ["OuterScenario", "stabilization", "tracking", "make_controller", "run", "metrics"]
@@ -31,6 +32,8 @@ __all__ = ["OuterScenario", "stabilization", "tracking", "make_controller", "run
 
 @dataclasses.dataclass(frozen=True)
 class OuterScenario:
+    """A closed-loop experiment of Section 4.3: initial state, reference, horizon and the three rates."""
+
     name: str
     x0: Any
     reference: Callable
@@ -41,14 +44,17 @@ class OuterScenario:
     psi_d: float = 0.0
     params: Any = None  # SLSParams (default Table 4.1)
 
-    def plant_params(self) -> SLSParams | Any:
+    def plant_params(self) -> SLSParams:
+        """The plant's :class:`~jaxaero.models.sls.SLSParams` (``params``, default Table 4.1)."""
         from jaxaero.models import sls  # noqa: PLC0415
 
         return sls.SLSParams.table_4_1() if self.params is None else self.params
 
 
 def stabilization(
-    p_L0: ArrayLike = (1.0, 0.5, -0.6), setpoint: ArrayLike = (0.0, 0.0, -0.3), t_final: Optional[float] = None
+    p_L0: Sequence[float] = (1.0, 0.5, -0.6),
+    setpoint: Sequence[float] = (0.0, 0.0, -0.3),
+    t_final: Optional[float] = None,
 ) -> OuterScenario:
     """Set-point stabilisation (Fig. 4.1, 4.4): from rest at ``p_L0`` to ``setpoint``."""
     T = 15.0 if t_final is None else t_final
@@ -63,7 +69,7 @@ def tracking(t_final: Optional[float] = None) -> OuterScenario:
     return OuterScenario("outer-loop figure-8 (4.30)", x0, trajectories.figure8_outer, T)
 
 
-def make_controller(scn: OuterScenario, K: jax.Array | None = None, gains: jax.Array | None = None) -> Controller:
+def make_controller(scn: OuterScenario, K: ArrayLike | None = None, gains: PX4Gains | None = None) -> Controller:
     """The multi-rate outer QSF + PX4 cascade (:func:`jaxaero.control.outer_loop.outer_qsf_px4`) as one
     :class:`jaxaero.sim.Controller` at ``inner_dt``."""
     from jaxaero.control import outer_loop, qsf  # noqa: PLC0415
@@ -82,20 +88,22 @@ def make_controller(scn: OuterScenario, K: jax.Array | None = None, gains: jax.A
 
 
 def plant(scn: OuterScenario) -> Callable[[Any, Any, Any], jax.Array]:
+    """Continuous-time plant ``f(t, x, u)``: the full 16-state SLS of the scenario, no disturbance."""
     from jaxaero.models import sls  # noqa: PLC0415
 
     p = scn.plant_params()
     return lambda t, x, u: sls.full_dynamics(x, u, p)
 
 
-def run(scn: OuterScenario, K: jax.Array | None = None) -> sim.Trajectory:
+def run(scn: OuterScenario, K: ArrayLike | None = None) -> sim.Trajectory:
+    """Roll out the outer QSF + PX4 cascade on the scenario (RK4 at ``dt``, the cascade every ``inner_dt``)."""
     ctrl = make_controller(scn, K)
     f = plant(scn)
     fn = lambda x0: sim.simulate(f, ctrl, x0, scn.t_final, scn.dt, control_dt=scn.inner_dt)
     return jax.jit(fn)(jnp.asarray(scn.x0))
 
 
-def metrics(scn: OuterScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict:
+def metrics(scn: OuterScenario, traj: sim.Trajectory, settle_fraction: float = 0.25) -> dict[str, Any]:
     """Peak / steady-state / RMS error of the load position, per axis."""
     e = np.asarray(traj.x[:, 0:3] - jax.vmap(scn.reference)(traj.t))
     tail = e[int((1 - settle_fraction) * e.shape[0]) :]

@@ -28,6 +28,6 @@ TABLE_6_1 = (
 )
 
 
-def grid():
+def grid() -> list[tuple[float, float, float, float]]:
     """The 27 combinations ``(lambda, eps, alpha, beta)`` of Section 6.3.3, lambda slowest."""
     return [(lam, eps, a, b) for lam, eps, (a, b) in itertools.product(GRID_LAMBDA, GRID_EPS, GRID_LR)]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+from typing import Callable
 
 from jaxaero.thesis.cli_common import add_group, add_numbers, add_sampler_args, args_dict, dump_json, enable_x64
 from jaxaero.thesis.cli_common import picked, sampler_kw
@@ -222,28 +223,35 @@ def add_identify(sub: argparse._SubParsersAction) -> None:
     """``jaxaero identify {gc, sweep, observability}``."""
     from jaxaero.thesis import sls_identification as I  # noqa: PLC0415
 
-    targets = (
-        ("gc", "m_Q, m_L and the drag scale from one GC figure-8 record", "jaxaero identify gc --noise 0.01"),
-        ("sweep", "joint identification over noise levels x seeds", "jaxaero identify sweep --seeds 4"),
+    targets: list[tuple[str, str, str, Callable, Callable]] = [
+        (
+            "gc",
+            "m_Q, m_L and the drag scale from one GC figure-8 record",
+            "jaxaero identify gc --noise 0.01",
+            _cfg_identify_gc,
+            _run_identify_gc,
+        ),
+        (
+            "sweep",
+            "joint identification over noise levels x seeds",
+            "jaxaero identify sweep --seeds 4",
+            I.configure_sweep,
+            I.run,
+        ),
         (
             "observability",
             "Gauss-Newton conditioning per record and jointly",
             "jaxaero identify observability --out runs/ident_obs.json",
+            I.configure_observability,
+            I.run,
         ),
-    )
+    ]
     add_group(
         sub,
         "identify",
         "identify the slung load's masses and drag from closed-loop records by gradient",
         "jaxaero identify gc --noise 0.01",
-        [
-            (*t, configure, run)
-            for t, configure, run in zip(
-                targets,
-                (_cfg_identify_gc, I.configure_sweep, I.configure_observability),
-                (_run_identify_gc, I.run, I.run),
-            )
-        ],
+        targets,
     )
 
 

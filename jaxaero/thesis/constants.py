@@ -16,7 +16,7 @@ name      design                                       ``(integral, drag)``
 
 from __future__ import annotations
 
-import jax
+from typing import Sequence
 
 __all__ = ["QSF_VARIANTS", "K_SIGMA_STAB", "K_SIGMA_TRACK", "variant_flags", "check_variant"]
 
@@ -30,7 +30,7 @@ K_SIGMA_TRACK = (500.0, 500.0, 30.0, 30.0)
 _FLAGS = {"QSF_0": (True, True), "QSF_1": (False, True), "QSF_2": (False, False)}
 
 
-def check_variant(name: str, allowed: jax.Array = QSF_VARIANTS) -> str:
+def check_variant(name: str, allowed: Sequence[str] = QSF_VARIANTS) -> str:
     """``name`` if it is one of ``allowed``; ``ValueError`` naming the allowed names otherwise."""
     if name not in allowed:
         raise ValueError(f"variant = {name!r} is invalid: must be one of {', '.join(allowed)}")

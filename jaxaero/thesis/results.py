@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Callable, Optional
-
-import jax
+from typing import Callable, Optional, Sequence
 
 from jaxaero import io
 
@@ -133,7 +131,7 @@ def command(name: str, *, quick: bool = False) -> list[str]:
     return [" ".join(["jaxaero", *(a.replace("{out}", out) for a in argv)]) for argv in argvs]
 
 
-def _run_commands(argvs: jax.Array, out: pathlib.Path) -> None:
+def _run_commands(argvs: Sequence[Sequence[str]], out: pathlib.Path) -> None:
     import argparse  # noqa: PLC0415
 
     from jaxaero.thesis import cli  # noqa: PLC0415  (the commands of the reproduction layer)
