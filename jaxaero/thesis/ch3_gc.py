@@ -16,7 +16,7 @@ with ``f_e = [5, 5, 10] N``, ``tau_e = [1, 0, 0] N m`` applied as in (2.16) (``-
 ``-tau_e`` on its body). The thesis does not print the initial state of the tracking runs; here the
 SLS starts at rest at the reference's initial point (``p_L = y_d(0)``, hanging load, level, yaw 0).
 These are the studies of :func:`jaxaero.thesis.ch3.section_3_2_studies` (same data, checked in
-``tests/scenarios/test_ch3_scenarios.py``); :func:`gc_vs_qsf` puts the GC and QSF_0/QSF_0_th/QSF_1/QSF_2
+``tests/thesis/test_ch3_scenarios.py``); :func:`gc_vs_qsf` puts the GC and QSF_0/QSF_0_th/QSF_1/QSF_2
 rows side by side (QSF rows from :func:`jaxaero.thesis.ch3.section_3_2_runs`), and
 ``docs/results/ch3.md`` has the tables, one per study, with the analysis.
 
