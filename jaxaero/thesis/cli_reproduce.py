@@ -29,7 +29,7 @@ def _markdown(name: str, x64: bool = False) -> Callable:
     return deco
 
 
-@_markdown("ch3")
+@_markdown("ch3", x64=True)
 def _ch3(a: argparse.Namespace) -> str:
     from jaxaero.thesis import ch3  # noqa: PLC0415
 
@@ -40,7 +40,7 @@ def _ch3(a: argparse.Namespace) -> str:
     return "\n".join(f"\n### {name}\n\n" + ch3.markdown_table(rows, name) for name in studies)
 
 
-@_markdown("ch3_lti")
+@_markdown("ch3_lti", x64=True)
 def _ch3_lti(a: argparse.Namespace) -> tuple[str, int]:
     from jaxaero.thesis import ch3  # noqa: PLC0415
 
@@ -50,7 +50,7 @@ def _ch3_lti(a: argparse.Namespace) -> tuple[str, int]:
     return text + f"\n\ntarget <= 1e-6: {'met' if ok else 'NOT met'}", 0 if ok else 1
 
 
-@_markdown("ch3_gc")
+@_markdown("ch3_gc", x64=True)
 def _ch3_gc(a: argparse.Namespace) -> str:
     from jaxaero.thesis import ch3_gc  # noqa: PLC0415
 
