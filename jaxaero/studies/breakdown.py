@@ -25,7 +25,6 @@ import os
 import pathlib
 from typing import Any, Mapping, Optional, Sequence
 
-import jax
 import numpy as np
 from jax.typing import ArrayLike
 
@@ -55,7 +54,7 @@ def roc_auc(score: ArrayLike, flag: ArrayLike) -> float:
     return float((ranks[flag].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-def _standardise(X: ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
+def _standardise(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     mu = X.mean(axis=0)
     sd = X.std(axis=0)
     sd = np.where(sd > 0, sd, 1.0)
@@ -63,7 +62,7 @@ def _standardise(X: ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
 
 
 def fit_logistic(
-    X: jax.Array, y: ArrayLike, *, ridge: float = 1e-4, iters: int = 50, tol: float = 1e-10
+    X: ArrayLike, y: ArrayLike, *, ridge: float = 1e-4, iters: int = 50, tol: float = 1e-10
 ) -> tuple[float, np.ndarray, float]:
     """Logistic regression ``P(y) = sigmoid(b0 + X b)`` by Newton's method (IRLS) with an L2 penalty
     ``ridge * n / 2 |b|^2`` on the slopes (keeps separable data finite). Returns ``(b0, b, loglik)``."""
@@ -87,14 +86,14 @@ def fit_logistic(
     return float(w[0]), w[1:], ll
 
 
-def _gini(k: Any, n: int) -> jax.Array:
+def _gini(k: float, n: int) -> float:
     p = k / np.maximum(n, 1)
     return 2 * p * (1 - p)
 
 
 def fit_tree(
     X: ArrayLike, y: ArrayLike, names: Sequence[str], *, depth: int = 2, min_leaf: int = 100, n_thresholds: int = 64
-) -> jax.Array:
+) -> dict[str, Any]:
     """A greedy classification tree on ``X`` (n, d) for boolean ``y``: at each node the split
     ``x_j <= t`` (``t`` among ``n_thresholds`` quantiles of the node's ``x_j``) of largest Gini
     decrease with both sides >= ``min_leaf`` samples, to ``depth`` levels.
@@ -105,13 +104,17 @@ def fit_tree(
     y = np.asarray(y, bool)
     N = y.size
 
-    def grow(idx: Any, level: ArrayLike) -> dict[str, float]:
+    def grow(idx: np.ndarray, level: int) -> dict[str, Any]:
         yi = y[idx]
-        node = {"n": int(idx.size), "failed": int(yi.sum()), "rate": float(yi.mean()) if idx.size else float("nan")}
+        node: dict[str, Any] = {
+            "n": int(idx.size),
+            "failed": int(yi.sum()),
+            "rate": float(yi.mean()) if idx.size else float("nan"),
+        }
         if level >= depth or idx.size < 2 * min_leaf or yi.all() or not yi.any():
             return node
         g0 = _gini(yi.sum(), idx.size)
-        best = None
+        best: tuple[float, int, float] | None = None
         for j in range(X.shape[1]):
             x = X[idx, j]
             order = np.argsort(x, kind="mergesort")
@@ -144,7 +147,7 @@ def fit_tree(
     return grow(np.arange(N), 0)
 
 
-def tree_rules(node: Any, prefix: str = "") -> list:
+def tree_rules(node: Mapping[str, Any], prefix: str = "") -> list[tuple[str, int, int, float]]:
     """The leaves of :func:`fit_tree` as ``(rule, n, failed, rate)``, rule like ``"a <= 1 & b > 2"``."""
     if "feature" not in node:
         return [(prefix or "all", node["n"], node["failed"], node["rate"])]
@@ -154,8 +157,8 @@ def tree_rules(node: Any, prefix: str = "") -> list:
 
 
 def divergence_breakdown(
-    failed: jax.Array,
-    features: Mapping[str, np.ndarray],
+    failed: ArrayLike,
+    features: Mapping[str, ArrayLike],
     *,
     bins: int = 5,
     depth: int = 2,
@@ -163,7 +166,7 @@ def divergence_breakdown(
     logistic: Optional[Sequence[str]] = None,
     ridge: float = 1e-4,
     pair: Optional[Sequence[str]] = None,
-) -> dict:
+) -> dict[str, Any]:
     """Explain a per-rollout failure flag by the sampled parameters.
 
     Args:
@@ -189,64 +192,84 @@ def divergence_breakdown(
     if X.shape[0] != y.size:
         raise ValueError(f"features have {X.shape[0]} rows, failed has {y.size}")
     n = y.size
-    out = {"n": int(n), "failed": int(y.sum()), "rate": float(y.mean()), "binned": {}, "auc": {}}
-    for j, k in enumerate(names):
-        x = X[:, j]
-        edges = np.quantile(x, np.linspace(0, 1, bins + 1))
-        b = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
-        cnt = np.bincount(b, minlength=bins)
-        k1 = np.bincount(b, weights=y, minlength=bins)
-        r = k1 / np.maximum(cnt, 1)
-        out["binned"][k] = {
-            "edges": edges.tolist(),
-            "rate": r.tolist(),
-            "n": cnt.astype(int).tolist(),
-            "se": np.sqrt(r * (1 - r) / np.maximum(cnt, 1)).tolist(),
-        }
-        out["auc"][k] = {"x": roc_auc(x, y), "abs": roc_auc(np.abs(x), y)}
+    out: dict[str, Any] = {"n": int(n), "failed": int(y.sum()), "rate": float(y.mean())}
+    out["binned"] = {k: _binned(X[:, j], y, bins) for j, k in enumerate(names)}
+    out["auc"] = {k: {"x": roc_auc(X[:, j], y), "abs": roc_auc(np.abs(X[:, j]), y)} for j, k in enumerate(names)}
     info = {k: max(abs(v["x"] - 0.5), abs(v["abs"] - 0.5)) for k, v in out["auc"].items()}
     out["ranking"] = sorted(names, key=lambda k: -info[k])
-    lnames = names if logistic is None else list(logistic)
     if 0 < y.sum() < n:
-        Xl = np.stack([X[:, names.index(k)] for k in lnames], axis=1)
-        Z, mu, sd = _standardise(Xl)
-        b0, b, ll = fit_logistic(Z, y, ridge=ridge)
-        p0 = y.mean()
-        ll0 = n * (p0 * np.log(p0) + (1 - p0) * np.log(1 - p0))
-        out["logistic"] = {
-            "features": lnames,
-            "intercept": b0,
-            "coef": dict(zip(lnames, b.tolist())),
-            "mean": dict(zip(lnames, mu.tolist())),
-            "std": dict(zip(lnames, sd.tolist())),
-            "loglik": ll,
-            "pseudo_r2": float(1 - ll / ll0),
-            "auc": roc_auc(Z @ b, y),
-        }
+        lnames = names if logistic is None else list(logistic)
+        out["logistic"] = _logistic_summary(np.stack([X[:, names.index(k)] for k in lnames], axis=1), y, lnames, ridge)
     if pair is not None:
-        (a, b) = pair
-        ea, eb = (np.asarray(out["binned"][k]["edges"]) for k in (a, b))
-        ia = np.clip(np.searchsorted(ea, X[:, names.index(a)], side="right") - 1, 0, bins - 1)
-        ib = np.clip(np.searchsorted(eb, X[:, names.index(b)], side="right") - 1, 0, bins - 1)
-        cnt = np.zeros((bins, bins))
-        k1 = np.zeros((bins, bins))
-        np.add.at(cnt, (ia, ib), 1.0)
-        np.add.at(k1, (ia, ib), y.astype(float))
-        out["binned2d"] = {
-            "x": a,
-            "y": b,
-            "x_edges": ea.tolist(),
-            "y_edges": eb.tolist(),
-            "rate": (k1 / np.maximum(cnt, 1)).tolist(),
-            "n": cnt.astype(int).tolist(),
-        }
+        fa, fb = pair
+        ea, eb = (np.asarray(out["binned"][k]["edges"]) for k in (fa, fb))
+        out["binned2d"] = _binned2d((fa, fb), (X[:, names.index(fa)], X[:, names.index(fb)]), y, (ea, eb), bins)
     ml = max(20, int(0.02 * n)) if min_leaf is None else int(min_leaf)
     out["tree"] = fit_tree(X, y, names, depth=depth, min_leaf=ml)
     out["rules"] = [list(r) for r in tree_rules(out["tree"])]
     return out
 
 
-def breakdown_markdown(bd: dict, top: int = 6, label: str = "") -> str:
+def _bin_index(edges: np.ndarray, x: np.ndarray, bins: int) -> np.ndarray:
+    """The equal-count bin (0 .. bins - 1) of every ``x`` for the bin ``edges`` of its quantiles."""
+    return np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+
+
+def _binned(x: np.ndarray, y: np.ndarray, bins: int) -> dict[str, list[Any]]:
+    """The failure rate of ``y`` in ``bins`` equal-count bins of ``x``, with binomial standard errors."""
+    edges = np.quantile(x, np.linspace(0, 1, bins + 1))
+    b = _bin_index(edges, x, bins)
+    cnt = np.bincount(b, minlength=bins)
+    r = np.bincount(b, weights=y, minlength=bins) / np.maximum(cnt, 1)
+    return {
+        "edges": edges.tolist(),
+        "rate": r.tolist(),
+        "n": cnt.astype(int).tolist(),
+        "se": np.sqrt(r * (1 - r) / np.maximum(cnt, 1)).tolist(),
+    }
+
+
+def _logistic_summary(Xl: np.ndarray, y: np.ndarray, names: list[str], ridge: float) -> dict[str, Any]:
+    """:func:`fit_logistic` on the standardised features ``Xl`` (n, d): coefficients in log-odds per
+    standard deviation, McFadden's pseudo-R^2 against the intercept-only model and the in-sample AUC."""
+    Z, mu, sd = _standardise(Xl)
+    b0, b, ll = fit_logistic(Z, y, ridge=ridge)
+    p0 = y.mean()
+    ll0 = y.size * (p0 * np.log(p0) + (1 - p0) * np.log(1 - p0))
+    return {
+        "features": names,
+        "intercept": b0,
+        "coef": dict(zip(names, b.tolist())),
+        "mean": dict(zip(names, mu.tolist())),
+        "std": dict(zip(names, sd.tolist())),
+        "loglik": ll,
+        "pseudo_r2": float(1 - ll / ll0),
+        "auc": roc_auc(Z @ b, y),
+    }
+
+
+def _binned2d(
+    names: Sequence[str], xs: Sequence[np.ndarray], y: np.ndarray, edges: Sequence[np.ndarray], bins: int
+) -> dict[str, Any]:
+    """The failure rate on the ``bins x bins`` grid of the equal-count bins (``edges``) of two features
+    ``names`` (values ``xs``): their interaction."""
+    (xa, xb), (ea, eb) = xs, edges
+    ia, ib = _bin_index(ea, xa, bins), _bin_index(eb, xb, bins)
+    cnt = np.zeros((bins, bins))
+    k1 = np.zeros((bins, bins))
+    np.add.at(cnt, (ia, ib), 1.0)
+    np.add.at(k1, (ia, ib), y.astype(float))
+    return {
+        "x": names[0],
+        "y": names[1],
+        "x_edges": ea.tolist(),
+        "y_edges": eb.tolist(),
+        "rate": (k1 / np.maximum(cnt, 1)).tolist(),
+        "n": cnt.astype(int).tolist(),
+    }
+
+
+def breakdown_markdown(bd: Mapping[str, Any], top: int = 6, label: str = "") -> str:
     """A short markdown report of :func:`divergence_breakdown` (top features, logistic, tree leaves)."""
     lines = [
         f"**{label}** {bd['failed']} of {bd['n']} failed ({100 * bd['rate']:.1f} %).",
@@ -278,7 +301,7 @@ def breakdown_markdown(bd: dict, top: int = 6, label: str = "") -> str:
 
 
 def plot_breakdown(
-    breakdowns: Mapping[str, dict],
+    breakdowns: Mapping[str, Mapping[str, Any]],
     path: str | os.PathLike[str] | None = None,
     top: int = 4,
     features: Optional[Sequence[str]] = None,
@@ -341,7 +364,7 @@ def plot_breakdown(
     return fig
 
 
-def load_study(out: pathlib.Path, kind: str) -> tuple[dict[Any, np.ndarray], dict[Any, np.ndarray]]:
+def load_study(out: str | os.PathLike[str], kind: str) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """``(metrics, samples)`` of controller ``kind`` from a saved study ``out/<kind>/chunk_*.npz``
     (:func:`jaxaero.thesis.sls_studies.run_study`), concatenated in rollout order; nothing is recomputed."""
     files = sorted(pathlib.Path(out, kind).glob("chunk_*.npz"))

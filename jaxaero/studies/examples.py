@@ -19,8 +19,9 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike
 
 from jaxaero.control.lqr import lqr
+from typing import Any, Callable, Mapping, Sequence
+
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
-from typing import Any, Callable
 
 __all__ = [
     "point_mass_dynamics",
@@ -36,7 +37,7 @@ U_MAX = 4.0
 
 
 def point_mass_dynamics(
-    x: jax.Array, u: jax.Array, mass: jax.Array, drag: jax.Array, w: float = 0.0, u_max: float = U_MAX
+    x: jax.Array, u: jax.Array, mass: ArrayLike, drag: ArrayLike, w: ArrayLike = 0.0, u_max: float = U_MAX
 ) -> jax.Array:
     """``xdot`` (4,) of the planar point mass; ``u`` (2,) [N] is saturated at ``u_max``."""
     _p, v = x[:2], x[2:]
@@ -44,13 +45,12 @@ def point_mass_dynamics(
     return jnp.concatenate([v, (us - drag * v + w) / mass])
 
 
-def point_mass_lqr(log_q: jax.Array, log_r: jax.Array, mass: jax.Array = NOMINAL["mass"]) -> jax.Array:
+def point_mass_lqr(log_q: jax.Array, log_r: jax.Array, mass: ArrayLike = NOMINAL["mass"]) -> jax.Array:
     """LQR gain (2, 4) on the nominal double integrator for weights ``Q = diag(exp(log_q))`` (4,),
     ``R = exp(log_r) I_2`` (log weights keep them positive under gradient descent)."""
     A = jnp.block([[jnp.zeros((2, 2)), jnp.eye(2)], [jnp.zeros((2, 2)), jnp.zeros((2, 2))]])
     B = jnp.concatenate([jnp.zeros((2, 2)), jnp.eye(2) / mass], axis=0)
-    K, _, _ = lqr(A, B, jnp.diag(jnp.exp(log_q)), jnp.exp(log_r) * jnp.eye(2), eigvals=False)
-    return K
+    return lqr(A, B, jnp.diag(jnp.exp(log_q)), jnp.exp(log_r) * jnp.eye(2), eigvals=False)[0]
 
 
 def point_mass_scenario(
@@ -58,10 +58,10 @@ def point_mass_scenario(
 ) -> Scenario:
     """The point-mass set-point scenario; ``K`` (2, 4) fixed gain, or None: ``sample["K"]`` is used."""
 
-    def plant(s: jax.Array) -> Callable[[Any, Any, Any], jax.Array]:
+    def plant(s: Mapping[str, jax.Array]) -> Callable[[Any, Any, Any], jax.Array]:
         return lambda t, x, u: point_mass_dynamics(x, u, s["mass"], s["drag"], s["w"])
 
-    def controller(s: jax.Array) -> Callable[[Any, Any], Any]:
+    def controller(s: Mapping[str, jax.Array]) -> Callable[[Any, Any], Any]:
         Kc = s["K"] if K is None else K
         return lambda t, y: -Kc @ y
 
@@ -81,7 +81,7 @@ def point_mass_scenario(
 
 def point_mass_sampler(
     rel: float = 0.3, x0_box: float = 2.0, w_max: float = 0.5, noise_std: float = 0.0
-) -> Callable[[jax.Array], dict[Any, Any]]:
+) -> Callable[[jax.Array], dict[str, jax.Array]]:
     """Mass and drag ``nominal * (1 + U[-rel, rel])``, ``p(0)`` uniform in a box, rest, disturbance
     uniform in ``[-w_max, w_max]^2``."""
     x0u = uniform(jnp.array([-x0_box, -x0_box, 0.0, 0.0]), jnp.array([x0_box, x0_box, 0.0, 0.0]))
@@ -95,7 +95,7 @@ def point_mass_sampler(
 
 
 def pendulum_scenario(
-    gains: ArrayLike = (3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0, dt: float = 0.02
+    gains: Sequence[float] = (3.0, 1.5), u_max: float = 0.8, t_final: float = 8.0, dt: float = 0.02
 ) -> Scenario:
     """Inverted pendulum ``theta'' = sin(theta) - 0.1 theta' + sat(u)`` (units: g/l = 1, 1/s^2) with
     saturated PD ``u = -k_p theta - k_d theta'``, ``|u| <= u_max < 1``: the upright equilibrium has a

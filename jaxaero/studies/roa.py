@@ -11,7 +11,8 @@ domain of Section 3.1.4 (:func:`sls_qsf_domain_margin`, the zero level set of wh
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional, Sequence, TYPE_CHECKING
+import os
+from typing import Any, Callable, Mapping, Optional, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -48,7 +49,7 @@ class ROAResult:
     points: np.ndarray
     success: np.ndarray
     result: MCResult
-    axes: Optional[list]
+    axes: Optional[list[np.ndarray]]
     tol: float
 
     @property
@@ -64,14 +65,14 @@ class ROAResult:
 
 def success_map(
     scenario: Scenario,
-    base_sample: Any,
-    x0_of_point: Callable,
-    points: jax.Array,
+    base_sample: Mapping[str, Any],
+    x0_of_point: Callable[[jax.Array], jax.Array],
+    points: ArrayLike,
     *,
     tol: float = 0.05,
-    axes: jax.Array | None = None,
+    axes: list[np.ndarray] | None = None,
     chunk: int = 1024,
-    out: jax.Array | None = None,
+    out: str | os.PathLike[str] | None = None,
     devices: Any | None = None,
     progress: bool = True,
 ) -> ROAResult:
@@ -93,7 +94,7 @@ def success_map(
     if pts.ndim != 2:
         raise ValueError(f"points has shape {pts.shape}; expected (N, d)")
 
-    def sampler(i: int, key: jax.Array) -> dict[Any, Any]:
+    def sampler(i: jax.Array, key: jax.Array) -> dict[str, Any]:
         s = dict(base_sample)
         s["x0"] = x0_of_point(pts[i])
         return s
@@ -115,10 +116,10 @@ def success_map(
 
 def plot_success_map(
     roa: ROAResult,
-    dims: ArrayLike = (0, 1),
-    labels: ArrayLike = ("x", "y"),
+    dims: Sequence[int] = (0, 1),
+    labels: Sequence[str] = ("x", "y"),
     ax: Any | None = None,
-    domain: Optional[Callable] = None,
+    domain: Optional[Callable[[np.ndarray], ArrayLike]] = None,
     title: Optional[str] = None,
 ) -> Figure | SubFigure | Any:
     """Scatter (or image, for a 2-D grid) of successes over two coordinates.

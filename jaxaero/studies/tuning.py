@@ -17,11 +17,12 @@ simulation error of the whole open-loop replay (``method="rollout"``).
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Literal, Mapping, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.studies.montecarlo import Scenario, rollout, trajectory_metrics
@@ -33,7 +34,7 @@ def tracking_cost(
     scenario: Scenario,
     traj: sim.Trajectory,
     input_weight: float = 0.0,
-    u_ref: jax.Array | None = None,
+    u_ref: ArrayLike | None = None,
     divergence_penalty: float = 1e3,
     max_error: Optional[float] = None,
 ) -> jax.Array:
@@ -56,12 +57,12 @@ def tracking_cost(
     return J + divergence_penalty * (1.0 - jnp.mean(traj.valid.astype(J.dtype)))
 
 
-def draw_samples(sampler: Callable, n: int, key: jax.Array) -> tuple[Any, jax.Array]:
+def draw_samples(sampler: Callable[[jax.Array], Any], n: int, key: jax.Array) -> tuple[Any, jax.Array]:
     """``n`` samples (batched pytree) and noise keys, the same way :func:`montecarlo` draws them."""
     if not int(n) >= 1:
         raise ValueError(f"n = {n} is invalid: n must be >= 1 (an empty batch has a NaN mean cost)")
 
-    def one(i: int) -> tuple[jax.Array, jax.Array]:
+    def one(i: jax.Array) -> tuple[Any, jax.Array]:
         k = jax.random.fold_in(key, i)
         ks, kn = jax.random.split(k)
         return sampler(ks), kn
@@ -70,8 +71,12 @@ def draw_samples(sampler: Callable, n: int, key: jax.Array) -> tuple[Any, jax.Ar
 
 
 def closed_loop_cost(
-    scenario: Scenario, gains_fn: Callable, cost: Optional[Callable] = None, *, remat: bool = False
-) -> Callable:
+    scenario: Scenario,
+    gains_fn: Callable[[Any], Mapping[str, Any]],
+    cost: Optional[Callable[..., jax.Array]] = None,
+    *,
+    remat: bool = False,
+) -> Callable[..., jax.Array]:
     """``J(theta, samples, keys)``: mean closed-loop cost over a batch of samples.
 
     ``gains_fn(theta) -> dict`` is evaluated once per call (outside the vmap, so an LQR solve is not
@@ -81,11 +86,11 @@ def closed_loop_cost(
     """
     cost = (lambda sc, tj, s: tracking_cost(sc, tj)) if cost is None else cost
 
-    def J(theta: jax.Array, samples: jax.Array, keys: jax.Array) -> jax.Array:
+    def J(theta: Any, samples: Any, keys: jax.Array) -> jax.Array:
         gains = gains_fn(theta)
 
-        def one(s: jax.Array, k: int) -> jax.Array:
-            s = {**s, **gains}
+        def one(sample: Mapping[str, Any], k: jax.Array) -> jax.Array:
+            s = {**sample, **gains}
             return cost(scenario, rollout(scenario, s, k, remat=remat), s)
 
         return jnp.mean(jax.vmap(one)(samples, keys))
@@ -96,7 +101,7 @@ def closed_loop_cost(
 GRAD_MODES = ("reverse", "forward")
 
 
-def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
+def value_and_grad(loss: Callable[..., jax.Array], mode: str = "reverse") -> Callable[..., tuple[jax.Array, Any]]:
     """``(value, gradient)`` of ``loss(theta, *args)`` w.r.t. ``theta`` by ``mode``:
 
     * ``"reverse"``: ``jax.value_and_grad`` (one backward pass; stores the rollouts' residuals unless
@@ -111,8 +116,8 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
     if mode == "reverse":
         return jax.value_and_grad(loss)
 
-    def vg(theta: jax.Array, *a: jax.Array) -> tuple[jax.Array, jax.Array]:
-        def f(th: jax.Array) -> tuple[jax.Array, jax.Array]:
+    def vg(theta: Any, *a: Any) -> tuple[jax.Array, Any]:
+        def f(th: Any) -> tuple[jax.Array, jax.Array]:
             v = loss(th, *a)
             return v, v  # the primal rides along as aux (computed once, unbatched)
 
@@ -123,17 +128,17 @@ def value_and_grad(loss: Callable, mode: str = "reverse") -> Callable:
 
 
 def optimize(
-    loss: Callable,
-    theta0: jax.Array,
+    loss: Callable[..., jax.Array],
+    theta0: Any,
     *,
-    optimizer: jax.Array | None = None,
+    optimizer: Any | None = None,
     steps: int = 100,
-    args: tuple = (),
-    callback: Optional[Callable] = None,
+    args: tuple[Any, ...] = (),
+    callback: Optional[Callable[[int, Any, float], Any]] = None,
     progress: bool = False,
     grad: str = "reverse",
     keep_best: bool = False,
-) -> tuple[jax.Array, np.ndarray]:
+) -> tuple[Any, np.ndarray]:
     """Minimise ``loss(theta, *args)`` with optax (default Adam, lr 0.05); the step is jitted.
 
     ``grad``: ``"reverse"`` or ``"forward"`` mode (:func:`value_and_grad`). Returns ``(theta, history)``
@@ -156,7 +161,7 @@ def optimize(
     state = opt.init(theta0)
 
     @jax.jit
-    def step(theta: jax.Array, state: jax.Array, *a: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def step(theta: Any, state: Any, *a: Any) -> tuple[Any, Any, jax.Array]:
         val, g = vg_fn(theta, *a)
         upd, state = opt.update(g, state, theta)
         return optax.apply_updates(theta, upd), state, val
@@ -186,13 +191,13 @@ def optimize(
 
 def evaluate(
     scenario: Scenario,
-    gains: dict,
-    samples: jax.Array,
+    gains: Mapping[str, Any],
+    samples: Any,
     keys: jax.Array,
-    cost: Optional[Callable] = None,
+    cost: Optional[Callable[..., jax.Array]] = None,
     *,
     chunk: Optional[int] = None,
-) -> dict:
+) -> dict[str, np.ndarray]:
     """Per-rollout cost and metrics of fixed ``gains`` on a batch of (held-out) samples (numpy dict).
 
     ``samples``: a batched pytree (leading axis B), ``keys (B, ...)`` the noise keys (e.g. from
@@ -213,9 +218,9 @@ def evaluate(
 
     # gains are an argument, not a constant: the thesis and the tuned gains share one program
     @jax.jit
-    def run(gains: dict, samples: jax.Array, keys: jax.Array) -> jax.Array:
-        def one(s: jax.Array, k: int) -> dict[Any, Any]:
-            s = {**s, **gains}
+    def run(gains: Mapping[str, Any], samples: Any, keys: jax.Array) -> dict[str, jax.Array]:
+        def one(sample: Mapping[str, Any], k: jax.Array) -> dict[str, jax.Array]:
+            s = {**sample, **gains}
             tj = rollout(scenario, s, k)
             m = trajectory_metrics(scenario, tj, s)
             m["cost"] = cost(scenario, tj, s)
@@ -223,7 +228,7 @@ def evaluate(
 
         return jax.vmap(one)(samples, keys)
 
-    def rows(c: jax.Array) -> jax.Array:
+    def rows(c: int) -> tuple[Any, Any]:
         idx = np.minimum(np.arange(c * chunk, (c + 1) * chunk), n - 1)  # the last chunk padded
         return jax.tree_util.tree_map(lambda a: jnp.asarray(a)[idx], (samples, keys))
 
@@ -236,18 +241,18 @@ def evaluate(
 
 
 def identify(
-    f: Callable,
-    theta0: jax.Array,
-    ts: jax.Array,
-    xs: jax.Array,
-    us: jax.Array,
+    f: Callable[..., jax.Array],
+    theta0: Any,
+    ts: ArrayLike,
+    xs: ArrayLike,
+    us: ArrayLike,
     *,
-    method: str = "one_step",
+    method: Literal["one_step", "rollout"] = "one_step",
     steps: int = 300,
-    optimizer: jax.Array | None = None,
-    scale: float | None = None,
-    integrator: str = "rk4",
-) -> tuple[jax.Array, np.ndarray]:
+    optimizer: Any | None = None,
+    scale: ArrayLike | None = None,
+    integrator: Literal["rk4", "euler"] = "rk4",
+) -> tuple[Any, np.ndarray]:
     """Fit parameters ``theta`` of ``xdot = f(theta, x, u)`` to a recorded trajectory by gradient.
 
     Args:
@@ -284,34 +289,34 @@ def identify(
     stepper = {"rk4": sim.rk4_step, "euler": sim.euler_step}[integrator]
     if scale is None:
         scale = jnp.maximum(jnp.std(xs, axis=0), 1e-3 * (jnp.max(jnp.abs(xs)) + 1e-12))
-    scale = jnp.asarray(scale, xs.dtype)
+    sc = jnp.asarray(scale, xs.dtype)
 
     if method == "one_step":
 
-        def loss(theta: jax.Array) -> jax.Array:
+        def loss(theta: Any) -> jax.Array:
             fx = lambda t, x, u: f(theta, x, u)
             pred = jax.vmap(lambda t, x, u: stepper(fx, t, x, u, dt))(ts[:-1], xs[:-1], us[:-1])
             # normalise by the state's per-step change so residuals of all components count; dt^2
             # keeps the loss O(1) for one-step errors that scale with dt
-            return jnp.mean(((pred - xs[1:]) / (scale * dt)) ** 2)
+            return jnp.mean(((pred - xs[1:]) / (sc * dt)) ** 2)
     else:
 
-        def loss(theta: jax.Array) -> jax.Array:
+        def loss(theta: Any) -> jax.Array:
             fx = lambda t, x, u: f(theta, x, u)
 
-            def body(x: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
+            def body(x: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
                 xn = stepper(fx, ts[k], x, us[k], dt)
                 return xn, xn
 
             _, pred = jax.lax.scan(body, xs[0], jnp.arange(xs.shape[0] - 1))
-            return jnp.mean(((pred - xs[1:]) / scale) ** 2)
+            return jnp.mean(((pred - xs[1:]) / sc) ** 2)
 
     if optimizer == "lbfgs":
         return _lbfgs(loss, theta0, steps)
     return optimize(loss, theta0, optimizer=optimizer, steps=steps)
 
 
-def _lbfgs(loss: Callable, theta0: jax.Array, steps: int) -> tuple[jax.Array, np.ndarray]:
+def _lbfgs(loss: Callable[..., jax.Array], theta0: Any, steps: int) -> tuple[Any, np.ndarray]:
     """L-BFGS with zoom line search (optax), for the smooth, often ill-conditioned identification losses."""
     import optax  # noqa: PLC0415
 
@@ -319,7 +324,7 @@ def _lbfgs(loss: Callable, theta0: jax.Array, steps: int) -> tuple[jax.Array, np
     vg = optax.value_and_grad_from_state(loss)
 
     @jax.jit
-    def step(theta: jax.Array, state: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def step(theta: Any, state: Any) -> tuple[Any, Any, jax.Array]:
         val, g = vg(theta, state=state)
         upd, state = opt.update(g, state, theta, value=val, grad=g, value_fn=loss)
         return optax.apply_updates(theta, upd), state, val
