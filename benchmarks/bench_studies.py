@@ -144,22 +144,10 @@ dist.shutdown()
 
 
 def _run_mp(nproc: int, n: int, chunk: int, pin: bool = False) -> list[dict]:
-    import socket
+    from jaxaero.studies import distributed as dist
 
-    with socket.socket() as sk:
-        sk.bind(("127.0.0.1", 0))
-        port = sk.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(HERE.parent))
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", MP_WORKER, str(r), str(nproc), str(port), str(n), str(chunk), str(int(pin))],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for r in range(nproc)
-    ]
+    procs = dist.launch_local(MP_WORKER, nproc, [str(n), str(chunk), str(int(pin))], env)
     res = []
     for p in procs:
         out, err = p.communicate(timeout=3600)

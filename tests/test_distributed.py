@@ -8,13 +8,12 @@ running the same code without jax.distributed. Every worker writes what it compu
 import json
 import os
 import pathlib
-import socket
-import subprocess
-import sys
 import textwrap
 
 import numpy as np
 import pytest
+
+from jaxaero.studies import distributed as dist
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -76,27 +75,11 @@ WORKER = textwrap.dedent("""
 """)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _run(task: str, out: pathlib.Path, nproc: int, timeout: float = 600) -> list[tuple[int, str]]:
     """Run the worker in ``nproc`` processes (1: plain, no jax.distributed); each one's exit code and stderr."""
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
-    port = str(_free_port())
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", WORKER, str(r), str(nproc), port, str(out), task],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for r in range(nproc)
-    ]
+    procs = dist.launch_local(WORKER, nproc, [str(out), task], env)
     done = []
     try:
         for p in procs:

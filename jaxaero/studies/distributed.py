@@ -25,10 +25,16 @@ CPU: cross-process collectives on the CPU backend need an implementation; :func:
 
 The library reads no environment variable for this: everything comes in through :func:`initialize`'s
 arguments, or from ``jax.distributed``'s own cluster auto-detection when they are left out.
+
+:func:`launch_local` starts a script as ``P`` processes of one host joined through a local coordinator
+(to try a multi-process program, or compare it with one process, on one machine).
 """
 
 from __future__ import annotations
 
+import socket
+import subprocess
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
@@ -48,6 +54,8 @@ __all__ = [
     "gather_items",
     "barrier",
     "all_ok",
+    "free_port",
+    "launch_local",
 ]
 
 
@@ -102,12 +110,13 @@ def initialize(
         ("coordinator_address", coordinator_address),
         ("num_processes", num_processes),
         ("process_id", process_id),
-        ("local_device_ids", local_device_ids),
         ("initialization_timeout", initialization_timeout),
         ("heartbeat_timeout_seconds", heartbeat_timeout_seconds),
     ):
         if value is not None:
-            kw[name] = list(value) if name == "local_device_ids" else value
+            kw[name] = value
+    if local_device_ids is not None:
+        kw["local_device_ids"] = list(local_device_ids)
     jax.distributed.initialize(**kw)
 
 
@@ -222,3 +231,36 @@ def gather_items(n_items: int, local: Mapping[int, Any], template: Any) -> list[
     tree = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *stacked)
     g = allgather(tree)  # leaves (P, per, ...)
     return [jax.tree_util.tree_map(lambda a, i=i: a[i % P, i // P], g) for i in range(n_items)]
+
+
+def free_port() -> int:
+    """A TCP port free on this host now, for a local coordinator (``f"127.0.0.1:{port}"``)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def launch_local(
+    code: str, nproc: int, args: Sequence[str] = (), env: Optional[Mapping[str, str]] = None
+) -> list[subprocess.Popen[str]]:
+    """Start the Python script ``code`` (``python -c code``) as ``nproc`` processes of this host.
+
+    Process ``r`` gets ``sys.argv[1:] = [r, nproc, port, *args]`` (strings), ``port`` one free port for
+    all of them, so the script joins the program with ``initialize(f"127.0.0.1:{port}", nproc, r)``
+    (or runs alone when ``nproc == 1``). ``env``: the processes' environment (default this process's).
+    Their stdout and stderr are pipes (text): read them with ``communicate()``; the caller waits for them
+    and kills those still running when it gives up.
+    """
+    if isinstance(nproc, bool) or int(nproc) != nproc or nproc < 1:
+        raise ValueError(f"nproc = {nproc!r} is invalid: must be an int >= 1")
+    port = str(free_port())
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(r), str(nproc), port, *map(str, args)],
+            env=None if env is None else dict(env),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for r in range(nproc)
+    ]
