@@ -55,25 +55,23 @@ def _best(rhs, n, u0):
     return best, best_cfg
 
 
+def _rows(name, rhs, n_state, u0):
+    """The best throughput of ``rhs`` over the batch sizes and unrolls of :func:`_best`, as result rows."""
+    best, (B, unroll) = _best(rhs, n_state, u0)
+    return [
+        (name, best, "steps/s"),
+        (f"{name}_best_batch", B, "envs"),
+        (f"{name}_best_unroll", unroll, "steps/iter"),
+    ]
+
+
 def bench_sls_full_step_throughput():
     p = sls.SLSParams.table_3_1().astype(jnp.float32)
     u0 = (sls.hover_input(p) + jnp.array([0.0, 1e-3, -1e-3, 1e-3])).astype(jnp.float32)
-    rhs = lambda t, x, u: sls.full_dynamics(x, u, p)  # noqa: E731
-    best, (B, unroll) = _best(rhs, 16, u0)
-    return [
-        ("sls_full_step_throughput", best, "steps/s"),
-        ("sls_full_step_throughput_best_batch", B, "envs"),
-        ("sls_full_step_throughput_best_unroll", unroll, "steps/iter"),
-    ]
+    return _rows("sls_full_step_throughput", lambda t, x, u: sls.full_dynamics(x, u, p), 16, u0)
 
 
 def bench_sls_outer_step_throughput():
     p = sls.SLSParams.table_3_1().astype(jnp.float32)
     F0 = (sls.hover_force(p) + jnp.array([0.1, -0.1, 0.0])).astype(jnp.float32)
-    rhs = lambda t, x, F: sls.outer_dynamics(x, F, p)  # noqa: E731
-    best, (B, unroll) = _best(rhs, 10, F0)
-    return [
-        ("sls_outer_step_throughput", best, "steps/s"),
-        ("sls_outer_step_throughput_best_batch", B, "envs"),
-        ("sls_outer_step_throughput_best_unroll", unroll, "steps/iter"),
-    ]
+    return _rows("sls_outer_step_throughput", lambda t, x, F: sls.outer_dynamics(x, F, p), 10, F0)
