@@ -8,18 +8,21 @@ features (including the effective vertical load); :func:`main` runs the generic
 
 from __future__ import annotations
 
+import argparse
 import pathlib
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
-import jax
 import numpy as np
 
 from jaxaero.studies.breakdown import breakdown_markdown, divergence_breakdown, load_study, plot_breakdown
 
+if TYPE_CHECKING:
+    from jaxaero.models.sls import SLSParams
+
 __all__ = ["sls_features", "main"]
 
 
-def sls_features(samples: Mapping[str, np.ndarray], params: jax.Array | None = None) -> dict:
+def sls_features(samples: Mapping[str, np.ndarray], params: SLSParams | None = None) -> dict[str, np.ndarray]:
     """Named scalar features of the SLS study's samples (:func:`jaxaero.thesis.sls_studies.sls_sampler`; the
     ``samples`` of an ``MCResult``, keys like ``"['f_e']"``).
 
@@ -44,7 +47,7 @@ def sls_features(samples: Mapping[str, np.ndarray], params: jax.Array | None = N
     return F
 
 
-def configure(ap: jax.Array) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """Add this command's arguments to the parser ``ap``."""
     ap.add_argument("dir", help="a run_study output directory (DIR/<kind>/chunk_*.npz)")
     ap.add_argument("--kinds", default=None, help="comma-separated (default: every DIR/<kind> with chunks)")
@@ -70,7 +73,7 @@ def configure(ap: jax.Array) -> None:
     )
 
 
-def run(a: jax.Array) -> int:
+def run(a: argparse.Namespace) -> int:
     """Run the command with the parsed arguments ``a``."""
     import json  # noqa: PLC0415
 
@@ -111,8 +114,6 @@ def run(a: jax.Array) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``jaxaero reproduce breakdown`` with the command-line arguments ``argv``."""
-    import argparse  # noqa: PLC0415
-
     ap = argparse.ArgumentParser(prog="jaxaero reproduce breakdown", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

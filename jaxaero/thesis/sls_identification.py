@@ -45,8 +45,9 @@ Results: ``docs/results/studies.md`` section 4.
 
 from __future__ import annotations
 
+import argparse
 import functools
-from typing import Any, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Literal, Mapping, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -55,6 +56,9 @@ from jax.typing import ArrayLike
 
 from jaxaero import trajectories as tr
 from jaxaero.thesis.sls_mc import nominal_params, perturbed_params
+
+if TYPE_CHECKING:
+    from jaxaero.models.sls import SLSParams
 
 __all__ = [
     "TRUTH",
@@ -78,14 +82,14 @@ __all__ = [
 ]
 
 #: True plant of the studies (Table 3.1 otherwise): masses, drag scale, constant disturbance (2.16).
-TRUTH = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4, "f_e": (0.6, -0.4, 1.2), "tau_e": (0.03, -0.02, 0.01)}
+TRUTH: dict[str, Any] = {"m_Q": 1.75, "m_L": 0.2, "drag": 1.4, "f_e": (0.6, -0.4, 1.2), "tau_e": (0.03, -0.02, 0.01)}
 
 PARAM_NAMES = ("log_m_Q", "log_m_L", "log_drag", "f_e_x", "f_e_y", "f_e_z", "tau_e_x", "tau_e_y", "tau_e_z")
 
 #: Load references ``y_d(t) = c + a sin(w t + phi)`` (``[p_L (3) m NED, psi rad]``) and the initial load
 #: offset ``dp0`` from ``y_d(0)`` (rest, hanging load, level). ``hover`` has no excitation but the
 #: disturbance transient: it shows what a hover record cannot separate.
-EXCITATIONS = {
+EXCITATIONS: dict[str, dict[str, tuple[float, ...]]] = {
     "figure8": dict(
         a=(1.5, 0.75, 0.3, 0.0), w=(np.pi / 4, np.pi / 2, np.pi / 4, 0.0), phi=(0, 0, 0, 0), dp0=(0.3, -0.3, 0.2)
     ),
@@ -98,17 +102,17 @@ JOINT = ("figure8", "vertical", "lateral", "step")
 CENTRE = (0.0, 0.0, -9.0, 0.0)
 
 
-def param_names(fit_tau_e: bool = True) -> tuple:
+def param_names(fit_tau_e: bool = True) -> tuple[str, ...]:
     return PARAM_NAMES if fit_tau_e else PARAM_NAMES[:6]
 
 
-def _nominal() -> jax.Array:
+def _nominal() -> SLSParams:
     from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
     return S.nominal_params()
 
 
-def truth_vector(truth: jax.Array | None = None, fit_tau_e: bool = True) -> np.ndarray:
+def truth_vector(truth: Mapping[str, Any] | None = None, fit_tau_e: bool = True) -> np.ndarray:
     """``theta`` of ``truth`` (default :data:`TRUTH`): ``[log m_Q, log m_L, log drag, f_e, (tau_e)]``."""
     t = TRUTH if truth is None else truth
     v = [np.log(t["m_Q"]), np.log(t["m_L"]), np.log(t["drag"]), *t["f_e"]]
@@ -123,7 +127,7 @@ def prior_vector(fit_tau_e: bool = True) -> np.ndarray:
     )
 
 
-def unpack(theta: jax.Array, p: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array | None]:
+def unpack(theta: jax.Array, p: SLSParams | None = None) -> tuple[SLSParams, jax.Array, jax.Array | None]:
     """``(SLSParams, f_e, tau_e or None)`` of a parameter vector (6 or 9 entries)."""
     from jaxaero.thesis import sls_mc as S  # noqa: PLC0415
 
@@ -137,12 +141,12 @@ def unpack(theta: jax.Array, p: jax.Array | None = None) -> tuple[jax.Array, jax
     return S.perturbed_params(p, s), theta[3:6], (theta[6:9] if theta.shape[0] > 6 else None)
 
 
-def excitations(names: Sequence[str] = JOINT) -> dict:
+def excitations(names: Sequence[str] = JOINT) -> dict[str, jax.Array]:
     """The references of ``names`` stacked: ``dict(c, a, w, phi (K, 4), dp0 (K, 3))`` (vmappable)."""
     bad = [n for n in names if n not in EXCITATIONS]
     if bad or not len(names):
         raise ValueError(f"records {list(bad) or list(names)} is invalid: choose one or more of {sorted(EXCITATIONS)}")
-    out = {k: [] for k in ("c", "a", "w", "phi", "dp0")}
+    out: dict[str, list[Sequence[float]]] = {k: [] for k in ("c", "a", "w", "phi", "dp0")}
     for n in names:
         e = EXCITATIONS[n]
         out["c"].append(CENTRE)
@@ -151,7 +155,7 @@ def excitations(names: Sequence[str] = JOINT) -> dict:
     return {k: jnp.asarray(np.asarray(v, float)) for k, v in out.items()}
 
 
-def _ref_derivatives(e: jax.Array, t: ArrayLike, order: int = 6) -> jax.Array:
+def _ref_derivatives(e: Mapping[str, jax.Array], t: ArrayLike, order: int = 6) -> jax.Array:
     """``Y (4, order + 1)`` of ``c + a sin(w t + phi)`` (analytic: vmappable over the excitation)."""
     k = jnp.arange(order + 1)
     th = e["w"] * t + e["phi"]
@@ -171,7 +175,12 @@ class Records(NamedTuple):
 
 
 def simulate_records(
-    exc: dict, w: jax.Array | None = None, *, truth: jax.Array | None = None, t_final: float = 4.0, dt: float = 4e-3
+    exc: Mapping[str, jax.Array],
+    w: jax.Array | None = None,
+    *,
+    truth: Mapping[str, Any] | None = None,
+    t_final: float = 4.0,
+    dt: float = 4e-3,
 ) -> Records:
     """Closed-loop GC records of the true plant for stacked excitations ``exc`` (:func:`excitations`).
 
@@ -190,16 +199,17 @@ def simulate_records(
     w = jnp.zeros((K, n, 4)) if w is None else jnp.asarray(w)
     f = lambda t, x, u: sls.full_dynamics(x, u, pt, fe, te)  # noqa: E731
 
-    def one(e: jax.Array, wk: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    def one(e: Mapping[str, jax.Array], wk: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
         x0 = jnp.zeros(16).at[0:3].set(_ref_derivatives(e, 0.0)[:3, 0] + e["dp0"])
 
-        def body(x: jax.Array, k: int) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array]]:
+        def body(x: jax.Array, k: jax.Array) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array]]:
             t = k * dt
             u, _ = G.sls_gc_law(x, G.sls_flat_reference(model, _ref_derivatives(e, t)), model, gains)
             ua = u + wk[k]
             return sim.rk4_step(f, t, x, ua, dt), (x, u, ua)
 
-        _, (xs, us, ua) = jax.lax.scan(body, x0, jnp.arange(n))
+        _, ys = jax.lax.scan(body, x0, jnp.arange(n))
+        xs, us, ua = ys
         return xs, us, ua, jnp.all(jnp.isfinite(xs)) & jnp.all(jnp.abs(xs) < 1e3)
 
     xs, us, ua, ok = jax.vmap(one)(exc, w)
@@ -215,8 +225,8 @@ def noise_scales(rec: Records) -> tuple[jax.Array, jax.Array]:
 
 def add_noise(
     key: jax.Array,
-    shape_x: jax.Array,
-    shape_u: jax.Array,
+    shape_x: Sequence[int],
+    shape_u: Sequence[int],
     std_x: jax.Array,
     rms_u: jax.Array,
     state_level: float,
@@ -280,11 +290,11 @@ def fit(
 
     # a while loop that stops once the loss stalls (relative decrease < 1e-13 after 5 iterations): at the
     # noise floor (or at rounding) every further iteration would run the full zoom line search for nothing
-    def cond(c: jax.Array) -> jax.Array:
+    def cond(c: tuple[Any, ...]) -> jax.Array:
         k, _, _, v, vprev, _ = c
         return (k < steps) & ((k < 5) | (vprev - v > 1e-13 * jnp.abs(vprev)))
 
-    def body(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+    def body(c: tuple[Any, ...]) -> tuple[Any, ...]:
         k, th, st, v, _, hist = c
         vk, g = vg(th, state=st)
         upd, st2 = opt.update(g, st, th, value=vk, grad=g, value_fn=f)
@@ -356,7 +366,7 @@ def analyse(
     }
 
 
-def _total_mass_stats(theta: jax.Array, cov: jax.Array) -> tuple[float, float]:
+def _total_mass_stats(theta: np.ndarray, cov: np.ndarray) -> tuple[float, float]:
     """std of the total mass ``M = m_Q + m_L + m_C`` and its correlation with ``f_e_z`` (delta method)."""
     c = np.zeros(theta.shape[0])
     c[0], c[1] = np.exp(theta[0]), np.exp(theta[1])
@@ -366,25 +376,68 @@ def _total_mass_stats(theta: jax.Array, cov: jax.Array) -> tuple[float, float]:
     return float(np.sqrt(vM)), (float(cMf / den) if den > 0 else float("nan"))
 
 
-def _summ(th_true: jax.Array, est: jax.Array, names: Sequence[str]) -> np.ndarray:
+def _summ(th_true: np.ndarray, est: np.ndarray, names: Sequence[str]) -> np.ndarray:
     """Per-parameter errors: relative (exp(log) - 1) for the log-parameters, absolute otherwise."""
     err = est - th_true[None]
     rel = np.where(np.array([n.startswith("log_") for n in names])[None], np.exp(err) - 1, err)
     return rel
 
 
+def _sweep_row(
+    sl: float,
+    il: float,
+    ok: np.ndarray,
+    th: np.ndarray,
+    hist: jax.Array,
+    an: Mapping[str, jax.Array],
+    th_true: np.ndarray,
+    names_p: Sequence[str],
+) -> dict[str, Any]:
+    """One noise level of :func:`sweep` over its seeds: the estimates ``th`` (seeds, p) against the truth,
+    the predicted std of :func:`analyse` (``an``, vmapped over seeds) and the fits' histories."""
+    seeds = th.shape[0]
+    err = _summ(th_true, th, names_p)
+    sd_pred = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov"])), 0))
+    sd_naive = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov_naive"])), 0))
+    gn = (
+        np.max(np.abs(np.asarray(an["gn_step"])) / np.maximum(sd_pred, 1e-300), axis=1)
+        if (sl or il)
+        else np.max(np.abs(np.asarray(an["gn_step"])), axis=1)
+    )
+    mstats = [_total_mass_stats(th[i], np.asarray(an["cov"][i])) for i in range(seeds)]
+    return {
+        "state_level": sl,
+        "input_level": il,
+        "all_finite": bool(ok.all()),
+        "err_mean": dict(zip(names_p, err.mean(0))),
+        "err_std": dict(zip(names_p, err.std(0, ddof=1))),
+        "err_rms": dict(zip(names_p, np.sqrt((err**2).mean(0)))),
+        "sd_pred": dict(zip(names_p, sd_pred.mean(0))),
+        "sd_naive": dict(zip(names_p, sd_naive.mean(0))),
+        "estimates": th,
+        "loss_first": np.asarray(hist[:, 0]),
+        "loss_last": np.array([h[np.isfinite(h)][-1] for h in np.asarray(hist)]),
+        "iterations": np.sum(np.isfinite(np.asarray(hist)), axis=1) - 1,
+        "max_gn_step": float(gn.max()),
+        "cond": float(np.mean(np.asarray(an["cond"]))),
+        "sd_total_mass": float(np.mean([m[0] for m in mstats])),
+        "corr_total_mass_f_e_z": float(np.mean([m[1] for m in mstats])),
+        "max_grad": float(np.max(np.abs(np.asarray(an["grad"])))),
+    }
+
+
 def sweep(
     *,
     seeds: int = 8,
-    state_levels: ArrayLike = (0.0, 0.01),
-    input_levels: ArrayLike = (0.0, 0.01, 0.05),
+    state_levels: Sequence[float] = (0.0, 0.01),
+    input_levels: Sequence[float] = (0.0, 0.01, 0.05),
     names: Sequence[str] = JOINT,
     t_final: float = 4.0,
     dt: float = 4e-3,
     steps: int = 80,
     fit_tau_e: bool = True,
-    log: jax.Array = print,
-) -> dict:
+    log: Callable[[str], Any] | None = print,
+) -> dict[str, Any]:
     """Identification over noise levels x seeds; per level the mean / std of the parameter errors over
     seeds, the mean predicted (sandwich and naive) std and the largest Gauss-Newton step / predicted std."""
     import time  # noqa: PLC0415
@@ -418,37 +471,9 @@ def sweep(
             scale = jax.vmap(data_scale)(xs)
             th, hist = fit_v(th0, xs, us, scale, dt, steps)
             an = ana_v(th, xs, us, scale, std_x, rms_u, sl, il, dt)
-            th = np.asarray(th)
-            err = _summ(th_true, th, names_p)
-            sd_pred = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov"])), 0))
-            sd_naive = np.sqrt(np.maximum(np.asarray(jax.vmap(jnp.diag)(an["cov_naive"])), 0))
-            gn = (
-                np.max(np.abs(np.asarray(an["gn_step"])) / np.maximum(sd_pred, 1e-300), axis=1)
-                if (sl or il)
-                else np.max(np.abs(np.asarray(an["gn_step"])), axis=1)
-            )
-            mstats = [_total_mass_stats(th[i], np.asarray(an["cov"][i])) for i in range(seeds)]
-            row = {
-                "state_level": sl,
-                "input_level": il,
-                "all_finite": bool(ok.all()),
-                "err_mean": dict(zip(names_p, err.mean(0))),
-                "err_std": dict(zip(names_p, err.std(0, ddof=1))),
-                "err_rms": dict(zip(names_p, np.sqrt((err**2).mean(0)))),
-                "sd_pred": dict(zip(names_p, sd_pred.mean(0))),
-                "sd_naive": dict(zip(names_p, sd_naive.mean(0))),
-                "estimates": th,
-                "loss_first": np.asarray(hist[:, 0]),
-                "loss_last": np.array([h[np.isfinite(h)][-1] for h in np.asarray(hist)]),
-                "iterations": np.sum(np.isfinite(np.asarray(hist)), axis=1) - 1,
-                "max_gn_step": float(gn.max()),
-                "cond": float(np.mean(np.asarray(an["cond"]))),
-                "sd_total_mass": float(np.mean([m[0] for m in mstats])),
-                "corr_total_mass_f_e_z": float(np.mean([m[1] for m in mstats])),
-                "max_grad": float(np.max(np.abs(np.asarray(an["grad"])))),
-                "wall_s": time.perf_counter() - t1,
-                "cpu_s": time.process_time() - c1,
-            }
+            row = _sweep_row(sl, il, ok, np.asarray(th), hist, an, th_true, names_p)
+            row["wall_s"] = time.perf_counter() - t1
+            row["cpu_s"] = time.process_time() - c1
             rows.append(row)
             if log is not None:
                 log(
@@ -477,13 +502,13 @@ def sweep(
 
 def observability(
     *,
-    sets: jax.Array | None = None,
+    sets: Mapping[str, Sequence[str]] | None = None,
     t_final: float = 4.0,
     dt: float = 4e-3,
     state_level: float = 0.01,
     input_level: float = 0.01,
     fit_tau_e: bool = True,
-) -> dict:
+) -> dict[str, Any]:
     """At the true parameters on noise-free records: condition number of the normalised Gauss-Newton
     Hessian, weakest direction, predicted std (sandwich, at the given noise levels) and the total-mass /
     ``f_e_z`` correlation, for each single record and for sets of records fitted jointly."""
@@ -495,7 +520,7 @@ def observability(
         jax.tree_util.tree_map(lambda a: a[np.array([allnames.index(n) for n in JOINT])] if a.ndim > 1 else a, recs)
     )
     th = jnp.asarray(truth_vector(None, fit_tau_e))
-    out = {}
+    out: dict[str, Any] = {}
     for key, ns in sets.items():
         idx = np.array([allnames.index(n) for n in ns])
         xs, us = recs.x[idx], recs.u[idx]
@@ -527,13 +552,13 @@ def identify_params(
     xs: jax.Array,
     us: jax.Array,
     *,
-    params: jax.Array | None = None,
+    params: SLSParams | None = None,
     f_e: jax.Array | None = None,
     tau_e: jax.Array | None = None,
     steps: int = 60,
-    method: str = "one_step",
+    method: Literal["one_step", "rollout"] = "one_step",
     optimizer: str = "lbfgs",
-) -> tuple[dict[str, Any], jax.Array]:
+) -> tuple[dict[str, float], np.ndarray]:
     """Identify ``m_Q``, ``m_L`` and the drag scale (multiplying Table 3.1's ``D, A, B``) from a recorded
     full-state trajectory by gradient (:func:`jaxaero.studies.tuning.identify` on
     ``sls.full_dynamics``; log-parameters, L-BFGS by default -- the split of the total mass between
@@ -551,7 +576,7 @@ def identify_params(
 
     p = nominal_params() if params is None else params
 
-    def f(th: jax.Array, x: jax.Array, u: jax.Array) -> jax.Array:
+    def f(th: Mapping[str, jax.Array], x: jax.Array, u: jax.Array) -> jax.Array:
         s = {
             "m_Q": jnp.exp(th["log_m_Q"]),
             "m_L": jnp.exp(th["log_m_L"]),
@@ -574,14 +599,14 @@ def identify_params(
 
 
 def identify_demo(
-    truth: jax.Array | None = None,
+    truth: Mapping[str, float] | None = None,
     *,
     t_final: float = 4.0,
     dt: float = 4e-3,
     noise_std: float = 0.0,
     seed: int = 0,
     steps: int = 40,
-) -> dict:
+) -> dict[str, Any]:
     """Record a GC figure-8 closed loop of a plant whose ``m_Q, m_L`` and drag scale are off Table 3.1
     (default truth ``m_Q = 1.75 kg, m_L = 0.2 kg, drag x1.4``), optionally add Gaussian noise of
     ``noise_std`` (relative to each state's std) to the recorded states, and identify them by gradient
@@ -622,7 +647,7 @@ def identify_demo(
     }
 
 
-def configure_sweep(sw: jax.Array) -> None:
+def configure_sweep(sw: argparse.ArgumentParser) -> None:
     """The arguments of ``jaxaero identify sweep``."""
     sw.add_argument("--seeds", type=int, default=8)
     sw.add_argument("--state-levels", default="0,0.01")
@@ -635,7 +660,7 @@ def configure_sweep(sw: jax.Array) -> None:
     sw.set_defaults(cmd="sweep")
 
 
-def configure_observability(ob: jax.Array) -> None:
+def configure_observability(ob: argparse.ArgumentParser) -> None:
     """The arguments of ``jaxaero identify observability``."""
     ob.add_argument("--t-final", type=float, default=4.0)
     ob.add_argument("--dt", type=float, default=4e-3)
@@ -643,14 +668,14 @@ def configure_observability(ob: jax.Array) -> None:
     ob.set_defaults(cmd="observability")
 
 
-def configure(ap: jax.Array) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """Add the ``sweep`` and ``observability`` commands to the parser ``ap``."""
     sub = ap.add_subparsers(dest="cmd", required=True)
     configure_sweep(sub.add_parser("sweep", help="joint identification over noise levels x seeds"))
     configure_observability(sub.add_parser("observability", help="Gauss-Newton conditioning per record and jointly"))
 
 
-def run(a: jax.Array) -> int:
+def run(a: argparse.Namespace) -> int:
     """Run ``sweep`` or ``observability`` with the parsed arguments ``a``; print the JSON result and, with
     ``--out``, write it there atomically."""
     import json  # noqa: PLC0415
@@ -683,8 +708,6 @@ def run(a: jax.Array) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``jaxaero identify`` with the command-line arguments ``argv``."""
-    import argparse  # noqa: PLC0415
-
     ap = argparse.ArgumentParser(prog="jaxaero identify", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

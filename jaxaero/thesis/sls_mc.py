@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Callable, Optional, TYPE_CHECKING
+from typing import Any, Callable, Mapping, Optional, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +30,7 @@ import numpy as np
 from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import trajectories as tr
-from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
+from jaxaero.studies.montecarlo import MCResult, Scenario, independent, scaled, uniform
 from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK
 
 if TYPE_CHECKING:
@@ -69,7 +69,7 @@ def nominal_params() -> SLSParams:
     return sls.SLSParams.table_3_1()
 
 
-def design_params(p: jax.Array | None = None) -> jax.Array:
+def design_params(p: SLSParams | None = None) -> SLSParams:
     """The QSF design model: ``p`` itself (default Table 3.1), rod mass included.
 
     :func:`jaxaero.control.qsf.full_system_qsf` handles ``m_C > 0`` (it tracks the centre of
@@ -78,7 +78,7 @@ def design_params(p: jax.Array | None = None) -> jax.Array:
     return nominal_params() if p is None else p
 
 
-def perturbed_params(p: jax.Array, s: jax.Array) -> jax.Array:
+def perturbed_params(p: SLSParams, s: Mapping[str, jax.Array]) -> SLSParams:
     """``p`` with the sampled ``m_Q, m_L, L`` and drag scale ``drag`` (multiplies D, A, B)."""
     return dataclasses.replace(
         p,
@@ -96,7 +96,7 @@ INTEGRAL_DESIGNS = ("lqr", "thesis", "scaled")
 
 def qsf_gains(
     kind: str, tracking: bool = False, integral: str = "lqr"
-) -> jax.Array | tuple[jax.Array, None] | tuple[jax.Array, jax.Array] | tuple[jax.Array, np.ndarray]:
+) -> tuple[jax.Array | np.ndarray, jax.Array | np.ndarray | None]:
     """``(K (4, 16), K_sigma (4,) or None)`` of ``kind`` in ``QSF_0/1/2``.
 
     QSF_1 and QSF_2: the Section 3.2.1 LQR gain, no integral action. QSF_0: ``integral="lqr"`` (default)
@@ -115,7 +115,7 @@ def qsf_gains(
     if integral == "scaled":
         from jaxaero.thesis.ch3 import SCALED_GAIN_SET  # noqa: PLC0415
 
-        K, ks = qsf.sls_full_time_scaled_gain(SCALED_GAIN_SET["scale"], SCALED_GAIN_SET["K_sigma"])
+        K, ks = qsf.sls_full_time_scaled_gain(SCALED_GAIN_SET["scale"], np.asarray(SCALED_GAIN_SET["K_sigma"], float))
         return (K, np.asarray(ks)) if kind == "QSF_0" else (K, None)
     if kind != "QSF_0":
         return qsf.sls_full_lqr_gain(), None
@@ -133,13 +133,13 @@ BACKENDS = ("xla", "c", "c-period")
 
 def make_controller(
     kind: str,
-    reference: jax.Array,
+    reference: Callable[[jax.Array], jax.Array],
     control_dt: float,
     tracking: bool = False,
-    params: jax.Array | None = None,
+    params: SLSParams | None = None,
     K: jax.Array | None = None,
     integral: str = "lqr",
-    gains: jax.Array | None = None,
+    gains: tuple[jax.Array | np.ndarray, jax.Array | np.ndarray | None] | None = None,
     backend: str = "xla",
     dtype: DTypeLike | None = None,
 ) -> Controller:
@@ -170,9 +170,8 @@ def make_controller(
     from jaxaero.control import qsf  # noqa: PLC0415
 
     K0, ks = qsf_gains(kind, tracking, integral) if gains is None else gains
-    K = K0 if K is None else K
     variant = int(kind[-1])
-    ctrl = qsf.full_system_qsf(design_params(p), K, ks, drag=variant in (0, 1))
+    ctrl = qsf.full_system_qsf(design_params(p), K0 if K is None else K, ks, drag=variant in (0, 1))
     if backend == "c":
         ctrl = ctrl.compiled(dtype)
     return ctrl.controller(reference, control_dt)  # "c-period": the scenario compiles the whole period
@@ -187,8 +186,8 @@ def sls_scenario(
     control_dt: Optional[float] = None,
     noise: bool = False,
     settle_tol: float = 0.05,
-    params: jax.Array | None = None,
-    K: jax.Array | None = None,
+    params: SLSParams | None = None,
+    K: jax.Array | str | None = None,
     integral: str = "lqr",
     backend: str = "xla",
     dtype: DTypeLike | None = None,
@@ -200,12 +199,14 @@ def sls_scenario(
     from ``sample["K"]`` (for :func:`tune_lqr_weights`)."""
     from jaxaero.models import sls  # noqa: PLC0415
 
+    if isinstance(K, str) and K != "sample":
+        raise ValueError(f"K = {K!r} is invalid: must be None, a (4, 16) gain or 'sample'")
     if isinstance(K, str) and backend != "xla":
         raise ValueError("backend must be 'xla' when K = 'sample' (the gain is traced)")
     p = nominal_params() if params is None else params
     reference = tr.figure8_sls if tracking else tr.setpoint([0.0, 0.0, 0.0, 0.0])
     cdt = dt if control_dt is None else control_dt
-    if isinstance(K, str) and K == "sample":
+    if isinstance(K, str):  # "sample"
         # gains from the sample (tuning): the QSF is rebuilt around a traced K; building it once here
         # with a concrete gain runs the QSFA (which needs concrete values) and fills its cache
         make_controller(kind, reference, cdt, tracking, p, None, integral)
@@ -218,11 +219,11 @@ def sls_scenario(
         controller = lambda s: ctrl
     L = sls.FULL
 
-    def plant(s: jax.Array) -> Callable[[Any, Any, Any], jax.Array]:
+    def plant(s: Mapping[str, jax.Array]) -> Callable[[Any, Any, Any], jax.Array]:
         pp = perturbed_params(p, s)
         return lambda t, x, u: sls.full_dynamics(x, u, pp, s["f_e"], s["tau_e"])
 
-    def x0(s: jax.Array) -> jax.Array:
+    def x0(s: Mapping[str, jax.Array]) -> jax.Array:
         start = reference(jnp.asarray(0.0, s["p_L0"].dtype))[:3]
         return jnp.zeros(16, s["p_L0"].dtype).at[L.p_L].set(start + s["p_L0"])
 
@@ -247,12 +248,12 @@ def sls_sampler(
     *,
     rel_mass: float = 0.2,
     rel_L: float = 0.1,
-    drag_range: ArrayLike = (0.5, 1.5),
-    f_e_max: ArrayLike = (5.0, 5.0, 10.0),
-    tau_e_max: ArrayLike = (1.0, 0.2, 0.2),
-    p0_box: ArrayLike = (2.0, 2.0, 2.0),
+    drag_range: Sequence[float] = (0.5, 1.5),
+    f_e_max: Sequence[float] = (5.0, 5.0, 10.0),
+    tau_e_max: Sequence[float] = (1.0, 0.2, 0.2),
+    p0_box: Sequence[float] = (2.0, 2.0, 2.0),
     noise_std: float = 0.0,
-) -> Callable[[jax.Array], dict[Any, Any]]:
+) -> Callable[[jax.Array], dict[str, jax.Array]]:
     """Independent uniform uncertainty around Table 3.1 (defaults: masses +-20 %, L +-10 %, drag x0.5-1.5,
     disturbance up to the Section 3.2.1 magnitudes ``f_e = [5, 5, 10] N``, ``tau_e`` up to 1 N m about
     x; initial load offset in ``+-p0_box`` m)."""
@@ -264,9 +265,9 @@ def sls_sampler(
     d = np.asarray(drag_range, float)
     if d.shape != (2,) or not (np.all(np.isfinite(d)) and 0 <= d[0] <= d[1]):
         raise ValueError(f"sls_sampler: drag_range = {d.tolist()} is invalid: must be (lo, hi) with 0 <= lo <= hi")
-    for name, v in (("rel_mass", rel_mass), ("rel_L", rel_L)):
-        if not 0 <= v < 1:
-            raise ValueError(f"sls_sampler: {name} = {v} is invalid: must be in [0, 1)")
+    for name, rel in (("rel_mass", rel_mass), ("rel_L", rel_L)):
+        if not 0 <= rel < 1:
+            raise ValueError(f"sls_sampler: {name} = {rel} is invalid: must be in [0, 1)")
     if not (np.isfinite(noise_std) and noise_std >= 0):
         raise ValueError(f"sls_sampler: noise_std = {noise_std} is invalid: must be >= 0")
     return independent(
@@ -288,12 +289,12 @@ def sls_sampler(
 PERCENTILES = (50, 90, 99)
 
 
-def _pct(v: jax.Array, q: jax.Array) -> float:
-    v = np.asarray(v, float)
+def _pct(values: ArrayLike, q: float) -> float:
+    v = np.asarray(values, float)
     return float(np.percentile(v, q, method="inverted_cdf")) if v.size else float("nan")
 
 
-def study_summary(results: jax.Array, success_tol: float = 0.1) -> dict:
+def study_summary(results: Mapping[str, MCResult], success_tol: float = 0.1) -> dict[str, dict[str, Any]]:
     """Per-controller rates and percentiles of a study (dict of :class:`MCResult` by controller).
 
     ``stable``: neither diverged nor singular. ``success``: stable and ``ss_error <= success_tol`` (m).
@@ -304,7 +305,7 @@ def study_summary(results: jax.Array, success_tol: float = 0.1) -> dict:
         m = r.metrics
         stable = ~m["diverged"] & ~m["singular"]
         succ = stable & (m["ss_error"] <= success_tol)
-        row = {
+        row: dict[str, Any] = {
             "n": r.n,
             "success_rate": float(np.mean(succ)),
             "stable_rate": float(np.mean(stable)),
@@ -320,7 +321,7 @@ def study_summary(results: jax.Array, success_tol: float = 0.1) -> dict:
     return out
 
 
-def summary_markdown(summary: dict, success_tol: float) -> str:
+def summary_markdown(summary: Mapping[str, Mapping[str, Any]], success_tol: float) -> str:
     """The study table (markdown) from :func:`study_summary`."""
     head = [
         "controller",
@@ -358,7 +359,9 @@ def summary_markdown(summary: dict, success_tol: float) -> str:
     return "\n".join(lines)
 
 
-def plot_study(results: jax.Array, path: str | os.PathLike[str] | None = None, success_tol: float = 0.1) -> Any:
+def plot_study(
+    results: Mapping[str, MCResult], path: str | os.PathLike[str] | None = None, success_tol: float = 0.1
+) -> Any:
     """CDFs of RMSE, peak and steady-state error (log x; diverged rollouts never reach the top)."""
     import matplotlib  # noqa: PLC0415
 
@@ -383,10 +386,10 @@ def plot_study(results: jax.Array, path: str | os.PathLike[str] | None = None, s
 
 
 def run_study(
-    out: jax.Array,
+    out: str | os.PathLike[str],
     n: int,
     *,
-    kinds: jax.Array = CONTROLLERS,
+    kinds: Sequence[str] = CONTROLLERS,
     chunk: int = 256,
     t_final: float = 20.0,
     dt: float = 1e-3,
@@ -398,10 +401,10 @@ def run_study(
     success_tol: float = 0.1,
     integral: str = "lqr",
     progress: bool = True,
-    sampler_kw: Optional[dict] = None,
+    sampler_kw: Optional[dict[str, Any]] = None,
     backend: str = "xla",
-    log: jax.Array = print,
-) -> dict:
+    log: Callable[[str], Any] = print,
+) -> dict[str, Any]:
     """The SLS robustness study: ``n`` scenarios of :func:`sls_sampler` for every controller.
 
     All controllers see the *same* ``n`` scenarios (same key; rollout ``i`` is drawn from
@@ -415,29 +418,9 @@ def run_study(
 
     Returns ``dict(results={kind: MCResult}, summary=..., timing=...)``.
     """
-    import json  # noqa: PLC0415
-    import os  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
-    import time  # noqa: PLC0415
 
-    from jaxaero.studies.montecarlo import montecarlo, write_text_atomic  # noqa: PLC0415
-
-    # validated before settings.json is written: a bad value must not leave a settings file that then
-    # refuses the corrected command
-    kinds = tuple(kinds)
-    bad = [k for k in kinds if k not in CONTROLLERS]
-    if not kinds or bad:
-        raise ValueError(f"kinds = {kinds} is invalid: must be a non-empty subset of {CONTROLLERS}")
-    for name, v in (("n", n), ("chunk", chunk)):
-        if not int(v) >= 1:
-            raise ValueError(f"{name} = {v} is invalid: {name} must be >= 1")
-    for name, v in (("t_final", t_final), ("dt", dt), ("control_dt", control_dt), ("success_tol", success_tol)):
-        if v is not None and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} = {v} is invalid: {name} must be > 0 (finite)")
-    if integral not in INTEGRAL_DESIGNS:
-        raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
+    _check_study_args(kinds, n, chunk, t_final, dt, control_dt, success_tol, integral, backend)
     sampler = sls_sampler(**(sampler_kw or {}))  # validates the sampler's arguments
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -451,12 +434,67 @@ def run_study(
         "tracking": bool(tracking),
         "dtype": None if dtype is None else str(np.dtype(dtype)),
         "integral": integral,
-        "x64": bool(jax.config.jax_enable_x64),
+        "x64": bool(jax.config.read("jax_enable_x64")),
         "sampler": {k: np.asarray(v).tolist() for k, v in sorted((sampler_kw or {}).items())},
     }
     if backend != "xla":  # (absent for XLA, so that studies written before the C backend still resume)
         settings["backend"] = backend
-    sp = out / "settings.json"
+    _check_or_write_settings(out / "settings.json", settings)
+    key = jax.random.PRNGKey(seed)
+    results, timing = {}, {}
+    sc_kw: dict[str, Any] = dict(tracking=tracking, t_final=t_final, dt=dt, control_dt=control_dt, integral=integral)
+    sc_kw.update(backend=backend, dtype=dtype)  # how the QSFs are evaluated
+    mc_kw = dict(chunk=chunk, devices=devices, progress=progress, dtype=dtype)
+    for kind in kinds:
+        r, t = _timed_study(kind, sc_kw, sampler, n, key, dict(mc_kw, out=out / kind))
+        results[kind], timing[kind] = r, t
+        log(
+            f"{kind}: {r.n} rollouts, {r.computed_chunks} chunks computed, build {t['build_wall_s']:.0f} s, "
+            f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)"
+        )
+    summ = study_summary(results, success_tol)
+    table = summary_markdown(summ, success_tol)
+    _write_study_summary(out, settings, summ, timing, table)
+    plot_study(results, out / "cdf.png", success_tol)
+    log(table)
+    return {"results": results, "summary": summ, "timing": timing}
+
+
+def _check_study_args(
+    kinds: Sequence[str],
+    n: int,
+    chunk: int,
+    t_final: float,
+    dt: float,
+    control_dt: Optional[float],
+    success_tol: float,
+    integral: str,
+    backend: str,
+) -> None:
+    """:func:`run_study`'s arguments, checked before ``settings.json`` is written: a bad value must not
+    leave a settings file that then refuses the corrected command."""
+    kinds = tuple(kinds)
+    bad = [k for k in kinds if k not in CONTROLLERS]
+    if not kinds or bad:
+        raise ValueError(f"kinds = {kinds} is invalid: must be a non-empty subset of {CONTROLLERS}")
+    for name, count in (("n", n), ("chunk", chunk)):
+        if not int(count) >= 1:
+            raise ValueError(f"{name} = {count} is invalid: {name} must be >= 1")
+    for name, v in (("t_final", t_final), ("dt", dt), ("control_dt", control_dt), ("success_tol", success_tol)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v} is invalid: {name} must be > 0 (finite)")
+    if integral not in INTEGRAL_DESIGNS:
+        raise ValueError(f"integral = {integral!r} is invalid: must be one of {INTEGRAL_DESIGNS}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
+
+
+def _check_or_write_settings(sp: Any, settings: dict[str, Any]) -> None:
+    """Refuse a study directory whose ``settings.json`` differs from ``settings``; write it if missing."""
+    import json  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
+
     if sp.exists():
         old = json.loads(sp.read_text())
         diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
@@ -467,76 +505,70 @@ def run_study(
             )
     else:
         write_text_atomic(sp, json.dumps(settings, indent=1))
-    key = jax.random.PRNGKey(seed)
-    results, timing = {}, {}
-    for kind in kinds:
-        w0, c0 = time.perf_counter(), time.process_time()
-        sc = sls_scenario(
-            kind,
-            tracking=tracking,
-            t_final=t_final,
-            dt=dt,
-            control_dt=control_dt,
-            integral=integral,
-            backend=backend,
-            dtype=dtype,
-        )
-        build = (time.perf_counter() - w0, time.process_time() - c0)
-        marks = []
-        w1, _c1 = time.perf_counter(), time.process_time()
-        r = montecarlo(
-            sc,
-            sampler,
-            n,
-            key,
-            chunk=chunk,
-            out=out / kind,
-            devices=devices,
-            progress=progress,
-            dtype=dtype,
-            on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time())),
-        )
-        t = {
-            "build_wall_s": build[0],
-            "build_cpu_s": build[1],
-            "run_wall_s": time.perf_counter() - w1,
-            "computed_chunks": r.computed_chunks,
-            "chunk": chunk,
-            "first_chunk_wall_s": float("nan"),
-            "steady_rollouts_per_s": float("nan"),
-            "steady_rollouts_per_cpu_s": float("nan"),
-            "loadavg": list(os.getloadavg()),
-        }
-        if marks:
-            t["first_chunk_wall_s"] = marks[0][0] - w1
-        if len(marks) >= 2:  # chunks after the first run the compiled program only
-            dw = marks[-1][0] - marks[0][0]
-            dc = marks[-1][1] - marks[0][1]
-            t["steady_rollouts_per_s"] = chunk * (len(marks) - 1) / dw
-            t["steady_rollouts_per_cpu_s"] = chunk * (len(marks) - 1) / dc
-        timing[kind] = t
-        results[kind] = r
-        log(
-            f"{kind}: {r.n} rollouts, {r.computed_chunks} chunks computed, build {build[0]:.0f} s, "
-            f"run {t['run_wall_s']:.0f} s (steady {t['steady_rollouts_per_s']:.3g} rollouts/s)"
-        )
-    summ = study_summary(results, success_tol)
-    table = summary_markdown(summ, success_tol)
+
+
+def _timed_study(
+    kind: str,
+    scenario_kw: dict[str, Any],
+    sampler: Callable[[jax.Array], Any],
+    n: int,
+    key: jax.Array,
+    mc_kw: dict[str, Any],
+) -> tuple[MCResult, dict[str, Any]]:
+    """One controller's rollouts (:func:`jaxaero.studies.montecarlo.montecarlo`) and their timings: the
+    scenario's build, the run, the first chunk (compiles) and the steady rate of the chunks after it."""
+    import os  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import montecarlo  # noqa: PLC0415
+
+    w0, c0 = time.perf_counter(), time.process_time()
+    sc = sls_scenario(kind, **scenario_kw)
+    build = (time.perf_counter() - w0, time.process_time() - c0)
+    marks = []
+    w1 = time.perf_counter()
+    r = montecarlo(
+        sc, sampler, n, key, **mc_kw, on_chunk=lambda k, m: marks.append((time.perf_counter(), time.process_time()))
+    )
+    chunk = mc_kw["chunk"]
+    t = {
+        "build_wall_s": build[0],
+        "build_cpu_s": build[1],
+        "run_wall_s": time.perf_counter() - w1,
+        "computed_chunks": r.computed_chunks,
+        "chunk": chunk,
+        "first_chunk_wall_s": float("nan"),
+        "steady_rollouts_per_s": float("nan"),
+        "steady_rollouts_per_cpu_s": float("nan"),
+        "loadavg": list(os.getloadavg()),
+    }
+    if marks:
+        t["first_chunk_wall_s"] = marks[0][0] - w1
+    if len(marks) >= 2:  # chunks after the first run the compiled program only
+        dw = marks[-1][0] - marks[0][0]
+        dc = marks[-1][1] - marks[0][1]
+        t["steady_rollouts_per_s"] = chunk * (len(marks) - 1) / dw
+        t["steady_rollouts_per_cpu_s"] = chunk * (len(marks) - 1) / dc
+    return r, t
+
+
+def _write_study_summary(
+    out: Any, settings: dict[str, Any], summ: dict[str, Any], timing: dict[str, Any], table: str
+) -> None:
+    """``out/summary.md`` (the table) and ``out/summary.json`` (settings, summary, timings), atomically."""
+    import json  # noqa: PLC0415
+
+    from jaxaero.studies.montecarlo import write_text_atomic  # noqa: PLC0415
+
+    device = jax.devices()[0].device_kind
     write_text_atomic(
         out / "summary.md",
-        f"SLS Monte-Carlo study, settings {json.dumps(settings)}, device {jax.devices()[0].device_kind}\n\n"
-        + table
-        + "\n",
+        f"SLS Monte-Carlo study, settings {json.dumps(settings)}, device {device}\n\n" + table + "\n",
     )
     write_text_atomic(
         out / "summary.json",
-        json.dumps(
-            {"settings": settings, "summary": summ, "timing": timing, "device": jax.devices()[0].device_kind}, indent=1
-        ),
+        json.dumps({"settings": settings, "summary": summ, "timing": timing, "device": device}, indent=1),
     )
-    plot_study(results, out / "cdf.png", success_tol)
-    log(table)
-    return {"results": results, "summary": summ, "timing": timing}
 
 
 def measure_rate(
@@ -550,7 +582,7 @@ def measure_rate(
     devices: Any | None = None,
     backend: str = "xla",
     integral: str = "lqr",
-) -> dict:
+) -> dict[str, Any]:
     """Rollouts per second of ``kind`` (``mc_sls_rollouts_per_s``): ``chunks + 1`` batches of ``n``; the
     first compiles, the others are timed (wall and process CPU time). ``per_20s`` rates scale to 20 s
     horizons (cost is linear in the horizon)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Optional, TYPE_CHECKING
+from typing import Any, Mapping, Optional, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +15,7 @@ import numpy as np
 from jaxaero.thesis.sls_mc import nominal_params, sls_scenario
 
 if TYPE_CHECKING:
+    from jaxaero.models.sls import SLSParams
     from jaxaero.studies.roa import ROAResult
 
 
@@ -24,13 +25,13 @@ __all__ = ["roa_base_sample", "sls_roa", "plot_roa", "ROA_PLANES"]
 # region of attraction: QSF against the GC, drawn against the QSF domain
 
 #: the planes of initial conditions :func:`sls_roa` maps: (coordinates, state indices, default box)
-ROA_PLANES = {
+ROA_PLANES: dict[str, tuple[tuple[str, str], tuple[int, int], tuple[tuple[float, float], tuple[float, float]]]] = {
     "angles": (("alpha(0) [rad]", "beta(0) [rad]"), (3, 4), ((-1.8, -1.8), (1.8, 1.8))),
     "position": (("p_L1(0) [m]", "p_L3(0) [m]"), (0, 2), ((-8.0, -8.0), (8.0, 8.0))),
 }
 
 
-def roa_base_sample(params: jax.Array | None = None) -> dict:
+def roa_base_sample(params: SLSParams | None = None) -> dict[str, jax.Array]:
     """The nominal sample (Table 3.1, drag scale 1, no disturbance, no noise) the maps share."""
     p = nominal_params() if params is None else params
     return {
@@ -50,7 +51,7 @@ def sls_roa(
     plane: str = "angles",
     *,
     num: int = 41,
-    box: jax.Array | None = None,
+    box: Sequence[Sequence[float]] | None = None,
     t_final: float = 15.0,
     dt: float = 1e-3,
     control_dt: Optional[float] = None,
@@ -58,7 +59,7 @@ def sls_roa(
     integral: str = "lqr",
     backend: str = "xla",
     chunk: int = 512,
-    out: jax.Array | None = None,
+    out: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> ROAResult:
     """Success map of ``kind`` over a ``num x num`` grid of initial conditions in ``plane``.
@@ -96,7 +97,7 @@ def sls_roa(
     )
 
 
-def plot_roa(maps: dict, plane: str, path: str | os.PathLike[str] | None = None) -> Any:
+def plot_roa(maps: Mapping[str, ROAResult], plane: str, path: str | os.PathLike[str] | None = None) -> Any:
     """Side-by-side success maps ``{kind: ROAResult}``; the angle plane gets the QSF domain boundary
     (black: ``|alpha| = 90 deg`` or ``|beta| = 90 deg``)."""
     import matplotlib  # noqa: PLC0415
@@ -113,7 +114,7 @@ def plot_roa(maps: dict, plane: str, path: str | os.PathLike[str] | None = None)
         # by c_beta = 0 and by the cable perpendicular to the thrust, q . R n3 = c_alpha c_beta = 0; the
         # signed margin min(c_alpha, c_beta) has exactly that zero level set (the unsigned
         # roa.sls_qsf_domain_margin is only negative in a band too thin for the grid)
-        def dom(P: jax.Array) -> np.ndarray:
+        def dom(P: np.ndarray) -> np.ndarray:
             return np.minimum(np.cos(P[:, 0]), np.cos(P[:, 1]))
 
     fig, axs = plt.subplots(1, len(maps), figsize=(4.6 * len(maps), 4.2), squeeze=False)

@@ -11,16 +11,24 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import trajectories as tr
 from jaxaero.studies.montecarlo import Scenario, independent, scaled, uniform
 
 from jaxaero.thesis.sls_mc import nominal_params, sls_sampler, sls_scenario
+
+if TYPE_CHECKING:
+    from jaxaero import sim
+    from jaxaero.control.px4 import PX4Gains
+    from jaxaero.models.sls import SLSParams
+
+LogWeights = Mapping[str, Any]  # the log LQR weights, a dict of arrays (thesis_log_weights' shape)
 
 __all__ = [
     "thesis_log_weights",
@@ -51,7 +59,7 @@ __all__ = [
 WEIGHT_PARAMS = ("tied", "diag")
 
 
-def thesis_log_weights(weights: str = "diag"):
+def thesis_log_weights(weights: str = "diag") -> dict[str, jax.Array]:
     """``log`` of the Section 3.2.1 LQR weights ``Q = blockdiag(diag(100,100,100,1,1,1) x2, I2, I2)``,
     ``R = 0.1 I4``.
 
@@ -68,7 +76,7 @@ def thesis_log_weights(weights: str = "diag"):
     return {"log_q": jnp.log(jnp.asarray(q)), "log_r": jnp.log(jnp.asarray(0.1))}
 
 
-def lqr_weights_from_log(theta):
+def lqr_weights_from_log(theta: LogWeights) -> tuple[jax.Array, jax.Array]:
     """``(diag Q (16,), r)`` of a :func:`thesis_log_weights`-shaped ``theta`` (either parametrisation)."""
     if "log_q" in theta:
         return jnp.exp(theta["log_q"]), jnp.exp(theta["log_r"])
@@ -77,18 +85,17 @@ def lqr_weights_from_log(theta):
     return q, jnp.asarray(0.1, q.dtype)
 
 
-def lqr_gain_from_log_weights(theta):
+def lqr_gain_from_log_weights(theta: LogWeights) -> jax.Array:
     """QSF gain ``K (4, 16)`` on the Brunovsky chains (6, 6, 2, 2) for ``Q = diag(q)``, ``R = r I4``
     (:func:`lqr_weights_from_log`), by the differentiable CARE (:mod:`jaxaero.control.lqr`)."""
     from jaxaero.control import lqr as L  # noqa: PLC0415
 
     A, B = L.brunovsky([6, 6, 2, 2])
     q, r = lqr_weights_from_log(theta)
-    K, _, _ = L.lqr(A, B, jnp.diag(q), r * jnp.eye(4), eigvals=False)
-    return K
+    return L.lqr(A, B, jnp.diag(q), r * jnp.eye(4), eigvals=False)[0]
 
 
-def hover_input_nominal(params=None):
+def hover_input_nominal(params: SLSParams | None = None) -> np.ndarray:
     """``[ (m_Q + m_L + m_C) g, 0, 0, 0 ]``: the full SLS input ``[ubar, tau]`` at hover (Table 3.1)."""
     p = nominal_params() if params is None else params
     return np.array([(p.m_Q + p.m_L + p.m_C) * p.g, 0.0, 0.0, 0.0])
@@ -105,17 +112,17 @@ def tune_lqr_weights(
     steps: int = 30,
     lr: float = 0.05,
     tracking: bool = False,
-    sampler=None,
-    sampler_kw=None,
-    key=None,
+    sampler: Callable[[jax.Array], Any] | None = None,
+    sampler_kw: Mapping[str, Any] | None = None,
+    key: jax.Array | None = None,
     seed: int = 0,
     input_weight: float = 0.0,
     weights: str = "tied",
     grad: str = "forward",
     remat: bool = False,
     max_error: Optional[float] = 10.0,
-    log=None,
-) -> dict:
+    log: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
     """Tune the full-SLS QSF's LQR weights by gradient through closed-loop rollouts and the CARE.
 
     Starts from the thesis weights (:func:`thesis_log_weights` with ``weights``), minimises
@@ -176,12 +183,12 @@ def tune_lqr_weights(
 OUTER_ORDERS = (4, 4, 2)
 
 
-def outer_thesis_log_weights():
+def outer_thesis_log_weights() -> dict[str, jax.Array]:
     """``log`` of the Section 4.3.3 weights ``Q = blockdiag(10 I4, 10 I4, I2)``, ``R = 0.1 I3``."""
     return {"log_q": jnp.log(jnp.asarray([10.0] * 8 + [1.0] * 2)), "log_r": jnp.log(jnp.asarray(0.1))}
 
 
-def outer_gain_from_log_weights(theta):
+def outer_gain_from_log_weights(theta: LogWeights) -> jax.Array:
     """Outer-loop QSF gain ``K (3, 10)`` on the chains (4, 4, 2) for ``Q = diag(exp(log_q))``,
     ``R = exp(log_r) I3``, by the differentiable CARE; exactly block diagonal (the LQR of decoupled
     chains with diagonal weights is; the mask removes solver rounding and keeps the QSF's step-0 rows
@@ -189,7 +196,7 @@ def outer_gain_from_log_weights(theta):
     from jaxaero.control import lqr as L  # noqa: PLC0415
 
     A, B = L.brunovsky(list(OUTER_ORDERS))
-    K, _, _ = L.lqr(A, B, jnp.diag(jnp.exp(theta["log_q"])), jnp.exp(theta["log_r"]) * jnp.eye(3), eigvals=False)
+    K = L.lqr(A, B, jnp.diag(jnp.exp(theta["log_q"])), jnp.exp(theta["log_r"]) * jnp.eye(3), eigvals=False)[0]
     mask = np.zeros((3, 10))
     o = 0
     for i, r in enumerate(OUTER_ORDERS):
@@ -198,7 +205,13 @@ def outer_gain_from_log_weights(theta):
     return K * jnp.asarray(mask, K.dtype)
 
 
-def outer_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, f_e_max=(1.0, 1.0, 2.0), p0_box=(1.0, 1.0, 1.0)):
+def outer_sampler(
+    *,
+    rel_mass: float = 0.2,
+    rel_L: float = 0.1,
+    f_e_max: Sequence[float] = (1.0, 1.0, 2.0),
+    p0_box: Sequence[float] = (1.0, 1.0, 1.0),
+) -> Callable[[jax.Array], dict[str, jax.Array]]:
     """Table 4.1 masses +-``rel_mass``, ``L`` +-``rel_L``, a constant force disturbance in ``+-f_e_max`` N
     and the initial load offset (rest, hanging load) in ``+-p0_box`` m."""
     from jaxaero.models import sls  # noqa: PLC0415
@@ -214,7 +227,14 @@ def outer_sampler(*, rel_mass: float = 0.2, rel_L: float = 0.1, f_e_max=(1.0, 1.
     )
 
 
-def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float = 0.02, K=None) -> Scenario:
+def _check_gain_arg(K: Any) -> None:
+    if isinstance(K, str) and K != "sample":
+        raise ValueError(f"K = {K!r} is invalid: must be None, a (3, 10) gain or 'sample'")
+
+
+def outer_scenario(
+    *, t_final: float = 5.0, dt: float = 2e-3, control_dt: float = 0.02, K: jax.Array | str | None = None
+) -> Scenario:
     """Set-point regulation of the 10-state outer-loop model (4.11) by the outer-loop QSF (4.24)-(4.29)
     at 50 Hz (Section 4.3.2), designed on nominal Table 4.1; the plant has the sampled masses, length and
     disturbance. Output: the true load position ``p_Q + L q``. ``K``: None (Section 4.3.3 gain), a
@@ -228,7 +248,8 @@ def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float 
     ref = tr.setpoint([0.0, 0.0, 0.0])
     K0 = qsf.sls_outer_lqr_gain()
     base = qsf.outer_loop_qsf(p, K0)  # concrete build: runs (and caches) the QSFA
-    if isinstance(K, str) and K == "sample":
+    _check_gain_arg(K)
+    if isinstance(K, str):  # "sample"
         controller = lambda s: qsf.outer_loop_qsf(p, s["K"]).controller(ref, control_dt)
     else:
         ctrl = base if K is None else qsf.outer_loop_qsf(p, K)
@@ -269,7 +290,8 @@ def outer_scenario(*, t_final: float = 5.0, dt: float = 2e-3, control_dt: float 
     )
 
 
-def hover_force_nominal():
+def hover_force_nominal() -> np.ndarray:
+    """``[0, 0, (m_Q + m_L + m_C) g]``: the outer-loop force at hover (Table 4.1)."""
     from jaxaero.models import sls  # noqa: PLC0415
 
     p = sls.SLSParams.table_4_1()
@@ -286,8 +308,8 @@ def tune_outer_lqr_weights(
     lr: float = 0.1,
     input_weight: float = 1e-3,
     seed: int = 0,
-    log=None,
-) -> dict:
+    log: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
     """Tune the outer-loop QSF's LQR log-weights (10 + 1) by Adam on the closed-loop cost
     ``mean_t |p_L - p_d|^2 + input_weight mean_t |F - F_hover|^2`` through the rollouts and the CARE,
     over ``n_train`` sampled scenarios; evaluate thesis and tuned gains on ``n_test`` held-out ones.
@@ -329,7 +351,7 @@ def tune_outer_lqr_weights(
     }
 
 
-def compare_heldout(res: dict) -> dict:
+def compare_heldout(res: Mapping[str, Any]) -> dict[str, Any]:
     """Held-out comparison of :func:`tune_outer_lqr_weights` / :func:`tune_lqr_weights` results."""
     a, b = res["thesis"], res["tuned"]
     ok = ~a["diverged"] & ~b["diverged"]
@@ -361,16 +383,16 @@ def compare_heldout(res: dict) -> dict:
 
 
 def outer_px4_controller(
-    K,
+    K: ArrayLike,
     *,
-    p_design=None,
-    p_meas=None,
-    reference=None,
+    p_design: SLSParams | None = None,
+    p_meas: SLSParams | None = None,
+    reference: Callable[[jax.Array], jax.Array] | None = None,
     outer_dt: float = 0.02,
     inner_dt: float = 0.004,
     psi_d: float = 0.0,
-    gains=None,
-):
+    gains: PX4Gains | None = None,
+) -> sim.Controller:
     """The Chapter 4 cascade (:func:`jaxaero.control.outer_loop.outer_qsf_px4`) with gain ``K`` (3, 10)
     designed on ``p_design`` (default nominal Table 4.1), the full state mapped to the outer state with
     ``p_meas`` (default ``p_design``; the studies pass the sample's true ``L``: the quadrotor's own
@@ -393,7 +415,7 @@ def outer_px4_controller(
     )
 
 
-def _thrust_axis_error(traj, e, s):
+def _thrust_axis_error(traj: sim.Trajectory, e: jax.Array, s: Any) -> jax.Array:
     """RMS (over time) angle [rad] between the body thrust axis ``R n3`` and the commanded force ``F``."""
     from jaxaero.models import rotations as rot  # noqa: PLC0415
 
@@ -405,7 +427,13 @@ def _thrust_axis_error(traj, e, s):
 
 
 def outer_full_scenario(
-    *, t_final: float = 4.0, dt: float = 2e-3, outer_dt: float = 0.02, inner_dt: float = 0.004, K=None, gains=None
+    *,
+    t_final: float = 4.0,
+    dt: float = 2e-3,
+    outer_dt: float = 0.02,
+    inner_dt: float = 0.004,
+    K: jax.Array | str | None = None,
+    gains: PX4Gains | None = None,
 ) -> Scenario:
     """:func:`outer_scenario`'s set-point regulation on the *full* 16-state plant (Table 4.1 with its
     drag, the sample's ``m_Q, m_L, L`` and force disturbance ``f_e``) flown through
@@ -421,7 +449,8 @@ def outer_full_scenario(
     ref = tr.setpoint([0.0, 0.0, 0.0])
     qsf.outer_loop_qsf(p, qsf.sls_outer_lqr_gain())  # concrete build: runs (and caches) the QSFA
     meas = lambda s: dataclasses.replace(p, L=s["L"])
-    if isinstance(K, str) and K == "sample":
+    _check_gain_arg(K)
+    if isinstance(K, str):  # "sample"
         controller = lambda s: outer_px4_controller(
             s["K"], p_design=p, p_meas=meas(s), reference=ref, outer_dt=outer_dt, inner_dt=inner_dt, gains=gains
         )
@@ -459,7 +488,7 @@ def outer_full_scenario(
     )
 
 
-def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = None):
+def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = None) -> Callable[..., jax.Array]:
     """The outer-loop tuning's cost on a full-plant rollout: ``mean_t |p_L - p_d|^2 + input_weight
     mean_t |F - F_hover|^2`` (+1000 x the diverged fraction of the horizon), ``F`` the commanded
     outer-loop force (``aux["setpoint"]``, what ``traj.u`` is in :func:`outer_scenario`)."""
@@ -483,12 +512,12 @@ def outer_full_cost(input_weight: float = 1e-3, max_error: Optional[float] = Non
     return cost
 
 
-def compare_paired(a: dict, b: dict) -> dict:
+def compare_paired(a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """Thesis (``a``) vs tuned (``b``) per-rollout metrics on the same scenarios: means, medians and the
     paired per-scenario cost change distribution."""
     ok = ~a["diverged"] & ~b["diverged"]
     ratio = b["cost"] / a["cost"]
-    out = {
+    out: dict[str, Any] = {
         "n": int(len(a["cost"])),
         "cost_thesis_mean": float(np.mean(a["cost"])),
         "cost_tuned_mean": float(np.mean(b["cost"])),
@@ -517,7 +546,7 @@ def compare_paired(a: dict, b: dict) -> dict:
     return out
 
 
-def closed_loop_poles(K) -> np.ndarray:
+def closed_loop_poles(K: ArrayLike) -> np.ndarray:
     """Eigenvalues of ``A - B K`` on the outer chains (4, 4, 2): the feedback-linearised outer loop."""
     from jaxaero.control import lqr as L  # noqa: PLC0415
 
@@ -525,7 +554,7 @@ def closed_loop_poles(K) -> np.ndarray:
     return np.linalg.eigvals(np.asarray(A) - np.asarray(B) @ np.asarray(K))
 
 
-def inner_attitude_poles(gains=None, J: float = 0.03) -> np.ndarray:
+def inner_attitude_poles(gains: PX4Gains | None = None, J: float = 0.03) -> np.ndarray:
     """Poles of the linearised PX4 roll loop (continuous approximation: P on attitude, PID on rate,
     torque ``S_roll tau_tilde``, inertia ``J``; derivative filter and sampling neglected): states
     ``[phi, omega, integral]`` with ``omega' = S/J (kp (P_att (phi_d - phi) - omega) + ki int - kd omega')``."""
@@ -543,7 +572,7 @@ def inner_attitude_poles(gains=None, J: float = 0.03) -> np.ndarray:
 
 
 def evaluate_outer_through_inner(
-    thetas: dict,
+    thetas: Mapping[str, LogWeights],
     *,
     n_test: int = 256,
     seed: int = 0,
@@ -552,7 +581,7 @@ def evaluate_outer_through_inner(
     input_weight: float = 1e-3,
     model: bool = True,
     chunk: int = 256,
-) -> dict:
+) -> dict[str, Any]:
     """Evaluate outer-loop log-weights (``thetas``: name -> ``outer_thesis_log_weights``-shaped dict) on the
     held-out scenarios of :func:`tune_outer_lqr_weights` (``key = split(PRNGKey(seed))[1]``, the first
     ``n_test`` draws; 256 = exactly its held-out set) on the full plant through the PX4 loop
@@ -564,7 +593,7 @@ def evaluate_outer_through_inner(
 
     _, k_te = jax.random.split(jax.random.PRNGKey(seed))
     S_te, n_te = tuning.draw_samples(outer_sampler(), n_test, k_te)
-    out = {"full": {}, "model": {}, "times": {}}
+    out: dict[str, dict[str, Any]] = {"full": {}, "model": {}, "times": {}}
     sc_f = outer_full_scenario(t_final=t_final, dt=dt, K="sample")
     cost_f = outer_full_cost(input_weight)
 
@@ -590,12 +619,12 @@ def evaluate_outer_through_inner(
     return out
 
 
-def outer_full_report(thetas: dict, ev: dict) -> dict:
+def outer_full_report(thetas: Mapping[str, LogWeights], ev: Mapping[str, Any]) -> dict[str, Any]:
     """Summary of :func:`evaluate_outer_through_inner`: weights and outer closed-loop poles per entry of
     ``thetas``, the inner loop's poles, and :func:`compare_paired` of every entry against ``"thesis"`` on
     the full plant (with ``agree_with_model_pct``: per scenario, the model's "tuned is better" equals the
     full plant's) and on the model."""
-    rep = {
+    rep: dict[str, Any] = {
         "inner_attitude_poles": [[float(z.real), float(z.imag)] for z in inner_attitude_poles()],
         "weights": {},
         "full": {},
@@ -631,10 +660,10 @@ def tune_outer_through_inner(
     lr: float = 0.05,
     input_weight: float = 1e-3,
     seed: int = 0,
-    theta0=None,
+    theta0: LogWeights | None = None,
     max_error: Optional[float] = 10.0,
-    log=None,
-) -> dict:
+    log: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
     """Tune the outer-loop LQR log-weights (10 + 1) by Adam on :func:`outer_full_cost` through full-plant
     rollouts with the PX4 loop (:func:`outer_full_scenario`), forward mode by default (11 tangents; no
     stored trajectory), from ``theta0`` (default the thesis weights), keeping the best iterate. Training
@@ -659,7 +688,15 @@ def tune_outer_through_inner(
     }
 
 
-def _timed_adam(J, th0, lr, steps, args, grad, log):
+def _timed_adam(
+    J: Callable[..., jax.Array],
+    th0: Any,
+    lr: float,
+    steps: int,
+    args: tuple[Any, ...],
+    grad: str,
+    log: Callable[[str], Any] | None,
+) -> tuple[Any, np.ndarray, dict[str, float]]:
     """``tuning.optimize`` with Adam (best iterate kept), logging each step and timing the first step
     (compile) and the whole run: ``(theta, history, times)``."""
     import time  # noqa: PLC0415
@@ -669,9 +706,9 @@ def _timed_adam(J, th0, lr, steps, args, grad, log):
     from jaxaero.studies import tuning  # noqa: PLC0415
 
     clock = {"t": time.perf_counter(), "c": time.process_time()}
-    times = {}
+    times: dict[str, float] = {}
 
-    def cb(k, th, v):
+    def cb(k: int, th: Any, v: float) -> None:
         if k == 0:
             times["first_step_wall_s"] = time.perf_counter() - clock["t"]
             times["first_step_cpu_s"] = time.process_time() - clock["c"]

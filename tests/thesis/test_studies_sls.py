@@ -54,16 +54,7 @@ def test_gc_montecarlo_on_sls_scenarios():
     assert np.all(np.isfinite(r.metrics["rmse"]) | r.metrics["diverged"])
     # the nominal sample through the scenario == the closed loop built by hand
     p = S.nominal_params()
-    nominal = {
-        "m_Q": jnp.asarray(p.m_Q),
-        "m_L": jnp.asarray(p.m_L),
-        "L": jnp.asarray(p.L),
-        "drag": jnp.asarray(1.0),
-        "f_e": jnp.zeros(3),
-        "tau_e": jnp.zeros(3),
-        "p_L0": jnp.array([0.5, 0.0, 0.0]),
-        "noise": jnp.zeros(16),
-    }
+    nominal = {**S.roa_base_sample(p), "p_L0": jnp.array([0.5, 0.0, 0.0])}
     tj = jax.jit(lambda s: mc.rollout(sc, s, jax.random.PRNGKey(0)))(nominal)
     ctrl = S.make_controller("GC", tr.setpoint([0.0, 0.0, 0.0, 0.0]), 2e-3)
     x0 = jnp.zeros(16).at[0].set(0.5)
