@@ -18,26 +18,28 @@ Command line::
 
 from __future__ import annotations
 
-from typing import Any, Callable, TYPE_CHECKING
+import argparse
+from typing import Any, Callable, Mapping, Sequence, TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import ArrayLike, DTypeLike
+from jax.typing import DTypeLike
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from jaxaero.rl.envs import EnvConfig
     from jaxaero.rl.ppo import PPOConfig
 
 
 __all__ = ["iandi_planes", "summarize", "hover_states", "rl_vs_pd", "train_quick_policy", "plot_cdfs"]
 
 
-def summarize(values: dict, percentiles: ArrayLike = (50, 90, 99)) -> dict:
+def summarize(values: Mapping[str, Any], percentiles: Sequence[float] = (50, 90, 99)) -> dict[str, dict[str, float]]:
     """Percentiles (order statistics; ``inf`` stays ``inf``) of every 1-D float array in ``values``."""
-    out = {}
-    for k, v in values.items():
-        v = np.asarray(v)
+    out: dict[str, dict[str, float]] = {}
+    for k, raw in values.items():
+        v = np.asarray(raw)
         if v.ndim != 1 or not np.issubdtype(v.dtype, np.floating):
             continue
         out[k] = {f"p{q}": float(np.percentile(v, q, method="inverted_cdf")) for q in percentiles}
@@ -96,11 +98,11 @@ def train_quick_policy(
 
 
 def rl_vs_pd(
-    policy: jax.Array,
-    env_config: jax.Array | None = None,
+    policy: Callable[..., jax.Array] | None,
+    env_config: EnvConfig | None = None,
     *,
     n: int = 1000,
-    scales: ArrayLike = (1.0, 2.0, 4.0),
+    scales: Sequence[float] = (1.0, 2.0, 4.0),
     seed: int = 1,
 ) -> dict:
     """Hover test of ``policy`` (``s -> u``; None: the PD only) and of the PD (6.29) from the same ``n``
@@ -150,7 +152,7 @@ def plot_cdfs(groups: dict, metric: str, ax: Any | None = None, logx: bool = Tru
     return ax
 
 
-def configure(ap: jax.Array) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """Add this command's arguments to the parser ``ap``."""
     sub = ap.add_subparsers(dest="cmd", required=True)
     a1 = sub.add_parser("iandi", help="I&I over random planes")
@@ -166,7 +168,7 @@ def configure(ap: jax.Array) -> None:
     a2.add_argument("--out", default=None)
 
 
-def run(a: jax.Array) -> int:
+def run(a: argparse.Namespace) -> int:
     """Run the command with the parsed arguments ``a``."""
     import json  # noqa: PLC0415
     import pathlib  # noqa: PLC0415
@@ -190,7 +192,8 @@ def run(a: jax.Array) -> int:
         if a.run is not None:
             from jaxaero.rl import load_policy  # noqa: PLC0415
 
-            pol = load_policy(a.run)
+            # the loaded policy is a function that carries its training config as an attribute
+            pol: Any = load_policy(a.run)
             env = pol.config.env
             info["run"] = a.run
         else:
@@ -204,8 +207,6 @@ def run(a: jax.Array) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``jaxaero reproduce compare`` with the command-line arguments ``argv``."""
-    import argparse  # noqa: PLC0415
-
     ap = argparse.ArgumentParser(prog="jaxaero reproduce compare", description=__doc__.splitlines()[0])
     configure(ap)
     return run(ap.parse_args(argv))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -193,7 +194,7 @@ def integral_preset_ratios(
     return P
 
 
-def _delayed(ctrl: sim.Controller, delay, n_max: int, u0) -> sim.Controller:
+def _delayed(ctrl: sim.Controller, delay: jax.Array, n_max: int, u0: jax.Array) -> sim.Controller:
     """``ctrl`` with its output delayed by ``delay`` control periods (traced, ``0 <= delay <= n_max``;
     the same as :func:`jaxaero.sim.simulate`'s ``delay_steps``, but as data so delays can be vmapped)."""
 

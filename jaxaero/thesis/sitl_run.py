@@ -81,6 +81,39 @@ def _check_batch(scns: Sequence[SITLScenario]) -> bool:
     return design
 
 
+def _batch_arrays(
+    scns: Sequence[SITLScenario], nx: int, K: jax.Array, K_lqr: jax.Array, Ks_lqr: jax.Array, P_preset: np.ndarray
+) -> tuple[jax.Array, ...]:
+    """What the scenarios of a :func:`run_full_batch` differ in, stacked along the batch axis: gains ``K``,
+    ``K_sigma``, the integrator's initial value, wind, figure-8 switch, set point, state-noise std and
+    input delay."""
+
+    def gains(s: SITLScenario) -> tuple[jax.Array, jax.Array]:
+        if s.controller == "QSF_0" and s.integral == "lqr":
+            return K_lqr, Ks_lqr
+        return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "QSF_0" else (0.0,) * 4, float)
+
+    def sigma0(s: SITLScenario) -> np.ndarray:
+        # preset from the initial position error at rest (z~(0) = [e(0), 0, ...]; see integral_preset_ratios)
+        if s.controller != "QSF_0" or s.integral != "preset" or s.p0 is None:
+            return np.zeros(4)
+        e0 = np.concatenate([np.asarray(s.p0, float) - np.asarray(s.y_d[:3], float), [0.0]])
+        return P_preset * e0
+
+    return (
+        jnp.stack([gains(s)[0] for s in scns]),
+        jnp.stack([gains(s)[1] for s in scns]),
+        jnp.asarray(np.stack([sigma0(s) for s in scns])),
+        jnp.stack([jnp.asarray(s.wind, float) for s in scns]),
+        jnp.asarray([1.0 if s.reference == "figure8" else 0.0 for s in scns]),
+        jnp.stack([jnp.asarray(s.y_d, float) for s in scns]),
+        jnp.stack(
+            [jnp.broadcast_to(jnp.asarray(0.0 if s.noise_std is None else s.noise_std, float), (nx,)) for s in scns]
+        ),
+        jnp.asarray([int(s.delay_steps) for s in scns]),
+    )
+
+
 def run_full_batch(
     scns: Sequence[SITLScenario], key: jax.Array | None = None
 ) -> list[tuple[sim.Trajectory, jax.Array, dict]]:
@@ -109,30 +142,9 @@ def run_full_batch(
     plant = make_plant(s0)
     X0 = jnp.stack([initial_state(s, plant) for s in scns])
 
-    def gains(s):
-        if s.controller == "QSF_0" and s.integral == "lqr":
-            return K_lqr, Ks_lqr
-        return K, jnp.asarray(K_SIGMA_QSF0 if s.controller == "QSF_0" else (0.0,) * 4, float)
-
-    def sigma0(s):
-        # preset from the initial position error at rest (z~(0) = [e(0), 0, ...]; see integral_preset_ratios)
-        if s.controller != "QSF_0" or s.integral != "preset" or s.p0 is None:
-            return np.zeros(4)
-        e0 = np.concatenate([np.asarray(s.p0, float) - np.asarray(s.y_d[:3], float), [0.0]])
-        return P_preset * e0
-
-    KK = jnp.stack([gains(s)[0] for s in scns])
-    KS = jnp.stack([gains(s)[1] for s in scns])
-    SG0 = jnp.asarray(np.stack([sigma0(s) for s in scns]))
-    W = jnp.stack([jnp.asarray(s.wind, float) for s in scns])
-    S8 = jnp.asarray([1.0 if s.reference == "figure8" else 0.0 for s in scns])
-    YD = jnp.stack([jnp.asarray(s.y_d, float) for s in scns])
+    KK, KS, SG0, W, S8, YD, NS, DL = _batch_arrays(scns, plant.nx, K, K_lqr, Ks_lqr, P_preset)
     any_noise = any(s.noise_std is not None for s in scns)
-    NS = jnp.stack(
-        [jnp.broadcast_to(jnp.asarray(0.0 if s.noise_std is None else s.noise_std, float), (plant.nx,)) for s in scns]
-    )
     n_delay = max(int(s.delay_steps) for s in scns)
-    DL = jnp.asarray([int(s.delay_steps) for s in scns])
     u0 = jnp.zeros(4).at[0].set(plant.total_mass() * 9.81)
     key = jax.random.PRNGKey(0) if key is None else key
 

@@ -24,8 +24,8 @@ __all__ = [
 
 
 def setpoint_reference(y: Sequence[float]) -> Callable:
-    y = jnp.asarray(y, jnp.result_type(float))
-    return lambda t: y + 0.0 * t
+    yv = jnp.asarray(y, jnp.result_type(float))
+    return lambda t: yv + 0.0 * t
 
 
 def figure8_reference() -> Callable:

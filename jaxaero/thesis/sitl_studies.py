@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 
 import jax
 import numpy as np
@@ -18,6 +18,9 @@ from jaxaero.thesis.sitl_push import hexarotor_push
 from jaxaero.thesis.sitl_run import metrics, run, run_full_batch
 from jaxaero.thesis.sitl_scenarios import NOISE_STD, scenario
 from jaxaero.thesis.sitl_tables import _fmt
+
+if TYPE_CHECKING:
+    from jaxaero import sim
 
 __all__ = [
     "run_all",
@@ -102,7 +105,7 @@ def _qsf_runs(t_full: float, t_outer: float, t_table31: float, progress: Callabl
     return results
 
 
-def _drag_rows(tr, info: dict, progress: Callable, arrays: dict) -> dict:
+def _drag_rows(tr: sim.Trajectory, info: dict[str, Any], progress: Callable, arrays: dict[str, Any]) -> dict:
     """Lumped against per-rotor drag along one run (what the plant applied against what the QSF compensated),
     for Table 3.1's and the rotor-fit lumped model; the drag trajectories into ``arrays``."""
     drag = {}
@@ -142,7 +145,8 @@ def run_all(
     hexarotor push (``t_push`` s; wrench and rotor actuation). Also the lumped-vs-per-rotor drag along the
     QSF_0 figure-8. ``save``: an ``.npz`` path for the trajectories (for plotting).
     """
-    rows, arrays = [], {}
+    rows: list[dict[str, Any]] = []
+    arrays: dict[str, Any] = {}
     push = _push_rows(t_push, progress, arrays)
     results = _qsf_runs(t_full, t_outer, t_table31, progress)
     for name, (tr, xa, info) in results.items():
@@ -197,7 +201,7 @@ def lti_checks(progress: Callable = print) -> dict:
         return float(ts[min(bad[-1] + 1, ts.size - 1)]) if bad.size else 0.0
 
     at = lambda e: [float(e[int(round(t / dt))]) for t in (5.0, 10.0, 20.0)]  # noqa: E731
-    out = {}
+    out: dict[str, Any] = {}
     P = integral_preset_ratios(K)
     out["preset_P"] = P
     for name, ks, s0 in (("thesis", 2.0, 0.0), ("none", 0.0, 0.0), ("preset", 2.0, P[0])):
@@ -258,7 +262,8 @@ def run_robustness(t_full: float = 32.0, save: Optional[str] = None, progress: C
     progress(f"batch {[s.name for s in g]} ({t_full:g} s) ...")
     res = run_full_batch(g)
     progress(f"  done in {time.time() - t0:.0f} s")
-    rows, arrays = [], {}
+    rows: list[dict[str, Any]] = []
+    arrays: dict[str, Any] = {}
     for s, (tr, xa, info) in zip(g, res):
         m = metrics(s, tr, xa, info["plant"])
         t = np.asarray(tr.t)
@@ -292,9 +297,11 @@ def noise_delay_diagnostic(t_full: float = 32.0, delays: Sequence[int] = (5, 10)
     N = np.asarray(NOISE_STD)
     g = []
     for k, idx in NOISE_CHANNELS.items():
-        m = np.zeros(N.size)
-        m[idx] = N[idx]
-        g.append(dataclasses.replace(scenario("stab_qsf0", t_final=t_full), name=f"stab_noise_{k}", noise_std=tuple(m)))
+        only = np.zeros(N.size)
+        only[idx] = N[idx]
+        g.append(
+            dataclasses.replace(scenario("stab_qsf0", t_final=t_full), name=f"stab_noise_{k}", noise_std=tuple(only))
+        )
     for base in ("stab_qsf0", "fig8_qsf0"):
         g += [
             dataclasses.replace(scenario(base, t_final=t_full), name=f"{base}_delay{d}", delay_steps=d) for d in delays
