@@ -5,7 +5,7 @@ Submodules (import them explicitly; nothing heavy is imported here):
 
 * :mod:`jaxaero.studies.montecarlo` -- :class:`~jaxaero.studies.montecarlo.Scenario`, samplers,
   :func:`~jaxaero.studies.montecarlo.montecarlo` (chunked, resumable), summary tables and figures
-  (from :mod:`~jaxaero.studies.samplers`, :mod:`~jaxaero.studies.results`,
+  (from :mod:`~jaxaero.studies.scenario`, :mod:`~jaxaero.studies.samplers`, :mod:`~jaxaero.studies.results`,
   :mod:`~jaxaero.studies.fingerprint` and :mod:`~jaxaero.studies.store`, the study directory);
 * :mod:`jaxaero.studies.roa` -- region-of-attraction success maps;
 * :mod:`jaxaero.studies.tuning` -- gradient-based tuning of gains / LQR weights and parameter

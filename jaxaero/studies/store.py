@@ -26,7 +26,7 @@ from jaxaero import io as jio
 from jaxaero.studies.fingerprint import callable_name, fingerprint
 
 if TYPE_CHECKING:
-    from jaxaero.studies.montecarlo import Scenario
+    from jaxaero.studies.scenario import Scenario
 
 __all__ = ["study_meta", "open_study_dir", "check_saved_samples", "write_text_atomic"]
 
