@@ -36,7 +36,7 @@ import functools
 import json
 import pathlib
 import time
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -50,7 +50,7 @@ __all__ = ["AUTHORS", "GRID_SUCCESS", "study_runs", "run_hparams", "train", "loa
 
 #: what the authors' logs show (6 seeds per reward; mean episode return per epoch): the start range, the
 #: end range (mean over each run's last 100 epochs) and how many of 6 runs end above a level
-AUTHORS = {
+AUTHORS: dict[str, Any] = {
     "epochs_logged": [3870, 3990],
     "start_range": [-5800, -900],
     "rb": {"end_range": [5600, 8100], "above": 5600, "n_above": 6},
@@ -64,7 +64,7 @@ AUTHORS = {
 #: level above which the authors' successful r_c runs ended (+3,900: the policy holds the hover band for
 #: most of the 10 s episode); a combination succeeds when ``min_seeds`` of its seeds succeed (as
 #: :func:`jaxaero.rl.grid.run_grid`)
-GRID_SUCCESS = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
+GRID_SUCCESS: dict[str, Any] = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
 
@@ -73,23 +73,27 @@ def _log(msg: str) -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def _programs(cfg: ppo.PPOConfig):
+def _programs(cfg: ppo.PPOConfig) -> tuple[Callable[..., Any], Callable[..., Any]]:
     """Jitted ``init(keys, w, hp)`` and ``run(rs, w, n)`` over runs whose reward weights are ``w (R, 2)``
     and whose hyperparameters are ``hp`` (an :class:`~jaxaero.rl.ppo.HParams` of ``(R,)`` arrays)."""
 
-    def train_of(w):
+    def train_of(w: jax.Array) -> Any:
         return ppo.make_train(cfg, ppo.make_env(cfg, reward_weights=(w[0], w[1])))
 
     init = jax.jit(jax.vmap(lambda k, w, h: train_of(w).init(k, h)))
 
-    def run(rs, w, n):
+    def run(rs: Any, w: jax.Array, n: int) -> Any:
         return jax.vmap(lambda r, ww: train_of(ww).run(r, n))(rs, w)
 
     return init, jax.jit(run, static_argnums=2)
 
 
 def study_runs(
-    rewards=("ra", "rb", "rc"), seeds=tuple(range(6)), *, table6_1: bool = False, grid_seeds=tuple(range(6))
+    rewards: Sequence[str] = ("ra", "rb", "rc"),
+    seeds: Sequence[int] = tuple(range(6)),
+    *,
+    table6_1: bool = False,
+    grid_seeds: Sequence[int] = tuple(range(6)),
 ) -> list[tuple[str, int, int]]:
     """The runs ``(reward, seed, set)`` of Fig. 6.5 (set 0, every reward x seed), then, with ``table6_1``,
     of Table 6.1 (r_c x sets 1..27 x ``grid_seeds``)."""
@@ -106,7 +110,7 @@ def study_runs(
     return runs
 
 
-def run_hparams(cfg: ppo.PPOConfig, sets) -> ppo.HParams:
+def run_hparams(cfg: ppo.PPOConfig, sets: Sequence[int]) -> ppo.HParams:
     """Stacked :class:`~jaxaero.rl.ppo.HParams` of the hyperparameter ``sets`` (0: the preset's; k >= 1:
     the k-th combination of :func:`jaxaero.thesis.ch6.grid`)."""
     from jaxaero.thesis import ch6  # noqa: PLC0415
@@ -125,7 +129,7 @@ def run_hparams(cfg: ppo.PPOConfig, sets) -> ppo.HParams:
     return ppo.HParams(*(jnp.asarray(c, jnp.float32) for c in cols))
 
 
-def _ident(cfg: ppo.PPOConfig, runs) -> dict:
+def _ident(cfg: ppo.PPOConfig, runs: Sequence[tuple[str, int, int]]) -> dict:
     """What a stored run must match to be resumed: the configuration without its epoch count (a run may
     be extended by a later call) and the runs."""
     import dataclasses  # noqa: PLC0415
@@ -134,7 +138,7 @@ def _ident(cfg: ppo.PPOConfig, runs) -> dict:
     return json.loads(json.dumps(d))
 
 
-def _read(run_dir: pathlib.Path, template):
+def _read(run_dir: pathlib.Path, template: Any) -> tuple[Any, dict[str, np.ndarray]]:
     """The stored runner states (shaped as ``template``) and epoch log of ``run_dir``."""
     state_path = run_dir / "state.npz"
     z = io.load_npz(state_path, "runner states", "delete it to start again")
@@ -237,8 +241,8 @@ def train(
         for k in LOG_KEYS:
             log[k] = np.concatenate([log[k], np.asarray(m[k], np.float32).reshape(len(runs), n)], axis=1)
         leaves = jax.tree_util.tree_leaves(jax.device_get(rs))
-        io.save_npz(state_path, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
-        io.save_npz(log_path, **log)
+        io.save_npz(state_path, False, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
+        io.save_npz(log_path, False, **log)
         io.write_json(
             meta_path,
             {"ident": ident, "epochs_done": done, "chunk_walls_s": walls, "runs": ident["runs"], "preset": preset},
@@ -265,7 +269,7 @@ def train(
     return runs, log, info
 
 
-def _running(x, k=10):
+def _running(x: np.ndarray, k: int = 10) -> np.ndarray:
     c = np.cumsum(np.r_[0.0, x])
     out = np.full(len(x), np.nan)
     if len(x) >= k:
@@ -273,12 +277,12 @@ def _running(x, k=10):
     return out
 
 
-def summarise(runs, log) -> dict:
+def summarise(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray]) -> dict:
     """Per-run numbers, per reward (set 0) beside :data:`AUTHORS` and, for the grid runs, Table 6.1 under
     :data:`GRID_SUCCESS` (see the module docstring)."""
     from jaxaero.thesis import ch6  # noqa: PLC0415
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, (r, s, k) in enumerate(runs):
         v, L = log["v_avg"][i], log["episode_length"][i]
         tail = slice(max(0, len(v) - 100), len(v))
@@ -340,7 +344,7 @@ def summarise(runs, log) -> dict:
     return out
 
 
-def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
+def plot(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], path: pathlib.Path) -> pathlib.Path:
     """Fig. 6.5: mean episode return per epoch of the set-0 runs, a panel per reward, with the authors'
     end levels."""
     import matplotlib  # noqa: PLC0415
@@ -372,7 +376,9 @@ def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
     return out
 
 
-def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
+def plot_table(
+    runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], summary: dict, path: pathlib.Path
+) -> pathlib.Path:
     """Fig. 6.6 under this protocol: the seed-mean return (10-epoch running mean) of every grid
     combination; the successful ones (Table 6.1) in colour and labelled, the others grey."""
     import matplotlib  # noqa: PLC0415
@@ -405,7 +411,7 @@ def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
     return out
 
 
-def configure(ap) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """The arguments of ``jaxaero reproduce ch6-authors``."""
     from jaxaero._cli_args import int_at_least  # noqa: PLC0415
 
@@ -426,7 +432,7 @@ def configure(ap) -> None:
     )
 
 
-def run(a) -> int:
+def run(a: argparse.Namespace) -> int:
     """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes)."""
     preset = {"epochs": a.epochs, "plant": a.plant, "substeps": a.substeps, "rollout_unroll": a.rollout_unroll}
     cfg = config(**preset)
@@ -471,7 +477,7 @@ def run(a) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``jaxaero reproduce ch6-authors`` with the command-line arguments ``argv``."""
     ap = argparse.ArgumentParser(prog="jaxaero reproduce ch6-authors", description=__doc__.split("\n")[0])
     configure(ap)
