@@ -214,6 +214,13 @@ _TARGETS = (
         None,
     ),
     (
+        "ch6-authors-eval",
+        "Figs. 6.7-6.11 for the ch6-authors policies: hover test, oscillation, figure-8 against the PD",
+        "jaxaero reproduce ch6-authors-eval --run runs/ch6_authors",
+        "jaxaero.thesis.ch6_authors_eval",
+        None,
+    ),
+    (
         "sitl",
         "the MJX software-in-the-loop runs of Sections 2.3.3, 3.3 and 4.3.1 (Figs. 3.13-3.18, 4.4-4.6)",
         "jaxaero reproduce sitl --out runs/sitl",
