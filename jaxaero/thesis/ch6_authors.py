@@ -26,7 +26,9 @@ chunk would end past S seconds of this call, and the results are written either 
   ``kl``, ``sigma``, ``crash_rate``).
 
 Options: ``--rewards``, ``--seeds``, ``--plant {rlschool,thesis}``, ``--substeps`` (9 as the authors'
-runs; 10 for the intended timing), ``--rollout-unroll`` (fewer loop trips on an accelerator).
+runs; 10 for the intended timing), ``--rollout-unroll`` (fewer loop trips on an accelerator),
+``--summarise`` (no training: the JSON, the figures and the printed outcome of the study stored in ``DIR``,
+e.g. one trained elsewhere; the training calls' device and timing are kept from its JSON).
 """
 
 from __future__ import annotations
@@ -46,7 +48,18 @@ from jaxaero import io
 from jaxaero.rl import ppo
 from jaxaero.rl.envs import REWARD_WEIGHTS
 
-__all__ = ["AUTHORS", "GRID_SUCCESS", "study_runs", "run_hparams", "train", "load", "summarise", "plot", "main"]
+__all__ = [
+    "AUTHORS",
+    "GRID_SUCCESS",
+    "study_runs",
+    "run_hparams",
+    "train",
+    "load",
+    "summarise",
+    "report",
+    "plot",
+    "main",
+]
 
 #: what the authors' logs show (6 seeds per reward; mean episode return per epoch): the start range, the
 #: end range (mean over each run's last 100 epochs) and how many of 6 runs end above a level
@@ -430,10 +443,66 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--rollout-unroll", type=int_at_least(1), default=1, help="unroll of the rollout loop (accelerators)"
     )
+    ap.add_argument(
+        "--summarise", action="store_true", help="only summarise and plot the study stored in --out (no training)"
+    )
+
+
+def report(out: pathlib.Path, runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], extra: dict) -> dict:
+    """Write ``out/ch6_authors.json`` (:func:`summarise` and ``extra``) and the figures, and print the outcome
+    per reward and of Table 6.1 (which sets succeed). Returns the JSON."""
+    res = {**summarise(runs, log), **extra}
+    io.write_json(out / "ch6_authors.json", res)
+    import importlib.util  # noqa: PLC0415
+
+    if log["v_avg"].shape[1] and importlib.util.find_spec("matplotlib") is None:
+        _log("matplotlib is not installed (pip install 'jaxaero[plot]'): the figures are not drawn")
+    elif log["v_avg"].shape[1]:
+        if res["per_reward"]:
+            plot(runs, log, out / "fig6_5_authors.png")
+        if "table6_1" in res:
+            plot_table(runs, log, res, out / "fig6_6_authors.png")
+    for r, d in res["per_reward"].items():
+        _log(
+            f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
+            f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
+            f"(authors {d['authors_n_above']}/6)"
+        )
+    if "table6_1" in res:
+        t = res["table6_1"]["sets"]
+        ok = [x["set"] for x in t if x["success"]]
+        fast = [x for x in t if x["success"] and x["first_epoch_seed_mean_above_5000"] is not None]
+        first = min(fast, key=lambda x: x["first_epoch_seed_mean_above_5000"]) if fast else None
+        lams = sorted({x["lambda"] for x in t if x["success"]})
+        _log(
+            f"Table 6.1: {len(ok)} of {len(t)} sets succeed: {ok}; lambda of those: {lams}"
+            + (
+                f"; fastest set {first['set']} (seed mean past +5,000 at epoch {first['first_epoch_seed_mean_above_5000']})"
+                if first
+                else ""
+            )
+            + " (the thesis: 5 of 27, set 3 fastest, only lambda = 0.95)"
+        )
+    return res
 
 
 def run(a: argparse.Namespace) -> int:
-    """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes)."""
+    """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes); with
+    ``a.summarise`` only summarise and plot the study stored in ``a.out``."""
+    if a.summarise:
+        _, runs, _, log = load(a.out / "run")
+        meta = io.read_json(a.out / "run" / "meta.json", "run metadata")
+        old = a.out / "ch6_authors.json"
+        # the device and timing of the training calls, which this call does not repeat
+        kept = (
+            {k: v for k, v in io.read_json(old, "results").items() if k in ("train", "device", "jax", "command")}
+            if old.exists()
+            else {}
+        )
+        extra = {"epochs_done": int(meta["epochs_done"]), "preset": meta["preset"], **kept}
+        _log(f"{len(runs)} runs at epoch {extra['epochs_done']} in {a.out / 'run'} (not trained further)")
+        report(a.out, runs, log, extra)
+        return 0
     preset = {"epochs": a.epochs, "plant": a.plant, "substeps": a.substeps, "rollout_unroll": a.rollout_unroll}
     cfg = config(**preset)
     runs = study_runs(a.rewards, a.seeds, table6_1=a.table6_1, grid_seeds=a.grid_seeds)
@@ -448,32 +517,13 @@ def run(a: argparse.Namespace) -> int:
         )
         if a.table6_1:
             args += " --table6-1 --grid-seeds " + " ".join(map(str, a.grid_seeds))
-        res = {
-            **summarise(runs, log),
+        extra = {
             "train": info,
             "device": jax.devices()[0].device_kind,
             "jax": jax.__version__,
             "command": "jaxaero reproduce ch6-authors " + args,
         }
-        io.write_json(a.out / "ch6_authors.json", res)
-        import importlib.util  # noqa: PLC0415
-
-        if log["v_avg"].shape[1] and importlib.util.find_spec("matplotlib") is None:
-            _log("matplotlib is not installed (pip install 'jaxaero[plot]'): the figures are not drawn")
-        elif log["v_avg"].shape[1]:
-            if res["per_reward"]:
-                plot(runs, log, a.out / "fig6_5_authors.png")
-            if "table6_1" in res:
-                plot_table(runs, log, res, a.out / "fig6_6_authors.png")
-        for r, d in res["per_reward"].items():
-            _log(
-                f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
-                f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
-                f"(authors {d['authors_n_above']}/6)"
-            )
-        if "table6_1" in res:
-            ok = [t["set"] for t in res["table6_1"]["sets"] if t["success"]]
-            _log(f"Table 6.1: {len(ok)} of {len(res['table6_1']['sets'])} sets succeed: {ok}")
+        report(a.out, runs, log, extra)
     return 0
 
 

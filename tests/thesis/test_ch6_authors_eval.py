@@ -11,11 +11,20 @@ from jaxaero.thesis import ch6_authors as ca
 from jaxaero.thesis import ch6_authors_eval as ce
 
 
-def test_eval_command_on_a_tiny_study(tmp_path, capsys):
+def test_summarise_and_eval_commands_on_a_tiny_study(tmp_path, capsys):
     preset = {"epochs": 1, "plant": "rlschool", "substeps": 9, "rollout_unroll": 1, "num_steps": 48}
     preset["env_episode_actions"] = 15
     runs = [("ra", 0, 0), ("rc", 1, 0), ("rc", 2, 0), ("rc", 1, 3)]
-    ca.train(ca.config(**preset), runs, tmp_path / "study" / "run", chunk=1, preset=preset)
+    _, log0, _ = ca.train(ca.config(**preset), runs, tmp_path / "study" / "run", chunk=1, preset=preset)
+    # ch6-authors --summarise: the results of the stored study without training, the training's device kept
+    io.write_json(tmp_path / "study" / "ch6_authors.json", {"device": "elsewhere", "runs": []})
+    assert cli.main(["reproduce", "ch6-authors", "--out", str(tmp_path / "study"), "--summarise"]) == 0
+    s = io.read_json(tmp_path / "study" / "ch6_authors.json")
+    assert s["device"] == "elsewhere" and s["epochs_done"] == 1 and s["preset"] == preset
+    assert s == {**ca.summarise(runs, log0), **{k: s[k] for k in ("device", "epochs_done", "preset")}}
+    ok = [t["set"] for t in s["table6_1"]["sets"] if t["success"]]
+    assert f"Table 6.1: {len(ok)} of 1 sets succeed: {ok}" in capsys.readouterr().out
+    assert (tmp_path / "study" / "fig6_6_authors.png").stat().st_size > 1000
     argv = ["reproduce", "ch6-authors-eval", "--run", str(tmp_path / "study"), "--out", str(tmp_path / "ev")]
     argv += ["--hover-n", "2", "--hover-t", "0.3", "--fig8-t", "0.2", "--batch", "3", "--grid"]
     assert cli.main(argv) == 0
