@@ -51,8 +51,10 @@ from jaxaero.rl.envs import REWARD_WEIGHTS
 __all__ = [
     "AUTHORS",
     "GRID_SUCCESS",
+    "THESIS_TABLE6_1",
     "study_runs",
     "run_hparams",
+    "thesis_set",
     "train",
     "load",
     "summarise",
@@ -78,6 +80,15 @@ AUTHORS: dict[str, Any] = {
 #: most of the 10 s episode); a combination succeeds when ``min_seeds`` of its seeds succeed (as
 #: :func:`jaxaero.rl.grid.run_grid`)
 GRID_SUCCESS: dict[str, Any] = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
+#: the thesis's Table 6.1, the combinations that trained there (its sets 1-5) as ``(lambda, eps, alpha, beta)``;
+#: the grid of this runner numbers every combination of :func:`jaxaero.thesis.ch6.grid` instead (1..27)
+THESIS_TABLE6_1 = (
+    (0.95, 0.3, 3e-4, 1e-3),
+    (0.95, 0.3, 3e-5, 1e-4),
+    (0.95, 0.2, 3e-4, 1e-3),
+    (0.95, 0.2, 3e-5, 1e-4),
+    (0.95, 0.1, 3e-4, 1e-3),
+)
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
 
@@ -140,6 +151,16 @@ def run_hparams(cfg: ppo.PPOConfig, sets: Sequence[int]) -> ppo.HParams:
             rows.append((cfg.gamma, lam, eps, a, b, cfg.ent_coef))
     cols = np.asarray(rows, np.float64).T
     return ppo.HParams(*(jnp.asarray(c, jnp.float32) for c in cols))
+
+
+def thesis_set(k: int) -> int | None:
+    """The number in the thesis's Table 6.1 (1-5) of grid combination ``k`` (1..27), or None where the thesis
+    lists it as not trained."""
+    from jaxaero.thesis import ch6  # noqa: PLC0415
+
+    combo = ch6.grid()[k - 1]
+    hits = [i + 1 for i, c in enumerate(THESIS_TABLE6_1) if np.allclose(c, combo, rtol=1e-9, atol=0.0)]
+    return hits[0] if hits else None
 
 
 def _ident(cfg: ppo.PPOConfig, runs: Sequence[tuple[str, int, int]]) -> dict:
@@ -340,6 +361,7 @@ def summarise(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray]) 
             table.append(
                 {
                     "set": k,
+                    "thesis_set": thesis_set(k),
                     "lambda": lam,
                     "eps": eps,
                     "alpha": al,
@@ -353,7 +375,12 @@ def summarise(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray]) 
                     "first_epoch_seed_mean_above_5000": int(hit[0]) + 1 if len(hit) else None,
                 }
             )
-        out["table6_1"] = {"criterion": GRID_SUCCESS, "sets": table, "n_success": sum(t["success"] for t in table)}
+        out["table6_1"] = {
+            "criterion": GRID_SUCCESS,
+            "sets": table,
+            "n_success": sum(t["success"] for t in table),
+            "thesis_sets_success": [t["thesis_set"] for t in table if t["success"] and t["thesis_set"]],
+        }
     return out
 
 
@@ -405,7 +432,8 @@ def plot_table(
         y = _running(np.mean(log["v_avg"][idx], axis=0))
         x = np.arange(1, len(y) + 1)
         if t["success"]:
-            lab = f"set {t['set']}: lambda {t['lambda']}, eps {t['eps']}, alpha {t['alpha']:g}, beta {t['beta']:g}"
+            th = f" (thesis {t['thesis_set']})" if t["thesis_set"] else ""
+            lab = f"set {t['set']}{th}: lambda {t['lambda']}, eps {t['eps']}, alpha {t['alpha']:g}, beta {t['beta']:g}"
             ax.plot(x, y, lw=1.2, label=lab)
         else:
             ax.plot(x, y, lw=0.6, color="0.75", label="_failed")
@@ -470,12 +498,12 @@ def report(out: pathlib.Path, runs: Sequence[tuple[str, int, int]], log: dict[st
         )
     if "table6_1" in res:
         t = res["table6_1"]["sets"]
-        ok = [x["set"] for x in t if x["success"]]
+        ok = [f"{x['set']}" + (f" (thesis {x['thesis_set']})" if x["thesis_set"] else "") for x in t if x["success"]]
         fast = [x for x in t if x["success"] and x["first_epoch_seed_mean_above_5000"] is not None]
         first = min(fast, key=lambda x: x["first_epoch_seed_mean_above_5000"]) if fast else None
         lams = sorted({x["lambda"] for x in t if x["success"]})
         _log(
-            f"Table 6.1: {len(ok)} of {len(t)} sets succeed: {ok}; lambda of those: {lams}"
+            f"Table 6.1: {len(ok)} of {len(t)} sets succeed: {', '.join(ok) or 'none'}; lambda of those: {lams}"
             + (
                 f"; fastest set {first['set']} (seed mean past +5,000 at epoch {first['first_epoch_seed_mean_above_5000']})"
                 if first

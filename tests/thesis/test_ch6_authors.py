@@ -2,6 +2,7 @@
 
 import jax
 import numpy as np
+import pytest
 
 from jaxaero import io
 from jaxaero.rl import ppo
@@ -53,8 +54,20 @@ def test_table6_1_runs_carry_their_grid_hyperparameters_and_load_restores_the_po
     s = ca.summarise(runs, log)
     t = s["table6_1"]["sets"]
     assert [x["set"] for x in t] == [7, 27] and list(s["per_reward"]) == ["rb"]
+    assert [x["thesis_set"] for x in t] == [None, 2]  # 27: lambda 0.95, eps 0.3, alpha 3e-5, beta 1e-4
     assert all(x["seeds"] == 1 and x["success"] == (x["end_median"] > ca.GRID_SUCCESS["above"]) for x in t)
     assert ca.plot_table(runs, log, s, tmp_path / "fig66.png").stat().st_size > 1000
+
+
+def test_the_thesis_numbers_five_grid_combinations_all_with_lambda_095():
+    from jaxaero.thesis import ch6
+
+    numbered = {k: ca.thesis_set(k) for k in range(1, 28) if ca.thesis_set(k)}
+    assert sorted(numbered.values()) == [1, 2, 3, 4, 5]
+    assert all(ch6.grid()[k - 1][0] == 0.95 for k in numbered)
+    # Table 6.1's set 3 (the fastest there): lambda 0.95, eps 0.2, alpha 3e-4, beta 1e-3
+    (k3,) = [k for k, v in numbered.items() if v == 3]
+    assert tuple(ch6.grid()[k3 - 1]) == pytest.approx((0.95, 0.2, 3e-4, 1e-3))
 
 
 def test_load_rebuilds_the_study_and_its_policies_from_the_run_directory(tmp_path):
