@@ -68,6 +68,7 @@ def _batched(fn: Callable[[Any], dict], params: Any, n: int, batch: int) -> dict
     """``fn`` over the leading axis of ``params`` in batches of ``batch`` runs (the last one padded with
     repeats of the last run, so one program serves every batch), as NumPy."""
     parts: list[dict] = []
+    batch = min(batch, n)
     for i in range(0, n, batch):
         idx = np.minimum(np.arange(i, i + batch), n - 1)
         out = jax.device_get(fn(jax.tree_util.tree_map(lambda a: a[idx], params)))
@@ -147,7 +148,7 @@ def summarise(
     for i, (r, s, k) in enumerate(runs):
         row: dict[str, Any] = {"reward": r, "seed": s, "set": k, "train_end_mean_last100": ends[(r, s, k)]}
         for j, name in enumerate(STARTS):
-            row[name] = {m: float(hov[m][i, j]) for m in ea.METRICS}
+            row[name] = {m: (bool if m in ("stayed_up", "success") else float)(hov[m][i, j]) for m in ea.METRICS}
         if hov["success"].shape[1] > len(STARTS):
             row["perturbed_success_rate"] = float(hov["success"][i, len(STARTS) :].mean())
         row["fig8_rmse"], row["fig8_stayed_up"] = float(f8["rmse"][i]), bool(f8["stayed_up"][i])
@@ -235,8 +236,8 @@ def plot_figure8(rewards: Sequence[str], f8: dict, pd: dict, path: pathlib.Path)
     fig, ax = plt.subplots(figsize=(7.0, 3.8))
     for i, r in enumerate(rewards):
         t = np.asarray(f8["t"][i][:-1])
-        ax.plot(t, np.asarray(f8["err"][i]), lw=1.0, label=f"{r[0]}_{r[1]} (RMSE {float(f8['rmse'][i]):.2f} m)")
-    ax.plot(np.asarray(pd["t"]), np.asarray(pd["err"]), lw=1.0, color="k", label=f"PD (6.29) (RMSE {pd['rmse']:.2f} m)")
+        ax.plot(t, np.asarray(f8["err"][i]), lw=1.0, label=f"{r[0]}_{r[1]}, RMSE {float(f8['rmse'][i]):.2f} m")
+    ax.plot(np.asarray(pd["t"]), np.asarray(pd["err"]), lw=1.0, color="k", label=f"PD (6.29), RMSE {pd['rmse']:.2f} m")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|p - p_r| [m]")
     ax.set_title("figure-8 tracking error (Fig. 6.11)")

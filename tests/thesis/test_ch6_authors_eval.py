@@ -22,8 +22,8 @@ def test_summarise_and_eval_commands_on_a_tiny_study(tmp_path, capsys):
     s = io.read_json(tmp_path / "study" / "ch6_authors.json")
     assert s["device"] == "elsewhere" and s["epochs_done"] == 1 and s["preset"] == preset
     assert s == {**ca.summarise(runs, log0), **{k: s[k] for k in ("device", "epochs_done", "preset")}}
-    ok = [t["set"] for t in s["table6_1"]["sets"] if t["success"]]
-    assert f"Table 6.1: {len(ok)} of 1 sets succeed: {ok}" in capsys.readouterr().out
+    ok = [str(t["set"]) for t in s["table6_1"]["sets"] if t["success"]]  # set 3 is not in the thesis's table
+    assert f"Table 6.1: {len(ok)} of 1 sets succeed: {', '.join(ok) or 'none'}" in capsys.readouterr().out
     assert (tmp_path / "study" / "fig6_6_authors.png").stat().st_size > 1000
     argv = ["reproduce", "ch6-authors-eval", "--run", str(tmp_path / "study"), "--out", str(tmp_path / "ev")]
     argv += ["--hover-n", "2", "--hover-t", "0.3", "--fig8-t", "0.2", "--batch", "3", "--grid"]
@@ -41,7 +41,7 @@ def test_summarise_and_eval_commands_on_a_tiny_study(tmp_path, capsys):
         f8 = ea.figure8_tracking(ea.mean_policy(p), cfg.env, t_final=0.2)
         for j, name in enumerate(ce.STARTS):
             assert row[name]["final_pos_err"] == pytest.approx(float(h["final_pos_err"][j]), rel=1e-5, abs=1e-7)
-            assert row[name]["stayed_up"] == bool(h["stayed_up"][j])
+            assert row[name]["stayed_up"] is bool(h["stayed_up"][j])
         assert row["perturbed_success_rate"] == pytest.approx(float(np.mean(h["success"][2:])))
         assert row["fig8_rmse"] == pytest.approx(float(f8["rmse"]), rel=1e-5)
         assert row["train_end_mean_last100"] == pytest.approx(float(log["v_avg"][i, 0]))
