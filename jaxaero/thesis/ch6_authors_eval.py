@@ -177,7 +177,13 @@ def summarise(
     }
     sets = sorted({k for _, _, k in runs if k > 0})
     if sets:
-        out["per_set"] = {str(k): _group([i for i, x in enumerate(runs) if x[2] == k], hov, f8, pd_rmse) for k in sets}
+        out["per_set"] = {
+            str(k): {
+                "thesis_set": ca.thesis_set(k),
+                **_group([i for i, x in enumerate(runs) if x[2] == k], hov, f8, pd_rmse),
+            }
+            for k in sets
+        }
     return out
 
 

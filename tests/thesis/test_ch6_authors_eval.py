@@ -54,7 +54,7 @@ def test_summarise_and_eval_commands_on_a_tiny_study(tmp_path, capsys):
     ups = [res["runs"][i]["p0"]["final_pos_err"] for i in (1, 2) if res["runs"][i]["p0"]["stayed_up"]]
     if ups:
         assert rc["p0"]["final_pos_err"]["median"] == pytest.approx(float(np.median(ups)))
-    assert res["per_set"]["3"]["n_runs"] == 1
+    assert res["per_set"]["3"]["n_runs"] == 1 and res["per_set"]["3"]["thesis_set"] is None
     assert res["pd_fig8"]["rmse"] == pytest.approx(float(ea.pd_figure8(0.2)["rmse"]))
     assert set(res["smallest_oscillation_from_p0"]) == set(ce.OSCILLATION)
     for f in ("fig6_7_10_authors.png", "fig6_11_authors.png"):
