@@ -13,12 +13,30 @@ when something is wrong).
   skipped. ``python -m pytest tests/FILE`` and ``python benchmarks/FILE`` spans must name an
   existing file.
 
-Nothing is executed: argparse only parses.
+* Names: every code span that starts with a dotted ``jaxaero.`` name names a module or attribute that
+  exists (imported and looked up); ``.name`` right after one in the same line is resolved in the same
+  package. A span naming a repository file (``benchmarks/run.py``, ``tests/test_sim.py``) names one that
+  exists.
+* The README opens with the install and test commands of ``.ci/run``.
+* The package map: the table under *Map of the package* in ``README.md`` names every public module of
+  every package it lists (``sitl_*`` covers a family), nothing that is not there, and every public module
+  and subpackage of ``jaxaero`` has a row.
+* No development history: ``README.md``, ``BENCHMARKS.md``, ``docs/**/*.md``, the notebooks and the
+  docstrings (and ``#:`` attribute comments) of ``jaxaero/`` state what is, not how it came to be: no
+  dated log entries (a measurement's provenance, ``DATE, COMMIT``, is allowed), no "we tried" /
+  "this time" / "previous session" / "first attempt", no issue or pull-request numbers, no paths
+  outside the repository.
+
+Nothing is executed: argparse only parses, and only the ``jaxaero`` modules named are imported.
 """
 
 from __future__ import annotations
 
+import argparse
+import ast
 import contextlib
+import fnmatch
+import importlib
 import io
 import pathlib
 import re
@@ -34,8 +52,8 @@ FENCE = re.compile(r"^\s*(```|~~~)")
 
 
 def pages() -> list[pathlib.Path]:
-    """README.md and every Markdown page of the docs site."""
-    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    """README.md, BENCHMARKS.md and every Markdown page of the docs site."""
+    return [ROOT / "README.md", ROOT / "BENCHMARKS.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
 def strip_fences(text: str) -> str:
@@ -94,7 +112,7 @@ def check_links(path: pathlib.Path) -> list[str]:
     return problems
 
 
-def check_command(span: str, parser) -> str | None:
+def check_command(span: str, parser: argparse.ArgumentParser) -> str | None:
     """Why the command in a code span does not parse, or None when it does (or is not a command)."""
     span = span.strip()
     if span.startswith("python -m jaxaero"):
@@ -135,7 +153,7 @@ def check_command(span: str, parser) -> str | None:
     return None
 
 
-def check_commands(path: pathlib.Path, parser) -> tuple[list[str], int]:
+def check_commands(path: pathlib.Path, parser: argparse.ArgumentParser) -> tuple[list[str], int]:
     """Problems with the commands of one page, and how many commands were parsed."""
     problems, n = [], 0
     for span in CODE.findall(strip_fences(path.read_text(encoding="utf-8"))):
@@ -145,6 +163,180 @@ def check_commands(path: pathlib.Path, parser) -> tuple[list[str], int]:
         if why:
             problems.append(f"{path.relative_to(ROOT)}: `{span}`: {why}")
     return problems, n
+
+
+# ---------------------------------------------------------------------------------------------------------
+# names and files the pages mention
+
+NAME = re.compile(r"^(jaxaero(?:\.[A-Za-z_]\w*)+)")
+REL_NAME = re.compile(r"^\.([A-Za-z_]\w*)$")
+REPO_FILE = re.compile(
+    r"^((?:benchmarks|tests|jaxaero|notebooks|docs)/[\w./-]*\.(?:py|md|yml|toml|json|png))(?:::\S*)?$"
+)
+
+
+def resolve(name: str) -> bool:
+    """Whether a dotted ``jaxaero.`` name is a module or an attribute reachable from one."""
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                # a submodule not imported by its package
+                try:
+                    obj = importlib.import_module(f"{obj.__name__}.{attr}")
+                except (ImportError, AttributeError):
+                    return False
+            else:
+                obj = getattr(obj, attr)
+        return True
+    return False
+
+
+def check_names(path: pathlib.Path) -> list[str]:
+    """Problems with the ``jaxaero.`` names and repository files named in the code spans of one page."""
+    problems = []
+    for line in strip_fences(path.read_text(encoding="utf-8")).splitlines():
+        package = None
+        for span in CODE.findall(line):
+            span = span.strip()
+            m = NAME.match(span)
+            rel = REL_NAME.match(span)
+            if m:
+                name = m.group(1)
+                package = name.rsplit(".", 1)[0]
+            elif rel and package:
+                name = f"{package}.{rel.group(1)}"
+            else:
+                f = REPO_FILE.match(span)
+                # an upper-case word (NN, DIR) stands for any name
+                if (
+                    f
+                    and not re.search(r"(?<![a-z])[A-Z]{2,}(?![a-z])", f.group(1))
+                    and not (ROOT / f.group(1)).exists()
+                ):
+                    problems.append(f"{path.relative_to(ROOT)}: `{span}`: no file {f.group(1)}")
+                continue
+            if not resolve(name):
+                problems.append(f"{path.relative_to(ROOT)}: `{span}`: no {name} in jaxaero")
+    return problems
+
+
+def check_readme_opening(readme: pathlib.Path) -> list[str]:
+    """The README opens with a code block holding the install and test commands that ``.ci/run`` runs."""
+    ci = ROOT / ".ci" / "run"
+    if not ci.exists():
+        return []
+    wanted = [
+        line.strip().replace(" -q -e ", " -e ")
+        for line in ci.read_text(encoding="utf-8").splitlines()
+        if line.strip().startswith(("python3 -m pip install", "python3 -m pytest"))
+    ]
+    m = re.search(r"```\w*\n(.*?)```", readme.read_text(encoding="utf-8"), re.S)
+    block = m.group(1) if m else ""
+    return [f"README.md: the first code block lacks the command of .ci/run: {w}" for w in wanted if w not in block]
+
+
+def public_modules(package: str) -> set[str]:
+    """The public modules and subpackages of a ``jaxaero`` package, from the tree."""
+    d = ROOT.joinpath(*package.split("."))
+    out = {f.stem for f in d.glob("*.py") if not f.name.startswith("_")}
+    out |= {s.name for s in d.iterdir() if s.is_dir() and (s / "__init__.py").exists() and not s.name.startswith("_")}
+    return out
+
+
+def check_package_map(readme: pathlib.Path) -> list[str]:
+    """Problems with the package map of the README: a row per subpackage, naming its public modules."""
+    problems, rows, inside = [], [], False
+    for line in strip_fences(readme.read_text(encoding="utf-8")).splitlines():
+        heading = HEADING.match(line)
+        if heading:
+            inside = heading.group(2).lower().startswith("map of the package")
+            continue
+        if inside and line.startswith("|") and "`jaxaero" in line:
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows.append((CODE.findall(cells[0]), CODE.findall(" ".join(cells[1:]))))
+    if not rows:
+        return ["README.md: no package map (a table under a heading 'Map of the package')"]
+    listed = set()
+    for packages, spans in rows:
+        listed |= set(packages)
+        subpackages = [p for p in packages if ROOT.joinpath(*p.split(".")).is_dir()]
+        names = {s.split("(")[0].strip() for s in spans if re.fullmatch(r"[\w*]+", s.split("(")[0].strip())}
+        present = set().union(*(public_modules(p) for p in subpackages)) if subpackages else set()
+        for n in sorted(names):
+            if not fnmatch.filter(present, n) and not any(resolve(f"{p}.{n}") for p in packages):
+                problems.append(f"README.md: package map: `{n}` is in none of {', '.join(packages)}")
+        for mod in sorted(present):
+            if not any(fnmatch.fnmatch(mod, n) for n in names | set(packages)):
+                problems.append(f"README.md: package map: {', '.join(packages)} row does not name `{mod}`")
+    for sub in sorted(public_modules("jaxaero")):
+        if f"jaxaero.{sub}" not in listed:
+            problems.append(f"README.md: package map: no row for jaxaero.{sub}")
+    return problems
+
+
+# ---------------------------------------------------------------------------------------------------------
+# development history: the pages state what is
+
+#: a date ``YYYY-MM`` or ``YYYY-MM-DD``, except a measurement's provenance ``DATE, COMMIT`` (BENCHMARKS.md)
+DATED = r"\b20\d\d-(?:0[1-9]|1[0-2])(?:-\d\d)?(?![-\d])(?!, [0-9a-f]{7,40}\b)"
+HISTORY = re.compile(
+    "|".join(
+        [
+            DATED,
+            r"\b(?:we|I) (?:tried|attempted)\b",
+            r"\b(?:first|second|third|earlier|previous|last|another|failed|next) attempts?\b",
+            r"\battempt (?:#?\d|no\.)",
+            r"\bthis time\b(?! (?:step|instant|index|grid|point|horizon|window|scale|constant|series))",
+            r"\b(?:this|previous|last|earlier|next|work|working|a later|an earlier) sessions?\b",
+            r"\bsessions? \d",
+            r"\b(?:issues?|PR|pull requests?|tickets?) #?\d+\b",
+            r"(?<![\w&/\"'#])#\d{1,5}\b(?![\w.])",
+            r"\.\./shared\b|\bDESIGN\.md\b|/work/|\bworktrees?\b",
+        ]
+    ),
+    re.IGNORECASE,
+)
+
+
+def history_hits(text: str, first_line: int = 1) -> list[tuple[int, str]]:
+    """``(line number, matched text)`` of every history pattern in ``text``."""
+    out = []
+    for i, line in enumerate(text.splitlines()):
+        for m in HISTORY.finditer(line):
+            out.append((first_line + i, m.group(0)))
+    return out
+
+
+def docstrings(path: pathlib.Path) -> list[tuple[int, str]]:
+    """``(first line, text)`` of every string statement (docstrings, attribute docstrings) and every ``#:``
+    comment of a Python file: what the API reference shows."""
+    source = path.read_text(encoding="utf-8")
+    out = [
+        (node.lineno, node.value.value)
+        for node in ast.walk(ast.parse(source))
+        if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)
+    ]
+    out += [(i + 1, line) for i, line in enumerate(source.splitlines()) if line.lstrip().startswith("#:")]
+    return out
+
+
+def history_sources() -> list[pathlib.Path]:
+    """The files checked for development history."""
+    return [*pages(), *sorted((ROOT / "notebooks").glob("*.py")), *sorted((ROOT / "jaxaero").rglob("*.py"))]
+
+
+def check_history(path: pathlib.Path) -> list[str]:
+    """Lines of one file (of a ``jaxaero`` module: its docstrings) that tell development history."""
+    if path.is_relative_to(ROOT / "jaxaero"):
+        hits = [h for line, text in docstrings(path) for h in history_hits(text, line)]
+    else:
+        hits = history_hits(path.read_text(encoding="utf-8"))
+    return [f"{path.relative_to(ROOT)}:{n}: development history ({text!r}): state what is" for n, text in hits]
 
 
 def main() -> int:
@@ -159,9 +351,18 @@ def main() -> int:
         p, n = check_commands(path, parser)
         problems += p
         n_cmds += n
+        problems += check_names(path)
+    problems += check_package_map(ROOT / "README.md")
+    problems += check_readme_opening(ROOT / "README.md")
+    sources = history_sources()
+    for path in sources:
+        problems += check_history(path)
     for line in problems:
         print(line)
-    print(f"{len(pages())} pages, {n_links} links, {n_cmds} commands: {len(problems)} problems")
+    print(
+        f"{len(pages())} pages, {n_links} links, {n_cmds} commands, {len(sources)} files without history: "
+        f"{len(problems)} problems"
+    )
     return 1 if problems else 0
 
 

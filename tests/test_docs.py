@@ -1,0 +1,126 @@
+"""The documentation checker (docs/check_docs.py) passes on the tree, and each of its checks catches what it
+is for: a broken link, a command that does not parse, a name that is not in jaxaero, an incomplete package
+map and development history."""
+
+import importlib.util
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def check_docs():
+    spec = importlib.util.spec_from_file_location("check_docs", ROOT / "docs" / "check_docs.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_tree_passes():
+    """README, BENCHMARKS, the docs pages, the notebooks and the docstrings: every check passes."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "docs" / "check_docs.py")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert " 0 problems" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "## 2026-12-21: the QSF rerun",
+        "- 2025-03: switched the integrator",
+        "with a small penalty (we tried 0.1) it fails",
+        "This time the gain converges.",
+        "the start of the previous session's runs",
+        "fixed in issue 12",
+        "see #12 for the numbers",
+        "the thesis text at ../shared/spec",
+        "as DESIGN.md says",
+        "our first attempt diverged",
+    ],
+)
+def test_history_is_caught(check_docs, text):
+    assert check_docs.history_hits(text), text
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "| `lqr_eager_n12_f64_time` | 0.002174 | s | | 2026-12-22, 7820b8d, jax 0.10.2 | `python benchmarks/run.py` |",
+        "the state at this time step is frozen",
+        "Build attempts, best first",
+        "figure-8 (3.52), Table 3.1, Figs. 3.2-3.8, Section 4.3.3",
+        "[Chapter 3](results/ch3.md#departures-in-one-place), colour '#1f77b4'",
+        "iterations 2000-3000 of 4000",
+    ],
+)
+def test_current_facts_pass(check_docs, text):
+    assert not check_docs.history_hits(text), check_docs.history_hits(text)
+
+
+def test_docstrings_are_what_is_checked_in_modules(check_docs, tmp_path):
+    """In Python modules the docstrings and ``#:`` comments are checked, not the code."""
+    f = tmp_path / "m.py"
+    f.write_text(
+        '"""A model.\n\nThe rate was halved (we tried 2 ms).\n"""\n'
+        "session = 1  # a name in code is not prose\n"
+        "#: kept from the previous session\n"
+        "X = 1\n"
+    )
+    hits = [h for line, text in check_docs.docstrings(f) for h in check_docs.history_hits(text, line)]
+    assert [(n, t.lower()) for n, t in hits] == [(3, "we tried"), (6, "previous session")]
+
+
+def test_broken_links_commands_and_names_are_caught(check_docs, tmp_path, monkeypatch):
+    page = tmp_path / "page.md"
+    page.write_text(
+        "# Title\n\n[ok](#title) [gone](missing.md) [bad anchor](#nowhere)\n\n"
+        "`jaxaero reproduce ch3 --out DIR` `jaxaero reproduce ch99` `jaxaero.control.qsfa` "
+        "`jaxaero.control.no_such_module` `jaxaero.models.sls`, `.SLSParams`, `.nothing_here` "
+        "`benchmarks/run.py` `benchmarks/no_such_bench.py`\n"
+    )
+    monkeypatch.setattr(check_docs, "ROOT", tmp_path)
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "run.py").write_text("")
+    links = check_docs.check_links(page)
+    assert len(links) == 2 and "missing.md" in links[0] and "#nowhere" in links[1]
+    from jaxaero.cli import build_parser
+
+    commands, n = check_docs.check_commands(page, build_parser())
+    assert n == 2 and len(commands) == 1 and "ch99" in commands[0]
+    names = check_docs.check_names(page)
+    assert len(names) == 3, names
+    assert "no_such_module" in names[0] and "nothing_here" in names[1] and "no_such_bench" in names[2]
+
+
+def test_package_map_must_match_the_tree(check_docs, tmp_path, monkeypatch):
+    pkg = tmp_path / "jaxaero"
+    for sub, mods in {"models": ["sls", "rotors", "_private"], "control": ["lqr"]}.items():
+        (pkg / sub).mkdir(parents=True)
+        (pkg / sub / "__init__.py").write_text("")
+        for m in mods:
+            (pkg / sub / f"{m}.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "io.py").write_text("")
+    readme = tmp_path / "README.md"
+    monkeypatch.setattr(check_docs, "ROOT", tmp_path)
+    head = "## Map of the package\n\n| module | what |\n| --- | --- |\n"
+    readme.write_text(
+        head + "| `jaxaero.models` | `sls`, `rot*` |\n| `jaxaero.control` | `lqr` |\n| `jaxaero.io` | files |\n"
+    )
+    assert check_docs.check_package_map(readme) == []
+    readme.write_text(head + "| `jaxaero.models` | `sls`, `nosuchmod` |\n| `jaxaero.io` | files |\n")
+    problems = check_docs.check_package_map(readme)
+    assert any("`nosuchmod`" in p for p in problems)
+    assert any("does not name `rotors`" in p for p in problems)
+    assert any("no row for jaxaero.control" in p for p in problems)
