@@ -16,7 +16,7 @@ when something is wrong).
 * Names: every code span that starts with a dotted ``jaxaero.`` name names a module or attribute that
   exists (imported and looked up); ``.name`` right after one in the same line is resolved in the same
   package. A span naming a repository file (``benchmarks/run.py``, ``tests/test_sim.py``) names one that
-  exists.
+  exists, and one naming a test (``test_x``, ``tests/f.py::test_x``) a test function under ``tests/``.
 * The README opens with the install and test commands of ``.ci/run``.
 * The package map: the table under *Map of the package* in ``README.md`` names every public module of
   every package it lists (``sitl_*`` covers a family), nothing that is not there, and every public module
@@ -170,6 +170,7 @@ def check_commands(path: pathlib.Path, parser: argparse.ArgumentParser) -> tuple
 
 NAME = re.compile(r"^(jaxaero(?:\.[A-Za-z_]\w*)+)")
 REL_NAME = re.compile(r"^\.([A-Za-z_]\w*)$")
+TEST_NAME = re.compile(r"^(?:[\w./-]*\.py::)?(test_\w+)$")
 REPO_FILE = re.compile(
     r"^((?:benchmarks|tests|jaxaero|notebooks|docs)/[\w./-]*\.(?:py|md|yml|toml|json|png))(?:::\S*)?$"
 )
@@ -196,9 +197,15 @@ def resolve(name: str) -> bool:
     return False
 
 
+def defined_tests() -> set[str]:
+    """The names of the test functions under ``tests/``."""
+    return {m for f in (ROOT / "tests").rglob("test_*.py") for m in re.findall(r"^def (test_\w+)", f.read_text(), re.M)}
+
+
 def check_names(path: pathlib.Path) -> list[str]:
-    """Problems with the ``jaxaero.`` names and repository files named in the code spans of one page."""
+    """Problems with the ``jaxaero.`` names, tests and repository files named in the code spans of one page."""
     problems = []
+    tests: set[str] | None = None
     for line in strip_fences(path.read_text(encoding="utf-8")).splitlines():
         package = None
         for span in CODE.findall(line):
@@ -211,6 +218,11 @@ def check_names(path: pathlib.Path) -> list[str]:
             elif rel and package:
                 name = f"{package}.{rel.group(1)}"
             else:
+                t = TEST_NAME.match(span.split()[-1]) if span.split() else None
+                if t and "[" not in span:
+                    tests = defined_tests() if tests is None else tests
+                    if t.group(1) not in tests:
+                        problems.append(f"{path.relative_to(ROOT)}: `{span}`: no test {t.group(1)} under tests/")
                 f = REPO_FILE.match(span)
                 # an upper-case word (NN, DIR) stands for any name
                 if (

@@ -87,11 +87,14 @@ def test_broken_links_commands_and_names_are_caught(check_docs, tmp_path, monkey
         "# Title\n\n[ok](#title) [gone](missing.md) [bad anchor](#nowhere)\n\n"
         "`jaxaero reproduce ch3 --out DIR` `jaxaero reproduce ch99` `jaxaero.control.qsfa` "
         "`jaxaero.control.no_such_module` `jaxaero.models.sls`, `.SLSParams`, `.nothing_here` "
-        "`benchmarks/run.py` `benchmarks/no_such_bench.py`\n"
+        "`benchmarks/run.py` `benchmarks/no_such_bench.py` `test_here` `tests/t.py::test_nowhere`\n"
     )
     monkeypatch.setattr(check_docs, "ROOT", tmp_path)
     (tmp_path / "benchmarks").mkdir()
     (tmp_path / "benchmarks" / "run.py").write_text("")
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "t.py").write_text("")
+    (tmp_path / "tests" / "test_t.py").write_text("def test_here():\n    pass\n")
     links = check_docs.check_links(page)
     assert len(links) == 2 and "missing.md" in links[0] and "#nowhere" in links[1]
     from jaxaero.cli import build_parser
@@ -99,8 +102,9 @@ def test_broken_links_commands_and_names_are_caught(check_docs, tmp_path, monkey
     commands, n = check_docs.check_commands(page, build_parser())
     assert n == 2 and len(commands) == 1 and "ch99" in commands[0]
     names = check_docs.check_names(page)
-    assert len(names) == 3, names
+    assert len(names) == 4, names
     assert "no_such_module" in names[0] and "nothing_here" in names[1] and "no_such_bench" in names[2]
+    assert "test_nowhere" in names[3]
 
 
 def test_package_map_must_match_the_tree(check_docs, tmp_path, monkeypatch):
