@@ -128,3 +128,21 @@ def test_package_map_must_match_the_tree(check_docs, tmp_path, monkeypatch):
     assert any("`nosuchmod`" in p for p in problems)
     assert any("does not name `rotors`" in p for p in problems)
     assert any("no row for jaxaero.control" in p for p in problems)
+
+
+def _tracked(*paths: str) -> list[pathlib.Path]:
+    try:
+        out = subprocess.run(["git", "ls-files", "-z", *paths], cwd=ROOT, capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return [ROOT / p for p in out.decode().split("\0") if p]
+
+
+def test_docs_stay_small_and_no_result_data_is_tracked():
+    """The site's sources (pages, figures) stay under 3 MB, and result data (arrays, checkpoints) is written
+    by the commands into --out or the user cache, never committed, except the fixtures of the tests."""
+    docs = [p for p in _tracked("docs") if p.is_file() and not p.is_symlink()]
+    assert sum(p.stat().st_size for p in docs) < 3 * 2**20
+    data = (".npz", ".npy", ".pt", ".pth", ".ckpt", ".pkl", ".msgpack", ".h5")
+    tracked = [p.relative_to(ROOT) for p in _tracked() if p.name.endswith(data)]
+    assert [p for p in tracked if p.parts[0] != "tests"] == []
