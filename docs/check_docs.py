@@ -17,6 +17,7 @@ when something is wrong).
   exists (imported and looked up); ``.name`` right after one in the same line is resolved in the same
   package. A span naming a repository file (``benchmarks/run.py``, ``tests/test_sim.py``) names one that
   exists, and one naming a test (``test_x``, ``tests/f.py::test_x``) a test function under ``tests/``.
+* Benchmark rows quoted as rows of ``BENCHMARKS.md`` are rows of it.
 * The README opens with the install and test commands of ``.ci/run``.
 * The package map: the table under *Map of the package* in ``README.md`` names every public module of
   every package it lists (``sitl_*`` covers a family), nothing that is not there, and every public module
@@ -237,6 +238,33 @@ def check_names(path: pathlib.Path) -> list[str]:
     return problems
 
 
+def benchmark_rows() -> set[str]:
+    """The row names of ``BENCHMARKS.md`` (first column of its tables)."""
+    f = ROOT / "BENCHMARKS.md"
+    return set(re.findall(r"^\| `([^`]+)` \|", f.read_text(encoding="utf-8"), re.M)) if f.exists() else set()
+
+
+def check_benchmark_rows(path: pathlib.Path, rows: set[str]) -> list[str]:
+    """Benchmark rows a page quotes (a paragraph or table about rows of ``BENCHMARKS.md``) must be rows
+    of ``BENCHMARKS.md``; a name may be a prefix or a pattern with ``*``."""
+    problems = []
+    paragraphs = re.split(r"\n\s*\n", strip_fences(path.read_text(encoding="utf-8")))
+    # the first word of a row name: of a recorded row, or of a benchmark module (benchmarks/bench_ppo.py: ppo)
+    prefixes = {r.split("_")[0] for r in rows}
+    prefixes |= {f.stem.split("_")[1] for f in (ROOT / "benchmarks").glob("bench_*.py")}
+    for i, para in enumerate(paragraphs):
+        about = "BENCHMARKS.md" in para or (i > 0 and "BENCHMARKS.md" in paragraphs[i - 1])
+        if not (about and re.search(r"\brows?\b", para)):
+            continue
+        for span in CODE.findall(para):
+            name = span.strip()
+            if not re.fullmatch(r"[a-z][a-z0-9]*_[a-z0-9_*]*", name) or name.split("_")[0] not in prefixes:
+                continue
+            if not any(fnmatch.fnmatch(r, name if "*" in name else name + "*") for r in rows):
+                problems.append(f"{path.relative_to(ROOT)}: `{name}`: no such row in BENCHMARKS.md")
+    return problems
+
+
 def check_readme_opening(readme: pathlib.Path) -> list[str]:
     """The README opens with a code block holding the install and test commands that ``.ci/run`` runs."""
     ci = ROOT / ".ci" / "run"
@@ -364,6 +392,10 @@ def main() -> int:
         problems += p
         n_cmds += n
         problems += check_names(path)
+    rows = benchmark_rows()
+    for path in pages():
+        if path.name != "BENCHMARKS.md":
+            problems += check_benchmark_rows(path, rows)
     problems += check_package_map(ROOT / "README.md")
     problems += check_readme_opening(ROOT / "README.md")
     sources = history_sources()

@@ -146,3 +146,18 @@ def test_docs_stay_small_and_no_result_data_is_tracked():
     data = (".npz", ".npy", ".pt", ".pth", ".ckpt", ".pkl", ".msgpack", ".h5")
     tracked = [p.relative_to(ROOT) for p in _tracked() if p.name.endswith(data)]
     assert [p for p in tracked if p.parts[0] != "tests"] == []
+
+
+def test_benchmark_rows_quoted_must_exist(check_docs, tmp_path, monkeypatch):
+    monkeypatch.setattr(check_docs, "ROOT", tmp_path)
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "bench_ppo.py").write_text("")
+    rows = {"lqr_eager_n12_f64_time", "lqr_batch1000_f32_time"}
+    page = tmp_path / "page.md"
+    page.write_text(
+        "The `lqr_eager_*`, `lqr_batch1000` and `ppo_time_to_hover` rows of `BENCHMARKS.md`; "
+        "`control_dt` is an option.\n\n| row | what |\n|---|---|\n| `lqr_missing_*` | none |\n"
+    )
+    problems = check_docs.check_benchmark_rows(page, rows)
+    assert len(problems) == 2, problems
+    assert "ppo_time_to_hover" in problems[0] and "lqr_missing_*" in problems[1]
