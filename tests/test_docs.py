@@ -4,6 +4,7 @@ map and development history."""
 
 import importlib.util
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -161,3 +162,34 @@ def test_benchmark_rows_quoted_must_exist(check_docs, tmp_path, monkeypatch):
     problems = check_docs.check_benchmark_rows(page, rows)
     assert len(problems) == 2, problems
     assert "ppo_time_to_hover" in problems[0] and "lqr_missing_*" in problems[1]
+
+
+#: the figures and tables of the thesis's Chapters 2-6 (Zifei Jiang, Nonlinear Control of Aerial Manipulators)
+THESIS_FIGURES = {2: 7, 3: 19, 4: 6, 5: 16, 6: 11}
+THESIS_TABLES = {3: 1, 4: 1, 5: 2, 6: 2}
+
+
+def _items_in_rows(text: str) -> set[str]:
+    """The figures and tables named in the first cells of a page's tables ("Fig. 3.13-3.14", "Table 6.1, Fig. 6.6")."""
+    out = set()
+    for line in text.splitlines():
+        if not line.startswith("| "):
+            continue
+        first = line.split("|")[1]
+        for kind, ch, a, b in re.findall(r"(Figs?\.|Tables?) (\d)\.(\d+)(?:-\d\.(\d+))?", first):
+            k = "Table" if kind.startswith("Table") else "Fig."
+            out |= {f"{k} {ch}.{n}" for n in range(int(a), int(b or a) + 1)}
+        for ch, n in re.findall(r"Table (\d)\.(\d+)", first):
+            out.add(f"Table {ch}.{n}")
+    return out
+
+
+def test_every_thesis_figure_and_table_has_a_results_row():
+    """Each figure and table of Chapters 2-6 has a row on its chapter's results page, saying what the thesis
+    reports, what jaxaero gets and the verdict (diagrams and parameter tables included, as such)."""
+    for ch in range(2, 7):
+        text = (ROOT / "docs" / "results" / f"ch{ch}.md").read_text()
+        items = _items_in_rows(text)
+        wanted = {f"Fig. {ch}.{n}" for n in range(1, THESIS_FIGURES[ch] + 1)}
+        wanted |= {f"Table {ch}.{n}" for n in range(1, THESIS_TABLES.get(ch, 0) + 1)}
+        assert wanted <= items, f"ch{ch}.md has no row for {sorted(wanted - items)}"
