@@ -10,8 +10,9 @@ when something is wrong).
   is parsed by the ``jaxaero`` command's own parser (:func:`jaxaero.cli.build_parser`), so a renamed
   command or option is caught; upper-case words (``DIR``, ``S``) stand for any value, and a bare
   ``jaxaero COMMAND`` named in prose need only exist. Spans listing alternatives (``a | b``) are
-  skipped. ``python -m pytest tests/FILE`` and ``python benchmarks/FILE`` spans must name an
-  existing file.
+  skipped, but a list of every subcommand (``jaxaero reproduce {ch3,ch4,...}``, "TARGET one of ...",
+  ``jaxaero demo | train | ...``) must name each one. ``python -m pytest tests/FILE`` and
+  ``python benchmarks/FILE`` spans must name an existing file.
 
 * Names: every code span that starts with a dotted ``jaxaero.`` name names a module or attribute that
   exists (imported and looked up); ``.name`` right after one in the same line is resolved in the same
@@ -175,6 +176,40 @@ TEST_NAME = re.compile(r"^(?:[\w./-]*\.py::)?(test_\w+)$")
 REPO_FILE = re.compile(
     r"^((?:benchmarks|tests|jaxaero|notebooks|docs)/[\w./-]*\.(?:py|md|yml|toml|json|png))(?:::\S*)?$"
 )
+
+
+def subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The subcommands of a parser by name."""
+    for action in parser._actions:  # argparse keeps its subparsers there and nowhere public
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def check_command_lists(path: pathlib.Path, parser: argparse.ArgumentParser) -> list[str]:
+    """Lists of alternatives name every subcommand: ``jaxaero reproduce {a,b}`` and "TARGET one of `a`, `b`"
+    list exactly the reproduce targets, ``jaxaero a | b | ...`` and ``jaxaero tune {a,b}`` exactly theirs."""
+    problems = []
+    text = strip_fences(path.read_text(encoding="utf-8"))
+    top = subcommands(parser)
+
+    def compare(listed: list[str], command: str, where: str) -> None:
+        sub = top if command == "jaxaero" else subcommands(top[command]) if command in top else {}
+        if set(listed) != set(sub):
+            missing, extra = sorted(set(sub) - set(listed)), sorted(set(listed) - set(sub))
+            problems.append(f"{path.relative_to(ROOT)}: {where}: missing {missing}, not commands {extra}")
+
+    for span in CODE.findall(text):
+        m = re.fullmatch(r"jaxaero (\w+) \{([\w,-]+)\}", span.strip())
+        if m:
+            compare(m.group(2).split(","), m.group(1), f"`{span}`")
+    for m in re.finditer(r"TARGET one of ((?:`[\w-]+`,?\s*(?:or\s+)?)+)", text):
+        compare(re.findall(r"`([\w-]+)`", m.group(1)), "reproduce", "the list of TARGETs")
+    for span in re.findall(r"`(jaxaero [\w-]+(?:\s*\|\s*[\w-]+)+[^`]*)`", text):
+        names = [w.split()[0] for w in span[len("jaxaero ") :].split("|")]
+        if len(names) > 4:  # the whole command tree, not a few alternatives
+            compare(names, "jaxaero", f"`{span}`")
+    return problems
 
 
 def resolve(name: str) -> bool:
@@ -388,6 +423,7 @@ def main() -> int:
     for path in pages():
         problems += check_links(path)
         n_links += len(LINK.findall(CODE.sub("", strip_fences(path.read_text(encoding="utf-8")))))
+        problems += check_command_lists(path, parser)
         p, n = check_commands(path, parser)
         problems += p
         n_cmds += n

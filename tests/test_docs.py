@@ -193,3 +193,25 @@ def test_every_thesis_figure_and_table_has_a_results_row():
         wanted = {f"Fig. {ch}.{n}" for n in range(1, THESIS_FIGURES[ch] + 1)}
         wanted |= {f"Table {ch}.{n}" for n in range(1, THESIS_TABLES.get(ch, 0) + 1)}
         assert wanted <= items, f"ch{ch}.md has no row for {sorted(wanted - items)}"
+
+
+def test_lists_of_subcommands_must_be_complete(check_docs, tmp_path, monkeypatch):
+    from jaxaero.cli import build_parser
+
+    parser = build_parser()
+    targets = sorted(check_docs.subcommands(check_docs.subcommands(parser)["reproduce"]))
+    commands = sorted(check_docs.subcommands(parser))
+    monkeypatch.setattr(check_docs, "ROOT", tmp_path)
+    page = tmp_path / "page.md"
+    good = ", ".join(f"`{t}`" for t in targets)
+    page.write_text(
+        f"`jaxaero reproduce {{{','.join(targets)}}}`, with TARGET one of {good}; `{'jaxaero ' + ' | '.join(commands)}`\n"
+    )
+    assert check_docs.check_command_lists(page, parser) == []
+    page.write_text(
+        f"`jaxaero reproduce {{{','.join(targets[1:])}}}` and TARGET one of {good}, `ch99`; "
+        f"`jaxaero {' | '.join(commands[:-1])}`\n"
+    )
+    problems = check_docs.check_command_lists(page, parser)
+    assert len(problems) == 3, problems
+    assert targets[0] in problems[0] and "ch99" in problems[1] and commands[-1] in problems[2]
