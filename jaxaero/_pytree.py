@@ -109,7 +109,7 @@ def check_numeric(owner: str, name: str, value: Any) -> None:
         )
 
 
-def check(owner: Any, name: str, value: Any, ok: Callable[[jax.Array], bool], allowed: str) -> None:
+def check(owner: Any, name: str, value: Any, ok: Callable[[np.ndarray], bool], allowed: str) -> None:
     """Raise ``ValueError`` naming ``owner.name`` and the allowed range if ``ok(value)`` fails.
 
     Traced values are skipped (validation happens where the values are known); a non-numeric value

@@ -50,7 +50,7 @@ def jit(fun: Callable, *, fast: bool = True, **jit_kwargs: Any) -> Callable:
     tuned = jax.jit(fun, compiler_options=dict(CPU_COMPILER_OPTIONS), **jit_kwargs)
     state = {"ok": True}
 
-    def call(*args: Any, **kwargs: Any) -> jax.Array:
+    def call(*args: Any, **kwargs: Any) -> Any:
         if state["ok"]:
             try:
                 return tuned(*args, **kwargs)
@@ -65,6 +65,8 @@ def jit(fun: Callable, *, fast: bool = True, **jit_kwargs: Any) -> Callable:
                 )
         return plain(*args, **kwargs)
 
-    call.compiler_options = dict(CPU_COMPILER_OPTIONS)
-    call.__wrapped__ = fun
-    return call
+    # a function object takes attributes at run time, which mypy does not model on a def
+    wrapper: Any = call
+    wrapper.compiler_options = dict(CPU_COMPILER_OPTIONS)
+    wrapper.__wrapped__ = fun
+    return wrapper

@@ -83,6 +83,7 @@ def run_reporting(prog: str, fn: Callable[..., Any], *args: Any, traceback: bool
 
     from jaxaero import io  # noqa: PLC0415
 
+    err: BaseException
     try:
         return int(fn(*args) or 0)
     except KeyboardInterrupt as exc:

@@ -24,8 +24,13 @@ from __future__ import annotations
 import argparse
 import pathlib
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from jaxaero.control.qsf import TrackingQSF
+    from jaxaero.models.sls import SLSParams
 
 __all__ = ["register", "KINDS", "build"]
 
@@ -41,7 +46,7 @@ then: cc -std=c99 -O2 -Wall -Wextra -pedantic build/qsf/example_main.c build/qsf
 """
 
 
-def _sls_params(preset: str):
+def _sls_params(preset: str) -> SLSParams:
     from jaxaero.models import sls  # noqa: PLC0415
 
     return sls.SLSParams.table_3_1() if preset == "table_3_1" else sls.SLSParams.table_4_1()
@@ -55,7 +60,7 @@ def _signature(fn: Callable, shapes: dict, description: str) -> tuple[Callable, 
     return fn, tuple(jnp.zeros(sh) for sh in shapes.values()), tuple(shapes), description
 
 
-def _qsf_full(args) -> tuple[Callable, tuple, tuple, str]:
+def _qsf_full(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
 
     from jaxaero.control import qsf  # noqa: PLC0415
 
@@ -72,7 +77,7 @@ def _qsf_full(args) -> tuple[Callable, tuple, tuple, str]:
     return _signature(_qsf_with_state(ctrl, args.control_dt), {"x": 16, "yd": (4, 7), "sigma": 4}, description)
 
 
-def _qsf_outer(args):
+def _qsf_outer(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
 
     from jaxaero.control import qsf  # noqa: PLC0415
 
@@ -92,7 +97,7 @@ def _qsf_outer(args):
     return _signature(law, {"x": 10, "yd": (3, 5)}, description)
 
 
-def _qsf_with_state(ctrl, control_dt: float) -> Callable:
+def _qsf_with_state(ctrl: TrackingQSF, control_dt: float) -> Callable:
     """The QSF with its integrators as explicit state: ``sigma_next = sigma + dt * (position errors)``, the
     forward-Euler step of :meth:`jaxaero.control.qsf.TrackingQSF.controller`."""
     import jax.numpy as jnp  # noqa: PLC0415
@@ -107,7 +112,7 @@ def _qsf_with_state(ctrl, control_dt: float) -> Callable:
     return step
 
 
-def _gc(args):
+def _gc(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
 
     from jaxaero.control import geometric as gc  # noqa: PLC0415
 
@@ -127,7 +132,7 @@ def _gc(args):
     return _signature(law, {"x": 16, "yd": (4, 7)}, description)
 
 
-def _iandi(args):
+def _iandi(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
 
     from jaxaero.control import iandi  # noqa: PLC0415
     from jaxaero.models import hexarotor  # noqa: PLC0415
@@ -148,7 +153,7 @@ def _iandi(args):
     return _signature(law, {"p_E": 3, "v_E": 3, "lam": 1, "A_hat": 2, "ref": (2, 3)}, description)
 
 
-def _ppo(args):
+def _ppo(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
     import jax  # noqa: PLC0415
     import jax.numpy as jnp  # noqa: PLC0415
 
@@ -178,12 +183,12 @@ def _ppo(args):
 _BUILDERS = {"qsf-full": _qsf_full, "qsf-outer": _qsf_outer, "gc": _gc, "iandi": _iandi, "ppo": _ppo}
 
 
-def build(args) -> tuple[Callable, tuple, tuple, str]:
+def build(args: argparse.Namespace) -> tuple[Callable, tuple, tuple, str]:
     """``(fn, example_args, arg_names, description)`` of the kind ``args.kind`` (the parsed options)."""
     return _BUILDERS[args.kind](args)
 
 
-def _run(args) -> int:
+def _run(args: argparse.Namespace) -> int:
     import jax  # noqa: PLC0415
 
     from jaxaero import io as jio  # noqa: PLC0415
@@ -201,7 +206,7 @@ def _run(args) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: Any) -> None:
     """Add ``jaxaero export`` to the ``jaxaero`` command."""
     from jaxaero._cli_args import float_in  # noqa: PLC0415
 

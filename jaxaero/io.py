@@ -181,7 +181,7 @@ def remove_stale_temporaries(directory: os.PathLike | str) -> list[pathlib.Path]
     """Remove the temporary files that :func:`atomic_write` calls killed by a signal it cannot catch
     (``SIGKILL``, power loss) left in ``directory``; returns what was removed. Only call it while no
     other process writes into ``directory`` (a run directory's lock holder does)."""
-    removed = []
+    removed: list[pathlib.Path] = []
     directory = pathlib.Path(directory)
     if not directory.is_dir():
         return removed

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple, Optional
 
+import functools
 import math
 
 import jax
@@ -80,7 +81,7 @@ def rk4_step_scan(f: Callable, t: ArrayLike, x: Array, u: Array, dt: float) -> A
     cs = jnp.array([0.0, 0.5, 0.5, 1.0], dtype=jnp.result_type(x))
     ws = jnp.array([1.0, 2.0, 2.0, 1.0], dtype=jnp.result_type(x)) / 6.0
 
-    def stage(carry: Array, cw: Array) -> tuple[tuple[Array, Array], None]:
+    def stage(carry: tuple[Array, Array], cw: tuple[Array, Array]) -> tuple[tuple[Array, Array], None]:
         k_prev, acc = carry
         c, w = cw
         k = f(t + c * dt, x + (c * dt) * k_prev, u)
@@ -105,6 +106,10 @@ class DiscretePlant(NamedTuple):
     step: Callable[[Any, Array, Array, Any], Array]
 
 
+# a plant is a vector field f(t, x, u) -> xdot or a DiscretePlant
+PlantLike = Callable[..., Array] | DiscretePlant
+
+
 class Controller(NamedTuple):
     """A controller with internal state (integrators, estimates, filters).
 
@@ -115,12 +120,16 @@ class Controller(NamedTuple):
     update: Callable[[Any, Array, Any], tuple]
 
 
+# a controller is a stateless c(t, y) -> u or a Controller
+ControllerLike = Callable[..., Array] | Controller
+
+
 def stateless(fn: Callable[[Any, Array], Array]) -> Controller:
     """Wrap ``fn(t, y) -> u`` as a :class:`Controller` with no state and no diagnostics."""
     return Controller(init=lambda x0: (), update=lambda t, y, c: (fn(t, y), c, ()))
 
 
-def _as_controller(c: Array) -> Controller:
+def _as_controller(c: ControllerLike) -> Controller:
     return c if isinstance(c, Controller) else stateless(c)
 
 
@@ -129,7 +138,7 @@ def _check_integrator(integrator: Any) -> None:
         raise ValueError(f"integrator = {integrator!r} is invalid: must be one of {sorted(_INTEGRATORS)}")
 
 
-def _as_step(plant: Array, integrator: str) -> Callable:
+def _as_step(plant: PlantLike, integrator: str) -> Callable[..., Array]:
     if isinstance(plant, DiscretePlant):
         return plant.step
     _check_integrator(integrator)
@@ -179,7 +188,7 @@ class Trajectory:
         return bad if self.valid_final is None else bad | ~jnp.asarray(self.valid_final)
 
 
-def _bad(x: Array, bound: Array) -> Array:
+def _bad(x: Array, bound: ArrayLike) -> Array:
     return ~jnp.all(jnp.isfinite(x)) | (jnp.max(jnp.abs(x)) > bound)
 
 
@@ -223,9 +232,9 @@ def _check_x0(x0: Array) -> None:
 
 
 def simulate(
-    plant: Array,
-    controller: Array,
-    x0: Array,
+    plant: PlantLike,
+    controller: ControllerLike,
+    x0: ArrayLike,
     t_final: float,
     dt: float,
     *,
@@ -349,12 +358,18 @@ def simulate(
             x_next, _ = jax.lax.scan(plant_step, x, jnp.arange(n_sub))
         return x_next, cs_new, buf, u_apply, aux
 
-    core = lambda t, y, x, cs, buf: period_core(t, y, x, cs, buf, False)  # noqa: E731
+    core: Callable[..., tuple[Array, Any, Array, Array, Any]] = functools.partial(period_core, unroll=False)
     if backend == "c":
         from jaxaero import codegen  # noqa: PLC0415
 
         sds = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))  # noqa: E731
-        ex = (jax.ShapeDtypeStruct((), x0.dtype), sds(x0), sds(x0), jax.tree_util.tree_map(sds, cstate), sds(buf0))
+        ex: tuple[Any, ...] = (
+            jax.ShapeDtypeStruct((), x0.dtype),
+            sds(x0),
+            sds(x0),
+            jax.tree_util.tree_map(sds, cstate),
+            sds(buf0),
+        )
         # values the plant or controller close over that are traced (a sample's parameters under vmap, a
         # gain under grad) become inputs of the C code (lift_tracers), so one C function serves every
         # sample of a vmapped study and derivatives with respect to them are JAX's
@@ -363,8 +378,8 @@ def simulate(
         )
 
     def control_period(
-        carry: Array, k: int
-    ) -> tuple[tuple[Array, Any, Array, Any, Any], tuple[float, Any, Array, Array, Any]]:
+        carry: tuple[Array, Any, Array, Array, Array], k: Array
+    ) -> tuple[tuple[Array, Any, Array, Array, Array], tuple[Array, Array, Array, Any, Array]]:
         x, cs, buf, ok, key = carry
         t = t0 + k * control_dt
         if noise_std is None:
@@ -398,7 +413,7 @@ def integrate(
     if n < 1:
         raise ValueError(f"t_final = {t_final} is invalid: must be >= dt = {dt}")
 
-    def body(x: Array, k: int) -> tuple[Array, Array]:
+    def body(x: Array, k: Array) -> tuple[Array, Array]:
         t = t0 + k * dt
         xn = stepper(f, t, x, u_fn(t), dt)
         return xn, xn

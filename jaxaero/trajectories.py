@@ -35,17 +35,21 @@ def derivatives(ref: Reference, t: ArrayLike, order: int) -> jax.Array:
     return jnp.stack([jnp.broadcast_to(c, y0.shape) for c in cols], axis=-1)
 
 
+def _time_derivative(f: Reference) -> Reference:
+    """``t -> df/dt (t)`` by one forward-mode product."""
+    return lambda tt: jax.jvp(f, (tt,), (jnp.ones_like(tt),))[1]
+
+
 def derivatives_jvp(ref: Reference, t: ArrayLike, order: int) -> jax.Array:
     """Same as :func:`derivatives` by nested forward-mode differentiation (reference implementation)."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
-    fs = [lambda tt: jnp.atleast_1d(ref(tt))]
+    fs: list[Reference] = [lambda tt: jnp.atleast_1d(ref(tt))]
     for _ in range(order):
-        prev = fs[-1]
-        fs.append(lambda tt, prev=prev: jax.jvp(prev, (tt,), (jnp.ones_like(tt),))[1])
+        fs.append(_time_derivative(fs[-1]))
     return jnp.stack([f(t) for f in fs], axis=-1)
 
 
-def setpoint(y: Sequence[float]) -> Reference:
+def setpoint(y: ArrayLike | Sequence[float]) -> Reference:
     """A constant reference."""
     y = jnp.asarray(y, dtype=jnp.result_type(float))
     return lambda t: y + 0.0 * t
