@@ -31,8 +31,11 @@ Deviations from the printed (6.29), all forced by the NED/ZYX model (6.23) the t
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero._pytree import check_nonnegative, check_positive, pytree_dataclass
 from jaxaero.models.quadrotor import QuadParams, is_singular
@@ -46,19 +49,19 @@ __all__ = ["PDGains", "pd_law", "pd_controller"]
 class PDGains:
     """Gains of (6.29) (all >= 0). Outer [rad/m, rad s/m], inner [N m/rad, N m s/rad], height [N/m, N s/m]."""
 
-    k1p_o: jax.Array = 0.07
-    k1d_o: jax.Array = 0.09
-    k2p_o: jax.Array = 0.07
-    k2d_o: jax.Array = 0.09
-    k1p_i: jax.Array = 0.07
-    k1d_i: jax.Array = 0.09
-    k2p_i: jax.Array = 0.07
-    k2d_i: jax.Array = 0.09
-    k3p: jax.Array = 0.1
-    k_hp: jax.Array = 2.0
-    k_hd: jax.Array = 8.0
+    k1p_o: Any = 0.07
+    k1d_o: Any = 0.09
+    k2p_o: Any = 0.07
+    k2d_o: Any = 0.09
+    k1p_i: Any = 0.07
+    k1d_i: Any = 0.09
+    k2p_i: Any = 0.07
+    k2d_i: Any = 0.09
+    k3p: Any = 0.1
+    k_hp: Any = 2.0
+    k_hd: Any = 8.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in ("k1p_o", "k1d_o", "k2p_o", "k2d_o", "k1p_i", "k1d_i", "k2p_i", "k2d_i", "k3p", "k_hp", "k_hd"):
             check_nonnegative("PDGains", f, getattr(self, f))
 
@@ -68,7 +71,9 @@ class PDGains:
         return cls()
 
 
-def _setpoints(gains: PDGains, s, p_r, v_r):
+def _setpoints(
+    gains: PDGains, s: jax.Array, p_r: jax.Array, v_r: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     e = p_r - s[0:3]
     de = v_r - s[6:9]
     c, sn = jnp.cos(s[5]), jnp.sin(s[5])
@@ -80,7 +85,14 @@ def _setpoints(gains: PDGains, s, p_r, v_r):
     return phi_r, theta_r, e[2], de[2]
 
 
-def pd_law(gains: PDGains, params: QuadParams, s, p_r, v_r, att_r_rate=(0.0, 0.0)):
+def pd_law(
+    gains: PDGains,
+    params: QuadParams,
+    s: jax.Array,
+    p_r: jax.Array,
+    v_r: jax.Array,
+    att_r_rate: tuple[ArrayLike, ArrayLike] = (0.0, 0.0),
+) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
     """The law (6.29) (corrected as in the module docstring) at one instant.
 
     Args:
@@ -99,7 +111,9 @@ def pd_law(gains: PDGains, params: QuadParams, s, p_r, v_r, att_r_rate=(0.0, 0.0
     return jnp.stack([u, tau1, tau2, tau3]).astype(s.dtype), (phi_r, theta_r)
 
 
-def pd_controller(gains: PDGains, params: QuadParams, ref, control_dt: float) -> Controller:
+def pd_controller(
+    gains: PDGains, params: QuadParams, ref: Callable[[jax.Array], jax.Array], control_dt: float
+) -> Controller:
     """(6.29) as a :class:`jaxaero.sim.Controller` for ``sim.simulate``.
 
     Args:
@@ -113,11 +127,13 @@ def pd_controller(gains: PDGains, params: QuadParams, ref, control_dt: float) ->
     """
     check_positive("pd_controller", "control_dt", control_dt)  # the set-point rate divides by it
 
-    def init(x0):
+    def init(x0: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         z = jnp.zeros((), x0.dtype)
         return (z, z, jnp.array(False))
 
-    def update(t, y, cs):
+    def update(
+        t: ArrayLike, y: jax.Array, cs: tuple[jax.Array, jax.Array, jax.Array]
+    ) -> tuple[jax.Array, tuple[jax.Array, jax.Array, jax.Array], dict[str, jax.Array]]:
         t = jnp.asarray(t, y.dtype)
         p_r, v_r = jax.jvp(ref, (t,), (jnp.ones_like(t),))
         phi_r, theta_r, _, _ = _setpoints(gains, y, p_r, v_r)

@@ -45,7 +45,7 @@ documented in :meth:`HexarotorParams.tarot680`.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -185,7 +185,7 @@ class HexarotorParams:
         * ``Omega_max = 1000 rad/s`` (15 N per rotor, thrust-to-weight 3.7).
         """
         i = np.arange(1, 7)
-        kw = dict(
+        kw: dict[str, Any] = dict(
             m=2.5,
             J=np.diag([0.05, 0.05, 0.08]),
             g=9.81,
@@ -375,10 +375,10 @@ def hover_rotor_speeds(params: HexarotorParams) -> jax.Array:
 
 
 def make_state(
-    p: ArrayLike = (0.0, 0.0, 0.0),
-    eta: ArrayLike = (0.0, 0.0, 0.0),
-    v: ArrayLike = (0.0, 0.0, 0.0),
-    omega: ArrayLike = (0.0, 0.0, 0.0),
+    p: ArrayLike | Sequence[float] = (0.0, 0.0, 0.0),
+    eta: ArrayLike | Sequence[float] = (0.0, 0.0, 0.0),
+    v: ArrayLike | Sequence[float] = (0.0, 0.0, 0.0),
+    omega: ArrayLike | Sequence[float] = (0.0, 0.0, 0.0),
 ) -> jax.Array:
     """Assemble a state (12,) from its named parts."""
     return jnp.concatenate([jnp.asarray(a, dtype=jnp.result_type(float)) for a in (p, eta, v, omega)])

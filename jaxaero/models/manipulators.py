@@ -49,7 +49,7 @@ The thesis gives no masses or lengths; :meth:`ArmParams.section_5_2_3` uses ``m1
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -112,8 +112,8 @@ class CartesianLineParams:
       b: offset, finite [m].
     """
 
-    A: jax.Array = 1.0
-    b: jax.Array = 1.0
+    A: Any = 1.0
+    b: Any = 1.0
 
     def __post_init__(self) -> None:
         _check_finite("CartesianLineParams", "A", self.A)
@@ -164,7 +164,7 @@ def cartesian_constraint(x: jax.Array, params: CartesianLineParams) -> tuple[jax
     return (x[0] + params.A * x[1] + params.b, x[2] + params.A * x[3])
 
 
-def cartesian_to_q(p: ArmParams, params: CartesianLineParams) -> jax.Array:
+def cartesian_to_q(p: jax.Array, params: CartesianLineParams) -> jax.Array:
     """The coordinates (5.42): ``q = [p1 + A p2 + b, p2]``."""
     return jnp.stack([p[0] + params.A * p[1] + params.b, p[1]])
 
@@ -198,13 +198,13 @@ class ArmParams:
       b: line offset [m], finite.
     """
 
-    m1: jax.Array = 1.0
-    m2: jax.Array = 1.0
-    L1: jax.Array = 1.0
-    L2: jax.Array = 1.0
-    g: jax.Array = 9.81
-    a: jax.Array = 1.0
-    b: jax.Array = -math.sqrt(3.0)
+    m1: Any = 1.0
+    m2: Any = 1.0
+    L1: Any = 1.0
+    L2: Any = 1.0
+    g: Any = 9.81
+    a: Any = 1.0
+    b: Any = -math.sqrt(3.0)
 
     def __post_init__(self) -> None:
         for name in ("m1", "m2", "L1", "L2"):
@@ -214,7 +214,9 @@ class ArmParams:
         _check_finite("ArmParams", "b", self.b)
 
     @classmethod
-    def section_5_2_3(cls, a: float = 1.0, theta0: ArrayLike = (math.pi / 6, -math.pi / 3)) -> "ArmParams":
+    def section_5_2_3(
+        cls, a: float = 1.0, theta0: ArrayLike | Sequence[float] = (math.pi / 6, -math.pi / 3)
+    ) -> "ArmParams":
         """Section 5.2.3: ``a = 1``; ``m = L = 1`` (not given in the thesis); line through ``theta0``."""
         p = cls(a=a, b=0.0)
         xe = arm_fk(jnp.asarray(theta0, dtype=jnp.result_type(float)), p)
@@ -349,7 +351,7 @@ def arm_ik(xe: jax.Array, p: ArmParams, elbow: float = -1.0) -> jax.Array:
     return jnp.stack([t1, t2])
 
 
-def arm_state(theta: jax.Array, p: ArmParams, theta_dot: ArrayLike = (0.0, 0.0)) -> jax.Array:
+def arm_state(theta: jax.Array, p: ArmParams, theta_dot: ArrayLike | Sequence[float] = (0.0, 0.0)) -> jax.Array:
     """A state (6,) from joint angles and rates with zero tip-force reading."""
     th = jnp.asarray(theta, dtype=jnp.result_type(float))
     return jnp.concatenate([th, jnp.asarray(theta_dot, dtype=th.dtype), jnp.zeros(2, th.dtype)])

@@ -38,7 +38,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from jax.typing import DTypeLike
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero._pytree import check_arg, check_positive, check_shape, pytree_dataclass
 
@@ -73,9 +73,9 @@ class QuadParams:
       J: (3,) principal inertias ``diag(J1, J2, J3)`` [kg m^2], > 0.
     """
 
-    m: jax.Array = 0.5
-    g: jax.Array = 9.81
-    J: jax.Array = (0.0135, 0.0135, 0.024)
+    m: Any = 0.5
+    g: Any = 9.81
+    J: Any = (0.0135, 0.0135, 0.024)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "J", jnp.asarray(self.J, dtype=jnp.result_type(float)))
@@ -177,7 +177,7 @@ def dynamics(s: jax.Array, u: jax.Array, params: QuadParams) -> jax.Array:
     return jnp.concatenate([s[6:9], eta_dot, v_dot, omega_dot], axis=0)
 
 
-def step(s: jax.Array, u: jax.Array, params: QuadParams, dt: float = 1e-3, *, fast_trig: bool = False) -> jax.Array:
+def step(s: jax.Array, u: jax.Array, params: QuadParams, dt: ArrayLike = 1e-3, *, fast_trig: bool = False) -> jax.Array:
     """One step of the simulator's discretisation (6.24) (``v_dot``, ``omega_dot`` constant over dt).
 
     Args:

@@ -100,24 +100,24 @@ class RLSchoolParams:
       fail_range, fail_velocity, fail_omega: failure bounds on |p| [m], |v| [m/s], |omega| [rad/s] (> 0).
     """
 
-    m: jax.Array = 0.5
-    g: jax.Array = 9.80
-    J: jax.Array = ((0.0135, 0.0, 0.0), (0.0, 0.0135, 0.0), (0.0, 0.0, 0.024))
-    drag_force: jax.Array = (0.12, 0.12, 0.10)
-    drag_moment: jax.Array = (0.074, 0.074, 0.0506)
-    ct: jax.Array = (1.538e-5, -2.5e-4, 0.0)
-    k_phi: jax.Array = 0.017242179827506
-    r_a: jax.Array = 0.2010
-    m_m: jax.Array = 0.010
-    j_m: jax.Array = 2.573e-4
-    rotors: jax.Array = ((0.18, 0.18, 0.0), (-0.18, 0.18, 0.0), (-0.18, -0.18, 0.0), (0.18, -0.18, 0.0))
-    r_cg: jax.Array = (0.0, 0.0, 0.0)
-    u_min: jax.Array = 0.10
-    u_max: jax.Array = 15.0
-    h: jax.Array = 0.001
-    fail_range: jax.Array = 1000.0
-    fail_velocity: jax.Array = 100.0
-    fail_omega: jax.Array = 1000.0
+    m: Any = 0.5
+    g: Any = 9.80
+    J: Any = ((0.0135, 0.0, 0.0), (0.0, 0.0135, 0.0), (0.0, 0.0, 0.024))
+    drag_force: Any = (0.12, 0.12, 0.10)
+    drag_moment: Any = (0.074, 0.074, 0.0506)
+    ct: Any = (1.538e-5, -2.5e-4, 0.0)
+    k_phi: Any = 0.017242179827506
+    r_a: Any = 0.2010
+    m_m: Any = 0.010
+    j_m: Any = 2.573e-4
+    rotors: Any = ((0.18, 0.18, 0.0), (-0.18, 0.18, 0.0), (-0.18, -0.18, 0.0), (0.18, -0.18, 0.0))
+    r_cg: Any = (0.0, 0.0, 0.0)
+    u_min: Any = 0.10
+    u_max: Any = 15.0
+    h: Any = 0.001
+    fail_range: Any = 1000.0
+    fail_velocity: Any = 100.0
+    fail_omega: Any = 1000.0
 
     def __post_init__(self) -> None:
         f = jnp.result_type(float)

@@ -12,6 +12,8 @@ then compute in NumPy (float64), for the MuJoCo reference models.
 
 from __future__ import annotations
 
+from typing import Any, TypeVar
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -115,11 +117,15 @@ def pendulum_omega_map(alpha: jax.Array) -> jax.Array:
 # quaternions (Hamilton, [w, x, y, z], body -> navigation)
 
 
-def _xp(a: jax.Array) -> jax.Array:
+# the quaternion functions compute in the array library of their argument: NumPy in, NumPy out
+_Arr = TypeVar("_Arr", jax.Array, np.ndarray)
+
+
+def _xp(a: jax.Array | np.ndarray) -> Any:
     return np if isinstance(a, np.ndarray) else jnp
 
 
-def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
+def quat_mul(a: _Arr, b: _Arr) -> _Arr:
     """Hamilton product ``a b`` of two quaternions (4,)."""
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
@@ -133,12 +139,12 @@ def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
     )
 
 
-def quat_conj(q: jax.Array) -> jax.Array:
+def quat_conj(q: _Arr) -> _Arr:
     """Conjugate (the inverse of a unit quaternion)."""
     return q * _xp(q).array([1.0, -1.0, -1.0, -1.0], q.dtype)
 
 
-def quat_to_R(q: jax.Array) -> jax.Array:
+def quat_to_R(q: _Arr) -> _Arr:
     """Rotation matrix (3, 3) of a quaternion ``[w, x, y, z]``, normalised first (simulators keep it
     unit only up to round-off)."""
     xp = _xp(q)
@@ -153,7 +159,7 @@ def quat_to_R(q: jax.Array) -> jax.Array:
     )
 
 
-def R_to_quat(R: jax.Array) -> jax.Array:
+def R_to_quat(R: _Arr) -> _Arr:
     """Unit quaternion ``[w, x, y, z]`` with ``w >= 0`` of a rotation matrix (Shepperd's method).
 
     All four branches are evaluated on safe (positive) arguments and the best-conditioned one (largest
