@@ -35,16 +35,26 @@ closed-loop eigenvalues; a traced call returns NaN-filled ``K``, ``S``, ``E`` an
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Literal, Sequence, overload
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import DTypeLike
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero._pytree import is_concrete
 
-__all__ = ["lqr", "care", "lyap", "brunovsky", "care_residual", "scaled_residual", "residual_tolerance"]
+__all__ = [
+    "lqr",
+    "care",
+    "lyap",
+    "brunovsky",
+    "care_residual",
+    "scaled_residual",
+    "residual_tolerance",
+    "random_system",
+    "ill_conditioned_system",
+]
 
 Array = jax.Array
 
@@ -56,7 +66,7 @@ _NEWTON_MAX_ITER = 30
 # input checks
 
 
-def _check_inputs(A: Array, B: Array, Q: Array, R: Array) -> tuple[Any, Any, Any, Any, bool]:
+def _check_inputs(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> tuple[Any, Any, Any, Any, bool]:
     """Shapes, dtype and (when concrete) weight checks; returns ``(A, B, Q, R, concrete)``.
 
     Concrete inputs come back as numpy arrays of the result dtype (float32 unless x64 is on), so an
@@ -110,7 +120,7 @@ def _lyap_kron(A: Array, C: Array) -> Array:
     return x.reshape(n, n)
 
 
-def lyap(A: Array, Q: Array) -> Array:
+def lyap(A: ArrayLike, Q: ArrayLike) -> Array:
     """Solve the continuous Lyapunov equation ``A X + X A^T + Q = 0`` (python-control's ``lyap``).
 
     Args:
@@ -300,12 +310,12 @@ def _matrix_sign(M: Array) -> tuple[Array, Array, Array]:
     eps = jnp.finfo(dtype).eps
     tol = 10 * eps * N
 
-    def cond(state: Array) -> Array:
+    def cond(state: tuple[Array, Array, Array, Array]) -> Array:
         Z, k, delta, prev = state
         stalled = (delta < 1e-2) & (delta > 0.5 * prev)
         return (k < _SIGN_MAX_ITER) & (delta > tol) & ~stalled
 
-    def body(state: Array) -> tuple[Array, Array, Array, Array]:
+    def body(state: tuple[Array, Array, Array, Array]) -> tuple[Array, Array, Array, Array]:
         Z, k, delta, _ = state
         Zi = jnp.linalg.inv(Z)
         # c from slogdet (no overflow); scaling off near convergence so the iteration settles quadratically
@@ -376,12 +386,12 @@ def _solve(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, dict[s
 
     # Newton-Kleinman: (A - G S)^T dS + dS (A - G S) + F(S) = 0, S += dS, with F in twice the precision and
     # S carried as Sh + Sl, so the iteration settles at the CARE's conditioning times eps^2 instead of eps
-    def cond(state: Array) -> Array:
+    def cond(state: tuple[Array, Array, Array, Array, Array]) -> Array:
         Sh, _, k, dnorm, prev = state
         # stop at convergence, at the cap, or when a step no longer shrinks after the quadratic phase
         return (k < _NEWTON_MAX_ITER) & (dnorm > eps * jnp.linalg.norm(Sh)) & ((k < 3) | (dnorm < prev))
 
-    def body(state: Array) -> tuple[Array, Array, Array, Array, Array]:
+    def body(state: tuple[Array, Array, Array, Array, Array]) -> tuple[Array, Array, Array, Array, Array]:
         Sh, Sl, k, dnorm, _ = state
         F, Kh, _ = _riccati_residual_dd(A, B, Qs, R_lu, Sh, Sl)
         dS = _lyap_sign(A - _mm(B, Kh), F)
@@ -415,13 +425,15 @@ def _solve(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, dict[s
 
 
 @jax.custom_jvp
-def _care(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, Array]:
+def _care(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array, dict[str, Any]]:
     with jax.default_matmul_precision("highest"):
         return _solve(A, B, Q, R)
 
 
 @_care.defjvp
-def _care_jvp(primals: Array, tangents: Array) -> tuple[tuple[Array, Array, Array], tuple[Array, Array, Array]]:
+def _care_jvp(
+    primals: tuple[Array, Array, Array, Array], tangents: tuple[Array, Array, Array, Array]
+) -> tuple[tuple[Array, Array, dict[str, Any]], tuple[Array, Array, dict[str, Any]]]:
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
     S, K, info = _care(A, B, Q, R)
@@ -452,7 +464,7 @@ def _lqr_impl(A: Array, B: Array, Q: Array, R: Array, eigvals: bool) -> tuple[An
 _lqr_jit = jax.jit(_lqr_impl, static_argnums=4)
 
 
-def _failure_message(fn: Any, A: Array, B: Array, K: Array, info: Array, dtype: DTypeLike) -> str:
+def _failure_message(fn: Any, A: Array, B: Array, K: ArrayLike, info: dict[str, Any], dtype: DTypeLike) -> str:
     """The ValueError text of a failed concrete solve: which test failed, the residual, the eigenvalues."""
     K = np.asarray(K, np.float64)
     reasons = []
@@ -478,12 +490,20 @@ def _failure_message(fn: Any, A: Array, B: Array, K: Array, info: Array, dtype: 
     )
 
 
-def _poison(ok: Array, *xs: Array) -> tuple[Any, ...]:
+def _poison(ok: Array, *xs: Array | None) -> tuple[Any, ...]:
     """NaN-fill the outputs of a failed traced solve, so that the default return cannot drop the failure."""
     return tuple(None if x is None else jnp.where(ok, x, jnp.asarray(jnp.nan, x.dtype)) for x in xs)
 
 
-def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False) -> tuple[Any, Any] | Any:
+@overload
+def care(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, return_info: Literal[False] = False) -> Array: ...
+@overload
+def care(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, return_info: Literal[True]
+) -> tuple[Array, dict[str, Any]]: ...
+def care(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, return_info: bool = False
+) -> Array | tuple[Array, dict[str, Any]]:
     """Stabilising solution S of the continuous algebraic Riccati equation, differentiable.
 
     Solves ``A^T S + S A - S B R^{-1} B^T S + Q = 0`` (scipy's ``solve_continuous_are`` convention);
@@ -515,9 +535,17 @@ def care(A: Array, B: Array, Q: Array, R: Array, *, return_info: bool = False) -
     return (S, info) if return_info else S
 
 
+@overload
 def lqr(
-    A: Array, B: Array, Q: Array, R: Array, *, eigvals: bool = True, return_info: bool = False
-) -> tuple[Any, Any, Any, Any] | tuple[Any, Any, Any]:
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, eigvals: bool = True, return_info: Literal[False] = False
+) -> tuple[Array, Array, Any]: ...
+@overload
+def lqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, eigvals: bool = True, return_info: Literal[True]
+) -> tuple[Array, Array, Any, dict[str, Any]]: ...
+def lqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, *, eigvals: bool = True, return_info: bool = False
+) -> tuple[Array, Array, Any] | tuple[Array, Array, Any, dict[str, Any]]:
     """Continuous-time LQR gain, python-control convention: ``K, S, E = lqr(A, B, Q, R)``.
 
     Minimises ``int x^T Q x + u^T R u dt`` for ``x' = A x + B u`` with ``u = -K x``; ``K = R^{-1} B^T S``
@@ -609,3 +637,35 @@ def brunovsky(orders: Sequence[int], dtype: DTypeLike | None = None) -> tuple[Ar
         B[i0 + r - 1, j] = 1.0
         i0 += r
     return jnp.asarray(A, dtype), jnp.asarray(B, dtype)
+
+
+# ----------------------------------------------------------------------------------------------
+# test problems: the families on which the accuracy quoted in :func:`lqr` is measured
+
+
+def random_system(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, Q, R)`` (NumPy, float64) of a random, generically controllable and often open-loop unstable
+    system of order ``n`` with ``m`` inputs and positive definite weights, drawn from ``rng``."""
+    A = rng.normal(size=(n, n))
+    B = rng.normal(size=(n, m))
+    M = rng.normal(size=(n, n))
+    Q = M @ M.T / n + 0.01 * np.eye(n)
+    N = rng.normal(size=(m, m))
+    R = N @ N.T / m + 0.1 * np.eye(m)
+    return A, B, Q, R
+
+
+def ill_conditioned_system(
+    seed: int, n: int = 12, m: int = 2, span: float = 2.5
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A :func:`random_system` (drawn with seed ``1000 + seed``) in coordinates ``x = T z`` with
+    ``cond(T) = 10^(2 span)`` and random orthogonal factors, so no diagonal balancing undoes it: ``cond(S)``
+    grows by about ``cond(T)^2`` (1e10 for ``span = 2.5``)."""
+    rng = np.random.default_rng(1000 + seed)
+    A, B, Q, R = random_system(rng, n, m)
+    U = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    V = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    T = U @ np.diag(np.logspace(-span, span, n)) @ V.T
+    Ti = np.linalg.inv(T)
+    Qz = T.T @ Q @ T
+    return Ti @ A @ T, Ti @ B, (Qz + Qz.T) / 2, R

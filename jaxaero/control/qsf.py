@@ -35,6 +35,7 @@ result sets ``singular`` and returns the hover input.
 from __future__ import annotations
 
 import dataclasses
+from types import ModuleType
 from typing import Any, Callable, Optional, Sequence, TYPE_CHECKING
 
 import jax
@@ -47,6 +48,7 @@ from jaxaero.control.qsfa import QuasiStaticFeedback, qsfa
 
 if TYPE_CHECKING:
     from jaxaero.control.qsfa import QSFAStructure
+    from jaxaero.models.sls import SLSParams
 
 
 __all__ = [
@@ -103,12 +105,12 @@ class TrackingQSF:
     def __init__(
         self,
         qs: QuasiStaticFeedback,
-        K: jax.Array,
-        K_sigma: jax.Array | None = None,
+        K: ArrayLike,
+        K_sigma: ArrayLike | None = None,
         *,
-        domain: Optional[Callable] = None,
-        x_nominal: jax.Array | None = None,
-        u_nominal: jax.Array | None = None,
+        domain: Optional[Callable[[jax.Array], jax.Array]] = None,
+        x_nominal: ArrayLike | None = None,
+        u_nominal: ArrayLike | None = None,
         singular_tol: float = 1e-6,
         name: str = "QSF",
     ) -> None:
@@ -151,6 +153,9 @@ class TrackingQSF:
         self.u_nominal = u_nominal
         Dn = st.D_final
         self._det_nominal = float(abs(np.linalg.det(Dn))) if Dn.shape[0] == Dn.shape[1] else 1.0
+        # the C evaluation of info() and the dtype it was generated for (set by compiled())
+        self._cfun: Optional[Callable[..., QSFInfo]] = None
+        self._cdtype: Any = None
 
     # -------------------------------------------------------------------------------------------
     @property
@@ -203,7 +208,7 @@ class TrackingQSF:
         if sigma is None:
             sigma = jnp.zeros(self.m, x.dtype)
         self._check_shapes(x, yd, jnp.shape(sigma))
-        cf = getattr(self, "_cfun", None)
+        cf = self._cfun
         if cf is not None and x.dtype == self._cdtype:
             return cf(x, yd, jnp.asarray(sigma, x.dtype))
         xe, out_of_domain = self._safe_point(x)
@@ -258,7 +263,7 @@ class TrackingQSF:
     def __call__(self, x: jax.Array, yd: jax.Array, sigma: jax.Array | None = None) -> jax.Array:
         return self.info(x, yd, sigma).u
 
-    def _check_shapes(self, x: jax.Array, yd: jax.Array, sigma_shape: jax.Array) -> None:
+    def _check_shapes(self, x: jax.Array, yd: jax.Array, sigma_shape: tuple[int, ...]) -> None:
         """Trace-time shape checks (static shapes: no cost in the compiled program). ``yd`` may carry more
         derivative columns than the law needs; the extra ones are not read."""
         n = int(self.x_nominal.size)
@@ -313,11 +318,11 @@ class TrackingQSF:
     # -------------------------------------------------------------------------------------------
     def controller(
         self,
-        reference: Callable,
+        reference: Callable[[jax.Array], jax.Array],
         control_dt: float,
         *,
-        state_map: Optional[Callable] = None,
-        output_map: Optional[Callable] = None,
+        state_map: Optional[Callable[[jax.Array], jax.Array]] = None,
+        output_map: Optional[Callable[[jax.Array, jax.Array, Any], Any]] = None,
     ) -> sim.Controller:
         """A :class:`jaxaero.sim.Controller` tracking ``reference(t) -> (m,)``.
 
@@ -377,7 +382,7 @@ def small_solve_det(A: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
         pivots.append(piv)
         for i in range(k + 1, n):
             rows[i] = rows[i] - (rows[i][k] / piv) * rows[k]
-    x = [None] * n
+    x: dict[int, jax.Array] = {}  # back substitution fills it from the last row up
     for k in reversed(range(n)):
         acc = rows[k][n]
         for j in range(k + 1, n):
@@ -386,10 +391,10 @@ def small_solve_det(A: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
     det = sign
     for piv in pivots:
         det = det * piv
-    return jnp.stack(x), det
+    return jnp.stack([x[k] for k in range(n)]), det
 
 
-def _is_concrete(x: jax.Array) -> bool:
+def _is_concrete(x: Any) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
@@ -397,13 +402,13 @@ def _is_concrete(x: jax.Array) -> bool:
 # the SLS controllers
 
 
-def _sls() -> jax.Array:
+def _sls() -> ModuleType:
     from jaxaero.models import sls  # noqa: PLC0415
 
     return sls
 
 
-def _design_params(params: jax.Array, drag: bool) -> jax.Array:
+def _design_params(params: SLSParams, drag: bool) -> SLSParams:
     if drag:
         return params
     # numpy zeros: the design model stays concrete inside jit, so the cached QSFA structure is found
@@ -414,7 +419,11 @@ _STRUCTURE_CACHE: dict = {}
 
 
 def _cached_qsfa(
-    key: jax.Array, f: Callable[..., Any], g: jax.Array, h: Callable[..., Any], x0: jax.Array
+    key: Optional[tuple[str, str, tuple[Any, ...]]],
+    f: Callable[..., Any],
+    g: Callable[..., Any],
+    h: Callable[..., Any],
+    x0: jax.Array,
 ) -> QuasiStaticFeedback:
     """The QSFA result depends on the model's structure, not on ``K``: cache it per model/params."""
     if key is not None and key in _STRUCTURE_CACHE:
@@ -425,7 +434,7 @@ def _cached_qsfa(
     return qs
 
 
-def _params_key(kind: str, params: jax.Array) -> tuple[str, str, tuple[Any, ...]]:
+def _params_key(kind: str, params: SLSParams) -> Optional[tuple[str, str, tuple[Any, ...]]]:
     try:
         leaves = [np.asarray(l).tobytes() for l in jax.tree_util.tree_leaves(params)]
         return (kind, type(params).__name__, tuple(leaves))
@@ -433,7 +442,7 @@ def _params_key(kind: str, params: jax.Array) -> tuple[str, str, tuple[Any, ...]
         return None
 
 
-def _check_gains(builder: str, K: jax.Array, K_sigma: jax.Array, shape: tuple[int, int]) -> None:
+def _check_gains(builder: str, K: ArrayLike, K_sigma: ArrayLike | None, shape: tuple[int, int]) -> None:
     """Refuse a gain that cannot give a controller: the wrong shape, or NaN/inf entries (a NaN gain
     would make every call return the nominal input flagged singular). Traced gains (tuning under
     ``grad``) are checked for shape only."""
@@ -453,7 +462,7 @@ def _check_gains(builder: str, K: jax.Array, K_sigma: jax.Array, shape: tuple[in
 
 
 def full_system_qsf(
-    params: jax.Array, K: jax.Array, K_sigma: jax.Array | None = None, *, drag: bool = True, singular_tol: float = 1e-6
+    params: SLSParams, K: ArrayLike, K_sigma: ArrayLike | None = None, *, drag: bool = True, singular_tol: float = 1e-6
 ) -> TrackingQSF:
     """QSF of the full 16-state SLS (3.46)-(3.48) from the QSFA.
 
@@ -509,7 +518,7 @@ def full_system_qsf(
 
 
 def outer_loop_qsf(
-    params: jax.Array, K: jax.Array, K_sigma: jax.Array | None = None, *, drag: bool = True, singular_tol: float = 1e-6
+    params: SLSParams, K: ArrayLike, K_sigma: ArrayLike | None = None, *, drag: bool = True, singular_tol: float = 1e-6
 ) -> TrackingQSF:
     """Outer-loop QSF of the 10-state SLS model (4.24)-(4.29) from the QSFA.
 
@@ -556,13 +565,15 @@ def outer_loop_qsf(
     )
 
 
-def _lqr(A: jax.Array, B: jax.Array, Q: jax.Array, R: jax.Array) -> np.ndarray:
+def _lqr(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> np.ndarray:
     """The LQR gain of a QSF builder; refuses (``ValueError``) a solve that failed rather than build a
     controller on it (``lqr`` raises on a failed concrete solve; a traced one would carry a NaN gain)."""
     from jaxaero.control.lqr import lqr  # noqa: PLC0415
 
-    K, _, _, info = lqr(jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R), eigvals=False, return_info=True)
-    K = np.asarray(K)
+    K_lqr, _, _, info = lqr(
+        jnp.asarray(A), jnp.asarray(B), jnp.asarray(Q), jnp.asarray(R), eigvals=False, return_info=True
+    )
+    K = np.asarray(K_lqr)
     if not (bool(info["ok"]) and np.all(np.isfinite(K))):
         raise ValueError(
             f"QSF gain: the LQR solve failed (scaled residual {float(info['residual']):.3g}, "
@@ -572,8 +583,8 @@ def _lqr(A: jax.Array, B: jax.Array, Q: jax.Array, R: jax.Array) -> np.ndarray:
 
 
 def sls_full_lqr_gain(
-    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34: ArrayLike = (1.0, 1.0), r: float = 0.1
-) -> jax.Array:
+    q_pos: Sequence[float] = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0), q34: Sequence[float] = (1.0, 1.0), r: float = 0.1
+) -> np.ndarray:
     """The Section 3.2 LQR gain: ``Q = blockdiag(Q1, Q2, Q3, Q4)``, ``Q1 = Q2 = diag(100,100,100,1,1,1)``,
     ``Q3 = Q4 = I2``, ``R = 0.1 I4`` on the Brunovsky chains (6, 6, 2, 2); returns ``K (4, 16)``."""
     A, B = brunovsky([6, 6, 2, 2])
@@ -581,7 +592,7 @@ def sls_full_lqr_gain(
     return _block_diagonal(_lqr(A, B, Q, r * np.eye(4)), [6, 6, 2, 2])
 
 
-def _block_diagonal(K: jax.Array, orders: Sequence[int]) -> jax.Array:
+def _block_diagonal(K: ArrayLike, orders: Sequence[int]) -> np.ndarray:
     """Zero the entries of a chain-wise gain outside each chain's own block (LQR on decoupled chains with
     block-diagonal weights is block diagonal; the solver leaves rounding noise there)."""
     K = np.array(K, dtype=float)
@@ -594,11 +605,11 @@ def _block_diagonal(K: jax.Array, orders: Sequence[int]) -> jax.Array:
 
 
 def sls_full_lqr_integral_gain(
-    q_sigma: ArrayLike = (100.0, 100.0, 10.0, 10.0),
-    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
-    q34: ArrayLike = (1.0, 1.0),
+    q_sigma: Sequence[float] = (100.0, 100.0, 10.0, 10.0),
+    q_pos: Sequence[float] = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+    q34: Sequence[float] = (1.0, 1.0),
     r: float = 0.1,
-) -> tuple[jax.Array, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """``(K (4, 16), K_sigma (4,))`` from one LQR on the chains augmented with the integrators (3.47).
 
     The thesis's tracking gains ``K_sigma = [500, 500, 30, 30]`` added to the Section 3.2 LQR gain give an
@@ -624,11 +635,11 @@ def sls_full_lqr_integral_gain(
 
 def sls_full_time_scaled_gain(
     scale: float = 2.0,
-    K_sigma: jax.Array | None = None,
-    q_pos: ArrayLike = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
-    q34: ArrayLike = (1.0, 1.0),
+    K_sigma: ArrayLike | None = None,
+    q_pos: Sequence[float] = (100.0, 100.0, 100.0, 1.0, 1.0, 1.0),
+    q34: Sequence[float] = (1.0, 1.0),
     r: float = 0.1,
-    chains: ArrayLike = (0, 1),
+    chains: Sequence[int] = (0, 1),
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """The Section 3.2 LQR design with the closed-loop poles of the ``chains`` (default the p_L1, p_L2
     6-chains) multiplied by ``scale``: ``K_ij -> scale^(rho_i - j) K_ij`` (``j = 0..rho_i - 1`` the
@@ -665,7 +676,7 @@ def sls_full_time_scaled_gain(
     return K if Ks is None else (K, Ks)
 
 
-def sls_outer_lqr_gain(q12: float = 10.0, q3: float = 1.0, r: float = 0.1) -> jax.Array:
+def sls_outer_lqr_gain(q12: float = 10.0, q3: float = 1.0, r: float = 0.1) -> np.ndarray:
     """The Section 4.3.3 LQR gain: ``Q = blockdiag(10 I4, 10 I4, I2)``, ``R = 0.1 I3`` on chains (4, 4, 2)."""
     A, B = brunovsky([4, 4, 2])
     Q = np.diag([q12] * 8 + [q3] * 2)

@@ -47,12 +47,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import jet
+from jax.typing import ArrayLike
 
 from jaxaero.control import lie
 from jaxaero.jaxpr import compact, numpy_version
@@ -156,7 +157,7 @@ def small_inv(M: jax.Array) -> jax.Array:
     return jnp.stack(Inv)
 
 
-def _project_null(D, Gi, z):
+def _project_null(D: jax.Array, Gi: jax.Array, z: jax.Array) -> jax.Array:
     """``(I - D^T (D D^T)^-1 D) z`` with ``Gi = (D D^T)^-1``: the component of ``z`` in the null space of ``D``."""
     return z - D.T @ (Gi @ (D @ z))
 
@@ -195,7 +196,20 @@ class QuasiStaticFeedback:
     For a static system ``V`` is ``(m, 1)`` and ``v2`` is empty.
     """
 
-    def __init__(self, f, g, h, structure: QSFAStructure, I0, J0, r0, k1, I1, E=None, affine_exact: bool = True):
+    def __init__(
+        self,
+        f: Callable[[jax.Array], jax.Array],
+        g: Callable[[jax.Array], jax.Array],
+        h: Callable[[jax.Array], jax.Array],
+        structure: QSFAStructure,
+        I0: Sequence[int],
+        J0: Sequence[int],
+        r0: Sequence[int],
+        k1: Sequence[int],
+        I1: Sequence[int],
+        E: Optional[ArrayLike] = None,
+        affine_exact: bool = True,
+    ) -> None:
         self.f, self.g, self.h = f, g, h
         self.structure = structure
         self._I0, self._J0, self._r0, self._k1, self._I1 = list(I0), list(J0), list(r0), list(k1), list(I1)
@@ -213,7 +227,7 @@ class QuasiStaticFeedback:
         )
 
     # -- step 0 pieces (nested jvp: orders are small) ------------------------------------------
-    def step0_terms(self, x):
+    def step0_terms(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(a~ (s0,), D~ (s0, m))`` of the independent step-0 rows at ``x``."""
         a, D = [], []
         for i in self._I0:
@@ -222,21 +236,21 @@ class QuasiStaticFeedback:
             D.append(lie.LgLf(lambda z, hi=hi: jnp.atleast_1d(hi(z)), self.f, self.g, self._r0[i] - 1)(x)[0])
         return jnp.stack(a), jnp.stack(D)
 
-    def particular_input(self, x, v1):
+    def particular_input(self, x: jax.Array, v1: jax.Array) -> jax.Array:
         """``u*(x, v1) = D~^T (D~ D~^T)^-1 (v1 - a~(x))``: the input component fixed by the step-0 rows."""
         a, D = self.step0_terms(x)
         return D.T @ (small_inv(D @ D.T) @ (v1 - a))
 
-    def extended_field(self, x, v1):
+    def extended_field(self, x: jax.Array, v1: jax.Array) -> jax.Array:
         """``F(x, v1) = f(x) + g(x) u*(x, v1)``: the field along which dependent outputs are differentiated."""
         return self.f(x) + self.g(x) @ self.particular_input(x, v1)
 
-    def null_basis(self, x):
+    def null_basis(self, x: jax.Array) -> jax.Array:
         """``N(x) = (I - D~^+ D~)(x) E`` (m, m - s0): a smooth basis of the null space of ``D~<0>(x)`` near x0."""
         _, D = self.step0_terms(x)
         return _project_null(D, small_inv(D @ D.T), jnp.asarray(self._E, D.dtype))
 
-    def field_w(self, x, vw):
+    def field_w(self, x: jax.Array, vw: jax.Array) -> jax.Array:
         """``F_w(x, v1, w) = f(x) + g(x) (u*(x, v1) + N(x) w)`` with ``vw = [v1, w]``.
 
         Every admissible input (one satisfying the step-0 rows ``D~ u = v1 - a~``) is ``u* + N w``.
@@ -250,11 +264,11 @@ class QuasiStaticFeedback:
         Nw = _project_null(D, Gi, jnp.asarray(self._E, D.dtype) @ w)
         return self.f(x) + self.g(x) @ (ustar + Nw)
 
-    def series_w(self, x, V, w, order: int):
+    def series_w(self, x: jax.Array, V: jax.Array, w: jax.Array, order: int) -> jax.Array:
         """``Y (m, order + 1)``: output derivatives along ``x' = F_w(x, v1(t), w)`` with constant ``w``."""
         return self.series_w_fn(x, V, w, order)(x, V, w)
 
-    def series_w_fn(self, x, V, w, order: int):
+    def series_w_fn(self, x: jax.Array, V: jax.Array, w: jax.Array, order: int) -> Callable[..., jax.Array]:
         """The compacted function behind :meth:`series_w` for arguments shaped like ``(x, V, w)``."""
         vw = jax.ShapeDtypeStruct((V.shape[0] + w.shape[0],), jnp.result_type(V, w))  # shape only
         Fw = self._compacted("Fw", self.field_w, x, vw)
@@ -270,21 +284,21 @@ class QuasiStaticFeedback:
 
         return self._compacted(f"series_w{order}", series, x, V, w)
 
-    def phi_terms(self, x):
+    def phi_terms(self, x: jax.Array) -> jax.Array:
         """``phi (s0,)``: ``phi_i = L_f^(r_i - 1) h_i`` for the independent step-0 rows, i.e. ``y_i^(r_i - 1)``
         (no input appears in it), so that ``y_i^(r_i) = d/dt phi_i(x(t))``."""
         return jnp.stack(
             [lie.lie_derivative(lambda z, i=i: self.h(z)[i], self.f, self._r0[i] - 1)(x) for i in self._I0]
         )
 
-    def series_u(self, x, V, w, order: int):
+    def series_u(self, x: jax.Array, V: jax.Array, w: jax.Array, order: int) -> jax.Array:
         """``Y (m, order + 1)``: output derivatives along an admissible input solved order by order.
 
         Same role as :meth:`series_w` and the same values for every derivative that the feedback reads
         (see :meth:`series_u_fn`), at less than half the cost."""
         return self.series_u_fn(x, V, w, order)(x, V, w)
 
-    def series_u_fn(self, x, V, w, order: int):
+    def series_u_fn(self, x: jax.Array, V: jax.Array, w: jax.Array, order: int) -> Callable[..., jax.Array]:
         """The compacted function behind :meth:`series_u` for arguments shaped like ``(x, V, w)``.
 
         Instead of differentiating the closed-loop field ``F_w = f + g (u* + N w)`` -- whose ``u*`` holds
@@ -339,7 +353,7 @@ class QuasiStaticFeedback:
 
         return self._compacted(f"series_u{order}", series, x, V, w)
 
-    def _compacted(self, name, fun, *args):
+    def _compacted(self, name: str, fun: Callable, *args: Any) -> Callable:
         """``fun`` traced once per (name, shapes, dtypes), with CSE and DCE (:func:`compact`)."""
         specs = [jax.ShapeDtypeStruct(tuple(a.shape), jnp.dtype(a.dtype)) for a in args]
         key = (name,) + tuple((s.shape, s.dtype) for s in specs)
@@ -348,7 +362,7 @@ class QuasiStaticFeedback:
         return self._cache[key]
 
     # -- the feedback -------------------------------------------------------------------------
-    def output_series(self, x, V, order: Optional[int] = None):
+    def output_series(self, x: jax.Array, V: jax.Array, order: Optional[int] = None) -> jax.Array:
         """``Y (m, order + 1)``: derivatives of ``h`` along ``x' = F(x, v1(t))`` with ``v1^(k)(0) = V[:, k]``."""
         order = self.order if order is None else order
         F = self._compacted("F", self.extended_field, x, V[:, 0])
@@ -361,7 +375,7 @@ class QuasiStaticFeedback:
 
         return self._compacted(f"series{order}", series, x, V)(x, V)
 
-    def evaluate(self, x, V):
+    def evaluate(self, x: ArrayLike, V: ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Output derivatives and the affine map ``v = a + D° u`` at ``(x, V)``.
 
         Returns ``(Y, a, D)`` with ``Y (m, order + 1)``, ``a (m,)``, ``D (m, m)`` in ``structure.v`` order.
@@ -369,7 +383,7 @@ class QuasiStaticFeedback:
         x, V = jnp.asarray(x), jnp.asarray(V)
         return self._compacted("evaluate", self._evaluate, x, V)(x, V)
 
-    def lin_series(self, x, V, order: Optional[int] = None):
+    def lin_series(self, x: jax.Array, V: jax.Array, order: Optional[int] = None) -> tuple[jax.Array, jax.Array]:
         """``(Y, dY)``: the output series and its derivative along ``[(f, V'), (g_1, 0), ..., (g_m, 0)]``.
 
         ``dY[0, i, k]`` is the total time derivative of ``y_i^(k)`` along ``f`` and the auxiliary chain
@@ -387,12 +401,12 @@ class QuasiStaticFeedback:
 
         return self._compacted(f"lin{order}", fun, x, V)(x, V)
 
-    def _evaluate(self, x, V):
+    def _evaluate(self, x: jax.Array, V: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         if not self.structure.static and self.affine_exact and self._E is not None:
             return self._evaluate_affine(x, V)
         return self._evaluate_lin(x, V)
 
-    def _evaluate_affine(self, x, V):
+    def _evaluate_affine(self, x: jax.Array, V: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Exact affine read-off (the default when the QSFA verified its premise).
 
         With ``u = u*(x, v1) + N(x) w`` the step-0 rows hold for every ``w``; the dependent outputs'
@@ -422,7 +436,7 @@ class QuasiStaticFeedback:
         D = jnp.concatenate([D0, jnp.stack(rows_D)], axis=0)
         return Yw[0, :, : self.order + 1], a, D
 
-    def _evaluate_lin(self, x, V):
+    def _evaluate_lin(self, x: jax.Array, V: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         a0, D0 = self.step0_terms(x)
         if self.structure.static:
             Y = jnp.stack(
@@ -443,18 +457,35 @@ class QuasiStaticFeedback:
         D = jnp.concatenate([D0, jnp.stack(rows_D)], axis=0)
         return Y, a, D
 
-    def feedback(self, x, V, v2=None):
+    def feedback(self, x: jax.Array, V: jax.Array, v2: Optional[ArrayLike] = None) -> jax.Array:
         """``u = D°^-1 (v - a~)`` for ``v = [V[:, 0], v2]``."""
         _, a, D = self.evaluate(x, V)
-        v = V[:, 0] if self.structure.static else jnp.concatenate([V[:, 0], jnp.atleast_1d(v2)])
-        return jnp.linalg.solve(D, v - a)
+        if self.structure.static:
+            return jnp.linalg.solve(D, V[:, 0] - a)
+        if v2 is None:
+            raise ValueError("QuasiStaticFeedback.feedback: v2 is None, but this system has step-1 inputs (pass v2)")
+        return jnp.linalg.solve(D, jnp.concatenate([V[:, 0], jnp.atleast_1d(v2)]) - a)
+
+
+def _check_step1_order(order: int, max_order: int, k1: Sequence[int], J0: Sequence[int], s0: int, at_x0: bool) -> None:
+    """Raise :class:`QSFAError` naming the outputs still undecided (``k1[n] == 0``) once step 1 has run past
+    ``max_order``; ``at_x0``: the decision from the linearised series at x0 (the second pass)."""
+    if order <= max_order:
+        return
+    bad = [J0[n] + 1 for n, k in enumerate(k1) if not k]
+    where = " at x0" if at_x0 else ""
+    tail = "" if at_x0 else "; the system may not be flat with this output, or needs more steps"
+    raise QSFAError(
+        f"QSFA step 1: outputs {bad} never gain an input coefficient independent of "
+        f"D~<0> (rank s<0> = {s0}){where} up to derivative order {max_order}{tail}"
+    )
 
 
 def qsfa(
     f: Callable,
     g: Callable,
     h: Callable,
-    x0,
+    x0: ArrayLike,
     *,
     v0: Optional[Sequence[float]] = None,
     tol: Optional[float] = None,
@@ -505,21 +536,21 @@ def qsfa(
     probes = [x0] + list(x0 + probe_radius * rng.standard_normal((n_probe, n)).astype(dtype))
 
     # ---- step 0: relative orders r<0> and D<0> ---------------------------------------------
-    r0 = [None] * m
+    r0 = [0] * m  # relative orders are >= 1: 0 marks a row whose input has not appeared yet
     LgLf_at = {}  # k -> (probes, m, m) values of L_g L_f^k h
     for k in range(max_order):
-        if all(r is not None for r in r0):
+        if all(r0):
             break
         Lk = numpy_version(compact(lie.LgLf(hv, f, g, k), x0), x0)
         vals = np.stack([np.asarray(Lk(np.asarray(pt))) for pt in probes])
         LgLf_at[k] = vals
         for i in range(m):
-            if r0[i] is None:
+            if not r0[i]:
                 scale = max(1.0, float(np.abs(vals[:, i]).max()))
                 if np.abs(vals[:, i]).max() > tol * scale:
                     r0[i] = k + 1
     for i in range(m):
-        if r0[i] is None:
+        if not r0[i]:
             raise QSFAError(
                 f"QSFA step 0: the input never appears in y{i + 1} up to derivative order "
                 f"{max_order} (L_g L_f^k h_{i + 1} = 0 near x0 for k < {max_order}); "
@@ -582,23 +613,17 @@ def qsfa(
         out = np.stack([np.asarray(prelim.lin_series(pt, Vp[:, :nv], order)[1][1:]) for pt, Vp in zip(probes, Vprobe)])
         return np.transpose(out, (0, 2, 3, 1))
 
-    k1 = [None] * len(J0)
+    k1 = [0] * len(J0)  # the extra orders are >= 1: 0 marks a row not decided yet
     notes = []
     affine_exact = True
     order = min(max_order, r_dep + 4)
     D1rows = {}
-    while any(k is None for k in k1):
-        if order > max_order:
-            bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
-            raise QSFAError(
-                f"QSFA step 1: outputs {bad} never gain an input coefficient independent of "
-                f"D~<0> (rank s<0> = {s0}) up to derivative order {max_order}; the system may "
-                f"not be flat with this output, or needs more steps"
-            )
+    while not all(k1):
+        _check_step1_order(order, max_order, k1, J0, s0, at_x0=False)
         Yw = w_series(order)
         dif = Yw[:, 1:] - Yw[:, :1]  # (probes, nw, m, order + 1)
         for n, j in enumerate(J0):
-            if k1[n] is not None:
+            if k1[n]:
                 continue
             for kk in range(r0[j] + 1, order + 1):  # derivative y_j^(kk)
                 scale = max(1.0, float(np.abs(Yw[:, :, j, kk]).max()))
@@ -621,18 +646,13 @@ def qsfa(
     if not affine_exact and step1_test == "nominal":
         # the premise of the exact affine read-off fails near x0: take the x0 decisions and D<1> from
         # the linearised series, whose lower derivatives neglect the null input by construction
-        k1 = [None] * len(J0)
+        k1 = [0] * len(J0)
         order = r_dep + 3
-        while any(k is None for k in k1):
-            if order > max_order:
-                bad = [J0[n] + 1 for n, k in enumerate(k1) if k is None]
-                raise QSFAError(
-                    f"QSFA step 1: outputs {bad} never gain an input coefficient independent "
-                    f"of D~<0> (rank s<0> = {s0}) at x0 up to derivative order {max_order}"
-                )
+        while not all(k1):
+            _check_step1_order(order, max_order, k1, J0, s0, at_x0=True)
             C = coeff_rows_lin(order)  # C[p, i, k] = coefficient of u in y_i^(k+1)
             for n, j in enumerate(J0):
-                if k1[n] is not None:
+                if k1[n]:
                     continue
                 for kk in range(r0[j], order + 1):
                     scale = max(1.0, float(np.abs(C[0, j, kk]).max()))
