@@ -57,17 +57,18 @@ reference flatness map (``Tq ~ 0``, free-fall reference), ``cos(beta) ~ 0`` or `
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import jet
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero import sim
 from jaxaero._pytree import check_arg, check_positive, check_shape, pytree_dataclass
 from jaxaero.models import rotations as rot
-from jaxaero.trajectories import derivatives
+from jaxaero.trajectories import Reference, derivatives
 
 __all__ = [
     "SLSGCModel",
@@ -100,7 +101,7 @@ _P_L, _AB, _ETA, _V_L, _GAB, _OMEGA = (
 )
 
 
-def _safe_norm(v, eps=_EPS):
+def _safe_norm(v: jax.Array, eps: float = _EPS) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(|v|, v / |v|, small)`` with the division guarded where ``|v| < eps`` (finite gradients)."""
     n2 = jnp.sum(v * v)
     small = n2 < eps * eps
@@ -110,12 +111,12 @@ def _safe_norm(v, eps=_EPS):
     return n, unit, small
 
 
-def _model_arrays(model, dtype, *names):
+def _model_arrays(model: Any, dtype: DTypeLike, *names: str) -> tuple[jax.Array, ...]:
     """``model``'s fields ``names`` as arrays of ``dtype``, then the NED down axis ``n3 = e_3``."""
     return (*(jnp.asarray(getattr(model, k), dtype) for k in names), jnp.array([0.0, 0.0, 1.0], dtype))
 
 
-def _vee_skew(M):
+def _vee_skew(M: jax.Array) -> jax.Array:
     """vee of the skew-symmetric part of a 3x3 matrix."""
     return rot.vee(0.5 * (M - M.T))
 
@@ -124,7 +125,7 @@ def _vee_skew(M):
 # parameters
 
 
-def _numeric(v) -> bool:
+def _numeric(v: Any) -> bool:
     """True for concrete numbers/arrays (not tracers, None or the placeholders JAX unflattens with)."""
     if v is None or isinstance(v, jax.core.Tracer):
         return False
@@ -134,7 +135,7 @@ def _numeric(v) -> bool:
         return False
 
 
-def _as_vec3(v):
+def _as_vec3(v: Any) -> Any:
     """A float array; a scalar is broadcast to (3,). Batched (..., 3) values and non-numeric pytree
     placeholders pass through unchanged (pytree unflattening re-runs ``__init__``)."""
     if not _numeric(v):
@@ -143,11 +144,11 @@ def _as_vec3(v):
     return jnp.broadcast_to(a, (3,)) if a.ndim == 0 else a
 
 
-def _all_numeric(obj, names) -> bool:
+def _all_numeric(obj: Any, names: Sequence[str]) -> bool:
     return all(_numeric(getattr(obj, n)) for n in names)
 
 
-def _positive_vec3_fields(obj, names):
+def _positive_vec3_fields(obj: Any, names: Sequence[str]) -> None:
     """``__post_init__`` of a gains dataclass: each field in ``names`` as a float (3,) (a scalar broadcast),
     checked positive with the class's name in the error; placeholders (pytree unflattening) pass through."""
     for name in names:
@@ -158,7 +159,7 @@ def _positive_vec3_fields(obj, names):
             check_positive(type(obj).__name__, name, getattr(obj, name))
 
 
-def _get(obj, names, owner):
+def _get(obj: Any, names: Sequence[str], owner: str) -> Any:
     for n in names:
         if hasattr(obj, n):
             return getattr(obj, n)
@@ -177,13 +178,13 @@ class SLSGCModel:
       g: gravity [m/s^2], > 0.
     """
 
-    m_Q: jax.Array = 1.6
-    m_L: jax.Array = 0.16
-    L: jax.Array = 1.0
-    J: jax.Array = (0.03, 0.03, 0.05)
-    g: jax.Array = 9.81
+    m_Q: Any = 1.6
+    m_L: Any = 0.16
+    L: Any = 1.0
+    J: Any = (0.03, 0.03, 0.05)
+    g: Any = 9.81
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "J", _as_vec3(self.J))
         if not _all_numeric(self, ("m_Q", "m_L", "L", "g", "J")):
             return  # traced or placeholder leaves: validated where they are concrete
@@ -193,7 +194,7 @@ class SLSGCModel:
         check_positive("SLSGCModel", "J", self.J)
 
     @classmethod
-    def from_sls(cls, p) -> "SLSGCModel":
+    def from_sls(cls, p: Any) -> "SLSGCModel":
         """The GC's model from full SLS parameters (``jaxaero.models.sls.SLSParams``).
 
         Keeps ``m_Q, m_L, L, J, g``; the rod mass and the drag matrices are deliberately dropped
@@ -221,18 +222,20 @@ class SLSGCGains:
       k_R, k_W: attitude / body-rate gains [N m, N m s], > 0.
     """
 
-    k_x: jax.Array = (2.5, 2.5, 2.5)
-    k_v: jax.Array = (3.8, 3.8, 3.8)
-    k_q: jax.Array = (40.0, 40.0, 40.0)
-    k_w: jax.Array = (14.4, 14.4, 14.4)
-    k_R: jax.Array = (18.75, 18.75, 31.25)
-    k_W: jax.Array = (1.35, 1.35, 2.25)
+    k_x: Any = (2.5, 2.5, 2.5)
+    k_v: Any = (3.8, 3.8, 3.8)
+    k_q: Any = (40.0, 40.0, 40.0)
+    k_w: Any = (14.4, 14.4, 14.4)
+    k_R: Any = (18.75, 18.75, 31.25)
+    k_W: Any = (1.35, 1.35, 2.25)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _positive_vec3_fields(self, ("k_x", "k_v", "k_q", "k_w", "k_R", "k_W"))
 
     @classmethod
-    def from_bandwidths(cls, model: SLSGCModel, w_x=1.2, w_q=5.0, w_R=25.0, zeta=0.9) -> "SLSGCGains":
+    def from_bandwidths(
+        cls, model: SLSGCModel, w_x: ArrayLike = 1.2, w_q: ArrayLike = 5.0, w_R: ArrayLike = 25.0, zeta: ArrayLike = 0.9
+    ) -> "SLSGCGains":
         """Gains that place each loop's linearised error dynamics at natural frequency ``w`` [rad/s].
 
         Load position: ``(m_Q + m_L) e'' = -k_x e - k_v e'``; cable: ``m_Q L e_q'' = -k_q e_q - k_w e_q'``;
@@ -256,7 +259,7 @@ class SLSGCGains:
 # shared geometry
 
 
-def frame_from_axis_yaw(b3, psi):
+def frame_from_axis_yaw(b3: jax.Array, psi: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Rotation ``R = [b1, b2, b3]`` with third column ``b3`` and ZYX yaw exactly ``psi``.
 
     ``b1 = h x b3 / |h x b3|`` with ``h = [-sin psi, cos psi, 0]`` (so ``R e1`` lies in the vertical
@@ -269,7 +272,16 @@ def frame_from_axis_yaw(b3, psi):
     return jnp.stack([b1, b2, b3], axis=1), small
 
 
-def _attitude_law(R, Omega, Rc, Omega_d, dOmega_d, J, k_R, k_W):
+def _attitude_law(
+    R: jax.Array,
+    Omega: jax.Array,
+    Rc: jax.Array,
+    Omega_d: jax.Array,
+    dOmega_d: jax.Array,
+    J: jax.Array,
+    k_R: jax.Array,
+    k_W: jax.Array,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Lee et al. attitude tracking moment (Lee 2010 eq. (16), [3] eq. (24)); returns (tau, e_R, e_W)."""
     e_R = 0.5 * rot.vee(Rc.T @ R - R.T @ Rc)
     RtRc = R.T @ Rc
@@ -280,7 +292,7 @@ def _attitude_law(R, Omega, Rc, Omega_d, dOmega_d, J, k_R, k_W):
     return tau, e_R, e_W
 
 
-def _omega_from_R_series(R0, R1, R2):
+def _omega_from_R_series(R0: jax.Array, R1: jax.Array, R2: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Omega = vee(R^T R'), dOmega = vee(skew(R^T R'')) from the Taylor derivatives of R(t)."""
     W = _vee_skew(R0.T @ R1)
     dW = _vee_skew(R0.T @ R2)
@@ -313,25 +325,33 @@ class SLSFlatRef(NamedTuple):
     singular: jax.Array
 
 
-def _flat_attitude(R_of, primals, series, fb3, psi0, J):
+def _flat_attitude(
+    R_of: Callable[..., jax.Array],
+    primals: tuple[jax.Array, ...],
+    series: tuple[list[jax.Array], ...],
+    fb3: jax.Array,
+    psi0: jax.Array,
+    J: jax.Array,
+) -> tuple[dict[str, jax.Array], jax.Array]:
     """Attitude, body rate, body acceleration and input along a flat reference.
 
     ``R_of(*primals)`` is the attitude (3.4) whose b3 is the thrust direction ``fb3 / |fb3|`` with yaw
     ``psi0``; its jet to second order (``series``: the first and second derivatives of the primals)
     gives ``R, R', R''`` and hence ``Omega, Omega'`` (``_omega_from_R_series``), and the input is
-    ``u = [|fb3|, J Omega' + Omega x J Omega]`` (thrust [N], torques [N m]). Returns
-    ``(R (3, 3), Omega (3,), dOmega (3,), u (4,), singular)``; singular: ``|fb3|`` near 0 or the yaw
-    frame degenerate.
+    ``u = [|fb3|, J Omega' + Omega x J Omega]`` (thrust [N], torques [N m]). Returns ``(fields, singular)``:
+    the fields the flat references share, ``R (3, 3), Omega (3,), dOmega (3,), u (4,), psi`` (``= psi0``),
+    and singular: ``|fb3|`` near 0 or the yaw frame degenerate.
     """
     R0, (R1, R2) = jet.jet(R_of, primals, series)
     f, b3, small_f = _safe_norm(fb3)
     _, sing_yaw = frame_from_axis_yaw(b3, psi0)
     W, dW = _omega_from_R_series(R0, R1, R2)
     tau = J * dW + jnp.cross(W, J * W)
-    return R0, W, dW, jnp.concatenate([f[None], tau]), small_f | sing_yaw
+    u = jnp.concatenate([f[None], tau])
+    return dict(R=R0, Omega=W, dOmega=dW, u=u, psi=psi0), small_f | sing_yaw
 
 
-def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
+def sls_flat_reference(model: SLSGCModel, Y: ArrayLike) -> SLSFlatRef:
     """Evaluate the flatness map of the GC model by Taylor mode (``jet``) from reference derivatives.
 
     Args:
@@ -365,26 +385,15 @@ def sls_flat_reference(model: SLSGCModel, Y) -> SLSFlatRef:
         return R
 
     fb3 = mL * (g * n3 - P[:, 2]) + mQ * (g * n3 - aQ0)
-    R0, W, dW, u, sing_att = _flat_attitude(
+    att, sing_att = _flat_attitude(
         R_of, (aQ0, P[:, 2], psi[0]), ([aQ1, aQ2], [P[:, 3], P[:, 4]], [psi[1], psi[2]]), fb3, psi[0], J
     )
-    return SLSFlatRef(
-        p_L=P[:, 0],
-        v_L=P[:, 1],
-        a_L=P[:, 2],
-        q=q0,
-        dq=q1,
-        ddq=q2,
-        R=R0,
-        Omega=W,
-        dOmega=dW,
-        u=u,
-        psi=psi[0],
-        singular=singular_T | sing_att,
-    )
+    return SLSFlatRef(p_L=P[:, 0], v_L=P[:, 1], a_L=P[:, 2], q=q0, dq=q1, ddq=q2, **att, singular=singular_T | sing_att)
 
 
-def sls_state_to_geometric(x):
+def sls_state_to_geometric(
+    x: jax.Array,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Geometric quantities of the full 16-state SLS state (layout of ``jaxaero.models.sls``).
 
     Returns ``(p_L, v_L, q, dq, R, Omega, singular)`` with ``q = pendulum_q(alpha, beta)``,
@@ -400,7 +409,9 @@ def sls_state_to_geometric(x):
     return x[_P_L], x[_V_L], q, dq, R, x[_OMEGA], sing
 
 
-def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
+def sls_gc_law(
+    x: ArrayLike, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains
+) -> tuple[jax.Array, dict[str, jax.Array]]:
     """The GC of [3] (NED form, see module docstring) at one state.
 
     Args:
@@ -461,7 +472,7 @@ def sls_gc_law(x, ref: SLSFlatRef, model: SLSGCModel, gains: SLSGCGains):
     return u, aux
 
 
-def sls_geometric_controller(model: SLSGCModel, gains: SLSGCGains, ref: Callable) -> sim.Controller:
+def sls_geometric_controller(model: SLSGCModel, gains: SLSGCGains, ref: Reference) -> sim.Controller:
     """The GC of [3] as a :class:`jaxaero.sim.Controller` for the full 16-state SLS plant.
 
     Args:
@@ -499,11 +510,11 @@ def sls_geometric_controller(model: SLSGCModel, gains: SLSGCGains, ref: Callable
 class QuadSE3Model:
     """What the SE(3) controller knows: quadrotor mass m [kg], inertias J (3,) [kg m^2], gravity g."""
 
-    m: jax.Array = 0.5
-    J: jax.Array = (0.0135, 0.0135, 0.024)
-    g: jax.Array = 9.81
+    m: Any = 0.5
+    J: Any = (0.0135, 0.0135, 0.024)
+    g: Any = 9.81
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "J", _as_vec3(self.J))
         if not _all_numeric(self, ("m", "J", "g")):
             return
@@ -513,7 +524,7 @@ class QuadSE3Model:
         check_positive("QuadSE3Model", "J", self.J)
 
     @classmethod
-    def from_quad(cls, p) -> "QuadSE3Model":
+    def from_quad(cls, p: Any) -> "QuadSE3Model":
         """From ``jaxaero.models.quadrotor.QuadParams`` (fields m, J, g)."""
         return cls(
             m=_get(p, ("m",), "QuadSE3Model.from_quad"),
@@ -526,16 +537,18 @@ class QuadSE3Model:
 class SE3Gains:
     """Lee 2010 gains, each (3,) diagonal or scalar: k_x [N/m], k_v [N s/m], k_R [N m], k_W [N m s], > 0."""
 
-    k_x: jax.Array = (2.0, 2.0, 2.0)
-    k_v: jax.Array = (1.4, 1.4, 1.4)
-    k_R: jax.Array = (5.4, 5.4, 9.6)
-    k_W: jax.Array = (0.486, 0.486, 0.864)
+    k_x: Any = (2.0, 2.0, 2.0)
+    k_v: Any = (1.4, 1.4, 1.4)
+    k_R: Any = (5.4, 5.4, 9.6)
+    k_W: Any = (0.486, 0.486, 0.864)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _positive_vec3_fields(self, ("k_x", "k_v", "k_R", "k_W"))
 
     @classmethod
-    def from_bandwidths(cls, model: QuadSE3Model, w_x=2.0, w_R=20.0, zeta=0.9) -> "SE3Gains":
+    def from_bandwidths(
+        cls, model: QuadSE3Model, w_x: ArrayLike = 2.0, w_R: ArrayLike = 20.0, zeta: ArrayLike = 0.9
+    ) -> "SE3Gains":
         """Gains placing the linearised position / attitude loops at ``w_x`` / ``w_R`` rad/s, damping zeta."""
         ones = jnp.ones(3)
         return cls(
@@ -560,7 +573,7 @@ class QuadFlatRef(NamedTuple):
     singular: jax.Array
 
 
-def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
+def quad_flat_reference(model: QuadSE3Model, Y: ArrayLike) -> QuadFlatRef:
     """Quadrotor flatness map by ``jet``: ``u b3 = m (g n3 - a)``, ``R = frame_from_axis_yaw(b3, psi)``.
 
     Args:
@@ -575,23 +588,15 @@ def quad_flat_reference(model: QuadSE3Model, Y) -> QuadFlatRef:
         _, b3, _ = _safe_norm(m * (g * n3 - a))
         return frame_from_axis_yaw(b3, ps)[0]
 
-    R0, W, dW, u, singular = _flat_attitude(
+    att, singular = _flat_attitude(
         R_of, (P[:, 2], psi[0]), ([P[:, 3], P[:, 4]], [psi[1], psi[2]]), m * (g * n3 - P[:, 2]), psi[0], J
     )
-    return QuadFlatRef(
-        p=P[:, 0],
-        v=P[:, 1],
-        a=P[:, 2],
-        R=R0,
-        Omega=W,
-        dOmega=dW,
-        u=u,
-        psi=psi[0],
-        singular=singular,
-    )
+    return QuadFlatRef(p=P[:, 0], v=P[:, 1], a=P[:, 2], **att, singular=singular)
 
 
-def se3_law(s, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains):
+def se3_law(
+    s: ArrayLike, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains
+) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Lee-Leok-McClamroch SE(3) tracking law at one Chapter 6 state ``s = [p, eta, v, omega]`` (12,).
 
     ``F = -k_x e_x - k_v e_v - m g n3 + m a_d`` (the force ``-u R n3`` should produce), ``u = -F . R n3``,
@@ -619,7 +624,7 @@ def se3_law(s, ref: QuadFlatRef, model: QuadSE3Model, gains: SE3Gains):
     return u, dict(e_x=e_x, e_v=e_v, e_R=e_R, e_W=e_W, R_c=Rc, singular=singular)
 
 
-def se3_controller(model: QuadSE3Model, gains: SE3Gains, ref: Callable) -> sim.Controller:
+def se3_controller(model: QuadSE3Model, gains: SE3Gains, ref: Reference) -> sim.Controller:
     """Lee 2010 SE(3) tracking control as a :class:`jaxaero.sim.Controller` for ``jaxaero.models.quadrotor``.
 
     Args:

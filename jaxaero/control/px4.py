@@ -54,6 +54,7 @@ from typing import Any, Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.control import cascade
@@ -93,7 +94,7 @@ R_from_quat = rot.quat_to_R
 quat_from_two_vectors = rot.quat_from_two_vectors
 
 
-def _canonical(q):
+def _canonical(q: jax.Array) -> jax.Array:
     return jnp.where(q[0] < 0, -q, q)
 
 
@@ -114,7 +115,7 @@ class QuadRotorChain:
     rotor: Any = None
     K_P: Any = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         from jaxaero.models import rotors  # noqa: PLC0415
 
         if self.rotor is None:
@@ -124,7 +125,7 @@ class QuadRotorChain:
         check_shape("QuadRotorChain", "K_P", self.K_P, (4, 4))
 
     @classmethod
-    def from_rotor_params(cls, rp) -> "QuadRotorChain":
+    def from_rotor_params(cls, rp: Any) -> "QuadRotorChain":
         """From any rotor-parameter object with ``C_T, C_M, C_Omega`` and ``ell`` (4,) or ``arm`` (4, 3)
         (e.g. ``jaxaero.models.mjx.plant.RotorParams``), and its ``K_P`` if it has one."""
         from jaxaero.models import rotors  # noqa: PLC0415
@@ -135,23 +136,23 @@ class QuadRotorChain:
             arm = jnp.asarray(rp.arm)
             # (2.28): the roll row [-l1, l3, l1, -l3] is -y_i, the pitch row [l2, -l4, l2, -l4] is x_i
             ell = jnp.abs(jnp.stack([arm[0, 1], arm[0, 0], arm[1, 1], arm[1, 0]]))
-        kw = dict(C_T=rp.C_T, C_M=rp.C_M, C_Omega=rp.C_Omega, ell=ell)
+        kw: dict[str, Any] = dict(C_T=rp.C_T, C_M=rp.C_M, C_Omega=rp.C_Omega, ell=ell)
         if hasattr(rp, "spin"):
             kw["spin"] = rp.spin
         return cls(rotor=rotors.RotorParams.iris(**kw), K_P=getattr(rp, "K_P", None))
 
-    def allocation(self):
+    def allocation(self) -> jax.Array:
         """The (4, 4) matrix of (2.28) (``rotors.allocation_matrix``): ``[u_bar, tau] = A Omega^2``."""
         from jaxaero.models import rotors  # noqa: PLC0415
 
         return rotors.allocation_matrix(self.rotor)
 
-    def scaling(self):
+    def scaling(self) -> jax.Array:
         """``S = diag(C_Omega^2 A K_P)`` (4,) of (2.31): physical wrench per unit normalised command
         (``rotors.px4_scaling`` for the printed K_P; computed here so a custom K_P is honoured)."""
         return jnp.diag(self.rotor.C_Omega**2 * self.allocation() @ self.K_P)
 
-    def wrench_from_normalized_speeds2(self, w2):
+    def wrench_from_normalized_speeds2(self, w2: jax.Array) -> jax.Array:
         """(2.30), (2.26), (2.28): ``Omega_tilde^2`` (4,) in [0, 1] -> ``[u_bar, tau]`` (4,) [N, N m].
 
         ``Omega = C_Omega sqrt(Omega_tilde^2)`` clipped to the motor limit (``rotors.clip_rotor_speeds``),
@@ -171,7 +172,7 @@ class QuadRotorChain:
         A = self.allocation()
         return QuadRotorChain(rotor=self.rotor, K_P=jnp.linalg.solve(A, jnp.diag(jnp.diag(A @ self.K_P))))
 
-    def effectiveness(self):
+    def effectiveness(self) -> jax.Array:
         """``K_P^-1``: normalised ``[u_tilde, tau_tilde]`` produced by ``Omega_tilde^2``."""
         return jnp.linalg.inv(self.K_P)
 
@@ -190,18 +191,18 @@ class PX4Gains:
       d_cutoff_hz: low-pass cutoff of the rate derivative [Hz], > 0.
     """
 
-    att_p: jax.Array = (6.5, 6.5, 2.8)
-    yaw_weight: jax.Array = 0.4
-    rate_max: jax.Array = tuple(np.radians([220.0, 220.0, 200.0]))
-    rate_p: jax.Array = (0.15, 0.15, 0.2)
-    rate_i: jax.Array = (0.2, 0.2, 0.1)
-    rate_d: jax.Array = (0.003, 0.003, 0.0)
-    rate_ff: jax.Array = (0.0, 0.0, 0.0)
-    rate_k: jax.Array = (1.0, 1.0, 1.0)
-    int_lim: jax.Array = (0.3, 0.3, 0.3)
-    d_cutoff_hz: jax.Array = 30.0
+    att_p: Any = (6.5, 6.5, 2.8)
+    yaw_weight: Any = 0.4
+    rate_max: Any = tuple(np.radians([220.0, 220.0, 200.0]))
+    rate_p: Any = (0.15, 0.15, 0.2)
+    rate_i: Any = (0.2, 0.2, 0.1)
+    rate_d: Any = (0.003, 0.003, 0.0)
+    rate_ff: Any = (0.0, 0.0, 0.0)
+    rate_k: Any = (1.0, 1.0, 1.0)
+    int_lim: Any = (0.3, 0.3, 0.3)
+    d_cutoff_hz: Any = 30.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         from jaxaero.control.geometric import _as_vec3, _numeric  # noqa: PLC0415
 
         vec = ("att_p", "rate_max", "rate_p", "rate_i", "rate_d", "rate_ff", "rate_k", "int_lim")
@@ -238,12 +239,14 @@ class RateState(NamedTuple):
     started: jax.Array
 
 
-def euler_setpoint(eta_d, thrust, yawspeed=0.0) -> AttitudeSetpoint:
+def euler_setpoint(eta_d: ArrayLike, thrust: ArrayLike, yawspeed: ArrayLike = 0.0) -> AttitudeSetpoint:
     """Set point from ZYX Euler angles ``eta_d`` (3,) [rad] and a normalised thrust."""
     return AttitudeSetpoint(rot.euler_to_R(jnp.asarray(eta_d)), jnp.asarray(thrust), yawspeed)
 
 
-def setpoint_from_force(F, psi, chain: QuadRotorChain, yawspeed=0.0) -> AttitudeSetpoint:
+def setpoint_from_force(
+    F: jax.Array, psi: ArrayLike, chain: QuadRotorChain, yawspeed: ArrayLike = 0.0
+) -> AttitudeSetpoint:
     """Thrust vector -> attitude + thrust set point (how the thesis's Chapter 4 outer loop feeds PX4).
 
     ``F`` (3,) [N] is the force the rotors should produce in N (``-u_bar R n3``); the set point has
@@ -264,7 +267,7 @@ def setpoint_from_force(F, psi, chain: QuadRotorChain, yawspeed=0.0) -> Attitude
 # the loops
 
 
-def attitude_rate_setpoint(R, sp: AttitudeSetpoint, gains: PX4Gains):
+def attitude_rate_setpoint(R: jax.Array, sp: AttitudeSetpoint, gains: PX4Gains) -> jax.Array:
     """mc_att_control (PX4 ``AttitudeControl::update``): rate set point (3,) [rad/s] in B."""
     q = quat_from_R(R)
     qd = quat_from_R(sp.R)
@@ -291,7 +294,9 @@ def attitude_rate_setpoint(R, sp: AttitudeSetpoint, gains: PX4Gains):
     return jnp.clip(rate_sp, -gains.rate_max, gains.rate_max)
 
 
-def rate_control(rate_sp, omega, rs: RateState, gains: PX4Gains, dt):
+def rate_control(
+    rate_sp: jax.Array, omega: jax.Array, rs: RateState, gains: PX4Gains, dt: ArrayLike
+) -> tuple[jax.Array, RateState]:
     """mc_rate_control (PX4 ``RateControl::update``): normalised torque (3,) and the new :class:`RateState`.
 
     As in PX4, an integrator update that is not finite (a NaN/inf rate sample) is dropped per axis: the
@@ -315,7 +320,7 @@ def rate_control(rate_sp, omega, rs: RateState, gains: PX4Gains, dt):
     return torque, rs._replace(integral=integ, last_rate=omega, rate_dot=rate_dot, started=jnp.array(True))
 
 
-def _desat_gain(vec, sp, lo, hi):
+def _desat_gain(vec: jax.Array, sp: jax.Array, lo: ArrayLike, hi: ArrayLike) -> jax.Array:
     """PX4 ``computeDesaturationGain``: k_min + k_max over the actuators outside [lo, hi]."""
     ok = jnp.abs(vec) > 1e-7
     safe = jnp.where(ok, vec, 1.0)
@@ -325,7 +330,7 @@ def _desat_gain(vec, sp, lo, hi):
     return jnp.minimum(0.0, ks.min()) + jnp.maximum(0.0, ks.max())
 
 
-def desaturate(sp, vec, lo, hi, *, only_reduce: bool = False):
+def desaturate(sp: jax.Array, vec: jax.Array, lo: ArrayLike, hi: ArrayLike, *, only_reduce: bool = False) -> jax.Array:
     """PX4 ``desaturateActuators``: shift ``sp`` along ``vec`` to unsaturate (twice, the second half-way).
 
     ``only_reduce``: the shift may only be negative along ``vec`` (for the thrust column: never raise
@@ -339,7 +344,7 @@ def desaturate(sp, vec, lo, hi, *, only_reduce: bool = False):
     return sp + k2 * vec
 
 
-def allocate(c, chain: QuadRotorChain):
+def allocate(c: jax.Array, chain: QuadRotorChain) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Normalised ``c = [u_tilde, tau_tilde (3)]`` -> ``Omega_tilde^2`` (4,) in [0, 1] with PX4's sequential
     desaturation (airmode disabled), and the normalised command actually produced, plus flags.
 
@@ -372,8 +377,8 @@ def attitude_loop(
     gains: Optional[PX4Gains] = None,
     chain: Optional[QuadRotorChain] = None,
     dt: float = 4e-3,
-    eta_slice=slice(3, 6),
-    omega_slice=slice(9, 12),
+    eta_slice: slice = slice(3, 6),
+    omega_slice: slice = slice(9, 12),
 ) -> cascade.InnerLoop:
     """PX4 attitude + rate cascade and actuator chain as an :class:`jaxaero.control.cascade.InnerLoop`:
     the set point (an :class:`AttitudeSetpoint`) is an input of every update.
@@ -394,12 +399,14 @@ def attitude_loop(
     gains = PX4Gains() if gains is None else gains
     chain = QuadRotorChain() if chain is None else chain
 
-    def init(x0):
+    def init(x0: jax.Array) -> RateState:
         z = jnp.zeros(3, x0.dtype)
         f = jnp.zeros(3, bool)
         return RateState(z, z, z, f, f, jnp.array(False))
 
-    def update(t, y, sp: AttitudeSetpoint, rs):
+    def update(
+        t: Any, y: jax.Array, sp: AttitudeSetpoint, rs: RateState
+    ) -> tuple[jax.Array, RateState, dict[str, jax.Array]]:
         eta = y[eta_slice]
         omega = y[omega_slice]
         R = rot.euler_to_R(eta)
@@ -416,20 +423,15 @@ def attitude_loop(
 
 
 def px4_attitude_controller(
-    setpoint: Callable[[Any, jax.Array], AttitudeSetpoint],
-    *,
-    gains: Optional[PX4Gains] = None,
-    chain: Optional[QuadRotorChain] = None,
-    dt: float = 4e-3,
-    eta_slice=slice(3, 6),
-    omega_slice=slice(9, 12),
+    setpoint: Callable[[Any, jax.Array], AttitudeSetpoint], **loop_options: Any
 ) -> sim.Controller:
     """:func:`attitude_loop` as a :class:`jaxaero.sim.Controller` tracking ``setpoint(t, y)`` (a fixed
-    set point or a function of time). To feed it from an outer loop, compose the two with
-    :func:`jaxaero.control.cascade.cascade` instead."""
-    loop = attitude_loop(gains=gains, chain=chain, dt=dt, eta_slice=eta_slice, omega_slice=omega_slice)
+    set point or a function of time). ``loop_options`` are the keyword arguments of :func:`attitude_loop`
+    (``gains``, ``chain``, ``dt``, ``eta_slice``, ``omega_slice``). To feed it from an outer loop, compose
+    the two with :func:`jaxaero.control.cascade.cascade` instead."""
+    loop = attitude_loop(**loop_options)
 
-    def update(t, y, rs):
+    def update(t: Any, y: jax.Array, rs: RateState) -> tuple[Any, ...]:
         return loop.update(t, y, setpoint(t, y), rs)
 
     return sim.Controller(init=loop.init, update=update)

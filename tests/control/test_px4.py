@@ -175,13 +175,17 @@ def test_from_rotor_params_matches_mjx_chain():
     assert not bool(sat)
 
 
-def test_validation():
-    with pytest.raises(ValueError, match="yaw_weight"):
-        px4.PX4Gains(yaw_weight=1.5)
-    with pytest.raises(ValueError, match="rate_max"):
-        px4.PX4Gains(rate_max=0.0)
-    with pytest.raises(ValueError, match="K_P"):
-        px4.QuadRotorChain(K_P=np.ones((3, 4)))
+@pytest.mark.parametrize(
+    "build, field",
+    [
+        (lambda: px4.PX4Gains(yaw_weight=1.5), "yaw_weight"),
+        (lambda: px4.PX4Gains(rate_max=0.0), "rate_max"),
+        (lambda: px4.QuadRotorChain(K_P=np.ones((3, 4))), "K_P"),
+    ],
+)
+def test_validation(build, field):
+    with pytest.raises(ValueError, match=field):
+        build()
 
 
 def _attitude_rate_setpoint_px4_formula(R, sp, gains):
