@@ -25,34 +25,12 @@ import jax
 import numpy as np
 from benchmarks._util import QUICK, block
 
-
-def random_system(rng, n, m):
-    """A random (generically controllable, often open-loop unstable) system with PD weights."""
-    A = rng.normal(size=(n, n))
-    B = rng.normal(size=(n, m))
-    M = rng.normal(size=(n, n))
-    Q = M @ M.T / n + 0.01 * np.eye(n)
-    N = rng.normal(size=(m, m))
-    R = N @ N.T / m + 0.1 * np.eye(m)
-    return A, B, Q, R
+from jaxaero.control.lqr import ill_conditioned_system, random_system
 
 
 def random_family(seed=0, count=50):
     rng = np.random.default_rng(seed)
     return [random_system(rng, int(rng.choice([4, 8, 12])), int(rng.integers(1, 4))) for _ in range(count)]
-
-
-def ill_conditioned(seed, n=12, m=2, span=2.5):
-    """A random system in coordinates ``x = T z`` with ``cond(T) = 10^(2 span)`` (random orthogonal factors, so
-    no diagonal balancing undoes it): ``cond(S)`` grows by ~``cond(T)^2`` (1e10 for span 2.5)."""
-    rng = np.random.default_rng(1000 + seed)
-    A, B, Q, R = random_system(rng, n, m)
-    U = np.linalg.qr(rng.normal(size=(n, n)))[0]
-    V = np.linalg.qr(rng.normal(size=(n, n)))[0]
-    T = U @ np.diag(np.logspace(-span, span, n)) @ V.T
-    Ti = np.linalg.inv(T)
-    Qz = T.T @ Q @ T
-    return Ti @ A @ T, Ti @ B, (Qz + Qz.T) / 2, R
 
 
 def chain6():
@@ -136,7 +114,7 @@ def bench_lqr_accuracy_f64():
     K, _, _ = __import__("jaxaero.control.lqr", fromlist=["lqr"]).lqr(A, B, Q, R)
     rows.append(("lqr_chain6_f64_relerr", _relerr(K, _ref(A, B, Q, R)[0]), "ratio"))
     rows += _accuracy("random50", random_family(count=10 if QUICK else 50), np.float64)
-    ill = [ill_conditioned(s) for s in range(2 if QUICK else 5)]
+    ill = [ill_conditioned_system(s) for s in range(2 if QUICK else 5)]
     rows += _accuracy("ill", ill, np.float64)
     rows.append(("lqr_ill_cond_S_min", min(float(np.linalg.cond(_ref(*s)[1])) for s in ill), "ratio"))
     return rows
@@ -151,7 +129,7 @@ def bench_lqr_accuracy_f32():
     K, _, _ = L.lqr(*(M.astype(np.float32) for M in (A, B, Q, R)))
     rows.append(("lqr_chain6_f32_relerr", _relerr(K, _ref(A, B, Q, R)[0]), "ratio"))
     rows += _accuracy("random50", random_family(count=10 if QUICK else 50), np.float32)
-    rows += _accuracy("ill", [ill_conditioned(s) for s in range(2 if QUICK else 5)], np.float32, residual=False)
+    rows += _accuracy("ill", [ill_conditioned_system(s) for s in range(2 if QUICK else 5)], np.float32, residual=False)
     return rows
 
 

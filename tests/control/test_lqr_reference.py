@@ -11,30 +11,6 @@ from jaxaero.control import lqr as L
 control = pytest.importorskip("control")
 
 
-def _random_system(rng, n, m):
-    """A random (generically controllable, often open-loop unstable) system with PD weights."""
-    A = rng.normal(size=(n, n))
-    B = rng.normal(size=(n, m))
-    M = rng.normal(size=(n, n))
-    Q = M @ M.T / n + 0.01 * np.eye(n)
-    N = rng.normal(size=(m, m))
-    R = N @ N.T / m + 0.1 * np.eye(m)
-    return A, B, Q, R
-
-
-def _ill_conditioned(seed, n=12, m=2, span=2.5):
-    """A random system in coordinates ``x = T z``, ``cond(T) = 1e5`` with random orthogonal factors (no
-    diagonal balancing undoes it), so ``cond(S) ~ 1e10``."""
-    rng = np.random.default_rng(1000 + seed)
-    A, B, Q, R = _random_system(rng, n, m)
-    U = np.linalg.qr(rng.normal(size=(n, n)))[0]
-    V = np.linalg.qr(rng.normal(size=(n, n)))[0]
-    T = U @ np.diag(np.logspace(-span, span, n)) @ V.T
-    Ti = np.linalg.inv(T)
-    Qz = T.T @ Q @ T
-    return Ti @ A @ T, Ti @ B, (Qz + Qz.T) / 2, R
-
-
 def _ref(A, B, Q, R):
     K, S, E = control.lqr(*(np.asarray(M, np.float64) for M in (A, B, Q, R)))
     return np.asarray(K), np.asarray(S), np.asarray(E)
@@ -87,7 +63,7 @@ def test_qsf_gain_matches_control():
 def test_random_systems_f64_and_f32(seed, n, m):
     rng = np.random.default_rng(seed)
     for _ in range(3):
-        A, B, Q, R = _random_system(rng, n, m)
+        A, B, Q, R = L.random_system(rng, n, m)
         K_ref, S_ref, _ = _ref(A, B, Q, R)
         K, S, _, info = L.lqr(A, B, Q, R, return_info=True)
         assert bool(info["ok"]) and _relerr(K, K_ref) < 1e-10
@@ -106,7 +82,7 @@ def test_ill_conditioned_family_reaches_scipy_residual():
     """n = 12, cond(S) ~ 1e10: the float64 solve reaches scipy's residual (or better) and agrees with it to
     the accuracy the conditioning allows."""
     for seed in range(2):
-        A, B, Q, R = _ill_conditioned(seed)
+        A, B, Q, R = L.ill_conditioned_system(seed)
         K_ref, S_ref, _ = _ref(A, B, Q, R)
         assert np.linalg.cond(S_ref) > 1e9
         K, S, _, info = L.lqr(A, B, Q, R, return_info=True)
@@ -119,7 +95,7 @@ def test_ill_conditioned_family_reaches_scipy_residual():
 def test_residual_scaling_is_the_standard_one():
     """``scaled_residual`` = ||F(S)||_F / max(||Q||_F, ||S||_F ||A||_F), checked on a perturbed S where the
     residual is far above rounding."""
-    A, B, Q, R = _random_system(np.random.default_rng(4), 5, 2)
+    A, B, Q, R = L.random_system(np.random.default_rng(4), 5, 2)
     S = _ref(A, B, Q, R)[1] * (1 + 1e-6)
     np.testing.assert_allclose(float(L.scaled_residual(A, B, Q, R, S)), _residual64(A, B, Q, R, S), rtol=1e-8)
 
@@ -127,7 +103,7 @@ def test_residual_scaling_is_the_standard_one():
 @pytest.mark.parametrize("dtype,rtol", [(np.float64, 1e-10), (np.float32, 2e-6)])
 def test_vmap_batch_matches_control_loop(dtype, rtol):
     rng = np.random.default_rng(11)
-    systems = [_random_system(rng, 4, 2) for _ in range(16)]
+    systems = [L.random_system(rng, 4, 2) for _ in range(16)]
     args = [np.stack([np.asarray(s[i], dtype) for s in systems]) for i in range(4)]
     K, S, _, info = jax.jit(jax.vmap(lambda *a: L.lqr(*a, eigvals=False, return_info=True)))(*args)
     assert bool(np.all(info["ok"]))
@@ -141,7 +117,7 @@ def test_vmap_batch_matches_control_loop(dtype, rtol):
 def test_grad_matches_finite_differences_of_control():
     """d/dtheta sum(W * K) with Q = diag(exp(theta)), R = exp(theta_r): jax.grad through lqr against central
     differences of python-control's gain (an independent solver)."""
-    A, B, _, _ = _random_system(np.random.default_rng(5), 4, 2)
+    A, B, _, _ = L.random_system(np.random.default_rng(5), 4, 2)
     W = np.random.default_rng(6).normal(size=(2, 4))
     theta = np.array([0.1, -0.3, 0.5, 0.0, -0.2])
 
