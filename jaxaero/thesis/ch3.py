@@ -33,8 +33,8 @@ if TYPE_CHECKING:
     from jaxaero.control.qsf import TrackingQSF
     from jaxaero.models.sls import SLSParams
 
-#: a gain or weight vector: an array, or the thesis's printed numbers as a tuple
-Gains = ArrayLike | Sequence[float]
+#: a vector given as an array or as the thesis's printed numbers
+Vector = ArrayLike | Sequence[float]
 #: ``gains(variant, study) -> (K, K_sigma)`` of :func:`section_3_2_runs`
 GainsFn = Callable[[str, "SLSScenario"], tuple[Any, Any]]
 
@@ -88,7 +88,7 @@ class SLSScenario:
         return sls.SLSParams.table_3_1() if self.params is None else self.params
 
 
-def _x0(p_L: Gains) -> jax.Array:
+def _x0(p_L: Vector) -> jax.Array:
     return jnp.zeros(16).at[0:3].set(jnp.asarray(p_L, float))
 
 
@@ -140,14 +140,14 @@ def tracking(disturbance: bool = False, t_final: Optional[float] = None) -> SLSS
     )
 
 
-def make_qsf(scn: SLSScenario, variant: str, K: Gains | None = None) -> TrackingQSF:
+def make_qsf(scn: SLSScenario, variant: str, K: ArrayLike | None = None) -> TrackingQSF:
     """The QSF variant of a scenario (built by the QSFA on the design model)."""
     from jaxaero.control import qsf  # noqa: PLC0415
 
     if variant not in VARIANTS:
         raise ValueError(f"variant = {variant!r} is invalid: must be one of {VARIANTS}")
     integral, drag = variant_flags(variant)
-    K_sigma: Gains | None = scn.K_sigma if integral else None
+    K_sigma: ArrayLike | None = np.asarray(scn.K_sigma, float) if integral else None
     if K is None:
         if integral and scn.integral_design == "lqr":
             K, K_sigma = qsf.sls_full_lqr_integral_gain(scn.q_sigma)
@@ -164,7 +164,7 @@ def plant(scn: SLSScenario) -> Callable[[Any, jax.Array, jax.Array], jax.Array]:
     return lambda t, x, u: sls.full_dynamics(x, u, p, scn.f_e, scn.tau_e)
 
 
-def run(scn: SLSScenario, variant: str = "QSF_0", K: Gains | None = None, *, jit: bool = True) -> sim.Trajectory:
+def run(scn: SLSScenario, variant: str = "QSF_0", K: ArrayLike | None = None, *, jit: bool = True) -> sim.Trajectory:
     """Roll out ``variant`` on the scenario (RK4 at ``dt``, QSF at ``control_dt`` with zero-order hold)."""
     ctrl = make_qsf(scn, variant, K)
     c = ctrl.controller(scn.reference, scn.control_dt)
@@ -514,22 +514,22 @@ def scaled_gains(
     the scaled ``K`` without integral action."""
     from jaxaero.control import qsf  # noqa: PLC0415
 
-    K, ks = qsf.sls_full_time_scaled_gain(scale, K_sigma)
+    K, ks = qsf.sls_full_time_scaled_gain(scale, np.asarray(K_sigma, float))
 
     def gains(v: str, s: SLSScenario) -> tuple[Any, Any]:
         if v == "QSF_0":
             return K, ks
         if v == "QSF_0_th":
-            return qsf.sls_full_time_scaled_gain(scale, s.K_sigma)
+            return qsf.sls_full_time_scaled_gain(scale, np.asarray(s.K_sigma, float))
         return K, np.zeros(4)
 
     return gains
 
 
 def disturbed_equilibrium(
-    K: Gains,
-    f_e: Gains = (5.0, 5.0, 10.0),
-    tau_e: Gains = (1.0, 0.0, 0.0),
+    K: ArrayLike,
+    f_e: Vector = (5.0, 5.0, 10.0),
+    tau_e: Vector = (1.0, 0.0, 0.0),
     params: SLSParams | None = None,
     drag: bool = True,
     iterations: int = 8,
@@ -610,7 +610,7 @@ def scale_sweep(
     scns = [disturbed_stabilization(t_stab), tracking(True, t_track)]
     lanes = []
     for sc in scales:
-        K, ks = qsf.sls_full_time_scaled_gain(sc, K_sigma)
+        K, ks = qsf.sls_full_time_scaled_gain(sc, np.asarray(K_sigma, float))
         lanes += [(sc, "QSF_0", K, ks, s) for s in scns] + [(sc, "QSF_1", K, np.zeros(4), s) for s in scns]
     T = max(s.t_final for s in scns)
     qsf.full_system_qsf(p, lanes[0][2], jnp.zeros(4))  # concrete QSFA run (cached)
