@@ -520,7 +520,8 @@ def scaled_gains(
         if v == "QSF_0":
             return K, ks
         if v == "QSF_0_th":
-            return qsf.sls_full_time_scaled_gain(scale, np.asarray(s.K_sigma, float))
+            K_th, ks_th = qsf.sls_full_time_scaled_gain(scale, np.asarray(s.K_sigma, float))  # given K_sigma: a pair
+            return K_th, ks_th
         return K, np.zeros(4)
 
     return gains
