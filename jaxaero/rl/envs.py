@@ -127,6 +127,8 @@ class EnvConfig:
     init_omega_spread: float = 0.1
     fast_trig: bool = False
     physics_unroll: int | bool = 1
+    hover_bonus: float = 0.0
+    hover_bonus_radius: float = 0.1
 
     def __post_init__(self):
         if self.reward not in REWARDS:
@@ -314,6 +316,8 @@ class QuadrotorEnv(_base()):
         r = reward(
             c.reward, s_next, jnp.where(finite_in, uin, 0.0)[1:4], self.reward_weights
         ) - c.crash_penalty * crashed.astype(s.dtype)
+        if c.hover_bonus:
+            r = r + c.hover_bonus * jnp.exp(-jnp.sum(s_next[0:3] ** 2) / c.hover_bonus_radius**2)
         # once done, stay done (brax semantics: the trainer resets)
         done = jnp.maximum(state.done, crashed.astype(s.dtype))
         metrics = {

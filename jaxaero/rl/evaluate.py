@@ -43,6 +43,9 @@ __all__ = [
     "hover_test",
     "hover_success_fast",
     "make_hover_rate",
+    "tight_hover_metrics",
+    "make_hover_check",
+    "summarize_tight_hover",
     "tracking",
     "summarize_hover",
     "SS_WINDOW",
@@ -103,7 +106,7 @@ def hover_test(
     """The hover test of :mod:`jaxaero.thesis.ch6` for one controller over ``s0s (n, 12)``.
 
     Returns a dict of arrays: ``success (n,)``, ``left_volume (n,)``, ``final_pos_err``,
-    ``final_speed``, ``final_tilt``, ``ss_pos_err``, ``osc_amp (n, 4)``, and the trajectories
+    ``final_speed``, ``final_tilt``, ``ss_pos_err``, ``osc_amp (n, 4)``, ``s_final (n, 12)``, and the trajectories
     ``t (N,)``, ``x (n, N, 12)``, ``u (n, N, 4)``.
     """
     env = QuadrotorEnv(env_config)
@@ -127,6 +130,7 @@ def hover_test(
         "final_tilt": jnp.max(jnp.abs(xf[:, 3:5]), axis=-1),
         "ss_pos_err": jnp.mean(jnp.linalg.norm(x_ss[..., 0:3], axis=-1), axis=-1),
         "osc_amp": 0.5 * (jnp.max(u_ss, axis=1) - jnp.min(u_ss, axis=1)),
+        "s_final": xf,
         "t": tr.t[0],
         "x": tr.x,
         "u": tr.u,
@@ -171,6 +175,40 @@ def make_hover_rate(env_config: EnvConfig, s0s=None):
         return jnp.mean(ok.astype(jnp.float32))
 
     return jax.jit(rate)
+
+
+def tight_hover_metrics(params, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T) -> dict:
+    """The tight hover (:func:`jaxaero.rl.tasks.tight_hover`) of the deterministic network policy.
+
+    Same closed loop as :func:`hover_success_fast` (the plant (6.24) at 1 ms, the policy's mean action
+    held for ``action_repeat`` steps) from ``s0s (n, 12)`` (default the hover test's 100 starts) for
+    ``t_final`` s. Returns :func:`jaxaero.rl.tasks.tight_hover`'s dict plus ``success_rate`` (the hover
+    test's). Pure in ``params``: jit or vmap it over seeds.
+    """
+    s0s = tasks.hover_initial_states() if s0s is None else s0s
+    ok, left, sf = hover_success_fast(make_policy(params, env_config), env_config, s0s, t_final=t_final)
+    return {**tasks.tight_hover(sf, left), "success_rate": jnp.mean(ok.astype(jnp.float32))}
+
+
+def make_hover_check(env_config: EnvConfig, s0s=None):
+    """A jitted ``check(params) -> dict`` of :func:`tight_hover_metrics` (the hover test's success rate and
+    the tight-hover figures in one closed loop): the trainer's hover check."""
+    return jax.jit(lambda params: tight_hover_metrics(params, env_config, s0s))
+
+
+def summarize_tight_hover(metrics) -> dict:
+    """:func:`jaxaero.rl.tasks.tight_hover`'s dict as JSON-ready numbers: errors in m, speed in m/s, tilt in
+    degrees, counts as ints, ``passed`` as a bool."""
+    f = lambda k: float(metrics[k])  # noqa: E731
+    return {
+        "passed": bool(metrics["passed"]),
+        "median_pos_err_m": f("median_pos_err"),
+        "max_pos_err_m": f("max_pos_err"),
+        "max_speed_m_s": f("max_speed"),
+        "max_tilt_deg": f("max_tilt") * 180.0 / 3.141592653589793,
+        "n_outside": int(metrics["n_outside"]),
+        "n_left": int(metrics["n_left"]),
+    }
 
 
 def summarize_hover(res) -> dict:
@@ -291,6 +329,8 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
         "hover_n": int(s0s.shape[0]),
         "hover_policy": summarize_hover(hov),
         "hover_pd": summarize_hover(hov_pd),
+        "tight_hover_policy": summarize_tight_hover(tasks.tight_hover(hov["s_final"], hov["left_volume"])),
+        "tight_hover_pd": summarize_tight_hover(tasks.tight_hover(hov_pd["s_final"], hov_pd["left_volume"])),
         "figure8_rmse_policy_m": tr_rl["rmse"],
         "figure8_rmse_pd_m": tr_pd["rmse"],
         "figure8_policy_diverged": tr_rl["diverged"],

@@ -138,6 +138,8 @@ class PPOConfig:
     joint_epochs: bool = False
     init: str = "lecun"
     flat_optimizer: bool = False
+    anneal_start: int | None = None
+    anneal_final: float = 1.0
 
     def __post_init__(self):
         for name in (
@@ -185,6 +187,12 @@ class PPOConfig:
             )
         if not self.clip_eps > 0:
             raise ValueError(f"PPOConfig.clip_eps = {self.clip_eps} is invalid: must be > 0")
+        if self.anneal_start is not None and (int(self.anneal_start) != self.anneal_start or self.anneal_start < 0):
+            raise ValueError(
+                f"PPOConfig.anneal_start = {self.anneal_start} is invalid: must be None or an integer >= 0"
+            )
+        if not 0.0 <= self.anneal_final <= 1.0:
+            raise ValueError(f"PPOConfig.anneal_final = {self.anneal_final} is invalid: must be in [0, 1]")
 
     @property
     def steps_per_iteration(self) -> int:
@@ -450,6 +458,15 @@ def make_train(config: PPOConfig, env=None):
 
         return opt(hp.lr_actor), opt(hp.lr_critic)
 
+    def lr_factor(iteration):
+        """Multiplier of the actor's step size at ``iteration`` (0-based): 1 before ``anneal_start``, then
+        linear to ``anneal_final`` at ``num_iterations`` (and held there if the run is extended)."""
+        if config.anneal_start is None:
+            return jnp.ones((), dtype)
+        span = max(1, config.num_iterations - config.anneal_start)
+        frac = jnp.clip((iteration - config.anneal_start).astype(dtype) / span, 0.0, 1.0)
+        return 1.0 - (1.0 - config.anneal_final) * frac
+
     def init(key, hparams: HParams | None = None) -> RunnerState:
         hp = config.hparams(dtype) if hparams is None else HParams(*(jnp.asarray(h, dtype) for h in hparams))
         key, k_net, k_env = jax.random.split(key, 3)
@@ -530,7 +547,7 @@ def make_train(config: PPOConfig, env=None):
     def learn(rs: RunnerState, traj, fin_sum, fin_cnt):
         """The second half of an iteration: GAE on the rollout ``traj``, the actor and critic epochs, metrics."""
         hp = rs.hparams
-        oa, oc = optimisers(hp)
+        oa, oc = optimisers(hp._replace(lr_actor=hp.lr_actor * lr_factor(rs.iteration)))
         next_v = nets.critic(rs.params, traj.next_obs)
         adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma, hp.gae_lambda)
         if config.critic_target == "rtg":

@@ -283,7 +283,13 @@ def _sigint_ignored() -> Iterator[None]:
 
 def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
     """The run's earlier log (its hover checks up to the checkpoint's iteration ``done``), or a new one."""
-    fresh = {"run_id": info.get("run_id"), "time_to_hover_s": None, "hover_checks": [], "segments": []}
+    fresh = {
+        "run_id": info.get("run_id"),
+        "time_to_hover_s": None,
+        "time_to_tight_hover_s": None,
+        "hover_checks": [],
+        "segments": [],
+    }
     if not path.exists():
         return fresh
     advice = "delete it to resume without the earlier hover checks"
@@ -298,6 +304,9 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
     log["hover_checks"] = [c for c in log["hover_checks"] if c.get("iteration", 0) <= done]
     if log.get("hover_iteration") is not None and log["hover_iteration"] > done:
         for k in ("time_to_hover_s", "hover_unix_s", "time_to_hover_cpu_s", "hover_iteration"):
+            log[k] = None
+    if log.get("tight_hover_iteration") is not None and log["tight_hover_iteration"] > done:
+        for k in ("time_to_tight_hover_s", "tight_hover_unix_s", "time_to_tight_hover_cpu_s", "tight_hover_iteration"):
             log[k] = None
     if not log["segments"] and "wall_s" in log:  # a log written before segments existed: one earlier segment
         log["segments"] = [{"wall_s": log["wall_s"], "cpu_s": log.get("cpu_s", 0.0), "iterations": done}]
@@ -338,6 +347,7 @@ def train(
     hover_check: bool = False,
     hover_threshold: float = 0.95,
     stop_on_hover: bool = False,
+    stop_on: str = "hover",
     progress_fn: ProgressFn | None = None,
 ) -> dict:
     """Train a new run (``config``, ``seed``) in ``run_dir``, or continue the run in ``resume``.
@@ -354,9 +364,12 @@ def train(
       checkpoint_every: iterations per chunk and checkpoint (new runs; default
         :func:`default_checkpoint_every`); a resume keeps the run's.
       stop_after: stop (checkpointed, resumable) once this many iterations are done (0: set up only).
-      hover_check: run the hover test (:func:`jaxaero.rl.evaluate.make_hover_rate`) on every checkpoint;
-        the first whose success rate is ``>= hover_threshold`` sets ``time_to_hover_s``;
-        ``stop_on_hover`` ends the run there.
+      hover_check: run the hover test (:func:`jaxaero.rl.evaluate.make_hover_check`) on every checkpoint;
+        the first whose success rate is ``>= hover_threshold`` sets ``time_to_hover_s``, the first that
+        passes the tight hover (:func:`jaxaero.rl.tasks.tight_hover`) sets ``time_to_tight_hover_s``
+        (each check's record holds its tight-hover figures under ``tight``);
+        ``stop_on_hover`` ends the run at the first pass of ``stop_on``: ``"hover"`` (the hover test)
+        or ``"tight"`` (the tight hover).
       progress_fn: ``progress_fn(iteration, metrics)`` (:data:`ProgressFn`).
 
     Returns the log (``train_log.json``'s content) with ``run_dir`` and ``status``. Raises ``ValueError``
@@ -366,6 +379,8 @@ def train(
     :class:`TrainingInterrupted` on Ctrl-C (after saving).
     """
     _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after, hover_threshold)
+    if stop_on not in ("hover", "tight"):
+        raise ValueError(f"stop_on = {stop_on!r} is invalid: must be 'hover' or 'tight'")
     if hover_check and config is not None and not isinstance(config.env, EnvConfig):
         raise ValueError(
             "hover_check is invalid for this preset: the hover test flies the (6.23) hover "
@@ -403,6 +418,7 @@ def train(
             hover_check=hover_check,
             hover_threshold=hover_threshold,
             stop_on_hover=stop_on_hover,
+            stop_on=stop_on,
             progress_fn=progress_fn,
         )
 
@@ -432,7 +448,8 @@ def _train_owned(d: pathlib.Path, *, resumed: bool, num_iterations, checkpoint_e
     s.log = _read_log(d / ck.LOG, info, s.done)
     total = config.num_iterations
     stop_at = total if stop_after is None else min(total, stop_after)
-    hovered = run["stop_on_hover"] and s.log["time_to_hover_s"] is not None
+    passed_key = "time_to_tight_hover_s" if run["stop_on"] == "tight" else "time_to_hover_s"
+    hovered = run["stop_on_hover"] and s.log.get(passed_key) is not None
     if s.done >= stop_at or hovered:  # nothing to train: nothing is compiled or written
         return s.result("finished" if s.done >= total else "hover" if hovered else "stopped")
     with _Interrupts() as interrupts:
@@ -528,16 +545,21 @@ class _Session:
         self.saved = done
         self.t_save += time.perf_counter() - t
 
-    def hover(self, exe, threshold: float) -> tuple[float, bool]:
-        """Run the hover check on the latest checkpoint; ``(rate, first pass)``."""
+    def hover(self, exe, threshold: float) -> tuple[float, bool, bool]:
+        """Run the hover check on the latest checkpoint; ``(rate, first hover pass, first tight pass)``."""
+        from jaxaero.rl import evaluate  # noqa: PLC0415
+
         t = time.perf_counter()
-        rate = float(exe()(self.rs.params))
+        res = exe()(self.rs.params)
+        rate = float(res["success_rate"])
+        tight = evaluate.summarize_tight_hover(res)
         self.t_check += time.perf_counter() - t
         wall, cpu = self.clocks()
         self.log["hover_checks"].append(
             {
                 "iteration": self.done,
                 "success_rate": rate,
+                "tight": tight,
                 "wall_s": wall,
                 "cpu_s": cpu,
                 "check_s": time.perf_counter() - t,
@@ -549,7 +571,15 @@ class _Session:
             self.log.update(
                 time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu, hover_iteration=self.done
             )
-        return rate, first
+        first_tight = tight["passed"] and self.log.get("time_to_tight_hover_s") is None
+        if first_tight:
+            self.log.update(
+                time_to_tight_hover_s=wall,
+                tight_hover_unix_s=time.time(),
+                time_to_tight_hover_cpu_s=cpu,
+                tight_hover_iteration=self.done,
+            )
+        return rate, first, first_tight
 
     def compile_first(self, hover_check: bool):
         """Lower the first chunk here, then compile it, the hover check and ``init`` side by side (tracing holds
@@ -567,7 +597,7 @@ class _Session:
 
             env, params = self.config.env, self.rs_shape.params
             hover_exe = self.compiles.start(
-                lambda: evaluate.make_hover_rate(env).lower(params).compile(),
+                lambda: evaluate.make_hover_check(env).lower(params).compile(),
                 lambda: self.mark("compile_hover_check_s"),
             )
         self.write_log("running")  # on record: the compilations have started
@@ -603,6 +633,7 @@ class _Session:
         hover_check: bool,
         hover_threshold: float,
         stop_on_hover: bool,
+        stop_on: str,
         progress_fn,
     ) -> dict:
         total = self.config.num_iterations
@@ -628,8 +659,8 @@ class _Session:
                     },
                 )
                 if hover_check:
-                    rate, first = self.hover(hover_exe, hover_threshold)
-                    stop = first and stop_on_hover
+                    rate, first, first_tight = self.hover(hover_exe, hover_threshold)
+                    stop = (first_tight if stop_on == "tight" else first) and stop_on_hover
                     report(self.done, {"num_iterations": total, "hover_success_rate": rate})
                 self.write_log("running")
             interrupts.check()

@@ -127,16 +127,37 @@ def test_interrupted_during_training_saves_and_resumes_to_the_same_bits(tmp_path
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before
 
 
+def _fake_check(tight: bool):
+    """A stand-in for evaluate.make_hover_check: passes the hover test at once, and the tight hover always
+    (``tight``) or never. A function of the parameters, so it is lowered and compiled like the real check."""
+
+    def make(env_config, s0s=None):
+        def check(p):
+            on = jnp.sum(jnp.abs(p["actor"][0]["W"])) > 0
+            z = jnp.zeros(())
+            zi = jnp.zeros((), jnp.int32)
+            return {
+                "success_rate": jnp.where(on, 1.0, 0.0),
+                "median_pos_err": z + 0.01,
+                "max_pos_err": z + 0.1,
+                "max_speed": z,
+                "max_tilt": z,
+                "n_outside": zi,
+                "n_left": zi,
+                "passed": on & tight,
+            }
+
+        return jax.jit(check)
+
+    return make
+
+
 def test_resume_keeps_every_hover_check_and_the_time_to_hover(tmp_path, monkeypatch):
     """The log is appended to: a resumed run keeps the earlier hover checks and the first time to hover
     (the check itself is replaced by a stub that always passes)."""
     from jaxaero.rl import evaluate
 
-    def fake_rate(env_config, s0s=None):
-        # a function of the parameters, so it is lowered and compiled like the real check
-        return jax.jit(lambda p: jnp.where(jnp.sum(jnp.abs(p["actor"][0]["W"])) > 0, 1.0, 0.0))
-
-    monkeypatch.setattr(evaluate, "make_hover_rate", fake_rate)
+    monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=False))
     d = tmp_path / "h"
     log = training.train(d, TINY, seed=1, checkpoint_every=1, num_iterations=3, hover_check=True, stop_on_hover=True)
     assert log["status"] == "hover" and log["hover_iteration"] == 1 and log["iterations"] == 1
@@ -153,6 +174,39 @@ def test_resume_keeps_every_hover_check_and_the_time_to_hover(tmp_path, monkeypa
     assert len(log["segments"]) == 2 and log["status"] == "finished"
     on_disk = json.loads((d / ck.LOG).read_text())
     assert on_disk["hover_checks"] == log["hover_checks"] and on_disk["run_id"] == log["run_id"]
+    assert log["time_to_tight_hover_s"] is None and all(not c["tight"]["passed"] for c in log["hover_checks"])
+
+
+def test_stop_on_the_tight_hover(tmp_path, monkeypatch):
+    """stop_on="tight" stops at the first check that passes the tight hover, not at the hover test's pass; a
+    run whose checks never pass it trains to the end with the hover test's time set and the tight one None."""
+    from jaxaero.rl import evaluate
+
+    with pytest.raises(ValueError, match="stop_on"):
+        training.train(tmp_path / "bad", TINY, hover_check=True, stop_on="loose")
+    monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=False))
+    log = training.train(
+        tmp_path / "never", TINY, seed=1, checkpoint_every=1, num_iterations=3, hover_check=True,
+        stop_on_hover=True, stop_on="tight",
+    )
+    assert log["status"] == "finished" and log["iterations"] == 3 and log["hover_iteration"] == 1
+    assert log["time_to_tight_hover_s"] is None and log.get("tight_hover_iteration") is None
+    monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=True))
+    log = training.train(
+        tmp_path / "tight", TINY, seed=1, checkpoint_every=1, num_iterations=3, hover_check=True,
+        stop_on_hover=True, stop_on="tight",
+    )
+    assert log["status"] == "hover" and log["iterations"] == 1 and log["tight_hover_iteration"] == 1
+    assert log["time_to_tight_hover_s"] == log["hover_checks"][0]["wall_s"] > 0
+    assert log["hover_checks"][0]["tight"] == {
+        "passed": True,
+        "median_pos_err_m": pytest.approx(0.01),
+        "max_pos_err_m": pytest.approx(0.1),
+        "max_speed_m_s": 0.0,
+        "max_tilt_deg": 0.0,
+        "n_outside": 0,
+        "n_left": 0,
+    }
 
 
 def test_damaged_and_foreign_files_name_the_file(tmp_path, ref, monkeypatch):
