@@ -40,6 +40,8 @@ import numpy as np
 from jaxaero import io as jio
 from jaxaero.codegen._emit_c import CTYPE, function_text
 from jaxaero.codegen._scalarise import trace_graph
+from collections.abc import Iterator
+from pathlib import Path
 
 __all__ = ["export_c", "ExportedC", "Argument", "example_main", "STRICT_CFLAGS"]
 
@@ -82,7 +84,7 @@ class ExportedC:
     inputs: tuple
     outputs: tuple
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Path]:
         return iter((self.header, self.source))
 
 
@@ -91,7 +93,7 @@ def _ident(text: str) -> str:
     return s if s else "a"
 
 
-def _path_suffix(path) -> str:
+def _path_suffix(path: str | os.PathLike[str]) -> str:
     """``_p_0`` for the path ``['p'][0]``: the pytree keys as identifier parts."""
     parts = []
     for k in path:
@@ -151,7 +153,7 @@ def _header_text(ex: ExportedC, description: str, version: str) -> str:
     guard = f"{ex.name.upper()}_H"
     w = max([len(a.name) for a in ex.inputs + ex.outputs] + [4])
 
-    def rows(args):
+    def rows(args: Any) -> list[str]:
         return [
             f" *   {a.name:<{w}}  [{']['.join(str(d) for d in a.shape) or '1'}]  {a.size:>5} {ex.ctype}"
             f"{'' if a.size == 1 else 's'}  {a.path}"
@@ -226,9 +228,9 @@ def export_c(
       :class:`ExportedC` (``header, source = export_c(...)`` unpacks the two paths).
 
     Raises:
-      ValueError: bad ``name`` or ``dtype`` (``"float64"`` needs ``jax_enable_x64``); :class:`~jaxaero.codegen.CodegenError` for a function that
-      cannot be C (the message names the primitive); :class:`~jaxaero.codegen.TracedClosureError` if
-      ``fn`` closes over traced values.
+      ValueError: bad ``name`` or ``dtype`` (``"float64"`` needs ``jax_enable_x64``).
+      CodegenError: a function that cannot be C (the message names the primitive).
+      TracedClosureError: ``fn`` closes over traced values.
     """
     from jaxaero._version import __version__  # noqa: PLC0415
 
@@ -244,7 +246,7 @@ def export_c(
     dt = np.dtype(dtype)
     specs = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(np.shape(a), dt), example_args)
 
-    def in_dtype(*args):
+    def in_dtype(*args: Any) -> jax.Array:
         return jax.tree_util.tree_map(lambda o: jnp.asarray(o).astype(dt), fn(*args))
 
     tr = trace_graph(in_dtype, specs)

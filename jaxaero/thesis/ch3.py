@@ -30,6 +30,7 @@ from jaxaero.thesis.constants import K_SIGMA_STAB, K_SIGMA_TRACK, QSF_VARIANTS, 
 
 __all__ = [
     "SLSScenario",
+    "lane_trajectory",
     "stabilization",
     "disturbed_stabilization",
     "tracking",
@@ -277,6 +278,41 @@ def section_3_2_studies(t_stab: Optional[float] = None, t_track: Optional[float]
     }
 
 
+def lane_trajectory(trajs: sim.Trajectory, i: int, n: int) -> sim.Trajectory:
+    """Lane ``i`` of a vmapped :class:`jaxaero.sim.Trajectory`, cut to its first ``n`` samples (a lane whose
+    horizon is shorter than the batch's); the final state and flag are those at sample ``n`` when the lane
+    ran past it."""
+    tj = jax.tree_util.tree_map(lambda a: a[i], trajs)
+    longer = n < tj.x.shape[0]
+    return sim.Trajectory(
+        t=tj.t[:n],
+        x=tj.x[:n],
+        u=tj.u[:n],
+        aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
+        valid=tj.valid[:n],
+        x_final=tj.x[n] if longer else tj.x_final,
+        valid_final=tj.valid[n] if longer else tj.valid_final,
+    )
+
+
+def _qsf_lane(p: Any, drag: bool, T: float, dt: float, control_dt: float) -> Callable:
+    """One lane of a vmapped batch of QSF runs on the full SLS (2.1): ``one(K, K_sigma, w, x0, f_e, tau_e)``
+    simulates the full-system QSF (3.46)-(3.48) with gains ``K, K_sigma`` (designed with or without
+    ``drag``) on the reference ``w * figure8_sls(t)`` (``w`` = 1: the figure-8 (3.52), 0: the origin) under
+    the constant disturbances ``f_e`` [N], ``tau_e`` [N m], ``T`` s at RK4 step ``dt``, the QSF every
+    ``control_dt``."""
+    from jaxaero.control import qsf  # noqa: PLC0415
+    from jaxaero.models import sls  # noqa: PLC0415
+
+    def one(K, ks, w, x0, fe, te):
+        ctrl = qsf.full_system_qsf(p, K, ks, drag=drag)
+        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
+        plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
+        return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
+
+    return one
+
+
 def section_3_2_runs(
     control_dt: float = 0.01,
     dt: float = 1e-3,
@@ -345,12 +381,7 @@ def section_3_2_runs(
         FE = jnp.stack([jnp.zeros(3) if s.f_e is None else jnp.asarray(s.f_e) for _, s in lanes])
         TE = jnp.stack([jnp.zeros(3) if s.tau_e is None else jnp.asarray(s.tau_e) for _, s in lanes])
 
-        def one(Kv, ksv, w, x0, fe, te, design=design):
-            ctrl = qsf.full_system_qsf(p, Kv, ksv, drag=design)
-            ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
-            plant_fn = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
-            return sim.simulate(plant_fn, ctrl.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
-
+        one = _qsf_lane(p, design, T, dt, control_dt)
         progress(
             f"{vs} x {len(scns)} studies ({len(lanes)} lanes in one vmap), {T:g} s, "
             f"QSF every {control_dt * 1e3:g} ms, RK4 {dt * 1e3:g} ms ..."
@@ -358,16 +389,7 @@ def section_3_2_runs(
         trajs = jax.jit(jax.vmap(one))(Ks, KSs, W, X0, FE, TE)
         for li, (v, s) in enumerate(lanes):
             n = int(round(s.t_final / control_dt))
-            tj = jax.tree_util.tree_map(lambda a, li=li: a[li], trajs)
-            tj = sim.Trajectory(
-                t=tj.t[:n],
-                x=tj.x[:n],
-                u=tj.u[:n],
-                aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-                valid=tj.valid[:n],
-                x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-                valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
-            )
+            tj = lane_trajectory(trajs, li, n)
             out.append(dict(study=s, variant=v, traj=tj))
     return out
 
@@ -570,12 +592,7 @@ def scale_sweep(
     T = max(s.t_final for s in scns)
     qsf.full_system_qsf(p, lanes[0][2], jnp.zeros(4))  # concrete QSFA run (cached)
 
-    def one(K, ks, w, x0, fe, te):
-        c = qsf.full_system_qsf(p, K, ks)
-        ref = lambda t: w * trajectories.figure8_sls(t)  # noqa: E731
-        f = lambda t, x, u: sls.full_dynamics(x, u, p, fe, te)  # noqa: E731
-        return sim.simulate(f, c.controller(ref, control_dt), x0, T, dt, control_dt=control_dt)
-
+    one = _qsf_lane(p, True, T, dt, control_dt)
     progress(
         f"{len(lanes)} lanes (scales {list(scales)}), {T:g} s, QSF every {control_dt * 1e3:g} ms, "
         f"RK4 {dt * 1e3:g} ms ..."
@@ -592,16 +609,7 @@ def scale_sweep(
     rows = []
     for i, (sc, v, _, _, s) in enumerate(lanes):
         n = int(round(s.t_final / control_dt))
-        tj = jax.tree_util.tree_map(lambda a, i=i: a[i], trs)
-        tj = sim.Trajectory(
-            t=tj.t[:n],
-            x=tj.x[:n],
-            u=tj.u[:n],
-            aux=jax.tree_util.tree_map(lambda a: a[:n], tj.aux),
-            valid=tj.valid[:n],
-            x_final=tj.x[n] if n < tj.x.shape[0] else tj.x_final,
-            valid_final=tj.valid[n] if n < tj.x.shape[0] else tj.valid_final,
-        )
+        tj = lane_trajectory(trs, i, n)
         m = metrics(s, tj)
         x = np.asarray(tj.x)
         ok = np.asarray(tj.valid)
