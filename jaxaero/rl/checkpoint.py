@@ -38,7 +38,7 @@ import numpy as np
 
 from jaxaero import io
 from jaxaero.rl.envs import AuthorsEnvConfig, EnvConfig
-from jaxaero.rl.ppo import PPOConfig, make_train
+from jaxaero.rl.ppo import PPOConfig, RunnerState, make_train
 
 __all__ = [
     "config_to_dict",
@@ -66,12 +66,12 @@ LOG = "train_log.json"
 _RETIRED = {PPOConfig: ("joint_epochs", "flat_optimizer", "init"), EnvConfig: ("physics_unroll",)}
 
 
-def config_to_dict(config: PPOConfig) -> dict:
+def config_to_dict(config: PPOConfig) -> dict[str, Any]:
     """``config`` (with its EnvConfig) as a JSON-ready dict."""
     return dataclasses.asdict(config)
 
 
-def _build(cls, d: dict, path: pathlib.Path | None) -> jax.Array:
+def _build(cls: type, d: dict[str, Any], path: pathlib.Path | None) -> Any:
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - fields - set(_RETIRED.get(cls, ())))
     if unknown:
@@ -89,7 +89,7 @@ def _build(cls, d: dict, path: pathlib.Path | None) -> jax.Array:
         ) from None
 
 
-def config_from_dict(d: dict, path: pathlib.Path | None = None) -> jax.Array:
+def config_from_dict(d: dict[str, Any], path: pathlib.Path | None = None) -> PPOConfig:
     """The PPOConfig stored by :func:`config_to_dict`; :class:`jaxaero.io.DamagedFileError` (naming ``path``)
     on an unknown key or an invalid value."""
     if not isinstance(d, dict) or not isinstance(d.get("env"), dict):
@@ -106,7 +106,7 @@ def config_from_dict(d: dict, path: pathlib.Path | None = None) -> jax.Array:
     return _build(PPOConfig, {**d, "env": env}, path)
 
 
-def config_hash(config: dict, seed: int, checkpoint_every: int) -> str:
+def config_hash(config: dict[str, Any], seed: int, checkpoint_every: int) -> str:
     """A hash of what fixes a run's bits: the stored config (without ``num_iterations``: a run may be
     extended), the seed and the chunk length (chunks are aligned to its multiples)."""
     ident = {
@@ -117,7 +117,7 @@ def config_hash(config: dict, seed: int, checkpoint_every: int) -> str:
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def new_run_info(config: PPOConfig, seed: int, checkpoint_every: int, **extra: Any) -> dict:
+def new_run_info(config: PPOConfig, seed: int, checkpoint_every: int, **extra: Any) -> dict[str, Any]:
     """The content of ``config.json`` for a new run: config, seed, chunk length, ``extra`` (preset,
     reward), a fresh ``run_id`` and the ``config_hash``."""
     cfg = json.loads(json.dumps(config_to_dict(config)))  # tuples -> lists, as stored
@@ -136,7 +136,7 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     io.write_json(path, obj)
 
 
-def read_run_info(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, dict]:
+def read_run_info(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, dict[str, Any]]:
     """``(config, info)`` from ``run_dir/config.json``, its identity checked.
 
     ``FileNotFoundError`` if there is none; :class:`jaxaero.io.DamagedFileError` if it is truncated, not
@@ -165,16 +165,16 @@ def read_run_info(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, dict]:
 
 def save(
     run_dir: str | os.PathLike[str],
-    runner_state: jax.Array,
-    metrics_history: dict | None = None,
-    meta: dict | None = None,
+    runner_state: RunnerState,
+    metrics_history: dict[str, Any] | None = None,
+    meta: dict[str, Any] | None = None,
 ) -> None:
     """Write ``runner_state`` (and the metrics history, stacked per key, and ``meta``) to ``run_dir/ckpt.npz``
     atomically."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     leaves = jax.tree_util.tree_leaves(jax.device_get(runner_state))
-    arrays = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)}
+    arrays: dict[str, Any] = {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)}
     for k, v in (metrics_history or {}).items():
         arrays[f"metric_{k}"] = np.asarray(v)
     arrays["meta"] = np.frombuffer(json.dumps(meta or {}).encode(), dtype=np.uint8)
@@ -207,7 +207,7 @@ def read_arrays(path: str | os.PathLike[str]) -> tuple[list[Any], dict[str, Any]
     return [z[k] for k in names], metrics, meta
 
 
-def restore(template: Any, leaves: jax.Array, path: str | os.PathLike[str] = CKPT) -> jax.Array:
+def restore(template: Any, leaves: list[Any], path: str | os.PathLike[str] = CKPT) -> Any:
     """``leaves`` (from :func:`read_arrays`) as a pytree of ``template``'s structure (e.g. from
     ``jax.eval_shape`` of the runner state's init, vmapped or not), each leaf checked against the
     template's shape and dtype; ``path`` names the checkpoint in the errors
@@ -231,8 +231,8 @@ def restore(template: Any, leaves: jax.Array, path: str | os.PathLike[str] = CKP
 
 
 def read_checkpoint(
-    run_dir: str | os.PathLike[str], config: PPOConfig, info: dict, template: Any | None = None
-) -> tuple[jax.Array, jax.Array, jax.Array] | None:
+    run_dir: str | os.PathLike[str], config: PPOConfig, info: dict[str, Any], template: Any | None = None
+) -> tuple[RunnerState, dict[str, Any], dict[str, Any]] | None:
     """``(runner_state, metrics_history, meta)`` of ``run_dir/ckpt.npz``, or None when there is none yet.
 
     The checkpoint must belong to ``info`` (``config.json``): the same ``run_id``, ``config_hash``,
@@ -263,7 +263,7 @@ def read_checkpoint(
     return rs, metrics, meta
 
 
-def load(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, jax.Array | Any, jax.Array | Any, dict[str, Any]]:
+def load(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, RunnerState, dict[str, Any], dict[str, Any]]:
     """``(config, runner_state, metrics_history, meta)`` from a run directory (its config and checkpoint
     checked to belong together)."""
     run_dir = pathlib.Path(run_dir)
@@ -273,5 +273,8 @@ def load(run_dir: str | os.PathLike[str]) -> tuple[PPOConfig, jax.Array | Any, j
             f"{run_dir} is not a jaxaero run directory with a checkpoint (needs {CONFIG} and {CKPT})"
         )
     config, info = read_run_info(run_dir)
-    rs, metrics, meta = read_checkpoint(run_dir, config, info)
+    got = read_checkpoint(run_dir, config, info)
+    if got is None:  # removed since the check above
+        raise FileNotFoundError(f"{run_dir} has no checkpoint {CKPT}")
+    rs, metrics, meta = got
     return config, rs, metrics, {**info, **meta}

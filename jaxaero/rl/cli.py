@@ -6,7 +6,9 @@
     new or empty; ``--force`` replaces a run already there. ``--resume DIR`` continues a run (in
     place, or copied to ``--out``); the result equals the uninterrupted run bit for bit on the CPU.
     ``--hover-check`` runs the hover test on every checkpoint and records the wall time until one
-    passes (``time_to_hover_s`` in ``train_log.json``); ``--stop-on-hover`` ends the run there.
+    passes (``time_to_hover_s`` in ``train_log.json``) and until one passes the tight hover
+    (``time_to_tight_hover_s``: median final error under 5 cm, :func:`jaxaero.rl.tasks.tight_hover`);
+    ``--stop-on-hover`` ends the run at the hover test's pass.
     Ctrl-C saves the last chunk and the log and exits with status 130; resume with ``--resume DIR``.
 ``jaxaero eval DIR``
     hover test, figure-8 against the PD (6.29), training curves: figures and ``eval.json`` in DIR.
@@ -22,6 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+from collections.abc import Iterator
+from typing import Any
 
 __all__ = ["register", "train_main", "eval_main", "seed_arg"]
 
@@ -47,22 +51,22 @@ class _Presets:
     when argparse looks at them, so building the ``jaxaero`` parser (e.g. for ``jaxaero demo``) does not
     import the RL stack."""
 
-    def _names(self) -> tuple:
+    def _names(self) -> tuple[str, ...]:
         from jaxaero.rl.ppo import PRESETS  # noqa: PLC0415
 
         return tuple(PRESETS)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self._names())
 
-    def __contains__(self, name) -> bool:
+    def __contains__(self, name: object) -> bool:
         return name in self._names()
 
     def __len__(self) -> int:
         return len(self._names())
 
 
-def register(subparsers) -> None:
+def register(subparsers: Any) -> None:
     from jaxaero.cli import float_in, int_at_least  # noqa: PLC0415
 
     p = subparsers.add_parser(
@@ -123,38 +127,49 @@ def register(subparsers) -> None:
     e.set_defaults(func=eval_main)
 
 
-def tqdm_progress(disable: bool = False):
+class _TqdmProgress:
+    """The :data:`jaxaero.rl.training.ProgressFn` of :func:`tqdm_progress`."""
+
+    def __init__(self, disable: bool) -> None:
+        self.disable = disable
+        self.bar: Any = None
+        self.at = 0
+        self.post: dict[str, str] = {}
+
+    def __call__(self, iteration: int, metrics: dict[str, Any]) -> None:
+        from tqdm.auto import tqdm  # noqa: PLC0415
+
+        if self.bar is None:
+            self.bar = tqdm(
+                total=metrics["num_iterations"], initial=iteration, unit="it", disable=self.disable, dynamic_ncols=True
+            )
+            self.at = iteration
+        self.bar.update(iteration - self.at)
+        self.at = iteration
+        if "v_avg" in metrics:
+            self.post.update(V_avg=f"{metrics['v_avg']:.1f}", steps_s=f"{metrics['env_steps_per_s']:.3g}")
+        if "hover_success_rate" in metrics:
+            self.post["hover"] = f"{metrics['hover_success_rate']:.2f}"
+        self.bar.set_postfix(self.post)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def tqdm_progress(disable: bool = False) -> _TqdmProgress:
     """A :data:`jaxaero.rl.training.ProgressFn` drawing a tqdm bar (V_avg, env steps/s, last hover rate);
     ``.close()`` ends the bar."""
-    from tqdm.auto import tqdm  # noqa: PLC0415
-
-    st = {"bar": None, "at": 0, "post": {}}
-
-    def progress(iteration: int, metrics: dict) -> None:
-        if st["bar"] is None:
-            st["bar"] = tqdm(
-                total=metrics["num_iterations"], initial=iteration, unit="it", disable=disable, dynamic_ncols=True
-            )
-            st["at"] = iteration
-        bar = st["bar"]
-        bar.update(iteration - st["at"])
-        st["at"] = iteration
-        if "v_avg" in metrics:
-            st["post"].update(V_avg=f"{metrics['v_avg']:.1f}", steps_s=f"{metrics['env_steps_per_s']:.3g}")
-        if "hover_success_rate" in metrics:
-            st["post"]["hover"] = f"{metrics['hover_success_rate']:.2f}"
-        bar.set_postfix(st["post"])
-
-    progress.close = lambda: st["bar"] is not None and st["bar"].close()
-    return progress
+    return _TqdmProgress(disable)
 
 
-def train_main(args) -> int:
+def train_main(args: argparse.Namespace) -> int:
     import jax  # noqa: PLC0415
 
     from jaxaero.rl import ppo, training  # noqa: PLC0415
 
-    if jax.config.jax_compilation_cache_dir and jax.config.jax_persistent_cache_min_compile_time_secs == 1.0:
+    cfg: Any = jax.config  # its flags are attributes that the stub does not declare
+    if cfg.jax_compilation_cache_dir and cfg.jax_persistent_cache_min_compile_time_secs == 1.0:
         # with a cache, cache every program (by default those compiling in < 1 s, e.g. the hover check, are not)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     run = dict(
@@ -187,7 +202,7 @@ def train_main(args) -> int:
     return 0
 
 
-def eval_main(args) -> int:
+def eval_main(args: argparse.Namespace) -> int:
     from jaxaero.rl import evaluate  # noqa: PLC0415
 
     summary = evaluate.evaluate_run(args.run_dir, figures=not args.no_figures, hover_n=args.hover_n)

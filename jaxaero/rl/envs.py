@@ -16,6 +16,7 @@ steps per action (1 in the thesis preset: the policy acts every millisecond).
 Rewards (6.25)-(6.28) on the state after the step and the applied physical torque:
 ``r_a = r0 - |v| - |omega|``, ``r_b = r_a - |p|``, ``r_c = r_b - |tau|`` with ``r0 = 1`` if
 ``-0.5 <= p3 <= 0.5`` else ``-1`` (Euclidean norms, SI units).
+Optional shaping (``EnvConfig.hover_bonus``, the ``fast`` preset's): ``+ b exp(-|p|^2 / r^2)``.
 
 Termination (``done = 1``): leaving the flight volume ``|p1|, |p2| <= 3 m, |p3| <= 1.5 m``, tilt
 ``|phi|, |theta| <= 1.0 rad`` (keeps W(eta) of (2.4) far from its singularity), ``|v_i| <= 10 m/s``,
@@ -40,10 +41,11 @@ so training sees both the start of the hover test and the target at the origin.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero._pytree import pytree_dataclass
 from jaxaero.models import quadrotor as quad
@@ -83,7 +85,7 @@ class State:
     metrics: dict = dataclasses.field(default_factory=dict)
     info: dict = dataclasses.field(default_factory=dict)
 
-    def replace(self, **changes) -> "State":
+    def replace(self, **changes: Any) -> "State":
         """Functional update, as ``flax.struct.dataclass.replace`` (used by brax's wrappers)."""
         return dataclasses.replace(self, **changes)
 
@@ -108,6 +110,12 @@ class EnvConfig:
         (same arithmetic, fewer loop trips: on a GPU every trip of a compiled loop costs kernel
         launches, so unrolling the 40 physics steps of an action makes one rollout step a few fused
         kernels; on the CPU it changes little). ``True`` unrolls fully.
+      hover_bonus, hover_bonus_radius: shaping near the target, not in the thesis: the reward of a step
+        gets ``+ hover_bonus exp(-|p|^2 / hover_bonus_radius^2)`` (``p`` after the step, [m]). The cone
+        ``-|p|`` of (6.26) pulls with the same force everywhere, and near the target it is balanced by
+        the ``-|v| - |omega|`` of moving there: the policies settle a few cm to decimetres away. The
+        Gaussian adds a restoring pull that is largest at about ``0.7 hover_bonus_radius``.
+        0 (the default): the rewards (6.25)-(6.28) exactly.
     """
 
     reward: str = "rc"
@@ -157,7 +165,7 @@ class EnvConfig:
         return max(1, self.episode_length // self.action_repeat)
 
 
-def action_to_input(a, params: quad.QuadParams, config: EnvConfig):
+def action_to_input(a: jax.Array, params: quad.QuadParams, config: EnvConfig | AuthorsEnvConfig) -> jax.Array:
     """Map an action ``a (4,)`` (clipped to [-1, 1]) to ``[u N, tau N m]``."""
     a = jnp.clip(a, -1.0, 1.0)
     mg = params.m * params.g
@@ -167,7 +175,7 @@ def action_to_input(a, params: quad.QuadParams, config: EnvConfig):
     return jnp.concatenate([u.astype(a.dtype), tau], axis=-1)
 
 
-def input_to_action(u, params: quad.QuadParams, config: EnvConfig):
+def input_to_action(u: jax.Array, params: quad.QuadParams, config: EnvConfig | AuthorsEnvConfig) -> jax.Array:
     """Inverse of :func:`action_to_input` (no clipping): physical ``[u, tau]`` -> action."""
     mg = params.m * params.g
     k = config.thrust_max_factor - 1.0
@@ -176,7 +184,7 @@ def input_to_action(u, params: quad.QuadParams, config: EnvConfig):
     return jnp.concatenate([a0.astype(u.dtype), a1], axis=-1)
 
 
-def reward(name: str, s, tau, weights=None):
+def reward(name: str, s: jax.Array, tau: jax.Array, weights: tuple[ArrayLike, ArrayLike] | None = None) -> jax.Array:
     """The rewards (6.25)-(6.28) at state ``s (12,)`` with torque ``tau (3,)`` [N m].
 
     ``weights = (w_p, w_tau)`` (arrays, may be traced; ``name`` is then ignored):
@@ -198,7 +206,7 @@ def reward(name: str, s, tau, weights=None):
     return r
 
 
-def _base():
+def _base() -> type:
     try:  # subclass brax's Env when brax is importable, so isinstance checks in brax pass
         from brax.envs.base import Env as _BraxEnv  # noqa: PLC0415
 
@@ -207,7 +215,13 @@ def _base():
         return object
 
 
-class _Env(_base()):
+if TYPE_CHECKING:  # the checker cannot follow a base chosen at import time; it sees the plain one
+    _EnvBase = object
+else:
+    _EnvBase = _base()
+
+
+class _Env(_EnvBase):
     """What both environments answer the same way in Brax's ``Env`` API."""
 
     @property
@@ -231,8 +245,12 @@ class QuadrotorEnv(_Env):
     """
 
     def __init__(
-        self, config: EnvConfig | None = None, params: quad.QuadParams | None = None, reward_weights=None, **kw
-    ):
+        self,
+        config: EnvConfig | None = None,
+        params: quad.QuadParams | None = None,
+        reward_weights: tuple[ArrayLike, ArrayLike] | None = None,
+        **kw: Any,
+    ) -> None:
         config = config or EnvConfig()
         if kw:
             config = dataclasses.replace(config, **kw)
@@ -255,7 +273,7 @@ class QuadrotorEnv(_Env):
         return self.config.dt * self.config.action_repeat
 
     # ---- dynamics
-    def sample_initial_state(self, rng, dtype=jnp.float32):
+    def sample_initial_state(self, rng: jax.Array, dtype: DTypeLike = jnp.float32) -> jax.Array:
         """Draw ``s(0) (12,)`` from the documented distribution around ``P0 = [1, 1, 0]``."""
         c = self.config
         lo_hi = jnp.concatenate(
@@ -270,7 +288,7 @@ class QuadrotorEnv(_Env):
         center = jnp.zeros(12, dtype).at[0:3].set(jnp.asarray(P0, dtype))
         return (center + lo_hi.astype(dtype) * z).astype(dtype)
 
-    def out_of_volume(self, s):
+    def out_of_volume(self, s: jax.Array) -> jax.Array:
         """True when ``s`` is outside the flight volume (or non-finite)."""
         c = self.config
         bad = jnp.any(jnp.abs(s[0:3]) > jnp.asarray(c.pos_limit, s.dtype))
@@ -279,17 +297,17 @@ class QuadrotorEnv(_Env):
         bad |= jnp.any(jnp.abs(s[9:12]) > c.omega_limit)
         return bad | ~jnp.all(jnp.isfinite(s))
 
-    def reset_to(self, s0) -> State:
+    def reset_to(self, s0: ArrayLike) -> State:
         """A :class:`State` at a given physical state ``s0 (12,)``."""
         s0 = jnp.asarray(s0)
         z = jnp.zeros((), s0.dtype)
         return State(pipeline_state=s0, obs=s0, reward=z, done=z, metrics={"reward_r0": z, "tilt": z}, info={})
 
-    def reset(self, rng) -> State:
+    def reset(self, rng: jax.Array) -> State:
         """Brax API: a fresh episode from the initial-state distribution."""
         return self.reset_to(self.sample_initial_state(rng))
 
-    def step(self, state: State, action) -> State:
+    def step(self, state: State, action: ArrayLike) -> State:
         """Brax API: apply ``action (4,)`` for ``action_repeat`` physics steps of (6.24).
 
         A non-finite action or state ends the episode as a crash (``done = 1``, the crash penalty) with the
@@ -424,7 +442,17 @@ class AuthorsEnvConfig:
         return int(self.episode_actions)
 
 
-def authors_reward(config: AuthorsEnvConfig, power, crashed, v, omega, p, tau_prop, dz, weights):
+def authors_reward(
+    config: AuthorsEnvConfig,
+    power: jax.Array,
+    crashed: jax.Array,
+    v: jax.Array,
+    omega: jax.Array,
+    p: jax.Array,
+    tau_prop: jax.Array,
+    dz: jax.Array,
+    weights: tuple[ArrayLike, ArrayLike],
+) -> jax.Array:
     """The per-action reward of the training code (all weights 1), with ``weights = (w_p, w_tau)``::
 
         r = -min(control_dt P, power_cap) + healthy (0 when crashed) - |v| - |omega| - w_p |p| - w_tau |tau_prop|
@@ -466,14 +494,20 @@ class AuthorsHoverEnv(_Env):
         ``config.reward`` (:data:`REWARD_WEIGHTS`).
     """
 
-    def __init__(self, config: AuthorsEnvConfig | None = None, params=None, reward_weights=None, **kw):
+    def __init__(
+        self,
+        config: AuthorsEnvConfig | None = None,
+        params: rls.RLSchoolParams | quad.QuadParams | None = None,
+        reward_weights: tuple[ArrayLike, ArrayLike] | None = None,
+        **kw: Any,
+    ) -> None:
         config = config or AuthorsEnvConfig()
         if kw:
             config = dataclasses.replace(config, **kw)
         self.config = config
         if params is None:
             params = rls.RLSchoolParams() if config.plant == "rlschool" else quad.QuadParams.section_6_3_1()
-        self.params = params
+        self.params: Any = params  # RLSchoolParams for the rlschool plant, QuadParams for (6.23)
         self.reward_weights = REWARD_WEIGHTS[config.reward] if reward_weights is None else reward_weights
 
     @property
@@ -494,11 +528,11 @@ class AuthorsHoverEnv(_Env):
             return rls.observation(x, self.params, self.config.height).astype(x.p.dtype)
         return x
 
-    def initial_state(self, dtype=jnp.float32):
+    def initial_state(self, dtype: DTypeLike = jnp.float32) -> Any:
         """The reset's physical state (at rest at the origin, level)."""
         return rls.at_rest(dtype) if self.config.plant == "rlschool" else jnp.zeros(quad.N_STATE, dtype)
 
-    def reset_to(self, x) -> State:
+    def reset_to(self, x: Any) -> State:
         """A :class:`State` at the physical state ``x``."""
         z = jnp.zeros((), jax.tree_util.tree_leaves(x)[0].dtype)
         return State(
@@ -510,12 +544,12 @@ class AuthorsHoverEnv(_Env):
             info={},
         )
 
-    def reset(self, rng) -> State:
+    def reset(self, rng: jax.Array) -> State:
         """Brax API: the deterministic reset (``rng`` is unused; the protocol has no initial noise)."""
         del rng
         return self.reset_to(self.initial_state())
 
-    def step(self, state: State, action) -> State:
+    def step(self, state: State, action: ArrayLike) -> State:
         """Brax API: hold ``action (4,)`` for ``n_substeps`` physics steps, then reward and termination."""
         c = self.config
         x = state.pipeline_state
@@ -528,6 +562,7 @@ class AuthorsHoverEnv(_Env):
             )
         finite_in = jnp.all(jnp.isfinite(action))
         action = jnp.where(finite_in, action, 0.0)
+        xn: Any  # the simulator's state (rlschool) or the (12,) state of (6.23)
         if c.plant == "rlschool":
             U = rls.voltage_from_action(action, self.params)
             xn = rls.advance(x, U, self.params, c.n_substeps, unroll=c.physics_unroll)

@@ -26,10 +26,12 @@ in the network parameters, so all seeds of a study evaluate in one vmapped progr
 
 from __future__ import annotations
 
-from typing import Callable
+import os
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from jaxaero import sim
 from jaxaero.models import quadrotor as quad
@@ -74,7 +76,9 @@ def _hold_action(env, env_config, s, left, u):
     return jnp.where(jnp.all(jnp.isfinite(s)), s, jnp.zeros_like(s)), left
 
 
-def make_policy(params, env_config: EnvConfig, quad_params: quad.QuadParams | None = None) -> Callable:
+def make_policy(
+    params: nets.Params, env_config: EnvConfig, quad_params: quad.QuadParams | None = None
+) -> Callable[..., jax.Array]:
     """Deterministic policy ``s -> u`` (mean of the Gaussian (6.10), mapped to N and N m)."""
     qp = quad_params or quad.QuadParams.section_6_3_1()
 
@@ -88,21 +92,33 @@ def make_policy(params, env_config: EnvConfig, quad_params: quad.QuadParams | No
     return policy
 
 
-def _plant(qp: quad.QuadParams):
+def _plant(qp: quad.QuadParams) -> sim.DiscretePlant:
     return sim.DiscretePlant(lambda t, x, u, dt: quad.step(x, u, qp, dt))
 
 
 def closed_loop(
-    controller, s0, t_final: float, *, control_dt: float, dt: float = 1e-3, quad_params: quad.QuadParams | None = None
+    controller: Any,
+    s0: ArrayLike,
+    t_final: float,
+    *,
+    control_dt: float,
+    dt: float = 1e-3,
+    quad_params: quad.QuadParams | None = None,
 ) -> sim.Trajectory:
     """Simulate the quadrotor (6.24) under ``controller`` (``c(t, y)`` or a ``sim.Controller``)."""
     qp = quad_params or quad.QuadParams.section_6_3_1()
-    return sim.simulate(_plant(qp), controller, jnp.asarray(s0), t_final, dt, control_dt=control_dt)
+    plant: Any = _plant(qp)  # sim.simulate takes any plant of its protocol; its annotation names Array
+    return sim.simulate(plant, controller, jnp.asarray(s0), t_final, dt, control_dt=control_dt)
 
 
 def hover_test(
-    controller, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T, control_dt: float | None = None
-):
+    controller: Any,
+    env_config: EnvConfig,
+    s0s: ArrayLike | None = None,
+    *,
+    t_final: float = tasks.HOVER_T,
+    control_dt: float | None = None,
+) -> dict[str, jax.Array]:
     """The hover test of :mod:`jaxaero.thesis.ch6` for one controller over ``s0s (n, 12)``.
 
     Returns a dict of arrays: ``success (n,)``, ``left_volume (n,)``, ``final_pos_err``,
@@ -138,8 +154,13 @@ def hover_test(
 
 
 def hover_success_fast(
-    policy, env_config: EnvConfig, s0s, *, t_final: float = tasks.HOVER_T, quad_params: quad.QuadParams | None = None
-):
+    policy: Callable[..., jax.Array],
+    env_config: EnvConfig,
+    s0s: ArrayLike,
+    *,
+    t_final: float = tasks.HOVER_T,
+    quad_params: quad.QuadParams | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The hover test's success flags without trajectories: ``(success (n,), left (n,), s_final (n, 12))``.
 
     Same closed loop and criteria as :func:`hover_test` for a stateless ``policy(s) -> u`` held
@@ -166,7 +187,7 @@ def hover_success_fast(
     return tasks.hover_success(sf, left), left, sf
 
 
-def make_hover_rate(env_config: EnvConfig, s0s=None):
+def make_hover_rate(env_config: EnvConfig, s0s: ArrayLike | None = None) -> jax.stages.Wrapped:
     """A jitted ``rate(params) -> success rate`` of the network policy on the hover test (fast form)."""
     s0s = tasks.hover_initial_states() if s0s is None else s0s
 
@@ -177,7 +198,9 @@ def make_hover_rate(env_config: EnvConfig, s0s=None):
     return jax.jit(rate)
 
 
-def tight_hover_metrics(params, env_config: EnvConfig, s0s=None, *, t_final: float = tasks.HOVER_T) -> dict:
+def tight_hover_metrics(
+    params: nets.Params, env_config: EnvConfig, s0s: ArrayLike | None = None, *, t_final: float = tasks.HOVER_T
+) -> dict[str, jax.Array]:
     """The tight hover (:func:`jaxaero.rl.tasks.tight_hover`) of the deterministic network policy.
 
     Same closed loop as :func:`hover_success_fast` (the plant (6.24) at 1 ms, the policy's mean action
@@ -190,13 +213,13 @@ def tight_hover_metrics(params, env_config: EnvConfig, s0s=None, *, t_final: flo
     return {**tasks.tight_hover(sf, left), "success_rate": jnp.mean(ok.astype(jnp.float32))}
 
 
-def make_hover_check(env_config: EnvConfig, s0s=None):
+def make_hover_check(env_config: EnvConfig, s0s: ArrayLike | None = None) -> jax.stages.Wrapped:
     """A jitted ``check(params) -> dict`` of :func:`tight_hover_metrics` (the hover test's success rate and
     the tight-hover figures in one closed loop): the trainer's hover check."""
     return jax.jit(lambda params: tight_hover_metrics(params, env_config, s0s))
 
 
-def summarize_tight_hover(metrics) -> dict:
+def summarize_tight_hover(metrics: dict[str, Any]) -> dict[str, Any]:
     """:func:`jaxaero.rl.tasks.tight_hover`'s dict as JSON-ready numbers: errors in m, speed in m/s, tilt in
     degrees, counts as ints, ``passed`` as a bool."""
     f = lambda k: float(metrics[k])  # noqa: E731
@@ -211,7 +234,7 @@ def summarize_tight_hover(metrics) -> dict:
     }
 
 
-def summarize_hover(res) -> dict:
+def summarize_hover(res: dict[str, Any]) -> dict[str, Any]:
     """Scalars of :func:`hover_test`: success rate and medians of the metrics."""
     med = lambda a: float(jnp.median(a))  # noqa: E731
     amp = jnp.median(res["osc_amp"], axis=0)
@@ -236,14 +259,14 @@ TRACK_VEL_ERR_CLIP = 0.5
 
 def tracking(
     controller_kind: str,
-    controller,
+    controller: Any,
     env_config: EnvConfig,
     *,
     t_final: float = tasks.FIG8_T,
-    ref=tasks.figure8,
+    ref: Callable[..., jax.Array] = tasks.figure8,
     control_dt: float | None = None,
     vel_err_clip: float | None = TRACK_VEL_ERR_CLIP,
-):
+) -> dict[str, Any]:
     """Figure-8 of Section 6.3.3 with a policy (``"policy"``, fed the relative state) or a
     ``sim.Controller`` (``"controller"``, e.g. the PD (6.29) which takes the reference itself).
 
@@ -287,7 +310,7 @@ def tracking(
     }
 
 
-def pd_baseline(env_config: EnvConfig | None = None):
+def pd_baseline(env_config: EnvConfig | None = None) -> tuple[Any, Any]:
     """The PD (6.29) with the thesis gains as ``(controller for the hover test, for the figure-8)``."""
     from jaxaero.control.pd import PDGains, pd_controller  # noqa: PLC0415
 
@@ -299,7 +322,7 @@ def pd_baseline(env_config: EnvConfig | None = None):
     return hover, fig8
 
 
-def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> dict:
+def evaluate_run(run_dir: str | os.PathLike[str], figures: bool = True, hover_n: int | None = None) -> dict[str, Any]:
     """Everything ``jaxaero eval DIR`` reports: hover test (policy and PD), figure-8 RMSE, curves.
 
     Writes ``eval.json`` and, with ``figures``, ``hover.png``, ``figure8.png``, ``training.png``, each
@@ -314,6 +337,11 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
     run_dir = pathlib.Path(run_dir)
     # config and checkpoint checked to belong to one run; a damaged file raises io.DamagedFileError
     config, rs, history, meta = ck.load(run_dir)
+    if not isinstance(config.env, EnvConfig):
+        raise ValueError(
+            f"the run in {run_dir} trained on {type(config.env).__name__}: the hover test and the figure-8 fly the "
+            "(6.23) hover task of EnvConfig"
+        )
     pol = make_policy(rs.params, config.env)
     s0s = tasks.hover_initial_states(tasks.HOVER_N if hover_n is None else hover_n)
     hov = hover_test(lambda t, y: pol(y), config.env, s0s)
@@ -343,7 +371,14 @@ def evaluate_run(run_dir, figures: bool = True, hover_n: int | None = None) -> d
     return summary
 
 
-def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
+def plot_run(
+    run_dir: str | os.PathLike[str],
+    hov: dict[str, Any],
+    hov_pd: dict[str, Any],
+    tr_rl: dict[str, Any],
+    tr_pd: dict[str, Any],
+    history: dict[str, Any],
+) -> None:
     """Figures 6.5/6.7-6.11 for one run (matplotlib imported here)."""
     import pathlib  # noqa: PLC0415
 
@@ -403,7 +438,14 @@ def plot_run(run_dir, hov, hov_pd, tr_rl, tr_pd, history) -> None:
 # batched evaluation (pure in the network parameters, so one program covers all seeds)
 
 
-def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.QuadParams | None = None, sigma=None):
+def network_input(
+    params: nets.Params,
+    env_config: EnvConfig,
+    s: jax.Array,
+    key: jax.Array | None = None,
+    quad_params: quad.QuadParams | None = None,
+    sigma: ArrayLike | None = None,
+) -> jax.Array:
     """Physical input ``[u N, tau N m]`` of the network policy at state ``s``.
 
     ``key=None``: the deterministic policy (mean of the Gaussian (6.10)); otherwise one draw of the
@@ -419,15 +461,15 @@ def network_input(params, env_config: EnvConfig, s, key=None, quad_params: quad.
 
 
 def hover_rollout(
-    params,
+    params: nets.Params,
     env_config: EnvConfig,
-    s0s,
+    s0s: ArrayLike,
     *,
-    key=None,
+    key: jax.Array | None = None,
     t_final: float = tasks.HOVER_T,
     quad_params: quad.QuadParams | None = None,
-    sigma=None,
-):
+    sigma: ArrayLike | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The hover test's closed loop of the network policy, recording every control period.
 
     Same plant, hold and flight-volume check as :func:`hover_success_fast` (the policy acts every
@@ -459,7 +501,9 @@ def hover_rollout(
     return jax.vmap(one)(s0s, keys)
 
 
-def input_oscillation(u, s, control_dt: float, ss_window: float = SS_WINDOW):
+def input_oscillation(
+    u: jax.Array, s: jax.Array, control_dt: float, ss_window: float = SS_WINDOW
+) -> dict[str, jax.Array]:
     """Input-oscillation and steady-state metrics of :func:`hover_rollout` output (per run).
 
     With ``tau = u[..., 1:4]`` and k the control periods of the whole test (10 s, transient included):
@@ -496,7 +540,15 @@ def input_oscillation(u, s, control_dt: float, ss_window: float = SS_WINDOW):
 OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "ss_p2p_u", "ss_tilt_std", "ss_pos_err")
 
 
-def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: float = tasks.HOVER_T, sigma=None):
+def hover_metrics(
+    params: nets.Params,
+    env_config: EnvConfig,
+    s0s: ArrayLike,
+    *,
+    key: jax.Array | None = None,
+    t_final: float = tasks.HOVER_T,
+    sigma: ArrayLike | None = None,
+) -> dict[str, jax.Array]:
     """Success rate and the medians over the initial states of :func:`input_oscillation` for one
     policy (``key``: the stochastic policy, ``sigma`` as in :func:`network_input`). Pure in
     ``params``: ``jax.vmap`` it over seeds."""
@@ -508,15 +560,15 @@ def hover_metrics(params, env_config: EnvConfig, s0s, *, key=None, t_final: floa
 
 
 def tracking_rmse(
-    params,
+    params: nets.Params,
     env_config: EnvConfig,
-    vel_clip,
-    pos_clip,
+    vel_clip: ArrayLike,
+    pos_clip: ArrayLike,
     *,
     t_final: float = tasks.FIG8_T,
-    ref=tasks.figure8,
+    ref: Callable[..., jax.Array] = tasks.figure8,
     quad_params: quad.QuadParams | None = None,
-):
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Figure-8 RMSE of the network policy fed the relative state, pure in all arguments.
 
     Same closed loop as :func:`tracking` (``"policy"``): the policy sees ``s - [p_r, 0, v_r, 0]``

@@ -21,20 +21,25 @@ every run is bit-identical to the single-device program.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax.typing import DTypeLike
 
+from jaxaero.rl import networks as nets
 from jaxaero.rl import ppo
+from jaxaero.rl.envs import EnvConfig
 from jaxaero.rl.evaluate import SS_WINDOW  # noqa: F401  (documented metric window)
 from jaxaero.rl import tasks
 
 __all__ = ["grid_hparams", "run_grid"]
 
 
-def grid_hparams(config: ppo.PPOConfig, combos: jax.Array, dtype: DTypeLike = jnp.float32) -> ppo.HParams:
+def grid_hparams(
+    config: ppo.PPOConfig, combos: Sequence[Sequence[float]], dtype: DTypeLike = jnp.float32
+) -> ppo.HParams:
     """Stack ``combos [(lambda, eps, alpha, beta), ...]`` into an :class:`HParams` of arrays ``(C,)``."""
     c = len(combos)
     col = lambda i: jnp.asarray([x[i] for x in combos], dtype)  # noqa: E731
@@ -49,17 +54,19 @@ def grid_hparams(config: ppo.PPOConfig, combos: jax.Array, dtype: DTypeLike = jn
     )
 
 
-def _hover_success_rate(params: jax.Array, config: ppo.PPOConfig, s0s: jax.Array) -> jax.Array:
+def _hover_success_rate(params: nets.Params, config: ppo.PPOConfig, s0s: jax.Array) -> jax.Array:
     """Hover-test success rate of one policy (pure, vmappable over params)."""
     from jaxaero.rl.evaluate import hover_success_fast, make_policy  # noqa: PLC0415
 
+    if not isinstance(config.env, EnvConfig):
+        raise ValueError(f"the hover test flies the (6.23) hover task of EnvConfig, not {type(config.env).__name__}")
     ok, _, _ = hover_success_fast(make_policy(params, config.env), config.env, s0s)
     return jnp.mean(ok.astype(jnp.float32))
 
 
 def run_grid(
     config: ppo.PPOConfig,
-    combos: jax.Array,
+    combos: Sequence[Sequence[float]],
     seeds: int = 6,
     *,
     hover_n: int = tasks.HOVER_N,
@@ -120,7 +127,7 @@ def run_grid(
     train = ppo.make_train(config)
     s0s = tasks.hover_initial_states(hover_n)
 
-    def one(seed: int, h: Callable[..., Any]) -> tuple[jax.Array, jax.Array]:
+    def one(seed: jax.Array, h: ppo.HParams) -> tuple[jax.Array, jax.Array]:
         out = train(jax.random.PRNGKey(seed), h)
         rate = _hover_success_rate(out["runner_state"].params, config, s0s)
         return out["metrics"]["v_avg"], rate

@@ -4,7 +4,8 @@ Actor (6.7)-(6.10): ``h1 = tanh(W1 s + b1)``, ``h2 = tanh(W2 h1 + b2)``, ``mu = 
 and a diagonal Gaussian ``pi(a|s) = N(mu(s), diag(sigma^2))`` with ``sigma = exp(log_std)``, a
 constant (``learn_sigma=False``) or a trained parameter. The thesis prints the normalisation of (6.10)
 as ``1/sqrt(2 pi sigma)``; the density of an m-dimensional isotropic Gaussian is
-``(2 pi sigma^2)^(-m/2)`` (DESIGN.md), which :func:`log_prob` implements (per-dimension sigma).
+``(2 pi sigma^2)^(-m/2)`` (the printed form drops the square on sigma and the power m/2 of the
+m-dimensional normalisation, a slip in the thesis), which :func:`log_prob` implements (per-dimension sigma).
 
 Critic (6.11)-(6.13): same trunk, scalar output ``v(s)``.
 
@@ -24,19 +25,23 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from jax.typing import DTypeLike
-from jax.typing import ArrayLike
+from jax.typing import ArrayLike, DTypeLike
 
 INITS = ("lecun", "orthogonal", "torch")
+
+#: one MLP: a list of layers ``{"W": (in, out), "b": (out,)}``
+Layers = list[dict[str, jax.Array]]
+#: the actor-critic parameters of :func:`init_actor_critic` (a pytree)
+Params = dict[str, Any]
 
 __all__ = ["INITS", "init_mlp", "mlp", "init_actor_critic", "actor_mean", "critic", "log_prob", "entropy", "sample"]
 
 
-def _orth(key: jax.Array, shape: tuple[int, ...], gain: jax.Array, dtype: DTypeLike) -> jax.Array:
+def _orth(key: jax.Array, shape: tuple[int, ...], gain: ArrayLike, dtype: DTypeLike) -> jax.Array:
     return jax.nn.initializers.orthogonal(gain)(key, shape, dtype)
 
 
-def _lecun(key: jax.Array, shape: tuple[int, ...], gain: jax.Array, dtype: DTypeLike) -> jax.Array:
+def _lecun(key: jax.Array, shape: tuple[int, ...], gain: ArrayLike, dtype: DTypeLike) -> jax.Array:
     # brax's default kernel init (lecun_uniform: variance 1/fan_in), times the same gains as above
     lim = gain * math.sqrt(3.0 / shape[0])
     return jax.random.uniform(key, shape, dtype, -lim, lim)
@@ -44,7 +49,7 @@ def _lecun(key: jax.Array, shape: tuple[int, ...], gain: jax.Array, dtype: DType
 
 def init_mlp(
     key: jax.Array, sizes: list[int], out_gain: ArrayLike, dtype: DTypeLike = jnp.float32, kind: str = "orthogonal"
-) -> list[dict[str, jax.Array]]:
+) -> Layers:
     """Parameters of a tanh MLP with layer sizes ``sizes`` (e.g. [12, 64, 64, 4]).
 
     ``kind``: ``"orthogonal"`` (gain sqrt(2) in the trunk, ``out_gain`` on the last layer) or
@@ -75,7 +80,7 @@ def init_mlp(
     return layers
 
 
-def mlp(layers: jax.Array, x: jax.Array) -> jax.Array:
+def mlp(layers: Layers, x: jax.Array) -> jax.Array:
     """Apply a tanh MLP (last layer linear): (6.7)-(6.9) / (6.11)-(6.13)."""
     for layer in layers[:-1]:
         x = jnp.tanh(x @ layer["W"] + layer["b"])
@@ -87,11 +92,11 @@ def init_actor_critic(
     obs_size: int = 12,
     action_size: int = 4,
     hidden: int = 64,
-    log_std_init: jax.Array = -0.5,
+    log_std_init: ArrayLike = -0.5,
     dtype: DTypeLike = jnp.float32,
-    obs_scale: jax.Array | None = None,
+    obs_scale: ArrayLike | tuple[float, ...] | None = None,
     kind: str = "lecun",
-) -> dict[str, Any]:
+) -> Params:
     """``{"actor": layers, "log_std": (m,), "critic": layers, "obs_scale": (n,)}``.
 
     ``obs_scale`` is stored with the parameters so a checkpoint is self-contained; it is excluded from
@@ -107,12 +112,12 @@ def init_actor_critic(
     }
 
 
-def actor_mean(params: jax.Array, obs: jax.Array) -> jax.Array:
+def actor_mean(params: Params, obs: ArrayLike) -> jax.Array:
     """``mu(s)`` of (6.9), shape ``(..., m)``."""
     return mlp(params["actor"], obs / params["obs_scale"])
 
 
-def critic(params: jax.Array, obs: jax.Array) -> jax.Array:
+def critic(params: Params, obs: ArrayLike) -> jax.Array:
     """``v_zeta(s)`` of (6.13), shape ``(...)``."""
     return mlp(params["critic"], obs / params["obs_scale"])[..., 0]
 

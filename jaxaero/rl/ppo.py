@@ -41,13 +41,15 @@ ended during the iteration (the last value is carried when none ended).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
+from jax.typing import ArrayLike, DTypeLike
 
 from jaxaero.rl import networks as nets
+from jaxaero.rl.losses import clipped_surrogate, compute_gae, compute_rewards_to_go
 from jaxaero.rl.envs import AuthorsEnvConfig, AuthorsHoverEnv, EnvConfig, QuadrotorEnv
 
 __all__ = [
@@ -61,6 +63,9 @@ __all__ = [
     "make_env",
     "PRESETS",
     "Transition",
+    "RunnerState",
+    "Trainer",
+    "actor_lr_factor",
 ]
 
 
@@ -108,6 +113,9 @@ class PPOConfig:
         compile and to launch per gradient step. Off by default: on 12 seeds it hovered as often within
         the noise (9/12 against 11/12, same median; docs/results/rl.md 6.1g) and compiles about a
         sixth faster; ``jaxaero train --optimizer flat`` turns it on.
+      anneal_start, anneal_final: from iteration ``anneal_start`` on, the actor's step size alpha falls
+        linearly to ``anneal_final * alpha`` at ``num_iterations`` (:func:`actor_lr_factor`; None: a
+        constant alpha, as in the thesis). Late policy steps then stop moving the hover point about.
     """
 
     env: EnvConfig | AuthorsEnvConfig = EnvConfig()
@@ -129,7 +137,7 @@ class PPOConfig:
     critic_target: str = "td0"
     learn_sigma: bool = False
     log_std_init: float = -1.0
-    obs_scale: tuple | None = None
+    obs_scale: tuple[float, ...] | None = None
     reward_scale: float = 1.0
     desync_episodes: bool = True
     target_kl: float | None = None
@@ -141,7 +149,7 @@ class PPOConfig:
     anneal_start: int | None = None
     anneal_final: float = 1.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in (
             "num_envs",
             "num_steps",
@@ -199,7 +207,7 @@ class PPOConfig:
         """Physics steps (of (6.24)) per iteration."""
         return self.num_envs * self.num_steps * self.env.action_repeat
 
-    def hparams(self, dtype=jnp.float32) -> "HParams":
+    def hparams(self, dtype: DTypeLike = jnp.float32) -> "HParams":
         return HParams(*(jnp.asarray(getattr(self, f), dtype) for f in HParams._fields))
 
 
@@ -214,7 +222,7 @@ class HParams(NamedTuple):
     ent_coef: Any
 
 
-def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
+def preset(name: str, reward: str = "rc", **overrides: Any) -> PPOConfig:
     """``"thesis"`` (Table 6.2), ``"fast"`` (tuned for wall time on the 2-core CPU), ``"gpu"`` or ``"tiny"``.
 
     thesis: K = 4000 transitions per iteration (4 envs x 1000 steps, the policy acting every 1 ms),
@@ -254,149 +262,89 @@ def preset(name: str, reward: str = "rc", **overrides) -> PPOConfig:
       PyTorch's default init, no gradient clip, unscaled rewards and observations; 4000 epochs.
     """
     env_over = {k[4:]: overrides.pop(k) for k in list(overrides) if k.startswith("env_")}
-    if name == "thesis":
-        env = EnvConfig(**{"reward": reward, "action_repeat": 1, "episode_length": 1000, **env_over})
-        cfg = PPOConfig(env=env, init="orthogonal")
-    elif name == "authors":
-        env = AuthorsEnvConfig(**{"reward": reward, **env_over})
-        cfg = PPOConfig(
-            env=env,
-            num_envs=1,
-            num_steps=4000,
-            num_iterations=4000,
-            actor_epochs=80,
-            critic_epochs=80,
-            num_minibatches=1,
-            normalize_adv=True,
-            critic_target="rtg",
-            learn_sigma=True,
-            log_std_init=-0.5,
-            lr_actor=3e-4,
-            lr_critic=4e-4,
-            gamma=0.99,
-            gae_lambda=0.95,
-            clip_eps=0.2,
-            target_kl=0.01,
-            desync_episodes=False,
-            reset_every_iteration=True,
-            init="torch",
-            max_grad_norm=None,
-        )
-    elif name == "fast":
-        env = EnvConfig(
-            **{"reward": reward, "action_repeat": 40, "episode_length": 1000, "fast_trig": True, **env_over}
-        )
-        cfg = PPOConfig(
-            env=env,
-            num_envs=64,
-            num_steps=16,
-            num_iterations=600,
-            actor_epochs=4,
-            critic_epochs=8,
-            num_minibatches=4,
-            normalize_adv=True,
-            critic_target="gae",
-            learn_sigma=True,
-            log_std_init=-1.5,
-            max_grad_norm=0.5,
-            lr_actor=5e-4,
-            lr_critic=3e-3,
-            gamma=0.98,
-            reward_scale=0.1,
-            obs_scale=FAST_OBS_SCALE,
-            init="lecun",
-        )
-    elif name == "gpu":
-        cfg = preset("fast", reward, **{f"env_{k}": v for k, v in env_over.items()})
-        cfg = dataclasses.replace(
-            cfg,
-            num_envs=GPU_ENVS,
-            num_steps=GPU_STEPS,
-            joint_epochs=True,
-            actor_epochs=GPU_EPOCHS,
-            critic_epochs=GPU_EPOCHS,
-        )
-    elif name == "tiny":
-        env = EnvConfig(**{"reward": reward, "action_repeat": 10, "episode_length": 100, "fast_trig": True, **env_over})
-        cfg = PPOConfig(
-            env=env,
-            num_envs=4,
-            num_steps=8,
-            num_iterations=4,
-            actor_epochs=2,
-            critic_epochs=2,
-            num_minibatches=2,
-            normalize_adv=True,
-            critic_target="gae",
-            learn_sigma=True,
-            hidden=16,
-            max_grad_norm=0.5,
-        )
-    else:
+    if name not in PRESETS:
         raise ValueError(f"preset = {name!r} is invalid: must be one of {PRESETS}")
-    return dataclasses.replace(cfg, **overrides) if overrides else cfg
+    if name == "gpu":  # the fast preset rearranged (see above)
+        fast = preset("fast", reward, **{f"env_{k}": v for k, v in env_over.items()})
+        return dataclasses.replace(fast, **{**_GPU, **overrides})
+    env_kind, env_fields, fields = _PRESET_FIELDS[name]
+    env = env_kind(**{"reward": reward, **env_fields, **env_over})
+    geometry = dict(zip(_GEOMETRY_FIELDS, _GEOMETRY[name]))
+    return PPOConfig(env=env, **{**geometry, **fields, **overrides})
 
 
 PRESETS = ("thesis", "fast", "gpu", "tiny", "authors")
 GPU_ENVS, GPU_STEPS, GPU_EPOCHS = 128, 8, 8  # the gpu preset (see preset())
 FAST_OBS_SCALE = (2.0, 2.0, 2.0, 0.2, 0.2, 0.2, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5)
 
+# The presets of preset(), as replacements of PPOConfig's defaults (Table 6.2). The batch geometry of each
+# preset is one row of this table (the thesis row is the defaults):
+_GEOMETRY_FIELDS = ("num_envs", "num_steps", "num_iterations", "actor_epochs", "critic_epochs", "num_minibatches")
+_GEOMETRY = {
+    "thesis": (4, 1000, 4000, 80, 80, 1),
+    "authors": (1, 4000, 4000, 80, 80, 1),
+    "fast": (64, 16, 600, 4, 8, 4),
+    "tiny": (4, 8, 4, 2, 2, 2),
+}
+# the fast preset's environment: 40 ms actions, 1 s episodes (see preset())
+_FAST_ENV = {"action_repeat": 40, "episode_length": 1000}
+# what the fast, tiny and authors presets take from common PPO practice: normalised advantages, learned sigma
+_PRACTICE = {"normalize_adv": True, "learn_sigma": True}
+# preset -> (environment class, its fields, the other PPOConfig fields)
+_PRESET_FIELDS: dict[str, tuple[type, dict[str, Any], dict[str, Any]]] = {
+    "thesis": (EnvConfig, {"action_repeat": 1, "episode_length": 1000}, {"init": "orthogonal"}),
+    "authors": (
+        AuthorsEnvConfig,
+        {},
+        {
+            **_PRACTICE,
+            "critic_target": "rtg",
+            "log_std_init": -0.5,
+            "lr_critic": 4e-4,
+            "target_kl": 0.01,
+            "desync_episodes": False,
+            "reset_every_iteration": True,
+            "init": "torch",
+        },
+    ),
+    "fast": (
+        EnvConfig,
+        {**_FAST_ENV, "fast_trig": True},
+        {
+            **_PRACTICE,
+            "critic_target": "gae",
+            "log_std_init": -1.5,
+            "max_grad_norm": 0.5,
+            "lr_actor": 5e-4,
+            "lr_critic": 3e-3,
+            "gamma": 0.98,
+            "reward_scale": 0.1,
+            "obs_scale": FAST_OBS_SCALE,
+        },
+    ),
+    "tiny": (
+        EnvConfig,
+        {"action_repeat": 10, "episode_length": 100, "fast_trig": True},
+        {**_PRACTICE, "critic_target": "gae", "hidden": 16, "max_grad_norm": 0.5},
+    ),
+}
+_GPU = {
+    "num_envs": GPU_ENVS,
+    "num_steps": GPU_STEPS,
+    "joint_epochs": True,
+    "actor_epochs": GPU_EPOCHS,
+    "critic_epochs": GPU_EPOCHS,
+}
 
-def make_env(config: PPOConfig, reward_weights=None) -> QuadrotorEnv | AuthorsHoverEnv:
+
+def make_env(
+    config: PPOConfig, reward_weights: tuple[ArrayLike, ArrayLike] | None = None
+) -> QuadrotorEnv | AuthorsHoverEnv:
     """The environment of ``config.env`` (:class:`QuadrotorEnv` or, for an :class:`AuthorsEnvConfig`,
     :class:`AuthorsHoverEnv`), optionally with traced reward weights ``(w_p, w_tau)``."""
     if isinstance(config.env, AuthorsEnvConfig):
         return AuthorsHoverEnv(config.env, reward_weights=reward_weights)
     return QuadrotorEnv(config.env, reward_weights=reward_weights)
-
-
-# ----------------------------------------------------------------------------------------------
-# pieces that the tests check directly
-
-
-def compute_gae(rewards, values, next_values, terminated, done, gamma, lam):
-    """GAE (6.15)-(6.16) over a time-major rollout ``(T, N)``.
-
-    ``delta_t = r_t + gamma (1 - terminated_t) v(s'_t) - v(s_t)`` where ``s'_t`` is the true next
-    state (before any reset); ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}`` with ``done =
-    terminated | truncated`` cutting the sum at episode ends and ``A_T = 0`` after the last step.
-    Returns ``(advantages, returns = advantages + values)``.
-    """
-    term = terminated.astype(rewards.dtype)
-    cont = 1.0 - done.astype(rewards.dtype)
-    deltas = rewards + gamma * (1.0 - term) * next_values - values
-
-    def body(acc, x):
-        d, c = x
-        acc = d + gamma * lam * c * acc
-        return acc, acc
-
-    _, adv = jax.lax.scan(body, jnp.zeros_like(rewards[0]), (deltas, cont), reverse=True)
-    return adv, adv + values
-
-
-def compute_rewards_to_go(rewards, next_values, terminated, done, gamma):
-    """Discounted rewards-to-go over a time-major rollout ``(T, N)`` (Spinning Up's value targets).
-
-    ``R_t = r_t + gamma R_{t+1}`` inside an episode; where it ends (``done``) or the rollout ends,
-    ``R_t = r_t + gamma (1 - terminated_t) v(s'_t)``: zero after a termination, the critic's value of
-    the true next state after a truncation or the cut at the rollout's end.
-    """
-    cut = done.astype(bool).at[-1].set(True)
-    boot = (1.0 - terminated.astype(rewards.dtype)) * next_values
-
-    def body(acc, x):
-        r, c, b = x
-        acc = r + gamma * jnp.where(c, b, acc)
-        return acc, acc
-
-    _, ret = jax.lax.scan(body, jnp.zeros_like(rewards[0]), (rewards, cut, boot), reverse=True)
-    return ret
-
-
-def clipped_surrogate(ratio, adv, clip_eps):
-    """The PPO objective (6.14) with (6.18), to be *maximised*: ``mean(min(k A, sigma(k) A))``."""
-    return jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * adv))
 
 
 class Transition(NamedTuple):
@@ -425,11 +373,26 @@ class RunnerState(NamedTuple):
     hparams: HParams
 
 
-def _split_params(params):
+def actor_lr_factor(config: PPOConfig, iteration: ArrayLike) -> jax.Array:
+    """The multiplier of the actor's step size alpha at ``iteration`` (0-based, as ``RunnerState.iteration``).
+
+    1 before ``config.anneal_start``, then linear down to ``config.anneal_final`` at ``num_iterations``
+    (held there if the run is extended): ``1 - (1 - anneal_final) clip((i - anneal_start) / (num_iterations -
+    anneal_start), 0, 1)``. Always 1 when ``anneal_start`` is None.
+    """
+    dtype = jnp.float32
+    if config.anneal_start is None:
+        return jnp.ones((), dtype)
+    span = max(1, config.num_iterations - config.anneal_start)
+    frac = jnp.clip((jnp.asarray(iteration) - config.anneal_start).astype(dtype) / span, 0.0, 1.0)
+    return 1.0 - (1.0 - config.anneal_final) * frac
+
+
+def _split_params(params: nets.Params) -> tuple[nets.Params, nets.Params]:
     return {"actor": params["actor"], "log_std": params["log_std"]}, {"critic": params["critic"]}
 
 
-def make_train(config: PPOConfig, env=None):
+def make_train(config: PPOConfig, env: Any = None) -> Trainer:
     """Build a pure ``train(key, hparams=None) -> {"runner_state", "metrics"}``.
 
     ``env`` (default :func:`make_env`) may be any environment with the Brax ``Env`` API whose
@@ -450,7 +413,7 @@ def make_train(config: PPOConfig, env=None):
     mb = batch // config.num_minibatches
     dtype = jnp.float32
 
-    def optimisers(hp: HParams):
+    def optimisers(hp: HParams) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
         def opt(lr):
             parts = [] if config.max_grad_norm is None else [optax.clip_by_global_norm(config.max_grad_norm)]
             chain = optax.chain(*parts, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
@@ -458,16 +421,7 @@ def make_train(config: PPOConfig, env=None):
 
         return opt(hp.lr_actor), opt(hp.lr_critic)
 
-    def lr_factor(iteration):
-        """Multiplier of the actor's step size at ``iteration`` (0-based): 1 before ``anneal_start``, then
-        linear to ``anneal_final`` at ``num_iterations`` (and held there if the run is extended)."""
-        if config.anneal_start is None:
-            return jnp.ones((), dtype)
-        span = max(1, config.num_iterations - config.anneal_start)
-        frac = jnp.clip((iteration - config.anneal_start).astype(dtype) / span, 0.0, 1.0)
-        return 1.0 - (1.0 - config.anneal_final) * frac
-
-    def init(key, hparams: HParams | None = None) -> RunnerState:
+    def init(key: jax.Array, hparams: HParams | None = None) -> RunnerState:
         hp = config.hparams(dtype) if hparams is None else HParams(*(jnp.asarray(h, dtype) for h in hparams))
         key, k_net, k_env = jax.random.split(key, 3)
         params = nets.init_actor_critic(
@@ -506,7 +460,7 @@ def make_train(config: PPOConfig, env=None):
             hp,
         )
 
-    def rollout(rs: RunnerState):
+    def rollout(rs: RunnerState) -> tuple[RunnerState, Transition, jax.Array, jax.Array]:
         def env_step(carry, _):
             env_state, steps, ep_ret, key, fin_sum, fin_cnt = carry
             key, k_act, k_reset = jax.random.split(key, 3)
@@ -541,13 +495,15 @@ def make_train(config: PPOConfig, env=None):
         )
         return rs._replace(env_state=env_state, steps=steps, ep_return=ep_ret, key=key), traj, fin_sum, fin_cnt
 
-    def update(rs: RunnerState):
+    def update(rs: RunnerState) -> tuple[RunnerState, dict[str, jax.Array]]:
         return learn(*rollout(rs))
 
-    def learn(rs: RunnerState, traj, fin_sum, fin_cnt):
+    def learn(
+        rs: RunnerState, traj: Transition, fin_sum: jax.Array, fin_cnt: jax.Array
+    ) -> tuple[RunnerState, dict[str, jax.Array]]:
         """The second half of an iteration: GAE on the rollout ``traj``, the actor and critic epochs, metrics."""
         hp = rs.hparams
-        oa, oc = optimisers(hp._replace(lr_actor=hp.lr_actor * lr_factor(rs.iteration)))
+        oa, oc = optimisers(hp._replace(lr_actor=hp.lr_actor * actor_lr_factor(config, rs.iteration)))
         next_v = nets.critic(rs.params, traj.next_obs)
         adv, ret = compute_gae(traj.reward, traj.value, next_v, traj.terminated, traj.done, hp.gamma, hp.gae_lambda)
         if config.critic_target == "rtg":
@@ -706,16 +662,34 @@ def make_train(config: PPOConfig, env=None):
         }
         return rs, metrics
 
-    def run(rs: RunnerState, n: int):
+    def run(rs: RunnerState, n: int) -> tuple[RunnerState, dict[str, jax.Array]]:
         return jax.lax.scan(lambda r, _: update(r), rs, None, length=n)
 
-    def train(key, hparams: HParams | None = None):
-        rs = init(key, hparams)
-        rs, metrics = run(rs, config.num_iterations)
-        return {"runner_state": rs, "metrics": metrics}
+    return Trainer(config, env, init, update, run, rollout, learn)
 
-    train.init, train.update, train.run, train.config, train.env = init, update, run, config, env
-    # the two halves of ``update`` (``update(rs) == learn(*rollout(rs))``): timed separately by
-    # benchmarks/ppo_gpu_probe.py
-    train.rollout, train.learn = rollout, learn
-    return train
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trainer:
+    """The pure training program of :func:`make_train`: ``trainer(key, hparams=None) -> {"runner_state",
+    "metrics"}`` trains ``config.num_iterations`` iterations; its steps are exposed for chunked runs.
+
+    Attributes:
+      config, env: the configuration and the environment it trains on.
+      init: ``init(key, hparams=None) -> RunnerState``.
+      update: ``update(runner_state) -> (runner_state, metrics)``, one iteration: ``learn(*rollout(rs))``.
+      run: ``run(runner_state, n) -> (runner_state, metrics)``, ``n`` iterations in one scan.
+      rollout, learn: the two halves of ``update`` (to time them apart).
+    """
+
+    config: PPOConfig
+    env: Any
+    init: Callable[..., RunnerState]
+    update: Callable[[RunnerState], tuple[RunnerState, dict[str, jax.Array]]]
+    run: Callable[[RunnerState, int], tuple[RunnerState, dict[str, jax.Array]]]
+    rollout: Callable[[RunnerState], tuple[RunnerState, Transition, jax.Array, jax.Array]]
+    learn: Callable[..., tuple[RunnerState, dict[str, jax.Array]]]
+
+    def __call__(self, key: jax.Array, hparams: HParams | None = None) -> dict[str, Any]:
+        rs = self.init(key, hparams)
+        rs, metrics = self.run(rs, self.config.num_iterations)
+        return {"runner_state": rs, "metrics": metrics}

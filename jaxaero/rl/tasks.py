@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 __all__ = [
     "HOVER_N",
@@ -45,14 +46,14 @@ SUCCESS_TILT = 5.0 * jnp.pi / 180.0  # rad
 TIGHT_MEDIAN_POS = 0.05  # m, the tight hover's bound on the median final position error
 
 
-def hover_initial_states(n: int = HOVER_N, seed: int = HOVER_SEED, dtype=jnp.float32):
+def hover_initial_states(n: int = HOVER_N, seed: int = HOVER_SEED, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """The documented hover-test initial states ``(n, 12)`` around ``p(0) = [1, 1, 0]``."""
     z = jax.random.uniform(jax.random.PRNGKey(seed), (n, 12), dtype, -1.0, 1.0)
     center = jnp.zeros(12, dtype).at[0:3].set(jnp.array([1.0, 1.0, 0.0], dtype))
     return center + jnp.asarray(HOVER_SPREAD, dtype) * z
 
 
-def hover_success(s_final, left_volume):
+def hover_success(s_final: jax.Array, left_volume: jax.Array) -> jax.Array:
     """Success flags ``(n,)`` from the final states ``(n, 12)`` and ``left_volume (n,)``."""
     pos = jnp.linalg.norm(s_final[:, 0:3], axis=-1)
     speed = jnp.linalg.norm(s_final[:, 6:9], axis=-1)
@@ -60,7 +61,7 @@ def hover_success(s_final, left_volume):
     return (~left_volume) & (pos < SUCCESS_POS) & (speed < SUCCESS_SPEED) & (tilt < SUCCESS_TILT)
 
 
-def tight_hover(s_final, left_volume) -> dict:
+def tight_hover(s_final: ArrayLike, left_volume: ArrayLike) -> dict[str, jax.Array]:
     """The tight-hover criterion over the start set, from the final states.
 
     Args:
@@ -100,7 +101,7 @@ def tight_hover(s_final, left_volume) -> dict:
     return out
 
 
-def figure8(t):
+def figure8(t: jax.Array | float) -> jax.Array:
     """Section 6.3.3: ``p_r = [1.5 sin(2t) + 1, 0.75 sin(4t), -4 + 2 sin(2t)]`` m (NED)."""
     return jnp.stack([1.5 * jnp.sin(2 * t) + 1.0, 0.75 * jnp.sin(4 * t), -4.0 + 2.0 * jnp.sin(2 * t)])
 
@@ -108,6 +109,6 @@ def figure8(t):
 FIG8_T = 2.0 * 3.141592653589793
 
 
-def figure8_initial_state(dtype=jnp.float32):
+def figure8_initial_state(dtype: DTypeLike = jnp.float32) -> jax.Array:
     """At rest on the reference at t = 0: ``p = [1, 0, -4]``."""
     return jnp.zeros(12, dtype).at[0:3].set(figure8(jnp.asarray(0.0, dtype)))

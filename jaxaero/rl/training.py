@@ -44,7 +44,11 @@ from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    import types
+
     import jax
+
+    from jaxaero.rl.ppo import PPOConfig, RunnerState
 
 from jaxaero import io
 from jaxaero.rl import checkpoint as ck
@@ -66,7 +70,7 @@ SEED_LIMIT = 2**64
 #: ``progress_fn(iteration, metrics)``: ``metrics`` always holds ``num_iterations`` (the run's total);
 #: after a chunk also ``v_avg``, ``env_steps_per_s`` and ``chunk_iterations``; after a hover check
 #: ``hover_success_rate``. Called once before the first compilation with the iteration resumed from.
-ProgressFn = Callable[[int, dict], None]
+ProgressFn = Callable[[int, dict[str, Any]], None]
 
 # iterations per chunk (and hover check) by preset when none is given: gpu chunks are short enough for
 # frequent checks and long enough to amortise a chunk's launch
@@ -100,15 +104,18 @@ def seed_key(seed: int) -> jax.Array:
 
     check_seed(seed)
     hi, lo = seed >> 32, seed & 0xFFFFFFFF
-    if jax.config.jax_default_prng_impl == "threefry2x32":
+    cfg: Any = jax.config  # its flags are attributes that the stub does not declare
+    if cfg.jax_default_prng_impl == "threefry2x32":
         return jnp.array([hi, lo], dtype=jnp.uint32)
     key = jax.random.PRNGKey(lo)
     return jax.random.fold_in(key, hi) if hi else key
 
 
-def default_checkpoint_every(config: jax.Array, preset: str | None = None) -> int | None:
+def default_checkpoint_every(config: PPOConfig, preset: str | None = None) -> int:
     """Iterations per chunk when none is given: 10 for the gpu preset, else a tenth of the run (1..20)."""
-    return _PRESET_CHECKPOINT_EVERY.get(preset, max(1, min(20, config.num_iterations // 10 or 1)))
+    if preset in _PRESET_CHECKPOINT_EVERY:
+        return _PRESET_CHECKPOINT_EVERY[preset]
+    return max(1, min(20, config.num_iterations // 10 or 1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -161,6 +168,8 @@ def _own(
             yield path
             return
         held = _entries(path)
+        if populate is None:
+            raise ValueError("a new run directory needs populate (what fills it)")
         if not held:
             populate(path)
             yield path
@@ -204,7 +213,7 @@ class _Compiles:
         self.threads: list[threading.Thread] = []
 
     def start(self, make: Callable[[], Any], done: Callable[[], None] | None = None) -> Callable[[], Any]:
-        box: dict = {}
+        box: dict[str, Any] = {}
 
         def work() -> None:
             try:
@@ -218,7 +227,7 @@ class _Compiles:
         th.start()
         self.threads.append(th)
 
-        def get() -> jax.Array:
+        def get() -> Any:
             th.join()
             if "e" in box:
                 raise box["e"]
@@ -241,7 +250,8 @@ class _Interrupts:
     exception and drop it: there it is kept and raised by the next :meth:`check`, between chunks."""
 
     def __init__(self) -> None:
-        self.pending, self.old = False, None
+        self.pending = False
+        self.old: Callable[[int, types.FrameType | None], Any] | int | None = None
 
     def __enter__(self) -> _Interrupts:
         if threading.current_thread() is threading.main_thread():
@@ -252,7 +262,7 @@ class _Interrupts:
         if self.old is not None:
             signal.signal(signal.SIGINT, self.old)
 
-    def _handler(self, signum: jax.Array, frame: jax.Array) -> None:
+    def _handler(self, signum: int, frame: types.FrameType | None) -> None:
         self.pending = True
         codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
         f = frame
@@ -284,9 +294,9 @@ def _sigint_ignored() -> Iterator[None]:
 # the log
 
 
-def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
+def _read_log(path: pathlib.Path, info: dict[str, Any], done: int) -> dict[str, Any]:
     """The run's earlier log (its hover checks up to the checkpoint's iteration ``done``), or a new one."""
-    fresh = {
+    fresh: dict[str, Any] = {
         "run_id": info.get("run_id"),
         "time_to_hover_s": None,
         "time_to_tight_hover_s": None,
@@ -321,7 +331,7 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
 
 
 def _validate(
-    config: jax.Array,
+    config: PPOConfig | None,
     resume: os.PathLike | str | None,
     seed: int,
     num_iterations: int | None,
@@ -346,12 +356,12 @@ def _validate(
 
 def train(
     run_dir: os.PathLike | str,
-    config: jax.Array | None = None,
+    config: PPOConfig | None = None,
     *,
     seed: int = 0,
     resume: os.PathLike | str | None = None,
     force: bool = False,
-    labels: dict | None = None,
+    labels: dict[str, Any] | None = None,
     num_iterations: int | None = None,
     checkpoint_every: int | None = None,
     stop_after: int | None = None,
@@ -360,7 +370,7 @@ def train(
     stop_on_hover: bool = False,
     stop_on: str = "hover",
     progress_fn: ProgressFn | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Train a new run (``config``, ``seed``) in ``run_dir``, or continue the run in ``resume``.
 
     Args:
@@ -405,6 +415,7 @@ def train(
         info = ck.new_run_info(config, seed, every, **(labels or {}))
         owner = _own(run_dir, new=True, force=force, populate=lambda d: ck.write_json_atomic(d / ck.CONFIG, info))
     else:
+        assert resume is not None  # _validate: a config or a run to resume
         src = pathlib.Path(resume)
         if src.exists() and run_dir.exists() and src.samefile(run_dir):
             owner = _own(run_dir, new=False)
@@ -441,8 +452,8 @@ def _train_owned(
     num_iterations: int | None,
     checkpoint_every: int | None,
     stop_after: int | None,
-    **run: jax.Array,
-) -> dict:
+    **run: Any,
+) -> dict[str, Any]:
     """:func:`train` in the directory ``d``, whose lock this process holds and whose config.json is written."""
     import numpy as np  # noqa: PLC0415
 
@@ -478,27 +489,29 @@ def _train_owned(
 class _Session:
     """One process's training of a run directory (a segment of its log): state, log, checkpoints, the loop."""
 
-    def __init__(self, d: pathlib.Path, config: jax.Array, info: dict) -> None:
+    def __init__(self, d: pathlib.Path, config: PPOConfig, info: dict[str, Any]) -> None:
         import jax  # noqa: PLC0415
 
         from jaxaero.rl import ppo  # noqa: PLC0415
 
         self.t_start, self.c_start, self.u_start = time.perf_counter(), time.process_time(), time.time()
         self.d, self.config, self.info, self.every = d, config, info, info["checkpoint_every"]
-        self.timing: dict = {}
+        self.timing: dict[str, float] = {}
         self.backend = jax.default_backend()
         self.fns = ppo.make_train(config)
         self.key = seed_key(info["seed"])
         self.rs_shape = jax.eval_shape(self.fns.init, self.key)
-        self.rs, self.history, self.done, self.saved = None, {}, 0, 0
+        self.rs: RunnerState | None = None
+        self.history: dict[str, list[Any]] = {}
+        self.done = self.saved = 0
         self.t_save = self.t_check = 0.0
         self.compiles = _Compiles()
-        self.log: dict = {}
+        self.log: dict[str, Any] = {}
 
     def mark(self, name: str) -> None:
         self.timing.setdefault(name, round(time.perf_counter() - self.t_start, 4))
 
-    def result(self, status: str) -> dict:
+    def result(self, status: str) -> dict[str, Any]:
         return {"run_dir": str(self.d), **self.log, "status": status}
 
     def chunk(self, k: int) -> int:
@@ -568,6 +581,7 @@ class _Session:
         """Run the hover check on the latest checkpoint; ``(rate, first hover pass, first tight pass)``."""
         from jaxaero.rl import evaluate  # noqa: PLC0415
 
+        assert self.rs is not None  # a chunk has run
         t = time.perf_counter()
         res = exe()(self.rs.params)
         rate = float(res["success_rate"])
@@ -615,6 +629,11 @@ class _Session:
             from jaxaero.rl import evaluate  # noqa: PLC0415
 
             env, params = self.config.env, self.rs_shape.params
+            if not isinstance(env, EnvConfig):
+                raise ValueError(
+                    "hover_check is invalid for this run: the hover test flies the (6.23) hover "
+                    "environment's policies, not those of the authors' environment"
+                )
             hover_exe = self.compiles.start(
                 lambda: evaluate.make_hover_check(env).lower(params).compile(),
                 lambda: self.mark("compile_hover_check_s"),
@@ -625,7 +644,7 @@ class _Session:
         self.mark("init_s")
         return exes, hover_exe
 
-    def step(self, exes: dict) -> tuple[int, dict, float]:
+    def step(self, exes: dict[int, Callable[[], Any]]) -> tuple[int, dict[str, Any], float]:
         """Train one chunk; ``(iterations, metrics, seconds)``."""
         import jax  # noqa: PLC0415
         import numpy as np  # noqa: PLC0415
@@ -654,7 +673,7 @@ class _Session:
         stop_on_hover: bool,
         stop_on: str,
         progress_fn: ProgressFn | None,
-    ) -> dict:
+    ) -> dict[str, Any]:
         total = self.config.num_iterations
         self.begin()
         self.latest = (self.rs, self.history, self.done)
@@ -677,7 +696,7 @@ class _Session:
                         "env_steps_per_s": n * self.config.steps_per_iteration / max(dt, 1e-9),
                     },
                 )
-                if hover_check:
+                if hover_exe is not None:
                     rate, first, first_tight = self.hover(hover_exe, hover_threshold)
                     stop = (first_tight if stop_on == "tight" else first) and stop_on_hover
                     report(self.done, {"num_iterations": total, "hover_success_rate": rate})
