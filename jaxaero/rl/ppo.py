@@ -230,8 +230,8 @@ def preset(name: str, reward: str = "rc", **overrides: Any) -> PPOConfig:
       beta = 1e-3, N = 64, T = 1000, fixed sigma = exp(-1), critic (6.21); 4000 iterations (16 M
       steps, the thesis's 15.5 M).
     fast: tuned for wall time on a 2-core CPU (time-to-hover; see docs/results/ch6.md): the policy
-      acts every 40 ms (action_repeat = 40: one T = 1000-step episode is 25 decisions; gamma = 0.98
-      spans ~2 s, the time to fly from [1, 1, 0] to the origin), 64 envs x 16 steps with
+      acts every 40 ms (action_repeat = 40; gamma = 0.98 spans ~2 s, the time to fly from [1, 1, 0]
+      to the origin), T = 3000-step (3 s, 75-decision) episodes, 64 envs x 16 steps with
       desynchronised episode phases, actor 4 epochs / critic 8 epochs of 4 minibatches of 256
       (alpha = 5e-4, beta = 3e-3: the critic must fit the large state dependence of r_b, r_c before
       the actor follows its advantages), lambda-return critic, normalised advantages, learned sigma
@@ -239,6 +239,14 @@ def preset(name: str, reward: str = "rc", **overrides: Any) -> PPOConfig:
       compile), rewards scaled by 0.1 for the learner, network input divided by FAST_OBS_SCALE
       (angles x5, rates and velocities x2, positions /2: unit-size features). Small batches and
       many iterations: the update, not the simulation, is the CPU cost (about 15 ms/iteration).
+      The tight hover (:func:`jaxaero.rl.tasks.tight_hover`: median final error under 5 cm) takes
+      three more settings (on seeds 0-2, with only some of them or a weaker bonus most policies ended
+      5 to 20 cm off, the hover point drifting from one check to the next): the hover bonus ``3 exp(-|p|^2 / 0.2^2)``
+      (:class:`jaxaero.rl.envs.EnvConfig`), a pull towards the target where the cone ``-|p|`` is
+      balanced by the motion terms; 3 s episodes rather than T = 1 s, so that the starts, spread over
+      +-1.5 m, reach the target within an episode and the data holds the settled hover; and the actor's
+      step size annealed linearly from iteration 200 to a tenth at 600 (:func:`actor_lr_factor`), so
+      the late updates stop moving the hover point. The final policy is the mean action.
     gpu: the fast preset rearranged for an accelerator, where an iteration costs its *sequential*
       steps (rollout steps, each a loop of 40 physics steps, and gradient steps; every loop trip
       launches kernels), not its width: 128 envs x 8 steps (the same 1024 transitions per
@@ -286,8 +294,8 @@ _GEOMETRY = {
     "fast": (64, 16, 600, 4, 8, 4),
     "tiny": (4, 8, 4, 2, 2, 2),
 }
-# the fast preset's environment: 40 ms actions, 1 s episodes (see preset())
-_FAST_ENV = {"action_repeat": 40, "episode_length": 1000}
+# the fast preset's environment: 40 ms actions, 3 s episodes, the hover bonus (see preset())
+_FAST_ENV = {"action_repeat": 40, "episode_length": 3000, "hover_bonus": 3.0, "hover_bonus_radius": 0.2}
 # what the fast, tiny and authors presets take from common PPO practice: normalised advantages, learned sigma
 _PRACTICE = {"normalize_adv": True, "learn_sigma": True}
 # preset -> (environment class, its fields, the other PPOConfig fields)
@@ -320,6 +328,8 @@ _PRESET_FIELDS: dict[str, tuple[type, dict[str, Any], dict[str, Any]]] = {
             "gamma": 0.98,
             "reward_scale": 0.1,
             "obs_scale": FAST_OBS_SCALE,
+            "anneal_start": 200,
+            "anneal_final": 0.1,
         },
     ),
     "tiny": (

@@ -1,5 +1,16 @@
 """The tight hover (median final |p| < 5 cm, every start within 0.2 m, slow and level) against hand
-computations on synthetic final states, and its network-policy form against the hover test's closed loop."""
+computations on synthetic final states, its network-policy form against the hover test's closed loop, and
+the two pieces of the fast preset that it takes: the hover bonus and the annealed actor step size.
+
+Training the fast preset (600 iterations, about 30 s of CPU with XLA's default code generation, more under
+this suite's reduced one) is left to the command line::
+
+    jaxaero train --preset fast --reward rc --seed 0 --out runs/fast_rc_0 --hover-check
+    jaxaero eval runs/fast_rc_0
+
+``train_log.json`` holds ``time_to_tight_hover_s`` (and every check's figures under ``tight``), and
+``eval.json`` the final policy's ``tight_hover_policy`` (``passed``, median and largest final error).
+"""
 
 import math
 
@@ -35,7 +46,10 @@ def _by_hand(pos, speed, tilt, left):
         "max_tilt": max(abs(t) for t in tilt),
         "n_outside": sum(p >= 0.2 for p in pos),
         "n_left": sum(left),
-        "passed": med < 0.05 and max(pos) < 0.2 and max(speed) < 0.1 and max(map(abs, tilt)) < math.radians(5)
+        "passed": med < 0.05
+        and max(pos) < 0.2
+        and max(speed) < 0.1
+        and max(map(abs, tilt)) < math.radians(5)
         and not any(left),
     }
 
@@ -99,3 +113,63 @@ def test_policy_form_is_the_hover_test_closed_loop():
     assert float(got["success_rate"]) == pytest.approx(float(jnp.mean(ok)))
     assert float(got["max_pos_err"]) > 0.5  # an untrained network after 1.2 s: far from the target, not passed
     assert not bool(got["passed"])
+
+
+def test_hover_bonus_adds_the_gaussian_of_the_position_after_the_step():
+    """EnvConfig.hover_bonus b adds b exp(-|p'|^2 / r^2) (p' the position after the step) to the reward of the
+    same step without it, by hand in float64: near the target, at the target (b itself) and far from it (nothing)."""
+    from jaxaero.rl.envs import EnvConfig, QuadrotorEnv
+
+    b, r = 0.7, 0.25
+    plain = QuadrotorEnv(EnvConfig(reward="rc", action_repeat=5, hover_bonus=0.0))
+    bonus = QuadrotorEnv(EnvConfig(reward="rc", action_repeat=5, hover_bonus=b, hover_bonus_radius=r))
+    a = jnp.array([0.02, 0.1, -0.2, 0.05], jnp.float64)
+    for p0 in ([0.0, 0.0, 0.0], [0.12, -0.05, 0.03], [2.0, 1.0, 0.4]):
+        s0 = jnp.zeros(12, jnp.float64).at[0:3].set(jnp.array(p0, jnp.float64))
+        s1, s2 = plain.step(plain.reset_to(s0), a), bonus.step(bonus.reset_to(s0), a)
+        assert s2.reward.dtype == jnp.float64
+        np.testing.assert_array_equal(np.asarray(s1.obs), np.asarray(s2.obs))  # only the reward changes
+        p = np.asarray(s1.obs[0:3])
+        want = b * math.exp(-float(p @ p) / r**2)
+        assert float(s2.reward) - float(s1.reward) == pytest.approx(want, rel=1e-12, abs=1e-12), p0
+    assert want < 1e-30  # the last start, 2.2 m away: no bonus to speak of
+    rest = jnp.zeros(12, jnp.float64)  # at rest on the target with the hover thrust: it stays there
+    gain = float(
+        bonus.step(bonus.reset_to(rest), jnp.zeros(4)).reward - plain.step(plain.reset_to(rest), jnp.zeros(4)).reward
+    )
+    assert gain == pytest.approx(b, rel=1e-12)
+
+
+def test_actor_step_size_anneals_linearly_from_anneal_start():
+    """actor_lr_factor against a hand computation: 1 before anneal_start, linear to anneal_final at
+    num_iterations, held there after; constant 1 without annealing; bad settings name the field."""
+    cfg = ppo.preset("tiny", num_iterations=100, anneal_start=60, anneal_final=0.2)
+    for i, want in ((0, 1.0), (59, 1.0), (60, 1.0), (70, 1.0 - 0.8 * 10 / 40), (90, 1.0 - 0.8 * 30 / 40), (100, 0.2)):
+        assert float(ppo.actor_lr_factor(cfg, i)) == pytest.approx(want, rel=1e-6), i
+    assert float(ppo.actor_lr_factor(cfg, 150)) == pytest.approx(0.2, rel=1e-6)  # a run extended past its end
+    assert float(ppo.actor_lr_factor(ppo.preset("tiny", anneal_start=None), 10**6)) == 1.0
+    with pytest.raises(ValueError, match="anneal_start"):
+        ppo.preset("tiny", anneal_start=-1)
+    with pytest.raises(ValueError, match="anneal_final"):
+        ppo.preset("tiny", anneal_start=0, anneal_final=1.5)
+
+
+def test_annealing_scales_the_actor_step_only():
+    """An annealed run equals the constant-step run until anneal_start, and with anneal_final = 0 from the end
+    of the schedule on its actor no longer moves (the critic still learns)."""
+    base = ppo.preset("tiny", num_iterations=3)
+    frozen = ppo.preset("tiny", num_iterations=3, anneal_start=2, anneal_final=0.0)
+    t0, t1 = ppo.make_train(base), ppo.make_train(frozen)
+    key = jax.random.PRNGKey(4)
+    r0, r1 = jax.jit(t0.init)(key), jax.jit(t1.init)(key)
+    for _ in range(2):  # iterations 0 and 1: factor 1
+        r0, r1 = jax.jit(t0.update)(r0)[0], jax.jit(t1.update)(r1)[0]
+    leaves = lambda p: jax.tree_util.tree_leaves(p)  # noqa: E731
+    for x, y in zip(leaves(r0.params), leaves(r1.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    r2 = jax.jit(t1.update)(r1)[0]  # iteration 2 = num_iterations - 1: factor 1 - 1 * (2 - 2) / 1 = 1
+    r3 = jax.jit(t1.update)(r2)[0]  # iteration 3: factor 0, the actor stays
+    for part in ("actor", "log_std"):
+        for x, y in zip(leaves(r2.params[part]), leaves(r3.params[part])):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert any(not np.array_equal(x, y) for x, y in zip(leaves(r2.params["critic"]), leaves(r3.params["critic"])))
