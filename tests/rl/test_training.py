@@ -184,30 +184,16 @@ def test_stop_on_the_tight_hover(tmp_path, monkeypatch):
 
     with pytest.raises(ValueError, match="stop_on"):
         training.train(tmp_path / "bad", TINY, hover_check=True, stop_on="loose")
-    monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=False))
-    log = training.train(
-        tmp_path / "never",
-        TINY,
-        seed=1,
-        checkpoint_every=1,
-        num_iterations=3,
-        hover_check=True,
-        stop_on_hover=True,
-        stop_on="tight",
-    )
+
+    def run(name, tight):
+        monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=tight))
+        every_chunk = dict(checkpoint_every=1, num_iterations=3, hover_check=True, stop_on_hover=True)
+        return training.train(tmp_path / name, TINY, seed=1, stop_on="tight", **every_chunk)
+
+    log = run("never", tight=False)
     assert log["status"] == "finished" and log["iterations"] == 3 and log["hover_iteration"] == 1
     assert log["time_to_tight_hover_s"] is None and log.get("tight_hover_iteration") is None
-    monkeypatch.setattr(evaluate, "make_hover_check", _fake_check(tight=True))
-    log = training.train(
-        tmp_path / "tight",
-        TINY,
-        seed=1,
-        checkpoint_every=1,
-        num_iterations=3,
-        hover_check=True,
-        stop_on_hover=True,
-        stop_on="tight",
-    )
+    log = run("tight", tight=True)
     assert log["status"] == "hover" and log["iterations"] == 1 and log["tight_hover_iteration"] == 1
     assert log["time_to_tight_hover_s"] == log["hover_checks"][0]["wall_s"] > 0
     assert log["hover_checks"][0]["tight"] == {
