@@ -44,7 +44,11 @@ from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    import types
+
     import jax
+
+    from jaxaero.rl.ppo import PPOConfig, RunnerState
 
 from jaxaero import io
 from jaxaero.rl import checkpoint as ck
@@ -66,7 +70,7 @@ SEED_LIMIT = 2**64
 #: ``progress_fn(iteration, metrics)``: ``metrics`` always holds ``num_iterations`` (the run's total);
 #: after a chunk also ``v_avg``, ``env_steps_per_s`` and ``chunk_iterations``; after a hover check
 #: ``hover_success_rate``. Called once before the first compilation with the iteration resumed from.
-ProgressFn = Callable[[int, dict], None]
+ProgressFn = Callable[[int, dict[str, Any]], None]
 
 # iterations per chunk (and hover check) by preset when none is given: gpu chunks are short enough for
 # frequent checks and long enough to amortise a chunk's launch
@@ -100,15 +104,18 @@ def seed_key(seed: int) -> jax.Array:
 
     check_seed(seed)
     hi, lo = seed >> 32, seed & 0xFFFFFFFF
-    if jax.config.jax_default_prng_impl == "threefry2x32":
+    cfg: Any = jax.config  # its flags are attributes that the stub does not declare
+    if cfg.jax_default_prng_impl == "threefry2x32":
         return jnp.array([hi, lo], dtype=jnp.uint32)
     key = jax.random.PRNGKey(lo)
     return jax.random.fold_in(key, hi) if hi else key
 
 
-def default_checkpoint_every(config: jax.Array, preset: str | None = None) -> int | None:
+def default_checkpoint_every(config: PPOConfig, preset: str | None = None) -> int:
     """Iterations per chunk when none is given: 10 for the gpu preset, else a tenth of the run (1..20)."""
-    return _PRESET_CHECKPOINT_EVERY.get(preset, max(1, min(20, config.num_iterations // 10 or 1)))
+    if preset in _PRESET_CHECKPOINT_EVERY:
+        return _PRESET_CHECKPOINT_EVERY[preset]
+    return max(1, min(20, config.num_iterations // 10 or 1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -161,6 +168,8 @@ def _own(
             yield path
             return
         held = _entries(path)
+        if populate is None:
+            raise ValueError("a new run directory needs populate (what fills it)")
         if not held:
             populate(path)
             yield path
@@ -204,7 +213,7 @@ class _Compiles:
         self.threads: list[threading.Thread] = []
 
     def start(self, make: Callable[[], Any], done: Callable[[], None] | None = None) -> Callable[[], Any]:
-        box: dict = {}
+        box: dict[str, Any] = {}
 
         def work() -> None:
             try:
@@ -218,7 +227,7 @@ class _Compiles:
         th.start()
         self.threads.append(th)
 
-        def get() -> jax.Array:
+        def get() -> Any:
             th.join()
             if "e" in box:
                 raise box["e"]
@@ -241,7 +250,8 @@ class _Interrupts:
     exception and drop it: there it is kept and raised by the next :meth:`check`, between chunks."""
 
     def __init__(self) -> None:
-        self.pending, self.old = False, None
+        self.pending = False
+        self.old: Callable[[int, types.FrameType | None], Any] | int | None = None
 
     def __enter__(self) -> _Interrupts:
         if threading.current_thread() is threading.main_thread():
@@ -252,7 +262,7 @@ class _Interrupts:
         if self.old is not None:
             signal.signal(signal.SIGINT, self.old)
 
-    def _handler(self, signum: jax.Array, frame: jax.Array) -> None:
+    def _handler(self, signum: int, frame: types.FrameType | None) -> None:
         self.pending = True
         codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
         f = frame
@@ -284,9 +294,15 @@ def _sigint_ignored() -> Iterator[None]:
 # the log
 
 
-def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
+def _read_log(path: pathlib.Path, info: dict[str, Any], done: int) -> dict[str, Any]:
     """The run's earlier log (its hover checks up to the checkpoint's iteration ``done``), or a new one."""
-    fresh = {"run_id": info.get("run_id"), "time_to_hover_s": None, "hover_checks": [], "segments": []}
+    fresh: dict[str, Any] = {
+        "run_id": info.get("run_id"),
+        "time_to_hover_s": None,
+        "time_to_tight_hover_s": None,
+        "hover_checks": [],
+        "segments": [],
+    }
     if not path.exists():
         return fresh
     advice = "delete it to resume without the earlier hover checks"
@@ -302,6 +318,9 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
     if log.get("hover_iteration") is not None and log["hover_iteration"] > done:
         for k in ("time_to_hover_s", "hover_unix_s", "time_to_hover_cpu_s", "hover_iteration"):
             log[k] = None
+    if log.get("tight_hover_iteration") is not None and log["tight_hover_iteration"] > done:
+        for k in ("time_to_tight_hover_s", "tight_hover_unix_s", "time_to_tight_hover_cpu_s", "tight_hover_iteration"):
+            log[k] = None
     if not log["segments"] and "wall_s" in log:  # a log written before segments existed: one earlier segment
         log["segments"] = [{"wall_s": log["wall_s"], "cpu_s": log.get("cpu_s", 0.0), "iterations": done}]
     return log
@@ -312,7 +331,7 @@ def _read_log(path: pathlib.Path, info: dict, done: int) -> dict:
 
 
 def _validate(
-    config: jax.Array,
+    config: PPOConfig | None,
     resume: os.PathLike | str | None,
     seed: int,
     num_iterations: int | None,
@@ -337,20 +356,21 @@ def _validate(
 
 def train(
     run_dir: os.PathLike | str,
-    config: jax.Array | None = None,
+    config: PPOConfig | None = None,
     *,
     seed: int = 0,
     resume: os.PathLike | str | None = None,
     force: bool = False,
-    labels: dict | None = None,
+    labels: dict[str, Any] | None = None,
     num_iterations: int | None = None,
     checkpoint_every: int | None = None,
     stop_after: int | None = None,
     hover_check: bool = False,
     hover_threshold: float = 0.95,
     stop_on_hover: bool = False,
+    stop_on: str = "hover",
     progress_fn: ProgressFn | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Train a new run (``config``, ``seed``) in ``run_dir``, or continue the run in ``resume``.
 
     Args:
@@ -365,9 +385,12 @@ def train(
       checkpoint_every: iterations per chunk and checkpoint (new runs; default
         :func:`default_checkpoint_every`); a resume keeps the run's.
       stop_after: stop (checkpointed, resumable) once this many iterations are done (0: set up only).
-      hover_check: run the hover test (:func:`jaxaero.rl.evaluate.make_hover_rate`) on every checkpoint;
-        the first whose success rate is ``>= hover_threshold`` sets ``time_to_hover_s``;
-        ``stop_on_hover`` ends the run there.
+      hover_check: run the hover test (:func:`jaxaero.rl.evaluate.make_hover_check`) on every checkpoint;
+        the first whose success rate is ``>= hover_threshold`` sets ``time_to_hover_s``, the first that
+        passes the tight hover (:func:`jaxaero.rl.tasks.tight_hover`) sets ``time_to_tight_hover_s``
+        (each check's record holds its tight-hover figures under ``tight``);
+        ``stop_on_hover`` ends the run at the first pass of ``stop_on``: ``"hover"`` (the hover test)
+        or ``"tight"`` (the tight hover).
       progress_fn: ``progress_fn(iteration, metrics)`` (:data:`ProgressFn`).
 
     Returns the log (``train_log.json``'s content) with ``run_dir`` and ``status``. Raises ``ValueError``
@@ -377,6 +400,8 @@ def train(
     :class:`TrainingInterrupted` on Ctrl-C (after saving).
     """
     _validate(config, resume, seed, num_iterations, checkpoint_every, stop_after, hover_threshold)
+    if stop_on not in ("hover", "tight"):
+        raise ValueError(f"stop_on = {stop_on!r} is invalid: must be 'hover' or 'tight'")
     if hover_check and config is not None and not isinstance(config.env, EnvConfig):
         raise ValueError(
             "hover_check is invalid for this preset: the hover test flies the (6.23) hover "
@@ -390,6 +415,7 @@ def train(
         info = ck.new_run_info(config, seed, every, **(labels or {}))
         owner = _own(run_dir, new=True, force=force, populate=lambda d: ck.write_json_atomic(d / ck.CONFIG, info))
     else:
+        assert resume is not None  # _validate: a config or a run to resume
         src = pathlib.Path(resume)
         if src.exists() and run_dir.exists() and src.samefile(run_dir):
             owner = _own(run_dir, new=False)
@@ -414,6 +440,7 @@ def train(
             hover_check=hover_check,
             hover_threshold=hover_threshold,
             stop_on_hover=stop_on_hover,
+            stop_on=stop_on,
             progress_fn=progress_fn,
         )
 
@@ -425,8 +452,8 @@ def _train_owned(
     num_iterations: int | None,
     checkpoint_every: int | None,
     stop_after: int | None,
-    **run: jax.Array,
-) -> dict:
+    **run: Any,
+) -> dict[str, Any]:
     """:func:`train` in the directory ``d``, whose lock this process holds and whose config.json is written."""
     import numpy as np  # noqa: PLC0415
 
@@ -451,7 +478,8 @@ def _train_owned(
     s.log = _read_log(d / ck.LOG, info, s.done)
     total = config.num_iterations
     stop_at = total if stop_after is None else min(total, stop_after)
-    hovered = run["stop_on_hover"] and s.log["time_to_hover_s"] is not None
+    passed_key = "time_to_tight_hover_s" if run["stop_on"] == "tight" else "time_to_hover_s"
+    hovered = run["stop_on_hover"] and s.log.get(passed_key) is not None
     if s.done >= stop_at or hovered:  # nothing to train: nothing is compiled or written
         return s.result("finished" if s.done >= total else "hover" if hovered else "stopped")
     with _Interrupts() as interrupts:
@@ -461,27 +489,29 @@ def _train_owned(
 class _Session:
     """One process's training of a run directory (a segment of its log): state, log, checkpoints, the loop."""
 
-    def __init__(self, d: pathlib.Path, config: jax.Array, info: dict) -> None:
+    def __init__(self, d: pathlib.Path, config: PPOConfig, info: dict[str, Any]) -> None:
         import jax  # noqa: PLC0415
 
         from jaxaero.rl import ppo  # noqa: PLC0415
 
         self.t_start, self.c_start, self.u_start = time.perf_counter(), time.process_time(), time.time()
         self.d, self.config, self.info, self.every = d, config, info, info["checkpoint_every"]
-        self.timing: dict = {}
+        self.timing: dict[str, float] = {}
         self.backend = jax.default_backend()
         self.fns = ppo.make_train(config)
         self.key = seed_key(info["seed"])
         self.rs_shape = jax.eval_shape(self.fns.init, self.key)
-        self.rs, self.history, self.done, self.saved = None, {}, 0, 0
+        self.rs: RunnerState | None = None
+        self.history: dict[str, list[Any]] = {}
+        self.done = self.saved = 0
         self.t_save = self.t_check = 0.0
         self.compiles = _Compiles()
-        self.log: dict = {}
+        self.log: dict[str, Any] = {}
 
     def mark(self, name: str) -> None:
         self.timing.setdefault(name, round(time.perf_counter() - self.t_start, 4))
 
-    def result(self, status: str) -> dict:
+    def result(self, status: str) -> dict[str, Any]:
         return {"run_dir": str(self.d), **self.log, "status": status}
 
     def chunk(self, k: int) -> int:
@@ -547,16 +577,22 @@ class _Session:
         self.saved = done
         self.t_save += time.perf_counter() - t
 
-    def hover(self, exe: jax.Array, threshold: float) -> tuple[float, bool]:
-        """Run the hover check on the latest checkpoint; ``(rate, first pass)``."""
+    def hover(self, exe: Callable[[], Any], threshold: float) -> tuple[float, bool, bool]:
+        """Run the hover check on the latest checkpoint; ``(rate, first hover pass, first tight pass)``."""
+        from jaxaero.rl import evaluate  # noqa: PLC0415
+
+        assert self.rs is not None  # a chunk has run
         t = time.perf_counter()
-        rate = float(exe()(self.rs.params))
+        res = exe()(self.rs.params)
+        rate = float(res["success_rate"])
+        tight = evaluate.summarize_tight_hover(res)
         self.t_check += time.perf_counter() - t
         wall, cpu = self.clocks()
         self.log["hover_checks"].append(
             {
                 "iteration": self.done,
                 "success_rate": rate,
+                "tight": tight,
                 "wall_s": wall,
                 "cpu_s": cpu,
                 "check_s": time.perf_counter() - t,
@@ -568,7 +604,15 @@ class _Session:
             self.log.update(
                 time_to_hover_s=wall, hover_unix_s=time.time(), time_to_hover_cpu_s=cpu, hover_iteration=self.done
             )
-        return rate, first
+        first_tight = tight["passed"] and self.log.get("time_to_tight_hover_s") is None
+        if first_tight:
+            self.log.update(
+                time_to_tight_hover_s=wall,
+                tight_hover_unix_s=time.time(),
+                time_to_tight_hover_cpu_s=cpu,
+                tight_hover_iteration=self.done,
+            )
+        return rate, first, first_tight
 
     def compile_first(self, hover_check: bool) -> tuple[dict[int, Callable[[], Any]], Callable[[], Any] | None]:
         """Lower the first chunk here, then compile it, the hover check and ``init`` side by side (tracing holds
@@ -585,8 +629,13 @@ class _Session:
             from jaxaero.rl import evaluate  # noqa: PLC0415
 
             env, params = self.config.env, self.rs_shape.params
+            if not isinstance(env, EnvConfig):
+                raise ValueError(
+                    "hover_check is invalid for this run: the hover test flies the (6.23) hover "
+                    "environment's policies, not those of the authors' environment"
+                )
             hover_exe = self.compiles.start(
-                lambda: evaluate.make_hover_rate(env).lower(params).compile(),
+                lambda: evaluate.make_hover_check(env).lower(params).compile(),
                 lambda: self.mark("compile_hover_check_s"),
             )
         self.write_log("running")  # on record: the compilations have started
@@ -595,7 +644,7 @@ class _Session:
         self.mark("init_s")
         return exes, hover_exe
 
-    def step(self, exes: dict) -> tuple[int, dict, float]:
+    def step(self, exes: dict[int, Callable[[], Any]]) -> tuple[int, dict[str, Any], float]:
         """Train one chunk; ``(iterations, metrics, seconds)``."""
         import jax  # noqa: PLC0415
         import numpy as np  # noqa: PLC0415
@@ -622,8 +671,9 @@ class _Session:
         hover_check: bool,
         hover_threshold: float,
         stop_on_hover: bool,
+        stop_on: str,
         progress_fn: ProgressFn | None,
-    ) -> dict:
+    ) -> dict[str, Any]:
         total = self.config.num_iterations
         self.begin()
         self.latest = (self.rs, self.history, self.done)
@@ -646,9 +696,9 @@ class _Session:
                         "env_steps_per_s": n * self.config.steps_per_iteration / max(dt, 1e-9),
                     },
                 )
-                if hover_check:
-                    rate, first = self.hover(hover_exe, hover_threshold)
-                    stop = first and stop_on_hover
+                if hover_exe is not None:
+                    rate, first, first_tight = self.hover(hover_exe, hover_threshold)
+                    stop = (first_tight if stop_on == "tight" else first) and stop_on_hover
                     report(self.done, {"num_iterations": total, "hover_success_rate": rate})
                 self.write_log("running")
             interrupts.check()
