@@ -116,10 +116,10 @@ def rl_vs_pd(
     out = {}
     for sc in scales:
         s0s = hover_states(n, sc, seed)
-        res = {"PD": evaluate.hover_test(pd_hover, env_config, s0s, control_dt=env_config.dt)}
+        runs = {"PD": evaluate.hover_test(pd_hover, env_config, s0s, control_dt=env_config.dt)}
         if policy is not None:
-            res["RL"] = evaluate.hover_test(lambda t, y: policy(y), env_config, s0s)
-        res = {k: {m: np.asarray(v[m]) for m in keys} for k, v in res.items()}
+            runs["RL"] = evaluate.hover_test(lambda t, y: policy(y), env_config, s0s)
+        res = {k: {m: np.asarray(v[m]) for m in keys} for k, v in runs.items()}
         summ = {
             k: dict(
                 success_rate=float(np.mean(v["success"])),

@@ -228,6 +228,7 @@ def outer_sampler(
 
 
 def _check_gain_arg(K: Any) -> None:
+    """The outer scenarios' ``K``: None, a gain, or ``"sample"`` (the gain read from the sample)."""
     if isinstance(K, str) and K != "sample":
         raise ValueError(f"K = {K!r} is invalid: must be None, a (3, 10) gain or 'sample'")
 
