@@ -26,7 +26,8 @@ Outer-loop state ``x`` (10,) (slices in :data:`OUTER`)::
 
     p_Q (3) | alpha, beta | v_Q (3) | gamma_alpha, gamma_beta
 
-(DESIGN.md: (4.11) wrongly lists eta, its x is in R^10). Outer input ``F`` (3,) [N], see below.
+(the thesis's (4.11) lists ``eta`` in this state, but also says ``x`` is in R^10: the attitude is not part of
+it). Outer input ``F`` (3,) [N], see below.
 
 Forces and torques
 ------------------
@@ -76,7 +77,8 @@ Slips found in the print (all settled by the MuJoCo comparison in tests/models/t
   flipped (a +y push on the quadrotor increases alpha): it is ``k_q [0, c_a, s_a] / c_b``.
 * (2.15)/(2.17): the printed ``d_f`` is the map of a force ``+f_e`` while (2.16a) applies ``-f_e``;
   here ``d_f`` carries the sign of (2.16a) (``d_f = -B_F``) and ``d_tau = [0; -J^-1]``.
-* (2.16b) drops ``-omega x J omega`` (DESIGN.md); (4.11) lists eta in a 10-state x and repeats the
+* (2.16b) prints ``J omega_dot = J omega + tau - ...``; here it follows (2.3d), with the gyroscopic term
+  ``-omega x J omega``. (4.11) lists eta in a 10-state x and repeats the
   ``v_Q`` row; (4.12) repeats a row of ``g_bar``.
 * Units: Table 3.1 gives D in 1/s (the per-unit-mass drag of [123]) but (2.3b) uses it as a force
   coefficient (``m_Q v_Q_dot = ... - R D R^T v_Q``, so kg/s). (2.3b) is implemented as printed: the
@@ -114,24 +116,17 @@ in controllers/rollouts; ``sim.simulate`` also flags diverging states).
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import DTypeLike
+from jax.typing import ArrayLike, DTypeLike
 
-from jaxaero._pytree import (
-    check,
-    check_arg,
-    check_numeric,
-    check_nonnegative,
-    check_positive,
-    check_shape,
-    pytree_dataclass,
-)
+from jaxaero._pytree import check_arg
 from jaxaero.models import rotations as rot
+from jaxaero.models.sls_mujoco import MJ_P, from_mujoco_acc, reference_mjcf, to_mujoco
+from jaxaero.models.sls_params import FULL, OUTER, SLSParams
 
 __all__ = [
     "SLSParams",
@@ -163,174 +158,8 @@ __all__ = [
     "reference_mjcf",
     "to_mujoco",
     "from_mujoco_acc",
+    "MJ_P",
 ]
-
-
-# ----------------------------------------------------------------------------------------------
-# state layouts
-
-
-class _FullLayout:
-    """Index map of the full state (16,) and input (4,). Scalars are ints, vectors slices (read-only)."""
-
-    __slots__ = ()
-
-    p_L = slice(0, 3)
-    alpha = 3
-    beta = 4
-    angles = slice(3, 5)  # [alpha, beta]
-    eta = slice(5, 8)
-    phi = 5
-    theta = 6
-    psi = 7
-    v_L = slice(8, 11)
-    g_alpha = 11
-    g_beta = 12
-    gammas = slice(11, 13)  # [gamma_alpha, gamma_beta]
-    omega = slice(13, 16)
-    n = 16
-    # input u = [ubar, tau]
-    u_thrust = 0
-    u_tau = slice(1, 4)
-    n_u = 4
-
-
-class _OuterLayout:
-    """Index map of the outer-loop state (10,) and input (3,)."""
-
-    __slots__ = ()
-
-    p_Q = slice(0, 3)
-    alpha = 3
-    beta = 4
-    angles = slice(3, 5)
-    v_Q = slice(5, 8)
-    g_alpha = 8
-    g_beta = 9
-    gammas = slice(8, 10)
-    n = 10
-    n_u = 3
-
-
-FULL = _FullLayout()
-OUTER = _OuterLayout()
-
-
-# ----------------------------------------------------------------------------------------------
-# parameters
-
-
-def _numeric(v: jax.Array) -> bool:
-    try:
-        return np.asarray(v).dtype.kind in "biuf"
-    except Exception:  # pragma: no cover - exotic leaves
-        return False
-
-
-@pytree_dataclass
-class SLSParams:
-    """Slung-load system parameters (pytree; every field may be batched for vmap).
-
-    Defaults are the Table 3.1 masses and inertias without drag; use :meth:`table_3_1` /
-    :meth:`table_4_1` for the thesis presets. Validation runs on concrete values only (not on tracers).
-
-    Attributes:
-      m_Q: quadrotor mass [kg], > 0 (Table 3.1's ``m``).
-      m_L: load mass [kg], > 0 (Table 3.1's ``m_p``).
-      m_C: rod mass [kg], >= 0.
-      L: rod length [m], > 0.
-      g: gravity [m/s^2], >= 0.
-      J: (3,) principal inertias of the quadrotor [kg m^2], > 0.
-      D: (3,) rotor-drag force coefficients ``D = diag(d_x, d_y, d_z)`` [kg/s], >= 0 (2.3b).
-      A: (3, 3) drag-moment coefficient [N s] (2.3d).
-      B: (3, 3) rotational damping [N m s] (2.3d); its symmetric part must be positive semidefinite.
-    """
-
-    m_Q: jax.Array = 1.6
-    m_L: jax.Array = 0.16
-    m_C: jax.Array = 0.05
-    L: jax.Array = 1.0
-    g: jax.Array = 9.81
-    J: jax.Array = (0.03, 0.03, 0.05)
-    D: jax.Array = (0.0, 0.0, 0.0)
-    A: jax.Array = ((0.0, 0.0, 0.0),) * 3
-    B: jax.Array = ((0.0, 0.0, 0.0),) * 3
-
-    def __post_init__(self) -> None:
-        # pytree unflattening bypasses __init__ (jaxaero._pytree), so every field here is a user's value:
-        # a non-numeric one (None, a string) is refused by name instead of switching the checks off
-        for name in ("J", "D", "A", "B"):
-            v = getattr(self, name)
-            if isinstance(v, (tuple, list)):
-                try:
-                    object.__setattr__(self, name, np.asarray(v, dtype=float))
-                except (TypeError, ValueError):
-                    raise ValueError(f"SLSParams.{name} = {v!r} is invalid: {name} must be a real array") from None
-        for name in ("m_Q", "m_L", "m_C", "L", "g", "J", "D", "A", "B"):
-            check_numeric("SLSParams", name, getattr(self, name))
-        o = "SLSParams"
-        for name in ("J", "D", "A", "B"):
-            check_shape(o, name, getattr(self, name), (3, 3) if name in ("A", "B") else (3,))
-        for name in ("m_Q", "m_L", "L", "J"):
-            check_positive(o, name, getattr(self, name))
-        for name in ("m_C", "g", "D"):
-            check_nonnegative(o, name, getattr(self, name))
-        check(o, "A", self.A, lambda a: True, "finite")
-        check(
-            o,
-            "B",
-            self.B,
-            lambda b: bool(np.all(np.linalg.eigvalsh((b + np.swapaxes(b, -1, -2)) / 2) >= -1e-12)),
-            "a (3, 3) matrix with positive semidefinite symmetric part (dissipative)",
-        )
-
-    @classmethod
-    def table_3_1(cls) -> "SLSParams":
-        """Table 3.1: m_Q = 1.6 kg ("m"), m_L = 0.16 kg ("m_p"), m_C = 0.05 kg, L = 1 m,
-        J = diag(0.03, 0.03, 0.05) kg m^2, D = diag(0.49, 0.24, 0) (printed 1/s; used as the force
-        coefficient of (2.3b), i.e. kg/s, see the module doc), A = S([0.01, 0, 0]) N s,
-        B = diag(0.9, 0.9, 0.01) N m s, g = 9.81 m/s^2."""
-        return cls(
-            m_Q=1.6,
-            m_L=0.16,
-            m_C=0.05,
-            L=1.0,
-            g=9.81,
-            J=np.array([0.03, 0.03, 0.05]),
-            D=np.array([0.49, 0.24, 0.0]),
-            A=np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.01], [0.0, 0.01, 0.0]]),  # S([0.01,0,0]), numpy: jit-safe
-            B=np.diag([0.9, 0.9, 0.01]),
-        )
-
-    @classmethod
-    def table_4_1(cls, drag: bool = True) -> "SLSParams":
-        """Table 4.1: m_Q = 1.412 kg, m_L = 0.08 kg, L = 1 m, J = diag(0.03, 0.03, 0.05) kg m^2, m_C = 0.
-
-        Table 4.1 prints no drag. Section 3.2 says its simulations use Table 4.1 with D from [123] and
-        A, B from [115], the values printed in Table 3.1, so ``drag=True`` (default) takes
-        D = diag(0.49, 0.24, 0), A = S([0.01, 0, 0]), B = diag(0.9, 0.9, 0.01); ``drag=False`` zeros them.
-        """
-        t = cls.table_3_1()
-        z3 = np.zeros(3)
-        return cls(
-            m_Q=1.412,
-            m_L=0.08,
-            m_C=0.0,
-            L=1.0,
-            g=9.81,
-            J=np.array([0.03, 0.03, 0.05]),
-            D=t.D if drag else z3,
-            A=t.A if drag else np.zeros((3, 3)),
-            B=t.B if drag else np.zeros((3, 3)),
-        )
-
-    def without_drag(self) -> "SLSParams":
-        """The same system with D = 0, A = 0, B = 0."""
-        return dataclasses.replace(self, D=np.zeros(3), A=np.zeros((3, 3)), B=np.zeros((3, 3)))
-
-    def astype(self, dtype: DTypeLike) -> "SLSParams":
-        """All leaves cast to ``dtype`` (e.g. float32 for throughput runs with x64 enabled)."""
-        return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=dtype), self)
 
 
 class _Consts(NamedTuple):
@@ -609,7 +438,7 @@ def outer_force(x: jax.Array, ubar: jax.Array, p: SLSParams) -> jax.Array:
 
 
 def attitude_thrust_from_force(
-    F: jax.Array, psi: jax.Array, v_Q: jax.Array, p: SLSParams, iterations: int = 4
+    F: jax.Array, psi: ArrayLike, v_Q: jax.Array, p: SLSParams, iterations: int = 4
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Invert (4.13) for a given yaw: ``(phi, theta, ubar)`` with ``ubar R n3 + R D R^T v_Q = F``.
 
@@ -785,128 +614,3 @@ def oscillation_center(x: jax.Array, p: SLSParams) -> jax.Array:
     for ``m_C > 0`` (equals ``p_L`` when ``m_C = 0``). See :func:`equivalent_point_load`."""
     _, _, Le = equivalent_point_load(p)
     return quad_position(x, p) + jnp.asarray(Le, _dtype(x)) * load_direction(x)
-
-
-# ----------------------------------------------------------------------------------------------
-# MuJoCo reference model (independent multibody check; no mujoco import needed here)
-
-#: MuJoCo world frame used by :func:`reference_mjcf`: z up, ``x_mj = P x_ned`` with P = diag(1, -1, -1)
-#: (north-west-up), so MuJoCo's default gravity ``(0, 0, -g)`` is ``+g n3``. Body frames stay FRD.
-MJ_P = np.diag([1.0, -1.0, -1.0])
-
-
-def reference_mjcf(p: SLSParams, eps: float = 1e-10, visual: bool = True) -> str:
-    """MJCF of the SLS as an independent multibody system (free quadrotor + universal joint + rod + load).
-
-    The quadrotor body frame is FRD; the universal joint is two hinges on the quadrotor (body x, then
-    the rotated y), the rod extends along its local +z (down in B at zero angles). MuJoCo needs a
-    positive inertia for every body: the point load gets ``diag(eps, eps, eps)`` and the rod
-    ``diag(m_C L^2/12 + eps, m_C L^2/12 + eps, eps)`` (and mass ``eps`` if ``m_C = 0``). These only add
-    ``O(eps)`` inertia about the rod axis (coupling to the quadrotor's rotation); no degree of freedom
-    depends on them alone. Drag, thrust and torque are applied by the caller (``xfrc_applied``).
-    World frame: see :data:`MJ_P`. Collisions are off (visual geoms have no contact, no mass).
-    """
-    m_Q, m_L, m_C, L, g = (float(np.asarray(v)) for v in (p.m_Q, p.m_L, p.m_C, p.L, p.g))
-    eps = float(eps)
-    J = [float(v) for v in np.asarray(p.J, float)]
-    Ir = m_C * L**2 / 12
-    vis = (lambda s: s) if visual else (lambda s: "")
-    return f"""<mujoco model="sls_reference">
-  <!-- generated by jaxaero.models.sls.reference_mjcf; world z up (x_mj = diag(1,-1,-1) x_ned), body FRD -->
-  <compiler angle="radian" inertiafromgeom="false"/>
-  <option timestep="0.001" integrator="RK4" gravity="0 0 {-g!r}">
-    <flag contact="disable"/>
-  </option>
-  <worldbody>
-    <body name="quad" pos="0 0 0">
-      <freejoint name="quad_free"/>
-      <inertial pos="0 0 0" mass="{m_Q!r}" diaginertia="{J[0]!r} {J[1]!r} {J[2]!r}"/>
-      {vis('<geom type="box" size="0.15 0.15 0.02" contype="0" conaffinity="0" rgba="0.3 0.3 0.3 1"/>')}
-      <body name="rod" pos="0 0 0">
-        <joint name="hinge_x" type="hinge" axis="1 0 0" pos="0 0 0"/>
-        <joint name="hinge_y" type="hinge" axis="0 1 0" pos="0 0 0"/>
-        <inertial pos="0 0 {L / 2!r}" mass="{max(m_C, eps)!r}" diaginertia="{Ir + eps!r} {Ir + eps!r} {eps!r}"/>
-        {vis(f'<geom type="capsule" fromto="0 0 0 0 0 {L!r}" size="0.005" contype="0" conaffinity="0"/>')}
-        <body name="load" pos="0 0 {L!r}">
-          <inertial pos="0 0 0" mass="{m_L!r}" diaginertia="{eps!r} {eps!r} {eps!r}"/>
-          {vis('<geom type="sphere" size="0.04" contype="0" conaffinity="0" rgba="0.8 0.2 0.2 1"/>')}
-        </body>
-      </body>
-    </body>
-  </worldbody>
-</mujoco>
-"""
-
-
-def to_mujoco(x: jax.Array, p: SLSParams) -> tuple[np.ndarray, np.ndarray]:
-    """``(qpos (9,), qvel (8,))`` of :func:`reference_mjcf` for a full state ``x`` (16,) (numpy, float64).
-
-    qpos = [p_Q (world), quat(P R), a1, b1] with the hinge angles ``(a1, b1)`` of ``q`` in the body frame
-    (``R^T q = pendulum_q(a1, b1)``); qvel = [P v_Q, omega (body), a1_dot, b1_dot] (MuJoCo's free joint
-    takes the angular velocity in the body frame).
-    """
-    x = np.asarray(x, float)
-    R = np.asarray(rot.euler_to_R(x[FULL.eta]))
-    q, qa, qb_ = _np_pend2(x[FULL.alpha], x[FULL.beta])[:3]
-    qdot = qa * x[FULL.g_alpha] + qb_ * x[FULL.g_beta]
-    om = x[FULL.omega]
-    L = float(np.asarray(p.L))
-    pQ, vQ = x[FULL.p_L] - L * q, x[FULL.v_L] - L * qdot
-    qb = R.T @ q
-    b1 = np.arcsin(np.clip(qb[0], -1, 1))
-    a1 = np.arctan2(-qb[1], qb[2])
-    qbdot = R.T @ qdot - np.cross(om, qb)  # q = R q_b  ->  q_dot = R (w x q_b + q_b_dot)
-    _, pa, pb = _np_pend2(a1, b1)[:3]
-    a1d = float(pa @ qbdot) / np.cos(b1) ** 2
-    b1d = float(pb @ qbdot)
-    qpos = np.concatenate([MJ_P @ pQ, rot.R_to_quat(np.asarray(MJ_P @ R, float)), [a1, b1]])
-    qvel = np.concatenate([MJ_P @ vQ, om, [a1d, b1d]])
-    return qpos, qvel
-
-
-def _np_pend2(
-    alpha: jax.Array, beta: jax.Array
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """q, first and second partial derivatives of pendulum_q in closed form (numpy, for the MuJoCo map)."""
-    sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
-    q = np.array([sb, -sa * cb, ca * cb])
-    qa, qb = np.array([0.0, -ca * cb, -sa * cb]), np.array([cb, sa * sb, -ca * sb])
-    qaa, qab, qbb = np.array([0.0, sa * cb, -ca * cb]), np.array([0.0, ca * sb, sa * sb]), -q
-    return q, qa, qb, qaa, qab, qbb
-
-
-def _np_qddot(alpha: jax.Array, beta: jax.Array, rates: jax.Array, accs: jax.Array) -> jax.Array:
-    """Second time derivative of pendulum_q(alpha(t), beta(t))."""
-    _, qa, qb, qaa, qab, qbb = _np_pend2(alpha, beta)
-    ad, bd = rates
-    return qa * accs[0] + qb * accs[1] + qaa * ad * ad + 2 * qab * ad * bd + qbb * bd * bd
-
-
-def from_mujoco_acc(x: jax.Array, qacc: jax.Array, p: SLSParams) -> np.ndarray:
-    """Map MuJoCo accelerations ``qacc`` (8,) of :func:`reference_mjcf` at the state ``x`` (16,) to
-    ``[v_L_dot (3), gamma_alpha_dot, gamma_beta_dot, omega_dot (3)]`` (8,) of the full model (numpy).
-
-    ``q = R q_b`` with ``q_b = pendulum_q(a1, b1)``:
-    ``q_ddot = R (S(w)^2 q_b + S(w_dot) q_b + 2 S(w) q_b_dot + q_b_ddot)``, ``v_L_dot = v_Q_dot + L q_ddot``,
-    and ``gamma_dot`` from the tangential part of ``q_ddot`` (``Jq^T`` has orthogonal rows).
-    """
-    x = np.asarray(x, float)
-    qacc = np.asarray(qacc, float)
-    qpos, qvel = to_mujoco(x, p)
-    R = np.asarray(rot.euler_to_R(x[FULL.eta]))
-    om, omd = qvel[3:6], qacc[3:6]
-    L = float(np.asarray(p.L))
-    a1, b1 = qpos[7], qpos[8]
-    qb, qba, qbb = _np_pend2(a1, b1)[:3]
-    qb_dot = qba * qvel[6] + qbb * qvel[7]
-    qb_ddot = _np_qddot(a1, b1, qvel[6:8], qacc[6:8])
-    S, Sd = np.asarray(rot.skew(om)), np.asarray(rot.skew(omd))
-    q_ddot = R @ (S @ S @ qb + Sd @ qb + 2 * S @ qb_dot + qb_ddot)
-    vQ_dot = MJ_P.T @ qacc[0:3]
-    vL_dot = vQ_dot + L * q_ddot
-    al, be = x[FULL.alpha], x[FULL.beta]
-    h = _np_qddot(al, be, x[FULL.gammas], np.zeros(2))  # q_ddot with gamma_dot = 0
-    _, qa, qbeta = _np_pend2(al, be)[:3]
-    ga_dot = float(qa @ (q_ddot - h)) / np.cos(be) ** 2
-    gb_dot = float(qbeta @ (q_ddot - h))
-    return np.concatenate([vL_dot, [ga_dot, gb_dot], omd])
