@@ -454,17 +454,12 @@ def dynamics(
     return jnp.concatenate([x[V], _euler_rate(x[ETA], x[OMEGA]), v_dot, w_dot])
 
 
-def rotor_dynamics(
-    x: jax.Array,
-    Omega: jax.Array,
-    params: HexarotorParams,
-    f_e: jax.Array | None = None,
-    tau_e: jax.Array | None = None,
-) -> jax.Array:
-    """:func:`dynamics` driven by rotor speeds Omega (6,) [rad/s], clipped to [0, Omega_max]."""
+def rotor_dynamics(x: jax.Array, Omega: jax.Array, params: HexarotorParams, **external: jax.Array | None) -> jax.Array:
+    """:func:`dynamics` driven by rotor speeds Omega (6,) [rad/s], clipped to [0, Omega_max]; ``external``: the
+    external force ``f_e`` and torque ``tau_e`` of :func:`dynamics` (by keyword)."""
     check_arg("hexarotor.rotor_dynamics", "Omega", Omega, 6)
     Om = jnp.clip(Omega, 0.0, params.Omega_max)
-    return dynamics(x, rotor_speeds_to_wrench(Om, params), params, f_e, tau_e)
+    return dynamics(x, rotor_speeds_to_wrench(Om, params), params, **external)
 
 
 # ----------------------------------------------------------------------------------------------

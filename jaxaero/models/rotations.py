@@ -41,7 +41,7 @@ __all__ = [
 E3 = jnp.array([0.0, 0.0, 1.0])
 
 
-def skew(w: jax.Array) -> jax.Array:
+def skew(w: jax.Array | np.ndarray) -> jax.Array:
     """S(w) with S(w) x = w x x, the skew operator of (2.3c)."""
     w1, w2, w3 = w[0], w[1], w[2]
     z = jnp.zeros_like(w1)
@@ -71,7 +71,7 @@ def rot_z(a: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
 
 
-def euler_to_R(eta: jax.Array) -> jax.Array:
+def euler_to_R(eta: jax.Array | np.ndarray) -> jax.Array:
     """Body-to-navigation rotation ``R = R_z(psi) R_y(theta) R_x(phi)`` for ZYX Euler angles."""
     return rot_z(eta[2]) @ rot_y(eta[1]) @ rot_x(eta[0])
 

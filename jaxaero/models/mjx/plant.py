@@ -36,7 +36,7 @@ blade-flapping terms), as in the analytic model. Not modelled from the thesis' S
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +49,9 @@ from mujoco import mjx
 from jaxaero import sim
 from jaxaero._pytree import check_nonnegative, check_positive, check_shape, pytree_dataclass
 from jaxaero.models.mjx import statemap
+
+if TYPE_CHECKING:
+    from jaxaero.models.hexarotor import HexarotorParams, Plane
 
 __all__ = [
     "ASSETS",
@@ -106,7 +109,7 @@ class SLSBodyParams:
     def analytic(
         cls,
         m_Q: float = 1.6,
-        J: ArrayLike = (0.03, 0.03, 0.05),
+        J: Sequence[float] | np.ndarray = (0.03, 0.03, 0.05),
         m_C: float = 0.05,
         m_L: float = 0.16,
         L: float = 1.0,
@@ -122,7 +125,7 @@ class SLSBodyParams:
         return cls(m_Q=m_Q, J=tuple(J), m_C=m_C, J_C=(Jr, Jr, eps), m_L=m_L, J_Lc=(eps, eps, eps), L=L)
 
     @classmethod
-    def from_sls(cls, p: jax.Array, eps: float = 1e-9) -> "SLSBodyParams":
+    def from_sls(cls, p: Any, eps: float = 1e-9) -> "SLSBodyParams":
         """:meth:`analytic` from a ``jaxaero.models.sls.SLSParams``-like object (fields m_Q, m_L, m_C, L, J)."""
         J = np.asarray(getattr(p, "J"))
         J = np.diag(J) if J.ndim == 2 else J
@@ -131,7 +134,9 @@ class SLSBodyParams:
         )
 
 
-def load_sls_model(body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, integrator: str = "RK4") -> jax.Array:
+def load_sls_model(
+    body: Optional[SLSBodyParams] = None, *, dt: float = 0.002, integrator: str = "RK4"
+) -> mujoco.MjModel:
     """The SLS ``mujoco.MjModel`` from ``assets/sls_gazebo.xml`` with ``body``'s masses/inertias written in.
 
     Args:
@@ -312,7 +317,7 @@ class MJXSLSPlant:
         """This plant as a :class:`jaxaero.sim.DiscretePlant` for :func:`jaxaero.sim.simulate`."""
         return sim.DiscretePlant(self.step)
 
-    def analytic_controller(self, controller: jax.Array) -> sim.Controller:
+    def analytic_controller(self, controller: sim.ControllerLike) -> sim.Controller:
         """Wrap a controller written for the analytic 16-state so it runs on this plant's 21-state.
 
         The controller receives ``to_analytic(y)`` (noise, if any, is added by ``simulate`` to the MJX
@@ -336,13 +341,13 @@ class MJXSLSPlant:
 
 
 def load_hexarotor_model(
-    params: jax.Array | None = None,
-    plane: jax.Array | None = None,
+    params: HexarotorParams | None = None,
+    plane: Plane | None = None,
     *,
     dt: float = 0.002,
     integrator: str = "RK4",
-    solref: ArrayLike = (0.005, 1.0),
-) -> jax.Array:
+    solref: ArrayLike | Sequence[float] = (0.005, 1.0),
+) -> mujoco.MjModel:
     """The hexarotor + plane ``mujoco.MjModel`` (``assets/hexarotor_plane.xml``) for given parameters.
 
     Args:
@@ -412,13 +417,13 @@ class MJXHexarotorPlant:
 
     def __init__(
         self,
-        params: jax.Array | None = None,
-        plane: jax.Array | None = None,
+        params: HexarotorParams | None = None,
+        plane: Plane | None = None,
         *,
         actuation: str = "wrench",
         dt: float = 0.002,
         tau_motor: float = 0.0125,
-        solref: ArrayLike = (0.005, 1.0),
+        solref: ArrayLike | Sequence[float] = (0.005, 1.0),
         integrator: str = "RK4",
     ) -> None:
         from jaxaero.models import hexarotor as H  # noqa: PLC0415

@@ -75,7 +75,7 @@ def _rates_of_qdot(a: jax.Array, b: jax.Array, qdot: jax.Array) -> tuple[jax.Arr
     return a_dot, b_dot, sing
 
 
-def mjx_to_analytic(qpos: jax.Array, qvel: jax.Array, L: jax.Array) -> tuple[jax.Array, jax.Array]:
+def mjx_to_analytic(qpos: jax.Array, qvel: jax.Array, L: float | jax.Array) -> tuple[jax.Array, jax.Array]:
     """MJX SLS state -> analytic 16-state of (2.14).
 
     Args:
@@ -103,7 +103,7 @@ def mjx_to_analytic(qpos: jax.Array, qvel: jax.Array, L: jax.Array) -> tuple[jax
     return x, singular
 
 
-def analytic_to_mjx(x: jax.Array, L: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+def analytic_to_mjx(x: jax.Array, L: float | jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Analytic 16-state of (2.14) -> MJX SLS ``(qpos (9,), qvel (8,), singular)``; inverse of :func:`mjx_to_analytic`."""
     pL, a, b, eta = x[0:3], x[3], x[4], x[5:8]
     vL, ga, gb, w = x[8:11], x[11], x[12], x[13:16]
