@@ -62,8 +62,8 @@ N_BATCH = 16 if QUICK else 1000
 # ## 5.1 Preliminaries: the scalar example (5.18)-(5.25) and Theorem 5.1.2
 #
 # `u = -(2 + x1^8) x2` renders the manifold `x2 = 0` attractive without knowing theta; along the closed loop
-# `V_dot` stays below the bound (5.25). For Theorem 5.1.2 we take `f = -x1`, `g = 1`, `V = x1^2 / 2`,
-# `Phi = x1 x2 + x2^2 / 2 + sin x1`; the off-manifold coordinates obey
+# `V_dot` stays below the bound (5.25). For Theorem 5.1.2 we take the instance `iandi.thm512_example()`:
+# `f = -x1`, `g = 1`, `V = x1^2 / 2`, `Phi = x1 x2 + x2^2 / 2 + sin x1`; the off-manifold coordinates obey
 # `z_dot = -[gamma1 Phi; gamma2 W] (Phi z1 + theta2 W z2)` and `z1^2/(2 gamma1) + theta2 z2^2/(2 gamma2)` decreases.
 
 # %%
@@ -77,14 +77,7 @@ ax[0].set_ylabel("x2")
 ax[0].set_title("(5.18)-(5.24), theta = 2 (unknown to u)")
 ax[0].grid(True)
 
-sys_ = iandi.Thm512System(
-    f=lambda x1: -x1,
-    g=lambda x1: 1.0 + 0.0 * x1,
-    Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1),
-    dV=lambda x1: x1,
-)
-g_ = iandi.Thm512Gains(k=2.0, eps=1.0, gamma1=0.7, gamma2=0.4)
-theta = jnp.array([0.8, 1.6])
+sys_, g_, theta = iandi.thm512_example()
 ts, xs = sim.integrate(
     iandi.thm512_closed_loop(theta, sys_, g_), jnp.array([1.0, -0.5, 0.0, 0.2]), lambda t: 0.0, 15.0, 1e-3
 )

@@ -41,14 +41,7 @@ def test_scalar_example_converges_without_knowing_theta():
     assert float(jnp.abs(xs[-1]).max()) < 1e-3
 
 
-SYS = iandi.Thm512System(
-    f=lambda x1: -x1,
-    g=lambda x1: 1.0 + 0.0 * x1,
-    Phi=lambda x1, x2: x1 * x2 + 0.5 * x2**2 + jnp.sin(x1),
-    dV=lambda x1: x1,
-)
-GAINS = iandi.Thm512Gains(k=2.0, eps=1.0, gamma1=0.7, gamma2=0.4)
-THETA = jnp.array([0.8, 1.6])
+SYS, GAINS, THETA = iandi.thm512_example()
 
 
 def test_thm512_z_dot_matches_prediction():
@@ -182,13 +175,17 @@ def test_plane_controller_validation():
         iandi.plane_controller(p, g, ref, iandi.PlaneContactGains(), control_dt=1e-3, sensor="1dof", form="ratio")
 
 
-def test_gain_validation():
-    with pytest.raises(ValueError, match="HybridGains.kp"):
-        iandi.HybridGains(kp=0.0)
-    with pytest.raises(ValueError, match="HybridGains.gamma"):
-        iandi.HybridGains(gamma=0.0)
-    with pytest.raises(ValueError, match="law"):
-        iandi.cartesian_controller("pid", setpoint([0.0]), 1.0, iandi.HybridGains(), control_dt=1e-3)
+@pytest.mark.parametrize(
+    "build, field",
+    [
+        (lambda: iandi.HybridGains(kp=0.0), "HybridGains.kp"),
+        (lambda: iandi.HybridGains(gamma=0.0), "HybridGains.gamma"),
+        (lambda: iandi.cartesian_controller("pid", setpoint([0.0]), 1.0, iandi.HybridGains(), control_dt=1e-3), "law"),
+    ],
+)
+def test_gain_validation(build, field):
+    with pytest.raises(ValueError, match=field):
+        build()
 
 
 # ---------------------------------------------------------------- Section 5.2.3
