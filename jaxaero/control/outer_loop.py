@@ -31,6 +31,7 @@ from jaxaero.models import sls
 
 if TYPE_CHECKING:
     from jaxaero.control.px4 import AttitudeSetpoint
+    from jaxaero.control.qsf import TrackingQSF
 
 
 __all__ = ["force_setpoint_map", "implicit_force_setpoint", "outer_qsf_px4", "THRUST_MAPS"]
@@ -40,7 +41,7 @@ THRUST_MAPS = ("current", "implicit")
 
 def force_setpoint_map(
     params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0, p_meas: Optional[sls.SLSParams] = None
-) -> Callable[[ArrayLike, jax.Array, jax.Array], jax.Array]:
+) -> Callable[[ArrayLike, jax.Array, jax.Array], AttitudeSetpoint]:
     """``(t, y, F) -> AttitudeSetpoint`` by (4.13) at the attitude of the 16-state ``y``.
 
     ``D`` is the design model's lumped rotor drag (``params``); the quadrotor velocity ``v_Q`` is read
@@ -60,7 +61,7 @@ def force_setpoint_map(
 
 def implicit_force_setpoint(
     params: sls.SLSParams, chain: px4.QuadRotorChain, psi_d: float = 0.0
-) -> Callable[[jax.Array, jax.Array, ArrayLike], jax.Array]:
+) -> Callable[[jax.Array, jax.Array, ArrayLike], AttitudeSetpoint]:
     """``(F, y, t) -> AttitudeSetpoint`` solving (4.13) for the attitude (an ``output_map`` of
     :meth:`jaxaero.control.qsf.TrackingQSF.controller`)."""
 
@@ -73,8 +74,8 @@ def implicit_force_setpoint(
 
 
 def outer_qsf_px4(
-    outer_qsf: jax.Array,
-    reference: Callable,
+    outer_qsf: TrackingQSF,
+    reference: Callable[[jax.Array], jax.Array],
     *,
     params: sls.SLSParams,
     p_meas: Optional[sls.SLSParams] = None,
@@ -84,7 +85,7 @@ def outer_qsf_px4(
     gains: Optional[px4.PX4Gains] = None,
     chain: Optional[px4.QuadRotorChain] = None,
     thrust: str = "current",
-    measure: Optional[Callable] = None,
+    measure: Optional[Callable[[jax.Array], jax.Array]] = None,
 ) -> sim.Controller:
     """The Chapter 4 cascade: ``outer_qsf`` at ``outer_dt`` -> (4.13) -> PX4 attitude loop at ``inner_dt``.
 

@@ -39,7 +39,7 @@ from jaxaero.models import rotations as rot
 __all__ = ["SE3Gains", "SE3Errors", "se3_errors", "fully_actuated_se3", "pose_reference", "tracking_controller"]
 
 
-def _spd(a: jax.Array) -> bool:
+def _spd(a: np.ndarray) -> bool:
     a = np.asarray(a)
     return bool(np.allclose(a, np.swapaxes(a, -1, -2)) and np.all(np.linalg.eigvalsh(a) > 0))
 
