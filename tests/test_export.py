@@ -154,19 +154,32 @@ def _hover_sls(rng, n=16, scale=0.05):
     return x
 
 
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_export_gc(tmp_path, dtype):
-    fn, ex_args, names, desc = cli.build(_args("gc"))
+def _state_and_reference(n, yd_shape, cols, scale, x_scale=0.05):
+    """A sampler of ``(x (n,) near hover, yd)``: the reference derivatives ``yd`` zero but their first ``cols``
+    columns (``scale`` times normal samples)."""
 
     def sample(rng):
-        yd = np.zeros((4, 7))
-        yd[:, :3] = 0.3 * rng.normal(size=(4, 3))
-        return _hover_sls(rng), yd
+        yd = np.zeros(yd_shape)
+        yd[:, :cols] = scale * rng.normal(size=(yd_shape[0], cols))
+        return _hover_sls(rng, n, x_scale), yd
 
-    ex = _check(fn, ex_args, sample, tmp_path, dtype, "gc", description=desc, arg_names=names)
-    # the C signature is the JAX one: the 16-state and the reference derivatives in, the wrench out
-    assert [tuple(a.shape) for a in ex.inputs] == [(16,), (4, 7)]
+    return sample
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize(
+    "kind, name, n, yd_shape, cols, scale",
+    [("gc", "gc", 16, (4, 7), 3, 0.3), ("qsf-outer", "qsf_outer", 10, (3, 5), 2, 0.2)],
+)
+def test_export_stateless_law(tmp_path, dtype, kind, name, n, yd_shape, cols, scale):
+    """The geometric controller and the outer-loop QSF (no integral action in Chapter 4)."""
+    fn, ex_args, names, desc = cli.build(_args(kind))
+    sample = _state_and_reference(n, yd_shape, cols, scale)
+    ex = _check(fn, ex_args, sample, tmp_path, dtype, name, description=desc, arg_names=names)
+    # the C signature is the JAX one: the state and the reference derivatives in, the input out, no state
+    assert [tuple(a.shape) for a in ex.inputs] == [(n,), yd_shape]
     assert len(ex.outputs) >= 1 and ex.n_ops > 0
+    assert not any(a.name.endswith("_next") for a in ex.outputs)
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
@@ -188,28 +201,12 @@ def test_export_iandi_with_its_estimate_as_state(tmp_path, dtype):
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_export_outer_loop_qsf(tmp_path, dtype):
-    fn, ex_args, names, desc = cli.build(_args("qsf-outer"))
-
-    def sample(rng):
-        yd = np.zeros((3, 5))
-        yd[:, :2] = 0.2 * rng.normal(size=(3, 2))
-        return _hover_sls(rng, 10), yd
-
-    ex = _check(fn, ex_args, sample, tmp_path, dtype, "qsf_outer", description=desc, arg_names=names)
-    # stateless (no integral action in Chapter 4): the 10-state and the reference in, no state out
-    assert [tuple(a.shape) for a in ex.inputs] == [(10,), (3, 5)]
-    assert not any(a.name.endswith("_next") for a in ex.outputs)
-
-
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_export_full_qsf_with_its_integrators_as_state(tmp_path, dtype):
     fn, ex_args, names, desc = cli.build(_args("qsf-full"))
+    state_and_reference = _state_and_reference(16, (4, 7), 2, 0.1, x_scale=0.02)
 
     def sample(rng):
-        yd = np.zeros((4, 7))
-        yd[:, :2] = 0.1 * rng.normal(size=(4, 2))
-        return _hover_sls(rng, 16, 0.02), yd, 0.05 * rng.normal(size=4)
+        return (*state_and_reference(rng), 0.05 * rng.normal(size=4))
 
     ex = _check(fn, ex_args, sample, tmp_path, dtype, "qsf_full", description=desc, arg_names=names)
     assert [a.name for a in ex.inputs] == ["x", "yd", "sigma"]
