@@ -231,6 +231,45 @@ def _check_x0(x0: Array) -> None:
         )
 
 
+def _periods(dt: float, t_final: float, control_dt: Optional[float]) -> tuple[float, float, int, int]:
+    """``(dt, control_dt, plant steps per control period, control periods)`` of :func:`simulate`, checked."""
+    dt = _static_positive("dt", dt)
+    t_final = _static_positive("t_final", t_final)
+    control_dt = dt if control_dt is None else _static_positive("control_dt", control_dt)
+    n_sub = int(round(control_dt / dt))
+    if n_sub < 1 or abs(n_sub * dt - control_dt) > 1e-9 * max(1.0, control_dt):
+        raise ValueError(f"control_dt = {control_dt} is invalid: must be a positive integer multiple of dt = {dt}")
+    n_ctrl = int(round(t_final / control_dt))
+    if n_ctrl < 1:
+        raise ValueError(f"t_final = {t_final} is invalid: must be >= control_dt = {control_dt}")
+    return dt, control_dt, n_sub, n_ctrl
+
+
+def _input_shape(
+    ctrl: Controller, step: Callable[..., Array], x0: Array, cstate: Any, t0: float, dt: float
+) -> jax.ShapeDtypeStruct:
+    """The input's shape and dtype, probed once (abstractly) so the delay buffer can be allocated; a state the
+    controller or the plant cannot take (wrong length) is reported as a bad x0, not deep inside them."""
+    try:
+        u_shape = jax.eval_shape(lambda: ctrl.update(jnp.asarray(t0, x0.dtype), x0, cstate)[0])
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(
+            f"x0 has shape {x0.shape}: the controller cannot take it ({type(exc).__name__}: {exc})"
+        ) from exc
+    try:
+        x1_shape = jax.eval_shape(
+            lambda: step(jnp.asarray(t0, x0.dtype), x0, jnp.zeros(u_shape.shape, u_shape.dtype), dt)
+        )
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"x0 has shape {x0.shape}: the plant cannot take it ({type(exc).__name__}: {exc})") from exc
+    if tuple(x1_shape.shape) != tuple(x0.shape):
+        raise ValueError(
+            f"x0 has shape {x0.shape}, but the plant returns a state of shape {x1_shape.shape}: "
+            "x0 must have the plant's state length"
+        )
+    return u_shape
+
+
 def simulate(
     plant: PlantLike,
     controller: ControllerLike,
@@ -286,15 +325,7 @@ def simulate(
       :class:`Trajectory` with ``N = round(t_final / control_dt)`` samples; ``valid (N,)``, ``diverged ()``
       per rollout (batched by ``vmap``: ``(B, N)``, ``(B,)``).
     """
-    dt = _static_positive("dt", dt)
-    t_final = _static_positive("t_final", t_final)
-    control_dt = dt if control_dt is None else _static_positive("control_dt", control_dt)
-    n_sub = int(round(control_dt / dt))
-    if n_sub < 1 or abs(n_sub * dt - control_dt) > 1e-9 * max(1.0, control_dt):
-        raise ValueError(f"control_dt = {control_dt} is invalid: must be a positive integer multiple of dt = {dt}")
-    n_ctrl = int(round(t_final / control_dt))
-    if n_ctrl < 1:
-        raise ValueError(f"t_final = {t_final} is invalid: must be >= control_dt = {control_dt}")
+    dt, control_dt, n_sub, n_ctrl = _periods(dt, t_final, control_dt)
     if isinstance(delay_steps, bool) or not isinstance(delay_steps, (int, np.integer)) or delay_steps < 0:
         raise ValueError(f"delay_steps = {delay_steps!r} is invalid: must be an int >= 0")
     if not isinstance(plant, DiscretePlant):
@@ -311,25 +342,7 @@ def simulate(
     cstate = ctrl.init(x0) if cstate0 is None else cstate0
     key = jax.random.PRNGKey(0) if key is None else key
 
-    # probe the input shape/dtype once (abstractly) so the delay buffer can be allocated; a state the
-    # controller or the plant cannot take (wrong length) is reported as a bad x0, not deep inside them
-    try:
-        u_shape = jax.eval_shape(lambda: ctrl.update(jnp.asarray(t0, x0.dtype), x0, cstate)[0])
-    except (TypeError, ValueError, IndexError) as exc:
-        raise ValueError(
-            f"x0 has shape {x0.shape}: the controller cannot take it ({type(exc).__name__}: {exc})"
-        ) from exc
-    try:
-        x1_shape = jax.eval_shape(
-            lambda: step(jnp.asarray(t0, x0.dtype), x0, jnp.zeros(u_shape.shape, u_shape.dtype), dt)
-        )
-    except (TypeError, ValueError, IndexError) as exc:
-        raise ValueError(f"x0 has shape {x0.shape}: the plant cannot take it ({type(exc).__name__}: {exc})") from exc
-    if tuple(x1_shape.shape) != tuple(x0.shape):
-        raise ValueError(
-            f"x0 has shape {x0.shape}, but the plant returns a state of shape {x1_shape.shape}: "
-            "x0 must have the plant's state length"
-        )
+    u_shape = _input_shape(ctrl, step, x0, cstate, t0, dt)
     u_init = jnp.zeros(u_shape.shape, u_shape.dtype) if u0 is None else jnp.asarray(u0, u_shape.dtype)
     buf0 = jnp.broadcast_to(u_init, (delay_steps,) + u_shape.shape)
 
