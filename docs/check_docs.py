@@ -1,11 +1,12 @@
-"""Check the documentation against the tree: links resolve and every quoted command parses.
+"""Check the documentation against the tree: links resolve, quoted commands parse, named things exist.
 
 Run from the repository root: ``python docs/check_docs.py`` (exit status 1 and one line per problem
 when something is wrong).
 
-* Links: every relative Markdown link ``[text](target)`` and image in ``README.md`` and ``docs/**/*.md``
-  names an existing file, and its ``#anchor`` (if any) a heading of the target page (the slug rule of
-  GitHub and of Python-Markdown's ``toc``: lower case, punctuation dropped, spaces to hyphens).
+* Links: every relative Markdown link ``[text](target)`` and image in ``README.md``, ``BENCHMARKS.md``
+  and ``docs/**/*.md`` names an existing file, and its ``#anchor`` (if any) a heading of the target page
+  (the slug rule of GitHub and of Python-Markdown's ``toc``: lower case, punctuation dropped, spaces to
+  hyphens).
 * Commands: every inline code span of those pages that starts with ``jaxaero`` or ``python -m jaxaero``
   is parsed by the ``jaxaero`` command's own parser (:func:`jaxaero.cli.build_parser`), so a renamed
   command or option is caught; upper-case words (``DIR``, ``S``) stand for any value, and a bare
@@ -13,7 +14,6 @@ when something is wrong).
   skipped, but a list of every subcommand (``jaxaero reproduce {ch3,ch4,...}``, "TARGET one of ...",
   ``jaxaero demo | train | ...``) must name each one. ``python -m pytest tests/FILE`` and
   ``python benchmarks/FILE`` spans must name an existing file.
-
 * Names: every code span that starts with a dotted ``jaxaero.`` name names a module or attribute that
   exists (imported and looked up); ``.name`` right after one in the same line is resolved in the same
   package. A span naming a repository file (``benchmarks/run.py``, ``tests/test_sim.py``) names one that
