@@ -45,8 +45,8 @@ HOVER_N = 10 if QUICK else ch6.HOVER_N
 #
 # `jaxaero reproduce ch6 --out DIR --parts rewards fig8 table61 figures` (CPU, fast preset, 600
 # iterations, 6 seeds per setting; the JSON files carry the date, command, load and timings) writes the
-# study; `jaxaero.thesis.results.ensure("ch6")` finds it in the user cache or runs that command (hours on
-# a CPU). The study has no small version, so in quick mode the cells below draw it only if it is already
+# study; `jaxaero.thesis.results.ensure("ch6")` finds it in the user cache or runs that command (its
+# duration is on the Chapter 6 results page). The study has no small version, so in quick mode the cells below draw it only if it is already
 # in the cache; the sections after them retrain live (in quick mode as a smoke test). Input oscillation:
 # the RMS change of the torque between control periods over the whole 10 s hover test (`incr_rms_tau`,
 # `jaxaero.rl.evaluate.input_oscillation`), for the deterministic and the stochastic policy; the
