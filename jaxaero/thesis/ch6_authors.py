@@ -26,7 +26,9 @@ chunk would end past S seconds of this call, and the results are written either 
   ``kl``, ``sigma``, ``crash_rate``).
 
 Options: ``--rewards``, ``--seeds``, ``--plant {rlschool,thesis}``, ``--substeps`` (9 as the authors'
-runs; 10 for the intended timing), ``--rollout-unroll`` (fewer loop trips on an accelerator).
+runs; 10 for the intended timing), ``--rollout-unroll`` (fewer loop trips on an accelerator),
+``--summarise`` (no training: the JSON, the figures and the printed outcome of the study stored in ``DIR``,
+e.g. one trained elsewhere; the training calls' device and timing are kept from its JSON).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import functools
 import json
 import pathlib
 import time
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -46,11 +48,24 @@ from jaxaero import io
 from jaxaero.rl import ppo
 from jaxaero.rl.envs import REWARD_WEIGHTS
 
-__all__ = ["AUTHORS", "GRID_SUCCESS", "study_runs", "run_hparams", "train", "load", "summarise", "plot", "main"]
+__all__ = [
+    "AUTHORS",
+    "GRID_SUCCESS",
+    "THESIS_TABLE6_1",
+    "study_runs",
+    "run_hparams",
+    "thesis_set",
+    "train",
+    "load",
+    "summarise",
+    "report",
+    "plot",
+    "main",
+]
 
 #: what the authors' logs show (6 seeds per reward; mean episode return per epoch): the start range, the
 #: end range (mean over each run's last 100 epochs) and how many of 6 runs end above a level
-AUTHORS = {
+AUTHORS: dict[str, Any] = {
     "epochs_logged": [3870, 3990],
     "start_range": [-5800, -900],
     "rb": {"end_range": [5600, 8100], "above": 5600, "n_above": 6},
@@ -64,7 +79,16 @@ AUTHORS = {
 #: level above which the authors' successful r_c runs ended (+3,900: the policy holds the hover band for
 #: most of the 10 s episode); a combination succeeds when ``min_seeds`` of its seeds succeed (as
 #: :func:`jaxaero.rl.grid.run_grid`)
-GRID_SUCCESS = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
+GRID_SUCCESS: dict[str, Any] = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
+#: the thesis's Table 6.1, the combinations that trained there (its sets 1-5) as ``(lambda, eps, alpha, beta)``;
+#: the grid of this runner numbers every combination of :func:`jaxaero.thesis.ch6.grid` instead (1..27)
+THESIS_TABLE6_1 = (
+    (0.95, 0.3, 3e-4, 1e-3),
+    (0.95, 0.3, 3e-5, 1e-4),
+    (0.95, 0.2, 3e-4, 1e-3),
+    (0.95, 0.2, 3e-5, 1e-4),
+    (0.95, 0.1, 3e-4, 1e-3),
+)
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
 
@@ -73,23 +97,27 @@ def _log(msg: str) -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def _programs(cfg: ppo.PPOConfig):
+def _programs(cfg: ppo.PPOConfig) -> tuple[Callable[..., Any], Callable[..., Any]]:
     """Jitted ``init(keys, w, hp)`` and ``run(rs, w, n)`` over runs whose reward weights are ``w (R, 2)``
     and whose hyperparameters are ``hp`` (an :class:`~jaxaero.rl.ppo.HParams` of ``(R,)`` arrays)."""
 
-    def train_of(w):
+    def train_of(w: jax.Array) -> Any:
         return ppo.make_train(cfg, ppo.make_env(cfg, reward_weights=(w[0], w[1])))
 
     init = jax.jit(jax.vmap(lambda k, w, h: train_of(w).init(k, h)))
 
-    def run(rs, w, n):
+    def run(rs: Any, w: jax.Array, n: int) -> Any:
         return jax.vmap(lambda r, ww: train_of(ww).run(r, n))(rs, w)
 
     return init, jax.jit(run, static_argnums=2)
 
 
 def study_runs(
-    rewards=("ra", "rb", "rc"), seeds=tuple(range(6)), *, table6_1: bool = False, grid_seeds=tuple(range(6))
+    rewards: Sequence[str] = ("ra", "rb", "rc"),
+    seeds: Sequence[int] = tuple(range(6)),
+    *,
+    table6_1: bool = False,
+    grid_seeds: Sequence[int] = tuple(range(6)),
 ) -> list[tuple[str, int, int]]:
     """The runs ``(reward, seed, set)`` of Fig. 6.5 (set 0, every reward x seed), then, with ``table6_1``,
     of Table 6.1 (r_c x sets 1..27 x ``grid_seeds``)."""
@@ -106,7 +134,7 @@ def study_runs(
     return runs
 
 
-def run_hparams(cfg: ppo.PPOConfig, sets) -> ppo.HParams:
+def run_hparams(cfg: ppo.PPOConfig, sets: Sequence[int]) -> ppo.HParams:
     """Stacked :class:`~jaxaero.rl.ppo.HParams` of the hyperparameter ``sets`` (0: the preset's; k >= 1:
     the k-th combination of :func:`jaxaero.thesis.ch6.grid`)."""
     from jaxaero.thesis import ch6  # noqa: PLC0415
@@ -125,7 +153,17 @@ def run_hparams(cfg: ppo.PPOConfig, sets) -> ppo.HParams:
     return ppo.HParams(*(jnp.asarray(c, jnp.float32) for c in cols))
 
 
-def _ident(cfg: ppo.PPOConfig, runs) -> dict:
+def thesis_set(k: int) -> int | None:
+    """The number in the thesis's Table 6.1 (1-5) of grid combination ``k`` (1..27), or None where the thesis
+    lists it as not trained."""
+    from jaxaero.thesis import ch6  # noqa: PLC0415
+
+    combo = ch6.grid()[k - 1]
+    hits = [i + 1 for i, c in enumerate(THESIS_TABLE6_1) if np.allclose(c, combo, rtol=1e-9, atol=0.0)]
+    return hits[0] if hits else None
+
+
+def _ident(cfg: ppo.PPOConfig, runs: Sequence[tuple[str, int, int]]) -> dict:
     """What a stored run must match to be resumed: the configuration without its epoch count (a run may
     be extended by a later call) and the runs."""
     import dataclasses  # noqa: PLC0415
@@ -134,7 +172,7 @@ def _ident(cfg: ppo.PPOConfig, runs) -> dict:
     return json.loads(json.dumps(d))
 
 
-def _read(run_dir: pathlib.Path, template):
+def _read(run_dir: pathlib.Path, template: Any) -> tuple[Any, dict[str, np.ndarray]]:
     """The stored runner states (shaped as ``template``) and epoch log of ``run_dir``."""
     state_path = run_dir / "state.npz"
     z = io.load_npz(state_path, "runner states", "delete it to start again")
@@ -237,8 +275,8 @@ def train(
         for k in LOG_KEYS:
             log[k] = np.concatenate([log[k], np.asarray(m[k], np.float32).reshape(len(runs), n)], axis=1)
         leaves = jax.tree_util.tree_leaves(jax.device_get(rs))
-        io.save_npz(state_path, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
-        io.save_npz(log_path, **log)
+        io.save_npz(state_path, False, **{f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
+        io.save_npz(log_path, False, **log)
         io.write_json(
             meta_path,
             {"ident": ident, "epochs_done": done, "chunk_walls_s": walls, "runs": ident["runs"], "preset": preset},
@@ -265,7 +303,7 @@ def train(
     return runs, log, info
 
 
-def _running(x, k=10):
+def _running(x: np.ndarray, k: int = 10) -> np.ndarray:
     c = np.cumsum(np.r_[0.0, x])
     out = np.full(len(x), np.nan)
     if len(x) >= k:
@@ -273,12 +311,12 @@ def _running(x, k=10):
     return out
 
 
-def summarise(runs, log) -> dict:
+def summarise(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray]) -> dict:
     """Per-run numbers, per reward (set 0) beside :data:`AUTHORS` and, for the grid runs, Table 6.1 under
     :data:`GRID_SUCCESS` (see the module docstring)."""
     from jaxaero.thesis import ch6  # noqa: PLC0415
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, (r, s, k) in enumerate(runs):
         v, L = log["v_avg"][i], log["episode_length"][i]
         tail = slice(max(0, len(v) - 100), len(v))
@@ -323,6 +361,7 @@ def summarise(runs, log) -> dict:
             table.append(
                 {
                     "set": k,
+                    "thesis_set": thesis_set(k),
                     "lambda": lam,
                     "eps": eps,
                     "alpha": al,
@@ -336,11 +375,16 @@ def summarise(runs, log) -> dict:
                     "first_epoch_seed_mean_above_5000": int(hit[0]) + 1 if len(hit) else None,
                 }
             )
-        out["table6_1"] = {"criterion": GRID_SUCCESS, "sets": table, "n_success": sum(t["success"] for t in table)}
+        out["table6_1"] = {
+            "criterion": GRID_SUCCESS,
+            "sets": table,
+            "n_success": sum(t["success"] for t in table),
+            "thesis_sets_success": [t["thesis_set"] for t in table if t["success"] and t["thesis_set"]],
+        }
     return out
 
 
-def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
+def plot(runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], path: pathlib.Path) -> pathlib.Path:
     """Fig. 6.5: mean episode return per epoch of the set-0 runs, a panel per reward, with the authors'
     end levels."""
     import matplotlib  # noqa: PLC0415
@@ -372,7 +416,9 @@ def plot(runs, log, path: pathlib.Path) -> pathlib.Path:
     return out
 
 
-def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
+def plot_table(
+    runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], summary: dict, path: pathlib.Path
+) -> pathlib.Path:
     """Fig. 6.6 under this protocol: the seed-mean return (10-epoch running mean) of every grid
     combination; the successful ones (Table 6.1) in colour and labelled, the others grey."""
     import matplotlib  # noqa: PLC0415
@@ -386,7 +432,8 @@ def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
         y = _running(np.mean(log["v_avg"][idx], axis=0))
         x = np.arange(1, len(y) + 1)
         if t["success"]:
-            lab = f"set {t['set']}: lambda {t['lambda']}, eps {t['eps']}, alpha {t['alpha']:g}, beta {t['beta']:g}"
+            th = f" (thesis {t['thesis_set']})" if t["thesis_set"] else ""
+            lab = f"set {t['set']}{th}: lambda {t['lambda']}, eps {t['eps']}, alpha {t['alpha']:g}, beta {t['beta']:g}"
             ax.plot(x, y, lw=1.2, label=lab)
         else:
             ax.plot(x, y, lw=0.6, color="0.75", label="_failed")
@@ -405,7 +452,7 @@ def plot_table(runs, log, summary: dict, path: pathlib.Path) -> pathlib.Path:
     return out
 
 
-def configure(ap) -> None:
+def configure(ap: argparse.ArgumentParser) -> None:
     """The arguments of ``jaxaero reproduce ch6-authors``."""
     from jaxaero._cli_args import int_at_least  # noqa: PLC0415
 
@@ -424,10 +471,66 @@ def configure(ap) -> None:
     ap.add_argument(
         "--rollout-unroll", type=int_at_least(1), default=1, help="unroll of the rollout loop (accelerators)"
     )
+    ap.add_argument(
+        "--summarise", action="store_true", help="only summarise and plot the study stored in --out (no training)"
+    )
 
 
-def run(a) -> int:
-    """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes)."""
+def report(out: pathlib.Path, runs: Sequence[tuple[str, int, int]], log: dict[str, np.ndarray], extra: dict) -> dict:
+    """Write ``out/ch6_authors.json`` (:func:`summarise` and ``extra``) and the figures, and print the outcome
+    per reward and of Table 6.1 (which sets succeed). Returns the JSON."""
+    res = {**summarise(runs, log), **extra}
+    io.write_json(out / "ch6_authors.json", res)
+    import importlib.util  # noqa: PLC0415
+
+    if log["v_avg"].shape[1] and importlib.util.find_spec("matplotlib") is None:
+        _log("matplotlib is not installed (pip install 'jaxaero[plot]'): the figures are not drawn")
+    elif log["v_avg"].shape[1]:
+        if res["per_reward"]:
+            plot(runs, log, out / "fig6_5_authors.png")
+        if "table6_1" in res:
+            plot_table(runs, log, res, out / "fig6_6_authors.png")
+    for r, d in res["per_reward"].items():
+        _log(
+            f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
+            f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
+            f"(authors {d['authors_n_above']}/6)"
+        )
+    if "table6_1" in res:
+        t = res["table6_1"]["sets"]
+        ok = [f"{x['set']}" + (f" (thesis {x['thesis_set']})" if x["thesis_set"] else "") for x in t if x["success"]]
+        fast = [x for x in t if x["success"] and x["first_epoch_seed_mean_above_5000"] is not None]
+        first = min(fast, key=lambda x: x["first_epoch_seed_mean_above_5000"]) if fast else None
+        lams = sorted({x["lambda"] for x in t if x["success"]})
+        _log(
+            f"Table 6.1: {len(ok)} of {len(t)} sets succeed: {', '.join(ok) or 'none'}; lambda of those: {lams}"
+            + (
+                f"; fastest set {first['set']} (seed mean past +5,000 at epoch {first['first_epoch_seed_mean_above_5000']})"
+                if first
+                else ""
+            )
+            + " (the thesis: 5 of 27, set 3 fastest, only lambda = 0.95)"
+        )
+    return res
+
+
+def run(a: argparse.Namespace) -> int:
+    """Train, summarise and plot with the parsed arguments ``a`` (the same command resumes); with
+    ``a.summarise`` only summarise and plot the study stored in ``a.out``."""
+    if a.summarise:
+        _, runs, _, log = load(a.out / "run")
+        meta = io.read_json(a.out / "run" / "meta.json", "run metadata")
+        old = a.out / "ch6_authors.json"
+        # the device and timing of the training calls, which this call does not repeat
+        kept = (
+            {k: v for k, v in io.read_json(old, "results").items() if k in ("train", "device", "jax", "command")}
+            if old.exists()
+            else {}
+        )
+        extra = {"epochs_done": int(meta["epochs_done"]), "preset": meta["preset"], **kept}
+        _log(f"{len(runs)} runs at epoch {extra['epochs_done']} in {a.out / 'run'} (not trained further)")
+        report(a.out, runs, log, extra)
+        return 0
     preset = {"epochs": a.epochs, "plant": a.plant, "substeps": a.substeps, "rollout_unroll": a.rollout_unroll}
     cfg = config(**preset)
     runs = study_runs(a.rewards, a.seeds, table6_1=a.table6_1, grid_seeds=a.grid_seeds)
@@ -442,36 +545,17 @@ def run(a) -> int:
         )
         if a.table6_1:
             args += " --table6-1 --grid-seeds " + " ".join(map(str, a.grid_seeds))
-        res = {
-            **summarise(runs, log),
+        extra = {
             "train": info,
             "device": jax.devices()[0].device_kind,
             "jax": jax.__version__,
             "command": "jaxaero reproduce ch6-authors " + args,
         }
-        io.write_json(a.out / "ch6_authors.json", res)
-        import importlib.util  # noqa: PLC0415
-
-        if log["v_avg"].shape[1] and importlib.util.find_spec("matplotlib") is None:
-            _log("matplotlib is not installed (pip install 'jaxaero[plot]'): the figures are not drawn")
-        elif log["v_avg"].shape[1]:
-            if res["per_reward"]:
-                plot(runs, log, a.out / "fig6_5_authors.png")
-            if "table6_1" in res:
-                plot_table(runs, log, res, a.out / "fig6_6_authors.png")
-        for r, d in res["per_reward"].items():
-            _log(
-                f"{r}: end (last 100 epochs) median {d['end_median']:.0f} [{d['end_min']:.0f}, {d['end_max']:.0f}]; "
-                f"{d[[k for k in d if k.startswith('n_above')][0]]}/{d['n_runs']} above {AUTHORS[r]['above']} "
-                f"(authors {d['authors_n_above']}/6)"
-            )
-        if "table6_1" in res:
-            ok = [t["set"] for t in res["table6_1"]["sets"] if t["success"]]
-            _log(f"Table 6.1: {len(ok)} of {len(res['table6_1']['sets'])} sets succeed: {ok}")
+        report(a.out, runs, log, extra)
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``jaxaero reproduce ch6-authors`` with the command-line arguments ``argv``."""
     ap = argparse.ArgumentParser(prog="jaxaero reproduce ch6-authors", description=__doc__.split("\n")[0])
     configure(ap)
