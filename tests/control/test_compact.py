@@ -172,8 +172,15 @@ def test_sls_lin_series_compacted_equals_the_plain_trace(sls_qsf, monkeypatch):
 
     monkeypatch.setattr(Q, "compact", lambda fun, *a: fun)
     qs0 = make()
-    f0, n_plain = compiled_and_count(lambda a, b: qs0.lin_series(a, b, 2))
-    plain = [f0(a, b) for a, b in pts]
+    # the plain trace (~30k eqns) is evaluated by the NumPy interpreter, an evaluator independent of XLA's
+    # (tested against JAX above), in a fraction of the time XLA takes to compile that graph
+    plain_trace = jax.jit(lambda a, b: qs0.lin_series(a, b, 2)).trace(x0, V0).jaxpr
+    n_plain = len(plain_trace.jaxpr.eqns)
+    tree = jax.tree_util.tree_structure(folded[0])
+    plain = [
+        jax.tree_util.tree_unflatten(tree, C.eval_jaxpr_numpy(plain_trace.jaxpr, plain_trace.consts, a, b))
+        for a, b in pts
+    ]
     for (Y, dY), (Y0, dY0) in zip(folded, plain):
         _close(Y, Y0)
         _close(dY, dY0)
