@@ -1,4 +1,14 @@
-"""Test configuration: control math is tested in float64; throughput paths cast to float32 explicitly."""
+"""Test configuration: control math is tested in float64; throughput paths cast to float32 explicitly.
+
+Every process of the suite compiles with fast XLA:CPU code generation (:func:`_suite_xla_flags`) and shares
+one persistent compilation cache (:func:`_suite_compilation_cache`): the suite is compile-bound.
+
+The tests of the reproduction layer (``tests/thesis``) and the notebooks (``tests/test_notebooks.py``) carry
+the ``reproduction`` marker; the two selections split the suite (each test is in exactly one)::
+
+    python3 -m pytest tests -q -n 2 -m "not reproduction"   # the library tests alone
+    python3 -m pytest tests -q -n 2 -m reproduction         # the thesis's results and the notebooks
+"""
 
 import os
 
@@ -7,6 +17,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import pathlib  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import warnings  # noqa: E402
 
 #: XLA:CPU compile options of the whole suite (tests compile large programs only to check their values, not
@@ -46,9 +57,35 @@ def _suite_xla_flags() -> None:
 
 _suite_xla_flags()
 
+
+def _suite_compilation_cache() -> None:
+    """One persistent XLA compilation cache for every process of the run (the xdist workers, the notebook
+    kernels, the command-line tests' child processes inherit it through the environment): a program compiled
+    again, by a fresh ``jax.jit`` of the same function, by a module's fixture on the other worker or by a
+    notebook that builds a test's QSF controller, is loaded instead of compiled. ``.ci/run`` names the
+    directory (JAX_COMPILATION_CACHE_DIR); without one the run gets a temporary directory, removed at the end.
+    Every program is cached (JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0; JAX's default caches only those
+    compiling in over 1 s, and most of the suite's compile in less); a user's value wins. Loading an
+    executable gives the program XLA compiled, so no value changes."""
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        # the controller (or a run without xdist) makes the directory; the workers inherit its name
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxaero-tests-xla-cache-")
+        _OWN_CACHE_DIR.append(os.environ["JAX_COMPILATION_CACHE_DIR"])
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+
+
+#: the cache directory this process made (removed in :func:`pytest_unconfigure`), if any
+_OWN_CACHE_DIR: list[str] = []
+_suite_compilation_cache()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+# jax reads its environment when it is first imported, which a plugin may have done before this file ran
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"])
+)
 
 
 import pytest  # noqa: E402
@@ -101,3 +138,12 @@ def pytest_collection_modifyitems(config, items):
         rel = pathlib.Path(str(item.fspath)).relative_to(pathlib.Path(__file__).parent)
         if rel.parts[0] in _REPRODUCTION:
             item.add_marker(pytest.mark.reproduction)
+
+
+def pytest_unconfigure(config):
+    """Remove the temporary compilation cache this process made (none where ``.ci/run`` or the user named one;
+    an xdist worker only inherits the controller's)."""
+    import shutil  # noqa: PLC0415
+
+    for d in _OWN_CACHE_DIR:
+        shutil.rmtree(d, ignore_errors=True)
