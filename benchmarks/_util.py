@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -27,11 +28,11 @@ def option(name: str, default: Any) -> Any:
         raise ValueError(f"--set {name}={raw!r} is invalid: must be a {type(default).__name__}") from None
 
 
-def block(x):
+def block(x: Any) -> Any:
     return jax.block_until_ready(x)
 
 
-def timeit(fn, *args, repeat: int = 5, number: int = 1) -> float:
+def timeit(fn: Callable[..., Any], *args: Any, repeat: int = 5, number: int = 1) -> float:
     """Best wall time [s] of ``number`` calls of ``fn(*args)`` over ``repeat`` trials (after one warm-up)."""
     block(fn(*args))
     best = float("inf")
