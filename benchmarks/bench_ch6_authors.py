@@ -8,7 +8,9 @@
 * ``ch6_authors_speedup_vs_authors``: agent steps per second over the authors' ~90.
 * ``ch6_authors_policy_steps``: the policy steps the timed epochs took (the KL stop sets the update's cost).
 
-``JAXAERO_BENCH_QUICK=1``: one epoch instead of three.
+``--quick``: one epoch instead of three.
+
+The goal column compares each rate with the authors' ~90 agent steps per second (:data:`GOALS`).
 """
 
 from __future__ import annotations
@@ -62,12 +64,25 @@ def bench_ch6_authors_throughput():
     ]
 
 
+def _authors_goals() -> dict[str, str]:
+    """The authors' rates in each row's unit, from their ~90 actions per second and the preset's epoch."""
+    cfg = ppo.preset("authors", "rb")
+    actions = cfg.num_envs * cfg.num_steps  # per epoch
+    per_action = cfg.env.action_repeat  # physics steps per action
+    a = AUTHORS_STEPS_PER_S
+    return {
+        "ch6_authors_agent_steps_per_s": f"authors' training: ~{a:.0f} steps/s",
+        "ch6_authors_physics_steps_per_s": (
+            f"authors' training: ~{a * per_action:.0f} steps/s (~{a:.0f} steps/s x {per_action} per action)"
+        ),
+        "ch6_authors_epoch_s": f"authors' training: ~{actions / a:.0f} s ({actions} actions at ~{a:.0f} steps/s)",
+        "ch6_authors_speedup_vs_authors": f"> 1: faster than the authors' ~{a:.0f} steps/s",
+    }
+
+
+#: the anchors of BENCHMARKS.md's goal column
+GOALS = _authors_goals()
+
 if __name__ == "__main__":
     for name, value, unit in bench_ch6_authors_throughput():
         print(f"{name} {value:.6g} {unit}")
-
-#: the anchors of BENCHMARKS.md's goal column
-GOALS = {
-    "ch6_authors_agent_steps_per_s": "authors' training: ~90 steps/s",
-    "ch6_authors_speedup_vs_authors": "> 1",
-}
