@@ -5,18 +5,18 @@
 * ``ppo_time_to_hover``: wall seconds from the start of ``jaxaero train --preset fast --reward rc
   --hover-check --stop-on-hover`` (a fresh process with an empty XLA cache, so compilation is
   included) until a checkpoint passes the hover test (>= 95 % of the 100 initial states): the median
-  over seeds 0..4 (``JAXAERO_TTH_SEEDS``), with each seed's wall and process-CPU time, the success
+  over seeds 0..4 (``--set tth_seeds=N``: seeds 0..N-1), with each seed's wall and process-CPU time, the success
   rate over seeds (a seed that never passes within the preset's 600 iterations is nan, counts as
   infinitely slow in the median, and ``..._best_rate_seedN`` says how close it got) and seed 0 again
   with the warm cache. ``..._from_launch`` is the same median timed from the launch of the process
   (interpreter start and imports, before ``jaxaero train``'s own clock starts) on the same clock.
-  ``JAXAERO_TTH_PRESET=gpu`` times another preset (names then read ``ppo_time_to_hover_gpu...``),
-  ``JAXAERO_TTH_ARGS`` adds ``jaxaero train`` arguments (e.g. ``--checkpoint-every 5``),
-  ``JAXAERO_TTH_WARM_SEEDS=all`` reruns every seed warm (default ``0``), ``JAXAERO_TTH_LOGDIR=DIR``
+  ``--set tth_preset=gpu`` times another preset (names then read ``ppo_time_to_hover_gpu...``),
+  ``--set tth_args=...`` adds ``jaxaero train`` arguments (e.g. ``--checkpoint-every 5``),
+  ``--set tth_warm_seeds=all`` reruns every seed warm (default ``0``), ``--set tth_logdir=DIR``
   keeps each run's ``train_log.json`` (with its ``timing``: compile, first chunk, hover checks).
   Per seed also: the hover iteration, the time of the first hover check, the compile times.
 * ``ppo_iteration_ms``: ms per PPO iteration after compilation, for each preset in
-  ``JAXAERO_STEPS_PRESETS`` (default ``fast``; names get ``_<preset>`` for the others).
+  ``--set steps_presets="fast gpu"`` (default ``fast``; names get ``_<preset>`` for the others).
 * ``ppo_grid_wall``: wall seconds of the Section 6.3.3 grid (27 combinations x 6 seeds = 162 runs of
   the ``fast`` preset, one program, including compilation and the hover-test classification). In
   quick mode (or on CPU) a reduced grid runs: 3 combinations x 2 seeds x 20 iterations.
@@ -192,7 +192,7 @@ def bench_ppo_rewards():
     steady-state position error and the input oscillation ``incr_rms_tau`` (RMS torque change per
     control period over the whole 10 s) of the deterministic and the stochastic policy; the
     figure-8 RMSE of r_c policies with the clip chosen on seeds 10..15 and reported on seeds 20..25,
-    and of the PD (6.29). ``JAXAERO_REWARDS_JSON=PATH`` also writes the per-seed results."""
+    and of the PD (6.29). ``--set rewards_json=PATH`` also writes the per-seed results."""
     if QUICK:
         return []
     import numpy as np

@@ -16,7 +16,7 @@
                               a lane per evaluation: ``_build`` (s, trace + scalarise + C (+ nvcc), cold cache),
                               ``_first_call`` (s, kernel compile + run), ``_eval_throughput`` (evals/s, float32,
                               best batch), ``_eval_throughput_f64``, ``_max_rel_err`` (against the XLA
-                              controller, float64); ``$JAXAERO_BENCH_GPU_MODE`` cuda / pallas / xla
+                              controller, float64); ``--set gpu_mode=`` cuda (default) / pallas / callback
 ``lie_taylor_vs_jvp_order6``  ratio: trace size of nested jvp / Taylor mode for L_f^6 of the SLS (the measurement
                               behind using Taylor mode)
 """
@@ -196,8 +196,8 @@ def bench_qsf_full_gpu():
     ctrl = qsf.full_system_qsf(p, qsf.sls_full_lqr_gain())
     out = []
     # gpu="auto" would use the host C code (8k ops is too long for one Triton kernel).
-    # $JAXAERO_BENCH_GPU_MODE: "cuda" (default: nvcc kernel, XLA FFI), "xla" (the same rows as an XLA
-    # graph) or "pallas" in stages of $JAXAERO_GPU_STAGE_OPS operations (default 1000; 0 = one kernel)
+    # --set gpu_mode=: "cuda" (default: nvcc kernel, XLA FFI), "pallas" (one Pallas/Triton kernel) or
+    # "callback" (the host C code), as codegen.c_function's gpu argument
     mode = option("gpu_mode", "cuda")
     with _cold_codegen_cache():
         t0 = time.perf_counter()

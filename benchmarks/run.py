@@ -111,9 +111,10 @@ RENAMED: tuple[Renamed, ...] = (
     ),
     Renamed(
         "qsf_full_gpu_xla_rows_throughput",
-        "qsf_full_gpu_eval_throughput",
+        "",
         "70f8ba6",
-        "the same rows as an XLA graph: `python benchmarks/run.py qsf_full_gpu --set gpu_mode=xla`",
+        "the scalar program's rows as an XLA graph: measured by `qsf_full_gpu_eval_throughput` with "
+        "`--set gpu_mode=xla` until 6a92d69, where codegen dropped that mode",
     ),
 )
 
