@@ -15,6 +15,7 @@ Examples::
 
     python benchmarks/run.py                      # everything
     python benchmarks/run.py qsf quad             # modules or functions whose name contains a filter
+    python benchmarks/run.py bench_mc_sls         # exactly this function (or module): a filter bench_*
     python benchmarks/run.py --quick              # small sizes: a smoke run
     python benchmarks/run.py studies --set mc_batch=64
     python benchmarks/run.py --markdown BENCHMARKS.md   # measure, and rewrite BENCHMARKS.md with the rows
@@ -172,6 +173,17 @@ def _cpu_s() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
+def selected(filters: Iterable[str], module: str, function: str) -> bool:
+    """Whether ``function`` of ``module`` runs under ``filters`` (none: all). A filter that starts with
+    ``bench_`` names one module or one function exactly (``bench_mc_sls`` is not ``bench_mc_sls_cpu_scaling``:
+    the command of a table row measures that row's function only); any other filter is a substring of the
+    module's or the function's name."""
+    filters = list(filters)
+    if not filters:
+        return True
+    return any(f in (module, function) if f.startswith("bench_") else (f in module or f in function) for f in filters)
+
+
 def run(filters: list[str], emit: Callable[[str], Any] = print) -> tuple[list[Row], int, list[Mapping[str, str]]]:
     """Run the matching benchmarks; ``emit`` each line as it comes. Returns ``(rows, failures, goals)``:
     ``goals`` the ``GOALS`` of every module (loaded whether or not it matched), so that the goal column of
@@ -192,7 +204,7 @@ def run(filters: list[str], emit: Callable[[str], Any] = print) -> tuple[list[Ro
         fnames = sorted(n for n in dir(mod) if n.startswith("bench_"))
         t0, c0, ran = time.perf_counter(), _cpu_s(), False
         for fname in fnames:
-            if filters and not any(f in path.stem or f in fname for f in filters):
+            if not selected(filters, path.stem, fname):
                 continue
             ran = True
             try:
@@ -239,7 +251,7 @@ def markdown_rows(rows: Iterable[Row], argv_extra: str = "", when: str | None = 
             _cell(r.unit),
             _cell(r.goal),
             when,
-            f"`python benchmarks/run.py {r.function.removeprefix('bench_')}{argv_extra}`",
+            f"`python benchmarks/run.py {r.function}{argv_extra}`",
         ]
         for r in rows
         if r.unit != "error"
@@ -349,7 +361,9 @@ def main(argv: list[str]) -> int:
         epilog=__doc__.split("Examples::")[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("filters", nargs="*", help="substrings of module or function names (default: all)")
+    ap.add_argument(
+        "filters", nargs="*", help="substrings of module or function names; bench_NAME: exactly that one (default: all)"
+    )
     ap.add_argument("--quick", action="store_true", help="small sizes: a smoke run, not a measurement")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a size or option of a benchmark")
     ap.add_argument("--markdown", default=None, metavar="PATH", help="write PATH with this device's rows measured now")

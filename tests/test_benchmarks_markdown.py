@@ -38,8 +38,20 @@ def test_markdown_rows_cells_and_command():
         "steps/s",
         "",
         NEW,
-        "`python benchmarks/run.py quad_step_throughput --set mc_batch=8`",
+        "`python benchmarks/run.py bench_quad_step_throughput --set mc_batch=8`",
     ]
+
+
+def test_filters_substring_or_one_exact_name():
+    sel = bench_run.selected
+    assert sel([], "bench_studies", "bench_mc_sls_cpu_scaling")
+    assert sel(["mc_sls"], "bench_studies", "bench_mc_sls_cpu_scaling")
+    assert sel(["studies"], "bench_studies", "bench_mc_sls_cpu_scaling")
+    assert not sel(["qsf"], "bench_studies", "bench_mc_sls")
+    assert sel(["bench_mc_sls"], "bench_studies", "bench_mc_sls")
+    assert not sel(["bench_mc_sls"], "bench_studies", "bench_mc_sls_cpu_scaling")
+    assert sel(["bench_studies"], "bench_studies", "bench_mc_sls_cpu_scaling")
+    assert sel(["quad", "bench_mc_sls"], "bench_quad", "bench_quad_step_throughput")
 
 
 def test_stamp_is_date_commit_jax():
@@ -60,7 +72,7 @@ def test_whole_file_header_tables_gpu_line_and_renamed(tmp_path):
     assert lines[i + 2] == "| benchmark | value | unit | goal or anchor | measured | command |"
     assert lines[i + 3] == "|---|---|---|---|---|---|"
     assert lines[i + 4].startswith("| `a_row` | 1 | x \\| y |  | " + NEW)  # sorted by name
-    assert lines[i + 5] == f"| `b_row` | 2 | s | <= 3 s | {NEW} | `python benchmarks/run.py b` |"
+    assert lines[i + 5] == f"| `b_row` | 2 | s | <= 3 s | {NEW} | `python benchmarks/run.py bench_b` |"
     j = lines.index("## GPU")
     assert j > i
     assert lines[j + 2].startswith("Not measured on a GPU at this commit")
