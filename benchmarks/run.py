@@ -184,14 +184,20 @@ def selected(filters: Iterable[str], module: str, function: str) -> bool:
     return any(f in (module, function) if f.startswith("bench_") else (f in module or f in function) for f in filters)
 
 
-def run(filters: list[str], emit: Callable[[str], Any] = print) -> tuple[list[Row], int, list[Mapping[str, str]]]:
-    """Run the matching benchmarks; ``emit`` each line as it comes. Returns ``(rows, failures, goals)``:
+def run(
+    filters: list[str], emit: Callable[[str], Any] = print, directory: pathlib.Path = HERE
+) -> tuple[list[Row], int, list[Mapping[str, str]]]:
+    """Run the matching benchmarks of ``directory``; ``emit`` each line as it comes. Returns ``(rows, failures, goals)``:
     ``goals`` the ``GOALS`` of every module (loaded whether or not it matched), so that the goal column of
-    rows not measured now follows the modules too."""
+    rows not measured now follows the modules too. Every function starts with the run's ``jax_enable_x64``
+    (several turn float64 on): a row measures the same alone as in a full run, where a float32 benchmark
+    would otherwise run in float64 after a float64 one."""
+    import jax  # noqa: PLC0415
+
     rows: list[Row] = []
     goals_all: list[Mapping[str, str]] = []
     failed = 0
-    for path in sorted(HERE.glob("bench_*.py")):
+    for path in sorted(directory.glob("bench_*.py")):
         try:
             mod = _load(path)
         except Exception:  # a broken module must not hide the others
@@ -207,6 +213,7 @@ def run(filters: list[str], emit: Callable[[str], Any] = print) -> tuple[list[Ro
             if not selected(filters, path.stem, fname):
                 continue
             ran = True
+            x64 = jax.config.read("jax_enable_x64")
             try:
                 for row in getattr(mod, fname)():
                     name, value, unit = row[:3]
@@ -218,6 +225,8 @@ def run(filters: list[str], emit: Callable[[str], Any] = print) -> tuple[list[Ro
                 emit(f"{fname} nan error")
                 rows.append(Row(fname, math.nan, "error", "", fname))
                 failed += 1
+            finally:  # a function that turns float64 on does so for itself only
+                jax.config.update("jax_enable_x64", x64)
         if ran:
             emit(f"# {path.stem}: {time.perf_counter() - t0:.1f} s wall, {_cpu_s() - c0:.1f} s CPU")
     return rows, failed, goals_all

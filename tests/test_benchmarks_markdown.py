@@ -54,6 +54,36 @@ def test_filters_substring_or_one_exact_name():
     assert sel(["quad", "bench_mc_sls"], "bench_quad", "bench_quad_step_throughput")
 
 
+def test_run_gives_each_function_the_runs_float64_setting(tmp_path):
+    import jax
+
+    (tmp_path / "bench_a.py").write_text(
+        "import jax\n\ndef bench_a_f64():\n    jax.config.update('jax_enable_x64', True)\n"
+        "    return [('a_x64', float(jax.config.jax_enable_x64), 'flag')]\n"
+    )
+    (tmp_path / "bench_b.py").write_text(
+        "import jax\nGOALS = {'b_x64': '0: float32'}\n\ndef bench_b_f32():\n"
+        "    return [('b_x64', float(jax.config.jax_enable_x64), 'flag')]\n\n"
+        "def bench_b_fails():\n    raise RuntimeError('broken')\n"
+    )
+    (tmp_path / "bench_c.py").write_text("raise ImportError('a module that does not load')\n")
+    before = jax.config.jax_enable_x64
+    lines = []
+    rows, failed, goals = bench_run.run([], emit=lines.append, directory=tmp_path)
+    assert jax.config.jax_enable_x64 == before
+    by_name = {r.name: r for r in rows}
+    assert by_name["a_x64"].value == 1.0
+    assert by_name["b_x64"].value == float(before)  # not left in float64 by bench_a
+    assert by_name["b_x64"].goal == "0: float32" and by_name["b_x64"].function == "bench_b_f32"
+    assert by_name["bench_b_fails"].unit == "error"
+    assert failed == 2  # bench_b_fails and bench_c
+    assert "bench_c nan error" in lines and "bench_b_fails nan error" in lines
+    assert [ln.split(":")[0] for ln in lines if ln.startswith("#")] == ["# bench_a", "# bench_b"]
+    assert {"b_x64": "0: float32"} in goals
+    rows, _, _ = bench_run.run(["bench_b_f32"], emit=lines.append, directory=tmp_path)
+    assert [r.name for r in rows] == ["b_x64"]
+
+
 def test_stamp_is_date_commit_jax():
     assert re.fullmatch(r"\d{4}-\d\d-\d\d, \S+, jax \S+", bench_run.stamp())
 
