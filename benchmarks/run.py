@@ -89,12 +89,13 @@ RENAMED: tuple[Renamed, ...] = (
             f"ppo_hover_osc_tau_det_{rew}",
             "58ed670",
             "the deterministic policy's RMS torque change per control period over the 10 s "
-            f"(`incr_rms_tau`); `ppo_hover_osc_tau_stoch_{rew}` the stochastic policy's",
+            f"(`incr_rms_tau`; before, the largest torque oscillation amplitude over the three axes); "
+            f"`ppo_hover_osc_tau_stoch_{rew}` the stochastic policy's",
         )
         for rew in _REWARDS
     ),
     *(
-        Renamed(f"ppo_hover_osc_u_{rew}", "", "58ed670", "the thrust oscillation is no longer reported")
+        Renamed(f"ppo_hover_osc_u_{rew}", "", "58ed670", "the thrust oscillation amplitude is no longer reported")
         for rew in _REWARDS
     ),
     Renamed(
@@ -116,6 +117,32 @@ RENAMED: tuple[Renamed, ...] = (
         "70f8ba6",
         "the scalar program's rows as an XLA graph: measured by `qsf_full_gpu_eval_throughput` with "
         "`--set gpu_mode=xla` until 6a92d69, where codegen dropped that mode",
+    ),
+)
+
+#: names that kept their name but measure something else since ``since`` (``new`` is the same name): a row of
+#: such a name measured before that commit is not comparable with one measured after
+REDEFINED: tuple[Renamed, ...] = (
+    Renamed(
+        "ppo_time_to_hover",
+        "ppo_time_to_hover",
+        "c8e7016",
+        "the median over seeds 0..4 (a seed that never passes counts as infinitely slow); before, the one run of "
+        "seed 0 (now `ppo_time_to_hover_seed0`)",
+    ),
+    Renamed(
+        "pd_hover_osc_tau",
+        "pd_hover_osc_tau",
+        "58ed670",
+        "the RMS torque change per control period over the 10 s (`incr_rms_tau`); before, the largest torque "
+        "oscillation amplitude over the three axes",
+    ),
+    Renamed(
+        "ppo_figure8_rmse_rc",
+        "ppo_figure8_rmse_rc",
+        "58ed670",
+        "the median over seeds 20..25 with the velocity clip chosen on seeds 10..15; before, the median over the "
+        "seeds the clip was chosen on",
     ),
 )
 
@@ -299,6 +326,7 @@ def render(
     when: str,
     goals: Iterable[Mapping[str, str]] = (),
     renamed: Iterable[Renamed] = RENAMED,
+    redefined: Iterable[Renamed] = REDEFINED,
 ) -> str:
     """The whole BENCHMARKS.md: header (written ``when``), a table per device (CPU first), the ``GPU``
     section where no GPU table exists, and the renamed benchmarks. A row's goal cell is the current one of
@@ -339,6 +367,16 @@ def render(
         for r in renamed:
             new = f"`{r.new}`" if r.new else "none"
             out.append(_line([f"`{r.old}`", new, r.since, _cell(r.change)]))
+    redefined = list(redefined)
+    if redefined:
+        out += [
+            "\nNames that kept their name and changed what they measure (`REDEFINED` in `benchmarks/run.py`): "
+            "rows measured before and after the commit are not comparable.\n\n",
+            _line(["name", "since", "what it measures now"]),
+            "|---" * 3 + "|\n",
+        ]
+        for r in redefined:
+            out.append(_line([f"`{r.old}`", r.since, _cell(r.change)]))
     return "".join(out)
 
 

@@ -113,6 +113,8 @@ def test_whole_file_header_tables_gpu_line_and_renamed(tmp_path):
     renamed = text[text.index("## Renamed benchmarks") :]
     for r in bench_run.RENAMED:
         assert f"| `{r.old}` | {f'`{r.new}`' if r.new else 'none'} | {r.since} |" in renamed
+    for r in bench_run.REDEFINED:
+        assert f"| `{r.old}` | {r.since} |" in renamed
 
 
 def test_rows_measured_now_replace_only_their_names(tmp_path):
@@ -161,6 +163,9 @@ def test_renamed_names_are_printed_no_more():
     for r in bench_run.RENAMED:
         assert f'"{r.old}"' not in sources, r.old
         assert r.old != r.new and re.fullmatch(r"[0-9a-f]{7}", r.since)
+    for r in bench_run.REDEFINED:  # still printed under its name
+        assert r.old == r.new and re.fullmatch(r"[0-9a-f]{7}", r.since)
+        assert f'"{r.old}' in sources or f'name = "{r.old}"' in sources, r.old
 
 
 def test_ch6_authors_goals_compare_with_the_authors_rate():
