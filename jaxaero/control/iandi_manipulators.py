@@ -168,13 +168,13 @@ def cartesian_iandi_ode(
 def cartesian_controller(
     law: str,
     ref: Callable,
-    fd: Array,
+    fd: ArrayLike,
     gains: HybridGains,
     *,
     control_dt: float,
     A_hat0: float = 0.8,
-    A_true: Array | None = None,
-    A_law: Array | None = None,
+    A_true: ArrayLike | None = None,
+    A_law: ArrayLike | None = None,
 ) -> Controller:
     """A :class:`~jaxaero.sim.Controller` for the planar plant (state ``[p, v, f]`` of
     :mod:`jaxaero.models.manipulators`).
@@ -203,13 +203,14 @@ def cartesian_controller(
         ref_d = derivatives(ref, t, 2)[0]
         if law == "exact":
             assert A_true is not None  # refused above
-            u = cartesian_exact_law(p, v, f1, ref_d, A_true, fd, gains)
+            u = cartesian_exact_law(p, v, f1, ref_d, jnp.asarray(A_true), jnp.asarray(fd), gains)
             rate, th = 0.0 * A_hat, jnp.asarray(A_true, y.dtype)
         elif law == "lyapunov":
-            u, rate = cartesian_lyapunov_law(p, v, f1, A_hat, ref_d, fd, gains, A_law)
+            A_l = None if A_law is None else jnp.asarray(A_law)
+            u, rate = cartesian_lyapunov_law(p, v, f1, A_hat, ref_d, jnp.asarray(fd), gains, A_l)
             th = A_hat
         else:
-            u, rate, beta = cartesian_iandi_law(p, v, f1, A_hat, ref_d, fd, gains)
+            u, rate, beta = cartesian_iandi_law(p, v, f1, A_hat, ref_d, jnp.asarray(fd), gains)
             th = A_hat + beta
         aux = dict(A_hat=A_hat, theta=th, e2=ref_d[0] - p[1], e2_dot=ref_d[1] - v[1], f1=f1)
         return u, A_hat + control_dt * rate, aux
@@ -275,7 +276,7 @@ def arm_iandi_law(
 def arm_controller(
     arm: man.ArmParams,
     ref: Callable,
-    fd: Array,
+    fd: ArrayLike,
     gains: HybridGains,
     *,
     control_dt: float,
@@ -290,7 +291,7 @@ def arm_controller(
 
     def update(t: ArrayLike, y: Array, A_hat: Array) -> tuple[Array, Array, dict[str, Array]]:
         ref_d = derivatives(ref, t, 2)[0]
-        tau, rate, aux = arm_iandi_law(y, A_hat, ref_d, fd, gains, arm, force_compensation)
+        tau, rate, aux = arm_iandi_law(y, A_hat, ref_d, jnp.asarray(fd), gains, arm, force_compensation)
         return tau, A_hat + control_dt * rate, aux
 
     return Controller(init=init, update=update)

@@ -229,7 +229,7 @@ def plane_controller(
     A_hat0: ArrayLike | Sequence[float] = (0.0, 0.0),
     sensor: str = "3dof",
     mode0: int = MODE_APPROACH,
-    t_lift: Array | None = None,
+    t_lift: float | None = None,
     form: str = "estimate",
     alloc_mode: str = "prioritized",
     moment_ff: bool = True,
@@ -305,7 +305,7 @@ def plane_controller(
             f_filt=jnp.zeros((), x0.dtype),
         )
 
-    def update(t: ArrayLike, y: Array, cs: PlaneControllerState) -> tuple[Array, PlaneControllerState, dict[str, Any]]:
+    def update(t: Array, y: Array, cs: PlaneControllerState) -> tuple[Array, PlaneControllerState, dict[str, Any]]:
         x = y[S_HX]
         f_body, f_n = y[S_FBODY], y[S_FN]
         R = rot.euler_to_R(x[hx.ETA])

@@ -174,7 +174,7 @@ def q_to_cartesian(q: jax.Array, params: CartesianLineParams) -> jax.Array:
     return jnp.stack([q[0] - params.A * q[1] - params.b, q[1]])
 
 
-def cartesian_state(p2: jax.Array, v2: jax.Array, params: CartesianLineParams) -> jax.Array:
+def cartesian_state(p2: ArrayLike, v2: ArrayLike, params: CartesianLineParams) -> jax.Array:
     """A state ``(6,)`` on the line with ``p2``, ``v2`` given and zero force reading."""
     p2 = jnp.asarray(p2, dtype=jnp.result_type(float))
     v2 = jnp.asarray(v2, dtype=p2.dtype)
@@ -351,7 +351,9 @@ def arm_ik(xe: jax.Array, p: ArmParams, elbow: float = -1.0) -> jax.Array:
     return jnp.stack([t1, t2])
 
 
-def arm_state(theta: jax.Array, p: ArmParams, theta_dot: ArrayLike | Sequence[float] = (0.0, 0.0)) -> jax.Array:
+def arm_state(
+    theta: ArrayLike | Sequence[float], p: ArmParams, theta_dot: ArrayLike | Sequence[float] = (0.0, 0.0)
+) -> jax.Array:
     """A state (6,) from joint angles and rates with zero tip-force reading."""
     th = jnp.asarray(theta, dtype=jnp.result_type(float))
     return jnp.concatenate([th, jnp.asarray(theta_dot, dtype=th.dtype), jnp.zeros(2, th.dtype)])
