@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxaero import io
+from jaxaero.thesis import ch6
 from jaxaero.rl import ppo
 from jaxaero.rl.envs import REWARD_WEIGHTS
 
@@ -82,13 +83,7 @@ AUTHORS: dict[str, Any] = {
 GRID_SUCCESS: dict[str, Any] = {"above": 3900.0, "min_seeds": 4, "reward": "rc"}
 #: the thesis's Table 6.1, the combinations that trained there (its sets 1-5) as ``(lambda, eps, alpha, beta)``;
 #: the grid of this runner numbers every combination of :func:`jaxaero.thesis.ch6.grid` instead (1..27)
-THESIS_TABLE6_1 = (
-    (0.95, 0.3, 3e-4, 1e-3),
-    (0.95, 0.3, 3e-5, 1e-4),
-    (0.95, 0.2, 3e-4, 1e-3),
-    (0.95, 0.2, 3e-5, 1e-4),
-    (0.95, 0.1, 3e-4, 1e-3),
-)
+THESIS_TABLE6_1 = ch6.TABLE_6_1
 LOG_KEYS = ("v_avg", "episode_length", "actor_steps", "kl", "sigma", "crash_rate", "episodes")
 
 
