@@ -408,6 +408,7 @@ def train(
             "environment's policies, not those of the authors' environment"
         )
     run_dir = pathlib.Path(run_dir)
+    owner: contextlib.AbstractContextManager[pathlib.Path]
     if config is not None:
         every = checkpoint_every or default_checkpoint_every(config, (labels or {}).get("preset"))
         if num_iterations is not None:
@@ -416,20 +417,7 @@ def train(
         owner = _own(run_dir, new=True, force=force, populate=lambda d: ck.write_json_atomic(d / ck.CONFIG, info))
     else:
         assert resume is not None  # _validate: a config or a run to resume
-        src = pathlib.Path(resume)
-        if src.exists() and run_dir.exists() and src.samefile(run_dir):
-            owner = _own(run_dir, new=False)
-        else:
-            if not (src / ck.CONFIG).is_file():
-                raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
-            ck.read_run_info(src)  # a damaged source fails before the copy is made
-
-            def populate(d: pathlib.Path) -> None:
-                for name in (ck.CONFIG, ck.CKPT, ck.LOG):
-                    if (src / name).exists():
-                        io.write_bytes(d / name, (src / name).read_bytes())
-
-            owner = _own(run_dir, new=True, force=force, populate=populate)
+        owner = _resumed_owner(run_dir, pathlib.Path(resume), force)
     with owner as d:
         return _train_owned(
             d,
@@ -443,6 +431,25 @@ def train(
             stop_on=stop_on,
             progress_fn=progress_fn,
         )
+
+
+def _resumed_owner(
+    run_dir: pathlib.Path, src: pathlib.Path, force: bool
+) -> contextlib.AbstractContextManager[pathlib.Path]:
+    """The lock on ``run_dir`` for continuing the run in ``src``: in place, or on a copy of its files made
+    under the lock (a damaged source fails before anything is copied)."""
+    if src.exists() and run_dir.exists() and src.samefile(run_dir):
+        return _own(run_dir, new=False)
+    if not (src / ck.CONFIG).is_file():
+        raise FileNotFoundError(f"{src} is not a jaxaero run directory (no {ck.CONFIG})")
+    ck.read_run_info(src)
+
+    def populate(d: pathlib.Path) -> None:
+        for name in (ck.CONFIG, ck.CKPT, ck.LOG):
+            if (src / name).exists():
+                io.write_bytes(d / name, (src / name).read_bytes())
+
+    return _own(run_dir, new=True, force=force, populate=populate)
 
 
 def _train_owned(
