@@ -257,7 +257,8 @@ def preset(name: str, reward: str = "rc", **overrides: Any) -> PPOConfig:
       (docs/results/ch6.md) it needs about as many iterations to the hover test as fast
       (seeds 0..5: 190, 70, >500, 310, 220, 400); wider batches (256-1024 envs, with the fast
       preset's or larger steps) needed as many or more iterations, so the gain on a GPU is the
-      cheaper iteration, not fewer of them.
+      cheaper iteration, not fewer of them. The tight-hover settings of fast (hover bonus, 3 s episodes,
+      step-size annealing) are not part of it: its numbers above were measured without them.
     tiny: a few-second smoke configuration for tests (4 envs, N = 16).
     authors: the protocol of the Chapter 6 training code (Spinning Up's PPO on RLSchool's quadrotor):
       :class:`jaxaero.rl.envs.AuthorsEnvConfig` (10 ms actions over 1 ms physics, 9 substeps per action as
@@ -272,7 +273,8 @@ def preset(name: str, reward: str = "rc", **overrides: Any) -> PPOConfig:
     env_over = {k[4:]: overrides.pop(k) for k in list(overrides) if k.startswith("env_")}
     if name not in PRESETS:
         raise ValueError(f"preset = {name!r} is invalid: must be one of {PRESETS}")
-    if name == "gpu":  # the fast preset rearranged (see above)
+    if name == "gpu":  # the fast preset rearranged (see above), without its tight-hover settings
+        env_over = {**_GPU_ENV, **env_over}
         fast = preset("fast", reward, **{f"env_{k}": v for k, v in env_over.items()})
         return dataclasses.replace(fast, **{**_GPU, **overrides})
     env_kind, env_fields, fields = _PRESET_FIELDS[name]
@@ -344,7 +346,10 @@ _GPU = {
     "joint_epochs": True,
     "actor_epochs": GPU_EPOCHS,
     "critic_epochs": GPU_EPOCHS,
+    "anneal_start": None,
 }
+# the gpu preset's iteration counts were measured with 1 s episodes and no hover bonus
+_GPU_ENV = {"episode_length": 1000, "hover_bonus": 0.0}
 
 
 def make_env(

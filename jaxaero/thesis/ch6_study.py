@@ -91,6 +91,10 @@ STOCH_KEY = 12345  # PRNG seed of the stochastic-policy hover rollouts
 # for all rewards, so differences come from the policies' feedback, not from their learned sigma)
 COMMON_SIGMA = 0.1
 OVERRIDES: dict = {}  # PPOConfig overrides for every part (``--iterations`` sets num_iterations; smoke runs)
+# The reward comparison trains on r_a, r_b, r_c as (6.25)-(6.27) define them: without the fast preset's
+# hover bonus (a position term r_a does not have) and with the episodes and constant step size under which
+# the study's results were measured.
+STUDY_SETTINGS: dict = {"env_hover_bonus": 0.0, "env_episode_length": 1000, "anneal_start": None}
 
 
 def _log(msg: str) -> None:
@@ -141,7 +145,7 @@ def train_seeds(
 
     Returns ``(config, params (batched over seeds), v_avg (S, iterations) numpy, wall_s)``.
     """
-    cfg = ppo.preset(PRESET, reward, **{**OVERRIDES, **overrides})
+    cfg = ppo.preset(PRESET, reward, **{**STUDY_SETTINGS, **OVERRIDES, **overrides})
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     train = ppo.make_train(cfg)
     t0 = time.perf_counter()
@@ -298,7 +302,7 @@ def table61_part(seeds: Sequence[int] = REWARD_SEEDS, hover_n: int = ch6.HOVER_N
     from jaxaero.rl.grid import grid_hparams  # noqa: PLC0415
 
     sets = ch6.TABLE_6_1
-    cfg = ppo.preset(PRESET, "rc")
+    cfg = ppo.preset(PRESET, "rc", **STUDY_SETTINGS)
     hp = jax.tree_util.tree_map(lambda x: jnp.repeat(x, len(seeds)), grid_hparams(cfg, sets))
     all_seeds = list(seeds) * len(sets)
     _log(f"table61: training {len(sets)} sets x {len(seeds)} seeds = {len(all_seeds)} runs")
@@ -493,7 +497,7 @@ def thesis_rewards_part(
     """Train ``preset`` for every reward x seed as one program, then the ``rewards`` evaluation.
     When ``wall_limit`` stopped the training (checkpointed; call again to continue): None, or with
     ``eval_at_limit`` the evaluation of the policies reached (``complete`` False, ``iterations_done``)."""
-    cfg = ppo.preset(preset, "rc", **{"num_iterations": THESIS_ITERATIONS, **OVERRIDES})
+    cfg = ppo.preset(preset, "rc", **{**STUDY_SETTINGS, "num_iterations": THESIS_ITERATIONS, **OVERRIDES})
     env = _env(cfg)
     _log(
         f"thesis_rewards: {preset} preset, {len(rewards)} rewards x {len(seeds)} seeds, "
@@ -725,7 +729,7 @@ def run(args: argparse.Namespace) -> int:
                 "table61": table61_part,
             }
             res = parts[part]()
-            iters = ppo.preset(PRESET, "rc", **OVERRIDES).num_iterations
+            iters = ppo.preset(PRESET, "rc", **{**STUDY_SETTINGS, **OVERRIDES}).num_iterations
         try:
             load_end = os.getloadavg()[0]
         except OSError:
