@@ -98,7 +98,8 @@ def test_outer_qsf_px4_holds_the_force_and_flies_the_load_to_the_setpoint():
     # and equal to the outer QSF's force at the update instants
     i = np.flatnonzero(k % 5 == 0)[3]
     xo = sls.full_to_outer(tr.x[i], p)
-    F_ref = oq.info(xo, trajectories.derivatives(ref, tr.t[i], oq.ref_order)).u
+    # compiled: op by op, the outer QSF's graph cost more than compiling it (3.7-5.0 against 2.3 s of CPU)
+    F_ref = jax.jit(lambda xo, d: oq.info(xo, d).u)(xo, trajectories.derivatives(ref, tr.t[i], oq.ref_order))
     np.testing.assert_allclose(F[i], F_ref, rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match="thrust"):
         outer_loop.outer_qsf_px4(oq, ref, params=p, thrust="both")
