@@ -22,7 +22,7 @@ Termination (``done = 1``): leaving the flight volume ``|p1|, |p2| <= 3 m, |p3| 
 ``|phi|, |theta| <= 1.0 rad`` (keeps W(eta) of (2.4) far from its singularity), ``|v_i| <= 10 m/s``,
 ``|omega_i| <= 15 rad/s``, or a non-finite state. The terminal step's reward gets
 ``-crash_penalty`` (default 1000): the thesis does not say what happens at the boundary, and r_b,
-r_c are negative (about -1 to -4 per step) over most of the volume, so with a small penalty (we tried
+r_c are negative (about -1 to -4 per step) over most of the volume, so with a small penalty (for example
 100 = the value of ``r0 = -1`` forever at gamma = 0.99) crashing early looks better than flying, and
 PPO learns to leave the volume. Truncation at
 ``episode_length`` physics steps is *not* signalled by ``done``; it is the trainer's job (brax's

@@ -89,7 +89,7 @@ class SITLScenario:
 #: feasible start of the set-point studies: 1 m off in n1 and n2, 0.2 m below the set point (see the
 #: module docstring: from 1 m below, the first QSF_0 output asks 23.5 N of the 20 N the rotors give)
 P0_FEASIBLE = (1.0, -1.0, -9.8)
-#: the start of the previous session's runs (1 m off in every axis), kept to show the saturation
+#: a start 1 m off in every axis, where the first outputs saturate the rotors (kept to show the saturation)
 P0_FAR = (1.0, -1.0, -9.0)
 
 #: state-noise std on the 21-state MJX plant state (the controller's measurement): p_Q 1 cm, quaternion
