@@ -74,6 +74,12 @@ REWARD_WEIGHTS = {"ra": (0.0, 0.0), "rb": (1.0, 0.0), "rc": (1.0, 1.0)}
 P0 = (1.0, 1.0, 0.0)
 
 
+def _configured(config: Any, default: type, overrides: dict[str, Any]) -> Any:
+    """``config`` (``default()`` when None) with the keyword ``overrides`` of an environment's constructor."""
+    config = config or default()
+    return dataclasses.replace(config, **overrides) if overrides else config
+
+
 @pytree_dataclass
 class State:
     """Environment state with the fields of ``brax.envs.base.State`` (flax-free pytree)."""
@@ -251,10 +257,7 @@ class QuadrotorEnv(_Env):
         reward_weights: tuple[ArrayLike, ArrayLike] | None = None,
         **kw: Any,
     ) -> None:
-        config = config or EnvConfig()
-        if kw:
-            config = dataclasses.replace(config, **kw)
-        self.config = config
+        self.config = config = _configured(config, EnvConfig, kw)
         self.params = params or quad.QuadParams.section_6_3_1()
         self.reward_weights = reward_weights
 
@@ -501,10 +504,7 @@ class AuthorsHoverEnv(_Env):
         reward_weights: tuple[ArrayLike, ArrayLike] | None = None,
         **kw: Any,
     ) -> None:
-        config = config or AuthorsEnvConfig()
-        if kw:
-            config = dataclasses.replace(config, **kw)
-        self.config = config
+        self.config = config = _configured(config, AuthorsEnvConfig, kw)
         if params is None:
             params = rls.RLSchoolParams() if config.plant == "rlschool" else quad.QuadParams.section_6_3_1()
         self.params: Any = params  # RLSchoolParams for the rlschool plant, QuadParams for (6.23)

@@ -540,19 +540,12 @@ def input_oscillation(
 OSC_METRICS = ("incr_rms_tau", "incr_rms_u", "std_tau", "std_u", "ss_p2p_tau", "ss_p2p_u", "ss_tilt_std", "ss_pos_err")
 
 
-def hover_metrics(
-    params: nets.Params,
-    env_config: EnvConfig,
-    s0s: ArrayLike,
-    *,
-    key: jax.Array | None = None,
-    t_final: float = tasks.HOVER_T,
-    sigma: ArrayLike | None = None,
-) -> dict[str, jax.Array]:
+def hover_metrics(params: nets.Params, env_config: EnvConfig, s0s: ArrayLike, **rollout: Any) -> dict[str, jax.Array]:
     """Success rate and the medians over the initial states of :func:`input_oscillation` for one
-    policy (``key``: the stochastic policy, ``sigma`` as in :func:`network_input`). Pure in
-    ``params``: ``jax.vmap`` it over seeds."""
-    u, s, left = hover_rollout(params, env_config, s0s, key=key, t_final=t_final, sigma=sigma)
+    policy flown by :func:`hover_rollout` (``rollout``: its keywords ``key`` for the stochastic policy,
+    ``t_final``, ``quad_params``, ``sigma`` as in :func:`network_input`). Pure in ``params``:
+    ``jax.vmap`` it over seeds."""
+    u, s, left = hover_rollout(params, env_config, s0s, **rollout)
     m = input_oscillation(u, s, env_config.dt * env_config.action_repeat)
     out = {k: jnp.median(v) for k, v in m.items()}
     out["success_rate"] = jnp.mean(tasks.hover_success(s[:, -1], left).astype(jnp.float32))
