@@ -355,7 +355,7 @@ def render(
     if all(t.startswith("CPU") for t in tables):
         out.append(
             f"\n## {_GPU_TITLE}\n\nNot measured on a GPU at this commit; the training throughput of the Chapter 6 "
-            f"reproduction (`jaxaero reproduce ch6-authors`), measured on an H100: [{GPU_RESULTS}]({GPU_RESULTS}).\n"
+            f"reproduction (`jaxaero reproduce ch6-authors`), measured on one H200 and one H100: [{GPU_RESULTS}]({GPU_RESULTS}).\n"
         )
     if renamed:
         out += [
