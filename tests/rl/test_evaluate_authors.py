@@ -146,11 +146,11 @@ def test_hover_test_vmapped_over_policies_equals_a_loop():
     stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *ps)
     starts = ea.hover_starts(2, dtype=F64)
 
-    def test(p):
+    def flight(p):
         return ea.hover_test(ea.mean_policy(p), cfg, starts, t_final=0.5, trajectories=False)
 
-    vm = jax.jit(jax.vmap(test))(stacked)
-    one = jax.jit(test)
+    vm = jax.jit(jax.vmap(flight))(stacked)
+    one = jax.jit(flight)
     for i, p in enumerate(ps):
         r = one(p)
         for k in ea.METRICS:
