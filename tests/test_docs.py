@@ -43,7 +43,7 @@ def test_the_tree_passes():
         "with a small penalty (we tried 0.1) it fails",
         "This time the gain converges.",
         "the start of the previous session's runs",
-        "fixed in " + "issue 12",  # planted faults are built, so the tree itself holds none
+        "fixed in issue " + "12",  # planted faults are built, so the tree itself holds none
         "see #12 for the numbers",
         "the thesis text at " + "../" + "shared/spec",
         "as DESIGN.md says",
