@@ -27,16 +27,12 @@ def load_policy(run_dir: str | os.PathLike[str]) -> Callable[..., Any]:
     (``policy.control_dt``) and to hold the origin: feed ``s`` relative to a set point to move it.
     """
     from jaxaero.rl import checkpoint as ck  # noqa: PLC0415
-    from jaxaero.rl.envs import EnvConfig  # noqa: PLC0415
+    from jaxaero.rl.envs import thesis_env  # noqa: PLC0415
     from jaxaero.rl.evaluate import make_policy  # noqa: PLC0415
 
     config, rs, _, _ = ck.load(run_dir)
-    if not isinstance(config.env, EnvConfig):
-        raise ValueError(
-            f"the run in {run_dir} trained on {type(config.env).__name__}: load_policy gives policies of the "
-            "(6.23) hover task of EnvConfig"
-        )
-    policy: Any = make_policy(rs.params, config.env)  # a function that carries its period and config
+    env = thesis_env(config.env, f"the run in {run_dir}")
+    policy: Any = make_policy(rs.params, env)  # a function that carries its period and config
     policy.control_dt = config.env.dt * config.env.action_repeat
     policy.config = config
     return policy

@@ -54,6 +54,7 @@ from jaxaero.models import rlschool as rls
 __all__ = [
     "State",
     "EnvConfig",
+    "thesis_env",
     "QuadrotorEnv",
     "reward",
     "action_to_input",
@@ -356,6 +357,14 @@ class QuadrotorEnv(_Env):
 # The training protocol of the Chapter 6 code: 10 ms actions, 10 s episodes, RLSchool's hover reward
 
 PLANTS = ("rlschool", "thesis")
+
+
+def thesis_env(env: Any, what: str) -> EnvConfig:
+    """``env`` if it is the (6.23) hover task's :class:`EnvConfig`; else a ValueError saying that ``what``
+    (the run or call that brought it) trained on another environment (the authors' protocol)."""
+    if not isinstance(env, EnvConfig):
+        raise ValueError(f"{what} trained on {type(env).__name__}: this flies the (6.23) hover task of EnvConfig")
+    return env
 
 
 @dataclasses.dataclass(frozen=True)

@@ -36,7 +36,7 @@ from jax.typing import ArrayLike
 from jaxaero import sim
 from jaxaero.models import quadrotor as quad
 from jaxaero.rl import networks as nets
-from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input
+from jaxaero.rl.envs import EnvConfig, QuadrotorEnv, action_to_input, thesis_env
 from jaxaero.rl import tasks
 
 __all__ = [
@@ -337,18 +337,14 @@ def evaluate_run(run_dir: str | os.PathLike[str], figures: bool = True, hover_n:
     run_dir = pathlib.Path(run_dir)
     # config and checkpoint checked to belong to one run; a damaged file raises io.DamagedFileError
     config, rs, history, meta = ck.load(run_dir)
-    if not isinstance(config.env, EnvConfig):
-        raise ValueError(
-            f"the run in {run_dir} trained on {type(config.env).__name__}: the hover test and the figure-8 fly the "
-            "(6.23) hover task of EnvConfig"
-        )
-    pol = make_policy(rs.params, config.env)
+    env = thesis_env(config.env, f"the run in {run_dir}")
+    pol = make_policy(rs.params, env)
     s0s = tasks.hover_initial_states(tasks.HOVER_N if hover_n is None else hover_n)
-    hov = hover_test(lambda t, y: pol(y), config.env, s0s)
-    pd_hover, pd_fig8 = pd_baseline(config.env)
-    hov_pd = hover_test(pd_hover, config.env, s0s, control_dt=config.env.dt)
-    tr_rl = tracking("policy", pol, config.env)
-    tr_pd = tracking("controller", pd_fig8, config.env, control_dt=config.env.dt)
+    hov = hover_test(lambda t, y: pol(y), env, s0s)
+    pd_hover, pd_fig8 = pd_baseline(env)
+    hov_pd = hover_test(pd_hover, env, s0s, control_dt=env.dt)
+    tr_rl = tracking("policy", pol, env)
+    tr_pd = tracking("controller", pd_fig8, env, control_dt=env.dt)
     summary = {
         "reward": meta.get("reward"),
         "preset": meta.get("preset"),

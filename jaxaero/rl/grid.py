@@ -30,7 +30,7 @@ from jax.typing import DTypeLike
 
 from jaxaero.rl import networks as nets
 from jaxaero.rl import ppo
-from jaxaero.rl.envs import EnvConfig
+from jaxaero.rl.envs import thesis_env
 from jaxaero.rl.evaluate import SS_WINDOW  # noqa: F401  (documented metric window)
 from jaxaero.rl import tasks
 
@@ -58,9 +58,8 @@ def _hover_success_rate(params: nets.Params, config: ppo.PPOConfig, s0s: jax.Arr
     """Hover-test success rate of one policy (pure, vmappable over params)."""
     from jaxaero.rl.evaluate import hover_success_fast, make_policy  # noqa: PLC0415
 
-    if not isinstance(config.env, EnvConfig):
-        raise ValueError(f"the hover test flies the (6.23) hover task of EnvConfig, not {type(config.env).__name__}")
-    ok, _, _ = hover_success_fast(make_policy(params, config.env), config.env, s0s)
+    env = thesis_env(config.env, "the hover test's config")
+    ok, _, _ = hover_success_fast(make_policy(params, env), env, s0s)
     return jnp.mean(ok.astype(jnp.float32))
 
 

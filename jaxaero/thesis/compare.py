@@ -89,14 +89,13 @@ def train_quick_policy(
     import time  # noqa: PLC0415
 
     from jaxaero.rl import evaluate, ppo  # noqa: PLC0415
-    from jaxaero.rl.envs import EnvConfig  # noqa: PLC0415
+    from jaxaero.rl.envs import thesis_env  # noqa: PLC0415
 
     cfg = ppo.preset(preset, reward, **overrides)
-    if not isinstance(cfg.env, EnvConfig):
-        raise ValueError(f"preset {preset!r} trains on {type(cfg.env).__name__}: the comparison flies (6.23) policies")
+    env = thesis_env(cfg.env, f"preset {preset!r}")
     t0 = time.perf_counter()
     out = jax.block_until_ready(jax.jit(ppo.make_train(cfg))(jax.random.PRNGKey(seed)))
-    pol = evaluate.make_policy(out["runner_state"].params, cfg.env)
+    pol = evaluate.make_policy(out["runner_state"].params, env)
     return pol, cfg, time.perf_counter() - t0
 
 
